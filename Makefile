@@ -1,0 +1,39 @@
+# levelk_sumo — every entry point of the project.  `make help` lists them.
+PYTHON ?= python3
+PIP ?= $(PYTHON) -m pip
+LEVEL ?= 1
+EPISODES ?= 500
+ARGS ?=
+
+.PHONY: help install system-deps net test smoke bench baseline train-level clean
+
+help:
+	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*##/\t/'
+
+system-deps: ## Debian packages: Xvfb for sumo-gui screenshots, GL/X libraries sumo-gui links
+	@if command -v apt-get >/dev/null 2>&1; then \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+	    xvfb libgl1 libglu1-mesa libxrender1 libxcursor1 libxft2 libxinerama1 libxrandr2 libxi6 libfontconfig1 >/dev/null; \
+	else echo "no apt-get: install Xvfb yourself for the sumo-gui tests"; fi
+
+install: system-deps ## install the package, SUMO (PyPI wheels) and the CPU torch
+	$(PIP) install -q "torch==2.13.0"
+	$(PIP) install -q -e ".[dev]"
+
+net: ## rebuild sumo_scenarios/merge/merge.net.xml from its plain-XML sources with netconvert
+	$(PYTHON) -m levelk_sumo.scenario_build
+
+test: ## the whole test suite (CI runs this)
+	$(PYTHON) -m pytest -q
+
+smoke: ## a few short episodes with few cars, through the CLI
+	$(PYTHON) -m levelk_sumo.cli baseline --episodes 3 --set scene.n_cars=[10,10]
+
+bench: ## decisions/s of the env with 50 level-0 cars beside the SUMO limit, and their ratio
+	$(PYTHON) -m levelk_sumo.cli bench $(ARGS)
+
+baseline: ## level-0 ego against level-0 traffic, 50 cars, EPISODES episodes: the matrix's first row
+	$(PYTHON) -m levelk_sumo.cli baseline --episodes $(EPISODES) $(ARGS)
+
+clean:
+	rm -rf .pytest_cache build *.egg-info

@@ -1,0 +1,227 @@
+"""SB3 DQN with switches for double Q-learning, prioritized replay and a dueling head."""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, ReplayBufferSamples, Schedule
+from stable_baselines3.dqn import DQN
+from stable_baselines3.dqn.policies import DQNPolicy
+from torch.nn import functional as F
+
+from levelk_sumo.agents.networks import LevelKDQNPolicy
+from levelk_sumo.agents.per_buffer import PrioritizedReplayBuffer, PrioritizedReplayBufferSamples
+
+__all__ = ["LevelKDQN"]
+
+
+class LevelKDQN(DQN):
+    """SB3 ``DQN`` plus three switches (all off = SB3's DQN semantics).
+
+    :param double_q: target ``r + gamma (1 - done) Q_target(s', argmax_a Q_online(s', a))``
+    :param prioritized_replay: use :class:`PrioritizedReplayBuffer` (injected when no
+        ``replay_buffer_class`` is given), importance-weighted Huber loss and priority
+        updates from ``|TD error|``
+    :param dueling: dueling head, passed to the policy as ``policy_kwargs["dueling"]``
+        (needs a :class:`LevelKDQNPolicy`; ``"MlpPolicy"`` maps to it here)
+    :param per_alpha: PER priority exponent
+    :param per_beta0: PER initial importance-sampling exponent
+    :param per_eps: PER priority offset
+    :param per_beta_anneal_steps: timesteps for beta to reach 1; ``None`` = the total
+        timesteps of each ``learn`` call
+    Entries already in ``replay_buffer_kwargs`` (``alpha``, ``beta0``, ``eps``,
+    ``beta_anneal_steps``) take precedence over the ``per_*`` arguments. The other
+    arguments are SB3's ``DQN`` arguments.
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        **DQN.policy_aliases,
+        "MlpPolicy": LevelKDQNPolicy,
+        "LevelKDQNPolicy": LevelKDQNPolicy,
+    }
+
+    def __init__(
+        self,
+        policy: str | type[DQNPolicy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 1e-4,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 100,
+        batch_size: int = 32,
+        tau: float = 1.0,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 4,
+        gradient_steps: int = 1,
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
+        n_steps: int = 1,
+        target_update_interval: int = 10000,
+        exploration_fraction: float = 0.1,
+        exploration_initial_eps: float = 1.0,
+        exploration_final_eps: float = 0.05,
+        max_grad_norm: float = 10,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        double_q: bool = True,
+        prioritized_replay: bool = True,
+        dueling: bool = True,
+        per_alpha: float = 0.6,
+        per_beta0: float = 0.4,
+        per_eps: float = 1e-6,
+        per_beta_anneal_steps: int | None = None,
+        _init_setup_model: bool = True,
+    ) -> None:
+        super().__init__(
+            policy,
+            env,
+            learning_rate=learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            n_steps=n_steps,
+            target_update_interval=target_update_interval,
+            exploration_fraction=exploration_fraction,
+            exploration_initial_eps=exploration_initial_eps,
+            exploration_final_eps=exploration_final_eps,
+            max_grad_norm=max_grad_norm,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            _init_setup_model=False,
+        )
+        self.double_q = bool(double_q)
+        self.prioritized_replay = bool(prioritized_replay)
+        self.dueling = bool(dueling)
+        self.per_alpha = per_alpha
+        self.per_beta0 = per_beta0
+        self.per_eps = per_eps
+        self.per_beta_anneal_steps = per_beta_anneal_steps
+        if _init_setup_model:
+            self._setup_model()
+
+    # ------------------------------------------------------------------ setup
+    def _configure_switches(self) -> None:
+        """Fill ``policy_kwargs`` / replay buffer settings from the switches (idempotent)."""
+        self.policy_kwargs = dict(self.policy_kwargs)
+        is_levelk_policy = isinstance(self.policy_class, type) and issubclass(self.policy_class, LevelKDQNPolicy)
+        if "dueling" in self.policy_kwargs and bool(self.policy_kwargs["dueling"]) != self.dueling:
+            raise ValueError(
+                f"policy_kwargs['dueling']={self.policy_kwargs['dueling']} contradicts dueling={self.dueling}"
+            )
+        if self.dueling and not is_levelk_policy:
+            raise ValueError(f"dueling=True needs a LevelKDQNPolicy, got {self.policy_class}")
+        if is_levelk_policy:
+            self.policy_kwargs["dueling"] = self.dueling
+
+        if self.prioritized_replay:
+            if self.replay_buffer_class is None:
+                self.replay_buffer_class = PrioritizedReplayBuffer
+            if not issubclass(self.replay_buffer_class, PrioritizedReplayBuffer):
+                raise ValueError(
+                    f"prioritized_replay=True needs a PrioritizedReplayBuffer, got {self.replay_buffer_class}"
+                )
+            if self.n_steps > 1:
+                raise ValueError("n_steps > 1 is not supported together with prioritized_replay")
+            kwargs = dict(self.replay_buffer_kwargs)
+            kwargs.setdefault("alpha", self.per_alpha)
+            kwargs.setdefault("beta0", self.per_beta0)
+            kwargs.setdefault("eps", self.per_eps)
+            if self.per_beta_anneal_steps is not None:
+                kwargs.setdefault("beta_anneal_steps", self.per_beta_anneal_steps)
+            self.replay_buffer_kwargs = kwargs
+        elif self.replay_buffer_class is not None and issubclass(self.replay_buffer_class, PrioritizedReplayBuffer):
+            raise ValueError("a PrioritizedReplayBuffer was given but prioritized_replay=False")
+
+    def _setup_model(self) -> None:
+        self._configure_switches()
+        super()._setup_model()
+
+    def _setup_learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        reset_num_timesteps: bool = True,
+        tb_log_name: str = "run",
+        progress_bar: bool = False,
+    ) -> tuple[int, BaseCallback]:
+        out = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        if isinstance(self.replay_buffer, PrioritizedReplayBuffer):
+            if self.replay_buffer_kwargs.get("beta_anneal_steps") is None:
+                self.replay_buffer.beta_anneal_steps = self._total_timesteps
+            self.replay_buffer.timestep = self.num_timesteps
+        return out
+
+    # ------------------------------------------------------------------ training
+    def compute_target_q_values(self, replay_data: ReplayBufferSamples) -> th.Tensor:
+        """TD targets ``(batch, 1)``: vanilla max over the target net, or double Q."""
+        discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
+        with th.no_grad():
+            next_q_target = self.q_net_target(replay_data.next_observations)
+            if self.double_q:
+                next_actions = self.q_net(replay_data.next_observations).argmax(dim=1, keepdim=True)
+                next_q = th.gather(next_q_target, dim=1, index=next_actions)
+            else:
+                next_q = next_q_target.max(dim=1, keepdim=True).values
+            return replay_data.rewards + (1 - replay_data.dones) * discounts * next_q
+
+    def compute_loss(self, replay_data: ReplayBufferSamples) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """Huber loss (importance-weighted with PER), TD errors and Q(s, a), each per sample."""
+        target_q = self.compute_target_q_values(replay_data)
+        current_q = th.gather(self.q_net(replay_data.observations), dim=1, index=replay_data.actions.long())
+        weights = getattr(replay_data, "weights", None)
+        if weights is None:
+            loss = F.smooth_l1_loss(current_q, target_q)
+        else:
+            elementwise = F.smooth_l1_loss(current_q, target_q, reduction="none")
+            loss = (weights.reshape(-1, 1) * elementwise).mean()
+        return loss, (current_q - target_q).detach(), current_q.detach()
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        per = isinstance(self.replay_buffer, PrioritizedReplayBuffer)
+        if per:
+            self.replay_buffer.timestep = self.num_timesteps  # type: ignore[union-attr]
+
+        losses, mean_qs = [], []
+        for _ in range(gradient_steps):
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            loss, td_errors, current_q = self.compute_loss(replay_data)
+            losses.append(loss.item())
+            mean_qs.append(current_q.mean().item())
+
+            self.policy.optimizer.zero_grad()
+            loss.backward()
+            th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+            self.policy.optimizer.step()
+
+            if per:
+                assert isinstance(replay_data, PrioritizedReplayBufferSamples)
+                self.replay_buffer.update_priorities(replay_data.indices, td_errors.abs().cpu().numpy())  # type: ignore[union-attr]
+
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/loss", np.mean(losses))
+        self.logger.record("train/mean_q", np.mean(mean_qs))
+        if per:
+            self.logger.record("train/per_beta", self.replay_buffer.beta)  # type: ignore[union-attr]

@@ -1,0 +1,312 @@
+"""Prioritized experience replay (Schaul et al., 2016) for stable-baselines3.
+
+:class:`SumTree` is a flat-array binary sum tree (with a parallel min tree) over an
+arbitrary capacity (no power-of-two requirement). :class:`PrioritizedReplayBuffer`
+subclasses SB3's :class:`~stable_baselines3.common.buffers.ReplayBuffer`, keeps its
+storage layout ``(buffer_size, n_envs, ...)`` and indexes priorities by the flat index
+``row * n_envs + env``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.vec_env import VecNormalize
+
+__all__ = ["SumTree", "PrioritizedReplayBuffer", "PrioritizedReplayBufferSamples"]
+
+
+class SumTree:
+    """Binary sum tree (plus min tree) over ``capacity`` non-negative leaf values.
+
+    Heap layout of ``2 * capacity - 1`` nodes: internal nodes ``0 .. capacity - 2``,
+    leaves ``capacity - 1 .. 2 * capacity - 2`` (leaf ``i`` holds value ``i``). Works for
+    any capacity; leaves then lie on at most two depths. Updates and prefix-sum look-ups
+    cost O(log n) and are vectorised over batches of indices / query values.
+    """
+
+    def __init__(self, capacity: int) -> None:
+        capacity = int(capacity)
+        if capacity < 1:
+            raise ValueError(f"capacity must be >= 1, got {capacity}")
+        self.capacity = capacity
+        self._leaf0 = capacity - 1
+        self._sum = np.zeros(2 * capacity - 1, dtype=np.float64)
+        # min over strictly positive leaves (zero leaves count as +inf)
+        self._min = np.full(2 * capacity - 1, np.inf, dtype=np.float64)
+
+    def __len__(self) -> int:
+        return self.capacity
+
+    @property
+    def total(self) -> float:
+        """Sum of all leaf values."""
+        return float(self._sum[0])
+
+    def min(self) -> float:
+        """Smallest strictly positive leaf value (``inf`` if all leaves are zero)."""
+        return float(self._min[0])
+
+    def reset(self) -> None:
+        """Set every leaf to zero."""
+        self._sum.fill(0.0)
+        self._min.fill(np.inf)
+
+    def get(self, indices: Any) -> np.ndarray:
+        """Leaf values at ``indices``."""
+        idx = self._check_indices(indices)
+        return self._sum[idx + self._leaf0]
+
+    def update(self, indices: Any, values: Any) -> None:
+        """Set leaves ``indices`` to ``values`` (broadcast) and refresh their ancestors.
+
+        With duplicate indices the last value wins.
+        """
+        idx = self._check_indices(indices)
+        vals = np.broadcast_to(np.asarray(values, dtype=np.float64).ravel(), idx.shape)
+        if idx.size == 0:
+            return
+        if not np.all(np.isfinite(vals)) or np.any(vals < 0):
+            raise ValueError("SumTree values must be finite and non-negative")
+        if idx.size == 1:  # scalar fast path (one add per env step)
+            self._update_one(int(idx[0]) + self._leaf0, float(vals[0]))
+            return
+        nodes = idx + self._leaf0
+        self._sum[nodes] = vals
+        self._min[nodes] = np.where(vals > 0, vals, np.inf)
+        # Walk up level by level. Leaves can sit on two depths, so a node may be
+        # recomputed once too early; its last recomputation always comes after all of its
+        # children's, which makes the final values exact.
+        nodes = nodes[nodes > 0]
+        while nodes.size:
+            nodes = (nodes - 1) // 2
+            if nodes.size > 1:
+                nodes = np.unique(nodes)
+            left = 2 * nodes + 1
+            self._sum[nodes] = self._sum[left] + self._sum[left + 1]
+            self._min[nodes] = np.minimum(self._min[left], self._min[left + 1])
+            nodes = nodes[nodes > 0]
+
+    def _update_one(self, node: int, value: float) -> None:
+        s, m = self._sum, self._min
+        s[node] = value
+        m[node] = value if value > 0 else np.inf
+        while node > 0:
+            node = (node - 1) // 2
+            left = 2 * node + 1
+            s[node] = s[left] + s[left + 1]
+            m[node] = min(m[left], m[left + 1])
+
+    def find(self, values: Any) -> np.ndarray:
+        """Leaf indices whose prefix-sum interval contains each query in ``values``.
+
+        Queries should lie in ``[0, total)``; the descent never enters a zero-mass
+        subtree, so the returned leaves always have positive value when ``total > 0``.
+        """
+        v = np.array(values, dtype=np.float64).ravel()
+        node = np.zeros(v.shape, dtype=np.int64)
+        active = np.arange(v.size) if self._leaf0 > 0 else np.zeros(0, dtype=np.int64)
+        while active.size:
+            cur = node[active]
+            left = 2 * cur + 1
+            lsum = self._sum[left]
+            rsum = self._sum[left + 1]
+            q = v[active]
+            go_right = (q >= lsum) & (rsum > 0)
+            v[active] = np.where(go_right, q - lsum, q)
+            cur = np.where(go_right, left + 1, left)
+            node[active] = cur
+            active = active[cur < self._leaf0]
+        return node - self._leaf0
+
+    def sample(self, batch_size: int, rng: Any = None, stratified: bool = True) -> np.ndarray:
+        """Draw ``batch_size`` leaf indices with probability proportional to their value.
+
+        ``stratified`` splits ``[0, total)`` into ``batch_size`` equal segments and draws
+        one query per segment (Schaul et al.); every draw still has marginal probability
+        ``value_i / total``. ``rng`` is a ``np.random.Generator`` or ``None`` (global
+        ``np.random``, which SB3 seeds).
+        """
+        total = self.total
+        if not total > 0:
+            raise ValueError("cannot sample from a SumTree whose total is zero")
+        rng = np.random if rng is None else rng
+        u = rng.random(batch_size)
+        if stratified:
+            u = (np.arange(batch_size) + u) / batch_size
+        queries = np.minimum(u * total, np.nextafter(total, 0.0))
+        return self.find(queries)
+
+    def _check_indices(self, indices: Any) -> np.ndarray:
+        idx = np.asarray(indices, dtype=np.int64).ravel()
+        if idx.size and (idx.min() < 0 or idx.max() >= self.capacity):
+            raise IndexError(f"SumTree index out of range [0, {self.capacity})")
+        return idx
+
+
+class PrioritizedReplayBufferSamples(NamedTuple):
+    """SB3's ``ReplayBufferSamples`` fields plus importance weights and buffer indices.
+
+    ``weights`` has shape ``(batch, 1)`` and is normalised by the largest weight in the
+    buffer; ``indices`` are flat indices to pass back to ``update_priorities``.
+    """
+
+    observations: th.Tensor
+    actions: th.Tensor
+    next_observations: th.Tensor
+    dones: th.Tensor
+    rewards: th.Tensor
+    discounts: th.Tensor | None = None
+    weights: th.Tensor | None = None
+    indices: np.ndarray | None = None
+
+
+class PrioritizedReplayBuffer(ReplayBuffer):
+    """Proportional prioritized replay on top of SB3's ``ReplayBuffer``.
+
+    ``P(i) = p_i^alpha / sum_k p_k^alpha`` with ``p_i = |td_i| + eps``; new transitions get
+    the largest priority seen so far. Importance weights ``w_i = (N P(i))^-beta`` are
+    divided by ``max_k w_k`` over the whole buffer, i.e. ``w_i = (p_i / p_min)^(-alpha
+    beta)``. ``beta`` grows linearly from ``beta0`` to 1 over ``beta_anneal_steps``
+    timesteps (``None``: stays at ``beta0`` until set, which ``LevelKDQN`` does from the
+    total timesteps of ``learn``). ``timestep`` counts added transitions (``n_envs`` per
+    ``add``); the algorithm may overwrite it with its own step count.
+
+    :param alpha: priority exponent (0 = uniform)
+    :param beta0: initial importance-sampling exponent
+    :param eps: added to ``|td|`` so no transition gets zero priority
+    :param beta_anneal_steps: timesteps over which beta reaches 1
+    :param stratified: stratified (segment) sampling as in Schaul et al.
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        alpha: float = 0.6,
+        beta0: float = 0.4,
+        eps: float = 1e-6,
+        beta_anneal_steps: int | None = None,
+        stratified: bool = True,
+    ) -> None:
+        super().__init__(
+            buffer_size,
+            observation_space,
+            action_space,
+            device=device,
+            n_envs=n_envs,
+            optimize_memory_usage=optimize_memory_usage,
+            handle_timeout_termination=handle_timeout_termination,
+        )
+        if alpha < 0:
+            raise ValueError(f"alpha must be >= 0, got {alpha}")
+        if not 0 <= beta0 <= 1:
+            raise ValueError(f"beta0 must be in [0, 1], got {beta0}")
+        if eps <= 0:
+            raise ValueError(f"eps must be > 0, got {eps}")
+        self.alpha = float(alpha)
+        self.beta0 = float(beta0)
+        self.eps = float(eps)
+        self.beta_anneal_steps = beta_anneal_steps
+        self.stratified = bool(stratified)
+        self.timestep = 0
+        self.max_priority = 1.0
+        self.tree = SumTree(self.buffer_size * self.n_envs)
+
+    # ------------------------------------------------------------------ schedule
+    @property
+    def beta(self) -> float:
+        """Current importance-sampling exponent."""
+        if not self.beta_anneal_steps or self.beta_anneal_steps <= 0:
+            return self.beta0
+        frac = min(1.0, max(0.0, self.timestep / float(self.beta_anneal_steps)))
+        return self.beta0 + frac * (1.0 - self.beta0)
+
+    # ------------------------------------------------------------------ storage
+    def _row_indices(self, row: int) -> np.ndarray:
+        return row * self.n_envs + np.arange(self.n_envs)
+
+    def add(
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        """Store one step of ``n_envs`` transitions with the current max priority."""
+        row = self.pos
+        super().add(obs, next_obs, action, reward, done, infos)
+        self.tree.update(self._row_indices(row), self.max_priority**self.alpha)
+        if self.optimize_memory_usage and self.full:
+            # obs of row `pos` was overwritten by this step's next_obs: invalid transition
+            self.tree.update(self._row_indices(self.pos), 0.0)
+        self.timestep += self.n_envs
+
+    def reset(self) -> None:
+        """Empty the buffer and forget all priorities."""
+        super().reset()
+        self.tree.reset()
+        self.max_priority = 1.0
+
+    # ------------------------------------------------------------------ sampling
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> PrioritizedReplayBufferSamples:  # type: ignore[override]
+        """Sample proportionally to priority; returns weights and flat indices too."""
+        flat = self.tree.sample(batch_size, stratified=self.stratified)
+        priorities = self.tree.get(flat)
+        p_min = self.tree.min()
+        weights = (priorities / p_min) ** (-self.beta)
+        rows, env_indices = np.divmod(flat, self.n_envs)
+        data = self._get_samples_at(rows, env_indices, env)
+        return PrioritizedReplayBufferSamples(
+            *data,
+            discounts=None,
+            weights=self.to_torch(weights.astype(np.float32).reshape(-1, 1)),
+            indices=flat,
+        )
+
+    def _get_samples_at(
+        self, batch_inds: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None = None
+    ) -> tuple[th.Tensor, ...]:
+        """Like ``ReplayBuffer._get_samples`` but with given env indices."""
+        if self.optimize_memory_usage:
+            next_obs = self.observations[(batch_inds + 1) % self.buffer_size, env_indices, :]
+        else:
+            next_obs = self.next_observations[batch_inds, env_indices, :]
+        data = (
+            self._normalize_obs(self.observations[batch_inds, env_indices, :], env),
+            self.actions[batch_inds, env_indices, :],
+            self._normalize_obs(next_obs, env),
+            # dones caused by time limits are not terminal
+            (self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])).reshape(-1, 1),
+            self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
+        )
+        return tuple(map(self.to_torch, data))
+
+    # ------------------------------------------------------------------ priorities
+    def update_priorities(self, indices: Any, td_errors: Any) -> None:
+        """Set ``p_i = |td_i| + eps`` for the flat ``indices`` returned by ``sample``."""
+        if isinstance(td_errors, th.Tensor):
+            td_errors = td_errors.detach().cpu().numpy()
+        if isinstance(indices, th.Tensor):
+            indices = indices.detach().cpu().numpy()
+        idx = np.asarray(indices, dtype=np.int64).ravel()
+        td = np.asarray(td_errors, dtype=np.float64).ravel()
+        if idx.shape != td.shape:
+            raise ValueError(f"indices and td_errors differ in size: {idx.shape} vs {td.shape}")
+        if not np.all(np.isfinite(td)):
+            raise ValueError("td_errors must be finite")
+        priorities = np.abs(td) + self.eps
+        if priorities.size:
+            self.max_priority = max(self.max_priority, float(priorities.max()))
+        self.tree.update(idx, priorities**self.alpha)

@@ -1,0 +1,336 @@
+"""Typed configuration: dataclasses filled from YAML files and ``--key=value`` CLI overrides.
+
+Every number of ../shared/DESIGN.md lives here, with its unit; where the paper is silent
+the field's comment names the assumption.  Unknown keys are rejected with a message
+that names the key and lists the valid ones.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import json
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from levelk_sumo.errors import ConfigError
+
+Range = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class DriverParams:
+    """Per-car distributions of the level-0 cooperative IDM (paper Table I), as (low, high)."""
+
+    eta_percept: Range = (-0.15, 0.15)  # m, lateral margin of the yield area
+    cooperation: Range = (0.0, 1.0)  # c, probability of yielding to an intruder
+    delta: Range = (3.5, 4.5)  # IDM acceleration exponent
+    time_headway: Range = (3.5, 4.5)  # T, s (paper's printed value)
+    s_min: Range = (1.0, 2.0)  # m, jam distance
+    a_max: Range = (2.5, 3.5)  # m/s^2
+    d_cmf: Range = (1.5, 2.5)  # m/s^2, comfortable deceleration
+    v_des: Range = (2.0, 5.0)  # m/s
+
+
+#: Named alternatives to Table I. ``lineage_headway`` is the time headway the authors'
+#: AutomotiveDrivingModels lineage used (U(1, 2) s) instead of the paper's printed U(3.5, 4.5) s.
+DRIVER_PARAM_SETS: dict[str, DriverParams] = {
+    "paper": DriverParams(),
+    "lineage_headway": DriverParams(time_headway=(1.0, 2.0)),
+}
+
+
+@dataclass(frozen=True)
+class MobilParams:
+    """MOBIL lane-change model (AutomotiveDrivingModels defaults; assumption)."""
+
+    politeness: float = 0.35
+    safe_braking: float = 2.0  # m/s^2, b_safe
+    advantage_threshold: float = 0.1  # m/s^2, Delta a_th
+
+
+@dataclass(frozen=True)
+class EgoIdmParams:
+    """Fixed IDM parameters turning an agent's desired speed into an acceleration (assumption:
+    the centre of Table I's ranges, with the lineage's 1.5 s headway so a learner can close gaps)."""
+
+    delta: float = 4.0
+    time_headway: float = 1.5  # s
+    s_min: float = 1.5  # m
+    a_max: float = 3.0  # m/s^2
+    d_cmf: float = 2.0  # m/s^2
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Geometry and actuation limits shared by every car (DESIGN.md section 3)."""
+
+    length: float = 4.0  # m
+    width: float = 1.8  # m
+    wheelbase: float = 2.5  # m, kinematic bicycle relating yaw rate to steering (assumption)
+    max_steering: float = 0.5  # rad
+    max_steering_rate: float = 0.4  # rad/s
+    kp_lat: float = 3.0  # 1/s^2, PD lateral gain
+    kd_lat: float = 3.0  # 1/s, PD lateral damping
+    max_brake: float = 8.0  # m/s^2, physical braking limit on the IDM output (assumption)
+
+
+@dataclass(frozen=True)
+class SceneParams:
+    """Initial scene (paper Table II and text; DESIGN.md section 2)."""
+
+    n_cars: tuple[int, int] = (10, 50)  # background cars, drawn U{low..high} per episode
+    gap: Range = (1.0, 6.0)  # m, bumper-to-bumper gap between consecutive cars of a lane
+    v0: Range = (1.0, 2.0)  # m/s
+    lateral_offset: Range = (-0.75, 0.75)  # m, t0
+    heading: Range = (-0.1, 0.1)  # rad, phi0
+    ego_gap_to_blocked: Range = (5.0, 40.0)  # m, bumper gap between ego and the blocked car
+    blocked_x: float = 350.0  # m, centre of the broken-down car in the bottom lane
+    top_lane_ahead: float = 20.0  # m, how far the top-lane jam reaches past the blocked car
+    merging_lane: int = 0  # the blocked (bottom) lane
+    target_lane: int = 1  # the free (top) lane
+
+
+@dataclass(frozen=True)
+class TaskParams:
+    """Outcomes and reward (paper section IV-C, V-A)."""
+
+    task: str = "merge"  # "merge" (odd levels) or "keep_lane" (even levels)
+    success_hold_time: float = 5.0  # s in the top lane without collision
+    timeout: float = 40.0  # s in the initial lane
+    collision_reward: float = -1.0
+    speed_deviation_weight: float = 0.001  # per (m/s) of |v - v_desired|, per decision
+    desired_speed: float = 5.0  # m/s, the reward's v_desired (assumption: the fastest action)
+    top_lane_reward_merge: float = 0.01  # per decision step in the top lane, merging agent
+    top_lane_reward_keep: float = 0.0  # keep-lane agent
+    passing_reward: float = 1.0  # once, when the ego's centre passes the blocked car's front
+    keep_lane_start_offset: Range = (-30.0, 0.0)  # m, keep-lane ego's x relative to the blocked car
+
+
+@dataclass(frozen=True)
+class ObservationParams:
+    """Observation encoder (paper section III-B)."""
+
+    n_slots: int = 8
+    radius: float = 30.0  # m, field of view
+    lane_reach: int = 1  # own lane and this many neighbouring lanes
+    position_scale: float = 30.0  # m
+    lateral_scale: float = 3.0  # m
+    speed_scale: float = 5.0  # m/s
+    blocked_distance_scale: float = 50.0  # m
+
+
+@dataclass(frozen=True)
+class PopulationParams:
+    """Which driver controls each background car: levels drawn uniformly per lane.
+
+    Level 0 is the rule-based driver; level k >= 1 a frozen learned policy handed to the env.
+    Bottom-lane cars are merging agents (level 0 and odd levels), top-lane cars keep lane
+    (level 0 and even levels) in the paper's curriculum; any mix can be configured.
+    """
+
+    bottom_levels: tuple[int, ...] = (0,)
+    top_levels: tuple[int, ...] = (0,)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything an episode depends on."""
+
+    scene: SceneParams = field(default_factory=SceneParams)
+    task: TaskParams = field(default_factory=TaskParams)
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    driver_set: str = "paper"  # key of DRIVER_PARAM_SETS, or "custom" to use `driver`
+    driver: DriverParams = field(default_factory=DriverParams)
+    mobil: MobilParams = field(default_factory=MobilParams)
+    ego_idm: EgoIdmParams = field(default_factory=EgoIdmParams)
+    observation: ObservationParams = field(default_factory=ObservationParams)
+    population: PopulationParams = field(default_factory=PopulationParams)
+    ego_driver: str = "agent"  # "agent": the action drives the ego; "level0": the rule-based driver does
+    action_speeds: tuple[float, ...] = (0.0, 3.0, 5.0)  # m/s, desired speeds of the 6 actions
+    sim_step: float = 0.1  # s
+    decision_period: int = 5  # sim steps per decision (0.5 s)
+    scenario: str = "merge"  # folder in sumo_scenarios/
+    yield_redraw_each_step: bool = True  # Bernoulli(c) redrawn every step (authors' lineage)
+
+    def driver_params(self) -> DriverParams:
+        if self.driver_set == "custom":
+            return self.driver
+        return DRIVER_PARAM_SETS[self.driver_set]
+
+    def validate(self) -> "EnvConfig":
+        """Raise ConfigError on values no episode can be built from."""
+        lo, hi = self.scene.n_cars
+        if not (isinstance(lo, int) and isinstance(hi, int)) or lo < 0 or hi < lo:
+            raise ConfigError(f"scene.n_cars must be integers 0 <= low <= high, got {self.scene.n_cars}")
+        if self.driver_set not in DRIVER_PARAM_SETS and self.driver_set != "custom":
+            raise ConfigError(
+                f"unknown driver_set {self.driver_set!r}; choose one of {sorted(DRIVER_PARAM_SETS)} or 'custom'"
+            )
+        if self.task.task not in ("merge", "keep_lane"):
+            raise ConfigError(f"task.task must be 'merge' or 'keep_lane', got {self.task.task!r}")
+        if self.ego_driver not in ("agent", "level0"):
+            raise ConfigError(f"ego_driver must be 'agent' or 'level0', got {self.ego_driver!r}")
+        for lane_name in ("bottom_levels", "top_levels"):
+            levels = getattr(self.population, lane_name)
+            if not levels or any(level < 0 for level in levels):
+                raise ConfigError(f"population.{lane_name} must list levels >= 0, got {levels}")
+        if len(self.action_speeds) != 3:
+            raise ConfigError(f"action_speeds must hold 3 desired speeds (6 actions), got {self.action_speeds}")
+        if self.decision_period < 1 or self.sim_step <= 0:
+            raise ConfigError("decision_period must be >= 1 and sim_step > 0")
+        if self.observation.n_slots < 1 or self.observation.radius <= 0:
+            raise ConfigError("observation.n_slots must be >= 1 and observation.radius > 0")
+        for name, rng in dataclasses.asdict(self.scene).items():
+            if isinstance(rng, tuple) and len(rng) == 2 and rng[0] > rng[1]:
+                raise ConfigError(f"scene.{name}: low {rng[0]} is above high {rng[1]}")
+        return self
+
+
+# ----------------------------------------------------------------------------- loading
+
+
+def _type_hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _coerce(value: Any, hint: Any, where: str) -> Any:
+    """Turn YAML/CLI values into the annotated type (tuples, nested dataclasses, scalars)."""
+    origin = typing.get_origin(hint)
+    if dataclasses.is_dataclass(hint):
+        if dataclasses.is_dataclass(value) and isinstance(value, hint):
+            return value
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{where}: expected a mapping of {hint.__name__} fields, got {value!r}")
+        return from_dict(hint, value, prefix=where + ".")
+    if origin is tuple:
+        if isinstance(value, str):
+            value = yaml.safe_load(value if value.strip().startswith("[") else f"[{value}]")
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where}: expected a list, got {value!r}")
+        args = typing.get_args(hint)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(v, args[0], where) for v in value)
+        if len(args) != len(value):
+            raise ConfigError(f"{where}: expected {len(args)} values, got {list(value)}")
+        return tuple(_coerce(v, a, where) for v, a in zip(value, args))
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in typing.get_args(hint):
+            return None
+        for arg in typing.get_args(hint):
+            if arg is type(None):
+                continue
+            try:
+                return _coerce(value, arg, where)
+            except ConfigError:
+                continue
+        raise ConfigError(f"{where}: {value!r} does not fit {hint}")
+    if hint is bool:
+        if isinstance(value, str):
+            low = value.lower()
+            if low in ("1", "true", "yes", "on"):
+                return True
+            if low in ("0", "false", "no", "off"):
+                return False
+        if isinstance(value, bool):
+            return value
+        raise ConfigError(f"{where}: expected true/false, got {value!r}")
+    if hint is int:
+        if isinstance(value, bool):
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        try:
+            as_float = float(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{where}: expected an integer, got {value!r}") from None
+        if not as_float.is_integer():
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        return int(as_float)
+    if hint is float:
+        try:
+            return float(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{where}: expected a number, got {value!r}") from None
+    if hint is str:
+        if not isinstance(value, (str, int, float)):
+            raise ConfigError(f"{where}: expected a string, got {value!r}")
+        return str(value)
+    return value
+
+
+def from_dict(cls: type, data: Mapping[str, Any], prefix: str = "") -> Any:
+    """Build dataclass ``cls`` from a mapping, rejecting unknown keys by name."""
+    hints = _type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    kwargs = {}
+    for key, value in data.items():
+        if key not in names:
+            close = difflib.get_close_matches(str(key), names, n=1)
+            hint = f" (did you mean {prefix}{close[0]!r}?)" if close else ""
+            raise ConfigError(f"unknown config key {prefix}{key!r}{hint}; valid keys: {', '.join(names)}")
+        kwargs[key] = _coerce(value, hints[key], prefix + key)
+    return cls(**kwargs)
+
+
+def to_dict(config: Any) -> dict[str, Any]:
+    """Plain, YAML/JSON-serialisable dict (tuples become lists)."""
+    return json.loads(json.dumps(dataclasses.asdict(config)))
+
+
+def _set_dotted(tree: dict[str, Any], dotted: str, value: Any) -> None:
+    parts = dotted.split(".")
+    node = tree
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"override {dotted!r}: {part!r} is not a section")
+    node[parts[-1]] = value
+
+
+def load_config(cls: type, path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> Any:
+    """Read ``cls`` from an optional YAML file, then apply dotted ``overrides`` (``scene.n_cars=[50,50]``)."""
+    tree: dict[str, Any] = {}
+    if path is not None:
+        path = Path(path)
+        if not path.is_file():
+            raise ConfigError(f"config file not found: {path}")
+        try:
+            loaded = yaml.safe_load(path.read_text())
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"config file {path} is not valid YAML: {exc}") from None
+        if loaded is None:
+            loaded = {}
+        if not isinstance(loaded, dict):
+            raise ConfigError(f"config file {path} must hold a mapping at top level")
+        tree = loaded
+    for dotted, value in (overrides or {}).items():
+        if isinstance(value, str):
+            try:
+                value = yaml.safe_load(value)
+            except yaml.YAMLError:
+                pass
+        _set_dotted(tree, dotted, value)
+    config = from_dict(cls, tree)
+    if hasattr(config, "validate"):
+        config.validate()
+    return config
+
+
+def parse_overrides(items: list[str]) -> dict[str, str]:
+    """``["a.b=1", "c=x"]`` -> ``{"a.b": "1", "c": "x"}``; a malformed item names itself."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"override {item!r} must look like key=value (e.g. scene.n_cars=[50,50])")
+        out[key.lstrip("-")] = value
+    return out
+
+
+def save_config(config: Any, path: str | Path) -> None:
+    """Write the resolved config beside a run."""
+    Path(path).write_text(yaml.safe_dump(to_dict(config), sort_keys=False))

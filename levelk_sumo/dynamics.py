@@ -1,0 +1,107 @@
+"""Vehicle kinematics of the paper (eqs. 4-7) with PD lateral control and steering limits.
+
+All functions work on numpy arrays over cars.  Coordinates: ``x`` along the road (m),
+``y`` across it (m, up = towards the top lane); velocities ``vx`` (longitudinal) and ``vy``
+(lateral) in m/s; heading in rad counter-clockwise from +x.
+
+How steering relates to the paper's state: the heading is the direction of the velocity,
+``phi = atan2(vy, vx)``, and a kinematic bicycle with wheelbase ``L`` turns at yaw rate
+``omega = v tan(delta) / L``.  Each step the explicit-Euler update of eqs. 4-7 proposes a new
+velocity; the steering angle that would produce its heading change is clipped to
+``|delta| <= max_steering`` and ``|delta' - delta| <= max_steering_rate * dt``, and the
+lateral velocity follows the heading that the clipped steering yields.  A trajectory
+produced here therefore never violates either limit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class VehicleArrays:
+    """Struct of arrays over all cars of an episode (index 0 is the ego)."""
+
+    x: np.ndarray  # m, centre
+    y: np.ndarray  # m, centre
+    vx: np.ndarray  # m/s
+    vy: np.ndarray  # m/s
+    heading: np.ndarray  # rad
+    steering: np.ndarray  # rad
+
+    @property
+    def speed(self) -> np.ndarray:
+        return np.hypot(self.vx, self.vy)
+
+    def copy(self) -> "VehicleArrays":
+        return VehicleArrays(*(a.copy() for a in (self.x, self.y, self.vx, self.vy, self.heading, self.steering)))
+
+
+def pd_lateral_accel(y: np.ndarray, vy: np.ndarray, target_y: np.ndarray, kp: float, kd: float) -> np.ndarray:
+    """Paper eq. 3: ``a_lat = -kp * p_lat - kd * v_lat`` with ``p_lat`` the offset from the target lane centre (m/s^2)."""
+    return -kp * (y - target_y) - kd * vy
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Wrap angles to (-pi, pi]."""
+    return np.arctan2(np.sin(a), np.cos(a))
+
+
+MAX_HEADING = 1.2  # rad, guard on the heading a lateral command may ask for (|tan| stays finite)
+
+
+def step_kinematics(
+    state: VehicleArrays,
+    a_lon: np.ndarray,
+    a_lat: np.ndarray,
+    dt: float,
+    wheelbase: float,
+    max_steering: float,
+    max_steering_rate: float,
+    movable: np.ndarray | None = None,
+) -> VehicleArrays:
+    """Advance every car one step ``dt`` (s) in place and return ``state``.
+
+    Positions use the velocities before the update (explicit Euler, eqs. 4-5).  ``a_lon``
+    changes the speed along the heading (``v' = max(v + a_lon dt, 0)``: no reversing; for
+    the small headings of a lane change this is eq. 6 to within ``1 - cos(heading)``).  The
+    lateral update of eq. 7 is a *request*: the heading ``atan2(vy + a_lat dt, vx + a_lon dt)``
+    is reached only as far as the steering limits allow (yaw rate ``v' tan(delta) / L``), and
+    the velocity is ``v'`` along the resulting heading.  ``movable`` (bool mask) freezes the
+    other cars (the blocked car).
+    """
+    x, y, vx, vy, phi, delta = state.x, state.y, state.vx, state.vy, state.heading, state.steering
+    new_x = x + vx * dt
+    new_y = y + vy * dt
+    speed = np.maximum(np.hypot(vx, vy) + a_lon * dt, 0.0)
+    moving = speed > 1e-6
+    wanted_phi = np.clip(np.arctan2(vy + a_lat * dt, np.maximum(vx + a_lon * dt, 1e-9)), -MAX_HEADING, MAX_HEADING)
+    safe_v = np.where(moving, speed, 1.0)
+    wanted_delta = np.where(moving, np.arctan(wrap_angle(wanted_phi - phi) * wheelbase / (safe_v * dt)), delta)
+    step = max_steering_rate * dt
+    new_delta = np.clip(np.clip(wanted_delta, delta - step, delta + step), -max_steering, max_steering)
+    new_phi = phi + speed * np.tan(new_delta) / wheelbase * dt
+    new_vx = speed * np.cos(new_phi)
+    new_vy = speed * np.sin(new_phi)
+    if movable is not None:
+        keep = ~movable
+        new_x[keep], new_y[keep] = x[keep], y[keep]
+        new_vx[keep], new_vy[keep] = vx[keep], vy[keep]
+        new_phi[keep], new_delta[keep] = phi[keep], delta[keep]
+    state.x, state.y, state.vx, state.vy, state.heading, state.steering = new_x, new_y, new_vx, new_vy, new_phi, new_delta
+    return state
+
+
+def implied_steering(heading: np.ndarray, speed: np.ndarray, dt: float, wheelbase: float) -> np.ndarray:
+    """Steering angles (rad) that explain a recorded trajectory, inverting the yaw update.
+
+    ``heading[t+1] - heading[t] = speed[t+1] tan(delta) dt / L``; ``heading`` and ``speed`` are
+    (T, ...) arrays; returns (T-1, ...) (0 where the car stands still).  Used to audit
+    recordings against the steering limits.
+    """
+    dphi = wrap_angle(np.diff(heading, axis=0))
+    v = speed[1:]
+    moving = v > 1e-6
+    return np.where(moving, np.arctan(dphi * wheelbase / (np.where(moving, v, 1.0) * dt)), 0.0)

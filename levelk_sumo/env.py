@@ -1,0 +1,357 @@
+"""The SUMO co-simulated Gymnasium env of the merging (and keep-lane) task.
+
+Every 0.1 s step the project computes all cars' motion (vectorised numpy) and pushes their
+poses to SUMO through :mod:`levelk_sumo.sumo_bridge`; SUMO holds the network, the scene
+for sumo-gui, and saved states.  The agent decides every ``decision_period`` steps
+(0.5 s).  Car index 0 is the ego (the observer of the returned observation), 1 the
+blocked car, 2.. the background.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Mapping
+
+import gymnasium as gym
+import numpy as np
+
+from levelk_sumo import scenarios
+from levelk_sumo.collision import collisions_with
+from levelk_sumo.config import EnvConfig, from_dict
+from levelk_sumo.drivers import (
+    IdmArrays,
+    gap_and_speed,
+    idm_accel,
+    mobil_lane_choice,
+    sample_idm_arrays,
+    select_leaders,
+    yield_area_intruders,
+)
+from levelk_sumo.dynamics import VehicleArrays, pd_lateral_accel, step_kinematics
+from levelk_sumo.errors import ConfigError
+from levelk_sumo.observation import OBS_BOUND, encode_observations, observation_size
+from levelk_sumo.population import RULE_BASED, BackgroundPolicy, check_policies, draw_levels
+from levelk_sumo.road import load_road_geometry
+from levelk_sumo.spawn import BLOCKED, EGO, FIRST_BACKGROUND, check_capacity, spawn_scene
+
+N_ACTIONS = 6
+AGENT = -1  # driver code of the car the env's action drives
+STATIC = -2  # driver code of the blocked car
+LEVEL_COLOURS = np.array(  # RGBA by driver level, for sumo-gui and rgb_array
+    [[220, 220, 220, 255], [80, 160, 255, 255], [255, 170, 0, 255], [0, 200, 120, 255], [200, 60, 200, 255], [240, 70, 60, 255]],
+    dtype=np.uint8,
+)
+EGO_COLOUR = np.array([30, 60, 255, 255], dtype=np.uint8)
+BLOCKED_COLOUR = np.array([20, 20, 20, 255], dtype=np.uint8)
+
+
+def decode_actions(actions: np.ndarray, speeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Action ``a`` in 0..5 -> (desired speed m/s, change-lane flag): ``a = 3 * change + speed_index``."""
+    actions = np.asarray(actions, dtype=np.int64)
+    return speeds[actions % 3], actions >= 3
+
+
+class LevelKMergeEnv(gym.Env):
+    """Merging (odd levels) or keep-lane (even levels) in a dense jam, co-simulated with SUMO.
+
+    Actions: 6 = {0, 3, 5} m/s desired speed x {stay, change lane}; "stay" tracks the lane
+    the ego's centre is in, "change" the neighbouring lane.  Observation: see
+    :mod:`levelk_sumo.observation`.  ``info["reward_components"]`` names every reward term;
+    ``info["outcome"]`` is "success", "collision" or "timeout" at the end of an episode.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        config: EnvConfig | Mapping[str, Any] | None = None,
+        render_mode: str | None = None,
+        background_policies: Mapping[int, BackgroundPolicy] | None = None,
+        scenario_dir: str | Path | None = None,
+    ):
+        if config is None:
+            config = EnvConfig()
+        elif isinstance(config, Mapping):
+            config = from_dict(EnvConfig, config)
+        elif not isinstance(config, EnvConfig):
+            raise ConfigError(f"config must be an EnvConfig or a mapping, got {type(config).__name__}")
+        self.config = config.validate()
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ConfigError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.render_mode = render_mode
+        self.files = scenarios.scenario_files(self.config.scenario, scenario_dir)
+        self.road = load_road_geometry(self.files.net)
+        check_capacity(self.config.scene, self.config.vehicle, self.road)
+        self.background_policies: dict[int, BackgroundPolicy] = dict(background_policies or {})
+        check_policies(self.config.population, self.background_policies)
+
+        self.action_space = gym.spaces.Discrete(N_ACTIONS)
+        dim = observation_size(self.config.observation)
+        self.observation_space = gym.spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(dim,), dtype=np.float32)
+        self._speeds = np.asarray(self.config.action_speeds, dtype=np.float64)
+        self._lane_centres = np.asarray(self.road.lane_centres_y, dtype=np.float64)
+        self._lane_low = self._lane_centres - self.road.lane_width / 2
+        self._lane_high = self._lane_centres + self.road.lane_width / 2
+        self._bridge = None
+        self._episode = 0
+        self.state: VehicleArrays | None = None
+
+    # ------------------------------------------------------------------ set-up
+
+    def set_background_policies(self, policies: Mapping[int, BackgroundPolicy]) -> None:
+        """Hook for the curriculum: the frozen policy of each learned level (takes effect next reset)."""
+        policies = dict(policies)
+        check_policies(self.config.population, policies)
+        self.background_policies = policies
+
+    def _ensure_bridge(self, sumo_seed: int, reseed: bool) -> None:
+        from levelk_sumo.sumo_bridge import SumoBridge  # the one module that talks to SUMO
+
+        if self._bridge is None:
+            self._bridge = SumoBridge(
+                self.files.sumocfg, gui=self.render_mode == "human", view_settings=self.files.view_settings
+            )
+            self._bridge.start(sumo_seed)
+        elif reseed:
+            self._bridge.reload(sumo_seed)
+        else:
+            self._bridge.clear()
+
+    @property
+    def bridge(self):
+        return self._bridge
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        rng = self.np_random
+        cfg = self.config
+        sumo_seed = int(rng.integers(0, 2**31 - 1))
+        self._ensure_bridge(sumo_seed, reseed=seed is not None)
+        options = options or {}
+        lo, hi = cfg.scene.n_cars
+        n_bg = int(options.get("n_cars", rng.integers(lo, hi + 1)))
+        scene = spawn_scene(rng, n_bg, cfg.scene, cfg.task, cfg.vehicle, self.road)
+        n = len(scene.x)
+        self.state = VehicleArrays(
+            x=scene.x.copy(),
+            y=scene.y.copy(),
+            vx=scene.speed * np.cos(scene.heading),
+            vy=scene.speed * np.sin(scene.heading),
+            heading=scene.heading.copy(),
+            steering=np.zeros(n),
+        )
+        self.lanes = self.road.lane_of(self.state.y)
+        self.target_lanes = scene.lanes.copy()
+        # drivers: per-car Table I parameters for everyone (used by level-0 cars)
+        dp = cfg.driver_params()
+        self.idm = sample_idm_arrays(
+            rng,
+            n,
+            {"v_des": dp.v_des, "time_headway": dp.time_headway, "s_min": dp.s_min, "a_max": dp.a_max, "d_cmf": dp.d_cmf, "delta": dp.delta},
+        )
+        self.eta_percept = rng.uniform(*dp.eta_percept, size=n)
+        self.cooperation = rng.uniform(*dp.cooperation, size=n)
+        self.driver = np.zeros(n, dtype=np.int64)
+        self.driver[FIRST_BACKGROUND:] = draw_levels(rng, scene.lanes[FIRST_BACKGROUND:], cfg.scene.merging_lane, cfg.population)
+        self.driver[BLOCKED] = STATIC
+        self.driver[EGO] = AGENT if cfg.ego_driver == "agent" else RULE_BASED
+        learned = self.driver > RULE_BASED
+        agent_like = learned | (self.driver == AGENT)
+        ego_idm = cfg.ego_idm
+        for name in ("time_headway", "s_min", "a_max", "d_cmf", "delta"):
+            getattr(self.idm, name)[agent_like] = getattr(ego_idm, name)
+        self.cooperation[agent_like] = 0.0  # learned drivers decide for themselves
+        self.idm.v_des[BLOCKED] = 0.0
+        self.movable = self.driver != STATIC
+        self.rule_based = self.driver == RULE_BASED
+        self.learned_levels = [int(lv) for lv in np.unique(self.driver[learned])]
+
+        self.time = 0.0
+        self.top_lane_time = 0.0
+        self.passed = False
+        self.outcome: str | None = None
+        self._episode += 1
+        self.ids = [f"e{self._episode}_{i}" for i in range(n)]
+        types = ["ego", "blocked"] + ["car"] * (n - FIRST_BACKGROUND)
+        self._bridge.add_vehicles(self.ids, types, self.lanes)
+        self._push_poses()
+        if self.render_mode == "human":
+            self._bridge.set_colors(self.ids, self.car_colours())
+            self._bridge.track(self.ids[EGO])
+        return self._observe(), self._info({})
+
+    # ------------------------------------------------------------------ dynamics
+
+    def _observe_cars(self, observers: np.ndarray) -> np.ndarray:
+        s = self.state
+        return encode_observations(
+            observers,
+            s.x,
+            s.y,
+            s.vx,
+            s.vy,
+            s.heading,
+            s.steering,
+            self.lanes,
+            self.target_lanes,
+            lane_centres=self._lane_centres,
+            lane_width=self.road.lane_width,
+            blocked_x=float(s.x[BLOCKED]),
+            top_lane=self.config.scene.target_lane,
+            max_steering=self.config.vehicle.max_steering,
+            params=self.config.observation,
+        )
+
+    def _observe(self) -> np.ndarray:
+        return self._observe_cars(np.array([EGO]))[0]
+
+    def observe_cars(self, observers: np.ndarray) -> np.ndarray:
+        """Observations (M, obs_dim) of any cars, as the ego sees the world."""
+        return self._observe_cars(np.asarray(observers))
+
+    def _neighbour_lane(self, lanes: np.ndarray) -> np.ndarray:
+        up = lanes + 1
+        return np.where(up < self.road.n_lanes, up, lanes - 1)
+
+    def _apply_actions(self, cars: np.ndarray, actions: np.ndarray) -> None:
+        v_des, change = decode_actions(actions, self._speeds)
+        self.idm.v_des[cars] = v_des
+        lanes = self.lanes[cars]
+        self.target_lanes[cars] = np.where(change, self._neighbour_lane(lanes), lanes)
+
+    def _decide_background(self) -> None:
+        """Level-0 lane choices (MOBIL) and one batched forward pass per learned level."""
+        cfg = self.config
+        s = self.state
+        settled = self.rule_based & (self.target_lanes == self.lanes)
+        if settled.any():
+            m = cfg.mobil
+            choice = mobil_lane_choice(
+                s.x, s.vx, self.lanes, self.road.n_lanes, self.idm, cfg.vehicle.length,
+                m.politeness, m.safe_braking, m.advantage_threshold, settled,
+            )
+            self.target_lanes = np.where(settled, choice.target_lane, self.target_lanes)
+        for level in self.learned_levels:
+            cars = np.flatnonzero(self.driver == level)
+            actions = self.background_policies[level].act(self._observe_cars(cars))
+            self._apply_actions(cars, actions)
+
+    def _accelerations(self) -> tuple[np.ndarray, np.ndarray]:
+        cfg = self.config
+        s = self.state
+        veh = cfg.vehicle
+        dx = s.x[None, :] - s.x[:, None]
+        same_lane = self.lanes[None, :] == self.lanes[:, None]
+        yields = self.np_random.random(len(s.x)) < self.cooperation
+        if yields.any():
+            intruders = yield_area_intruders(
+                s.y, s.heading, self.lanes, self._lane_low[self.lanes], self._lane_high[self.lanes],
+                self.eta_percept, veh.length, veh.width,
+            )
+        else:
+            intruders = np.zeros_like(same_lane)
+        leader = select_leaders(dx, same_lane, intruders, yields)
+        gap, v_lead, has = gap_and_speed(s.x, s.vx, leader, veh.length)
+        a_lon = np.clip(idm_accel(s.vx, self.idm, gap, v_lead, has), -veh.max_brake, self.idm.a_max)
+        a_lat = pd_lateral_accel(s.y, s.vy, self._lane_centres[self.target_lanes], veh.kp_lat, veh.kd_lat)
+        return a_lon, a_lat
+
+    def _push_poses(self) -> None:
+        s = self.state
+        self._bridge.set_poses(s.x, s.y, s.heading, s.speed, self.lanes)
+
+    def _sim_step(self) -> bool:
+        """One 0.1 s step of every car; returns True if the ego collided."""
+        cfg = self.config
+        veh = cfg.vehicle
+        a_lon, a_lat = self._accelerations()
+        step_kinematics(
+            self.state, a_lon, a_lat, cfg.sim_step, veh.wheelbase, veh.max_steering, veh.max_steering_rate, self.movable
+        )
+        s = self.state
+        self.lanes = self.road.lane_of(s.y)
+        self.time += cfg.sim_step
+        self._push_poses()
+        self._bridge.step()
+        return collisions_with(EGO, s.x, s.y, s.heading, veh.length, veh.width).size > 0
+
+    def step(self, action):
+        if self.state is None:
+            raise RuntimeError("call reset() before step()")
+        if self.outcome is not None:
+            raise RuntimeError(f"the episode ended ({self.outcome}); call reset()")
+        cfg = self.config
+        task = cfg.task
+        if not self.action_space.contains(action if not isinstance(action, np.ndarray) else int(action)):
+            raise ValueError(f"action must be an integer in 0..{N_ACTIONS - 1}, got {action!r}")
+        if self.driver[EGO] == AGENT:
+            self._apply_actions(np.array([EGO]), np.array([int(action)]))
+        self._decide_background()
+        top = cfg.scene.target_lane
+        blocked_front = self.state.x[BLOCKED] + cfg.vehicle.length / 2
+        collided = passed_now = False
+        for _ in range(cfg.decision_period):
+            collided = self._sim_step()
+            in_top = self.lanes[EGO] == top
+            self.top_lane_time = self.top_lane_time + cfg.sim_step if in_top else 0.0
+            if not self.passed and self.state.x[EGO] > blocked_front:
+                self.passed = passed_now = True
+            if collided:
+                self.outcome = "collision"
+            elif task.task == "merge" and self.top_lane_time >= task.success_hold_time - 1e-9:
+                self.outcome = "success"
+            elif task.task == "keep_lane" and self.passed and in_top:
+                self.outcome = "success"
+            elif self.time >= task.timeout - 1e-9:
+                self.outcome = "timeout"
+            if self.outcome is not None:
+                break
+        in_top = bool(self.lanes[EGO] == top)
+        top_reward = task.top_lane_reward_merge if task.task == "merge" else task.top_lane_reward_keep
+        components = {
+            "collision": task.collision_reward if collided else 0.0,
+            "speed_deviation": -task.speed_deviation_weight * abs(float(self.state.speed[EGO]) - task.desired_speed),
+            "top_lane": top_reward if in_top else 0.0,
+            "passing": task.passing_reward if passed_now else 0.0,
+        }
+        reward = float(sum(components.values()))
+        terminated = self.outcome in ("collision", "success")
+        truncated = self.outcome == "timeout"
+        return self._observe(), reward, terminated, truncated, self._info(components)
+
+    def _info(self, components: dict[str, float]) -> dict[str, Any]:
+        info: dict[str, Any] = {
+            "reward_components": components,
+            "time": self.time,
+            "n_cars": len(self.state.x) - FIRST_BACKGROUND,
+            "ego_lane": int(self.lanes[EGO]),
+            "outcome": self.outcome,
+        }
+        if self.outcome is not None:
+            info["is_success"] = self.outcome == "success"
+        return info
+
+    # ------------------------------------------------------------------ rendering & lifecycle
+
+    def car_colours(self) -> np.ndarray:
+        """RGBA (n, 4) of each car: ego blue, blocked car black, background by level."""
+        level = np.clip(self.driver, 0, len(LEVEL_COLOURS) - 1)
+        colours = LEVEL_COLOURS[level].copy()
+        colours[EGO] = EGO_COLOUR
+        colours[BLOCKED] = BLOCKED_COLOUR
+        return colours
+
+    def render(self):
+        if self.render_mode == "rgb_array":
+            from levelk_sumo.render import draw_scene
+
+            s = self.state
+            return draw_scene(
+                s.x, s.y, s.heading, self.car_colours(), self.road, self.config.vehicle, centre_x=float(s.x[EGO])
+            )
+        return None
+
+    def close(self):
+        if self._bridge is not None:
+            self._bridge.close()
+            self._bridge = None

@@ -1,0 +1,26 @@
+"""Exceptions shared by the SUMO-facing modules of levelk_sumo."""
+
+from __future__ import annotations
+
+
+class ScenarioError(ValueError):
+    """A scenario file (sumocfg, net, routes) is missing, broken or rejected by SUMO.
+
+    The message names the file and says how to rebuild it (``make net``).
+    """
+
+
+class SumoNotFoundError(RuntimeError):
+    """A SUMO binary (sumo, sumo-gui, netconvert) or library cannot be found.
+
+    The message names the binary and how to install it
+    (``pip install eclipse-sumo==1.28.0`` / ``make install``).
+    """
+
+
+class ConfigError(ValueError):
+    """A configuration value or key is invalid (raised by :mod:`levelk_sumo.config`)."""
+
+
+class PolicyError(ValueError):
+    """A missing, corrupt or mismatched policy (unknown level, wrong task, bad file)."""

@@ -1,0 +1,68 @@
+"""Kinematics (paper eqs. 4-7), PD lateral control (eq. 3) and the steering limits."""
+
+import numpy as np
+import pytest
+
+from levelk_sumo.dynamics import VehicleArrays, implied_steering, pd_lateral_accel, step_kinematics
+
+DT, L, MAX_D, MAX_RATE = 0.1, 2.5, 0.5, 0.4
+
+
+def arrays(**kw):
+    n = len(next(iter(kw.values())))
+    base = dict(x=np.zeros(n), y=np.zeros(n), vx=np.zeros(n), vy=np.zeros(n), heading=np.zeros(n), steering=np.zeros(n))
+    base.update({k: np.asarray(v, dtype=float) for k, v in kw.items()})
+    return VehicleArrays(**base)
+
+
+def test_pd_matches_equation():
+    a = pd_lateral_accel(np.array([0.6, -1.0]), np.array([0.2, 0.5]), np.array([0.0, 0.0]), kp=3.0, kd=3.0)
+    np.testing.assert_allclose(a, [-3 * 0.6 - 3 * 0.2, -3 * -1.0 - 3 * 0.5])
+
+
+def test_straight_motion_is_explicit_euler():
+    s = arrays(x=[10.0], vx=[2.0])
+    step_kinematics(s, np.array([1.0]), np.array([0.0]), DT, L, MAX_D, MAX_RATE)
+    assert s.x[0] == pytest.approx(10.0 + 2.0 * DT)  # p' = p + v dt (old v)
+    assert s.vx[0] == pytest.approx(2.0 + 1.0 * DT)  # v' = v + a dt
+    assert s.vy[0] == 0 and s.heading[0] == 0
+
+
+def test_small_lateral_command_follows_paper_update():
+    # a gentle lateral acceleration needs less steering than the limits: eqs. 6-7 hold exactly
+    s = arrays(vx=[3.0])
+    step_kinematics(s, np.array([0.0]), np.array([0.05]), DT, L, MAX_D, MAX_RATE)
+    assert s.vy[0] == pytest.approx(0.005, rel=1e-3)
+    assert s.vx[0] == pytest.approx(3.0, rel=1e-5)  # eq. 6 up to 1 - cos(heading)
+
+
+def test_no_reversing():
+    s = arrays(vx=[0.1])
+    step_kinematics(s, np.array([-5.0]), np.array([0.0]), DT, L, MAX_D, MAX_RATE)
+    assert s.vx[0] == 0.0
+
+
+def test_steering_rate_and_angle_limits_bound_lateral_motion():
+    s = arrays(vx=[2.0])
+    headings, vxs, steer = [0.0], [2.0], [0.0]
+    for _ in range(60):  # hard lateral command, held
+        step_kinematics(s, np.array([0.0]), np.array([50.0]), DT, L, MAX_D, MAX_RATE)
+        headings.append(s.heading[0]); vxs.append(s.speed[0]); steer.append(s.steering[0])
+    steer = np.array(steer)
+    assert np.all(np.abs(steer) <= MAX_D + 1e-12)
+    assert np.all(np.abs(np.diff(steer)) <= MAX_RATE * DT + 1e-12)
+    assert steer.max() == pytest.approx(MAX_D)  # the command saturates the angle
+    implied = implied_steering(np.array(headings), np.array(vxs), DT, L)
+    np.testing.assert_allclose(implied, steer[1:], atol=1e-9)
+    # the lateral command does not speed the car up
+    np.testing.assert_allclose(vxs, 2.0)
+    assert np.all(np.abs(headings) < 1.6)
+    # after one step the paper's unconstrained update would give vy = 5 m/s; the limits allow little
+    assert abs(headings[1]) <= 2.0 * np.tan(MAX_RATE * DT) / L * DT + 1e-12
+
+
+def test_frozen_cars_do_not_move():
+    s = arrays(x=[0.0, 5.0], vx=[1.0, 0.0])
+    step_kinematics(s, np.array([1.0, 1.0]), np.array([1.0, 1.0]), DT, L, MAX_D, MAX_RATE, movable=np.array([True, False]))
+    assert s.x[1] == 5.0 and s.vx[1] == 0.0 and s.vy[1] == 0.0
+    assert s.x[0] > 0.0
