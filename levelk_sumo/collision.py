@@ -20,34 +20,33 @@ def rectangles_overlap(
 ) -> np.ndarray:
     """Element-wise: does rectangle a overlap rectangle b?  Touching edges count as overlap.
 
-    Separating-axis theorem: two convex boxes are disjoint iff their projections are disjoint
-    on one of the four edge normals.
+    Separating-axis theorem for two equal boxes (half sizes ``l``, ``w``): they are disjoint
+    iff on one of the four edge normals the centre distance exceeds the sum of the
+    projected half-extents, e.g. on a's long axis ``|d . u_a| > l + l |cos D| + w |sin D|``
+    with ``D = h_b - h_a``.
     """
-    ca = rectangle_corners(xa, ya, ha, length, width)
-    cb = rectangle_corners(xb, yb, hb, length, width)
-    axes = np.stack(
-        [np.cos(ha), np.sin(ha), -np.sin(ha), np.cos(ha), np.cos(hb), np.sin(hb), -np.sin(hb), np.cos(hb)], axis=-1
-    ).reshape(*np.shape(ha), 4, 2)
-    pa = np.einsum("...kc,...ac->...ak", ca, axes)  # (..., axis, corner)
-    pb = np.einsum("...kc,...ac->...ak", cb, axes)
-    separated = (pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1))
-    return ~separated.any(-1)
+    hl, hw = 0.5 * length, 0.5 * width
+    dx, dy = xb - xa, yb - ya
+    ca, sa, cb, sb = np.cos(ha), np.sin(ha), np.cos(hb), np.sin(hb)
+    c = np.abs(ca * cb + sa * sb)  # |cos D|
+    s = np.abs(sa * cb - ca * sb)  # |sin D|
+    reach_long = hl + hl * c + hw * s
+    reach_lat = hw + hl * s + hw * c
+    return (
+        (np.abs(dx * ca + dy * sa) <= reach_long)
+        & (np.abs(dy * ca - dx * sa) <= reach_lat)
+        & (np.abs(dx * cb + dy * sb) <= reach_long)
+        & (np.abs(dy * cb - dx * sb) <= reach_lat)
+    )
 
 
 def collisions_with(
     index: int, x: np.ndarray, y: np.ndarray, heading: np.ndarray, length: float, width: float
 ) -> np.ndarray:
-    """Indices of the cars whose footprint overlaps car ``index``'s (broad phase on centre distance)."""
-    reach = np.hypot(length, width)  # two boxes further apart than one diagonal never touch
-    near = np.flatnonzero((np.abs(x - x[index]) < reach) & (np.abs(y - y[index]) < reach))
-    near = near[near != index]
-    if near.size == 0:
-        return near
-    n = near.size
-    hit = rectangles_overlap(
-        np.full(n, x[index]), np.full(n, y[index]), np.full(n, heading[index]), x[near], y[near], heading[near], length, width
-    )
-    return near[hit]
+    """Indices of the cars whose footprint overlaps car ``index``'s."""
+    hit = rectangles_overlap(x[index], y[index], heading[index], x, y, heading, length, width)
+    hit[index] = False
+    return np.flatnonzero(hit)
 
 
 def overlapping_pairs(x: np.ndarray, y: np.ndarray, heading: np.ndarray, length: float, width: float) -> np.ndarray:

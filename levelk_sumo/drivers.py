@@ -30,7 +30,7 @@ class IdmArrays:
 
 
 MIN_GAP = 0.01  # m, gaps are floored here so that overlapping cars brake hard instead of dividing by zero
-MIN_DESIRED_SPEED = 0.1  # m/s, floor on v_des so that "stop" (v_des = 0) brakes hard but finitely
+MIN_DESIRED_SPEED = 0.1  # m/s, floor on v_des so that "stop" (v_des = 0) brakes hard but finitely and holds still
 
 
 def idm_accel(
@@ -44,6 +44,7 @@ def idm_accel(
     """
     v_des = np.maximum(params.v_des, MIN_DESIRED_SPEED)
     free = 1.0 - (np.maximum(v, 0.0) / v_des) ** params.delta
+    free = np.where(params.v_des > 0.0, free, np.minimum(free, 0.0))  # "stop" never creeps forward
     s_star = params.s_min + np.maximum(
         0.0, v * params.time_headway + v * (v - v_leader) / (2.0 * np.sqrt(params.a_max * params.d_cmf))
     )
@@ -102,6 +103,57 @@ def select_leaders(
     candidates = same_lane | (intruders & yields[:, None])
     np.fill_diagonal(candidates, False)
     return nearest_ahead(dx, candidates)
+
+
+def lane_leaders(x: np.ndarray, lanes: np.ndarray) -> np.ndarray:
+    """Nearest car ahead in the same lane (by centre), from one sort: O(N log N)."""
+    order = np.lexsort((x, lanes))
+    ahead, behind = order[1:], order[:-1]
+    same = lanes[ahead] == lanes[behind]
+    leader = np.full(len(x), NO_CAR)
+    leader[behind[same]] = ahead[same]
+    return leader
+
+
+def cooperative_leaders(
+    x: np.ndarray,
+    y: np.ndarray,
+    heading: np.ndarray,
+    lanes: np.ndarray,
+    lane_low: np.ndarray,
+    lane_high: np.ndarray,
+    eta_percept: np.ndarray,
+    yields: np.ndarray,
+    length: float,
+    width: float,
+) -> np.ndarray:
+    """Leaders under the cooperative IDM, the same as :func:`select_leaders` but without N x N work.
+
+    Own-lane leaders come from one sort; yield-area leaders are searched only between the
+    cars that drew "yield" this step and the cars that reach across a lane line at all.
+    ``lane_low``/``lane_high`` are per-lane boundaries (m), indexed by lane.
+    """
+    leader = lane_leaders(x, lanes)
+    deciders = np.flatnonzero(yields)
+    if deciders.size == 0:
+        return leader
+    half = lateral_half_extent(heading, length, width)
+    reach_up = y + half - lane_high[lanes]  # how far each car reaches into the lane above (m)
+    reach_down = lane_low[lanes] - (y - half)
+    candidates = np.flatnonzero(np.maximum(reach_up, reach_down) > eta_percept[deciders].min())
+    if candidates.size == 0:
+        return leader
+    lane_diff = lanes[candidates][None, :] - lanes[deciders][:, None]
+    intrusion = np.where(lane_diff == -1, reach_up[candidates], np.where(lane_diff == 1, reach_down[candidates], -np.inf))
+    dx = x[candidates][None, :] - x[deciders][:, None]
+    dist = np.where((intrusion > eta_percept[deciders][:, None]) & (dx > 0), dx, np.inf)
+    best = np.argmin(dist, axis=1)
+    best_dist = dist[np.arange(deciders.size), best]
+    own = leader[deciders]
+    own_dist = np.where(own != NO_CAR, x[np.where(own != NO_CAR, own, 0)] - x[deciders], np.inf)
+    closer = best_dist < own_dist
+    leader[deciders[closer]] = candidates[best[closer]]
+    return leader
 
 
 def gap_and_speed(

@@ -77,11 +77,11 @@ def step_kinematics(
     new_y = y + vy * dt
     speed = np.maximum(np.hypot(vx, vy) + a_lon * dt, 0.0)
     moving = speed > 1e-6
-    wanted_phi = np.clip(np.arctan2(vy + a_lat * dt, np.maximum(vx + a_lon * dt, 1e-9)), -MAX_HEADING, MAX_HEADING)
+    wanted_phi = np.minimum(np.maximum(np.arctan2(vy + a_lat * dt, np.maximum(vx + a_lon * dt, 1e-9)), -MAX_HEADING), MAX_HEADING)
     safe_v = np.where(moving, speed, 1.0)
     wanted_delta = np.where(moving, np.arctan(wrap_angle(wanted_phi - phi) * wheelbase / (safe_v * dt)), delta)
     step = max_steering_rate * dt
-    new_delta = np.clip(np.clip(wanted_delta, delta - step, delta + step), -max_steering, max_steering)
+    new_delta = np.minimum(np.maximum(wanted_delta, np.maximum(delta - step, -max_steering)), np.minimum(delta + step, max_steering))
     new_phi = phi + speed * np.tan(new_delta) / wheelbase * dt
     new_vx = speed * np.cos(new_phi)
     new_vy = speed * np.sin(new_phi)

@@ -18,15 +18,7 @@ import numpy as np
 from levelk_sumo import scenarios
 from levelk_sumo.collision import collisions_with
 from levelk_sumo.config import EnvConfig, from_dict
-from levelk_sumo.drivers import (
-    IdmArrays,
-    gap_and_speed,
-    idm_accel,
-    mobil_lane_choice,
-    sample_idm_arrays,
-    select_leaders,
-    yield_area_intruders,
-)
+from levelk_sumo.drivers import cooperative_leaders, gap_and_speed, idm_accel, mobil_lane_choice, sample_idm_arrays
 from levelk_sumo.dynamics import VehicleArrays, pd_lateral_accel, step_kinematics
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.observation import OBS_BOUND, encode_observations, observation_size
@@ -163,6 +155,7 @@ class LevelKMergeEnv(gym.Env):
         self.cooperation[agent_like] = 0.0  # learned drivers decide for themselves
         self.idm.v_des[BLOCKED] = 0.0
         self.movable = self.driver != STATIC
+        self._movable_f = self.movable.astype(np.float64)  # zeroes the blocked car's acceleration
         self.rule_based = self.driver == RULE_BASED
         self.learned_levels = [int(lv) for lv in np.unique(self.driver[learned])]
 
@@ -240,19 +233,12 @@ class LevelKMergeEnv(gym.Env):
         cfg = self.config
         s = self.state
         veh = cfg.vehicle
-        dx = s.x[None, :] - s.x[:, None]
-        same_lane = self.lanes[None, :] == self.lanes[:, None]
         yields = self.np_random.random(len(s.x)) < self.cooperation
-        if yields.any():
-            intruders = yield_area_intruders(
-                s.y, s.heading, self.lanes, self._lane_low[self.lanes], self._lane_high[self.lanes],
-                self.eta_percept, veh.length, veh.width,
-            )
-        else:
-            intruders = np.zeros_like(same_lane)
-        leader = select_leaders(dx, same_lane, intruders, yields)
+        leader = cooperative_leaders(
+            s.x, s.y, s.heading, self.lanes, self._lane_low, self._lane_high, self.eta_percept, yields, veh.length, veh.width
+        )
         gap, v_lead, has = gap_and_speed(s.x, s.vx, leader, veh.length)
-        a_lon = np.clip(idm_accel(s.vx, self.idm, gap, v_lead, has), -veh.max_brake, self.idm.a_max)
+        a_lon = np.maximum(idm_accel(s.vx, self.idm, gap, v_lead, has), -veh.max_brake) * self._movable_f
         a_lat = pd_lateral_accel(s.y, s.vy, self._lane_centres[self.target_lanes], veh.kp_lat, veh.kd_lat)
         return a_lon, a_lat
 
@@ -265,9 +251,7 @@ class LevelKMergeEnv(gym.Env):
         cfg = self.config
         veh = cfg.vehicle
         a_lon, a_lat = self._accelerations()
-        step_kinematics(
-            self.state, a_lon, a_lat, cfg.sim_step, veh.wheelbase, veh.max_steering, veh.max_steering_rate, self.movable
-        )
+        step_kinematics(self.state, a_lon, a_lat, cfg.sim_step, veh.wheelbase, veh.max_steering, veh.max_steering_rate)
         s = self.state
         self.lanes = self.road.lane_of(s.y)
         self.time += cfg.sim_step

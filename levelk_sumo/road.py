@@ -60,8 +60,8 @@ class RoadGeometry:
         A point exactly on a lane border belongs to the upper lane.
         """
         y = np.asarray(y, dtype=float)
-        lane = np.floor((y - self.y_min) / self.lane_width).astype(np.int64)
-        return np.clip(lane, 0, self.n_lanes - 1)
+        lane = ((y - self.y_min) // self.lane_width).astype(np.int64)
+        return np.minimum(np.maximum(lane, 0), self.n_lanes - 1)
 
     def centre_of(self, lane: np.ndarray | int) -> np.ndarray:
         """Centre-line y [m] of each lane index (clipped to valid lanes)."""

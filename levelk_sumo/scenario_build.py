@@ -96,6 +96,8 @@ def build_net(scenario_dir: str | Path = MERGE_DIR, netconvert: str | Path | Non
     if not exe.is_file():
         raise SumoNotFoundError(f"SUMO binary 'netconvert' not found at {exe}; {INSTALL_HINT}")
     args = netconvert_args(scenario_dir)
+    net_path = scenario_dir / NET_FILE
+    previous = net_path.read_text() if net_path.is_file() else None
     try:
         env = dict(os.environ)
         env.setdefault("SUMO_HOME", str(exe.resolve().parent.parent))  # enables XML schema validation
@@ -107,7 +109,13 @@ def build_net(scenario_dir: str | Path = MERGE_DIR, netconvert: str | Path | Non
             f"netconvert failed ({proc.returncode}) building {scenario_dir / NET_FILE}:\n"
             f"{proc.stdout}{proc.stderr}"
         )
-    return scenario_dir / NET_FILE
+    if previous is not None and _strip_timestamp(previous) == _strip_timestamp(net_path.read_text()):
+        net_path.write_text(previous)  # unchanged network: keep the old file (no timestamp churn)
+    return net_path
+
+
+def _strip_timestamp(text: str) -> str:
+    return "\n".join(line for line in text.splitlines() if not line.startswith("<!-- generated on "))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -89,6 +89,33 @@ def _config_inputs(cfg: Path) -> list[tuple[str, Path]]:
     return out
 
 
+def check_net_file(net: Path) -> None:
+    """Cheap structural check of a ``.net.xml`` before SUMO loads it.
+
+    SUMO 1.28 segfaults (killing the Python process under libsumo) on some malformed
+    nets, e.g. an unclosed tag or an edge without from/to junctions, so the bridge
+    rejects those itself: the file must be well-formed XML with a ``<net>`` root whose
+    normal edges join existing junctions. Raises :class:`ScenarioError`.
+    """
+    try:
+        root = ET.parse(net).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise ScenarioError(f"SUMO network {net} is not valid XML ({exc}); {REBUILD_HINT}") from exc
+    if root.tag != "net":
+        raise ScenarioError(f"SUMO network {net} has root <{root.tag}>, expected <net>; {REBUILD_HINT}")
+    junctions = {j.get("id") for j in root.iter("junction")}
+    edges = [e for e in root.iter("edge") if e.get("function") != "internal"]
+    if not edges:
+        raise ScenarioError(f"SUMO network {net} has no edges; {REBUILD_HINT}")
+    for edge in edges:
+        if edge.get("from") not in junctions or edge.get("to") not in junctions:
+            raise ScenarioError(
+                f"edge '{edge.get('id')}' of SUMO network {net} does not join two junctions; {REBUILD_HINT}"
+            )
+        if not all(lane.get("shape") for lane in edge.iter("lane")) or edge.find("lane") is None:
+            raise ScenarioError(f"edge '{edge.get('id')}' of SUMO network {net} has no lane shapes; {REBUILD_HINT}")
+
+
 class SumoBridge:
     """Lock-step handle on one SUMO simulation whose cars are all moved externally.
 
@@ -179,6 +206,8 @@ class SumoBridge:
         for opt, path in _config_inputs(self.sumocfg):
             if not path.is_file():
                 raise ScenarioError(f"{opt} {path} named by {self.sumocfg} not found; {REBUILD_HINT}")
+            if opt == "net-file":
+                check_net_file(path)
         if self.gui and self.view_settings is not None and not self.view_settings.is_file():
             raise ScenarioError(f"sumo-gui view settings {self.view_settings} not found")
 
@@ -222,6 +251,7 @@ class SumoBridge:
             self._drop_err_log()
             raise
         self._seed = int(seed)
+        self._type_len = {}
         self._reset_episode()
 
     def _start_libsumo(self, cmd: list[str]) -> None:
@@ -235,6 +265,10 @@ class SumoBridge:
         try:
             libsumo.start(cmd)
         except libsumo.TraCIException as exc:
+            try:  # flushes SUMO's error log (the exception itself only says "Process Error")
+                libsumo.close()
+            except Exception:  # noqa: BLE001
+                pass
             raise ScenarioError(
                 f"SUMO failed to load {self.sumocfg}: {self._error_text() or exc}; {REBUILD_HINT}"
             ) from None
@@ -265,13 +299,17 @@ class SumoBridge:
         All vehicles are gone afterwards and the time is back to the configured begin.
         """
         api = self._require()
+        self._check_files()  # SUMO may segfault on a broken net: check it was not damaged
+        self._type_len = {}
         try:
             if self.gui:
                 api.load(self._sumo_args(seed))
             else:
                 api.simulation.load(self._sumo_args(seed))
         except Exception as exc:  # noqa: BLE001 - libsumo/traci exception types differ
-            raise ScenarioError(f"SUMO failed to reload {self.sumocfg}: {self._error_text() or exc}") from None
+            text = self._error_text() or str(exc)
+            self.close()  # SUMO is left without a simulation: free the bridge (and libsumo)
+            raise ScenarioError(f"SUMO failed to reload {self.sumocfg}: {text}; {REBUILD_HINT}") from None
         self._seed = int(seed)
         self._reset_episode()
 
@@ -317,7 +355,6 @@ class SumoBridge:
         self._ids = []
         self._half_len = np.zeros(0)
         self._next_order = 0
-        self._type_len = {}
 
     @property
     def ids(self) -> tuple[str, ...]:
@@ -417,7 +454,7 @@ class SumoBridge:
             x, y: centre of the car [m].
             heading: [rad] CCW from +x.
             speed: [m/s] reported by SUMO after the step; None skips setSpeed (then SUMO
-                reports the longitudinal distance moved / step length), ~40 % cheaper.
+                reports the longitudinal distance moved / step length), ~20 % cheaper.
             lanes: lane index hint per car.
         """
         api = self._require()
@@ -459,7 +496,9 @@ class SumoBridge:
         try:
             rows = [res[vid] for vid in ids]
         except KeyError as exc:
-            raise KeyError(f"vehicle {exc.args[0]!r} is not one of this bridge's vehicles") from None
+            raise KeyError(
+                f"no state for vehicle {exc.args[0]!r}: not added by this bridge, or it left the road"
+            ) from None
         n = len(rows)
         pos = np.array([r[_VAR_POSITION] for r in rows], dtype=float).reshape(n, 2)
         angle = np.array([r[_VAR_ANGLE] for r in rows], dtype=float)

@@ -1,4 +1,4 @@
-""""The SUMO limit": how fast SUMO alone can run the merge scene under external control.
+"""The "SUMO limit": how fast SUMO alone can run the merge scene under external control.
 
 The env's throughput is benchmarked against this number. A jam of ``n_cars`` cars plus
 the ego and the blocked car is driven by constant-speed straight motion whose poses are
@@ -43,7 +43,7 @@ def jam_scene(n_cars: int, seed: int = 0, spacing: float = 7.0, speed: float = 1
     heading = rng.uniform(-0.02, 0.02, n_cars)
     v = speed + rng.uniform(-0.5, 0.5, n_cars)
     x_end = x0 + spacing * ((n_cars + 1) // 2)
-    ids = [f"ego"] + [f"blocked"] + [f"car{k:03d}" for k in range(n_cars)]
+    ids = ["ego", "blocked"] + [f"car{k:03d}" for k in range(n_cars)]
     types = ["ego", "blocked"] + ["car"] * n_cars
     return {
         "ids": ids,

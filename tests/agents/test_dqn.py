@@ -73,26 +73,30 @@ class TinyEnv(gym.Env):
     observation_space = spaces.Box(-5.0, 5.0, shape=(2,), dtype=np.float32)
     action_space = spaces.Discrete(3)
 
+    def _obs(self):
+        return self.np_random.uniform(-5, 5, 2).astype(np.float32)
+
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
-        return self.observation_space.sample(), {}
+        return self._obs(), {}
 
     def step(self, action):
-        return self.observation_space.sample(), float(action == 1), False, bool(self.np_random.random() < 0.2), {}
+        return self._obs(), float(action == 1), False, bool(self.np_random.random() < 0.2), {}
 
 
 def make_env():
     return SlotBanditEnv()
 
 
-def evaluate(model, n_episodes=30, seed=123):
+def evaluate(act, n_episodes=30, seed=123):
+    """Mean return of ``act(obs) -> action`` on fixed-seed episodes."""
     env = SlotBanditEnv()
     returns = []
     for ep in range(n_episodes):
         obs, _ = env.reset(seed=seed + ep)
         done, total = False, 0.0
         while not done:
-            action, _ = model.predict(obs, deterministic=True)
+            action = act(obs)
             obs, r, term, trunc, _ = env.step(action)
             total += r
             done = term or trunc
@@ -193,10 +197,12 @@ def test_switches_configure_buffer_and_policy():
 
 def test_all_switches_off_equals_sb3_dqn():
     kwargs = dict(learning_starts=50, batch_size=16, train_freq=1, target_update_interval=40, seed=3, device="cpu")
+    # build and train one after the other: both use the global numpy / torch RNGs
     ours = LevelKDQN("MlpPolicy", TinyEnv(), double_q=False, prioritized_replay=False, dueling=False, **kwargs)
-    ref = DQN("MlpPolicy", TinyEnv(), **kwargs)
     ours.learn(300)
+    ref = DQN("MlpPolicy", TinyEnv(), **kwargs)
     ref.learn(300)
+    assert ours._n_updates == ref._n_updates > 0
     for p, q in zip(ours.policy.state_dict().values(), ref.policy.state_dict().values()):
         th.testing.assert_close(p, q)
 
@@ -222,7 +228,10 @@ def test_training_updates_priorities_and_anneals_beta_with_two_envs():
     leaves = buf.tree.get(np.arange(buf.size() * 2))
     assert np.all(leaves > 0)
     assert np.unique(leaves).size > 50  # priorities came from TD errors, not all max
-    assert model.logger.name_to_value is not None
+    model.train(gradient_steps=2, batch_size=32)  # logging keys of one train() call
+    logged = model.logger.name_to_value
+    assert {"train/loss", "train/mean_q", "train/per_beta"} <= set(logged)
+    assert logged["train/per_beta"] == pytest.approx(buf.beta)
 
 
 def test_subproc_vec_env_smoke():
@@ -305,9 +314,11 @@ def test_learning_beats_random_policy():
         seed=0,
         device="cpu",
     )
-    random_return = env.horizon / 3
-    model.learn(4000)
-    mean_return = evaluate(model)
+    rng = np.random.default_rng(0)
+    random_return = evaluate(lambda obs: rng.integers(3))
+    assert random_return == pytest.approx(env.horizon / 3, abs=1.0)
+    model.learn(3000)
+    mean_return = evaluate(lambda obs: model.predict(obs, deterministic=True)[0])
     elapsed = time.perf_counter() - t0
     print(f"mean return {mean_return:.2f} vs random {random_return:.2f} in {elapsed:.1f}s")
     assert mean_return > random_return + 3.0

@@ -82,6 +82,9 @@ def test_absent_slots_are_masked(pooling):
     # all slots absent: the pooled vector is zeros
     ext = policy.q_net.features_extractor
     th.testing.assert_close(ext.pool_slots(obs)[2], th.zeros(ext.pool_slots(obs).shape[1]))
+    # masking keeps gradients finite, also for the all-absent sample
+    policy.q_net(obs).sum().backward()
+    assert all(th.isfinite(p.grad).all() for p in policy.q_net.parameters() if p.grad is not None)
 
 
 def test_dueling_mean_over_actions_equals_value():

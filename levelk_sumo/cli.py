@@ -1,0 +1,170 @@
+"""Command line: ``python -m levelk_sumo.cli <command>`` (installed as ``levelk-sumo``).
+
+Commands:
+  baseline  level-0 (rule-based) ego against level-0 traffic: success/collision/time-out rates
+  bench     env decisions/s with 50 level-0 cars beside the SUMO limit, and their ratio
+
+Every command takes ``--config FILE.yaml`` and ``--set key=value`` overrides of the env
+config (e.g. ``--set scene.n_cars=[50,50]``); unknown keys are rejected by name.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from levelk_sumo.config import EnvConfig, load_config, parse_overrides, save_config, to_dict
+from levelk_sumo.errors import ConfigError, PolicyError, ScenarioError, SumoNotFoundError
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+RESULTS_DIR = REPO_ROOT / "results"
+README = REPO_ROOT / "README.md"
+
+
+def _env_config(ns: argparse.Namespace, defaults: dict[str, str] | None = None) -> EnvConfig:
+    overrides = dict(defaults or {})
+    overrides.update(parse_overrides(ns.set or []))
+    return load_config(EnvConfig, ns.config, overrides)
+
+
+def _add_config_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", help="YAML file of EnvConfig fields")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config field (repeatable)")
+
+
+def replace_readme_section(name: str, body: str, readme: Path = README) -> bool:
+    """Replace the text between ``<!-- name:start -->`` and ``<!-- name:end -->`` in the README."""
+    if not readme.is_file():
+        return False
+    text = readme.read_text()
+    pattern = re.compile(rf"(<!-- {re.escape(name)}:start -->\n).*?(<!-- {re.escape(name)}:end -->)", re.S)
+    if not pattern.search(text):
+        return False
+    readme.write_text(pattern.sub(lambda m: m.group(1) + body.rstrip() + "\n" + m.group(2), text))
+    return True
+
+
+# ---------------------------------------------------------------------------- baseline
+
+
+def cmd_baseline(ns: argparse.Namespace) -> int:
+    from levelk_sumo.evaluation import format_summary, rule_based_ego, run_episodes, summarise
+
+    config = rule_based_ego(_env_config(ns, {"scene.n_cars": "[50,50]"}))
+    seeds = range(ns.seed, ns.seed + ns.episodes)
+    t0 = time.perf_counter()
+    results = run_episodes(config, seeds, workers=ns.workers, progress=not ns.no_progress, description="level-0 baseline")
+    wall = time.perf_counter() - t0
+    summary = summarise(results)
+    summary.update({"wall_time_s": wall, "workers": ns.workers, "first_seed": ns.seed, "config": to_dict(config)})
+    print(format_summary(summary))
+    print(f"wall time: {wall:.1f} s")
+    if ns.out:
+        out = Path(ns.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(summary, indent=2))
+        save_config(config, out.with_suffix(".config.yaml"))
+        print(f"wrote {out}")
+    if ns.update_readme:
+        n = summary["episodes"]
+        cars = config.scene.n_cars
+        rows = ["| outcome | rate | 95 % CI |", "|---|---|---|"]
+        for name in ("success", "collision", "timeout"):
+            s = summary[name]
+            rows.append(f"| {name} | {100 * s['rate']:.1f} % | {100 * s['ci95'][0]:.1f}–{100 * s['ci95'][1]:.1f} % |")
+        body = (
+            "\n".join(rows)
+            + f"\n\n{n} episodes (seeds {ns.seed}..{ns.seed + n - 1}), {cars[0]} level-0 cars, rule-based ego; "
+            + f"`make baseline` ({wall:.0f} s wall time with {ns.workers or 'all'} workers).\n"
+        )
+        if replace_readme_section("baseline", body):
+            print("updated README.md (baseline section)")
+    return 0
+
+
+# ---------------------------------------------------------------------------- bench
+
+
+def measure_env(config: EnvConfig, n_decisions: int, seed: int = 0) -> dict:
+    """Decisions/s of the env (resets included) with seeded random ego actions."""
+    from levelk_sumo.env import LevelKMergeEnv
+
+    env = LevelKMergeEnv(config)
+    rng = np.random.default_rng(seed)
+    try:
+        env.reset(seed=seed)
+        actions = rng.integers(0, env.action_space.n, size=n_decisions)
+        episodes = 0
+        t0 = time.perf_counter()
+        for a in actions:
+            _, _, terminated, truncated, _ = env.step(int(a))
+            if terminated or truncated:
+                env.reset()
+                episodes += 1
+        wall = time.perf_counter() - t0
+    finally:
+        env.close()
+    return {"decisions_per_s": n_decisions / wall, "steps_per_s": n_decisions * config.decision_period / wall, "episodes": episodes}
+
+
+def cmd_bench(ns: argparse.Namespace) -> int:
+    from levelk_sumo.sumo_limit import measure_sumo_limit
+
+    config = _env_config(ns, {"scene.n_cars": f"[{ns.n_cars},{ns.n_cars}]"})
+    env_res = measure_env(config, ns.decisions, seed=ns.seed)
+    limit = measure_sumo_limit(n_cars=ns.n_cars, n_steps=ns.decisions * config.decision_period, seed=ns.seed)
+    ratio = env_res["decisions_per_s"] / limit["decisions_per_s"]
+    print(f"cars: {ns.n_cars} level-0 + ego + blocked car; {ns.decisions} decisions ({config.decision_period} SUMO steps each)")
+    print(f"env (level-0 traffic):  {env_res['decisions_per_s']:8.1f} decisions/s  ({env_res['steps_per_s']:7.1f} SUMO steps/s)")
+    print(f"SUMO limit:             {limit['decisions_per_s']:8.1f} decisions/s  ({limit['steps_per_s']:7.1f} SUMO steps/s)")
+    print(f"ratio env / SUMO limit: {ratio:8.3f}")
+    if ns.json:
+        print(json.dumps({"env": env_res, "sumo_limit": limit, "ratio": ratio}))
+    return 0
+
+
+# ---------------------------------------------------------------------------- main
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="levelk-sumo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("baseline", help="rule-based ego in level-0 traffic (default 50 cars)")
+    _add_config_args(p)
+    p.add_argument("--episodes", type=int, default=500)
+    p.add_argument("--seed", type=int, default=0, help="seed of the first episode (episode i uses seed+i)")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--out", default=None, help="write the summary JSON here (and the resolved config beside it)")
+    p.add_argument("--update-readme", action="store_true", help="write the table into README.md's baseline section")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=cmd_baseline)
+
+    p = sub.add_parser("bench", help="env decisions/s vs the SUMO limit")
+    _add_config_args(p)
+    p.add_argument("--n-cars", type=int, default=50)
+    p.add_argument("--decisions", type=int, default=2000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    ns = parser.parse_args(argv)
+    try:
+        return ns.func(ns)
+    except (ConfigError, ScenarioError, SumoNotFoundError, PolicyError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
