@@ -91,11 +91,11 @@ def cmd_baseline(ns: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------- bench
 
 
-def measure_env(config: EnvConfig, n_decisions: int, seed: int = 0) -> dict:
+def measure_env(config: EnvConfig, n_decisions: int, seed: int = 0, bridge_wrapper=None) -> dict:
     """Decisions/s of the env (resets included) with seeded random ego actions."""
     from levelk_sumo.env import LevelKMergeEnv
 
-    env = LevelKMergeEnv(config)
+    env = LevelKMergeEnv(config, bridge_wrapper=bridge_wrapper)
     rng = np.random.default_rng(seed)
     try:
         env.reset(seed=seed)
@@ -108,24 +108,44 @@ def measure_env(config: EnvConfig, n_decisions: int, seed: int = 0) -> dict:
                 env.reset()
                 episodes += 1
         wall = time.perf_counter() - t0
+        sumocfg = env.files.sumocfg
     finally:
         env.close()
-    return {"decisions_per_s": n_decisions / wall, "steps_per_s": n_decisions * config.decision_period / wall, "episodes": episodes}
+    return {
+        "decisions_per_s": n_decisions / wall,
+        "episodes": episodes,
+        "sumocfg": str(sumocfg),
+    }
 
 
 def cmd_bench(ns: argparse.Namespace) -> int:
-    from levelk_sumo.sumo_limit import measure_sumo_limit
+    from levelk_sumo.sumo_limit import BridgeRecorder, measure_sumo_limit, replay_sumo_work
 
     config = _env_config(ns, {"scene.n_cars": f"[{ns.n_cars},{ns.n_cars}]"})
-    env_res = measure_env(config, ns.decisions, seed=ns.seed)
-    limit = measure_sumo_limit(n_cars=ns.n_cars, n_steps=ns.decisions * config.decision_period, seed=ns.seed)
+    recorders: list[BridgeRecorder] = []
+
+    def record(bridge):
+        recorders.append(BridgeRecorder(bridge))
+        return recorders[-1]
+
+    env_res = measure_env(config, ns.decisions, seed=ns.seed, bridge_wrapper=record)
+    calls = recorders[0].calls
+    first_step = next(k for k, (name, _) in enumerate(calls) if name == "set_poses")
+    # the env was timed from its first step on: replay the same window (its episode's cars added untimed)
+    setup, timed = calls[:first_step], calls[first_step:]
+    limit = replay_sumo_work(env_res["sumocfg"], setup + timed, seed=ns.seed)
+    limit["decisions_per_s"] = ns.decisions / limit["wall_s"]  # the same decisions, SUMO work only
+    env_res["steps_per_s"] = limit["n_steps"] * env_res["decisions_per_s"] / ns.decisions
     ratio = env_res["decisions_per_s"] / limit["decisions_per_s"]
-    print(f"cars: {ns.n_cars} level-0 + ego + blocked car; {ns.decisions} decisions ({config.decision_period} SUMO steps each)")
-    print(f"env (level-0 traffic):  {env_res['decisions_per_s']:8.1f} decisions/s  ({env_res['steps_per_s']:7.1f} SUMO steps/s)")
-    print(f"SUMO limit:             {limit['decisions_per_s']:8.1f} decisions/s  ({limit['steps_per_s']:7.1f} SUMO steps/s)")
-    print(f"ratio env / SUMO limit: {ratio:8.3f}")
+    synthetic = measure_sumo_limit(n_cars=ns.n_cars, n_steps=2000, seed=ns.seed)
+    print(f"cars: {ns.n_cars} level-0 + ego + blocked car; {ns.decisions} decisions of {config.decision_period} SUMO steps; "
+          f"random ego actions, {env_res['episodes']} resets included")
+    print(f"env (level-0 traffic):            {env_res['decisions_per_s']:8.1f} decisions/s  ({env_res['steps_per_s']:7.1f} steps/s)")
+    print(f"SUMO limit (same cars and poses): {limit['decisions_per_s']:8.1f} decisions/s  ({limit['steps_per_s']:7.1f} steps/s)")
+    print(f"ratio env / SUMO limit:           {ratio:8.3f}")
+    print(f"(SUMO alone, straight-line jam:   {synthetic['decisions_per_s']:8.1f} decisions/s  ({synthetic['steps_per_s']:7.1f} steps/s))")
     if ns.json:
-        print(json.dumps({"env": env_res, "sumo_limit": limit, "ratio": ratio}))
+        print(json.dumps({"env": env_res, "sumo_limit": limit, "ratio": ratio, "synthetic_jam": synthetic}))
     return 0
 
 

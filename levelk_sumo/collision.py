@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 
 def rectangle_corners(x: np.ndarray, y: np.ndarray, heading: np.ndarray, length: float, width: float) -> np.ndarray:
@@ -15,38 +16,55 @@ def rectangle_corners(x: np.ndarray, y: np.ndarray, heading: np.ndarray, length:
     return np.stack([cx, cy], axis=-1)
 
 
-def rectangles_overlap(
-    xa: np.ndarray, ya: np.ndarray, ha: np.ndarray, xb: np.ndarray, yb: np.ndarray, hb: np.ndarray, length: float, width: float
-) -> np.ndarray:
-    """Element-wise: does rectangle a overlap rectangle b?  Touching edges count as overlap.
+@njit(cache=True)
+def boxes_overlap(xa, ya, ha, xb, yb, hb, length, width):
+    """Does box a overlap box b (equal sizes, m and rad)?  Touching edges count as overlap.
 
-    Separating-axis theorem for two equal boxes (half sizes ``l``, ``w``): they are disjoint
-    iff on one of the four edge normals the centre distance exceeds the sum of the
-    projected half-extents, e.g. on a's long axis ``|d . u_a| > l + l |cos D| + w |sin D|``
-    with ``D = h_b - h_a``.
+    Separating-axis theorem: two boxes are disjoint iff on one of the four edge normals the
+    centre distance exceeds the sum of the projected half-extents, e.g. on a's long axis
+    ``|d . u_a| > l + l |cos D| + w |sin D|`` with ``D = h_b - h_a`` and half sizes ``l``, ``w``.
     """
     hl, hw = 0.5 * length, 0.5 * width
     dx, dy = xb - xa, yb - ya
+    if dx * dx + dy * dy > length * length + width * width:  # further apart than a diagonal
+        return False
     ca, sa, cb, sb = np.cos(ha), np.sin(ha), np.cos(hb), np.sin(hb)
-    c = np.abs(ca * cb + sa * sb)  # |cos D|
-    s = np.abs(sa * cb - ca * sb)  # |sin D|
+    c = abs(ca * cb + sa * sb)  # |cos D|
+    s = abs(sa * cb - ca * sb)  # |sin D|
     reach_long = hl + hl * c + hw * s
     reach_lat = hw + hl * s + hw * c
     return (
-        (np.abs(dx * ca + dy * sa) <= reach_long)
-        & (np.abs(dy * ca - dx * sa) <= reach_lat)
-        & (np.abs(dx * cb + dy * sb) <= reach_long)
-        & (np.abs(dy * cb - dx * sb) <= reach_lat)
+        abs(dx * ca + dy * sa) <= reach_long
+        and abs(dy * ca - dx * sa) <= reach_lat
+        and abs(dx * cb + dy * sb) <= reach_long
+        and abs(dy * cb - dx * sb) <= reach_lat
     )
 
 
-def collisions_with(
-    index: int, x: np.ndarray, y: np.ndarray, heading: np.ndarray, length: float, width: float
-) -> np.ndarray:
+@njit(cache=True)
+def _overlap_many(xa, ya, ha, xb, yb, hb, length, width):
+    out = np.empty(xa.shape[0], dtype=np.bool_)
+    for k in range(xa.shape[0]):
+        out[k] = boxes_overlap(xa[k], ya[k], ha[k], xb[k], yb[k], hb[k], length, width)
+    return out
+
+
+def rectangles_overlap(xa, ya, ha, xb, yb, hb, length: float, width: float) -> np.ndarray:
+    """Element-wise (broadcasting) :func:`boxes_overlap` over arrays of poses."""
+    arrays = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in (xa, ya, ha, xb, yb, hb)))
+    shape = arrays[0].shape
+    flat = [np.ascontiguousarray(a.ravel()) for a in arrays]
+    return _overlap_many(*flat, float(length), float(width)).reshape(shape)
+
+
+@njit(cache=True)
+def collisions_with(index, x, y, heading, length, width):
     """Indices of the cars whose footprint overlaps car ``index``'s."""
-    hit = rectangles_overlap(x[index], y[index], heading[index], x, y, heading, length, width)
-    hit[index] = False
-    return np.flatnonzero(hit)
+    hits = []
+    for j in range(x.shape[0]):
+        if j != index and boxes_overlap(x[index], y[index], heading[index], x[j], y[j], heading[j], length, width):
+            hits.append(j)
+    return np.array(hits, dtype=np.int64)
 
 
 def overlapping_pairs(x: np.ndarray, y: np.ndarray, heading: np.ndarray, length: float, width: float) -> np.ndarray:

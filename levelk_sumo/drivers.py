@@ -1,8 +1,9 @@
-"""The level-0 driver, vectorised over cars: cooperative IDM with a yield area, and MOBIL.
+"""The level-0 driver over all cars of a scene: cooperative IDM with a yield area, and MOBIL.
 
-Paper section IV-B and DESIGN.md section 4.  Every function takes numpy arrays over all
-cars of a scene; neighbour relations come from pairwise (N x N) masks, which for the
-paper's <= 52 cars is cheaper than any per-car loop.
+Paper section IV-B and DESIGN.md section 4.  The kernels are compiled with numba: the
+neighbour searches are O(N^2) loops over the <= 52 cars of a scene, which compiled cost a
+few microseconds, where numpy would need dozens of temporary N x N arrays per step.  Each
+formula exists once, as a scalar function, used by every caller.
 """
 
 from __future__ import annotations
@@ -10,8 +11,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 NO_CAR = -1
+MIN_GAP = 0.01  # m, gaps are floored here so that overlapping cars brake hard instead of dividing by zero
+MIN_DESIRED_SPEED = 0.1  # m/s, floor on v_des in the free-road term; v_des = 0 brakes to a stop and holds it
 
 
 @dataclass
@@ -25,146 +29,124 @@ class IdmArrays:
     d_cmf: np.ndarray  # m/s^2
     delta: np.ndarray  # exponent
 
+    FIELDS = ("v_des", "time_headway", "s_min", "a_max", "d_cmf", "delta")
+
     def take(self, idx: np.ndarray) -> "IdmArrays":
-        return IdmArrays(*(getattr(self, f)[idx] for f in ("v_des", "time_headway", "s_min", "a_max", "d_cmf", "delta")))
+        return IdmArrays(*(getattr(self, f)[idx] for f in self.FIELDS))
+
+    def as_tuple(self) -> tuple[np.ndarray, ...]:
+        return tuple(getattr(self, f) for f in self.FIELDS)
 
 
-MIN_GAP = 0.01  # m, gaps are floored here so that overlapping cars brake hard instead of dividing by zero
-MIN_DESIRED_SPEED = 0.1  # m/s, floor on v_des so that "stop" (v_des = 0) brakes hard but finitely and holds still
-
-
-def idm_accel(
-    v: np.ndarray, params: IdmArrays, gap: np.ndarray, v_leader: np.ndarray, has_leader: np.ndarray
-) -> np.ndarray:
+@njit(cache=True)
+def idm_scalar(v, v_des, time_headway, s_min, a_max, d_cmf, delta, gap, v_leader, has_leader):
     """Intelligent Driver Model acceleration (m/s^2, Treiber et al. 2000).
 
     ``a = a_max [1 - (v / v_des)^delta - (s* / s)^2]`` with
-    ``s* = s_min + v T + v (v - v_leader) / (2 sqrt(a_max d_cmf))``, the interaction term only
-    where ``has_leader``.  ``gap`` is bumper to bumper (m).
+    ``s* = s_min + max(0, v T + v (v - v_leader) / (2 sqrt(a_max d_cmf)))``; the interaction
+    term only with a leader; ``gap`` (m) is bumper to bumper.
     """
-    v_des = np.maximum(params.v_des, MIN_DESIRED_SPEED)
-    free = 1.0 - (np.maximum(v, 0.0) / v_des) ** params.delta
-    free = np.where(params.v_des > 0.0, free, np.minimum(free, 0.0))  # "stop" never creeps forward
-    s_star = params.s_min + np.maximum(
-        0.0, v * params.time_headway + v * (v - v_leader) / (2.0 * np.sqrt(params.a_max * params.d_cmf))
+    free = 1.0 - (max(v, 0.0) / max(v_des, MIN_DESIRED_SPEED)) ** delta
+    if v_des <= 0.0:
+        free = min(free, 0.0)  # "stop": brake, never creep forward
+    if not has_leader:
+        return a_max * free
+    s_star = s_min + max(0.0, v * time_headway + v * (v - v_leader) / (2.0 * np.sqrt(a_max * d_cmf)))
+    return a_max * (free - (s_star / max(gap, MIN_GAP)) ** 2)
+
+
+@njit(cache=True)
+def _idm_many(v, v_des, time_headway, s_min, a_max, d_cmf, delta, gap, v_leader, has_leader):
+    out = np.empty(v.shape[0])
+    for i in range(v.shape[0]):
+        out[i] = idm_scalar(v[i], v_des[i], time_headway[i], s_min[i], a_max[i], d_cmf[i], delta[i], gap[i], v_leader[i], has_leader[i])
+    return out
+
+
+def idm_accel(v: np.ndarray, params: IdmArrays, gap: np.ndarray, v_leader: np.ndarray, has_leader: np.ndarray) -> np.ndarray:
+    """IDM acceleration of every car (m/s^2); see :func:`idm_scalar`."""
+    n = len(v)
+    arr = lambda a: np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=np.float64), n))  # noqa: E731
+    return _idm_many(
+        arr(v), *(arr(p) for p in params.as_tuple()), arr(gap), arr(v_leader),
+        np.ascontiguousarray(np.broadcast_to(np.asarray(has_leader, dtype=np.bool_), n)),
     )
-    interaction = np.where(has_leader, (s_star / np.maximum(gap, MIN_GAP)) ** 2, 0.0)
-    return params.a_max * (free - interaction)
 
 
-def lateral_half_extent(heading: np.ndarray, length: float, width: float) -> np.ndarray:
+@njit(cache=True)
+def lateral_half_extent(heading, length, width):
     """Half of a rotated car's extent across the road (m)."""
-    return 0.5 * (length * np.abs(np.sin(heading)) + width * np.abs(np.cos(heading)))
+    return 0.5 * (length * abs(np.sin(heading)) + width * abs(np.cos(heading)))
 
 
-def nearest_ahead(dx: np.ndarray, candidates: np.ndarray) -> np.ndarray:
-    """Index of the closest car ahead (``dx[i, j] = x_j - x_i > 0``) among ``candidates[i, j]``; NO_CAR if none."""
-    masked = np.where(candidates & (dx > 0), dx, np.inf)
-    idx = np.argmin(masked, axis=1)
-    return np.where(np.isfinite(masked[np.arange(len(idx)), idx]), idx, NO_CAR)
+@njit(cache=True)
+def lane_neighbours(x, lanes, i, lane, skip):
+    """(leader, follower) of position ``x[i]`` among the cars of ``lane``, ignoring car ``skip``.
 
-
-def nearest_behind(dx: np.ndarray, candidates: np.ndarray) -> np.ndarray:
-    """Index of the closest car behind (``dx[i, j] < 0``) among ``candidates[i, j]``; NO_CAR if none."""
-    masked = np.where(candidates & (dx < 0), -dx, np.inf)
-    idx = np.argmin(masked, axis=1)
-    return np.where(np.isfinite(masked[np.arange(len(idx)), idx]), idx, NO_CAR)
-
-
-def yield_area_intruders(
-    y: np.ndarray,
-    heading: np.ndarray,
-    lanes: np.ndarray,
-    lane_low: np.ndarray,
-    lane_high: np.ndarray,
-    eta_percept: np.ndarray,
-    length: float,
-    width: float,
-) -> np.ndarray:
-    """``mask[i, j]``: car j, in a neighbouring lane, reaches into car i's lane by more than ``eta_percept[i]`` (m).
-
-    ``lane_low``/``lane_high`` are the lower/upper boundary (m) of each car's lane.  A negative
-    margin makes the driver perceive cars that have not crossed the line yet.
+    Leader: the nearest car with a larger x; follower: the nearest with a smaller x (NO_CAR if none).
     """
-    half = lateral_half_extent(heading, length, width)
-    top_edge = y + half  # of car j
-    bottom_edge = y - half
-    from_below = top_edge[None, :] - lane_low[:, None]  # j below i's lane reaching up into it
-    from_above = lane_high[:, None] - bottom_edge[None, :]
-    lane_diff = lanes[None, :] - lanes[:, None]
-    intrusion = np.where(lane_diff == -1, from_below, np.where(lane_diff == 1, from_above, -np.inf))
-    return intrusion > eta_percept[:, None]
+    leader, follower = NO_CAR, NO_CAR
+    best_ahead, best_behind = np.inf, np.inf
+    for j in range(x.shape[0]):
+        if j == skip or lanes[j] != lane:
+            continue
+        dx = x[j] - x[i]
+        if dx > 0.0 and dx < best_ahead:
+            best_ahead, leader = dx, j
+        elif dx < 0.0 and -dx < best_behind:
+            best_behind, follower = -dx, j
+    return leader, follower
 
 
-def select_leaders(
-    dx: np.ndarray, same_lane: np.ndarray, intruders: np.ndarray, yields: np.ndarray
-) -> np.ndarray:
-    """Leader of each car: nearest car ahead in its lane, or in its yield area where ``yields[i]``."""
-    candidates = same_lane | (intruders & yields[:, None])
-    np.fill_diagonal(candidates, False)
-    return nearest_ahead(dx, candidates)
+@njit(cache=True)
+def cooperative_leaders(x, y, heading, lanes, lane_low, lane_high, eta_percept, yields, length, width):
+    """Leader of each car under the cooperative IDM (NO_CAR if none).
 
-
-def lane_leaders(x: np.ndarray, lanes: np.ndarray) -> np.ndarray:
-    """Nearest car ahead in the same lane (by centre), from one sort: O(N log N)."""
-    order = np.lexsort((x, lanes))
-    ahead, behind = order[1:], order[:-1]
-    same = lanes[ahead] == lanes[behind]
-    leader = np.full(len(x), NO_CAR)
-    leader[behind[same]] = ahead[same]
+    The leader is the nearest car ahead that is either in the same lane (by centre) or, if
+    ``yields[i]`` (the Bernoulli(c) draw of this step), in car i's *yield area*: a car of a
+    neighbouring lane whose body reaches into car i's lane by more than ``eta_percept[i]``
+    (m; negative margins perceive cars before they cross the line).  ``lane_low`` and
+    ``lane_high`` are each lane's boundaries (m), indexed by lane.
+    """
+    n = x.shape[0]
+    half = np.empty(n)
+    for j in range(n):
+        half[j] = lateral_half_extent(heading[j], length, width)
+    leader = np.full(n, NO_CAR, dtype=np.int64)
+    for i in range(n):
+        li = lanes[i]
+        best = np.inf
+        for j in range(n):
+            dx = x[j] - x[i]
+            if j == i or dx <= 0.0 or dx >= best:
+                continue
+            lj = lanes[j]
+            if lj == li:
+                best, leader[i] = dx, j
+            elif yields[i]:
+                if lj == li - 1:
+                    intrusion = y[j] + half[j] - lane_low[li]
+                elif lj == li + 1:
+                    intrusion = lane_high[li] - (y[j] - half[j])
+                else:
+                    continue
+                if intrusion > eta_percept[i]:
+                    best, leader[i] = dx, j
     return leader
 
 
-def cooperative_leaders(
-    x: np.ndarray,
-    y: np.ndarray,
-    heading: np.ndarray,
-    lanes: np.ndarray,
-    lane_low: np.ndarray,
-    lane_high: np.ndarray,
-    eta_percept: np.ndarray,
-    yields: np.ndarray,
-    length: float,
-    width: float,
-) -> np.ndarray:
-    """Leaders under the cooperative IDM, the same as :func:`select_leaders` but without N x N work.
-
-    Own-lane leaders come from one sort; yield-area leaders are searched only between the
-    cars that drew "yield" this step and the cars that reach across a lane line at all.
-    ``lane_low``/``lane_high`` are per-lane boundaries (m), indexed by lane.
-    """
-    leader = lane_leaders(x, lanes)
-    deciders = np.flatnonzero(yields)
-    if deciders.size == 0:
-        return leader
-    half = lateral_half_extent(heading, length, width)
-    reach_up = y + half - lane_high[lanes]  # how far each car reaches into the lane above (m)
-    reach_down = lane_low[lanes] - (y - half)
-    candidates = np.flatnonzero(np.maximum(reach_up, reach_down) > eta_percept[deciders].min())
-    if candidates.size == 0:
-        return leader
-    lane_diff = lanes[candidates][None, :] - lanes[deciders][:, None]
-    intrusion = np.where(lane_diff == -1, reach_up[candidates], np.where(lane_diff == 1, reach_down[candidates], -np.inf))
-    dx = x[candidates][None, :] - x[deciders][:, None]
-    dist = np.where((intrusion > eta_percept[deciders][:, None]) & (dx > 0), dx, np.inf)
-    best = np.argmin(dist, axis=1)
-    best_dist = dist[np.arange(deciders.size), best]
-    own = leader[deciders]
-    own_dist = np.where(own != NO_CAR, x[np.where(own != NO_CAR, own, 0)] - x[deciders], np.inf)
-    closer = best_dist < own_dist
-    leader[deciders[closer]] = candidates[best[closer]]
-    return leader
-
-
-def gap_and_speed(
-    x: np.ndarray, vx: np.ndarray, leader: np.ndarray, length: float, query_x: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Bumper gap (m) to ``leader`` and its speed; ``has`` is False where there is no leader."""
-    qx = x if query_x is None else query_x
+@njit(cache=True)
+def gap_and_speed(x, vx, leader, length):
+    """Bumper gap (m) to each car's ``leader``, the leader's speed, and whether there is one."""
+    n = x.shape[0]
+    gap = np.full(n, np.inf)
+    v_lead = np.zeros(n)
     has = leader != NO_CAR
-    safe = np.where(has, leader, 0)
-    gap = np.where(has, x[safe] - qx - length, np.inf)
-    return gap, np.where(has, vx[safe], 0.0), has
+    for i in range(n):
+        if has[i]:
+            gap[i] = x[leader[i]] - x[i] - length
+            v_lead[i] = vx[leader[i]]
+    return gap, v_lead, has
 
 
 @dataclass(frozen=True)
@@ -173,6 +155,54 @@ class MobilDecision:
 
     target_lane: np.ndarray  # lane index each car should track
     changed: np.ndarray  # bool, a lane change was started
+
+
+@njit(cache=True)
+def _idm_of(k, v, v_des, th, s0, am, dc, de, gap, v_leader, has_leader):
+    return idm_scalar(v[k], v_des[k], th[k], s0[k], am[k], dc[k], de[k], gap, v_leader, has_leader)
+
+
+@njit(cache=True)
+def _mobil(x, vx, lanes, n_lanes, v_des, th, s0, am, dc, de, length, politeness, safe_braking, threshold, deciders):
+    n = x.shape[0]
+    target = lanes.copy()
+    for i in range(n):
+        if not deciders[i]:
+            continue
+        lane = lanes[i]
+        ol, of = lane_neighbours(x, lanes, i, lane, i)
+        a_self_old = _idm_of(i, vx, v_des, th, s0, am, dc, de,
+                             x[ol] - x[i] - length if ol != NO_CAR else np.inf, vx[ol] if ol != NO_CAR else 0.0, ol != NO_CAR)
+        of_gain = 0.0
+        if of != NO_CAR:  # old follower: behind me now, behind my old leader after I leave
+            a_of_old = _idm_of(of, vx, v_des, th, s0, am, dc, de, x[i] - x[of] - length, vx[i], True)
+            a_of_new = _idm_of(of, vx, v_des, th, s0, am, dc, de,
+                               x[ol] - x[of] - length if ol != NO_CAR else np.inf, vx[ol] if ol != NO_CAR else 0.0, ol != NO_CAR)
+            of_gain = a_of_new - a_of_old
+        best = -np.inf
+        for cand in (lane - 1, lane + 1):
+            if cand < 0 or cand >= n_lanes:
+                continue
+            nl, nf = lane_neighbours(x, lanes, i, cand, i)
+            nl_gap = x[nl] - x[i] - length if nl != NO_CAR else np.inf
+            if nl_gap <= 0.0:
+                continue  # no room beside the new leader
+            a_self_new = _idm_of(i, vx, v_des, th, s0, am, dc, de, nl_gap, vx[nl] if nl != NO_CAR else 0.0, nl != NO_CAR)
+            nf_gain = 0.0
+            if nf != NO_CAR:
+                nf_gap_new = x[i] - x[nf] - length
+                if nf_gap_new <= 0.0:
+                    continue
+                a_nf_new = _idm_of(nf, vx, v_des, th, s0, am, dc, de, nf_gap_new, vx[i], True)
+                if a_nf_new < -safe_braking:
+                    continue  # safety criterion
+                a_nf_old = _idm_of(nf, vx, v_des, th, s0, am, dc, de,
+                                   x[nl] - x[nf] - length if nl != NO_CAR else np.inf, vx[nl] if nl != NO_CAR else 0.0, nl != NO_CAR)
+                nf_gain = a_nf_new - a_nf_old
+            incentive = a_self_new - a_self_old + politeness * (nf_gain + of_gain)
+            if incentive > threshold and incentive > best:
+                best, target[i] = incentive, cand
+    return target
 
 
 def mobil_lane_choice(
@@ -187,62 +217,23 @@ def mobil_lane_choice(
     advantage_threshold: float,
     deciders: np.ndarray,
 ) -> MobilDecision:
-    """MOBIL (Kesting et al. 2007) for the cars in ``deciders`` (bool mask), all lanes at once.
+    """MOBIL (Kesting et al. 2007) for the cars in ``deciders`` (bool mask).
 
-    For each candidate lane ``l +- 1``: the car's own gain ``a_new - a_old`` plus
-    ``politeness`` times the gains of the new follower and the old follower must exceed
-    ``advantage_threshold``, and the new follower must not brake harder than ``safe_braking``.
-    The best admissible candidate wins.  Accelerations use plain IDM on lane leaders.
+    For each neighbouring lane: the car's own gain ``a_new - a_old`` plus ``politeness``
+    times the gains of the new follower and of the old follower must exceed
+    ``advantage_threshold`` (m/s^2), and the new follower must not have to brake harder
+    than ``safe_braking`` (m/s^2); the best admissible lane wins.  Accelerations are plain
+    IDM on lane leaders.
     """
-    n = len(x)
-    dx = x[None, :] - x[:, None]
-    not_self = ~np.eye(n, dtype=bool)
-    same = (lanes[None, :] == lanes[:, None]) & not_self
-    own_leader = nearest_ahead(dx, same)
-    own_follower = nearest_behind(dx, same)
-    gap, v_lead, has = gap_and_speed(x, vx, own_leader, length)
-    a_self_old = idm_accel(vx, params, gap, v_lead, has)
-
-    # old follower: now behind me, after my change behind my old leader
-    of = own_follower
-    of_has = of != NO_CAR
-    of_safe = np.where(of_has, of, 0)
-    p_of = params.take(of_safe)
-    of_gap_old = np.where(of_has, x - x[of_safe] - length, np.inf)
-    a_of_old = idm_accel(vx[of_safe], p_of, of_gap_old, vx, of_has)
-    of_gap_new = np.where(has, gap + x - x[of_safe], np.inf)  # to my old leader
-    a_of_new = idm_accel(vx[of_safe], p_of, of_gap_new, v_lead, has)
-    of_gain = np.where(of_has, a_of_new - a_of_old, 0.0)
-
-    best_gain = np.full(n, -np.inf)
-    target = lanes.copy()
-    for direction in (-1, 1):  # two candidate lanes, each vectorised over all cars
-        cand = lanes + direction
-        valid = deciders & (cand >= 0) & (cand < n_lanes)
-        in_cand = (lanes[None, :] == cand[:, None]) & not_self
-        new_leader = nearest_ahead(dx, in_cand)
-        new_follower = nearest_behind(dx, in_cand)
-        nl_gap, nl_v, nl_has = gap_and_speed(x, vx, new_leader, length)
-        a_self_new = idm_accel(vx, params, nl_gap, nl_v, nl_has)
-        nf_has = new_follower != NO_CAR
-        nf = np.where(nf_has, new_follower, 0)
-        p_nf = params.take(nf)
-        nf_gap_new = np.where(nf_has, x - x[nf] - length, np.inf)
-        a_nf_new = idm_accel(vx[nf], p_nf, nf_gap_new, vx, nf_has)
-        nf_gap_old = np.where(nl_has & nf_has, x[np.where(nl_has, new_leader, 0)] - x[nf] - length, np.inf)
-        a_nf_old = idm_accel(vx[nf], p_nf, nf_gap_old, nl_v, nl_has & nf_has)
-        nf_gain = np.where(nf_has, a_nf_new - a_nf_old, 0.0)
-        safe = (~nf_has | (a_nf_new >= -safe_braking)) & (nl_gap > 0) & (~nf_has | (nf_gap_new > 0))
-        incentive = a_self_new - a_self_old + politeness * (nf_gain + of_gain)
-        ok = valid & safe & (incentive > advantage_threshold) & (incentive > best_gain)
-        best_gain = np.where(ok, incentive, best_gain)
-        target = np.where(ok, cand, target)
+    lanes = np.asarray(lanes, dtype=np.int64)
+    target = _mobil(
+        np.asarray(x, dtype=np.float64), np.asarray(vx, dtype=np.float64), lanes, int(n_lanes),
+        *(np.asarray(p, dtype=np.float64) for p in params.as_tuple()),
+        float(length), float(politeness), float(safe_braking), float(advantage_threshold), np.asarray(deciders, dtype=np.bool_),
+    )
     return MobilDecision(target_lane=target, changed=target != lanes)
 
 
 def sample_idm_arrays(rng: np.random.Generator, n: int, ranges: dict[str, tuple[float, float]]) -> IdmArrays:
     """Draw per-car IDM parameters from uniform ranges (Table I)."""
-    u = lambda key: rng.uniform(*ranges[key], size=n)  # noqa: E731
-    return IdmArrays(
-        v_des=u("v_des"), time_headway=u("time_headway"), s_min=u("s_min"), a_max=u("a_max"), d_cmf=u("d_cmf"), delta=u("delta")
-    )
+    return IdmArrays(*(rng.uniform(*ranges[f], size=n) for f in IdmArrays.FIELDS))

@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 
 @dataclass
@@ -49,7 +50,36 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
     return np.arctan2(np.sin(a), np.cos(a))
 
 
-MAX_HEADING = 1.2  # rad, guard on the heading a lateral command may ask for (|tan| stays finite)
+MAX_HEADING = 1.2  # rad, guard on the heading a lateral command may ask for
+
+
+@njit(cache=True)
+def integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_steering, max_steering_rate):
+    """Advance every car one step ``dt`` (s), in place.
+
+    Positions use the velocities before the update (explicit Euler, eqs. 4-5).  ``a_lon``
+    changes the speed along the heading (``v' = max(v + a_lon dt, 0)``: no reversing; for
+    the small headings of a lane change this is eq. 6 to within ``1 - cos(heading)``).  The
+    lateral update of eq. 7 is a *request*: the heading ``atan2(vy + a_lat dt, vx + a_lon dt)``
+    is reached only as far as the steering limits allow (yaw rate ``v' tan(delta) / L``), and
+    the velocity is ``v'`` along the resulting heading.
+    """
+    step = max_steering_rate * dt
+    for i in range(x.shape[0]):
+        phi, delta = heading[i], steering[i]
+        x[i] += vx[i] * dt
+        y[i] += vy[i] * dt
+        speed = max(np.hypot(vx[i], vy[i]) + a_lon[i] * dt, 0.0)
+        if speed > 1e-6:
+            wanted_phi = np.arctan2(vy[i] + a_lat[i] * dt, max(vx[i] + a_lon[i] * dt, 1e-9))
+            wanted_phi = min(max(wanted_phi, -MAX_HEADING), MAX_HEADING)
+            turn = np.arctan2(np.sin(wanted_phi - phi), np.cos(wanted_phi - phi))
+            wanted_delta = np.arctan(turn * wheelbase / (speed * dt))
+            delta = min(max(wanted_delta, max(delta - step, -max_steering)), min(delta + step, max_steering))
+            phi = phi + speed * np.tan(delta) / wheelbase * dt
+        heading[i], steering[i] = phi, delta
+        vx[i] = speed * np.cos(phi)
+        vy[i] = speed * np.sin(phi)
 
 
 def step_kinematics(
@@ -60,37 +90,13 @@ def step_kinematics(
     wheelbase: float,
     max_steering: float,
     max_steering_rate: float,
-    movable: np.ndarray | None = None,
 ) -> VehicleArrays:
-    """Advance every car one step ``dt`` (s) in place and return ``state``.
-
-    Positions use the velocities before the update (explicit Euler, eqs. 4-5).  ``a_lon``
-    changes the speed along the heading (``v' = max(v + a_lon dt, 0)``: no reversing; for
-    the small headings of a lane change this is eq. 6 to within ``1 - cos(heading)``).  The
-    lateral update of eq. 7 is a *request*: the heading ``atan2(vy + a_lat dt, vx + a_lon dt)``
-    is reached only as far as the steering limits allow (yaw rate ``v' tan(delta) / L``), and
-    the velocity is ``v'`` along the resulting heading.  ``movable`` (bool mask) freezes the
-    other cars (the blocked car).
-    """
-    x, y, vx, vy, phi, delta = state.x, state.y, state.vx, state.vy, state.heading, state.steering
-    new_x = x + vx * dt
-    new_y = y + vy * dt
-    speed = np.maximum(np.hypot(vx, vy) + a_lon * dt, 0.0)
-    moving = speed > 1e-6
-    wanted_phi = np.minimum(np.maximum(np.arctan2(vy + a_lat * dt, np.maximum(vx + a_lon * dt, 1e-9)), -MAX_HEADING), MAX_HEADING)
-    safe_v = np.where(moving, speed, 1.0)
-    wanted_delta = np.where(moving, np.arctan(wrap_angle(wanted_phi - phi) * wheelbase / (safe_v * dt)), delta)
-    step = max_steering_rate * dt
-    new_delta = np.minimum(np.maximum(wanted_delta, np.maximum(delta - step, -max_steering)), np.minimum(delta + step, max_steering))
-    new_phi = phi + speed * np.tan(new_delta) / wheelbase * dt
-    new_vx = speed * np.cos(new_phi)
-    new_vy = speed * np.sin(new_phi)
-    if movable is not None:
-        keep = ~movable
-        new_x[keep], new_y[keep] = x[keep], y[keep]
-        new_vx[keep], new_vy[keep] = vx[keep], vy[keep]
-        new_phi[keep], new_delta[keep] = phi[keep], delta[keep]
-    state.x, state.y, state.vx, state.vy, state.heading, state.steering = new_x, new_y, new_vx, new_vy, new_phi, new_delta
+    """Advance ``state`` one step in place (see :func:`integrate`) and return it."""
+    integrate(
+        state.x, state.y, state.vx, state.vy, state.heading, state.steering,
+        np.asarray(a_lon, dtype=np.float64), np.asarray(a_lat, dtype=np.float64),
+        float(dt), float(wheelbase), float(max_steering), float(max_steering_rate),
+    )
     return state
 
 

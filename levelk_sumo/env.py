@@ -10,7 +10,7 @@ blocked car, 2.. the background.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import gymnasium as gym
 import numpy as np
@@ -18,8 +18,9 @@ import numpy as np
 from levelk_sumo import scenarios
 from levelk_sumo.collision import collisions_with
 from levelk_sumo.config import EnvConfig, from_dict
-from levelk_sumo.drivers import cooperative_leaders, gap_and_speed, idm_accel, mobil_lane_choice, sample_idm_arrays
-from levelk_sumo.dynamics import VehicleArrays, pd_lateral_accel, step_kinematics
+from levelk_sumo.drivers import mobil_lane_choice, sample_idm_arrays
+from levelk_sumo.dynamics import VehicleArrays
+from levelk_sumo.physics import advance_scene
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.observation import OBS_BOUND, encode_observations, observation_size
 from levelk_sumo.population import RULE_BASED, BackgroundPolicy, check_policies, draw_levels
@@ -60,6 +61,7 @@ class LevelKMergeEnv(gym.Env):
         render_mode: str | None = None,
         background_policies: Mapping[int, BackgroundPolicy] | None = None,
         scenario_dir: str | Path | None = None,
+        bridge_wrapper: Callable[[Any], Any] | None = None,
     ):
         if config is None:
             config = EnvConfig()
@@ -85,6 +87,7 @@ class LevelKMergeEnv(gym.Env):
         self._lane_low = self._lane_centres - self.road.lane_width / 2
         self._lane_high = self._lane_centres + self.road.lane_width / 2
         self._bridge = None
+        self._bridge_wrapper = bridge_wrapper  # e.g. a recorder of the SUMO calls (benchmarks, replay)
         self._episode = 0
         self.state: VehicleArrays | None = None
 
@@ -100,10 +103,9 @@ class LevelKMergeEnv(gym.Env):
         from levelk_sumo.sumo_bridge import SumoBridge  # the one module that talks to SUMO
 
         if self._bridge is None:
-            self._bridge = SumoBridge(
-                self.files.sumocfg, gui=self.render_mode == "human", view_settings=self.files.view_settings
-            )
-            self._bridge.start(sumo_seed)
+            bridge = SumoBridge(self.files.sumocfg, gui=self.render_mode == "human", view_settings=self.files.view_settings)
+            bridge.start(sumo_seed)
+            self._bridge = self._bridge_wrapper(bridge) if self._bridge_wrapper else bridge
         elif reseed:
             self._bridge.reload(sumo_seed)
         else:
@@ -155,7 +157,6 @@ class LevelKMergeEnv(gym.Env):
         self.cooperation[agent_like] = 0.0  # learned drivers decide for themselves
         self.idm.v_des[BLOCKED] = 0.0
         self.movable = self.driver != STATIC
-        self._movable_f = self.movable.astype(np.float64)  # zeroes the blocked car's acceleration
         self.rule_based = self.driver == RULE_BASED
         self.learned_levels = [int(lv) for lv in np.unique(self.driver[learned])]
 
@@ -229,19 +230,6 @@ class LevelKMergeEnv(gym.Env):
             actions = self.background_policies[level].act(self._observe_cars(cars))
             self._apply_actions(cars, actions)
 
-    def _accelerations(self) -> tuple[np.ndarray, np.ndarray]:
-        cfg = self.config
-        s = self.state
-        veh = cfg.vehicle
-        yields = self.np_random.random(len(s.x)) < self.cooperation
-        leader = cooperative_leaders(
-            s.x, s.y, s.heading, self.lanes, self._lane_low, self._lane_high, self.eta_percept, yields, veh.length, veh.width
-        )
-        gap, v_lead, has = gap_and_speed(s.x, s.vx, leader, veh.length)
-        a_lon = np.maximum(idm_accel(s.vx, self.idm, gap, v_lead, has), -veh.max_brake) * self._movable_f
-        a_lat = pd_lateral_accel(s.y, s.vy, self._lane_centres[self.target_lanes], veh.kp_lat, veh.kd_lat)
-        return a_lon, a_lat
-
     def _push_poses(self) -> None:
         s = self.state
         self._bridge.set_poses(s.x, s.y, s.heading, s.speed, self.lanes)
@@ -250,10 +238,17 @@ class LevelKMergeEnv(gym.Env):
         """One 0.1 s step of every car; returns True if the ego collided."""
         cfg = self.config
         veh = cfg.vehicle
-        a_lon, a_lat = self._accelerations()
-        step_kinematics(self.state, a_lon, a_lat, cfg.sim_step, veh.wheelbase, veh.max_steering, veh.max_steering_rate)
         s = self.state
-        self.lanes = self.road.lane_of(s.y)
+        yields = self.np_random.random(len(s.x)) < self.cooperation
+        idm = self.idm
+        advance_scene(
+            s.x, s.y, s.vx, s.vy, s.heading, s.steering, self.lanes, self.target_lanes,
+            idm.v_des, idm.time_headway, idm.s_min, idm.a_max, idm.d_cmf, idm.delta,
+            self.eta_percept, yields, self.movable,
+            self._lane_low, self._lane_high, self._lane_centres, self.road.y_min, self.road.lane_width,
+            veh.kp_lat, veh.kd_lat, veh.max_brake, cfg.sim_step, veh.wheelbase, veh.max_steering, veh.max_steering_rate,
+            veh.length, veh.width,
+        )
         self.time += cfg.sim_step
         self._push_poses()
         self._bridge.step()

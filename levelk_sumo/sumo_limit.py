@@ -121,3 +121,43 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+class BridgeRecorder:
+    """Wraps a :class:`SumoBridge` and records every call that gives SUMO work.
+
+    The benchmark installs it on the env, runs the env, then :func:`replay_sumo_work`
+    feeds exactly the same calls (the same cars, the same poses) to a fresh bridge with
+    nothing else computed: the SUMO limit of that very workload.
+    """
+
+    RECORDED = ("clear", "reload", "add_vehicles", "set_poses", "step")
+
+    def __init__(self, bridge: SumoBridge):
+        self._bridge = bridge
+        self.calls: list[tuple[str, tuple]] = []
+
+    def __getattr__(self, name):
+        attr = getattr(self._bridge, name)
+        if name not in self.RECORDED:
+            return attr
+
+        def record(*args):
+            self.calls.append((name, tuple(np.array(a, copy=True) if isinstance(a, np.ndarray) else a for a in args)))
+            return attr(*args)
+
+        return record
+
+
+def replay_sumo_work(sumocfg: str | Path, calls: list[tuple[str, tuple]], seed: int = 0) -> dict:
+    """Time a fresh bridge running the recorded ``calls``; returns steps/s and decisions/s."""
+    steps = sum(name == "step" for name, _ in calls)
+    with SumoBridge(sumocfg) as sim:
+        sim.start(seed)
+        methods = {name: getattr(sim, name) for name in BridgeRecorder.RECORDED}
+        clock = time.perf_counter
+        t0 = clock()
+        for name, args in calls:
+            methods[name](*args)
+        wall = clock() - t0
+    return {"steps_per_s": steps / wall, "decisions_per_s": steps / wall / STEPS_PER_DECISION, "n_steps": steps, "wall_s": wall}

@@ -6,13 +6,11 @@ import pytest
 from levelk_sumo.drivers import (
     NO_CAR,
     IdmArrays,
+    cooperative_leaders,
     gap_and_speed,
     idm_accel,
+    lane_neighbours,
     mobil_lane_choice,
-    nearest_ahead,
-    nearest_behind,
-    select_leaders,
-    yield_area_intruders,
 )
 
 L, W = 4.0, 1.8
@@ -47,49 +45,82 @@ def test_idm_stop_command_brakes():
     assert a[0] < -10
 
 
-def test_nearest_ahead_and_behind():
-    x = np.array([0.0, 10.0, 5.0, 20.0])
-    dx = x[None, :] - x[:, None]
-    cand = np.ones((4, 4), dtype=bool)
-    np.fill_diagonal(cand, False)
-    np.testing.assert_array_equal(nearest_ahead(dx, cand), [2, 3, 1, NO_CAR])
-    np.testing.assert_array_equal(nearest_behind(dx, cand), [NO_CAR, 2, 0, 1])
+def test_lane_neighbours():
+    x = np.array([0.0, 10.0, 5.0, 20.0, 7.0])
+    lanes = np.array([0, 0, 0, 0, 1])
+    assert lane_neighbours(x, lanes, 2, 0, 2) == (1, 0)
+    assert lane_neighbours(x, lanes, 3, 0, 3) == (NO_CAR, 1)
+    assert lane_neighbours(x, lanes, 2, 1, 2) == (4, NO_CAR)  # beside: the other lane's car is ahead
 
 
-def scene_for_yield(intruder_y, eta):
-    # car 0 in the top lane (centre 4.5), car 1 ahead in the bottom lane (centre 1.5) drifting up
+LANE_LOW, LANE_HIGH = np.array([0.0, 3.0]), np.array([3.0, 6.0])
+
+
+def leaders_for_yield(intruder_y, eta, yields=True):
+    # car 0 in the top lane (centre 4.5), car 1 ahead in the bottom lane drifting up, car 2 further ahead in the top lane
     y = np.array([4.5, intruder_y, 4.5])
     x = np.array([0.0, 8.0, 20.0])
     lanes = np.array([1, 0, 1])
-    low, high = np.array([3.0, 0.0, 3.0]), np.array([6.0, 3.0, 6.0])
-    mask = yield_area_intruders(y, np.zeros(3), lanes, low, high, np.full(3, eta), L, W)
-    return x, lanes, mask
+    return cooperative_leaders(
+        x, y, np.zeros(3), lanes, LANE_LOW, LANE_HIGH, np.full(3, eta), np.array([yields, False, False]), L, W
+    )
 
 
 def test_yield_area_uses_eta_percept_margin():
     # intruder body top edge = y + 0.9; it reaches 0.2 m into the top lane when y = 2.3
-    _, _, mask = scene_for_yield(2.3, eta=0.1)
-    assert mask[0, 1]
-    _, _, mask = scene_for_yield(2.3, eta=0.25)
-    assert not mask[0, 1]
+    assert leaders_for_yield(2.3, eta=0.1)[0] == 1
+    assert leaders_for_yield(2.3, eta=0.25)[0] == 2
     # negative margin: perceived before crossing the line (top edge 2.95, 0.05 m short)
-    _, _, mask = scene_for_yield(2.05, eta=-0.1)
-    assert mask[0, 1]
-    _, _, mask = scene_for_yield(2.05, eta=0.0)
-    assert not mask[0, 1]
+    assert leaders_for_yield(2.05, eta=-0.1)[0] == 1
+    assert leaders_for_yield(2.05, eta=0.0)[0] == 2
 
 
 def test_cooperative_driver_yields_only_when_drawn():
-    x, lanes, mask = scene_for_yield(2.5, eta=0.0)
-    dx = x[None, :] - x[:, None]
-    same = lanes[None, :] == lanes[:, None]
-    assert select_leaders(dx, same, mask, np.array([True, False, False]))[0] == 1  # yields to the intruder
-    assert select_leaders(dx, same, mask, np.array([False, False, False]))[0] == 2  # ignores it
+    assert leaders_for_yield(2.5, eta=0.0, yields=True)[0] == 1  # yields to the intruder
+    assert leaders_for_yield(2.5, eta=0.0, yields=False)[0] == 2  # ignores it
+
+
+def test_heading_widens_the_intrusion():
+    # a car turned towards the line reaches further across it: 0.5 (L|sin h| + W|cos h|)
+    y = np.array([4.5, 2.0, 4.5])
+    x = np.array([0.0, 8.0, 20.0])
+    lanes = np.array([1, 0, 1])
+    args = (LANE_LOW, LANE_HIGH, np.full(3, 0.0), np.array([True, False, False]), L, W)
+    assert cooperative_leaders(x, y, np.zeros(3), lanes, *args)[0] == 2
+    assert cooperative_leaders(x, y, np.array([0.0, 0.3, 0.0]), lanes, *args)[0] == 1
+
+
+def test_leaders_match_pairwise_definition_on_random_scenes():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        n = 30
+        x = rng.uniform(0, 100, n)
+        y = rng.uniform(0.5, 5.5, n)
+        h = rng.uniform(-0.2, 0.2, n)
+        lanes = (y // 3.0).astype(np.int64)
+        eta = rng.uniform(-0.15, 0.15, n)
+        yields = rng.random(n) < 0.5
+        got = cooperative_leaders(x, y, h, lanes, LANE_LOW, LANE_HIGH, eta, yields, L, W)
+        half = 0.5 * (L * np.abs(np.sin(h)) + W * np.abs(np.cos(h)))
+        for i in range(n):
+            cands = []
+            for j in range(n):
+                if j == i or x[j] <= x[i]:
+                    continue
+                if lanes[j] == lanes[i]:
+                    cands.append(j)
+                elif yields[i] and lanes[j] == lanes[i] - 1 and y[j] + half[j] - LANE_LOW[lanes[i]] > eta[i]:
+                    cands.append(j)
+                elif yields[i] and lanes[j] == lanes[i] + 1 and LANE_HIGH[lanes[i]] - (y[j] - half[j]) > eta[i]:
+                    cands.append(j)
+            want = min(cands, key=lambda j: x[j]) if cands else NO_CAR
+            assert got[i] == want
 
 
 def test_gap_is_bumper_to_bumper():
     x = np.array([0.0, 10.0])
     gap, v, has = gap_and_speed(x, np.array([1.0, 2.0]), np.array([1, NO_CAR]), L)
+    assert np.isinf(gap[1])
     assert gap[0] == pytest.approx(6.0) and v[0] == 2.0 and has[0] and not has[1]
 
 

@@ -61,8 +61,3 @@ def test_steering_rate_and_angle_limits_bound_lateral_motion():
     assert abs(headings[1]) <= 2.0 * np.tan(MAX_RATE * DT) / L * DT + 1e-12
 
 
-def test_frozen_cars_do_not_move():
-    s = arrays(x=[0.0, 5.0], vx=[1.0, 0.0])
-    step_kinematics(s, np.array([1.0, 1.0]), np.array([1.0, 1.0]), DT, L, MAX_D, MAX_RATE, movable=np.array([True, False]))
-    assert s.x[1] == 5.0 and s.vx[1] == 0.0 and s.vy[1] == 0.0
-    assert s.x[0] > 0.0

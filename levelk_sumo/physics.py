@@ -1,0 +1,51 @@
+"""One 0.1 s step of every car of a scene, compiled: the co-simulation's hot path.
+
+Chains the level-0 driver (:mod:`levelk_sumo.drivers`), the PD lateral controller and the
+kinematics with steering limits (:mod:`levelk_sumo.dynamics`) over all cars at once.
+Every car follows the same longitudinal law (IDM on its desired speed, so the agents'
+speed commands brake for leaders too); only level-0 cars have a cooperation probability,
+so only they yield.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from levelk_sumo.drivers import NO_CAR, cooperative_leaders, idm_scalar
+from levelk_sumo.dynamics import integrate
+
+
+@njit(cache=True)
+def advance_scene(
+    x, y, vx, vy, heading, steering, lanes, target_lanes,
+    v_des, time_headway, s_min, a_max, d_cmf, delta,
+    eta_percept, yields, movable,
+    lane_low, lane_high, lane_centres, road_y_min, lane_width,
+    kp, kd, max_brake, dt, wheelbase, max_steering, max_steering_rate, length, width,
+):
+    """Advance all cars one step in place; ``lanes`` is updated to the lanes after the step.
+
+    ``yields`` are this step's Bernoulli(c) draws; ``movable`` False freezes a car (the
+    blocked one).  Accelerations: cooperative IDM (clipped at ``-max_brake``, m/s^2) and the
+    PD law on the offset from each car's target lane centre.
+    """
+    n = x.shape[0]
+    leader = cooperative_leaders(x, y, heading, lanes, lane_low, lane_high, eta_percept, yields, length, width)
+    a_lon = np.zeros(n)
+    a_lat = np.zeros(n)
+    for i in range(n):
+        if not movable[i]:
+            continue
+        j = leader[i]
+        if j == NO_CAR:
+            a = idm_scalar(vx[i], v_des[i], time_headway[i], s_min[i], a_max[i], d_cmf[i], delta[i], np.inf, 0.0, False)
+        else:
+            a = idm_scalar(vx[i], v_des[i], time_headway[i], s_min[i], a_max[i], d_cmf[i], delta[i], x[j] - x[i] - length, vx[j], True)
+        a_lon[i] = max(a, -max_brake)
+        a_lat[i] = -kp * (y[i] - lane_centres[target_lanes[i]]) - kd * vy[i]
+    integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_steering, max_steering_rate)
+    n_lanes = lane_centres.shape[0]
+    for i in range(n):
+        lane = int(np.floor((y[i] - road_y_min) / lane_width))
+        lanes[i] = min(max(lane, 0), n_lanes - 1)
