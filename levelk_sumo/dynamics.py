@@ -7,9 +7,9 @@ All functions work on numpy arrays over cars.  Coordinates: ``x`` along the road
 How steering relates to the paper's state: the heading is the direction of the velocity,
 ``phi = atan2(vy, vx)``, and a kinematic bicycle with wheelbase ``L`` turns at yaw rate
 ``omega = v tan(delta) / L``.  Each step the explicit-Euler update of eqs. 4-7 proposes a new
-velocity; the steering angle that would produce its heading change is clipped to
-``|delta| <= max_steering`` and ``|delta' - delta| <= max_steering_rate * dt``, and the
-lateral velocity follows the heading that the clipped steering yields.  A trajectory
+velocity; the lateral acceleration is realised by the steering angle that produces it,
+clipped to ``|delta| <= max_steering`` and ``|delta' - delta| <= max_steering_rate * dt``, and
+the velocity follows the heading that the clipped steering yields.  A trajectory
 produced here therefore never violates either limit.
 """
 
@@ -50,7 +50,7 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
     return np.arctan2(np.sin(a), np.cos(a))
 
 
-MAX_HEADING = 1.2  # rad, guard on the heading a lateral command may ask for
+MAX_HEADING = 1.0  # rad, guard on the heading a lateral request may ask for
 
 
 @njit(cache=True)
@@ -58,11 +58,14 @@ def integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_
     """Advance every car one step ``dt`` (s), in place.
 
     Positions use the velocities before the update (explicit Euler, eqs. 4-5).  ``a_lon``
-    changes the speed along the heading (``v' = max(v + a_lon dt, 0)``: no reversing; for
-    the small headings of a lane change this is eq. 6 to within ``1 - cos(heading)``).  The
-    lateral update of eq. 7 is a *request*: the heading ``atan2(vy + a_lat dt, vx + a_lon dt)``
-    is reached only as far as the steering limits allow (yaw rate ``v' tan(delta) / L``), and
-    the velocity is ``v'`` along the resulting heading.
+    changes the speed along the heading, ``v' = max(v + a_lon dt, 0)`` (no reversing; for
+    the small headings of a lane change this is eq. 6 to within ``1 - cos(heading)``).
+    Eqs. 6-7 give the velocity the PD law asks for, hence a wanted heading
+    ``atan2(vy + a_lat dt, vx + a_lon dt)``.  A kinematic bicycle (yaw rate ``v' tan(delta) / L``)
+    steers towards it: the wanted yaw rate is the one that reaches it in one step, capped at
+    ``sqrt(2 alpha |error|)`` so that the rate-limited steering (yaw acceleration
+    ``alpha ~ v' max_steering_rate / L``) can still bring the turn to rest on the wanted
+    heading; the steering is then clipped to the rate and angle limits.
     """
     step = max_steering_rate * dt
     for i in range(x.shape[0]):
@@ -71,10 +74,12 @@ def integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_
         y[i] += vy[i] * dt
         speed = max(np.hypot(vx[i], vy[i]) + a_lon[i] * dt, 0.0)
         if speed > 1e-6:
-            wanted_phi = np.arctan2(vy[i] + a_lat[i] * dt, max(vx[i] + a_lon[i] * dt, 1e-9))
-            wanted_phi = min(max(wanted_phi, -MAX_HEADING), MAX_HEADING)
-            turn = np.arctan2(np.sin(wanted_phi - phi), np.cos(wanted_phi - phi))
-            wanted_delta = np.arctan(turn * wheelbase / (speed * dt))
+            wanted = np.arctan2(vy[i] + a_lat[i] * dt, max(vx[i] + a_lon[i] * dt, 1e-9))
+            wanted = min(max(wanted, -MAX_HEADING), MAX_HEADING)
+            error = np.arctan2(np.sin(wanted - phi), np.cos(wanted - phi))
+            yaw_accel = speed * max_steering_rate / wheelbase
+            yaw_rate = min(abs(error) / dt, np.sqrt(2.0 * yaw_accel * abs(error)))
+            wanted_delta = np.arctan(np.copysign(yaw_rate, error) * wheelbase / speed)
             delta = min(max(wanted_delta, max(delta - step, -max_steering)), min(delta + step, max_steering))
             phi = phi + speed * np.tan(delta) / wheelbase * dt
         heading[i], steering[i] = phi, delta

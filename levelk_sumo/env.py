@@ -48,7 +48,8 @@ class LevelKMergeEnv(gym.Env):
     """Merging (odd levels) or keep-lane (even levels) in a dense jam, co-simulated with SUMO.
 
     Actions: 6 = {0, 3, 5} m/s desired speed x {stay, change lane}; "stay" tracks the lane
-    the ego's centre is in, "change" the neighbouring lane.  Observation: see
+    the ego's centre is in, "change" the lane to its left (towards the top lane; in the top
+    lane it stays, as a left lane change in AutomotiveDrivingModels).  Observation: see
     :mod:`levelk_sumo.observation`.  ``info["reward_components"]`` names every reward term;
     ``info["outcome"]`` is "success", "collision" or "timeout" at the end of an episode.
     """
@@ -203,15 +204,15 @@ class LevelKMergeEnv(gym.Env):
         """Observations (M, obs_dim) of any cars, as the ego sees the world."""
         return self._observe_cars(np.asarray(observers))
 
-    def _neighbour_lane(self, lanes: np.ndarray) -> np.ndarray:
-        up = lanes + 1
-        return np.where(up < self.road.n_lanes, up, lanes - 1)
+    def _left_lane(self, lanes: np.ndarray) -> np.ndarray:
+        """The lane a "change lane" action targets: one to the left (up), if the road has it."""
+        return np.minimum(lanes + 1, self.road.n_lanes - 1)
 
     def _apply_actions(self, cars: np.ndarray, actions: np.ndarray) -> None:
         v_des, change = decode_actions(actions, self._speeds)
         self.idm.v_des[cars] = v_des
         lanes = self.lanes[cars]
-        self.target_lanes[cars] = np.where(change, self._neighbour_lane(lanes), lanes)
+        self.target_lanes[cars] = np.where(change, self._left_lane(lanes), lanes)
 
     def _decide_background(self) -> None:
         """Level-0 lane choices (MOBIL) and one batched forward pass per learned level."""

@@ -16,7 +16,7 @@ from levelk_sumo.drivers import NO_CAR, cooperative_leaders, idm_scalar
 from levelk_sumo.dynamics import integrate
 
 
-@njit(cache=True)
+@njit  # not cached: numba's cache would not notice edits to the kernels it inlines from other modules
 def advance_scene(
     x, y, vx, vy, heading, steering, lanes, target_lanes,
     v_des, time_headway, s_min, a_max, d_cmf, delta,

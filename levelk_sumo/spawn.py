@@ -104,13 +104,14 @@ def spawn_scene(
     else:
         ego_lane = high
         want = scene.blocked_x + rng.uniform(*task.keep_lane_start_offset)
-        if top == 0:
-            raise ConfigError("a keep-lane episode needs at least one top-lane car (scene.n_cars >= 1)")
-        take = int(np.argmin(np.abs(top_x - want)))
-        ego_x = float(top_x[take])
-        top_x = np.delete(top_x, take)
-        # the background keeps n_background cars: the bottom lane takes the freed one
-        bottom_x = _queue_backwards(rng, scene.blocked_x, bottom + 1, length, scene.gap)
+        if top:
+            take = int(np.argmin(np.abs(top_x - want)))
+            ego_x = float(top_x[take])
+            top_x = np.delete(top_x, take)
+            bottom += 1  # the background keeps n_background cars: the bottom lane takes the freed one
+        else:
+            ego_x = want
+        bottom_x = _queue_backwards(rng, scene.blocked_x, bottom, length, scene.gap)
 
     x = np.concatenate([[ego_x, scene.blocked_x], bottom_x, top_x])
     lanes = np.concatenate([[ego_lane, low], np.full(len(bottom_x), low), np.full(len(top_x), high)]).astype(np.int64)

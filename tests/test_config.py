@@ -1,0 +1,54 @@
+"""Typed configs: YAML and CLI fill them, unknown keys and bad values are rejected by name."""
+
+import pytest
+
+from levelk_sumo.config import DRIVER_PARAM_SETS, EnvConfig, load_config, parse_overrides, save_config
+from levelk_sumo.errors import ConfigError
+
+
+def test_defaults_are_the_papers_numbers():
+    c = EnvConfig()
+    assert c.sim_step == 0.1 and c.decision_period == 5
+    assert c.scene.n_cars == (10, 50) and c.scene.gap == (1.0, 6.0)
+    assert c.scene.v0 == (1.0, 2.0) and c.scene.lateral_offset == (-0.75, 0.75) and c.scene.heading == (-0.1, 0.1)
+    assert c.vehicle.kp_lat == 3.0 and c.vehicle.kd_lat == 3.0
+    assert c.vehicle.max_steering == 0.5 and c.vehicle.max_steering_rate == 0.4
+    assert c.driver_params().time_headway == (3.5, 4.5)
+    assert DRIVER_PARAM_SETS["lineage_headway"].time_headway == (1.0, 2.0)
+
+
+def test_yaml_and_overrides(tmp_path):
+    f = tmp_path / "c.yaml"
+    f.write_text("scene:\n  n_cars: [20, 30]\ndriver_set: lineage_headway\n")
+    c = load_config(EnvConfig, f, parse_overrides(["task.timeout=30", "observation.n_slots=6"]))
+    assert c.scene.n_cars == (20, 30) and c.task.timeout == 30.0 and c.observation.n_slots == 6
+    assert c.driver_params().time_headway == (1.0, 2.0)
+    out = tmp_path / "resolved.yaml"
+    save_config(c, out)
+    assert load_config(EnvConfig, out) == c
+
+
+def test_unknown_key_is_named_with_suggestion():
+    with pytest.raises(ConfigError, match=r"unknown config key 'scene.n_car'.*did you mean 'scene.n_cars'"):
+        load_config(EnvConfig, None, {"scene.n_car": "[5, 5]"})
+    with pytest.raises(ConfigError, match="unknown config key 'sim_stepp'"):
+        load_config(EnvConfig, None, {"sim_stepp": "0.2"})
+
+
+def test_bad_values_are_named(tmp_path):
+    with pytest.raises(ConfigError, match="scene.n_cars"):
+        load_config(EnvConfig, None, {"scene.n_cars": "[50, 10]"})
+    with pytest.raises(ConfigError, match="expected an integer"):
+        load_config(EnvConfig, None, {"decision_period": "fast"})
+    with pytest.raises(ConfigError, match="unknown driver_set 'papr'"):
+        load_config(EnvConfig, None, {"driver_set": "papr"})
+    with pytest.raises(ConfigError, match="task.task"):
+        load_config(EnvConfig, None, {"task.task": "overtake"})
+    with pytest.raises(ConfigError, match="config file not found"):
+        load_config(EnvConfig, tmp_path / "nope.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("scene: [unclosed\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_config(EnvConfig, bad)
+    with pytest.raises(ConfigError, match="key=value"):
+        parse_overrides(["scene.n_cars"])
