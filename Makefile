@@ -33,7 +33,7 @@ bench: ## decisions/s of the env with 50 level-0 cars beside the SUMO limit, and
 	$(PYTHON) -m levelk_sumo.cli bench $(ARGS)
 
 baseline: ## level-0 ego against level-0 traffic, 50 cars, EPISODES episodes: the matrix's first row
-	$(PYTHON) -m levelk_sumo.cli baseline --episodes $(EPISODES) $(ARGS)
+	$(PYTHON) -m levelk_sumo.cli baseline --episodes $(EPISODES) --out results/baseline_level0.json --update-readme $(ARGS)
 
 clean:
 	rm -rf .pytest_cache build *.egg-info
