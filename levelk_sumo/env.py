@@ -17,11 +17,11 @@ import numpy as np
 
 from levelk_sumo import scenarios
 from levelk_sumo.collision import collisions_with
-from levelk_sumo.config import EnvConfig, from_dict
-from levelk_sumo.drivers import mobil_lane_choice, sample_idm_arrays
+from levelk_sumo.config import EnvConfig, from_dict, to_dict
+from levelk_sumo.drivers import IdmArrays, mobil_lane_choice, sample_idm_arrays
 from levelk_sumo.dynamics import VehicleArrays
 from levelk_sumo.physics import advance_scene
-from levelk_sumo.errors import ConfigError
+from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.observation import OBS_BOUND, encode_observations, observation_size
 from levelk_sumo.population import RULE_BASED, BackgroundPolicy, check_policies, draw_levels
 from levelk_sumo.road import load_road_geometry
@@ -157,9 +157,7 @@ class LevelKMergeEnv(gym.Env):
             getattr(self.idm, name)[agent_like] = getattr(ego_idm, name)
         self.cooperation[agent_like] = 0.0  # learned drivers decide for themselves
         self.idm.v_des[BLOCKED] = 0.0
-        self.movable = self.driver != STATIC
-        self.rule_based = self.driver == RULE_BASED
-        self.learned_levels = [int(lv) for lv in np.unique(self.driver[learned])]
+        self._derive_driver_masks()
 
         self.time = 0.0
         self.top_lane_time = 0.0
@@ -174,6 +172,14 @@ class LevelKMergeEnv(gym.Env):
             self._bridge.set_colors(self.ids, self.car_colours())
             self._bridge.track(self.ids[EGO])
         return self._observe(), self._info({})
+
+    def _derive_driver_masks(self) -> None:
+        self.movable = self.driver != STATIC
+        self.rule_based = self.driver == RULE_BASED
+        self.learned_levels = [int(lv) for lv in np.unique(self.driver[self.driver > RULE_BASED])]
+        missing = [lv for lv in self.learned_levels if lv not in self.background_policies]
+        if missing:
+            raise PolicyError(f"cars of level(s) {missing} have no policy; pass background_policies")
 
     # ------------------------------------------------------------------ dynamics
 
@@ -310,6 +316,61 @@ class LevelKMergeEnv(gym.Env):
         if self.outcome is not None:
             info["is_success"] = self.outcome == "success"
         return info
+
+    # ------------------------------------------------------------------ saved moments
+
+    #: Per-episode arrays of the project's own state (everything SUMO does not hold).
+    _SNAPSHOT_ARRAYS = ("lanes", "target_lanes", "eta_percept", "cooperation", "driver")
+    _SNAPSHOT_SCALARS = ("time", "top_lane_time", "passed", "outcome", "_episode")
+
+    def snapshot(self) -> dict[str, Any]:
+        """The project's state at this moment: car states, driver parameters, who drives which
+        car, episode clocks and the RNG state (a plain dict of numpy arrays and scalars).
+
+        Together with SUMO's own saved state it lets an episode continue exactly from here.
+        """
+        if self.state is None:
+            raise RuntimeError("call reset() before snapshot()")
+        snap: dict[str, Any] = {name: getattr(self, name).copy() for name in self._SNAPSHOT_ARRAYS}
+        snap.update({name: getattr(self, name) for name in self._SNAPSHOT_SCALARS})
+        for name in ("x", "y", "vx", "vy", "heading", "steering"):
+            snap[f"state_{name}"] = getattr(self.state, name).copy()
+        for name in IdmArrays.FIELDS:
+            snap[f"idm_{name}"] = getattr(self.idm, name).copy()
+        snap["ids"] = list(self.ids)
+        snap["rng_state"] = self.np_random.bit_generator.state
+        snap["config"] = to_dict(self.config)
+        return snap
+
+    def restore(self, snap: dict[str, Any], sumo_state: str | Path | None = None) -> np.ndarray:
+        """Continue from a :meth:`snapshot` (and, if given, a SUMO state file saved at the same moment).
+
+        Without ``sumo_state`` the cars are re-added to SUMO at the snapshot's poses.  Returns
+        the ego's observation.  The env's config must be the one the snapshot was taken with.
+        """
+        if snap.get("config") != to_dict(self.config):
+            raise ConfigError("the snapshot was taken with another env config; build the env from the recording's config")
+        if self._bridge is None:
+            self.reset(seed=0)  # starts SUMO; everything is overwritten below
+        for name in self._SNAPSHOT_ARRAYS:
+            setattr(self, name, np.array(snap[name]))
+        for name in self._SNAPSHOT_SCALARS:
+            setattr(self, name, snap[name])
+        self.state = VehicleArrays(*(np.array(snap[f"state_{n}"], dtype=np.float64) for n in ("x", "y", "vx", "vy", "heading", "steering")))
+        self.idm = IdmArrays(*(np.array(snap[f"idm_{n}"], dtype=np.float64) for n in IdmArrays.FIELDS))
+        self.ids = list(snap["ids"])
+        self.np_random.bit_generator.state = snap["rng_state"]
+        self._derive_driver_masks()
+        if sumo_state is not None:
+            self._bridge.load_state(sumo_state)
+            if list(self._bridge.ids) != self.ids:
+                raise ConfigError(f"SUMO state {sumo_state} holds other cars than the snapshot")
+        else:
+            self._bridge.clear()
+            types = ["ego", "blocked"] + ["car"] * (len(self.ids) - FIRST_BACKGROUND)
+            self._bridge.add_vehicles(self.ids, types, self.lanes)
+            self._push_poses()
+        return self._observe()
 
     # ------------------------------------------------------------------ rendering & lifecycle
 

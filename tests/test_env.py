@@ -266,3 +266,36 @@ def test_step_before_reset_and_after_end(make_env):
     env.reset(seed=0)
     with pytest.raises(ValueError, match="action"):
         env.step(7)
+
+
+@pytest.mark.parametrize("with_sumo_state", [False, True])
+def test_continue_from_a_saved_moment_reproduces_the_episode(make_env, tmp_path, with_sumo_state):
+    env = make_env(config((30, 30)))
+    env.reset(seed=11)
+    actions = [CHANGE_3, STAY_3, CHANGE_0, CHANGE_5, STAY_0, CHANGE_3, CHANGE_3, STAY_5] * 3
+    for a in actions[:5]:
+        env.step(a)
+    snap = env.snapshot()
+    sumo_state = env.bridge.save_state(tmp_path / "moment.xml") if with_sumo_state else None
+    rest = []
+    for a in actions[5:]:
+        obs, r, term, trunc, info = env.step(a)
+        rest.append((obs, r, info["outcome"]))
+        if term or trunc:
+            break
+    env.reset(seed=99)  # somewhere else entirely
+    env.restore(snap, sumo_state)
+    for (obs, r, outcome), a in zip(rest, actions[5:]):
+        obs2, r2, _, _, info2 = env.step(a)
+        np.testing.assert_array_equal(obs, obs2)
+        assert r == r2 and outcome == info2["outcome"]
+    np.testing.assert_allclose(env.bridge.read_state()["x"], env.state.x, atol=1e-5)
+
+
+def test_restore_rejects_another_config(make_env):
+    env = make_env(config((10, 10)))
+    env.reset(seed=0)
+    snap = env.snapshot()
+    snap["config"] = dict(snap["config"], sim_step=0.2)
+    with pytest.raises(ConfigError, match="another env config"):
+        env.restore(snap)
