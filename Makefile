@@ -5,7 +5,7 @@ LEVEL ?= 1
 EPISODES ?= 500
 ARGS ?=
 
-.PHONY: help install system-deps net test smoke bench baseline train-level clean
+.PHONY: help install system-deps net test smoke bench baseline train-level evaluate-level clean
 
 help:
 	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*##/\t/'
@@ -37,3 +37,9 @@ baseline: ## level-0 ego against level-0 traffic, 50 cars, EPISODES episodes: th
 
 clean:
 	rm -rf .pytest_cache build *.egg-info
+
+train-level: ## train level LEVEL of the curriculum (resumes an interrupted run from its checkpoint)
+	$(PYTHON) -m levelk_sumo.cli train-level --level $(LEVEL) $(ARGS)
+
+evaluate-level: ## evaluate level LEVEL in its training population, 50 cars, EPISODES episodes; writes README
+	$(PYTHON) -m levelk_sumo.cli evaluate-level --level $(LEVEL) --episodes $(EPISODES) --update-readme $(ARGS)

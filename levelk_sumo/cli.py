@@ -149,6 +149,85 @@ def cmd_bench(ns: argparse.Namespace) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------------- training & evaluation
+
+
+def cmd_train_level(ns: argparse.Namespace) -> int:
+    from levelk_sumo.training import TrainConfig, train_level
+
+    overrides = parse_overrides(ns.set or [])
+    if ns.level is not None:
+        overrides["level"] = str(ns.level)
+    config = load_config(TrainConfig, ns.config, overrides)
+    t0 = time.perf_counter()
+    out = train_level(config, run_root=ns.runs, store_root=ns.store)
+    print(f"level {config.level} saved to {out} ({time.perf_counter() - t0:.0f} s this session)")
+    return 0
+
+
+def evaluation_env_config(level: int, env_level: int | None, base: EnvConfig) -> EnvConfig:
+    """The env a level-``level`` policy is evaluated in: its task, 50 cars, and the population of
+    a level-``env_level`` environment (cars of levels 0..env_level; default: its own training population)."""
+    import dataclasses
+
+    from levelk_sumo.policy_store import task_of_level
+    from levelk_sumo.training import curriculum_population
+
+    population = curriculum_population(level) if env_level is None else curriculum_population(env_level + 1)
+    task = dataclasses.replace(base.task, task=task_of_level(level) if level > 0 else base.task.task)
+    return dataclasses.replace(base, task=task, population=population)
+
+
+class _StorePolicyController:
+    """Picklable ego-controller factory: the level's frozen policy, loaded in each worker."""
+
+    def __init__(self, level: int, store: str | None):
+        self.level, self.store = level, store
+
+    def __call__(self, _env):
+        from levelk_sumo.policy_store import PolicyStore
+
+        return PolicyStore(self.store).load(self.level)
+
+
+def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
+    from levelk_sumo.evaluation import format_summary, run_episodes, summarise
+    from levelk_sumo.policy_store import PolicyStore, check_level
+
+    level = check_level(ns.level)
+    store = PolicyStore(ns.store)
+    store.require([level])
+    config = evaluation_env_config(level, ns.env_level, _env_config(ns, {"scene.n_cars": "[50,50]"}))
+    pop = config.population
+    store.require(sorted({lv for lv in pop.bottom_levels + pop.top_levels if lv > 0}))
+    seeds = range(ns.seed, ns.seed + ns.episodes)
+    t0 = time.perf_counter()
+    results = run_episodes(config, seeds, workers=ns.workers, controller_factory=_StorePolicyController(level, ns.store),
+                           progress=not ns.no_progress, description=f"level {level}", store_root=ns.store)
+    wall = time.perf_counter() - t0
+    summary = summarise(results)
+    summary.update({"level": level, "env_population": to_dict(pop), "wall_time_s": wall, "first_seed": ns.seed})
+    print(format_summary(summary))
+    out = store.level_dir(level) / "evaluation.json"
+    out.write_text(json.dumps(summary, indent=2))
+    print(f"wrote {out}")
+    if ns.update_readme:
+        meta = store.metadata(level)
+        rows = ["| outcome | rate | 95 % CI |", "|---|---|---|"]
+        for name in ("success", "collision", "timeout"):
+            s = summary[name]
+            rows.append(f"| {name} | {100 * s['rate']:.1f} % | {100 * s['ci95'][0]:.1f}–{100 * s['ci95'][1]:.1f} % |")
+        body = "\n".join(rows) + (
+            f"\n\n{summary['episodes']} episodes (seeds {ns.seed}..{ns.seed + ns.episodes - 1}), {config.scene.n_cars[0]} cars "
+            f"of levels {sorted(set(pop.bottom_levels + pop.top_levels))}; trained for {meta['timesteps']} interactions in "
+            f"{meta['wall_time_s'] / 60:.0f} min wall time on this machine (git {meta['git_revision'][:10]}); "
+            f"`make evaluate-level LEVEL={level}`.\n"
+        )
+        if replace_readme_section(f"level{level}", body):
+            print(f"updated README.md (level{level} section)")
+    return 0
+
+
 # ---------------------------------------------------------------------------- main
 
 
@@ -165,6 +244,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--update-readme", action="store_true", help="write the table into README.md's baseline section")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_baseline)
+
+    p = sub.add_parser("train-level", help="train one level of the curriculum (resumes a killed run)")
+    p.add_argument("--level", type=int, default=None)
+    p.add_argument("--config", help="YAML file of TrainConfig fields")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a TrainConfig field, e.g. agent.learning_rate=1e-4")
+    p.add_argument("--runs", default=str(REPO_ROOT / "runs"), help="scratch folder of runs (logs, checkpoints)")
+    p.add_argument("--store", default=None, help="policy store folder (default: policies/)")
+    p.set_defaults(func=cmd_train_level)
+
+    p = sub.add_parser("evaluate-level", help="evaluate a trained level over seeded episodes")
+    _add_config_args(p)
+    p.add_argument("--level", type=int, required=True)
+    p.add_argument("--env-level", type=int, default=None, help="population of a level-j environment (default: its training one)")
+    p.add_argument("--episodes", type=int, default=500)
+    p.add_argument("--seed", type=int, default=2_000_000)
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--store", default=None)
+    p.add_argument("--update-readme", action="store_true")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=cmd_evaluate_policy)
 
     p = sub.add_parser("bench", help="env decisions/s vs the SUMO limit")
     _add_config_args(p)

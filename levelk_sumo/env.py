@@ -91,6 +91,8 @@ class LevelKMergeEnv(gym.Env):
         self._bridge_wrapper = bridge_wrapper  # e.g. a recorder of the SUMO calls (benchmarks, replay)
         self._episode = 0
         self.state: VehicleArrays | None = None
+        #: Callables ``f()`` run at the end of every 0.1 s step (after SUMO stepped), e.g. a recorder.
+        self.sim_step_listeners: list[Callable[[], None]] = []
 
     # ------------------------------------------------------------------ set-up
 
@@ -259,7 +261,10 @@ class LevelKMergeEnv(gym.Env):
         self.time += cfg.sim_step
         self._push_poses()
         self._bridge.step()
-        return collisions_with(EGO, s.x, s.y, s.heading, veh.length, veh.width).size > 0
+        collided = collisions_with(EGO, s.x, s.y, s.heading, veh.length, veh.width).size > 0
+        for listener in self.sim_step_listeners:
+            listener()
+        return collided
 
     def step(self, action):
         if self.state is None:

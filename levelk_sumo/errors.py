@@ -24,3 +24,7 @@ class ConfigError(ValueError):
 
 class PolicyError(ValueError):
     """A missing, corrupt or mismatched policy (unknown level, wrong task, bad file)."""
+
+
+class RecordingError(ValueError):
+    """A missing, corrupt or incomplete episode recording (the message names the file)."""

@@ -73,17 +73,15 @@ _worker_env = None
 _worker_controller: EgoController | None = None
 
 
-def _init_worker(config: EnvConfig, factory: ControllerFactory, torch_threads: int) -> None:
+def _init_worker(config: EnvConfig, factory: ControllerFactory, torch_threads: int, store_root: str | None = None) -> None:
     global _worker_env, _worker_controller
-    try:
-        import torch
+    import torch
 
-        torch.set_num_threads(torch_threads)
-    except ImportError:  # pragma: no cover - torch is a dependency
-        pass
+    torch.set_num_threads(torch_threads)
     from levelk_sumo.env import LevelKMergeEnv
+    from levelk_sumo.training import load_background_policies
 
-    _worker_env = LevelKMergeEnv(config)
+    _worker_env = LevelKMergeEnv(config, background_policies=load_background_policies(config, store_root))
     _worker_controller = factory(_worker_env)
 
 
@@ -113,8 +111,13 @@ def run_episodes(
     controller_factory: ControllerFactory | None = None,
     progress: bool = True,
     description: str = "episodes",
+    store_root: str | None = None,
 ) -> list[EpisodeResult]:
-    """Run one episode per seed, in ``workers`` processes (default: all cores), in seed order."""
+    """Run one episode per seed, in ``workers`` processes (default: all cores), in seed order.
+
+    Learned background levels of the config's population are loaded from the policy store
+    ``store_root`` (default ``policies/``) in each worker.
+    """
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ConfigError("no episodes to run (episodes must be >= 1)")
@@ -125,7 +128,7 @@ def run_episodes(
     bar = _progress(len(seeds), description) if progress else None
     results: list[EpisodeResult] = []
     if workers == 1:
-        _init_worker(config, factory, torch_threads=1)
+        _init_worker(config, factory, 1, store_root)
         try:
             for seed in seeds:
                 results.append(_run_one(seed))
@@ -135,7 +138,7 @@ def run_episodes(
             _close_worker()
     else:
         ctx = mp.get_context("spawn")
-        with ctx.Pool(workers, initializer=_init_worker, initargs=(config, factory, 1)) as pool:
+        with ctx.Pool(workers, initializer=_init_worker, initargs=(config, factory, 1, store_root)) as pool:
             for result in pool.imap(_run_one, seeds, chunksize=max(1, len(seeds) // (workers * 8))):
                 results.append(result)
                 if bar:

@@ -1,0 +1,416 @@
+"""Train one level of the curriculum with LevelKDQN, resumably (``make train-level LEVEL=k``).
+
+A run lives in ``runs/level<k>/`` (scratch, not committed): SB3 CSV/TensorBoard logs, the
+periodic evaluation (``evaluations.csv``: success/collision/time-out rates against
+environment interactions) and ``checkpoint/`` (model, replay buffer, progress).  Every
+file of a checkpoint is written to a temporary name and renamed into place, and
+``progress.json`` is written last: a run killed at any moment restarts from the last
+complete checkpoint with nothing lost.  The finished policy goes to the policy store
+(``policies/level<k>/``) with its resolved config, step count, wall time and git revision.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+import subprocess
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from levelk_sumo.config import EnvConfig, PopulationParams, save_config, to_dict
+from levelk_sumo.errors import ConfigError, PolicyError
+from levelk_sumo.observation import EGO_DIM, SLOT_DIM
+from levelk_sumo.policy_store import PolicyStore, check_level, task_of_level
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+@dataclass(frozen=True)
+class AgentParams:
+    """LevelKDQN hyper-parameters (DESIGN.md section 7 starting points)."""
+
+    learning_rate: float = 5e-4
+    gamma: float = 0.95  # at a 0.5 s decision period
+    batch_size: int = 32
+    buffer_size: int = 400_000
+    learning_starts: int = 5_000  # env steps before the first update
+    train_freq: int = 4  # transitions (all envs together) per gradient update
+    gradient_steps: int = 1
+    target_update_interval: int = 5_000  # env steps
+    exploration_fraction: float = 0.5  # of the run, epsilon 1 -> final
+    exploration_final_eps: float = 0.01
+    max_grad_norm: float = 10.0
+    double_q: bool = True
+    prioritized_replay: bool = True
+    dueling: bool = True
+    per_alpha: float = 0.6
+    per_beta0: float = 0.4
+    slot_hidden: tuple[int, ...] = (32, 32)
+    ego_hidden: tuple[int, ...] = (32,)
+    extractor_out: int = 64
+    net_arch: tuple[int, ...] = (64,)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One level's training run."""
+
+    level: int = 1
+    total_timesteps: int = 400_000  # env interactions (decisions), all env processes together
+    n_envs: int = 2  # env processes (libsumo allows one simulation per process)
+    seed: int = 0
+    eval_every: int = 20_000  # env interactions between evaluations
+    eval_episodes: int = 60
+    eval_n_cars: int = 50
+    eval_seed: int = 1_000_000  # evaluation episodes use seeds eval_seed + i: the same at every evaluation
+    checkpoint_every: int = 20_000
+    warm_start: bool = True  # start from level k-2 (same task) where it exists; levels 1 and 2 start fresh
+    progress_bar: bool = True
+    agent: AgentParams = field(default_factory=AgentParams)
+    env: EnvConfig = field(default_factory=EnvConfig)
+
+    def validate(self) -> "TrainConfig":
+        check_level(self.level)
+        for name in ("total_timesteps", "n_envs", "eval_every", "eval_episodes", "checkpoint_every"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        self.env.validate()
+        return self
+
+
+def curriculum_population(level: int) -> PopulationParams:
+    """Levels drawn U{0..k-1}: merging ones (0, odd) in the bottom lane, keep-lane ones (0, even) on top."""
+    below = range(level)
+    return PopulationParams(
+        bottom_levels=tuple(lv for lv in below if lv == 0 or lv % 2 == 1),
+        top_levels=tuple(lv for lv in below if lv % 2 == 0),
+    )
+
+
+def level_env_config(config: TrainConfig) -> EnvConfig:
+    """The training env of ``config.level``: its task and its curriculum population."""
+    env = config.env
+    task = dataclasses.replace(env.task, task=task_of_level(config.level))
+    return dataclasses.replace(env, task=task, population=curriculum_population(config.level))
+
+
+def git_revision() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=10)
+        rev = out.stdout.strip() or "unknown"
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO_ROOT,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+        return rev + ("+dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+# ------------------------------------------------------------------------ env construction
+
+
+class _EnvFactory:
+    """Picklable constructor of one training env (runs inside its own process)."""
+
+    def __init__(self, env_config: EnvConfig, store_root: str):
+        self.env_config = env_config
+        self.store_root = store_root
+
+    def __call__(self):
+        import torch
+        from stable_baselines3.common.monitor import Monitor
+
+        from levelk_sumo.env import LevelKMergeEnv
+
+        torch.set_num_threads(1)
+        return Monitor(LevelKMergeEnv(self.env_config, background_policies=load_background_policies(self.env_config, self.store_root)))
+
+
+def load_background_policies(env_config: EnvConfig, store_root: str | Path | None = None) -> dict[int, Any]:
+    """Frozen policies of every learned level the env's population draws (PolicyError if missing)."""
+    pop = env_config.population
+    levels = sorted({lv for lv in pop.bottom_levels + pop.top_levels if lv > 0})
+    store = PolicyStore(store_root)
+    store.require(levels)
+    return {lv: store.load(lv, expect_task=task_of_level(lv)) for lv in levels}
+
+
+def make_vec_env(env_config: EnvConfig, n_envs: int, seed: int, store_root: str | Path | None = None):
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    factory = _EnvFactory(env_config, str(store_root) if store_root else None)
+    vec = SubprocVecEnv([factory] * n_envs, start_method="spawn")
+    vec.seed(seed)
+    return vec
+
+
+# ------------------------------------------------------------------------ checkpoints
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+class Checkpoint:
+    """``runs/level<k>/checkpoint/``: model.zip, replay_buffer.pkl, progress.json (written last)."""
+
+    def __init__(self, run_dir: Path):
+        self.dir = run_dir / "checkpoint"
+
+    @property
+    def progress_file(self) -> Path:
+        return self.dir / "progress.json"
+
+    def exists(self) -> bool:
+        return self.progress_file.is_file()
+
+    def progress(self) -> dict[str, Any]:
+        try:
+            return json.loads(self.progress_file.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise PolicyError(f"checkpoint {self.progress_file} is corrupt ({exc}); delete {self.dir} to start over") from None
+
+    def save(self, model, progress: dict[str, Any]) -> None:
+        self.dir.mkdir(parents=True, exist_ok=True)
+        step = int(model.num_timesteps)
+        model_tmp = self.dir / f"model.{step}.zip"
+        buffer_tmp = self.dir / f"replay_buffer.{step}.pkl"
+        model.save(model_tmp)
+        model.save_replay_buffer(buffer_tmp)
+        os.replace(model_tmp, self.dir / "model.zip")
+        os.replace(buffer_tmp, self.dir / "replay_buffer.pkl")
+        _atomic_write_text(self.progress_file, json.dumps(dict(progress, timesteps=step), indent=2))
+
+    def load(self, env, custom_objects: dict | None = None):
+        from levelk_sumo.agents import LevelKDQN
+
+        progress = self.progress()
+        model_path, buffer_path = self.dir / "model.zip", self.dir / "replay_buffer.pkl"
+        for path in (model_path, buffer_path):
+            if not path.is_file():
+                raise PolicyError(f"checkpoint file missing: {path}; delete {self.dir} to start over")
+        try:
+            model = LevelKDQN.load(model_path, env=env, device="cpu", custom_objects=custom_objects)
+            model.load_replay_buffer(buffer_path)
+        except Exception as exc:  # noqa: BLE001
+            raise PolicyError(f"checkpoint in {self.dir} could not be loaded ({type(exc).__name__}: {exc}); "
+                              f"delete it to start over") from None
+        if int(model.num_timesteps) != int(progress["timesteps"]):
+            raise PolicyError(f"checkpoint {self.dir} is inconsistent (model at {model.num_timesteps} steps, "
+                              f"progress at {progress['timesteps']}); delete it to start over")
+        return model, progress
+
+
+# ------------------------------------------------------------------------ evaluation during training
+
+
+EVAL_FIELDS = ("timesteps", "wall_time_s", "episodes", "success", "collision", "timeout", "mean_reward")
+
+
+def evaluate_q_net(q_net, env, seeds) -> dict[str, float]:
+    """Greedy episodes of ``q_net`` in ``env`` (one per seed): outcome rates and mean return."""
+    import torch
+
+    outcomes, returns = [], []
+    for seed in seeds:
+        obs, _ = env.reset(seed=int(seed))
+        total = 0.0
+        while True:
+            with torch.no_grad():
+                action = int(q_net(torch.as_tensor(obs[None])).argmax(dim=1)[0])
+            obs, reward, terminated, truncated, info = env.step(action)
+            total += reward
+            if terminated or truncated:
+                outcomes.append(info["outcome"])
+                returns.append(total)
+                break
+    n = len(outcomes)
+    return {
+        "episodes": n,
+        "success": outcomes.count("success") / n,
+        "collision": outcomes.count("collision") / n,
+        "timeout": outcomes.count("timeout") / n,
+        "mean_reward": float(np.mean(returns)),
+    }
+
+
+def _make_callback(config: TrainConfig, run_dir: Path, checkpoint: Checkpoint, progress: dict[str, Any], eval_env):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class LevelCallback(BaseCallback):
+        """Periodic evaluation (the training curve) and checkpoints, on the env-interaction clock."""
+
+        def _on_training_start(self) -> None:
+            self.session_start = time.perf_counter()
+            self.wall_before = float(progress.get("wall_time_s", 0.0))
+            self.next_eval = int(progress.get("next_eval", config.eval_every))
+            self.next_checkpoint = int(progress.get("next_checkpoint", config.checkpoint_every))
+
+        def wall_time(self) -> float:
+            return self.wall_before + time.perf_counter() - self.session_start
+
+        def _on_step(self) -> bool:
+            t = self.model.num_timesteps
+            if t >= self.next_eval:
+                self.next_eval += config.eval_every
+                self.evaluate()
+            if t >= self.next_checkpoint:
+                self.next_checkpoint += config.checkpoint_every
+                self.save()
+            return True
+
+        def evaluate(self) -> dict[str, float]:
+            seeds = range(config.eval_seed, config.eval_seed + config.eval_episodes)
+            result = evaluate_q_net(self.model.policy.q_net, eval_env, seeds)
+            row = {"timesteps": self.model.num_timesteps, "wall_time_s": round(self.wall_time(), 1), **result}
+            path = run_dir / "evaluations.csv"
+            new = not path.is_file()
+            with path.open("a", newline="") as fh:
+                writer = csv.DictWriter(fh, fieldnames=EVAL_FIELDS)
+                if new:
+                    writer.writeheader()
+                writer.writerow(row)
+            for key in ("success", "collision", "timeout", "mean_reward"):
+                self.logger.record(f"eval/{key}", result[key])
+            return row
+
+        def save(self) -> None:
+            checkpoint.save(self.model, {
+                "wall_time_s": self.wall_time(), "next_eval": self.next_eval, "next_checkpoint": self.next_checkpoint,
+                "git_revision": git_revision(), "resumes": int(progress.get("resumes", 0)),
+            })
+
+    return LevelCallback()
+
+
+def read_evaluations(run_dir: Path) -> list[dict[str, float]]:
+    path = run_dir / "evaluations.csv"
+    if not path.is_file():
+        return []
+    with path.open() as fh:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+
+# ------------------------------------------------------------------------ the run
+
+
+def build_model(config: TrainConfig, env, store: PolicyStore, log_dir: Path):
+    """A fresh LevelKDQN for ``config.level``, warm-started from level k-2 where the curriculum says so."""
+    from levelk_sumo.agents import LevelKDQN, default_policy_kwargs
+
+    a = config.agent
+    obs_cfg = config.env.observation
+    policy_kwargs = default_policy_kwargs(
+        EGO_DIM, obs_cfg.n_slots, SLOT_DIM, dueling=a.dueling, slot_hidden=a.slot_hidden,
+        ego_hidden=a.ego_hidden, out_dim=a.extractor_out, net_arch=a.net_arch,
+    )
+    model = LevelKDQN(
+        "MlpPolicy", env, learning_rate=a.learning_rate, buffer_size=a.buffer_size, learning_starts=a.learning_starts,
+        batch_size=a.batch_size, gamma=a.gamma, train_freq=max(1, a.train_freq // config.n_envs),
+        gradient_steps=a.gradient_steps,
+        target_update_interval=a.target_update_interval,  # SB3 divides it by n_envs itself
+        exploration_fraction=a.exploration_fraction, exploration_final_eps=a.exploration_final_eps,
+        max_grad_norm=a.max_grad_norm, double_q=a.double_q, prioritized_replay=a.prioritized_replay, dueling=a.dueling,
+        per_alpha=a.per_alpha, per_beta0=a.per_beta0, per_beta_anneal_steps=config.total_timesteps,
+        policy_kwargs=policy_kwargs, seed=config.seed, device="cpu", verbose=0,
+    )
+    source = config.level - 2
+    if config.warm_start and source >= 1:
+        if not store.has(source):
+            raise PolicyError(f"level {config.level} starts from level {source}'s weights, which are missing in "
+                              f"{store.root}; train it first (make train-level LEVEL={source})")
+        meta = store.metadata(source)
+        if meta.get("task") != task_of_level(config.level):
+            raise PolicyError(f"level {source} in {store.level_dir(source)} is a {meta.get('task')!r} policy; "
+                              f"level {config.level} needs {task_of_level(config.level)!r} weights")
+        donor = store.load_model(source)
+        try:
+            model.policy.load_state_dict(donor.policy.state_dict())
+        except RuntimeError as exc:
+            raise PolicyError(f"level {source}'s network does not fit level {config.level}'s ({exc})") from None
+    return model
+
+
+def train_level(
+    config: TrainConfig,
+    run_root: str | Path = REPO_ROOT / "runs",
+    store_root: str | Path | None = None,
+) -> Path:
+    """Train (or resume) ``config.level`` and save it to the policy store; returns its folder."""
+    import torch
+    from stable_baselines3.common.logger import configure
+
+    from levelk_sumo.env import LevelKMergeEnv
+
+    config.validate()
+    torch.set_num_threads(1)
+    store = PolicyStore(store_root)
+    env_config = level_env_config(config)
+    lower = sorted({lv for lv in env_config.population.bottom_levels + env_config.population.top_levels if lv > 0})
+    store.require(lower)  # before starting any process: name what is missing
+    run_dir = Path(run_root) / f"level{config.level}"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    save_config(config, run_dir / "config.yaml")
+    checkpoint = Checkpoint(run_dir)
+
+    eval_config = dataclasses.replace(env_config, scene=dataclasses.replace(env_config.scene, n_cars=(config.eval_n_cars,) * 2))
+    background = load_background_policies(eval_config, store.root)  # names a missing/wrong policy before any process starts
+    eval_env = LevelKMergeEnv(eval_config, background_policies=background)
+    try:
+        vec_env = make_vec_env(env_config, config.n_envs, config.seed + 7919 * _resume_count(checkpoint), store.root)
+    except BaseException:
+        eval_env.close()
+        raise
+    try:
+        if checkpoint.exists():
+            model, progress = checkpoint.load(vec_env)
+            saved = checkpoint.progress()
+            progress = dict(saved, resumes=int(saved.get("resumes", 0)) + 1)
+        else:
+            model, progress = build_model(config, vec_env, store, run_dir), {"resumes": 0}
+        model.set_logger(configure(str(run_dir / "logs"), ["csv", "tensorboard"]))
+        callback = _make_callback(config, run_dir, checkpoint, progress, eval_env)
+        remaining = config.total_timesteps - int(model.num_timesteps)
+        if remaining > 0:
+            model.learn(total_timesteps=remaining, callback=callback, reset_num_timesteps=False,
+                        progress_bar=config.progress_bar)
+        if not read_evaluations(run_dir) or read_evaluations(run_dir)[-1]["timesteps"] < model.num_timesteps:
+            callback.evaluate()
+        callback.save()
+        wall = callback.wall_time()
+    finally:
+        vec_env.close()
+        eval_env.close()
+
+    out = store.level_dir(config.level)
+    out.mkdir(parents=True, exist_ok=True)
+    model.save(out / "model.zip")
+    metadata = {
+        "level": config.level,
+        "task": task_of_level(config.level),
+        "timesteps": int(model.num_timesteps),
+        "wall_time_s": round(wall, 1),
+        "git_revision": git_revision(),
+        "resumes": int(progress.get("resumes", 0)),
+        "warm_start_from": config.level - 2 if config.warm_start and config.level > 2 else None,
+        "config": to_dict(config),
+        "env_config": to_dict(env_config),
+        "evaluations": read_evaluations(run_dir),
+    }
+    _atomic_write_text(out / "metadata.json", json.dumps(metadata, indent=2))
+    save_config(config, out / "config.yaml")
+    return out
+
+
+def _resume_count(checkpoint: Checkpoint) -> int:
+    """How many times this run was restarted (distinct env seeds for each restart)."""
+    if not checkpoint.exists():
+        return 0
+    return int(checkpoint.progress().get("resumes", 0)) + 1

@@ -1,0 +1,88 @@
+"""Training a level: curriculum population, resumable checkpoints, the policy store, bad input."""
+
+import json
+
+import numpy as np
+import pytest
+
+from levelk_sumo.config import load_config
+from levelk_sumo.errors import ConfigError
+from levelk_sumo.errors import PolicyError
+from levelk_sumo.policy_store import PolicyStore, load_policy, task_of_level
+from levelk_sumo.training import Checkpoint, TrainConfig, curriculum_population, read_evaluations, train_level
+
+TINY = {
+    "total_timesteps": "400", "n_envs": "1", "eval_every": "200", "eval_episodes": "2", "eval_n_cars": "10",
+    "checkpoint_every": "200", "progress_bar": "false", "agent.learning_starts": "100", "agent.buffer_size": "5000",
+    "env.scene.n_cars": "[6,10]",
+}
+
+
+def tiny(**extra):
+    return load_config(TrainConfig, None, {**TINY, **extra})
+
+
+def test_curriculum_population_follows_algorithm_1():
+    assert curriculum_population(1).bottom_levels == (0,) and curriculum_population(1).top_levels == (0,)
+    assert curriculum_population(2).bottom_levels == (0, 1) and curriculum_population(2).top_levels == (0,)
+    assert curriculum_population(3).top_levels == (0, 2)
+    assert curriculum_population(5).bottom_levels == (0, 1, 3) and curriculum_population(5).top_levels == (0, 2, 4)
+    assert [task_of_level(k) for k in range(1, 6)] == ["merge", "keep_lane", "merge", "keep_lane", "merge"]
+
+
+def test_train_resume_and_store(tmp_path):
+    runs, store_root = tmp_path / "runs", tmp_path / "store"
+    out = train_level(tiny(), run_root=runs, store_root=store_root)
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["level"] == 1 and meta["task"] == "merge" and meta["timesteps"] == 400
+    assert meta["wall_time_s"] > 0 and meta["git_revision"] and meta["config"]["total_timesteps"] == 400
+    assert [row["timesteps"] for row in read_evaluations(runs / "level1")] == [200, 400]
+
+    # a run killed mid-write leaves temporary files behind: they must not matter
+    ckpt = Checkpoint(runs / "level1")
+    (ckpt.dir / "model.999.zip").write_bytes(b"partial")
+    (ckpt.dir / "progress.json.tmp").write_text("{ partial")
+    out = train_level(tiny(total_timesteps="600"), run_root=runs, store_root=store_root)
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["timesteps"] == 600 and meta["resumes"] == 1  # continued, not restarted
+    assert [row["timesteps"] for row in read_evaluations(runs / "level1")] == [200, 400, 600]
+
+    policy = PolicyStore(store_root).load(1, expect_task="merge")
+    obs = np.zeros((7, policy.obs_dim), dtype=np.float32)
+    actions = policy.act(obs)
+    assert actions.shape == (7,) and set(actions) <= set(range(6))
+    with pytest.raises(PolicyError, match="'merge' policy, expected 'keep_lane'"):
+        PolicyStore(store_root).load(1, expect_task="keep_lane")
+
+    # a corrupt checkpoint is named, and so is a corrupt model file
+    ckpt.progress_file.write_text("not json")
+    with pytest.raises(PolicyError, match="checkpoint .* is corrupt"):
+        train_level(tiny(total_timesteps="800"), run_root=runs, store_root=store_root)
+    (out / "model.zip").write_bytes(b"garbage")
+    with pytest.raises(PolicyError, match="corrupt"):
+        load_policy(out / "model.zip")
+
+
+def test_missing_lower_levels_and_wrong_task_are_named(tmp_path):
+    with pytest.raises(PolicyError, match=r"missing trained level\(s\) \[1, 2\]"):
+        train_level(tiny(level="3"), run_root=tmp_path / "runs", store_root=tmp_path / "empty")
+    # level 3 warm-starts from level 1: a level-1 folder holding keep-lane weights is refused
+    store = tmp_path / "store"
+    train_level(tiny(), run_root=tmp_path / "runs", store_root=store)
+    (store / "level2").mkdir()
+    (store / "level2" / "model.zip").write_bytes((store / "level1" / "model.zip").read_bytes())
+    meta = json.loads((store / "level1" / "metadata.json").read_text())
+    (store / "level2" / "metadata.json").write_text(json.dumps(dict(meta, level=2, task="keep_lane")))
+    meta_path = store / "level1" / "metadata.json"
+    meta_path.write_text(json.dumps(dict(meta, task="keep_lane")))
+    with pytest.raises(PolicyError, match="level 1 .* is a 'keep_lane' policy"):
+        train_level(tiny(level="3"), run_root=tmp_path / "runs", store_root=store)
+
+
+def test_bad_input_is_named():
+    with pytest.raises(PolicyError, match="unknown level 7"):
+        tiny(level="7")
+    with pytest.raises(ConfigError, match="unknown config key 'agent.learning_rat'"):
+        tiny(**{"agent.learning_rat": "1e-4"})
+    with pytest.raises(PolicyError, match="policy file not found"):
+        load_policy("/nonexistent/model.zip")
