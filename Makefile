@@ -43,3 +43,15 @@ train-level: ## train level LEVEL of the curriculum (resumes an interrupted run 
 
 evaluate-level: ## evaluate level LEVEL in its training population, 50 cars, EPISODES episodes; writes README
 	$(PYTHON) -m levelk_sumo.cli evaluate-level --level $(LEVEL) --episodes $(EPISODES) --update-readme $(ARGS)
+
+.PHONY: replay
+replay: ## show a recorded episode in sumo-gui: make replay RECORDING=recordings/seed_3 [ARGS="--from-moment 20"]
+	@test -n "$(RECORDING)" || { echo "usage: make replay RECORDING=path/to/episode_folder [ARGS=...]"; exit 2; }
+	$(PYTHON) -m levelk_sumo.cli replay $(RECORDING) $(ARGS)
+
+.PHONY: evaluate plots
+evaluate: ## the 6 x 6 policy-level x environment-level matrix, EPISODES per cell; results/matrix/, docs/*.png, README
+	$(PYTHON) -m levelk_sumo.cli evaluate --episodes $(EPISODES) --update-readme $(ARGS)
+
+plots: ## redraw docs/matrix.png and docs/training_curves.png from results/matrix/matrix.json and policies/
+	$(PYTHON) -m levelk_sumo.cli plots $(ARGS)

@@ -3,6 +3,9 @@
 Commands:
   baseline  level-0 (rule-based) ego against level-0 traffic: success/collision/time-out rates
   bench     env decisions/s with 50 level-0 cars beside the SUMO limit, and their ratio
+  evaluate  the policy-level x environment-level matrix (success/collision/time-out), figures
+  plots     redraw the matrix and training-curve figures from saved results
+  replay    show a recorded episode in sumo-gui, or continue the co-simulation from a saved moment
 
 Every command takes ``--config FILE.yaml`` and ``--set key=value`` overrides of the env
 config (e.g. ``--set scene.n_cars=[50,50]``); unknown keys are rejected by name.
@@ -59,7 +62,10 @@ def cmd_baseline(ns: argparse.Namespace) -> int:
     config = rule_based_ego(_env_config(ns, {"scene.n_cars": "[50,50]"}))
     seeds = range(ns.seed, ns.seed + ns.episodes)
     t0 = time.perf_counter()
-    results = run_episodes(config, seeds, workers=ns.workers, progress=not ns.no_progress, description="level-0 baseline")
+    results = run_episodes(config, seeds, workers=ns.workers, progress=not ns.no_progress, description="level-0 baseline",
+                           record_dir=ns.record_collisions)
+    if ns.record_collisions:
+        print(f"recorded the collision episodes in {ns.record_collisions}/seed_<seed>/ (python -m levelk_sumo.cli replay DIR/seed_<seed>)")
     wall = time.perf_counter() - t0
     summary = summarise(results)
     summary.update({"wall_time_s": wall, "workers": ns.workers, "first_seed": ns.seed, "config": to_dict(config)})
@@ -144,8 +150,15 @@ def cmd_bench(ns: argparse.Namespace) -> int:
     print(f"SUMO limit (same cars and poses): {limit['decisions_per_s']:8.1f} decisions/s  ({limit['steps_per_s']:7.1f} steps/s)")
     print(f"ratio env / SUMO limit:           {ratio:8.3f}")
     print(f"(SUMO alone, straight-line jam:   {synthetic['decisions_per_s']:8.1f} decisions/s  ({synthetic['steps_per_s']:7.1f} steps/s))")
+    training = None
+    if not ns.no_training:
+        from levelk_sumo.training import measure_training_throughput
+
+        training = measure_training_throughput(n_envs=ns.train_envs)
+        print(f"training throughput (LevelKDQN learning, {training['n_envs']} env processes, U{{10..50}} cars): "
+              f"{training['steps_per_s']:7.1f} env steps/s over {training['steps']} steps")
     if ns.json:
-        print(json.dumps({"env": env_res, "sumo_limit": limit, "ratio": ratio, "synthetic_jam": synthetic}))
+        print(json.dumps({"env": env_res, "sumo_limit": limit, "ratio": ratio, "synthetic_jam": synthetic, "training": training}))
     return 0
 
 
@@ -243,6 +256,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="write the summary JSON here (and the resolved config beside it)")
     p.add_argument("--update-readme", action="store_true", help="write the table into README.md's baseline section")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--record-collisions", default=None, metavar="DIR", help="record the collision episodes for `replay` into DIR")
     p.set_defaults(func=cmd_baseline)
 
     p = sub.add_parser("train-level", help="train one level of the curriculum (resumes a killed run)")
@@ -271,7 +285,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--decisions", type=int, default=2000)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
+    p.add_argument("--no-training", action="store_true", help="skip the training-throughput measurement")
+    p.add_argument("--train-envs", type=int, default=2)
     p.set_defaults(func=cmd_bench)
+
+    from levelk_sumo.matrix import add_matrix_commands  # evaluate, plots
+
+    add_matrix_commands(sub)
+
+    from levelk_sumo import replay
+
+    p = sub.add_parser("replay", help="a recorded episode in sumo-gui, or continued from a saved moment",
+                       description=replay.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    replay.add_arguments(p)
+    p.set_defaults(func=replay.run)
     return parser
 
 

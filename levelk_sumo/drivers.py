@@ -99,14 +99,15 @@ def lane_neighbours(x, lanes, i, lane, skip):
 
 
 @njit(cache=True)
-def cooperative_leaders(x, y, heading, lanes, lane_low, lane_high, eta_percept, yields, length, width):
+def cooperative_leaders(x, y, heading, lanes, target_lanes, lane_low, lane_high, eta_percept, yields, length, width):
     """Leader of each car under the cooperative IDM (NO_CAR if none).
 
-    The leader is the nearest car ahead that is either in the same lane (by centre) or, if
-    ``yields[i]`` (the Bernoulli(c) draw of this step), in car i's *yield area*: a car of a
-    neighbouring lane whose body reaches into car i's lane by more than ``eta_percept[i]``
-    (m; negative margins perceive cars before they cross the line).  ``lane_low`` and
-    ``lane_high`` are each lane's boundaries (m), indexed by lane.
+    The leader is the nearest car ahead that is in the same lane (by centre), or in the lane
+    the car is changing to (``target_lanes[i] != lanes[i]``: a car moving over brakes for
+    both lanes' leaders), or, if ``yields[i]`` (the Bernoulli(c) draw of this step), in car
+    i's *yield area*: a car of a neighbouring lane whose body reaches into car i's lane by
+    more than ``eta_percept[i]`` (m; negative margins perceive cars before they cross the
+    line).  ``lane_low`` and ``lane_high`` are each lane's boundaries (m), indexed by lane.
     """
     n = x.shape[0]
     half = np.empty(n)
@@ -121,7 +122,7 @@ def cooperative_leaders(x, y, heading, lanes, lane_low, lane_high, eta_percept, 
             if j == i or dx <= 0.0 or dx >= best:
                 continue
             lj = lanes[j]
-            if lj == li:
+            if lj == li or lj == target_lanes[i]:
                 best, leader[i] = dx, j
             elif yields[i]:
                 if lj == li - 1:

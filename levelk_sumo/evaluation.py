@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import multiprocessing as mp
 import os
+import warnings
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Sequence
 
@@ -112,8 +113,14 @@ def run_episodes(
     progress: bool = True,
     description: str = "episodes",
     store_root: str | None = None,
+    record_dir: str | os.PathLike | None = None,
+    record_outcomes: Sequence[str] = ("collision",),
 ) -> list[EpisodeResult]:
     """Run one episode per seed, in ``workers`` processes (default: all cores), in seed order.
+
+    With ``record_dir``, the episodes ending in one of ``record_outcomes`` are re-run with
+    :class:`~levelk_sumo.recording.RecordEpisode` into ``record_dir/seed_<seed>/`` (episodes
+    are deterministic given the seed and the controller), for ``replay``.
 
     Learned background levels of the config's population are loaded from the policy store
     ``store_root`` (default ``policies/``) in each worker.
@@ -145,7 +152,51 @@ def run_episodes(
                     bar.update(1)
     if bar:
         bar.close()
+    if record_dir is not None:
+        chosen = [r for r in results if r.outcome in tuple(record_outcomes)]
+        again = record_episodes(config, [r.seed for r in chosen], record_dir, controller_factory, workers, store_root)
+        for first, rerun in zip(chosen, again):
+            if rerun.outcome != first.outcome or rerun.steps != first.steps:
+                warnings.warn(f"seed {first.seed} re-ran as {rerun.outcome} after {rerun.steps} decisions, "
+                              f"not {first.outcome} after {first.steps}: the controller is not deterministic")
     return results
+
+
+def _init_recording_worker(config: EnvConfig, factory: ControllerFactory, store_root: str | None,
+                           record_dir: str, record_kwargs: dict) -> None:
+    global _worker_env
+    from levelk_sumo.recording import RecordEpisode
+
+    _init_worker(config, factory, 1, store_root)
+    _worker_env = RecordEpisode(_worker_env, record_dir, **record_kwargs)
+
+
+def record_episodes(
+    config: EnvConfig,
+    seeds: Iterable[int],
+    record_dir: str | os.PathLike,
+    controller_factory: ControllerFactory | None = None,
+    workers: int | None = None,
+    store_root: str | None = None,
+    save_every: int | None = 10,
+    save_on: Sequence[str] = ("start", "collision", "end"),
+) -> list[EpisodeResult]:
+    """Run and record one episode per seed into ``record_dir/seed_<seed>/`` (moments every
+    ``save_every`` decisions and at ``save_on``); returns their results in seed order."""
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        return []
+    args = (config, controller_factory or _constant_action, store_root, str(record_dir),
+            {"save_every": save_every, "save_on": tuple(save_on)})
+    workers = min(workers or os.cpu_count() or 1, len(seeds))
+    if workers == 1:
+        _init_recording_worker(*args)
+        try:
+            return [_run_one(seed) for seed in seeds]
+        finally:
+            _close_worker()
+    with mp.get_context("spawn").Pool(workers, initializer=_init_recording_worker, initargs=args) as pool:
+        return pool.map(_run_one, seeds, chunksize=1)
 
 
 def _progress(total: int, description: str):

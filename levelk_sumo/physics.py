@@ -31,7 +31,7 @@ def advance_scene(
     PD law on the offset from each car's target lane centre.
     """
     n = x.shape[0]
-    leader = cooperative_leaders(x, y, heading, lanes, lane_low, lane_high, eta_percept, yields, length, width)
+    leader = cooperative_leaders(x, y, heading, lanes, target_lanes, lane_low, lane_high, eta_percept, yields, length, width)
     a_lon = np.zeros(n)
     a_lat = np.zeros(n)
     for i in range(n):

@@ -24,6 +24,7 @@ import json
 import shutil
 import xml.etree.ElementTree as ET
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
@@ -66,7 +67,7 @@ def load_snapshot(path: str | Path) -> dict[str, Any]:
         with np.load(path, allow_pickle=False) as data:
             snap = {k: data[k] for k in data.files if k != "__json__"}
             snap.update(json.loads(str(data["__json__"])))
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         raise RecordingError(f"snapshot file {path} is corrupt ({type(exc).__name__}: {exc})") from None
     return snap
 
@@ -289,7 +290,7 @@ def load_recording(path: str | Path) -> Recording:
     try:
         with np.load(npz_path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         raise RecordingError(f"{npz_path} is corrupt ({type(exc).__name__}: {exc})") from None
     missing = [k for k in REQUIRED_ARRAYS if k not in arrays]
     if missing:

@@ -3,7 +3,7 @@
 ``python -m levelk_sumo.cli replay RECORDING`` (or ``make replay RECORDING=...``):
 
 * default: push the recorded poses into sumo-gui step by step (``--delay`` s per 0.1 s
-  step, ``--step-by-step`` waits for Enter; sumo-gui's own run/stop/step buttons also work),
+  step, ``--step-by-step`` waits for Enter; sumo-gui's stop/run buttons pause it, TraCI waits),
   the view following the ego, cars coloured by level as in the env;
 * ``--from-moment K``: load the moment saved after K decisions (SUMO state + the project's
   snapshot) into a live env and continue the episode with the recorded ego actions, or with
@@ -41,6 +41,13 @@ def car_colours(driver: np.ndarray) -> np.ndarray:
     return colours
 
 
+def _ask(prompt: str) -> str:
+    try:
+        return input(prompt).strip().lower()
+    except EOFError:  # no terminal (e.g. docker run without -it): stop waiting
+        return "q"
+
+
 class _Viewer:
     """Per-0.1 s-step pacing (delay / Enter), the screenshot and the final wait of a replay."""
 
@@ -62,7 +69,7 @@ class _Viewer:
         if self.screenshot is not None and k == self.screenshot_at:
             self._request()
         if self.step_by_step:
-            if input(f"step {k}: Enter for the next, q to quit ").strip().lower() == "q":
+            if _ask(f"step {k}: Enter for the next, q to quit ") == "q":
                 self.quit = True
         elif self.delay > 0:
             time.sleep(self.delay)
@@ -83,8 +90,15 @@ class _Viewer:
                 raise RuntimeError(f"sumo-gui did not write the screenshot {self.screenshot}")
             shot = self.screenshot
         if self.keep_open and self.bridge.gui:
-            input("Enter to close sumo-gui ")
+            _ask("Enter to close sumo-gui ")
         return shot
+
+
+def _follow(bridge, ego_id: str, x: float, zoom: float | None) -> None:
+    """sumo-gui follows the ego; ``zoom`` [%] (None: the scenario's view settings)."""
+    if zoom is not None:
+        bridge.set_view(x, 3.0, zoom)
+    bridge.track(ego_id)
 
 
 def _check_display(gui: bool, screenshot) -> None:
@@ -96,7 +110,7 @@ def _check_display(gui: bool, screenshot) -> None:
 
 def play(rec: Recording, gui: bool = True, delay: float = 0.0, step_by_step: bool = False,
          first: int = 0, last: int | None = None, screenshot: str | Path | None = None,
-         screenshot_at: int | None = None, keep_open: bool = False) -> dict[str, Any]:
+         screenshot_at: int | None = None, keep_open: bool = False, zoom: float | None = None) -> dict[str, Any]:
     """Show frames ``first..last`` of a recording in sumo-gui (or headless SUMO).
 
     Returns ``frames`` shown and ``max_pose_error`` [m]: the largest distance between the
@@ -119,7 +133,7 @@ def play(rec: Recording, gui: bool = True, delay: float = 0.0, step_by_step: boo
         bridge.add_vehicles(ids, types, a["lane"][first], a["speed"][first])
         bridge.set_colors(ids, car_colours(a["driver"]))
         if gui:
-            bridge.track(ids[0])
+            _follow(bridge, ids[0], float(a["x"][first][0]), zoom)
         viewer = _Viewer(bridge, delay, step_by_step, screenshot, screenshot_at, keep_open)
         k = first
         for k in range(first, last + 1):
@@ -159,7 +173,7 @@ def _background_policies(config, store: str | Path | None) -> dict[int, Any]:
 def continue_from(rec: Recording, step: int, gui: bool = False, ego_policy: EgoPolicy | None = None,
                   store: str | Path | None = None, delay: float = 0.0, step_by_step: bool = False,
                   screenshot: str | Path | None = None, screenshot_at: int | None = None,
-                  keep_open: bool = False, max_decisions: int | None = None) -> dict[str, Any]:
+                  keep_open: bool = False, zoom: float | None = None, max_decisions: int | None = None) -> dict[str, Any]:
     """Restore the moment saved after ``step`` decisions into a live env and continue the episode.
 
     The ego follows the recorded actions after that moment unless ``ego_policy`` (obs -> action)
@@ -187,7 +201,7 @@ def continue_from(rec: Recording, step: int, gui: bool = False, ego_policy: EgoP
         bridge = env.bridge
         if gui:
             bridge.set_colors(env.ids, env.car_colours())
-            bridge.track(env.ids[EGO])
+            _follow(bridge, env.ids[EGO], float(env.state.x[EGO]), zoom)
         viewer = _Viewer(bridge, delay, step_by_step, screenshot, screenshot_at, keep_open)
         k0 = int(entry["sim_step"])
 
@@ -245,6 +259,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--last-step", type=int, default=None, help="last sim step shown when playing (default: the end)")
     p.add_argument("--screenshot", default=None, metavar="PNG", help="save sumo-gui's view to this file")
     p.add_argument("--screenshot-at", type=int, default=None, metavar="STEP", help="sim step of the screenshot (default: the last shown)")
+    p.add_argument("--zoom", type=float, default=None, help="sumo-gui zoom [%%] (default: the scenario's view settings, 700)")
     p.add_argument("--keep-open", action="store_true", help="keep sumo-gui open at the end until Enter")
 
 
@@ -261,13 +276,13 @@ def run(ns: argparse.Namespace) -> int:
             if ns.policy:
                 raise ConfigError("--policy needs --from-moment K (playing shows the recorded episode)")
             res = play(rec, gui=gui, delay=delay, step_by_step=ns.step_by_step, first=ns.first_step, last=ns.last_step,
-                       screenshot=ns.screenshot, screenshot_at=ns.screenshot_at, keep_open=ns.keep_open)
+                       screenshot=ns.screenshot, screenshot_at=ns.screenshot_at, keep_open=ns.keep_open, zoom=ns.zoom)
             print(f"played {res['frames']} steps; SUMO poses within {res['max_pose_error']:.2e} m of the recording")
         else:
             policy = load_ego_policy(ns.policy) if ns.policy else None
             res = continue_from(rec, ns.from_moment, gui=gui, ego_policy=policy, store=ns.store, delay=delay,
                                 step_by_step=ns.step_by_step, screenshot=ns.screenshot, screenshot_at=ns.screenshot_at,
-                                keep_open=ns.keep_open)
+                                keep_open=ns.keep_open, zoom=ns.zoom)
             line = f"continued {res['decisions']} decisions from step {ns.from_moment}: outcome {res['outcome']} (recorded {res['recorded_outcome']})"
             if "max_pose_error" in res:
                 line += f"; poses within {res['max_pose_error']:.2e} m (SUMO: {res['max_sumo_error']:.2e} m) of the recording"

@@ -414,3 +414,31 @@ def _resume_count(checkpoint: Checkpoint) -> int:
     if not checkpoint.exists():
         return 0
     return int(checkpoint.progress().get("resumes", 0)) + 1
+
+
+def measure_training_throughput(n_envs: int = 2, timesteps: int = 4_000, learning_starts: int = 1_000, seed: int = 0) -> dict:
+    """Env interactions per second while LevelKDQN learns (after ``learning_starts``), for ``make bench``."""
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    torch.set_num_threads(1)
+    config = TrainConfig(total_timesteps=timesteps, n_envs=n_envs, seed=seed, progress_bar=False,
+                         agent=dataclasses.replace(AgentParams(), learning_starts=learning_starts, buffer_size=50_000))
+    env_config = level_env_config(config)
+    vec_env = make_vec_env(env_config, n_envs, seed)
+    marks: dict[str, float] = {}
+
+    class Clock(BaseCallback):
+        def _on_step(self) -> bool:
+            if "start" not in marks and self.model.num_timesteps >= learning_starts:
+                marks["start"], marks["start_steps"] = time.perf_counter(), self.model.num_timesteps
+            return True
+
+    try:
+        model = build_model(config, vec_env, PolicyStore(), Path("."))
+        model.learn(total_timesteps=timesteps, callback=Clock())
+        wall = time.perf_counter() - marks["start"]
+        steps = model.num_timesteps - marks["start_steps"]
+    finally:
+        vec_env.close()
+    return {"steps_per_s": steps / wall, "steps": steps, "n_envs": n_envs}

@@ -62,7 +62,7 @@ def leaders_for_yield(intruder_y, eta, yields=True):
     x = np.array([0.0, 8.0, 20.0])
     lanes = np.array([1, 0, 1])
     return cooperative_leaders(
-        x, y, np.zeros(3), lanes, LANE_LOW, LANE_HIGH, np.full(3, eta), np.array([yields, False, False]), L, W
+        x, y, np.zeros(3), lanes, lanes, LANE_LOW, LANE_HIGH, np.full(3, eta), np.array([yields, False, False]), L, W
     )
 
 
@@ -86,8 +86,17 @@ def test_heading_widens_the_intrusion():
     x = np.array([0.0, 8.0, 20.0])
     lanes = np.array([1, 0, 1])
     args = (LANE_LOW, LANE_HIGH, np.full(3, 0.0), np.array([True, False, False]), L, W)
-    assert cooperative_leaders(x, y, np.zeros(3), lanes, *args)[0] == 2
-    assert cooperative_leaders(x, y, np.array([0.0, 0.3, 0.0]), lanes, *args)[0] == 1
+    assert cooperative_leaders(x, y, np.zeros(3), lanes, lanes, *args)[0] == 2
+    assert cooperative_leaders(x, y, np.array([0.0, 0.3, 0.0]), lanes, lanes, *args)[0] == 1
+
+
+def test_a_car_changing_lanes_brakes_for_the_target_lanes_leader():
+    # car 0 in the bottom lane heading for the top lane: the top-lane car 1 ahead becomes its leader
+    x, y = np.array([0.0, 6.0, 30.0]), np.array([1.5, 4.5, 1.5])
+    lanes = np.array([0, 1, 0])
+    args = (LANE_LOW, LANE_HIGH, np.zeros(3), np.zeros(3, dtype=bool), L, W)
+    assert cooperative_leaders(x, y, np.zeros(3), lanes, lanes, *args)[0] == 2
+    assert cooperative_leaders(x, y, np.zeros(3), lanes, np.array([1, 1, 0]), *args)[0] == 1
 
 
 def test_leaders_match_pairwise_definition_on_random_scenes():
@@ -100,14 +109,15 @@ def test_leaders_match_pairwise_definition_on_random_scenes():
         lanes = (y // 3.0).astype(np.int64)
         eta = rng.uniform(-0.15, 0.15, n)
         yields = rng.random(n) < 0.5
-        got = cooperative_leaders(x, y, h, lanes, LANE_LOW, LANE_HIGH, eta, yields, L, W)
+        target = np.where(rng.random(n) < 0.3, 1 - lanes, lanes)
+        got = cooperative_leaders(x, y, h, lanes, target, LANE_LOW, LANE_HIGH, eta, yields, L, W)
         half = 0.5 * (L * np.abs(np.sin(h)) + W * np.abs(np.cos(h)))
         for i in range(n):
             cands = []
             for j in range(n):
                 if j == i or x[j] <= x[i]:
                     continue
-                if lanes[j] == lanes[i]:
+                if lanes[j] == lanes[i] or lanes[j] == target[i]:
                     cands.append(j)
                 elif yields[i] and lanes[j] == lanes[i] - 1 and y[j] + half[j] - LANE_LOW[lanes[i]] > eta[i]:
                     cands.append(j)

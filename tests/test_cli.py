@@ -1,0 +1,38 @@
+"""The command line: results, README sections, and errors that name the problem."""
+
+import json
+
+from levelk_sumo.cli import main, replace_readme_section
+
+
+def test_baseline_runs_and_writes_summary(tmp_path, capsys):
+    out = tmp_path / "baseline.json"
+    code = main(["baseline", "--episodes", "2", "--workers", "1", "--no-progress", "--set", "scene.n_cars=[10,10]", "--out", str(out)])
+    assert code == 0
+    summary = json.loads(out.read_text())
+    assert summary["episodes"] == 2
+    assert sum(summary[k]["count"] for k in ("success", "collision", "timeout")) == 2
+    assert (tmp_path / "baseline.config.yaml").is_file()
+    assert "success" in capsys.readouterr().out
+
+
+def test_config_typo_is_a_clear_error(capsys):
+    assert main(["baseline", "--episodes", "1", "--set", "scene.n_carz=[1,1]"]) == 2
+    assert "unknown config key 'scene.n_carz'" in capsys.readouterr().err
+    assert main(["baseline", "--episodes", "1", "--set", "scene.n_cars=[10,400]"]) == 2
+    assert "cannot fit" in capsys.readouterr().err
+
+
+def test_unknown_level_and_missing_policy(tmp_path, capsys):
+    assert main(["evaluate-level", "--level", "9", "--episodes", "1"]) == 2
+    assert "unknown level 9" in capsys.readouterr().err
+    assert main(["evaluate-level", "--level", "3", "--episodes", "1", "--store", str(tmp_path)]) == 2
+    assert "missing trained level(s) [3]" in capsys.readouterr().err
+
+
+def test_readme_section_replacement(tmp_path):
+    readme = tmp_path / "README.md"
+    readme.write_text("a\n<!-- x:start -->\nold\n<!-- x:end -->\nb\n")
+    assert replace_readme_section("x", "new table", readme)
+    assert readme.read_text() == "a\n<!-- x:start -->\nnew table\n<!-- x:end -->\nb\n"
+    assert not replace_readme_section("missing", "t", readme)
