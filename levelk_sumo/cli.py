@@ -65,7 +65,9 @@ def cmd_baseline(ns: argparse.Namespace) -> int:
     results = run_episodes(config, seeds, workers=ns.workers, progress=not ns.no_progress, description="level-0 baseline",
                            record_dir=ns.record_collisions)
     if ns.record_collisions:
-        print(f"recorded the collision episodes in {ns.record_collisions}/seed_<seed>/ (python -m levelk_sumo.cli replay DIR/seed_<seed>)")
+        hit = [f"seed_{r.seed}" for r in results if r.outcome == "collision"]
+        print(f"recorded {len(hit)} collision episode(s) in {ns.record_collisions}: {' '.join(hit) or '-'} "
+              "(python -m levelk_sumo.cli replay DIR/seed_<seed>)")
     wall = time.perf_counter() - t0
     summary = summarise(results)
     summary.update({"wall_time_s": wall, "workers": ns.workers, "first_seed": ns.seed, "config": to_dict(config)})

@@ -110,6 +110,11 @@ class TaskParams:
     top_lane_reward_keep: float = 0.0  # keep-lane agent
     passing_reward: float = 1.0  # once, when the ego's centre passes the blocked car's front
     keep_lane_start_offset: Range = (-30.0, 0.0)  # m, keep-lane ego's x relative to the blocked car
+    # The paper ends an evaluation episode at success; it is silent on training episodes.  A
+    # merging ego usually holds the top lane 5 s before it reaches the blocked car, so ending
+    # there would make the +1 passing reward unreachable: training runs set this False and a
+    # merging episode then ends when the ego passes the blocked car (or collides / times out).
+    end_at_success: bool = True
 
 
 @dataclass(frozen=True)

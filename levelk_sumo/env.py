@@ -51,7 +51,10 @@ class LevelKMergeEnv(gym.Env):
     the ego's centre is in, "change" the lane to its left (towards the top lane; in the top
     lane it stays, as a left lane change in AutomotiveDrivingModels).  Observation: see
     :mod:`levelk_sumo.observation`.  ``info["reward_components"]`` names every reward term;
-    ``info["outcome"]`` is "success", "collision" or "timeout" at the end of an episode.
+    ``info["outcome"]`` is the first of "success", "collision" or "timeout" (what evaluations
+    count).  With ``task.end_at_success`` (default) a merging episode ends at its success;
+    without it (training) it goes on until the ego passes the blocked car, collides or runs
+    out of time, so that the passing reward is reachable.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
@@ -165,6 +168,7 @@ class LevelKMergeEnv(gym.Env):
         self.top_lane_time = 0.0
         self.passed = False
         self.outcome: str | None = None
+        self.done = False
         self._episode += 1
         self.ids = [f"e{self._episode}_{i}" for i in range(n)]
         types = ["ego", "blocked"] + ["car"] * (n - FIRST_BACKGROUND)
@@ -269,7 +273,7 @@ class LevelKMergeEnv(gym.Env):
     def step(self, action):
         if self.state is None:
             raise RuntimeError("call reset() before step()")
-        if self.outcome is not None:
+        if self.done:
             raise RuntimeError(f"the episode ended ({self.outcome}); call reset()")
         cfg = self.config
         task = cfg.task
@@ -280,25 +284,31 @@ class LevelKMergeEnv(gym.Env):
         self._decide_background()
         top = cfg.scene.target_lane
         blocked_front = self.state.x[BLOCKED] + cfg.vehicle.length / 2
-        collided = passed_now = False
+        merging = task.task == "merge"
+        collided = passed_now = terminated = truncated = False
         for _ in range(cfg.decision_period):
             collided = self._sim_step()
             in_top = self.lanes[EGO] == top
             self.top_lane_time = self.top_lane_time + cfg.sim_step if in_top else 0.0
             if not self.passed and self.state.x[EGO] > blocked_front:
                 self.passed = passed_now = True
-            if collided:
-                self.outcome = "collision"
-            elif task.task == "merge" and self.top_lane_time >= task.success_hold_time - 1e-9:
-                self.outcome = "success"
-            elif task.task == "keep_lane" and self.passed and in_top:
-                self.outcome = "success"
-            elif self.time >= task.timeout - 1e-9:
-                self.outcome = "timeout"
-            if self.outcome is not None:
+            # the outcome is the first of these events; it is what evaluations count
+            if self.outcome is None:
+                if collided:
+                    self.outcome = "collision"
+                elif merging and self.top_lane_time >= task.success_hold_time - 1e-9:
+                    self.outcome = "success"
+                elif not merging and self.passed and in_top:
+                    self.outcome = "success"
+                elif self.time >= task.timeout - 1e-9:
+                    self.outcome = "timeout"
+            terminated = collided or (self.outcome == "success" and (task.end_at_success or self.passed))
+            truncated = not terminated and self.time >= task.timeout - 1e-9
+            if terminated or truncated:
                 break
+        self.done = terminated or truncated
         in_top = bool(self.lanes[EGO] == top)
-        top_reward = task.top_lane_reward_merge if task.task == "merge" else task.top_lane_reward_keep
+        top_reward = task.top_lane_reward_merge if merging else task.top_lane_reward_keep
         components = {
             "collision": task.collision_reward if collided else 0.0,
             "speed_deviation": -task.speed_deviation_weight * abs(float(self.state.speed[EGO]) - task.desired_speed),
@@ -306,8 +316,6 @@ class LevelKMergeEnv(gym.Env):
             "passing": task.passing_reward if passed_now else 0.0,
         }
         reward = float(sum(components.values()))
-        terminated = self.outcome in ("collision", "success")
-        truncated = self.outcome == "timeout"
         return self._observe(), reward, terminated, truncated, self._info(components)
 
     def _info(self, components: dict[str, float]) -> dict[str, Any]:
@@ -318,7 +326,7 @@ class LevelKMergeEnv(gym.Env):
             "ego_lane": int(self.lanes[EGO]),
             "outcome": self.outcome,
         }
-        if self.outcome is not None:
+        if self.done:
             info["is_success"] = self.outcome == "success"
         return info
 
@@ -326,7 +334,7 @@ class LevelKMergeEnv(gym.Env):
 
     #: Per-episode arrays of the project's own state (everything SUMO does not hold).
     _SNAPSHOT_ARRAYS = ("lanes", "target_lanes", "eta_percept", "cooperation", "driver")
-    _SNAPSHOT_SCALARS = ("time", "top_lane_time", "passed", "outcome", "_episode")
+    _SNAPSHOT_SCALARS = ("time", "top_lane_time", "passed", "outcome", "done", "_episode")
 
     def snapshot(self) -> dict[str, Any]:
         """The project's state at this moment: car states, driver parameters, who drives which

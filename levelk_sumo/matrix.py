@@ -297,7 +297,7 @@ def select_cells(store: PolicyStore, base: EnvConfig, rows: list[int] | None, co
             raise PolicyError(f"level {lv} in {store.level_dir(lv)} is not a {task_of_level(lv)!r} policy")
 
     custom = base.population != PopulationParams()
-    if custom and cols is not None:
+    if custom and cols is not None and list(cols) != [CUSTOM]:
         raise ConfigError("the config sets its own population (one 'custom' column): drop --env-levels")
     if rows is not None:
         store.require([p for p in rows if p > 0])
@@ -468,8 +468,8 @@ def markdown_table(matrix: dict[str, Any]) -> str:
 def readme_body(matrix: dict[str, Any], command: str) -> str:
     return (markdown_table(matrix) + "\n\nEach cell: success / collision / time-out rate (%) over "
             f"{matrix['episodes']} episodes (95 % Wilson intervals in `results/matrix/matrix.csv`); "
-            f"{matrix['config']['scene']['n_cars'][0]} cars; seeds: {matrix['seed_rule']}, base seed "
-            f"{matrix['base_seed']}.  `{command}`: {matrix['worker_time_s'] / 60:.0f} worker-minutes of episodes "
+            f"{matrix['config']['scene']['n_cars'][0]} cars; episode i of cell (p, e) has seed "
+            f"{matrix['base_seed']} + 1000000 p + 100000 e + i.  `{command}`: {matrix['worker_time_s'] / 60:.0f} worker-minutes of episodes "
             f"({matrix['backend']}).\n\n"
             "![evaluation matrix](docs/matrix.png)\n\n![training curves](docs/training_curves.png)\n")
 

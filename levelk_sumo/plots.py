@@ -117,11 +117,11 @@ def make_figures(matrix: dict[str, Any] | None, store: PolicyStore, folder: str 
     written = []
     if matrix is not None:
         written.append(plot_matrix(matrix, Path(folder) / "matrix.png"))
+        say(f"wrote {written[-1]}")
     curves = training_curves(store)
     if any(curves.values()):
         written.append(plot_training_curves(curves, Path(folder) / "training_curves.png"))
+        say(f"wrote {written[-1]}")
     else:
         say(f"no training curves: levels 1, 3, 5 have no evaluations in {store.root}")
-    for path in written:
-        say(f"wrote {path}")
     return written

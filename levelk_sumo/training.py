@@ -71,6 +71,7 @@ class TrainConfig:
     eval_seed: int = 1_000_000  # evaluation episodes use seeds eval_seed + i: the same at every evaluation
     checkpoint_every: int = 20_000
     warm_start: bool = True  # start from level k-2 (same task) where it exists; levels 1 and 2 start fresh
+    train_end_at_success: bool = False  # training episodes go on to the passing reward (see TaskParams.end_at_success)
     progress_bar: bool = True
     agent: AgentParams = field(default_factory=AgentParams)
     env: EnvConfig = field(default_factory=EnvConfig)
@@ -96,7 +97,7 @@ def curriculum_population(level: int) -> PopulationParams:
 def level_env_config(config: TrainConfig) -> EnvConfig:
     """The training env of ``config.level``: its task and its curriculum population."""
     env = config.env
-    task = dataclasses.replace(env.task, task=task_of_level(config.level))
+    task = dataclasses.replace(env.task, task=task_of_level(config.level), end_at_success=config.train_end_at_success)
     return dataclasses.replace(env, task=task, population=curriculum_population(config.level))
 
 
@@ -360,7 +361,10 @@ def train_level(
     save_config(config, run_dir / "config.yaml")
     checkpoint = Checkpoint(run_dir)
 
-    eval_config = dataclasses.replace(env_config, scene=dataclasses.replace(env_config.scene, n_cars=(config.eval_n_cars,) * 2))
+    eval_config = dataclasses.replace(  # evaluations count outcomes the paper's way: 50 cars, ending at success
+        env_config, scene=dataclasses.replace(env_config.scene, n_cars=(config.eval_n_cars,) * 2),
+        task=dataclasses.replace(env_config.task, end_at_success=True),
+    )
     background = load_background_policies(eval_config, store.root)  # names a missing/wrong policy before any process starts
     eval_env = LevelKMergeEnv(eval_config, background_policies=background)
     try:

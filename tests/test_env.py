@@ -299,3 +299,30 @@ def test_restore_rejects_another_config(make_env):
     snap["config"] = dict(snap["config"], sim_step=0.2)
     with pytest.raises(ConfigError, match="another env config"):
         env.restore(snap)
+
+
+@pytest.mark.timeout(180)
+def test_human_mode_opens_sumo_gui(xvfb, tmp_path):
+    image = pytest.importorskip("PIL.Image")
+    env = LevelKMergeEnv(config((10, 10)), render_mode="human")
+    try:
+        env.reset(seed=0)
+        assert env.bridge.gui
+        env.step(CHANGE_3)
+        shot = env.bridge.screenshot(tmp_path / "gui.png", 640, 360)
+        env.step(CHANGE_3)  # sumo-gui writes the screenshot during the next step
+    finally:
+        env.close()
+    pixels = np.asarray(image.open(shot).convert("RGB"))
+    assert pixels.reshape(-1, 3).std(axis=0).max() > 5.0
+
+
+def test_training_episodes_go_on_to_the_passing_reward(make_env):
+    cfg = config((0, 0))
+    cfg = dataclasses.replace(cfg, task=dataclasses.replace(cfg.task, end_at_success=False))
+    env = make_env(cfg)
+    _, rewards, infos, term, trunc = run(env, lambda obs: CHANGE_5, seed=0)
+    declared = next(k for k, i in enumerate(infos) if i["outcome"] == "success")
+    assert declared < len(infos) - 1  # the episode went on after the success was declared
+    assert term and infos[-1]["outcome"] == "success" and infos[-1]["reward_components"]["passing"] == 1.0
+    assert all(i["outcome"] == "success" for i in infos[declared:])

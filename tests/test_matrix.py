@@ -8,7 +8,7 @@ import pytest
 
 from levelk_sumo.cli import main
 from levelk_sumo.config import EnvConfig, load_config
-from levelk_sumo.errors import PolicyError
+from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.matrix import (
     CUSTOM, LocalBackend, cell_seed, make_spec, run_cells, run_matrix, select_cells,
 )
@@ -144,6 +144,21 @@ def test_missing_levels_are_skipped_by_default_and_named_when_asked_for(store, c
     assert cols == [CUSTOM]
     with pytest.raises(PolicyError, match=r"\[3\]"):
         select_cells(store, small_config(**{"population.top_levels": "[0,3]"}), [0], None)
+
+
+def test_ray_asked_for_but_not_installed_is_named(monkeypatch):
+    import sys
+
+    from levelk_sumo.matrix import make_backend
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
+    with pytest.raises(ConfigError, match=r"ray is not installed.*\[ray\]"):
+        make_backend(ray_address="auto")
+    monkeypatch.setenv("RAY_ADDRESS", "auto")
+    with pytest.raises(ConfigError, match="ray is not installed"):
+        make_backend()
+    monkeypatch.delenv("RAY_ADDRESS")
+    assert make_backend(workers=1).label == "local, 1 worker process"
 
 
 def test_held_out_population_through_the_cli(store, tmp_path):
