@@ -50,7 +50,7 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
     return np.arctan2(np.sin(a), np.cos(a))
 
 
-MAX_HEADING = 1.0  # rad, guard on the heading a lateral request may ask for
+MAX_HEADING = 0.4  # rad, the steepest heading a lane change may ask for (assumption: ~23 degrees)
 
 
 @njit(cache=True)

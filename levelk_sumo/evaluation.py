@@ -98,6 +98,14 @@ def _run_one(seed: int) -> EpisodeResult:
             return EpisodeResult(seed=seed, outcome=info["outcome"], steps=steps, time=info["time"], reward=total)
 
 
+def _validate_in_parent(config: EnvConfig, store_root: str | None) -> None:
+    """Build (without starting SUMO) what each worker will build, so errors surface once, by name."""
+    from levelk_sumo.env import LevelKMergeEnv
+    from levelk_sumo.training import load_background_policies
+
+    LevelKMergeEnv(config, background_policies=load_background_policies(config, store_root)).close()
+
+
 def _close_worker() -> None:
     global _worker_env
     if _worker_env is not None:
@@ -131,6 +139,7 @@ def run_episodes(
     workers = workers or os.cpu_count() or 1
     if workers < 1:
         raise ConfigError(f"workers must be >= 1, got {workers}")
+    _validate_in_parent(config, store_root)  # a bad config or a missing policy fails here, not in every worker
     factory = controller_factory or _constant_action
     bar = _progress(len(seeds), description) if progress else None
     results: list[EpisodeResult] = []

@@ -35,7 +35,7 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 class AgentParams:
     """LevelKDQN hyper-parameters (DESIGN.md section 7 starting points)."""
 
-    learning_rate: float = 5e-4
+    learning_rate: float = 2.5e-4
     gamma: float = 0.95  # at a 0.5 s decision period
     batch_size: int = 32
     buffer_size: int = 400_000
@@ -43,7 +43,7 @@ class AgentParams:
     train_freq: int = 4  # transitions (all envs together) per gradient update
     gradient_steps: int = 1
     target_update_interval: int = 5_000  # env steps
-    exploration_fraction: float = 0.5  # of the run, epsilon 1 -> final
+    exploration_fraction: float = 0.3  # of the run, epsilon 1 -> final
     exploration_final_eps: float = 0.01
     max_grad_norm: float = 10.0
     double_q: bool = True
@@ -62,14 +62,14 @@ class TrainConfig:
     """One level's training run."""
 
     level: int = 1
-    total_timesteps: int = 400_000  # env interactions (decisions), all env processes together
+    total_timesteps: int = 500_000  # env interactions (decisions), all env processes together
     n_envs: int = 2  # env processes (libsumo allows one simulation per process)
     seed: int = 0
-    eval_every: int = 20_000  # env interactions between evaluations
+    eval_every: int = 25_000  # env interactions between evaluations
     eval_episodes: int = 60
     eval_n_cars: int = 50
     eval_seed: int = 1_000_000  # evaluation episodes use seeds eval_seed + i: the same at every evaluation
-    checkpoint_every: int = 20_000
+    checkpoint_every: int = 50_000
     warm_start: bool = True  # start from level k-2 (same task) where it exists; levels 1 and 2 start fresh
     train_end_at_success: bool = False  # training episodes go on to the passing reward (see TaskParams.end_at_success)
     progress_bar: bool = True

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from levelk_sumo.dynamics import VehicleArrays, implied_steering, pd_lateral_accel, step_kinematics
+from levelk_sumo.dynamics import MAX_HEADING, VehicleArrays, implied_steering, pd_lateral_accel, step_kinematics
 
 DT, L, MAX_D, MAX_RATE = 0.1, 2.5, 0.5, 0.4
 
@@ -51,12 +51,14 @@ def test_steering_rate_and_angle_limits_bound_lateral_motion():
     steer = np.array(steer)
     assert np.all(np.abs(steer) <= MAX_D + 1e-12)
     assert np.all(np.abs(np.diff(steer)) <= MAX_RATE * DT + 1e-12)
-    assert steer.max() == pytest.approx(MAX_D)  # the command saturates the angle
+    np.testing.assert_allclose(np.diff(steer[:6]), MAX_RATE * DT)  # a hard command is rate-limited
+    assert np.max(np.abs(headings)) <= MAX_HEADING + 0.02  # and turns the car no further than the heading cap
+    assert headings[-1] == pytest.approx(MAX_HEADING, abs=1e-3)
     implied = implied_steering(np.array(headings), np.array(vxs), DT, L)
     np.testing.assert_allclose(implied, steer[1:], atol=1e-9)
     # the lateral command does not speed the car up
     np.testing.assert_allclose(vxs, 2.0)
-    assert np.all(np.abs(headings) < 1.6)
+
     # after one step the paper's unconstrained update would give vy = 5 m/s; the limits allow little
     assert abs(headings[1]) <= 2.0 * np.tan(MAX_RATE * DT) / L * DT + 1e-12
 

@@ -179,6 +179,25 @@ def test_trajectories_respect_steering_limits_and_blocked_car_stays(make_env):
         assert (env.state.x[BLOCKED], env.state.y[BLOCKED]) == blocked
 
 
+def test_every_car_stays_on_the_road(make_env):
+    env = make_env(config((50, 50)))
+    rng = np.random.default_rng(1)
+    lowest, highest, centre_low, centre_high = np.inf, -np.inf, np.inf, -np.inf
+    for seed in range(4):
+        env.reset(seed=seed)
+        while True:
+            _, _, term, trunc, _ = env.step(int(rng.integers(6)))
+            half = 0.5 * (4.0 * np.abs(np.sin(env.state.heading)) + 1.8 * np.abs(np.cos(env.state.heading)))
+            lowest = min(lowest, float((env.state.y - half).min()))
+            highest = max(highest, float((env.state.y + half).max()))
+            centre_low, centre_high = min(centre_low, env.state.y.min()), max(centre_high, env.state.y.max())
+            if term or trunc:
+                break
+    # Table II's offsets (+-0.75 m) already put bodies at the road edge; turning swings a corner out
+    assert 0.5 < centre_low and centre_high < 5.5
+    assert lowest > -0.75 and highest < 6.75
+
+
 def test_sumo_sees_the_same_poses(make_env):
     env = make_env(config((10, 10)))
     env.reset(seed=0)
@@ -319,9 +338,12 @@ def test_human_mode_opens_sumo_gui(xvfb, tmp_path):
 
 def test_training_episodes_go_on_to_the_passing_reward(make_env):
     cfg = config((0, 0))
-    cfg = dataclasses.replace(cfg, task=dataclasses.replace(cfg.task, end_at_success=False))
+    cfg = dataclasses.replace(  # far behind the blocked car: the 5 s in the top lane come before passing it
+        cfg, task=dataclasses.replace(cfg.task, end_at_success=False),
+        scene=dataclasses.replace(cfg.scene, ego_gap_to_blocked=(38.0, 40.0)),
+    )
     env = make_env(cfg)
-    _, rewards, infos, term, trunc = run(env, lambda obs: CHANGE_5, seed=0)
+    _, rewards, infos, term, trunc = run(env, lambda obs: CHANGE_3, seed=0)
     declared = next(k for k, i in enumerate(infos) if i["outcome"] == "success")
     assert declared < len(infos) - 1  # the episode went on after the success was declared
     assert term and infos[-1]["outcome"] == "success" and infos[-1]["reward_components"]["passing"] == 1.0
