@@ -7,9 +7,7 @@ every replay closes its bridge; sumo-gui runs over TraCI.
 from __future__ import annotations
 
 import shutil
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -110,27 +108,7 @@ def test_missing_or_corrupt_recording_is_a_clear_error(rec, tmp_path, capsys):
 
 
 # --------------------------------------------------------------------------- sumo-gui under Xvfb
-@pytest.fixture
-def xvfb(monkeypatch):
-    exe = shutil.which("Xvfb")
-    if exe is None:
-        pytest.skip("Xvfb not installed (make system-deps)")
-    num = next((n for n in range(150, 250) if not Path(f"/tmp/.X{n}-lock").exists()
-                and not Path(f"/tmp/.X11-unix/X{n}").exists()), None)
-    assert num is not None, "no free X display number"
-    proc = subprocess.Popen([exe, f":{num}", "-screen", "0", "1280x720x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 10
-    while not Path(f"/tmp/.X11-unix/X{num}").exists():
-        assert proc.poll() is None and time.monotonic() < deadline, "Xvfb did not start"
-        time.sleep(0.05)
-    monkeypatch.setenv("DISPLAY", f":{num}")
-    yield f":{num}"
-    proc.terminate()
-    try:
-        proc.wait(timeout=5)
-    except subprocess.TimeoutExpired:
-        proc.kill()
+# the `xvfb` fixture (a virtual display for sumo-gui) lives in tests/conftest.py
 
 
 def _mask(pixels: np.ndarray, rgba: np.ndarray, tol: int = 10) -> np.ndarray:

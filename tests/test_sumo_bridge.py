@@ -5,7 +5,6 @@ libsumo allows one simulation per process: every test closes its bridge (fixture
 
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 import sys
@@ -269,34 +268,7 @@ def test_binary_lookup_fails_clearly(monkeypatch: pytest.MonkeyPatch, tmp_path: 
 
 
 # --------------------------------------------------------------------------- gui
-def _free_display() -> int:
-    for num in range(97, 140):
-        if not Path(f"/tmp/.X{num}-lock").exists() and not Path(f"/tmp/.X11-unix/X{num}").exists():
-            return num
-    pytest.skip("no free X display number")
-
-
-@pytest.fixture
-def xvfb(monkeypatch: pytest.MonkeyPatch):
-    exe = shutil.which("Xvfb")
-    if exe is None:
-        pytest.skip("Xvfb not on PATH")
-    num = _free_display()
-    proc = subprocess.Popen([exe, f":{num}", "-screen", "0", "1280x720x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 10
-    while not Path(f"/tmp/.X11-unix/X{num}").exists():
-        if proc.poll() is not None or time.monotonic() > deadline:
-            proc.kill()
-            pytest.skip("Xvfb did not start")
-        time.sleep(0.05)
-    monkeypatch.setenv("DISPLAY", f":{num}")
-    yield f":{num}"
-    proc.terminate()
-    try:
-        proc.wait(timeout=5)
-    except subprocess.TimeoutExpired:
-        proc.kill()
+# the `xvfb` fixture (a virtual display for sumo-gui) lives in tests/conftest.py
 
 
 @pytest.mark.timeout(120)
