@@ -99,11 +99,11 @@ def cmd_baseline(ns: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------- bench
 
 
-def measure_env(config: EnvConfig, n_decisions: int, seed: int = 0, bridge_wrapper=None) -> dict:
+def measure_env(config: EnvConfig, n_decisions: int, seed: int = 0, bridge_wrapper=None, background_policies=None) -> dict:
     """Decisions/s of the env (resets included) with seeded random ego actions."""
     from levelk_sumo.env import LevelKMergeEnv
 
-    env = LevelKMergeEnv(config, bridge_wrapper=bridge_wrapper)
+    env = LevelKMergeEnv(config, bridge_wrapper=bridge_wrapper, background_policies=background_policies)
     rng = np.random.default_rng(seed)
     try:
         env.reset(seed=seed)
@@ -127,7 +127,11 @@ def measure_env(config: EnvConfig, n_decisions: int, seed: int = 0, bridge_wrapp
 
 
 def cmd_bench(ns: argparse.Namespace) -> int:
+    import torch
+
     from levelk_sumo.sumo_limit import BridgeRecorder, measure_sumo_limit, replay_sumo_work
+
+    torch.set_num_threads(1)  # one env per process, as in training and evaluation workers
 
     config = _env_config(ns, {"scene.n_cars": f"[{ns.n_cars},{ns.n_cars}]"})
     recorders: list[BridgeRecorder] = []
@@ -152,6 +156,17 @@ def cmd_bench(ns: argparse.Namespace) -> int:
     print(f"SUMO limit (same cars and poses): {limit['decisions_per_s']:8.1f} decisions/s  ({limit['steps_per_s']:7.1f} steps/s)")
     print(f"ratio env / SUMO limit:           {ratio:8.3f}")
     print(f"(SUMO alone, straight-line jam:   {synthetic['decisions_per_s']:8.1f} decisions/s  ({synthetic['steps_per_s']:7.1f} steps/s))")
+    # the level-5 environment: cars of levels 0..5, the learned ones driven by batched forward passes
+    import dataclasses
+
+    from levelk_sumo.training import curriculum_population, stand_in_policies
+
+    level5 = dataclasses.replace(config, population=curriculum_population(6))
+    policies = stand_in_policies(level5)
+    l5_res = measure_env(level5, ns.decisions, seed=ns.seed, background_policies=policies)
+    l5_ratio = l5_res["decisions_per_s"] / env_res["decisions_per_s"]
+    print(f"level-5 environment (levels {sorted(policies)} learned, same networks as trained ones):")
+    print(f"                                  {l5_res['decisions_per_s']:8.1f} decisions/s  = {l5_ratio:.3f} x the level-0 env")
     training = None
     if not ns.no_training:
         from levelk_sumo.training import measure_training_throughput
@@ -160,7 +175,8 @@ def cmd_bench(ns: argparse.Namespace) -> int:
         print(f"training throughput (LevelKDQN learning, {training['n_envs']} env processes, U{{10..50}} cars): "
               f"{training['steps_per_s']:7.1f} env steps/s over {training['steps']} steps")
     if ns.json:
-        print(json.dumps({"env": env_res, "sumo_limit": limit, "ratio": ratio, "synthetic_jam": synthetic, "training": training}))
+        print(json.dumps({"env": env_res, "sumo_limit": limit, "ratio": ratio, "synthetic_jam": synthetic,
+                          "level5_env": l5_res, "level5_ratio": l5_ratio, "training": training}))
     return 0
 
 

@@ -23,7 +23,7 @@ from levelk_sumo.dynamics import VehicleArrays
 from levelk_sumo.physics import advance_scene
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.observation import OBS_BOUND, encode_observations, observation_size
-from levelk_sumo.population import RULE_BASED, BackgroundPolicy, check_policies, draw_levels
+from levelk_sumo.population import RULE_BASED, BackgroundPolicy, PolicyBank, check_policies, draw_levels
 from levelk_sumo.road import load_road_geometry
 from levelk_sumo.spawn import BLOCKED, EGO, FIRST_BACKGROUND, check_capacity, spawn_scene
 
@@ -82,6 +82,7 @@ class LevelKMergeEnv(gym.Env):
         check_capacity(self.config.scene, self.config.vehicle, self.road)
         self.background_policies: dict[int, BackgroundPolicy] = dict(background_policies or {})
         check_policies(self.config.population, self.background_policies)
+        self._policy_bank = PolicyBank(self.background_policies)
 
         self.action_space = gym.spaces.Discrete(N_ACTIONS)
         dim = observation_size(self.config.observation)
@@ -104,6 +105,7 @@ class LevelKMergeEnv(gym.Env):
         policies = dict(policies)
         check_policies(self.config.population, policies)
         self.background_policies = policies
+        self._policy_bank = PolicyBank(policies)
 
     def _ensure_bridge(self, sumo_seed: int, reseed: bool) -> None:
         from levelk_sumo.sumo_bridge import SumoBridge  # the one module that talks to SUMO
@@ -227,7 +229,7 @@ class LevelKMergeEnv(gym.Env):
         self.target_lanes[cars] = np.where(change, self._left_lane(lanes), lanes)
 
     def _decide_background(self) -> None:
-        """Level-0 lane choices (MOBIL) and one batched forward pass per learned level."""
+        """Level-0 lane choices (MOBIL); all learned cars: one observation batch, one forward pass."""
         cfg = self.config
         s = self.state
         settled = self.rule_based & (self.target_lanes == self.lanes)
@@ -238,10 +240,9 @@ class LevelKMergeEnv(gym.Env):
                 m.politeness, m.safe_braking, m.advantage_threshold, settled,
             )
             self.target_lanes = np.where(settled, choice.target_lane, self.target_lanes)
-        for level in self.learned_levels:
-            cars = np.flatnonzero(self.driver == level)
-            actions = self.background_policies[level].act(self._observe_cars(cars))
-            self._apply_actions(cars, actions)
+        if self.learned_levels:
+            cars = np.flatnonzero(self.driver > RULE_BASED)
+            self._apply_actions(cars, self._policy_bank.act(self.driver[cars], self._observe_cars(cars)))
 
     def _push_poses(self) -> None:
         s = self.state

@@ -45,3 +45,38 @@ def check_policies(params: PopulationParams, policies: Mapping[int, BackgroundPo
     for level, policy in policies.items():
         if not hasattr(policy, "act"):
             raise PolicyError(f"background policy for level {level} has no act(observations) method")
+
+
+class PolicyBank:
+    """Actions of every learned background car from one batched forward pass.
+
+    Frozen per-vehicle Q-networks (:class:`levelk_sumo.policy_store.FrozenPolicy`) of all
+    levels are stacked into one network; other policy objects are called once per level.
+    """
+
+    def __init__(self, policies: Mapping[int, BackgroundPolicy]):
+        self.policies = dict(policies)
+        self.levels = sorted(self.policies)
+        self._stacked = None
+        q_nets = [getattr(self.policies[lv], "q_net", None) for lv in self.levels]
+        if self.levels and all(q is not None for q in q_nets):
+            from levelk_sumo.agents.inference import StackedQNetwork
+
+            try:
+                self._stacked = StackedQNetwork(q_nets)
+            except ValueError:  # architectures differ: fall back to one call per level
+                self._stacked = None
+        self._index = {lv: k for k, lv in enumerate(self.levels)}
+
+    def act(self, levels: np.ndarray, observations: np.ndarray) -> np.ndarray:
+        """Discrete actions (M,) of cars of ``levels`` (M,) observing ``observations`` (M, obs_dim)."""
+        if self._stacked is not None:
+            import torch
+
+            group = torch.from_numpy(np.fromiter((self._index[int(lv)] for lv in levels), dtype=np.int64, count=len(levels)))
+            return self._stacked(torch.from_numpy(np.ascontiguousarray(observations, dtype=np.float32)), group).argmax(dim=1).numpy()
+        actions = np.empty(len(levels), dtype=np.int64)
+        for level in np.unique(levels):
+            rows = levels == level
+            actions[rows] = self.policies[int(level)].act(observations[rows])
+        return actions

@@ -141,6 +141,25 @@ def load_background_policies(env_config: EnvConfig, store_root: str | Path | Non
     return {lv: store.load(lv, expect_task=task_of_level(lv)) for lv in levels}
 
 
+def stand_in_policies(env_config: EnvConfig, seed: int = 0) -> dict[int, Any]:
+    """Untrained frozen policies, with the trained ones' network, for every learned level the
+    population draws: they cost exactly what trained ones cost (benchmarks, tests)."""
+    from levelk_sumo.env import LevelKMergeEnv
+    from levelk_sumo.policy_store import FrozenPolicy
+
+    pop = env_config.population
+    levels = sorted({lv for lv in pop.bottom_levels + pop.top_levels if lv > 0})
+    probe = LevelKMergeEnv(dataclasses.replace(env_config, population=PopulationParams()))  # spaces only; SUMO not started
+    policies = {}
+    for level in levels:
+        model = build_model(TrainConfig(seed=seed + level), probe, PolicyStore(), Path("."))
+        q_net = model.policy.q_net.eval()
+        policies[level] = FrozenPolicy(level=level, task=task_of_level(level), q_net=q_net,
+                                       obs_dim=int(probe.observation_space.shape[0]))
+    probe.close()
+    return policies
+
+
 def make_vec_env(env_config: EnvConfig, n_envs: int, seed: int, store_root: str | Path | None = None):
     from stable_baselines3.common.vec_env import SubprocVecEnv
 

@@ -35,6 +35,16 @@ def _mlp(in_dim: int, hidden: Sequence[int], activation_fn: type[nn.Module]) -> 
     return (nn.Sequential(*layers) if layers else nn.Identity()), in_dim
 
 
+def pool_present(h: th.Tensor, present: th.Tensor, pooling: str) -> th.Tensor:
+    """Pool encoded slots ``h`` (batch, n_slots, width) over the ``present`` ones (zeros if none)."""
+    mask = present.unsqueeze(-1)
+    if pooling == "max":
+        pooled = h.masked_fill(~mask, float("-inf")).max(dim=1).values
+        return th.where(present.any(dim=1, keepdim=True), pooled, th.zeros_like(pooled))
+    count = present.sum(dim=1, keepdim=True).clamp(min=1).to(h.dtype)
+    return (h * mask.to(h.dtype)).sum(dim=1) / count
+
+
 class PerVehicleExtractor(BaseFeaturesExtractor):
     """Ego / vehicle-slot feature extractor with weights shared across slots.
 
@@ -86,14 +96,7 @@ class PerVehicleExtractor(BaseFeaturesExtractor):
         slots = observations[:, self.ego_dim :].reshape(-1, self.n_slots, self.slot_dim)
         present = slots[..., 0] > 0.5  # (batch, n_slots)
         h = self.slot_net(slots)  # shared weights: Linear acts on the last dim of every slot
-        mask = present.unsqueeze(-1)
-        if self.pooling == "max":
-            pooled = h.masked_fill(~mask, float("-inf")).max(dim=1).values
-            pooled = th.where(present.any(dim=1, keepdim=True), pooled, th.zeros_like(pooled))
-        else:
-            count = present.sum(dim=1, keepdim=True).clamp(min=1).to(h.dtype)
-            pooled = (h * mask.to(h.dtype)).sum(dim=1) / count
-        return pooled
+        return pool_present(h, present, self.pooling)
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
         ego = self.ego_net(observations[:, : self.ego_dim])
