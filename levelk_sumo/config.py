@@ -52,6 +52,11 @@ class MobilParams:
     politeness: float = 0.35
     safe_braking: float = 2.0  # m/s^2, b_safe
     advantage_threshold: float = 0.1  # m/s^2, Delta a_th
+    # Algorithm 1 gives the lanes roles: bottom-lane cars are merging agents, top-lane cars
+    # keep-lane agents.  With this set, level-0 cars of the top lane keep their lane and
+    # bottom-lane ones only consider the lane towards the top; MOBIL alone, being myopic, sends
+    # top-lane cars into the blocked lane whenever the gap behind the blocked car looks larger.
+    lanes_keep_roles: bool = True
 
 
 @dataclass(frozen=True)
@@ -64,6 +69,9 @@ class EgoIdmParams:
     s_min: float = 1.5  # m
     a_max: float = 3.0  # m/s^2
     d_cmf: float = 2.0  # m/s^2
+    # The low-level controller under an agent's speed command brakes for any car whose body
+    # reaches into its lane by more than this margin (m): a level-0 yield area with c = 1.
+    intrusion_margin: float = 0.0
 
 
 @dataclass(frozen=True)

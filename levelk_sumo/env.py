@@ -162,7 +162,11 @@ class LevelKMergeEnv(gym.Env):
         ego_idm = cfg.ego_idm
         for name in ("time_headway", "s_min", "a_max", "d_cmf", "delta"):
             getattr(self.idm, name)[agent_like] = getattr(ego_idm, name)
-        self.cooperation[agent_like] = 0.0  # learned drivers decide for themselves
+        # agents decide their speed themselves; the IDM under it always brakes for cars cutting in
+        self.cooperation[agent_like] = 1.0
+        self.eta_percept[agent_like] = ego_idm.intrusion_margin
+        # lane roles (Algorithm 1): who may start a MOBIL lane change, and towards which lane
+        self.merging_role = scene.lanes == cfg.scene.merging_lane
         self.idm.v_des[BLOCKED] = 0.0
         self._derive_driver_masks()
 
@@ -233,6 +237,8 @@ class LevelKMergeEnv(gym.Env):
         cfg = self.config
         s = self.state
         settled = self.rule_based & (self.target_lanes == self.lanes)
+        if cfg.mobil.lanes_keep_roles:  # merging cars still in the blocked lane; keep-lane cars never
+            settled &= self.merging_role & (self.lanes == cfg.scene.merging_lane)
         if settled.any():
             m = cfg.mobil
             choice = mobil_lane_choice(
@@ -334,7 +340,7 @@ class LevelKMergeEnv(gym.Env):
     # ------------------------------------------------------------------ saved moments
 
     #: Per-episode arrays of the project's own state (everything SUMO does not hold).
-    _SNAPSHOT_ARRAYS = ("lanes", "target_lanes", "eta_percept", "cooperation", "driver")
+    _SNAPSHOT_ARRAYS = ("lanes", "target_lanes", "eta_percept", "cooperation", "driver", "merging_role")
     _SNAPSHOT_SCALARS = ("time", "top_lane_time", "passed", "outcome", "done", "_episode")
 
     def snapshot(self) -> dict[str, Any]:
