@@ -348,3 +348,32 @@ def test_training_episodes_go_on_to_the_passing_reward(make_env):
     assert declared < len(infos) - 1  # the episode went on after the success was declared
     assert term and infos[-1]["outcome"] == "success" and infos[-1]["reward_components"]["passing"] == 1.0
     assert all(i["outcome"] == "success" for i in infos[declared:])
+
+
+def test_level0_cars_keep_their_lane_roles(make_env):
+    env = make_env(config((50, 50)))
+    env.reset(seed=3)
+    keep_lane = (env.driver == 0) & ~env.merging_role
+    merging = (env.driver == 0) & env.merging_role
+    started_top = env.lanes.copy() == 1
+    for _ in range(40):
+        _, _, term, trunc, _ = env.step(STAY_0)
+        assert np.all(env.target_lanes[keep_lane] == 1)  # top-lane level-0 cars never leave it
+        assert np.all(env.target_lanes[merging & (env.lanes == 1)] == 1)  # merged cars do not go back
+        if term or trunc:
+            break
+    assert np.all(started_top[keep_lane])
+
+
+@pytest.mark.parametrize("intrusion, brakes", [(0.3, True), (-0.3, False)])
+def test_agent_speed_command_brakes_for_a_car_cutting_in(make_env, intrusion, brakes):
+    env = make_env(config((2, 2)))
+    env.reset(seed=0)
+    s, other = env.state, 2
+    s.x[EGO], s.y[EGO], s.heading[EGO], s.vx[EGO], s.vy[EGO] = 300.0, 1.5, 0.0, 3.0, 0.0
+    # a stopped top-lane car 8 m ahead whose body reaches `intrusion` m into the ego's lane
+    s.x[other], s.y[other], s.heading[other], s.vx[other], s.vy[other] = 308.0, 3.0 + 0.9 - intrusion, 0.0, 0.0, 0.0
+    env.lanes = env.road.lane_of(s.y)
+    env.idm.v_des[other] = 0.0
+    env.step(STAY_5)
+    assert (env.state.vx[EGO] < 3.0) == brakes

@@ -174,10 +174,13 @@ def test_evaluation_records_chosen_outcomes(tmp_path):
     for r in results:
         meta = load_recording(tmp_path / "all" / f"seed_{r.seed}").meta
         assert meta["outcome"] == r.outcome and meta["n_decisions"] == r.steps and meta["seed"] == r.seed
-    # the baseline command records its collision episodes only
-    code = cli.main(["baseline", "--episodes", "3", "--seed", "8", "--workers", "1", "--no-progress",
+    # the baseline command records its collision episodes only: find a seed whose episode collides
+    outcomes = {r.seed: r.outcome for r in run_episodes(cfg, range(150), workers=1, progress=False)}
+    first = next((seed for seed, outcome in outcomes.items() if outcome == "collision"), None)
+    assert first is not None, "no level-0 collision among 150 seeds: pick another scene for this test"
+    code = cli.main(["baseline", "--episodes", "2", "--seed", str(first), "--workers", "1", "--no-progress",
                      "--set", "scene.n_cars=[10,10]", "--record-collisions", str(tmp_path / "col")])
     assert code == 0
-    expected = {f"seed_{r.seed}" for r in run_episodes(cfg, range(8, 11), workers=1, progress=False) if r.outcome == "collision"}
-    assert expected and {p.name for p in (tmp_path / "col").iterdir()} == expected
+    expected = {f"seed_{seed}" for seed in (first, first + 1) if outcomes.get(seed) == "collision"}
+    assert {p.name for p in (tmp_path / "col").iterdir()} == expected
     assert all(load_recording(tmp_path / "col" / name).meta["outcome"] == "collision" for name in expected)
