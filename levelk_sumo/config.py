@@ -83,6 +83,7 @@ class VehicleParams:
     wheelbase: float = 2.5  # m, kinematic bicycle relating yaw rate to steering (assumption)
     max_steering: float = 0.5  # rad
     max_steering_rate: float = 0.4  # rad/s
+    max_lane_change_heading: float = 0.4  # rad, steepest heading a lane change may ask for (assumption)
     kp_lat: float = 3.0  # 1/s^2, PD lateral gain
     kd_lat: float = 3.0  # 1/s, PD lateral damping
     max_brake: float = 8.0  # m/s^2, physical braking limit on the IDM output (assumption)

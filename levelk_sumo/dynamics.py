@@ -50,18 +50,15 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
     return np.arctan2(np.sin(a), np.cos(a))
 
 
-MAX_HEADING = 0.4  # rad, the steepest heading a lane change may ask for (assumption: ~23 degrees)
-
-
 @njit(cache=True)
-def integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_steering, max_steering_rate):
+def integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_steering, max_steering_rate, max_heading):
     """Advance every car one step ``dt`` (s), in place.
 
     Positions use the velocities before the update (explicit Euler, eqs. 4-5).  ``a_lon``
     changes the speed along the heading, ``v' = max(v + a_lon dt, 0)`` (no reversing; for
     the small headings of a lane change this is eq. 6 to within ``1 - cos(heading)``).
     Eqs. 6-7 give the velocity the PD law asks for, hence a wanted heading
-    ``atan2(vy + a_lat dt, vx + a_lon dt)``.  A kinematic bicycle (yaw rate ``v' tan(delta) / L``)
+    ``atan2(vy + a_lat dt, vx + a_lon dt)``, at most ``max_heading`` (rad).  A kinematic bicycle (yaw rate ``v' tan(delta) / L``)
     steers towards it: the wanted yaw rate is the one that reaches it in one step, capped at
     ``sqrt(2 alpha |error|)`` so that the rate-limited steering (yaw acceleration
     ``alpha ~ v' max_steering_rate / L``) can still bring the turn to rest on the wanted
@@ -75,7 +72,7 @@ def integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_
         speed = max(np.hypot(vx[i], vy[i]) + a_lon[i] * dt, 0.0)
         if speed > 1e-6:
             wanted = np.arctan2(vy[i] + a_lat[i] * dt, max(vx[i] + a_lon[i] * dt, 1e-9))
-            wanted = min(max(wanted, -MAX_HEADING), MAX_HEADING)
+            wanted = min(max(wanted, -max_heading), max_heading)
             error = np.arctan2(np.sin(wanted - phi), np.cos(wanted - phi))
             yaw_accel = speed * max_steering_rate / wheelbase
             yaw_rate = min(abs(error) / dt, np.sqrt(2.0 * yaw_accel * abs(error)))
@@ -95,12 +92,13 @@ def step_kinematics(
     wheelbase: float,
     max_steering: float,
     max_steering_rate: float,
+    max_heading: float = 0.4,
 ) -> VehicleArrays:
     """Advance ``state`` one step in place (see :func:`integrate`) and return it."""
     integrate(
         state.x, state.y, state.vx, state.vy, state.heading, state.steering,
         np.asarray(a_lon, dtype=np.float64), np.asarray(a_lat, dtype=np.float64),
-        float(dt), float(wheelbase), float(max_steering), float(max_steering_rate),
+        float(dt), float(wheelbase), float(max_steering), float(max_steering_rate), float(max_heading),
     )
     return state
 

@@ -22,7 +22,7 @@ def advance_scene(
     v_des, time_headway, s_min, a_max, d_cmf, delta,
     eta_percept, yields, movable,
     lane_low, lane_high, lane_centres, road_y_min, lane_width,
-    kp, kd, max_brake, dt, wheelbase, max_steering, max_steering_rate, length, width,
+    kp, kd, max_brake, dt, wheelbase, max_steering, max_steering_rate, max_heading, length, width,
 ):
     """Advance all cars one step in place; ``lanes`` is updated to the lanes after the step.
 
@@ -44,7 +44,7 @@ def advance_scene(
             a = idm_scalar(vx[i], v_des[i], time_headway[i], s_min[i], a_max[i], d_cmf[i], delta[i], x[j] - x[i] - length, vx[j], True)
         a_lon[i] = max(a, -max_brake)
         a_lat[i] = -kp * (y[i] - lane_centres[target_lanes[i]]) - kd * vy[i]
-    integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_steering, max_steering_rate)
+    integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_steering, max_steering_rate, max_heading)
     n_lanes = lane_centres.shape[0]
     for i in range(n):
         lane = int(np.floor((y[i] - road_y_min) / lane_width))

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from levelk_sumo.dynamics import MAX_HEADING, VehicleArrays, implied_steering, pd_lateral_accel, step_kinematics
+from levelk_sumo.dynamics import VehicleArrays, implied_steering, pd_lateral_accel, step_kinematics
 
-DT, L, MAX_D, MAX_RATE = 0.1, 2.5, 0.5, 0.4
+DT, L, MAX_D, MAX_RATE, MAX_HEADING = 0.1, 2.5, 0.5, 0.4, 0.4
 
 
 def arrays(**kw):
