@@ -55,3 +55,7 @@ evaluate: ## the 6 x 6 policy-level x environment-level matrix, EPISODES per cel
 
 plots: ## redraw docs/matrix.png and docs/training_curves.png from results/matrix/matrix.json and policies/
 	$(PYTHON) -m levelk_sumo.cli plots $(ARGS)
+
+.PHONY: curriculum
+curriculum: ## train levels 1..5 in order, skipping trained ones and resuming an interrupted one
+	$(PYTHON) -m levelk_sumo.cli curriculum --max-level 5 $(ARGS)

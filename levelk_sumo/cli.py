@@ -196,6 +196,24 @@ def cmd_train_level(ns: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_curriculum(ns: argparse.Namespace) -> int:
+    """Train levels 1..max in order; trained levels are skipped, an interrupted one resumes."""
+    from levelk_sumo.policy_store import PolicyStore, check_level
+    from levelk_sumo.training import TrainConfig, train_level
+
+    top = check_level(ns.max_level)
+    store = PolicyStore(ns.store)
+    for level in range(1, top + 1):
+        if store.has(level):
+            print(f"level {level}: already trained ({store.level_dir(level)}), skipped")
+            continue
+        overrides = dict(parse_overrides(ns.set or []), level=str(level))
+        config = load_config(TrainConfig, ns.config, overrides)
+        print(f"level {level}: training ({'resuming' if (Path(ns.runs) / f'level{level}' / 'checkpoint').is_dir() else 'fresh'})")
+        train_level(config, run_root=ns.runs, store_root=ns.store)
+    return 0
+
+
 def evaluation_env_config(level: int, env_level: int | None, base: EnvConfig) -> EnvConfig:
     """The env a level-``level`` policy is evaluated in: its task, 50 cars, and the population of
     a level-``env_level`` environment (cars of levels 0..env_level; default: its own training population)."""
@@ -254,8 +272,9 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
             f"{meta['wall_time_s'] / 60:.0f} min wall time on this machine (git {meta['git_revision'][:10]}); "
             f"`make evaluate-level LEVEL={level}`.\n"
         )
-        if replace_readme_section(f"level{level}", body):
-            print(f"updated README.md (level{level} section)")
+        section = ns.readme_section or f"level{level}"
+        if replace_readme_section(section, body):
+            print(f"updated README.md ({section} section)")
     return 0
 
 
@@ -285,6 +304,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--store", default=None, help="policy store folder (default: policies/)")
     p.set_defaults(func=cmd_train_level)
 
+    p = sub.add_parser("curriculum", help="train levels 1..MAX in order, skipping trained ones, resuming an interrupted one")
+    p.add_argument("--max-level", type=int, default=5)
+    p.add_argument("--config", help="YAML file of TrainConfig fields (level is set per step)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE")
+    p.add_argument("--runs", default=str(REPO_ROOT / "runs"))
+    p.add_argument("--store", default=None)
+    p.set_defaults(func=cmd_curriculum)
+
     p = sub.add_parser("evaluate-level", help="evaluate a trained level over seeded episodes")
     _add_config_args(p)
     p.add_argument("--level", type=int, required=True)
@@ -294,6 +321,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--store", default=None)
     p.add_argument("--update-readme", action="store_true")
+    p.add_argument("--readme-section", default=None, help="README section to fill (default: level<k>)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_evaluate_policy)
 

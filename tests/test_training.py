@@ -86,3 +86,20 @@ def test_bad_input_is_named():
         tiny(**{"agent.learning_rat": "1e-4"})
     with pytest.raises(PolicyError, match="policy file not found"):
         load_policy("/nonexistent/model.zip")
+
+
+def test_curriculum_skips_trained_levels(tmp_path, capsys):
+    from levelk_sumo.cli import main
+
+    store, runs = tmp_path / "store", tmp_path / "runs"
+    train_level(tiny(), run_root=runs, store_root=store)
+    before = (store / "level1" / "model.zip").stat().st_mtime_ns
+    args = ["curriculum", "--max-level", "2", "--store", str(store), "--runs", str(runs)]
+    for key, value in TINY.items():
+        args += ["--set", f"{key}={value}"]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "level 1: already trained" in out and "level 2: training (fresh)" in out
+    assert (store / "level1" / "model.zip").stat().st_mtime_ns == before
+    meta = json.loads((store / "level2" / "metadata.json").read_text())
+    assert meta["task"] == "keep_lane" and meta["env_config"]["population"]["bottom_levels"] == [0, 1]
