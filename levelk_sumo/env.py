@@ -146,11 +146,7 @@ class LevelKMergeEnv(gym.Env):
         self.target_lanes = scene.lanes.copy()
         # drivers: per-car Table I parameters for everyone (used by level-0 cars)
         dp = cfg.driver_params()
-        self.idm = sample_idm_arrays(
-            rng,
-            n,
-            {"v_des": dp.v_des, "time_headway": dp.time_headway, "s_min": dp.s_min, "a_max": dp.a_max, "d_cmf": dp.d_cmf, "delta": dp.delta},
-        )
+        self.idm = sample_idm_arrays(rng, n, {name: getattr(dp, name) for name in IdmArrays.FIELDS})
         self.eta_percept = rng.uniform(*dp.eta_percept, size=n)
         self.cooperation = rng.uniform(*dp.cooperation, size=n)
         self.driver = np.zeros(n, dtype=np.int64)

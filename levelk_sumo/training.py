@@ -15,6 +15,7 @@ import csv
 import dataclasses
 import json
 import os
+import shutil
 import subprocess
 import time
 from dataclasses import dataclass, field
@@ -73,11 +74,14 @@ class TrainConfig:
     warm_start: bool = True  # start from level k-2 (same task) where it exists; levels 1 and 2 start fresh
     train_end_at_success: bool = False  # training episodes go on to the passing reward (see TaskParams.end_at_success)
     progress_bar: bool = True
+    ship: str = "best"  # "best": the model of the best periodic evaluation; "last": the final one
     agent: AgentParams = field(default_factory=AgentParams)
     env: EnvConfig = field(default_factory=EnvConfig)
 
     def validate(self) -> "TrainConfig":
         check_level(self.level)
+        if self.ship not in ("best", "last"):
+            raise ConfigError(f"ship must be 'best' or 'last', got {self.ship!r}")
         for name in ("total_timesteps", "n_envs", "eval_every", "eval_episodes", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -208,6 +212,34 @@ class Checkpoint:
         os.replace(buffer_tmp, self.dir / "replay_buffer.pkl")
         _atomic_write_text(self.progress_file, json.dumps(dict(progress, timesteps=step), indent=2))
 
+    # ---- the best evaluated model (what ships, with TrainConfig.ship = "best")
+
+    @property
+    def best_file(self) -> Path:
+        return self.dir / "best.json"
+
+    def best(self) -> dict[str, Any] | None:
+        """The best evaluation so far and its model file, or None."""
+        if not self.best_file.is_file():
+            return None
+        try:
+            return json.loads(self.best_file.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise PolicyError(f"{self.best_file} is corrupt ({exc}); delete it to forget the best model") from None
+
+    def offer_best(self, model, row: dict[str, float]) -> bool:
+        """Keep ``model`` if its evaluation beats the best one (more successes, then fewer collisions)."""
+        best = self.best()
+        if best is not None and (row["success"], -row["collision"]) <= (best["success"], -best["collision"]):
+            return False
+        self.dir.mkdir(parents=True, exist_ok=True)
+        name = f"best_model.{int(row['timesteps'])}.zip"
+        model.save(self.dir / name)  # a new file; best.json switches to it only once it is complete
+        _atomic_write_text(self.best_file, json.dumps(dict(row, model=name), indent=2))
+        if best is not None and best.get("model") != name:
+            (self.dir / best["model"]).unlink(missing_ok=True)
+        return True
+
     def load(self, env, custom_objects: dict | None = None):
         from levelk_sumo.agents import LevelKDQN
 
@@ -299,6 +331,7 @@ def _make_callback(config: TrainConfig, run_dir: Path, checkpoint: Checkpoint, p
                 writer.writerow(row)
             for key in ("success", "collision", "timeout", "mean_reward"):
                 self.logger.record(f"eval/{key}", result[key])
+            checkpoint.offer_best(self.model, row)
             return row
 
         def save(self) -> None:
@@ -414,7 +447,13 @@ def train_level(
 
     out = store.level_dir(config.level)
     out.mkdir(parents=True, exist_ok=True)
-    model.save(out / "model.zip")
+    best = checkpoint.best() if config.ship == "best" else None
+    if best is not None:
+        shutil.copyfile(checkpoint.dir / best["model"], out / "model.zip")
+        shipped = {"from": "best evaluation", **{k: best[k] for k in ("timesteps", "success", "collision", "timeout")}}
+    else:
+        model.save(out / "model.zip")
+        shipped = {"from": "end of training", "timesteps": int(model.num_timesteps)}
     metadata = {
         "level": config.level,
         "task": task_of_level(config.level),
@@ -422,6 +461,7 @@ def train_level(
         "wall_time_s": round(wall, 1),
         "git_revision": git_revision(),
         "resumes": int(progress.get("resumes", 0)),
+        "shipped": shipped,
         "warm_start_from": config.level - 2 if config.warm_start and config.level > 2 else None,
         "config": to_dict(config),
         "env_config": to_dict(env_config),

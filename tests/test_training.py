@@ -37,6 +37,9 @@ def test_train_resume_and_store(tmp_path):
     assert meta["level"] == 1 and meta["task"] == "merge" and meta["timesteps"] == 400
     assert meta["wall_time_s"] > 0 and meta["git_revision"] and meta["config"]["total_timesteps"] == 400
     assert [row["timesteps"] for row in read_evaluations(runs / "level1")] == [200, 400]
+    best = Checkpoint(runs / "level1").best()
+    assert meta["shipped"]["from"] == "best evaluation" and meta["shipped"]["timesteps"] == best["timesteps"]
+    assert (Checkpoint(runs / "level1").dir / best["model"]).is_file()
 
     # a run killed mid-write leaves temporary files behind: they must not matter
     ckpt = Checkpoint(runs / "level1")
@@ -103,3 +106,17 @@ def test_curriculum_skips_trained_levels(tmp_path, capsys):
     assert (store / "level1" / "model.zip").stat().st_mtime_ns == before
     meta = json.loads((store / "level2" / "metadata.json").read_text())
     assert meta["task"] == "keep_lane" and meta["env_config"]["population"]["bottom_levels"] == [0, 1]
+
+
+def test_best_model_keeps_the_most_successful_evaluation(tmp_path):
+    class FakeModel:
+        def save(self, path):
+            path.write_text("weights")
+
+    ckpt = Checkpoint(tmp_path)
+    row = lambda t, s, c: {"timesteps": t, "success": s, "collision": c, "timeout": 1 - s - c}  # noqa: E731
+    assert ckpt.offer_best(FakeModel(), row(100, 0.5, 0.2))
+    assert not ckpt.offer_best(FakeModel(), row(200, 0.4, 0.0))  # fewer successes
+    assert ckpt.offer_best(FakeModel(), row(300, 0.5, 0.1))  # as many, fewer collisions
+    assert ckpt.best()["timesteps"] == 300
+    assert sorted(p.name for p in ckpt.dir.glob("best_model.*")) == ["best_model.300.zip"]
