@@ -281,7 +281,11 @@ class LevelKMergeEnv(gym.Env):
             raise RuntimeError(f"the episode ended ({self.outcome}); call reset()")
         cfg = self.config
         task = cfg.task
-        if not self.action_space.contains(action if not isinstance(action, np.ndarray) else int(action)):
+        try:
+            valid = int(action) == action and 0 <= int(action) < N_ACTIONS
+        except (TypeError, ValueError):
+            valid = False
+        if not valid:
             raise ValueError(f"action must be an integer in 0..{N_ACTIONS - 1}, got {action!r}")
         if self.driver[EGO] == AGENT:
             self._apply_actions(np.array([EGO]), np.array([int(action)]))

@@ -20,6 +20,7 @@ field of view), everything else 0.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from levelk_sumo.config import ObservationParams
 
@@ -66,47 +67,62 @@ def encode_observations(
 
     ``visible`` (bool over cars) excludes cars from everyone's view (e.g. not yet spawned).
     """
-    observers = np.asarray(observers)
-    m = len(observers)
-    ox, oy = x[observers], y[observers]
-    olane = lanes[observers]
-    ego = np.empty((m, EGO_DIM), dtype=np.float64)
-    ego[:, 0] = (blocked_x - ox) / params.blocked_distance_scale
-    ego[:, 1] = (oy - lane_centres[olane]) / lane_width
-    ego[:, 2] = (oy - lane_centres[0]) / lane_width
-    ego[:, 3] = vx[observers] / params.speed_scale
-    ego[:, 4] = vy[observers] / params.speed_scale
-    ego[:, 5] = heading[observers]
-    ego[:, 6] = steering[observers] / max_steering
-    ego[:, 7] = target_lanes[observers] == top_lane
-
-    dx = x[None, :] - ox[:, None]
-    dy = y[None, :] - oy[:, None]
-    dist = np.hypot(dx, dy)
-    seen = (np.abs(lanes[None, :] - olane[:, None]) <= params.lane_reach) & (dist <= params.radius)
-    seen[np.arange(m), observers] = False
-    if visible is not None:
-        seen &= visible[None, :]
-    k = params.n_slots
     n = len(x)
-    ranked = np.where(seen, dist, np.inf)
-    if n > k:
-        nearest = np.argpartition(ranked, k - 1, axis=1)[:, :k]
-    else:
-        nearest = np.broadcast_to(np.arange(n), (m, n))
-    order = np.argsort(np.take_along_axis(ranked, nearest, axis=1), axis=1, kind="stable")
-    nearest = np.take_along_axis(nearest, order, axis=1)
-    present = np.isfinite(np.take_along_axis(ranked, nearest, axis=1))
-    slots = np.empty((m, nearest.shape[1], SLOT_DIM), dtype=np.float64)
-    slots[..., 0] = 1.0
-    slots[..., 1] = np.take_along_axis(dx, nearest, axis=1) / params.position_scale
-    slots[..., 2] = np.take_along_axis(dy, nearest, axis=1) / params.lateral_scale
-    slots[..., 3] = (vx[nearest] - vx[observers][:, None]) / params.speed_scale
-    slots[..., 4] = (vy[nearest] - vy[observers][:, None]) / params.speed_scale
-    slots[~present] = ABSENT_SLOT
-    if slots.shape[1] < k:  # fewer cars in the scene than slots
-        pad = np.broadcast_to(ABSENT_SLOT, (m, k - slots.shape[1], SLOT_DIM))
-        slots = np.concatenate([slots, pad], axis=1)
-    out = np.concatenate([ego, slots.reshape(m, -1)], axis=1)
-    np.clip(out, -OBS_BOUND, OBS_BOUND, out=out)
-    return out.astype(np.float32)
+    seen_mask = np.ones(n, dtype=np.bool_) if visible is None else np.asarray(visible, dtype=np.bool_)
+    return _encode(
+        np.asarray(observers, dtype=np.int64), x, y, vx, vy, heading, steering,
+        np.asarray(lanes, dtype=np.int64), np.asarray(target_lanes, dtype=np.int64), seen_mask,
+        np.asarray(lane_centres, dtype=np.float64), float(lane_width), float(blocked_x), int(top_lane), float(max_steering),
+        int(params.n_slots), float(params.radius), int(params.lane_reach), float(params.position_scale),
+        float(params.lateral_scale), float(params.speed_scale), float(params.blocked_distance_scale),
+    )
+
+
+@njit(cache=True)
+def _encode(observers, x, y, vx, vy, heading, steering, lanes, target_lanes, visible, lane_centres, lane_width,
+            blocked_x, top_lane, max_steering, n_slots, radius, lane_reach, position_scale, lateral_scale,
+            speed_scale, blocked_distance_scale):
+    m, n = observers.shape[0], x.shape[0]
+    out = np.empty((m, EGO_DIM + n_slots * SLOT_DIM), dtype=np.float32)
+    best_d = np.empty(n_slots)
+    best_j = np.empty(n_slots, dtype=np.int64)
+    for r in range(m):
+        o = observers[r]
+        ego = out[r]
+        ego[0] = (blocked_x - x[o]) / blocked_distance_scale
+        ego[1] = (y[o] - lane_centres[lanes[o]]) / lane_width
+        ego[2] = (y[o] - lane_centres[0]) / lane_width
+        ego[3] = vx[o] / speed_scale
+        ego[4] = vy[o] / speed_scale
+        ego[5] = heading[o]
+        ego[6] = steering[o] / max_steering
+        ego[7] = 1.0 if target_lanes[o] == top_lane else 0.0
+        found = 0  # the nearest cars seen so far, kept sorted (ties: lower index first)
+        for j in range(n):
+            if j == o or not visible[j] or abs(lanes[j] - lanes[o]) > lane_reach:
+                continue
+            d = np.hypot(x[j] - x[o], y[j] - y[o])
+            if d > radius or (found == n_slots and d >= best_d[found - 1]):
+                continue
+            k = found if found < n_slots else n_slots - 1
+            while k > 0 and best_d[k - 1] > d:
+                best_d[k], best_j[k] = best_d[k - 1], best_j[k - 1]
+                k -= 1
+            best_d[k], best_j[k] = d, j
+            if found < n_slots:
+                found += 1
+        for k in range(n_slots):
+            base = EGO_DIM + k * SLOT_DIM
+            if k < found:
+                j = best_j[k]
+                out[r, base] = 1.0
+                out[r, base + 1] = (x[j] - x[o]) / position_scale
+                out[r, base + 2] = (y[j] - y[o]) / lateral_scale
+                out[r, base + 3] = (vx[j] - vx[o]) / speed_scale
+                out[r, base + 4] = (vy[j] - vy[o]) / speed_scale
+            else:
+                for f in range(SLOT_DIM):
+                    out[r, base + f] = ABSENT_SLOT[f]
+        for f in range(out.shape[1]):
+            out[r, f] = min(max(out[r, f], -OBS_BOUND), OBS_BOUND)
+    return out

@@ -142,6 +142,14 @@ class BridgeRecorder:
         if name not in self.RECORDED:
             return attr
 
+        if name == "set_poses":  # the hot one: one stacked copy of the pose arrays, one of the lanes
+
+            def record_poses(x, y, heading, speed, lanes):
+                self.calls.append((name, (np.stack((x, y, heading, speed)), lanes.copy())))
+                return attr(x, y, heading, speed, lanes)
+
+            return record_poses
+
         def record(*args):
             self.calls.append((name, tuple(np.array(a, copy=True) if isinstance(a, np.ndarray) else a for a in args)))
             return attr(*args)
@@ -157,7 +165,12 @@ def replay_sumo_work(sumocfg: str | Path, calls: list[tuple[str, tuple]], seed: 
         methods = {name: getattr(sim, name) for name in BridgeRecorder.RECORDED}
         clock = time.perf_counter
         t0 = clock()
+        poses = methods["set_poses"]
         for name, args in calls:
-            methods[name](*args)
+            if name == "set_poses":
+                pose, lanes = args
+                poses(pose[0], pose[1], pose[2], pose[3], lanes)
+            else:
+                methods[name](*args)
         wall = clock() - t0
     return {"steps_per_s": steps / wall, "decisions_per_s": steps / wall / STEPS_PER_DECISION, "n_steps": steps, "wall_s": wall}
