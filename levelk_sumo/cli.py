@@ -99,84 +99,15 @@ def cmd_baseline(ns: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------- bench
 
 
-def measure_env(config: EnvConfig, n_decisions: int, seed: int = 0, bridge_wrapper=None, background_policies=None) -> dict:
-    """Decisions/s of the env (resets included) with seeded random ego actions."""
-    from levelk_sumo.env import LevelKMergeEnv
-
-    env = LevelKMergeEnv(config, bridge_wrapper=bridge_wrapper, background_policies=background_policies)
-    rng = np.random.default_rng(seed)
-    try:
-        env.reset(seed=seed)
-        actions = rng.integers(0, env.action_space.n, size=n_decisions)
-        episodes = 0
-        t0 = time.perf_counter()
-        for a in actions:
-            _, _, terminated, truncated, _ = env.step(int(a))
-            if terminated or truncated:
-                env.reset()
-                episodes += 1
-        wall = time.perf_counter() - t0
-        sumocfg = env.files.sumocfg
-    finally:
-        env.close()
-    return {
-        "decisions_per_s": n_decisions / wall,
-        "episodes": episodes,
-        "sumocfg": str(sumocfg),
-    }
-
-
 def cmd_bench(ns: argparse.Namespace) -> int:
-    import torch
-
-    from levelk_sumo.sumo_limit import BridgeRecorder, measure_sumo_limit, replay_sumo_work
-
-    torch.set_num_threads(1)  # one env per process, as in training and evaluation workers
+    from levelk_sumo.bench import format_bench, run_bench
 
     config = _env_config(ns, {"scene.n_cars": f"[{ns.n_cars},{ns.n_cars}]"})
-    recorders: list[BridgeRecorder] = []
-
-    def record(bridge):
-        recorders.append(BridgeRecorder(bridge))
-        return recorders[-1]
-
-    env_res = measure_env(config, ns.decisions, seed=ns.seed, bridge_wrapper=record)
-    calls = recorders[0].calls
-    first_step = next(k for k, (name, _) in enumerate(calls) if name == "set_poses")
-    # the env was timed from its first step on: replay the same window (its episode's cars added untimed)
-    setup, timed = calls[:first_step], calls[first_step:]
-    limit = replay_sumo_work(env_res["sumocfg"], setup + timed, seed=ns.seed)
-    limit["decisions_per_s"] = ns.decisions / limit["wall_s"]  # the same decisions, SUMO work only
-    env_res["steps_per_s"] = limit["n_steps"] * env_res["decisions_per_s"] / ns.decisions
-    ratio = env_res["decisions_per_s"] / limit["decisions_per_s"]
-    synthetic = measure_sumo_limit(n_cars=ns.n_cars, n_steps=2000, seed=ns.seed)
-    print(f"cars: {ns.n_cars} level-0 + ego + blocked car; {ns.decisions} decisions of {config.decision_period} SUMO steps; "
-          f"random ego actions, {env_res['episodes']} resets included")
-    print(f"env (level-0 traffic):            {env_res['decisions_per_s']:8.1f} decisions/s  ({env_res['steps_per_s']:7.1f} steps/s)")
-    print(f"SUMO limit (same cars and poses): {limit['decisions_per_s']:8.1f} decisions/s  ({limit['steps_per_s']:7.1f} steps/s)")
-    print(f"ratio env / SUMO limit:           {ratio:8.3f}")
-    print(f"(SUMO alone, straight-line jam:   {synthetic['decisions_per_s']:8.1f} decisions/s  ({synthetic['steps_per_s']:7.1f} steps/s))")
-    # the level-5 environment: cars of levels 0..5, the learned ones driven by batched forward passes
-    import dataclasses
-
-    from levelk_sumo.training import curriculum_population, stand_in_policies
-
-    level5 = dataclasses.replace(config, population=curriculum_population(6))
-    policies = stand_in_policies(level5)
-    l5_res = measure_env(level5, ns.decisions, seed=ns.seed, background_policies=policies)
-    l5_ratio = l5_res["decisions_per_s"] / env_res["decisions_per_s"]
-    print(f"level-5 environment (levels {sorted(policies)} learned, same networks as trained ones):")
-    print(f"                                  {l5_res['decisions_per_s']:8.1f} decisions/s  = {l5_ratio:.3f} x the level-0 env")
-    training = None
-    if not ns.no_training:
-        from levelk_sumo.training import measure_training_throughput
-
-        training = measure_training_throughput(n_envs=ns.train_envs)
-        print(f"training throughput (LevelKDQN learning, {training['n_envs']} env processes, U{{10..50}} cars): "
-              f"{training['steps_per_s']:7.1f} env steps/s over {training['steps']} steps")
+    result = run_bench(config, ns.decisions, rounds=ns.rounds, seed=ns.seed, training=not ns.no_training,
+                       train_envs=ns.train_envs)
+    print(format_bench(result))
     if ns.json:
-        print(json.dumps({"env": env_res, "sumo_limit": limit, "ratio": ratio, "synthetic_jam": synthetic,
-                          "level5_env": l5_res, "level5_ratio": l5_ratio, "training": training}))
+        print(json.dumps(result))
     return 0
 
 
@@ -328,7 +259,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="env decisions/s vs the SUMO limit")
     _add_config_args(p)
     p.add_argument("--n-cars", type=int, default=50)
-    p.add_argument("--decisions", type=int, default=2000)
+    p.add_argument("--decisions", type=int, default=2000, help="decisions per measurement")
+    p.add_argument("--rounds", type=int, default=3, help="interleaved rounds (env, its SUMO replay, level-5 env); medians reported")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.add_argument("--no-training", action="store_true", help="skip the training-throughput measurement")

@@ -158,15 +158,22 @@ class BridgeRecorder:
 
 
 def replay_sumo_work(sumocfg: str | Path, calls: list[tuple[str, tuple]], seed: int = 0) -> dict:
-    """Time a fresh bridge running the recorded ``calls``; returns steps/s and decisions/s."""
+    """Time a fresh bridge running the recorded ``calls``; returns steps/s and decisions/s.
+
+    The calls before the first ``set_poses`` (the first episode's cars, added by the env's
+    untimed first reset) are replayed untimed too.
+    """
     steps = sum(name == "step" for name, _ in calls)
+    first = next((k for k, (name, _) in enumerate(calls) if name == "set_poses"), len(calls))
     with SumoBridge(sumocfg) as sim:
         sim.start(seed)
         methods = {name: getattr(sim, name) for name in BridgeRecorder.RECORDED}
+        for name, args in calls[:first]:
+            methods[name](*args)
         clock = time.perf_counter
         t0 = clock()
         poses = methods["set_poses"]
-        for name, args in calls:
+        for name, args in calls[first:]:
             if name == "set_poses":
                 pose, lanes = args
                 poses(pose[0], pose[1], pose[2], pose[3], lanes)
