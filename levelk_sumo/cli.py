@@ -105,9 +105,12 @@ def cmd_bench(ns: argparse.Namespace) -> int:
     config = _env_config(ns, {"scene.n_cars": f"[{ns.n_cars},{ns.n_cars}]"})
     result = run_bench(config, ns.decisions, rounds=ns.rounds, seed=ns.seed, training=not ns.no_training,
                        train_envs=ns.train_envs)
-    print(format_bench(result))
+    text = format_bench(result)
+    print(text)
     if ns.json:
         print(json.dumps(result))
+    if ns.update_readme and replace_readme_section("bench", f"```\n$ make bench\n{text}\n```"):
+        print("updated README.md (bench section)")
     return 0
 
 
@@ -264,6 +267,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.add_argument("--no-training", action="store_true", help="skip the training-throughput measurement")
+    p.add_argument("--update-readme", action="store_true", help="write the printout into README.md's bench section")
     p.add_argument("--train-envs", type=int, default=2)
     p.set_defaults(func=cmd_bench)
 

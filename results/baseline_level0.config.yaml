@@ -34,12 +34,14 @@ task:
   keep_lane_start_offset:
   - -30.0
   - 0.0
+  end_at_success: true
 vehicle:
   length: 4.0
   width: 1.8
   wheelbase: 2.5
   max_steering: 0.5
   max_steering_rate: 0.4
+  max_lane_change_heading: 0.4
   kp_lat: 3.0
   kd_lat: 3.0
   max_brake: 8.0
@@ -73,12 +75,14 @@ mobil:
   politeness: 0.35
   safe_braking: 2.0
   advantage_threshold: 0.1
+  lanes_keep_roles: true
 ego_idm:
   delta: 4.0
   time_headway: 1.5
   s_min: 1.5
   a_max: 3.0
   d_cmf: 2.0
+  intrusion_margin: 0.0
 observation:
   n_slots: 8
   radius: 30.0
