@@ -86,16 +86,20 @@ def _init_worker(config: EnvConfig, factory: ControllerFactory, torch_threads: i
     _worker_controller = factory(_worker_env)
 
 
-def _run_one(seed: int) -> EpisodeResult:
-    env, controller = _worker_env, _worker_controller
-    obs, info = env.reset(seed=seed)
+def run_episode(env, controller: EgoController, seed: int) -> EpisodeResult:
+    """One episode of ``env`` reset with ``seed``, the ego driven by ``controller``."""
+    obs, info = env.reset(seed=int(seed))
     total, steps = 0.0, 0
     while True:
         obs, reward, terminated, truncated, info = env.step(controller(obs))
         total += reward
         steps += 1
         if terminated or truncated:
-            return EpisodeResult(seed=seed, outcome=info["outcome"], steps=steps, time=info["time"], reward=total)
+            return EpisodeResult(seed=int(seed), outcome=info["outcome"], steps=steps, time=info["time"], reward=total)
+
+
+def _run_one(seed: int) -> EpisodeResult:
+    return run_episode(_worker_env, _worker_controller, seed)
 
 
 def _validate_in_parent(config: EnvConfig, store_root: str | None) -> None:

@@ -31,7 +31,7 @@ from typing import Any, Iterator, Sequence
 
 from levelk_sumo.config import EnvConfig, PopulationParams, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError
-from levelk_sumo.evaluation import OUTCOMES, EpisodeResult, rule_based_ego, summarise
+from levelk_sumo.evaluation import OUTCOMES, EpisodeResult, rule_based_ego, run_episode, summarise
 from levelk_sumo.policy_store import MAX_LEVEL, PolicyStore, task_of_level
 
 LEVELS = tuple(range(MAX_LEVEL + 1))
@@ -120,16 +120,7 @@ class CellRunner:
         t0 = time.perf_counter()
         if spec.key != self.key:
             self._build(spec)
-        out = []
-        for seed in seeds:
-            obs, info = self.env.reset(seed=int(seed))
-            total, steps = 0.0, 0
-            while True:
-                obs, reward, terminated, truncated, info = self.env.step(self.controller(obs))
-                total, steps = total + reward, steps + 1
-                if terminated or truncated:
-                    break
-            out.append(EpisodeResult(seed=int(seed), outcome=info["outcome"], steps=steps, time=info["time"], reward=total))
+        out = [run_episode(self.env, self.controller, seed) for seed in seeds]
         return spec.name, out, time.perf_counter() - t0
 
     def _build(self, spec: CellSpec) -> None:

@@ -268,28 +268,16 @@ EVAL_FIELDS = ("timesteps", "wall_time_s", "episodes", "success", "collision", "
 
 def evaluate_q_net(q_net, env, seeds) -> dict[str, float]:
     """Greedy episodes of ``q_net`` in ``env`` (one per seed): outcome rates and mean return."""
-    import torch
+    from levelk_sumo.evaluation import run_episode
+    from levelk_sumo.policy_store import FrozenPolicy
 
-    outcomes, returns = [], []
-    for seed in seeds:
-        obs, _ = env.reset(seed=int(seed))
-        total = 0.0
-        while True:
-            with torch.no_grad():
-                action = int(q_net(torch.as_tensor(obs[None])).argmax(dim=1)[0])
-            obs, reward, terminated, truncated, info = env.step(action)
-            total += reward
-            if terminated or truncated:
-                outcomes.append(info["outcome"])
-                returns.append(total)
-                break
-    n = len(outcomes)
+    greedy = FrozenPolicy(level=0, task="", q_net=q_net, obs_dim=int(env.observation_space.shape[0]))
+    results = [run_episode(env, greedy, seed) for seed in seeds]
+    n = len(results)
     return {
         "episodes": n,
-        "success": outcomes.count("success") / n,
-        "collision": outcomes.count("collision") / n,
-        "timeout": outcomes.count("timeout") / n,
-        "mean_reward": float(np.mean(returns)),
+        **{name: sum(r.outcome == name for r in results) / n for name in ("success", "collision", "timeout")},
+        "mean_reward": float(np.mean([r.reward for r in results])),
     }
 
 
