@@ -201,8 +201,10 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
             rows.append(f"| {name} | {100 * s['rate']:.1f} % | {100 * s['ci95'][0]:.1f}–{100 * s['ci95'][1]:.1f} % |")
         body = "\n".join(rows) + (
             f"\n\n{summary['episodes']} episodes (seeds {ns.seed}..{ns.seed + ns.episodes - 1}), {config.scene.n_cars[0]} cars "
-            f"of levels {sorted(set(pop.bottom_levels + pop.top_levels))}; trained for {meta['timesteps']} interactions in "
-            f"{meta['wall_time_s'] / 60:.0f} min wall time on this machine (git {meta['git_revision'][:10]}); "
+            f"of levels {sorted(set(pop.bottom_levels + pop.top_levels))}; the policy is the model of "
+            f"{meta.get('shipped', {}).get('from', 'end of training')} at {meta.get('shipped', {}).get('timesteps', meta['timesteps'])} "
+            f"interactions of a {meta['timesteps']}-interaction run that took {meta['wall_time_s'] / 60:.0f} min wall time "
+            f"on this machine (git {meta['git_revision'][:10]}); "
             f"`make evaluate-level LEVEL={level}`.\n"
         )
         section = ns.readme_section or f"level{level}"

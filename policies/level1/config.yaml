@@ -1,5 +1,5 @@
 level: 1
-total_timesteps: 500000
+total_timesteps: 1000000
 n_envs: 2
 seed: 0
 eval_every: 25000
@@ -10,6 +10,7 @@ checkpoint_every: 50000
 warm_start: true
 train_end_at_success: false
 progress_bar: false
+ship: best
 agent:
   learning_rate: 0.00025
   gamma: 0.95
@@ -79,6 +80,7 @@ env:
     wheelbase: 2.5
     max_steering: 0.5
     max_steering_rate: 0.4
+    max_lane_change_heading: 0.4
     kp_lat: 3.0
     kd_lat: 3.0
     max_brake: 8.0
