@@ -509,7 +509,12 @@ def cmd_plots(ns) -> int:
     from levelk_sumo.cli import REPO_ROOT, RESULTS_DIR
     from levelk_sumo.plots import load_matrix, make_figures
 
-    matrix = load_matrix(ns.matrix or RESULTS_DIR / "matrix" / "matrix.json")
+    path = Path(ns.matrix) if ns.matrix else RESULTS_DIR / "matrix" / "matrix.json"
+    if ns.matrix is None and not path.is_file():
+        print(f"no matrix at {path} yet (make evaluate): drawing the training curves only")
+        matrix = None
+    else:
+        matrix = load_matrix(path)
     make_figures(matrix, PolicyStore(ns.store), Path(ns.figures) if ns.figures else REPO_ROOT / "docs")
     return 0
 
