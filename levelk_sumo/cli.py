@@ -160,21 +160,9 @@ def evaluation_env_config(level: int, env_level: int | None, base: EnvConfig) ->
     return dataclasses.replace(base, task=task, population=population)
 
 
-class _StorePolicyController:
-    """Picklable ego-controller factory: the level's frozen policy, loaded in each worker."""
-
-    def __init__(self, level: int, store: str | None):
-        self.level, self.store = level, store
-
-    def __call__(self, _env):
-        from levelk_sumo.policy_store import PolicyStore
-
-        return PolicyStore(self.store).load(self.level)
-
-
 def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     from levelk_sumo.evaluation import format_summary, run_episodes, summarise
-    from levelk_sumo.policy_store import PolicyStore, check_level
+    from levelk_sumo.policy_store import PolicyController, PolicyStore, check_level
 
     level = check_level(ns.level)
     store = PolicyStore(ns.store)
@@ -184,7 +172,7 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     store.require(sorted({lv for lv in pop.bottom_levels + pop.top_levels if lv > 0}))
     seeds = range(ns.seed, ns.seed + ns.episodes)
     t0 = time.perf_counter()
-    results = run_episodes(config, seeds, workers=ns.workers, controller_factory=_StorePolicyController(level, ns.store),
+    results = run_episodes(config, seeds, workers=ns.workers, controller_factory=PolicyController(str(store.level_dir(level) / "model.zip")),
                            progress=not ns.no_progress, description=f"level {level}", store_root=ns.store)
     wall = time.perf_counter() - t0
     summary = summarise(results)

@@ -136,20 +136,6 @@ def cooperative_leaders(x, y, heading, lanes, target_lanes, lane_low, lane_high,
     return leader
 
 
-@njit(cache=True)
-def gap_and_speed(x, vx, leader, length):
-    """Bumper gap (m) to each car's ``leader``, the leader's speed, and whether there is one."""
-    n = x.shape[0]
-    gap = np.full(n, np.inf)
-    v_lead = np.zeros(n)
-    has = leader != NO_CAR
-    for i in range(n):
-        if has[i]:
-            gap[i] = x[leader[i]] - x[i] - length
-            v_lead[i] = vx[leader[i]]
-    return gap, v_lead, has
-
-
 @dataclass(frozen=True)
 class MobilDecision:
     """Per-car outcome of one MOBIL evaluation."""

@@ -40,7 +40,8 @@ class VehicleArrays:
         return VehicleArrays(*(a.copy() for a in (self.x, self.y, self.vx, self.vy, self.heading, self.steering)))
 
 
-def pd_lateral_accel(y: np.ndarray, vy: np.ndarray, target_y: np.ndarray, kp: float, kd: float) -> np.ndarray:
+@njit(cache=True)
+def pd_lateral_accel(y, vy, target_y, kp, kd):
     """Paper eq. 3: ``a_lat = -kp * p_lat - kd * v_lat`` with ``p_lat`` the offset from the target lane centre (m/s^2)."""
     return -kp * (y - target_y) - kd * vy
 

@@ -100,13 +100,6 @@ class LevelKMergeEnv(gym.Env):
 
     # ------------------------------------------------------------------ set-up
 
-    def set_background_policies(self, policies: Mapping[int, BackgroundPolicy]) -> None:
-        """Hook for the curriculum: the frozen policy of each learned level (takes effect next reset)."""
-        policies = dict(policies)
-        check_policies(self.config.population, policies)
-        self.background_policies = policies
-        self._policy_bank = PolicyBank(policies)
-
     def _ensure_bridge(self, sumo_seed: int, reseed: bool) -> None:
         from levelk_sumo.sumo_bridge import SumoBridge  # the one module that talks to SUMO
 

@@ -13,7 +13,7 @@ import numpy as np
 from numba import njit
 
 from levelk_sumo.drivers import NO_CAR, cooperative_leaders, idm_scalar
-from levelk_sumo.dynamics import integrate
+from levelk_sumo.dynamics import integrate, pd_lateral_accel
 
 
 @njit  # not cached: numba's cache would not notice edits to the kernels it inlines from other modules
@@ -43,7 +43,7 @@ def advance_scene(
         else:
             a = idm_scalar(vx[i], v_des[i], time_headway[i], s_min[i], a_max[i], d_cmf[i], delta[i], x[j] - x[i] - length, vx[j], True)
         a_lon[i] = max(a, -max_brake)
-        a_lat[i] = -kp * (y[i] - lane_centres[target_lanes[i]]) - kd * vy[i]
+        a_lat[i] = pd_lateral_accel(y[i], vy[i], lane_centres[target_lanes[i]], kp, kd)
     integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_steering, max_steering_rate, max_heading)
     n_lanes = lane_centres.shape[0]
     for i in range(n):

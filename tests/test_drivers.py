@@ -7,7 +7,6 @@ from levelk_sumo.drivers import (
     NO_CAR,
     IdmArrays,
     cooperative_leaders,
-    gap_and_speed,
     idm_accel,
     lane_neighbours,
     mobil_lane_choice,
@@ -125,13 +124,6 @@ def test_leaders_match_pairwise_definition_on_random_scenes():
                     cands.append(j)
             want = min(cands, key=lambda j: x[j]) if cands else NO_CAR
             assert got[i] == want
-
-
-def test_gap_is_bumper_to_bumper():
-    x = np.array([0.0, 10.0])
-    gap, v, has = gap_and_speed(x, np.array([1.0, 2.0]), np.array([1, NO_CAR]), L)
-    assert np.isinf(gap[1])
-    assert gap[0] == pytest.approx(6.0) and v[0] == 2.0 and has[0] and not has[1]
 
 
 def mobil(x, vx, lanes, params, deciders=None, politeness=0.35):
