@@ -515,7 +515,14 @@ def cmd_plots(ns) -> int:
         matrix = None
     else:
         matrix = load_matrix(path)
-    make_figures(matrix, PolicyStore(ns.store), Path(ns.figures) if ns.figures else REPO_ROOT / "docs")
+    folder = Path(ns.figures) if ns.figures else REPO_ROOT / "docs"
+    make_figures(matrix, PolicyStore(ns.store), folder)
+    if ns.ablation:
+        from levelk_sumo.plots import plot_training_curves
+
+        curves = {"full agent (double Q, PER, dueling)": PolicyStore(ns.store).metadata(1).get("evaluations", []),
+                  "vanilla DQN": PolicyStore(ns.ablation).metadata(1).get("evaluations", [])}
+        print(f"wrote {plot_training_curves(curves, folder / 'ablation_level1.png', title='Level 1: full agent vs vanilla DQN')}")
     return 0
 
 
@@ -545,5 +552,6 @@ def add_matrix_commands(sub) -> None:
     p = sub.add_parser("plots", help="redraw docs/matrix.png and docs/training_curves.png from saved results")
     p.add_argument("--matrix", default=None, help="matrix JSON (default: results/matrix/matrix.json)")
     p.add_argument("--store", default=None, help="policy store folder with the training curves (default: policies/)")
+    p.add_argument("--ablation", default=None, help="a store with a vanilla-DQN level 1: also draw docs/ablation_level1.png")
     p.add_argument("--figures", default=None, help="output folder (default: docs/)")
     p.set_defaults(func=cmd_plots)

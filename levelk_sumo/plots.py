@@ -80,18 +80,18 @@ def training_curves(store: PolicyStore, levels: Iterable[int] = (1, 3, 5)) -> di
     return {lv: store.metadata(lv).get("evaluations", []) for lv in levels if store.has(lv)}
 
 
-def plot_training_curves(curves: dict[int, list[dict[str, float]]], out: str | Path) -> Path:
+def plot_training_curves(curves: dict[Any, list[dict[str, float]]], out: str | Path, title: str = "Training curves of the merging levels") -> Path:
     """Success rate (%) against environment interactions, one line per level (95 % Wilson band where episodes are known)."""
     plt = _pyplot()
     if not any(curves.values()):
         raise ConfigError("no training evaluations to plot (levels 1, 3, 5 missing from the store or without evaluations)")
     fig, ax = plt.subplots(figsize=(6.4, 4.2), constrained_layout=True)
-    for level, rows in sorted(curves.items()):
+    for level, rows in sorted(curves.items(), key=lambda item: str(item[0])):
         if not rows:
             continue
         t = np.array([r["timesteps"] for r in rows], dtype=float)
         success = np.array([r["success"] for r in rows], dtype=float)
-        line, = ax.plot(t, 100 * success, marker="o", ms=3, label=f"level {level}")
+        line, = ax.plot(t, 100 * success, marker="o", ms=3, label=f"level {level}" if isinstance(level, int) else str(level))
         if all("episodes" in r for r in rows):
             band = np.array([wilson_interval(round(s * r["episodes"]), int(r["episodes"])) for s, r in zip(success, rows)])
             ax.fill_between(t, 100 * band[:, 0], 100 * band[:, 1], color=line.get_color(), alpha=0.15, lw=0)
@@ -100,7 +100,7 @@ def plot_training_curves(curves: dict[int, list[dict[str, float]]], out: str | P
     ax.set_ylim(0, 100)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
-    ax.set_title("Training curves of the merging levels")
+    ax.set_title(title)
     return _save(fig, out)
 
 
