@@ -37,6 +37,7 @@ class AgentParams:
     """LevelKDQN hyper-parameters (DESIGN.md section 7 starting points)."""
 
     learning_rate: float = 2.5e-4
+    learning_rate_final: float | None = None  # if set: linear decay from learning_rate to this over the run
     gamma: float = 0.95  # at a 0.5 s decision period
     batch_size: int = 32
     buffer_size: int = 400_000
@@ -85,6 +86,12 @@ class TrainConfig:
         for name in ("total_timesteps", "n_envs", "eval_every", "eval_episodes", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        a = self.agent
+        if not a.learning_rate > 0 or (a.learning_rate_final is not None and not 0 <= a.learning_rate_final <= a.learning_rate):
+            raise ConfigError(f"learning rates must satisfy 0 < learning_rate ({a.learning_rate}) and "
+                              f"0 <= learning_rate_final ({a.learning_rate_final}) <= learning_rate")
+        if not 0 < a.gamma <= 1:
+            raise ConfigError(f"agent.gamma must be in (0, 1], got {a.gamma}")
         self.env.validate()
         return self
 
@@ -342,6 +349,23 @@ def read_evaluations(run_dir: Path) -> list[dict[str, float]]:
 # ------------------------------------------------------------------------ the run
 
 
+class LinearSchedule:
+    """Learning rate falling linearly from ``start`` to ``end`` as SB3's progress_remaining goes 1 -> 0 (picklable)."""
+
+    def __init__(self, start: float, end: float):
+        self.start, self.end = float(start), float(end)
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.end + (self.start - self.end) * progress_remaining
+
+
+def learning_rate_schedule(agent: AgentParams):
+    """The constant ``learning_rate``, or its linear decay to ``learning_rate_final``."""
+    if agent.learning_rate_final is None:
+        return agent.learning_rate
+    return LinearSchedule(agent.learning_rate, agent.learning_rate_final)
+
+
 def build_model(config: TrainConfig, env, store: PolicyStore, log_dir: Path):
     """A fresh LevelKDQN for ``config.level``, warm-started from level k-2 where the curriculum says so."""
     from levelk_sumo.agents import LevelKDQN, default_policy_kwargs
@@ -353,7 +377,7 @@ def build_model(config: TrainConfig, env, store: PolicyStore, log_dir: Path):
         ego_hidden=a.ego_hidden, out_dim=a.extractor_out, net_arch=a.net_arch,
     )
     model = LevelKDQN(
-        "MlpPolicy", env, learning_rate=a.learning_rate, buffer_size=a.buffer_size, learning_starts=a.learning_starts,
+        "MlpPolicy", env, learning_rate=learning_rate_schedule(a), buffer_size=a.buffer_size, learning_starts=a.learning_starts,
         batch_size=a.batch_size, gamma=a.gamma, train_freq=max(1, a.train_freq // config.n_envs),
         gradient_steps=a.gradient_steps,
         target_update_interval=a.target_update_interval,  # SB3 divides it by n_envs itself

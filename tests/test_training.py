@@ -120,3 +120,18 @@ def test_best_model_keeps_the_most_successful_evaluation(tmp_path):
     assert ckpt.offer_best(FakeModel(), row(300, 0.5, 0.1))  # as many, fewer collisions
     assert ckpt.best()["timesteps"] == 300
     assert sorted(p.name for p in ckpt.dir.glob("best_model.*")) == ["best_model.300.zip"]
+
+
+def test_learning_rate_decays_linearly_to_its_final_value():
+    from levelk_sumo.training import AgentParams, learning_rate_schedule
+
+    assert learning_rate_schedule(AgentParams(learning_rate=3e-4)) == 3e-4  # constant unless a final rate is set
+    schedule = learning_rate_schedule(AgentParams(learning_rate=3e-4, learning_rate_final=1e-4))
+    # SB3 passes progress_remaining: 1 at the start of the run, 0 at its end
+    assert schedule(1.0) == pytest.approx(3e-4)
+    assert schedule(0.5) == pytest.approx(2e-4)
+    assert schedule(0.0) == pytest.approx(1e-4)
+    with pytest.raises(ConfigError, match="learning_rate_final"):
+        tiny(**{"agent.learning_rate_final": "1e-3"})  # above the starting rate
+    with pytest.raises(ConfigError, match="gamma"):
+        tiny(**{"agent.gamma": "1.5"})
