@@ -55,19 +55,42 @@ def replace_readme_section(name: str, body: str, readme: Path = README) -> bool:
 # ---------------------------------------------------------------------------- baseline
 
 
+def outcome_table(summary: dict) -> str:
+    """Markdown table of the three outcome rates with their 95 % intervals."""
+    rows = ["| outcome | rate | 95 % CI |", "|---|---|---|"]
+    for name in ("success", "collision", "timeout"):
+        s = summary[name]
+        rows.append(f"| {name} | {100 * s['rate']:.1f} % | {100 * s['ci95'][0]:.1f}–{100 * s['ci95'][1]:.1f} % |")
+    return "\n".join(rows)
+
+
+def run_batch(ns: argparse.Namespace, spec, description: str) -> tuple[list, float]:
+    """The spec's episodes on the chosen backend (and, with --record-collisions, its collisions
+    run again and recorded for ``replay``); the results and the wall time (s)."""
+    from levelk_sumo.fanout import LocalBackend, Recording, make_backend, record_episodes, run_spec
+
+    t0 = time.perf_counter()
+    results = run_spec(spec, make_backend(ns.workers, ns.ray_address), progress=not ns.no_progress, description=description)
+    if ns.record_collisions:
+        hit = [r for r in results if r.outcome == "collision"]
+        again = record_episodes(spec, [r.seed for r in hit], Recording(str(ns.record_collisions)), LocalBackend(ns.workers))
+        for first, rerun in zip(hit, again):
+            if (rerun.outcome, rerun.steps) != (first.outcome, first.steps):
+                print(f"warning: seed {first.seed} re-ran as {rerun.outcome} after {rerun.steps} decisions, not "
+                      f"{first.outcome} after {first.steps}: the controller is not deterministic", file=sys.stderr)
+        print(f"recorded {len(hit)} collision episode(s) in {ns.record_collisions}: "
+              f"{' '.join(f'seed_{r.seed}' for r in hit) or '-'} (python -m levelk_sumo.cli replay DIR/seed_<seed>)")
+    return results, time.perf_counter() - t0
+
+
 def cmd_baseline(ns: argparse.Namespace) -> int:
-    from levelk_sumo.evaluation import format_summary, rule_based_ego, run_episodes, summarise
+    from levelk_sumo.evaluation import format_summary, rule_based_ego, summarise
+    from levelk_sumo.fanout import build_spec
+    from levelk_sumo.policy_store import PolicyStore
 
     config = rule_based_ego(_env_config(ns, {"scene.n_cars": "[50,50]"}))
-    seeds = range(ns.seed, ns.seed + ns.episodes)
-    t0 = time.perf_counter()
-    results = run_episodes(config, seeds, workers=ns.workers, progress=not ns.no_progress, description="level-0 baseline",
-                           record_dir=ns.record_collisions)
-    if ns.record_collisions:
-        hit = [f"seed_{r.seed}" for r in results if r.outcome == "collision"]
-        print(f"recorded {len(hit)} collision episode(s) in {ns.record_collisions}: {' '.join(hit) or '-'} "
-              "(python -m levelk_sumo.cli replay DIR/seed_<seed>)")
-    wall = time.perf_counter() - t0
+    spec = build_spec(0, "baseline", config, PolicyStore(ns.store), ns.seed, ns.episodes)
+    results, wall = run_batch(ns, spec, "level-0 baseline")
     summary = summarise(results)
     summary.update({"wall_time_s": wall, "workers": ns.workers, "first_seed": ns.seed, "config": to_dict(config)})
     print(format_summary(summary))
@@ -80,14 +103,9 @@ def cmd_baseline(ns: argparse.Namespace) -> int:
         print(f"wrote {out}")
     if ns.update_readme:
         n = summary["episodes"]
-        cars = config.scene.n_cars
-        rows = ["| outcome | rate | 95 % CI |", "|---|---|---|"]
-        for name in ("success", "collision", "timeout"):
-            s = summary[name]
-            rows.append(f"| {name} | {100 * s['rate']:.1f} % | {100 * s['ci95'][0]:.1f}–{100 * s['ci95'][1]:.1f} % |")
         body = (
-            "\n".join(rows)
-            + f"\n\n{n} episodes (seeds {ns.seed}..{ns.seed + n - 1}), {cars[0]} level-0 cars, rule-based ego; "
+            outcome_table(summary)
+            + f"\n\n{n} episodes (seeds {ns.seed}..{ns.seed + n - 1}), {config.scene.n_cars[0]} level-0 cars, rule-based ego; "
             + f"`make baseline` ({wall:.0f} s wall time with {ns.workers or 'all'} workers).\n"
         )
         if replace_readme_section("baseline", body):
@@ -161,20 +179,17 @@ def evaluation_env_config(level: int, env_level: int | None, base: EnvConfig) ->
 
 
 def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
-    from levelk_sumo.evaluation import format_summary, run_episodes, summarise
-    from levelk_sumo.policy_store import PolicyController, PolicyStore, check_level
+    from levelk_sumo.evaluation import format_summary, summarise
+    from levelk_sumo.fanout import build_spec
+    from levelk_sumo.policy_store import PolicyStore, check_level
 
     level = check_level(ns.level)
     store = PolicyStore(ns.store)
     store.require([level])
     config = evaluation_env_config(level, ns.env_level, _env_config(ns, {"scene.n_cars": "[50,50]"}))
     pop = config.population
-    store.require(sorted({lv for lv in pop.bottom_levels + pop.top_levels if lv > 0}))
-    seeds = range(ns.seed, ns.seed + ns.episodes)
-    t0 = time.perf_counter()
-    results = run_episodes(config, seeds, workers=ns.workers, controller_factory=PolicyController(str(store.level_dir(level) / "model.zip")),
-                           progress=not ns.no_progress, description=f"level {level}", store_root=ns.store)
-    wall = time.perf_counter() - t0
+    spec = build_spec(level, f"level{level}", config, store, ns.seed, ns.episodes)
+    results, wall = run_batch(ns, spec, f"level {level}")
     summary = summarise(results)
     summary.update({"level": level, "env_population": to_dict(pop), "wall_time_s": wall, "first_seed": ns.seed})
     print(format_summary(summary))
@@ -183,14 +198,11 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     print(f"wrote {out}")
     if ns.update_readme:
         meta = store.metadata(level)
-        rows = ["| outcome | rate | 95 % CI |", "|---|---|---|"]
-        for name in ("success", "collision", "timeout"):
-            s = summary[name]
-            rows.append(f"| {name} | {100 * s['rate']:.1f} % | {100 * s['ci95'][0]:.1f}–{100 * s['ci95'][1]:.1f} % |")
-        body = "\n".join(rows) + (
+        shipped = meta.get("shipped", {})
+        body = outcome_table(summary) + (
             f"\n\n{summary['episodes']} episodes (seeds {ns.seed}..{ns.seed + ns.episodes - 1}), {config.scene.n_cars[0]} cars "
             f"of levels {sorted(set(pop.bottom_levels + pop.top_levels))}; the policy is the model of "
-            f"{meta.get('shipped', {}).get('from', 'end of training')} at {meta.get('shipped', {}).get('timesteps', meta['timesteps'])} "
+            f"{shipped.get('from', 'end of training')} at {shipped.get('timesteps', meta['timesteps'])} "
             f"interactions of a {meta['timesteps']}-interaction run that took {meta['wall_time_s'] / 60:.0f} min wall time "
             f"on this machine (git {meta['git_revision'][:10]}); "
             f"`make evaluate-level LEVEL={level}`.\n"
@@ -204,6 +216,17 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------- main
 
 
+def add_fanout_args(p: argparse.ArgumentParser, record: bool = True) -> None:
+    """--workers, --ray-address, --no-progress (and --record-collisions) of the evaluation commands."""
+    p.add_argument("--workers", type=int, default=None, help="worker processes or Ray actors (default: all cores / cluster CPUs)")
+    p.add_argument("--ray-address", default=None, help="run on a Ray cluster (e.g. auto, ray://host:10001, local; "
+                   "default: RAY_ADDRESS if set, else local processes)")
+    if record:
+        p.add_argument("--record-collisions", default=None, metavar="DIR",
+                       help="run the collision episodes again, recorded for `replay`, into DIR/seed_<seed>")
+    p.add_argument("--no-progress", action="store_true")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="levelk-sumo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -212,11 +235,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(p)
     p.add_argument("--episodes", type=int, default=500)
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode (episode i uses seed+i)")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    add_fanout_args(p)
+    p.add_argument("--store", default=None, help="policy store folder (default: policies/)")
     p.add_argument("--out", default=None, help="write the summary JSON here (and the resolved config beside it)")
     p.add_argument("--update-readme", action="store_true", help="write the table into README.md's baseline section")
-    p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--record-collisions", default=None, metavar="DIR", help="record the collision episodes for `replay` into DIR")
     p.set_defaults(func=cmd_baseline)
 
     p = sub.add_parser("train-level", help="train one level of the curriculum (resumes a killed run)")
@@ -240,12 +262,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--level", type=int, required=True)
     p.add_argument("--env-level", type=int, default=None, help="population of a level-j environment (default: its training one)")
     p.add_argument("--episodes", type=int, default=500)
-    p.add_argument("--seed", type=int, default=2_000_000)
-    p.add_argument("--workers", type=int, default=None)
-    p.add_argument("--store", default=None)
+    p.add_argument("--seed", type=int, default=2_000_000, help="seed of the first episode (episode i uses seed+i)")
+    add_fanout_args(p)
+    p.add_argument("--store", default=None, help="policy store folder (default: policies/)")
     p.add_argument("--update-readme", action="store_true")
     p.add_argument("--readme-section", default=None, help="README section to fill (default: level<k>)")
-    p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_evaluate_policy)
 
     p = sub.add_parser("bench", help="env decisions/s vs the SUMO limit")

@@ -8,8 +8,8 @@ population (held-out traffic).  Episode ``i`` of cell ``(p, e)`` is reset with s
     cell_seed(base_seed, p, e) + i = base_seed + 1_000_000 p + 100_000 e + i    (custom: e = 9)
 
 so every cell is reproducible on its own, whichever backend or worker count ran it.
-Cells fan out over local worker processes or Ray actors; each worker owns one env
-(libsumo: one simulation per process), rebuilt only when the cell changes.  A finished cell
+Cells fan out over local worker processes or Ray actors (:mod:`levelk_sumo.fanout`); each
+worker owns one env (libsumo: one simulation per process), rebuilt only when the cell changes.  A finished cell
 is written to ``<out>/cells/p<p>_e<e>-<key>.json`` (key: hash of the cell's config, policy
 files, episodes and first seed) and never recomputed.
 """
@@ -20,18 +20,14 @@ import csv
 import dataclasses
 import hashlib
 import json
-import math
-import os
-import shutil
-import tempfile
 import time
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any
 
 from levelk_sumo.config import EnvConfig, PopulationParams, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError
-from levelk_sumo.evaluation import OUTCOMES, EpisodeResult, rule_based_ego, run_episode, summarise
+from levelk_sumo.evaluation import OUTCOMES, rule_based_ego
+from levelk_sumo.fanout import EpisodeBatchSpec, LocalBackend, build_spec, learned_levels, make_backend, run_specs, write_json
 from levelk_sumo.policy_store import MAX_LEVEL, PolicyStore, task_of_level
 
 LEVELS = tuple(range(MAX_LEVEL + 1))
@@ -50,39 +46,6 @@ def cell_name(policy: int, env: int | str) -> str:
     return f"p{policy}_e{env}" if env != CUSTOM else f"p{policy}_{CUSTOM}"
 
 
-@dataclass(frozen=True)
-class CellSpec:
-    """Everything a worker needs to run episodes of one cell (picklable, self-contained)."""
-
-    policy: int
-    env: int | str
-    config: EnvConfig  # the cell's env: ego task/driver, population, scene
-    policies: tuple[tuple[int, bytes, bytes], ...]  # (level, model.zip, metadata.json) of ego and background
-    first_seed: int
-    episodes: int
-
-    @property
-    def name(self) -> str:
-        return cell_name(self.policy, self.env)
-
-    @property
-    def seeds(self) -> range:
-        return range(self.first_seed, self.first_seed + self.episodes)
-
-    @property
-    def key(self) -> str:
-        """Hash of what the cell's numbers depend on (config, policy files, episodes, seeds)."""
-        blob = json.dumps({
-            "config": to_dict(self.config), "policy": self.policy, "first_seed": self.first_seed, "episodes": self.episodes,
-            "policies": {lv: hashlib.sha256(model).hexdigest() for lv, model, _ in self.policies},
-        }, sort_keys=True)
-        return hashlib.sha256(blob.encode()).hexdigest()[:16]
-
-
-def learned_levels(population: PopulationParams) -> list[int]:
-    return sorted({lv for lv in population.bottom_levels + population.top_levels if lv > 0})
-
-
 def cell_config(policy: int, env: int | str, base: EnvConfig) -> EnvConfig:
     """The env of cell (policy, env): the ego's task, the column's population, the rest from ``base``."""
     from levelk_sumo.cli import evaluation_env_config
@@ -95,172 +58,11 @@ def cell_config(policy: int, env: int | str, base: EnvConfig) -> EnvConfig:
     return rule_based_ego(config) if policy == 0 else config
 
 
-def make_spec(policy: int, env: int | str, base: EnvConfig, store: PolicyStore, episodes: int, base_seed: int) -> CellSpec:
-    config = cell_config(policy, env, base)
-    levels = sorted(set(learned_levels(config.population)) | ({policy} if policy > 0 else set()))
-    files = tuple((lv, (store.level_dir(lv) / "model.zip").read_bytes(), (store.level_dir(lv) / "metadata.json").read_bytes())
-                  for lv in levels)
-    return CellSpec(policy, env, config, files, cell_seed(base_seed, policy, env), episodes)
-
-
-# ------------------------------------------------------------------------ the worker
-
-
-class CellRunner:
-    """One worker's env: built for a cell on first use, kept for the cell's later chunks."""
-
-    def __init__(self):
-        import torch
-
-        torch.set_num_threads(1)
-        self.key = self.env = self.controller = self.store_dir = None
-
-    def run(self, spec: CellSpec, seeds: Sequence[int]) -> tuple[str, list[EpisodeResult], float]:
-        """Episodes of ``spec`` with the given seeds (in order), and the worker's wall time (s) for them."""
-        t0 = time.perf_counter()
-        if spec.key != self.key:
-            self._build(spec)
-        out = [run_episode(self.env, self.controller, seed) for seed in seeds]
-        return spec.name, out, time.perf_counter() - t0
-
-    def _build(self, spec: CellSpec) -> None:
-        from levelk_sumo.env import LevelKMergeEnv
-        from levelk_sumo.training import load_background_policies
-
-        self.close()
-        self.store_dir = tempfile.mkdtemp(prefix="levelk_matrix_store_")
-        for level, model, meta in spec.policies:  # a private copy: no shared file system needed on a cluster
-            folder = Path(self.store_dir) / f"level{level}"
-            folder.mkdir()
-            (folder / "model.zip").write_bytes(model)
-            (folder / "metadata.json").write_bytes(meta)
-        self.env = LevelKMergeEnv(spec.config, background_policies=load_background_policies(spec.config, self.store_dir))
-        if spec.policy > 0:
-            self.controller = PolicyStore(self.store_dir).load(spec.policy, expect_task=task_of_level(spec.policy))
-        else:
-            self.controller = lambda _obs: 0  # the rule-based ego ignores actions
-        self.key = spec.key
-
-    def close(self) -> None:
-        if self.env is not None:
-            self.env.close()
-        if self.store_dir:
-            shutil.rmtree(self.store_dir, ignore_errors=True)
-        self.key = self.env = self.controller = self.store_dir = None
-
-
-_runner: CellRunner | None = None
-
-
-def _pool_init(warm: CellSpec | None = None, barrier=None) -> None:
-    global _runner
-    from multiprocessing.util import Finalize
-
-    _runner = CellRunner()
-    Finalize(_runner, _runner.close, exitpriority=10)  # on the worker's normal exit: close SUMO, remove its files
-    if warm is not None:  # one discarded episode: env built, SUMO started, kernels loaded
-        _runner.run(warm, [warm.first_seed])
-    if barrier is not None:
-        barrier.wait()
-
-
-def _pool_run(task: tuple[CellSpec, Sequence[int]]) -> tuple[str, list[EpisodeResult], float]:
-    return _runner.run(*task)
-
-
-# ------------------------------------------------------------------------ backends
-
-
-class LocalBackend:
-    """``workers`` spawned processes (default: all cores); 1 worker runs in this process unless ``in_process=False``.
-
-    With ``warm`` (a cell), every worker first runs one discarded episode of it, and ``started``
-    is when all are warm (for timing without start-up).
-    """
-
-    def __init__(self, workers: int | None = None, in_process: bool | None = None, warm: CellSpec | None = None):
-        self.workers = workers or os.cpu_count() or 1
-        if self.workers < 1:
-            raise ConfigError(f"workers must be >= 1, got {self.workers}")
-        self.in_process = self.workers == 1 if in_process is None else in_process
-        self.warm, self.started = warm, None
-        self.label = f"local, {self.workers} worker process{'es' if self.workers > 1 else ''}"
-
-    def map(self, tasks: list) -> Iterator[tuple[str, list[EpisodeResult], float]]:
-        if self.in_process:
-            runner = CellRunner()
-            try:
-                if self.warm is not None:
-                    runner.run(self.warm, [self.warm.first_seed])
-                self.started = time.perf_counter()
-                for task in tasks:
-                    yield runner.run(*task)
-            finally:
-                runner.close()
-            return
-        import multiprocessing as mp
-
-        ctx = mp.get_context("spawn")
-        barrier = ctx.Barrier(self.workers + 1) if self.warm is not None else None
-        with ctx.Pool(self.workers, initializer=_pool_init, initargs=(self.warm, barrier)) as pool:
-            if barrier is not None:
-                barrier.wait(timeout=600)
-            self.started = time.perf_counter()
-            yield from pool.imap_unordered(_pool_run, tasks, chunksize=1)
-            pool.close()
-            pool.join()
-
-    def close(self) -> None:
-        pass
-
-
-def import_ray():
-    try:
-        import ray
-    except ImportError:
-        raise ConfigError("a Ray cluster was asked for (--ray-address or RAY_ADDRESS) but ray is not installed; "
-                          "install it with pip install -e \".[ray]\"") from None
-    return ray
-
-
-class RayBackend:
-    """One Ray actor per worker (default: the cluster's CPUs), each owning one env.
-
-    ``address`` goes to ``ray.init`` ("auto", "ray://host:10001", "local", or None to read
-    RAY_ADDRESS); an already initialised Ray is used as it is.  Cluster nodes need this
-    package installed; policies travel inside the tasks.
-    """
-
-    def __init__(self, address: str | None = None, workers: int | None = None):
-        ray = import_ray()
-        self.ray, self.owns = ray, not ray.is_initialized()
-        if self.owns:
-            ray.init(address=address, log_to_driver=False, **({"include_dashboard": False} if address == "local" else {}))
-        self.workers = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
-        actor = ray.remote(num_cpus=1)(CellRunner)
-        self.actors = [actor.remote() for _ in range(self.workers)]
-        self.label = f"ray, {self.workers} actors"
-
-    def map(self, tasks: list) -> Iterator[tuple[str, list[EpisodeResult], float]]:
-        from ray.util import ActorPool
-
-        yield from ActorPool(self.actors).map_unordered(lambda actor, task: actor.run.remote(*task), tasks)
-
-    def close(self) -> None:
-        try:
-            self.ray.get([actor.close.remote() for actor in self.actors], timeout=60)
-        except Exception:  # noqa: BLE001 - a dead actor has nothing left to close
-            pass
-        for actor in self.actors:
-            self.ray.kill(actor)
-        if self.owns:
-            self.ray.shutdown()
-
-
-def make_backend(workers: int | None = None, ray_address: str | None = None):
-    """Ray when an address is given (argument or RAY_ADDRESS), else local processes."""
-    address = ray_address or os.environ.get("RAY_ADDRESS")
-    return RayBackend(address, workers) if address else LocalBackend(workers)
+def make_spec(policy: int, env: int | str, base: EnvConfig, store: PolicyStore, episodes: int, base_seed: int,
+              check: bool = False) -> EpisodeBatchSpec:
+    """The spec of cell (policy, env): its env config, the policy files it needs, its seeds."""
+    return build_spec(policy, cell_name(policy, env), cell_config(policy, env, base), store,
+                      cell_seed(base_seed, policy, env), episodes, check=check)
 
 
 # ------------------------------------------------------------------------ running the matrix
@@ -316,67 +118,6 @@ def select_cells(store: PolicyStore, base: EnvConfig, rows: list[int] | None, co
     return rows, out_cols
 
 
-def _cell_file(out: Path, spec: CellSpec) -> Path:
-    return out / "cells" / f"{spec.name}-{spec.key}.json"
-
-
-def _write_json(path: Path, data: Any, indent: int | None = 1) -> None:
-    """Written to a temporary name and renamed: a killed run leaves no half file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=indent))
-    os.replace(tmp, path)
-
-
-def cell_record(spec: CellSpec, results: list[EpisodeResult], worker_time: float) -> dict[str, Any]:
-    results = sorted(results, key=lambda r: r.seed)
-    return {"policy": spec.policy, "env": spec.env, "first_seed": spec.first_seed, "key": spec.key, **summarise(results),
-            "worker_time_s": round(worker_time, 2), "results": [dataclasses.asdict(r) for r in results]}
-
-
-def run_cells(specs: list[CellSpec], backend, out: Path | None = None, progress: bool = True,
-              chunk: int | None = None) -> tuple[dict[str, dict], list[str]]:
-    """Records of every cell (finished ones read from ``out/cells``), and the names of the cells computed now."""
-    records, pending = {}, []
-    for spec in specs:
-        path = _cell_file(out, spec) if out is not None else None
-        if path is not None and path.is_file():
-            records[spec.name] = json.loads(path.read_text())
-        else:
-            pending.append(spec)
-    if not pending:
-        return records, []
-    tasks = []
-    for spec in pending:  # chunks of seeds, cell after cell: a worker rebuilds its env only between cells
-        size = chunk or max(1, min(20, math.ceil(spec.episodes / (4 * backend.workers))))
-        seeds = list(spec.seeds)
-        tasks += [(spec, seeds[i:i + size]) for i in range(0, len(seeds), size)]
-    by_name = {spec.name: spec for spec in pending}
-    done: dict[str, list[EpisodeResult]] = {name: [] for name in by_name}
-    worker_time = dict.fromkeys(by_name, 0.0)
-    bar = _progress(sum(s.episodes for s in pending), f"matrix ({backend.label})") if progress else None
-    try:
-        for name, results, seconds in backend.map(tasks):
-            done[name] += results
-            worker_time[name] += seconds
-            if bar:
-                bar.update(len(results))
-            if len(done[name]) == by_name[name].episodes:  # finished: on disk at once, kept if interrupted later
-                records[name] = cell_record(by_name[name], done[name], worker_time[name])
-                if out is not None:
-                    _write_json(_cell_file(out, by_name[name]), records[name], indent=None)
-    finally:
-        if bar:
-            bar.close()
-    return records, [s.name for s in pending]
-
-
-def _progress(total: int, description: str):
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, desc=description, unit="ep", dynamic_ncols=True)
-
-
 def run_matrix(base: EnvConfig, store: PolicyStore, out: Path | None, rows: list[int] | None = None,
                cols: list[int] | None = None, episodes: int = 500, base_seed: int = DEFAULT_BASE_SEED,
                backend=None, progress: bool = True, say=print) -> dict[str, Any]:
@@ -387,8 +128,9 @@ def run_matrix(base: EnvConfig, store: PolicyStore, out: Path | None, rows: list
     t0 = time.perf_counter()
     try:
         rows, cols = select_cells(store, base, rows, cols, say)
-        specs = [make_spec(p, e, base, store, episodes, base_seed) for p in rows for e in cols]
-        records, computed = run_cells(specs, backend, out, progress)
+        cells = [(p, e) for p in rows for e in cols]
+        specs = [make_spec(p, e, base, store, episodes, base_seed) for p, e in cells]
+        records, computed = run_specs(specs, backend, out, progress, description="matrix")
     finally:
         backend.close()
     matrix = {
@@ -398,7 +140,8 @@ def run_matrix(base: EnvConfig, store: PolicyStore, out: Path | None, rows: list
         "cells_computed": computed, "episodes_run": episodes * len(computed),
         "worker_time_s": round(sum(records[s.name]["worker_time_s"] for s in specs), 1),
         "store": str(store.root), "config": to_dict(base),
-        "cells": [{k: v for k, v in records[s.name].items() if k != "results"} for s in specs],
+        "cells": [{"policy": p, "env": e, **{k: v for k, v in records[s.name].items() if k not in ("results", "policy", "label")}}
+                  for (p, e), s in zip(cells, specs)],
     }
     if out is not None:
         write_matrix(matrix, out)
@@ -411,7 +154,7 @@ CSV_FIELDS = ["policy", "env", "episodes", "first_seed"] + [
 
 def write_matrix(matrix: dict[str, Any], out: Path) -> None:
     """``out/matrix.json`` (everything) and ``out/matrix.csv`` (one row per cell)."""
-    _write_json(out / "matrix.json", matrix)
+    write_json(out / "matrix.json", matrix)
     with (out / "matrix.csv").open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=CSV_FIELDS)
         writer.writeheader()
@@ -423,13 +166,13 @@ def write_matrix(matrix: dict[str, Any], out: Path) -> None:
             writer.writerow(row)
 
 
-def measure_speedup(spec: CellSpec, say=print) -> dict[str, float]:
+def measure_speedup(spec: EpisodeBatchSpec, say=print) -> dict[str, float]:
     """Wall time (s) of one cell with 1 and with 2 warm worker processes, and their ratio (start-up shown apart)."""
     walls, results = {}, {}
     for workers in (1, 2):
         backend = LocalBackend(workers, in_process=False, warm=spec)
         t0 = time.perf_counter()
-        records, _ = run_cells([spec], backend, out=None, progress=False)
+        records, _ = run_specs([spec], backend, out=None, progress=False)
         end = time.perf_counter()
         walls[workers], results[workers] = end - backend.started, records[spec.name]["results"]
         say(f"cell {spec.name}, {spec.episodes} episodes, {workers} worker(s): {walls[workers]:.1f} s "
@@ -528,7 +271,7 @@ def cmd_plots(ns) -> int:
 
 def add_matrix_commands(sub) -> None:
     """The ``evaluate`` and ``plots`` subcommands of ``levelk_sumo.cli``."""
-    from levelk_sumo.cli import _add_config_args
+    from levelk_sumo.cli import _add_config_args, add_fanout_args
 
     p = sub.add_parser("evaluate", help="the policy-level x environment-level matrix (default 6 x 6, 500 episodes per cell)")
     _add_config_args(p)
@@ -537,16 +280,13 @@ def add_matrix_commands(sub) -> None:
     p.add_argument("--env-levels", default=None, help="environment columns, e.g. 0,1 (default: 0..5, missing ones skipped)")
     p.add_argument("--seed", type=int, default=DEFAULT_BASE_SEED,
                    help="base seed: episode i of cell (p, e) uses seed + 1000000 p + 100000 e + i")
-    p.add_argument("--workers", type=int, default=None, help="worker processes or Ray actors (default: all cores / cluster CPUs)")
-    p.add_argument("--ray-address", default=None, help="run on a Ray cluster (e.g. auto, ray://host:10001, local; "
-                   "default: RAY_ADDRESS if set, else local processes)")
+    add_fanout_args(p, record=False)
     p.add_argument("--store", default=None, help="policy store folder (default: policies/)")
     p.add_argument("--out", default=None, help="results folder (default: results/matrix; a held-out config: results/matrix_<hash>)")
     p.add_argument("--figures", default=None, help="figures folder (default: docs/; a held-out config: its results folder)")
     p.add_argument("--speedup", action="store_true", help="time the first selected cell with 1 and 2 worker processes")
     p.add_argument("--update-readme", action="store_true", help="write the table into README.md's matrix section")
     p.add_argument("--no-plots", action="store_true")
-    p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("plots", help="redraw docs/matrix.png and docs/training_curves.png from saved results")

@@ -133,13 +133,3 @@ def load_policy(path: str | Path, level: int = 0, task: str = "merge") -> Frozen
     q_net = model.policy.q_net
     q_net.eval()
     return FrozenPolicy(level=level, task=task, q_net=q_net, obs_dim=int(model.observation_space.shape[0]))
-
-
-@dataclass(frozen=True)
-class PolicyController:
-    """Picklable ego-controller factory for :func:`levelk_sumo.evaluation.run_episodes`."""
-
-    path: str
-
-    def __call__(self, _env) -> FrozenPolicy:
-        return load_policy(self.path)

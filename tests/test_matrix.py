@@ -10,8 +10,9 @@ from levelk_sumo.cli import main
 from levelk_sumo.config import EnvConfig, load_config
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.matrix import (
-    CUSTOM, LocalBackend, cell_seed, make_spec, run_cells, run_matrix, select_cells,
+    CUSTOM, LocalBackend, cell_seed, make_spec, run_matrix, select_cells,
 )
+from levelk_sumo.fanout import run_specs
 from levelk_sumo.policy_store import PolicyStore, task_of_level
 
 EPISODES = 2
@@ -78,7 +79,7 @@ def test_cell_seeds_are_distinct_and_each_cell_reproducible_on_its_own(store, re
     assert all(c["episodes"] == EPISODES for c in matrix["cells"])
     # one cell alone, in a fresh runner, gives the same episodes as inside the matrix
     spec = make_spec(1, 1, small_config(), store, EPISODES, matrix["base_seed"])
-    alone, _ = run_cells([spec], LocalBackend(1), out=None, progress=False)
+    alone, _ = run_specs([spec], LocalBackend(1), out=None, progress=False)
     assert alone[spec.name]["results"] == episodes_of(out)[f"{spec.name}-{spec.key}.json"]
     # the key changes with what the numbers depend on
     assert make_spec(1, 1, small_config(), store, EPISODES + 1, matrix["base_seed"]).key != spec.key
@@ -96,7 +97,7 @@ def test_one_and_two_local_workers_agree(store, reference, tmp_path):
 
 def test_ray_local_instance_agrees_with_local(store, reference, tmp_path):
     ray = pytest.importorskip("ray")
-    from levelk_sumo.matrix import RayBackend
+    from levelk_sumo.fanout import RayBackend
 
     out, _ = reference
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
@@ -149,7 +150,7 @@ def test_missing_levels_are_skipped_by_default_and_named_when_asked_for(store, c
 def test_ray_asked_for_but_not_installed_is_named(monkeypatch):
     import sys
 
-    from levelk_sumo.matrix import make_backend
+    from levelk_sumo.fanout import make_backend
 
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
     with pytest.raises(ConfigError, match=r"ray is not installed.*\[ray\]"):

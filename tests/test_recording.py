@@ -14,7 +14,9 @@ from levelk_sumo import cli
 from levelk_sumo.config import EnvConfig, SceneParams
 from levelk_sumo.env import AGENT, STATIC, LevelKMergeEnv
 from levelk_sumo.errors import RecordingError
-from levelk_sumo.evaluation import OUTCOMES, rule_based_ego, run_episodes
+from levelk_sumo.evaluation import rule_based_ego
+from levelk_sumo.fanout import LocalBackend, Recording, build_spec, record_episodes, run_spec
+from levelk_sumo.policy_store import PolicyStore
 from levelk_sumo.recording import RecordEpisode, load_recording, load_snapshot
 
 STAY_3, CHANGE_3 = 1, 4
@@ -170,12 +172,15 @@ def test_outcome_filter_and_unfinished_episodes(tmp_path):
 
 def test_evaluation_records_chosen_outcomes(tmp_path):
     cfg = rule_based_ego(config(10))
-    results = run_episodes(cfg, [0, 1], workers=1, progress=False, record_dir=tmp_path / "all", record_outcomes=OUTCOMES)
+    spec = build_spec(0, "rule-based", cfg, PolicyStore(), 0, 2)
+    results = run_spec(spec, LocalBackend(1), progress=False)
+    again = record_episodes(spec, [1, 0], Recording(str(tmp_path / "all")), LocalBackend(1))
+    assert [r.seed for r in again] == [1, 0] and sorted(again, key=lambda r: r.seed) == results
     for r in results:
         meta = load_recording(tmp_path / "all" / f"seed_{r.seed}").meta
         assert meta["outcome"] == r.outcome and meta["n_decisions"] == r.steps and meta["seed"] == r.seed
     # the baseline command records its collision episodes only: find a seed whose episode collides
-    outcomes = {r.seed: r.outcome for r in run_episodes(cfg, range(150), workers=1, progress=False)}
+    outcomes = {r.seed: r.outcome for r in run_spec(build_spec(0, "scan", cfg, PolicyStore(), 0, 150), LocalBackend(1), progress=False)}
     first = next((seed for seed, outcome in outcomes.items() if outcome == "collision"), None)
     assert first is not None, "no level-0 collision among 150 seeds: pick another scene for this test"
     code = cli.main(["baseline", "--episodes", "2", "--seed", str(first), "--workers", "1", "--no-progress",
