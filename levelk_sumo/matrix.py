@@ -199,12 +199,25 @@ def markdown_table(matrix: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def wall_note(matrix: dict[str, Any]) -> str:
+    """The run's wall time, what it computed, and the 1 -> 2 worker speed-up if it was measured."""
+    computed, total = len(matrix["cells_computed"]), len(matrix["cells"])
+    note = (f"{matrix['wall_time_s'] / 60:.1f} min wall time ({matrix['backend']}) for {computed} of {total} cells "
+            f"({matrix['episodes_run']} episodes; {matrix['worker_time_s'] / 60:.0f} worker-minutes in all cells)")
+    if computed < total:
+        note += f"; {total - computed} cell(s) were read back from an earlier run"
+    s = matrix.get("speedup")
+    if s:
+        note += (f".  Speed-up from 1 to 2 worker processes on cell {s['cell']} ({s['episodes']} episodes, warm workers): "
+                 f"{s['wall_1_s']:.1f} s -> {s['wall_2_s']:.1f} s = {s['speedup']:.2f}x")
+    return note + "."
+
+
 def readme_body(matrix: dict[str, Any], command: str) -> str:
     return (markdown_table(matrix) + "\n\nEach cell: success / collision / time-out rate (%) over "
             f"{matrix['episodes']} episodes (95 % Wilson intervals in `results/matrix/matrix.csv`); "
             f"{matrix['config']['scene']['n_cars'][0]} cars; episode i of cell (p, e) has seed "
-            f"{matrix['base_seed']} + 1000000 p + 100000 e + i.  `{command}`: {matrix['worker_time_s'] / 60:.0f} worker-minutes of episodes "
-            f"({matrix['backend']}).\n\n"
+            f"{matrix['base_seed']} + 1000000 p + 100000 e + i.\n\n`{command}` on this machine: {wall_note(matrix)}\n\n"
             "![evaluation matrix](docs/matrix.png)\n\n![training curves](docs/training_curves.png)\n")
 
 
@@ -231,8 +244,14 @@ def cmd_evaluate(ns) -> int:
         measure_speedup(make_spec(rows[0], cols[0], base, store, ns.episodes, ns.seed))
         print(f"total wall time: {time.perf_counter() - t0:.1f} s")
         return 0
-    matrix = run_matrix(base, store, out, rows, cols, ns.episodes, ns.seed, make_backend(ns.workers, ns.ray_address),
-                        progress=not ns.no_progress)
+    backend = make_backend(ns.workers, ns.ray_address)
+    matrix = run_matrix(base, store, out, rows, cols, ns.episodes, ns.seed, backend, progress=not ns.no_progress)
+    if ns.speedup_episodes > 0 and isinstance(backend, LocalBackend):
+        # the last cell (highest levels: the most learned cars) timed again with 1 and 2 workers
+        spec = make_spec(rows[-1], cols[-1], base, store, min(ns.speedup_episodes, ns.episodes), ns.seed)
+        matrix["speedup"] = {"cell": spec.name, "episodes": spec.episodes,
+                             **{k: round(v, 3) for k, v in measure_speedup(spec).items()}}
+        write_matrix(matrix, out)
     print(markdown_table(matrix))
     print("(success / collision / time-out %)")
     print(f"wrote {out / 'matrix.json'} and {out / 'matrix.csv'}; {len(matrix['cells_computed'])} cell(s) computed, "
@@ -284,7 +303,9 @@ def add_matrix_commands(sub) -> None:
     p.add_argument("--store", default=None, help="policy store folder (default: policies/)")
     p.add_argument("--out", default=None, help="results folder (default: results/matrix; a held-out config: results/matrix_<hash>)")
     p.add_argument("--figures", default=None, help="figures folder (default: docs/; a held-out config: its results folder)")
-    p.add_argument("--speedup", action="store_true", help="time the first selected cell with 1 and 2 worker processes")
+    p.add_argument("--speedup", action="store_true", help="only time the first selected cell with 1 and 2 worker processes")
+    p.add_argument("--speedup-episodes", type=int, default=100,
+                   help="after the matrix, time its last cell's first N episodes with 1 and 2 local workers (0: skip)")
     p.add_argument("--update-readme", action="store_true", help="write the table into README.md's matrix section")
     p.add_argument("--no-plots", action="store_true")
     p.set_defaults(func=cmd_evaluate)

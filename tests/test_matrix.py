@@ -165,10 +165,17 @@ def test_ray_asked_for_but_not_installed_is_named(monkeypatch):
 def test_held_out_population_through_the_cli(store, tmp_path):
     code = main(["evaluate", "--episodes", "1", "--levels", "0,1", "--workers", "1", "--store", str(store.root),
                  "--set", "scene.n_cars=[10,10]", "--set", "driver_set=lineage_headway", "--set", "population.bottom_levels=[0,1]",
-                 "--out", str(tmp_path), "--figures", str(tmp_path), "--no-progress"])
+                 "--out", str(tmp_path), "--figures", str(tmp_path), "--no-progress", "--speedup-episodes", "5"])
     assert code == 0
     matrix = json.loads((tmp_path / "matrix.json").read_text())
     assert matrix["columns"] == [CUSTOM] and matrix["config"]["driver_set"] == "lineage_headway"
+    # the last cell timed again with 1 and 2 workers (no more episodes than a cell has), and said so
+    speedup = matrix["speedup"]
+    assert speedup["cell"] == "p1_custom" and speedup["episodes"] == 1 and speedup["speedup"] > 0
+    assert speedup["speedup"] == pytest.approx(speedup["wall_1_s"] / speedup["wall_2_s"], rel=1e-2)
+    from levelk_sumo.matrix import wall_note
+
+    assert "Speed-up from 1 to 2 worker processes on cell p1_custom" in wall_note(matrix)
     assert [c["first_seed"] for c in matrix["cells"]] == [cell_seed(matrix["base_seed"], p, CUSTOM) for p in (0, 1)]
     assert (tmp_path / "matrix.png").is_file()
 
