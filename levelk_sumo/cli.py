@@ -134,13 +134,25 @@ def cmd_bench(ns: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------- training & evaluation
 
 
+TRAIN_CONFIGS = REPO_ROOT / "configs" / "train"
+
+
+def train_config_files(level: int, user_file: str | None) -> list[Path]:
+    """The YAML files of a level's TrainConfig: ``configs/train/level<k>.yaml`` (the shipped
+    run's settings, if the file exists), then the user's ``--config`` on top."""
+    files = [TRAIN_CONFIGS / f"level{level}.yaml"]
+    files = [f for f in files if f.is_file()]
+    return files + ([Path(user_file)] if user_file else [])
+
+
 def cmd_train_level(ns: argparse.Namespace) -> int:
     from levelk_sumo.training import TrainConfig, train_level
 
     overrides = parse_overrides(ns.set or [])
     if ns.level is not None:
         overrides["level"] = str(ns.level)
-    config = load_config(TrainConfig, ns.config, overrides)
+    level = load_config(TrainConfig, ns.config, overrides).level  # validates the level before any file is looked for
+    config = load_config(TrainConfig, train_config_files(level, ns.config), overrides)
     t0 = time.perf_counter()
     out = train_level(config, run_root=ns.runs, store_root=ns.store)
     print(f"level {config.level} saved to {out} ({time.perf_counter() - t0:.0f} s this session)")
@@ -159,7 +171,7 @@ def cmd_curriculum(ns: argparse.Namespace) -> int:
             print(f"level {level}: already trained ({store.level_dir(level)}), skipped")
             continue
         overrides = dict(parse_overrides(ns.set or []), level=str(level))
-        config = load_config(TrainConfig, ns.config, overrides)
+        config = load_config(TrainConfig, train_config_files(level, ns.config), overrides)
         print(f"level {level}: training ({'resuming' if (Path(ns.runs) / f'level{level}' / 'checkpoint').is_dir() else 'fresh'})")
         train_level(config, run_root=ns.runs, store_root=ns.store)
     return 0

@@ -52,3 +52,16 @@ def test_bad_values_are_named(tmp_path):
         load_config(EnvConfig, bad)
     with pytest.raises(ConfigError, match="key=value"):
         parse_overrides(["scene.n_cars"])
+
+
+def test_yaml_files_layer_key_by_key_then_overrides(tmp_path):
+    first, second = tmp_path / "a.yaml", tmp_path / "b.yaml"
+    first.write_text("scene:\n  n_cars: [20, 30]\n  v0: [1.5, 1.5]\ntask:\n  timeout: 30.0\n")
+    second.write_text("scene:\n  n_cars: [40, 40]\n")  # replaces one key of scene, keeps the others
+    config = load_config(EnvConfig, [first, second], {"task.timeout": "25"})
+    assert config.scene.n_cars == (40, 40) and config.scene.v0 == (1.5, 1.5) and config.task.timeout == 25.0
+    with pytest.raises(ConfigError, match="config file not found: .*missing.yaml"):
+        load_config(EnvConfig, [first, tmp_path / "missing.yaml"])
+    second.write_text("scene:\n  n_carz: [40, 40]\n")
+    with pytest.raises(ConfigError, match="n_carz"):
+        load_config(EnvConfig, [first, second])
