@@ -75,7 +75,10 @@ class TrainConfig:
     warm_start: bool = True  # start from level k-2 (same task) where it exists; levels 1 and 2 start fresh
     train_end_at_success: bool = False  # training episodes go on to the passing reward (see TaskParams.end_at_success)
     progress_bar: bool = True
-    ship: str = "best"  # "best": the model of the best periodic evaluation; "last": the final one
+    ship: str = "best"  # "best": the best of the kept models (see below); "last": the final one
+    ship_candidates: int = 5  # models of the best periodic evaluations kept for the final choice
+    select_episodes: int = 300  # validation episodes per kept model for the final choice (0: best periodic evaluation)
+    select_seed: int = 1_500_000  # validation episodes use seeds select_seed + i (evaluate-level uses 2_000_000 + i)
     agent: AgentParams = field(default_factory=AgentParams)
     env: EnvConfig = field(default_factory=EnvConfig)
 
@@ -83,9 +86,11 @@ class TrainConfig:
         check_level(self.level)
         if self.ship not in ("best", "last"):
             raise ConfigError(f"ship must be 'best' or 'last', got {self.ship!r}")
-        for name in ("total_timesteps", "n_envs", "eval_every", "eval_episodes", "checkpoint_every"):
+        for name in ("total_timesteps", "n_envs", "eval_every", "eval_episodes", "checkpoint_every", "ship_candidates"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.select_episodes < 0:
+            raise ConfigError(f"select_episodes must be >= 0, got {self.select_episodes}")
         a = self.agent
         if not a.learning_rate > 0 or (a.learning_rate_final is not None and not 0 <= a.learning_rate_final <= a.learning_rate):
             raise ConfigError(f"learning rates must satisfy 0 < learning_rate ({a.learning_rate}) and "
@@ -219,33 +224,49 @@ class Checkpoint:
         os.replace(buffer_tmp, self.dir / "replay_buffer.pkl")
         _atomic_write_text(self.progress_file, json.dumps(dict(progress, timesteps=step), indent=2))
 
-    # ---- the best evaluated model (what ships, with TrainConfig.ship = "best")
+    # ---- the best evaluated models (what ships, with TrainConfig.ship = "best")
 
     @property
-    def best_file(self) -> Path:
-        return self.dir / "best.json"
+    def candidates_file(self) -> Path:
+        return self.dir / "candidates.json"
+
+    def candidates(self) -> list[dict[str, Any]]:
+        """The kept models, best periodic evaluation first (each row names its model file)."""
+        legacy = self.dir / "best.json"  # runs from before top-k candidates kept one best model
+        path = self.candidates_file if self.candidates_file.is_file() else legacy if legacy.is_file() else None
+        if path is None:
+            return []
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise PolicyError(f"{path} is corrupt ({exc}); delete it to forget the kept models") from None
+        rows = data if isinstance(data, list) else [data]
+        return sorted(rows, key=_rank, reverse=True)
 
     def best(self) -> dict[str, Any] | None:
-        """The best evaluation so far and its model file, or None."""
-        if not self.best_file.is_file():
-            return None
-        try:
-            return json.loads(self.best_file.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise PolicyError(f"{self.best_file} is corrupt ({exc}); delete it to forget the best model") from None
+        """The best periodic evaluation so far and its model file, or None."""
+        rows = self.candidates()
+        return rows[0] if rows else None
 
-    def offer_best(self, model, row: dict[str, float]) -> bool:
-        """Keep ``model`` if its evaluation beats the best one (more successes, then fewer collisions)."""
-        best = self.best()
-        if best is not None and (row["success"], -row["collision"]) <= (best["success"], -best["collision"]):
+    def offer(self, model, row: dict[str, float], keep: int = 1) -> bool:
+        """Keep ``model`` if its evaluation is among the ``keep`` best (more successes, then fewer collisions)."""
+        rows = self.candidates()
+        if len(rows) >= keep and _rank(row) <= _rank(rows[keep - 1]):
             return False
         self.dir.mkdir(parents=True, exist_ok=True)
         name = f"best_model.{int(row['timesteps'])}.zip"
-        model.save(self.dir / name)  # a new file; best.json switches to it only once it is complete
-        _atomic_write_text(self.best_file, json.dumps(dict(row, model=name), indent=2))
-        if best is not None and best.get("model") != name:
-            (self.dir / best["model"]).unlink(missing_ok=True)
+        model.save(self.dir / name)  # a new file; the list switches to it only once it is complete
+        rows = sorted([r for r in rows if r["model"] != name] + [dict(row, model=name)], key=_rank, reverse=True)
+        kept, dropped = rows[:keep], rows[keep:]
+        _atomic_write_text(self.candidates_file, json.dumps(kept, indent=2))
+        (self.dir / "best.json").unlink(missing_ok=True)
+        for old in dropped:
+            (self.dir / old["model"]).unlink(missing_ok=True)
         return True
+
+    def offer_best(self, model, row: dict[str, float]) -> bool:
+        """Keep ``model`` only if it beats the best one."""
+        return self.offer(model, row, keep=1)
 
     def load(self, env, custom_objects: dict | None = None):
         from levelk_sumo.agents import LevelKDQN
@@ -265,6 +286,10 @@ class Checkpoint:
             raise PolicyError(f"checkpoint {self.dir} is inconsistent (model at {model.num_timesteps} steps, "
                               f"progress at {progress['timesteps']}); delete it to start over")
         return model, progress
+
+
+def _rank(row: dict[str, float]) -> tuple[float, float]:
+    return (row["success"], -row["collision"])
 
 
 # ------------------------------------------------------------------------ evaluation during training
@@ -326,7 +351,7 @@ def _make_callback(config: TrainConfig, run_dir: Path, checkpoint: Checkpoint, p
                 writer.writerow(row)
             for key in ("success", "collision", "timeout", "mean_reward"):
                 self.logger.record(f"eval/{key}", result[key])
-            checkpoint.offer_best(self.model, row)
+            checkpoint.offer(self.model, row, keep=max(1, config.ship_candidates))
             return row
 
         def save(self) -> None:
@@ -459,10 +484,16 @@ def train_level(
 
     out = store.level_dir(config.level)
     out.mkdir(parents=True, exist_ok=True)
-    best = checkpoint.best() if config.ship == "best" else None
+    best, selection = None, None
+    if config.ship == "best":
+        best, selection = choose_candidate(config, checkpoint, eval_config, store)
     if best is not None:
         shutil.copyfile(checkpoint.dir / best["model"], out / "model.zip")
-        shipped = {"from": "best evaluation", **{k: best[k] for k in ("timesteps", "success", "collision", "timeout")}}
+        if selection:
+            shipped = {"from": f"best of the {len(selection)} best periodic evaluations on {config.select_episodes} "
+                               f"validation episodes", "timesteps": best["timesteps"], **best["validation"]}
+        else:
+            shipped = {"from": "best evaluation", **{k: best[k] for k in ("timesteps", "success", "collision", "timeout")}}
     else:
         model.save(out / "model.zip")
         shipped = {"from": "end of training", "timesteps": int(model.num_timesteps)}
@@ -474,6 +505,7 @@ def train_level(
         "git_revision": git_revision(),
         "resumes": int(progress.get("resumes", 0)),
         "shipped": shipped,
+        "selection": selection,
         "warm_start_from": config.level - 2 if config.warm_start and config.level > 2 else None,
         "config": to_dict(config),
         "env_config": to_dict(env_config),
@@ -482,6 +514,37 @@ def train_level(
     _atomic_write_text(out / "metadata.json", json.dumps(metadata, indent=2))
     save_config(config, out / "config.yaml")
     return out
+
+
+def choose_candidate(config: TrainConfig, checkpoint: Checkpoint, eval_config: EnvConfig,
+                     store: PolicyStore) -> tuple[dict[str, Any] | None, list[dict[str, Any]] | None]:
+    """The kept model to ship, and the validation table it was chosen from (None without one).
+
+    The periodic evaluations rank models on few episodes, so their best is partly luck: each
+    kept model plays ``select_episodes`` validation episodes (seeds ``select_seed + i``, apart
+    from the training-curve and the evaluate-level seeds) in ``n_envs`` worker processes, and
+    the most successful one (then the fewest collisions) ships.
+    """
+    rows = checkpoint.candidates()
+    if not rows:
+        return None, None
+    if config.select_episodes == 0 or len(rows) == 1:
+        return rows[0], None
+    from levelk_sumo.fanout import EpisodeBatchSpec, LocalBackend, episode_results, learned_levels, run_specs
+    from levelk_sumo.evaluation import summarise
+
+    background = tuple((lv, (store.level_dir(lv) / "model.zip").read_bytes(), (store.level_dir(lv) / "metadata.json").read_bytes())
+                       for lv in learned_levels(eval_config.population))
+    meta = json.dumps({"level": config.level, "task": task_of_level(config.level)}).encode()
+    specs = [EpisodeBatchSpec(config.level, f"candidate_{row['timesteps']}", eval_config,
+                              background + ((config.level, (checkpoint.dir / row["model"]).read_bytes(), meta),),
+                              config.select_seed, config.select_episodes) for row in rows]
+    records, _ = run_specs(specs, LocalBackend(config.n_envs), progress=config.progress_bar, description="choosing the model")
+    table = []
+    for row, spec in zip(rows, specs):
+        summary = summarise(episode_results(records[spec.name]))
+        table.append(dict(row, validation={k: summary[k]["rate"] for k in ("success", "collision", "timeout")}))
+    return max(table, key=lambda r: _rank(r["validation"])), table
 
 
 def _resume_count(checkpoint: Checkpoint) -> int:

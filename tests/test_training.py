@@ -14,7 +14,7 @@ from levelk_sumo.training import Checkpoint, TrainConfig, curriculum_population,
 TINY = {
     "total_timesteps": "400", "n_envs": "1", "eval_every": "200", "eval_episodes": "2", "eval_n_cars": "10",
     "checkpoint_every": "200", "progress_bar": "false", "agent.learning_starts": "100", "agent.buffer_size": "5000",
-    "env.scene.n_cars": "[6,10]",
+    "env.scene.n_cars": "[6,10]", "select_episodes": "2",
 }
 
 
@@ -37,9 +37,12 @@ def test_train_resume_and_store(tmp_path):
     assert meta["level"] == 1 and meta["task"] == "merge" and meta["timesteps"] == 400
     assert meta["wall_time_s"] > 0 and meta["git_revision"] and meta["config"]["total_timesteps"] == 400
     assert [row["timesteps"] for row in read_evaluations(runs / "level1")] == [200, 400]
-    best = Checkpoint(runs / "level1").best()
-    assert meta["shipped"]["from"] == "best evaluation" and meta["shipped"]["timesteps"] == best["timesteps"]
-    assert (Checkpoint(runs / "level1").dir / best["model"]).is_file()
+    # both evaluated models are kept; the one with the best validation episodes ships
+    selection = meta["selection"]
+    assert sorted(r["timesteps"] for r in selection) == [200, 400] and all(r["validation"] for r in selection)
+    chosen = max(selection, key=lambda r: (r["validation"]["success"], -r["validation"]["collision"]))
+    assert meta["shipped"]["timesteps"] == chosen["timesteps"] and "2 validation episodes" in meta["shipped"]["from"]
+    assert (out / "model.zip").read_bytes() == (Checkpoint(runs / "level1").dir / chosen["model"]).read_bytes()
 
     # a run killed mid-write leaves temporary files behind: they must not matter
     ckpt = Checkpoint(runs / "level1")
@@ -120,6 +123,12 @@ def test_best_model_keeps_the_most_successful_evaluation(tmp_path):
     assert ckpt.offer_best(FakeModel(), row(300, 0.5, 0.1))  # as many, fewer collisions
     assert ckpt.best()["timesteps"] == 300
     assert sorted(p.name for p in ckpt.dir.glob("best_model.*")) == ["best_model.300.zip"]
+    # the top k: a model enters if it beats the worst kept one, which is then deleted
+    assert ckpt.offer(FakeModel(), row(400, 0.45, 0.0), keep=2)
+    assert ckpt.offer(FakeModel(), row(500, 0.48, 0.0), keep=2)
+    assert not ckpt.offer(FakeModel(), row(600, 0.40, 0.0), keep=2)
+    assert [r["timesteps"] for r in ckpt.candidates()] == [300, 500]
+    assert sorted(p.name for p in ckpt.dir.glob("best_model.*")) == ["best_model.300.zip", "best_model.500.zip"]
 
 
 def test_learning_rate_decays_linearly_to_its_final_value():
