@@ -45,7 +45,8 @@ class AgentParams:
     train_freq: int = 4  # transitions (all envs together) per gradient update
     gradient_steps: int = 1
     target_update_interval: int = 5_000  # env steps
-    exploration_fraction: float = 0.3  # of the run, epsilon 1 -> final
+    exploration_fraction: float = 0.3  # of the run, epsilon initial -> final
+    exploration_initial_eps: float = 1.0  # a warm-started level may start lower
     exploration_final_eps: float = 0.01
     max_grad_norm: float = 10.0
     double_q: bool = True
@@ -95,6 +96,9 @@ class TrainConfig:
         if not a.learning_rate > 0 or (a.learning_rate_final is not None and not 0 <= a.learning_rate_final <= a.learning_rate):
             raise ConfigError(f"learning rates must satisfy 0 < learning_rate ({a.learning_rate}) and "
                               f"0 <= learning_rate_final ({a.learning_rate_final}) <= learning_rate")
+        if not 0 <= a.exploration_final_eps <= a.exploration_initial_eps <= 1:
+            raise ConfigError(f"exploration must satisfy 0 <= exploration_final_eps ({a.exploration_final_eps}) <= "
+                              f"exploration_initial_eps ({a.exploration_initial_eps}) <= 1")
         if not 0 < a.gamma <= 1:
             raise ConfigError(f"agent.gamma must be in (0, 1], got {a.gamma}")
         self.env.validate()
@@ -406,7 +410,8 @@ def build_model(config: TrainConfig, env, store: PolicyStore, log_dir: Path):
         batch_size=a.batch_size, gamma=a.gamma, train_freq=max(1, a.train_freq // config.n_envs),
         gradient_steps=a.gradient_steps,
         target_update_interval=a.target_update_interval,  # SB3 divides it by n_envs itself
-        exploration_fraction=a.exploration_fraction, exploration_final_eps=a.exploration_final_eps,
+        exploration_fraction=a.exploration_fraction, exploration_initial_eps=a.exploration_initial_eps,
+        exploration_final_eps=a.exploration_final_eps,
         max_grad_norm=a.max_grad_norm, double_q=a.double_q, prioritized_replay=a.prioritized_replay, dueling=a.dueling,
         per_alpha=a.per_alpha, per_beta0=a.per_beta0, per_beta_anneal_steps=config.total_timesteps,
         policy_kwargs=policy_kwargs, seed=config.seed, device="cpu", verbose=0,

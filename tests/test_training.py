@@ -144,3 +144,5 @@ def test_learning_rate_decays_linearly_to_its_final_value():
         tiny(**{"agent.learning_rate_final": "1e-3"})  # above the starting rate
     with pytest.raises(ConfigError, match="gamma"):
         tiny(**{"agent.gamma": "1.5"})
+    with pytest.raises(ConfigError, match="exploration_initial_eps"):
+        tiny(**{"agent.exploration_initial_eps": "0.005"})  # below the final epsilon
