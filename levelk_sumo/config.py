@@ -84,6 +84,11 @@ class VehicleParams:
     max_steering: float = 0.5  # rad
     max_steering_rate: float = 0.4  # rad/s
     max_lane_change_heading: float = 0.4  # rad, steepest heading a lane change may ask for (assumption)
+    # Near the target lane centre the wanted heading is capped at sqrt(2 f tan(max_steering) |offset| / L),
+    # the heading a bicycle can turn back from within the remaining offset using a fraction f of its
+    # full-lock yaw rate (the rest covers the steering-rate lag), so slow cars settle without weaving
+    # across the lane line.  0 switches the cap off (assumption).
+    settle_factor: float = 0.3
     kp_lat: float = 3.0  # 1/s^2, PD lateral gain
     kd_lat: float = 3.0  # 1/s, PD lateral damping
     max_brake: float = 8.0  # m/s^2, physical braking limit on the IDM output (assumption)
@@ -198,6 +203,8 @@ class EnvConfig:
             raise ConfigError(f"action_speeds must hold 3 desired speeds (6 actions), got {self.action_speeds}")
         if self.decision_period < 1 or self.sim_step <= 0:
             raise ConfigError("decision_period must be >= 1 and sim_step > 0")
+        if self.vehicle.settle_factor < 0 or self.vehicle.max_lane_change_heading <= 0:
+            raise ConfigError("vehicle.settle_factor must be >= 0 and vehicle.max_lane_change_heading > 0")
         if self.observation.n_slots < 1 or self.observation.radius <= 0:
             raise ConfigError("observation.n_slots must be >= 1 and observation.radius > 0")
         for name, rng in dataclasses.asdict(self.scene).items():

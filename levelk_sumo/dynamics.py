@@ -52,7 +52,8 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_steering, max_steering_rate, max_heading):
+def integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_steering, max_steering_rate, max_heading,
+              lateral_error, settle_factor):
     """Advance every car one step ``dt`` (s), in place.
 
     Positions use the velocities before the update (explicit Euler, eqs. 4-5).  ``a_lon``
@@ -64,8 +65,15 @@ def integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_
     ``sqrt(2 alpha |error|)`` so that the rate-limited steering (yaw acceleration
     ``alpha ~ v' max_steering_rate / L``) can still bring the turn to rest on the wanted
     heading; the steering is then clipped to the rate and angle limits.
+
+    ``lateral_error`` (m, target lane centre minus ``y``) bounds a heading that points towards
+    the target: at most ``sqrt(2 settle_factor tan(max_steering) |error| / L)``, from which the
+    bicycle turns parallel again within the remaining offset (v cancels: the lateral travel while
+    turning back at yaw rate ``f v tan(max_steering) / L`` is ``phi^2 L / (2 f tan(max_steering))``).
+    ``settle_factor`` 0 disables the bound.
     """
     step = max_steering_rate * dt
+    settle = 2.0 * settle_factor * np.tan(max_steering) / wheelbase
     for i in range(x.shape[0]):
         phi, delta = heading[i], steering[i]
         x[i] += vx[i] * dt
@@ -74,6 +82,8 @@ def integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_
         if speed > 1e-6:
             wanted = np.arctan2(vy[i] + a_lat[i] * dt, max(vx[i] + a_lon[i] * dt, 1e-9))
             wanted = min(max(wanted, -max_heading), max_heading)
+            if settle > 0.0 and wanted * lateral_error[i] > 0.0:
+                wanted = np.copysign(min(abs(wanted), np.sqrt(settle * abs(lateral_error[i]))), wanted)
             error = np.arctan2(np.sin(wanted - phi), np.cos(wanted - phi))
             yaw_accel = speed * max_steering_rate / wheelbase
             yaw_rate = min(abs(error) / dt, np.sqrt(2.0 * yaw_accel * abs(error)))
@@ -94,12 +104,19 @@ def step_kinematics(
     max_steering: float,
     max_steering_rate: float,
     max_heading: float = 0.4,
+    lateral_error: np.ndarray | None = None,
+    settle_factor: float = 0.0,
 ) -> VehicleArrays:
-    """Advance ``state`` one step in place (see :func:`integrate`) and return it."""
+    """Advance ``state`` one step in place (see :func:`integrate`) and return it.
+
+    Without ``lateral_error`` (m, target centre minus y) no settling bound applies."""
+    if lateral_error is None:
+        lateral_error, settle_factor = np.zeros(state.x.shape[0]), 0.0
     integrate(
         state.x, state.y, state.vx, state.vy, state.heading, state.steering,
         np.asarray(a_lon, dtype=np.float64), np.asarray(a_lat, dtype=np.float64),
         float(dt), float(wheelbase), float(max_steering), float(max_steering_rate), float(max_heading),
+        np.asarray(lateral_error, dtype=np.float64), float(settle_factor),
     )
     return state
 

@@ -256,7 +256,7 @@ class LevelKMergeEnv(gym.Env):
             self.eta_percept, yields, self.movable,
             self._lane_low, self._lane_high, self._lane_centres, self.road.y_min, self.road.lane_width,
             veh.kp_lat, veh.kd_lat, veh.max_brake, cfg.sim_step, veh.wheelbase, veh.max_steering, veh.max_steering_rate,
-            veh.max_lane_change_heading,
+            veh.max_lane_change_heading, veh.settle_factor,
             veh.length, veh.width,
         )
         self.time += cfg.sim_step

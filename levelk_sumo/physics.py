@@ -22,7 +22,7 @@ def advance_scene(
     v_des, time_headway, s_min, a_max, d_cmf, delta,
     eta_percept, yields, movable,
     lane_low, lane_high, lane_centres, road_y_min, lane_width,
-    kp, kd, max_brake, dt, wheelbase, max_steering, max_steering_rate, max_heading, length, width,
+    kp, kd, max_brake, dt, wheelbase, max_steering, max_steering_rate, max_heading, settle_factor, length, width,
 ):
     """Advance all cars one step in place; ``lanes`` is updated to the lanes after the step.
 
@@ -34,6 +34,7 @@ def advance_scene(
     leader = cooperative_leaders(x, y, heading, lanes, target_lanes, lane_low, lane_high, eta_percept, yields, length, width)
     a_lon = np.zeros(n)
     a_lat = np.zeros(n)
+    lateral_error = np.zeros(n)
     for i in range(n):
         if not movable[i]:
             continue
@@ -44,7 +45,9 @@ def advance_scene(
             a = idm_scalar(vx[i], v_des[i], time_headway[i], s_min[i], a_max[i], d_cmf[i], delta[i], x[j] - x[i] - length, vx[j], True)
         a_lon[i] = max(a, -max_brake)
         a_lat[i] = pd_lateral_accel(y[i], vy[i], lane_centres[target_lanes[i]], kp, kd)
-    integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_steering, max_steering_rate, max_heading)
+        lateral_error[i] = lane_centres[target_lanes[i]] - y[i]
+    integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_steering, max_steering_rate, max_heading,
+              lateral_error, settle_factor)
     n_lanes = lane_centres.shape[0]
     for i in range(n):
         lane = int(np.floor((y[i] - road_y_min) / lane_width))

@@ -42,6 +42,7 @@ vehicle:
   max_steering: 0.5
   max_steering_rate: 0.4
   max_lane_change_heading: 0.4
+  settle_factor: 0.3
   kp_lat: 3.0
   kd_lat: 3.0
   max_brake: 8.0

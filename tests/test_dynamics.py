@@ -63,3 +63,36 @@ def test_steering_rate_and_angle_limits_bound_lateral_motion():
     assert abs(headings[1]) <= 2.0 * np.tan(MAX_RATE * DT) / L * DT + 1e-12
 
 
+
+
+def settle_from(offset: float, speed: float, settle_factor: float, seconds: float = 30.0) -> np.ndarray:
+    """Lateral offsets (m) of a car recentring from ``offset`` under the PD law at ``speed``."""
+    s = arrays(y=[offset], vx=[speed])
+    out = []
+    for _ in range(int(seconds / DT)):
+        a_lat = pd_lateral_accel(s.y, s.vy, np.zeros(1), kp=3.0, kd=3.0)
+        step_kinematics(s, np.zeros(1), a_lat, DT, L, MAX_D, MAX_RATE, MAX_HEADING, lateral_error=-s.y, settle_factor=settle_factor)
+        out.append(s.y[0])
+    return np.array(out)
+
+
+@pytest.mark.parametrize("speed", [0.5, 1.0, 2.0, 4.0])
+def test_slow_cars_settle_on_the_lane_centre_without_weaving(speed):
+    # Table II's 0.75 m initial offset: without the settling bound a 1 m/s car swings 0.35 m past
+    # the centre (its corner then crosses the lane line); with it, at most 0.1 m, and it still settles
+    free = settle_from(0.75, speed, settle_factor=0.0)
+    bounded = settle_from(0.75, speed, settle_factor=0.3)
+    assert -bounded.min() <= 0.1 and abs(bounded[-1]) < 0.01
+    if speed <= 1.0:
+        assert -free.min() > 0.3
+    # a lane change is untouched by the bound until ~1.2 m from its target: it crosses the lane line as before
+    paths = []
+    for factor in (0.0, 0.3):
+        s = arrays(y=[-3.0], vx=[speed])
+        path = []
+        while s.y[0] < -1.5:
+            a_lat = pd_lateral_accel(s.y, s.vy, np.zeros(1), kp=3.0, kd=3.0)
+            step_kinematics(s, np.zeros(1), a_lat, DT, L, MAX_D, MAX_RATE, MAX_HEADING, lateral_error=-s.y, settle_factor=factor)
+            path.append((s.x[0], s.y[0], s.heading[0]))
+        paths.append(np.array(path))
+    np.testing.assert_array_equal(paths[0], paths[1])

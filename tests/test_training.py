@@ -146,3 +146,19 @@ def test_learning_rate_decays_linearly_to_its_final_value():
         tiny(**{"agent.gamma": "1.5"})
     with pytest.raises(ConfigError, match="exploration_initial_eps"):
         tiny(**{"agent.exploration_initial_eps": "0.005"})  # below the final epsilon
+
+
+@pytest.mark.parametrize("level", [1, 2, 3, 4, 5])
+def test_make_train_level_reproduces_the_shipped_run(level):
+    """The shipped policy's TrainConfig is what `make train-level LEVEL=k` trains now (defaults,
+    then configs/train/level<k>.yaml): a changed default or YAML value without a retrained policy fails."""
+    from levelk_sumo.cli import train_config_files
+    from levelk_sumo.config import to_dict
+
+    store = PolicyStore()
+    if not store.has(level):
+        pytest.skip(f"level {level} is not shipped yet")
+    shipped = store.metadata(level)["config"]
+    now = json.loads(json.dumps(to_dict(load_config(TrainConfig, train_config_files(level, None), {"level": str(level)}))))
+    differ = {key: (shipped.get(key), now[key]) for key in now if key != "progress_bar" and shipped.get(key) != now[key]}
+    assert not differ, f"level {level}: shipped config differs from make train-level's in {differ}"

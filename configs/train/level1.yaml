@@ -1,0 +1,6 @@
+# Level 1 (merging, against level-0 traffic): the settings of the shipped policies/level1/.
+# `make train-level LEVEL=1` reads this file, then --config, then --set overrides.
+total_timesteps: 1000000
+agent:
+  learning_rate: 0.00025
+  learning_rate_final: 0.000025   # linear decay over the run
