@@ -180,11 +180,12 @@ def test_evaluation_records_chosen_outcomes(tmp_path):
         meta = load_recording(tmp_path / "all" / f"seed_{r.seed}").meta
         assert meta["outcome"] == r.outcome and meta["n_decisions"] == r.steps and meta["seed"] == r.seed
     # the baseline command records its collision episodes only: find a seed whose episode collides
-    outcomes = {r.seed: r.outcome for r in run_spec(build_spec(0, "scan", cfg, PolicyStore(), 0, 150), LocalBackend(1), progress=False)}
+    dense = rule_based_ego(config(30))
+    outcomes = {r.seed: r.outcome for r in run_spec(build_spec(0, "scan", dense, PolicyStore(), 0, 150), LocalBackend(1), progress=False)}
     first = next((seed for seed, outcome in outcomes.items() if outcome == "collision"), None)
     assert first is not None, "no level-0 collision among 150 seeds: pick another scene for this test"
     code = cli.main(["baseline", "--episodes", "2", "--seed", str(first), "--workers", "1", "--no-progress",
-                     "--set", "scene.n_cars=[10,10]", "--record-collisions", str(tmp_path / "col")])
+                     "--set", "scene.n_cars=[30,30]", "--record-collisions", str(tmp_path / "col")])
     assert code == 0
     expected = {f"seed_{seed}" for seed in (first, first + 1) if outcomes.get(seed) == "collision"}
     assert {p.name for p in (tmp_path / "col").iterdir()} == expected
