@@ -213,11 +213,12 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
         shipped = meta.get("shipped", {})
         body = outcome_table(summary) + (
             f"\n\n{summary['episodes']} episodes (seeds {ns.seed}..{ns.seed + ns.episodes - 1}), {config.scene.n_cars[0]} cars "
-            f"of levels {sorted(set(pop.bottom_levels + pop.top_levels))}; the policy is the model of "
-            f"{shipped.get('from', 'end of training')} at {shipped.get('timesteps', meta['timesteps'])} "
-            f"interactions of a {meta['timesteps']}-interaction run that took {meta['wall_time_s'] / 60:.0f} min wall time "
-            f"on this machine (git {meta['git_revision'][:10]}); "
-            f"`make evaluate-level LEVEL={level}`.\n"
+            f"of levels {sorted(set(pop.bottom_levels + pop.top_levels))}; `make evaluate-level LEVEL={level}`.  "
+            f"Shipped: the {shipped.get('from', 'end of training')}, the model at "
+            f"{shipped.get('timesteps', meta['timesteps'])} of the run's {meta['timesteps']} interactions; "
+            f"training took {meta['wall_time_s'] / 60:.0f} min wall time on this machine"
+            f"{' over ' + str(meta['resumes'] + 1) + ' sessions' if meta.get('resumes') else ''} "
+            f"(git {meta['git_revision'][:10]}).\n"
         )
         section = ns.readme_section or f"level{level}"
         if replace_readme_section(section, body):

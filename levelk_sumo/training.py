@@ -228,6 +228,10 @@ class Checkpoint:
         os.replace(buffer_tmp, self.dir / "replay_buffer.pkl")
         _atomic_write_text(self.progress_file, json.dumps(dict(progress, timesteps=step), indent=2))
 
+    def record_wall_time(self, wall_time_s: float) -> None:
+        """Set the run's wall time (s) in progress.json, the model and buffer files unchanged."""
+        _atomic_write_text(self.progress_file, json.dumps(dict(self.progress(), wall_time_s=wall_time_s), indent=2))
+
     # ---- the best evaluated models (what ships, with TrainConfig.ship = "best")
 
     @property
@@ -322,6 +326,10 @@ def _make_callback(config: TrainConfig, run_dir: Path, checkpoint: Checkpoint, p
 
     class LevelCallback(BaseCallback):
         """Periodic evaluation (the training curve) and checkpoints, on the env-interaction clock."""
+
+        def __init__(self):
+            super().__init__()
+            self._on_training_start()  # also valid when a finished run is only re-shipped (no learn() call)
 
         def _on_training_start(self) -> None:
             self.session_start = time.perf_counter()
@@ -476,13 +484,13 @@ def train_level(
         model.set_logger(configure(str(run_dir / "logs"), ["csv", "tensorboard"]))
         callback = _make_callback(config, run_dir, checkpoint, progress, eval_env)
         remaining = config.total_timesteps - int(model.num_timesteps)
+        callback.init_callback(model)  # learn() does it again; a finished run only evaluates and saves
         if remaining > 0:
             model.learn(total_timesteps=remaining, callback=callback, reset_num_timesteps=False,
                         progress_bar=config.progress_bar)
         if not read_evaluations(run_dir) or read_evaluations(run_dir)[-1]["timesteps"] < model.num_timesteps:
             callback.evaluate()
         callback.save()
-        wall = callback.wall_time()
     finally:
         vec_env.close()
         eval_env.close()
@@ -492,11 +500,13 @@ def train_level(
     best, selection = None, None
     if config.ship == "best":
         best, selection = choose_candidate(config, checkpoint, eval_config, store)
+    wall = callback.wall_time()  # training, evaluations and the choice of the model, over all sessions
+    checkpoint.record_wall_time(wall)  # a later restart counts on from here
     if best is not None:
         shutil.copyfile(checkpoint.dir / best["model"], out / "model.zip")
         if selection:
-            shipped = {"from": f"best of the {len(selection)} best periodic evaluations on {config.select_episodes} "
-                               f"validation episodes", "timesteps": best["timesteps"], **best["validation"]}
+            shipped = {"from": f"best of the {len(selection)} kept models on {config.select_episodes} validation episodes",
+                       "timesteps": best["timesteps"], **best["validation"]}
         else:
             shipped = {"from": "best evaluation", **{k: best[k] for k in ("timesteps", "success", "collision", "timeout")}}
     else:

@@ -52,6 +52,10 @@ def test_train_resume_and_store(tmp_path):
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["timesteps"] == 600 and meta["resumes"] == 1  # continued, not restarted
     assert [row["timesteps"] for row in read_evaluations(runs / "level1")] == [200, 400, 600]
+    # a finished run started again trains nothing more: it only chooses and ships its model again
+    again = json.loads((train_level(tiny(total_timesteps="600"), run_root=runs, store_root=store_root) / "metadata.json").read_text())
+    assert again["timesteps"] == 600 and again["resumes"] == 2 and again["wall_time_s"] > meta["wall_time_s"]
+    assert [row["timesteps"] for row in read_evaluations(runs / "level1")] == [200, 400, 600]
 
     policy = PolicyStore(store_root).load(1, expect_task="merge")
     obs = np.zeros((7, policy.obs_dim), dtype=np.float32)
