@@ -1,0 +1,7 @@
+# Level 2 (keep lane, in a population of levels 0..1): `make train-level LEVEL=2` reads this
+# file, then --config, then --set.  Keep-lane episodes are short (the ego passes the blocked car
+# from at most 30 m behind it), so a smaller budget than level 1's serves.
+total_timesteps: 500000
+agent:
+  learning_rate: 0.00025
+  learning_rate_final: 0.000025

@@ -1,0 +1,7 @@
+# Level 3 (merging, in a population of levels 0..2), starting from level 1's weights:
+# `make train-level LEVEL=3` reads this file, then --config, then --set.
+total_timesteps: 600000
+agent:
+  learning_rate: 0.00025
+  learning_rate_final: 0.000025
+  exploration_initial_eps: 0.3   # a warm start explores less
