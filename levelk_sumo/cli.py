@@ -298,6 +298,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_matrix_commands(sub)
 
+    from levelk_sumo.headroom import add_headroom_command
+
+    add_headroom_command(sub)
+
     from levelk_sumo import replay
 
     p = sub.add_parser("replay", help="a recorded episode in sumo-gui, or continued from a saved moment",
