@@ -106,6 +106,18 @@ def cmd_headroom(ns) -> int:
         Path(ns.out).parent.mkdir(parents=True, exist_ok=True)
         Path(ns.out).write_text(json.dumps(result, indent=1))
         print(f"wrote {ns.out}")
+    if ns.update_readme:
+        from levelk_sumo.cli import replace_readme_section
+
+        rows = ["| episodes of the policy | count |", "|---|---|", f"| success | {round(result['success'] * result['episodes'])} |"]
+        rows += [f"| {name} | {count} |" for name, count in result["failures"].items()]
+        body = "\n".join(rows) + (
+            f"\n\n{result['episodes']} episodes (seeds {ns.seed}..{ns.seed + ns.episodes - 1}), up to {ns.rollouts} perturbed "
+            f"rollouts per failure; `python -m levelk_sumo.cli headroom --level {level} --episodes {ns.episodes} "
+            f"--rollouts {ns.rollouts} --update-readme`.  No rollout avoided the failures of "
+            f"{100 * result['unavoidable_rate']:.1f} % of the episodes (95 % CI {100 * lo:.1f}-{100 * hi:.1f} %).\n")
+        if replace_readme_section(f"headroom{level}", body):
+            print(f"updated README.md (headroom{level} section)")
     return 0
 
 
@@ -121,4 +133,5 @@ def add_headroom_command(sub) -> None:
     p.add_argument("--rollouts", type=int, default=60, help="perturbed rollouts per failed episode")
     p.add_argument("--store", default=None, help="policy store folder (default: policies/)")
     p.add_argument("--out", default=None, help="write the verdicts as JSON here")
+    p.add_argument("--update-readme", action="store_true", help="write the counts into README.md's headroom<k> section")
     p.set_defaults(func=cmd_headroom)
