@@ -44,6 +44,7 @@ class AgentParams:
     learning_starts: int = 5_000  # env steps before the first update
     train_freq: int = 4  # transitions (all envs together) per gradient update
     gradient_steps: int = 1
+    n_steps: int = 1  # n-step returns (with or without prioritized replay)
     target_update_interval: int = 5_000  # env steps
     exploration_fraction: float = 0.3  # of the run, epsilon initial -> final
     exploration_initial_eps: float = 1.0  # a warm-started level may start lower
@@ -416,7 +417,7 @@ def build_model(config: TrainConfig, env, store: PolicyStore, log_dir: Path):
     model = LevelKDQN(
         "MlpPolicy", env, learning_rate=learning_rate_schedule(a), buffer_size=a.buffer_size, learning_starts=a.learning_starts,
         batch_size=a.batch_size, gamma=a.gamma, train_freq=max(1, a.train_freq // config.n_envs),
-        gradient_steps=a.gradient_steps,
+        gradient_steps=a.gradient_steps, n_steps=a.n_steps,
         target_update_interval=a.target_update_interval,  # SB3 divides it by n_envs itself
         exploration_fraction=a.exploration_fraction, exploration_initial_eps=a.exploration_initial_eps,
         exploration_final_eps=a.exploration_final_eps,

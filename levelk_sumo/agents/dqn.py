@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from typing import Any, ClassVar
 
 import numpy as np
@@ -140,9 +141,10 @@ class LevelKDQN(DQN):
                 raise ValueError(
                     f"prioritized_replay=True needs a PrioritizedReplayBuffer, got {self.replay_buffer_class}"
                 )
-            if self.n_steps > 1:
-                raise ValueError("n_steps > 1 is not supported together with prioritized_replay")
             kwargs = dict(self.replay_buffer_kwargs)
+            if self.n_steps > 1:  # SB3 gives n-step returns to its own buffer only: ours computes them too
+                kwargs.setdefault("n_steps", self.n_steps)
+                kwargs.setdefault("gamma", self.gamma)
             kwargs.setdefault("alpha", self.per_alpha)
             kwargs.setdefault("beta0", self.per_beta0)
             kwargs.setdefault("eps", self.per_eps)
@@ -154,7 +156,10 @@ class LevelKDQN(DQN):
 
     def _setup_model(self) -> None:
         self._configure_switches()
-        super()._setup_model()
+        with warnings.catch_warnings():
+            # SB3 warns that n_steps is ignored with a custom buffer: ours was handed n_steps above
+            warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom `replay_buffer_class`")
+            super()._setup_model()
 
     def _setup_learn(
         self,

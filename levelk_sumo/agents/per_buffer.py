@@ -181,6 +181,10 @@ class PrioritizedReplayBuffer(ReplayBuffer):
     :param eps: added to ``|td|`` so no transition gets zero priority
     :param beta_anneal_steps: timesteps over which beta reaches 1
     :param stratified: stratified (segment) sampling as in Schaul et al.
+    :param n_steps: n-step returns: a sample's reward is ``sum_k gamma^k r_{t+k}`` over up to
+        ``n_steps`` transitions of its env, cut at the episode's end, and its ``discounts``
+        are ``gamma^m`` for the ``m`` transitions summed (1: plain one-step samples)
+    :param gamma: discount of the n-step returns
     """
 
     def __init__(
@@ -197,6 +201,8 @@ class PrioritizedReplayBuffer(ReplayBuffer):
         eps: float = 1e-6,
         beta_anneal_steps: int | None = None,
         stratified: bool = True,
+        n_steps: int = 1,
+        gamma: float = 0.99,
     ) -> None:
         super().__init__(
             buffer_size,
@@ -213,6 +219,10 @@ class PrioritizedReplayBuffer(ReplayBuffer):
             raise ValueError(f"beta0 must be in [0, 1], got {beta0}")
         if eps <= 0:
             raise ValueError(f"eps must be > 0, got {eps}")
+        if n_steps < 1 or (n_steps > 1 and optimize_memory_usage):
+            raise ValueError(f"n_steps must be >= 1 (and 1 with optimize_memory_usage), got {n_steps}")
+        self.n_steps = int(n_steps)
+        self.gamma = float(gamma)
         self.alpha = float(alpha)
         self.beta0 = float(beta0)
         self.eps = float(eps)
@@ -267,10 +277,13 @@ class PrioritizedReplayBuffer(ReplayBuffer):
         p_min = self.tree.min()
         weights = (priorities / p_min) ** (-self.beta)
         rows, env_indices = np.divmod(flat, self.n_envs)
-        data = self._get_samples_at(rows, env_indices, env)
+        if self.n_steps > 1:
+            data, discounts = self._n_step_samples_at(rows, env_indices, env)
+        else:
+            data, discounts = self._get_samples_at(rows, env_indices, env), None
         return PrioritizedReplayBufferSamples(
             *data,
-            discounts=None,
+            discounts=discounts,
             weights=self.to_torch(weights.astype(np.float32).reshape(-1, 1)),
             indices=flat,
         )
@@ -292,6 +305,34 @@ class PrioritizedReplayBuffer(ReplayBuffer):
             self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
         )
         return tuple(map(self.to_torch, data))
+
+    def _n_step_samples_at(
+        self, rows: np.ndarray, env_indices: np.ndarray, env: VecNormalize | None = None
+    ) -> tuple[tuple[th.Tensor, ...], th.Tensor]:
+        """Samples with n-step returns: rewards of up to ``n_steps`` consecutive rows of the same
+        env, cut after the first done or time-out; next obs / done of the last row summed."""
+        n = self.n_steps
+        seq = (rows[:, None] + np.arange(n)[None, :]) % self.buffer_size  # (batch, n)
+        envs = env_indices[:, None]
+        ended = np.logical_or(self.dones[seq, envs], self.timeouts[seq, envs]).astype(bool)
+        # the newest row has no successor yet: a sequence may not run past it into older data
+        ended |= seq == (self.pos - 1) % self.buffer_size
+        last = np.where(ended.any(axis=1), ended.argmax(axis=1), n - 1)  # offset of the last row summed
+        used = np.arange(n)[None, :] <= last[:, None]
+        rewards = self._normalize_reward(self.rewards[seq, envs], env)
+        returns = (rewards * (self.gamma ** np.arange(n))[None, :] * used).sum(axis=1, keepdims=True)
+        end_rows = seq[np.arange(len(rows)), last]
+        next_obs = self._normalize_obs(self.next_observations[end_rows, env_indices, :], env)
+        dones = self.dones[end_rows, env_indices] * (1 - self.timeouts[end_rows, env_indices])
+        data = (
+            self._normalize_obs(self.observations[rows, env_indices, :], env),
+            self.actions[rows, env_indices, :],
+            next_obs,
+            dones.reshape(-1, 1),
+            returns.astype(np.float32),
+        )
+        discounts = (self.gamma ** (last + 1)).astype(np.float32).reshape(-1, 1)
+        return tuple(map(self.to_torch, data)), self.to_torch(discounts)
 
     # ------------------------------------------------------------------ priorities
     def update_priorities(self, indices: Any, td_errors: Any) -> None:

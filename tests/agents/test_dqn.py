@@ -193,6 +193,16 @@ def test_switches_configure_buffer_and_policy():
         LevelKDQN("MlpPolicy", TinyEnv(), prioritized_replay=True, replay_buffer_class=ReplayBuffer)
     with pytest.raises(ValueError):
         LevelKDQN("CnnPolicy", TinyEnv(), dueling=True)
+    # n-step returns reach both buffers: ours (PER) through its kwargs, SB3's own otherwise
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "n_steps is ignored" warning: it is not
+        nstep = LevelKDQN("MlpPolicy", TinyEnv(), n_steps=3, gamma=0.8, device="cpu")
+    assert isinstance(nstep.replay_buffer, PrioritizedReplayBuffer)
+    assert (nstep.replay_buffer.n_steps, nstep.replay_buffer.gamma) == (3, 0.8)
+    plain = LevelKDQN("MlpPolicy", TinyEnv(), n_steps=3, prioritized_replay=False, device="cpu")
+    assert getattr(plain.replay_buffer, "n_steps", 1) == 3
 
 
 def test_all_switches_off_equals_sb3_dqn():

@@ -241,3 +241,36 @@ def test_reset_clears_priorities():
     buf.update_priorities([0], [5.0])
     buf.reset()
     assert buf.tree.total == 0.0 and buf.max_priority == 1.0 and buf.size() == 0
+
+
+def test_n_step_samples_sum_discounted_rewards_and_stop_at_episode_ends():
+    gamma, n = 0.9, 3
+    buf = make_buffer(size=16, n_envs=2, n_steps=n, gamma=gamma)
+    # env 0: an episode of 5 transitions ending (done) at its 5th; env 1: no end, time-out at the 4th
+    rewards = np.array([[1.0, 10.0], [2.0, 20.0], [3.0, 30.0], [4.0, 40.0], [5.0, 50.0], [6.0, 60.0]])
+    for t, r in enumerate(rewards):
+        obs = np.array([[t, 0, 0], [t, 1, 0]], dtype=np.float32)
+        done = np.array([t == 4, t == 3])
+        infos = [{"TimeLimit.truncated": False}, {"TimeLimit.truncated": t == 3}]
+        buf.add(obs, obs + np.array([100.0, 0.0, 0.0], dtype=np.float32), np.array([0, 1]), r, done, infos)
+    rows, envs = np.array([0, 2, 3, 4, 0, 1, 2]), np.array([0, 0, 0, 0, 1, 1, 1])
+    (obs, _, next_obs, dones, returns), discounts = buf._n_step_samples_at(rows, envs)
+    expected = [
+        (1 + gamma * 2 + gamma**2 * 3, gamma**3, 2, 0.0),  # rows 0..2 of env 0
+        (3 + gamma * 4 + gamma**2 * 5, gamma**3, 4, 1.0),  # rows 2..4: the episode ends at row 4 (done)
+        (4 + gamma * 5, gamma**2, 4, 1.0),  # rows 3..4, cut at the done
+        (5.0, gamma, 4, 1.0),  # the last transition of the episode alone
+        (10 + gamma * 20 + gamma**2 * 30, gamma**3, 2, 0.0),  # env 1, rows 0..2
+        (20 + gamma * 30 + gamma**2 * 40, gamma**3, 3, 0.0),  # rows 1..3: a time-out is no terminal
+        (30 + gamma * 40, gamma**2, 3, 0.0),  # cut at the time-out, bootstrapped from its next obs
+    ]
+    for i, (ret, disc, last_row, done) in enumerate(expected):
+        assert returns[i, 0].item() == pytest.approx(ret, rel=1e-6), i
+        assert discounts[i, 0].item() == pytest.approx(disc, rel=1e-6), i
+        assert next_obs[i, 0].item() == last_row + 100 and dones[i, 0].item() == done, i
+        assert obs[i, 0].item() == rows[i]
+    # the newest row has no successor: a sequence from row 4 of env 1 stops at row 5 (the newest)
+    (_, _, next_obs, _, returns), discounts = buf._n_step_samples_at(np.array([4]), np.array([1]))
+    assert returns[0, 0].item() == pytest.approx(50 + gamma * 60) and next_obs[0, 0].item() == 105
+    # sample() hands the discounts on; n_steps = 1 keeps them None (SB3 then uses gamma)
+    assert buf.sample(4).discounts is not None and make_buffer().n_steps == 1
