@@ -2,5 +2,6 @@
 # `make train-level LEVEL=1` reads this file, then --config, then --set overrides.
 total_timesteps: 1000000
 agent:
+  n_steps: 3                      # n-step returns (with prioritized replay)
   learning_rate: 0.00025
   learning_rate_final: 0.000025   # linear decay over the run
