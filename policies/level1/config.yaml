@@ -9,18 +9,24 @@ eval_seed: 1000000
 checkpoint_every: 50000
 warm_start: true
 train_end_at_success: false
-progress_bar: false
+progress_bar: true
 ship: best
+ship_candidates: 5
+select_episodes: 300
+select_seed: 1500000
 agent:
   learning_rate: 0.00025
+  learning_rate_final: 2.5e-05
   gamma: 0.95
   batch_size: 32
   buffer_size: 400000
   learning_starts: 5000
   train_freq: 4
   gradient_steps: 1
+  n_steps: 3
   target_update_interval: 5000
   exploration_fraction: 0.3
+  exploration_initial_eps: 1.0
   exploration_final_eps: 0.01
   max_grad_norm: 10.0
   double_q: true
@@ -81,6 +87,7 @@ env:
     max_steering: 0.5
     max_steering_rate: 0.4
     max_lane_change_heading: 0.4
+    settle_factor: 0.3
     kp_lat: 3.0
     kd_lat: 3.0
     max_brake: 8.0
