@@ -229,6 +229,16 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------- main
 
 
+def add_level_args(p: argparse.ArgumentParser, episodes: int) -> None:
+    """The env config options, --level, --env-level, --episodes, --seed and --store of a command on one trained level."""
+    _add_config_args(p)
+    p.add_argument("--level", type=int, required=True)
+    p.add_argument("--env-level", type=int, default=None, help="population of a level-j environment (default: its training one)")
+    p.add_argument("--episodes", type=int, default=episodes)
+    p.add_argument("--seed", type=int, default=2_000_000, help="seed of the first episode (episode i uses seed+i)")
+    p.add_argument("--store", default=None, help="policy store folder (default: policies/)")
+
+
 def add_fanout_args(p: argparse.ArgumentParser, record: bool = True) -> None:
     """--workers, --ray-address, --no-progress (and --record-collisions) of the evaluation commands."""
     p.add_argument("--workers", type=int, default=None, help="worker processes or Ray actors (default: all cores / cluster CPUs)")
@@ -271,13 +281,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_curriculum)
 
     p = sub.add_parser("evaluate-level", help="evaluate a trained level over seeded episodes")
-    _add_config_args(p)
-    p.add_argument("--level", type=int, required=True)
-    p.add_argument("--env-level", type=int, default=None, help="population of a level-j environment (default: its training one)")
-    p.add_argument("--episodes", type=int, default=500)
-    p.add_argument("--seed", type=int, default=2_000_000, help="seed of the first episode (episode i uses seed+i)")
+    add_level_args(p, episodes=500)
     add_fanout_args(p)
-    p.add_argument("--store", default=None, help="policy store folder (default: policies/)")
     p.add_argument("--update-readme", action="store_true")
     p.add_argument("--readme-section", default=None, help="README section to fill (default: level<k>)")
     p.set_defaults(func=cmd_evaluate_policy)

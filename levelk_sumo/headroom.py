@@ -122,16 +122,11 @@ def cmd_headroom(ns) -> int:
 
 
 def add_headroom_command(sub) -> None:
-    from levelk_sumo.cli import _add_config_args
+    from levelk_sumo.cli import add_level_args
 
     p = sub.add_parser("headroom", help="which failures of a level could a perturbed policy avoid (an upper bound on success)")
-    _add_config_args(p)
-    p.add_argument("--level", type=int, required=True)
-    p.add_argument("--env-level", type=int, default=None, help="population of a level-j environment (default: its training one)")
-    p.add_argument("--episodes", type=int, default=200)
-    p.add_argument("--seed", type=int, default=2_000_000, help="seed of the first episode")
+    add_level_args(p, episodes=200)
     p.add_argument("--rollouts", type=int, default=60, help="perturbed rollouts per failed episode")
-    p.add_argument("--store", default=None, help="policy store folder (default: policies/)")
     p.add_argument("--out", default=None, help="write the verdicts as JSON here")
     p.add_argument("--update-readme", action="store_true", help="write the counts into README.md's headroom<k> section")
     p.set_defaults(func=cmd_headroom)

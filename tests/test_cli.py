@@ -28,6 +28,8 @@ def test_unknown_level_and_missing_policy(tmp_path, capsys):
     assert "unknown level 9" in capsys.readouterr().err
     assert main(["evaluate-level", "--level", "3", "--episodes", "1", "--store", str(tmp_path)]) == 2
     assert "missing trained level(s) [3]" in capsys.readouterr().err
+    assert main(["headroom", "--level", "3", "--episodes", "1", "--store", str(tmp_path)]) == 2
+    assert "missing trained level(s) [3]" in capsys.readouterr().err
 
 
 def test_readme_section_replacement(tmp_path):
