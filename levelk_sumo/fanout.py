@@ -85,6 +85,12 @@ class EpisodeBatchSpec:
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
+def policy_files(store: PolicyStore, levels) -> tuple[tuple[int, bytes, bytes], ...]:
+    """(level, model.zip, metadata.json) bytes of the given levels of ``store``, as specs carry them."""
+    return tuple((lv, (store.level_dir(lv) / "model.zip").read_bytes(), (store.level_dir(lv) / "metadata.json").read_bytes())
+                 for lv in levels)
+
+
 def build_spec(policy: int, label: str, config: EnvConfig, store: PolicyStore, first_seed: int, episodes: int,
                recording: Recording | None = None, check: bool = True) -> EpisodeBatchSpec:
     """The spec of ``episodes`` episodes from ``first_seed`` of ``config`` with a level-``policy`` ego.
@@ -103,9 +109,7 @@ def build_spec(policy: int, label: str, config: EnvConfig, store: PolicyStore, f
     for level in levels:
         if store.metadata(level).get("task") != task_of_level(level):
             raise ConfigError(f"level {level} in {store.level_dir(level)} is not a {task_of_level(level)!r} policy")
-    files = tuple((lv, (store.level_dir(lv) / "model.zip").read_bytes(), (store.level_dir(lv) / "metadata.json").read_bytes())
-                  for lv in levels)
-    spec = EpisodeBatchSpec(policy, label, config, files, int(first_seed), int(episodes), recording)
+    spec = EpisodeBatchSpec(policy, label, config, policy_files(store, levels), int(first_seed), int(episodes), recording)
     if check:
         from levelk_sumo.env import LevelKMergeEnv
         from levelk_sumo.training import load_background_policies

@@ -546,11 +546,10 @@ def choose_candidate(config: TrainConfig, checkpoint: Checkpoint, eval_config: E
         return None, None
     if config.select_episodes == 0 or len(rows) == 1:
         return rows[0], None
-    from levelk_sumo.fanout import EpisodeBatchSpec, LocalBackend, episode_results, learned_levels, run_specs
     from levelk_sumo.evaluation import summarise
+    from levelk_sumo.fanout import EpisodeBatchSpec, LocalBackend, episode_results, learned_levels, policy_files, run_specs
 
-    background = tuple((lv, (store.level_dir(lv) / "model.zip").read_bytes(), (store.level_dir(lv) / "metadata.json").read_bytes())
-                       for lv in learned_levels(eval_config.population))
+    background = policy_files(store, learned_levels(eval_config.population))
     meta = json.dumps({"level": config.level, "task": task_of_level(config.level)}).encode()
     specs = [EpisodeBatchSpec(config.level, f"candidate_{row['timesteps']}", eval_config,
                               background + ((config.level, (checkpoint.dir / row["model"]).read_bytes(), meta),),
