@@ -11,6 +11,7 @@ seed ``first_seed + i``, so results do not depend on the backend or the number o
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -66,9 +67,9 @@ class EpisodeBatchSpec:
     def seeds(self) -> range:
         return range(self.first_seed, self.first_seed + self.episodes)
 
-    @property
+    @functools.cached_property
     def env_key(self) -> str:
-        """Hash of what the worker's env and controller depend on (not the seeds)."""
+        """Hash of what the worker's env and controller depend on (not the seeds); computed once."""
         blob = json.dumps({
             "config": to_dict(self.config), "policy": self.policy,
             "policies": {lv: hashlib.sha256(model).hexdigest() for lv, model, _ in self.policies},
@@ -77,11 +78,8 @@ class EpisodeBatchSpec:
 
     @property
     def key(self) -> str:
-        """Hash of what the batch's numbers depend on (config, policy files, episodes, seeds)."""
-        blob = json.dumps({
-            "config": to_dict(self.config), "policy": self.policy, "first_seed": self.first_seed, "episodes": self.episodes,
-            "policies": {lv: hashlib.sha256(model).hexdigest() for lv, model, _ in self.policies},
-        }, sort_keys=True)
+        """Hash of what the batch's numbers depend on: the env key, the first seed and the episodes."""
+        blob = json.dumps({"env": self.env_key, "first_seed": self.first_seed, "episodes": self.episodes})
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
