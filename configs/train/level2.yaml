@@ -3,5 +3,6 @@
 # from at most 30 m behind it), so a smaller budget than level 1's serves.
 total_timesteps: 500000
 agent:
+  n_steps: 3                      # n-step returns, as level 1's shipped run
   learning_rate: 0.00025
   learning_rate_final: 0.000025
