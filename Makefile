@@ -59,3 +59,10 @@ plots: ## redraw docs/matrix.png and docs/training_curves.png from results/matri
 .PHONY: curriculum
 curriculum: ## train levels 1..5 in order, skipping trained ones and resuming an interrupted one
 	$(PYTHON) -m levelk_sumo.cli curriculum --max-level 5 $(ARGS)
+
+.PHONY: ablation
+ABLATION_SETTINGS = --set agent.double_q=false --set agent.prioritized_replay=false --set agent.dueling=false --set agent.n_steps=1
+ablation: ## vanilla DQN at level 1, the full agent's budget: train (resumes), evaluate EPISODES, README, docs/ablation_level1.png
+	$(PYTHON) -m levelk_sumo.cli train-level --level 1 --store results/ablation/vanilla --runs runs/ablation $(ABLATION_SETTINGS) $(ARGS)
+	$(PYTHON) -m levelk_sumo.cli evaluate-level --level 1 --episodes $(EPISODES) --store results/ablation/vanilla --readme-section ablation --update-readme
+	$(PYTHON) -m levelk_sumo.cli plots --ablation results/ablation/vanilla

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 from levelk_sumo.config import EnvConfig, PopulationParams, save_config, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError
@@ -442,6 +443,43 @@ def build_model(config: TrainConfig, env, store: PolicyStore, log_dir: Path):
     return model
 
 
+# Fields a resumed run may change: the budget (a run can be extended; its schedules stretch to the
+# new total), and fields that affect neither the learning nor which models are kept.
+RESUME_FREE_FIELDS = frozenset({"total_timesteps", "progress_bar", "ship", "select_episodes", "select_seed"})
+
+
+def _flatten(tree: Any, prefix: str = "") -> dict[str, Any]:
+    if not isinstance(tree, dict):
+        return {prefix[:-1]: tree}
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        out.update(_flatten(value, f"{prefix}{key}."))
+    return out
+
+
+def check_resumable(run_dir: Path, config: TrainConfig) -> None:
+    """Refuse to resume the checkpoint in ``run_dir`` with settings other than those it was trained with.
+
+    A run resumed under another config would mix two experiments in one policy; the error names each
+    differing field with both values.  Only ``RESUME_FREE_FIELDS`` may change."""
+    saved_file = run_dir / "config.yaml"
+    if not saved_file.is_file():
+        return  # a run from before configs were saved beside it
+    try:
+        saved = _flatten(yaml.safe_load(saved_file.read_text()) or {})
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{saved_file} is not valid YAML ({exc}); delete {run_dir} to start over") from None
+    wanted = _flatten(to_dict(config))
+    differs = [f"{key}: {saved.get(key, '<absent>')!r} in the run, {wanted.get(key, '<absent>')!r} now"
+               for key in sorted(set(saved) | set(wanted))
+               if key not in RESUME_FREE_FIELDS and saved.get(key) != wanted.get(key)]
+    if differs:
+        raise ConfigError(
+            f"{run_dir} holds a level-{config.level} run trained with other settings ({'; '.join(differs)}); "
+            f"resume it with the settings it was started with, or give --runs another folder "
+            f"(or delete {run_dir}) to start a new run")
+
+
 def train_level(
     config: TrainConfig,
     run_root: str | Path = REPO_ROOT / "runs",
@@ -461,8 +499,10 @@ def train_level(
     store.require(lower)  # before starting any process: name what is missing
     run_dir = Path(run_root) / f"level{config.level}"
     run_dir.mkdir(parents=True, exist_ok=True)
-    save_config(config, run_dir / "config.yaml")
     checkpoint = Checkpoint(run_dir)
+    if checkpoint.exists():
+        check_resumable(run_dir, config)  # before the saved config is overwritten
+    save_config(config, run_dir / "config.yaml")
 
     eval_config = dataclasses.replace(  # evaluations count outcomes the paper's way: 50 cars, ending at success
         env_config, scene=dataclasses.replace(env_config.scene, n_cars=(config.eval_n_cars,) * 2),

@@ -44,6 +44,12 @@ def test_train_resume_and_store(tmp_path):
     assert meta["shipped"]["timesteps"] == chosen["timesteps"] and "2 validation episodes" in meta["shipped"]["from"]
     assert (out / "model.zip").read_bytes() == (Checkpoint(runs / "level1").dir / chosen["model"]).read_bytes()
 
+    # resuming under other settings would mix two experiments: refused, naming the field, nothing overwritten
+    saved_config = (runs / "level1" / "config.yaml").read_text()
+    with pytest.raises(ConfigError, match=r"agent.gamma: 0.95 in the run, 0.9 now.*--runs another folder"):
+        train_level(tiny(total_timesteps="600", **{"agent.gamma": "0.9"}), run_root=runs, store_root=store_root)
+    assert (runs / "level1" / "config.yaml").read_text() == saved_config
+
     # a run killed mid-write leaves temporary files behind: they must not matter
     ckpt = Checkpoint(runs / "level1")
     (ckpt.dir / "model.999.zip").write_bytes(b"partial")
