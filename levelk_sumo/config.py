@@ -116,7 +116,7 @@ class TaskParams:
 
     task: str = "merge"  # "merge" (odd levels) or "keep_lane" (even levels)
     success_hold_time: float = 5.0  # s in the top lane without collision
-    timeout: float = 40.0  # s in the initial lane
+    timeout: float = 40.0  # s: a merging ego still in its initial lane then times out (keep-lane: any ego)
     collision_reward: float = -1.0
     speed_deviation_weight: float = 0.001  # per (m/s) of |v - v_desired|, per decision
     desired_speed: float = 5.0  # m/s, the reward's v_desired (assumption: the fastest action)

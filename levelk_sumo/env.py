@@ -301,10 +301,12 @@ class LevelKMergeEnv(gym.Env):
                     self.outcome = "success"
                 elif not merging and self.passed and in_top:
                     self.outcome = "success"
-                elif self.time >= task.timeout - 1e-9:
+                elif self.time >= task.timeout - 1e-9 and not (merging and in_top):
+                    # DESIGN section 6: a merging ego times out if still in its initial lane at 40 s;
+                    # one already in the top lane goes on until it has held it (<= hold time more)
                     self.outcome = "timeout"
             terminated = collided or (self.outcome == "success" and (task.end_at_success or self.passed))
-            truncated = not terminated and self.time >= task.timeout - 1e-9
+            truncated = not terminated and self.outcome is not None and self.time >= task.timeout - 1e-9
             if terminated or truncated:
                 break
         self.done = terminated or truncated

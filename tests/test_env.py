@@ -146,6 +146,18 @@ def test_timeout_after_40_s_in_the_initial_lane(make_env):
     assert len(infos) == 80  # 0.5 s decisions
 
 
+def test_a_merge_begun_before_40_s_is_not_a_timeout(make_env):
+    """DESIGN section 6: time-out means still in the initial lane at 40 s; an ego in the top
+    lane then goes on until it has held it 5 s (success) or collides."""
+    env = make_env(config((0, 0)))
+    decisions = iter(range(10_000))
+    _, _, infos, term, _ = run(env, lambda obs: STAY_0 if next(decisions) < 74 else CHANGE_5, seed=3)
+    in_top_at_40 = [i for i in infos if i["time"] == pytest.approx(40.0)]
+    assert in_top_at_40 and in_top_at_40[0]["outcome"] is None  # top lane reached at ~38-40 s: no time-out
+    assert term and infos[-1]["outcome"] == "success"
+    assert 40.0 < infos[-1]["time"] <= 45.0 + 1e-9  # at most the 5 s hold beyond the 40 s
+
+
 def test_keep_lane_success_passing_reward(make_env):
     env = make_env(config((0, 0), task="keep_lane"))
     _, _, infos, term, _ = run(env, lambda obs: STAY_5, seed=4)
