@@ -85,6 +85,7 @@ def run_bench(config: EnvConfig, n_decisions: int = 2000, rounds: int = 3, seed:
     }
     if training:
         result["training"] = measure_training_throughput(n_envs=train_envs)
+        result["training_overlapped"] = measure_training_throughput(n_envs=train_envs, overlap_updates=True)
     return result
 
 
@@ -107,4 +108,8 @@ def format_bench(result: dict[str, Any]) -> str:
         t = result["training"]
         rows.append(f"training throughput (LevelKDQN learning, {t['n_envs']} env processes, U{{10..50}} cars): "
                     f"{t['steps_per_s']:7.1f} env steps/s over {t['steps']} steps")
+    if "training_overlapped" in result:
+        o = result["training_overlapped"]
+        rows.append(f"  with agent.overlap_updates (gradient steps while the envs step): {o['steps_per_s']:7.1f} env steps/s"
+                    f" = {o['steps_per_s'] / result['training']['steps_per_s']:.2f} x")
     return "\n".join(rows)

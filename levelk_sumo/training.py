@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from levelk_sumo.config import EnvConfig, PopulationParams, save_config, to_dict
+from levelk_sumo.config import EnvConfig, PopulationParams, from_dict, save_config, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.observation import EGO_DIM, SLOT_DIM
 from levelk_sumo.policy_store import PolicyStore, check_level, task_of_level
@@ -56,6 +56,7 @@ class AgentParams:
     dueling: bool = True
     per_alpha: float = 0.6
     per_beta0: float = 0.4
+    overlap_updates: bool = False  # gradient steps run while the env processes step (both cores busy)
     slot_hidden: tuple[int, ...] = (32, 32)
     ego_hidden: tuple[int, ...] = (32,)
     extractor_out: int = 64
@@ -424,6 +425,7 @@ def build_model(config: TrainConfig, env, store: PolicyStore, log_dir: Path):
         exploration_final_eps=a.exploration_final_eps,
         max_grad_norm=a.max_grad_norm, double_q=a.double_q, prioritized_replay=a.prioritized_replay, dueling=a.dueling,
         per_alpha=a.per_alpha, per_beta0=a.per_beta0, per_beta_anneal_steps=config.total_timesteps,
+        overlap_updates=a.overlap_updates,
         policy_kwargs=policy_kwargs, seed=config.seed, device="cpu", verbose=0,
     )
     source = config.level - 2
@@ -448,6 +450,12 @@ def build_model(config: TrainConfig, env, store: PolicyStore, log_dir: Path):
 RESUME_FREE_FIELDS = frozenset({"total_timesteps", "progress_bar", "ship", "select_episodes", "select_seed"})
 
 
+def with_defaults(recorded: dict[str, Any]) -> dict[str, Any]:
+    """A run's recorded TrainConfig with the fields added since then at their defaults (which keep
+    the old behaviour: that is the rule for a new field)."""
+    return to_dict(from_dict(TrainConfig, recorded))
+
+
 def _flatten(tree: Any, prefix: str = "") -> dict[str, Any]:
     if not isinstance(tree, dict):
         return {prefix[:-1]: tree}
@@ -466,7 +474,7 @@ def check_resumable(run_dir: Path, config: TrainConfig) -> None:
     if not saved_file.is_file():
         return  # a run from before configs were saved beside it
     try:
-        saved = _flatten(yaml.safe_load(saved_file.read_text()) or {})
+        saved = _flatten(with_defaults(yaml.safe_load(saved_file.read_text()) or {}))
     except yaml.YAMLError as exc:
         raise ConfigError(f"{saved_file} is not valid YAML ({exc}); delete {run_dir} to start over") from None
     wanted = _flatten(to_dict(config))
@@ -609,14 +617,16 @@ def _resume_count(checkpoint: Checkpoint) -> int:
     return int(checkpoint.progress().get("resumes", 0)) + 1
 
 
-def measure_training_throughput(n_envs: int = 2, timesteps: int = 4_000, learning_starts: int = 1_000, seed: int = 0) -> dict:
+def measure_training_throughput(n_envs: int = 2, timesteps: int = 4_000, learning_starts: int = 1_000, seed: int = 0,
+                                overlap_updates: bool = False) -> dict:
     """Env interactions per second while LevelKDQN learns (after ``learning_starts``), for ``make bench``."""
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
     torch.set_num_threads(1)
     config = TrainConfig(total_timesteps=timesteps, n_envs=n_envs, seed=seed, progress_bar=False,
-                         agent=dataclasses.replace(AgentParams(), learning_starts=learning_starts, buffer_size=50_000))
+                         agent=dataclasses.replace(AgentParams(), learning_starts=learning_starts, buffer_size=50_000,
+                                                   overlap_updates=overlap_updates))
     env_config = level_env_config(config)
     vec_env = make_vec_env(env_config, n_envs, seed)
     marks: dict[str, float] = {}
@@ -634,4 +644,4 @@ def measure_training_throughput(n_envs: int = 2, timesteps: int = 4_000, learnin
         steps = model.num_timesteps - marks["start_steps"]
     finally:
         vec_env.close()
-    return {"steps_per_s": steps / wall, "steps": steps, "n_envs": n_envs}
+    return {"steps_per_s": steps / wall, "steps": steps, "n_envs": n_envs, "overlap_updates": overlap_updates}

@@ -9,7 +9,9 @@ from levelk_sumo.config import load_config
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.errors import PolicyError
 from levelk_sumo.policy_store import PolicyStore, load_policy, task_of_level
-from levelk_sumo.training import Checkpoint, TrainConfig, curriculum_population, read_evaluations, train_level
+from levelk_sumo.training import (
+    Checkpoint, TrainConfig, curriculum_population, read_evaluations, train_level, with_defaults,
+)
 
 TINY = {
     "total_timesteps": "400", "n_envs": "1", "eval_every": "200", "eval_episodes": "2", "eval_n_cars": "10",
@@ -168,7 +170,19 @@ def test_make_train_level_reproduces_the_shipped_run(level):
     store = PolicyStore()
     if not store.has(level):
         pytest.skip(f"level {level} is not shipped yet")
-    shipped = store.metadata(level)["config"]
+    shipped = with_defaults(store.metadata(level)["config"])  # fields added since: at their defaults
     now = json.loads(json.dumps(to_dict(load_config(TrainConfig, train_config_files(level, None), {"level": str(level)}))))
     differ = {key: (shipped.get(key), now[key]) for key in now if key != "progress_bar" and shipped.get(key) != now[key]}
     assert not differ, f"level {level}: shipped config differs from make train-level's in {differ}"
+
+
+def test_overlapped_updates_train_and_resume(tmp_path):
+    """agent.overlap_updates runs through the real pipeline (env processes, checkpoint, resume)."""
+    runs, store_root = tmp_path / "runs", tmp_path / "store"
+    overlap = {"agent.overlap_updates": "true", "total_timesteps": "200", "eval_every": "200"}
+    train_level(tiny(**overlap), run_root=runs, store_root=store_root)
+    out = train_level(tiny(**dict(overlap, total_timesteps="400")), run_root=runs, store_root=store_root)
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["timesteps"] == 400 and meta["resumes"] == 1 and meta["config"]["agent"]["overlap_updates"] is True
+    with pytest.raises(ConfigError, match="agent.overlap_updates: True in the run, False now"):
+        train_level(tiny(total_timesteps="600"), run_root=runs, store_root=store_root)

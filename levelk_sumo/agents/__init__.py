@@ -1,6 +1,6 @@
 """RL agent: SB3 DQN with double Q, prioritized replay and a per-vehicle dueling network."""
 
-from levelk_sumo.agents.dqn import LevelKDQN
+from levelk_sumo.agents.dqn import LevelKDQN, OverlappedUpdatesVecEnv
 from levelk_sumo.agents.networks import (
     DuelingQNetwork,
     LevelKDQNPolicy,
@@ -12,6 +12,7 @@ from levelk_sumo.agents.per_buffer import PrioritizedReplayBuffer, PrioritizedRe
 __all__ = [
     "DuelingQNetwork",
     "LevelKDQN",
+    "OverlappedUpdatesVecEnv",
     "LevelKDQNPolicy",
     "PerVehicleExtractor",
     "PrioritizedReplayBuffer",

@@ -11,6 +11,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, ReplayBufferSamples, Schedule
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.dqn import DQN
 from stable_baselines3.dqn.policies import DQNPolicy
 from torch.nn import functional as F
@@ -18,7 +19,26 @@ from torch.nn import functional as F
 from levelk_sumo.agents.networks import LevelKDQNPolicy
 from levelk_sumo.agents.per_buffer import PrioritizedReplayBuffer, PrioritizedReplayBufferSamples
 
-__all__ = ["LevelKDQN"]
+__all__ = ["LevelKDQN", "OverlappedUpdatesVecEnv"]
+
+
+class OverlappedUpdatesVecEnv(VecEnvWrapper):
+    """Runs the learner's owed gradient steps while the wrapped env processes step.
+
+    ``step`` is SB3's ``step_async`` + ``step_wait``: between the two, the actions are already with
+    the env processes, so the main process trains instead of waiting for them.
+    """
+
+    def __init__(self, venv: VecEnv, run_owed_updates):
+        super().__init__(venv)
+        self._run_owed_updates = run_owed_updates
+
+    def reset(self):
+        return self.venv.reset()
+
+    def step_wait(self):
+        self._run_owed_updates()
+        return self.venv.step_wait()
 
 
 class LevelKDQN(DQN):
@@ -35,6 +55,9 @@ class LevelKDQN(DQN):
     :param per_eps: PER priority offset
     :param per_beta_anneal_steps: timesteps for beta to reach 1; ``None`` = the total
         timesteps of each ``learn`` call
+    :param overlap_updates: run each round of gradient steps while the env processes compute the
+        next step (:class:`OverlappedUpdatesVecEnv`) instead of after it: the same updates, one env
+        step later, on both cores at once. Off = SB3's order.
     Entries already in ``replay_buffer_kwargs`` (``alpha``, ``beta0``, ``eps``,
     ``beta_anneal_steps``) take precedence over the ``per_*`` arguments. The other
     arguments are SB3's ``DQN`` arguments.
@@ -80,6 +103,7 @@ class LevelKDQN(DQN):
         per_beta0: float = 0.4,
         per_eps: float = 1e-6,
         per_beta_anneal_steps: int | None = None,
+        overlap_updates: bool = False,
         _init_setup_model: bool = True,
     ) -> None:
         super().__init__(
@@ -117,8 +141,33 @@ class LevelKDQN(DQN):
         self.per_beta0 = per_beta0
         self.per_eps = per_eps
         self.per_beta_anneal_steps = per_beta_anneal_steps
+        self.overlap_updates = bool(overlap_updates)
+        self._owed_updates: list[tuple[int, int]] = []
         if _init_setup_model:
             self._setup_model()
+
+    def _wrap_for_overlap(self) -> None:
+        if getattr(self, "overlap_updates", False) and self.env is not None \
+                and not isinstance(self.env, OverlappedUpdatesVecEnv):
+            self.env = OverlappedUpdatesVecEnv(self.env, self._run_owed_updates)
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        super().set_env(env, force_reset=force_reset)
+        self._wrap_for_overlap()
+
+    def learn(self, *args, **kwargs):
+        try:
+            return super().learn(*args, **kwargs)
+        finally:
+            self._run_owed_updates()  # the last round, owed when the loop ended
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_owed_updates"]
+
+    def _run_owed_updates(self) -> None:
+        owed, self._owed_updates = getattr(self, "_owed_updates", []), []
+        for gradient_steps, batch_size in owed:
+            self._gradient_steps(gradient_steps, batch_size)
 
     # ------------------------------------------------------------------ setup
     def _configure_switches(self) -> None:
@@ -160,6 +209,8 @@ class LevelKDQN(DQN):
             # SB3 warns that n_steps is ignored with a custom buffer: ours was handed n_steps above
             warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom `replay_buffer_class`")
             super()._setup_model()
+        self._owed_updates = []
+        self._wrap_for_overlap()  # also after ``load``, which sets the switch from the saved data
 
     def _setup_learn(
         self,
@@ -202,6 +253,13 @@ class LevelKDQN(DQN):
         return loss, (current_q - target_q).detach(), current_q.detach()
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        """SB3's hook after each rollout: the gradient steps now, or (``overlap_updates``) during the next env step."""
+        if getattr(self, "overlap_updates", False) and isinstance(self.env, OverlappedUpdatesVecEnv):
+            self._owed_updates.append((gradient_steps, batch_size))
+        else:
+            self._gradient_steps(gradient_steps, batch_size)
+
+    def _gradient_steps(self, gradient_steps: int, batch_size: int) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
         per = isinstance(self.replay_buffer, PrioritizedReplayBuffer)

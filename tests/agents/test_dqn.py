@@ -17,6 +17,7 @@ from levelk_sumo.agents import (
     DuelingQNetwork,
     LevelKDQN,
     LevelKDQNPolicy,
+    OverlappedUpdatesVecEnv,
     PrioritizedReplayBuffer,
     PrioritizedReplayBufferSamples,
     default_policy_kwargs,
@@ -333,3 +334,60 @@ def test_learning_beats_random_policy():
     print(f"mean return {mean_return:.2f} vs random {random_return:.2f} in {elapsed:.1f}s")
     assert mean_return > random_return + 3.0
     assert elapsed < 60
+
+
+class LoggingVecEnv(DummyVecEnv):
+    """Records when actions are handed over and when the step results are collected."""
+
+    def __init__(self, fns, events):
+        super().__init__(fns)
+        self.events = events
+
+    def step_async(self, actions):
+        self.events.append("async")
+        super().step_async(actions)
+
+    def step_wait(self):
+        self.events.append("wait")
+        return super().step_wait()
+
+
+class LoggingDQN(LevelKDQN):
+    def _gradient_steps(self, gradient_steps, batch_size):
+        self.env.events.append("update")
+        super()._gradient_steps(gradient_steps, batch_size)
+
+
+def overlap_model(overlap, events, env_cls=LoggingVecEnv):
+    env = env_cls([make_env, make_env], events)
+    return LoggingDQN("MlpPolicy", env, learning_starts=50, batch_size=16, train_freq=2, buffer_size=1000,
+                      target_update_interval=60, policy_kwargs=default_policy_kwargs(EGO, N_SLOTS, SLOT),
+                      overlap_updates=overlap, seed=0, device="cpu")
+
+
+def test_overlapped_updates_run_while_the_envs_step():
+    plain, overlapped = [], []
+    m_plain, m_over = overlap_model(False, plain), overlap_model(True, overlapped)
+    m_plain.learn(300)
+    m_over.learn(300)
+    # the same number of gradient steps (the last round is run when learn ends)
+    assert m_plain._n_updates == m_over._n_updates == plain.count("update") == overlapped.count("update") > 50
+    # SB3's order: after a step's results are in; overlapped: between handing over actions and collecting results
+    assert all(plain[i - 1] == "wait" or plain[i - 1] == "update" for i, e in enumerate(plain) if e == "update")
+    inner = [i for i, e in enumerate(overlapped[:-1]) if e == "update"]
+    assert inner and all(overlapped[i - 1] == "async" and overlapped[i + 1] == "wait" for i in inner)
+    assert overlapped[-1] == "update"  # the round owed when the loop ended
+
+
+def test_overlapped_updates_survive_save_and_load(tmp_path):
+    events = []
+    model = overlap_model(True, events)
+    model.learn(200)
+    model.save(tmp_path / "model.zip")
+    loaded = LoggingDQN.load(tmp_path / "model.zip", env=LoggingVecEnv([make_env, make_env], events), device="cpu")
+    assert loaded.overlap_updates and isinstance(loaded.get_env(), OverlappedUpdatesVecEnv)
+    before = loaded._n_updates
+    events.clear()
+    loaded.learn(100, reset_num_timesteps=False)
+    assert loaded._n_updates == before + events.count("update") and events.count("update") > 0
+    assert events[events.index("update") - 1] == "async"
