@@ -56,11 +56,14 @@ def replace_readme_section(name: str, body: str, readme: Path = README) -> bool:
 
 
 def outcome_table(summary: dict) -> str:
-    """Markdown table of the three outcome rates with their 95 % intervals."""
-    rows = ["| outcome | rate | 95 % CI |", "|---|---|---|"]
+    """Markdown table of the three outcome rates with their 95 % intervals, and how much of those
+    episodes the ego stood still."""
+    rows = ["| outcome | rate | 95 % CI | ego standing (< 0.2 m/s) |", "|---|---|---|---|"]
     for name in ("success", "collision", "timeout"):
         s = summary[name]
-        rows.append(f"| {name} | {100 * s['rate']:.1f} % | {100 * s['ci95'][0]:.1f}–{100 * s['ci95'][1]:.1f} % |")
+        standing = s.get("mean_stopped_fraction")
+        stood = f"{100 * standing:.0f} % of the decisions" if standing is not None and s["count"] else "–"
+        rows.append(f"| {name} | {100 * s['rate']:.1f} % | {100 * s['ci95'][0]:.1f}–{100 * s['ci95'][1]:.1f} % | {stood} |")
     return "\n".join(rows)
 
 

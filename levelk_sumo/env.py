@@ -327,6 +327,7 @@ class LevelKMergeEnv(gym.Env):
             "time": self.time,
             "n_cars": len(self.state.x) - FIRST_BACKGROUND,
             "ego_lane": int(self.lanes[EGO]),
+            "ego_speed": float(self.state.speed[EGO]),  # m/s
             "outcome": self.outcome,
         }
         if self.done:

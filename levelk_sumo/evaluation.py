@@ -24,6 +24,10 @@ class EpisodeResult:
     steps: int  # decisions
     time: float  # simulated s
     reward: float
+    stopped_fraction: float = 0.0  # of the decisions, ego slower than STOPPED_SPEED at their end
+
+
+STOPPED_SPEED = 0.2  # m/s: the ego "stands" below this
 
 
 def wilson_interval(k: int, n: int, z: float = Z_95) -> tuple[float, float]:
@@ -45,6 +49,8 @@ def summarise(results: Sequence[EpisodeResult]) -> dict[str, Any]:
         k = sum(r.outcome == name for r in results)
         lo, hi = wilson_interval(k, n)
         out[name] = {"count": k, "rate": k / n if n else 0.0, "ci95": [lo, hi]}
+        out[name]["mean_stopped_fraction"] = (
+            float(np.mean([r.stopped_fraction for r in results if r.outcome == name])) if k else 0.0)
     out["mean_reward"] = float(np.mean([r.reward for r in results])) if n else 0.0
     out["mean_time"] = float(np.mean([r.time for r in results])) if n else 0.0
     return out
@@ -62,13 +68,15 @@ def rule_based_ego(config: EnvConfig) -> EnvConfig:
 def run_episode(env, controller: EgoController, seed: int) -> EpisodeResult:
     """One episode of ``env`` reset with ``seed``, the ego driven by ``controller``."""
     obs, info = env.reset(seed=int(seed))
-    total, steps = 0.0, 0
+    total, steps, stopped = 0.0, 0, 0
     while True:
         obs, reward, terminated, truncated, info = env.step(controller(obs))
         total += reward
         steps += 1
+        stopped += info["ego_speed"] < STOPPED_SPEED
         if terminated or truncated:
-            return EpisodeResult(seed=int(seed), outcome=info["outcome"], steps=steps, time=info["time"], reward=total)
+            return EpisodeResult(seed=int(seed), outcome=info["outcome"], steps=steps, time=info["time"], reward=total,
+                                 stopped_fraction=stopped / steps)
 
 
 def format_summary(summary: dict[str, Any]) -> str:
@@ -76,5 +84,8 @@ def format_summary(summary: dict[str, Any]) -> str:
     lines = [f"episodes: {summary['episodes']}"]
     for name in OUTCOMES:
         s = summary[name]
-        lines.append(f"{name:>9}: {100 * s['rate']:5.1f} %  (95 % CI {100 * s['ci95'][0]:.1f}-{100 * s['ci95'][1]:.1f} %, n={s['count']})")
+        stood = f"; ego standing (< {STOPPED_SPEED} m/s) in {100 * s['mean_stopped_fraction']:.0f} % of their decisions" \
+            if s.get("count") and "mean_stopped_fraction" in s else ""
+        lines.append(f"{name:>9}: {100 * s['rate']:5.1f} %  (95 % CI {100 * s['ci95'][0]:.1f}-{100 * s['ci95'][1]:.1f} %, "
+                     f"n={s['count']}{stood})")
     return "\n".join(lines)
