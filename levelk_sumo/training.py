@@ -23,9 +23,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from levelk_sumo.config import EnvConfig, PopulationParams, from_dict, save_config, to_dict
+from levelk_sumo.config import EnvConfig, PopulationParams, from_dict, load_config, save_config, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.observation import EGO_DIM, SLOT_DIM
 from levelk_sumo.policy_store import PolicyStore, check_level, task_of_level
@@ -473,10 +472,7 @@ def check_resumable(run_dir: Path, config: TrainConfig) -> None:
     saved_file = run_dir / "config.yaml"
     if not saved_file.is_file():
         return  # a run from before configs were saved beside it
-    try:
-        saved = _flatten(with_defaults(yaml.safe_load(saved_file.read_text()) or {}))
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{saved_file} is not valid YAML ({exc}); delete {run_dir} to start over") from None
+    saved = _flatten(to_dict(load_config(TrainConfig, saved_file)))  # later fields at their defaults, as with_defaults
     wanted = _flatten(to_dict(config))
     differs = [f"{key}: {saved.get(key, '<absent>')!r} in the run, {wanted.get(key, '<absent>')!r} now"
                for key in sorted(set(saved) | set(wanted))

@@ -142,13 +142,11 @@ class LevelKDQN(DQN):
         self.per_eps = per_eps
         self.per_beta_anneal_steps = per_beta_anneal_steps
         self.overlap_updates = bool(overlap_updates)
-        self._owed_updates: list[tuple[int, int]] = []
         if _init_setup_model:
             self._setup_model()
 
     def _wrap_for_overlap(self) -> None:
-        if getattr(self, "overlap_updates", False) and self.env is not None \
-                and not isinstance(self.env, OverlappedUpdatesVecEnv):
+        if self.overlap_updates and self.env is not None and not isinstance(self.env, OverlappedUpdatesVecEnv):
             self.env = OverlappedUpdatesVecEnv(self.env, self._run_owed_updates)
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
@@ -165,7 +163,7 @@ class LevelKDQN(DQN):
         return [*super()._excluded_save_params(), "_owed_updates"]
 
     def _run_owed_updates(self) -> None:
-        owed, self._owed_updates = getattr(self, "_owed_updates", []), []
+        owed, self._owed_updates = self._owed_updates, []
         for gradient_steps, batch_size in owed:
             self._gradient_steps(gradient_steps, batch_size)
 
@@ -209,7 +207,7 @@ class LevelKDQN(DQN):
             # SB3 warns that n_steps is ignored with a custom buffer: ours was handed n_steps above
             warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom `replay_buffer_class`")
             super()._setup_model()
-        self._owed_updates = []
+        self._owed_updates: list[tuple[int, int]] = []  # (gradient_steps, batch_size) rounds not yet run
         self._wrap_for_overlap()  # also after ``load``, which sets the switch from the saved data
 
     def _setup_learn(
@@ -254,7 +252,7 @@ class LevelKDQN(DQN):
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         """SB3's hook after each rollout: the gradient steps now, or (``overlap_updates``) during the next env step."""
-        if getattr(self, "overlap_updates", False) and isinstance(self.env, OverlappedUpdatesVecEnv):
+        if isinstance(self.env, OverlappedUpdatesVecEnv):  # wrapped only with overlap_updates
             self._owed_updates.append((gradient_steps, batch_size))
         else:
             self._gradient_steps(gradient_steps, batch_size)
