@@ -65,28 +65,53 @@ def bench_round(config: EnvConfig, level5: EnvConfig, policies: dict, n_decision
     }
 
 
+def level5_policies(level5: EnvConfig, store_root: str | Path | None) -> tuple[dict[int, Any], list[int]]:
+    """The frozen policies the level-5 environment draws: the store's shipped ones, and untrained
+    networks of the same shape for levels it does not hold.  Returns them and the shipped levels."""
+    from levelk_sumo.policy_store import PolicyStore, task_of_level
+    from levelk_sumo.training import stand_in_policies
+
+    policies = stand_in_policies(level5)
+    store = PolicyStore(store_root) if store_root is not None else None
+    shipped = [lv for lv in sorted(policies) if store is not None and store.has(lv)]
+    for level in shipped:
+        policies[level] = store.load(level, expect_task=task_of_level(level))
+    return policies, shipped
+
+
 def run_bench(config: EnvConfig, n_decisions: int = 2000, rounds: int = 3, seed: int = 0, training: bool = True,
-              train_envs: int = 2) -> dict[str, Any]:
+              train_envs: int = 2, store_root: str | Path | None = None) -> dict[str, Any]:
+    """Decisions/s of the level-0 env, its SUMO limit and the level-5 env (with the policies of
+    ``store_root`` where it has them), and optionally the training throughput in env steps/s."""
     import torch
 
     from levelk_sumo.sumo_limit import measure_sumo_limit
-    from levelk_sumo.training import curriculum_population, measure_training_throughput, stand_in_policies
+    from levelk_sumo.training import curriculum_population, measure_training_throughput
 
     torch.set_num_threads(1)  # one env per process, as in training and evaluation workers
     level5 = dataclasses.replace(config, population=curriculum_population(6))
-    policies = stand_in_policies(level5)
+    policies, shipped = level5_policies(level5, store_root)
     per_round = [bench_round(config, level5, policies, n_decisions, seed) for _ in range(rounds)]
     median = {k: statistics.median(r[k] for r in per_round) for k in per_round[0]}
     n_cars = config.scene.n_cars[0]
     result: dict[str, Any] = {
         "n_cars": n_cars, "decisions": n_decisions, "decision_period": config.decision_period,
         "rounds": per_round, "median": median, "levels_learned_in_level5": sorted(policies),
+        "levels_shipped_in_level5": shipped,
         "synthetic_jam": measure_sumo_limit(n_cars=n_cars, n_steps=2000, seed=seed),
     }
     if training:
         result["training"] = measure_training_throughput(n_envs=train_envs)
         result["training_overlapped"] = measure_training_throughput(n_envs=train_envs, overlap_updates=True)
     return result
+
+
+def _shipped_text(result: dict[str, Any]) -> str:
+    shipped = result.get("levels_shipped_in_level5", [])
+    stand_ins = [lv for lv in result["levels_learned_in_level5"] if lv not in shipped]
+    parts = [f"{shipped} shipped"] if shipped else []
+    parts += [f"{stand_ins} untrained stand-ins"] if stand_ins else []
+    return ", ".join(parts)
 
 
 def format_bench(result: dict[str, Any]) -> str:
@@ -101,7 +126,7 @@ def format_bench(result: dict[str, Any]) -> str:
         f"SUMO limit (same cars and poses): {m['limit_decisions_per_s']:8.1f} decisions/s  (SUMO replaying the env's own calls)",
         f"ratio env / SUMO limit:           {m['ratio']:8.3f}   (rounds: {ratios})",
         f"level-5 environment:              {m['level5_decisions_per_s']:8.1f} decisions/s = {m['level5_ratio']:.3f} x the level-0 env"
-        f"   (levels {result['levels_learned_in_level5']} learned; rounds: {l5_ratios})",
+        f"   (levels {result['levels_learned_in_level5']} learned, {_shipped_text(result)}; rounds: {l5_ratios})",
         f"(SUMO alone, straight-line jam:   {result['synthetic_jam']['decisions_per_s']:8.1f} decisions/s)",
     ]
     if "training" in result:

@@ -123,8 +123,11 @@ def cmd_bench(ns: argparse.Namespace) -> int:
     from levelk_sumo.bench import format_bench, run_bench
 
     config = _env_config(ns, {"scene.n_cars": f"[{ns.n_cars},{ns.n_cars}]"})
+    from levelk_sumo.policy_store import PolicyStore
+
+    store_root = None if ns.stand_ins else PolicyStore(ns.store).root
     result = run_bench(config, ns.decisions, rounds=ns.rounds, seed=ns.seed, training=not ns.no_training,
-                       train_envs=ns.train_envs)
+                       train_envs=ns.train_envs, store_root=store_root)
     text = format_bench(result)
     print(text)
     if ns.json:
@@ -300,6 +303,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-training", action="store_true", help="skip the training-throughput measurement")
     p.add_argument("--update-readme", action="store_true", help="write the printout into README.md's bench section")
     p.add_argument("--train-envs", type=int, default=2)
+    p.add_argument("--store", default=None, help="policy store whose levels drive the level-5 env (default: policies/)")
+    p.add_argument("--stand-ins", action="store_true", help="untrained networks for every learned level of the level-5 env")
     p.set_defaults(func=cmd_bench)
 
     from levelk_sumo.matrix import add_matrix_commands  # evaluate, plots
