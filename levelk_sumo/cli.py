@@ -196,6 +196,18 @@ def evaluation_env_config(level: int, env_level: int | None, base: EnvConfig) ->
     return dataclasses.replace(base, task=task, population=population)
 
 
+def _evaluate_level_command(ns: argparse.Namespace, level: int) -> str:
+    """The command that reproduces this evaluation: the make target for the shipped store."""
+    if ns.store is None and ns.readme_section is None and ns.env_level is None and not ns.set and not ns.config:
+        return f"make evaluate-level LEVEL={level}"
+    words = ["python -m levelk_sumo.cli evaluate-level", f"--level {level}", f"--episodes {ns.episodes}"]
+    words += [f"--store {ns.store}"] if ns.store else []
+    words += [f"--env-level {ns.env_level}"] if ns.env_level is not None else []
+    words += [f"--config {ns.config}"] if ns.config else []
+    words += [f"--set {kv}" for kv in ns.set or []]
+    return " ".join(words)
+
+
 def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     from levelk_sumo.evaluation import format_summary, summarise
     from levelk_sumo.fanout import build_spec
@@ -219,11 +231,11 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
         shipped = meta.get("shipped", {})
         body = outcome_table(summary) + (
             f"\n\n{summary['episodes']} episodes (seeds {ns.seed}..{ns.seed + ns.episodes - 1}), {config.scene.n_cars[0]} cars "
-            f"of levels {sorted(set(pop.bottom_levels + pop.top_levels))}; `make evaluate-level LEVEL={level}`.  "
+            f"of levels {sorted(set(pop.bottom_levels + pop.top_levels))}; `{_evaluate_level_command(ns, level)}`.  "
             f"Shipped: the {shipped.get('from', 'end of training')}, the model at "
             f"{shipped.get('timesteps', meta['timesteps'])} of the run's {meta['timesteps']} interactions; "
             f"training took {meta['wall_time_s'] / 60:.0f} min wall time on this machine"
-            f"{' over ' + str(meta['resumes'] + 1) + ' sessions' if meta.get('resumes') else ''} "
+            f"{', resumed ' + str(meta['resumes']) + ' times from its checkpoints' if meta.get('resumes') else ''} "
             f"(git {meta['git_revision'][:10]}).\n"
         )
         section = ns.readme_section or f"level{level}"

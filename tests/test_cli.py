@@ -38,3 +38,15 @@ def test_readme_section_replacement(tmp_path):
     assert replace_readme_section("x", "new table", readme)
     assert readme.read_text() == "a\n<!-- x:start -->\nnew table\n<!-- x:end -->\nb\n"
     assert not replace_readme_section("missing", "t", readme)
+
+
+def test_the_readme_names_the_command_that_reproduces_an_evaluation():
+    import argparse
+
+    from levelk_sumo.cli import _evaluate_level_command
+
+    shipped = argparse.Namespace(store=None, readme_section=None, env_level=None, set=None, config=None, episodes=500)
+    assert _evaluate_level_command(shipped, 3) == "make evaluate-level LEVEL=3"
+    ablation = argparse.Namespace(**{**vars(shipped), "store": "results/ablation/vanilla", "readme_section": "ablation"})
+    assert _evaluate_level_command(ablation, 1) == (
+        "python -m levelk_sumo.cli evaluate-level --level 1 --episodes 500 --store results/ablation/vanilla")
