@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import json
 import os
 import shutil
@@ -377,12 +378,35 @@ def _make_callback(config: TrainConfig, run_dir: Path, checkpoint: Checkpoint, p
     return LevelCallback()
 
 
-def read_evaluations(run_dir: Path) -> list[dict[str, float]]:
-    path = run_dir / "evaluations.csv"
+def read_evaluations(run_dir: Path, name: str = "evaluations.csv") -> list[dict[str, float]]:
+    path = run_dir / name
     if not path.is_file():
         return []
     with path.open() as fh:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+
+def set_aside_evaluations_after(run_dir: Path, timesteps: int) -> int:
+    """Move the periodic evaluations made after ``timesteps`` (a run killed after its last checkpoint
+    evaluated models that resuming discards) to ``evaluations.discarded.csv``, so the training curve
+    is the resumed model's own history.  Returns how many rows were moved."""
+    rows = [{**row, "timesteps": int(row["timesteps"]), "episodes": int(row["episodes"])} for row in read_evaluations(run_dir)]
+    later = [row for row in rows if row["timesteps"] > timesteps]
+    if not later:
+        return 0
+    discarded = run_dir / "evaluations.discarded.csv"
+    new = not discarded.is_file()
+    with discarded.open("a", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=EVAL_FIELDS)
+        if new:
+            writer.writeheader()
+        writer.writerows(later)
+    kept = io.StringIO()
+    writer = csv.DictWriter(kept, fieldnames=EVAL_FIELDS)
+    writer.writeheader()
+    writer.writerows(row for row in rows if row["timesteps"] <= timesteps)
+    _atomic_write_text(run_dir / "evaluations.csv", kept.getvalue())
+    return len(later)
 
 
 # ------------------------------------------------------------------------ the run
@@ -524,6 +548,7 @@ def train_level(
             model, progress = checkpoint.load(vec_env)
             saved = checkpoint.progress()
             progress = dict(saved, resumes=int(saved.get("resumes", 0)) + 1)
+            set_aside_evaluations_after(run_dir, int(model.num_timesteps))
         else:
             model, progress = build_model(config, vec_env, store, run_dir), {"resumes": 0}
         model.set_logger(configure(str(run_dir / "logs"), ["csv", "tensorboard"]))

@@ -56,10 +56,16 @@ def test_train_resume_and_store(tmp_path):
     ckpt = Checkpoint(runs / "level1")
     (ckpt.dir / "model.999.zip").write_bytes(b"partial")
     (ckpt.dir / "progress.json.tmp").write_text("{ partial")
+    # ... and one killed after an evaluation past its last checkpoint evaluated a model that resuming discards
+    with (runs / "level1" / "evaluations.csv").open("a") as fh:
+        fh.write("500,9.9,2,1.0,0.0,0.0,0.5\n")
     out = train_level(tiny(total_timesteps="600"), run_root=runs, store_root=store_root)
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["timesteps"] == 600 and meta["resumes"] == 1  # continued, not restarted
     assert [row["timesteps"] for row in read_evaluations(runs / "level1")] == [200, 400, 600]
+    assert [row["timesteps"] for row in meta["evaluations"]] == [200, 400, 600]  # the curve of the model's own history
+    assert read_evaluations(runs / "level1", "evaluations.discarded.csv") == [
+        {"timesteps": 500, "wall_time_s": 9.9, "episodes": 2, "success": 1.0, "collision": 0.0, "timeout": 0.0, "mean_reward": 0.5}]
     # a finished run started again trains nothing more: it only chooses and ships its model again
     again = json.loads((train_level(tiny(total_timesteps="600"), run_root=runs, store_root=store_root) / "metadata.json").read_text())
     assert again["timesteps"] == 600 and again["resumes"] == 2 and again["wall_time_s"] > meta["wall_time_s"]
