@@ -254,6 +254,7 @@ def cmd_evaluate(ns) -> int:
         write_matrix(matrix, out)
     print(markdown_table(matrix))
     print("(success / collision / time-out %)")
+    print(wall_note(matrix))
     print(f"wrote {out / 'matrix.json'} and {out / 'matrix.csv'}; {len(matrix['cells_computed'])} cell(s) computed, "
           f"{len(matrix['cells']) - len(matrix['cells_computed'])} read back from {out / 'cells'}")
     if not ns.no_plots:
