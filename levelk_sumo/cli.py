@@ -121,10 +121,9 @@ def cmd_baseline(ns: argparse.Namespace) -> int:
 
 def cmd_bench(ns: argparse.Namespace) -> int:
     from levelk_sumo.bench import format_bench, run_bench
-
-    config = _env_config(ns, {"scene.n_cars": f"[{ns.n_cars},{ns.n_cars}]"})
     from levelk_sumo.policy_store import PolicyStore
 
+    config = _env_config(ns, {"scene.n_cars": f"[{ns.n_cars},{ns.n_cars}]"})
     store_root = None if ns.stand_ins else PolicyStore(ns.store).root
     result = run_bench(config, ns.decisions, rounds=ns.rounds, seed=ns.seed, training=not ns.no_training,
                        train_envs=ns.train_envs, store_root=store_root)

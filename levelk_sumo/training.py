@@ -357,13 +357,7 @@ def _make_callback(config: TrainConfig, run_dir: Path, checkpoint: Checkpoint, p
             seeds = range(config.eval_seed, config.eval_seed + config.eval_episodes)
             result = evaluate_q_net(self.model.policy.q_net, eval_env, seeds)
             row = {"timesteps": self.model.num_timesteps, "wall_time_s": round(self.wall_time(), 1), **result}
-            path = run_dir / "evaluations.csv"
-            new = not path.is_file()
-            with path.open("a", newline="") as fh:
-                writer = csv.DictWriter(fh, fieldnames=EVAL_FIELDS)
-                if new:
-                    writer.writeheader()
-                writer.writerow(row)
+            append_evaluations(run_dir / "evaluations.csv", [row])
             for key in ("success", "collision", "timeout", "mean_reward"):
                 self.logger.record(f"eval/{key}", result[key])
             checkpoint.offer(self.model, row, keep=max(1, config.ship_candidates))
@@ -386,6 +380,16 @@ def read_evaluations(run_dir: Path, name: str = "evaluations.csv") -> list[dict[
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
 
 
+def append_evaluations(path: Path, rows: list[dict[str, float]]) -> None:
+    """Append periodic-evaluation rows to a CSV file, writing its header if the file is new."""
+    new = not path.is_file()
+    with path.open("a", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=EVAL_FIELDS)
+        if new:
+            writer.writeheader()
+        writer.writerows(rows)
+
+
 def set_aside_evaluations_after(run_dir: Path, timesteps: int) -> int:
     """Move the periodic evaluations made after ``timesteps`` (a run killed after its last checkpoint
     evaluated models that resuming discards) to ``evaluations.discarded.csv``, so the training curve
@@ -394,13 +398,7 @@ def set_aside_evaluations_after(run_dir: Path, timesteps: int) -> int:
     later = [row for row in rows if row["timesteps"] > timesteps]
     if not later:
         return 0
-    discarded = run_dir / "evaluations.discarded.csv"
-    new = not discarded.is_file()
-    with discarded.open("a", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=EVAL_FIELDS)
-        if new:
-            writer.writeheader()
-        writer.writerows(later)
+    append_evaluations(run_dir / "evaluations.discarded.csv", later)
     kept = io.StringIO()
     writer = csv.DictWriter(kept, fieldnames=EVAL_FIELDS)
     writer.writeheader()
