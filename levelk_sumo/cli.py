@@ -14,6 +14,7 @@ config (e.g. ``--set scene.n_cars=[50,50]``); unknown keys are rejected by name.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import re
 import sys
@@ -207,6 +208,18 @@ def _evaluate_level_command(ns: argparse.Namespace, level: int) -> str:
     return " ".join(words)
 
 
+def _evaluation_path(ns: argparse.Namespace, store, level: int, config: EnvConfig) -> Path:
+    """Where an evaluation is saved: ``--out``; the store's ``evaluation.json`` for the level's own
+    evaluation; otherwise a file of its own under results/evaluate_level/, so that an evaluation
+    in other traffic never overwrites the shipped one."""
+    if ns.out:
+        return Path(ns.out)
+    if ns.env_level is None and not ns.set and not ns.config:
+        return store.level_dir(level) / "evaluation.json"
+    digest = hashlib.sha256(json.dumps(to_dict(config), sort_keys=True).encode()).hexdigest()[:8]
+    return RESULTS_DIR / "evaluate_level" / f"level{level}-{digest}.json"
+
+
 def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     from levelk_sumo.evaluation import format_summary, summarise
     from levelk_sumo.fanout import build_spec
@@ -222,7 +235,9 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     summary = summarise(results)
     summary.update({"level": level, "env_population": to_dict(pop), "wall_time_s": wall, "first_seed": ns.seed})
     print(format_summary(summary))
-    out = store.level_dir(level) / "evaluation.json"
+    summary["overrides"] = {"env_level": ns.env_level, "config": ns.config, "set": ns.set or []}
+    out = _evaluation_path(ns, store, level, config)
+    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(summary, indent=2))
     print(f"wrote {out}")
     if ns.update_readme:
@@ -302,6 +317,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_fanout_args(p)
     p.add_argument("--update-readme", action="store_true")
     p.add_argument("--readme-section", default=None, help="README section to fill (default: level<k>)")
+    p.add_argument("--out", default=None, help="write the summary here (default: the store's evaluation.json for the "
+                   "level's own evaluation, results/evaluate_level/level<k>-<hash>.json with --set/--config/--env-level)")
     p.set_defaults(func=cmd_evaluate_policy)
 
     p = sub.add_parser("bench", help="env decisions/s vs the SUMO limit")

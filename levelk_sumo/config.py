@@ -157,6 +157,9 @@ class PopulationParams:
     top_levels: tuple[int, ...] = (0,)
 
 
+LEARNED_AFTER_PASSING = ("policy", "cruise")
+
+
 @dataclass(frozen=True)
 class EnvConfig:
     """Everything an episode depends on."""
@@ -176,6 +179,10 @@ class EnvConfig:
     decision_period: int = 5  # sim steps per decision (0.5 s)
     scenario: str = "merge"  # folder in sumo_scenarios/
     yield_redraw_each_step: bool = True  # Bernoulli(c) redrawn every step (authors' lineage)
+    # what drives a learned background car once it is wholly past the blocked car, where no
+    # training episode ever took it: "policy" (its own network, as trained so far) or "cruise"
+    # (it keeps its lane at task.desired_speed, the agents' IDM braking for whatever is ahead)
+    learned_after_passing: str = "policy"
 
     def driver_params(self) -> DriverParams:
         if self.driver_set == "custom":
@@ -195,6 +202,9 @@ class EnvConfig:
             raise ConfigError(f"task.task must be 'merge' or 'keep_lane', got {self.task.task!r}")
         if self.ego_driver not in ("agent", "level0"):
             raise ConfigError(f"ego_driver must be 'agent' or 'level0', got {self.ego_driver!r}")
+        if self.learned_after_passing not in LEARNED_AFTER_PASSING:
+            raise ConfigError(f"learned_after_passing must be one of {list(LEARNED_AFTER_PASSING)}, "
+                              f"got {self.learned_after_passing!r}")
         for lane_name in ("bottom_levels", "top_levels"):
             levels = getattr(self.population, lane_name)
             if not levels or any(level < 0 for level in levels):

@@ -236,8 +236,21 @@ class LevelKMergeEnv(gym.Env):
             )
             self.target_lanes = np.where(settled, choice.target_lane, self.target_lanes)
         if self.learned_levels:
-            cars = np.flatnonzero(self.driver > RULE_BASED)
-            self._apply_actions(cars, self._policy_bank.act(self.driver[cars], self._observe_cars(cars)))
+            learned = self.driver > RULE_BASED
+            if cfg.learned_after_passing == "cruise":
+                past = self._past_blocked()
+                cruising = np.flatnonzero(learned & past)
+                self.idm.v_des[cruising] = cfg.task.desired_speed
+                self.target_lanes[cruising] = self.lanes[cruising]
+                learned &= ~past
+            cars = np.flatnonzero(learned)
+            if len(cars):
+                self._apply_actions(cars, self._policy_bank.act(self.driver[cars], self._observe_cars(cars)))
+
+    def _past_blocked(self) -> np.ndarray:
+        """Cars whose rear bumper is ahead of the blocked car's front bumper (bool per car)."""
+        length = self.config.vehicle.length
+        return self.state.x - length / 2 > self.state.x[BLOCKED] + length / 2
 
     def _push_poses(self) -> None:
         s = self.state

@@ -257,6 +257,44 @@ def test_background_policy_hook_one_batched_call_per_decision(make_env):
     assert np.all(env.target_lanes[env.driver == 1] == 1) or np.any(env.lanes[env.driver == 1] == 1)
 
 
+class StandingPolicy(CountingPolicy):
+    """A stand-in learned policy that always asks for 0 m/s in its lane."""
+
+    def act(self, observations):
+        super().act(observations)
+        return np.full(len(observations), STAY_0)
+
+
+@pytest.mark.parametrize("after_passing", ["policy", "cruise"])
+def test_learned_cars_past_the_blocked_car_follow_learned_after_passing(make_env, after_passing):
+    pop = PopulationParams(bottom_levels=(0,), top_levels=(2,))
+    policy = StandingPolicy(2)
+    env = make_env(config((20, 20), population=pop, learned_after_passing=after_passing),
+                   background_policies={2: policy})
+    env.reset(seed=0)
+    length = env.config.vehicle.length
+    past = (env.driver == 2) & (env.state.x - length / 2 > env.state.x[BLOCKED] + length / 2)
+    assert past.any() and (env.driver[~past] == 2).any()  # top-lane cars on both sides of it at spawn
+    env.step(STAY_0)
+    behind = (env.driver == 2) & ~past
+    assert np.all(env.idm.v_des[behind] == 0.0)  # the policy drives the cars that have not passed it
+    if after_passing == "cruise":
+        assert np.all(env.idm.v_des[past] == env.config.task.desired_speed)
+        assert np.all(env.target_lanes[past] == env.lanes[past])
+        assert policy.batch_sizes == [int(behind.sum())]  # the policy is not asked for cruising cars
+    else:
+        assert np.all(env.idm.v_des[past] == 0.0) and policy.batch_sizes == [int((env.driver == 2).sum())]
+    for _ in range(10):
+        env.step(STAY_0)
+    moved = env.state.speed[past].mean()
+    assert (moved > 1.0) if after_passing == "cruise" else (moved < 0.5)
+
+
+def test_unknown_learned_after_passing_is_named():
+    with pytest.raises(ConfigError, match=r"learned_after_passing must be one of \['policy', 'cruise'\], got 'crusie'"):
+        LevelKMergeEnv(config(learned_after_passing="crusie"))
+
+
 def test_missing_background_policy_is_named():
     pop = PopulationParams(bottom_levels=(0, 1), top_levels=(0, 2))
     with pytest.raises(PolicyError, match=r"level\(s\) \[1, 2\]"):
