@@ -210,14 +210,15 @@ def _evaluate_level_command(ns: argparse.Namespace, level: int) -> str:
 
 def _evaluation_path(ns: argparse.Namespace, store, level: int, config: EnvConfig) -> Path:
     """Where an evaluation is saved: ``--out``; the store's ``evaluation.json`` for the level's own
-    evaluation; otherwise a file of its own under results/evaluate_level/, so that an evaluation
-    in other traffic never overwrites the shipped one."""
+    evaluation; otherwise a file of its own under results/evaluate_level/ (named by a hash of the
+    config and the policy), so that an evaluation in other traffic never overwrites the shipped one."""
     if ns.out:
         return Path(ns.out)
     if ns.env_level is None and not ns.set and not ns.config:
         return store.level_dir(level) / "evaluation.json"
-    digest = hashlib.sha256(json.dumps(to_dict(config), sort_keys=True).encode()).hexdigest()[:8]
-    return RESULTS_DIR / "evaluate_level" / f"level{level}-{digest}.json"
+    digest = hashlib.sha256(json.dumps(to_dict(config), sort_keys=True).encode())
+    digest.update((store.level_dir(level) / "model.zip").read_bytes())  # another store's policy: another file
+    return RESULTS_DIR / "evaluate_level" / f"level{level}-{digest.hexdigest()[:8]}.json"
 
 
 def cmd_evaluate_policy(ns: argparse.Namespace) -> int:

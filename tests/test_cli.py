@@ -1,6 +1,7 @@
 """The command line: results, README sections, and errors that name the problem."""
 
 import json
+from pathlib import Path
 
 from levelk_sumo.cli import main, replace_readme_section
 
@@ -50,3 +51,26 @@ def test_the_readme_names_the_command_that_reproduces_an_evaluation():
     ablation = argparse.Namespace(**{**vars(shipped), "store": "results/ablation/vanilla", "readme_section": "ablation"})
     assert _evaluate_level_command(ablation, 1) == (
         "python -m levelk_sumo.cli evaluate-level --level 1 --episodes 500 --store results/ablation/vanilla")
+
+
+def test_an_evaluation_in_other_traffic_never_overwrites_the_shipped_one(tmp_path, monkeypatch):
+    import argparse
+    import shutil
+
+    import levelk_sumo.cli as cli
+    from levelk_sumo.config import EnvConfig
+    from levelk_sumo.policy_store import PolicyStore
+
+    monkeypatch.setattr(cli, "RESULTS_DIR", tmp_path / "results")
+    shipped, other = PolicyStore(), PolicyStore(tmp_path / "store")
+    shutil.copytree(shipped.level_dir(1), other.level_dir(1))
+    own = argparse.Namespace(out=None, env_level=None, set=None, config=None)
+    assert cli._evaluation_path(own, shipped, 1, EnvConfig()) == shipped.level_dir(1) / "evaluation.json"
+    varied = argparse.Namespace(**{**vars(own), "set": ["learned_after_passing=cruise"]})
+    cruise = EnvConfig(learned_after_passing="cruise")
+    path = cli._evaluation_path(varied, shipped, 1, cruise)
+    assert path.parent == tmp_path / "results" / "evaluate_level" and path.name.startswith("level1-")
+    assert cli._evaluation_path(varied, shipped, 1, EnvConfig()) != path  # another config, another file
+    (other.level_dir(1) / "model.zip").write_bytes(b"another policy")
+    assert cli._evaluation_path(varied, other, 1, cruise) != path  # another policy, another file
+    assert cli._evaluation_path(argparse.Namespace(**{**vars(varied), "out": "x.json"}), shipped, 1, cruise) == Path("x.json")
