@@ -180,9 +180,10 @@ class EnvConfig:
     scenario: str = "merge"  # folder in sumo_scenarios/
     yield_redraw_each_step: bool = True  # Bernoulli(c) redrawn every step (authors' lineage)
     # what drives a learned background car once it is wholly past the blocked car, where no
-    # training episode ever took it: "policy" (its own network, as trained so far) or "cruise"
-    # (it keeps its lane at task.desired_speed, the agents' IDM braking for whatever is ahead)
-    learned_after_passing: str = "policy"
+    # training episode ever takes it: "cruise" (it keeps its lane at task.desired_speed, the
+    # agents' IDM braking for whatever is ahead; shipped levels 3-5 trained so) or "policy" (its
+    # own network goes on driving it, in states it never learned; shipped level 2 trained so)
+    learned_after_passing: str = "cruise"
 
     def driver_params(self) -> DriverParams:
         if self.driver_set == "custom":

@@ -6,3 +6,8 @@ agent:
   n_steps: 3                      # n-step returns, as level 1's shipped run
   learning_rate: 0.00025
   learning_rate_final: 0.000025
+env:
+  # The shipped level 2 was trained before `cruise` became the default.  Its evaluation is the
+  # same under both settings (the same counts, mean reward and mean time on the 500 seeds of
+  # `make evaluate-level LEVEL=2`), so it was not retrained.
+  learned_after_passing: policy

@@ -151,3 +151,4 @@ env:
   decision_period: 5
   scenario: merge
   yield_redraw_each_step: true
+  learned_after_passing: policy

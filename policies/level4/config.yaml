@@ -9,7 +9,7 @@ eval_seed: 1000000
 checkpoint_every: 50000
 warm_start: true
 train_end_at_success: false
-progress_bar: true
+progress_bar: false
 ship: best
 ship_candidates: 5
 select_episodes: 300
@@ -34,6 +34,7 @@ agent:
   dueling: true
   per_alpha: 0.6
   per_beta0: 0.4
+  overlap_updates: false
   slot_hidden:
   - 32
   - 32
@@ -151,3 +152,4 @@ env:
   decision_period: 5
   scenario: merge
   yield_redraw_each_step: true
+  learned_after_passing: cruise
