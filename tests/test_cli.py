@@ -66,11 +66,11 @@ def test_an_evaluation_in_other_traffic_never_overwrites_the_shipped_one(tmp_pat
     shutil.copytree(shipped.level_dir(1), other.level_dir(1))
     own = argparse.Namespace(out=None, env_level=None, set=None, config=None)
     assert cli._evaluation_path(own, shipped, 1, EnvConfig()) == shipped.level_dir(1) / "evaluation.json"
-    varied = argparse.Namespace(**{**vars(own), "set": ["learned_after_passing=cruise"]})
-    cruise = EnvConfig(learned_after_passing="cruise")
-    path = cli._evaluation_path(varied, shipped, 1, cruise)
+    varied = argparse.Namespace(**{**vars(own), "set": ["learned_after_passing=policy"]})
+    as_policy = EnvConfig(learned_after_passing="policy")
+    path = cli._evaluation_path(varied, shipped, 1, as_policy)
     assert path.parent == tmp_path / "results" / "evaluate_level" and path.name.startswith("level1-")
     assert cli._evaluation_path(varied, shipped, 1, EnvConfig()) != path  # another config, another file
     (other.level_dir(1) / "model.zip").write_bytes(b"another policy")
-    assert cli._evaluation_path(varied, other, 1, cruise) != path  # another policy, another file
-    assert cli._evaluation_path(argparse.Namespace(**{**vars(varied), "out": "x.json"}), shipped, 1, cruise) == Path("x.json")
+    assert cli._evaluation_path(varied, other, 1, as_policy) != path  # another policy, another file
+    assert cli._evaluation_path(argparse.Namespace(**{**vars(varied), "out": "x.json"}), shipped, 1, as_policy) == Path("x.json")
