@@ -28,6 +28,7 @@ from levelk_sumo.errors import ConfigError, PolicyError, ScenarioError, SumoNotF
 REPO_ROOT = Path(__file__).resolve().parent.parent
 RESULTS_DIR = REPO_ROOT / "results"
 README = REPO_ROOT / "README.md"
+DEFAULT_EVALUATION_SEED = 2_000_000  # evaluate-level, headroom: episode i uses this + i (training: 1_000_000.., 1_500_000..)
 
 
 def _env_config(ns: argparse.Namespace, defaults: dict[str, str] | None = None) -> EnvConfig:
@@ -198,13 +199,17 @@ def evaluation_env_config(level: int, env_level: int | None, base: EnvConfig) ->
 
 def _evaluate_level_command(ns: argparse.Namespace, level: int) -> str:
     """The command that reproduces this evaluation: the make target for the shipped store."""
-    if ns.store is None and ns.readme_section is None and ns.env_level is None and not ns.set and not ns.config:
-        return f"make evaluate-level LEVEL={level}"
+    default_seed = ns.seed == DEFAULT_EVALUATION_SEED
+    if (ns.store is None and ns.readme_section is None and ns.env_level is None and not ns.set and not ns.config
+            and ns.out is None and default_seed):
+        return f"make evaluate-level LEVEL={level}" + (f" EPISODES={ns.episodes}" if ns.episodes != 500 else "")
     words = ["python -m levelk_sumo.cli evaluate-level", f"--level {level}", f"--episodes {ns.episodes}"]
+    words += [] if default_seed else [f"--seed {ns.seed}"]
     words += [f"--store {ns.store}"] if ns.store else []
     words += [f"--env-level {ns.env_level}"] if ns.env_level is not None else []
     words += [f"--config {ns.config}"] if ns.config else []
     words += [f"--set {kv}" for kv in ns.set or []]
+    words += [f"--out {ns.out}"] if ns.out else []
     return " ".join(words)
 
 
@@ -268,7 +273,7 @@ def add_level_args(p: argparse.ArgumentParser, episodes: int) -> None:
     p.add_argument("--level", type=int, required=True)
     p.add_argument("--env-level", type=int, default=None, help="population of a level-j environment (default: its training one)")
     p.add_argument("--episodes", type=int, default=episodes)
-    p.add_argument("--seed", type=int, default=2_000_000, help="seed of the first episode (episode i uses seed+i)")
+    p.add_argument("--seed", type=int, default=DEFAULT_EVALUATION_SEED, help="seed of the first episode (episode i uses seed+i)")
     p.add_argument("--store", default=None, help="policy store folder (default: policies/)")
 
 

@@ -46,11 +46,17 @@ def test_the_readme_names_the_command_that_reproduces_an_evaluation():
 
     from levelk_sumo.cli import _evaluate_level_command
 
-    shipped = argparse.Namespace(store=None, readme_section=None, env_level=None, set=None, config=None, episodes=500)
+    shipped = argparse.Namespace(store=None, readme_section=None, env_level=None, set=None, config=None, episodes=500,
+                                 seed=2_000_000, out=None)
     assert _evaluate_level_command(shipped, 3) == "make evaluate-level LEVEL=3"
+    assert _evaluate_level_command(argparse.Namespace(**{**vars(shipped), "episodes": 2000}), 3) == (
+        "make evaluate-level LEVEL=3 EPISODES=2000")
     ablation = argparse.Namespace(**{**vars(shipped), "store": "results/ablation/vanilla", "readme_section": "ablation"})
     assert _evaluate_level_command(ablation, 1) == (
         "python -m levelk_sumo.cli evaluate-level --level 1 --episodes 500 --store results/ablation/vanilla")
+    elsewhere = argparse.Namespace(**{**vars(shipped), "seed": 5_000_000, "out": "results/x.json"})
+    assert _evaluate_level_command(elsewhere, 1) == (  # rerun as printed, it writes the same file, not the shipped one
+        "python -m levelk_sumo.cli evaluate-level --level 1 --episodes 500 --seed 5000000 --out results/x.json")
 
 
 def test_an_evaluation_in_other_traffic_never_overwrites_the_shipped_one(tmp_path, monkeypatch):
