@@ -506,6 +506,22 @@ def check_resumable(run_dir: Path, config: TrainConfig) -> None:
             f"(or delete {run_dir}) to start a new run")
 
 
+def finished_run_in_store(config: TrainConfig, run_root: str | Path, store_root: str | Path | None) -> Path | None:
+    """The store folder of ``config.level`` if it holds what this run's finished training saved
+    (the run reached ``total_timesteps`` and the store's metadata has its interactions and wall
+    time), else None.  A finished run whose model choice or save was cut off is not in the store."""
+    checkpoint = Checkpoint(Path(run_root) / f"level{config.level}")
+    store = PolicyStore(store_root)
+    if not checkpoint.exists() or not store.has(config.level):
+        return None
+    progress = checkpoint.progress()
+    if int(progress.get("timesteps", 0)) < config.total_timesteps or "wall_time_s" not in progress:
+        return None
+    meta = store.metadata(config.level)
+    same = meta.get("timesteps") == progress["timesteps"] and meta.get("wall_time_s") == round(progress["wall_time_s"], 1)
+    return store.level_dir(config.level) if same else None
+
+
 def train_level(
     config: TrainConfig,
     run_root: str | Path = REPO_ROOT / "runs",
@@ -528,6 +544,9 @@ def train_level(
     checkpoint = Checkpoint(run_dir)
     if checkpoint.exists():
         check_resumable(run_dir, config)  # before the saved config is overwritten
+    shipped = finished_run_in_store(config, run_root, store.root)
+    if shipped is not None:  # nothing left to do: the store's record of it stays as it was
+        return shipped
     save_config(config, run_dir / "config.yaml")
 
     eval_config = dataclasses.replace(  # evaluations count outcomes the paper's way: 50 cars, ending at success

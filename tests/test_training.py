@@ -10,7 +10,8 @@ from levelk_sumo.errors import ConfigError
 from levelk_sumo.errors import PolicyError
 from levelk_sumo.policy_store import PolicyStore, load_policy, task_of_level
 from levelk_sumo.training import (
-    Checkpoint, TrainConfig, curriculum_population, read_evaluations, train_level, with_defaults,
+    Checkpoint, TrainConfig, curriculum_population, finished_run_in_store, read_evaluations, train_level,
+    with_defaults,
 )
 
 TINY = {
@@ -66,10 +67,18 @@ def test_train_resume_and_store(tmp_path):
     assert [row["timesteps"] for row in meta["evaluations"]] == [200, 400, 600]  # the curve of the model's own history
     assert read_evaluations(runs / "level1", "evaluations.discarded.csv") == [
         {"timesteps": 500, "wall_time_s": 9.9, "episodes": 2, "success": 1.0, "collision": 0.0, "timeout": 0.0, "mean_reward": 0.5}]
-    # a finished run started again trains nothing more: it only chooses and ships its model again
+    # a finished run started again, its policy in the store: nothing to do, the store's record untouched
+    shipped_bytes = {name: (out / name).read_bytes() for name in ("metadata.json", "model.zip", "config.yaml")}
+    assert finished_run_in_store(tiny(total_timesteps="600"), runs, store_root) == out
+    assert train_level(tiny(total_timesteps="600"), run_root=runs, store_root=store_root) == out
+    assert {name: (out / name).read_bytes() for name in shipped_bytes} == shipped_bytes
+    # ... but if the store lost it (or the save was cut off), it trains nothing more and only chooses and ships again
+    (out / "model.zip").unlink()
+    assert finished_run_in_store(tiny(total_timesteps="600"), runs, store_root) is None
     again = json.loads((train_level(tiny(total_timesteps="600"), run_root=runs, store_root=store_root) / "metadata.json").read_text())
     assert again["timesteps"] == 600 and again["resumes"] == 2 and again["wall_time_s"] > meta["wall_time_s"]
     assert [row["timesteps"] for row in read_evaluations(runs / "level1")] == [200, 400, 600]
+    assert finished_run_in_store(tiny(total_timesteps="800"), runs, store_root) is None  # a raised budget trains on
 
     policy = PolicyStore(store_root).load(1, expect_task="merge")
     obs = np.zeros((7, policy.obs_dim), dtype=np.float32)
