@@ -323,7 +323,8 @@ def _set_dotted(tree: dict[str, Any], dotted: str, value: Any) -> None:
     node[parts[-1]] = value
 
 
-def _read_yaml(path: str | Path) -> dict[str, Any]:
+def read_yaml(path: str | Path) -> dict[str, Any]:
+    """The mapping in a YAML config file; a missing, invalid or non-mapping file is a ConfigError naming it."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"config file not found: {path}")
@@ -353,7 +354,7 @@ def load_config(cls: type, path: str | Path | Sequence[str | Path] | None = None
     paths = [] if path is None else [path] if isinstance(path, (str, Path)) else list(path)
     tree: dict[str, Any] = {}
     for one in paths:
-        tree = _merge(tree, _read_yaml(one))
+        tree = _merge(tree, read_yaml(one))
     for dotted, value in (overrides or {}).items():
         if isinstance(value, str):
             try:

@@ -11,6 +11,7 @@ complete checkpoint with nothing lost.  The finished policy goes to the policy s
 
 from __future__ import annotations
 
+import copy
 import csv
 import dataclasses
 import io
@@ -25,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from levelk_sumo.config import EnvConfig, PopulationParams, from_dict, load_config, save_config, to_dict
+from levelk_sumo.config import EnvConfig, PopulationParams, from_dict, load_config, read_yaml, save_config, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.observation import EGO_DIM, SLOT_DIM
 from levelk_sumo.policy_store import PolicyStore, check_level, task_of_level
@@ -471,10 +472,23 @@ def build_model(config: TrainConfig, env, store: PolicyStore, log_dir: Path):
 RESUME_FREE_FIELDS = frozenset({"total_timesteps", "progress_bar", "ship", "select_episodes", "select_seed"})
 
 
+# Fields whose default changed after they were added: a record without the field was made under
+# the old value, which is the behaviour from before the field existed, not the new default.
+RECORDED_BEFORE_THE_FIELD = {"env.learned_after_passing": "policy"}
+
+
 def with_defaults(recorded: dict[str, Any]) -> dict[str, Any]:
     """A run's recorded TrainConfig with the fields added since then at their defaults (which keep
-    the old behaviour: that is the rule for a new field)."""
-    return to_dict(from_dict(TrainConfig, recorded))
+    the old behaviour: that is the rule for a new field), or, for a field whose default changed
+    since, at ``RECORDED_BEFORE_THE_FIELD``'s value."""
+    tree = copy.deepcopy(recorded)
+    for dotted, value in RECORDED_BEFORE_THE_FIELD.items():
+        *parents, leaf = dotted.split(".")
+        node = tree
+        for key in parents:
+            node = node.setdefault(key, {})
+        node.setdefault(leaf, value)
+    return to_dict(from_dict(TrainConfig, tree))
 
 
 def _flatten(tree: Any, prefix: str = "") -> dict[str, Any]:
@@ -494,7 +508,7 @@ def check_resumable(run_dir: Path, config: TrainConfig) -> None:
     saved_file = run_dir / "config.yaml"
     if not saved_file.is_file():
         return  # a run from before configs were saved beside it
-    saved = _flatten(to_dict(load_config(TrainConfig, saved_file)))  # later fields at their defaults, as with_defaults
+    saved = _flatten(with_defaults(read_yaml(saved_file)))
     wanted = _flatten(to_dict(config))
     differs = [f"{key}: {saved.get(key, '<absent>')!r} in the run, {wanted.get(key, '<absent>')!r} now"
                for key in sorted(set(saved) | set(wanted))

@@ -201,3 +201,24 @@ def test_overlapped_updates_train_and_resume(tmp_path):
     assert meta["timesteps"] == 400 and meta["resumes"] == 1 and meta["config"]["agent"]["overlap_updates"] is True
     with pytest.raises(ConfigError, match="agent.overlap_updates: True in the run, False now"):
         train_level(tiny(total_timesteps="600"), run_root=runs, store_root=store_root)
+
+
+def test_a_record_from_before_a_changed_default_reads_as_the_old_behaviour(tmp_path):
+    """learned_after_passing came in with "policy" (the old behaviour) as default and then became
+    "cruise": a record without it was made under "policy", and resuming such a run in cruise traffic
+    is refused, naming the field."""
+    from levelk_sumo.config import save_config, to_dict
+    from levelk_sumo.training import check_resumable
+
+    recorded = to_dict(tiny())
+    del recorded["env"]["learned_after_passing"]
+    assert with_defaults(recorded)["env"]["learned_after_passing"] == "policy"
+    assert with_defaults(to_dict(tiny()))["env"]["learned_after_passing"] == "cruise"  # a recorded value stays
+    run_dir = tmp_path / "level1"
+    run_dir.mkdir()
+    save_config(tiny(), run_dir / "config.yaml")
+    text = (run_dir / "config.yaml").read_text()
+    (run_dir / "config.yaml").write_text(text.replace("  learned_after_passing: cruise\n", ""))
+    with pytest.raises(ConfigError, match=r"env.learned_after_passing: 'policy' in the run, 'cruise' now"):
+        check_resumable(run_dir, tiny())
+    check_resumable(run_dir, tiny(**{"env.learned_after_passing": "policy"}))  # as it was run: resumable
