@@ -81,7 +81,7 @@ def cmd_headroom(ns) -> int:
     import json
     from pathlib import Path
 
-    from levelk_sumo.cli import _env_config, evaluation_env_config
+    from levelk_sumo.cli import REPO_ROOT, RESULTS_DIR, _env_config, evaluation_env_config
     from levelk_sumo.env import LevelKMergeEnv
     from levelk_sumo.policy_store import PolicyStore, check_level, task_of_level
     from levelk_sumo.training import load_background_policies
@@ -102,19 +102,23 @@ def cmd_headroom(ns) -> int:
     print(f"failures no perturbed rollout avoided: {100 * result['unavoidable_rate']:.1f} % of episodes "
           f"(95 % CI {100 * lo:.1f}-{100 * hi:.1f} %), so success above {100 * result['reachable_success_bound']:.1f} % "
           f"needs a driver this search did not find")
-    if ns.out:
-        Path(ns.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(ns.out).write_text(json.dumps(result, indent=1))
-        print(f"wrote {ns.out}")
+    out = ns.out or (RESULTS_DIR / f"headroom_level{level}.json" if ns.update_readme else None)  # the README's verdicts
+    if out:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        Path(out).write_text(json.dumps(result, indent=1))
+        print(f"wrote {out}")
     if ns.update_readme:
         from levelk_sumo.cli import replace_readme_section
+
+        shown = Path(out).resolve()
+        shown = shown.relative_to(REPO_ROOT) if shown.is_relative_to(REPO_ROOT) else shown
 
         rows = ["| episodes of the policy | count |", "|---|---|", f"| success | {round(result['success'] * result['episodes'])} |"]
         rows += [f"| {name} | {count} |" for name, count in result["failures"].items()]
         body = "\n".join(rows) + (
             f"\n\n{result['episodes']} episodes (seeds {ns.seed}..{ns.seed + ns.episodes - 1}), up to {ns.rollouts} perturbed "
             f"rollouts per failure; `python -m levelk_sumo.cli headroom --level {level} --episodes {ns.episodes} "
-            f"--rollouts {ns.rollouts} --update-readme`.  No rollout avoided the failures of "
+            f"--rollouts {ns.rollouts}{' --out ' + ns.out if ns.out else ''} --update-readme` (each seed's verdict: `{shown}`).  No rollout avoided the failures of "
             f"{100 * result['unavoidable_rate']:.1f} % of the episodes (95 % CI {100 * lo:.1f}-{100 * hi:.1f} %).\n")
         if replace_readme_section(f"headroom{level}", body):
             print(f"updated README.md (headroom{level} section)")
