@@ -77,6 +77,13 @@ def headroom(env, policy, seeds, rollouts: int = 60, search_seed: int = 0, say=p
     }
 
 
+def headroom_table(result: dict) -> str:
+    """Markdown table of a ``headroom`` result: the policy's successes and each kind of failure."""
+    rows = ["| episodes of the policy | count |", "|---|---|", f"| success | {round(result['success'] * result['episodes'])} |"]
+    rows += [f"| {name} | {count} |" for name, count in result["failures"].items()]
+    return "\n".join(rows)
+
+
 def cmd_headroom(ns) -> int:
     import json
     from pathlib import Path
@@ -113,9 +120,7 @@ def cmd_headroom(ns) -> int:
         shown = Path(out).resolve()
         shown = shown.relative_to(REPO_ROOT) if shown.is_relative_to(REPO_ROOT) else shown
 
-        rows = ["| episodes of the policy | count |", "|---|---|", f"| success | {round(result['success'] * result['episodes'])} |"]
-        rows += [f"| {name} | {count} |" for name, count in result["failures"].items()]
-        body = "\n".join(rows) + (
+        body = headroom_table(result) + (
             f"\n\n{result['episodes']} episodes (seeds {ns.seed}..{ns.seed + ns.episodes - 1}), up to {ns.rollouts} perturbed "
             f"rollouts per failure; `python -m levelk_sumo.cli headroom --level {level} --episodes {ns.episodes} "
             f"--rollouts {ns.rollouts}{' --out ' + ns.out if ns.out else ''} --update-readme` (each seed's verdict: `{shown}`).  No rollout avoided the failures of "

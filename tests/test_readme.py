@@ -1,0 +1,45 @@
+"""The README's generated sections agree with the committed result files they were written from:
+a number edited by hand, or a result rerun without ``--update-readme``, fails here."""
+
+import json
+import re
+
+import pytest
+
+from levelk_sumo.cli import README, REPO_ROOT, outcome_table
+from levelk_sumo.headroom import headroom_table
+from levelk_sumo.matrix import markdown_table, wall_note
+
+
+def section(name: str) -> str:
+    found = re.search(rf"<!-- {name}:start -->\n(.*?)<!-- {name}:end -->", README.read_text(), re.S)
+    assert found, f"README.md has no {name} section"
+    return found.group(1)
+
+
+EVALUATIONS = [("baseline", "results/baseline_level0.json"), ("ablation", "results/ablation/vanilla/level1/evaluation.json")]
+EVALUATIONS += [(f"level{k}", f"policies/level{k}/evaluation.json") for k in range(1, 6)]
+
+
+@pytest.mark.parametrize("name, result_file", EVALUATIONS)
+def test_an_evaluation_section_is_its_result_file(name, result_file):
+    summary = json.loads((REPO_ROOT / result_file).read_text())
+    body = section(name)
+    assert body.startswith(outcome_table(summary) + "\n\n"), f"README {name} section differs from {result_file}"
+    first, n = summary["first_seed"], summary["episodes"]
+    assert f"{n} episodes (seeds {first}..{first + n - 1})" in body
+
+
+def test_the_matrix_section_is_matrix_json():
+    matrix = json.loads((REPO_ROOT / "results" / "matrix" / "matrix.json").read_text())
+    body = section("matrix")
+    assert body.startswith(markdown_table(matrix) + "\n\n") and wall_note(matrix) in body
+
+
+@pytest.mark.parametrize("level", [1, 3])
+def test_a_headroom_section_is_its_verdicts(level):
+    result_file = f"results/headroom_level{level}.json"
+    result = json.loads((REPO_ROOT / result_file).read_text())
+    body = section(f"headroom{level}")
+    assert body.startswith(headroom_table(result) + "\n\n") and f"`{result_file}`" in body
+    assert f"{result['episodes']} episodes" in body and f"{100 * result['unavoidable_rate']:.1f} % of the episodes" in body
