@@ -54,6 +54,29 @@ def replace_readme_section(name: str, body: str, readme: Path = README) -> bool:
     return True
 
 
+def refresh_claims_section() -> None:
+    """Rewrite README.md's table of the paper's claims from the shipped results (levelk_sumo.claims)."""
+    from levelk_sumo.claims import claims_readme_body
+    from levelk_sumo.policy_store import PolicyStore
+
+    if replace_readme_section("claims", claims_readme_body(RESULTS_DIR / "matrix" / "matrix.json", PolicyStore().root)):
+        print("updated README.md (claims section)")
+
+
+def cmd_claims(ns: argparse.Namespace) -> int:
+    from levelk_sumo.claims import check_claims, claims_table, read_results
+    from levelk_sumo.policy_store import PolicyStore
+
+    claims = check_claims(*read_results(RESULTS_DIR / "matrix" / "matrix.json", PolicyStore().root))
+    if not claims:
+        print("no results to check the paper's claims against yet (make evaluate-level LEVEL=k, make evaluate)")
+        return 0
+    print(claims_table(claims))
+    if ns.update_readme:
+        refresh_claims_section()
+    return 0
+
+
 # ---------------------------------------------------------------------------- baseline
 
 
@@ -267,6 +290,8 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
         section = ns.readme_section or f"level{level}"
         if replace_readme_section(section, body):
             print(f"updated README.md ({section} section)")
+        if out == PolicyStore().level_dir(level) / "evaluation.json":  # a shipped level's own evaluation changed
+            refresh_claims_section()
     return 0
 
 
@@ -346,6 +371,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--store", default=None, help="policy store whose levels drive the level-5 env (default: policies/)")
     p.add_argument("--stand-ins", action="store_true", help="untrained networks for every learned level of the level-5 env")
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("claims", help="the paper's claims checked against results/matrix/ and policies/level<k>/evaluation.json")
+    p.add_argument("--update-readme", action="store_true", help="write the table into README.md's claims section")
+    p.set_defaults(func=cmd_claims)
 
     from levelk_sumo.matrix import add_matrix_commands  # evaluate, plots
 

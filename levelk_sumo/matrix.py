@@ -229,7 +229,7 @@ def standard_config() -> EnvConfig:
 
 
 def cmd_evaluate(ns) -> int:
-    from levelk_sumo.cli import README, REPO_ROOT, RESULTS_DIR, _env_config, replace_readme_section
+    from levelk_sumo.cli import README, REPO_ROOT, RESULTS_DIR, _env_config, refresh_claims_section, replace_readme_section
     from levelk_sumo.plots import make_figures
 
     t0 = time.perf_counter()
@@ -264,6 +264,7 @@ def cmd_evaluate(ns) -> int:
             print("README not updated: only the standard 50-car matrix goes there")
         elif replace_readme_section("matrix", readme_body(matrix, "make evaluate"), README):
             print("updated README.md (matrix section)")
+            refresh_claims_section()
     print(f"total wall time: {time.perf_counter() - t0:.1f} s ({matrix['backend']}, {matrix['episodes_run']} episodes run)")
     return 0
 

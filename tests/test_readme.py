@@ -43,3 +43,11 @@ def test_a_headroom_section_is_its_verdicts(level):
     body = section(f"headroom{level}")
     assert body.startswith(headroom_table(result) + "\n\n") and f"`{result_file}`" in body
     assert f"{result['episodes']} episodes" in body and f"{100 * result['unavoidable_rate']:.1f} % of the episodes" in body
+
+
+def test_the_claims_section_is_computed_from_the_results():
+    from levelk_sumo.claims import claims_readme_body
+    from levelk_sumo.policy_store import PolicyStore
+
+    body = claims_readme_body(REPO_ROOT / "results" / "matrix" / "matrix.json", PolicyStore().root)
+    assert section("claims") == body.rstrip() + "\n"
