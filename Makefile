@@ -66,3 +66,7 @@ ablation: ## vanilla DQN at level 1, the full agent's budget: train (resumes), e
 	$(PYTHON) -m levelk_sumo.cli train-level --level 1 --store results/ablation/vanilla --runs runs/ablation $(ABLATION_SETTINGS) $(ARGS)
 	$(PYTHON) -m levelk_sumo.cli evaluate-level --level 1 --episodes $(EPISODES) --store results/ablation/vanilla --readme-section ablation --update-readme
 	$(PYTHON) -m levelk_sumo.cli plots --ablation results/ablation/vanilla
+
+.PHONY: claims
+claims: ## the paper's claims checked against results/matrix/ and policies/level<k>/evaluation.json; README claims section
+	$(PYTHON) -m levelk_sumo.cli claims --update-readme
