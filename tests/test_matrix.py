@@ -202,3 +202,21 @@ def test_readme_section_is_filled(reference, tmp_path):
     text = readme.read_text()
     assert "| policy \\ env | 0 | 1 |" in text and "not yet" not in text and text.endswith("<!-- matrix:end -->\nrest\n")
     assert text.count("| 1 | ") == 1 and f"over {EPISODES} episodes" in text
+
+
+@pytest.mark.parametrize("level", [1, 2, 3, 4, 5])
+def test_the_shipped_matrix_reproduces_from_the_shipped_policies(level):
+    """The first episodes of each level's own-population cell of results/matrix/ come out the same
+    when run again now: a changed default, env or policy file that silently invalidates the
+    committed results fails here."""
+    from levelk_sumo.fanout import LocalBackend, run_spec
+    from levelk_sumo.matrix import DEFAULT_BASE_SEED, make_spec, standard_config
+
+    root = Path(__file__).resolve().parent.parent / "results" / "matrix"
+    matrix = json.loads((root / "matrix.json").read_text())
+    cell = next(c for c in matrix["cells"] if (c["policy"], c["env"]) == (level, level - 1))
+    stored = json.loads((root / "cells" / f"p{level}_e{level - 1}-{cell['key']}.json").read_text())["results"][:3]
+    spec = make_spec(level, level - 1, standard_config(), PolicyStore(), 3, matrix["base_seed"])
+    assert matrix["base_seed"] == DEFAULT_BASE_SEED and spec.first_seed == stored[0]["seed"]
+    again = run_spec(spec, LocalBackend(1), progress=False)
+    assert [(r.seed, r.outcome, r.steps) for r in again] == [(s["seed"], s["outcome"], s["steps"]) for s in stored]
