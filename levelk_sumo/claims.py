@@ -40,18 +40,28 @@ def _ci(summary: dict[str, Any]) -> str:
     return f"95 % CI {100 * lo:.1f}–{100 * hi:.1f} %"
 
 
-def _own_success_claim(own: dict[int, dict[str, Any]]) -> Claim | None:
-    """Levels 1, 3 and 5 in their own training populations."""
+def _own_success_claim(own: dict[int, dict[str, Any]], matrix: dict[str, Any] | None) -> Claim | None:
+    """Levels 1, 3 and 5 in their own training populations; the matrix cell of the same population
+    (other seeds) is shown beside each as a second sample."""
     if not all(k in own for k in MERGING_LEVELS):
         return None
-    parts = [f"level {k}: {_pct(own[k]['success']['rate'])} ({own[k]['success']['count']} of {own[k]['episodes']}, "
-             f"{_ci(own[k]['success'])})" for k in MERGING_LEVELS]
+    cells = {(c["policy"], c["env"]): c for c in matrix["cells"]} if matrix else {}
+    parts = []
+    for k in MERGING_LEVELS:
+        s = own[k]["success"]
+        part = f"level {k}: {_pct(s['rate'])} ({s['count']} of {own[k]['episodes']}, {_ci(s)})"
+        if (k, k - 1) in cells:
+            part += f", {_pct(cells[k, k - 1]['success']['rate'])} on the matrix's seeds (environment {k - 1})"
+        parts.append(part)
     holds = all(own[k]["success"]["rate"] >= SUCCESS_LINE for k in MERGING_LEVELS)
     low = [str(k) for k in MERGING_LEVELS if own[k]["success"]["ci95"][0] < SUCCESS_LINE]
+    below = [str(k) for k in MERGING_LEVELS if (k, k - 1) in cells and cells[k, k - 1]["success"]["rate"] < SUCCESS_LINE]
     verdict = "yes" if holds else "no"
     if holds and low:
-        verdict += (f" (the 95 % intervals of levels {', '.join(low)} reach below 90 %)" if len(low) > 1
-                    else f" (the 95 % interval of level {low[0]} reaches below 90 %)")
+        verdict += (f"; the 95 % intervals of levels {', '.join(low)} reach below 90 %" if len(low) > 1
+                    else f"; the 95 % interval of level {low[0]} reaches below 90 %")
+    if holds and below:
+        verdict += f"; on the matrix's seeds, level{'s' if len(below) > 1 else ''} {', '.join(below)} below 90 %"
     return Claim("Levels 1, 3 and 5 learn policies with more than 90 % success (here: each in its own training "
                  "population, ≥ 90 %)", "; ".join(parts), verdict)
 
@@ -133,7 +143,7 @@ def _matrix_claims(matrix: dict[str, Any]) -> list[Claim]:
 
 def check_claims(matrix: dict[str, Any] | None, own: dict[int, dict[str, Any]]) -> list[Claim]:
     """The paper's claims that these results can answer, in the paper's order."""
-    claims = [_own_success_claim(own), *(_matrix_claims(matrix) if matrix else []), _similar_claim(own, matrix)]
+    claims = [_own_success_claim(own, matrix), *(_matrix_claims(matrix) if matrix else []), _similar_claim(own, matrix)]
     return [c for c in claims if c is not None]
 
 

@@ -52,7 +52,11 @@ def test_each_verdict_turns_with_its_numbers():
     assert by_start(check_claims(None, own), "Levels 1, 3 and 5 learn").verdict == "no"  # level 5 under 90 %
     own[5]["success"] = summary(0.90, low=0.88)
     assert by_start(check_claims(None, own), "Levels 1, 3 and 5 learn").verdict == (
-        "yes (the 95 % interval of level 5 reaches below 90 %)")
+        "yes; the 95 % interval of level 5 reaches below 90 %")
+    second = matrix_of(lambda p, e: 0.89 if (p, e) == (5, 4) else paper_like(p, e), lambda p, e: 0.03)
+    claim = by_start(check_claims(second, own), "Levels 1, 3 and 5 learn")  # the matrix's own-population cell: other seeds
+    assert claim.verdict == "yes; the 95 % interval of level 5 reaches below 90 %; on the matrix's seeds, level 5 below 90 %"
+    assert "level 5: 90.0 % (450 of 500, 95 % CI 88.0–92.0 %), 89.0 % on the matrix's seeds (environment 4)" in claim.measured
 
     def generalising(p, e):  # level 1 falls in the higher environments, levels 3 and 5 do not
         return 0.80 if p == 1 and e >= 4 else paper_like(p, e)
