@@ -130,11 +130,12 @@ def _matrix_claims(matrix: dict[str, Any]) -> list[Claim]:
         "yes (below every merging level in every environment)" if poor else "no"))
 
     pairs = [(k, e) for k in MERGING_LEVELS for e in envs]
-    for outcome, words in (("collision", "safer than the rule-based method"), ("timeout", "have fewer time-outs")):
+    for outcome, paper, noun in (("collision", "The learned policies are safer than the rule-based method", "collisions"),
+                                 ("timeout", "… and have fewer time-outs", "time-outs")):
         fewer = sum(rate(k, e, outcome) < rate(0, e, outcome) for k, e in pairs)
         claims.append(Claim(
-            f"The learned policies are {words}" if outcome == "collision" else f"… and {words}",
-            f"{'collisions' if outcome == 'collision' else 'time-outs'}: level 0 {_span([rate(0, e, outcome) for e in envs])}, merging levels "
+            paper,
+            f"{noun}: level 0 {_span([rate(0, e, outcome) for e in envs])}, merging levels "
             f"{_span([rate(k, e, outcome) for k, e in pairs])}; fewer than level 0's in {fewer} of {len(pairs)} "
             "(level, environment) pairs",
             "yes" if fewer == len(pairs) else "no"))
@@ -153,18 +154,18 @@ def claims_table(claims: list[Claim]) -> str:
     return "\n".join(rows)
 
 
-def read_results(matrix_file: Path, store_root: Path) -> tuple[dict[str, Any] | None, dict[int, dict[str, Any]]]:
-    """The matrix (None if not computed yet) and each level's own evaluation found in the store."""
+def read_results(matrix_file: Path, store_root: Path | None) -> tuple[dict[str, Any] | None, dict[int, dict[str, Any]]]:
+    """The matrix (None if not computed yet) and each level's own evaluation found in the store
+    (none without a store: a matrix of other traffic is not compared with the levels' own evaluations)."""
     matrix = json.loads(matrix_file.read_text()) if matrix_file.is_file() else None
     own = {}
-    for k in LEARNED_LEVELS:
+    for k in LEARNED_LEVELS if store_root is not None else ():
         path = store_root / f"level{k}" / "evaluation.json"
         if path.is_file():
             own[k] = json.loads(path.read_text())
     return matrix, own
 
 
-def claims_readme_body(matrix_file: Path, store_root: Path) -> str:
-    claims = check_claims(*read_results(matrix_file, store_root))
-    return (claims_table(claims) + "\n\nComputed from `results/matrix/matrix.json` and `policies/level<k>/evaluation.json` "
-            "by `python -m levelk_sumo.cli claims --update-readme` (which `make evaluate` and `make evaluate-level` also run).\n")
+def claims_readme_body(matrix_file: Path, store_root: Path | None, footer: str) -> str:
+    """The README section: the table, then ``footer`` (which files, which command)."""
+    return f"{claims_table(check_claims(*read_results(matrix_file, store_root)))}\n\n{footer}\n"

@@ -54,26 +54,44 @@ def replace_readme_section(name: str, body: str, readme: Path = README) -> bool:
     return True
 
 
-def refresh_claims_section() -> None:
-    """Rewrite README.md's table of the paper's claims from the shipped results (levelk_sumo.claims)."""
-    from levelk_sumo.claims import claims_readme_body
+def _claims_sources(ns: argparse.Namespace | None) -> tuple[Path, Path | None, str, str]:
+    """Matrix file, store (None for a matrix of other traffic), README footer and section of ``claims``."""
     from levelk_sumo.policy_store import PolicyStore
 
-    if replace_readme_section("claims", claims_readme_body(RESULTS_DIR / "matrix" / "matrix.json", PolicyStore().root)):
-        print("updated README.md (claims section)")
+    if ns is None or ns.matrix is None:
+        return (RESULTS_DIR / "matrix" / "matrix.json", PolicyStore().root,
+                "Computed from `results/matrix/matrix.json` and `policies/level<k>/evaluation.json` by "
+                "`python -m levelk_sumo.cli claims --update-readme` (which `make evaluate` and `make evaluate-level` "
+                "also run).", "claims")
+    section = ns.readme_section or "claims"
+    return (Path(ns.matrix), None,
+            f"Computed from `{ns.matrix}` alone by `python -m levelk_sumo.cli claims --matrix {ns.matrix} "
+            f"--readme-section {section} --update-readme`.", section)
+
+
+def refresh_claims_section(ns: argparse.Namespace | None = None) -> None:
+    """Rewrite README.md's table of the paper's claims from the results it names (levelk_sumo.claims)."""
+    from levelk_sumo.claims import claims_readme_body
+
+    matrix_file, store_root, footer, section = _claims_sources(ns)
+    if replace_readme_section(section, claims_readme_body(matrix_file, store_root, footer)):
+        print(f"updated README.md ({section} section)")
 
 
 def cmd_claims(ns: argparse.Namespace) -> int:
+    """The paper's claims checked against the standard results, or against the matrix of ``--matrix`` alone."""
     from levelk_sumo.claims import check_claims, claims_table, read_results
-    from levelk_sumo.policy_store import PolicyStore
 
-    claims = check_claims(*read_results(RESULTS_DIR / "matrix" / "matrix.json", PolicyStore().root))
+    matrix_file, store_root, _, _ = _claims_sources(ns)
+    if ns.matrix is not None and not matrix_file.is_file():
+        raise ConfigError(f"no matrix at {matrix_file} (python -m levelk_sumo.cli evaluate writes one)")
+    claims = check_claims(*read_results(matrix_file, store_root))
     if not claims:
         print("no results to check the paper's claims against yet (make evaluate-level LEVEL=k, make evaluate)")
         return 0
     print(claims_table(claims))
     if ns.update_readme:
-        refresh_claims_section()
+        refresh_claims_section(ns)
     return 0
 
 
@@ -373,6 +391,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("claims", help="the paper's claims checked against results/matrix/ and policies/level<k>/evaluation.json")
+    p.add_argument("--matrix", default=None, help="check the matrix claims against this matrix.json alone (e.g. of other traffic)")
+    p.add_argument("--readme-section", default=None, help="README section to fill with --matrix (default: claims)")
     p.add_argument("--update-readme", action="store_true", help="write the table into README.md's claims section")
     p.set_defaults(func=cmd_claims)
 

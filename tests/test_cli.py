@@ -80,3 +80,14 @@ def test_an_evaluation_in_other_traffic_never_overwrites_the_shipped_one(tmp_pat
     (other.level_dir(1) / "model.zip").write_bytes(b"another policy")
     assert cli._evaluation_path(varied, other, 1, as_policy) != path  # another policy, another file
     assert cli._evaluation_path(argparse.Namespace(**{**vars(varied), "out": "x.json"}), shipped, 1, as_policy) == Path("x.json")
+
+
+def test_claims_of_another_matrix_are_the_matrix_claims_alone(tmp_path, capsys):
+    from tests.test_claims import matrix_of, paper_like
+
+    assert main(["claims", "--matrix", str(tmp_path / "nope.json")]) == 2
+    assert f"no matrix at {tmp_path / 'nope.json'}" in capsys.readouterr().err
+    (tmp_path / "matrix.json").write_text(json.dumps(matrix_of(paper_like, lambda p, e: 0.03)))
+    assert main(["claims", "--matrix", str(tmp_path / "matrix.json")]) == 0
+    table = capsys.readouterr().out
+    assert "… regardless of the environment" in table and "own training population" not in table  # not the store's

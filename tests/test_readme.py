@@ -47,7 +47,7 @@ def test_a_headroom_section_is_its_verdicts(level):
 
 def test_the_claims_section_is_computed_from_the_results():
     from levelk_sumo.claims import claims_readme_body
-    from levelk_sumo.policy_store import PolicyStore
+    from levelk_sumo.cli import _claims_sources
 
-    body = claims_readme_body(REPO_ROOT / "results" / "matrix" / "matrix.json", PolicyStore().root)
-    assert section("claims") == body.rstrip() + "\n"
+    matrix_file, store_root, footer, name = _claims_sources(None)
+    assert section(name) == claims_readme_body(matrix_file, store_root, footer)
