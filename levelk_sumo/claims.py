@@ -166,6 +166,11 @@ def read_results(matrix_file: Path, store_root: Path | None) -> tuple[dict[str, 
     return matrix, own
 
 
-def claims_readme_body(matrix_file: Path, store_root: Path | None, footer: str) -> str:
-    """The README section: the table, then ``footer`` (which files, which command)."""
-    return f"{claims_table(check_claims(*read_results(matrix_file, store_root)))}\n\n{footer}\n"
+def claims_readme_body(matrix_file: Path, store_root: Path | None, footer: str, with_matrix: bool = False) -> str:
+    """The README section: the matrix table if asked (success / collision / time-out %), the claims,
+    then ``footer`` (which files, which command)."""
+    from levelk_sumo.matrix import markdown_table
+
+    matrix, own = read_results(matrix_file, store_root)
+    table = markdown_table(matrix) + "\n\n(success / collision / time-out % per cell)\n\n" if with_matrix and matrix else ""
+    return f"{table}{claims_table(check_claims(matrix, own))}\n\n{footer}\n"

@@ -74,7 +74,7 @@ def refresh_claims_section(ns: argparse.Namespace | None = None) -> None:
     from levelk_sumo.claims import claims_readme_body
 
     matrix_file, store_root, footer, section = _claims_sources(ns)
-    if replace_readme_section(section, claims_readme_body(matrix_file, store_root, footer)):
+    if replace_readme_section(section, claims_readme_body(matrix_file, store_root, footer, with_matrix=store_root is None)):
         print(f"updated README.md ({section} section)")
 
 

@@ -51,3 +51,17 @@ def test_the_claims_section_is_computed_from_the_results():
 
     matrix_file, store_root, footer, name = _claims_sources(None)
     assert section(name) == claims_readme_body(matrix_file, store_root, footer)
+
+
+def test_the_policy_traffic_claims_section_is_computed_from_its_matrix():
+    import argparse
+
+    from levelk_sumo.claims import claims_readme_body
+    from levelk_sumo.cli import _claims_sources
+
+    ns = argparse.Namespace(matrix="results/matrix_a4750c21/matrix.json", readme_section="claims_policy_traffic")
+    matrix_file, store_root, footer, name = _claims_sources(ns)
+    assert store_root is None and name == "claims_policy_traffic"
+    matrix = json.loads((REPO_ROOT / matrix_file).read_text())
+    assert matrix["config"]["learned_after_passing"] == "policy"  # the traffic the README says it is
+    assert section(name) == claims_readme_body(REPO_ROOT / matrix_file, None, footer, with_matrix=True)
