@@ -194,22 +194,21 @@ def train_config_files(level: int, user_file: str | None) -> list[Path]:
 
 
 def cmd_train_level(ns: argparse.Namespace) -> int:
-    from levelk_sumo.training import TrainConfig, check_resumable, finished_run_in_store, train_level
+    from levelk_sumo.training import TrainConfig, finished_run_in_store, train_level
 
     overrides = parse_overrides(ns.set or [])
     if ns.level is not None:
         overrides["level"] = str(ns.level)
     level = load_config(TrainConfig, ns.config, overrides).level  # validates the level before any file is looked for
     config = load_config(TrainConfig, train_config_files(level, ns.config), overrides)
-    done = finished_run_in_store(config, ns.runs, ns.store)
-    if done is not None:
-        check_resumable(Path(ns.runs) / f"level{level}", config)  # other settings than the run's: still an error
-        print(f"level {level}: the run in {Path(ns.runs) / f'level{level}'} finished its {config.total_timesteps} "
-              f"interactions and {done} holds its policy; nothing to do (raise total_timesteps to train on)")
-        return 0
+    already = finished_run_in_store(config, ns.runs, ns.store) is not None
     t0 = time.perf_counter()
-    out = train_level(config, run_root=ns.runs, store_root=ns.store)
-    print(f"level {config.level} saved to {out} ({time.perf_counter() - t0:.0f} s this session)")
+    out = train_level(config, run_root=ns.runs, store_root=ns.store)  # a finished, saved run: checked, then left as it is
+    if already:
+        print(f"level {level}: the run in {Path(ns.runs) / f'level{level}'} finished its {config.total_timesteps} "
+              f"interactions and {out} holds its policy; nothing to do (raise total_timesteps to train on)")
+    else:
+        print(f"level {config.level} saved to {out} ({time.perf_counter() - t0:.0f} s this session)")
     return 0
 
 
