@@ -36,7 +36,7 @@ def test_the_matrix_section_is_matrix_json():
     assert body.startswith(markdown_table(matrix) + "\n\n") and wall_note(matrix) in body
 
 
-@pytest.mark.parametrize("level", [1, 3])
+@pytest.mark.parametrize("level", [1, 3, 5])
 def test_a_headroom_section_is_its_verdicts(level):
     result_file = f"results/headroom_level{level}.json"
     result = json.loads((REPO_ROOT / result_file).read_text())
