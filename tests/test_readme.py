@@ -65,3 +65,15 @@ def test_the_policy_traffic_claims_section_is_computed_from_its_matrix():
     matrix = json.loads((REPO_ROOT / matrix_file).read_text())
     assert matrix["config"]["learned_after_passing"] == "policy"  # the traffic the README says it is
     assert section(name) == claims_readme_body(REPO_ROOT / matrix_file, None, footer, with_matrix=True)
+
+
+def test_level_2_evaluates_the_same_in_both_traffics_as_the_readme_says():
+    """Why level 2 was not retrained with cruise: its shipped evaluation (cruise, the default) and the
+    same episodes in policy traffic have the same outcomes."""
+    cruise = json.loads((REPO_ROOT / "policies" / "level2" / "evaluation.json").read_text())
+    policy = json.loads((REPO_ROOT / "results" / "evaluate_level" / "level2-53fda054.json").read_text())
+    assert policy["overrides"]["set"] == ["learned_after_passing=policy"] and not cruise["overrides"]["set"]
+    assert policy["first_seed"] == cruise["first_seed"] and policy["episodes"] == cruise["episodes"] == 500
+    for key in ("success", "collision", "timeout", "mean_reward", "mean_time"):
+        assert policy[key] == cruise[key], key
+    assert "`results/evaluate_level/level2-53fda054.json`" in README.read_text()
