@@ -71,7 +71,7 @@ class TrainConfig:
     level: int = 1
     total_timesteps: int = 500_000  # env interactions (decisions), all env processes together
     n_envs: int = 2  # env processes (libsumo allows one simulation per process)
-    seed: int = 0
+    seed: int = 0  # the training seed: network init, exploration and the training episodes (see env_seed_base)
     eval_every: int = 25_000  # env interactions between evaluations
     eval_episodes: int = 60
     eval_n_cars: int = 50
@@ -570,7 +570,7 @@ def train_level(
     background = load_background_policies(eval_config, store.root)  # names a missing/wrong policy before any process starts
     eval_env = LevelKMergeEnv(eval_config, background_policies=background)
     try:
-        vec_env = make_vec_env(env_config, config.n_envs, config.seed + 7919 * _resume_count(checkpoint), store.root)
+        vec_env = make_vec_env(env_config, config.n_envs, env_seed_base(config.seed) + 7919 * _resume_count(checkpoint), store.root)
     except BaseException:
         eval_env.close()
         raise
@@ -660,6 +660,16 @@ def choose_candidate(config: TrainConfig, checkpoint: Checkpoint, eval_config: E
         summary = summarise(episode_results(records[spec.name]))
         table.append(dict(row, validation={k: summary[k]["rate"] for k in ("success", "collision", "timeout")}))
     return max(table, key=lambda r: _rank(r["validation"])), table
+
+
+TRAINING_SEED_STRIDE = 10_000
+
+
+def env_seed_base(training_seed: int) -> int:
+    """The first training-episode seed of a training seed: env process i of a run starts at base + i
+    (+ 7919 per restart).  Seeds are ``TRAINING_SEED_STRIDE`` apart, so the training episodes of
+    two training seeds never share an RNG stream; seed 0's base is 0, as the shipped runs had."""
+    return TRAINING_SEED_STRIDE * int(training_seed)
 
 
 def _resume_count(checkpoint: Checkpoint) -> int:
