@@ -30,7 +30,7 @@ def _make_task_env(task: str, config, **kwargs):
     import dataclasses
 
     from levelk_sumo.config import EnvConfig, from_dict
-    from levelk_sumo.env import LevelKMergeEnv
+    from levelk_sumo.envs.merge_env import LevelKMergeEnv
 
     if config is None:
         config = EnvConfig()

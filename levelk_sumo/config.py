@@ -1,6 +1,6 @@
 """Typed configuration: dataclasses filled from YAML files and ``--key=value`` CLI overrides.
 
-Every number of ../shared/DESIGN.md lives here, with its unit; where the paper is silent
+Every number of the model (docs/model.md) lives here, with its unit; where the paper is silent
 the field's comment names the assumption.  Unknown keys are rejected with a message
 that names the key and lists the valid ones.
 """
@@ -76,7 +76,7 @@ class EgoIdmParams:
 
 @dataclass(frozen=True)
 class VehicleParams:
-    """Geometry and actuation limits shared by every car (DESIGN.md section 3)."""
+    """Geometry and actuation limits shared by every car (docs/model.md section 2)."""
 
     length: float = 4.0  # m
     width: float = 1.8  # m
@@ -96,7 +96,7 @@ class VehicleParams:
 
 @dataclass(frozen=True)
 class SceneParams:
-    """Initial scene (paper Table II and text; DESIGN.md section 2)."""
+    """Initial scene (paper Table II and text; docs/model.md section 1)."""
 
     n_cars: tuple[int, int] = (10, 50)  # background cars, drawn U{low..high} per episode
     gap: Range = (1.0, 6.0)  # m, bumper-to-bumper gap between consecutive cars of a lane

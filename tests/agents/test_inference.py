@@ -6,8 +6,8 @@ import torch
 
 from levelk_sumo.agents.inference import StackedQNetwork
 from levelk_sumo.agents.networks import LevelKDQNPolicy, default_policy_kwargs
-from levelk_sumo.population import PolicyBank
-from levelk_sumo.policy_store import FrozenPolicy
+from levelk_sumo.envs.population import PolicyBank
+from levelk_sumo.agents.store import FrozenPolicy
 import gymnasium as gym
 
 EGO, SLOTS, SLOT = 8, 8, 5

@@ -1,0 +1,3 @@
+from levelk_sumo.cli.app import main
+
+raise SystemExit(main())

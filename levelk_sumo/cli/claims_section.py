@@ -1,0 +1,30 @@
+"""The claims section: which results it is computed from, and its rewrite."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from levelk_sumo.agents.store import PolicyStore
+from levelk_sumo.cli.common import SHIPPED_RESULTS
+from levelk_sumo.reporting.documents import replace_section
+from levelk_sumo.reporting.tables import claims_readme_body
+
+
+def claims_sources(ns: argparse.Namespace | None) -> tuple[Path, Path | None, str, str]:
+    """Matrix file, store (None for a matrix of other traffic), README footer and section of ``claims``."""
+    if ns is None or ns.matrix is None:
+        return (SHIPPED_RESULTS / "matrix" / "matrix.json", PolicyStore().root,
+                "Computed from `results/matrix/matrix.json` and `policies/level<k>/evaluation.json` by "
+                "`python -m levelk_sumo.cli claims --update-readme` (which `make evaluate` and `make evaluate-level` "
+                "also run).", "claims")
+    section = ns.readme_section or "claims"
+    return (Path(ns.matrix), None,
+            f"Computed from `{ns.matrix}` alone by `python -m levelk_sumo.cli claims --matrix {ns.matrix} "
+            f"--readme-section {section} --update-readme`.", section)
+
+
+def refresh_claims_section(ns: argparse.Namespace | None = None) -> None:
+    """Rewrite the table of the paper's claims from the results it names (levelk_sumo.evaluation.claims)."""
+    matrix_file, store_root, footer, section = claims_sources(ns)
+    replace_section(section, claims_readme_body(matrix_file, store_root, footer, with_matrix=store_root is None))

@@ -1,0 +1,77 @@
+"""Options and helpers that several commands share."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from levelk_sumo.config import EnvConfig, load_config, parse_overrides
+from levelk_sumo.evaluation.fanout import LocalBackend, RecordingTarget, make_backend, record_episodes, run_spec
+from levelk_sumo.resources import CHECKOUT
+from levelk_sumo.rules import EVALUATION_SEED
+
+OUTPUTS = Path("outputs")  # where results go without --out or --update-readme (relative to the current directory)
+SHIPPED_RESULTS = CHECKOUT / "results"  # the committed results: written only with --update-readme
+DOCS = CHECKOUT / "docs"  # the committed figures: likewise
+
+
+def env_config_from_args(ns: argparse.Namespace, defaults: dict[str, str] | None = None) -> EnvConfig:
+    """The EnvConfig of ``--config`` and ``--set`` on top of ``defaults`` (unknown keys are named)."""
+    overrides = dict(defaults or {})
+    overrides.update(parse_overrides(ns.set or []))
+    return load_config(EnvConfig, ns.config, overrides)
+
+
+def results_dir(ns: argparse.Namespace) -> Path:
+    """The committed results folder with --update-readme, else ``outputs/``."""
+    return SHIPPED_RESULTS if getattr(ns, "update_readme", False) else OUTPUTS
+
+
+def add_config_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", help="YAML file of EnvConfig fields")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config field (repeatable)")
+
+
+def add_level_args(p: argparse.ArgumentParser, episodes: int) -> None:
+    """The env config options, --level, --env-level, --episodes, --seed and --store of a command on one trained level."""
+    add_config_args(p)
+    p.add_argument("--level", type=int, required=True)
+    p.add_argument("--env-level", type=int, default=None, help="population of a level-j environment (default: its training one)")
+    p.add_argument("--episodes", type=int, default=episodes)
+    p.add_argument("--seed", type=int, default=EVALUATION_SEED, help="seed of the first episode (episode i uses seed+i)")
+    p.add_argument("--store", default=None, help="policy store folder (default: the shipped policies/)")
+
+
+def add_fanout_args(p: argparse.ArgumentParser, record: bool = True) -> None:
+    """--workers, --ray-address, --no-progress (and --record-collisions) of the evaluation commands."""
+    p.add_argument("--workers", type=int, default=None, help="worker processes or Ray actors (default: all cores / cluster CPUs)")
+    p.add_argument("--ray-address", default=None, help="run on a Ray cluster (e.g. auto, ray://host:10001, local; "
+                   "default: RAY_ADDRESS if set, else local processes)")
+    if record:
+        p.add_argument("--record-collisions", default=None, metavar="DIR",
+                       help="run the collision episodes again, recorded for `replay`, into DIR/seed_<seed>")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def add_publish_arg(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--update-readme", action="store_true",
+                   help=f"publish: write {what} (committed files; without it nothing committed changes)")
+
+
+def run_batch(ns: argparse.Namespace, spec, description: str) -> tuple[list, float]:
+    """The spec's episodes on the chosen backend (and, with --record-collisions, its collisions
+    run again and recorded for ``replay``); the results and the wall time (s)."""
+    t0 = time.perf_counter()
+    results = run_spec(spec, make_backend(ns.workers, ns.ray_address), progress=not ns.no_progress, description=description)
+    if ns.record_collisions:
+        hit = [r for r in results if r.outcome == "collision"]
+        again = record_episodes(spec, [r.seed for r in hit], RecordingTarget(str(ns.record_collisions)), LocalBackend(ns.workers))
+        for first, rerun in zip(hit, again):
+            if (rerun.outcome, rerun.steps) != (first.outcome, first.steps):
+                print(f"warning: seed {first.seed} re-ran as {rerun.outcome} after {rerun.steps} decisions, not "
+                      f"{first.outcome} after {first.steps}: the controller is not deterministic", file=sys.stderr)
+        print(f"recorded {len(hit)} collision episode(s) in {ns.record_collisions}: "
+              f"{' '.join(f'seed_{r.seed}' for r in hit) or '-'} (python -m levelk_sumo.cli replay DIR/seed_<seed>)")
+    return results, time.perf_counter() - t0

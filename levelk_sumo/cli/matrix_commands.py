@@ -1,0 +1,105 @@
+"""The ``evaluate`` (the policy x environment matrix) and ``plots`` commands."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from pathlib import Path
+
+from levelk_sumo.agents.store import PolicyStore
+from levelk_sumo.cli.claims_section import refresh_claims_section
+from levelk_sumo.cli.common import (
+    DOCS, OUTPUTS, SHIPPED_RESULTS, add_config_args, add_fanout_args, add_publish_arg, env_config_from_args, results_dir,
+)
+from levelk_sumo.config import to_dict
+from levelk_sumo.evaluation.fanout import LocalBackend, make_backend
+from levelk_sumo.evaluation.matrix import (
+    DEFAULT_BASE_SEED, make_spec, measure_speedup, parse_levels, run_matrix, select_cells, standard_config, write_matrix,
+)
+from levelk_sumo.reporting.documents import replace_section
+from levelk_sumo.reporting.figures import load_matrix, make_figures, plot_training_curves
+from levelk_sumo.reporting.tables import markdown_table, readme_body, wall_note
+
+
+def cmd_evaluate(ns) -> int:
+    t0 = time.perf_counter()
+    base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
+    standard = to_dict(base) == to_dict(standard_config())
+    tag = "" if standard else "_" + hashlib.sha256(json.dumps(to_dict(base), sort_keys=True).encode()).hexdigest()[:8]
+    out = Path(ns.out) if ns.out else results_dir(ns) / f"matrix{tag}"  # a held-out config gets its own folder
+    figures = Path(ns.figures) if ns.figures else (DOCS if standard and ns.update_readme else out)
+    store = PolicyStore(ns.store)
+    rows, cols = select_cells(store, base, parse_levels(ns.levels), parse_levels(ns.env_levels))  # before any worker starts
+    if ns.speedup:
+        measure_speedup(make_spec(rows[0], cols[0], base, store, ns.episodes, ns.seed))
+        print(f"total wall time: {time.perf_counter() - t0:.1f} s")
+        return 0
+    backend = make_backend(ns.workers, ns.ray_address)
+    matrix = run_matrix(base, store, out, rows, cols, ns.episodes, ns.seed, backend, progress=not ns.no_progress)
+    if ns.speedup_episodes > 0 and isinstance(backend, LocalBackend):
+        # the last cell (highest levels: the most learned cars) timed again with 1 and 2 workers
+        spec = make_spec(rows[-1], cols[-1], base, store, min(ns.speedup_episodes, ns.episodes), ns.seed)
+        matrix["speedup"] = {"cell": spec.name, "episodes": spec.episodes,
+                             **{k: round(v, 3) for k, v in measure_speedup(spec).items()}}
+        write_matrix(matrix, out)
+    print(markdown_table(matrix))
+    print("(success / collision / time-out %)")
+    print(wall_note(matrix))
+    print(f"wrote {out / 'matrix.json'} and {out / 'matrix.csv'}; {len(matrix['cells_computed'])} cell(s) computed, "
+          f"{len(matrix['cells']) - len(matrix['cells_computed'])} read back from {out / 'cells'}")
+    if not ns.no_plots:
+        make_figures(matrix, store, figures)
+    if ns.update_readme:
+        if not standard:
+            print("docs not updated: only the standard 50-car matrix goes there")
+        elif replace_section("matrix", readme_body(matrix, "make evaluate")):
+            refresh_claims_section()
+    print(f"total wall time: {time.perf_counter() - t0:.1f} s ({matrix['backend']}, {matrix['episodes_run']} episodes run)")
+    return 0
+
+
+def cmd_plots(ns) -> int:
+    path = Path(ns.matrix) if ns.matrix else SHIPPED_RESULTS / "matrix" / "matrix.json"
+    if ns.matrix is None and not path.is_file():
+        print(f"no matrix at {path} yet (make evaluate): drawing the training curves only")
+        matrix = None
+    else:
+        matrix = load_matrix(path)
+    folder = Path(ns.figures) if ns.figures else (DOCS if ns.update_readme else OUTPUTS / "figures")
+    make_figures(matrix, PolicyStore(ns.store), folder)
+    if ns.ablation:
+        curves = {"full agent (double Q, PER, dueling)": PolicyStore(ns.store).metadata(1).get("evaluations", []),
+                  "vanilla DQN": PolicyStore(ns.ablation).metadata(1).get("evaluations", [])}
+        print(f"wrote {plot_training_curves(curves, folder / 'ablation_level1.png', title='Level 1: full agent vs vanilla DQN')}")
+    return 0
+
+
+def add_commands(sub) -> None:
+    """The ``evaluate`` and ``plots`` subcommands."""
+    p = sub.add_parser("evaluate", help="the policy-level x environment-level matrix (default 6 x 6, 500 episodes per cell)")
+    add_config_args(p)
+    p.add_argument("--episodes", type=int, default=500, help="episodes per cell")
+    p.add_argument("--levels", default=None, help="policy rows, e.g. 0,1 (default: 0..5, missing ones skipped)")
+    p.add_argument("--env-levels", default=None, help="environment columns, e.g. 0,1 (default: 0..5, missing ones skipped)")
+    p.add_argument("--seed", type=int, default=DEFAULT_BASE_SEED,
+                   help="base seed: episode i of cell (p, e) uses seed + 1000000 p + 100000 e + i")
+    add_fanout_args(p, record=False)
+    p.add_argument("--store", default=None, help="policy store folder (default: policies/)")
+    p.add_argument("--out", default=None, help="results folder (default: outputs/matrix, with --update-readme the committed "
+                   "results/matrix; a held-out config: matrix_<hash>)")
+    p.add_argument("--figures", default=None, help="figures folder (default: the results folder; docs/ with --update-readme)")
+    p.add_argument("--speedup", action="store_true", help="only time the first selected cell with 1 and 2 worker processes")
+    p.add_argument("--speedup-episodes", type=int, default=100,
+                   help="after the matrix, time its last cell's first N episodes with 1 and 2 local workers (0: skip)")
+    add_publish_arg(p, "results/matrix/, docs/matrix.png, docs/training_curves.png and the matrix and claims sections")
+    p.add_argument("--no-plots", action="store_true")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("plots", help="redraw docs/matrix.png and docs/training_curves.png from saved results")
+    p.add_argument("--matrix", default=None, help="matrix JSON (default: results/matrix/matrix.json)")
+    p.add_argument("--store", default=None, help="policy store folder with the training curves (default: policies/)")
+    p.add_argument("--ablation", default=None, help="a store with a vanilla-DQN level 1: also draw docs/ablation_level1.png")
+    p.add_argument("--figures", default=None, help="output folder (default: outputs/figures; docs/ with --update-readme)")
+    add_publish_arg(p, "the figures into docs/")
+    p.set_defaults(func=cmd_plots)

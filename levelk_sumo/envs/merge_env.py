@@ -1,0 +1,419 @@
+"""The SUMO co-simulated Gymnasium env of the merging (and keep-lane) task.
+
+Every 0.1 s step the project computes all cars' motion (vectorised numpy) and pushes their
+poses to SUMO through :mod:`levelk_sumo.sumo.bridge`; SUMO holds the network, the scene
+for sumo-gui, and saved states.  The agent decides every ``decision_period`` steps
+(0.5 s).  Car index 0 is the ego (the observer of the returned observation), 1 the
+blocked car, 2.. the background.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import gymnasium as gym
+import numpy as np
+
+from levelk_sumo.sumo import scenarios
+from levelk_sumo.sim.collision import collisions_with
+from levelk_sumo.config import EnvConfig, from_dict, to_dict
+from levelk_sumo.sim.drivers import IdmArrays, mobil_lane_choice, sample_idm_arrays
+from levelk_sumo.sim.dynamics import VehicleArrays
+from levelk_sumo.sim.physics import advance_scene
+from levelk_sumo.errors import ConfigError, PolicyError
+from levelk_sumo.sim.observation import OBS_BOUND, encode_observations, observation_size
+from levelk_sumo.envs.population import RULE_BASED, BackgroundPolicy, PolicyBank, check_policies, draw_levels
+from levelk_sumo.sumo.scenarios import load_road_geometry
+from levelk_sumo.rules import car_colours as colours_by_driver
+from levelk_sumo.sim.spawn import BLOCKED, EGO, FIRST_BACKGROUND, check_capacity, spawn_scene
+
+N_ACTIONS = 6
+AGENT = -1  # driver code of the car the env's action drives
+STATIC = -2  # driver code of the blocked car
+
+
+def decode_actions(actions: np.ndarray, speeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Action ``a`` in 0..5 -> (desired speed m/s, change-lane flag): ``a = 3 * change + speed_index``."""
+    actions = np.asarray(actions, dtype=np.int64)
+    return speeds[actions % 3], actions >= 3
+
+
+class LevelKMergeEnv(gym.Env):
+    """Merging (odd levels) or keep-lane (even levels) in a dense jam, co-simulated with SUMO.
+
+    Actions: 6 = {0, 3, 5} m/s desired speed x {stay, change lane}; "stay" tracks the lane
+    the ego's centre is in, "change" the lane to its left (towards the top lane; in the top
+    lane it stays, as a left lane change in AutomotiveDrivingModels).  Observation: see
+    :mod:`levelk_sumo.sim.observation`.  ``info["reward_components"]`` names every reward term;
+    ``info["outcome"]`` is the first of "success", "collision" or "timeout" (what evaluations
+    count).  With ``task.end_at_success`` (default) a merging episode ends at its success;
+    without it (training) it goes on until the ego passes the blocked car, collides or runs
+    out of time, so that the passing reward is reachable.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        config: EnvConfig | Mapping[str, Any] | None = None,
+        render_mode: str | None = None,
+        background_policies: Mapping[int, BackgroundPolicy] | None = None,
+        scenario_dir: str | Path | None = None,
+        bridge_wrapper: Callable[[Any], Any] | None = None,
+    ):
+        if config is None:
+            config = EnvConfig()
+        elif isinstance(config, Mapping):
+            config = from_dict(EnvConfig, config)
+        elif not isinstance(config, EnvConfig):
+            raise ConfigError(f"config must be an EnvConfig or a mapping, got {type(config).__name__}")
+        self.config = config.validate()
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ConfigError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.render_mode = render_mode
+        self.files = scenarios.scenario_files(self.config.scenario, scenario_dir)
+        self.road = load_road_geometry(self.files.net)
+        check_capacity(self.config.scene, self.config.vehicle, self.road)
+        self.background_policies: dict[int, BackgroundPolicy] = dict(background_policies or {})
+        check_policies(self.config.population, self.background_policies)
+        self._policy_bank = PolicyBank(self.background_policies)
+
+        self.action_space = gym.spaces.Discrete(N_ACTIONS)
+        dim = observation_size(self.config.observation)
+        self.observation_space = gym.spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(dim,), dtype=np.float32)
+        self._speeds = np.asarray(self.config.action_speeds, dtype=np.float64)
+        self._lane_centres = np.asarray(self.road.lane_centres_y, dtype=np.float64)
+        self._lane_low = self._lane_centres - self.road.lane_width / 2
+        self._lane_high = self._lane_centres + self.road.lane_width / 2
+        self._bridge = None
+        self._bridge_wrapper = bridge_wrapper  # e.g. a recorder of the SUMO calls (benchmarks, replay)
+        self._episode = 0
+        self.state: VehicleArrays | None = None
+        #: Callables ``f()`` run at the end of every 0.1 s step (after SUMO stepped), e.g. a recorder.
+        self.sim_step_listeners: list[Callable[[], None]] = []
+
+    # ------------------------------------------------------------------ set-up
+
+    def _ensure_bridge(self, sumo_seed: int, reseed: bool) -> None:
+        from levelk_sumo.sumo.bridge import SumoBridge  # the one module that talks to SUMO
+
+        if self._bridge is None:
+            bridge = SumoBridge(self.files.sumocfg, gui=self.render_mode == "human", view_settings=self.files.view_settings)
+            bridge.start(sumo_seed)
+            self._bridge = self._bridge_wrapper(bridge) if self._bridge_wrapper else bridge
+        elif reseed:
+            self._bridge.reload(sumo_seed)
+        else:
+            self._bridge.clear()
+
+    @property
+    def bridge(self):
+        return self._bridge
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        rng = self.np_random
+        cfg = self.config
+        sumo_seed = int(rng.integers(0, 2**31 - 1))
+        self._ensure_bridge(sumo_seed, reseed=seed is not None)
+        options = options or {}
+        lo, hi = cfg.scene.n_cars
+        n_bg = int(options.get("n_cars", rng.integers(lo, hi + 1)))
+        scene = spawn_scene(rng, n_bg, cfg.scene, cfg.task, cfg.vehicle, self.road)
+        n = len(scene.x)
+        self.state = VehicleArrays(
+            x=scene.x.copy(),
+            y=scene.y.copy(),
+            vx=scene.speed * np.cos(scene.heading),
+            vy=scene.speed * np.sin(scene.heading),
+            heading=scene.heading.copy(),
+            steering=np.zeros(n),
+        )
+        self.lanes = self.road.lane_of(self.state.y)
+        self.target_lanes = scene.lanes.copy()
+        # drivers: per-car Table I parameters for everyone (used by level-0 cars)
+        dp = cfg.driver_params()
+        self.idm = sample_idm_arrays(rng, n, {name: getattr(dp, name) for name in IdmArrays.FIELDS})
+        self.eta_percept = rng.uniform(*dp.eta_percept, size=n)
+        self.cooperation = rng.uniform(*dp.cooperation, size=n)
+        self.driver = np.zeros(n, dtype=np.int64)
+        self.driver[FIRST_BACKGROUND:] = draw_levels(rng, scene.lanes[FIRST_BACKGROUND:], cfg.scene.merging_lane, cfg.population)
+        self.driver[BLOCKED] = STATIC
+        self.driver[EGO] = AGENT if cfg.ego_driver == "agent" else RULE_BASED
+        learned = self.driver > RULE_BASED
+        agent_like = learned | (self.driver == AGENT)
+        ego_idm = cfg.ego_idm
+        for name in ("time_headway", "s_min", "a_max", "d_cmf", "delta"):
+            getattr(self.idm, name)[agent_like] = getattr(ego_idm, name)
+        # agents decide their speed themselves; the IDM under it always brakes for cars cutting in
+        self.cooperation[agent_like] = 1.0
+        self.eta_percept[agent_like] = ego_idm.intrusion_margin
+        # lane roles (Algorithm 1): who may start a MOBIL lane change, and towards which lane
+        self.merging_role = scene.lanes == cfg.scene.merging_lane
+        self.idm.v_des[BLOCKED] = 0.0
+        self._derive_driver_masks()
+
+        self.time = 0.0
+        self.top_lane_time = 0.0
+        self.passed = False
+        self.outcome: str | None = None
+        self.done = False
+        self._episode += 1
+        self.ids = [f"e{self._episode}_{i}" for i in range(n)]
+        types = ["ego", "blocked"] + ["car"] * (n - FIRST_BACKGROUND)
+        self._bridge.add_vehicles(self.ids, types, self.lanes)
+        self._push_poses()
+        if self.render_mode == "human":
+            self._bridge.set_colors(self.ids, self.car_colours())
+            self._bridge.track(self.ids[EGO])
+        return self._observe(), self._info({})
+
+    def _derive_driver_masks(self) -> None:
+        self.movable = self.driver != STATIC
+        self.rule_based = self.driver == RULE_BASED
+        self.learned_levels = [int(lv) for lv in np.unique(self.driver[self.driver > RULE_BASED])]
+        missing = [lv for lv in self.learned_levels if lv not in self.background_policies]
+        if missing:
+            raise PolicyError(f"cars of level(s) {missing} have no policy; pass background_policies")
+
+    # ------------------------------------------------------------------ dynamics
+
+    def _observe_cars(self, observers: np.ndarray) -> np.ndarray:
+        s = self.state
+        return encode_observations(
+            observers,
+            s.x,
+            s.y,
+            s.vx,
+            s.vy,
+            s.heading,
+            s.steering,
+            self.lanes,
+            self.target_lanes,
+            lane_centres=self._lane_centres,
+            lane_width=self.road.lane_width,
+            blocked_x=float(s.x[BLOCKED]),
+            top_lane=self.config.scene.target_lane,
+            max_steering=self.config.vehicle.max_steering,
+            params=self.config.observation,
+        )
+
+    def _observe(self) -> np.ndarray:
+        return self._observe_cars(np.array([EGO]))[0]
+
+    def observe_cars(self, observers: np.ndarray) -> np.ndarray:
+        """Observations (M, obs_dim) of any cars, as the ego sees the world."""
+        return self._observe_cars(np.asarray(observers))
+
+    def _left_lane(self, lanes: np.ndarray) -> np.ndarray:
+        """The lane a "change lane" action targets: one to the left (up), if the road has it."""
+        return np.minimum(lanes + 1, self.road.n_lanes - 1)
+
+    def _apply_actions(self, cars: np.ndarray, actions: np.ndarray) -> None:
+        v_des, change = decode_actions(actions, self._speeds)
+        self.idm.v_des[cars] = v_des
+        lanes = self.lanes[cars]
+        self.target_lanes[cars] = np.where(change, self._left_lane(lanes), lanes)
+
+    def _decide_background(self) -> None:
+        """Level-0 lane choices (MOBIL); all learned cars: one observation batch, one forward pass."""
+        cfg = self.config
+        s = self.state
+        settled = self.rule_based & (self.target_lanes == self.lanes)
+        if cfg.mobil.lanes_keep_roles:  # merging cars still in the blocked lane; keep-lane cars never
+            settled &= self.merging_role & (self.lanes == cfg.scene.merging_lane)
+        if settled.any():
+            m = cfg.mobil
+            choice = mobil_lane_choice(
+                s.x, s.vx, self.lanes, self.road.n_lanes, self.idm, cfg.vehicle.length,
+                m.politeness, m.safe_braking, m.advantage_threshold, settled,
+            )
+            self.target_lanes = np.where(settled, choice.target_lane, self.target_lanes)
+        if self.learned_levels:
+            learned = self.driver > RULE_BASED
+            if cfg.learned_after_passing == "cruise":
+                past = self._past_blocked()
+                cruising = np.flatnonzero(learned & past)
+                self.idm.v_des[cruising] = cfg.task.desired_speed
+                self.target_lanes[cruising] = self.lanes[cruising]
+                learned &= ~past
+            cars = np.flatnonzero(learned)
+            if len(cars):
+                self._apply_actions(cars, self._policy_bank.act(self.driver[cars], self._observe_cars(cars)))
+
+    def _past_blocked(self) -> np.ndarray:
+        """Cars whose rear bumper is ahead of the blocked car's front bumper (bool per car)."""
+        length = self.config.vehicle.length
+        return self.state.x - length / 2 > self.state.x[BLOCKED] + length / 2
+
+    def _push_poses(self) -> None:
+        s = self.state
+        self._bridge.set_poses(s.x, s.y, s.heading, s.speed, self.lanes)
+
+    def _sim_step(self) -> bool:
+        """One 0.1 s step of every car; returns True if the ego collided."""
+        cfg = self.config
+        veh = cfg.vehicle
+        s = self.state
+        yields = self.np_random.random(len(s.x)) < self.cooperation
+        idm = self.idm
+        advance_scene(
+            s.x, s.y, s.vx, s.vy, s.heading, s.steering, self.lanes, self.target_lanes,
+            idm.v_des, idm.time_headway, idm.s_min, idm.a_max, idm.d_cmf, idm.delta,
+            self.eta_percept, yields, self.movable,
+            self._lane_low, self._lane_high, self._lane_centres, self.road.y_min, self.road.lane_width,
+            veh.kp_lat, veh.kd_lat, veh.max_brake, cfg.sim_step, veh.wheelbase, veh.max_steering, veh.max_steering_rate,
+            veh.max_lane_change_heading, veh.settle_factor,
+            veh.length, veh.width,
+        )
+        self.time += cfg.sim_step
+        self._push_poses()
+        self._bridge.step()
+        collided = collisions_with(EGO, s.x, s.y, s.heading, veh.length, veh.width).size > 0
+        for listener in self.sim_step_listeners:
+            listener()
+        return collided
+
+    def step(self, action):
+        if self.state is None:
+            raise RuntimeError("call reset() before step()")
+        if self.done:
+            raise RuntimeError(f"the episode ended ({self.outcome}); call reset()")
+        cfg = self.config
+        task = cfg.task
+        try:
+            valid = int(action) == action and 0 <= int(action) < N_ACTIONS
+        except (TypeError, ValueError):
+            valid = False
+        if not valid:
+            raise ValueError(f"action must be an integer in 0..{N_ACTIONS - 1}, got {action!r}")
+        if self.driver[EGO] == AGENT:
+            self._apply_actions(np.array([EGO]), np.array([int(action)]))
+        self._decide_background()
+        top = cfg.scene.target_lane
+        blocked_front = self.state.x[BLOCKED] + cfg.vehicle.length / 2
+        merging = task.task == "merge"
+        collided = passed_now = terminated = truncated = False
+        for _ in range(cfg.decision_period):
+            collided = self._sim_step()
+            in_top = self.lanes[EGO] == top
+            self.top_lane_time = self.top_lane_time + cfg.sim_step if in_top else 0.0
+            if not self.passed and self.state.x[EGO] > blocked_front:
+                self.passed = passed_now = True
+            # the outcome is the first of these events; it is what evaluations count
+            if self.outcome is None:
+                if collided:
+                    self.outcome = "collision"
+                elif merging and self.top_lane_time >= task.success_hold_time - 1e-9:
+                    self.outcome = "success"
+                elif not merging and self.passed and in_top:
+                    self.outcome = "success"
+                elif self.time >= task.timeout - 1e-9 and not (merging and in_top):
+                    # DESIGN section 6: a merging ego times out if still in its initial lane at 40 s;
+                    # one already in the top lane goes on until it has held it (<= hold time more)
+                    self.outcome = "timeout"
+            terminated = collided or (self.outcome == "success" and (task.end_at_success or self.passed))
+            truncated = not terminated and self.outcome is not None and self.time >= task.timeout - 1e-9
+            if terminated or truncated:
+                break
+        self.done = terminated or truncated
+        in_top = bool(self.lanes[EGO] == top)
+        top_reward = task.top_lane_reward_merge if merging else task.top_lane_reward_keep
+        components = {
+            "collision": task.collision_reward if collided else 0.0,
+            "speed_deviation": -task.speed_deviation_weight * abs(float(self.state.speed[EGO]) - task.desired_speed),
+            "top_lane": top_reward if in_top else 0.0,
+            "passing": task.passing_reward if passed_now else 0.0,
+        }
+        reward = float(sum(components.values()))
+        return self._observe(), reward, terminated, truncated, self._info(components)
+
+    def _info(self, components: dict[str, float]) -> dict[str, Any]:
+        info: dict[str, Any] = {
+            "reward_components": components,
+            "time": self.time,
+            "n_cars": len(self.state.x) - FIRST_BACKGROUND,
+            "ego_lane": int(self.lanes[EGO]),
+            "ego_speed": float(self.state.speed[EGO]),  # m/s
+            "outcome": self.outcome,
+        }
+        if self.done:
+            info["is_success"] = self.outcome == "success"
+        return info
+
+    # ------------------------------------------------------------------ saved moments
+
+    #: Per-episode arrays of the project's own state (everything SUMO does not hold).
+    _SNAPSHOT_ARRAYS = ("lanes", "target_lanes", "eta_percept", "cooperation", "driver", "merging_role")
+    _SNAPSHOT_SCALARS = ("time", "top_lane_time", "passed", "outcome", "done", "_episode")
+
+    def snapshot(self) -> dict[str, Any]:
+        """The project's state at this moment: car states, driver parameters, who drives which
+        car, episode clocks and the RNG state (a plain dict of numpy arrays and scalars).
+
+        Together with SUMO's own saved state it lets an episode continue exactly from here.
+        """
+        if self.state is None:
+            raise RuntimeError("call reset() before snapshot()")
+        snap: dict[str, Any] = {name: getattr(self, name).copy() for name in self._SNAPSHOT_ARRAYS}
+        snap.update({name: getattr(self, name) for name in self._SNAPSHOT_SCALARS})
+        for name in ("x", "y", "vx", "vy", "heading", "steering"):
+            snap[f"state_{name}"] = getattr(self.state, name).copy()
+        for name in IdmArrays.FIELDS:
+            snap[f"idm_{name}"] = getattr(self.idm, name).copy()
+        snap["ids"] = list(self.ids)
+        snap["rng_state"] = self.np_random.bit_generator.state
+        snap["config"] = to_dict(self.config)
+        return snap
+
+    def restore(self, snap: dict[str, Any], sumo_state: str | Path | None = None) -> np.ndarray:
+        """Continue from a :meth:`snapshot` (and, if given, a SUMO state file saved at the same moment).
+
+        Without ``sumo_state`` the cars are re-added to SUMO at the snapshot's poses.  Returns
+        the ego's observation.  The env's config must be the one the snapshot was taken with.
+        """
+        if snap.get("config") != to_dict(self.config):
+            raise ConfigError("the snapshot was taken with another env config; build the env from the recording's config")
+        if self._bridge is None:
+            self.reset(seed=0)  # starts SUMO; everything is overwritten below
+        for name in self._SNAPSHOT_ARRAYS:
+            setattr(self, name, np.array(snap[name]))
+        for name in self._SNAPSHOT_SCALARS:
+            setattr(self, name, snap[name])
+        self.state = VehicleArrays(*(np.array(snap[f"state_{n}"], dtype=np.float64) for n in ("x", "y", "vx", "vy", "heading", "steering")))
+        self.idm = IdmArrays(*(np.array(snap[f"idm_{n}"], dtype=np.float64) for n in IdmArrays.FIELDS))
+        self.ids = list(snap["ids"])
+        self.np_random.bit_generator.state = snap["rng_state"]
+        self._derive_driver_masks()
+        if sumo_state is not None:
+            self._bridge.load_state(sumo_state)
+            if list(self._bridge.ids) != self.ids:
+                raise ConfigError(f"SUMO state {sumo_state} holds other cars than the snapshot")
+        else:
+            self._bridge.clear()
+            types = ["ego", "blocked"] + ["car"] * (len(self.ids) - FIRST_BACKGROUND)
+            self._bridge.add_vehicles(self.ids, types, self.lanes)
+            self._push_poses()
+        return self._observe()
+
+    # ------------------------------------------------------------------ rendering & lifecycle
+
+    def car_colours(self) -> np.ndarray:
+        """RGBA (n, 4) of each car: ego blue, blocked car black, background by level."""
+        return colours_by_driver(self.driver, EGO, BLOCKED)
+
+    def render(self):
+        if self.render_mode == "rgb_array":
+            from levelk_sumo.sim.render import draw_scene
+
+            s = self.state
+            return draw_scene(
+                s.x, s.y, s.heading, self.car_colours(), self.road, self.config.vehicle, centre_x=float(s.x[EGO])
+            )
+        return None
+
+    def close(self):
+        if self._bridge is not None:
+            self._bridge.close()
+            self._bridge = None

@@ -1,0 +1,82 @@
+"""Who drives each background car: the rule-based level 0 or a frozen learned level-k policy."""
+
+from __future__ import annotations
+
+from typing import Mapping, Protocol, runtime_checkable
+
+import numpy as np
+
+from levelk_sumo.config import PopulationParams
+from levelk_sumo.errors import PolicyError
+
+RULE_BASED = 0
+
+
+@runtime_checkable
+class BackgroundPolicy(Protocol):
+    """A frozen policy that drives background cars: one batched call per decision step.
+
+    ``act`` maps observations (M, obs_dim) float32 of M cars to M discrete actions.
+    """
+
+    level: int
+
+    def act(self, observations: np.ndarray) -> np.ndarray: ...
+
+
+def draw_levels(rng: np.random.Generator, lanes: np.ndarray, bottom_lane: int, params: PopulationParams) -> np.ndarray:
+    """Level of each background car, uniform over its lane's allowed levels."""
+    bottom = lanes == bottom_lane
+    levels = np.empty(len(lanes), dtype=np.int64)
+    levels[bottom] = rng.choice(np.asarray(params.bottom_levels), size=int(bottom.sum()))
+    levels[~bottom] = rng.choice(np.asarray(params.top_levels), size=int((~bottom).sum()))
+    return levels
+
+
+def check_policies(params: PopulationParams, policies: Mapping[int, BackgroundPolicy]) -> None:
+    """Every learned level the population can draw must have a policy."""
+    needed = sorted({lv for lv in params.bottom_levels + params.top_levels if lv != RULE_BASED})
+    missing = [lv for lv in needed if lv not in policies]
+    if missing:
+        raise PolicyError(
+            f"the population draws level(s) {missing} but no policy was given for them; "
+            f"pass background_policies={{level: policy}} or train them (make train-level LEVEL=k)"
+        )
+    for level, policy in policies.items():
+        if not hasattr(policy, "act"):
+            raise PolicyError(f"background policy for level {level} has no act(observations) method")
+
+
+class PolicyBank:
+    """Actions of every learned background car from one batched forward pass.
+
+    Frozen per-vehicle Q-networks (:class:`levelk_sumo.agents.store.FrozenPolicy`) of all
+    levels are stacked into one network; other policy objects are called once per level.
+    """
+
+    def __init__(self, policies: Mapping[int, BackgroundPolicy]):
+        self.policies = dict(policies)
+        self.levels = sorted(self.policies)
+        self._stacked = None
+        q_nets = [getattr(self.policies[lv], "q_net", None) for lv in self.levels]
+        if self.levels and all(q is not None for q in q_nets):
+            from levelk_sumo.agents.inference import StackedQNetwork
+
+            try:
+                self._stacked = StackedQNetwork(q_nets)
+            except ValueError:  # architectures differ: fall back to one call per level
+                self._stacked = None
+        self._index = {lv: k for k, lv in enumerate(self.levels)}
+
+    def act(self, levels: np.ndarray, observations: np.ndarray) -> np.ndarray:
+        """Discrete actions (M,) of cars of ``levels`` (M,) observing ``observations`` (M, obs_dim)."""
+        if self._stacked is not None:
+            import torch
+
+            group = torch.from_numpy(np.fromiter((self._index[int(lv)] for lv in levels), dtype=np.int64, count=len(levels)))
+            return self._stacked(torch.from_numpy(np.ascontiguousarray(observations, dtype=np.float32)), group).argmax(dim=1).numpy()
+        actions = np.empty(len(levels), dtype=np.int64)
+        for level in np.unique(levels):
+            rows = levels == level
+            actions[rows] = self.policies[int(level)].act(observations[rows])
+        return actions

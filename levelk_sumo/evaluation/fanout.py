@@ -1,0 +1,382 @@
+"""Seeded episodes fanned out over worker processes or Ray actors: the project's one runner.
+
+Every evaluation command (``baseline``, ``evaluate-level``, the ``evaluate`` matrix, the
+recording of chosen episodes) describes its work as :class:`EpisodeBatchSpec` values: one
+env config, the ego's level, the policy files it needs, and a range of seeds.  A backend
+maps chunks of seeds to workers; each worker owns one env (libsumo: one simulation per
+process) and rebuilds it only when the spec changes.  Episode ``i`` of a spec is reset with
+seed ``first_seed + i``, so results do not depend on the backend or the number of workers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import json
+import math
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator, Sequence
+
+from levelk_sumo.config import EnvConfig, PopulationParams, to_dict
+from levelk_sumo.errors import ConfigError
+from levelk_sumo.evaluation.episodes import EpisodeResult, run_episode, summarise
+from levelk_sumo.agents.store import PolicyStore
+from levelk_sumo.rules import task_of_level
+
+
+def learned_levels(population: PopulationParams) -> list[int]:
+    """The learned (k >= 1) levels a population draws."""
+    return sorted({lv for lv in population.bottom_levels + population.top_levels if lv > 0})
+
+
+@dataclass(frozen=True)
+class RecordingTarget:
+    """Where and how a worker records its episodes (``recording.RecordEpisode``; local workers only)."""
+
+    out_dir: str
+    save_every: int | None = 10  # decisions between saved SUMO moments
+    save_on: tuple[str, ...] = ("start", "collision", "end")
+
+
+@dataclass(frozen=True)
+class EpisodeBatchSpec:
+    """Everything a worker needs to run seeded episodes of one env (picklable, self-contained).
+
+    ``policy`` is the ego's level (0: the rule-based driver); ``label`` names the batch (a
+    matrix cell ``p<p>_e<e>``, or a command's own name).
+    """
+
+    policy: int
+    label: str
+    config: EnvConfig  # the env: ego task/driver, population, scene
+    policies: tuple[tuple[int, bytes, bytes], ...]  # (level, model.zip, metadata.json) of ego and background
+    first_seed: int
+    episodes: int
+    recording: RecordingTarget | None = None
+
+    @property
+    def name(self) -> str:
+        return self.label
+
+    @property
+    def seeds(self) -> range:
+        return range(self.first_seed, self.first_seed + self.episodes)
+
+    @functools.cached_property
+    def env_key(self) -> str:
+        """Hash of what the worker's env and controller depend on (not the seeds); computed once."""
+        blob = json.dumps({
+            "config": to_dict(self.config), "policy": self.policy,
+            "policies": {lv: hashlib.sha256(model).hexdigest() for lv, model, _ in self.policies},
+        }, sort_keys=True)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    @property
+    def key(self) -> str:
+        """Hash of what the batch's numbers depend on: the env key, the first seed and the episodes."""
+        blob = json.dumps({"env": self.env_key, "first_seed": self.first_seed, "episodes": self.episodes})
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def policy_files(store: PolicyStore, levels) -> tuple[tuple[int, bytes, bytes], ...]:
+    """(level, model.zip, metadata.json) bytes of the given levels of ``store``, as specs carry them."""
+    return tuple((lv, (store.level_dir(lv) / "model.zip").read_bytes(), (store.level_dir(lv) / "metadata.json").read_bytes())
+                 for lv in levels)
+
+
+def build_spec(policy: int, label: str, config: EnvConfig, store: PolicyStore, first_seed: int, episodes: int,
+               recording: RecordingTarget | None = None, check: bool = True) -> EpisodeBatchSpec:
+    """The spec of ``episodes`` episodes from ``first_seed`` of ``config`` with a level-``policy`` ego.
+
+    The ego's and the background's policy files are read from ``store`` into the spec (so a
+    cluster needs no shared file system).  With ``check``, the env is built here once without
+    starting SUMO, so a bad config or a missing / wrong-task policy fails by name before any
+    worker starts.
+    """
+    if episodes < 1:
+        raise ConfigError(f"no episodes to run (episodes must be >= 1, got {episodes})")
+    if policy > 0 and config.ego_driver != "agent":
+        raise ConfigError(f"a level-{policy} ego needs ego_driver 'agent', got {config.ego_driver!r}")
+    levels = sorted(set(learned_levels(config.population)) | ({policy} if policy > 0 else set()))
+    store.require(levels)
+    for level in levels:
+        if store.metadata(level).get("task") != task_of_level(level):
+            raise ConfigError(f"level {level} in {store.level_dir(level)} is not a {task_of_level(level)!r} policy")
+    spec = EpisodeBatchSpec(policy, label, config, policy_files(store, levels), int(first_seed), int(episodes), recording)
+    if check:
+        from levelk_sumo.envs.merge_env import LevelKMergeEnv
+        from levelk_sumo.agents.store import load_background_policies
+
+        LevelKMergeEnv(config, background_policies=load_background_policies(config, store.root)).close()
+        if policy > 0:
+            store.load(policy, expect_task=task_of_level(policy))
+    return spec
+
+
+# ------------------------------------------------------------------------ the worker
+
+
+class EpisodeWorker:
+    """One worker's env: built for a spec on first use, kept for the spec's later chunks."""
+
+    def __init__(self):
+        import torch
+
+        torch.set_num_threads(1)
+        self.key = self.env = self.controller = self.store_dir = None
+
+    def run(self, spec: EpisodeBatchSpec, seeds: Sequence[int]) -> tuple[str, list[EpisodeResult], float]:
+        """Episodes of ``spec`` with the given seeds (in order), and the worker's wall time (s) for them."""
+        t0 = time.perf_counter()
+        if (spec.env_key, spec.recording) != self.key:
+            self._build(spec)
+        out = [run_episode(self.env, self.controller, seed) for seed in seeds]
+        return spec.name, out, time.perf_counter() - t0
+
+    def _build(self, spec: EpisodeBatchSpec) -> None:
+        from levelk_sumo.envs.merge_env import LevelKMergeEnv
+        from levelk_sumo.agents.store import load_background_policies
+
+        self.close()
+        self.store_dir = tempfile.mkdtemp(prefix="levelk_worker_store_")
+        for level, model, meta in spec.policies:  # a private copy: no shared file system needed on a cluster
+            folder = Path(self.store_dir) / f"level{level}"
+            folder.mkdir()
+            (folder / "model.zip").write_bytes(model)
+            (folder / "metadata.json").write_bytes(meta)
+        self.env = LevelKMergeEnv(spec.config, background_policies=load_background_policies(spec.config, self.store_dir))
+        if spec.recording is not None:
+            from levelk_sumo.envs.recording import RecordEpisode
+
+            rec = spec.recording
+            self.env = RecordEpisode(self.env, rec.out_dir, save_every=rec.save_every, save_on=rec.save_on)
+        if spec.policy > 0:
+            self.controller = PolicyStore(self.store_dir).load(spec.policy, expect_task=task_of_level(spec.policy))
+        else:
+            self.controller = lambda _obs: 0  # the rule-based ego ignores actions
+        self.key = (spec.env_key, spec.recording)
+
+    def close(self) -> None:
+        if self.env is not None:
+            self.env.close()
+        if self.store_dir:
+            shutil.rmtree(self.store_dir, ignore_errors=True)
+        self.key = self.env = self.controller = self.store_dir = None
+
+
+_worker: EpisodeWorker | None = None
+
+
+def _pool_init(warm: EpisodeBatchSpec | None = None, barrier=None) -> None:
+    global _worker
+    from multiprocessing.util import Finalize
+
+    _worker = EpisodeWorker()
+    Finalize(_worker, _worker.close, exitpriority=10)  # on the worker's normal exit: close SUMO, remove its files
+    if warm is not None:  # one discarded episode: env built, SUMO started, kernels loaded
+        _worker.run(warm, [warm.first_seed])
+    if barrier is not None:
+        barrier.wait()
+
+
+def _pool_run(task: tuple[EpisodeBatchSpec, Sequence[int]]) -> tuple[str, list[EpisodeResult], float]:
+    return _worker.run(*task)
+
+
+# ------------------------------------------------------------------------ backends
+
+
+class LocalBackend:
+    """``workers`` spawned processes (default: all cores); 1 worker runs in this process unless ``in_process=False``.
+
+    With ``warm`` (a spec), every worker first runs one discarded episode of it, and ``started``
+    is when all are warm (for timing without start-up).
+    """
+
+    def __init__(self, workers: int | None = None, in_process: bool | None = None, warm: EpisodeBatchSpec | None = None):
+        self.workers = workers or os.cpu_count() or 1
+        if self.workers < 1:
+            raise ConfigError(f"workers must be >= 1, got {self.workers}")
+        self.in_process = self.workers == 1 if in_process is None else in_process
+        self.warm, self.started = warm, None
+        self.label = f"local, {self.workers} worker process{'es' if self.workers > 1 else ''}"
+
+    def map(self, tasks: list) -> Iterator[tuple[str, list[EpisodeResult], float]]:
+        if self.in_process:
+            worker = EpisodeWorker()
+            try:
+                if self.warm is not None:
+                    worker.run(self.warm, [self.warm.first_seed])
+                self.started = time.perf_counter()
+                for task in tasks:
+                    yield worker.run(*task)
+            finally:
+                worker.close()
+            return
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")
+        barrier = ctx.Barrier(self.workers + 1) if self.warm is not None else None
+        with ctx.Pool(self.workers, initializer=_pool_init, initargs=(self.warm, barrier)) as pool:
+            if barrier is not None:
+                barrier.wait(timeout=600)
+            self.started = time.perf_counter()
+            yield from pool.imap_unordered(_pool_run, tasks, chunksize=1)
+            pool.close()
+            pool.join()
+
+    def close(self) -> None:
+        pass
+
+
+def import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError("a Ray cluster was asked for (--ray-address or RAY_ADDRESS) but ray is not installed; "
+                          "install it with pip install -e \".[ray]\"") from None
+    return ray
+
+
+class RayBackend:
+    """One Ray actor per worker (default: the cluster's CPUs), each owning one env.
+
+    ``address`` goes to ``ray.init`` ("auto", "ray://host:10001", "local", or None to read
+    RAY_ADDRESS); an already initialised Ray is used as it is.  Cluster nodes need this
+    package installed; policies travel inside the tasks.
+    """
+
+    def __init__(self, address: str | None = None, workers: int | None = None):
+        ray = import_ray()
+        self.ray, self.owns = ray, not ray.is_initialized()
+        if self.owns:
+            ray.init(address=address, log_to_driver=False, **({"include_dashboard": False} if address == "local" else {}))
+        self.workers = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+        actor = ray.remote(num_cpus=1)(EpisodeWorker)
+        self.actors = [actor.remote() for _ in range(self.workers)]
+        self.label = f"ray, {self.workers} actors"
+
+    def map(self, tasks: list) -> Iterator[tuple[str, list[EpisodeResult], float]]:
+        from ray.util import ActorPool
+
+        if any(spec.recording is not None for spec, _ in tasks):
+            raise ConfigError("recording episodes writes files on the worker's machine: use local workers for it")
+        yield from ActorPool(self.actors).map_unordered(lambda actor, task: actor.run.remote(*task), tasks)
+
+    def close(self) -> None:
+        try:
+            self.ray.get([actor.close.remote() for actor in self.actors], timeout=60)
+        except Exception:  # noqa: BLE001 - a dead actor has nothing left to close
+            pass
+        for actor in self.actors:
+            self.ray.kill(actor)
+        if self.owns:
+            self.ray.shutdown()
+
+
+def make_backend(workers: int | None = None, ray_address: str | None = None):
+    """Ray when an address is given (argument or RAY_ADDRESS), else local processes."""
+    address = ray_address or os.environ.get("RAY_ADDRESS")
+    return RayBackend(address, workers) if address else LocalBackend(workers)
+
+
+# ------------------------------------------------------------------------ running specs
+
+
+def _spec_file(out: Path, spec: EpisodeBatchSpec) -> Path:
+    return out / "cells" / f"{spec.name}-{spec.key}.json"
+
+
+def write_json(path: Path, data: Any, indent: int | None = 1) -> None:
+    """Written to a temporary name and renamed: a killed run leaves no half file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=indent))
+    os.replace(tmp, path)
+
+
+def batch_record(spec: EpisodeBatchSpec, results: list[EpisodeResult], worker_time: float) -> dict[str, Any]:
+    """Summary of a finished spec, with every episode's result in seed order."""
+    results = sorted(results, key=lambda r: r.seed)
+    return {"policy": spec.policy, "label": spec.label, "first_seed": spec.first_seed, "key": spec.key, **summarise(results),
+            "worker_time_s": round(worker_time, 2), "results": [dataclasses.asdict(r) for r in results]}
+
+
+def episode_results(record: dict[str, Any]) -> list[EpisodeResult]:
+    return [EpisodeResult(**r) for r in record["results"]]
+
+
+def run_specs(specs: list[EpisodeBatchSpec], backend, out: Path | None = None, progress: bool = True,
+              chunk: int | None = None, description: str | None = None) -> tuple[dict[str, dict], list[str]]:
+    """Records of every spec (finished ones read from ``out/cells``), and the names of the specs computed now."""
+    records, pending = {}, []
+    for spec in specs:
+        path = _spec_file(out, spec) if out is not None else None
+        if path is not None and path.is_file():
+            records[spec.name] = json.loads(path.read_text())
+        else:
+            pending.append(spec)
+    if not pending:
+        return records, []
+    tasks = []
+    for spec in pending:  # chunks of seeds, spec after spec: a worker rebuilds its env only between specs
+        size = chunk or max(1, min(20, math.ceil(spec.episodes / (4 * backend.workers))))
+        seeds = list(spec.seeds)
+        tasks += [(spec, seeds[i:i + size]) for i in range(0, len(seeds), size)]
+    by_name = {spec.name: spec for spec in pending}
+    done: dict[str, list[EpisodeResult]] = {name: [] for name in by_name}
+    worker_time = dict.fromkeys(by_name, 0.0)
+    bar = _progress(sum(s.episodes for s in pending), f"{description or 'episodes'} ({backend.label})") if progress else None
+    try:
+        for name, results, seconds in backend.map(tasks):
+            done[name] += results
+            worker_time[name] += seconds
+            if bar:
+                bar.update(len(results))
+            if len(done[name]) == by_name[name].episodes:  # finished: on disk at once, kept if interrupted later
+                records[name] = batch_record(by_name[name], done[name], worker_time[name])
+                if out is not None:
+                    write_json(_spec_file(out, by_name[name]), records[name], indent=None)
+    finally:
+        if bar:
+            bar.close()
+    return records, [s.name for s in pending]
+
+
+def run_spec(spec: EpisodeBatchSpec, backend, progress: bool = True, description: str | None = None) -> list[EpisodeResult]:
+    """The episodes of one spec, in seed order; the backend is closed afterwards."""
+    try:
+        records, _ = run_specs([spec], backend, progress=progress, description=description or spec.label)
+    finally:
+        backend.close()
+    return episode_results(records[spec.name])
+
+
+def record_episodes(spec: EpisodeBatchSpec, seeds: Sequence[int], recording: RecordingTarget, backend) -> list[EpisodeResult]:
+    """Run again and record the episodes of ``spec`` with the given seeds, into
+    ``recording.out_dir/seed_<seed>/``; their results in the order of ``seeds``.
+
+    Episodes are deterministic given the seed and the policy: a re-run that ends otherwise
+    than the first run is warned about.
+    """
+    specs = [dataclasses.replace(spec, label=f"{spec.label}_seed{seed}", first_seed=int(seed), episodes=1, recording=recording)
+             for seed in seeds]
+    if not specs:
+        return []
+    try:
+        records, _ = run_specs(specs, backend, progress=False)
+    finally:
+        backend.close()
+    return [episode_results(records[s.name])[0] for s in specs]
+
+
+def _progress(total: int, description: str):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=description, unit="ep", dynamic_ncols=True)

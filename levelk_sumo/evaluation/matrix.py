@@ -1,0 +1,187 @@
+"""The policy-level x environment-level evaluation matrix (paper section V, ``make evaluate``).
+
+Row ``p`` is the ego controller: the rule-based level 0 (``p = 0``) or the frozen level-p
+policy of the store; column ``e`` is a level-e environment (50 cars of levels 0..e:
+``curriculum_population(e + 1)``), or one ``custom`` column when the config sets its own
+population (held-out traffic).  Episode ``i`` of cell ``(p, e)`` is reset with seed
+
+    cell_seed(base_seed, p, e) + i = base_seed + 1_000_000 p + 100_000 e + i    (custom: e = 9)
+
+so every cell is reproducible on its own, whichever backend or worker count ran it.
+Cells fan out over local worker processes or Ray actors (:mod:`levelk_sumo.evaluation.fanout`); each
+worker owns one env (libsumo: one simulation per process), rebuilt only when the cell changes.  A finished cell
+is written to ``<out>/cells/p<p>_e<e>-<key>.json`` (key: hash of the cell's config, policy
+files, episodes and first seed) and never recomputed.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import time
+from pathlib import Path
+from typing import Any
+
+from levelk_sumo.config import EnvConfig, PopulationParams, to_dict
+from levelk_sumo.errors import ConfigError, PolicyError
+from levelk_sumo.evaluation.episodes import OUTCOMES, evaluation_env_config, rule_based_ego
+from levelk_sumo.evaluation.fanout import EpisodeBatchSpec, LocalBackend, build_spec, run_specs, write_json
+from levelk_sumo.agents.store import PolicyStore
+from levelk_sumo.rules import LEVELS, MATRIX_SEED, MAX_LEVEL, learned_levels, task_of_level
+
+CUSTOM = "custom"  # column of a config-given (held-out) population
+DEFAULT_BASE_SEED = MATRIX_SEED
+MAX_EPISODES = 100_000  # per cell: seeds of different cells never overlap
+
+
+def cell_seed(base_seed: int, policy: int, env: int | str) -> int:
+    """Seed of episode 0 of cell (policy, env); episode i uses ``cell_seed + i``."""
+    column = 9 if env == CUSTOM else int(env)
+    return int(base_seed) + 1_000_000 * int(policy) + 100_000 * column
+
+
+def cell_name(policy: int, env: int | str) -> str:
+    return f"p{policy}_e{env}" if env != CUSTOM else f"p{policy}_{CUSTOM}"
+
+
+def cell_config(policy: int, env: int | str, base: EnvConfig) -> EnvConfig:
+    """The env of cell (policy, env): the ego's task, the column's population, the rest from ``base``."""
+    if env == CUSTOM:
+        task = dataclasses.replace(base.task, task=task_of_level(policy)) if policy > 0 else base.task
+        config = dataclasses.replace(base, task=task)
+    else:
+        config = evaluation_env_config(policy, int(env), base)
+    return rule_based_ego(config) if policy == 0 else config
+
+
+def make_spec(policy: int, env: int | str, base: EnvConfig, store: PolicyStore, episodes: int, base_seed: int,
+              check: bool = False) -> EpisodeBatchSpec:
+    """The spec of cell (policy, env): its env config, the policy files it needs, its seeds."""
+    return build_spec(policy, cell_name(policy, env), cell_config(policy, env, base), store,
+                      cell_seed(base_seed, policy, env), episodes, check=check)
+
+
+# ------------------------------------------------------------------------ running the matrix
+
+
+def parse_levels(text: str | None) -> list[int] | None:
+    """``"0,1,3"`` -> [0, 1, 3] (levels 0..5)."""
+    if text is None:
+        return None
+    try:
+        levels = [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise ConfigError(f"levels must be comma-separated integers like 0,1,3, got {text!r}") from None
+    bad = [lv for lv in levels if lv not in LEVELS]
+    if bad or not levels:
+        raise ConfigError(f"levels must be in 0..{MAX_LEVEL}, got {text!r}")
+    return sorted(set(levels))
+
+
+def select_cells(store: PolicyStore, base: EnvConfig, rows: list[int] | None, cols: list[int] | None,
+                 say=print) -> tuple[list[int], list[int | str]]:
+    """Rows and columns to run: missing policies skip default ones (with a message), and raise for asked ones."""
+    def check_task(lv):
+        if store.metadata(lv).get("task") != task_of_level(lv):
+            raise PolicyError(f"level {lv} in {store.level_dir(lv)} is not a {task_of_level(lv)!r} policy")
+
+    custom = base.population != PopulationParams()
+    if custom and cols is not None and list(cols) != [CUSTOM]:
+        raise ConfigError("the config sets its own population (one 'custom' column): drop --env-levels")
+    if rows is not None:
+        store.require([p for p in rows if p > 0])
+    else:
+        rows = [p for p in LEVELS if p == 0 or store.has(p)]
+        if len(rows) < len(LEVELS):
+            say(f"skipping policy rows {sorted(set(LEVELS) - set(rows))}: not in the policy store {store.root}")
+    if custom:
+        store.require(learned_levels(base.population))
+        out_cols: list[int | str] = [CUSTOM]
+    elif cols is not None:
+        for e in cols:
+            missing = [lv for lv in range(1, e + 1) if not store.has(lv)]
+            if missing:
+                raise PolicyError(f"environment level {e} draws levels 1..{e}, but level(s) {missing} are missing in "
+                                  f"{store.root}; train them first (make train-level LEVEL={missing[0]})")
+        out_cols = list(cols)
+    else:
+        out_cols = [e for e in LEVELS if all(store.has(lv) for lv in range(1, e + 1))]
+        if len(out_cols) < len(LEVELS):
+            say(f"skipping environment columns {sorted(set(LEVELS) - set(out_cols))}: their levels are not all in {store.root}")
+    for lv in sorted({p for p in rows if p > 0} | {lv for e in out_cols if e != CUSTOM for lv in range(1, e + 1)}
+                     | set(learned_levels(base.population))):
+        check_task(lv)
+    return rows, out_cols
+
+
+def run_matrix(base: EnvConfig, store: PolicyStore, out: Path | None, rows: list[int] | None = None,
+               cols: list[int] | None = None, episodes: int = 500, base_seed: int = DEFAULT_BASE_SEED,
+               backend=None, progress: bool = True, say=print) -> dict[str, Any]:
+    """Run (or read back) every selected cell; write ``matrix.json`` and ``matrix.csv`` to ``out``."""
+    if not 1 <= episodes <= MAX_EPISODES:
+        raise ConfigError(f"episodes must be in 1..{MAX_EPISODES}, got {episodes}")
+    backend = backend or LocalBackend()
+    t0 = time.perf_counter()
+    try:
+        rows, cols = select_cells(store, base, rows, cols, say)
+        cells = [(p, e) for p in rows for e in cols]
+        specs = [make_spec(p, e, base, store, episodes, base_seed) for p, e in cells]
+        records, computed = run_specs(specs, backend, out, progress, description="matrix")
+    finally:
+        backend.close()
+    matrix = {
+        "rows": rows, "columns": cols, "episodes": episodes, "base_seed": base_seed,
+        "seed_rule": "episode i of cell (p, e): base_seed + 1_000_000 p + 100_000 e + i (custom column: e = 9)",
+        "backend": backend.label, "wall_time_s": round(time.perf_counter() - t0, 1),
+        "cells_computed": computed, "episodes_run": episodes * len(computed),
+        "worker_time_s": round(sum(records[s.name]["worker_time_s"] for s in specs), 1),
+        "store": str(store.root), "config": to_dict(base),
+        "cells": [{"policy": p, "env": e, **{k: v for k, v in records[s.name].items() if k not in ("results", "policy", "label")}}
+                  for (p, e), s in zip(cells, specs)],
+    }
+    if out is not None:
+        write_matrix(matrix, out)
+    return matrix
+
+
+CSV_FIELDS = ["policy", "env", "episodes", "first_seed"] + [
+    f"{o}_{f}" for o in OUTCOMES for f in ("rate", "ci_low", "ci_high", "count")] + ["mean_reward", "mean_time"]
+
+
+def write_matrix(matrix: dict[str, Any], out: Path) -> None:
+    """``out/matrix.json`` (everything) and ``out/matrix.csv`` (one row per cell)."""
+    write_json(out / "matrix.json", matrix)
+    with (out / "matrix.csv").open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=CSV_FIELDS)
+        writer.writeheader()
+        for c in matrix["cells"]:
+            row = {k: c[k] for k in ("policy", "env", "episodes", "first_seed", "mean_reward", "mean_time")}
+            for o in OUTCOMES:
+                row.update({f"{o}_rate": c[o]["rate"], f"{o}_ci_low": c[o]["ci95"][0], f"{o}_ci_high": c[o]["ci95"][1],
+                            f"{o}_count": c[o]["count"]})
+            writer.writerow(row)
+
+
+def measure_speedup(spec: EpisodeBatchSpec, say=print) -> dict[str, float]:
+    """Wall time (s) of one cell with 1 and with 2 warm worker processes, and their ratio (start-up shown apart)."""
+    walls, results = {}, {}
+    for workers in (1, 2):
+        backend = LocalBackend(workers, in_process=False, warm=spec)
+        t0 = time.perf_counter()
+        records, _ = run_specs([spec], backend, out=None, progress=False)
+        end = time.perf_counter()
+        walls[workers], results[workers] = end - backend.started, records[spec.name]["results"]
+        say(f"cell {spec.name}, {spec.episodes} episodes, {workers} worker(s): {walls[workers]:.1f} s "
+            f"(+ {backend.started - t0:.1f} s start-up and warm-up episode)")
+    if results[1] != results[2]:
+        raise RuntimeError(f"cell {spec.name} gave different episodes with 1 and 2 workers")
+    result = {"wall_1_s": walls[1], "wall_2_s": walls[2], "speedup": walls[1] / walls[2]}
+    say(f"speed-up 1 -> 2 workers: {result['speedup']:.2f}x")
+    return result
+
+
+def standard_config() -> EnvConfig:
+    """The paper's evaluation env: defaults with 50 cars."""
+    from levelk_sumo.config import load_config
+
+    return load_config(EnvConfig, None, {"scene.n_cars": "[50,50]"})

@@ -1,0 +1,143 @@
+"""``make bench``: the env's decisions/s beside the SUMO limit of the very same work, and more.
+
+One round: run the env (50 level-0 cars, seeded random ego actions, resets included)
+while recording every call it makes to SUMO; replay exactly those calls on a fresh SUMO
+with nothing else computed (the SUMO limit of the same cars and poses); run the level-5
+environment (cars of levels 0..5, learned ones driven by one stacked forward pass).
+Rounds are interleaved and medians reported, since the machine is shared and noisy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import statistics
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from levelk_sumo.config import EnvConfig
+
+
+def measure_env(config: EnvConfig, n_decisions: int, seed: int = 0, bridge_wrapper=None, background_policies=None) -> dict:
+    """Decisions/s of the env (resets included) with seeded random ego actions."""
+    from levelk_sumo.envs.merge_env import LevelKMergeEnv
+
+    env = LevelKMergeEnv(config, bridge_wrapper=bridge_wrapper, background_policies=background_policies)
+    rng = np.random.default_rng(seed)
+    try:
+        env.reset(seed=seed)
+        actions = rng.integers(0, env.action_space.n, size=n_decisions)
+        episodes = 0
+        t0 = time.perf_counter()
+        for a in actions:
+            _, _, terminated, truncated, _ = env.step(int(a))
+            if terminated or truncated:
+                env.reset()
+                episodes += 1
+        wall = time.perf_counter() - t0
+        sumocfg = env.files.sumocfg
+    finally:
+        env.close()
+    return {"decisions_per_s": n_decisions / wall, "wall_s": wall, "episodes": episodes, "sumocfg": str(sumocfg)}
+
+
+def bench_round(config: EnvConfig, level5: EnvConfig, policies: dict, n_decisions: int, seed: int) -> dict[str, Any]:
+    from levelk_sumo.performance.sumo_limit import BridgeRecorder, replay_sumo_work
+
+    recorders: list[BridgeRecorder] = []
+
+    def record(bridge):
+        recorders.append(BridgeRecorder(bridge))
+        return recorders[-1]
+
+    env = measure_env(config, n_decisions, seed=seed, bridge_wrapper=record)
+    limit = replay_sumo_work(env["sumocfg"], recorders[0].calls, seed=seed)
+    l5 = measure_env(level5, n_decisions, seed=seed, background_policies=policies)
+    return {
+        "env_decisions_per_s": env["decisions_per_s"],
+        "limit_decisions_per_s": n_decisions / limit["wall_s"],  # the same decisions, SUMO work only
+        "steps": limit["n_steps"],
+        "resets": env["episodes"],
+        "ratio": limit["wall_s"] / env["wall_s"],
+        "level5_decisions_per_s": l5["decisions_per_s"],
+        "level5_ratio": l5["decisions_per_s"] / env["decisions_per_s"],
+    }
+
+
+def level5_policies(level5: EnvConfig, store_root: str | Path | None) -> tuple[dict[int, Any], list[int]]:
+    """The frozen policies the level-5 environment draws: the store's shipped ones, and untrained
+    networks of the same shape for levels it does not hold.  Returns them and the shipped levels."""
+    from levelk_sumo.agents.store import PolicyStore
+    from levelk_sumo.rules import task_of_level
+    from levelk_sumo.training.trainer import stand_in_policies
+
+    policies = stand_in_policies(level5)
+    store = PolicyStore(store_root) if store_root is not None else None
+    shipped = [lv for lv in sorted(policies) if store is not None and store.has(lv)]
+    for level in shipped:
+        policies[level] = store.load(level, expect_task=task_of_level(level))
+    return policies, shipped
+
+
+def run_bench(config: EnvConfig, n_decisions: int = 2000, rounds: int = 3, seed: int = 0, training: bool = True,
+              train_envs: int = 2, store_root: str | Path | None = None) -> dict[str, Any]:
+    """Decisions/s of the level-0 env, its SUMO limit and the level-5 env (with the policies of
+    ``store_root`` where it has them), and optionally the training throughput in env steps/s."""
+    import torch
+
+    from levelk_sumo.performance.sumo_limit import measure_sumo_limit
+    from levelk_sumo.training.trainer import measure_training_throughput
+    from levelk_sumo.rules import curriculum_population
+
+    torch.set_num_threads(1)  # one env per process, as in training and evaluation workers
+    level5 = dataclasses.replace(config, population=curriculum_population(6))
+    policies, shipped = level5_policies(level5, store_root)
+    per_round = [bench_round(config, level5, policies, n_decisions, seed) for _ in range(rounds)]
+    median = {k: statistics.median(r[k] for r in per_round) for k in per_round[0]}
+    n_cars = config.scene.n_cars[0]
+    result: dict[str, Any] = {
+        "n_cars": n_cars, "decisions": n_decisions, "decision_period": config.decision_period,
+        "rounds": per_round, "median": median, "levels_learned_in_level5": sorted(policies),
+        "levels_shipped_in_level5": shipped,
+        "synthetic_jam": measure_sumo_limit(n_cars=n_cars, n_steps=2000, seed=seed),
+    }
+    if training:
+        result["training"] = measure_training_throughput(n_envs=train_envs)
+        result["training_overlapped"] = measure_training_throughput(n_envs=train_envs, overlap_updates=True)
+    return result
+
+
+def _shipped_text(result: dict[str, Any]) -> str:
+    shipped = result.get("levels_shipped_in_level5", [])
+    stand_ins = [lv for lv in result["levels_learned_in_level5"] if lv not in shipped]
+    parts = [f"{shipped} shipped"] if shipped else []
+    parts += [f"{stand_ins} untrained stand-ins"] if stand_ins else []
+    return ", ".join(parts)
+
+
+def format_bench(result: dict[str, Any]) -> str:
+    m, rounds = result["median"], result["rounds"]
+    ratios = ", ".join(f"{r['ratio']:.3f}" for r in rounds)
+    l5_ratios = ", ".join(f"{r['level5_ratio']:.3f}" for r in rounds)
+    rows = [
+        f"cars: {result['n_cars']} level-0 + ego + blocked car; {result['decisions']} decisions of "
+        f"{result['decision_period']} SUMO steps per measurement; random ego actions, resets included; "
+        f"{len(rounds)} interleaved rounds, medians:",
+        f"env (level-0 traffic):            {m['env_decisions_per_s']:8.1f} decisions/s",
+        f"SUMO limit (same cars and poses): {m['limit_decisions_per_s']:8.1f} decisions/s  (SUMO replaying the env's own calls)",
+        f"ratio env / SUMO limit:           {m['ratio']:8.3f}   (rounds: {ratios})",
+        f"level-5 environment:              {m['level5_decisions_per_s']:8.1f} decisions/s = {m['level5_ratio']:.3f} x the level-0 env"
+        f"   (levels {result['levels_learned_in_level5']} learned, {_shipped_text(result)}; rounds: {l5_ratios})",
+        f"(SUMO alone, straight-line jam:   {result['synthetic_jam']['decisions_per_s']:8.1f} decisions/s)",
+    ]
+    if "training" in result:
+        t = result["training"]
+        rows.append(f"training throughput (LevelKDQN learning, {t['n_envs']} env processes, U{{10..50}} cars): "
+                    f"{t['steps_per_s']:7.1f} env steps/s over {t['steps']} steps")
+    if "training_overlapped" in result:
+        o = result["training_overlapped"]
+        rows.append(f"  with agent.overlap_updates (gradient steps while the envs step): {o['steps_per_s']:7.1f} env steps/s"
+                    f" = {o['steps_per_s'] / result['training']['steps_per_s']:.2f} x")
+    return "\n".join(rows)

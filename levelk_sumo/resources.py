@@ -1,0 +1,49 @@
+"""Where the shipped files are: the SUMO scenarios, the trained policies, the training configs.
+
+Installed from a wheel they are package data (``levelk_sumo/_data/...``, read through
+:mod:`importlib.resources`); in a checkout they are the repository's own folders
+(``sumo_scenarios/``, ``policies/``, ``configs/``).  Outputs never go here: commands write
+under the current directory or ``--out``.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+CHECKOUT = Path(__file__).resolve().parent.parent  # the repository root, when run from a checkout
+
+# package-data name -> the repository folder it is built from (pyproject.toml maps one to the other)
+DATA_FOLDERS = {"scenarios": "sumo_scenarios", "policies": "policies", "configs": "configs"}
+
+
+def data_folder(name: str) -> Path:
+    """The folder of shipped data ``name`` (one of ``DATA_FOLDERS``)."""
+    if name not in DATA_FOLDERS:
+        raise KeyError(f"unknown data folder {name!r}; known: {sorted(DATA_FOLDERS)}")
+    checkout = CHECKOUT / DATA_FOLDERS[name]
+    if (CHECKOUT / "pyproject.toml").is_file() and checkout.is_dir():
+        return checkout
+    try:
+        return Path(str(resources.files(f"levelk_sumo._data.{name}")))
+    except ModuleNotFoundError:
+        return checkout
+
+
+def scenario_root() -> Path:
+    return data_folder("scenarios")
+
+
+def shipped_policies() -> Path:
+    """The shipped policy store."""
+    return data_folder("policies")
+
+
+def train_configs() -> Path:
+    """``configs/train/``: the YAML settings of each level's shipped training run."""
+    return data_folder("configs") / "train"
+
+
+def in_checkout() -> bool:
+    """True when the package runs from the repository (not from an installed wheel)."""
+    return (CHECKOUT / "pyproject.toml").is_file() and (CHECKOUT / "levelk_sumo").is_dir()

@@ -1,0 +1,226 @@
+"""The level-0 driver over all cars of a scene: cooperative IDM with a yield area, and MOBIL.
+
+Paper section IV-B and docs/model.md section 3.  The kernels are compiled with numba: the
+neighbour searches are O(N^2) loops over the <= 52 cars of a scene, which compiled cost a
+few microseconds, where numpy would need dozens of temporary N x N arrays per step.  Each
+formula exists once, as a scalar function, used by every caller.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+NO_CAR = -1
+MIN_GAP = 0.01  # m, gaps are floored here so that overlapping cars brake hard instead of dividing by zero
+MIN_DESIRED_SPEED = 0.1  # m/s, floor on v_des in the free-road term; v_des = 0 brakes to a stop and holds it
+
+
+@dataclass
+class IdmArrays:
+    """Per-car IDM parameters (SI units)."""
+
+    v_des: np.ndarray  # m/s
+    time_headway: np.ndarray  # s
+    s_min: np.ndarray  # m
+    a_max: np.ndarray  # m/s^2
+    d_cmf: np.ndarray  # m/s^2
+    delta: np.ndarray  # exponent
+
+    FIELDS = ("v_des", "time_headway", "s_min", "a_max", "d_cmf", "delta")
+
+    def take(self, idx: np.ndarray) -> "IdmArrays":
+        return IdmArrays(*(getattr(self, f)[idx] for f in self.FIELDS))
+
+    def as_tuple(self) -> tuple[np.ndarray, ...]:
+        return tuple(getattr(self, f) for f in self.FIELDS)
+
+
+@njit(cache=True)
+def idm_scalar(v, v_des, time_headway, s_min, a_max, d_cmf, delta, gap, v_leader, has_leader):
+    """Intelligent Driver Model acceleration (m/s^2, Treiber et al. 2000).
+
+    ``a = a_max [1 - (v / v_des)^delta - (s* / s)^2]`` with
+    ``s* = s_min + max(0, v T + v (v - v_leader) / (2 sqrt(a_max d_cmf)))``; the interaction
+    term only with a leader; ``gap`` (m) is bumper to bumper.
+    """
+    free = 1.0 - (max(v, 0.0) / max(v_des, MIN_DESIRED_SPEED)) ** delta
+    if v_des <= 0.0:
+        free = min(free, 0.0)  # "stop": brake, never creep forward
+    if not has_leader:
+        return a_max * free
+    s_star = s_min + max(0.0, v * time_headway + v * (v - v_leader) / (2.0 * np.sqrt(a_max * d_cmf)))
+    return a_max * (free - (s_star / max(gap, MIN_GAP)) ** 2)
+
+
+@njit(cache=True)
+def _idm_many(v, v_des, time_headway, s_min, a_max, d_cmf, delta, gap, v_leader, has_leader):
+    out = np.empty(v.shape[0])
+    for i in range(v.shape[0]):
+        out[i] = idm_scalar(v[i], v_des[i], time_headway[i], s_min[i], a_max[i], d_cmf[i], delta[i], gap[i], v_leader[i], has_leader[i])
+    return out
+
+
+def idm_accel(v: np.ndarray, params: IdmArrays, gap: np.ndarray, v_leader: np.ndarray, has_leader: np.ndarray) -> np.ndarray:
+    """IDM acceleration of every car (m/s^2); see :func:`idm_scalar`."""
+    n = len(v)
+    arr = lambda a: np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=np.float64), n))  # noqa: E731
+    return _idm_many(
+        arr(v), *(arr(p) for p in params.as_tuple()), arr(gap), arr(v_leader),
+        np.ascontiguousarray(np.broadcast_to(np.asarray(has_leader, dtype=np.bool_), n)),
+    )
+
+
+@njit(cache=True)
+def lateral_half_extent(heading, length, width):
+    """Half of a rotated car's extent across the road (m)."""
+    return 0.5 * (length * abs(np.sin(heading)) + width * abs(np.cos(heading)))
+
+
+@njit(cache=True)
+def lane_neighbours(x, lanes, i, lane, skip):
+    """(leader, follower) of position ``x[i]`` among the cars of ``lane``, ignoring car ``skip``.
+
+    Leader: the nearest car with a larger x; follower: the nearest with a smaller x (NO_CAR if none).
+    """
+    leader, follower = NO_CAR, NO_CAR
+    best_ahead, best_behind = np.inf, np.inf
+    for j in range(x.shape[0]):
+        if j == skip or lanes[j] != lane:
+            continue
+        dx = x[j] - x[i]
+        if dx > 0.0 and dx < best_ahead:
+            best_ahead, leader = dx, j
+        elif dx < 0.0 and -dx < best_behind:
+            best_behind, follower = -dx, j
+    return leader, follower
+
+
+@njit(cache=True)
+def cooperative_leaders(x, y, heading, lanes, target_lanes, lane_low, lane_high, eta_percept, yields, length, width):
+    """Leader of each car under the cooperative IDM (NO_CAR if none).
+
+    The leader is the nearest car ahead that is in the same lane (by centre), or in the lane
+    the car is changing to (``target_lanes[i] != lanes[i]``: a car moving over brakes for
+    both lanes' leaders), or, if ``yields[i]`` (the Bernoulli(c) draw of this step), in car
+    i's *yield area*: a car of a neighbouring lane whose body reaches into car i's lane by
+    more than ``eta_percept[i]`` (m; negative margins perceive cars before they cross the
+    line).  ``lane_low`` and ``lane_high`` are each lane's boundaries (m), indexed by lane.
+    """
+    n = x.shape[0]
+    half = np.empty(n)
+    for j in range(n):
+        half[j] = lateral_half_extent(heading[j], length, width)
+    leader = np.full(n, NO_CAR, dtype=np.int64)
+    for i in range(n):
+        li = lanes[i]
+        best = np.inf
+        for j in range(n):
+            dx = x[j] - x[i]
+            if j == i or dx <= 0.0 or dx >= best:
+                continue
+            lj = lanes[j]
+            if lj == li or lj == target_lanes[i]:
+                best, leader[i] = dx, j
+            elif yields[i]:
+                if lj == li - 1:
+                    intrusion = y[j] + half[j] - lane_low[li]
+                elif lj == li + 1:
+                    intrusion = lane_high[li] - (y[j] - half[j])
+                else:
+                    continue
+                if intrusion > eta_percept[i]:
+                    best, leader[i] = dx, j
+    return leader
+
+
+@dataclass(frozen=True)
+class MobilDecision:
+    """Per-car outcome of one MOBIL evaluation."""
+
+    target_lane: np.ndarray  # lane index each car should track
+    changed: np.ndarray  # bool, a lane change was started
+
+
+@njit(cache=True)
+def _idm_of(k, v, v_des, th, s0, am, dc, de, gap, v_leader, has_leader):
+    return idm_scalar(v[k], v_des[k], th[k], s0[k], am[k], dc[k], de[k], gap, v_leader, has_leader)
+
+
+@njit(cache=True)
+def _mobil(x, vx, lanes, n_lanes, v_des, th, s0, am, dc, de, length, politeness, safe_braking, threshold, deciders):
+    n = x.shape[0]
+    target = lanes.copy()
+    for i in range(n):
+        if not deciders[i]:
+            continue
+        lane = lanes[i]
+        ol, of = lane_neighbours(x, lanes, i, lane, i)
+        a_self_old = _idm_of(i, vx, v_des, th, s0, am, dc, de,
+                             x[ol] - x[i] - length if ol != NO_CAR else np.inf, vx[ol] if ol != NO_CAR else 0.0, ol != NO_CAR)
+        of_gain = 0.0
+        if of != NO_CAR:  # old follower: behind me now, behind my old leader after I leave
+            a_of_old = _idm_of(of, vx, v_des, th, s0, am, dc, de, x[i] - x[of] - length, vx[i], True)
+            a_of_new = _idm_of(of, vx, v_des, th, s0, am, dc, de,
+                               x[ol] - x[of] - length if ol != NO_CAR else np.inf, vx[ol] if ol != NO_CAR else 0.0, ol != NO_CAR)
+            of_gain = a_of_new - a_of_old
+        best = -np.inf
+        for cand in (lane - 1, lane + 1):
+            if cand < 0 or cand >= n_lanes:
+                continue
+            nl, nf = lane_neighbours(x, lanes, i, cand, i)
+            nl_gap = x[nl] - x[i] - length if nl != NO_CAR else np.inf
+            if nl_gap <= 0.0:
+                continue  # no room beside the new leader
+            a_self_new = _idm_of(i, vx, v_des, th, s0, am, dc, de, nl_gap, vx[nl] if nl != NO_CAR else 0.0, nl != NO_CAR)
+            nf_gain = 0.0
+            if nf != NO_CAR:
+                nf_gap_new = x[i] - x[nf] - length
+                if nf_gap_new <= 0.0:
+                    continue
+                a_nf_new = _idm_of(nf, vx, v_des, th, s0, am, dc, de, nf_gap_new, vx[i], True)
+                if a_nf_new < -safe_braking:
+                    continue  # safety criterion
+                a_nf_old = _idm_of(nf, vx, v_des, th, s0, am, dc, de,
+                                   x[nl] - x[nf] - length if nl != NO_CAR else np.inf, vx[nl] if nl != NO_CAR else 0.0, nl != NO_CAR)
+                nf_gain = a_nf_new - a_nf_old
+            incentive = a_self_new - a_self_old + politeness * (nf_gain + of_gain)
+            if incentive > threshold and incentive > best:
+                best, target[i] = incentive, cand
+    return target
+
+
+def mobil_lane_choice(
+    x: np.ndarray,
+    vx: np.ndarray,
+    lanes: np.ndarray,
+    n_lanes: int,
+    params: IdmArrays,
+    length: float,
+    politeness: float,
+    safe_braking: float,
+    advantage_threshold: float,
+    deciders: np.ndarray,
+) -> MobilDecision:
+    """MOBIL (Kesting et al. 2007) for the cars in ``deciders`` (bool mask).
+
+    For each neighbouring lane: the car's own gain ``a_new - a_old`` plus ``politeness``
+    times the gains of the new follower and of the old follower must exceed
+    ``advantage_threshold`` (m/s^2), and the new follower must not have to brake harder
+    than ``safe_braking`` (m/s^2); the best admissible lane wins.  Accelerations are plain
+    IDM on lane leaders.
+    """
+    lanes = np.asarray(lanes, dtype=np.int64)
+    target = _mobil(
+        np.asarray(x, dtype=np.float64), np.asarray(vx, dtype=np.float64), lanes, int(n_lanes),
+        *(np.asarray(p, dtype=np.float64) for p in params.as_tuple()),
+        float(length), float(politeness), float(safe_braking), float(advantage_threshold), np.asarray(deciders, dtype=np.bool_),
+    )
+    return MobilDecision(target_lane=target, changed=target != lanes)
+
+
+def sample_idm_arrays(rng: np.random.Generator, n: int, ranges: dict[str, tuple[float, float]]) -> IdmArrays:
+    """Draw per-car IDM parameters from uniform ranges (Table I)."""
+    return IdmArrays(*(rng.uniform(*ranges[f], size=n) for f in IdmArrays.FIELDS))

@@ -1,0 +1,604 @@
+"""The one gateway between levelk_sumo and SUMO (libsumo headless, TraCI for sumo-gui).
+
+This is the ONLY module that imports ``libsumo`` or ``traci``; both are imported lazily
+inside functions, so importing this module starts nothing.
+
+Conventions (project side, all numpy arrays over the bridge's vehicles in the order
+they were added):
+
+* ``x``, ``y``: geometric centre of the car [m], SUMO network coordinates.
+* ``heading``: [rad], counter-clockwise from +x, in (-pi, pi].
+* ``speed``: [m/s]; ``lane``: lane index on edge ``road`` (0 = bottom lane).
+
+SUMO side: ``moveToXY`` takes the FRONT-bumper centre and an angle in degrees clockwise
+from north. The bridge converts with ``front = centre + L/2 (cos h, sin h)`` (L = the
+vType length) and ``angle = 90 - deg(h)``, and back in :meth:`SumoBridge.read_state`.
+``keepRoute=2`` is used: it is the only mode that places the car exactly at the given
+x/y (0 and 1 snap it onto the lane centre line, dropping lateral offsets); the lane
+passed is only a hint, SUMO reports the lane containing the point.
+``moveToXY`` alone makes SUMO report the longitudinal distance moved / step as speed,
+so ``set_poses`` also calls ``setSpeed`` to make the reported speed the given one.
+
+Vehicle order across ``save_state``/``load_state``: every vehicle carries its index in
+the episode as the SUMO vehicle parameter ``levelk.order`` (written at ``add_vehicles``
+and saved inside the SUMO state file), so a state file is self-contained: after
+``loadState`` the id list is rebuilt from ``vehicle.getIDList()`` sorted by it.
+
+libsumo allows one simulation per process: a second libsumo bridge started while one
+runs raises ``RuntimeError``. GUI bridges (TraCI) can coexist with one libsumo bridge.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import tempfile
+import weakref
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Sequence
+
+import numpy as np
+
+from levelk_sumo.errors import ScenarioError, SumoNotFoundError
+from levelk_sumo.sumo.netbuild import INSTALL_HINT, find_sumo_tool
+
+REBUILD_HINT = "rebuild the scenario with `make net` (python -m levelk_sumo.sumo.netbuild)"
+
+#: Vehicle parameter holding a vehicle's index in the episode (survives save/load state).
+ORDER_PARAM = "levelk.order"
+
+# SUMO variable ids (stable across SUMO versions; see traci.constants).
+_VAR_SPEED = 0x40
+_VAR_POSITION = 0x42
+_VAR_ANGLE = 0x43
+_VAR_LANE_INDEX = 0x52
+_SUB_VARS = (_VAR_POSITION, _VAR_ANGLE, _VAR_SPEED, _VAR_LANE_INDEX)
+_INVALID = -1073741824.0  # libsumo/traci INVALID_DOUBLE_VALUE (vehicle not on the road)
+
+# Weak reference to the bridge owning the process's single libsumo simulation, if any
+# (weak, so a bridge dropped without close() is collected and frees the slot).
+_LIBSUMO_OWNER: "weakref.ref[SumoBridge] | None" = None
+_LABELS = itertools.count()
+
+
+def sumo_binary(gui: bool) -> Path:
+    """Path of ``sumo-gui`` (gui=True) or ``sumo``: eclipse-sumo wheel, ``$SUMO_HOME``, PATH.
+
+    Raises :class:`SumoNotFoundError` naming the binary and how to install it.
+    """
+    return find_sumo_tool("sumo-gui" if gui else "sumo")
+
+
+def _config_inputs(cfg: Path) -> list[tuple[str, Path]]:
+    """(option, path) of the net and route files named by a sumocfg (relative to it)."""
+    try:
+        root = ET.parse(cfg).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise ScenarioError(f"cannot parse SUMO configuration {cfg} ({exc}); {REBUILD_HINT}") from exc
+    out: list[tuple[str, Path]] = []
+    for opt in ("net-file", "route-files", "additional-files"):
+        for el in root.iter(opt):
+            for name in (el.get("value") or "").split(","):
+                if name.strip():
+                    p = Path(name.strip())
+                    out.append((opt, p if p.is_absolute() else cfg.parent / p))
+    if not any(opt == "net-file" for opt, _ in out):
+        raise ScenarioError(f"SUMO configuration {cfg} names no net-file; {REBUILD_HINT}")
+    return out
+
+
+def check_net_file(net: Path) -> None:
+    """Cheap structural check of a ``.net.xml`` before SUMO loads it.
+
+    SUMO 1.28 segfaults (killing the Python process under libsumo) on some malformed
+    nets, e.g. an unclosed tag or an edge without from/to junctions, so the bridge
+    rejects those itself: the file must be well-formed XML with a ``<net>`` root whose
+    normal edges join existing junctions. Raises :class:`ScenarioError`.
+    """
+    try:
+        root = ET.parse(net).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise ScenarioError(f"SUMO network {net} is not valid XML ({exc}); {REBUILD_HINT}") from exc
+    if root.tag != "net":
+        raise ScenarioError(f"SUMO network {net} has root <{root.tag}>, expected <net>; {REBUILD_HINT}")
+    junctions = {j.get("id") for j in root.iter("junction")}
+    edges = [e for e in root.iter("edge") if e.get("function") != "internal"]
+    if not edges:
+        raise ScenarioError(f"SUMO network {net} has no edges; {REBUILD_HINT}")
+    for edge in edges:
+        if edge.get("from") not in junctions or edge.get("to") not in junctions:
+            raise ScenarioError(
+                f"edge '{edge.get('id')}' of SUMO network {net} does not join two junctions; {REBUILD_HINT}"
+            )
+        if not all(lane.get("shape") for lane in edge.iter("lane")) or edge.find("lane") is None:
+            raise ScenarioError(f"edge '{edge.get('id')}' of SUMO network {net} has no lane shapes; {REBUILD_HINT}")
+
+
+class SumoBridge:
+    """Lock-step handle on one SUMO simulation whose cars are all moved externally.
+
+    Nothing starts until :meth:`start`. Typical use::
+
+        with SumoBridge("sumo_scenarios/merge/merge.sumocfg") as sim:
+            sim.start(seed=0)
+            sim.add_vehicles(["v000", "v001"], ["ego", "car"], np.array([0, 1]))
+            for _ in range(n):
+                sim.set_poses(x, y, heading, speed, lanes)
+                sim.step()
+
+    Args:
+        sumocfg: the scenario's ``.sumocfg``.
+        gui: run sumo-gui through TraCI (needs an X display) instead of libsumo.
+        extra_args: extra SUMO command-line options, appended last.
+        view_settings: sumo-gui view settings file; default ``<cfg stem>.view.xml``
+            beside the sumocfg if it exists. Ignored when gui=False.
+        step_length: simulation step [s].
+        route_id, edge_id: route the cars are added on and edge they are moved onto.
+        window_size: sumo-gui window size [px] (screenshots larger than the canvas are
+            padded with background).
+    """
+
+    def __init__(
+        self,
+        sumocfg: str | Path,
+        gui: bool = False,
+        extra_args: Sequence[str] = (),
+        view_settings: str | Path | None = None,
+        *,
+        step_length: float = 0.1,
+        route_id: str = "r0",
+        edge_id: str = "road",
+        window_size: tuple[int, int] = (1280, 720),
+    ) -> None:
+        self.sumocfg = Path(sumocfg)
+        self.gui = bool(gui)
+        self.extra_args = tuple(str(a) for a in extra_args)
+        if view_settings is None:
+            default_view = self.sumocfg.with_name(self.sumocfg.name.split(".")[0] + ".view.xml")
+            view_settings = default_view if default_view.is_file() else None
+        self.view_settings = Path(view_settings) if view_settings is not None else None
+        self.step_length = float(step_length)
+        self.route_id = route_id
+        self.edge_id = edge_id
+        self.window_size = (int(window_size[0]), int(window_size[1]))
+
+        self._api: Any = None  # the libsumo module or a traci Connection
+        self._label: str | None = None
+        self._seed: int | None = None
+        self._err_log: Path | None = None
+        self._view_id: str | None = None
+        self._ids: list[str] = []
+        self._half_len = np.zeros(0)  # L/2 per vehicle [m]
+        self._type_len: dict[str, float] = {}
+        self._next_order = 0
+
+    # ------------------------------------------------------------------ lifecycle
+    @property
+    def is_running(self) -> bool:
+        """True between :meth:`start` and :meth:`close`."""
+        return self._api is not None
+
+    def _sumo_args(self, seed: int) -> list[str]:
+        """SUMO options (without the binary) for a run with ``seed``."""
+        args = [
+            "-c", str(self.sumocfg.resolve()),
+            "--seed", str(int(seed)),
+            "--no-step-log", "true",
+            "--no-warnings", "true",
+            "--collision.action", "none",
+            "--step-length", repr(self.step_length),
+            "--save-state.precision", "6",
+        ]
+        if self._err_log is not None:
+            args += ["--error-log", str(self._err_log)]
+        if self.gui:
+            args += ["--start", "true", "--quit-on-end", "true",
+                     "--window-size", f"{self.window_size[0]},{self.window_size[1]}"]
+            if self.view_settings is not None:
+                args += ["--gui-settings-file", str(self.view_settings.resolve())]
+        return [*args, *self.extra_args]
+
+    def _check_files(self) -> None:
+        if not self.sumocfg.is_file():
+            raise ScenarioError(f"SUMO configuration {self.sumocfg} not found; {REBUILD_HINT}")
+        for opt, path in _config_inputs(self.sumocfg):
+            if not path.is_file():
+                raise ScenarioError(f"{opt} {path} named by {self.sumocfg} not found; {REBUILD_HINT}")
+            if opt == "net-file":
+                check_net_file(path)
+        if self.gui and self.view_settings is not None and not self.view_settings.is_file():
+            raise ScenarioError(f"sumo-gui view settings {self.view_settings} not found")
+
+    def _error_text(self) -> str:
+        try:
+            return self._err_log.read_text().strip() if self._err_log else ""
+        except OSError:
+            return ""
+
+    def start(self, seed: int) -> None:
+        """Start SUMO with ``seed`` (libsumo, or sumo-gui over TraCI if gui=True).
+
+        Raises:
+            RuntimeError: already started, or another libsumo simulation runs in this process.
+            SumoNotFoundError: the sumo / sumo-gui binary or the libsumo/traci package is missing.
+            ScenarioError: the sumocfg or a file it names is missing, or SUMO rejects it.
+        """
+        if self.is_running:
+            raise RuntimeError("SumoBridge already started; use reload(seed) or close() first")
+        self._check_files()
+        binary = sumo_binary(self.gui)
+        if not binary.is_file():
+            raise SumoNotFoundError(f"SUMO binary '{binary.name}' not found at {binary}; {INSTALL_HINT}")
+        if self.gui and not os.environ.get("DISPLAY") and os.name != "nt":
+            raise RuntimeError("sumo-gui needs an X display: set DISPLAY (e.g. run under Xvfb)")
+        fd, err = tempfile.mkstemp(prefix="levelk_sumo_err_", suffix=".log")
+        os.close(fd)
+        self._err_log = Path(err)
+        cmd = [str(binary), *self._sumo_args(seed)]
+        try:
+            if self.gui:
+                self._start_traci(cmd)
+            else:
+                if _LIBSUMO_OWNER is not None and _LIBSUMO_OWNER() is not None:
+                    raise RuntimeError(
+                        "libsumo allows one simulation per process and another SumoBridge is running; "
+                        "close() it first, use gui=True (TraCI), or run in another process"
+                    )
+                self._start_libsumo(cmd)
+        except BaseException:
+            self._drop_err_log()
+            raise
+        self._seed = int(seed)
+        self._type_len = {}
+        self._reset_episode()
+
+    def _start_libsumo(self, cmd: list[str]) -> None:
+        global _LIBSUMO_OWNER
+        try:
+            import libsumo
+        except ImportError as exc:
+            raise SumoNotFoundError(f"python package 'libsumo' not importable ({exc}); {INSTALL_HINT}") from exc
+        if libsumo.simulation.isLoaded():
+            raise RuntimeError("a libsumo simulation is already running in this process (one per process)")
+        try:
+            libsumo.start(cmd)
+        except libsumo.TraCIException as exc:
+            try:  # flushes SUMO's error log (the exception itself only says "Process Error")
+                libsumo.close()
+            except Exception:  # noqa: BLE001
+                pass
+            raise ScenarioError(
+                f"SUMO failed to load {self.sumocfg}: {self._error_text() or exc}; {REBUILD_HINT}"
+            ) from None
+        self._api = libsumo
+        _LIBSUMO_OWNER = weakref.ref(self)
+
+    def _start_traci(self, cmd: list[str]) -> None:
+        try:
+            import traci
+            import traci.exceptions
+        except ImportError as exc:
+            raise SumoNotFoundError(f"python package 'traci' not importable ({exc}); {INSTALL_HINT}") from exc
+        label = f"levelk_sumo_{os.getpid()}_{next(_LABELS)}"
+        try:
+            traci.start(cmd, label=label, numRetries=30)
+        except (traci.exceptions.TraCIException, traci.exceptions.FatalTraCIError) as exc:
+            raise ScenarioError(
+                f"sumo-gui failed to load {self.sumocfg}: {self._error_text() or exc}; {REBUILD_HINT}"
+            ) from None
+        self._label = label
+        self._api = traci.getConnection(label)
+        views = self._api.gui.getIDList()
+        self._view_id = views[0] if views else "View #0"
+
+    def reload(self, seed: int) -> None:
+        """Restart the simulation in place (``simulation.load``) with a new ``seed``.
+
+        All vehicles are gone afterwards and the time is back to the configured begin.
+        """
+        api = self._require()
+        self._check_files()  # SUMO may segfault on a broken net: check it was not damaged
+        self._type_len = {}
+        try:
+            if self.gui:
+                api.load(self._sumo_args(seed))
+            else:
+                api.simulation.load(self._sumo_args(seed))
+        except Exception as exc:  # noqa: BLE001 - libsumo/traci exception types differ
+            text = self._error_text() or str(exc)
+            self.close()  # SUMO is left without a simulation: free the bridge (and libsumo)
+            raise ScenarioError(f"SUMO failed to reload {self.sumocfg}: {text}; {REBUILD_HINT}") from None
+        self._seed = int(seed)
+        self._reset_episode()
+
+    def close(self) -> None:
+        """Stop SUMO. Idempotent; the bridge may be started again afterwards."""
+        global _LIBSUMO_OWNER
+        api, self._api = self._api, None
+        if api is not None:
+            try:
+                api.close()
+            except Exception:  # noqa: BLE001 - already gone (e.g. sumo-gui window closed)
+                pass
+            if _LIBSUMO_OWNER is not None and _LIBSUMO_OWNER() in (self, None):
+                _LIBSUMO_OWNER = None
+        self._drop_err_log()
+        self._reset_episode()
+
+    def _drop_err_log(self) -> None:
+        if self._err_log is not None:
+            self._err_log.unlink(missing_ok=True)
+            self._err_log = None
+
+    def __enter__(self) -> "SumoBridge":
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    def __del__(self) -> None:  # best effort: free the process's libsumo slot
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001
+            pass
+
+    def _require(self) -> Any:
+        if self._api is None:
+            raise RuntimeError("SumoBridge is not running; call start(seed) first")
+        return self._api
+
+    # ------------------------------------------------------------------ vehicles
+    def _reset_episode(self) -> None:
+        self._ids = []
+        self._half_len = np.zeros(0)
+        self._next_order = 0
+
+    @property
+    def ids(self) -> tuple[str, ...]:
+        """Ids of the bridge's vehicles, in the order of the pose arrays."""
+        return tuple(self._ids)
+
+    @property
+    def n_vehicles(self) -> int:
+        """Number of the bridge's vehicles."""
+        return len(self._ids)
+
+    @property
+    def seed(self) -> int | None:
+        """Seed of the running simulation."""
+        return self._seed
+
+    @property
+    def time(self) -> float:
+        """Simulation time [s]."""
+        return float(self._require().simulation.getTime())
+
+    def _length_of(self, type_id: str) -> float:
+        length = self._type_len.get(type_id)
+        if length is None:
+            length = self._type_len[type_id] = float(self._api.vehicletype.getLength(type_id))
+        return length
+
+    def add_vehicles(
+        self,
+        ids: Sequence[str],
+        type_ids: Sequence[str],
+        lanes: np.ndarray,
+        speeds: np.ndarray | None = None,
+    ) -> None:
+        """Add cars on route ``r0`` departing now, under external control only.
+
+        Each car gets speedMode 0 and laneChangeMode 0, so SUMO never moves it itself.
+        A car is placed on the road by the next :meth:`set_poses` (moveToXY inserts it
+        exactly at its pose); call it before the next :meth:`step`. ``speeds`` [m/s]
+        (default 0) is the departure speed, i.e. the speed SUMO reports after that first
+        step (SUMO ignores setSpeed until a car is inserted). Appends to :attr:`ids`.
+        """
+        api = self._require()
+        n = len(ids)
+        if len(type_ids) != n or len(lanes) != n:
+            raise ValueError(f"ids, type_ids, lanes differ in length: {n}, {len(type_ids)}, {len(lanes)}")
+        known = set(self._ids)
+        if len(set(ids)) != n or known.intersection(ids):
+            raise ValueError("vehicle ids must be unique (within the call and the episode)")
+        lanes_l = np.asarray(lanes, dtype=np.int64).tolist()
+        speeds_l = [0.0] * n if speeds is None else np.asarray(speeds, dtype=float).tolist()
+        veh = api.vehicle
+        half = list(self._half_len)
+        try:
+            for vid, tid, lane, v in zip(ids, type_ids, lanes_l, speeds_l):
+                length = self._length_of(tid)
+                veh.add(vid, self.route_id, typeID=tid, depart="now", departLane=str(lane),
+                        departSpeed=repr(max(float(v), 0.0)))
+                veh.setSpeedMode(vid, 0)
+                veh.setLaneChangeMode(vid, 0)
+                veh.setParameter(vid, ORDER_PARAM, str(self._next_order))
+                veh.subscribe(vid, _SUB_VARS)
+                self._next_order += 1
+                self._ids.append(vid)
+                half.append(0.5 * length)
+        finally:  # keep ids and lengths consistent even if SUMO rejected a car midway
+            self._half_len = np.asarray(half, dtype=float)
+
+    def clear(self) -> None:
+        """Remove all the bridge's vehicles (new episode without restarting SUMO).
+
+        Simulation time keeps running; the vehicle order counter restarts at 0.
+        """
+        api = self._require()
+        veh = api.vehicle
+        live = set(veh.getIDList())
+        for vid in self._ids:
+            try:
+                veh.unsubscribe(vid)  # a stale subscription would make the next step fail
+                veh.remove(vid)
+            except Exception:  # noqa: BLE001 - already gone (arrived at the road end)
+                if vid in live:
+                    raise
+        self._reset_episode()
+
+    def set_poses(
+        self,
+        x: np.ndarray,
+        y: np.ndarray,
+        heading: np.ndarray,
+        speed: np.ndarray | None,
+        lanes: np.ndarray,
+    ) -> None:
+        """Place every vehicle (order of :attr:`ids`) for the next :meth:`step`.
+
+        Args:
+            x, y: centre of the car [m].
+            heading: [rad] CCW from +x.
+            speed: [m/s] reported by SUMO after the step; None skips setSpeed (then SUMO
+                reports the longitudinal distance moved / step length), ~20 % cheaper.
+            lanes: lane index hint per car.
+        """
+        api = self._require()
+        n = len(self._ids)
+        if len(x) != n or len(y) != n or len(heading) != n or len(lanes) != n:
+            raise ValueError(f"pose arrays must have {n} entries (one per vehicle)")
+        c = np.cos(heading)
+        s = np.sin(heading)
+        xf = (x + self._half_len * c).tolist()
+        yf = (y + self._half_len * s).tolist()
+        ang = (90.0 - np.degrees(heading)).tolist()
+        ln = np.asarray(lanes, dtype=np.int64).tolist()
+        move = api.vehicle.moveToXY
+        edge = self.edge_id
+        ids = self._ids
+        if speed is None:
+            for vid, lane, a, b, g in zip(ids, ln, xf, yf, ang):
+                move(vid, edge, lane, a, b, g, 2)
+        else:
+            set_speed = api.vehicle.setSpeed
+            for vid, lane, a, b, g, v in zip(ids, ln, xf, yf, ang, np.asarray(speed, dtype=float).tolist()):
+                move(vid, edge, lane, a, b, g, 2)
+                set_speed(vid, v)
+
+    def step(self) -> None:
+        """Advance SUMO by one step (``step_length`` s)."""
+        self._require().simulation.step()
+
+    def read_state(self, ids: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+        """Bulk-read vehicles (default: all, in :attr:`ids` order) as of the last step.
+
+        Returns arrays ``x``, ``y`` (centre, m), ``heading`` (rad CCW from +x, in (-pi, pi]),
+        ``speed`` (m/s), ``lane`` (int64 index). Cars not on the road yet read NaN / lane -1.
+        Poses set since the last :meth:`step` are not reflected until the next step.
+        """
+        api = self._require()
+        ids = self._ids if ids is None else list(ids)
+        res = api.vehicle.getAllSubscriptionResults()
+        try:
+            rows = [res[vid] for vid in ids]
+        except KeyError as exc:
+            raise KeyError(
+                f"no state for vehicle {exc.args[0]!r}: not added by this bridge, or it left the road"
+            ) from None
+        n = len(rows)
+        pos = np.array([r[_VAR_POSITION] for r in rows], dtype=float).reshape(n, 2)
+        angle = np.array([r[_VAR_ANGLE] for r in rows], dtype=float)
+        speed = np.array([r[_VAR_SPEED] for r in rows], dtype=float)
+        lane = np.array([r[_VAR_LANE_INDEX] for r in rows], dtype=np.int64)
+        if ids is self._ids:
+            half = self._half_len
+        else:
+            index = {vid: k for k, vid in enumerate(self._ids)}
+            half = self._half_len[[index[vid] for vid in ids]]
+        h = np.radians(90.0 - angle)
+        h = np.arctan2(np.sin(h), np.cos(h))
+        x = pos[:, 0] - half * np.cos(h)
+        y = pos[:, 1] - half * np.sin(h)
+        off = pos[:, 0] <= _INVALID + 1.0
+        if off.any():
+            x[off] = y[off] = h[off] = speed[off] = np.nan
+            lane[off] = -1
+        return {"x": x, "y": y, "heading": h, "speed": speed, "lane": lane}
+
+    # ------------------------------------------------------------------ states
+    def save_state(self, path: str | Path) -> Path:
+        """Save the SUMO state (``simulation.saveState``) to ``path``; returns it.
+
+        Save after a :meth:`step` (cars added since the last step are not on the road yet).
+        The vehicle order is stored in the file (vehicle parameter ``levelk.order``).
+        """
+        api = self._require()
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        api.simulation.saveState(str(path))
+        return path
+
+    def load_state(self, path: str | Path) -> None:
+        """Load a SUMO state (``simulation.loadState``) and resynchronise the vehicles.
+
+        The id list is rebuilt from ``vehicle.getIDList()`` ordered by ``levelk.order``
+        (cars without it go last, by id); speedMode/laneChangeMode 0 and the
+        subscriptions are re-applied (SUMO does not store them). Call
+        :meth:`set_poses` before the next step, as SUMO would otherwise move the cars.
+        """
+        api = self._require()
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"SUMO state file {path} not found")
+        try:
+            api.simulation.loadState(str(path))
+        except Exception as exc:  # noqa: BLE001 - libsumo/traci exception types differ
+            raise ScenarioError(f"SUMO failed to load state {path}: {self._error_text() or exc}") from None
+        veh = api.vehicle
+        order: list[tuple[int, str, str]] = []
+        for vid in veh.getIDList():
+            raw = veh.getParameter(vid, ORDER_PARAM)
+            order.append((int(raw) if raw else 1 << 62, vid, veh.getTypeID(vid)))
+        order.sort()
+        self._reset_episode()
+        half = []
+        for k, (_, vid, tid) in enumerate(order):
+            veh.setSpeedMode(vid, 0)
+            veh.setLaneChangeMode(vid, 0)
+            veh.setParameter(vid, ORDER_PARAM, str(k))
+            veh.subscribe(vid, _SUB_VARS)
+            self._ids.append(vid)
+            half.append(0.5 * self._length_of(tid))
+        self._half_len = np.asarray(half, dtype=float)
+        self._next_order = len(order)
+
+    # ------------------------------------------------------------------ display
+    def set_colors(self, ids: Sequence[str], rgba: np.ndarray) -> None:
+        """Set vehicle colours (rows of uint8 RGBA). Works headless too (saved in states)."""
+        api = self._require()
+        rgba = np.asarray(rgba, dtype=np.uint8).reshape(len(ids), 4).tolist()
+        set_color = api.vehicle.setColor
+        for vid, col in zip(ids, rgba):
+            set_color(vid, tuple(col))
+
+    def _require_gui(self, what: str) -> Any:
+        api = self._require()
+        if not self.gui:
+            raise RuntimeError(f"{what} needs a gui bridge: SumoBridge(..., gui=True)")
+        return api
+
+    def screenshot(self, path: str | Path, width: int = -1, height: int = -1) -> Path:
+        """Ask sumo-gui to save the view to ``path`` [px size]; gui only.
+
+        SUMO writes the file during the next :meth:`step` (TraCI semantics).
+        """
+        api = self._require_gui("screenshot")
+        path = Path(path).resolve()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        api.gui.screenshot(self._view_id, str(path), int(width), int(height))
+        return path
+
+    def track(self, vehicle_id: str) -> None:
+        """Make the sumo-gui view follow ``vehicle_id``; gui only."""
+        self._require_gui("track").gui.trackVehicle(self._view_id, vehicle_id)
+
+    def set_view(self, x: float, y: float, zoom: float | None = None) -> None:
+        """Centre the sumo-gui view on (x, y) [m], optionally setting the zoom [%]; gui only."""
+        api = self._require_gui("set_view")
+        api.gui.setOffset(self._view_id, float(x), float(y))
+        if zoom is not None:
+            api.gui.setZoom(self._view_id, float(zoom))

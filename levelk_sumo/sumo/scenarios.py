@@ -1,0 +1,91 @@
+"""Where a scenario's SUMO files live (``sumo_scenarios/<name>/``)."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from levelk_sumo.errors import ScenarioError
+from levelk_sumo.resources import scenario_root as shipped_scenario_root
+from levelk_sumo.sim.road import REBUILD_HINT, RoadGeometry
+
+
+
+@dataclass(frozen=True)
+class ScenarioFiles:
+    """The files of one scenario: ``<name>.sumocfg``, ``<name>.net.xml`` and ``<name>.view.xml``."""
+
+    root: Path
+    sumocfg: Path
+    net: Path
+    view_settings: Path | None
+
+
+def scenario_root(override: str | Path | None = None) -> Path:
+    if override is not None:
+        return Path(override)
+    return Path(os.environ.get("LEVELK_SUMO_SCENARIOS") or shipped_scenario_root())  # env var: another folder of scenarios
+
+
+def scenario_files(name: str, root: str | Path | None = None) -> ScenarioFiles:
+    """Locate scenario ``name``; a missing folder or file names what is missing and how to fix it."""
+    base = scenario_root(root) / name
+    if not base.is_dir():
+        known = sorted(p.name for p in scenario_root(root).glob("*") if p.is_dir()) if scenario_root(root).is_dir() else []
+        raise ScenarioError(f"scenario {name!r} not found at {base}; known scenarios: {known or 'none'}")
+    sumocfg, net, view = base / f"{name}.sumocfg", base / f"{name}.net.xml", base / f"{name}.view.xml"
+    for path in (sumocfg, net):
+        if not path.is_file():
+            raise ScenarioError(f"scenario file missing: {path}; rebuild the network with `make net`")
+    return ScenarioFiles(root=base, sumocfg=sumocfg, net=net, view_settings=view if view.is_file() else None)
+
+
+def load_road_geometry(net_file: str | Path, edge_id: str = "road") -> RoadGeometry:
+    """Read the straight road ``edge_id`` from a SUMO ``.net.xml`` with sumolib.
+
+    The lanes must be straight, parallel to +x, of equal width and ordered bottom to top.
+    Raises :class:`ScenarioError` (naming the file and how to rebuild it) when the
+    file is missing, unreadable, lacks the edge or is not such a road.
+    """
+    path = Path(net_file)
+    if not path.is_file():
+        raise ScenarioError(f"SUMO network {path} not found; {REBUILD_HINT}")
+    try:
+        import sumolib
+
+        net = sumolib.net.readNet(str(path))
+    except Exception as exc:  # noqa: BLE001 - sumolib raises assorted XML/parse errors
+        raise ScenarioError(f"cannot read SUMO network {path} ({exc}); {REBUILD_HINT}") from exc
+    if not net.hasEdge(edge_id):
+        raise ScenarioError(f"SUMO network {path} has no edge '{edge_id}'; {REBUILD_HINT}")
+    lanes = net.getEdge(edge_id).getLanes()
+    if not lanes:
+        raise ScenarioError(f"edge '{edge_id}' of {path} has no lanes; {REBUILD_HINT}")
+
+    centres: list[float] = []
+    widths: list[float] = []
+    x_min, x_max = -np.inf, np.inf
+    for lane in sorted(lanes, key=lambda ln: ln.getIndex()):
+        shape = np.asarray(lane.getShape(), dtype=float)[:, :2]
+        if shape.shape[0] < 2 or np.ptp(shape[:, 1]) > 1e-6 or shape[-1, 0] <= shape[0, 0]:
+            raise ScenarioError(
+                f"lane {lane.getID()} of {path} is not straight along +x (shape {shape.tolist()}); {REBUILD_HINT}"
+            )
+        centres.append(float(shape[0, 1]))
+        widths.append(float(lane.getWidth()))
+        x_min = max(x_min, float(shape[0, 0]))
+        x_max = min(x_max, float(shape[-1, 0]))
+    if max(widths) - min(widths) > 1e-6:
+        raise ScenarioError(f"lanes of edge '{edge_id}' in {path} have unequal widths {widths}")
+    if any(b <= a for a, b in zip(centres, centres[1:])):
+        raise ScenarioError(f"lanes of edge '{edge_id}' in {path} are not ordered bottom to top: {centres}")
+    return RoadGeometry(
+        edge_id=edge_id,
+        x_min=x_min,
+        x_max=x_max,
+        lane_width=widths[0],
+        lane_centres_y=tuple(centres),
+    )

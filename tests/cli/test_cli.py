@@ -1,0 +1,100 @@
+"""The command line: results, README sections, and errors that name the problem."""
+
+import json
+from pathlib import Path
+
+from levelk_sumo.cli.app import main
+from levelk_sumo.reporting.documents import replace_section
+
+
+def test_baseline_runs_and_writes_summary(tmp_path, capsys):
+    out = tmp_path / "baseline.json"
+    code = main(["baseline", "--episodes", "2", "--workers", "1", "--no-progress", "--set", "scene.n_cars=[10,10]", "--out", str(out)])
+    assert code == 0
+    summary = json.loads(out.read_text())
+    assert summary["episodes"] == 2
+    assert sum(summary[k]["count"] for k in ("success", "collision", "timeout")) == 2
+    assert (tmp_path / "baseline.config.yaml").is_file()
+    assert "success" in capsys.readouterr().out
+
+
+def test_config_typo_is_a_clear_error(capsys):
+    assert main(["baseline", "--episodes", "1", "--set", "scene.n_carz=[1,1]"]) == 2
+    assert "unknown config key 'scene.n_carz'" in capsys.readouterr().err
+    assert main(["baseline", "--episodes", "1", "--set", "scene.n_cars=[10,400]"]) == 2
+    assert "cannot fit" in capsys.readouterr().err
+
+
+def test_unknown_level_and_missing_policy(tmp_path, capsys):
+    assert main(["evaluate-level", "--level", "9", "--episodes", "1"]) == 2
+    assert "unknown level 9" in capsys.readouterr().err
+    assert main(["evaluate-level", "--level", "3", "--episodes", "1", "--store", str(tmp_path)]) == 2
+    assert "missing trained level(s) [3]" in capsys.readouterr().err
+    assert main(["headroom", "--level", "3", "--episodes", "1", "--store", str(tmp_path)]) == 2
+    assert "missing trained level(s) [3]" in capsys.readouterr().err
+
+
+def test_readme_section_replacement(tmp_path):
+    readme = tmp_path / "README.md"
+    readme.write_text("a\n<!-- x:start -->\nold\n<!-- x:end -->\nb\n")
+    assert replace_section("x", "new table", tmp_path) == readme
+    assert readme.read_text() == "a\n<!-- x:start -->\nnew table\n<!-- x:end -->\nb\n"
+    assert replace_section("missing", "t", tmp_path) is None
+
+
+def test_the_readme_names_the_command_that_reproduces_an_evaluation():
+    import argparse
+
+    from levelk_sumo.cli.app import _evaluate_level_command
+
+    shipped = argparse.Namespace(store=None, readme_section=None, env_level=None, set=None, config=None, episodes=500,
+                                 seed=2_000_000, out=None)
+    assert _evaluate_level_command(shipped, 3) == "make evaluate-level LEVEL=3"
+    assert _evaluate_level_command(argparse.Namespace(**{**vars(shipped), "episodes": 2000}), 3) == (
+        "make evaluate-level LEVEL=3 EPISODES=2000")
+    ablation = argparse.Namespace(**{**vars(shipped), "store": "results/ablation/vanilla", "readme_section": "ablation"})
+    assert _evaluate_level_command(ablation, 1) == (
+        "python -m levelk_sumo.cli evaluate-level --level 1 --episodes 500 --store results/ablation/vanilla")
+    elsewhere = argparse.Namespace(**{**vars(shipped), "seed": 5_000_000, "out": "results/x.json"})
+    assert _evaluate_level_command(elsewhere, 1) == (  # rerun as printed, it writes the same file, not the shipped one
+        "python -m levelk_sumo.cli evaluate-level --level 1 --episodes 500 --seed 5000000 --out results/x.json")
+
+
+def test_an_evaluation_in_other_traffic_never_overwrites_the_shipped_one(tmp_path, monkeypatch):
+    import argparse
+    import shutil
+
+    import levelk_sumo.cli.app as cli
+    import levelk_sumo.cli.common as common
+    from levelk_sumo.agents.store import PolicyStore
+    from levelk_sumo.config import EnvConfig
+
+    monkeypatch.setattr(common, "SHIPPED_RESULTS", tmp_path / "results")
+    monkeypatch.setattr(common, "OUTPUTS", tmp_path / "outputs")
+    shipped, other = PolicyStore(), PolicyStore(tmp_path / "store")
+    shutil.copytree(shipped.level_dir(1), other.level_dir(1))
+    own = argparse.Namespace(out=None, env_level=None, set=None, config=None, update_readme=False)
+    quick_look = cli._evaluation_path(own, shipped, 1, EnvConfig())  # no flag: never the shipped file
+    assert quick_look.parent == tmp_path / "outputs" / "evaluate_level" and quick_look.name.startswith("level1-")
+    published = argparse.Namespace(**{**vars(own), "update_readme": True})
+    assert cli._evaluation_path(published, shipped, 1, EnvConfig()) == shipped.level_dir(1) / "evaluation.json"
+    assert cli._evaluation_path(own, other, 1, EnvConfig()) == other.level_dir(1) / "evaluation.json"  # a user's store
+    varied = argparse.Namespace(**{**vars(published), "set": ["learned_after_passing=policy"]})
+    as_policy = EnvConfig(learned_after_passing="policy")
+    path = cli._evaluation_path(varied, shipped, 1, as_policy)
+    assert path.parent == tmp_path / "results" / "evaluate_level" and path.name.startswith("level1-")
+    assert cli._evaluation_path(varied, shipped, 1, EnvConfig()) != path  # another config, another file
+    (other.level_dir(1) / "model.zip").write_bytes(b"another policy")
+    assert cli._evaluation_path(varied, other, 1, as_policy) != path  # another policy, another file
+    assert cli._evaluation_path(argparse.Namespace(**{**vars(varied), "out": "x.json"}), shipped, 1, as_policy) == Path("x.json")
+
+
+def test_claims_of_another_matrix_are_the_matrix_claims_alone(tmp_path, capsys):
+    from tests.evaluation.test_claims import matrix_of, paper_like
+
+    assert main(["claims", "--matrix", str(tmp_path / "nope.json")]) == 2
+    assert f"no matrix at {tmp_path / 'nope.json'}" in capsys.readouterr().err
+    (tmp_path / "matrix.json").write_text(json.dumps(matrix_of(paper_like, lambda p, e: 0.03)))
+    assert main(["claims", "--matrix", str(tmp_path / "matrix.json")]) == 0
+    table = capsys.readouterr().out
+    assert "… regardless of the environment" in table and "own training population" not in table  # not the store's

@@ -1,0 +1,37 @@
+"""The benchmark machinery (numbers come from `make bench`, never from tests)."""
+
+import dataclasses
+import shutil
+
+import numpy as np
+import torch
+
+from levelk_sumo.performance.bench import format_bench, level5_policies, run_bench
+from levelk_sumo.config import EnvConfig, SceneParams
+from levelk_sumo.agents.store import PolicyStore
+from levelk_sumo.training.trainer import stand_in_policies
+from levelk_sumo.rules import curriculum_population
+
+
+def test_bench_round_replays_the_envs_own_sumo_work():
+    result = run_bench(EnvConfig(scene=SceneParams(n_cars=(10, 10))), n_decisions=20, rounds=1, training=False)
+    r = result["rounds"][0]
+    assert r["steps"] >= 20  # the replay ran the env's SUMO steps (up to 5 per decision)
+    assert r["ratio"] > 0 and r["level5_ratio"] > 0
+    assert result["levels_learned_in_level5"] == [1, 2, 3, 4, 5]
+    assert result["levels_shipped_in_level5"] == []
+    text = format_bench(result)
+    assert "ratio env / SUMO limit" in text and "[1, 2, 3, 4, 5] untrained stand-ins" in text
+
+
+def test_the_level5_env_is_driven_by_the_stores_policies_where_it_has_them(tmp_path):
+    level5 = dataclasses.replace(EnvConfig(), population=curriculum_population(6))
+    shutil.copytree(PolicyStore().level_dir(2), tmp_path / "level2")  # the shipped level 2 only
+    policies, shipped = level5_policies(level5, tmp_path)
+    assert shipped == [2] and sorted(policies) == [1, 2, 3, 4, 5]
+    obs = np.random.default_rng(0).uniform(-1, 1, (4, policies[2].obs_dim)).astype(np.float32)
+    with torch.no_grad():
+        shipped_q = policies[2].q_net(torch.as_tensor(obs))
+        stand_in_q = stand_in_policies(level5)[2].q_net(torch.as_tensor(obs))
+        stored_q = PolicyStore(tmp_path).load(2).q_net(torch.as_tensor(obs))
+    assert torch.allclose(shipped_q, stored_q) and not torch.allclose(shipped_q, stand_in_q)

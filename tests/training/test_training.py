@@ -1,0 +1,225 @@
+"""Training a level: curriculum population, resumable checkpoints, the policy store, bad input."""
+
+import json
+
+import numpy as np
+import pytest
+
+from levelk_sumo.config import load_config
+from levelk_sumo.errors import ConfigError
+from levelk_sumo.errors import PolicyError
+from levelk_sumo.agents.store import PolicyStore, load_policy
+from levelk_sumo.rules import task_of_level
+from levelk_sumo.training.trainer import (
+    Checkpoint, TrainConfig, curriculum_population, finished_run_in_store, read_evaluations, train_level,
+    with_defaults,
+)
+
+TINY = {
+    "total_timesteps": "400", "n_envs": "1", "eval_every": "200", "eval_episodes": "2", "eval_n_cars": "10",
+    "checkpoint_every": "200", "progress_bar": "false", "agent.learning_starts": "100", "agent.buffer_size": "5000",
+    "env.scene.n_cars": "[6,10]", "select_episodes": "2",
+}
+
+
+def tiny(**extra):
+    return load_config(TrainConfig, None, {**TINY, **extra})
+
+
+def test_curriculum_population_follows_algorithm_1():
+    assert curriculum_population(1).bottom_levels == (0,) and curriculum_population(1).top_levels == (0,)
+    assert curriculum_population(2).bottom_levels == (0, 1) and curriculum_population(2).top_levels == (0,)
+    assert curriculum_population(3).top_levels == (0, 2)
+    assert curriculum_population(5).bottom_levels == (0, 1, 3) and curriculum_population(5).top_levels == (0, 2, 4)
+    assert [task_of_level(k) for k in range(1, 6)] == ["merge", "keep_lane", "merge", "keep_lane", "merge"]
+
+
+def test_train_resume_and_store(tmp_path):
+    runs, store_root = tmp_path / "runs", tmp_path / "store"
+    out = train_level(tiny(), run_root=runs, store_root=store_root)
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["level"] == 1 and meta["task"] == "merge" and meta["timesteps"] == 400
+    assert meta["wall_time_s"] > 0 and meta["git_revision"] and meta["config"]["total_timesteps"] == 400
+    assert [row["timesteps"] for row in read_evaluations(runs / "level1")] == [200, 400]
+    # both evaluated models are kept; the one with the best validation episodes ships
+    selection = meta["selection"]
+    assert sorted(r["timesteps"] for r in selection) == [200, 400] and all(r["validation"] for r in selection)
+    chosen = max(selection, key=lambda r: (r["validation"]["success"], -r["validation"]["collision"]))
+    assert meta["shipped"]["timesteps"] == chosen["timesteps"] and "2 validation episodes" in meta["shipped"]["from"]
+    assert (out / "model.zip").read_bytes() == (Checkpoint(runs / "level1").dir / chosen["model"]).read_bytes()
+
+    # resuming under other settings would mix two experiments: refused, naming the field, nothing overwritten
+    saved_config = (runs / "level1" / "config.yaml").read_text()
+    with pytest.raises(ConfigError, match=r"agent.gamma: 0.95 in the run, 0.9 now.*--runs another folder"):
+        train_level(tiny(total_timesteps="600", **{"agent.gamma": "0.9"}), run_root=runs, store_root=store_root)
+    assert (runs / "level1" / "config.yaml").read_text() == saved_config
+
+    # a run killed mid-write leaves temporary files behind: they must not matter
+    ckpt = Checkpoint(runs / "level1")
+    (ckpt.dir / "model.999.zip").write_bytes(b"partial")
+    (ckpt.dir / "progress.json.tmp").write_text("{ partial")
+    # ... and one killed after an evaluation past its last checkpoint evaluated a model that resuming discards
+    with (runs / "level1" / "evaluations.csv").open("a") as fh:
+        fh.write("500,9.9,2,1.0,0.0,0.0,0.5\n")
+    out = train_level(tiny(total_timesteps="600"), run_root=runs, store_root=store_root)
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["timesteps"] == 600 and meta["resumes"] == 1  # continued, not restarted
+    assert [row["timesteps"] for row in read_evaluations(runs / "level1")] == [200, 400, 600]
+    assert [row["timesteps"] for row in meta["evaluations"]] == [200, 400, 600]  # the curve of the model's own history
+    assert read_evaluations(runs / "level1", "evaluations.discarded.csv") == [
+        {"timesteps": 500, "wall_time_s": 9.9, "episodes": 2, "success": 1.0, "collision": 0.0, "timeout": 0.0, "mean_reward": 0.5}]
+    # a finished run started again, its policy in the store: nothing to do, the store's record untouched
+    shipped_bytes = {name: (out / name).read_bytes() for name in ("metadata.json", "model.zip", "config.yaml")}
+    assert finished_run_in_store(tiny(total_timesteps="600"), runs, store_root) == out
+    assert train_level(tiny(total_timesteps="600"), run_root=runs, store_root=store_root) == out
+    assert {name: (out / name).read_bytes() for name in shipped_bytes} == shipped_bytes
+    # ... but if the store lost it (or the save was cut off), it trains nothing more and only chooses and ships again
+    (out / "model.zip").unlink()
+    assert finished_run_in_store(tiny(total_timesteps="600"), runs, store_root) is None
+    again = json.loads((train_level(tiny(total_timesteps="600"), run_root=runs, store_root=store_root) / "metadata.json").read_text())
+    assert again["timesteps"] == 600 and again["resumes"] == 2 and again["wall_time_s"] > meta["wall_time_s"]
+    assert [row["timesteps"] for row in read_evaluations(runs / "level1")] == [200, 400, 600]
+    assert finished_run_in_store(tiny(total_timesteps="800"), runs, store_root) is None  # a raised budget trains on
+
+    policy = PolicyStore(store_root).load(1, expect_task="merge")
+    obs = np.zeros((7, policy.obs_dim), dtype=np.float32)
+    actions = policy.act(obs)
+    assert actions.shape == (7,) and set(actions) <= set(range(6))
+    with pytest.raises(PolicyError, match="'merge' policy, expected 'keep_lane'"):
+        PolicyStore(store_root).load(1, expect_task="keep_lane")
+
+    # a corrupt checkpoint is named, and so is a corrupt model file
+    ckpt.progress_file.write_text("not json")
+    with pytest.raises(PolicyError, match="checkpoint .* is corrupt"):
+        train_level(tiny(total_timesteps="800"), run_root=runs, store_root=store_root)
+    (out / "model.zip").write_bytes(b"garbage")
+    with pytest.raises(PolicyError, match="corrupt"):
+        load_policy(out / "model.zip")
+
+
+def test_missing_lower_levels_and_wrong_task_are_named(tmp_path):
+    with pytest.raises(PolicyError, match=r"missing trained level\(s\) \[1, 2\]"):
+        train_level(tiny(level="3"), run_root=tmp_path / "runs", store_root=tmp_path / "empty")
+    # level 3 warm-starts from level 1: a level-1 folder holding keep-lane weights is refused
+    store = tmp_path / "store"
+    train_level(tiny(), run_root=tmp_path / "runs", store_root=store)
+    (store / "level2").mkdir()
+    (store / "level2" / "model.zip").write_bytes((store / "level1" / "model.zip").read_bytes())
+    meta = json.loads((store / "level1" / "metadata.json").read_text())
+    (store / "level2" / "metadata.json").write_text(json.dumps(dict(meta, level=2, task="keep_lane")))
+    meta_path = store / "level1" / "metadata.json"
+    meta_path.write_text(json.dumps(dict(meta, task="keep_lane")))
+    with pytest.raises(PolicyError, match="level 1 .* is a 'keep_lane' policy"):
+        train_level(tiny(level="3"), run_root=tmp_path / "runs", store_root=store)
+
+
+def test_bad_input_is_named():
+    with pytest.raises(PolicyError, match="unknown level 7"):
+        tiny(level="7")
+    with pytest.raises(ConfigError, match="unknown config key 'agent.learning_rat'"):
+        tiny(**{"agent.learning_rat": "1e-4"})
+    with pytest.raises(PolicyError, match="policy file not found"):
+        load_policy("/nonexistent/model.zip")
+
+
+def test_curriculum_skips_trained_levels(tmp_path, capsys):
+    from levelk_sumo.cli.app import main
+
+    store, runs = tmp_path / "store", tmp_path / "runs"
+    train_level(tiny(), run_root=runs, store_root=store)
+    before = (store / "level1" / "model.zip").stat().st_mtime_ns
+    args = ["curriculum", "--max-level", "2", "--store", str(store), "--runs", str(runs)]
+    for key, value in TINY.items():
+        args += ["--set", f"{key}={value}"]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "level 1: already trained" in out and "level 2: training (fresh)" in out
+    assert (store / "level1" / "model.zip").stat().st_mtime_ns == before
+    meta = json.loads((store / "level2" / "metadata.json").read_text())
+    assert meta["task"] == "keep_lane" and meta["env_config"]["population"]["bottom_levels"] == [0, 1]
+
+
+def test_best_model_keeps_the_most_successful_evaluation(tmp_path):
+    class FakeModel:
+        def save(self, path):
+            path.write_text("weights")
+
+    ckpt = Checkpoint(tmp_path)
+    row = lambda t, s, c: {"timesteps": t, "success": s, "collision": c, "timeout": 1 - s - c}  # noqa: E731
+    assert ckpt.offer_best(FakeModel(), row(100, 0.5, 0.2))
+    assert not ckpt.offer_best(FakeModel(), row(200, 0.4, 0.0))  # fewer successes
+    assert ckpt.offer_best(FakeModel(), row(300, 0.5, 0.1))  # as many, fewer collisions
+    assert ckpt.best()["timesteps"] == 300
+    assert sorted(p.name for p in ckpt.dir.glob("best_model.*")) == ["best_model.300.zip"]
+    # the top k: a model enters if it beats the worst kept one, which is then deleted
+    assert ckpt.offer(FakeModel(), row(400, 0.45, 0.0), keep=2)
+    assert ckpt.offer(FakeModel(), row(500, 0.48, 0.0), keep=2)
+    assert not ckpt.offer(FakeModel(), row(600, 0.40, 0.0), keep=2)
+    assert [r["timesteps"] for r in ckpt.candidates()] == [300, 500]
+    assert sorted(p.name for p in ckpt.dir.glob("best_model.*")) == ["best_model.300.zip", "best_model.500.zip"]
+
+
+def test_learning_rate_decays_linearly_to_its_final_value():
+    from levelk_sumo.training.trainer import AgentParams, learning_rate_schedule
+
+    assert learning_rate_schedule(AgentParams(learning_rate=3e-4)) == 3e-4  # constant unless a final rate is set
+    schedule = learning_rate_schedule(AgentParams(learning_rate=3e-4, learning_rate_final=1e-4))
+    # SB3 passes progress_remaining: 1 at the start of the run, 0 at its end
+    assert schedule(1.0) == pytest.approx(3e-4)
+    assert schedule(0.5) == pytest.approx(2e-4)
+    assert schedule(0.0) == pytest.approx(1e-4)
+    with pytest.raises(ConfigError, match="learning_rate_final"):
+        tiny(**{"agent.learning_rate_final": "1e-3"})  # above the starting rate
+    with pytest.raises(ConfigError, match="gamma"):
+        tiny(**{"agent.gamma": "1.5"})
+    with pytest.raises(ConfigError, match="exploration_initial_eps"):
+        tiny(**{"agent.exploration_initial_eps": "0.005"})  # below the final epsilon
+
+
+@pytest.mark.parametrize("level", [1, 2, 3, 4, 5])
+def test_make_train_level_reproduces_the_shipped_run(level):
+    """The shipped policy's TrainConfig is what `make train-level LEVEL=k` trains now (defaults,
+    then configs/train/level<k>.yaml): a changed default or YAML value without a retrained policy fails."""
+    from levelk_sumo.cli.app import train_config_files
+    from levelk_sumo.config import to_dict
+
+    store = PolicyStore()
+    if not store.has(level):
+        pytest.skip(f"level {level} is not shipped yet")
+    shipped = with_defaults(store.metadata(level)["config"])  # fields added since: at their defaults
+    now = json.loads(json.dumps(to_dict(load_config(TrainConfig, train_config_files(level, None), {"level": str(level)}))))
+    differ = {key: (shipped.get(key), now[key]) for key in now if key != "progress_bar" and shipped.get(key) != now[key]}
+    assert not differ, f"level {level}: shipped config differs from make train-level's in {differ}"
+
+
+def test_overlapped_updates_train_and_resume(tmp_path):
+    """agent.overlap_updates runs through the real pipeline (env processes, checkpoint, resume)."""
+    runs, store_root = tmp_path / "runs", tmp_path / "store"
+    overlap = {"agent.overlap_updates": "true", "total_timesteps": "200", "eval_every": "200"}
+    train_level(tiny(**overlap), run_root=runs, store_root=store_root)
+    out = train_level(tiny(**dict(overlap, total_timesteps="400")), run_root=runs, store_root=store_root)
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["timesteps"] == 400 and meta["resumes"] == 1 and meta["config"]["agent"]["overlap_updates"] is True
+    with pytest.raises(ConfigError, match="agent.overlap_updates: True in the run, False now"):
+        train_level(tiny(total_timesteps="600"), run_root=runs, store_root=store_root)
+
+
+def test_a_record_from_before_a_changed_default_reads_as_the_old_behaviour(tmp_path):
+    """learned_after_passing came in with "policy" (the old behaviour) as default and then became
+    "cruise": a record without it was made under "policy", and resuming such a run in cruise traffic
+    is refused, naming the field."""
+    from levelk_sumo.config import save_config, to_dict
+    from levelk_sumo.training.trainer import check_resumable
+
+    recorded = to_dict(tiny())
+    del recorded["env"]["learned_after_passing"]
+    assert with_defaults(recorded)["env"]["learned_after_passing"] == "policy"
+    assert with_defaults(to_dict(tiny()))["env"]["learned_after_passing"] == "cruise"  # a recorded value stays
+    run_dir = tmp_path / "level1"
+    run_dir.mkdir()
+    save_config(tiny(), run_dir / "config.yaml")
+    text = (run_dir / "config.yaml").read_text()
+    (run_dir / "config.yaml").write_text(text.replace("  learned_after_passing: cruise\n", ""))
+    with pytest.raises(ConfigError, match=r"env.learned_after_passing: 'policy' in the run, 'cruise' now"):
+        check_resumable(run_dir, tiny())
+    check_resumable(run_dir, tiny(**{"env.learned_after_passing": "policy"}))  # as it was run: resumable
