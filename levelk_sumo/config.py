@@ -178,7 +178,9 @@ class EnvConfig:
     sim_step: float = 0.1  # s
     decision_period: int = 5  # sim steps per decision (0.5 s)
     scenario: str = "merge"  # folder in sumo_scenarios/
-    yield_redraw_each_step: bool = True  # Bernoulli(c) redrawn every step (authors' lineage)
+    # level-0 yield decisions, Bernoulli(c): true redraws them every sim_step (authors' lineage); false draws
+    # once per intruder (the yield-area car a car would yield to) and keeps it while that car stays its intruder
+    yield_redraw_each_step: bool = True
     # what drives a learned background car once it is wholly past the blocked car, where no
     # training episode ever takes it: "cruise" (it keeps its lane at task.desired_speed, the
     # agents' IDM braking for whatever is ahead; shipped levels 3-5 trained so) or "policy" (its

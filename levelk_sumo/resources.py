@@ -24,10 +24,8 @@ def data_folder(name: str) -> Path:
     checkout = CHECKOUT / DATA_FOLDERS[name]
     if (CHECKOUT / "pyproject.toml").is_file() and checkout.is_dir():
         return checkout
-    try:
-        return Path(str(resources.files(f"levelk_sumo._data.{name}")))
-    except ModuleNotFoundError:
-        return checkout
+    installed = resources.files("levelk_sumo") / "_data" / name  # the wheel's package data
+    return Path(str(installed)) if installed.is_dir() else checkout
 
 
 def scenario_root() -> Path:

@@ -38,3 +38,11 @@ def xvfb(monkeypatch: pytest.MonkeyPatch):
         proc.wait(timeout=5)
     except subprocess.TimeoutExpired:
         proc.kill()
+
+
+def pytest_collection_modifyitems(items):
+    """Tests on sumo-gui (the ``xvfb`` fixture) are ``gui`` and ``sumo`` tests."""
+    for item in items:
+        if "xvfb" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.gui)
+            item.add_marker(pytest.mark.sumo)

@@ -1,6 +1,9 @@
-"""The policy store: one folder per trained level, and frozen policies loaded from it.
+"""The policy store: one folder per training seed and level, and frozen policies loaded from it.
 
-``policies/level<k>/`` holds ``model.zip`` (the SB3 model, no replay buffer) and
+A store root holds one folder per training seed, ``<root>/seed<s>/``, and each of those one
+folder per level (a :class:`PolicyStore`).  Level k of seed s was trained against levels
+0..k-1 of seed s and warm-started from level k-2 of seed s; :func:`check_same_seed` refuses
+anything else.  ``policies/seed<s>/level<k>/`` holds ``model.zip`` (the SB3 model, no replay buffer) and
 ``metadata.json`` (level, task, resolved training config, timesteps, wall time, git
 revision, evaluation history).  A frozen policy maps a batch of observations to greedy
 actions with one forward pass; it drives background cars and evaluation egos alike.
@@ -9,6 +12,7 @@ actions with one forward pass; it drives background cars and evaluation egos ali
 from __future__ import annotations
 
 import json
+import re
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,11 +52,63 @@ class FrozenPolicy:
         return int(self.act(observation)[0])
 
 
+SEED_PATTERN = re.compile(r"seed(\d+)")
+
+
+def seed_store(root: str | Path | None, seed: int) -> "PolicyStore":
+    """The levels of training seed ``seed`` in the store root ``root`` (default: the shipped one)."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise PolicyError(f"a training seed is an integer >= 0, got {seed!r}")
+    return PolicyStore((Path(root) if root is not None else shipped_policies()) / f"seed{int(seed)}")
+
+
+def trained_seeds(root: str | Path | None = None, level: int | None = None) -> list[int]:
+    """The training seeds a store root holds (those with ``level``, if given), in order."""
+    base = Path(root) if root is not None else shipped_policies()
+    found = [int(m.group(1)) for p in base.glob("seed*") if p.is_dir() and (m := SEED_PATTERN.fullmatch(p.name))]
+    return sorted(s for s in found if level is None or seed_store(base, s).has(level))
+
+
+def parse_seeds(text: str | None, root: str | Path | None = None, level: int | None = None) -> list[int]:
+    """``"0,1,2"`` -> [0, 1, 2]; ``"all"`` -> every seed the store holds (with ``level``); None -> [0]."""
+    if text is None:
+        return [0]
+    if text.strip() == "all":
+        seeds = trained_seeds(root, level)
+        if not seeds:
+            raise PolicyError(f"no trained seeds{'' if level is None else f' of level {level}'} in "
+                              f"{Path(root) if root is not None else shipped_policies()}")
+        return seeds
+    try:
+        seeds = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise PolicyError(f"training seeds are a comma-separated list of integers or 'all', got {text!r}") from None
+    if not seeds or any(s < 0 for s in seeds) or len(set(seeds)) != len(seeds):
+        raise PolicyError(f"training seeds must be distinct integers >= 0, got {text!r}")
+    return seeds
+
+
+def require_seeds(root: str | Path | None, seeds: list[int], level: int | None = None) -> None:
+    """A PolicyError naming each asked-for training seed the store root lacks (or lacks ``level`` in)."""
+    held = trained_seeds(root, level)
+    missing = [s for s in seeds if s not in held]
+    if missing:
+        base = Path(root) if root is not None else shipped_policies()
+        raise PolicyError(f"training seed(s) {missing} have no trained level{'' if level is None else f' {level}'} in {base} "
+                          f"(it holds {held or 'none'}); train them with make train-level LEVEL=k SEEDS=...")
+
+
 class PolicyStore:
-    """Folder of trained levels (default ``policies/`` in the repository)."""
+    """Folder of one training seed's trained levels (default: seed 0 of the shipped ``policies/``)."""
 
     def __init__(self, root: str | Path | None = None):
-        self.root = Path(root) if root is not None else shipped_policies()
+        self.root = Path(root) if root is not None else shipped_policies() / "seed0"
+
+    @property
+    def seed(self) -> int | None:
+        """The training seed the folder's name says (``seed<s>``), or None for a folder of another name."""
+        m = SEED_PATTERN.fullmatch(self.root.name)
+        return int(m.group(1)) if m else None
 
     def level_dir(self, level: int) -> Path:
         return self.root / f"level{check_level(level)}"
@@ -86,6 +142,7 @@ class PolicyStore:
         task = meta.get("task")
         if expect_task is not None and task != expect_task:
             raise PolicyError(f"level {level} in {self.level_dir(level)} is a {task!r} policy, expected {expect_task!r}")
+        check_same_seed(self, level, meta)
         return load_policy(self.level_dir(level) / "model.zip", level=level, task=task)
 
     def load_model(self, level: int, **kwargs):
@@ -94,7 +151,20 @@ class PolicyStore:
 
         path = self.level_dir(level) / "model.zip"
         self.require([level])
+        check_same_seed(self, level)
         return _load_model(LevelKDQN, path, **kwargs)
+
+
+def check_same_seed(store: PolicyStore, level: int, meta: dict[str, Any] | None = None) -> None:
+    """A level in folder ``seed<s>`` must have been trained with training seed s: a level copied
+    from another seed's folder would mix two independent curricula, so it is refused by name."""
+    if store.seed is None:
+        return
+    meta = meta if meta is not None else store.metadata(level)
+    trained = meta.get("config", {}).get("seed")
+    if trained is not None and int(trained) != store.seed:
+        raise PolicyError(f"{store.level_dir(level)} holds a level trained with training seed {trained}, not {store.seed}: "
+                          f"seeds never mix (level k of seed s trains against levels 0..k-1 of seed s)")
 
 
 def _load_model(cls, path: Path, **kwargs):

@@ -11,25 +11,27 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
 import sys
 import time
 from pathlib import Path
 
-from levelk_sumo.agents.store import PolicyStore
+from levelk_sumo.agents.store import PolicyStore, parse_seeds, require_seeds, seed_store
 from levelk_sumo.cli import headroom_command, matrix_commands, replay_command
 from levelk_sumo.cli.claims_section import claims_sources, refresh_claims_section
 from levelk_sumo.cli.common import (
-    add_config_args, add_fanout_args, add_level_args, env_config_from_args,
-    results_dir, run_batch,
+    OUTPUTS, SHIPPED_RESULTS, add_config_args, add_fanout_args, add_level_args, add_store_args, env_config_from_args,
+    results_dir, run_batch, store_of,
 )
 from levelk_sumo.config import EnvConfig, load_config, parse_overrides, save_config, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError, RecordingError, ScenarioError, SumoNotFoundError
+from levelk_sumo.evaluation.across_seeds import summarise_across_seeds
 from levelk_sumo.evaluation.claims import check_claims, read_results
 from levelk_sumo.evaluation.episodes import evaluation_env_config, format_summary, rule_based_ego, summarise
 from levelk_sumo.evaluation.fanout import build_spec
 from levelk_sumo.reporting.documents import replace_section
-from levelk_sumo.reporting.tables import claims_table, outcome_table
-from levelk_sumo.resources import train_configs
+from levelk_sumo.reporting.tables import claims_table, format_across_seeds, outcome_table, seeds_table
+from levelk_sumo.resources import shipped_policies, train_configs
 from levelk_sumo.rules import EVALUATION_SEED, check_level
 
 
@@ -53,7 +55,7 @@ def cmd_claims(ns: argparse.Namespace) -> int:
 
 def cmd_baseline(ns: argparse.Namespace) -> int:
     config = rule_based_ego(env_config_from_args(ns, {"scene.n_cars": "[50,50]"}))
-    spec = build_spec(0, "baseline", config, PolicyStore(ns.store), ns.seed, ns.episodes)
+    spec = build_spec(0, "baseline", config, store_of(ns), ns.seed, ns.episodes)
     results, wall = run_batch(ns, spec, "level-0 baseline")
     summary = summarise(results)
     summary.update({"wall_time_s": wall, "workers": ns.workers, "first_seed": ns.seed, "config": to_dict(config)})
@@ -83,7 +85,7 @@ def cmd_bench(ns: argparse.Namespace) -> int:
     from levelk_sumo.performance.bench import format_bench, run_bench  # torch: only when benchmarking
 
     config = env_config_from_args(ns, {"scene.n_cars": f"[{ns.n_cars},{ns.n_cars}]"})
-    store_root = None if ns.stand_ins else PolicyStore(ns.store).root
+    store_root = None if ns.stand_ins else store_of(ns).root
     result = run_bench(config, ns.decisions, rounds=ns.rounds, seed=ns.seed, training=not ns.no_training,
                        train_envs=ns.train_envs, store_root=store_root)
     text = format_bench(result)
@@ -106,51 +108,68 @@ def train_config_files(level: int, user_file: str | None) -> list[Path]:
     return files + ([Path(user_file)] if user_file else [])
 
 
-def cmd_train_level(ns: argparse.Namespace) -> int:
-    from levelk_sumo.training.trainer import TrainConfig, finished_run_in_store, train_level  # torch: only when training
+def _train_plans(ns: argparse.Namespace, levels: list[int], skip_trained: bool):
+    """One plan per training seed of ``--seeds``, into the store root the options name: ``--store``,
+    the shipped ``policies/`` with ``--replace``, else ``outputs/policies`` (never the shipped one)."""
+    from levelk_sumo.training.seeds import provide_lower_levels, seed_plan
+    from levelk_sumo.training.trainer import TrainConfig
 
+    shipped = PolicyStore().root.parent
+    root = Path(ns.store) if ns.store else shipped if ns.replace else OUTPUTS / "policies"
     overrides = parse_overrides(ns.set or [])
-    if ns.level is not None:
-        overrides["level"] = str(ns.level)
-    level = load_config(TrainConfig, ns.config, overrides).level  # validates the level before any file is looked for
-    config = load_config(TrainConfig, train_config_files(level, ns.config), overrides)
-    already = finished_run_in_store(config, ns.runs, ns.store) is not None
+    if "seed" in overrides:
+        raise ConfigError("the training seed is chosen with --seeds (e.g. --seeds 0,1,2), not --set seed=...")
+    seeds = parse_seeds(ns.seeds)
+    plans = []
+    for seed in seeds:
+        configs = [load_config(TrainConfig, train_config_files(level, ns.config), dict(overrides, level=str(level)))
+                   for level in levels]
+        plan = seed_plan(seed, configs, root, Path(ns.runs), skip_trained)
+        if root.resolve() == shipped.resolve() and not ns.replace:
+            taken = [c.level for c in plan.configs if PolicyStore(plan.store_dir).has(c.level) and not skip_trained]
+            if taken:
+                raise ConfigError(f"{plan.store_dir}/level{taken[0]} is a shipped policy; --replace trains into it "
+                                  f"(overwriting it), or leave out --store to train into {OUTPUTS / 'policies'}")
+        provide_lower_levels(plan, shipped)
+        plans.append(plan)
+    return plans
+
+
+def cmd_train_level(ns: argparse.Namespace) -> int:
+    from levelk_sumo.training.seeds import run_seeds  # torch: only when training
+    from levelk_sumo.training.trainer import TrainConfig
+
+    level = load_config(TrainConfig, ns.config, {"level": str(ns.level)} if ns.level is not None else {}).level  # checked first
     t0 = time.perf_counter()
-    out = train_level(config, run_root=ns.runs, store_root=ns.store)  # a finished, saved run: checked, then left as it is
-    if already:
-        print(f"level {level}: the run in {Path(ns.runs) / f'level{level}'} finished its {config.total_timesteps} "
-              f"interactions and {out} holds its policy; nothing to do (raise total_timesteps to train on)")
-    else:
-        print(f"level {config.level} saved to {out} ({time.perf_counter() - t0:.0f} s this session)")
+    run_seeds(_train_plans(ns, [level], skip_trained=False), parallel=ns.parallel, ray_address=_ray_address(ns))
+    print(f"level {level}: done ({time.perf_counter() - t0:.0f} s this session)")
     return 0
 
 
 def cmd_curriculum(ns: argparse.Namespace) -> int:
-    """Train levels 1..max in order; trained levels are skipped, an interrupted one resumes."""
-    from levelk_sumo.training.trainer import TrainConfig, train_level  # torch: only when training
+    """Train levels 1..max in order for each training seed; trained levels are skipped, an interrupted one resumes."""
+    from levelk_sumo.training.seeds import run_seeds  # torch: only when training
 
     top = check_level(ns.max_level)
-    store = PolicyStore(ns.store)
-    for level in range(1, top + 1):
-        if store.has(level):
-            print(f"level {level}: already trained ({store.level_dir(level)}), skipped")
-            continue
-        overrides = dict(parse_overrides(ns.set or []), level=str(level))
-        config = load_config(TrainConfig, train_config_files(level, ns.config), overrides)
-        print(f"level {level}: training ({'resuming' if (Path(ns.runs) / f'level{level}' / 'checkpoint').is_dir() else 'fresh'})")
-        train_level(config, run_root=ns.runs, store_root=ns.store)
+    run_seeds(_train_plans(ns, list(range(1, top + 1)), skip_trained=True), parallel=ns.parallel,
+              ray_address=_ray_address(ns))
     return 0
+
+
+def _ray_address(ns: argparse.Namespace) -> str | None:
+    return ns.ray_address or os.environ.get("RAY_ADDRESS") or None
 
 
 def _evaluate_level_command(ns: argparse.Namespace, level: int) -> str:
     """The command that reproduces this evaluation: the make target for the shipped store."""
     default_seed = ns.seed == EVALUATION_SEED
-    if (ns.store is None and ns.readme_section is None and ns.env_level is None and not ns.set and not ns.config
+    if (ns.store is None and getattr(ns, "training_seed", 0) == 0 and ns.readme_section is None and ns.env_level is None and not ns.set and not ns.config
             and ns.out is None and default_seed):
         return f"make evaluate-level LEVEL={level}" + (f" EPISODES={ns.episodes}" if ns.episodes != 500 else "")
     words = ["python -m levelk_sumo.cli evaluate-level", f"--level {level}", f"--episodes {ns.episodes}"]
     words += [] if default_seed else [f"--seed {ns.seed}"]
     words += [f"--store {ns.store}"] if ns.store else []
+    words += [f"--training-seed {ns.training_seed}"] if getattr(ns, "training_seed", 0) else []
     words += [f"--env-level {ns.env_level}"] if ns.env_level is not None else []
     words += [f"--config {ns.config}"] if ns.config else []
     words += [f"--set {kv}" for kv in ns.set or []]
@@ -167,7 +186,7 @@ def _evaluation_path(ns: argparse.Namespace, store, level: int, config: EnvConfi
     if ns.out:
         return Path(ns.out)
     own = ns.env_level is None and not ns.set and not ns.config
-    if own and (ns.update_readme or store.root.resolve() != PolicyStore().root.resolve()):
+    if own and (ns.update_readme or not store.root.resolve().is_relative_to(shipped_policies().resolve())):
         return store.level_dir(level) / "evaluation.json"
     digest = hashlib.sha256(json.dumps(to_dict(config), sort_keys=True).encode())
     digest.update((store.level_dir(level) / "model.zip").read_bytes())  # another store's policy: another file
@@ -176,12 +195,44 @@ def _evaluation_path(ns: argparse.Namespace, store, level: int, config: EnvConfi
 
 def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     level = check_level(ns.level)
-    store = PolicyStore(ns.store)
+    if ns.seeds is None:
+        evaluate_one_seed(ns, level, store_of(ns))
+        return 0
+    seeds = parse_seeds(ns.seeds, ns.store, level)
+    require_seeds(ns.store, seeds, level)
+    stores = {s: seed_store(ns.store, s) for s in seeds}
+    for store in stores.values():
+        store.require([level])  # every seed checked before any episode runs
+    results = {s: evaluate_one_seed(_with_seed_out(ns, s), level, store) for s, store in stores.items()}
+    across = summarise_across_seeds(results)
+    across.update({"level": level, "store": str(stores[seeds[0]].root.parent), "first_seed": ns.seed,
+                   "per_seed": {str(s): summarise(r) for s, r in results.items()}})
+    print(f"level {level} over training seeds {seeds}:")
+    print(format_across_seeds(across))
+    out = Path(ns.out).with_suffix(".seeds.json") if ns.out else results_dir(ns) / "seeds" / f"level{level}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(across, indent=2))
+    print(f"wrote {out}")
+    if ns.update_readme and ns.store is None and ns.env_level is None and not ns.set and not ns.config:
+        replace_section("seeds", seeds_table(SHIPPED_RESULTS / "seeds"))
+    return 0
+
+
+def _with_seed_out(ns: argparse.Namespace, seed: int) -> argparse.Namespace:
+    """``--out X.json`` of an evaluation over seeds: each seed's summary to ``X.seed<s>.json``."""
+    if not ns.out:
+        return ns
+    out = Path(ns.out)
+    return argparse.Namespace(**{**vars(ns), "out": str(out.with_name(f"{out.stem}.seed{seed}{out.suffix}"))})
+
+
+def evaluate_one_seed(ns: argparse.Namespace, level: int, store: PolicyStore) -> list:
+    """Level ``level`` of one training seed's store on the command's episodes; writes its summary."""
     store.require([level])
     config = evaluation_env_config(level, ns.env_level, env_config_from_args(ns, {"scene.n_cars": "[50,50]"}))
     pop = config.population
     spec = build_spec(level, f"level{level}", config, store, ns.seed, ns.episodes)
-    results, wall = run_batch(ns, spec, f"level {level}")
+    results, wall = run_batch(ns, spec, f"level {level}" + (f", training seed {store.seed}" if store.seed else ""))
     summary = summarise(results)
     summary.update({"level": level, "env_population": to_dict(pop), "wall_time_s": wall, "first_seed": ns.seed})
     print(format_summary(summary))
@@ -190,7 +241,7 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(summary, indent=2))
     print(f"wrote {out}")
-    if ns.update_readme:
+    if ns.update_readme and store.seed in (0, None):  # the docs' level sections are of seed 0, the first shipped run
         meta = store.metadata(level)
         shipped = meta.get("shipped", {})
         body = outcome_table(summary) + (
@@ -206,7 +257,7 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
         replace_section(section, body)
         if out == PolicyStore().level_dir(level) / "evaluation.json":  # a shipped level's own evaluation changed
             refresh_claims_section()
-    return 0
+    return results
 
 
 # ---------------------------------------------------------------------------- main
@@ -221,30 +272,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=500)
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode (episode i uses seed+i)")
     add_fanout_args(p)
-    p.add_argument("--store", default=None, help="policy store folder (default: policies/)")
+    add_store_args(p)
     p.add_argument("--out", default=None, help="write the summary JSON here (and the resolved config beside it)")
     p.add_argument("--update-readme", action="store_true", help="write the table into README.md's baseline section")
     p.set_defaults(func=cmd_baseline)
 
-    p = sub.add_parser("train-level", help="train one level of the curriculum (resumes a killed run)")
-    p.add_argument("--level", type=int, default=None)
-    p.add_argument("--config", help="YAML file of TrainConfig fields")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a TrainConfig field, e.g. agent.learning_rate=1e-4")
-    p.add_argument("--runs", default="runs", help="scratch folder of runs (logs, checkpoints)")
-    p.add_argument("--store", default=None, help="policy store folder (default: policies/)")
-    p.set_defaults(func=cmd_train_level)
-
-    p = sub.add_parser("curriculum", help="train levels 1..MAX in order, skipping trained ones, resuming an interrupted one")
-    p.add_argument("--max-level", type=int, default=5)
-    p.add_argument("--config", help="YAML file of TrainConfig fields (level is set per step)")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE")
-    p.add_argument("--runs", default="runs")
-    p.add_argument("--store", default=None)
-    p.set_defaults(func=cmd_curriculum)
+    for name, help_text in (("train-level", "train one level of the curriculum for each training seed (resumes a killed run)"),
+                            ("curriculum", "train levels 1..MAX in order for each training seed, skipping trained ones")):
+        p = sub.add_parser(name, help=help_text)
+        if name == "train-level":
+            p.add_argument("--level", type=int, required=True)
+        else:
+            p.add_argument("--max-level", type=int, default=5)
+        p.add_argument("--seeds", default=None, help="training seeds, e.g. 0,1,2 (default 0): one independent curriculum each")
+        p.add_argument("--config", help="YAML file of TrainConfig fields, on top of configs/train/level<k>.yaml")
+        p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a TrainConfig field, e.g. agent.learning_rate=1e-4")
+        p.add_argument("--runs", default="runs", help="scratch folder of runs: <runs>/seed<s>/level<k> (logs, checkpoints)")
+        p.add_argument("--store", default=None, help="store root: policies go to <store>/seed<s>/level<k> "
+                       "(default: outputs/policies; the shipped policies/ only with --replace)")
+        p.add_argument("--replace", action="store_true", help="train into the shipped policies/, overwriting its level(s)")
+        p.add_argument("--parallel", type=int, default=1, help="seeds trained at a time in local processes (default 1)")
+        p.add_argument("--ray-address", default=None, help="run each seed as a Ray task on this cluster (default: RAY_ADDRESS if set)")
+        p.set_defaults(func=cmd_train_level if name == "train-level" else cmd_curriculum)
 
     p = sub.add_parser("evaluate-level", help="evaluate a trained level over seeded episodes")
     add_level_args(p, episodes=500)
     add_fanout_args(p)
+    p.add_argument("--seeds", default=None, help="training seeds to evaluate on the same episodes, e.g. 0,1,2 or all: "
+                   "adds the across-seed estimate (mean, bootstrap CI over seeds and episodes, IQM)")
     p.add_argument("--update-readme", action="store_true")
     p.add_argument("--readme-section", default=None, help="README section to fill (default: level<k>)")
     p.add_argument("--out", default=None, help="write the summary here (default: the store's evaluation.json for the "
@@ -261,7 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-training", action="store_true", help="skip the training-throughput measurement")
     p.add_argument("--update-readme", action="store_true", help="write the printout into README.md's bench section")
     p.add_argument("--train-envs", type=int, default=2)
-    p.add_argument("--store", default=None, help="policy store whose levels drive the level-5 env (default: policies/)")
+    add_store_args(p)
     p.add_argument("--stand-ins", action="store_true", help="untrained networks for every learned level of the level-5 env")
     p.set_defaults(func=cmd_bench)
 

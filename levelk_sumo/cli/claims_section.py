@@ -9,13 +9,21 @@ from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.cli.common import SHIPPED_RESULTS
 from levelk_sumo.reporting.documents import replace_section
 from levelk_sumo.reporting.tables import claims_readme_body
+from levelk_sumo.resources import CHECKOUT
+
+
+def shown_path(path: Path) -> str:
+    """``path`` as the pages name it: relative to the repository when it is inside it."""
+    path = Path(path).resolve()
+    return path.relative_to(CHECKOUT).as_posix() if path.is_relative_to(CHECKOUT) else str(path)
 
 
 def claims_sources(ns: argparse.Namespace | None) -> tuple[Path, Path | None, str, str]:
     """Matrix file, store (None for a matrix of other traffic), README footer and section of ``claims``."""
     if ns is None or ns.matrix is None:
-        return (SHIPPED_RESULTS / "matrix" / "matrix.json", PolicyStore().root,
-                "Computed from `results/matrix/matrix.json` and `policies/level<k>/evaluation.json` by "
+        store = PolicyStore().root
+        return (SHIPPED_RESULTS / "matrix" / "matrix.json", store,
+                f"Computed from `results/matrix/matrix.json` and `{shown_path(store)}/level<k>/evaluation.json` by "
                 "`python -m levelk_sumo.cli claims --update-readme` (which `make evaluate` and `make evaluate-level` "
                 "also run).", "claims")
     section = ns.readme_section or "claims"

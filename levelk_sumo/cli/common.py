@@ -7,7 +7,10 @@ import sys
 import time
 from pathlib import Path
 
+from levelk_sumo.agents.store import PolicyStore, seed_store
 from levelk_sumo.config import EnvConfig, load_config, parse_overrides
+from levelk_sumo.errors import ConfigError
+from levelk_sumo.evaluation.episodes import OUTCOMES
 from levelk_sumo.evaluation.fanout import LocalBackend, RecordingTarget, make_backend, record_episodes, run_spec
 from levelk_sumo.resources import CHECKOUT
 from levelk_sumo.rules import EVALUATION_SEED
@@ -22,6 +25,12 @@ def env_config_from_args(ns: argparse.Namespace, defaults: dict[str, str] | None
     overrides = dict(defaults or {})
     overrides.update(parse_overrides(ns.set or []))
     return load_config(EnvConfig, ns.config, overrides)
+
+
+def store_of(ns: argparse.Namespace) -> PolicyStore:
+    """The levels of training seed ``--training-seed`` (default 0) in the store root ``--store``
+    (default: the shipped ``policies/``)."""
+    return seed_store(getattr(ns, "store", None), getattr(ns, "training_seed", 0))
 
 
 def results_dir(ns: argparse.Namespace) -> Path:
@@ -41,7 +50,12 @@ def add_level_args(p: argparse.ArgumentParser, episodes: int) -> None:
     p.add_argument("--env-level", type=int, default=None, help="population of a level-j environment (default: its training one)")
     p.add_argument("--episodes", type=int, default=episodes)
     p.add_argument("--seed", type=int, default=EVALUATION_SEED, help="seed of the first episode (episode i uses seed+i)")
-    p.add_argument("--store", default=None, help="policy store folder (default: the shipped policies/)")
+    add_store_args(p)
+
+
+def add_store_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--store", default=None, help="store root: <store>/seed<s>/level<k> (default: the shipped policies/)")
+    p.add_argument("--training-seed", type=int, default=0, help="which training seed's levels (default 0)")
 
 
 def add_fanout_args(p: argparse.ArgumentParser, record: bool = True) -> None:
@@ -52,6 +66,10 @@ def add_fanout_args(p: argparse.ArgumentParser, record: bool = True) -> None:
     if record:
         p.add_argument("--record-collisions", default=None, metavar="DIR",
                        help="run the collision episodes again, recorded for `replay`, into DIR/seed_<seed>")
+        p.add_argument("--record", default=None, metavar="DIR",
+                       help="run the episodes ending in --record-outcomes again, recorded for `replay`, into DIR/seed_<seed>")
+        p.add_argument("--record-outcomes", default="collision",
+                       help="comma-separated outcomes that --record keeps, of success, collision, timeout (default collision)")
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -61,17 +79,21 @@ def add_publish_arg(p: argparse.ArgumentParser, what: str) -> None:
 
 
 def run_batch(ns: argparse.Namespace, spec, description: str) -> tuple[list, float]:
-    """The spec's episodes on the chosen backend (and, with --record-collisions, its collisions
-    run again and recorded for ``replay``); the results and the wall time (s)."""
+    """The spec's episodes on the chosen backend (and, with --record-collisions or --record, the
+    episodes of the chosen outcomes run again and recorded for ``replay``); the results and the wall time (s)."""
+    folder = ns.record or ns.record_collisions
+    kept = {"collision"} if ns.record_collisions else {o.strip() for o in ns.record_outcomes.split(",") if o.strip()}
+    if folder and (not kept or kept - set(OUTCOMES)):  # before any episode runs
+        raise ConfigError(f"--record-outcomes takes outcomes of {', '.join(OUTCOMES)}, got {ns.record_outcomes!r}")
     t0 = time.perf_counter()
     results = run_spec(spec, make_backend(ns.workers, ns.ray_address), progress=not ns.no_progress, description=description)
-    if ns.record_collisions:
-        hit = [r for r in results if r.outcome == "collision"]
-        again = record_episodes(spec, [r.seed for r in hit], RecordingTarget(str(ns.record_collisions)), LocalBackend(ns.workers))
+    if folder:
+        hit = [r for r in results if r.outcome in kept]
+        again = record_episodes(spec, [r.seed for r in hit], RecordingTarget(str(folder)), LocalBackend(ns.workers))
         for first, rerun in zip(hit, again):
             if (rerun.outcome, rerun.steps) != (first.outcome, first.steps):
                 print(f"warning: seed {first.seed} re-ran as {rerun.outcome} after {rerun.steps} decisions, not "
                       f"{first.outcome} after {first.steps}: the controller is not deterministic", file=sys.stderr)
-        print(f"recorded {len(hit)} collision episode(s) in {ns.record_collisions}: "
+        print(f"recorded {len(hit)} {'/'.join(sorted(kept))} episode(s) in {folder}: "
               f"{' '.join(f'seed_{r.seed}' for r in hit) or '-'} (python -m levelk_sumo.cli replay DIR/seed_<seed>)")
     return results, time.perf_counter() - t0

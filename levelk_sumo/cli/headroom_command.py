@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from levelk_sumo.agents.store import PolicyStore, load_background_policies
-from levelk_sumo.cli.common import SHIPPED_RESULTS, add_level_args, env_config_from_args
+from levelk_sumo.agents.store import load_background_policies
+from levelk_sumo.cli.common import SHIPPED_RESULTS, add_level_args, env_config_from_args, store_of
 from levelk_sumo.envs.merge_env import LevelKMergeEnv
 from levelk_sumo.evaluation.episodes import evaluation_env_config
 from levelk_sumo.evaluation.headroom import headroom
@@ -18,7 +18,7 @@ from levelk_sumo.rules import check_level, task_of_level
 
 def cmd_headroom(ns) -> int:
     level = check_level(ns.level)
-    store = PolicyStore(ns.store)
+    store = store_of(ns)
     config = evaluation_env_config(level, ns.env_level, env_config_from_args(ns, {"scene.n_cars": "[50,50]"}))
     policy = store.load(level, expect_task=task_of_level(level))
     env = LevelKMergeEnv(config, background_policies=load_background_policies(config, store.root))

@@ -7,19 +7,21 @@ import json
 import time
 from pathlib import Path
 
-from levelk_sumo.agents.store import PolicyStore
+from levelk_sumo.agents.store import parse_seeds, require_seeds, seed_store
 from levelk_sumo.cli.claims_section import refresh_claims_section
 from levelk_sumo.cli.common import (
-    DOCS, OUTPUTS, SHIPPED_RESULTS, add_config_args, add_fanout_args, add_publish_arg, env_config_from_args, results_dir,
+    DOCS, OUTPUTS, SHIPPED_RESULTS, add_config_args, add_fanout_args, add_publish_arg, add_store_args, env_config_from_args,
+    results_dir, store_of,
 )
 from levelk_sumo.config import to_dict
 from levelk_sumo.evaluation.fanout import LocalBackend, make_backend
 from levelk_sumo.evaluation.matrix import (
-    DEFAULT_BASE_SEED, make_spec, measure_speedup, parse_levels, run_matrix, select_cells, standard_config, write_matrix,
+    DEFAULT_BASE_SEED, make_spec, measure_speedup, parse_levels, run_matrix, run_matrix_over_seeds, select_cells,
+    select_cells_over_seeds, standard_config, write_matrix,
 )
 from levelk_sumo.reporting.documents import replace_section
-from levelk_sumo.reporting.figures import load_matrix, make_figures, plot_training_curves
-from levelk_sumo.reporting.tables import markdown_table, readme_body, wall_note
+from levelk_sumo.reporting.figures import load_matrix, make_figures, plot_matrix, plot_training_curve_bands, plot_training_curves
+from levelk_sumo.reporting.tables import improvement_table, markdown_table, readme_body, seeds_matrix_body, wall_note
 
 
 def cmd_evaluate(ns) -> int:
@@ -29,7 +31,9 @@ def cmd_evaluate(ns) -> int:
     tag = "" if standard else "_" + hashlib.sha256(json.dumps(to_dict(base), sort_keys=True).encode()).hexdigest()[:8]
     out = Path(ns.out) if ns.out else results_dir(ns) / f"matrix{tag}"  # a held-out config gets its own folder
     figures = Path(ns.figures) if ns.figures else (DOCS if standard and ns.update_readme else out)
-    store = PolicyStore(ns.store)
+    if ns.seeds is not None:
+        return evaluate_over_seeds(ns, base, standard, tag, t0)
+    store = store_of(ns)
     rows, cols = select_cells(store, base, parse_levels(ns.levels), parse_levels(ns.env_levels))  # before any worker starts
     if ns.speedup:
         measure_speedup(make_spec(rows[0], cols[0], base, store, ns.episodes, ns.seed))
@@ -59,6 +63,33 @@ def cmd_evaluate(ns) -> int:
     return 0
 
 
+def evaluate_over_seeds(ns, base, standard: bool, tag: str, t0: float) -> int:
+    """``evaluate --seeds``: the matrix of every training seed, and the across-seed matrix."""
+    seeds = parse_seeds(ns.seeds, ns.store)
+    require_seeds(ns.store, seeds)
+    stores = {s: seed_store(ns.store, s) for s in seeds}
+    out = Path(ns.out) if ns.out else results_dir(ns) / f"matrix_seeds{tag}"
+    figures = Path(ns.figures) if ns.figures else (DOCS if standard and ns.update_readme else out)
+    select_cells_over_seeds(stores, base, parse_levels(ns.levels), parse_levels(ns.env_levels))  # named before any worker starts
+    matrix = run_matrix_over_seeds(base, stores, out, parse_levels(ns.levels), parse_levels(ns.env_levels), ns.episodes,
+                                   ns.seed, lambda: make_backend(ns.workers, ns.ray_address), progress=not ns.no_progress)
+    print(markdown_table(matrix))
+    print(f"(success / collision / time-out %, mean over training seeds {seeds})")
+    print(improvement_table(matrix))
+    print(f"wrote {out / 'matrix_seeds.json'} and each seed's matrix in {out}/seed<s>/")
+    if not ns.no_plots:
+        print(f"wrote {plot_matrix(matrix, figures / 'matrix_seeds.png', title_suffix=f' (mean of training seeds {seeds})')}")
+        print(f"wrote {plot_training_curve_bands(stores, figures / 'training_curves_seeds.png')}")
+    if ns.update_readme:
+        if not standard:
+            print("docs not updated: only the standard 50-car matrix goes there")
+        else:
+            replace_section("matrix_seeds", seeds_matrix_body(matrix, "make evaluate ARGS=\"--seeds all\""))
+            refresh_claims_section()
+    print(f"total wall time: {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
 def cmd_plots(ns) -> int:
     path = Path(ns.matrix) if ns.matrix else SHIPPED_RESULTS / "matrix" / "matrix.json"
     if ns.matrix is None and not path.is_file():
@@ -67,10 +98,10 @@ def cmd_plots(ns) -> int:
     else:
         matrix = load_matrix(path)
     folder = Path(ns.figures) if ns.figures else (DOCS if ns.update_readme else OUTPUTS / "figures")
-    make_figures(matrix, PolicyStore(ns.store), folder)
+    make_figures(matrix, store_of(ns), folder)
     if ns.ablation:
-        curves = {"full agent (double Q, PER, dueling)": PolicyStore(ns.store).metadata(1).get("evaluations", []),
-                  "vanilla DQN": PolicyStore(ns.ablation).metadata(1).get("evaluations", [])}
+        curves = {"full agent (double Q, PER, dueling)": store_of(ns).metadata(1).get("evaluations", []),
+                  "vanilla DQN": seed_store(ns.ablation, 0).metadata(1).get("evaluations", [])}
         print(f"wrote {plot_training_curves(curves, folder / 'ablation_level1.png', title='Level 1: full agent vs vanilla DQN')}")
     return 0
 
@@ -85,10 +116,12 @@ def add_commands(sub) -> None:
     p.add_argument("--seed", type=int, default=DEFAULT_BASE_SEED,
                    help="base seed: episode i of cell (p, e) uses seed + 1000000 p + 100000 e + i")
     add_fanout_args(p, record=False)
-    p.add_argument("--store", default=None, help="policy store folder (default: policies/)")
+    add_store_args(p)
     p.add_argument("--out", default=None, help="results folder (default: outputs/matrix, with --update-readme the committed "
                    "results/matrix; a held-out config: matrix_<hash>)")
     p.add_argument("--figures", default=None, help="figures folder (default: the results folder; docs/ with --update-readme)")
+    p.add_argument("--seeds", default=None, help="training seeds, e.g. 0,1,2 or all: every seed's matrix on the same "
+                   "episodes and the across-seed matrix (means, bootstrap CIs, P(improvement)) in matrix_seeds/")
     p.add_argument("--speedup", action="store_true", help="only time the first selected cell with 1 and 2 worker processes")
     p.add_argument("--speedup-episodes", type=int, default=100,
                    help="after the matrix, time its last cell's first N episodes with 1 and 2 local workers (0: skip)")
@@ -98,7 +131,7 @@ def add_commands(sub) -> None:
 
     p = sub.add_parser("plots", help="redraw docs/matrix.png and docs/training_curves.png from saved results")
     p.add_argument("--matrix", default=None, help="matrix JSON (default: results/matrix/matrix.json)")
-    p.add_argument("--store", default=None, help="policy store folder with the training curves (default: policies/)")
+    add_store_args(p)
     p.add_argument("--ablation", default=None, help="a store with a vanilla-DQN level 1: also draw docs/ablation_level1.png")
     p.add_argument("--figures", default=None, help="output folder (default: outputs/figures; docs/ with --update-readme)")
     add_publish_arg(p, "the figures into docs/")

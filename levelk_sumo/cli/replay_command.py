@@ -1,4 +1,4 @@
-"""The ``replay`` command: a recorded episode in sumo-gui, or continued from a saved moment."""
+"""The ``replay`` command: a recorded episode in sumo-gui, continued from a saved moment, or as a GIF."""
 
 from __future__ import annotations
 
@@ -8,6 +8,8 @@ import sys
 from levelk_sumo.envs.recording import load_recording
 from levelk_sumo.errors import ConfigError, PolicyError, RecordingError, ScenarioError, SumoNotFoundError
 from levelk_sumo.evaluation.replay import continue_from, load_ego_policy, play
+
+GIF_FPS, GIF_EVERY = 10.0, 1  # --gif defaults: every 0.1 s step at 10 frames per second (real time)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -25,6 +27,26 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--screenshot-at", type=int, default=None, metavar="STEP", help="sim step of the screenshot (default: the last shown)")
     p.add_argument("--zoom", type=float, default=None, help="sumo-gui zoom [%%] (default: the scenario's view settings, 700)")
     p.add_argument("--keep-open", action="store_true", help="keep sumo-gui open at the end until Enter")
+    p.add_argument("--gif", default=None, metavar="FILE",
+                   help="write steps --first-step..--last-step as an animated GIF instead (no SUMO, no display)")
+    p.add_argument("--fps", type=float, default=None, help=f"with --gif: frames per second (default {GIF_FPS:g})")
+    p.add_argument("--every", type=int, default=None, metavar="N",
+                   help=f"with --gif: one frame every N sim steps of 0.1 s (default {GIF_EVERY})")
+
+
+def _write_gif(ns: argparse.Namespace, rec) -> None:
+    from levelk_sumo.reporting.animation import write_gif
+
+    clash = [opt for opt, value in (("--from-moment", ns.from_moment), ("--policy", ns.policy), ("--screenshot", ns.screenshot),
+                                    ("--step-by-step", ns.step_by_step), ("--keep-open", ns.keep_open)) if value is not None and value is not False]
+    if clash:
+        raise ConfigError(f"--gif draws the recorded frames without SUMO: drop {' '.join(clash)}")
+    fps = GIF_FPS if ns.fps is None else ns.fps
+    every = GIF_EVERY if ns.every is None else ns.every
+    res = write_gif(rec, ns.gif, first=ns.first_step, last=ns.last_step, every=every, fps=fps)
+    s = res.steps
+    print(f"wrote {res.path}: {res.frames} frames (steps {s.start}..{s[-1]} every {s.step}) of {res.size[0]}x{res.size[1]} px "
+          f"at {fps:g} fps, {res.bytes} bytes")
 
 
 def run(ns: argparse.Namespace) -> int:
@@ -36,6 +58,11 @@ def run(ns: argparse.Namespace) -> int:
         m = rec.meta
         print(f"{rec.path}: seed {m.get('seed')}, {m['n_cars']} cars, {m.get('n_decisions')} decisions, "
               f"outcome {m['outcome']}; moments at decision steps {[e['step'] for e in m['moments']]}")
+        if ns.gif is not None:
+            _write_gif(ns, rec)
+            return 0
+        if ns.fps is not None or ns.every is not None:
+            raise ConfigError("--fps and --every set the frames of --gif FILE")
         if ns.from_moment is None:
             if ns.policy:
                 raise ConfigError("--policy needs --from-moment K (playing shows the recorded episode)")

@@ -20,7 +20,7 @@ from levelk_sumo.sim.collision import collisions_with
 from levelk_sumo.config import EnvConfig, from_dict, to_dict
 from levelk_sumo.sim.drivers import IdmArrays, mobil_lane_choice, sample_idm_arrays
 from levelk_sumo.sim.dynamics import VehicleArrays
-from levelk_sumo.sim.physics import advance_scene
+from levelk_sumo.sim.physics import CarArrays, DriverArrays, advance_scene, lane_table, new_yield_state, step_params
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.sim.observation import OBS_BOUND, encode_observations, observation_size
 from levelk_sumo.envs.population import RULE_BASED, BackgroundPolicy, PolicyBank, check_policies, draw_levels
@@ -86,6 +86,14 @@ class LevelKMergeEnv(gym.Env):
         self._lane_centres = np.asarray(self.road.lane_centres_y, dtype=np.float64)
         self._lane_low = self._lane_centres - self.road.lane_width / 2
         self._lane_high = self._lane_centres + self.road.lane_width / 2
+        veh = self.config.vehicle
+        self._lane_table = lane_table(self._lane_low, self._lane_high, self._lane_centres)
+        self._step_params = step_params(
+            kp=veh.kp_lat, kd=veh.kd_lat, max_brake=veh.max_brake, dt=self.config.sim_step, wheelbase=veh.wheelbase,
+            max_steering=veh.max_steering, max_steering_rate=veh.max_steering_rate,
+            max_heading=veh.max_lane_change_heading, settle_factor=veh.settle_factor, length=veh.length, width=veh.width,
+            y_min=self.road.y_min, lane_width=self.road.lane_width, redraw_each_step=self.config.yield_redraw_each_step,
+        )
         self._bridge = None
         self._bridge_wrapper = bridge_wrapper  # e.g. a recorder of the SUMO calls (benchmarks, replay)
         self._episode = 0
@@ -149,6 +157,8 @@ class LevelKMergeEnv(gym.Env):
         # agents decide their speed themselves; the IDM under it always brakes for cars cutting in
         self.cooperation[agent_like] = 1.0
         self.eta_percept[agent_like] = ego_idm.intrusion_margin
+        # yield state carried between steps: each car's intruder (NO_CAR) and the decision kept for it
+        self.yield_intruder, self.yield_kept = new_yield_state(n)
         # lane roles (Algorithm 1): who may start a MOBIL lane change, and towards which lane
         self.merging_role = scene.lanes == cfg.scene.merging_lane
         self.idm.v_des[BLOCKED] = 0.0
@@ -256,16 +266,15 @@ class LevelKMergeEnv(gym.Env):
         cfg = self.config
         veh = cfg.vehicle
         s = self.state
+        # one Bernoulli(c) draw per car and step in either mode (the same stream); with
+        # yield_redraw_each_step False the kernel uses a car's draw only when its intruder changes
         yields = self.np_random.random(len(s.x)) < self.cooperation
-        idm = self.idm
         advance_scene(
-            s.x, s.y, s.vx, s.vy, s.heading, s.steering, self.lanes, self.target_lanes,
-            idm.v_des, idm.time_headway, idm.s_min, idm.a_max, idm.d_cmf, idm.delta,
-            self.eta_percept, yields, self.movable,
-            self._lane_low, self._lane_high, self._lane_centres, self.road.y_min, self.road.lane_width,
-            veh.kp_lat, veh.kd_lat, veh.max_brake, cfg.sim_step, veh.wheelbase, veh.max_steering, veh.max_steering_rate,
-            veh.max_lane_change_heading, veh.settle_factor,
-            veh.length, veh.width,
+            CarArrays(s.x, s.y, s.vx, s.vy, s.heading, s.steering, self.lanes, self.target_lanes),
+            self.idm.as_tuple(),
+            DriverArrays(self.eta_percept, self.movable, yields, self.yield_intruder, self.yield_kept),
+            self._lane_table,
+            self._step_params,
         )
         self.time += cfg.sim_step
         self._push_poses()
@@ -310,7 +319,7 @@ class LevelKMergeEnv(gym.Env):
                 elif not merging and self.passed and in_top:
                     self.outcome = "success"
                 elif self.time >= task.timeout - 1e-9 and not (merging and in_top):
-                    # DESIGN section 6: a merging ego times out if still in its initial lane at 40 s;
+                    # docs/model.md section 6: a merging ego times out if still in its initial lane at 40 s;
                     # one already in the top lane goes on until it has held it (<= hold time more)
                     self.outcome = "timeout"
             terminated = collided or (self.outcome == "success" and (task.end_at_success or self.passed))
@@ -347,6 +356,8 @@ class LevelKMergeEnv(gym.Env):
     #: Per-episode arrays of the project's own state (everything SUMO does not hold).
     _SNAPSHOT_ARRAYS = ("lanes", "target_lanes", "eta_percept", "cooperation", "driver", "merging_role")
     _SNAPSHOT_SCALARS = ("time", "top_lane_time", "passed", "outcome", "done", "_episode")
+    #: The yield state (see :class:`~levelk_sumo.sim.physics.DriverArrays`); absent from older snapshots.
+    _SNAPSHOT_YIELD = ("yield_intruder", "yield_kept")
 
     def snapshot(self) -> dict[str, Any]:
         """The project's state at this moment: car states, driver parameters, who drives which
@@ -356,7 +367,7 @@ class LevelKMergeEnv(gym.Env):
         """
         if self.state is None:
             raise RuntimeError("call reset() before snapshot()")
-        snap: dict[str, Any] = {name: getattr(self, name).copy() for name in self._SNAPSHOT_ARRAYS}
+        snap: dict[str, Any] = {name: getattr(self, name).copy() for name in self._SNAPSHOT_ARRAYS + self._SNAPSHOT_YIELD}
         snap.update({name: getattr(self, name) for name in self._SNAPSHOT_SCALARS})
         for name in ("x", "y", "vx", "vy", "heading", "steering"):
             snap[f"state_{name}"] = getattr(self.state, name).copy()
@@ -381,6 +392,9 @@ class LevelKMergeEnv(gym.Env):
             setattr(self, name, np.array(snap[name]))
         for name in self._SNAPSHOT_SCALARS:
             setattr(self, name, snap[name])
+        intruder, kept = new_yield_state(len(snap["lanes"]))  # older snapshots: no intruder seen yet
+        self.yield_intruder = np.array(snap.get("yield_intruder", intruder), dtype=np.int64)
+        self.yield_kept = np.array(snap.get("yield_kept", kept), dtype=np.bool_)
         self.state = VehicleArrays(*(np.array(snap[f"state_{n}"], dtype=np.float64) for n in ("x", "y", "vx", "vy", "heading", "steering")))
         self.idm = IdmArrays(*(np.array(snap[f"idm_{n}"], dtype=np.float64) for n in IdmArrays.FIELDS))
         self.ids = list(snap["ids"])

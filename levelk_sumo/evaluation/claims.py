@@ -48,7 +48,8 @@ def _own_success_claim(own: dict[int, dict[str, Any]], matrix: dict[str, Any] | 
     parts = []
     for k in MERGING_LEVELS:
         s = own[k]["success"]
-        part = f"level {k}: {_pct(s['rate'])} ({s['count']} of {own[k]['episodes']}, {_ci(s)})"
+        sample = (f"mean of training seeds {own[k]['seeds']}" if "seeds" in own[k] else f"{s['count']} of {own[k]['episodes']}")
+        part = f"level {k}: {_pct(s['rate'])} ({sample}, {_ci(s)})"
         if (k, k - 1) in cells:
             part += f", {_pct(cells[k, k - 1]['success']['rate'])} on the matrix's seeds (environment {k - 1})"
         parts.append(part)
@@ -79,8 +80,26 @@ def _similar_claim(own: dict[int, dict[str, Any]], matrix: dict[str, Any] | None
     if gaps:
         measured += (f"; level 5 minus level 3 over the {len(gaps)} environments of the matrix: "
                      f"{100 * min(gaps):+.1f} to {100 * max(gaps):+.1f} points")
+    if matrix and _comparisons(matrix, (5, 3)):
+        (c,) = _comparisons(matrix, (5, 3))
+        measured += "; " + _improvements(matrix, (5, 3))
+        similar = c["ci95"][0] <= 0.5 <= c["ci95"][1]
+        return Claim("The success of levels 3 and 5 is very similar: higher levels might not be needed", measured,
+                     "yes (the 95 % interval of P(level 5 > level 3) contains 0.5)" if similar else "no")
     return Claim("The success of levels 3 and 5 is very similar: higher levels might not be needed", measured,
                  "yes (the 95 % intervals overlap)" if overlap else "no")
+
+
+def _comparisons(matrix: dict[str, Any], *pairs: tuple[int, int]) -> list[dict[str, Any]]:
+    """The across-seed matrix's P(row a > row b) entries for ``pairs`` (none for a single-run matrix)."""
+    found = {(c["better"], c["than"]): c for c in matrix.get("probability_of_improvement", [])}
+    return [found[p] for p in pairs if p in found]
+
+
+def _improvements(matrix: dict[str, Any], *pairs: tuple[int, int]) -> str:
+    return "; ".join(f"P(level {c['better']} > level {c['than']}) = {c['probability']:.2f} "
+                     f"(95 % CI {c['ci95'][0]:.2f}–{c['ci95'][1]:.2f}) over seeds and environments"
+                     for c in _comparisons(matrix, *pairs))
 
 
 def _matrix_claims(matrix: dict[str, Any]) -> list[Claim]:
@@ -108,7 +127,12 @@ def _matrix_claims(matrix: dict[str, Any]) -> list[Claim]:
         "Levels 3 and 5 generalize better than level 1: better against the higher-level environments",
         "; ".join(f"environment {e}: level 3 {_pct(rate(3, e, 'success'))}, level 5 {_pct(rate(5, e, 'success'))}, "
                   f"level 1 {_pct(rate(1, e, 'success'))}" for e in high),
-        "yes" if better else "no"))
+        "yes" if better else "no") if not _improvements(matrix, (3, 1), (5, 1)) else Claim(
+        "Levels 3 and 5 generalize better than level 1: better against the higher-level environments",
+        "; ".join(f"environment {e}: level 3 {_pct(rate(3, e, 'success'))}, level 5 {_pct(rate(5, e, 'success'))}, "
+                  f"level 1 {_pct(rate(1, e, 'success'))}" for e in high) + "; " + _improvements(matrix, (3, 1), (5, 1)),
+        "yes" if all(c["ci95"][0] > 0.5 for c in _comparisons(matrix, (3, 1), (5, 1))) else
+        "no: a 95 % interval of P(improvement) reaches 0.5 or below"))
 
     def lowest(levels: tuple[int, ...]) -> tuple[float, int, int]:
         return min((rate(k, e, "collision"), k, e) for k in levels for e in envs)
@@ -145,6 +169,20 @@ def check_claims(matrix: dict[str, Any] | None, own: dict[int, dict[str, Any]]) 
     """The paper's claims that these results can answer, in the paper's order."""
     claims = [_own_success_claim(own, matrix), *(_matrix_claims(matrix) if matrix else []), _similar_claim(own, matrix)]
     return [c for c in claims if c is not None]
+
+
+def read_seed_results(matrix_file: Path, seeds_dir: Path) -> tuple[dict[str, Any] | None, dict[int, dict[str, Any]]]:
+    """The across-seed matrix and each level's across-seed evaluation (``results/seeds/level<k>.json``), in
+    the form of :func:`read_results` (rate: the mean over seeds; ci95: the bootstrap interval)."""
+    matrix = json.loads(matrix_file.read_text()) if matrix_file.is_file() else None
+    own = {}
+    for k in LEARNED_LEVELS:
+        path = seeds_dir / f"level{k}.json"
+        if path.is_file():
+            a = json.loads(path.read_text())
+            own[k] = {"episodes": a["episodes"], "seeds": a["seeds"],
+                      **{o: {"rate": a[o]["mean"], "ci95": a[o]["ci95"]} for o in ("success", "collision", "timeout")}}
+    return matrix, own
 
 
 def read_results(matrix_file: Path, store_root: Path | None) -> tuple[dict[str, Any] | None, dict[int, dict[str, Any]]]:

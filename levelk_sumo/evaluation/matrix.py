@@ -17,15 +17,20 @@ files, episodes and first seed) and never recomputed.
 from __future__ import annotations
 
 import csv
+import json
 import dataclasses
 import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from levelk_sumo.config import EnvConfig, PopulationParams, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError
+from levelk_sumo.evaluation.across_seeds import improvement, summarise_across_seeds
 from levelk_sumo.evaluation.episodes import OUTCOMES, evaluation_env_config, rule_based_ego
-from levelk_sumo.evaluation.fanout import EpisodeBatchSpec, LocalBackend, build_spec, run_specs, write_json
+from levelk_sumo.evaluation.fanout import EpisodeBatchSpec, LocalBackend, build_spec, episode_results, run_specs, write_json
+from levelk_sumo.evaluation.stats import stratified_bootstrap_ci
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.rules import LEVELS, MATRIX_SEED, MAX_LEVEL, learned_levels, task_of_level
 
@@ -185,3 +190,63 @@ def standard_config() -> EnvConfig:
     from levelk_sumo.config import load_config
 
     return load_config(EnvConfig, None, {"scene.n_cars": "[50,50]"})
+
+
+# ------------------------------------------------------------------------ over training seeds
+
+COMPARISONS = ((3, 1), (5, 1), (5, 3))  # P(row a's success > row b's) over seeds and environments: the paper's comparative claims
+
+
+def select_cells_over_seeds(stores: dict[int, PolicyStore], base: EnvConfig, rows: list[int] | None,
+                            cols: list[int] | None, say=print) -> tuple[list[int], list[int | str]]:
+    """The rows and columns every seed's store can fill (asked-for ones must be in every store)."""
+    chosen = [select_cells(store, base, rows, cols, say=lambda line: None) for store in stores.values()]
+    common_rows = [p for p in chosen[0][0] if all(p in c[0] for c in chosen)]
+    common_cols = [e for e in chosen[0][1] if all(e in c[1] for c in chosen)]
+    if rows is None and len(common_rows) < len(LEVELS):
+        say(f"policy rows held by every seed {sorted(stores)}: {common_rows}")
+    if cols is None and len(common_cols) < len(LEVELS):
+        say(f"environment columns every seed {sorted(stores)} can fill: {common_cols}")
+    return common_rows, common_cols
+
+
+def run_matrix_over_seeds(base: EnvConfig, stores: dict[int, PolicyStore], out: Path, rows: list[int] | None = None,
+                          cols: list[int] | None = None, episodes: int = 500, base_seed: int = DEFAULT_BASE_SEED,
+                          make_backend=LocalBackend, progress: bool = True, say=print) -> dict[str, Any]:
+    """The matrix of every training seed (``out/seed<s>/``, each cell on the same episodes for every
+    seed), and ``out/matrix_seeds.json``: per cell the across-seed estimate of each outcome (as a
+    matrix whose cell rates are the means over seeds and whose intervals are the bootstrap's), per
+    row the IQM of success over seeds and environments, and P(success of row a > row b)."""
+    rows, cols = select_cells_over_seeds(stores, base, rows, cols, say)
+    per_seed = {s: run_matrix(base, store, out / f"seed{s}", rows, cols, episodes, base_seed, make_backend(), progress, say)
+                for s, store in stores.items()}
+    cells = []
+    for p in rows:
+        for e in cols:
+            by_seed = {}
+            for s, m in per_seed.items():
+                cell = next(c for c in m["cells"] if c["policy"] == p and c["env"] == e)
+                record = json.loads((out / f"seed{s}" / "cells" / f"{cell_name(p, e)}-{cell['key']}.json").read_text())
+                by_seed[s] = episode_results(record)
+            across = summarise_across_seeds(by_seed)
+            cells.append({"policy": p, "env": e, "episodes": episodes, "first_seed": cell_seed(base_seed, p, e),
+                          **{o: {"rate": across[o]["mean"], "ci95": across[o]["ci95"], "iqm": across[o]["iqm"],
+                                 "per_seed": across[o]["per_seed"]} for o in OUTCOMES}})
+    success = {p: np.array([[next(c for c in cells if c["policy"] == p and c["env"] == e)["success"]["per_seed"][str(s)]
+                             for e in cols] for s in sorted(stores)]) for p in rows}  # (seeds, environments)
+    row_iqm = {}
+    for p in rows:
+        est = stratified_bootstrap_ci(success[p])
+        row_iqm[str(p)] = {"iqm": est.mean, "ci95": [est.lo, est.hi]}
+    comparisons = [{"better": a, "than": b, **improvement(success[a], success[b])}
+                   for a, b in COMPARISONS if a in rows and b in rows]
+    matrix = {"rows": rows, "columns": cols, "episodes": episodes, "base_seed": base_seed, "training_seeds": sorted(stores),
+              "estimate": "mean over training seeds; 95 % stratified bootstrap CI over seeds and episodes",
+              "config": to_dict(base), "cells": cells, "row_success_iqm": row_iqm, "probability_of_improvement": comparisons,
+              "wall_time_s": round(sum(m["wall_time_s"] for m in per_seed.values()), 1),
+              "backend": next(iter(per_seed.values()))["backend"],
+              "cells_computed": [f"seed{s}/{c}" for s, m in per_seed.items() for c in m["cells_computed"]],
+              "episodes_run": sum(m["episodes_run"] for m in per_seed.values()),
+              "worker_time_s": round(sum(m["worker_time_s"] for m in per_seed.values()), 1)}
+    write_json(out / "matrix_seeds.json", matrix)
+    return matrix

@@ -11,7 +11,11 @@
   poses are from the recorded ones;
 * ``--headless``: the same with plain SUMO (libsumo), for scripts and tests;
 * ``--screenshot PATH``: save sumo-gui's view at sim step ``--screenshot-at`` (default: the
-  last step shown).
+  last step shown);
+* ``--gif FILE``: write steps ``--first-step..--last-step`` as an animated GIF instead, one
+  frame every ``--every`` (default 1) 0.1 s steps at ``--fps`` (default 10) frames per second,
+  a top-down view 80 m long following the ego, 640 px wide (``levelk_sumo.reporting.animation``;
+  drawn with numpy: no SUMO, no display).
 """
 
 from __future__ import annotations

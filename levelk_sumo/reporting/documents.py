@@ -18,6 +18,14 @@ def documents(root: Path = CHECKOUT) -> list[Path]:
     return [p for p in [root / "README.md", *sorted((root / "docs").glob("*.md"))] if p.is_file()]
 
 
+_START = re.compile(r"<!-- ([\w.-]+):start -->")
+
+
+def section_names(text: str) -> list[str]:
+    """The names of the generated sections in a page's ``text``, in order."""
+    return _START.findall(text)
+
+
 def _pattern(name: str) -> re.Pattern:
     return re.compile(rf"(<!-- {re.escape(name)}:start -->\n).*?(<!-- {re.escape(name)}:end -->)", re.S)
 

@@ -46,7 +46,7 @@ def matrix_arrays(matrix: dict[str, Any]) -> dict[str, np.ndarray]:
     return out
 
 
-def plot_matrix(matrix: dict[str, Any], out: str | Path) -> Path:
+def plot_matrix(matrix: dict[str, Any], out: str | Path, title_suffix: str = "") -> Path:
     """Heat maps of success, collision and time-out rates (rows: policy level, columns: env level), annotated in %."""
     plt = _pyplot()
     rows, cols = matrix["rows"], matrix["columns"]
@@ -70,8 +70,9 @@ def plot_matrix(matrix: dict[str, Any], out: str | Path) -> Path:
         ax.set_ylabel("policy level")
         ax.set_title(f"{outcome} rate (%)")
         fig.colorbar(im, ax=ax, shrink=0.8)
-    fig.suptitle(f"Policy level x environment level: {matrix['episodes']} episodes per cell "
-                 f"(95 % Wilson interval below each rate)", fontsize=10)
+    interval = "bootstrap interval over training seeds and episodes" if "training_seeds" in matrix else "Wilson interval"
+    fig.suptitle(f"Policy level x environment level: {matrix['episodes']} episodes per cell{title_suffix} "
+                 f"(95 % {interval} below each rate)", fontsize=10)
     return _save(fig, out)
 
 
@@ -101,6 +102,34 @@ def plot_training_curves(curves: dict[Any, list[dict[str, float]]], out: str | P
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
     ax.set_title(title)
+    return _save(fig, out)
+
+
+def plot_training_curve_bands(stores: dict[int, PolicyStore], out: str | Path, levels: Iterable[int] = (1, 3, 5)) -> Path:
+    """Success rate (%) against environment interactions of each level over training seeds: the mean
+    of the seeds' periodic evaluations at each step they share, and a band from the lowest to the highest seed."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 4.2), constrained_layout=True)
+    drawn = 0
+    for level in levels:
+        curves = {s: {int(r["timesteps"]): r["success"] for r in training_curves(store, [level]).get(level, [])}
+                  for s, store in stores.items()}
+        curves = {s: c for s, c in curves.items() if c}
+        if not curves:
+            continue
+        steps = sorted(set.intersection(*(set(c) for c in curves.values())))
+        values = np.array([[c[t] for t in steps] for c in curves.values()]) * 100  # (seeds, steps)
+        line, = ax.plot(steps, values.mean(axis=0), marker="o", ms=3, label=f"level {level} ({len(curves)} seeds)")
+        ax.fill_between(steps, values.min(axis=0), values.max(axis=0), color=line.get_color(), alpha=0.2, lw=0)
+        drawn += 1
+    if not drawn:
+        raise ConfigError("no training evaluations to plot for levels 1, 3, 5 in any seed's store")
+    ax.set_xlabel("environment interactions (decisions)")
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    ax.set_title(f"Training curves over training seeds {sorted(stores)} (mean; band: lowest to highest seed)")
     return _save(fig, out)
 
 

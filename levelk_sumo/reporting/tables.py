@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import posixpath
 from pathlib import Path
 from typing import Any
 
@@ -47,12 +48,27 @@ def wall_note(matrix: dict[str, Any]) -> str:
     return note + "."
 
 
-def readme_body(matrix: dict[str, Any], command: str) -> str:
+#: Where the committed figures are, relative to the repository root (``--update-readme`` draws them there).
+FIGURES_DIR = "docs"
+#: The folder of the page that holds the result sections (``docs/results.md``), relative to the repository root.
+RESULTS_PAGE_DIR = "docs"
+
+
+def figure_link(name: str, page_dir: str = RESULTS_PAGE_DIR) -> str:
+    """The markdown link target of figure ``name`` from a page in ``page_dir`` (both relative to the
+    repository root): ``matrix.png`` from ``docs/``, ``docs/matrix.png`` from the root's README."""
+    return posixpath.relpath(posixpath.join(FIGURES_DIR, name), posixpath.normpath(page_dir or "."))
+
+
+def readme_body(matrix: dict[str, Any], command: str, page_dir: str = RESULTS_PAGE_DIR) -> str:
+    """The ``matrix`` section: the table, its seeds, the run's wall time and the figures, linked
+    relative to the page's folder ``page_dir`` (default: docs/, where docs/results.md holds it)."""
     return (markdown_table(matrix) + "\n\nEach cell: success / collision / time-out rate (%) over "
             f"{matrix['episodes']} episodes (95 % Wilson intervals in `results/matrix/matrix.csv`); "
             f"{matrix['config']['scene']['n_cars'][0]} cars; episode i of cell (p, e) has seed "
             f"{matrix['base_seed']} + 1000000 p + 100000 e + i.\n\n`{command}` on this machine: {wall_note(matrix)}\n\n"
-            "![evaluation matrix](docs/matrix.png)\n\n![training curves](docs/training_curves.png)\n")
+            f"![evaluation matrix]({figure_link('matrix.png', page_dir)})\n\n"
+            f"![training curves]({figure_link('training_curves.png', page_dir)})\n")
 
 
 def claims_table(claims: list[Claim]) -> str:
@@ -74,3 +90,54 @@ def headroom_table(result: dict) -> str:
     rows = ["| episodes of the policy | count |", "|---|---|", f"| success | {round(result['success'] * result['episodes'])} |"]
     rows += [f"| {name} | {count} |" for name, count in result["failures"].items()]
     return "\n".join(rows)
+
+
+def format_across_seeds(across: dict[str, Any]) -> str:
+    """One line per outcome: the mean over seeds, its bootstrap interval, the IQM and each seed's rate."""
+    lines = []
+    for name in OUTCOMES:
+        o = across[name]
+        seeds = ", ".join(f"{s}: {100 * r:.1f}" for s, r in o["per_seed"].items())
+        lines.append(f"{name:>9}: {100 * o['mean']:5.1f} %  (95 % CI {100 * o['ci95'][0]:.1f}-{100 * o['ci95'][1]:.1f} %, "
+                     f"IQM {100 * o['iqm']:.1f} %; per seed {seeds})")
+    return "\n".join(lines)
+
+
+def seeds_table(folder: Path) -> str:
+    """Markdown table of every ``level<k>.json`` across-seed evaluation in ``folder``."""
+    import json
+
+    rows = ["| level | training seeds | success (95 % CI) | collision (95 % CI) | time-out (95 % CI) | success per seed |",
+            "|---|---|---|---|---|---|"]
+    for path in sorted(folder.glob("level*.json")):
+        a = json.loads(path.read_text())
+        cell = lambda o: f"{100 * a[o]['mean']:.1f} % ({100 * a[o]['ci95'][0]:.1f}–{100 * a[o]['ci95'][1]:.1f})"  # noqa: E731
+        per_seed = ", ".join(f"{100 * r:.1f}" for r in a["success"]["per_seed"].values())
+        rows.append(f"| {a['level']} | {', '.join(map(str, a['seeds']))} | {cell('success')} | {cell('collision')} | "
+                    f"{cell('timeout')} | {per_seed} |")
+    return "\n".join(rows) + (
+        "\n\nMean over training seeds; 95 % stratified bootstrap intervals over seeds and episodes "
+        f"({len(rows) - 2} level(s); `make evaluate-level LEVEL=k ARGS=\"--seeds all\"`).\n")
+
+
+def improvement_table(matrix: dict[str, Any]) -> str:
+    """P(success of level a > level b) over training seeds and environments, with its 95 % CI, and each row's IQM."""
+    rows = ["| comparison | P(improvement) | 95 % CI |", "|---|---|---|"]
+    for c in matrix.get("probability_of_improvement", []):
+        rows.append(f"| level {c['better']} over level {c['than']} | {c['probability']:.2f} | "
+                    f"{c['ci95'][0]:.2f}–{c['ci95'][1]:.2f} |")
+    iqm = matrix.get("row_success_iqm", {})
+    if iqm:
+        rows += ["", "| policy level | success IQM over seeds x environments (95 % CI) |", "|---|---|"]
+        rows += [f"| {p} | {100 * v['iqm']:.1f} % ({100 * v['ci95'][0]:.1f}–{100 * v['ci95'][1]:.1f}) |" for p, v in iqm.items()]
+    return "\n".join(rows)
+
+
+def seeds_matrix_body(matrix: dict[str, Any], command: str) -> str:
+    """The docs section of the across-seed matrix: its table, the comparisons, how it was made."""
+    return (markdown_table(matrix) + f"\n\nEach cell: success / collision / time-out rate (%), the mean over training seeds "
+            f"{matrix['training_seeds']}, {matrix['episodes']} episodes per seed (the same episodes for every seed); "
+            "95 % stratified bootstrap intervals over seeds and episodes in `results/matrix_seeds/matrix_seeds.json` and "
+            "the figure.\n\n" + improvement_table(matrix) + f"\n\n`{command}`: {matrix['wall_time_s'] / 60:.1f} min of matrix "
+            "wall time over all seeds.\n\n![across-seed matrix](matrix_seeds.png)\n\n"
+            "![training curves over seeds](training_curves_seeds.png)\n")

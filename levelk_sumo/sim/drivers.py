@@ -9,6 +9,7 @@ formula exists once, as a scalar function, used by every caller.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -16,6 +17,17 @@ from numba import njit
 NO_CAR = -1
 MIN_GAP = 0.01  # m, gaps are floored here so that overlapping cars brake hard instead of dividing by zero
 MIN_DESIRED_SPEED = 0.1  # m/s, floor on v_des in the free-road term; v_des = 0 brakes to a stop and holds it
+
+
+class IdmTuple(NamedTuple):
+    """Per-car IDM parameters as a namedtuple the compiled kernels take (SI units, float64 arrays)."""
+
+    v_des: np.ndarray  # m/s
+    time_headway: np.ndarray  # s
+    s_min: np.ndarray  # m
+    a_max: np.ndarray  # m/s^2
+    d_cmf: np.ndarray  # m/s^2
+    delta: np.ndarray  # exponent
 
 
 @dataclass
@@ -34,8 +46,9 @@ class IdmArrays:
     def take(self, idx: np.ndarray) -> "IdmArrays":
         return IdmArrays(*(getattr(self, f)[idx] for f in self.FIELDS))
 
-    def as_tuple(self) -> tuple[np.ndarray, ...]:
-        return tuple(getattr(self, f) for f in self.FIELDS)
+    def as_tuple(self) -> IdmTuple:
+        """The same arrays (not copies) as an :class:`IdmTuple`."""
+        return IdmTuple(self.v_des, self.time_headway, self.s_min, self.a_max, self.d_cmf, self.delta)
 
 
 @njit(cache=True)
@@ -99,24 +112,26 @@ def lane_neighbours(x, lanes, i, lane, skip):
 
 
 @njit(cache=True)
-def cooperative_leaders(x, y, heading, lanes, target_lanes, lane_low, lane_high, eta_percept, yields, length, width):
-    """Leader of each car under the cooperative IDM (NO_CAR if none).
+def leader_candidates(x, y, heading, lanes, target_lanes, lane_low, lane_high, eta_percept, length, width):
+    """(lane leader, intruder) of each car (NO_CAR if none).
 
-    The leader is the nearest car ahead that is in the same lane (by centre), or in the lane
-    the car is changing to (``target_lanes[i] != lanes[i]``: a car moving over brakes for
-    both lanes' leaders), or, if ``yields[i]`` (the Bernoulli(c) draw of this step), in car
-    i's *yield area*: a car of a neighbouring lane whose body reaches into car i's lane by
-    more than ``eta_percept[i]`` (m; negative margins perceive cars before they cross the
-    line).  ``lane_low`` and ``lane_high`` are each lane's boundaries (m), indexed by lane.
+    Lane leader: the nearest car ahead (larger x) in the same lane (by centre) or in the lane
+    the car is changing to (``target_lanes[i] != lanes[i]``: a car moving over brakes for both
+    lanes' leaders).  Intruder: the car that becomes car i's leader if it yields, the nearest
+    car ahead in its *yield area* (a car of a neighbouring lane whose body reaches into car i's
+    lane by more than ``eta_percept[i]``, m; negative margins perceive cars before they cross
+    the line) if nearer than the lane leader.  ``lane_low`` and ``lane_high``: each lane's
+    borders (m), indexed by lane; ``length``, ``width`` in m.  Equal distances: the lower index.
     """
     n = x.shape[0]
     half = np.empty(n)
     for j in range(n):
         half[j] = lateral_half_extent(heading[j], length, width)
     leader = np.full(n, NO_CAR, dtype=np.int64)
+    intruder = np.full(n, NO_CAR, dtype=np.int64)
     for i in range(n):
         li = lanes[i]
-        best = np.inf
+        best, best_intruder = np.inf, np.inf
         for j in range(n):
             dx = x[j] - x[i]
             if j == i or dx <= 0.0 or dx >= best:
@@ -124,7 +139,7 @@ def cooperative_leaders(x, y, heading, lanes, target_lanes, lane_low, lane_high,
             lj = lanes[j]
             if lj == li or lj == target_lanes[i]:
                 best, leader[i] = dx, j
-            elif yields[i]:
+            elif dx < best_intruder:
                 if lj == li - 1:
                     intrusion = y[j] + half[j] - lane_low[li]
                 elif lj == li + 1:
@@ -132,8 +147,33 @@ def cooperative_leaders(x, y, heading, lanes, target_lanes, lane_low, lane_high,
                 else:
                     continue
                 if intrusion > eta_percept[i]:
-                    best, leader[i] = dx, j
+                    best_intruder, intruder[i] = dx, j
+        if best_intruder > best:  # a nearer lane leader came later in the scan (ties: the intruder's index is lower)
+            intruder[i] = NO_CAR
+    return leader, intruder
+
+
+@njit(cache=True)
+def pick_leaders(lane_leader, intruder, yields):
+    """Leader of each car: its intruder where ``yields[i]`` and it has one, else its lane leader."""
+    leader = lane_leader.copy()
+    for i in range(leader.shape[0]):
+        if yields[i] and intruder[i] != NO_CAR:
+            leader[i] = intruder[i]
     return leader
+
+
+@njit(cache=True)
+def cooperative_leaders(x, y, heading, lanes, target_lanes, lane_low, lane_high, eta_percept, yields, length, width):
+    """Leader of each car under the cooperative IDM (NO_CAR if none).
+
+    The nearest car ahead that is a lane leader or, if ``yields[i]`` (car i's yield decision
+    of this step), car i's intruder; see :func:`leader_candidates` for both.
+    """
+    lane_leader, intruder = leader_candidates(
+        x, y, heading, lanes, target_lanes, lane_low, lane_high, eta_percept, length, width
+    )
+    return pick_leaders(lane_leader, intruder, yields)
 
 
 @dataclass(frozen=True)

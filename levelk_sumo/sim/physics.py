@@ -5,50 +5,147 @@ kinematics with steering limits (:mod:`levelk_sumo.sim.dynamics`) over all cars 
 Every car follows the same longitudinal law (IDM on its desired speed, so the agents'
 speed commands brake for leaders too); only level-0 cars have a cooperation probability,
 so only they yield.
+
+The kernel takes its inputs grouped: namedtuples of per-car arrays (:class:`CarArrays`, the
+state; :class:`~levelk_sumo.sim.drivers.IdmTuple`, the IDM parameters; :class:`DriverArrays`,
+the yield inputs and state) and numpy record arrays of the lanes (:func:`lane_table`) and of
+the step's scalars (:func:`step_params`).
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
-from levelk_sumo.sim.drivers import NO_CAR, cooperative_leaders, idm_scalar
+from levelk_sumo.sim.drivers import NO_CAR, IdmTuple, idm_scalar, leader_candidates, pick_leaders
 from levelk_sumo.sim.dynamics import integrate, pd_lateral_accel
+
+__all__ = [
+    "LANE_DTYPE", "STEP_PARAMS_DTYPE", "CarArrays", "DriverArrays", "IdmTuple",
+    "advance_scene", "lane_table", "new_yield_state", "step_params",
+]
+
+
+class CarArrays(NamedTuple):
+    """Per-car state (n each); all but ``target_lanes`` are updated in place by a step."""
+
+    x: np.ndarray  # m, centre, float64
+    y: np.ndarray  # m, centre, float64
+    vx: np.ndarray  # m/s
+    vy: np.ndarray  # m/s
+    heading: np.ndarray  # rad
+    steering: np.ndarray  # rad
+    lanes: np.ndarray  # int64, lane of the centre (written after the step)
+    target_lanes: np.ndarray  # int64, lane the PD law tracks (read only)
+
+
+class DriverArrays(NamedTuple):
+    """Per-car driver inputs of a step and the yield state carried between steps (n each).
+
+    Each step writes ``intruder``, the car each car would yield to (its nearest yield-area
+    car ahead, if nearer than its lane leader; see
+    :func:`~levelk_sumo.sim.drivers.leader_candidates`), and ``yielding``, the yield decision
+    in force this step.  Start an episode with :func:`new_yield_state`.
+    """
+
+    eta_percept: np.ndarray  # m, yield-area margin, float64
+    movable: np.ndarray  # bool, False freezes the car (the blocked one)
+    draws: np.ndarray  # bool, this step's Bernoulli(c) draws, one per car
+    intruder: np.ndarray  # int64, in/out: car index, NO_CAR if none
+    yielding: np.ndarray  # bool, in/out: the decision in force (kept for ``intruder`` unless redrawn each step)
+
+
+#: One record per lane (m), indexed by lane: its lower and upper border and its centre.
+LANE_DTYPE = np.dtype([("low", np.float64), ("high", np.float64), ("centre", np.float64)])
+
+#: The scalars of a step, shared by all cars (one record; a numpy record array of shape (1,)
+#: crosses into numba faster than a namedtuple of scalars).
+STEP_PARAMS_DTYPE = np.dtype([
+    ("kp", np.float64),  # 1/s^2, PD lateral gain on the offset from the target lane centre
+    ("kd", np.float64),  # 1/s, PD lateral gain on vy
+    ("max_brake", np.float64),  # m/s^2, IDM outputs are clipped at -max_brake
+    ("dt", np.float64),  # s, step
+    ("wheelbase", np.float64),  # m
+    ("max_steering", np.float64),  # rad
+    ("max_steering_rate", np.float64),  # rad/s
+    ("max_heading", np.float64),  # rad
+    ("settle_factor", np.float64),  # -, 0 disables the settling bound of the heading
+    ("length", np.float64),  # m, car length
+    ("width", np.float64),  # m, car width
+    ("y_min", np.float64),  # m, lower edge of the road (lane k spans y_min + [k, k + 1) lane_width)
+    ("lane_width", np.float64),  # m
+    ("redraw_each_step", np.bool_),  # True: a yield draw every step; False: one per intruder
+])
+
+
+def lane_table(lane_low: np.ndarray, lane_high: np.ndarray, lane_centres: np.ndarray) -> np.ndarray:
+    """The lanes as a record array of :data:`LANE_DTYPE` (m each)."""
+    lanes = np.empty(len(lane_centres), dtype=LANE_DTYPE)
+    lanes["low"], lanes["high"], lanes["centre"] = lane_low, lane_high, lane_centres
+    return lanes
+
+
+def step_params(**values: float | bool) -> np.ndarray:
+    """A record array of shape (1,) of :data:`STEP_PARAMS_DTYPE`; every field by name."""
+    names = set(STEP_PARAMS_DTYPE.names)
+    if set(values) != names:
+        raise TypeError(f"step_params: missing {sorted(names - set(values))}, unknown {sorted(set(values) - names)}")
+    params = np.zeros(1, dtype=STEP_PARAMS_DTYPE)
+    for name, value in values.items():
+        params[name] = value
+    return params
+
+
+def new_yield_state(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(intruder, yielding) of ``n`` cars that face no intruder yet (start of an episode)."""
+    return np.full(n, NO_CAR, dtype=np.int64), np.zeros(n, dtype=np.bool_)
 
 
 @njit  # not cached: numba's cache would not notice edits to the kernels it inlines from other modules
-def advance_scene(
-    x, y, vx, vy, heading, steering, lanes, target_lanes,
-    v_des, time_headway, s_min, a_max, d_cmf, delta,
-    eta_percept, yields, movable,
-    lane_low, lane_high, lane_centres, road_y_min, lane_width,
-    kp, kd, max_brake, dt, wheelbase, max_steering, max_steering_rate, max_heading, settle_factor, length, width,
-):
-    """Advance all cars one step in place; ``lanes`` is updated to the lanes after the step.
+def advance_scene(cars, idm, drivers, lanes_table, params):
+    """Advance all cars one step ``dt`` (s) in place; ``cars.lanes`` becomes the lanes after it.
 
-    ``yields`` are this step's Bernoulli(c) draws; ``movable`` False freezes a car (the
-    blocked one).  Accelerations: cooperative IDM (clipped at ``-max_brake``, m/s^2) and the
-    PD law on the offset from each car's target lane centre.
+    ``lanes_table``: :func:`lane_table`; ``params``: :func:`step_params`.  Yield decisions:
+    with ``redraw_each_step`` each car uses this step's draw; without, a car whose intruder
+    (see :class:`DriverArrays`) changed takes this step's draw and keeps it while the intruder
+    stays.  Accelerations: cooperative IDM (clipped at ``-max_brake``, m/s^2) and the PD law on
+    the offset from each car's target lane centre.
     """
+    p = params[0]
+    x, y, vx, vy = cars.x, cars.y, cars.vx, cars.vy
+    lanes, target_lanes = cars.lanes, cars.target_lanes
+    lane_centres = lanes_table.centre
     n = x.shape[0]
-    leader = cooperative_leaders(x, y, heading, lanes, target_lanes, lane_low, lane_high, eta_percept, yields, length, width)
+    lane_leader, intruder = leader_candidates(
+        x, y, cars.heading, lanes, target_lanes, lanes_table.low, lanes_table.high, drivers.eta_percept, p.length, p.width
+    )
+    draws, kept, last = drivers.draws, drivers.yielding, drivers.intruder
+    for i in range(n):
+        if p.redraw_each_step or intruder[i] != last[i]:
+            kept[i] = draws[i]
+        last[i] = intruder[i]
+    leader = pick_leaders(lane_leader, intruder, kept)
     a_lon = np.zeros(n)
     a_lat = np.zeros(n)
     lateral_error = np.zeros(n)
     for i in range(n):
-        if not movable[i]:
+        if not drivers.movable[i]:
             continue
         j = leader[i]
         if j == NO_CAR:
-            a = idm_scalar(vx[i], v_des[i], time_headway[i], s_min[i], a_max[i], d_cmf[i], delta[i], np.inf, 0.0, False)
+            a = idm_scalar(vx[i], idm.v_des[i], idm.time_headway[i], idm.s_min[i], idm.a_max[i], idm.d_cmf[i], idm.delta[i],
+                           np.inf, 0.0, False)
         else:
-            a = idm_scalar(vx[i], v_des[i], time_headway[i], s_min[i], a_max[i], d_cmf[i], delta[i], x[j] - x[i] - length, vx[j], True)
-        a_lon[i] = max(a, -max_brake)
-        a_lat[i] = pd_lateral_accel(y[i], vy[i], lane_centres[target_lanes[i]], kp, kd)
+            a = idm_scalar(vx[i], idm.v_des[i], idm.time_headway[i], idm.s_min[i], idm.a_max[i], idm.d_cmf[i], idm.delta[i],
+                           x[j] - x[i] - p.length, vx[j], True)
+        a_lon[i] = max(a, -p.max_brake)
+        a_lat[i] = pd_lateral_accel(y[i], vy[i], lane_centres[target_lanes[i]], p.kp, p.kd)
         lateral_error[i] = lane_centres[target_lanes[i]] - y[i]
-    integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_steering, max_steering_rate, max_heading,
-              lateral_error, settle_factor)
+    integrate(x, y, vx, vy, cars.heading, cars.steering, a_lon, a_lat, p.dt, p.wheelbase, p.max_steering,
+              p.max_steering_rate, p.max_heading, lateral_error, p.settle_factor)
     n_lanes = lane_centres.shape[0]
     for i in range(n):
-        lane = int(np.floor((y[i] - road_y_min) / lane_width))
+        lane = int(np.floor((y[i] - p.y_min) / p.lane_width))
         lanes[i] = min(max(lane, 0), n_lanes - 1)

@@ -526,6 +526,9 @@ def train_level(
     config.validate()
     torch.set_num_threads(1)
     store = PolicyStore(store_root)
+    if store.seed is not None and store.seed != config.seed:
+        raise PolicyError(f"{store.root} is the store of training seed {store.seed}, but the run's seed is {config.seed}: "
+                          f"level k of seed s trains only against levels of seed s")
     env_config = level_env_config(config)
     lower = learned_levels(env_config.population)
     store.require(lower)  # before starting any process: name what is missing

@@ -1,10 +1,13 @@
 """The command line: results, README sections, and errors that name the problem."""
 
+import pytest
 import json
 from pathlib import Path
 
 from levelk_sumo.cli.app import main
 from levelk_sumo.reporting.documents import replace_section
+
+pytestmark = [pytest.mark.sumo]  # starts SUMO
 
 
 def test_baseline_runs_and_writes_summary(tmp_path, capsys):
@@ -73,7 +76,7 @@ def test_an_evaluation_in_other_traffic_never_overwrites_the_shipped_one(tmp_pat
     monkeypatch.setattr(common, "OUTPUTS", tmp_path / "outputs")
     shipped, other = PolicyStore(), PolicyStore(tmp_path / "store")
     shutil.copytree(shipped.level_dir(1), other.level_dir(1))
-    own = argparse.Namespace(out=None, env_level=None, set=None, config=None, update_readme=False)
+    own = argparse.Namespace(out=None, env_level=None, set=None, config=None, update_readme=False, training_seed=0)
     quick_look = cli._evaluation_path(own, shipped, 1, EnvConfig())  # no flag: never the shipped file
     assert quick_look.parent == tmp_path / "outputs" / "evaluate_level" and quick_look.name.startswith("level1-")
     published = argparse.Namespace(**{**vars(own), "update_readme": True})

@@ -7,11 +7,14 @@ import numpy as np
 import pytest
 
 import levelk_sumo
-from levelk_sumo.config import EnvConfig, PopulationParams, SceneParams, TaskParams
+from levelk_sumo.config import DriverParams, EnvConfig, PopulationParams, SceneParams, TaskParams
+from levelk_sumo.sim.drivers import NO_CAR
 from levelk_sumo.sim.dynamics import implied_steering
 from levelk_sumo.envs.merge_env import LevelKMergeEnv
 from levelk_sumo.errors import ConfigError, PolicyError, SumoNotFoundError
 from levelk_sumo.sim.spawn import BLOCKED, EGO
+
+pytestmark = [pytest.mark.sumo]  # starts SUMO
 
 STAY_0, STAY_3, STAY_5, CHANGE_0, CHANGE_3, CHANGE_5 = range(6)
 
@@ -147,7 +150,7 @@ def test_timeout_after_40_s_in_the_initial_lane(make_env):
 
 
 def test_a_merge_begun_before_40_s_is_not_a_timeout(make_env):
-    """DESIGN section 6: time-out means still in the initial lane at 40 s; an ego in the top
+    """docs/model.md section 6: time-out means still in the initial lane at 40 s; an ego in the top
     lane then goes on until it has held it 5 s (success) or collides."""
     env = make_env(config((0, 0)))
     decisions = iter(range(10_000))
@@ -427,3 +430,91 @@ def test_agent_speed_command_brakes_for_a_car_cutting_in(make_env, intrusion, br
     env.idm.v_des[other] = 0.0
     env.step(STAY_5)
     assert (env.state.vx[EGO] < 3.0) == brakes
+
+
+# Yield decisions (env.yield_redraw_each_step): level-0 cars with c = 0.3; ``yield_log`` records,
+# after every 0.1 s step, each level-0 car's intruder and the decision in force.
+
+
+def yield_config(redraw, n_cars=(50, 50)):
+    return config(n_cars, driver_set="custom", driver=DriverParams(cooperation=(0.3, 0.3)), yield_redraw_each_step=redraw)
+
+
+def yield_log(env, seeds, decisions=40):
+    """(intruder, decision) arrays (steps, level-0 cars) per episode, the step before the first included."""
+    episodes = []
+    for seed in seeds:
+        env.reset(seed=seed)
+        level0 = env.cooperation < 1.0
+        log = [(env.yield_intruder[level0].copy(), env.yield_kept[level0].copy())]
+        env.sim_step_listeners[:] = [lambda: log.append((env.yield_intruder[level0].copy(), env.yield_kept[level0].copy()))]
+        for _ in range(decisions):
+            _, _, term, trunc, _ = env.step(STAY_3)
+            if term or trunc:
+                break
+        episodes.append((np.array([i for i, _ in log]), np.array([k for _, k in log])))
+    return episodes
+
+
+def test_without_redraws_a_car_keeps_one_decision_per_intruder(make_env):
+    env = make_env(yield_config(redraw=False))
+    first, held = [], 0
+    for intruder, kept in yield_log(env, range(12)):
+        now, before = intruder[1:], intruder[:-1]
+        same = (now != NO_CAR) & (now == before)
+        np.testing.assert_array_equal(kept[1:][same], kept[:-1][same])  # never flips while the intruder stays
+        held += int(same.sum())
+        first.extend(kept[1:][(now != NO_CAR) & (now != before)])
+    assert held > 1000 and len(first) > 100
+    # one Bernoulli(0.3) per (car, intruder): the fraction yielding is c within 0.1 (> 3 sigma for >= 100 draws)
+    assert abs(np.mean(first) - 0.3) < 0.1
+
+
+def test_by_default_every_step_redraws(make_env):
+    cfg = yield_config(redraw=True)
+    assert EnvConfig().yield_redraw_each_step and cfg.yield_redraw_each_step
+    env = make_env(cfg)
+    facing, flips = [], 0
+    for intruder, kept in yield_log(env, range(4)):
+        now = intruder[1:]
+        same = (now != NO_CAR) & (now == intruder[:-1])
+        flips += int((kept[1:][same] != kept[:-1][same]).sum())
+        facing.extend(kept[1:][now != NO_CAR])
+    # fresh Bernoulli(0.3) draws every step: a decision flips with probability 2 c (1 - c) = 0.42
+    assert len(facing) > 1000 and abs(np.mean(facing) - 0.3) < 0.05 and flips > 200
+
+
+def test_both_yield_modes_draw_the_same_random_stream(make_env):
+    states = []
+    for redraw in (True, False):
+        env = make_env(yield_config(redraw, n_cars=(30, 30)))
+        env.reset(seed=5)
+        for _ in range(20):
+            _, _, term, trunc, _ = env.step(STAY_3)
+            assert not (term or trunc)
+        states.append(env.np_random.bit_generator.state)
+        env.close()  # one libsumo simulation per process
+    assert states[0] == states[1]
+
+
+def test_a_saved_moment_keeps_the_yield_decisions(make_env):
+    env = make_env(yield_config(redraw=False, n_cars=(30, 30)))
+    env.reset(seed=11)
+    for _ in range(5):
+        env.step(STAY_3)
+    snap = env.snapshot()
+    rest = []
+    for _ in range(10):
+        obs, *_ = env.step(STAY_3)
+        rest.append((obs, env.yield_intruder.copy(), env.yield_kept.copy()))
+    env.reset(seed=99)
+    env.restore(snap)
+    for obs, intruder, kept in rest:
+        obs2, *_ = env.step(STAY_3)
+        np.testing.assert_array_equal(obs, obs2)
+        np.testing.assert_array_equal(env.yield_intruder, intruder)
+        np.testing.assert_array_equal(env.yield_kept, kept)
+    # a snapshot taken before the yield state existed restores as "no intruder seen yet"
+    old = {k: v for k, v in snap.items() if k not in ("yield_intruder", "yield_kept")}
+    env.restore(old)
+    assert np.all(env.yield_intruder == NO_CAR) and not env.yield_kept.any()

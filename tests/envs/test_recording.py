@@ -19,6 +19,8 @@ from levelk_sumo.evaluation.fanout import LocalBackend, RecordingTarget, build_s
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.envs.recording import RecordEpisode, load_recording, load_snapshot
 
+pytestmark = [pytest.mark.sumo]  # starts SUMO
+
 STAY_3, CHANGE_3 = 1, 4
 ACTIONS = [STAY_3] * 4 + [CHANGE_3] * 80
 

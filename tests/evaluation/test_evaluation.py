@@ -6,6 +6,8 @@ from levelk_sumo.config import EnvConfig, SceneParams, TaskParams
 from levelk_sumo.envs.merge_env import LevelKMergeEnv
 from levelk_sumo.evaluation.episodes import STOPPED_SPEED, EpisodeResult, run_episode, summarise, wilson_interval
 
+pytestmark = [pytest.mark.sumo]  # starts SUMO
+
 STAY_0, STAY_5 = 0, 2
 
 

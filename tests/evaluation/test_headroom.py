@@ -1,10 +1,13 @@
 """The headroom search: which failures of a policy a perturbed copy of it turns into successes."""
 
+import pytest
 import numpy as np
 
 from levelk_sumo.config import EnvConfig, SceneParams
 from levelk_sumo.envs.merge_env import LevelKMergeEnv
 from levelk_sumo.evaluation.headroom import headroom, judge_seed, play
+
+pytestmark = [pytest.mark.sumo, pytest.mark.slow]  # starts SUMO (and takes a while)
 
 STAND_STILL = lambda _obs: 0  # noqa: E731 - desired speed 0, stay: never merges, always times out
 MERGE_NOW = lambda _obs: 4  # noqa: E731 - 3 m/s and change lane at once

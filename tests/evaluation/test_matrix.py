@@ -16,6 +16,8 @@ from levelk_sumo.evaluation.fanout import run_specs
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.rules import task_of_level
 
+pytestmark = [pytest.mark.sumo, pytest.mark.slow]  # starts SUMO (and takes a while)
+
 EPISODES = 2
 
 
@@ -29,12 +31,12 @@ def store(tmp_path_factory) -> PolicyStore:
     from levelk_sumo.envs.merge_env import LevelKMergeEnv
     from levelk_sumo.training.trainer import TrainConfig, build_model
 
-    root = tmp_path_factory.mktemp("store")
+    root = tmp_path_factory.mktemp("store") / "seed0"  # seed 0 of a store root
     for level in (1, 2):
         config = load_config(TrainConfig, None, {"level": str(level), "warm_start": "false", "agent.buffer_size": "1000",
                                                  "env.scene.n_cars": "[10,10]"})
         env = LevelKMergeEnv(config.env)
-        (root / f"level{level}").mkdir()
+        (root / f"level{level}").mkdir(parents=True)
         build_model(config, env, PolicyStore(root), root).save(root / f"level{level}" / "model.zip")
         evaluations = [{"timesteps": t, "episodes": 20, "success": 0.3 + 0.1 * level + t / 4000, "collision": 0.1,
                         "timeout": 0.0} for t in (0, 500, 1000, 1500)]
@@ -96,6 +98,7 @@ def test_one_and_two_local_workers_agree(store, reference, tmp_path):
     assert strip(two["cells"]) == strip(matrix["cells"]) and two["backend"].startswith("local, 2 worker")
 
 
+@pytest.mark.ray
 def test_ray_local_instance_agrees_with_local(store, reference, tmp_path):
     ray = pytest.importorskip("ray")
     from levelk_sumo.evaluation.fanout import RayBackend
@@ -139,7 +142,7 @@ def test_missing_levels_are_skipped_by_default_and_named_when_asked_for(store, c
         select_cells(store, small_config(), [0, 3], None)
     with pytest.raises(PolicyError, match=r"environment level 4 .* level\(s\) \[3, 4\] are missing"):
         select_cells(store, small_config(), None, [0, 4])
-    assert main(["evaluate", "--levels", "5", "--store", str(store.root), "--no-progress"]) == 2
+    assert main(["evaluate", "--levels", "5", "--store", str(store.root.parent), "--no-progress"]) == 2
     assert "missing trained level(s) [5]" in capsys.readouterr().err
     # a held-out population replaces the env-level columns by one custom column, and needs its levels
     rows, cols = select_cells(store, small_config(**{"population.bottom_levels": "[0,1]"}), [0], None)
@@ -164,7 +167,7 @@ def test_ray_asked_for_but_not_installed_is_named(monkeypatch):
 
 
 def test_held_out_population_through_the_cli(store, tmp_path):
-    code = main(["evaluate", "--episodes", "1", "--levels", "0,1", "--workers", "1", "--store", str(store.root),
+    code = main(["evaluate", "--episodes", "1", "--levels", "0,1", "--workers", "1", "--store", str(store.root.parent),
                  "--set", "scene.n_cars=[10,10]", "--set", "driver_set=lineage_headway", "--set", "population.bottom_levels=[0,1]",
                  "--out", str(tmp_path), "--figures", str(tmp_path), "--no-progress", "--speedup-episodes", "5"])
     assert code == 0
@@ -185,7 +188,7 @@ def test_figures_from_a_saved_matrix(store, reference, tmp_path):
     import matplotlib.pyplot as plt
 
     out, _ = reference
-    assert main(["plots", "--matrix", str(out / "matrix.json"), "--store", str(store.root), "--figures", str(tmp_path)]) == 0
+    assert main(["plots", "--matrix", str(out / "matrix.json"), "--store", str(store.root.parent), "--figures", str(tmp_path)]) == 0
     for name, (min_h, min_w) in {"matrix.png": (250, 800), "training_curves.png": (300, 500)}.items():
         image = plt.imread(tmp_path / name)
         assert image.shape[0] >= min_h and image.shape[1] >= min_w, name

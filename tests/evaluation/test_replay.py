@@ -21,6 +21,9 @@ from levelk_sumo.envs.merge_env import LevelKMergeEnv
 from levelk_sumo.rules import BLOCKED_COLOUR, EGO_COLOUR, LEVEL_COLOURS
 from levelk_sumo.errors import PolicyError
 from levelk_sumo.envs.recording import RecordEpisode, load_recording
+from levelk_sumo.reporting.animation import CAPTION_HEIGHT
+
+pytestmark = [pytest.mark.sumo]  # starts SUMO
 
 TOL = 1e-4  # m: continued / replayed poses against the recorded ones (measured: 0 in the project, ~6e-14 in SUMO)
 STAY_3, CHANGE_3 = 1, 4
@@ -104,6 +107,20 @@ def test_missing_or_corrupt_recording_is_a_clear_error(rec, tmp_path, capsys):
     assert replay_command.main([str(rec.path), "--headless", "--from-moment", "3"]) == 2
     assert "no moment at decision step 3" in capsys.readouterr().err
     assert replay_command.main([str(rec.path), "--headless", "--screenshot", str(tmp_path / "s.png")]) == 2
+
+
+def test_gif_of_a_recorded_episode(rec, tmp_path, monkeypatch, capsys):
+    """--gif draws the recorded frames with numpy (tests/reporting/test_animation.py has the details)."""
+    monkeypatch.delenv("DISPLAY", raising=False)
+    out = tmp_path / "ep.gif"
+    assert replay_command.main([str(rec.path), "--gif", str(out), "--first-step", "5", "--last-step", "25", "--every", "5"]) == 0
+    assert "5 frames (steps 5..25 every 5) of 640x98 px" in capsys.readouterr().out
+    with Image.open(out) as im:
+        assert (im.n_frames, im.size) == (5, (640, 98))
+        pixels = np.asarray(im.convert("RGB")).astype(int)[CAPTION_HEIGHT:]  # the scene below the caption
+    ego = _mask(pixels, EGO_COLOUR, tol=0)
+    assert ego.sum() > 200 and abs(np.nonzero(ego)[1].mean() - 320) < 20, "the ego is not drawn in the window's centre"
+    assert _mask(pixels, LEVEL_COLOURS[0], tol=0).sum() > 500, "no level-0 cars"
 
 
 # --------------------------------------------------------------------------- sumo-gui under Xvfb

@@ -1,5 +1,6 @@
 """The benchmark machinery (numbers come from `make bench`, never from tests)."""
 
+import pytest
 import dataclasses
 import shutil
 
@@ -11,6 +12,8 @@ from levelk_sumo.config import EnvConfig, SceneParams
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.training.trainer import stand_in_policies
 from levelk_sumo.rules import curriculum_population
+
+pytestmark = [pytest.mark.sumo, pytest.mark.slow]  # starts SUMO (and takes a while)
 
 
 def test_bench_round_replays_the_envs_own_sumo_work():

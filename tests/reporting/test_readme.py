@@ -1,40 +1,69 @@
-"""The README's generated sections agree with the committed result files they were written from:
-a number edited by hand, or a result rerun without ``--update-readme``, fails here."""
+"""The generated sections of README.md and docs/*.md agree with the committed result files they were
+written from, wherever each section stands: a number edited by hand, or a result rerun without
+``--update-readme``, fails here."""
 
+import argparse
 import json
-import re
 
 import pytest
 
-from levelk_sumo.reporting.tables import headroom_table, markdown_table, outcome_table, wall_note
+from levelk_sumo.agents.store import PolicyStore
+from levelk_sumo.cli.claims_section import claims_sources
+from levelk_sumo.reporting.documents import documents, read_section, section_page
+from levelk_sumo.reporting.tables import (
+    RESULTS_PAGE_DIR, claims_readme_body, headroom_table, markdown_table, outcome_table, readme_body, wall_note,
+)
 from levelk_sumo.resources import CHECKOUT as REPO_ROOT
-
-README = REPO_ROOT / "README.md"
 
 
 def section(name: str) -> str:
-    found = re.search(rf"<!-- {name}:start -->\n(.*?)<!-- {name}:end -->", README.read_text(), re.S)
-    assert found, f"README.md has no {name} section"
-    return found.group(1)
+    """The body of section ``name`` in whichever page holds it."""
+    body = read_section(name)
+    assert body is not None, f"no page (README.md, docs/*.md) has a {name} section"
+    return body
 
 
-EVALUATIONS = [("baseline", "results/baseline_level0.json"), ("ablation", "results/ablation/vanilla/level1/evaluation.json")]
-EVALUATIONS += [(f"level{k}", f"policies/level{k}/evaluation.json") for k in range(1, 6)]
+def shipped_evaluation(level: int) -> str:
+    """The shipped level's own evaluation, wherever the policy store keeps it."""
+    return (PolicyStore().level_dir(level) / "evaluation.json").relative_to(REPO_ROOT).as_posix()
 
 
-@pytest.mark.parametrize("name, result_file", EVALUATIONS)
+def ablation_evaluation() -> str:
+    """Level 1 of the vanilla-DQN store (``make ablation``), in whichever seed folder it stands."""
+    found = sorted((REPO_ROOT / "results" / "ablation" / "vanilla").rglob("level1/evaluation.json"))
+    assert len(found) == 1, f"expected one vanilla-DQN level-1 evaluation, found {found}"
+    return found[0].relative_to(REPO_ROOT).as_posix()
+
+
+EVALUATIONS = [("baseline", lambda: "results/baseline_level0.json"), ("ablation", ablation_evaluation)]
+EVALUATIONS += [(f"level{k}", lambda k=k: shipped_evaluation(k)) for k in range(1, 6)]
+
+
+@pytest.mark.parametrize("name, result_file", EVALUATIONS, ids=[name for name, _ in EVALUATIONS])
 def test_an_evaluation_section_is_its_result_file(name, result_file):
+    result_file = result_file()
     summary = json.loads((REPO_ROOT / result_file).read_text())
     body = section(name)
-    assert body.startswith(outcome_table(summary) + "\n\n"), f"README {name} section differs from {result_file}"
+    assert body.startswith(outcome_table(summary) + "\n\n"), f"{name} section differs from {result_file}"
     first, n = summary["first_seed"], summary["episodes"]
     assert f"{n} episodes (seeds {first}..{first + n - 1})" in body
 
 
-def test_the_matrix_section_is_matrix_json():
+def test_the_matrix_section_is_what_make_evaluate_writes():
+    """The whole body, figure links included: ``make evaluate`` renders them relative to the results page."""
     matrix = json.loads((REPO_ROOT / "results" / "matrix" / "matrix.json").read_text())
+    page = section_page("matrix")
+    assert page is not None and page.parent == REPO_ROOT / RESULTS_PAGE_DIR, page
     body = section("matrix")
     assert body.startswith(markdown_table(matrix) + "\n\n") and wall_note(matrix) in body
+    assert body == readme_body(matrix, "make evaluate").rstrip()
+
+
+def test_matrix_figures_link_relative_to_their_page():
+    matrix = json.loads((REPO_ROOT / "results" / "matrix" / "matrix.json").read_text())
+    in_docs, in_root = readme_body(matrix, "make evaluate", "docs"), readme_body(matrix, "make evaluate", ".")
+    assert "![evaluation matrix](matrix.png)" in in_docs and "(docs/matrix.png)" not in in_docs
+    assert "![evaluation matrix](docs/matrix.png)" in in_root and "![training curves](docs/training_curves.png)" in in_root
 
 
 @pytest.mark.parametrize("level", [1, 3, 5])
@@ -47,34 +76,27 @@ def test_a_headroom_section_is_its_verdicts(level):
 
 
 def test_the_claims_section_is_computed_from_the_results():
-    from levelk_sumo.cli.claims_section import claims_sources as _claims_sources
-    from levelk_sumo.reporting.tables import claims_readme_body
-
-    matrix_file, store_root, footer, name = _claims_sources(None)
-    assert section(name) == claims_readme_body(matrix_file, store_root, footer)
+    matrix_file, store_root, footer, name = claims_sources(None)
+    assert f"`{PolicyStore().root.relative_to(REPO_ROOT).as_posix()}/level<k>/evaluation.json`" in footer
+    assert section(name) == claims_readme_body(matrix_file, store_root, footer).rstrip()
 
 
 def test_the_policy_traffic_claims_section_is_computed_from_its_matrix():
-    import argparse
-
-    from levelk_sumo.cli.claims_section import claims_sources as _claims_sources
-    from levelk_sumo.reporting.tables import claims_readme_body
-
     ns = argparse.Namespace(matrix="results/matrix_a4750c21/matrix.json", readme_section="claims_policy_traffic")
-    matrix_file, store_root, footer, name = _claims_sources(ns)
+    matrix_file, store_root, footer, name = claims_sources(ns)
     assert store_root is None and name == "claims_policy_traffic"
     matrix = json.loads((REPO_ROOT / matrix_file).read_text())
-    assert matrix["config"]["learned_after_passing"] == "policy"  # the traffic the README says it is
-    assert section(name) == claims_readme_body(REPO_ROOT / matrix_file, None, footer, with_matrix=True)
+    assert matrix["config"]["learned_after_passing"] == "policy"  # the traffic the page says it is
+    assert section(name) == claims_readme_body(REPO_ROOT / matrix_file, None, footer, with_matrix=True).rstrip()
 
 
-def test_level_2_evaluates_the_same_in_both_traffics_as_the_readme_says():
+def test_level_2_evaluates_the_same_in_both_traffics_as_the_results_page_says():
     """Why level 2 was not retrained with cruise: its shipped evaluation (cruise, the default) and the
     same episodes in policy traffic have the same outcomes."""
-    cruise = json.loads((REPO_ROOT / "policies" / "level2" / "evaluation.json").read_text())
+    cruise = json.loads((PolicyStore().level_dir(2) / "evaluation.json").read_text())
     policy = json.loads((REPO_ROOT / "results" / "evaluate_level" / "level2-53fda054.json").read_text())
     assert policy["overrides"]["set"] == ["learned_after_passing=policy"] and not cruise["overrides"]["set"]
     assert policy["first_seed"] == cruise["first_seed"] and policy["episodes"] == cruise["episodes"] == 500
     for key in ("success", "collision", "timeout", "mean_reward", "mean_time"):
         assert policy[key] == cruise[key], key
-    assert "`results/evaluate_level/level2-53fda054.json`" in README.read_text()
+    assert any("`results/evaluate_level/level2-53fda054.json`" in page.read_text() for page in documents())

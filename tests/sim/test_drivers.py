@@ -8,6 +8,7 @@ from levelk_sumo.sim.drivers import (
     IdmArrays,
     cooperative_leaders,
     idm_accel,
+    leader_candidates,
     lane_neighbours,
     mobil_lane_choice,
 )
@@ -124,6 +125,28 @@ def test_leaders_match_pairwise_definition_on_random_scenes():
                     cands.append(j)
             want = min(cands, key=lambda j: x[j]) if cands else NO_CAR
             assert got[i] == want
+
+
+def test_the_intruder_is_the_car_a_yielding_driver_would_follow():
+    """Intruder: the leader a yield adds (a yield-area car nearer than the lane leader), else NO_CAR."""
+    rng = np.random.default_rng(1)
+    seen = 0
+    for _ in range(50):
+        n = 30
+        x = rng.uniform(0, 100, n)
+        y = rng.uniform(0.5, 5.5, n)
+        h = rng.uniform(-0.2, 0.2, n)
+        lanes = (y // 3.0).astype(np.int64)
+        eta = rng.uniform(-0.15, 0.15, n)
+        target = np.where(rng.random(n) < 0.3, 1 - lanes, lanes)
+        args = (x, y, h, lanes, target, LANE_LOW, LANE_HIGH, eta)
+        lane_leader, intruder = leader_candidates(*args, L, W)
+        never = cooperative_leaders(*args, np.zeros(n, dtype=bool), L, W)
+        always = cooperative_leaders(*args, np.ones(n, dtype=bool), L, W)
+        np.testing.assert_array_equal(lane_leader, never)
+        np.testing.assert_array_equal(intruder, np.where(always != never, always, NO_CAR))
+        seen += int((intruder != NO_CAR).sum())
+    assert seen > 50
 
 
 def mobil(x, vx, lanes, params, deciders=None, politeness=0.35):

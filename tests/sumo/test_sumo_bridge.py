@@ -18,6 +18,8 @@ import levelk_sumo.sumo.bridge as sb
 from levelk_sumo.errors import ScenarioError, SumoNotFoundError
 from levelk_sumo.sumo.bridge import SumoBridge
 
+pytestmark = [pytest.mark.sumo]  # starts SUMO
+
 REPO = Path(__file__).resolve().parents[2]
 CFG = REPO / "sumo_scenarios" / "merge" / "merge.sumocfg"
 

@@ -15,6 +15,8 @@ from levelk_sumo.training.trainer import (
     with_defaults,
 )
 
+pytestmark = [pytest.mark.sumo, pytest.mark.slow]  # starts SUMO (and takes a while)
+
 TINY = {
     "total_timesteps": "400", "n_envs": "1", "eval_every": "200", "eval_episodes": "2", "eval_n_cars": "10",
     "checkpoint_every": "200", "progress_bar": "false", "agent.learning_starts": "100", "agent.buffer_size": "5000",
@@ -125,15 +127,16 @@ def test_bad_input_is_named():
 def test_curriculum_skips_trained_levels(tmp_path, capsys):
     from levelk_sumo.cli.app import main
 
-    store, runs = tmp_path / "store", tmp_path / "runs"
-    train_level(tiny(), run_root=runs, store_root=store)
+    root, runs = tmp_path / "store", tmp_path / "runs"
+    store = root / "seed0"  # training seed 0 of the store root
+    train_level(tiny(), run_root=runs / "seed0", store_root=store)
     before = (store / "level1" / "model.zip").stat().st_mtime_ns
-    args = ["curriculum", "--max-level", "2", "--store", str(store), "--runs", str(runs)]
+    args = ["curriculum", "--max-level", "2", "--store", str(root), "--runs", str(runs)]
     for key, value in TINY.items():
         args += ["--set", f"{key}={value}"]
     assert main(args) == 0
     out = capsys.readouterr().out
-    assert "level 1: already trained" in out and "level 2: training (fresh)" in out
+    assert "seed 0, level 1: already trained" in out and "seed 0, level 2: training (fresh)" in out
     assert (store / "level1" / "model.zip").stat().st_mtime_ns == before
     meta = json.loads((store / "level2" / "metadata.json").read_text())
     assert meta["task"] == "keep_lane" and meta["env_config"]["population"]["bottom_levels"] == [0, 1]
