@@ -26,7 +26,7 @@ from levelk_sumo.cli.common import (
 from levelk_sumo.config import EnvConfig, load_config, parse_overrides, save_config, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError, RecordingError, ScenarioError, SumoNotFoundError
 from levelk_sumo.evaluation.across_seeds import summarise_across_seeds
-from levelk_sumo.evaluation.claims import check_claims, read_results
+from levelk_sumo.evaluation.claims import check_claims, read_claim_results
 from levelk_sumo.evaluation.episodes import evaluation_env_config, format_summary, rule_based_ego, summarise
 from levelk_sumo.evaluation.fanout import build_spec
 from levelk_sumo.reporting.documents import replace_section
@@ -40,7 +40,7 @@ def cmd_claims(ns: argparse.Namespace) -> int:
     matrix_file, store_root, _, _ = claims_sources(ns)
     if ns.matrix is not None and not matrix_file.is_file():
         raise ConfigError(f"no matrix at {matrix_file} (python -m levelk_sumo.cli evaluate writes one)")
-    claims = check_claims(*read_results(matrix_file, store_root))
+    claims = check_claims(*read_claim_results(matrix_file, store_root))
     if not claims:
         print("no results to check the paper's claims against yet (make evaluate-level LEVEL=k, make evaluate)")
         return 0

@@ -10,6 +10,7 @@ from levelk_sumo.cli.common import SHIPPED_RESULTS
 from levelk_sumo.reporting.documents import replace_section
 from levelk_sumo.reporting.tables import claims_readme_body
 from levelk_sumo.resources import CHECKOUT
+from levelk_sumo.rules import MERGING_LEVELS
 
 
 def shown_path(path: Path) -> str:
@@ -18,8 +19,19 @@ def shown_path(path: Path) -> str:
     return path.relative_to(CHECKOUT).as_posix() if path.is_relative_to(CHECKOUT) else str(path)
 
 
+def across_seed_results_complete() -> bool:
+    """The across-seed matrix and the across-seed evaluations of levels 1, 3 and 5 are all published."""
+    return (SHIPPED_RESULTS / "matrix_seeds" / "matrix_seeds.json").is_file() and all(
+        (SHIPPED_RESULTS / "seeds" / f"level{k}.json").is_file() for k in MERGING_LEVELS)
+
+
 def claims_sources(ns: argparse.Namespace | None) -> tuple[Path, Path | None, str, str]:
     """Matrix file, store (None for a matrix of other traffic), README footer and section of ``claims``."""
+    if (ns is None or ns.matrix is None) and across_seed_results_complete():
+        return (SHIPPED_RESULTS / "matrix_seeds" / "matrix_seeds.json", SHIPPED_RESULTS / "seeds",
+                "Judged on the estimates over training seeds: `results/matrix_seeds/matrix_seeds.json` and "
+                "`results/seeds/level<k>.json` (means over seeds, 95 % bootstrap intervals over seeds and episodes, "
+                "P(improvement) over seeds and environments), by `python -m levelk_sumo.cli claims --update-readme`.", "claims")
     if ns is None or ns.matrix is None:
         store = PolicyStore().root
         return (SHIPPED_RESULTS / "matrix" / "matrix.json", store,

@@ -195,3 +195,16 @@ def read_results(matrix_file: Path, store_root: Path | None) -> tuple[dict[str, 
         if path.is_file():
             own[k] = json.loads(path.read_text())
     return matrix, own
+
+
+ACROSS_SEEDS_MATRIX = "matrix_seeds.json"
+
+
+def read_claim_results(matrix_file: Path, source: Path | None) -> tuple[dict[str, Any] | None, dict[int, dict[str, Any]]]:
+    """The results the claims are judged on: an across-seed matrix (``matrix_seeds.json``) with the
+    across-seed evaluations in folder ``source``, or one run's matrix with the store ``source``."""
+    if Path(matrix_file).name != ACROSS_SEEDS_MATRIX:
+        return read_results(matrix_file, source)
+    if source is None:  # the matrix alone (claims --matrix)
+        return (json.loads(Path(matrix_file).read_text()) if Path(matrix_file).is_file() else None), {}
+    return read_seed_results(Path(matrix_file), Path(source))

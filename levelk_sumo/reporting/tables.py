@@ -6,7 +6,7 @@ import posixpath
 from pathlib import Path
 from typing import Any
 
-from levelk_sumo.evaluation.claims import Claim, check_claims, read_results
+from levelk_sumo.evaluation.claims import Claim, check_claims, read_claim_results
 from levelk_sumo.evaluation.episodes import OUTCOMES
 
 
@@ -80,7 +80,7 @@ def claims_table(claims: list[Claim]) -> str:
 def claims_readme_body(matrix_file: Path, store_root: Path | None, footer: str, with_matrix: bool = False) -> str:
     """The README section: the matrix table if asked (success / collision / time-out %), the claims,
     then ``footer`` (which files, which command)."""
-    matrix, own = read_results(matrix_file, store_root)
+    matrix, own = read_claim_results(matrix_file, store_root)
     table = markdown_table(matrix) + "\n\n(success / collision / time-out % per cell)\n\n" if with_matrix and matrix else ""
     return f"{table}{claims_table(check_claims(matrix, own))}\n\n{footer}\n"
 
