@@ -206,7 +206,8 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     results = {s: evaluate_one_seed(_with_seed_out(ns, s), level, store) for s, store in stores.items()}
     across = summarise_across_seeds(results)
     across.update({"level": level, "store": str(stores[seeds[0]].root.parent), "first_seed": ns.seed,
-                   "per_seed": {str(s): summarise(r) for s, r in results.items()}})
+                   "per_seed": {str(s): summarise(r) for s, r in results.items()},
+                   "training_wall_time_s": {str(s): store.metadata(level).get("wall_time_s") for s, store in stores.items()}})
     print(f"level {level} over training seeds {seeds}:")
     print(format_across_seeds(across))
     out = Path(ns.out).with_suffix(".seeds.json") if ns.out else results_dir(ns) / "seeds" / f"level{level}.json"

@@ -107,14 +107,15 @@ def seeds_table(folder: Path) -> str:
     """Markdown table of every ``level<k>.json`` across-seed evaluation in ``folder``."""
     import json
 
-    rows = ["| level | training seeds | success (95 % CI) | collision (95 % CI) | time-out (95 % CI) | success per seed |",
-            "|---|---|---|---|---|---|"]
+    rows = ["| level | training seeds | success (95 % CI) | collision (95 % CI) | time-out (95 % CI) | success per seed | "
+            "training per seed (min) |", "|---|---|---|---|---|---|---|"]
     for path in sorted(folder.glob("level*.json")):
         a = json.loads(path.read_text())
         cell = lambda o: f"{100 * a[o]['mean']:.1f} % ({100 * a[o]['ci95'][0]:.1f}–{100 * a[o]['ci95'][1]:.1f})"  # noqa: E731
         per_seed = ", ".join(f"{100 * r:.1f}" for r in a["success"]["per_seed"].values())
+        walls = ", ".join("–" if w is None else f"{w / 60:.0f}" for w in a.get("training_wall_time_s", {}).values()) or "–"
         rows.append(f"| {a['level']} | {', '.join(map(str, a['seeds']))} | {cell('success')} | {cell('collision')} | "
-                    f"{cell('timeout')} | {per_seed} |")
+                    f"{cell('timeout')} | {per_seed} | {walls} |")
     return "\n".join(rows) + (
         "\n\nMean over training seeds; 95 % stratified bootstrap intervals over seeds and episodes "
         f"({len(rows) - 2} level(s); `make evaluate-level LEVEL=k ARGS=\"--seeds all\"`).\n")

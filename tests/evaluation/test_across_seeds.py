@@ -48,3 +48,15 @@ def test_probability_of_improvement_of_a_dominating_level():
     assert p["probability"] == 1.0 and p["ci95"] == [1.0, 1.0]
     same = improvement(better, better, reps=500)
     assert same["probability"] == pytest.approx(0.5) and same["ci95"][0] < 0.5 < same["ci95"][1]
+
+
+def test_the_seeds_table_renders_each_level_with_its_compute(tmp_path):
+    import json
+
+    from levelk_sumo.reporting.tables import seeds_table
+
+    a = summarise_across_seeds({0: results("ssst"), 1: results("sstt")}, reps=200)
+    a.update({"level": 3, "training_wall_time_s": {"0": 2313.8, "1": 1800.0}})
+    (tmp_path / "level3.json").write_text(json.dumps(a))
+    table = seeds_table(tmp_path)
+    assert "| 3 | 0, 1 | 62.5 % (" in table and "| 75.0, 50.0 | 39, 30 |" in table
