@@ -275,7 +275,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_fanout_args(p)
     add_store_args(p)
     p.add_argument("--out", default=None, help="write the summary JSON here (and the resolved config beside it)")
-    p.add_argument("--update-readme", action="store_true", help="write the table into README.md's baseline section")
+    p.add_argument("--update-readme", action="store_true", help="publish: the baseline section of docs/results.md")
     p.set_defaults(func=cmd_baseline)
 
     for name, help_text in (("train-level", "train one level of the curriculum for each training seed (resumes a killed run)"),
@@ -301,10 +301,12 @@ def build_parser() -> argparse.ArgumentParser:
     add_fanout_args(p)
     p.add_argument("--seeds", default=None, help="training seeds to evaluate on the same episodes, e.g. 0,1,2 or all: "
                    "adds the across-seed estimate (mean, bootstrap CI over seeds and episodes, IQM)")
-    p.add_argument("--update-readme", action="store_true")
-    p.add_argument("--readme-section", default=None, help="README section to fill (default: level<k>)")
-    p.add_argument("--out", default=None, help="write the summary here (default: the store's evaluation.json for the "
-                   "level's own evaluation, results/evaluate_level/level<k>-<hash>.json with --set/--config/--env-level)")
+    p.add_argument("--update-readme", action="store_true", help="publish: the store's evaluation.json (or results/), the "
+                   "level's docs section and the claims")
+    p.add_argument("--readme-section", default=None, help="docs section to fill (default: level<k>)")
+    p.add_argument("--out", default=None, help="write the summary here (default: outputs/evaluate_level/level<k>-<hash>.json; "
+                   "with --update-readme the store's evaluation.json for the level's own evaluation, "
+                   "results/evaluate_level/level<k>-<hash>.json with --set/--config/--env-level)")
     p.set_defaults(func=cmd_evaluate_policy)
 
     p = sub.add_parser("bench", help="env decisions/s vs the SUMO limit")
@@ -315,7 +317,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.add_argument("--no-training", action="store_true", help="skip the training-throughput measurement")
-    p.add_argument("--update-readme", action="store_true", help="write the printout into README.md's bench section")
+    p.add_argument("--update-readme", action="store_true", help="publish: the bench section of docs/performance.md")
     p.add_argument("--train-envs", type=int, default=2)
     add_store_args(p)
     p.add_argument("--stand-ins", action="store_true", help="untrained networks for every learned level of the level-5 env")
@@ -323,8 +325,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("claims", help="the paper's claims checked against results/matrix/ and policies/level<k>/evaluation.json")
     p.add_argument("--matrix", default=None, help="check the matrix claims against this matrix.json alone (e.g. of other traffic)")
-    p.add_argument("--readme-section", default=None, help="README section to fill with --matrix (default: claims)")
-    p.add_argument("--update-readme", action="store_true", help="write the table into README.md's claims section")
+    p.add_argument("--readme-section", default=None, help="section to fill with --matrix (default: claims)")
+    p.add_argument("--update-readme", action="store_true", help="publish: the claims section of README.md")
     p.set_defaults(func=cmd_claims)
 
     matrix_commands.add_commands(sub)  # evaluate, plots

@@ -56,5 +56,5 @@ def add_command(sub) -> None:
     add_level_args(p, episodes=200)
     p.add_argument("--rollouts", type=int, default=60, help="perturbed rollouts per failed episode")
     p.add_argument("--out", default=None, help="write the verdicts as JSON here")
-    p.add_argument("--update-readme", action="store_true", help="write the counts into README.md's headroom<k> section")
+    p.add_argument("--update-readme", action="store_true", help="publish: results/headroom_level<k>.json and the headroom<k> section of docs/results.md")
     p.set_defaults(func=cmd_headroom)

@@ -15,6 +15,7 @@ import numpy as np
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.episodes import OUTCOMES, wilson_interval
 from levelk_sumo.agents.store import PolicyStore
+from levelk_sumo.rules import MERGING_LEVELS
 
 CMAPS = {"success": "Greens", "collision": "Reds", "timeout": "Blues"}
 
@@ -76,7 +77,7 @@ def plot_matrix(matrix: dict[str, Any], out: str | Path, title_suffix: str = "")
     return _save(fig, out)
 
 
-def training_curves(store: PolicyStore, levels: Iterable[int] = (1, 3, 5)) -> dict[int, list[dict[str, float]]]:
+def training_curves(store: PolicyStore, levels: Iterable[int] = MERGING_LEVELS) -> dict[int, list[dict[str, float]]]:
     """``metadata.json["evaluations"]`` of each level found in the store (rows: timesteps, success, ...)."""
     return {lv: store.metadata(lv).get("evaluations", []) for lv in levels if store.has(lv)}
 
@@ -105,7 +106,7 @@ def plot_training_curves(curves: dict[Any, list[dict[str, float]]], out: str | P
     return _save(fig, out)
 
 
-def plot_training_curve_bands(stores: dict[int, PolicyStore], out: str | Path, levels: Iterable[int] = (1, 3, 5)) -> Path:
+def plot_training_curve_bands(stores: dict[int, PolicyStore], out: str | Path, levels: Iterable[int] = MERGING_LEVELS) -> Path:
     """Success rate (%) against environment interactions of each level over training seeds: the mean
     of the seeds' periodic evaluations at each step they share, and a band from the lowest to the highest seed."""
     plt = _pyplot()
