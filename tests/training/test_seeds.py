@@ -67,3 +67,13 @@ def test_seeds_fan_out_as_ray_tasks_and_come_back(tmp_path):
     a, b = (PolicyStore(root / f"seed{s}").level_dir(1) / "model.zip" for s in (0, 1))
     assert a.read_bytes() != b.read_bytes()  # two independent runs
     assert any("seed 1: its store and runs are back" in line for line in said)
+
+
+def test_seeds_run_in_parallel_local_processes(tmp_path):
+    root, runs = tmp_path / "store", tmp_path / "runs"
+    plans = [seed_plan(s, [tiny()], root, runs, skip_trained=True) for s in (3, 4)]
+    said = []
+    run_seeds(plans, parallel=2, say=said.append)
+    assert trained_seeds(root, level=1) == [3, 4]
+    assert [json.loads((seed_store(root, s).level_dir(1) / "metadata.json").read_text())["config"]["seed"] for s in (3, 4)] == [3, 4]
+    assert any(line.startswith("training seed 3: level(s) 1") for line in said)
