@@ -158,6 +158,28 @@ class PopulationParams:
 
 
 LEARNED_AFTER_PASSING = ("policy", "cruise")
+#: Who drives the level-0 background cars: the project's own kernels, the paper's model
+#: (``paper``), or SUMO's car-following and lane-change models (``sumo``; docs/traffic.md).
+TRAFFICS = ("paper", "sumo")
+#: What happens to two background cars whose footprints touch: nothing (``pass``, the paper's
+#: model) or both halt where they touch, as wrecks (``stop``).
+BACKGROUND_COLLISIONS = ("pass", "stop")
+#: How SUMO's cars learn of an externally placed car that reaches partly into their lane:
+#: ``ghost`` (an invisible SUMO car covering the part inside the lane, moved with it every step)
+#: or ``none`` (SUMO alone, which does not register such a car on the neighbouring lane).
+PARTIAL_INTRUSIONS = ("ghost", "none")
+
+
+@dataclass(frozen=True)
+class SumoTrafficParams:
+    """SUMO's side of ``traffic: sumo`` (docs/traffic.md); unused under ``traffic: paper``."""
+
+    # m, SUMO's --lateral-resolution (sublane width of SL2015), chosen by measurement
+    # (python -m levelk_sumo.performance.lateral_resolution): a SUMO car reacts to a car of the
+    # next lane once it covers a sublane the SUMO car covers, so the sublane width sets the
+    # yield margin as well as the cost of a step
+    lateral_resolution: float = 0.75
+    partial_intrusions: str = "ghost"  # see PARTIAL_INTRUSIONS
 
 
 @dataclass(frozen=True)
@@ -186,6 +208,12 @@ class EnvConfig:
     # agents' IDM braking for whatever is ahead; shipped levels 3-5 trained so) or "policy" (its
     # own network goes on driving it, in states it never learned; shipped level 2 trained so)
     learned_after_passing: str = "cruise"
+    # who drives the level-0 background cars: "paper" (the project's kernels, the reproduction of
+    # the paper) or "sumo" (SUMO's IDM and SL2015 with each car's Table I draw; docs/traffic.md)
+    traffic: str = "paper"
+    # two background cars touching: "pass" (nothing happens, the paper's model) or "stop" (both halt)
+    background_collisions: str = "pass"
+    sumo: SumoTrafficParams = field(default_factory=SumoTrafficParams)
 
     def driver_params(self) -> DriverParams:
         if self.driver_set == "custom":
@@ -208,6 +236,13 @@ class EnvConfig:
         if self.learned_after_passing not in LEARNED_AFTER_PASSING:
             raise ConfigError(f"learned_after_passing must be one of {list(LEARNED_AFTER_PASSING)}, "
                               f"got {self.learned_after_passing!r}")
+        for name, allowed in (("traffic", TRAFFICS), ("background_collisions", BACKGROUND_COLLISIONS),
+                              ("sumo.partial_intrusions", PARTIAL_INTRUSIONS)):
+            value = getattr(self.sumo, name.split(".")[1]) if name.startswith("sumo.") else getattr(self, name)
+            if value not in allowed:
+                raise ConfigError(f"{name} must be one of {', '.join(repr(a) for a in allowed)}, got {value!r}")
+        if not self.sumo.lateral_resolution > 0:
+            raise ConfigError(f"sumo.lateral_resolution must be > 0 m, got {self.sumo.lateral_resolution}")
         for lane_name in ("bottom_levels", "top_levels"):
             levels = getattr(self.population, lane_name)
             if not levels or any(level < 0 for level in levels):
@@ -313,6 +348,23 @@ def from_dict(cls: type, data: Mapping[str, Any], prefix: str = "") -> Any:
 def to_dict(config: Any) -> dict[str, Any]:
     """Plain, YAML/JSON-serialisable dict (tuples become lists)."""
     return json.loads(json.dumps(dataclasses.asdict(config)))
+
+
+def identity_dict(config: "EnvConfig") -> dict[str, Any]:
+    """What an env config's episodes depend on, as a plain dict for hashing (result keys, folder names).
+
+    It is :func:`to_dict` without the fields added with SUMO traffic where they do not change an
+    episode: ``traffic`` and ``background_collisions`` at their defaults, and the ``sumo`` section
+    under paper traffic.  So every paper-traffic config hashes as it did before those fields
+    existed, and results computed then are found again by their keys.
+    """
+    tree = to_dict(config)
+    if tree.get("traffic") == "paper":
+        tree.pop("traffic")
+        tree.pop("sumo", None)
+    if tree.get("background_collisions") == "pass":
+        tree.pop("background_collisions")
+    return tree
 
 
 def _set_dotted(tree: dict[str, Any], dotted: str, value: Any) -> None:

@@ -1,10 +1,19 @@
 """The SUMO co-simulated Gymnasium env of the merging (and keep-lane) task.
 
-Every 0.1 s step the project computes all cars' motion (vectorised numpy) and pushes their
-poses to SUMO through :mod:`levelk_sumo.sumo.bridge`; SUMO holds the network, the scene
-for sumo-gui, and saved states.  The agent decides every ``decision_period`` steps
-(0.5 s).  Car index 0 is the ego (the observer of the returned observation), 1 the
-blocked car, 2.. the background.
+``traffic: paper`` (the default, the paper's model): every 0.1 s step the project computes all
+cars' motion (vectorised numpy) and pushes their poses to SUMO through
+:mod:`levelk_sumo.sumo.bridge`; SUMO holds the network, the scene for sumo-gui, and saved states.
+
+``traffic: sumo`` (docs/traffic.md): the level-0 background cars are SUMO's own (IDM and SL2015
+with each car's Table I draw, the blocked car a SUMO car held standing); the project moves only
+the ego and the learned cars and places them with moveToXY, standing an invisible SUMO car in
+for any part of them reaching into a neighbouring lane; after each SUMO step every car's pose,
+speed and lane are read back in one bulk call and everything the env computes comes from them.
+
+The agent decides every ``decision_period`` steps (0.5 s).  Car index 0 is the ego (the observer
+of the returned observation), 1 the blocked car, 2.. the background.  In both traffics
+collisions between background cars are detected each step and counted in
+``info["background_collisions"]`` (``background_collisions: stop`` halts both cars).
 """
 
 from __future__ import annotations
@@ -16,7 +25,9 @@ import gymnasium as gym
 import numpy as np
 
 from levelk_sumo.sumo import scenarios
-from levelk_sumo.sim.collision import collisions_with
+from levelk_sumo.sumo import traffic as sumo_traffic
+from levelk_sumo.sim.collision import collisions_with, touching_pairs
+from levelk_sumo.sim.intrusion import NO_LANE, lane_intrusions
 from levelk_sumo.config import EnvConfig, from_dict, to_dict
 from levelk_sumo.sim.drivers import IdmArrays, mobil_lane_choice, sample_idm_arrays
 from levelk_sumo.sim.dynamics import VehicleArrays
@@ -31,6 +42,8 @@ from levelk_sumo.sim.spawn import BLOCKED, EGO, FIRST_BACKGROUND, check_capacity
 N_ACTIONS = 6
 AGENT = -1  # driver code of the car the env's action drives
 STATIC = -2  # driver code of the blocked car
+#: Digits of SUMO's saved states under traffic: sumo (SUMO's cars continue from them; paper: 6).
+SUMO_STATE_PRECISION = 12
 
 
 def decode_actions(actions: np.ndarray, speeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -94,6 +107,9 @@ class LevelKMergeEnv(gym.Env):
             max_heading=veh.max_lane_change_heading, settle_factor=veh.settle_factor, length=veh.length, width=veh.width,
             y_min=self.road.y_min, lane_width=self.road.lane_width, redraw_each_step=self.config.yield_redraw_each_step,
         )
+        self.sumo_traffic = self.config.traffic == "sumo"
+        if self.sumo_traffic:
+            self._sumo_template = sumo_traffic.template_attributes(self.files.root / f"{self.config.scenario}.rou.xml")
         self._bridge = None
         self._bridge_wrapper = bridge_wrapper  # e.g. a recorder of the SUMO calls (benchmarks, replay)
         self._episode = 0
@@ -107,9 +123,16 @@ class LevelKMergeEnv(gym.Env):
         from levelk_sumo.sumo.bridge import SumoBridge  # the one module that talks to SUMO
 
         if self._bridge is None:
-            bridge = SumoBridge(self.files.sumocfg, gui=self.render_mode == "human", view_settings=self.files.view_settings)
+            options = {}
+            if self.sumo_traffic:  # the sublane model, SUMO's collision detection, states precise enough to continue from
+                options = {"lateral_resolution": self.config.sumo.lateral_resolution, "collisions": True,
+                           "state_precision": SUMO_STATE_PRECISION}
+            bridge = SumoBridge(self.files.sumocfg, gui=self.render_mode == "human", view_settings=self.files.view_settings,
+                                **options)
             bridge.start(sumo_seed)
             self._bridge = self._bridge_wrapper(bridge) if self._bridge_wrapper else bridge
+        elif self.sumo_traffic:
+            pass  # SUMO restarts with the episode's vehicle types in _insert_sumo_traffic
         elif reseed:
             self._bridge.reload(sumo_seed)
         else:
@@ -118,6 +141,12 @@ class LevelKMergeEnv(gym.Env):
     @property
     def bridge(self):
         return self._bridge
+
+    @property
+    def sumo_holds_the_cars(self) -> bool:
+        """Whether SUMO has every car on the road now (a saved state holds them): after the first
+        step, and under traffic: sumo right after reset (the insertion step)."""
+        return self.state is not None and (self.sumo_traffic or self.time > 0)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -162,7 +191,10 @@ class LevelKMergeEnv(gym.Env):
         # lane roles (Algorithm 1): who may start a MOBIL lane change, and towards which lane
         self.merging_role = scene.lanes == cfg.scene.merging_lane
         self.idm.v_des[BLOCKED] = 0.0
+        self.wrecked = np.zeros(n, dtype=np.bool_)
+        self.background_pairs = np.empty((0, 2), dtype=np.int64)  # pairs of non-ego cars that touched this episode
         self._derive_driver_masks()
+        self.keeps_lane = np.zeros(n, dtype=np.bool_)  # SUMO-driven cars switched to KEEP_LANE (traffic: sumo)
 
         self.time = 0.0
         self.top_lane_time = 0.0
@@ -171,17 +203,25 @@ class LevelKMergeEnv(gym.Env):
         self.done = False
         self._episode += 1
         self.ids = [f"e{self._episode}_{i}" for i in range(n)]
-        types = ["ego", "blocked"] + ["car"] * (n - FIRST_BACKGROUND)
-        self._bridge.add_vehicles(self.ids, types, self.lanes)
-        self._push_poses()
+        if self.sumo_traffic:
+            self._insert_sumo_traffic(sumo_seed, self.state.vx)
+        else:
+            types = ["ego", "blocked"] + ["car"] * (n - FIRST_BACKGROUND)
+            self._bridge.add_vehicles(self.ids, types, self.lanes)
+            self._push_poses()
         if self.render_mode == "human":
             self._bridge.set_colors(self.ids, self.car_colours())
             self._bridge.track(self.ids[EGO])
         return self._observe(), self._info({})
 
     def _derive_driver_masks(self) -> None:
-        self.movable = self.driver != STATIC
+        self.movable = (self.driver != STATIC) & ~self.wrecked
         self.rule_based = self.driver == RULE_BASED
+        # traffic: sumo: SUMO drives the level-0 background cars and holds the blocked car; the project
+        # moves the others (the ego, learned cars) and places them in SUMO
+        background = np.arange(len(self.driver)) >= FIRST_BACKGROUND
+        self.sumo_driven = (self.rule_based & background) if self.sumo_traffic else np.zeros(len(self.driver), dtype=np.bool_)
+        self.external = ~self.sumo_driven & (self.driver != STATIC) if self.sumo_traffic else self.driver != STATIC
         self.learned_levels = [int(lv) for lv in np.unique(self.driver[self.driver > RULE_BASED])]
         missing = [lv for lv in self.learned_levels if lv not in self.background_policies]
         if missing:
@@ -230,7 +270,7 @@ class LevelKMergeEnv(gym.Env):
         """Level-0 lane choices (MOBIL); all learned cars: one observation batch, one forward pass."""
         cfg = self.config
         s = self.state
-        settled = self.rule_based & (self.target_lanes == self.lanes)
+        settled = self.rule_based & ~self.sumo_driven & self.movable & (self.target_lanes == self.lanes)
         if cfg.mobil.lanes_keep_roles:  # merging cars still in the blocked lane; keep-lane cars never
             settled &= self.merging_role & (self.lanes == cfg.scene.merging_lane)
         if settled.any():
@@ -241,7 +281,7 @@ class LevelKMergeEnv(gym.Env):
             )
             self.target_lanes = np.where(settled, choice.target_lane, self.target_lanes)
         if self.learned_levels:
-            learned = self.driver > RULE_BASED
+            learned = (self.driver > RULE_BASED) & ~self.wrecked
             if cfg.learned_after_passing == "cruise":
                 past = self._past_blocked()
                 cruising = np.flatnonzero(learned & past)
@@ -261,6 +301,120 @@ class LevelKMergeEnv(gym.Env):
         s = self.state
         self._bridge.set_poses(s.x, s.y, s.heading, s.speed, self.lanes)
 
+    # ------------------------------------------------------------------ traffic: sumo
+
+    def _episode_vtypes(self) -> list[tuple[str, dict[str, str]]]:
+        """Each SUMO-driven car's own vehicle type: the template with its Table I draw."""
+        cars = np.flatnonzero(self.sumo_driven)
+        return sumo_traffic.car_vtypes([self.ids[k] for k in cars], self.idm.take(cars), self.cooperation[cars],
+                                       self.config.vehicle.max_brake, self._sumo_template)
+
+    def _insert_sumo_traffic(self, sumo_seed: int, speeds: np.ndarray) -> None:
+        """A fresh SUMO run with this episode's vehicle types; every car inserted at its pose (one
+        SUMO step, the project's clock standing), the blocked car and wrecks held, the state read back."""
+        cfg = self.config
+        bridge = self._bridge
+        bridge.reload(sumo_seed, vtypes=self._episode_vtypes())
+        control = np.where(self.sumo_driven, "sumo", "external").astype(object)
+        control[self.driver == STATIC] = "held"
+        types = ["ego", "blocked"] + [sumo_traffic.type_id_of(vid) if d else "car"
+                                      for vid, d in zip(self.ids[FIRST_BACKGROUND:], self.sumo_driven[FIRST_BACKGROUND:])]
+        modes = sumo_traffic.lane_change_modes(self.merging_role & ~self.keeps_lane, self.lanes, cfg.scene.merging_lane,
+                                               cfg.mobil.lanes_keep_roles)
+        bridge.add_vehicles(self.ids, types, self.lanes, speeds, control=list(control), lane_change_modes=modes)
+        self._ghost_owners = np.flatnonzero(self.external) if cfg.sumo.partial_intrusions == "ghost" else np.empty(0, dtype=np.int64)
+        bridge.add_ghosts(self._ghost_owners)
+        s = self.state
+        placed_by_sumo = ~self.external
+        bridge.set_poses_of(np.flatnonzero(self.external), s.x[self.external], s.y[self.external], s.heading[self.external],
+                            s.speed[self.external], self.lanes[self.external])
+        bridge.set_poses_of(np.flatnonzero(placed_by_sumo), s.x[placed_by_sumo], s.y[placed_by_sumo],
+                            s.heading[placed_by_sumo], None, self.lanes[placed_by_sumo])
+        self._place_ghosts()
+        bridge.step()
+        bridge.hold(np.flatnonzero((self.driver == STATIC) | (self.wrecked & self.sumo_driven)))
+        self._read_back()
+
+    def _place_ghosts(self) -> None:
+        """Each external car's ghost covers the part of its body inside a neighbouring lane (parked if none)."""
+        owners = self._ghost_owners
+        if not len(owners):
+            return
+        s, veh = self.state, self.config.vehicle
+        lane, depth, x_rear, x_front = lane_intrusions(s.x[owners], s.y[owners], s.heading[owners], self.lanes[owners],
+                                                       veh.length, veh.width, self._lane_low, self._lane_high)
+        active = lane != NO_LANE
+        into = np.where(active, lane, 0)
+        upward = lane > self.lanes[owners]
+        y_low = np.where(upward, self._lane_low[into], self._lane_high[into] - depth)
+        y_high = np.where(upward, self._lane_low[into] + depth, self._lane_high[into])
+        x_front = np.where(active, x_front, s.x[owners] + veh.length / 2)
+        self._bridge.place_ghosts(active, into, x_rear, x_front, y_low, y_high, s.vx[owners])
+
+    def _read_back(self) -> None:
+        """Every car's pose, speed and lane as SUMO has them after its step (traffic: sumo)."""
+        st = self._bridge.read_state()
+        s = self.state
+        seen = np.isfinite(st["x"])
+        s.x[seen], s.y[seen], s.heading[seen] = st["x"][seen], st["y"][seen], st["heading"][seen]
+        lanes = st["lane"]
+        self.lanes = np.where(seen & (lanes >= 0), lanes, self.lanes)
+        sumo = self.sumo_driven & seen | ((self.driver == STATIC) & seen)
+        # SUMO's speed is along the lane; the heading carries its lateral motion
+        s.vx[sumo] = st["speed"][sumo]
+        s.vy[sumo] = st["speed"][sumo] * np.tan(s.heading[sumo])
+        s.steering[sumo] = 0.0
+        self.target_lanes[sumo] = self.lanes[sumo]
+
+    def _sumo_sim_step(self) -> tuple[bool, np.ndarray]:
+        """traffic: sumo: move the external cars, SUMO moves its own, read everything back.
+        Returns whether the ego collided and the pairs of other cars SUMO reports in contact."""
+        s = self.state
+        ext = self.external
+        self._bridge.set_poses_of(np.flatnonzero(ext), s.x[ext], s.y[ext], s.heading[ext], s.speed[ext], self.lanes[ext])
+        self._place_ghosts()
+        self._bridge.step()
+        self._read_back()
+        reported = self._bridge.collisions()
+        ego_hit = bool((reported == EGO).any())
+        others = reported[(reported != EGO).all(axis=1)] if len(reported) else reported
+        if self.config.mobil.lanes_keep_roles:  # merging cars that reached the top lane keep it from now on
+            arrived = self.sumo_driven & self.merging_role & ~self.keeps_lane & (self.lanes != self.config.scene.merging_lane)
+            if arrived.any():
+                self._bridge.set_lane_change_mode(np.flatnonzero(arrived), sumo_traffic.KEEP_LANE)
+                self.keeps_lane |= arrived
+        return ego_hit, np.sort(others, axis=1)
+
+    # ------------------------------------------------------------------ collisions between other cars
+
+    def _note_background_collisions(self, reported: np.ndarray) -> None:
+        """Pairs of non-ego cars touching now (footprints on the current poses, and any SUMO reports):
+        counted once per episode; with ``background_collisions: stop`` both cars halt as wrecks."""
+        veh = self.config.vehicle
+        s = self.state
+        pairs = touching_pairs(s.x, s.y, s.heading, veh.length, veh.width, EGO)
+        if len(reported):
+            pairs = np.concatenate([pairs, reported])
+        if not len(pairs):
+            return
+        known = {tuple(p) for p in self.background_pairs.tolist()}
+        new = [p for p in {tuple(p) for p in pairs.tolist()} if p not in known]
+        if not new:
+            return
+        new.sort()
+        self.background_pairs = np.concatenate([self.background_pairs, np.array(new, dtype=np.int64)])
+        if self.config.background_collisions == "stop":
+            cars = np.unique(np.array(new, dtype=np.int64))
+            cars = cars[~self.wrecked[cars] & (self.driver[cars] != STATIC)]
+            if len(cars):
+                self.wrecked[cars] = True
+                s.vx[cars] = s.vy[cars] = s.steering[cars] = 0.0
+                self.target_lanes[cars] = self.lanes[cars]
+                self._derive_driver_masks()
+                held = cars[self.sumo_driven[cars]]
+                if len(held):
+                    self._bridge.hold(held)
+
     def _sim_step(self) -> bool:
         """One 0.1 s step of every car; returns True if the ego collided."""
         cfg = self.config
@@ -269,17 +423,24 @@ class LevelKMergeEnv(gym.Env):
         # one Bernoulli(c) draw per car and step in either mode (the same stream); with
         # yield_redraw_each_step False the kernel uses a car's draw only when its intruder changes
         yields = self.np_random.random(len(s.x)) < self.cooperation
+        # traffic: sumo: the kernel moves the external cars only; SUMO's come from its step
+        movable = self.movable & ~self.sumo_driven if self.sumo_traffic else self.movable
         advance_scene(
             CarArrays(s.x, s.y, s.vx, s.vy, s.heading, s.steering, self.lanes, self.target_lanes),
             self.idm.as_tuple(),
-            DriverArrays(self.eta_percept, self.movable, yields, self.yield_intruder, self.yield_kept),
+            DriverArrays(self.eta_percept, movable, yields, self.yield_intruder, self.yield_kept),
             self._lane_table,
             self._step_params,
         )
         self.time += cfg.sim_step
-        self._push_poses()
-        self._bridge.step()
-        collided = collisions_with(EGO, s.x, s.y, s.heading, veh.length, veh.width).size > 0
+        if self.sumo_traffic:
+            sumo_hit, reported = self._sumo_sim_step()
+        else:
+            self._push_poses()
+            self._bridge.step()
+            sumo_hit, reported = False, np.empty((0, 2), dtype=np.int64)
+        collided = collisions_with(EGO, s.x, s.y, s.heading, veh.length, veh.width).size > 0 or sumo_hit
+        self._note_background_collisions(reported)
         for listener in self.sim_step_listeners:
             listener()
         return collided
@@ -346,6 +507,7 @@ class LevelKMergeEnv(gym.Env):
             "ego_lane": int(self.lanes[EGO]),
             "ego_speed": float(self.state.speed[EGO]),  # m/s
             "outcome": self.outcome,
+            "background_collisions": len(self.background_pairs),  # pairs of other cars that touched so far
         }
         if self.done:
             info["is_success"] = self.outcome == "success"
@@ -358,6 +520,8 @@ class LevelKMergeEnv(gym.Env):
     _SNAPSHOT_SCALARS = ("time", "top_lane_time", "passed", "outcome", "done", "_episode")
     #: The yield state (see :class:`~levelk_sumo.sim.physics.DriverArrays`); absent from older snapshots.
     _SNAPSHOT_YIELD = ("yield_intruder", "yield_kept")
+    #: Wrecks, the background pairs that touched, SUMO-driven cars keeping their lane; absent from older snapshots.
+    _SNAPSHOT_TRAFFIC = ("wrecked", "background_pairs", "keeps_lane")
 
     def snapshot(self) -> dict[str, Any]:
         """The project's state at this moment: car states, driver parameters, who drives which
@@ -367,7 +531,8 @@ class LevelKMergeEnv(gym.Env):
         """
         if self.state is None:
             raise RuntimeError("call reset() before snapshot()")
-        snap: dict[str, Any] = {name: getattr(self, name).copy() for name in self._SNAPSHOT_ARRAYS + self._SNAPSHOT_YIELD}
+        snap: dict[str, Any] = {name: getattr(self, name).copy()
+                                for name in self._SNAPSHOT_ARRAYS + self._SNAPSHOT_YIELD + self._SNAPSHOT_TRAFFIC}
         snap.update({name: getattr(self, name) for name in self._SNAPSHOT_SCALARS})
         for name in ("x", "y", "vx", "vy", "heading", "steering"):
             snap[f"state_{name}"] = getattr(self.state, name).copy()
@@ -384,7 +549,11 @@ class LevelKMergeEnv(gym.Env):
         Without ``sumo_state`` the cars are re-added to SUMO at the snapshot's poses.  Returns
         the ego's observation.  The env's config must be the one the snapshot was taken with.
         """
-        if snap.get("config") != to_dict(self.config):
+        try:  # a snapshot from before a config field existed took it at its default
+            taken_with = to_dict(from_dict(EnvConfig, snap.get("config") or {}))
+        except (ConfigError, TypeError):
+            taken_with = None
+        if taken_with != to_dict(self.config):
             raise ConfigError("the snapshot was taken with another env config; build the env from the recording's config")
         if self._bridge is None:
             self.reset(seed=0)  # starts SUMO; everything is overwritten below
@@ -395,12 +564,26 @@ class LevelKMergeEnv(gym.Env):
         intruder, kept = new_yield_state(len(snap["lanes"]))  # older snapshots: no intruder seen yet
         self.yield_intruder = np.array(snap.get("yield_intruder", intruder), dtype=np.int64)
         self.yield_kept = np.array(snap.get("yield_kept", kept), dtype=np.bool_)
+        n = len(snap["lanes"])
+        self.wrecked = np.array(snap.get("wrecked", np.zeros(n)), dtype=np.bool_)
+        self.background_pairs = np.array(snap.get("background_pairs", np.empty((0, 2))), dtype=np.int64).reshape(-1, 2)
+        self.keeps_lane = np.array(snap.get("keeps_lane", np.zeros(n)), dtype=np.bool_)
         self.state = VehicleArrays(*(np.array(snap[f"state_{n}"], dtype=np.float64) for n in ("x", "y", "vx", "vy", "heading", "steering")))
         self.idm = IdmArrays(*(np.array(snap[f"idm_{n}"], dtype=np.float64) for n in IdmArrays.FIELDS))
         self.ids = list(snap["ids"])
         self.np_random.bit_generator.state = snap["rng_state"]
         self._derive_driver_masks()
-        if sumo_state is not None:
+        if self.sumo_traffic:
+            seed = self._bridge.seed or 0
+            if sumo_state is not None:
+                self._bridge.reload(seed, vtypes=self._episode_vtypes())
+                self._bridge.load_state(sumo_state)
+                if list(self._bridge.ids) != self.ids:
+                    raise ConfigError(f"SUMO state {sumo_state} holds other cars than the snapshot")
+                self._ghost_owners = self._bridge.ghost_owners
+            else:  # SUMO's cars start again from the snapshot's poses and speeds
+                self._insert_sumo_traffic(seed, self.state.vx)
+        elif sumo_state is not None:
             self._bridge.load_state(sumo_state)
             if list(self._bridge.ids) != self.ids:
                 raise ConfigError(f"SUMO state {sumo_state} holds other cars than the snapshot")

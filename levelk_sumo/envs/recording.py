@@ -153,7 +153,7 @@ class RecordEpisode(gym.Wrapper):
             return
         s = b.state
         ep["frames"].append((b.time, s.x.copy(), s.y.copy(), s.heading.copy(), s.speed, b.lanes.copy(), b.target_lanes.copy()))
-        ep["sumo_stepped"] = len(ep["frames"]) > 1
+        ep["sumo_stepped"] = len(ep["frames"]) > 1 or getattr(b, "sumo_traffic", False)  # traffic: sumo inserts at reset
         ep.setdefault("decision_frame", 0)
 
     def _save_moment(self, reason: str) -> None:
@@ -165,7 +165,7 @@ class RecordEpisode(gym.Wrapper):
         moments = ep["folder"] / "moments"
         save_snapshot(b.snapshot(), moments / f"{k}.snapshot.npz")
         sumo_state = None
-        if ep["sumo_stepped"]:  # before the first step SUMO holds no cars yet
+        if ep["sumo_stepped"]:  # paper traffic: before the first step SUMO holds no cars yet
             sumo_state = f"moments/{k}.sumo.xml"
             b.bridge.save_state(ep["folder"] / sumo_state)
         ep["moments"].append({"step": k, "sim_step": len(ep["frames"]) - 1, "time": float(b.time), "reasons": [reason],

@@ -26,6 +26,9 @@ class EpisodeResult:
     time: float  # simulated s
     reward: float
     stopped_fraction: float = 0.0  # of the decisions, ego slower than STOPPED_SPEED at their end
+    # pairs of other cars (background and blocked car) that touched during the episode; None in
+    # results from before it was counted
+    background_collisions: int | None = None
 
 
 STOPPED_SPEED = 0.2  # m/s: the ego "stands" below this
@@ -54,7 +57,18 @@ def summarise(results: Sequence[EpisodeResult]) -> dict[str, Any]:
             float(np.mean([r.stopped_fraction for r in results if r.outcome == name])) if k else 0.0)
     out["mean_reward"] = float(np.mean([r.reward for r in results])) if n else 0.0
     out["mean_time"] = float(np.mean([r.time for r in results])) if n else 0.0
+    if n and all(r.background_collisions is not None for r in results):
+        out["background_collisions"] = background_collision_summary(results)
     return out
+
+
+def background_collision_summary(results: Sequence[EpisodeResult]) -> dict[str, Any]:
+    """Episodes in which two other cars touched (count, rate, 95 % Wilson interval) and the pairs in all."""
+    n = len(results)
+    k = sum(r.background_collisions > 0 for r in results)
+    lo, hi = wilson_interval(k, n)
+    pairs = int(sum(r.background_collisions for r in results))
+    return {"count": k, "rate": k / n, "ci95": [lo, hi], "pairs": pairs, "mean_pairs": pairs / n}
 
 
 # An ego controller maps the ego observation to an action.
@@ -85,7 +99,8 @@ def run_episode(env, controller: EgoController, seed: int) -> EpisodeResult:
         stopped += info["ego_speed"] < STOPPED_SPEED
         if terminated or truncated:
             return EpisodeResult(seed=int(seed), outcome=info["outcome"], steps=steps, time=info["time"], reward=total,
-                                 stopped_fraction=stopped / steps)
+                                 stopped_fraction=stopped / steps,
+                                 background_collisions=int(info.get("background_collisions", 0)))
 
 
 def format_summary(summary: dict[str, Any]) -> str:
@@ -97,4 +112,8 @@ def format_summary(summary: dict[str, Any]) -> str:
             if s.get("count") and "mean_stopped_fraction" in s else ""
         lines.append(f"{name:>9}: {100 * s['rate']:5.1f} %  (95 % CI {100 * s['ci95'][0]:.1f}-{100 * s['ci95'][1]:.1f} %, "
                      f"n={s['count']}{stood})")
+    b = summary.get("background_collisions")
+    if b is not None:
+        lines.append(f"background collisions (two other cars touching): in {100 * b['rate']:.1f} % of the episodes "
+                     f"(95 % CI {100 * b['ci95'][0]:.1f}-{100 * b['ci95'][1]:.1f} %, n={b['count']}), {b['pairs']} pairs in all")
     return "\n".join(lines)

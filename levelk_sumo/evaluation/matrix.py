@@ -151,19 +151,26 @@ def run_matrix(base: EnvConfig, store: PolicyStore, out: Path | None, rows: list
 
 CSV_FIELDS = ["policy", "env", "episodes", "first_seed"] + [
     f"{o}_{f}" for o in OUTCOMES for f in ("rate", "ci_low", "ci_high", "count")] + ["mean_reward", "mean_time"]
+#: Episodes with two other cars touching, and the pairs in all (empty for cells from before they were counted).
+CSV_BACKGROUND_FIELDS = ["background_collision_rate", "background_collision_ci_low", "background_collision_ci_high",
+                         "background_collision_count", "background_collision_pairs"]
 
 
 def write_matrix(matrix: dict[str, Any], out: Path) -> None:
     """``out/matrix.json`` (everything) and ``out/matrix.csv`` (one row per cell)."""
     write_json(out / "matrix.json", matrix)
+    counted = any("background_collisions" in c for c in matrix["cells"])
     with (out / "matrix.csv").open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=CSV_FIELDS)
+        writer = csv.DictWriter(fh, fieldnames=CSV_FIELDS + (CSV_BACKGROUND_FIELDS if counted else []))
         writer.writeheader()
         for c in matrix["cells"]:
             row = {k: c[k] for k in ("policy", "env", "episodes", "first_seed", "mean_reward", "mean_time")}
             for o in OUTCOMES:
                 row.update({f"{o}_rate": c[o]["rate"], f"{o}_ci_low": c[o]["ci95"][0], f"{o}_ci_high": c[o]["ci95"][1],
                             f"{o}_count": c[o]["count"]})
+            b = c.get("background_collisions")
+            if b is not None:
+                row.update(zip(CSV_BACKGROUND_FIELDS, (b["rate"], b["ci95"][0], b["ci95"][1], b["count"], b["pairs"])))
             writer.writerow(row)
 
 

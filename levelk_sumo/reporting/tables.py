@@ -19,17 +19,32 @@ def outcome_table(summary: dict) -> str:
         standing = s.get("mean_stopped_fraction")
         stood = f"{100 * standing:.0f} % of the decisions" if standing is not None and s["count"] else "–"
         rows.append(f"| {name} | {100 * s['rate']:.1f} % | {100 * s['ci95'][0]:.1f}–{100 * s['ci95'][1]:.1f} % | {stood} |")
+    b = summary.get("background_collisions")  # absent from results from before it was counted: the table of then
+    if b is not None:
+        rows.append(f"| two other cars touching (any outcome; {b['pairs']} pairs) | {100 * b['rate']:.1f} % | "
+                    f"{100 * b['ci95'][0]:.1f}–{100 * b['ci95'][1]:.1f} % | – |")
     return "\n".join(rows)
 
 
+def counts_background_collisions(matrix: dict[str, Any]) -> bool:
+    """Whether every cell of a matrix counted collisions between background cars (matrices from before did not)."""
+    return bool(matrix["cells"]) and all("background_collisions" in c for c in matrix["cells"])
+
+
 def markdown_table(matrix: dict[str, Any]) -> str:
-    """Success / collision / time-out % per cell; rows policy level, columns env level."""
+    """Success / collision / time-out % per cell; rows policy level, columns env level.  Where the
+    matrix counted them, each cell adds in parentheses the % of episodes in which two other cars touched."""
     cells = {(c["policy"], c["env"]): c for c in matrix["cells"]}
+    counted = counts_background_collisions(matrix)
     head = "| policy \\ env | " + " | ".join(str(e) for e in matrix["columns"]) + " |"
     lines = [head, "|---" * (len(matrix["columns"]) + 1) + "|"]
+
+    def text(c: dict[str, Any]) -> str:
+        rates = " / ".join(f"{100 * c[o]['rate']:.0f}" for o in OUTCOMES)
+        return rates + (f" ({100 * c['background_collisions']['rate']:.0f})" if counted else "")
+
     for p in matrix["rows"]:
-        row = [" / ".join(f"{100 * cells[p, e][o]['rate']:.0f}" for o in OUTCOMES) if (p, e) in cells else "–"
-               for e in matrix["columns"]]
+        row = [text(cells[p, e]) if (p, e) in cells else "–" for e in matrix["columns"]]
         lines.append(f"| {p} | " + " | ".join(row) + " |")
     return "\n".join(lines)
 
@@ -63,7 +78,9 @@ def figure_link(name: str, page_dir: str = RESULTS_PAGE_DIR) -> str:
 def readme_body(matrix: dict[str, Any], command: str, page_dir: str = RESULTS_PAGE_DIR) -> str:
     """The ``matrix`` section: the table, its seeds, the run's wall time and the figures, linked
     relative to the page's folder ``page_dir`` (default: docs/, where docs/results.md holds it)."""
-    return (markdown_table(matrix) + "\n\nEach cell: success / collision / time-out rate (%) over "
+    background = (" and, in parentheses, the share of episodes in which two other cars touched"
+                  if counts_background_collisions(matrix) else "")
+    return (markdown_table(matrix) + f"\n\nEach cell: success / collision / time-out rate (%){background} over "
             f"{matrix['episodes']} episodes (95 % Wilson intervals in `results/matrix/matrix.csv`); "
             f"{matrix['config']['scene']['n_cars'][0]} cars; episode i of cell (p, e) has seed "
             f"{matrix['base_seed']} + 1000000 p + 100000 e + i.\n\n`{command}` on this machine: {wall_note(matrix)}\n\n"
@@ -81,7 +98,9 @@ def claims_readme_body(matrix_file: Path, store_root: Path | None, footer: str, 
     """The README section: the matrix table if asked (success / collision / time-out %), the claims,
     then ``footer`` (which files, which command)."""
     matrix, own = read_results(matrix_file, store_root)
-    table = markdown_table(matrix) + "\n\n(success / collision / time-out % per cell)\n\n" if with_matrix and matrix else ""
+    caption = "(success / collision / time-out % per cell" + (
+        "; in parentheses: % of episodes with two other cars touching)" if matrix and counts_background_collisions(matrix) else ")")
+    table = markdown_table(matrix) + f"\n\n{caption}\n\n" if with_matrix and matrix else ""
     return f"{table}{claims_table(check_claims(matrix, own))}\n\n{footer}\n"
 
 

@@ -77,3 +77,28 @@ def overlapping_pairs(x: np.ndarray, y: np.ndarray, heading: np.ndarray, length:
         return np.empty((0, 2), dtype=int)
     hit = rectangles_overlap(x[i], y[i], heading[i], x[j], y[j], heading[j], length, width)
     return np.stack([i[hit], j[hit]], axis=1)
+
+
+@njit(cache=True)
+def touching_pairs(x, y, heading, length, width, skip):
+    """All pairs (k, 2) of cars i < j, neither of them ``skip``, whose footprints overlap (touching counts).
+
+    One compiled pass over the pairs, rejecting those further apart along x than a diagonal
+    before the separating-axis test (``skip = -1`` checks every car; the env passes the ego,
+    whose own collisions it checks apart).
+    """
+    n = x.shape[0]
+    reach = np.sqrt(length * length + width * width)
+    hits = []
+    for i in range(n):
+        if i == skip:
+            continue
+        for j in range(i + 1, n):
+            if j == skip or abs(x[j] - x[i]) > reach or abs(y[j] - y[i]) > reach:
+                continue
+            if boxes_overlap(x[i], y[i], heading[i], x[j], y[j], heading[j], length, width):
+                hits.append((i, j))
+    out = np.empty((len(hits), 2), dtype=np.int64)
+    for k in range(len(hits)):
+        out[k, 0], out[k, 1] = hits[k]
+    return out

@@ -26,6 +26,19 @@ and saved inside the SUMO state file), so a state file is self-contained: after
 
 libsumo allows one simulation per process: a second libsumo bridge started while one
 runs raises ``RuntimeError``. GUI bridges (TraCI) can coexist with one libsumo bridge.
+
+SUMO-driven cars (``traffic: sumo``, docs/traffic.md): ``add_vehicles(..., control=...)`` marks
+each car ``external`` (moved by moveToXY, speedMode and laneChangeMode 0), ``sumo`` (SUMO's own
+car-following and lane-change models drive it after its insertion step; its laneChangeMode is
+given) or ``held`` (a SUMO car kept standing: the blocked car, wrecks; :meth:`SumoBridge.hold`).
+Each car's control and laneChangeMode are vehicle parameters, so a saved state restores them.
+Per-car vehicle types come from an additional file written per episode
+(:meth:`SumoBridge.reload` with ``vtypes``): SUMO 1.28 cannot change a car's IDM ``delta`` at run
+time, and its ``setAccel``/``setDecel`` leave the IDM's ``2 sqrt(a b)`` at the type's values.
+Ghosts (:meth:`SumoBridge.add_ghosts`, :meth:`SumoBridge.place_ghosts`) are invisible SUMO cars
+standing in for the part of an external car that reaches into a neighbouring lane, which SUMO
+does not register there by itself; they are not in :attr:`ids`, not read back, and collisions
+SUMO reports with them are left out of :meth:`SumoBridge.collisions`.
 """
 
 from __future__ import annotations
@@ -48,6 +61,18 @@ REBUILD_HINT = "rebuild the scenario with `make net` (python -m levelk_sumo.sumo
 
 #: Vehicle parameter holding a vehicle's index in the episode (survives save/load state).
 ORDER_PARAM = "levelk.order"
+#: Vehicle parameters holding who drives a car (CONTROLS), its laneChangeMode, and a ghost's owner.
+CONTROL_PARAM = "levelk.control"
+LANE_CHANGE_MODE_PARAM = "levelk.lcmode"
+GHOST_OWNER_PARAM = "levelk.ghost_of"
+CONTROLS = ("external", "sumo", "held")
+GHOST_SUFFIX = ".ghost"
+GHOST_TYPE = "ghost"
+#: y [m] where an unused ghost is parked: far off the road, SUMO takes it off the network
+#: (it is on no lane, so no car sees it).
+GHOST_PARK_Y = -50.0
+#: Ghost sizes are sent to SUMO only when they change by more than this [m].
+GHOST_SIZE_TOLERANCE = 1e-3
 
 # SUMO variable ids (stable across SUMO versions; see traci.constants).
 _VAR_SPEED = 0x40
@@ -138,6 +163,11 @@ class SumoBridge:
         route_id, edge_id: route the cars are added on and edge they are moved onto.
         window_size: sumo-gui window size [px] (screenshots larger than the canvas are
             padded with background).
+        lateral_resolution: SUMO's ``--lateral-resolution`` [m] (the sublane model), or None.
+        collisions: SUMO's collision detection for every car, physical contact only
+            (``--collision.action warn --collision.mingap-factor 0``); :meth:`collisions` reads
+            them. False: ``--collision.action none`` (SUMO checks nothing).
+        state_precision: digits of saved states (``--save-state.precision``).
     """
 
     def __init__(
@@ -151,6 +181,9 @@ class SumoBridge:
         route_id: str = "r0",
         edge_id: str = "road",
         window_size: tuple[int, int] = (1280, 720),
+        lateral_resolution: float | None = None,
+        collisions: bool = False,
+        state_precision: int = 6,
     ) -> None:
         self.sumocfg = Path(sumocfg)
         self.gui = bool(gui)
@@ -163,6 +196,11 @@ class SumoBridge:
         self.route_id = route_id
         self.edge_id = edge_id
         self.window_size = (int(window_size[0]), int(window_size[1]))
+        self.lateral_resolution = None if lateral_resolution is None else float(lateral_resolution)
+        self.detect_collisions = bool(collisions)
+        self.state_precision = int(state_precision)
+        self._work_dir: Path | None = None  # per-episode files (vehicle types)
+        self._additional: Path | None = None
 
         self._api: Any = None  # the libsumo module or a traci Connection
         self._label: str | None = None
@@ -173,6 +211,10 @@ class SumoBridge:
         self._half_len = np.zeros(0)  # L/2 per vehicle [m]
         self._type_len: dict[str, float] = {}
         self._next_order = 0
+        self._index: dict[str, int] = {}
+        self._ghosts: list[str] = []
+        self._ghost_owner = np.zeros(0, dtype=np.int64)
+        self._ghost_size = np.zeros((0, 2))
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -187,10 +229,16 @@ class SumoBridge:
             "--seed", str(int(seed)),
             "--no-step-log", "true",
             "--no-warnings", "true",
-            "--collision.action", "none",
+            "--collision.action", "warn" if self.detect_collisions else "none",
             "--step-length", repr(self.step_length),
-            "--save-state.precision", "6",
+            "--save-state.precision", str(self.state_precision),
         ]
+        if self.detect_collisions:
+            args += ["--collision.mingap-factor", "0"]
+        if self.lateral_resolution is not None:
+            args += ["--lateral-resolution", repr(self.lateral_resolution)]
+        if self._additional is not None:
+            args += ["--additional-files", str(self._additional)]
         if self._err_log is not None:
             args += ["--error-log", str(self._err_log)]
         if self.gui:
@@ -293,13 +341,17 @@ class SumoBridge:
         views = self._api.gui.getIDList()
         self._view_id = views[0] if views else "View #0"
 
-    def reload(self, seed: int) -> None:
+    def reload(self, seed: int, vtypes: Sequence[tuple[str, dict[str, str]]] | None = None) -> None:
         """Restart the simulation in place (``simulation.load``) with a new ``seed``.
 
         All vehicles are gone afterwards and the time is back to the configured begin.
+        ``vtypes``: (id, attributes) of vehicle types to define for this run, written to an
+        additional file (they replace those of an earlier reload; None keeps them).
         """
         api = self._require()
         self._check_files()  # SUMO may segfault on a broken net: check it was not damaged
+        if vtypes is not None:
+            self._write_vtypes(vtypes)
         self._type_len = {}
         try:
             if self.gui:
@@ -312,6 +364,16 @@ class SumoBridge:
             raise ScenarioError(f"SUMO failed to reload {self.sumocfg}: {text}; {REBUILD_HINT}") from None
         self._seed = int(seed)
         self._reset_episode()
+
+    def _write_vtypes(self, vtypes: Sequence[tuple[str, dict[str, str]]]) -> None:
+        if self._work_dir is None:
+            self._work_dir = Path(tempfile.mkdtemp(prefix="levelk_sumo_types_"))
+        root = ET.Element("additional")
+        for type_id, attributes in vtypes:
+            ET.SubElement(root, "vType", {"id": str(type_id), **{k: str(v) for k, v in attributes.items()}})
+        path = self._work_dir / "episode_types.add.xml"
+        ET.ElementTree(root).write(path, encoding="unicode")
+        self._additional = path if len(vtypes) else None
 
     def close(self) -> None:
         """Stop SUMO. Idempotent; the bridge may be started again afterwards."""
@@ -326,6 +388,11 @@ class SumoBridge:
                 _LIBSUMO_OWNER = None
         self._drop_err_log()
         self._reset_episode()
+        if self._work_dir is not None:
+            import shutil
+
+            shutil.rmtree(self._work_dir, ignore_errors=True)
+            self._work_dir = self._additional = None
 
     def _drop_err_log(self) -> None:
         if self._err_log is not None:
@@ -355,6 +422,10 @@ class SumoBridge:
         self._ids = []
         self._half_len = np.zeros(0)
         self._next_order = 0
+        self._index = {}
+        self._ghosts = []
+        self._ghost_owner = np.zeros(0, dtype=np.int64)
+        self._ghost_size = np.zeros((0, 2))
 
     @property
     def ids(self) -> tuple[str, ...]:
@@ -388,19 +459,31 @@ class SumoBridge:
         type_ids: Sequence[str],
         lanes: np.ndarray,
         speeds: np.ndarray | None = None,
+        control: Sequence[str] | None = None,
+        lane_change_modes: Sequence[int] | None = None,
     ) -> None:
-        """Add cars on route ``r0`` departing now, under external control only.
+        """Add cars on route ``r0`` departing now.
 
-        Each car gets speedMode 0 and laneChangeMode 0, so SUMO never moves it itself.
+        ``control`` (default: all ``external``) says who drives each car (:data:`CONTROLS`): an
+        external car gets speedMode 0 and laneChangeMode 0, so SUMO never moves it itself; a
+        ``sumo`` car keeps SUMO's speed mode and gets ``lane_change_modes[k]`` (default 1621,
+        SUMO's); a ``held`` car gets both modes 0 and must be :meth:`hold`-ed after its insertion.
         A car is placed on the road by the next :meth:`set_poses` (moveToXY inserts it
-        exactly at its pose); call it before the next :meth:`step`. ``speeds`` [m/s]
-        (default 0) is the departure speed, i.e. the speed SUMO reports after that first
-        step (SUMO ignores setSpeed until a car is inserted). Appends to :attr:`ids`.
+        exactly at its pose, whatever SUMO's insertion checks say); call it before the next
+        :meth:`step`. ``speeds`` [m/s] (default 0) is the departure speed, i.e. the speed SUMO
+        reports after that first step (SUMO ignores setSpeed until a car is inserted). Appends
+        to :attr:`ids`.
         """
         api = self._require()
         n = len(ids)
-        if len(type_ids) != n or len(lanes) != n:
-            raise ValueError(f"ids, type_ids, lanes differ in length: {n}, {len(type_ids)}, {len(lanes)}")
+        control = ["external"] * n if control is None else list(control)
+        modes = [1621] * n if lane_change_modes is None else [int(m) for m in lane_change_modes]
+        if len(type_ids) != n or len(lanes) != n or len(control) != n or len(modes) != n:
+            raise ValueError(f"ids, type_ids, lanes, control, lane_change_modes differ in length: {n}, "
+                             f"{len(type_ids)}, {len(lanes)}, {len(control)}, {len(modes)}")
+        bad = sorted(set(control) - set(CONTROLS))
+        if bad:
+            raise ValueError(f"control must be one of {CONTROLS}, got {bad}")
         known = set(self._ids)
         if len(set(ids)) != n or known.intersection(ids):
             raise ValueError("vehicle ids must be unique (within the call and the episode)")
@@ -409,22 +492,53 @@ class SumoBridge:
         veh = api.vehicle
         half = list(self._half_len)
         try:
-            for vid, tid, lane, v in zip(ids, type_ids, lanes_l, speeds_l):
+            for vid, tid, lane, v, who, mode in zip(ids, type_ids, lanes_l, speeds_l, control, modes):
                 length = self._length_of(tid)
                 veh.add(vid, self.route_id, typeID=tid, depart="now", departLane=str(lane),
                         departSpeed=repr(max(float(v), 0.0)))
-                veh.setSpeedMode(vid, 0)
-                veh.setLaneChangeMode(vid, 0)
+                self._apply_control(vid, who, mode)
                 veh.setParameter(vid, ORDER_PARAM, str(self._next_order))
                 veh.subscribe(vid, _SUB_VARS)
                 self._next_order += 1
+                self._index[vid] = len(self._ids)
                 self._ids.append(vid)
                 half.append(0.5 * length)
         finally:  # keep ids and lengths consistent even if SUMO rejected a car midway
             self._half_len = np.asarray(half, dtype=float)
 
+    def _apply_control(self, vid: str, control: str, lane_change_mode: int = 0) -> None:
+        """SUMO's modes of a car driven as ``control``, and the parameters that restore them from a state."""
+        veh = self._api.vehicle
+        if control == "sumo":
+            veh.setLaneChangeMode(vid, int(lane_change_mode))
+        else:
+            veh.setSpeedMode(vid, 0)
+            veh.setLaneChangeMode(vid, 0)
+            lane_change_mode = 0
+        if control != "external":  # a car without the parameter is external (as every car of paper traffic)
+            veh.setParameter(vid, CONTROL_PARAM, control)
+            veh.setParameter(vid, LANE_CHANGE_MODE_PARAM, str(int(lane_change_mode)))
+
+    def hold(self, index: Sequence[int] | np.ndarray) -> None:
+        """Keep the cars of ``index`` (positions in :attr:`ids`) standing where they are, by SUMO:
+        speedMode and laneChangeMode 0 and speed 0 (the blocked car, wrecks). Call after their
+        insertion step; a loaded state re-applies it."""
+        veh = self._require().vehicle
+        for k in np.asarray(index, dtype=np.int64).tolist():
+            vid = self._ids[k]
+            self._apply_control(vid, "held")
+            veh.setSpeed(vid, 0.0)
+
+    def set_lane_change_mode(self, index: Sequence[int] | np.ndarray, mode: int) -> None:
+        """SUMO's laneChangeMode of the SUMO-driven cars of ``index`` (kept in a loaded state)."""
+        veh = self._require().vehicle
+        for k in np.asarray(index, dtype=np.int64).tolist():
+            vid = self._ids[k]
+            veh.setLaneChangeMode(vid, int(mode))
+            veh.setParameter(vid, LANE_CHANGE_MODE_PARAM, str(int(mode)))
+
     def clear(self) -> None:
-        """Remove all the bridge's vehicles (new episode without restarting SUMO).
+        """Remove all the bridge's vehicles and ghosts (new episode without restarting SUMO).
 
         Simulation time keeps running; the vehicle order counter restarts at 0.
         """
@@ -438,6 +552,9 @@ class SumoBridge:
             except Exception:  # noqa: BLE001 - already gone (arrived at the road end)
                 if vid in live:
                     raise
+        for gid in self._ghosts:
+            if gid in live:
+                veh.remove(gid)
         self._reset_episode()
 
     def set_poses(
@@ -478,6 +595,104 @@ class SumoBridge:
             for vid, lane, a, b, g, v in zip(ids, ln, xf, yf, ang, np.asarray(speed, dtype=float).tolist()):
                 move(vid, edge, lane, a, b, g, 2)
                 set_speed(vid, v)
+
+    def set_poses_of(
+        self,
+        index: np.ndarray,
+        x: np.ndarray,
+        y: np.ndarray,
+        heading: np.ndarray,
+        speed: np.ndarray | None,
+        lanes: np.ndarray,
+    ) -> None:
+        """:meth:`set_poses` for the cars at positions ``index`` of :attr:`ids` only (the others
+        are left to SUMO); the pose arrays have one entry per index."""
+        api = self._require()
+        index = np.asarray(index, dtype=np.int64)
+        if not (len(x) == len(y) == len(heading) == len(lanes) == len(index)):
+            raise ValueError(f"pose arrays must have {len(index)} entries (one per index)")
+        half = self._half_len[index]
+        xf = (x + half * np.cos(heading)).tolist()
+        yf = (y + half * np.sin(heading)).tolist()
+        ang = (90.0 - np.degrees(heading)).tolist()
+        ids = [self._ids[k] for k in index.tolist()]
+        move, edge = api.vehicle.moveToXY, self.edge_id
+        ln = np.asarray(lanes, dtype=np.int64).tolist()
+        if speed is None:
+            for vid, lane, a, b, g in zip(ids, ln, xf, yf, ang):
+                move(vid, edge, lane, a, b, g, 2)
+        else:
+            set_speed = api.vehicle.setSpeed
+            for vid, lane, a, b, g, v in zip(ids, ln, xf, yf, ang, np.asarray(speed, dtype=float).tolist()):
+                move(vid, edge, lane, a, b, g, 2)
+                set_speed(vid, v)
+
+    # ------------------------------------------------------------------ ghosts
+    @property
+    def ghost_ids(self) -> tuple[str, ...]:
+        """Ids of the ghosts, in the order of :meth:`add_ghosts`."""
+        return tuple(self._ghosts)
+
+    def add_ghosts(self, owners: Sequence[int] | np.ndarray) -> None:
+        """One parked ghost (vehicle type ``ghost``, invisible) for each car at positions ``owners`` of :attr:`ids`.
+
+        A ghost is moved like an external car (speedMode and laneChangeMode 0) and is neither
+        subscribed nor in :attr:`ids`; it stands off the road until :meth:`place_ghosts` needs it.
+        """
+        veh = self._require().vehicle
+        owners = np.asarray(owners, dtype=np.int64)
+        for k in owners.tolist():
+            gid = self._ids[k] + GHOST_SUFFIX
+            veh.add(gid, self.route_id, typeID=GHOST_TYPE, depart="now", departLane="0", departSpeed="0")
+            veh.setSpeedMode(gid, 0)
+            veh.setLaneChangeMode(gid, 0)
+            veh.setParameter(gid, CONTROL_PARAM, "ghost")
+            veh.setParameter(gid, GHOST_OWNER_PARAM, self._ids[k])
+            self._ghosts.append(gid)
+        self._ghost_owner = np.concatenate([self._ghost_owner, owners])
+        size = np.array([[self._length_of(GHOST_TYPE), self._api.vehicletype.getWidth(GHOST_TYPE)]] * len(owners))
+        self._ghost_size = np.concatenate([self._ghost_size, size.reshape(-1, 2)])
+
+    @property
+    def ghost_owners(self) -> np.ndarray:
+        """Position in :attr:`ids` of each ghost's owner."""
+        return self._ghost_owner.copy()
+
+    def place_ghosts(self, active: np.ndarray, lane: np.ndarray, x_rear: np.ndarray, x_front: np.ndarray,
+                     y_low: np.ndarray, y_high: np.ndarray, speed: np.ndarray) -> None:
+        """For the next :meth:`step`, each ghost (order of :attr:`ghost_ids`) covers the box
+        ``[x_rear, x_front] x [y_low, y_high]`` [m] on ``lane`` at ``speed`` [m/s] where ``active``,
+        heading along the road; the others are parked off the road at their owner's ``x_front``."""
+        api = self._require()
+        veh, edge = api.vehicle, self.edge_id
+        length = np.maximum(np.asarray(x_front) - np.asarray(x_rear), 0.1)
+        width = np.maximum(np.asarray(y_high) - np.asarray(y_low), 0.05)
+        y_mid = 0.5 * (np.asarray(y_low) + np.asarray(y_high))
+        rows = zip(self._ghosts, np.asarray(active, dtype=bool).tolist(), np.asarray(lane, dtype=np.int64).tolist(),
+                   np.asarray(x_front, dtype=float).tolist(), y_mid.tolist(), length.tolist(), width.tolist(),
+                   np.asarray(speed, dtype=float).tolist())
+        for k, (gid, on, ln, xf, ym, lg, wd, v) in enumerate(rows):
+            if on:
+                if abs(self._ghost_size[k, 0] - lg) > GHOST_SIZE_TOLERANCE:
+                    veh.setLength(gid, lg)
+                    self._ghost_size[k, 0] = lg
+                if abs(self._ghost_size[k, 1] - wd) > GHOST_SIZE_TOLERANCE:
+                    veh.setWidth(gid, wd)
+                    self._ghost_size[k, 1] = wd
+                veh.moveToXY(gid, edge, ln, xf, ym, 90.0, 2)
+            else:
+                veh.moveToXY(gid, edge, 0, xf, GHOST_PARK_Y, 90.0, 2)
+            veh.setSpeed(gid, max(v, 0.0))
+
+    def collisions(self) -> np.ndarray:
+        """(k, 2) positions in :attr:`ids` of the car pairs SUMO reports in collision after the
+        last step (collider, victim; a continuing collision is reported again), ghosts left out.
+        Needs ``collisions=True``."""
+        api = self._require()
+        index = self._index
+        pairs = [(index[c.collider], index[c.victim]) for c in api.simulation.getCollisions()
+                 if c.collider in index and c.victim in index]
+        return np.array(pairs, dtype=np.int64).reshape(-1, 2)
 
     def step(self) -> None:
         """Advance SUMO by one step (``step_length`` s)."""
@@ -536,9 +751,11 @@ class SumoBridge:
         """Load a SUMO state (``simulation.loadState``) and resynchronise the vehicles.
 
         The id list is rebuilt from ``vehicle.getIDList()`` ordered by ``levelk.order``
-        (cars without it go last, by id); speedMode/laneChangeMode 0 and the
-        subscriptions are re-applied (SUMO does not store them). Call
-        :meth:`set_poses` before the next step, as SUMO would otherwise move the cars.
+        (cars without it go last, by id); each car's control (speedMode/laneChangeMode 0 for
+        external and held cars, a held car's speed 0, a SUMO-driven car's laneChangeMode), the
+        ghosts and the subscriptions are re-applied (SUMO does not store them). Call
+        :meth:`set_poses` for the external cars before the next step, as SUMO would otherwise
+        move them.
         """
         api = self._require()
         path = Path(path)
@@ -550,21 +767,39 @@ class SumoBridge:
             raise ScenarioError(f"SUMO failed to load state {path}: {self._error_text() or exc}") from None
         veh = api.vehicle
         order: list[tuple[int, str, str]] = []
+        ghosts: list[tuple[str, str]] = []
         for vid in veh.getIDList():
+            if veh.getParameter(vid, CONTROL_PARAM) == "ghost":
+                ghosts.append((veh.getParameter(vid, GHOST_OWNER_PARAM), vid))
+                continue
             raw = veh.getParameter(vid, ORDER_PARAM)
             order.append((int(raw) if raw else 1 << 62, vid, veh.getTypeID(vid)))
         order.sort()
         self._reset_episode()
         half = []
+        held = []
         for k, (_, vid, tid) in enumerate(order):
-            veh.setSpeedMode(vid, 0)
-            veh.setLaneChangeMode(vid, 0)
+            control = veh.getParameter(vid, CONTROL_PARAM) or "external"
+            if control == "held":
+                held.append(k)
+            mode = veh.getParameter(vid, LANE_CHANGE_MODE_PARAM)
+            self._apply_control(vid, control, int(mode) if mode else 0)
             veh.setParameter(vid, ORDER_PARAM, str(k))
             veh.subscribe(vid, _SUB_VARS)
+            self._index[vid] = k
             self._ids.append(vid)
             half.append(0.5 * self._length_of(tid))
         self._half_len = np.asarray(half, dtype=float)
         self._next_order = len(order)
+        if held:
+            self.hold(held)
+        ghosts.sort(key=lambda g: self._index.get(g[0], 1 << 62))
+        for owner, gid in ghosts:
+            veh.setSpeedMode(gid, 0)
+            veh.setLaneChangeMode(gid, 0)
+            self._ghosts.append(gid)
+        self._ghost_owner = np.array([self._index.get(owner, -1) for owner, _ in ghosts], dtype=np.int64)
+        self._ghost_size = np.array([[veh.getLength(gid), veh.getWidth(gid)] for _, gid in ghosts]).reshape(-1, 2)
 
     # ------------------------------------------------------------------ display
     def set_colors(self, ids: Sequence[str], rgba: np.ndarray) -> None:
