@@ -65,3 +65,27 @@ def test_yaml_files_layer_key_by_key_then_overrides(tmp_path):
     second.write_text("scene:\n  n_carz: [40, 40]\n")
     with pytest.raises(ConfigError, match="n_carz"):
         load_config(EnvConfig, [first, second])
+
+
+def test_traffic_and_background_collisions_are_named_with_their_allowed_values():
+    assert EnvConfig().traffic == "paper" and EnvConfig().background_collisions == "pass"
+    assert load_config(EnvConfig, None, {"traffic": "sumo"}).traffic == "sumo"
+    with pytest.raises(ConfigError, match=r"traffic must be one of 'paper', 'sumo', got 'sumo2'"):
+        load_config(EnvConfig, None, {"traffic": "sumo2"})
+    with pytest.raises(ConfigError, match=r"background_collisions must be one of 'pass', 'stop', got 'halt'"):
+        load_config(EnvConfig, None, {"background_collisions": "halt"})
+    with pytest.raises(ConfigError, match=r"sumo.partial_intrusions must be one of 'ghost', 'none'"):
+        load_config(EnvConfig, None, {"sumo.partial_intrusions": "shadow"})
+    with pytest.raises(ConfigError, match="sumo.lateral_resolution"):
+        load_config(EnvConfig, None, {"sumo.lateral_resolution": "0"})
+
+
+def test_paper_traffic_hashes_as_before_the_sumo_fields():
+    """Result keys and folder names of paper-traffic configs do not see the fields added with SUMO traffic."""
+    from levelk_sumo.config import identity_dict, to_dict
+
+    paper = identity_dict(EnvConfig())
+    assert {"traffic", "background_collisions", "sumo"}.isdisjoint(paper)
+    assert paper == {k: v for k, v in to_dict(EnvConfig()).items() if k not in ("traffic", "background_collisions", "sumo")}
+    sumo = identity_dict(load_config(EnvConfig, None, {"traffic": "sumo", "background_collisions": "stop"}))
+    assert sumo["traffic"] == "sumo" and sumo["background_collisions"] == "stop" and "sumo" in sumo

@@ -151,6 +151,10 @@ class LevelKMergeEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         rng = self.np_random
+        # where this episode's random stream starts, and the ego's actions: enough to play it again
+        self._episode_start_rng = rng.bit_generator.state
+        self._episode_options = dict(options) if options else None
+        self.ego_actions: list[int] = []
         cfg = self.config
         sumo_seed = int(rng.integers(0, 2**31 - 1))
         self._ensure_bridge(sumo_seed, reseed=seed is not None)
@@ -458,6 +462,7 @@ class LevelKMergeEnv(gym.Env):
             valid = False
         if not valid:
             raise ValueError(f"action must be an integer in 0..{N_ACTIONS - 1}, got {action!r}")
+        self.ego_actions.append(int(action))
         if self.driver[EGO] == AGENT:
             self._apply_actions(np.array([EGO]), np.array([int(action)]))
         self._decide_background()
@@ -540,13 +545,20 @@ class LevelKMergeEnv(gym.Env):
             snap[f"idm_{name}"] = getattr(self.idm, name).copy()
         snap["ids"] = list(self.ids)
         snap["rng_state"] = self.np_random.bit_generator.state
+        snap["episode_start_rng"] = self._episode_start_rng
+        snap["episode_options"] = self._episode_options
+        snap["ego_actions"] = np.array(self.ego_actions, dtype=np.int64)
         snap["config"] = to_dict(self.config)
         return snap
 
     def restore(self, snap: dict[str, Any], sumo_state: str | Path | None = None) -> np.ndarray:
         """Continue from a :meth:`snapshot` (and, if given, a SUMO state file saved at the same moment).
 
-        Without ``sumo_state`` the cars are re-added to SUMO at the snapshot's poses.  Returns
+        Paper traffic: without ``sumo_state`` the cars are re-added to SUMO at the snapshot's poses.
+        Traffic: sumo: the episode is played again from its start with the snapshot's random stream
+        and ego actions up to the moment, which SUMO's state files cannot replace (they do not hold
+        all of SUMO's lane-change state, so SUMO's cars would go on slightly otherwise); a snapshot
+        without them (none is) falls back to ``sumo_state``, or to re-inserting the cars.  Returns
         the ego's observation.  The env's config must be the one the snapshot was taken with.
         """
         try:  # a snapshot from before a config field existed took it at its default
@@ -555,8 +567,13 @@ class LevelKMergeEnv(gym.Env):
             taken_with = None
         if taken_with != to_dict(self.config):
             raise ConfigError("the snapshot was taken with another env config; build the env from the recording's config")
+        if self.sumo_traffic and snap.get("episode_start_rng") is not None:
+            return self._play_again_to(snap)
         if self._bridge is None:
             self.reset(seed=0)  # starts SUMO; everything is overwritten below
+        self._episode_start_rng = snap.get("episode_start_rng")
+        self._episode_options = snap.get("episode_options")
+        self.ego_actions = [int(a) for a in snap.get("ego_actions", [])]
         for name in self._SNAPSHOT_ARRAYS:
             setattr(self, name, np.array(snap[name]))
         for name in self._SNAPSHOT_SCALARS:
@@ -593,6 +610,24 @@ class LevelKMergeEnv(gym.Env):
             self._bridge.add_vehicles(self.ids, types, self.lanes)
             self._push_poses()
         return self._observe()
+
+    def _play_again_to(self, snap: dict[str, Any]) -> np.ndarray:
+        """The snapshot's episode played again from its start, to the snapshot's moment (traffic: sumo)."""
+        listeners, self.sim_step_listeners = self.sim_step_listeners, []
+        try:
+            self.np_random.bit_generator.state = snap["episode_start_rng"]
+            self._episode = int(snap["_episode"]) - 1
+            obs, _ = self.reset(options=snap.get("episode_options") or None)
+            for action in np.asarray(snap.get("ego_actions", []), dtype=np.int64).tolist():
+                obs = self.step(action)[0]
+        finally:
+            self.sim_step_listeners = listeners
+        same = self.ids == list(snap["ids"]) and abs(self.time - float(snap["time"])) < 1e-9 and all(
+            np.allclose(getattr(self.state, name), snap[f"state_{name}"], atol=1e-6) for name in ("x", "y", "vx"))
+        if not same:
+            raise ConfigError("the episode played again from its start does not reach the snapshot's moment "
+                              "(other background policies than when it was recorded?)")
+        return obs
 
     # ------------------------------------------------------------------ rendering & lifecycle
 

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from levelk_sumo.sim.collision import collisions_with, overlapping_pairs, rectangles_overlap
+from levelk_sumo.sim.collision import collisions_with, overlapping_pairs, rectangles_overlap, touching_pairs
 
 L, W = 4.0, 1.8
 
@@ -39,3 +39,14 @@ def test_vectorised_helpers():
     h = np.zeros(4)
     np.testing.assert_array_equal(collisions_with(0, x, y, h, L, W), [1])
     np.testing.assert_array_equal(overlapping_pairs(x, y, h, L, W), [[0, 1]])
+
+
+def test_touching_pairs_is_overlapping_pairs_without_the_skipped_car():
+    rng = np.random.default_rng(3)
+    x, y, h = rng.uniform(0, 40, 52), rng.uniform(0, 6, 52), rng.uniform(-0.4, 0.4, 52)
+    every = overlapping_pairs(x, y, h, L, W)
+    assert len(every) > 10
+    np.testing.assert_array_equal(touching_pairs(x, y, h, L, W, -1), every)
+    skip = int(every[0, 0])
+    np.testing.assert_array_equal(touching_pairs(x, y, h, L, W, skip), every[(every != skip).all(axis=1)])
+    assert touching_pairs(np.array([0.0, 10.0]), np.zeros(2), np.zeros(2), L, W, -1).shape == (0, 2)
