@@ -87,7 +87,7 @@ def cmd_bench(ns: argparse.Namespace) -> int:
     config = env_config_from_args(ns, {"scene.n_cars": f"[{ns.n_cars},{ns.n_cars}]"})
     store_root = None if ns.stand_ins else store_of(ns).root
     result = run_bench(config, ns.decisions, rounds=ns.rounds, seed=ns.seed, training=not ns.no_training,
-                       train_envs=ns.train_envs, store_root=store_root)
+                       train_envs=ns.train_envs, store_root=store_root, sumo_traffic=not ns.no_sumo_traffic)
     text = format_bench(result)
     print(text)
     if ns.json:
@@ -314,6 +314,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.add_argument("--no-training", action="store_true", help="skip the training-throughput measurement")
+    p.add_argument("--no-sumo-traffic", action="store_true", help="skip the SUMO-traffic env and its SUMO limit")
     p.add_argument("--update-readme", action="store_true", help="write the printout into README.md's bench section")
     p.add_argument("--train-envs", type=int, default=2)
     add_store_args(p)

@@ -326,6 +326,7 @@ class LevelKMergeEnv(gym.Env):
         modes = sumo_traffic.lane_change_modes(self.merging_role & ~self.keeps_lane, self.lanes, cfg.scene.merging_lane,
                                                cfg.mobil.lanes_keep_roles)
         bridge.add_vehicles(self.ids, types, self.lanes, speeds, control=list(control), lane_change_modes=modes)
+        self._external_index = np.flatnonzero(self.external)
         self._ghost_owners = np.flatnonzero(self.external) if cfg.sumo.partial_intrusions == "ghost" else np.empty(0, dtype=np.int64)
         bridge.add_ghosts(self._ghost_owners)
         s = self.state
@@ -359,14 +360,20 @@ class LevelKMergeEnv(gym.Env):
         """Every car's pose, speed and lane as SUMO has them after its step (traffic: sumo)."""
         st = self._bridge.read_state()
         s = self.state
-        seen = np.isfinite(st["x"])
-        s.x[seen], s.y[seen], s.heading[seen] = st["x"][seen], st["y"][seen], st["heading"][seen]
         lanes = st["lane"]
-        self.lanes = np.where(seen & (lanes >= 0), lanes, self.lanes)
-        sumo = self.sumo_driven & seen | ((self.driver == STATIC) & seen)
+        sumo = self.sumo_driven | (self.driver == STATIC)
+        if (lanes >= 0).all():  # every car on the road (the usual case)
+            s.x[:], s.y[:], s.heading[:] = st["x"], st["y"], st["heading"]
+            self.lanes = lanes
+        else:  # a car off SUMO's road keeps the project's pose
+            seen = lanes >= 0
+            s.x[seen], s.y[seen], s.heading[seen] = st["x"][seen], st["y"][seen], st["heading"][seen]
+            self.lanes = np.where(seen, lanes, self.lanes)
+            sumo &= seen
         # SUMO's speed is along the lane; the heading carries its lateral motion
-        s.vx[sumo] = st["speed"][sumo]
-        s.vy[sumo] = st["speed"][sumo] * np.tan(s.heading[sumo])
+        speed = st["speed"][sumo]
+        s.vx[sumo] = speed
+        s.vy[sumo] = speed * np.tan(s.heading[sumo])
         s.steering[sumo] = 0.0
         self.target_lanes[sumo] = self.lanes[sumo]
 
@@ -374,19 +381,23 @@ class LevelKMergeEnv(gym.Env):
         """traffic: sumo: move the external cars, SUMO moves its own, read everything back.
         Returns whether the ego collided and the pairs of other cars SUMO reports in contact."""
         s = self.state
-        ext = self.external
-        self._bridge.set_poses_of(np.flatnonzero(ext), s.x[ext], s.y[ext], s.heading[ext], s.speed[ext], self.lanes[ext])
+        ext = self._external_index
+        self._bridge.set_poses_of(ext, s.x[ext], s.y[ext], s.heading[ext], np.hypot(s.vx[ext], s.vy[ext]), self.lanes[ext])
         self._place_ghosts()
         self._bridge.step()
         self._read_back()
         reported = self._bridge.collisions()
-        ego_hit = bool((reported == EGO).any())
-        others = reported[(reported != EGO).all(axis=1)] if len(reported) else reported
+        if not len(reported):
+            ego_hit, others = False, reported
+        else:
+            ego_hit = bool((reported == EGO).any())
+            others = reported[(reported != EGO).all(axis=1)]
         if self.config.mobil.lanes_keep_roles:  # merging cars that reached the top lane keep it from now on
-            arrived = self.sumo_driven & self.merging_role & ~self.keeps_lane & (self.lanes != self.config.scene.merging_lane)
-            if arrived.any():
-                self._bridge.set_lane_change_mode(np.flatnonzero(arrived), sumo_traffic.KEEP_LANE)
-                self.keeps_lane |= arrived
+            watch = np.flatnonzero(self.sumo_driven & self.merging_role & ~self.keeps_lane)
+            arrived = watch[self.lanes[watch] != self.config.scene.merging_lane]
+            if len(arrived):
+                self._bridge.set_lane_change_mode(arrived, sumo_traffic.KEEP_LANE)
+                self.keeps_lane[arrived] = True
         return ego_hit, np.sort(others, axis=1)
 
     # ------------------------------------------------------------------ collisions between other cars
@@ -598,6 +609,7 @@ class LevelKMergeEnv(gym.Env):
                 if list(self._bridge.ids) != self.ids:
                     raise ConfigError(f"SUMO state {sumo_state} holds other cars than the snapshot")
                 self._ghost_owners = self._bridge.ghost_owners
+                self._external_index = np.flatnonzero(self.external)
             else:  # SUMO's cars start again from the snapshot's poses and speeds
                 self._insert_sumo_traffic(seed, self.state.vx)
         elif sumo_state is not None:

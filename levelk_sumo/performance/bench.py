@@ -3,8 +3,11 @@
 One round: run the env (50 level-0 cars, seeded random ego actions, resets included)
 while recording every call it makes to SUMO; replay exactly those calls on a fresh SUMO
 with nothing else computed (the SUMO limit of the same cars and poses); run the level-5
-environment (cars of levels 0..5, learned ones driven by one stacked forward pass).
-Rounds are interleaved and medians reported, since the machine is shared and noisy.
+environment (cars of levels 0..5, learned ones driven by one stacked forward pass); and the
+same pair for the SUMO-traffic env (``traffic: sumo``: SUMO drives the 50 level-0 cars; its
+limit replays the env's vehicle types, cars, moveToXY calls and ghosts, so SUMO steps the same
+traffic with nothing else computed).  Rounds are interleaved and medians reported, since the
+machine is shared and noisy.
 """
 
 from __future__ import annotations
@@ -43,7 +46,8 @@ def measure_env(config: EnvConfig, n_decisions: int, seed: int = 0, bridge_wrapp
     return {"decisions_per_s": n_decisions / wall, "wall_s": wall, "episodes": episodes, "sumocfg": str(sumocfg)}
 
 
-def bench_round(config: EnvConfig, level5: EnvConfig, policies: dict, n_decisions: int, seed: int) -> dict[str, Any]:
+def env_and_limit(config: EnvConfig, n_decisions: int, seed: int) -> tuple[dict, dict]:
+    """The env's run with every SUMO call recorded, and the replay of those calls alone."""
     from levelk_sumo.performance.sumo_limit import BridgeRecorder, replay_sumo_work
 
     recorders: list[BridgeRecorder] = []
@@ -53,9 +57,15 @@ def bench_round(config: EnvConfig, level5: EnvConfig, policies: dict, n_decision
         return recorders[-1]
 
     env = measure_env(config, n_decisions, seed=seed, bridge_wrapper=record)
-    limit = replay_sumo_work(env["sumocfg"], recorders[0].calls, seed=seed)
+    limit = replay_sumo_work(env["sumocfg"], recorders[0].calls, seed=seed, bridge_options=recorders[0].bridge_options)
+    return env, limit
+
+
+def bench_round(config: EnvConfig, level5: EnvConfig, policies: dict, n_decisions: int, seed: int,
+                sumo_traffic: bool = True) -> dict[str, Any]:
+    env, limit = env_and_limit(config, n_decisions, seed)
     l5 = measure_env(level5, n_decisions, seed=seed, background_policies=policies)
-    return {
+    out = {
         "env_decisions_per_s": env["decisions_per_s"],
         "limit_decisions_per_s": n_decisions / limit["wall_s"],  # the same decisions, SUMO work only
         "steps": limit["n_steps"],
@@ -64,6 +74,16 @@ def bench_round(config: EnvConfig, level5: EnvConfig, policies: dict, n_decision
         "level5_decisions_per_s": l5["decisions_per_s"],
         "level5_ratio": l5["decisions_per_s"] / env["decisions_per_s"],
     }
+    if sumo_traffic:
+        sumo_env, sumo_limit = env_and_limit(dataclasses.replace(config, traffic="sumo"), n_decisions, seed)
+        out.update({
+            "sumo_env_decisions_per_s": sumo_env["decisions_per_s"],
+            "sumo_limit_decisions_per_s": n_decisions / sumo_limit["wall_s"],
+            "sumo_ratio": sumo_limit["wall_s"] / sumo_env["wall_s"],
+            "sumo_to_paper": sumo_env["decisions_per_s"] / env["decisions_per_s"],
+            "sumo_resets": sumo_env["episodes"],
+        })
+    return out
 
 
 def level5_policies(level5: EnvConfig, store_root: str | Path | None) -> tuple[dict[int, Any], list[int]]:
@@ -82,9 +102,10 @@ def level5_policies(level5: EnvConfig, store_root: str | Path | None) -> tuple[d
 
 
 def run_bench(config: EnvConfig, n_decisions: int = 2000, rounds: int = 3, seed: int = 0, training: bool = True,
-              train_envs: int = 2, store_root: str | Path | None = None) -> dict[str, Any]:
+              train_envs: int = 2, store_root: str | Path | None = None, sumo_traffic: bool = True) -> dict[str, Any]:
     """Decisions/s of the level-0 env, its SUMO limit and the level-5 env (with the policies of
-    ``store_root`` where it has them), and optionally the training throughput in env steps/s."""
+    ``store_root`` where it has them), of the SUMO-traffic env and its SUMO limit (unless
+    ``sumo_traffic`` is False), and optionally the training throughput in env steps/s."""
     import torch
 
     from levelk_sumo.performance.sumo_limit import measure_sumo_limit
@@ -94,7 +115,8 @@ def run_bench(config: EnvConfig, n_decisions: int = 2000, rounds: int = 3, seed:
     torch.set_num_threads(1)  # one env per process, as in training and evaluation workers
     level5 = dataclasses.replace(config, population=curriculum_population(6))
     policies, shipped = level5_policies(level5, store_root)
-    per_round = [bench_round(config, level5, policies, n_decisions, seed) for _ in range(rounds)]
+    config = dataclasses.replace(config, traffic="paper")  # the paper-traffic env; the SUMO-traffic one beside it
+    per_round = [bench_round(config, level5, policies, n_decisions, seed, sumo_traffic) for _ in range(rounds)]
     median = {k: statistics.median(r[k] for r in per_round) for k in per_round[0]}
     n_cars = config.scene.n_cars[0]
     result: dict[str, Any] = {
@@ -102,6 +124,7 @@ def run_bench(config: EnvConfig, n_decisions: int = 2000, rounds: int = 3, seed:
         "rounds": per_round, "median": median, "levels_learned_in_level5": sorted(policies),
         "levels_shipped_in_level5": shipped,
         "synthetic_jam": measure_sumo_limit(n_cars=n_cars, n_steps=2000, seed=seed),
+        "lateral_resolution": config.sumo.lateral_resolution,
     }
     if training:
         result["training"] = measure_training_throughput(n_envs=train_envs)
@@ -132,6 +155,16 @@ def format_bench(result: dict[str, Any]) -> str:
         f"   (levels {result['levels_learned_in_level5']} learned, {_shipped_text(result)}; rounds: {l5_ratios})",
         f"(SUMO alone, straight-line jam:   {result['synthetic_jam']['decisions_per_s']:8.1f} decisions/s)",
     ]
+    if "sumo_env_decisions_per_s" in m:
+        sumo_ratios = ", ".join(f"{r['sumo_ratio']:.3f}" for r in rounds)
+        rows += [
+            f"SUMO-traffic env (SUMO drives the {result['n_cars']} level-0 cars, lateral resolution "
+            f"{result.get('lateral_resolution', '?')} m):",
+            f"  env:                            {m['sumo_env_decisions_per_s']:8.1f} decisions/s = {m['sumo_to_paper']:.3f} x the "
+            f"paper-traffic env",
+            f"  its SUMO limit (same traffic, same moveToXY calls): {m['sumo_limit_decisions_per_s']:8.1f} decisions/s",
+            f"  ratio env / SUMO limit:         {m['sumo_ratio']:8.3f}   (target >= 0.7; rounds: {sumo_ratios})",
+        ]
     if "training" in result:
         t = result["training"]
         rows.append(f"training throughput (LevelKDQN learning, {t['n_envs']} env processes, U{{10..50}} cars): "

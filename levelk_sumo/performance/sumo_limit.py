@@ -127,15 +127,25 @@ class BridgeRecorder:
     """Wraps a :class:`SumoBridge` and records every call that gives SUMO work.
 
     The benchmark installs it on the env, runs the env, then :func:`replay_sumo_work`
-    feeds exactly the same calls (the same cars, the same poses) to a fresh bridge with
-    nothing else computed: the SUMO limit of that very workload.
+    feeds exactly the same calls (the same cars, the same poses; under ``traffic: sumo`` the same
+    vehicle types, SUMO-driven cars, ghosts and held cars, so SUMO drives the very same traffic)
+    to a fresh bridge with nothing else computed: the SUMO limit of that very workload.  Reads
+    (states, collisions) are not recorded: the env's use of them is its own work.
     """
 
-    RECORDED = ("clear", "reload", "add_vehicles", "set_poses", "step")
+    RECORDED = ("clear", "reload", "add_vehicles", "set_poses", "set_poses_of", "add_ghosts", "place_ghosts", "hold",
+                "set_lane_change_mode", "step")
 
     def __init__(self, bridge: SumoBridge):
         self._bridge = bridge
-        self.calls: list[tuple[str, tuple]] = []
+        self.calls: list[tuple[str, tuple, dict]] = []
+
+    @property
+    def bridge_options(self) -> dict:
+        """The options a fresh bridge needs to replay the calls (the sublane model, collision detection)."""
+        b = self._bridge
+        return {"lateral_resolution": b.lateral_resolution, "collisions": b.detect_collisions,
+                "state_precision": b.state_precision}
 
     def __getattr__(self, name):
         attr = getattr(self._bridge, name)
@@ -145,39 +155,43 @@ class BridgeRecorder:
         if name == "set_poses":  # the hot one: one stacked copy of the pose arrays, one of the lanes
 
             def record_poses(x, y, heading, speed, lanes):
-                self.calls.append((name, (np.stack((x, y, heading, speed)), lanes.copy())))
+                self.calls.append((name, (np.stack((x, y, heading, speed)), lanes.copy()), {}))
                 return attr(x, y, heading, speed, lanes)
 
             return record_poses
 
-        def record(*args):
-            self.calls.append((name, tuple(np.array(a, copy=True) if isinstance(a, np.ndarray) else a for a in args)))
-            return attr(*args)
+        def copy(a):
+            return np.array(a, copy=True) if isinstance(a, np.ndarray) else a
+
+        def record(*args, **kwargs):
+            self.calls.append((name, tuple(copy(a) for a in args), {k: copy(v) for k, v in kwargs.items()}))
+            return attr(*args, **kwargs)
 
         return record
 
 
-def replay_sumo_work(sumocfg: str | Path, calls: list[tuple[str, tuple]], seed: int = 0) -> dict:
-    """Time a fresh bridge running the recorded ``calls``; returns steps/s and decisions/s.
+def replay_sumo_work(sumocfg: str | Path, calls: list[tuple[str, tuple, dict]], seed: int = 0,
+                     bridge_options: dict | None = None) -> dict:
+    """Time a fresh bridge (with ``bridge_options``) running the recorded ``calls``; returns steps/s and decisions/s.
 
-    The calls before the first ``set_poses`` (the first episode's cars, added by the env's
-    untimed first reset) are replayed untimed too.
+    The calls before the first pose (the first episode's cars, added by the env's untimed first
+    reset) are replayed untimed too.
     """
-    steps = sum(name == "step" for name, _ in calls)
-    first = next((k for k, (name, _) in enumerate(calls) if name == "set_poses"), len(calls))
-    with SumoBridge(sumocfg) as sim:
+    steps = sum(name == "step" for name, _, _ in calls)
+    first = next((k for k, (name, _, _) in enumerate(calls) if name in ("set_poses", "set_poses_of")), len(calls))
+    with SumoBridge(sumocfg, **(bridge_options or {})) as sim:
         sim.start(seed)
         methods = {name: getattr(sim, name) for name in BridgeRecorder.RECORDED}
-        for name, args in calls[:first]:
-            methods[name](*args)
+        for name, args, kwargs in calls[:first]:
+            methods[name](*args, **kwargs)
         clock = time.perf_counter
         t0 = clock()
         poses = methods["set_poses"]
-        for name, args in calls[first:]:
+        for name, args, kwargs in calls[first:]:
             if name == "set_poses":
                 pose, lanes = args
                 poses(pose[0], pose[1], pose[2], pose[3], lanes)
             else:
-                methods[name](*args)
+                methods[name](*args, **kwargs)
         wall = clock() - t0
     return {"steps_per_s": steps / wall, "decisions_per_s": steps / wall / STEPS_PER_DECISION, "n_steps": steps, "wall_s": wall}

@@ -215,6 +215,8 @@ class SumoBridge:
         self._ghosts: list[str] = []
         self._ghost_owner = np.zeros(0, dtype=np.int64)
         self._ghost_size = np.zeros((0, 2))
+        self._ghost_parked = np.zeros(0, dtype=np.bool_)  # parked (off the road) since the last step: nothing to send
+        self._index_ids: tuple[bytes, list[str]] = (b"", [])
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -426,6 +428,8 @@ class SumoBridge:
         self._ghosts = []
         self._ghost_owner = np.zeros(0, dtype=np.int64)
         self._ghost_size = np.zeros((0, 2))
+        self._ghost_parked = np.zeros(0, dtype=np.bool_)  # parked (off the road) since the last step: nothing to send
+        self._index_ids: tuple[bytes, list[str]] = (b"", [])
 
     @property
     def ids(self) -> tuple[str, ...]:
@@ -615,7 +619,10 @@ class SumoBridge:
         xf = (x + half * np.cos(heading)).tolist()
         yf = (y + half * np.sin(heading)).tolist()
         ang = (90.0 - np.degrees(heading)).tolist()
-        ids = [self._ids[k] for k in index.tolist()]
+        key = index.tobytes()
+        if key != self._index_ids[0]:  # the env moves the same cars every step
+            self._index_ids = (key, [self._ids[k] for k in index.tolist()])
+        ids = self._index_ids[1]
         move, edge = api.vehicle.moveToXY, self.edge_id
         ln = np.asarray(lanes, dtype=np.int64).tolist()
         if speed is None:
@@ -652,6 +659,7 @@ class SumoBridge:
         self._ghost_owner = np.concatenate([self._ghost_owner, owners])
         size = np.array([[self._length_of(GHOST_TYPE), self._api.vehicletype.getWidth(GHOST_TYPE)]] * len(owners))
         self._ghost_size = np.concatenate([self._ghost_size, size.reshape(-1, 2)])
+        self._ghost_parked = np.concatenate([self._ghost_parked, np.zeros(len(owners), dtype=np.bool_)])
 
     @property
     def ghost_owners(self) -> np.ndarray:
@@ -662,8 +670,12 @@ class SumoBridge:
                      y_low: np.ndarray, y_high: np.ndarray, speed: np.ndarray) -> None:
         """For the next :meth:`step`, each ghost (order of :attr:`ghost_ids`) covers the box
         ``[x_rear, x_front] x [y_low, y_high]`` [m] on ``lane`` at ``speed`` [m/s] where ``active``,
-        heading along the road; the others are parked off the road at their owner's ``x_front``."""
+        heading along the road; the others are parked off the road at their owner's ``x_front`` (a
+        parked ghost stays off the road by itself: it is sent again only when it comes back)."""
         api = self._require()
+        active = np.asarray(active, dtype=bool)
+        if not active.any() and self._ghost_parked.all():
+            return
         veh, edge = api.vehicle, self.edge_id
         length = np.maximum(np.asarray(x_front) - np.asarray(x_rear), 0.1)
         width = np.maximum(np.asarray(y_high) - np.asarray(y_low), 0.05)
@@ -671,7 +683,11 @@ class SumoBridge:
         rows = zip(self._ghosts, np.asarray(active, dtype=bool).tolist(), np.asarray(lane, dtype=np.int64).tolist(),
                    np.asarray(x_front, dtype=float).tolist(), y_mid.tolist(), length.tolist(), width.tolist(),
                    np.asarray(speed, dtype=float).tolist())
+        parked = self._ghost_parked
         for k, (gid, on, ln, xf, ym, lg, wd, v) in enumerate(rows):
+            if not on and parked[k]:
+                continue
+            parked[k] = not on
             if on:
                 if abs(self._ghost_size[k, 0] - lg) > GHOST_SIZE_TOLERANCE:
                     veh.setLength(gid, lg)
@@ -680,9 +696,9 @@ class SumoBridge:
                     veh.setWidth(gid, wd)
                     self._ghost_size[k, 1] = wd
                 veh.moveToXY(gid, edge, ln, xf, ym, 90.0, 2)
+                veh.setSpeed(gid, max(v, 0.0))
             else:
                 veh.moveToXY(gid, edge, 0, xf, GHOST_PARK_Y, 90.0, 2)
-            veh.setSpeed(gid, max(v, 0.0))
 
     def collisions(self) -> np.ndarray:
         """(k, 2) positions in :attr:`ids` of the car pairs SUMO reports in collision after the
@@ -715,10 +731,9 @@ class SumoBridge:
                 f"no state for vehicle {exc.args[0]!r}: not added by this bridge, or it left the road"
             ) from None
         n = len(rows)
-        pos = np.array([r[_VAR_POSITION] for r in rows], dtype=float).reshape(n, 2)
-        angle = np.array([r[_VAR_ANGLE] for r in rows], dtype=float)
-        speed = np.array([r[_VAR_SPEED] for r in rows], dtype=float)
-        lane = np.array([r[_VAR_LANE_INDEX] for r in rows], dtype=np.int64)
+        flat = np.array([(*r[_VAR_POSITION], r[_VAR_ANGLE], r[_VAR_SPEED], r[_VAR_LANE_INDEX]) for r in rows],
+                        dtype=float).reshape(n, 5)
+        pos, angle, speed, lane = flat[:, :2], flat[:, 2], flat[:, 3].copy(), flat[:, 4].astype(np.int64)
         if ids is self._ids:
             half = self._half_len
         else:
@@ -800,6 +815,7 @@ class SumoBridge:
             self._ghosts.append(gid)
         self._ghost_owner = np.array([self._index.get(owner, -1) for owner, _ in ghosts], dtype=np.int64)
         self._ghost_size = np.array([[veh.getLength(gid), veh.getWidth(gid)] for _, gid in ghosts]).reshape(-1, 2)
+        self._ghost_parked = np.zeros(len(ghosts), dtype=np.bool_)
 
     # ------------------------------------------------------------------ display
     def set_colors(self, ids: Sequence[str], rgba: np.ndarray) -> None:

@@ -25,6 +25,40 @@ def test_bench_round_replays_the_envs_own_sumo_work():
     assert result["levels_shipped_in_level5"] == []
     text = format_bench(result)
     assert "ratio env / SUMO limit" in text and "[1, 2, 3, 4, 5] untrained stand-ins" in text
+    # the SUMO-traffic env and its limit in the same run
+    assert r["sumo_ratio"] > 0 and r["sumo_to_paper"] > 0 and r["sumo_limit_decisions_per_s"] > 0
+    assert "SUMO-traffic env" in text and "its SUMO limit (same traffic, same moveToXY calls)" in text
+
+
+def test_the_sumo_limit_replays_the_same_sumo_traffic():
+    """Replayed, the SUMO-traffic env's calls make SUMO drive its cars exactly as in the env."""
+    from levelk_sumo.config import load_config
+    from levelk_sumo.envs.merge_env import LevelKMergeEnv
+    from levelk_sumo.performance.sumo_limit import BridgeRecorder, replay_sumo_work
+    from levelk_sumo.sumo.bridge import SumoBridge
+
+    recorders = []
+    env = LevelKMergeEnv(load_config(EnvConfig, None, {"scene.n_cars": "[10,10]", "traffic": "sumo"}),
+                         bridge_wrapper=lambda b: recorders.append(BridgeRecorder(b)) or recorders[-1])
+    env.reset(seed=4)
+    for _ in range(6):
+        env.step(5)
+    seen = env.bridge.read_state()
+    env.close()
+    rec = recorders[0]
+    replayed = {}
+    original_step = SumoBridge.step
+
+    def step_and_read(self):
+        original_step(self)
+        replayed["state"] = self.read_state()
+
+    SumoBridge.step = step_and_read
+    try:
+        replay_sumo_work(env.files.sumocfg, rec.calls, bridge_options=rec.bridge_options)
+    finally:
+        SumoBridge.step = original_step
+    np.testing.assert_array_equal(replayed["state"]["x"], seen["x"])
 
 
 def test_the_level5_env_is_driven_by_the_stores_policies_where_it_has_them(tmp_path):
