@@ -152,3 +152,10 @@ def test_the_simulation_kernels_need_neither_sumo_nor_torch():
             names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
                 [node.module or ""] if isinstance(node, ast.ImportFrom) else []
             assert not any(n.split(".")[0] in ("libsumo", "traci", "sumolib", "torch", "stable_baselines3") for n in names), path
+
+
+def test_only_the_bridge_calls_sumo():
+    """Beyond the imports: no module but the bridge reaches into a bridge's libsumo/TraCI handle."""
+    users = [name for name, path in modules().items()
+             if name != "levelk_sumo.sumo.bridge" and "._api" in path.read_text()]
+    assert users == []

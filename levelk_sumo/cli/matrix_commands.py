@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
 import hashlib
 import json
 import time
 from pathlib import Path
 
 from levelk_sumo.agents.store import parse_seeds, require_seeds, seed_store
-from levelk_sumo.cli.claims_section import refresh_claims_section
+from levelk_sumo.cli.claims_section import refresh_claims_section, shown_path
 from levelk_sumo.cli.common import (
     DOCS, OUTPUTS, SHIPPED_RESULTS, add_config_args, add_fanout_args, add_publish_arg, add_store_args, env_config_from_args,
     results_dir, store_of,
@@ -21,14 +23,28 @@ from levelk_sumo.evaluation.matrix import (
 )
 from levelk_sumo.reporting.documents import replace_section
 from levelk_sumo.reporting.figures import load_matrix, make_figures, plot_matrix, plot_training_curve_bands, plot_training_curves
-from levelk_sumo.reporting.tables import improvement_table, markdown_table, readme_body, seeds_matrix_body, wall_note
+from levelk_sumo.reporting.tables import (
+    counts_background_collisions, improvement_table, markdown_table, readme_body, seeds_matrix_body, wall_note,
+)
+
+
+#: The results folder suffix of the standard matrix in SUMO traffic (docs/traffic.md).
+SUMO_TRAFFIC_TAG = "_sumo_traffic"
+
+
+def results_tag(base) -> str:
+    """The suffix of a non-standard matrix's results folder: ``_sumo_traffic`` for the standard
+    matrix in SUMO traffic, else a hash of the config (``_<8 hex digits>``)."""
+    if identity_dict(base) == identity_dict(dataclasses.replace(standard_config(), traffic="sumo")):
+        return SUMO_TRAFFIC_TAG
+    return "_" + hashlib.sha256(json.dumps(identity_dict(base), sort_keys=True).encode()).hexdigest()[:8]
 
 
 def cmd_evaluate(ns) -> int:
     t0 = time.perf_counter()
     base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
     standard = to_dict(base) == to_dict(standard_config())
-    tag = "" if standard else "_" + hashlib.sha256(json.dumps(identity_dict(base), sort_keys=True).encode()).hexdigest()[:8]
+    tag = "" if standard else results_tag(base)
     out = Path(ns.out) if ns.out else results_dir(ns) / f"matrix{tag}"  # a held-out config gets its own folder
     figures = Path(ns.figures) if ns.figures else (DOCS if standard and ns.update_readme else out)
     if ns.seeds is not None:
@@ -48,14 +64,18 @@ def cmd_evaluate(ns) -> int:
                              **{k: round(v, 3) for k, v in measure_speedup(spec).items()}}
         write_matrix(matrix, out)
     print(markdown_table(matrix))
-    print("(success / collision / time-out %)")
+    print("(success / collision / time-out %; in parentheses: % of episodes with two other cars touching)"
+          if counts_background_collisions(matrix) else "(success / collision / time-out %)")
     print(wall_note(matrix))
     print(f"wrote {out / 'matrix.json'} and {out / 'matrix.csv'}; {len(matrix['cells_computed'])} cell(s) computed, "
           f"{len(matrix['cells']) - len(matrix['cells_computed'])} read back from {out / 'cells'}")
     if not ns.no_plots:
         make_figures(matrix, store, figures)
     if ns.update_readme:
-        if not standard:
+        if tag == SUMO_TRAFFIC_TAG and ns.out is None:  # the standard matrix in SUMO traffic: its claims in docs/traffic.md
+            matrix_file = shown_path(out / "matrix.json")
+            refresh_claims_section(argparse.Namespace(matrix=matrix_file, readme_section="claims_sumo_traffic"))
+        elif not standard:
             print("docs not updated: only the standard 50-car matrix goes there")
         elif replace_section("matrix", readme_body(matrix, "make evaluate")):
             refresh_claims_section()

@@ -18,7 +18,7 @@ env's ghost and with SUMO alone; and the mean SUMO step time and the env's decis
 second in the 50-car SUMO-traffic scene (an ego standing behind the blocked car, interleaved
 rounds, medians).  Usage::
 
-    python -m levelk_sumo.performance.lateral_resolution [--episodes 3] [--json OUT]
+    python -m levelk_sumo.performance.lateral_resolution [--episodes 5] [--json OUT]
     python -m levelk_sumo.cli lateral-resolution --update-readme   # publishes the result and its docs section
 """
 
@@ -149,7 +149,7 @@ def step_cost(config: EnvConfig, episodes: int, seed: int = 0) -> dict[str, floa
     return {"sumo_step_ms": 1e3 * sumo / max(steps, 1), "env_decisions_per_s": decisions / wall, "steps": steps}
 
 
-def measure(resolutions=RESOLUTIONS, episodes: int = 3, n_cars: int = 50, seed: int = 0, say=print) -> dict[str, Any]:
+def measure(resolutions=RESOLUTIONS, episodes: int = 5, n_cars: int = 50, seed: int = 0, say=print) -> dict[str, Any]:
     """One row per resolution: sublanes per lane, the smallest seen intrusion (ghost / SUMO alone),
     and the step cost: the median over ``episodes`` interleaved rounds (one episode of every
     resolution per round, the same seed within a round)."""
@@ -190,8 +190,11 @@ def markdown(result: dict[str, Any]) -> str:
     chosen = next((r for r in result["rows"] if r["lateral_resolution"] == result["chosen"]), None)
     note = ""
     if chosen is not None:
+        seen = chosen["seen_with_ghost"]
+        brakes = (f"for any intrusion (from the smallest tried, {seen:.2f} m)" if seen is not None and seen <= result["depth_step"]
+                  else f"for intrusions from {_depth(seen)}")
         note = (f"\n\nThe default, `sumo.lateral_resolution: {result['chosen']}`, costs {chosen['sumo_step_ms']:.2f} ms per "
-                f"SUMO step and makes a centred follower brake for an intrusion of {_depth(chosen['seen_with_ghost'])}.")
+                f"SUMO step, and with it a centred follower brakes {brakes}.")
     return (head + "\n" + rows + note + f"\n\nIntrusions tried in steps of {result['depth_step']} m up to "
             f"{result['max_depth']} m; step cost: the median of {result['episodes']} interleaved rounds, each one full "
             f"episode per resolution (seeds {result['seed']} on) of an ego standing behind the blocked car, insertion steps "
@@ -211,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resolutions", default=",".join(str(r) for r in RESOLUTIONS), help="m, comma-separated")
-    parser.add_argument("--episodes", type=int, default=3, help="rounds of the step-cost measurement (one episode per resolution each)")
+    parser.add_argument("--episodes", type=int, default=5, help="rounds of the step-cost measurement (one episode per resolution each)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="also write the result here")
 

@@ -160,3 +160,37 @@ def seeds_matrix_body(matrix: dict[str, Any], command: str) -> str:
             "the figure.\n\n" + improvement_table(matrix) + f"\n\n`{command}`: {matrix['wall_time_s'] / 60:.1f} min of matrix "
             "wall time over all seeds.\n\n![across-seed matrix](matrix_seeds.png)\n\n"
             "![training curves over seeds](training_curves_seeds.png)\n")
+
+
+def _rate(s: dict[str, Any]) -> str:
+    return f"{100 * s['rate']:.1f} % ({100 * s['ci95'][0]:.1f}–{100 * s['ci95'][1]:.1f})"
+
+
+def traffic_table(table: dict[str, Any]) -> str:
+    """The 2 x 2 table: a level trained in each traffic (rows) evaluated in each traffic (columns)."""
+    cells = {(c["trained_in"], c["traffic"]): c for c in table["cells"]}
+    level = table["level"]
+    rows = [f"| level {level} trained in \\ evaluated in | paper traffic | SUMO traffic |", "|---|---|---|"]
+    for trained_in in ("paper", "sumo"):
+        out = []
+        for traffic in ("paper", "sumo"):
+            c = cells.get((trained_in, traffic))
+            if c is None:
+                out.append("–")
+                continue
+            text = (f"success {_rate(c['success'])}; collision {_rate(c['collision'])}; time-out {_rate(c['timeout'])}")
+            b = c.get("background_collisions")
+            if b is not None:
+                text += f"; background collisions in {_rate(b)} of the episodes"
+            out.append(text)
+        rows.append(f"| {trained_in} traffic | " + " | ".join(out) + " |")
+    return "\n".join(rows)
+
+
+def traffic_table_body(table: dict[str, Any], command: str, source: str) -> str:
+    """The docs/traffic.md section of the 2 x 2 table: the table, its episodes, where it came from."""
+    first, n = table["first_seed"], table["episodes"]
+    return (traffic_table(table) + f"\n\nEach cell: {n} episodes (seeds {first}..{first + n - 1}, the same in every cell), "
+            f"{table['config']['scene']['n_cars'][0]} cars of level 0, 95 % Wilson intervals; stores "
+            + ", ".join(f"{name} traffic `{root}`" for name, root in table["stores"].items())
+            + f"; `{source}`, written by `{command}` ({table['wall_time_s'] / 60:.1f} min wall time, {table['backend']}).\n")

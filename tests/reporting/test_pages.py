@@ -22,6 +22,7 @@ SECTION_PAGES = {
     "docs/results.md": ["baseline", "level1", "headroom1", "ablation", "level2", "level3", "headroom3", "level4",
                         "level5", "headroom5", "claims_policy_traffic", "matrix", "seeds", "matrix_seeds"],
     "docs/performance.md": ["bench"],
+    "docs/traffic.md": ["lateral_resolution", "claims_sumo_traffic", "traffic_table"],
 }
 
 # Files a project command produces that a page may link to before the command has run.
@@ -29,6 +30,7 @@ PRODUCED_BY_A_COMMAND = {
     "docs/matrix_seeds.png": "make evaluate ARGS=\"--seeds all\"",
     "docs/training_curves_seeds.png": "make evaluate ARGS=\"--seeds all\"",
     "docs/merge.gif": "python -m levelk_sumo.cli replay RECORDING --gif docs/merge.gif",
+    "results/matrix_sumo_traffic/matrix.png": "python -m levelk_sumo.cli evaluate --set traffic=sumo --update-readme",
 }
 
 # Names that no page may mention (spelled in pieces so that this file does not contain them either).

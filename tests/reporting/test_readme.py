@@ -100,3 +100,36 @@ def test_level_2_evaluates_the_same_in_both_traffics_as_the_results_page_says():
     for key in ("success", "collision", "timeout", "mean_reward", "mean_time"):
         assert policy[key] == cruise[key], key
     assert any("`results/evaluate_level/level2-53fda054.json`" in page.read_text() for page in documents())
+
+
+def test_the_lateral_resolution_section_is_its_measurement():
+    """docs/traffic.md's table of what SUMO's lateral resolution changes, from results/lateral_resolution.json."""
+    from levelk_sumo.performance.lateral_resolution import markdown
+
+    result = json.loads((REPO_ROOT / "results" / "lateral_resolution.json").read_text())
+    assert section("lateral_resolution") == markdown(result).rstrip()
+    chosen = [r for r in result["rows"] if r["lateral_resolution"] == result["chosen"]]
+    from levelk_sumo.config import EnvConfig
+
+    assert result["chosen"] == EnvConfig().sumo.lateral_resolution and len(chosen) == 1  # the default is the measured choice
+
+
+def test_the_sumo_traffic_sections_are_their_results_once_computed():
+    """The SUMO-traffic matrix's claims and the two-by-two table, from their result files when the
+    lead has run them (until then the sections name the command)."""
+    from levelk_sumo.reporting.tables import traffic_table_body
+
+    matrix_file = REPO_ROOT / "results" / "matrix_sumo_traffic" / "matrix.json"
+    if matrix_file.is_file():
+        ns = argparse.Namespace(matrix="results/matrix_sumo_traffic/matrix.json", readme_section="claims_sumo_traffic")
+        matrix, _, footer, name = claims_sources(ns)
+        assert section(name) == claims_readme_body(REPO_ROOT / matrix, None, footer, with_matrix=True).rstrip()
+    else:
+        assert "traffic=sumo --update-readme" in section("claims_sumo_traffic")
+    table_file = REPO_ROOT / "results" / "traffic_table_level1" / "traffic_table.json"
+    if table_file.is_file():
+        table = json.loads(table_file.read_text())
+        body = section("traffic_table")
+        assert body.startswith(traffic_table_body(table, "", "").split("\n\n")[0])
+    else:
+        assert "traffic-table --level 1" in section("traffic_table")

@@ -1,0 +1,89 @@
+"""The commands of SUMO traffic: ``traffic-table`` (a level trained in each traffic, evaluated in
+each) and ``lateral-resolution`` (the measurement behind ``sumo.lateral_resolution``)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from levelk_sumo.agents.store import seed_store
+from levelk_sumo.cli.common import (
+    OUTPUTS, SHIPPED_RESULTS, add_config_args, add_publish_arg, env_config_from_args, results_dir,
+)
+from levelk_sumo.evaluation.fanout import make_backend
+from levelk_sumo.reporting.documents import replace_section
+from levelk_sumo.reporting.tables import traffic_table, traffic_table_body
+from levelk_sumo.resources import CHECKOUT
+from levelk_sumo.rules import EVALUATION_SEED, check_level
+
+#: Where `make train-level` puts the levels trained in SUMO traffic (configs/train/level1_sumo.yaml).
+SUMO_STORE = "policies_sumo"
+
+
+def cmd_traffic_table(ns) -> int:
+    level = check_level(ns.level)
+    base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
+    stores = {"paper": seed_store(ns.paper_store, ns.training_seed), "sumo": seed_store(ns.sumo_store, ns.training_seed)}
+    for store in stores.values():
+        store.require([level])  # named before any worker starts
+    out = Path(ns.out) if ns.out else results_dir(ns) / f"traffic_table_level{level}"
+    from levelk_sumo.evaluation.traffic_table import run_traffic_table
+
+    table = run_traffic_table(level, stores, base, ns.episodes, ns.seed, out, make_backend(ns.workers, ns.ray_address),
+                              progress=not ns.no_progress)
+    print(traffic_table(table))
+    print(f"wrote {out / 'traffic_table.json'}; {len(table['cells_computed'])} cell(s) computed")
+    if ns.update_readme:
+        source = (out / "traffic_table.json").resolve()
+        shown = source.relative_to(CHECKOUT).as_posix() if source.is_relative_to(CHECKOUT) else str(source)
+        replace_section("traffic_table", traffic_table_body(table, traffic_table_command(ns, level), shown))
+    return 0
+
+
+def traffic_table_command(ns, level: int) -> str:
+    words = ["python -m levelk_sumo.cli traffic-table", f"--level {level}", f"--episodes {ns.episodes}"]
+    words += [f"--seed {ns.seed}"] if ns.seed != EVALUATION_SEED else []
+    words += [f"--paper-store {ns.paper_store}"] if ns.paper_store else []
+    words += [f"--sumo-store {ns.sumo_store}"] if ns.sumo_store != SUMO_STORE else []
+    words += [f"--set {kv}" for kv in ns.set or []]
+    return " ".join(words + ["--update-readme"])
+
+
+def cmd_lateral_resolution(ns) -> int:
+    from levelk_sumo.performance.lateral_resolution import markdown, run
+
+    result = run(ns)
+    outs = [Path(ns.json)] if ns.json else []
+    if ns.update_readme:
+        outs.append(SHIPPED_RESULTS / "lateral_resolution.json")
+    for out in outs:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(result, indent=1))
+        print(f"wrote {out}")
+    if ns.update_readme:
+        replace_section("lateral_resolution", markdown(result))
+    return 0
+
+
+def add_commands(sub) -> None:
+    from levelk_sumo.cli.common import add_fanout_args
+    from levelk_sumo.performance.lateral_resolution import add_arguments
+
+    p = sub.add_parser("traffic-table", help="a level trained in paper and in SUMO traffic, each evaluated in both traffics")
+    add_config_args(p)
+    p.add_argument("--level", type=int, default=1)
+    p.add_argument("--episodes", type=int, default=500, help="episodes per cell")
+    p.add_argument("--seed", type=int, default=EVALUATION_SEED, help="seed of the first episode of every cell")
+    p.add_argument("--paper-store", default=None, help="store root of the level trained in paper traffic (default: policies/)")
+    p.add_argument("--sumo-store", default=SUMO_STORE, help=f"store root of the level trained in SUMO traffic (default: {SUMO_STORE})")
+    p.add_argument("--training-seed", type=int, default=0)
+    p.add_argument("--out", default=None, help=f"results folder (default: {OUTPUTS}/traffic_table_level<k>; "
+                   "results/ with --update-readme)")
+    add_fanout_args(p, record=False)
+    add_publish_arg(p, "results/traffic_table_level<k>/ and the traffic_table section of docs/traffic.md")
+    p.set_defaults(func=cmd_traffic_table)
+
+    p = sub.add_parser("lateral-resolution", help="what SUMO's lateral resolution changes: the yield margin, the cost")
+    add_arguments(p)
+    add_publish_arg(p, "results/lateral_resolution.json and the lateral_resolution section of docs/traffic.md")
+    p.set_defaults(func=cmd_lateral_resolution)
