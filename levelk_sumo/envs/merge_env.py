@@ -126,7 +126,7 @@ class LevelKMergeEnv(gym.Env):
             options = {}
             if self.sumo_traffic:  # the sublane model, SUMO's collision detection, states precise enough to continue from
                 options = {"lateral_resolution": self.config.sumo.lateral_resolution, "collisions": True,
-                           "state_precision": SUMO_STATE_PRECISION}
+                           "state_precision": SUMO_STATE_PRECISION, "lane_box": True}
             bridge = SumoBridge(self.files.sumocfg, gui=self.render_mode == "human", view_settings=self.files.view_settings,
                                 **options)
             bridge.start(sumo_seed)
@@ -141,12 +141,6 @@ class LevelKMergeEnv(gym.Env):
     @property
     def bridge(self):
         return self._bridge
-
-    @property
-    def sumo_holds_the_cars(self) -> bool:
-        """Whether SUMO has every car on the road now (a saved state holds them): after the first
-        step, and under traffic: sumo right after reset (the insertion step)."""
-        return self.state is not None and (self.sumo_traffic or self.time > 0)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -370,10 +364,12 @@ class LevelKMergeEnv(gym.Env):
             s.x[seen], s.y[seen], s.heading[seen] = st["x"][seen], st["y"][seen], st["heading"][seen]
             self.lanes = np.where(seen, lanes, self.lanes)
             sumo &= seen
-        # SUMO's speed is along the lane; the heading carries its lateral motion
+        # SUMO's speed is along the lane, its angle the direction of motion: the lateral speed is
+        # speed x tan(angle); in SUMO's model the body stays a box along the lane (heading 0)
         speed = st["speed"][sumo]
         s.vx[sumo] = speed
         s.vy[sumo] = speed * np.tan(s.heading[sumo])
+        s.heading[sumo] = 0.0
         s.steering[sumo] = 0.0
         self.target_lanes[sumo] = self.lanes[sumo]
 

@@ -63,7 +63,7 @@ def follower_stays_behind(config: EnvConfig, depth: float, ghost: bool, seconds:
     lead_y = y_border + depth - veh.width / 2
     centre = 1.5
     with SumoBridge(files.sumocfg, lateral_resolution=config.sumo.lateral_resolution, collisions=True,
-                    step_length=dt) as sim:
+                    step_length=dt, lane_box=True) as sim:
         sim.start(0)
         sim.reload(0, vtypes=vtypes)
         sim.add_vehicles(["lead", "fol"], ["car", traffic.type_id_of("fol")], np.array([0, 1]), np.array([1.0, 4.0]),

@@ -145,7 +145,7 @@ class BridgeRecorder:
         """The options a fresh bridge needs to replay the calls (the sublane model, collision detection)."""
         b = self._bridge
         return {"lateral_resolution": b.lateral_resolution, "collisions": b.detect_collisions,
-                "state_precision": b.state_precision}
+                "state_precision": b.state_precision, "lane_box": b.lane_box}
 
     def __getattr__(self, name):
         attr = getattr(self._bridge, name)

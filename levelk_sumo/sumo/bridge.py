@@ -13,6 +13,12 @@ they were added):
 SUMO side: ``moveToXY`` takes the FRONT-bumper centre and an angle in degrees clockwise
 from north. The bridge converts with ``front = centre + L/2 (cos h, sin h)`` (L = the
 vType length) and ``angle = 90 - deg(h)``, and back in :meth:`SumoBridge.read_state`.
+With ``lane_box=True`` (``traffic: sumo``) the point given to moveToXY is the front bumper at
+the car's *lateral centre*, ``(x + L/2 cos h, y)``: SUMO models a car as a box along its lane at
+one lateral position (the angle is its direction of motion, which sumo-gui draws it turned by,
+about the front), so this puts SUMO's box of an external car where its centre is and gives it the
+lane its centre is in.  Read back, a car SUMO drives is its box: centre ``(x_front - L/2, y)``,
+and the heading reported is SUMO's angle (its direction of motion).
 ``keepRoute=2`` is used: it is the only mode that places the car exactly at the given
 x/y (0 and 1 snap it onto the lane centre line, dropping lateral offsets); the lane
 passed is only a hint, SUMO reports the lane containing the point.
@@ -168,6 +174,9 @@ class SumoBridge:
             (``--collision.action warn --collision.mingap-factor 0``); :meth:`collisions` reads
             them. False: ``--collision.action none`` (SUMO checks nothing).
         state_precision: digits of saved states (``--save-state.precision``).
+        lane_box: the pose convention of SUMO traffic (see the module docstring): external cars
+            placed with their front bumper at their lateral centre, SUMO's own cars read back as
+            their boxes along the lane.
     """
 
     def __init__(
@@ -184,6 +193,7 @@ class SumoBridge:
         lateral_resolution: float | None = None,
         collisions: bool = False,
         state_precision: int = 6,
+        lane_box: bool = False,
     ) -> None:
         self.sumocfg = Path(sumocfg)
         self.gui = bool(gui)
@@ -199,6 +209,7 @@ class SumoBridge:
         self.lateral_resolution = None if lateral_resolution is None else float(lateral_resolution)
         self.detect_collisions = bool(collisions)
         self.state_precision = int(state_precision)
+        self.lane_box = bool(lane_box)
         self._work_dir: Path | None = None  # per-episode files (vehicle types)
         self._additional: Path | None = None
 
@@ -209,6 +220,7 @@ class SumoBridge:
         self._view_id: str | None = None
         self._ids: list[str] = []
         self._half_len = np.zeros(0)  # L/2 per vehicle [m]
+        self._boxed = np.zeros(0, dtype=np.bool_)  # SUMO drives (or holds) it: read back as its box (lane_box)
         self._type_len: dict[str, float] = {}
         self._next_order = 0
         self._index: dict[str, int] = {}
@@ -423,6 +435,7 @@ class SumoBridge:
     def _reset_episode(self) -> None:
         self._ids = []
         self._half_len = np.zeros(0)
+        self._boxed = np.zeros(0, dtype=np.bool_)
         self._next_order = 0
         self._index = {}
         self._ghosts = []
@@ -495,6 +508,7 @@ class SumoBridge:
         speeds_l = [0.0] * n if speeds is None else np.asarray(speeds, dtype=float).tolist()
         veh = api.vehicle
         half = list(self._half_len)
+        boxed = list(self._boxed)
         try:
             for vid, tid, lane, v, who, mode in zip(ids, type_ids, lanes_l, speeds_l, control, modes):
                 length = self._length_of(tid)
@@ -507,8 +521,10 @@ class SumoBridge:
                 self._index[vid] = len(self._ids)
                 self._ids.append(vid)
                 half.append(0.5 * length)
+                boxed.append(who != "external")
         finally:  # keep ids and lengths consistent even if SUMO rejected a car midway
             self._half_len = np.asarray(half, dtype=float)
+            self._boxed = np.asarray(boxed, dtype=np.bool_)
 
     def _apply_control(self, vid: str, control: str, lane_change_mode: int = 0) -> None:
         """SUMO's modes of a car driven as ``control``, and the parameters that restore them from a state."""
@@ -585,7 +601,7 @@ class SumoBridge:
         c = np.cos(heading)
         s = np.sin(heading)
         xf = (x + self._half_len * c).tolist()
-        yf = (y + self._half_len * s).tolist()
+        yf = (y if self.lane_box else y + self._half_len * s).tolist()
         ang = (90.0 - np.degrees(heading)).tolist()
         ln = np.asarray(lanes, dtype=np.int64).tolist()
         move = api.vehicle.moveToXY
@@ -617,7 +633,7 @@ class SumoBridge:
             raise ValueError(f"pose arrays must have {len(index)} entries (one per index)")
         half = self._half_len[index]
         xf = (x + half * np.cos(heading)).tolist()
-        yf = (y + half * np.sin(heading)).tolist()
+        yf = (np.asarray(y) if self.lane_box else y + half * np.sin(heading)).tolist()
         ang = (90.0 - np.degrees(heading)).tolist()
         key = index.tobytes()
         if key != self._index_ids[0]:  # the env moves the same cars every step
@@ -735,14 +751,18 @@ class SumoBridge:
                         dtype=float).reshape(n, 5)
         pos, angle, speed, lane = flat[:, :2], flat[:, 2], flat[:, 3].copy(), flat[:, 4].astype(np.int64)
         if ids is self._ids:
-            half = self._half_len
+            half, boxed = self._half_len, self._boxed
         else:
-            index = {vid: k for k, vid in enumerate(self._ids)}
-            half = self._half_len[[index[vid] for vid in ids]]
+            rows_of = [self._index[vid] for vid in ids]
+            half, boxed = self._half_len[rows_of], self._boxed[rows_of]
         h = np.radians(90.0 - angle)
         h = np.arctan2(np.sin(h), np.cos(h))
-        x = pos[:, 0] - half * np.cos(h)
-        y = pos[:, 1] - half * np.sin(h)
+        if self.lane_box:  # the front bumper at the lateral centre; SUMO's own cars are boxes along the lane
+            x = pos[:, 0] - half * np.where(boxed, 1.0, np.cos(h))
+            y = pos[:, 1].copy()
+        else:
+            x = pos[:, 0] - half * np.cos(h)
+            y = pos[:, 1] - half * np.sin(h)
         off = pos[:, 0] <= _INVALID + 1.0
         if off.any():
             x[off] = y[off] = h[off] = speed[off] = np.nan
@@ -793,8 +813,10 @@ class SumoBridge:
         self._reset_episode()
         half = []
         held = []
+        boxed = []
         for k, (_, vid, tid) in enumerate(order):
             control = veh.getParameter(vid, CONTROL_PARAM) or "external"
+            boxed.append(control != "external")
             if control == "held":
                 held.append(k)
             mode = veh.getParameter(vid, LANE_CHANGE_MODE_PARAM)
@@ -805,6 +827,7 @@ class SumoBridge:
             self._ids.append(vid)
             half.append(0.5 * self._length_of(tid))
         self._half_len = np.asarray(half, dtype=float)
+        self._boxed = np.asarray(boxed, dtype=np.bool_)
         self._next_order = len(order)
         if held:
             self.hold(held)

@@ -53,9 +53,13 @@ def test_level0_cars_are_sumos_and_every_car_is_read_back(make_env):
     state = env.bridge.read_state()
     np.testing.assert_allclose(env.state.x, state["x"], atol=1e-9)  # the env's state is SUMO's
     np.testing.assert_allclose(env.state.y, state["y"], atol=1e-9)
-    np.testing.assert_allclose(env.state.heading, state["heading"], atol=1e-9)
+    ext, own = env.external, env.sumo_driven
+    np.testing.assert_allclose(env.state.heading[ext], state["heading"][ext], atol=1e-9)
     np.testing.assert_array_equal(env.lanes, state["lane"])
-    np.testing.assert_allclose(env.state.vx[env.sumo_driven], state["speed"][env.sumo_driven])
+    # a SUMO car is SUMO's box along the lane, moving at SUMO's speed in the direction of SUMO's angle
+    np.testing.assert_allclose(env.state.vx[own], state["speed"][own])
+    np.testing.assert_allclose(env.state.vy[own], state["speed"][own] * np.tan(state["heading"][own]))
+    assert (env.state.heading[own] == 0.0).all()
     assert (env.state.x[background] > x0[background]).any()  # SUMO moved its cars
     assert env.state.x[BLOCKED] == pytest.approx(x0[BLOCKED]) and env.state.speed[BLOCKED] == 0.0  # held
 
@@ -90,7 +94,8 @@ def test_same_seed_same_episode_and_not_the_paper_s(make_env):
     env.close()  # libsumo: one simulation per process
     paper = make_env(config((20, 30), traffic="paper"))
     p, _ = run(paper, rng_policy(1), seed=123)
-    np.testing.assert_array_equal(a[0], p[0])  # the same scene at reset
+    # the same scene at reset (SUMO's cars as SUMO's boxes: their initial headings only make them move sideways)
+    np.testing.assert_allclose(a[0], p[0], atol=1e-2)
     assert len(p) != len(a) or not np.array_equal(p, a)  # then other traffic
 
 

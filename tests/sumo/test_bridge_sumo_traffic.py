@@ -26,7 +26,7 @@ IDM_TOLERANCE = 1e-6
 
 
 def sumo_bridge(**kw) -> SumoBridge:
-    return SumoBridge(CFG, lateral_resolution=EnvConfig().sumo.lateral_resolution, collisions=True, **kw)
+    return SumoBridge(CFG, lateral_resolution=EnvConfig().sumo.lateral_resolution, collisions=True, lane_box=True, **kw)
 
 
 def idm_row(v_des, time_headway, s_min, a_max, d_cmf, delta) -> IdmArrays:
