@@ -230,15 +230,20 @@ def run_matrix_over_seeds(base: EnvConfig, stores: dict[int, PolicyStore], out: 
     cells = []
     for p in rows:
         for e in cols:
-            by_seed = {}
+            by_seed, background = {}, {}
             for s, m in per_seed.items():
                 cell = next(c for c in m["cells"] if c["policy"] == p and c["env"] == e)
                 record = json.loads((out / f"seed{s}" / "cells" / f"{cell_name(p, e)}-{cell['key']}.json").read_text())
                 by_seed[s] = episode_results(record)
+                if "background_collisions" in cell:
+                    background[str(s)] = cell["background_collisions"]["rate"]
             across = summarise_across_seeds(by_seed)
             cells.append({"policy": p, "env": e, "episodes": episodes, "first_seed": cell_seed(base_seed, p, e),
                           **{o: {"rate": across[o]["mean"], "ci95": across[o]["ci95"], "iqm": across[o]["iqm"],
                                  "per_seed": across[o]["per_seed"]} for o in OUTCOMES}})
+            if len(background) == len(per_seed):  # episodes with two other cars touching, the mean over seeds
+                cells[-1]["background_collisions"] = {"rate": float(np.mean(list(background.values()))),
+                                                      "per_seed": background}
     success = {p: np.array([[next(c for c in cells if c["policy"] == p and c["env"] == e)["success"]["per_seed"][str(s)]
                              for e in cols] for s in sorted(stores)]) for p in rows}  # (seeds, environments)
     row_iqm = {}

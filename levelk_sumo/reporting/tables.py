@@ -119,6 +119,10 @@ def format_across_seeds(across: dict[str, Any]) -> str:
         seeds = ", ".join(f"{s}: {100 * r:.1f}" for s, r in o["per_seed"].items())
         lines.append(f"{name:>9}: {100 * o['mean']:5.1f} %  (95 % CI {100 * o['ci95'][0]:.1f}-{100 * o['ci95'][1]:.1f} %, "
                      f"IQM {100 * o['iqm']:.1f} %; per seed {seeds})")
+    b = across.get("background_collisions")
+    if b is not None:
+        lines.append(f"background collisions (two other cars touching): in {100 * b['mean']:.1f} % of the episodes "
+                     f"(95 % CI {100 * b['ci95'][0]:.1f}-{100 * b['ci95'][1]:.1f} %)")
     return "\n".join(lines)
 
 
