@@ -27,7 +27,7 @@ import numpy as np
 from levelk_sumo.sumo import scenarios
 from levelk_sumo.sumo import traffic as sumo_traffic
 from levelk_sumo.sim.collision import collisions_with, touching_pairs
-from levelk_sumo.sim.intrusion import NO_LANE, lane_intrusions
+from levelk_sumo.sim.intrusion import ghost_boxes
 from levelk_sumo.config import EnvConfig, from_dict, to_dict
 from levelk_sumo.sim.drivers import IdmArrays, mobil_lane_choice, sample_idm_arrays
 from levelk_sumo.sim.dynamics import VehicleArrays
@@ -340,14 +340,9 @@ class LevelKMergeEnv(gym.Env):
         if not len(owners):
             return
         s, veh = self.state, self.config.vehicle
-        lane, depth, x_rear, x_front = lane_intrusions(s.x[owners], s.y[owners], s.heading[owners], self.lanes[owners],
-                                                       veh.length, veh.width, self._lane_low, self._lane_high)
-        active = lane != NO_LANE
-        into = np.where(active, lane, 0)
-        upward = lane > self.lanes[owners]
-        y_low = np.where(upward, self._lane_low[into], self._lane_high[into] - depth)
-        y_high = np.where(upward, self._lane_low[into] + depth, self._lane_high[into])
-        x_front = np.where(active, x_front, s.x[owners] + veh.length / 2)
+        active, into, x_rear, x_front, y_low, y_high = ghost_boxes(s.x[owners], s.y[owners], s.heading[owners],
+                                                                   self.lanes[owners], veh.length, veh.width,
+                                                                   self._lane_low, self._lane_high)
         self._bridge.place_ghosts(active, into, x_rear, x_front, y_low, y_high, s.vx[owners])
 
     def _read_back(self) -> None:

@@ -33,17 +33,18 @@ def measure_env(config: EnvConfig, n_decisions: int, seed: int = 0, bridge_wrapp
         env.reset(seed=seed)
         actions = rng.integers(0, env.action_space.n, size=n_decisions)
         episodes = 0
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for a in actions:
             _, _, terminated, truncated, _ = env.step(int(a))
             if terminated or truncated:
                 env.reset()
                 episodes += 1
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         sumocfg = env.files.sumocfg
     finally:
         env.close()
-    return {"decisions_per_s": n_decisions / wall, "wall_s": wall, "episodes": episodes, "sumocfg": str(sumocfg)}
+    return {"decisions_per_s": n_decisions / wall, "wall_s": wall, "cpu_s": cpu, "episodes": episodes,
+            "sumocfg": str(sumocfg)}
 
 
 def env_and_limit(config: EnvConfig, n_decisions: int, seed: int) -> tuple[dict, dict]:
@@ -80,6 +81,7 @@ def bench_round(config: EnvConfig, level5: EnvConfig, policies: dict, n_decision
             "sumo_env_decisions_per_s": sumo_env["decisions_per_s"],
             "sumo_limit_decisions_per_s": n_decisions / sumo_limit["wall_s"],
             "sumo_ratio": sumo_limit["wall_s"] / sumo_env["wall_s"],
+            "sumo_ratio_cpu": sumo_limit["cpu_s"] / sumo_env["cpu_s"],  # libsumo runs in the process: its CPU time
             "sumo_to_paper": sumo_env["decisions_per_s"] / env["decisions_per_s"],
             "sumo_resets": sumo_env["episodes"],
         })
@@ -163,7 +165,8 @@ def format_bench(result: dict[str, Any]) -> str:
             f"  env:                            {m['sumo_env_decisions_per_s']:8.1f} decisions/s = {m['sumo_to_paper']:.3f} x the "
             f"paper-traffic env",
             f"  its SUMO limit (same traffic, same moveToXY calls): {m['sumo_limit_decisions_per_s']:8.1f} decisions/s",
-            f"  ratio env / SUMO limit:         {m['sumo_ratio']:8.3f}   (target >= 0.7; rounds: {sumo_ratios})",
+            f"  ratio env / SUMO limit:         {m['sumo_ratio']:8.3f}   (target >= 0.7; rounds: {sumo_ratios}; "
+            f"on CPU time {m['sumo_ratio_cpu']:.3f})",
         ]
     if "training" in result:
         t = result["training"]

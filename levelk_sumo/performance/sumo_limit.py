@@ -185,7 +185,7 @@ def replay_sumo_work(sumocfg: str | Path, calls: list[tuple[str, tuple, dict]], 
         for name, args, kwargs in calls[:first]:
             methods[name](*args, **kwargs)
         clock = time.perf_counter
-        t0 = clock()
+        t0, c0 = clock(), time.process_time()
         poses = methods["set_poses"]
         for name, args, kwargs in calls[first:]:
             if name == "set_poses":
@@ -193,5 +193,6 @@ def replay_sumo_work(sumocfg: str | Path, calls: list[tuple[str, tuple, dict]], 
                 poses(pose[0], pose[1], pose[2], pose[3], lanes)
             else:
                 methods[name](*args, **kwargs)
-        wall = clock() - t0
-    return {"steps_per_s": steps / wall, "decisions_per_s": steps / wall / STEPS_PER_DECISION, "n_steps": steps, "wall_s": wall}
+        wall, cpu = clock() - t0, time.process_time() - c0
+    return {"steps_per_s": steps / wall, "decisions_per_s": steps / wall / STEPS_PER_DECISION, "n_steps": steps, "wall_s": wall,
+            "cpu_s": cpu}

@@ -63,3 +63,26 @@ def lane_intrusions(x, y, heading, lanes, length, width, lane_low, lane_high):
             best = reach
             lane[i], depth[i], x_rear[i], x_front[i] = other, reach, lo, hi
     return lane, depth, x_rear, x_front
+
+
+@njit(cache=True)
+def ghost_boxes(x, y, heading, lanes, length, width, lane_low, lane_high):
+    """The box each car's ghost covers: ``(active, lane, x_rear, x_front, y_low, y_high)`` (m), the
+    part of its body inside a neighbouring lane (:func:`lane_intrusions`) as a box between that
+    lane's border and the depth reached; inactive cars get ``x_front`` at their front bumper."""
+    lane, depth, x_rear, x_front = lane_intrusions(x, y, heading, lanes, length, width, lane_low, lane_high)
+    n = x.shape[0]
+    active = lane != NO_LANE
+    into = np.zeros(n, dtype=np.int64)
+    y_low = np.zeros(n)
+    y_high = np.zeros(n)
+    for i in range(n):
+        if not active[i]:
+            x_front[i] = x[i] + 0.5 * length
+            continue
+        into[i] = lane[i]
+        if lane[i] > lanes[i]:  # into the lane above: from its lower border up
+            y_low[i], y_high[i] = lane_low[lane[i]], lane_low[lane[i]] + depth[i]
+        else:
+            y_low[i], y_high[i] = lane_high[lane[i]] - depth[i], lane_high[lane[i]]
+    return active, into, x_rear, x_front, y_low, y_high

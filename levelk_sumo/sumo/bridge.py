@@ -740,15 +740,14 @@ class SumoBridge:
         api = self._require()
         ids = self._ids if ids is None else list(ids)
         res = api.vehicle.getAllSubscriptionResults()
+        P, A, S, LN = _VAR_POSITION, _VAR_ANGLE, _VAR_SPEED, _VAR_LANE_INDEX
         try:
-            rows = [res[vid] for vid in ids]
+            flat = np.array([(*r[P], r[A], r[S], r[LN]) for r in map(res.__getitem__, ids)], dtype=float)
         except KeyError as exc:
             raise KeyError(
                 f"no state for vehicle {exc.args[0]!r}: not added by this bridge, or it left the road"
             ) from None
-        n = len(rows)
-        flat = np.array([(*r[_VAR_POSITION], r[_VAR_ANGLE], r[_VAR_SPEED], r[_VAR_LANE_INDEX]) for r in rows],
-                        dtype=float).reshape(n, 5)
+        flat = flat.reshape(len(ids), 5)
         pos, angle, speed, lane = flat[:, :2], flat[:, 2], flat[:, 3].copy(), flat[:, 4].astype(np.int64)
         if ids is self._ids:
             half, boxed = self._half_len, self._boxed
