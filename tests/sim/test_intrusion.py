@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from levelk_sumo.sim.collision import rectangle_corners
-from levelk_sumo.sim.intrusion import NO_LANE, lane_intrusions
+from levelk_sumo.sim.intrusion import NO_LANE, ghost_boxes, lane_intrusions
 
 LOW, HIGH = np.array([0.0, 3.0]), np.array([3.0, 6.0])
 L, W = 4.0, 1.8
@@ -39,3 +39,11 @@ def test_a_turned_car_reaches_over_with_its_front_corner_only():
     over = px[py > 3.0]
     assert (rear[0], front[0]) == pytest.approx((over.min(), over.max()), abs=0.01)
     assert x < rear[0] < front[0]  # only the front part is over the line
+
+
+def test_ghost_boxes_span_from_the_border_to_the_depth():
+    x, y = np.array([100.0, 200.0, 300.0]), np.array([3.0 - W / 2 + 0.6, 3.0 + W / 2 - 0.4, 1.5])
+    active, lane, rear, front, low, high = ghost_boxes(x, y, np.zeros(3), np.array([0, 1, 0]), L, W, LOW, HIGH)
+    assert active.tolist() == [True, True, False] and lane[:2].tolist() == [1, 0]
+    assert (low[0], high[0]) == pytest.approx((3.0, 3.6)) and (low[1], high[1]) == pytest.approx((2.6, 3.0))
+    assert (rear[0], front[0]) == pytest.approx((98.0, 102.0)) and front[2] == pytest.approx(302.0)  # parked at its front
