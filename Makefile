@@ -8,7 +8,7 @@ SEEDS ?= 0
 ARGS ?=
 
 .PHONY: help install system-deps net test test-fast smoke bench baseline train-level curriculum evaluate-level \
-        evaluate plots claims replay ablation wheel clean
+        evaluate plots claims replay ablation traffic-table wheel clean
 
 help:
 	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*##/\t/'
@@ -68,6 +68,9 @@ ablation: ## vanilla DQN at level 1, the full agent's budget: train (resumes), e
 	$(CLI) train-level --level 1 --store results/ablation/vanilla --runs runs/ablation $(ABLATION_SETTINGS) $(ARGS)
 	$(CLI) evaluate-level --level 1 --episodes $(EPISODES) --store results/ablation/vanilla --readme-section ablation --update-readme
 	$(CLI) plots --ablation results/ablation/vanilla --update-readme
+
+traffic-table: ## level LEVEL trained in paper and in SUMO traffic (store policies_sumo), each in both traffics, EPISODES per cell (publishes)
+	$(CLI) traffic-table --level $(LEVEL) --episodes $(EPISODES) --update-readme $(ARGS)
 
 wheel: ## build the wheel (scenario and shipped policies inside) into dist/
 	$(PIP) wheel -q --no-deps -w dist .
