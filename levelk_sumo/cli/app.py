@@ -17,13 +17,13 @@ import time
 from pathlib import Path
 
 from levelk_sumo.agents.store import PolicyStore, parse_seeds, require_seeds, seed_store
-from levelk_sumo.cli import headroom_command, matrix_commands, replay_command
+from levelk_sumo.cli import headroom_command, matrix_commands, replay_command, traffic_commands
 from levelk_sumo.cli.claims_section import claims_sources, refresh_claims_section
 from levelk_sumo.cli.common import (
     OUTPUTS, SHIPPED_RESULTS, add_config_args, add_fanout_args, add_level_args, add_store_args, env_config_from_args,
     results_dir, run_batch, store_of,
 )
-from levelk_sumo.config import EnvConfig, load_config, parse_overrides, save_config, to_dict
+from levelk_sumo.config import EnvConfig, identity_dict, load_config, parse_overrides, save_config, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError, RecordingError, ScenarioError, SumoNotFoundError
 from levelk_sumo.evaluation.across_seeds import summarise_across_seeds
 from levelk_sumo.evaluation.claims import check_claims, read_claim_results
@@ -87,7 +87,7 @@ def cmd_bench(ns: argparse.Namespace) -> int:
     config = env_config_from_args(ns, {"scene.n_cars": f"[{ns.n_cars},{ns.n_cars}]"})
     store_root = None if ns.stand_ins else store_of(ns).root
     result = run_bench(config, ns.decisions, rounds=ns.rounds, seed=ns.seed, training=not ns.no_training,
-                       train_envs=ns.train_envs, store_root=store_root)
+                       train_envs=ns.train_envs, store_root=store_root, sumo_traffic=not ns.no_sumo_traffic)
     text = format_bench(result)
     print(text)
     if ns.json:
@@ -188,7 +188,7 @@ def _evaluation_path(ns: argparse.Namespace, store, level: int, config: EnvConfi
     own = ns.env_level is None and not ns.set and not ns.config
     if own and (ns.update_readme or not store.root.resolve().is_relative_to(shipped_policies().resolve())):
         return store.level_dir(level) / "evaluation.json"
-    digest = hashlib.sha256(json.dumps(to_dict(config), sort_keys=True).encode())
+    digest = hashlib.sha256(json.dumps(identity_dict(config), sort_keys=True).encode())
     digest.update((store.level_dir(level) / "model.zip").read_bytes())  # another store's policy: another file
     return results_dir(ns) / "evaluate_level" / f"level{level}-{digest.hexdigest()[:8]}.json"
 
@@ -317,6 +317,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.add_argument("--no-training", action="store_true", help="skip the training-throughput measurement")
+    p.add_argument("--no-sumo-traffic", action="store_true", help="skip the SUMO-traffic env and its SUMO limit")
     p.add_argument("--update-readme", action="store_true", help="publish: the bench section of docs/performance.md")
     p.add_argument("--train-envs", type=int, default=2)
     add_store_args(p)
@@ -331,6 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     matrix_commands.add_commands(sub)  # evaluate, plots
     headroom_command.add_command(sub)
+    traffic_commands.add_commands(sub)  # traffic-table, lateral-resolution
     p = sub.add_parser("replay", help="a recorded episode in sumo-gui, or continued from a saved moment",
                        description=replay_command.replay_doc(), formatter_class=argparse.RawDescriptionHelpFormatter)
     replay_command.add_arguments(p)

@@ -19,17 +19,32 @@ def outcome_table(summary: dict) -> str:
         standing = s.get("mean_stopped_fraction")
         stood = f"{100 * standing:.0f} % of the decisions" if standing is not None and s["count"] else "–"
         rows.append(f"| {name} | {100 * s['rate']:.1f} % | {100 * s['ci95'][0]:.1f}–{100 * s['ci95'][1]:.1f} % | {stood} |")
+    b = summary.get("background_collisions")  # absent from results from before it was counted: the table of then
+    if b is not None:
+        rows.append(f"| two other cars touching (any outcome; {b['pairs']} pairs) | {100 * b['rate']:.1f} % | "
+                    f"{100 * b['ci95'][0]:.1f}–{100 * b['ci95'][1]:.1f} % | – |")
     return "\n".join(rows)
 
 
+def counts_background_collisions(matrix: dict[str, Any]) -> bool:
+    """Whether every cell of a matrix counted collisions between background cars (matrices from before did not)."""
+    return bool(matrix["cells"]) and all("background_collisions" in c for c in matrix["cells"])
+
+
 def markdown_table(matrix: dict[str, Any]) -> str:
-    """Success / collision / time-out % per cell; rows policy level, columns env level."""
+    """Success / collision / time-out % per cell; rows policy level, columns env level.  Where the
+    matrix counted them, each cell adds in parentheses the % of episodes in which two other cars touched."""
     cells = {(c["policy"], c["env"]): c for c in matrix["cells"]}
+    counted = counts_background_collisions(matrix)
     head = "| policy \\ env | " + " | ".join(str(e) for e in matrix["columns"]) + " |"
     lines = [head, "|---" * (len(matrix["columns"]) + 1) + "|"]
+
+    def text(c: dict[str, Any]) -> str:
+        rates = " / ".join(f"{100 * c[o]['rate']:.0f}" for o in OUTCOMES)
+        return rates + (f" ({100 * c['background_collisions']['rate']:.0f})" if counted else "")
+
     for p in matrix["rows"]:
-        row = [" / ".join(f"{100 * cells[p, e][o]['rate']:.0f}" for o in OUTCOMES) if (p, e) in cells else "–"
-               for e in matrix["columns"]]
+        row = [text(cells[p, e]) if (p, e) in cells else "–" for e in matrix["columns"]]
         lines.append(f"| {p} | " + " | ".join(row) + " |")
     return "\n".join(lines)
 
@@ -63,7 +78,9 @@ def figure_link(name: str, page_dir: str = RESULTS_PAGE_DIR) -> str:
 def readme_body(matrix: dict[str, Any], command: str, page_dir: str = RESULTS_PAGE_DIR) -> str:
     """The ``matrix`` section: the table, its seeds, the run's wall time and the figures, linked
     relative to the page's folder ``page_dir`` (default: docs/, where docs/results.md holds it)."""
-    return (markdown_table(matrix) + "\n\nEach cell: success / collision / time-out rate (%) over "
+    background = (" and, in parentheses, the share of episodes in which two other cars touched"
+                  if counts_background_collisions(matrix) else "")
+    return (markdown_table(matrix) + f"\n\nEach cell: success / collision / time-out rate (%){background} over "
             f"{matrix['episodes']} episodes (95 % Wilson intervals in `results/matrix/matrix.csv`); "
             f"{matrix['config']['scene']['n_cars'][0]} cars; episode i of cell (p, e) has seed "
             f"{matrix['base_seed']} + 1000000 p + 100000 e + i.\n\n`{command}` on this machine: {wall_note(matrix)}\n\n"
@@ -81,7 +98,9 @@ def claims_readme_body(matrix_file: Path, store_root: Path | None, footer: str, 
     """The README section: the matrix table if asked (success / collision / time-out %), the claims,
     then ``footer`` (which files, which command)."""
     matrix, own = read_claim_results(matrix_file, store_root)
-    table = markdown_table(matrix) + "\n\n(success / collision / time-out % per cell)\n\n" if with_matrix and matrix else ""
+    caption = "(success / collision / time-out % per cell" + (
+        "; in parentheses: % of episodes with two other cars touching)" if matrix and counts_background_collisions(matrix) else ")")
+    table = markdown_table(matrix) + f"\n\n{caption}\n\n" if with_matrix and matrix else ""
     return f"{table}{claims_table(check_claims(matrix, own))}\n\n{footer}\n"
 
 
@@ -100,6 +119,10 @@ def format_across_seeds(across: dict[str, Any]) -> str:
         seeds = ", ".join(f"{s}: {100 * r:.1f}" for s, r in o["per_seed"].items())
         lines.append(f"{name:>9}: {100 * o['mean']:5.1f} %  (95 % CI {100 * o['ci95'][0]:.1f}-{100 * o['ci95'][1]:.1f} %, "
                      f"IQM {100 * o['iqm']:.1f} %; per seed {seeds})")
+    b = across.get("background_collisions")
+    if b is not None:
+        lines.append(f"background collisions (two other cars touching): in {100 * b['mean']:.1f} % of the episodes "
+                     f"(95 % CI {100 * b['ci95'][0]:.1f}-{100 * b['ci95'][1]:.1f} %)")
     return "\n".join(lines)
 
 
@@ -142,3 +165,37 @@ def seeds_matrix_body(matrix: dict[str, Any], command: str) -> str:
             "the figure.\n\n" + improvement_table(matrix) + f"\n\n`{command}`: {matrix['wall_time_s'] / 60:.1f} min of matrix "
             "wall time over all seeds.\n\n![across-seed matrix](matrix_seeds.png)\n\n"
             "![training curves over seeds](training_curves_seeds.png)\n")
+
+
+def _rate(s: dict[str, Any]) -> str:
+    return f"{100 * s['rate']:.1f} % ({100 * s['ci95'][0]:.1f}–{100 * s['ci95'][1]:.1f})"
+
+
+def traffic_table(table: dict[str, Any]) -> str:
+    """The 2 x 2 table: a level trained in each traffic (rows) evaluated in each traffic (columns)."""
+    cells = {(c["trained_in"], c["traffic"]): c for c in table["cells"]}
+    level = table["level"]
+    rows = [f"| level {level} trained in \\ evaluated in | paper traffic | SUMO traffic |", "|---|---|---|"]
+    for trained_in in ("paper", "sumo"):
+        out = []
+        for traffic in ("paper", "sumo"):
+            c = cells.get((trained_in, traffic))
+            if c is None:
+                out.append("–")
+                continue
+            text = (f"success {_rate(c['success'])}; collision {_rate(c['collision'])}; time-out {_rate(c['timeout'])}")
+            b = c.get("background_collisions")
+            if b is not None:
+                text += f"; background collisions in {_rate(b)} of the episodes"
+            out.append(text)
+        rows.append(f"| {trained_in} traffic | " + " | ".join(out) + " |")
+    return "\n".join(rows)
+
+
+def traffic_table_body(table: dict[str, Any], command: str, source: str) -> str:
+    """The docs/traffic.md section of the 2 x 2 table: the table, its episodes, where it came from."""
+    first, n = table["first_seed"], table["episodes"]
+    return (traffic_table(table) + f"\n\nEach cell: {n} episodes (seeds {first}..{first + n - 1}, the same in every cell), "
+            f"{table['config']['scene']['n_cars'][0]} cars of level 0, 95 % Wilson intervals; stores "
+            + ", ".join(f"{name} traffic `{root}`" for name, root in table["stores"].items())
+            + f"; `{source}`, written by `{command}` ({table['wall_time_s'] / 60:.1f} min wall time, {table['backend']}).\n")
