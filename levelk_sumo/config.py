@@ -158,6 +158,33 @@ class PopulationParams:
 
 
 LEARNED_AFTER_PASSING = ("policy", "cruise")
+SAFETY_MODES = ("none", "mask")
+
+
+@dataclass(frozen=True)
+class SafetyParams:
+    """The safety layer (beyond the paper; docs/model.md section 11): before each decision every
+    action's consequence over ``horizon`` is predicted with the project's own kinematics, against
+    neighbours predicted conservatively, and actions whose predicted footprint touches another
+    car's are masked."""
+
+    # "none": the env computes no masks by itself (the shipped levels; action_masks() still answers);
+    # "mask": the env computes the ego's mask before every decision and reports it in info["action_mask"]
+    mode: str = "none"
+    horizon: float = 2.0  # s, predicted: the action for one decision period, then "stay" (same speed) until here
+    margin_long: float = 0.25  # m, added to the front and the rear of the observer's predicted footprint
+    margin_lat: float = 0.15  # m, added to each side of it
+    neighbour_brake: float = 8.0  # m/s^2, a neighbour may brake this hard (the physical limit): rear bound of its travel
+    neighbour_accel: float = 0.0  # m/s^2, a neighbour may speed up this much: front bound of its travel (0: constant speed)
+    follower_brake: float = 2.0  # m/s^2, a car following the observer in its lane brakes at least this hard ...
+    follower_reaction: float = 0.1  # s, ... this long after the observer becomes its lane leader
+    end_intrusion: float = 0.3  # m, at the horizon's end a (nearly) standing observer's body may reach this far out of its lane
+
+
+#: Fields added to EnvConfig after results were recorded whose defaults are the behaviour from before
+#: them: at their defaults they are left out of a config's identity (the hashes that name result files
+#: and matrix cells), so that adding them renamed no recorded result.
+ADDED_AT_DEFAULT = ("safety",)
 
 
 @dataclass(frozen=True)
@@ -186,6 +213,7 @@ class EnvConfig:
     # agents' IDM braking for whatever is ahead; shipped levels 3-5 trained so) or "policy" (its
     # own network goes on driving it, in states it never learned; shipped level 2 trained so)
     learned_after_passing: str = "cruise"
+    safety: SafetyParams = field(default_factory=SafetyParams)  # the safety layer; default: none (the shipped levels)
 
     def driver_params(self) -> DriverParams:
         if self.driver_set == "custom":
@@ -212,6 +240,14 @@ class EnvConfig:
             levels = getattr(self.population, lane_name)
             if not levels or any(level < 0 for level in levels):
                 raise ConfigError(f"population.{lane_name} must list levels >= 0, got {levels}")
+        s = self.safety
+        if s.mode not in SAFETY_MODES:
+            raise ConfigError(f"safety.mode must be one of {list(SAFETY_MODES)}, got {s.mode!r}")
+        if not s.horizon >= self.sim_step or min(s.neighbour_brake, s.follower_brake) <= 0:
+            raise ConfigError(f"safety.horizon must be >= sim_step ({self.sim_step} s) and safety.neighbour_brake, "
+                              f"safety.follower_brake > 0, got {s.horizon}, {s.neighbour_brake}, {s.follower_brake}")
+        if min(s.margin_long, s.margin_lat, s.neighbour_accel, s.follower_reaction) < 0:
+            raise ConfigError("safety.margin_long, margin_lat, neighbour_accel and follower_reaction must be >= 0")
         if len(self.action_speeds) != 3:
             raise ConfigError(f"action_speeds must hold 3 desired speeds (6 actions), got {self.action_speeds}")
         if self.decision_period < 1 or self.sim_step <= 0:
@@ -313,6 +349,19 @@ def from_dict(cls: type, data: Mapping[str, Any], prefix: str = "") -> Any:
 def to_dict(config: Any) -> dict[str, Any]:
     """Plain, YAML/JSON-serialisable dict (tuples become lists)."""
     return json.loads(json.dumps(dataclasses.asdict(config)))
+
+
+def identity_dict(config: EnvConfig | Mapping[str, Any]) -> dict[str, Any]:
+    """The config as :func:`to_dict` gives it, without the ``ADDED_AT_DEFAULT`` fields that are at their
+    defaults: what names a result (hashes of cells and result files) and what two snapshots must share.
+    A mapping (e.g. a recorded config from before a field existed) is read as an EnvConfig first."""
+    if isinstance(config, Mapping):
+        config = from_dict(EnvConfig, config)
+    tree, default = to_dict(config), to_dict(EnvConfig())
+    for name in ADDED_AT_DEFAULT:
+        if tree.get(name) == default[name]:
+            del tree[name]
+    return tree
 
 
 def _set_dotted(tree: dict[str, Any], dotted: str, value: Any) -> None:

@@ -28,14 +28,21 @@ from levelk_sumo.rules import check_level, learned_levels, task_of_level
 
 @dataclass
 class FrozenPolicy:
-    """A trained Q-network in inference mode: ``act(observations) -> greedy actions``."""
+    """A trained Q-network in inference mode: ``act(observations) -> greedy actions``.
+
+    ``masked``: the level was trained with the safety layer (``agent.safety: mask``); whoever drives
+    with it (the env's background cars, the evaluation's ego) hands it the layer's masks, and it
+    takes the greedy action among the allowed ones.
+    """
 
     level: int
     task: str
     q_net: Any  # torch.nn.Module mapping (M, obs_dim) -> (M, n_actions)
     obs_dim: int
+    masked: bool = False
 
-    def act(self, observations: np.ndarray) -> np.ndarray:
+    def act(self, observations: np.ndarray, masks: np.ndarray | None = None) -> np.ndarray:
+        """Greedy actions (M,) of observations (M, obs_dim); with ``masks`` (M, 6) bool, among the allowed ones."""
         import torch
 
         obs = np.asarray(observations, dtype=np.float32)
@@ -45,11 +52,19 @@ class FrozenPolicy:
             raise PolicyError(f"level-{self.level} policy expects observations of size {self.obs_dim}, got {obs.shape[1]}")
         with torch.no_grad():
             q = self.q_net(torch.from_numpy(obs))
+        if masks is not None:
+            allowed = torch.from_numpy(np.asarray(masks, dtype=bool).reshape(q.shape))
+            q = q.masked_fill(~allowed, -torch.inf)
         return q.argmax(dim=1).numpy()
 
-    def __call__(self, observation: np.ndarray) -> int:
-        """Single-observation form, as an ego controller."""
-        return int(self.act(observation)[0])
+    def __call__(self, observation: np.ndarray, mask: np.ndarray | None = None) -> int:
+        """Single-observation form, as an ego controller (``mask``: the env's ``action_masks()``)."""
+        return int(self.act(observation, None if mask is None else np.asarray(mask)[None])[0])
+
+
+def trained_masked(meta: dict[str, Any]) -> bool:
+    """Was the level of this metadata trained with the safety layer (``agent.safety: mask``)?"""
+    return (meta.get("config") or {}).get("agent", {}).get("safety", "none") == "mask"
 
 
 SEED_PATTERN = re.compile(r"seed(\d+)")
@@ -143,7 +158,7 @@ class PolicyStore:
         if expect_task is not None and task != expect_task:
             raise PolicyError(f"level {level} in {self.level_dir(level)} is a {task!r} policy, expected {expect_task!r}")
         check_same_seed(self, level, meta)
-        return load_policy(self.level_dir(level) / "model.zip", level=level, task=task)
+        return load_policy(self.level_dir(level) / "model.zip", level=level, task=task, masked=trained_masked(meta))
 
     def load_model(self, level: int, **kwargs):
         """The full SB3 model of a level (e.g. to warm-start the next level of the same task)."""
@@ -178,8 +193,9 @@ def _load_model(cls, path: Path, **kwargs):
         raise PolicyError(f"policy file {path} could not be loaded ({type(exc).__name__}: {exc})") from None
 
 
-def load_policy(path: str | Path, level: int = 0, task: str = "merge") -> FrozenPolicy:
-    """Frozen policy from an SB3 ``model.zip`` (a missing or corrupt file is a PolicyError)."""
+def load_policy(path: str | Path, level: int = 0, task: str = "merge", masked: bool = False) -> FrozenPolicy:
+    """Frozen policy from an SB3 ``model.zip`` (a missing or corrupt file is a PolicyError); ``masked``:
+    it acts on the safety layer's masks (see :class:`FrozenPolicy`)."""
     from levelk_sumo.agents import LevelKDQN
 
     path = Path(path)
@@ -188,7 +204,7 @@ def load_policy(path: str | Path, level: int = 0, task: str = "merge") -> Frozen
     model = _load_model(LevelKDQN, path)
     q_net = model.policy.q_net
     q_net.eval()
-    return FrozenPolicy(level=level, task=task, q_net=q_net, obs_dim=int(model.observation_space.shape[0]))
+    return FrozenPolicy(level=level, task=task, q_net=q_net, obs_dim=int(model.observation_space.shape[0]), masked=masked)
 
 
 def load_background_policies(env_config: EnvConfig, store_root: str | Path | None = None) -> dict[int, FrozenPolicy]:

@@ -23,7 +23,7 @@ from levelk_sumo.cli.common import (
     OUTPUTS, SHIPPED_RESULTS, add_config_args, add_fanout_args, add_level_args, add_store_args, env_config_from_args,
     results_dir, run_batch, store_of,
 )
-from levelk_sumo.config import EnvConfig, load_config, parse_overrides, save_config, to_dict
+from levelk_sumo.config import EnvConfig, identity_dict, load_config, parse_overrides, save_config, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError, RecordingError, ScenarioError, SumoNotFoundError
 from levelk_sumo.evaluation.across_seeds import summarise_across_seeds
 from levelk_sumo.evaluation.claims import check_claims, read_results
@@ -188,7 +188,7 @@ def _evaluation_path(ns: argparse.Namespace, store, level: int, config: EnvConfi
     own = ns.env_level is None and not ns.set and not ns.config
     if own and (ns.update_readme or not store.root.resolve().is_relative_to(shipped_policies().resolve())):
         return store.level_dir(level) / "evaluation.json"
-    digest = hashlib.sha256(json.dumps(to_dict(config), sort_keys=True).encode())
+    digest = hashlib.sha256(json.dumps(identity_dict(config), sort_keys=True).encode())
     digest.update((store.level_dir(level) / "model.zip").read_bytes())  # another store's policy: another file
     return results_dir(ns) / "evaluate_level" / f"level{level}-{digest.hexdigest()[:8]}.json"
 

@@ -13,7 +13,7 @@ from levelk_sumo.cli.common import (
     DOCS, OUTPUTS, SHIPPED_RESULTS, add_config_args, add_fanout_args, add_publish_arg, add_store_args, env_config_from_args,
     results_dir, store_of,
 )
-from levelk_sumo.config import to_dict
+from levelk_sumo.config import identity_dict, to_dict
 from levelk_sumo.evaluation.fanout import LocalBackend, make_backend
 from levelk_sumo.evaluation.matrix import (
     DEFAULT_BASE_SEED, make_spec, measure_speedup, parse_levels, run_matrix, run_matrix_over_seeds, select_cells,
@@ -28,7 +28,7 @@ def cmd_evaluate(ns) -> int:
     t0 = time.perf_counter()
     base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
     standard = to_dict(base) == to_dict(standard_config())
-    tag = "" if standard else "_" + hashlib.sha256(json.dumps(to_dict(base), sort_keys=True).encode()).hexdigest()[:8]
+    tag = "" if standard else "_" + hashlib.sha256(json.dumps(identity_dict(base), sort_keys=True).encode()).hexdigest()[:8]
     out = Path(ns.out) if ns.out else results_dir(ns) / f"matrix{tag}"  # a held-out config gets its own folder
     figures = Path(ns.figures) if ns.figures else (DOCS if standard and ns.update_readme else out)
     if ns.seeds is not None:

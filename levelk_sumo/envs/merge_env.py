@@ -17,12 +17,13 @@ import numpy as np
 
 from levelk_sumo.sumo import scenarios
 from levelk_sumo.sim.collision import collisions_with
-from levelk_sumo.config import EnvConfig, from_dict, to_dict
+from levelk_sumo.config import EnvConfig, from_dict, identity_dict, to_dict
 from levelk_sumo.sim.drivers import IdmArrays, mobil_lane_choice, sample_idm_arrays
 from levelk_sumo.sim.dynamics import VehicleArrays
 from levelk_sumo.sim.physics import CarArrays, DriverArrays, advance_scene, lane_table, new_yield_state, step_params
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.sim.observation import OBS_BOUND, encode_observations, observation_size
+from levelk_sumo.sim.safety import action_masks as predict_action_masks, safety_params
 from levelk_sumo.envs.population import RULE_BASED, BackgroundPolicy, PolicyBank, check_policies, draw_levels
 from levelk_sumo.sumo.scenarios import load_road_geometry
 from levelk_sumo.rules import car_colours as colours_by_driver
@@ -31,6 +32,8 @@ from levelk_sumo.sim.spawn import BLOCKED, EGO, FIRST_BACKGROUND, check_capacity
 N_ACTIONS = 6
 AGENT = -1  # driver code of the car the env's action drives
 STATIC = -2  # driver code of the blocked car
+SPAWN_WINDOW = 2.0  # s: a collision this early is checked for being unavoidable at spawn (docs/model.md section 11)
+SPAWN_SEARCH_BUDGET = 2000  # decisions replayed at most by that check
 
 
 def decode_actions(actions: np.ndarray, speeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -78,6 +81,8 @@ class LevelKMergeEnv(gym.Env):
         self.background_policies: dict[int, BackgroundPolicy] = dict(background_policies or {})
         check_policies(self.config.population, self.background_policies)
         self._policy_bank = PolicyBank(self.background_policies)
+        # learned levels trained with the safety layer: their cars act on its mask too
+        self.masked_levels = frozenset(lv for lv, pol in self.background_policies.items() if getattr(pol, "masked", False))
 
         self.action_space = gym.spaces.Discrete(N_ACTIONS)
         dim = observation_size(self.config.observation)
@@ -94,6 +99,11 @@ class LevelKMergeEnv(gym.Env):
             max_heading=veh.max_lane_change_heading, settle_factor=veh.settle_factor, length=veh.length, width=veh.width,
             y_min=self.road.y_min, lane_width=self.road.lane_width, redraw_each_step=self.config.yield_redraw_each_step,
         )
+        self._safety_params = safety_params(self.config, self.road)
+        self._ego_mask: np.ndarray | None = None  # the mask of the ego's next decision, once computed
+        self._spawn: dict[str, Any] | None = None  # the scene before the first decision (unavoidable-at-spawn check)
+        self._spawn_decisions = int(np.ceil(SPAWN_WINDOW / (self.config.sim_step * self.config.decision_period) - 1e-9))
+        self.unavoidable_at_spawn = False
         self._bridge = None
         self._bridge_wrapper = bridge_wrapper  # e.g. a recorder of the SUMO calls (benchmarks, replay)
         self._episode = 0
@@ -169,6 +179,9 @@ class LevelKMergeEnv(gym.Env):
         self.passed = False
         self.outcome: str | None = None
         self.done = False
+        self.decisions = 0
+        self.unavoidable_at_spawn = False
+        self._ego_mask = None
         self._episode += 1
         self.ids = [f"e{self._episode}_{i}" for i in range(n)]
         types = ["ego", "blocked"] + ["car"] * (n - FIRST_BACKGROUND)
@@ -177,6 +190,7 @@ class LevelKMergeEnv(gym.Env):
         if self.render_mode == "human":
             self._bridge.set_colors(self.ids, self.car_colours())
             self._bridge.track(self.ids[EGO])
+        self._update_ego_mask()
         return self._observe(), self._info({})
 
     def _derive_driver_masks(self) -> None:
@@ -250,7 +264,13 @@ class LevelKMergeEnv(gym.Env):
                 learned &= ~past
             cars = np.flatnonzero(learned)
             if len(cars):
-                self._apply_actions(cars, self._policy_bank.act(self.driver[cars], self._observe_cars(cars)))
+                masks = None
+                if self.masked_levels:
+                    masked = np.isin(self.driver[cars], list(self.masked_levels))
+                    if masked.any():
+                        masks = np.ones((len(cars), N_ACTIONS), dtype=bool)
+                        masks[masked] = self.compute_masks(cars[masked])[0]
+                self._apply_actions(cars, self._policy_bank.act(self.driver[cars], self._observe_cars(cars), masks))
 
     def _past_blocked(self) -> np.ndarray:
         """Cars whose rear bumper is ahead of the blocked car's front bumper (bool per car)."""
@@ -261,8 +281,8 @@ class LevelKMergeEnv(gym.Env):
         s = self.state
         self._bridge.set_poses(s.x, s.y, s.heading, s.speed, self.lanes)
 
-    def _sim_step(self) -> bool:
-        """One 0.1 s step of every car; returns True if the ego collided."""
+    def _advance(self) -> bool:
+        """One 0.1 s step of every car's motion (the project's own state only); True if the ego collided."""
         cfg = self.config
         veh = cfg.vehicle
         s = self.state
@@ -277,12 +297,113 @@ class LevelKMergeEnv(gym.Env):
             self._step_params,
         )
         self.time += cfg.sim_step
+        return collisions_with(EGO, s.x, s.y, s.heading, veh.length, veh.width).size > 0
+
+    def _sim_step(self) -> bool:
+        """One 0.1 s step of every car, pushed to SUMO; returns True if the ego collided."""
+        collided = self._advance()
         self._push_poses()
         self._bridge.step()
-        collided = collisions_with(EGO, s.x, s.y, s.heading, veh.length, veh.width).size > 0
         for listener in self.sim_step_listeners:
             listener()
         return collided
+
+    # ------------------------------------------------------------------ the safety layer
+
+    def compute_masks(self, cars: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(allowed, contacts) of the 6 actions of each of ``cars`` (M,): bool (M, 6), and the step of
+        each action's first predicted contact (M, 6; horizon steps + 1 where none), from the
+        current state (:mod:`levelk_sumo.sim.safety`, docs/model.md section 11)."""
+        s = self.state
+        return predict_action_masks(np.asarray(cars), s.x, s.y, s.vx, s.vy, s.heading, s.steering, self.lanes,
+                                    self.target_lanes, self.movable, self.idm.as_tuple(), self.eta_percept, self._lane_table, self._speeds,
+                                    self._safety_params)
+
+    def action_masks(self) -> np.ndarray:
+        """Which of the 6 actions the safety layer allows the ego now (bool (6,), the sb3-contrib
+        convention): those with no predicted contact, or, if none, the least unsafe ones."""
+        if self.state is None:
+            raise RuntimeError("call reset() before action_masks()")
+        if self._ego_mask is None:
+            self._ego_mask = self.compute_masks(np.array([EGO]))[0][0]
+        return self._ego_mask.copy()
+
+    def _update_ego_mask(self) -> None:
+        """Before a decision: forget the last mask, and with ``safety.mode`` mask compute the new one."""
+        self._ego_mask = None
+        if self.config.safety.mode == "mask":
+            self.action_masks()
+
+    # ------------------------------------------------------------------ unavoidable at spawn
+
+    _SPAWN_ARRAYS = ("lanes", "target_lanes", "yield_intruder", "yield_kept")
+
+    def _moving_state(self) -> dict[str, Any]:
+        """Copies of everything a decision and its steps change (no SUMO), for replaying them."""
+        saved = {name: getattr(self, name).copy() for name in self._SPAWN_ARRAYS}
+        saved.update(state=self.state.copy(), v_des=self.idm.v_des.copy(), time=self.time,
+                     rng=self.np_random.bit_generator.state)
+        return saved
+
+    def _set_moving_state(self, saved: dict[str, Any]) -> None:
+        for name in self._SPAWN_ARRAYS:
+            setattr(self, name, saved[name].copy())
+        for name in ("x", "y", "vx", "vy", "heading", "steering"):
+            getattr(self.state, name)[:] = getattr(saved["state"], name)
+        self.idm.v_des[:] = saved["v_des"]
+        self.time = saved["time"]
+        self.np_random.bit_generator.state = saved["rng"]
+
+    def _state_key(self) -> bytes:
+        """What the next decisions depend on, minus the ego's command (the next action sets it anew)."""
+        s = self.state
+        others = np.arange(len(s.x)) != EGO
+        parts = [s.x, s.y, s.vx, s.vy, s.heading, s.steering, self.lanes, self.target_lanes[others],
+                 self.idm.v_des[others], self.yield_intruder, self.yield_kept]
+        return b"".join(np.ascontiguousarray(part).tobytes() for part in parts)
+
+    def _decide_and_advance(self, action: int, steps: int) -> bool:
+        """From a decision point: the ego takes ``action`` (a rule-based ego too), the background decides,
+        and up to ``steps`` 0.1 s steps follow (no SUMO); True if the ego collided."""
+        ego = np.array([EGO])
+        self._apply_actions(ego, np.array([action]))
+        self._decide_background()
+        self._apply_actions(ego, np.array([action]))  # a rule-based ego's lane choice is the action's too
+        return any(self._advance() for _ in range(steps))
+
+    def _some_actions_escape(self, start: dict[str, Any], decisions: int, budget: list[int], seen: set) -> bool | None:
+        """Does some sequence of ``decisions`` actions from the decision point ``start`` get through them
+        without a collision?  None when the search ran out of ``budget`` (decisions replayed)."""
+        for action in range(N_ACTIONS):
+            if budget[0] <= 0:
+                return None
+            budget[0] -= 1
+            self._set_moving_state(start)
+            if self._decide_and_advance(action, self.config.decision_period):
+                continue
+            if decisions == 1:
+                return True
+            key = self._state_key()
+            if key in seen:  # another action led to the very same scene: searched already
+                continue
+            seen.add(key)
+            found = self._some_actions_escape(self._moving_state(), decisions - 1, budget, seen)
+            if found is None or found:
+                return found
+        return False
+
+    def _check_unavoidable(self) -> bool:
+        """Docs/model.md section 11: a collision in the first ``SPAWN_WINDOW`` s is unavoidable at spawn if
+        every sequence of the ego's actions over the decisions of that window collides within it too.  The
+        search replays the decisions from the spawn (the same yield draws, the background deciding on each
+        replayed scene, no SUMO), only for such an episode, and puts the env's state back afterwards; a
+        search over its budget shows nothing (False)."""
+        final = self._moving_state()
+        try:
+            found = self._some_actions_escape(self._spawn, self._spawn_decisions, [SPAWN_SEARCH_BUDGET], set())
+            return found is False
+        finally:
+            self._set_moving_state(final)
 
     def step(self, action):
         if self.state is None:
@@ -297,6 +418,8 @@ class LevelKMergeEnv(gym.Env):
             valid = False
         if not valid:
             raise ValueError(f"action must be an integer in 0..{N_ACTIONS - 1}, got {action!r}")
+        if self.decisions == 0:
+            self._spawn = self._moving_state()
         if self.driver[EGO] == AGENT:
             self._apply_actions(np.array([EGO]), np.array([int(action)]))
         self._decide_background()
@@ -327,6 +450,12 @@ class LevelKMergeEnv(gym.Env):
             if terminated or truncated:
                 break
         self.done = terminated or truncated
+        self.decisions += 1
+        if self._spawn is not None:
+            if collided and self.time <= SPAWN_WINDOW + 1e-9:
+                self.unavoidable_at_spawn = self._check_unavoidable()
+            if self.done or self.decisions >= self._spawn_decisions:
+                self._spawn = None
         in_top = bool(self.lanes[EGO] == top)
         top_reward = task.top_lane_reward_merge if merging else task.top_lane_reward_keep
         components = {
@@ -336,6 +465,7 @@ class LevelKMergeEnv(gym.Env):
             "passing": task.passing_reward if passed_now else 0.0,
         }
         reward = float(sum(components.values()))
+        self._update_ego_mask()
         return self._observe(), reward, terminated, truncated, self._info(components)
 
     def _info(self, components: dict[str, float]) -> dict[str, Any]:
@@ -347,8 +477,11 @@ class LevelKMergeEnv(gym.Env):
             "ego_speed": float(self.state.speed[EGO]),  # m/s
             "outcome": self.outcome,
         }
+        if self._ego_mask is not None and self.config.safety.mode == "mask":
+            info["action_mask"] = self._ego_mask.copy()  # of the next decision (of the final state at the end)
         if self.done:
             info["is_success"] = self.outcome == "success"
+            info["unavoidable_at_spawn"] = self.unavoidable_at_spawn
         return info
 
     # ------------------------------------------------------------------ saved moments
@@ -384,7 +517,7 @@ class LevelKMergeEnv(gym.Env):
         Without ``sumo_state`` the cars are re-added to SUMO at the snapshot's poses.  Returns
         the ego's observation.  The env's config must be the one the snapshot was taken with.
         """
-        if snap.get("config") != to_dict(self.config):
+        if identity_dict(snap.get("config") or {}) != identity_dict(self.config):
             raise ConfigError("the snapshot was taken with another env config; build the env from the recording's config")
         if self._bridge is None:
             self.reset(seed=0)  # starts SUMO; everything is overwritten below
@@ -400,6 +533,8 @@ class LevelKMergeEnv(gym.Env):
         self.ids = list(snap["ids"])
         self.np_random.bit_generator.state = snap["rng_state"]
         self._derive_driver_masks()
+        self.decisions = int(round(self.time / (self.config.sim_step * self.config.decision_period)))
+        self._spawn, self._ego_mask = None, None
         if sumo_state is not None:
             self._bridge.load_state(sumo_state)
             if list(self._bridge.ids) != self.ids:
@@ -409,6 +544,7 @@ class LevelKMergeEnv(gym.Env):
             types = ["ego", "blocked"] + ["car"] * (len(self.ids) - FIRST_BACKGROUND)
             self._bridge.add_vehicles(self.ids, types, self.lanes)
             self._push_poses()
+        self._update_ego_mask()
         return self._observe()
 
     # ------------------------------------------------------------------ rendering & lifecycle

@@ -16,7 +16,9 @@ RULE_BASED = 0
 class BackgroundPolicy(Protocol):
     """A frozen policy that drives background cars: one batched call per decision step.
 
-    ``act`` maps observations (M, obs_dim) float32 of M cars to M discrete actions.
+    ``act`` maps observations (M, obs_dim) float32 of M cars to M discrete actions.  A policy
+    with a true ``masked`` attribute (trained with the safety layer) is also handed ``masks``
+    (M, 6) bool, the actions the layer allows each car, and must choose among them.
     """
 
     level: int
@@ -68,15 +70,23 @@ class PolicyBank:
                 self._stacked = None
         self._index = {lv: k for k, lv in enumerate(self.levels)}
 
-    def act(self, levels: np.ndarray, observations: np.ndarray) -> np.ndarray:
-        """Discrete actions (M,) of cars of ``levels`` (M,) observing ``observations`` (M, obs_dim)."""
+    def act(self, levels: np.ndarray, observations: np.ndarray, masks: np.ndarray | None = None) -> np.ndarray:
+        """Discrete actions (M,) of cars of ``levels`` (M,) observing ``observations`` (M, obs_dim);
+        with ``masks`` (M, 6) bool, each car's greedy action among its allowed ones."""
         if self._stacked is not None:
             import torch
 
             group = torch.from_numpy(np.fromiter((self._index[int(lv)] for lv in levels), dtype=np.int64, count=len(levels)))
-            return self._stacked(torch.from_numpy(np.ascontiguousarray(observations, dtype=np.float32)), group).argmax(dim=1).numpy()
+            q = self._stacked(torch.from_numpy(np.ascontiguousarray(observations, dtype=np.float32)), group)
+            if masks is not None:
+                q = q.masked_fill(~torch.from_numpy(np.asarray(masks, dtype=bool)), -torch.inf)
+            return q.argmax(dim=1).numpy()
         actions = np.empty(len(levels), dtype=np.int64)
         for level in np.unique(levels):
             rows = levels == level
-            actions[rows] = self.policies[int(level)].act(observations[rows])
+            policy = self.policies[int(level)]
+            if masks is not None and getattr(policy, "masked", False):
+                actions[rows] = policy.act(observations[rows], masks=masks[rows])
+            else:
+                actions[rows] = policy.act(observations[rows])
         return actions

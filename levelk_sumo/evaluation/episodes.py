@@ -15,6 +15,7 @@ from levelk_sumo.config import EnvConfig
 from levelk_sumo.rules import curriculum_population, task_of_level
 
 OUTCOMES = ("success", "collision", "timeout")
+UNAVOIDABLE = "unavoidable_at_spawn"  # the summaries' entry of the collisions no first action avoids (part of "collision")
 Z_95 = 1.959963984540054
 
 
@@ -26,6 +27,9 @@ class EpisodeResult:
     time: float  # simulated s
     reward: float
     stopped_fraction: float = 0.0  # of the decisions, ego slower than STOPPED_SPEED at their end
+    # a collision within the ego's first decision that each of its 6 first actions suffers too (docs/model.md
+    # section 11); results recorded before the criterion existed read as False
+    unavoidable_at_spawn: bool = False
 
 
 STOPPED_SPEED = 0.2  # m/s: the ego "stands" below this
@@ -52,6 +56,9 @@ def summarise(results: Sequence[EpisodeResult]) -> dict[str, Any]:
         out[name] = {"count": k, "rate": k / n if n else 0.0, "ci95": [lo, hi]}
         out[name]["mean_stopped_fraction"] = (
             float(np.mean([r.stopped_fraction for r in results if r.outcome == name])) if k else 0.0)
+    k = sum(r.outcome == "collision" and r.unavoidable_at_spawn for r in results)
+    lo, hi = wilson_interval(k, n)
+    out[UNAVOIDABLE] = {"count": k, "rate": k / n if n else 0.0, "ci95": [lo, hi]}  # a part of the collisions
     out["mean_reward"] = float(np.mean([r.reward for r in results])) if n else 0.0
     out["mean_time"] = float(np.mean([r.time for r in results])) if n else 0.0
     return out
@@ -75,17 +82,22 @@ def evaluation_env_config(level: int, env_level: int | None, base: EnvConfig) ->
 
 
 def run_episode(env, controller: EgoController, seed: int) -> EpisodeResult:
-    """One episode of ``env`` reset with ``seed``, the ego driven by ``controller``."""
+    """One episode of ``env`` reset with ``seed``, the ego driven by ``controller``; a controller with a
+    true ``masked`` attribute (a level trained with the safety layer) is also handed the env's
+    ``action_masks()`` and chooses among the allowed actions."""
     obs, info = env.reset(seed=int(seed))
     total, steps, stopped = 0.0, 0, 0
+    masked = bool(getattr(controller, "masked", False))
     while True:
-        obs, reward, terminated, truncated, info = env.step(controller(obs))
+        action = controller(obs, env.unwrapped.action_masks()) if masked else controller(obs)
+        obs, reward, terminated, truncated, info = env.step(action)
         total += reward
         steps += 1
         stopped += info["ego_speed"] < STOPPED_SPEED
         if terminated or truncated:
             return EpisodeResult(seed=int(seed), outcome=info["outcome"], steps=steps, time=info["time"], reward=total,
-                                 stopped_fraction=stopped / steps)
+                                 stopped_fraction=stopped / steps,
+                                 unavoidable_at_spawn=bool(info.get("unavoidable_at_spawn", False)))
 
 
 def format_summary(summary: dict[str, Any]) -> str:
@@ -97,4 +109,8 @@ def format_summary(summary: dict[str, Any]) -> str:
             if s.get("count") and "mean_stopped_fraction" in s else ""
         lines.append(f"{name:>9}: {100 * s['rate']:5.1f} %  (95 % CI {100 * s['ci95'][0]:.1f}-{100 * s['ci95'][1]:.1f} %, "
                      f"n={s['count']}{stood})")
+        if name == "collision" and UNAVOIDABLE in summary:
+            u = summary[UNAVOIDABLE]
+            lines.append(f"{'of which unavoidable at spawn':>9}: {100 * u['rate']:.1f} %  (95 % CI {100 * u['ci95'][0]:.1f}-"
+                         f"{100 * u['ci95'][1]:.1f} %, n={u['count']})")
     return "\n".join(lines)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator, Sequence
 
-from levelk_sumo.config import EnvConfig, PopulationParams, to_dict
+from levelk_sumo.config import EnvConfig, PopulationParams, identity_dict
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.episodes import EpisodeResult, run_episode, summarise
 from levelk_sumo.agents.store import PolicyStore
@@ -72,7 +72,7 @@ class EpisodeBatchSpec:
     def env_key(self) -> str:
         """Hash of what the worker's env and controller depend on (not the seeds); computed once."""
         blob = json.dumps({
-            "config": to_dict(self.config), "policy": self.policy,
+            "config": identity_dict(self.config), "policy": self.policy,
             "policies": {lv: hashlib.sha256(model).hexdigest() for lv, model, _ in self.policies},
         }, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]

@@ -52,6 +52,33 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
+def integrate_car(x, y, vx, vy, phi, delta, a_lon, a_lat, dt, wheelbase, max_steering, max_steering_rate, max_heading,
+                  lateral_error, settle_factor):
+    """One car's step of :func:`integrate`: its new ``(x, y, vx, vy, heading, steering)``.
+
+    The one place the kinematics are written: :func:`integrate` runs it for every car of a
+    scene, the safety layer (:mod:`levelk_sumo.sim.safety`) for predicted trajectories.
+    """
+    step = max_steering_rate * dt
+    settle = 2.0 * settle_factor * np.tan(max_steering) / wheelbase
+    x += vx * dt
+    y += vy * dt
+    speed = max(np.hypot(vx, vy) + a_lon * dt, 0.0)
+    if speed > 1e-6:
+        wanted = np.arctan2(vy + a_lat * dt, max(vx + a_lon * dt, 1e-9))
+        wanted = min(max(wanted, -max_heading), max_heading)
+        if settle > 0.0 and wanted * lateral_error > 0.0:
+            wanted = np.copysign(min(abs(wanted), np.sqrt(settle * abs(lateral_error))), wanted)
+        error = np.arctan2(np.sin(wanted - phi), np.cos(wanted - phi))
+        yaw_accel = speed * max_steering_rate / wheelbase
+        yaw_rate = min(abs(error) / dt, np.sqrt(2.0 * yaw_accel * abs(error)))
+        wanted_delta = np.arctan(np.copysign(yaw_rate, error) * wheelbase / speed)
+        delta = min(max(wanted_delta, max(delta - step, -max_steering)), min(delta + step, max_steering))
+        phi = phi + speed * np.tan(delta) / wheelbase * dt
+    return x, y, speed * np.cos(phi), speed * np.sin(phi), phi, delta
+
+
+@njit(cache=True)
 def integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_steering, max_steering_rate, max_heading,
               lateral_error, settle_factor):
     """Advance every car one step ``dt`` (s), in place.
@@ -70,29 +97,12 @@ def integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_
     the target: at most ``sqrt(2 settle_factor tan(max_steering) |error| / L)``, from which the
     bicycle turns parallel again within the remaining offset (v cancels: the lateral travel while
     turning back at yaw rate ``f v tan(max_steering) / L`` is ``phi^2 L / (2 f tan(max_steering))``).
-    ``settle_factor`` 0 disables the bound.
+    ``settle_factor`` 0 disables the bound.  Each car's step is :func:`integrate_car`.
     """
-    step = max_steering_rate * dt
-    settle = 2.0 * settle_factor * np.tan(max_steering) / wheelbase
     for i in range(x.shape[0]):
-        phi, delta = heading[i], steering[i]
-        x[i] += vx[i] * dt
-        y[i] += vy[i] * dt
-        speed = max(np.hypot(vx[i], vy[i]) + a_lon[i] * dt, 0.0)
-        if speed > 1e-6:
-            wanted = np.arctan2(vy[i] + a_lat[i] * dt, max(vx[i] + a_lon[i] * dt, 1e-9))
-            wanted = min(max(wanted, -max_heading), max_heading)
-            if settle > 0.0 and wanted * lateral_error[i] > 0.0:
-                wanted = np.copysign(min(abs(wanted), np.sqrt(settle * abs(lateral_error[i]))), wanted)
-            error = np.arctan2(np.sin(wanted - phi), np.cos(wanted - phi))
-            yaw_accel = speed * max_steering_rate / wheelbase
-            yaw_rate = min(abs(error) / dt, np.sqrt(2.0 * yaw_accel * abs(error)))
-            wanted_delta = np.arctan(np.copysign(yaw_rate, error) * wheelbase / speed)
-            delta = min(max(wanted_delta, max(delta - step, -max_steering)), min(delta + step, max_steering))
-            phi = phi + speed * np.tan(delta) / wheelbase * dt
-        heading[i], steering[i] = phi, delta
-        vx[i] = speed * np.cos(phi)
-        vy[i] = speed * np.sin(phi)
+        x[i], y[i], vx[i], vy[i], heading[i], steering[i] = integrate_car(
+            x[i], y[i], vx[i], vy[i], heading[i], steering[i], a_lon[i], a_lat[i], dt, wheelbase, max_steering,
+            max_steering_rate, max_heading, lateral_error[i], settle_factor)
 
 
 def step_kinematics(
