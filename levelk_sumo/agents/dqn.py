@@ -17,9 +17,25 @@ from stable_baselines3.dqn.policies import DQNPolicy
 from torch.nn import functional as F
 
 from levelk_sumo.agents.networks import LevelKDQNPolicy
-from levelk_sumo.agents.per_buffer import PrioritizedReplayBuffer, PrioritizedReplayBufferSamples
+from levelk_sumo.agents.per_buffer import MaskedReplayBuffer, PrioritizedReplayBuffer, PrioritizedReplayBufferSamples
 
-__all__ = ["LevelKDQN", "OverlappedUpdatesVecEnv"]
+__all__ = ["LevelKDQN", "OverlappedUpdatesVecEnv", "SAFETY_MODES", "masked_argmax", "sample_allowed"]
+
+SAFETY_MODES = ("none", "mask")
+
+
+def masked_argmax(q: th.Tensor, masks: th.Tensor | None) -> th.Tensor:
+    """``argmax`` over the last axis among the allowed entries (``masks`` bool, same shape; None: all)."""
+    if masks is None:
+        return q.argmax(dim=-1)
+    return q.masked_fill(~masks, -th.inf).argmax(dim=-1)
+
+
+def sample_allowed(masks: np.ndarray) -> np.ndarray:
+    """One action per row of ``masks`` (M, n) bool, uniform over the row's allowed ones (SB3's global
+    ``np.random``, which it seeds)."""
+    masks = np.atleast_2d(np.asarray(masks, dtype=bool))
+    return np.array([np.random.choice(np.flatnonzero(row)) if row.any() else np.random.randint(len(row)) for row in masks])
 
 
 class OverlappedUpdatesVecEnv(VecEnvWrapper):
@@ -58,6 +74,11 @@ class LevelKDQN(DQN):
     :param overlap_updates: run each round of gradient steps while the env processes compute the
         next step (:class:`OverlappedUpdatesVecEnv`) instead of after it: the same updates, one env
         step later, on both cores at once. Off = SB3's order.
+    :param safety: ``"mask"``: act on the safety layer's masks (docs/model.md section 11), which the
+        env reports in ``info["action_mask"]`` (``reset_infos`` after an automatic reset): greedy
+        actions and exploration (warm-up included) only among allowed actions, each transition
+        stored with its next state's mask, and the double-Q target's argmax and max over allowed
+        actions only.  ``"none"`` (default): SB3's DQN, bit for bit.
     Entries already in ``replay_buffer_kwargs`` (``alpha``, ``beta0``, ``eps``,
     ``beta_anneal_steps``) take precedence over the ``per_*`` arguments. The other
     arguments are SB3's ``DQN`` arguments.
@@ -104,6 +125,7 @@ class LevelKDQN(DQN):
         per_eps: float = 1e-6,
         per_beta_anneal_steps: int | None = None,
         overlap_updates: bool = False,
+        safety: str = "none",
         _init_setup_model: bool = True,
     ) -> None:
         super().__init__(
@@ -142,6 +164,10 @@ class LevelKDQN(DQN):
         self.per_eps = per_eps
         self.per_beta_anneal_steps = per_beta_anneal_steps
         self.overlap_updates = bool(overlap_updates)
+        if safety not in SAFETY_MODES:
+            raise ValueError(f"safety must be one of {SAFETY_MODES}, got {safety!r}")
+        self.safety = safety
+        self._current_masks: np.ndarray | None = None  # (n_envs, n_actions) of the observations in _last_obs
         if _init_setup_model:
             self._setup_model()
 
@@ -160,7 +186,7 @@ class LevelKDQN(DQN):
             self._run_owed_updates()  # the last round, owed when the loop ended
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_owed_updates"]
+        return [*super()._excluded_save_params(), "_owed_updates", "_current_masks"]
 
     def _run_owed_updates(self) -> None:
         owed, self._owed_updates = self._owed_updates, []
@@ -197,9 +223,24 @@ class LevelKDQN(DQN):
             kwargs.setdefault("eps", self.per_eps)
             if self.per_beta_anneal_steps is not None:
                 kwargs.setdefault("beta_anneal_steps", self.per_beta_anneal_steps)
+            if self.masked:
+                kwargs.setdefault("store_masks", True)
             self.replay_buffer_kwargs = kwargs
         elif self.replay_buffer_class is not None and issubclass(self.replay_buffer_class, PrioritizedReplayBuffer):
             raise ValueError("a PrioritizedReplayBuffer was given but prioritized_replay=False")
+        elif self.masked:
+            if self.n_steps > 1:
+                raise ValueError("safety='mask' with n_steps > 1 needs prioritized_replay (its buffer computes the n-step "
+                                 "returns and keeps the masks)")
+            if self.replay_buffer_class is None:
+                self.replay_buffer_class = MaskedReplayBuffer
+            if not issubclass(self.replay_buffer_class, MaskedReplayBuffer):
+                raise ValueError(f"safety='mask' needs a buffer that keeps the masks, got {self.replay_buffer_class}")
+
+    @property
+    def masked(self) -> bool:
+        """Does the agent act on the safety layer's masks?"""
+        return getattr(self, "safety", "none") == "mask"
 
     def _setup_model(self) -> None:
         self._configure_switches()
@@ -218,22 +259,79 @@ class LevelKDQN(DQN):
         tb_log_name: str = "run",
         progress_bar: bool = False,
     ) -> tuple[int, BaseCallback]:
+        resets = reset_num_timesteps or self._last_obs is None  # SB3 resets the env then
         out = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
         if isinstance(self.replay_buffer, PrioritizedReplayBuffer):
             if self.replay_buffer_kwargs.get("beta_anneal_steps") is None:
                 self.replay_buffer.beta_anneal_steps = self._total_timesteps
             self.replay_buffer.timestep = self.num_timesteps
+        if self.masked and (resets or self._current_masks is None):
+            self._current_masks = self._masks_after([{}] * self.env.num_envs, np.ones(self.env.num_envs, dtype=bool))
         return out
+
+    # ------------------------------------------------------------------ the safety layer's masks
+    def _masks_after(self, infos: list[dict[str, Any]], dones: np.ndarray) -> np.ndarray:
+        """The masks of the observations an env step (or reset: ``dones`` all True) handed over: an env's
+        ``info["action_mask"]``, or after an automatic reset its ``reset_infos`` entry; the env's
+        ``action_masks()`` where an info has none."""
+        venv = self.env
+        while isinstance(venv, VecEnvWrapper):
+            venv = venv.venv
+        reset_infos = getattr(venv, "reset_infos", None) or [{}] * len(infos)
+        found = [(reset_infos[i] if done else infos[i] or {}).get("action_mask") for i, done in enumerate(dones)]
+        if any(mask is None for mask in found):
+            found = self.env.env_method("action_masks")
+        return np.array([np.asarray(mask, dtype=bool) for mask in found])
+
+    def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos) -> None:
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+        if self.masked:
+            self._current_masks = self._masks_after(infos, dones)
+
+    def _sample_action(self, learning_starts: int, action_noise=None, n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """SB3's exploration; with ``safety="mask"`` only allowed actions, in the warm-up too."""
+        if not self.masked:
+            return super()._sample_action(learning_starts, action_noise, n_envs)
+        masks = self._current_masks if self._current_masks is not None else np.array(self.env.env_method("action_masks"))
+        if self.num_timesteps < learning_starts:
+            action = sample_allowed(masks)
+        else:
+            action, _ = self.predict(self._last_obs, deterministic=False, action_masks=masks)
+        return action, action
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = False,
+                action_masks: np.ndarray | None = None):
+        """SB3's epsilon-greedy ``predict``; with ``action_masks`` ((n_actions,) or (batch, n_actions)
+        bool) both the greedy and the random action are among the allowed ones."""
+        if action_masks is None:
+            return super().predict(observation, state, episode_start, deterministic)
+        obs = np.asarray(observation)
+        vectorized = self.policy.is_vectorized_observation(obs)
+        masks = np.asarray(action_masks, dtype=bool).reshape(-1, self.action_space.n)
+        if not deterministic and np.random.rand() < self.exploration_rate:
+            action = sample_allowed(masks)
+        else:
+            obs_tensor, _ = self.policy.obs_to_tensor(obs)
+            with th.no_grad():
+                q = self.q_net(obs_tensor)
+            action = masked_argmax(q, th.as_tensor(masks, device=q.device)).cpu().numpy()
+        return (action if vectorized else action[0]), state
 
     # ------------------------------------------------------------------ training
     def compute_target_q_values(self, replay_data: ReplayBufferSamples) -> th.Tensor:
-        """TD targets ``(batch, 1)``: vanilla max over the target net, or double Q."""
+        """TD targets ``(batch, 1)``: vanilla max over the target net, or double Q; with ``safety="mask"``
+        over the next state's allowed actions (``replay_data.next_action_masks``) only."""
         discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
+        masks = getattr(replay_data, "next_action_masks", None) if self.masked else None
         with th.no_grad():
             next_q_target = self.q_net_target(replay_data.next_observations)
+            if masks is not None:  # the max runs over the next state's allowed actions only (a row with none: all)
+                masks = masks | ~masks.any(dim=1, keepdim=True)
             if self.double_q:
-                next_actions = self.q_net(replay_data.next_observations).argmax(dim=1, keepdim=True)
+                next_actions = masked_argmax(self.q_net(replay_data.next_observations), masks).unsqueeze(1)
                 next_q = th.gather(next_q_target, dim=1, index=next_actions)
+            elif masks is not None:
+                next_q = next_q_target.masked_fill(~masks, -th.inf).max(dim=1, keepdim=True).values
             else:
                 next_q = next_q_target.max(dim=1, keepdim=True).values
             return replay_data.rewards + (1 - replay_data.dones) * discounts * next_q

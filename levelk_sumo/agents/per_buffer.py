@@ -5,6 +5,10 @@ arbitrary capacity (no power-of-two requirement). :class:`PrioritizedReplayBuffe
 subclasses SB3's :class:`~stable_baselines3.common.buffers.ReplayBuffer`, keeps its
 storage layout ``(buffer_size, n_envs, ...)`` and indexes priorities by the flat index
 ``row * n_envs + env``.
+
+With ``store_masks`` both buffers here keep, for every transition, the safety layer's mask of
+its next state (``infos[i]["action_mask"]``, all actions allowed where an info has none) and
+return it as ``next_action_masks``: the masked double-Q target maximises over allowed actions only.
 """
 
 from __future__ import annotations
@@ -17,7 +21,8 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.vec_env import VecNormalize
 
-__all__ = ["SumTree", "PrioritizedReplayBuffer", "PrioritizedReplayBufferSamples"]
+__all__ = ["MaskedReplayBuffer", "MaskedReplayBufferSamples", "SumTree", "PrioritizedReplayBuffer",
+           "PrioritizedReplayBufferSamples"]
 
 
 class SumTree:
@@ -163,9 +168,77 @@ class PrioritizedReplayBufferSamples(NamedTuple):
     discounts: th.Tensor | None = None
     weights: th.Tensor | None = None
     indices: np.ndarray | None = None
+    next_action_masks: th.Tensor | None = None  # (batch, n_actions) bool, with ``store_masks``
 
 
-class PrioritizedReplayBuffer(ReplayBuffer):
+class MaskedReplayBufferSamples(NamedTuple):
+    """SB3's ``ReplayBufferSamples`` fields plus the next state's action mask (batch, n_actions) bool."""
+
+    observations: th.Tensor
+    actions: th.Tensor
+    next_observations: th.Tensor
+    dones: th.Tensor
+    rewards: th.Tensor
+    discounts: th.Tensor | None = None
+    next_action_masks: th.Tensor | None = None
+
+
+class _NextMasks:
+    """Storage of the next state's action mask of every transition, (buffer_size, n_envs, n_actions) bool."""
+
+    def _init_masks(self, store_masks: bool, action_space: spaces.Space) -> None:
+        self.store_masks = bool(store_masks)
+        if self.store_masks:
+            if not isinstance(action_space, spaces.Discrete):
+                raise ValueError(f"store_masks needs a Discrete action space, got {action_space}")
+            self.next_action_masks = np.ones((self.buffer_size, self.n_envs, int(action_space.n)), dtype=bool)
+
+    def _store_masks(self, row: int, infos: list[dict[str, Any]]) -> None:
+        if not self.store_masks:
+            return
+        for env, info in enumerate(infos):
+            mask = info.get("action_mask") if info else None
+            self.next_action_masks[row, env] = True if mask is None else np.asarray(mask, dtype=bool)
+
+    def _masks_at(self, rows: np.ndarray, env_indices: np.ndarray) -> th.Tensor | None:
+        return th.as_tensor(self.next_action_masks[rows, env_indices], device=self.device) if self.store_masks else None
+
+
+class MaskedReplayBuffer(_NextMasks, ReplayBuffer):
+    """SB3's uniform ``ReplayBuffer`` (one-step samples) that also stores each transition's next mask
+    (``store_masks``, on by default): what ``LevelKDQN(safety="mask")`` uses without prioritized replay."""
+
+    def __init__(self, buffer_size: int, observation_space: spaces.Space, action_space: spaces.Space,
+                 device: th.device | str = "auto", n_envs: int = 1, optimize_memory_usage: bool = False,
+                 handle_timeout_termination: bool = True, store_masks: bool = True) -> None:
+        super().__init__(buffer_size, observation_space, action_space, device=device, n_envs=n_envs,
+                         optimize_memory_usage=optimize_memory_usage, handle_timeout_termination=handle_timeout_termination)
+        self._init_masks(store_masks, action_space)
+
+    def add(self, obs, next_obs, action, reward, done, infos) -> None:
+        row = self.pos
+        super().add(obs, next_obs, action, reward, done, infos)
+        self._store_masks(row, infos)
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> MaskedReplayBufferSamples:
+        """``ReplayBuffer._get_samples`` (the same draws of env indices) plus the next masks."""
+        env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+        if self.optimize_memory_usage:
+            next_obs = self._normalize_obs(self.observations[(batch_inds + 1) % self.buffer_size, env_indices, :], env)
+        else:
+            next_obs = self._normalize_obs(self.next_observations[batch_inds, env_indices, :], env)
+        data = (
+            self._normalize_obs(self.observations[batch_inds, env_indices, :], env),
+            self.actions[batch_inds, env_indices, :],
+            next_obs,
+            (self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])).reshape(-1, 1),
+            self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
+        )
+        return MaskedReplayBufferSamples(*tuple(map(self.to_torch, data)),
+                                         next_action_masks=self._masks_at(batch_inds, env_indices))
+
+
+class PrioritizedReplayBuffer(_NextMasks, ReplayBuffer):
     """Proportional prioritized replay on top of SB3's ``ReplayBuffer``.
 
     ``P(i) = p_i^alpha / sum_k p_k^alpha`` with ``p_i = |td_i| + eps``; new transitions get
@@ -185,6 +258,8 @@ class PrioritizedReplayBuffer(ReplayBuffer):
         ``n_steps`` transitions of its env, cut at the episode's end, and its ``discounts``
         are ``gamma^m`` for the ``m`` transitions summed (1: plain one-step samples)
     :param gamma: discount of the n-step returns
+    :param store_masks: keep each transition's next-state action mask (``infos[i]["action_mask"]``)
+        and return it as ``next_action_masks`` (of the last transition an n-step sample sums)
     """
 
     def __init__(
@@ -203,6 +278,7 @@ class PrioritizedReplayBuffer(ReplayBuffer):
         stratified: bool = True,
         n_steps: int = 1,
         gamma: float = 0.99,
+        store_masks: bool = False,
     ) -> None:
         super().__init__(
             buffer_size,
@@ -231,6 +307,7 @@ class PrioritizedReplayBuffer(ReplayBuffer):
         self.timestep = 0
         self.max_priority = 1.0
         self.tree = SumTree(self.buffer_size * self.n_envs)
+        self._init_masks(store_masks, action_space)
 
     # ------------------------------------------------------------------ schedule
     @property
@@ -257,6 +334,7 @@ class PrioritizedReplayBuffer(ReplayBuffer):
         """Store one step of ``n_envs`` transitions with the current max priority."""
         row = self.pos
         super().add(obs, next_obs, action, reward, done, infos)
+        self._store_masks(row, infos)
         self.tree.update(self._row_indices(row), self.max_priority**self.alpha)
         if self.optimize_memory_usage and self.full:
             # obs of row `pos` was overwritten by this step's next_obs: invalid transition
@@ -267,6 +345,8 @@ class PrioritizedReplayBuffer(ReplayBuffer):
         """Empty the buffer and forget all priorities."""
         super().reset()
         self.tree.reset()
+        if getattr(self, "store_masks", False):
+            self.next_action_masks.fill(True)
         self.max_priority = 1.0
 
     # ------------------------------------------------------------------ sampling
@@ -279,13 +359,15 @@ class PrioritizedReplayBuffer(ReplayBuffer):
         rows, env_indices = np.divmod(flat, self.n_envs)
         if self.n_steps > 1:
             data, discounts = self._n_step_samples_at(rows, env_indices, env)
+            end_rows = self._n_step_ends(rows, env_indices)[2] if self.store_masks else rows
         else:
-            data, discounts = self._get_samples_at(rows, env_indices, env), None
+            data, discounts, end_rows = self._get_samples_at(rows, env_indices, env), None, rows
         return PrioritizedReplayBufferSamples(
             *data,
             discounts=discounts,
             weights=self.to_torch(weights.astype(np.float32).reshape(-1, 1)),
             indices=flat,
+            next_action_masks=self._masks_at(end_rows, env_indices),
         )
 
     def _get_samples_at(
@@ -312,16 +394,11 @@ class PrioritizedReplayBuffer(ReplayBuffer):
         """Samples with n-step returns: rewards of up to ``n_steps`` consecutive rows of the same
         env, cut after the first done or time-out; next obs / done of the last row summed."""
         n = self.n_steps
-        seq = (rows[:, None] + np.arange(n)[None, :]) % self.buffer_size  # (batch, n)
+        seq, last, end_rows = self._n_step_ends(rows, env_indices)
         envs = env_indices[:, None]
-        ended = np.logical_or(self.dones[seq, envs], self.timeouts[seq, envs]).astype(bool)
-        # the newest row has no successor yet: a sequence may not run past it into older data
-        ended |= seq == (self.pos - 1) % self.buffer_size
-        last = np.where(ended.any(axis=1), ended.argmax(axis=1), n - 1)  # offset of the last row summed
         used = np.arange(n)[None, :] <= last[:, None]
         rewards = self._normalize_reward(self.rewards[seq, envs], env)
         returns = (rewards * (self.gamma ** np.arange(n))[None, :] * used).sum(axis=1, keepdims=True)
-        end_rows = seq[np.arange(len(rows)), last]
         next_obs = self._normalize_obs(self.next_observations[end_rows, env_indices, :], env)
         dones = self.dones[end_rows, env_indices] * (1 - self.timeouts[end_rows, env_indices])
         data = (
@@ -333,6 +410,18 @@ class PrioritizedReplayBuffer(ReplayBuffer):
         )
         discounts = (self.gamma ** (last + 1)).astype(np.float32).reshape(-1, 1)
         return tuple(map(self.to_torch, data)), self.to_torch(discounts)
+
+    def _n_step_ends(self, rows: np.ndarray, env_indices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The rows of each n-step sample (batch, n), the offset of the last one summed (cut after the
+        first done or time-out, and at the newest row) and that last row."""
+        n = self.n_steps
+        seq = (rows[:, None] + np.arange(n)[None, :]) % self.buffer_size  # (batch, n)
+        envs = env_indices[:, None]
+        ended = np.logical_or(self.dones[seq, envs], self.timeouts[seq, envs]).astype(bool)
+        # the newest row has no successor yet: a sequence may not run past it into older data
+        ended |= seq == (self.pos - 1) % self.buffer_size
+        last = np.where(ended.any(axis=1), ended.argmax(axis=1), n - 1)  # offset of the last row summed
+        return seq, last, seq[np.arange(len(rows)), last]
 
     # ------------------------------------------------------------------ priorities
     def update_priorities(self, indices: Any, td_errors: Any) -> None:

@@ -14,6 +14,7 @@ from levelk_sumo.cli.common import (
     results_dir, store_of,
 )
 from levelk_sumo.config import identity_dict, to_dict
+from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.fanout import LocalBackend, make_backend
 from levelk_sumo.evaluation.matrix import (
     DEFAULT_BASE_SEED, make_spec, measure_speedup, parse_levels, run_matrix, run_matrix_over_seeds, select_cells,
@@ -21,7 +22,9 @@ from levelk_sumo.evaluation.matrix import (
 )
 from levelk_sumo.reporting.documents import replace_section
 from levelk_sumo.reporting.figures import load_matrix, make_figures, plot_matrix, plot_training_curve_bands, plot_training_curves
-from levelk_sumo.reporting.tables import improvement_table, markdown_table, readme_body, seeds_matrix_body, wall_note
+from levelk_sumo.reporting.tables import (
+    improvement_table, markdown_table, matrix_legend, readme_body, seeds_matrix_body, wall_note,
+)
 
 
 def cmd_evaluate(ns) -> int:
@@ -29,34 +32,41 @@ def cmd_evaluate(ns) -> int:
     base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
     standard = to_dict(base) == to_dict(standard_config())
     tag = "" if standard else "_" + hashlib.sha256(json.dumps(identity_dict(base), sort_keys=True).encode()).hexdigest()[:8]
-    out = Path(ns.out) if ns.out else results_dir(ns) / f"matrix{tag}"  # a held-out config gets its own folder
-    figures = Path(ns.figures) if ns.figures else (DOCS if standard and ns.update_readme else out)
+    rows_tag = f"_{Path(ns.policy_store).name}" if ns.policy_store else ""  # rows of another store: a folder of their own
+    out = Path(ns.out) if ns.out else results_dir(ns) / f"matrix{tag}{rows_tag}"  # a held-out config gets its own folder
+    figures = Path(ns.figures) if ns.figures else (DOCS if standard and ns.update_readme and not ns.policy_store else out)
     if ns.seeds is not None:
+        if ns.policy_store:
+            raise ConfigError("--policy-store takes one training seed's rows (--training-seed), not --seeds")
         return evaluate_over_seeds(ns, base, standard, tag, t0)
     store = store_of(ns)
-    rows, cols = select_cells(store, base, parse_levels(ns.levels), parse_levels(ns.env_levels))  # before any worker starts
+    policy_store = seed_store(ns.policy_store, ns.training_seed) if ns.policy_store else None
+    rows, cols = select_cells(store, base, parse_levels(ns.levels), parse_levels(ns.env_levels),
+                              policy_store=policy_store)  # before any worker starts
     if ns.speedup:
-        measure_speedup(make_spec(rows[0], cols[0], base, store, ns.episodes, ns.seed))
+        measure_speedup(make_spec(rows[0], cols[0], base, store, ns.episodes, ns.seed, policy_store=policy_store))
         print(f"total wall time: {time.perf_counter() - t0:.1f} s")
         return 0
     backend = make_backend(ns.workers, ns.ray_address)
-    matrix = run_matrix(base, store, out, rows, cols, ns.episodes, ns.seed, backend, progress=not ns.no_progress)
+    matrix = run_matrix(base, store, out, rows, cols, ns.episodes, ns.seed, backend, progress=not ns.no_progress,
+                        policy_store=policy_store)
     if ns.speedup_episodes > 0 and isinstance(backend, LocalBackend):
         # the last cell (highest levels: the most learned cars) timed again with 1 and 2 workers
-        spec = make_spec(rows[-1], cols[-1], base, store, min(ns.speedup_episodes, ns.episodes), ns.seed)
+        spec = make_spec(rows[-1], cols[-1], base, store, min(ns.speedup_episodes, ns.episodes), ns.seed,
+                         policy_store=policy_store)
         matrix["speedup"] = {"cell": spec.name, "episodes": spec.episodes,
                              **{k: round(v, 3) for k, v in measure_speedup(spec).items()}}
         write_matrix(matrix, out)
     print(markdown_table(matrix))
-    print("(success / collision / time-out %)")
+    print(f"({matrix_legend(matrix)} %)")
     print(wall_note(matrix))
     print(f"wrote {out / 'matrix.json'} and {out / 'matrix.csv'}; {len(matrix['cells_computed'])} cell(s) computed, "
           f"{len(matrix['cells']) - len(matrix['cells_computed'])} read back from {out / 'cells'}")
     if not ns.no_plots:
         make_figures(matrix, store, figures)
     if ns.update_readme:
-        if not standard:
-            print("docs not updated: only the standard 50-car matrix goes there")
+        if not standard or policy_store is not None:
+            print("docs not updated: only the standard 50-car matrix of the shipped store goes there")
         elif replace_section("matrix", readme_body(matrix, "make evaluate")):
             refresh_claims_section()
     print(f"total wall time: {time.perf_counter() - t0:.1f} s ({matrix['backend']}, {matrix['episodes_run']} episodes run)")
@@ -74,7 +84,7 @@ def evaluate_over_seeds(ns, base, standard: bool, tag: str, t0: float) -> int:
     matrix = run_matrix_over_seeds(base, stores, out, parse_levels(ns.levels), parse_levels(ns.env_levels), ns.episodes,
                                    ns.seed, lambda: make_backend(ns.workers, ns.ray_address), progress=not ns.no_progress)
     print(markdown_table(matrix))
-    print(f"(success / collision / time-out %, mean over training seeds {seeds})")
+    print(f"({matrix_legend(matrix)} %, mean over training seeds {seeds})")
     print(improvement_table(matrix))
     print(f"wrote {out / 'matrix_seeds.json'} and each seed's matrix in {out}/seed<s>/")
     if not ns.no_plots:
@@ -117,6 +127,8 @@ def add_commands(sub) -> None:
                    help="base seed: episode i of cell (p, e) uses seed + 1000000 p + 100000 e + i")
     add_fanout_args(p, record=False)
     add_store_args(p)
+    p.add_argument("--policy-store", default=None, help="store root of the rows' policies (default: --store), e.g. the "
+                   "masked levels of policies_masked in the environments of the shipped levels")
     p.add_argument("--out", default=None, help="results folder (default: outputs/matrix, with --update-readme the committed "
                    "results/matrix; a held-out config: matrix_<hash>)")
     p.add_argument("--figures", default=None, help="figures folder (default: the results folder; docs/ with --update-readme)")

@@ -14,7 +14,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from levelk_sumo.errors import ConfigError
-from levelk_sumo.evaluation.episodes import OUTCOMES, EpisodeResult
+from levelk_sumo.evaluation.episodes import OUTCOMES, UNAVOIDABLE, EpisodeResult
 from levelk_sumo.evaluation.stats import interquartile_mean, probability_of_improvement, seed_episode_bootstrap_ci
 
 BOOTSTRAP_REPS = 2000
@@ -22,11 +22,15 @@ BOOTSTRAP_SEED = 0  # the bootstrap's own RNG: the same results give the same in
 
 
 def outcome_matrix(results_by_seed: Mapping[int, Sequence[EpisodeResult]], outcome: str) -> np.ndarray:
-    """(n_seeds, n_episodes) 0/1 array of ``outcome``; every seed must have played the same episodes."""
+    """(n_seeds, n_episodes) 0/1 array of ``outcome`` (or of ``UNAVOIDABLE``, the collisions unavoidable at
+    spawn); every seed must have played the same episodes."""
     seeds = sorted(results_by_seed)
     episodes = [tuple(r.seed for r in results_by_seed[s]) for s in seeds]
     if not seeds or any(e != episodes[0] for e in episodes):
         raise ConfigError("an across-seed estimate needs every training seed evaluated on the same episodes")
+    if outcome == UNAVOIDABLE:
+        return np.array([[r.outcome == "collision" and r.unavoidable_at_spawn for r in results_by_seed[s]] for s in seeds],
+                        dtype=float)
     return np.array([[r.outcome == outcome for r in results_by_seed[s]] for s in seeds], dtype=float)
 
 
@@ -36,7 +40,7 @@ def summarise_across_seeds(results_by_seed: Mapping[int, Sequence[EpisodeResult]
     seeds = sorted(results_by_seed)
     out: dict[str, Any] = {"seeds": seeds, "episodes": len(results_by_seed[seeds[0]]) if seeds else 0,
                            "bootstrap": {"reps": reps, "rng": rng, "kind": "stratified over seeds, then episodes within each seed"}}
-    for name in OUTCOMES:
+    for name in OUTCOMES + (UNAVOIDABLE,):
         matrix = outcome_matrix(results_by_seed, name)
         est = seed_episode_bootstrap_ci(list(matrix), reps=reps, rng=rng)
         per_seed = matrix.mean(axis=1)

@@ -49,7 +49,9 @@ class EpisodeBatchSpec:
     """Everything a worker needs to run seeded episodes of one env (picklable, self-contained).
 
     ``policy`` is the ego's level (0: the rule-based driver); ``label`` names the batch (a
-    matrix cell ``p<p>_e<e>``, or a command's own name).
+    matrix cell ``p<p>_e<e>``, or a command's own name).  ``ego_policy`` (model.zip, metadata.json)
+    is the ego's own policy when it comes from another store than the background's (e.g. a masked
+    level among the shipped levels); None: the ego's level is the one in ``policies``.
     """
 
     policy: int
@@ -59,6 +61,7 @@ class EpisodeBatchSpec:
     first_seed: int
     episodes: int
     recording: RecordingTarget | None = None
+    ego_policy: tuple[bytes, bytes] | None = None
 
     @property
     def name(self) -> str:
@@ -71,10 +74,13 @@ class EpisodeBatchSpec:
     @functools.cached_property
     def env_key(self) -> str:
         """Hash of what the worker's env and controller depend on (not the seeds); computed once."""
-        blob = json.dumps({
+        content = {
             "config": identity_dict(self.config), "policy": self.policy,
             "policies": {lv: hashlib.sha256(model).hexdigest() for lv, model, _ in self.policies},
-        }, sort_keys=True)
+        }
+        if self.ego_policy is not None:  # only then: the keys of the specs from before it existed stay
+            content["ego_policy"] = hashlib.sha256(self.ego_policy[0]).hexdigest()
+        blob = json.dumps(content, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
     @property
@@ -91,31 +97,41 @@ def policy_files(store: PolicyStore, levels) -> tuple[tuple[int, bytes, bytes], 
 
 
 def build_spec(policy: int, label: str, config: EnvConfig, store: PolicyStore, first_seed: int, episodes: int,
-               recording: RecordingTarget | None = None, check: bool = True) -> EpisodeBatchSpec:
+               recording: RecordingTarget | None = None, check: bool = True,
+               ego_store: PolicyStore | None = None) -> EpisodeBatchSpec:
     """The spec of ``episodes`` episodes from ``first_seed`` of ``config`` with a level-``policy`` ego.
 
     The ego's and the background's policy files are read from ``store`` into the spec (so a
-    cluster needs no shared file system).  With ``check``, the env is built here once without
-    starting SUMO, so a bad config or a missing / wrong-task policy fails by name before any
-    worker starts.
+    cluster needs no shared file system); with ``ego_store`` (another store than ``store``) the
+    ego's policy comes from there, the background's from ``store``.  With ``check``, the env is
+    built here once without starting SUMO, so a bad config or a missing / wrong-task policy fails
+    by name before any worker starts.
     """
     if episodes < 1:
         raise ConfigError(f"no episodes to run (episodes must be >= 1, got {episodes})")
     if policy > 0 and config.ego_driver != "agent":
         raise ConfigError(f"a level-{policy} ego needs ego_driver 'agent', got {config.ego_driver!r}")
-    levels = sorted(set(learned_levels(config.population)) | ({policy} if policy > 0 else set()))
+    own_ego = ego_store is not None and policy > 0 and ego_store.root.resolve() != store.root.resolve()
+    levels = sorted(set(learned_levels(config.population)) | ({policy} if policy > 0 and not own_ego else set()))
     store.require(levels)
     for level in levels:
         if store.metadata(level).get("task") != task_of_level(level):
             raise ConfigError(f"level {level} in {store.level_dir(level)} is not a {task_of_level(level)!r} policy")
-    spec = EpisodeBatchSpec(policy, label, config, policy_files(store, levels), int(first_seed), int(episodes), recording)
+    ego_policy = None
+    if own_ego:
+        ego_store.require([policy])
+        if ego_store.metadata(policy).get("task") != task_of_level(policy):
+            raise ConfigError(f"level {policy} in {ego_store.level_dir(policy)} is not a {task_of_level(policy)!r} policy")
+        ego_policy = policy_files(ego_store, [policy])[0][1:]
+    spec = EpisodeBatchSpec(policy, label, config, policy_files(store, levels), int(first_seed), int(episodes), recording,
+                            ego_policy)
     if check:
         from levelk_sumo.envs.merge_env import LevelKMergeEnv
         from levelk_sumo.agents.store import load_background_policies
 
         LevelKMergeEnv(config, background_policies=load_background_policies(config, store.root)).close()
         if policy > 0:
-            store.load(policy, expect_task=task_of_level(policy))
+            (ego_store if own_ego else store).load(policy, expect_task=task_of_level(policy))
     return spec
 
 
@@ -156,7 +172,13 @@ class EpisodeWorker:
 
             rec = spec.recording
             self.env = RecordEpisode(self.env, rec.out_dir, save_every=rec.save_every, save_on=rec.save_on)
-        if spec.policy > 0:
+        if spec.policy > 0 and spec.ego_policy is not None:  # the ego's policy from its own store
+            folder = Path(self.store_dir) / "ego" / f"level{spec.policy}"
+            folder.mkdir(parents=True)
+            (folder / "model.zip").write_bytes(spec.ego_policy[0])
+            (folder / "metadata.json").write_bytes(spec.ego_policy[1])
+            self.controller = PolicyStore(folder.parent).load(spec.policy, expect_task=task_of_level(spec.policy))
+        elif spec.policy > 0:
             self.controller = PolicyStore(self.store_dir).load(spec.policy, expect_task=task_of_level(spec.policy))
         else:
             self.controller = lambda _obs: 0  # the rule-based ego ignores actions

@@ -28,7 +28,7 @@ import numpy as np
 from levelk_sumo.config import EnvConfig, PopulationParams, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.evaluation.across_seeds import improvement, summarise_across_seeds
-from levelk_sumo.evaluation.episodes import OUTCOMES, evaluation_env_config, rule_based_ego
+from levelk_sumo.evaluation.episodes import OUTCOMES, UNAVOIDABLE, evaluation_env_config, rule_based_ego
 from levelk_sumo.evaluation.fanout import EpisodeBatchSpec, LocalBackend, build_spec, episode_results, run_specs, write_json
 from levelk_sumo.evaluation.stats import stratified_bootstrap_ci
 from levelk_sumo.agents.store import PolicyStore
@@ -60,10 +60,11 @@ def cell_config(policy: int, env: int | str, base: EnvConfig) -> EnvConfig:
 
 
 def make_spec(policy: int, env: int | str, base: EnvConfig, store: PolicyStore, episodes: int, base_seed: int,
-              check: bool = False) -> EpisodeBatchSpec:
-    """The spec of cell (policy, env): its env config, the policy files it needs, its seeds."""
+              check: bool = False, policy_store: PolicyStore | None = None) -> EpisodeBatchSpec:
+    """The spec of cell (policy, env): its env config, the policy files it needs, its seeds; the row's
+    policy from ``policy_store`` if given (the environment's levels always from ``store``)."""
     return build_spec(policy, cell_name(policy, env), cell_config(policy, env, base), store,
-                      cell_seed(base_seed, policy, env), episodes, check=check)
+                      cell_seed(base_seed, policy, env), episodes, check=check, ego_store=policy_store)
 
 
 # ------------------------------------------------------------------------ running the matrix
@@ -84,21 +85,24 @@ def parse_levels(text: str | None) -> list[int] | None:
 
 
 def select_cells(store: PolicyStore, base: EnvConfig, rows: list[int] | None, cols: list[int] | None,
-                 say=print) -> tuple[list[int], list[int | str]]:
-    """Rows and columns to run: missing policies skip default ones (with a message), and raise for asked ones."""
-    def check_task(lv):
-        if store.metadata(lv).get("task") != task_of_level(lv):
-            raise PolicyError(f"level {lv} in {store.level_dir(lv)} is not a {task_of_level(lv)!r} policy")
+                 say=print, policy_store: PolicyStore | None = None) -> tuple[list[int], list[int | str]]:
+    """Rows and columns to run: missing policies skip default ones (with a message), and raise for asked
+    ones.  The rows' policies are looked for in ``policy_store`` if given, the columns' levels in ``store``."""
+    row_store = policy_store or store
+
+    def check_task(lv, where=store):
+        if where.metadata(lv).get("task") != task_of_level(lv):
+            raise PolicyError(f"level {lv} in {where.level_dir(lv)} is not a {task_of_level(lv)!r} policy")
 
     custom = base.population != PopulationParams()
     if custom and cols is not None and list(cols) != [CUSTOM]:
         raise ConfigError("the config sets its own population (one 'custom' column): drop --env-levels")
     if rows is not None:
-        store.require([p for p in rows if p > 0])
+        row_store.require([p for p in rows if p > 0])
     else:
-        rows = [p for p in LEVELS if p == 0 or store.has(p)]
+        rows = [p for p in LEVELS if p == 0 or row_store.has(p)]
         if len(rows) < len(LEVELS):
-            say(f"skipping policy rows {sorted(set(LEVELS) - set(rows))}: not in the policy store {store.root}")
+            say(f"skipping policy rows {sorted(set(LEVELS) - set(rows))}: not in the policy store {row_store.root}")
     if custom:
         store.require(learned_levels(base.population))
         out_cols: list[int | str] = [CUSTOM]
@@ -113,24 +117,30 @@ def select_cells(store: PolicyStore, base: EnvConfig, rows: list[int] | None, co
         out_cols = [e for e in LEVELS if all(store.has(lv) for lv in range(1, e + 1))]
         if len(out_cols) < len(LEVELS):
             say(f"skipping environment columns {sorted(set(LEVELS) - set(out_cols))}: their levels are not all in {store.root}")
-    for lv in sorted({p for p in rows if p > 0} | {lv for e in out_cols if e != CUSTOM for lv in range(1, e + 1)}
-                     | set(learned_levels(base.population))):
+    for lv in sorted({lv for e in out_cols if e != CUSTOM for lv in range(1, e + 1)} | set(learned_levels(base.population))
+                     | ({p for p in rows if p > 0} if policy_store is None else set())):
         check_task(lv)
+    if policy_store is not None:
+        for p in rows:
+            if p > 0:
+                check_task(p, policy_store)
     return rows, out_cols
 
 
 def run_matrix(base: EnvConfig, store: PolicyStore, out: Path | None, rows: list[int] | None = None,
                cols: list[int] | None = None, episodes: int = 500, base_seed: int = DEFAULT_BASE_SEED,
-               backend=None, progress: bool = True, say=print) -> dict[str, Any]:
-    """Run (or read back) every selected cell; write ``matrix.json`` and ``matrix.csv`` to ``out``."""
+               backend=None, progress: bool = True, say=print, policy_store: PolicyStore | None = None) -> dict[str, Any]:
+    """Run (or read back) every selected cell; write ``matrix.json`` and ``matrix.csv`` to ``out``.  With
+    ``policy_store`` the rows' policies come from there (e.g. masked levels) and the environments'
+    levels from ``store``: the same environments, other rows."""
     if not 1 <= episodes <= MAX_EPISODES:
         raise ConfigError(f"episodes must be in 1..{MAX_EPISODES}, got {episodes}")
     backend = backend or LocalBackend()
     t0 = time.perf_counter()
     try:
-        rows, cols = select_cells(store, base, rows, cols, say)
+        rows, cols = select_cells(store, base, rows, cols, say, policy_store)
         cells = [(p, e) for p in rows for e in cols]
-        specs = [make_spec(p, e, base, store, episodes, base_seed) for p, e in cells]
+        specs = [make_spec(p, e, base, store, episodes, base_seed, policy_store=policy_store) for p, e in cells]
         records, computed = run_specs(specs, backend, out, progress, description="matrix")
     finally:
         backend.close()
@@ -141,6 +151,7 @@ def run_matrix(base: EnvConfig, store: PolicyStore, out: Path | None, rows: list
         "cells_computed": computed, "episodes_run": episodes * len(computed),
         "worker_time_s": round(sum(records[s.name]["worker_time_s"] for s in specs), 1),
         "store": str(store.root), "config": to_dict(base),
+        **({"policy_store": str(policy_store.root)} if policy_store is not None else {}),
         "cells": [{"policy": p, "env": e, **{k: v for k, v in records[s.name].items() if k not in ("results", "policy", "label")}}
                   for (p, e), s in zip(cells, specs)],
     }
@@ -154,14 +165,18 @@ CSV_FIELDS = ["policy", "env", "episodes", "first_seed"] + [
 
 
 def write_matrix(matrix: dict[str, Any], out: Path) -> None:
-    """``out/matrix.json`` (everything) and ``out/matrix.csv`` (one row per cell)."""
+    """``out/matrix.json`` (everything) and ``out/matrix.csv`` (one row per cell; with the collisions
+    unavoidable at spawn where every cell has them)."""
     write_json(out / "matrix.json", matrix)
+    with_unavoidable = all(UNAVOIDABLE in c for c in matrix["cells"])
+    names = OUTCOMES + ((UNAVOIDABLE,) if with_unavoidable else ())
+    fields = CSV_FIELDS + ([f"{UNAVOIDABLE}_{f}" for f in ("rate", "ci_low", "ci_high", "count")] if with_unavoidable else [])
     with (out / "matrix.csv").open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=CSV_FIELDS)
+        writer = csv.DictWriter(fh, fieldnames=fields)
         writer.writeheader()
         for c in matrix["cells"]:
             row = {k: c[k] for k in ("policy", "env", "episodes", "first_seed", "mean_reward", "mean_time")}
-            for o in OUTCOMES:
+            for o in names:
                 row.update({f"{o}_rate": c[o]["rate"], f"{o}_ci_low": c[o]["ci95"][0], f"{o}_ci_high": c[o]["ci95"][1],
                             f"{o}_count": c[o]["count"]})
             writer.writerow(row)
@@ -231,7 +246,7 @@ def run_matrix_over_seeds(base: EnvConfig, stores: dict[int, PolicyStore], out: 
             across = summarise_across_seeds(by_seed)
             cells.append({"policy": p, "env": e, "episodes": episodes, "first_seed": cell_seed(base_seed, p, e),
                           **{o: {"rate": across[o]["mean"], "ci95": across[o]["ci95"], "iqm": across[o]["iqm"],
-                                 "per_seed": across[o]["per_seed"]} for o in OUTCOMES}})
+                                 "per_seed": across[o]["per_seed"]} for o in OUTCOMES + (UNAVOIDABLE,)}})
     success = {p: np.array([[next(c for c in cells if c["policy"] == p and c["env"] == e)["success"]["per_seed"][str(s)]
                              for e in cols] for s in sorted(stores)]) for p in rows}  # (seeds, environments)
     row_iqm = {}

@@ -7,29 +7,60 @@ from pathlib import Path
 from typing import Any
 
 from levelk_sumo.evaluation.claims import Claim, check_claims, read_results
-from levelk_sumo.evaluation.episodes import OUTCOMES
+from levelk_sumo.evaluation.episodes import OUTCOMES, UNAVOIDABLE
+
+
+def _interval(s: dict) -> str:
+    return f"{100 * s['ci95'][0]:.1f}–{100 * s['ci95'][1]:.1f} %"
 
 
 def outcome_table(summary: dict) -> str:
     """Markdown table of the three outcome rates with their 95 % intervals, and how much of those
-    episodes the ego stood still."""
-    rows = ["| outcome | rate | 95 % CI | ego standing (< 0.2 m/s) |", "|---|---|---|---|"]
+    episodes the ego stood still; beside the collision rate the collisions unavoidable at spawn,
+    where the summary has them (summaries from before the criterion render as they did)."""
+    unavoidable = summary.get(UNAVOIDABLE)
+    extra = (" unavoidable at spawn (95 % CI) |", "---|") if unavoidable is not None else ("", "")
+    rows = ["| outcome | rate | 95 % CI | ego standing (< 0.2 m/s) |" + extra[0], "|---|---|---|---|" + extra[1]]
     for name in ("success", "collision", "timeout"):
         s = summary[name]
         standing = s.get("mean_stopped_fraction")
         stood = f"{100 * standing:.0f} % of the decisions" if standing is not None and s["count"] else "–"
-        rows.append(f"| {name} | {100 * s['rate']:.1f} % | {100 * s['ci95'][0]:.1f}–{100 * s['ci95'][1]:.1f} % | {stood} |")
+        row = f"| {name} | {100 * s['rate']:.1f} % | {_interval(s)} | {stood} |"
+        if unavoidable is not None:
+            row += f" {100 * unavoidable['rate']:.1f} % ({_interval(unavoidable)}) |" if name == "collision" else " – |"
+        rows.append(row)
     return "\n".join(rows)
 
 
+def has_unavoidable(matrix: dict[str, Any]) -> bool:
+    """Do all cells of the matrix count the collisions unavoidable at spawn (results from before the
+    criterion do not)?"""
+    return bool(matrix["cells"]) and all(UNAVOIDABLE in c for c in matrix["cells"])
+
+
+def matrix_legend(matrix: dict[str, Any]) -> str:
+    """What a cell of :func:`markdown_table` shows."""
+    if has_unavoidable(matrix):
+        return "success / collision (of which unavoidable at spawn) / time-out"
+    return "success / collision / time-out"
+
+
 def markdown_table(matrix: dict[str, Any]) -> str:
-    """Success / collision / time-out % per cell; rows policy level, columns env level."""
+    """Success / collision / time-out % per cell (with the collisions unavoidable at spawn in
+    brackets where every cell has them); rows policy level, columns env level."""
     cells = {(c["policy"], c["env"]): c for c in matrix["cells"]}
     head = "| policy \\ env | " + " | ".join(str(e) for e in matrix["columns"]) + " |"
     lines = [head, "|---" * (len(matrix["columns"]) + 1) + "|"]
+    spawn = has_unavoidable(matrix)
+
+    def cell(c):
+        parts = [f"{100 * c[o]['rate']:.0f}" for o in OUTCOMES]
+        if spawn:
+            parts[1] += f" ({100 * c[UNAVOIDABLE]['rate']:.0f})"
+        return " / ".join(parts)
+
     for p in matrix["rows"]:
-        row = [" / ".join(f"{100 * cells[p, e][o]['rate']:.0f}" for o in OUTCOMES) if (p, e) in cells else "–"
-               for e in matrix["columns"]]
+        row = [cell(cells[p, e]) if (p, e) in cells else "–" for e in matrix["columns"]]
         lines.append(f"| {p} | " + " | ".join(row) + " |")
     return "\n".join(lines)
 
@@ -63,7 +94,7 @@ def figure_link(name: str, page_dir: str = RESULTS_PAGE_DIR) -> str:
 def readme_body(matrix: dict[str, Any], command: str, page_dir: str = RESULTS_PAGE_DIR) -> str:
     """The ``matrix`` section: the table, its seeds, the run's wall time and the figures, linked
     relative to the page's folder ``page_dir`` (default: docs/, where docs/results.md holds it)."""
-    return (markdown_table(matrix) + "\n\nEach cell: success / collision / time-out rate (%) over "
+    return (markdown_table(matrix) + f"\n\nEach cell: {matrix_legend(matrix)} rate (%) over "
             f"{matrix['episodes']} episodes (95 % Wilson intervals in `results/matrix/matrix.csv`); "
             f"{matrix['config']['scene']['n_cars'][0]} cars; episode i of cell (p, e) has seed "
             f"{matrix['base_seed']} + 1000000 p + 100000 e + i.\n\n`{command}` on this machine: {wall_note(matrix)}\n\n"
@@ -81,7 +112,7 @@ def claims_readme_body(matrix_file: Path, store_root: Path | None, footer: str, 
     """The README section: the matrix table if asked (success / collision / time-out %), the claims,
     then ``footer`` (which files, which command)."""
     matrix, own = read_results(matrix_file, store_root)
-    table = markdown_table(matrix) + "\n\n(success / collision / time-out % per cell)\n\n" if with_matrix and matrix else ""
+    table = markdown_table(matrix) + f"\n\n({matrix_legend(matrix)} % per cell)\n\n" if with_matrix and matrix else ""
     return f"{table}{claims_table(check_claims(matrix, own))}\n\n{footer}\n"
 
 
@@ -95,7 +126,7 @@ def headroom_table(result: dict) -> str:
 def format_across_seeds(across: dict[str, Any]) -> str:
     """One line per outcome: the mean over seeds, its bootstrap interval, the IQM and each seed's rate."""
     lines = []
-    for name in OUTCOMES:
+    for name in OUTCOMES + ((UNAVOIDABLE,) if UNAVOIDABLE in across else ()):
         o = across[name]
         seeds = ", ".join(f"{s}: {100 * r:.1f}" for s, r in o["per_seed"].items())
         lines.append(f"{name:>9}: {100 * o['mean']:5.1f} %  (95 % CI {100 * o['ci95'][0]:.1f}-{100 * o['ci95'][1]:.1f} %, "
@@ -107,14 +138,16 @@ def seeds_table(folder: Path) -> str:
     """Markdown table of every ``level<k>.json`` across-seed evaluation in ``folder``."""
     import json
 
-    rows = ["| level | training seeds | success (95 % CI) | collision (95 % CI) | time-out (95 % CI) | success per seed |",
-            "|---|---|---|---|---|---|"]
-    for path in sorted(folder.glob("level*.json")):
-        a = json.loads(path.read_text())
+    found = [json.loads(path.read_text()) for path in sorted(folder.glob("level*.json"))]
+    spawn = bool(found) and all(UNAVOIDABLE in a for a in found)  # files from before the criterion: without the column
+    rows = ["| level | training seeds | success (95 % CI) | collision (95 % CI) |"
+            + (" unavoidable at spawn (95 % CI) |" if spawn else "") + " time-out (95 % CI) | success per seed |",
+            "|---|---|---|---|---|---|" + ("---|" if spawn else "")]
+    for a in found:
         cell = lambda o: f"{100 * a[o]['mean']:.1f} % ({100 * a[o]['ci95'][0]:.1f}–{100 * a[o]['ci95'][1]:.1f})"  # noqa: E731
         per_seed = ", ".join(f"{100 * r:.1f}" for r in a["success"]["per_seed"].values())
         rows.append(f"| {a['level']} | {', '.join(map(str, a['seeds']))} | {cell('success')} | {cell('collision')} | "
-                    f"{cell('timeout')} | {per_seed} |")
+                    + (f"{cell(UNAVOIDABLE)} | " if spawn else "") + f"{cell('timeout')} | {per_seed} |")
     return "\n".join(rows) + (
         "\n\nMean over training seeds; 95 % stratified bootstrap intervals over seeds and episodes "
         f"({len(rows) - 2} level(s); `make evaluate-level LEVEL=k ARGS=\"--seeds all\"`).\n")
@@ -135,9 +168,30 @@ def improvement_table(matrix: dict[str, Any]) -> str:
 
 def seeds_matrix_body(matrix: dict[str, Any], command: str) -> str:
     """The docs section of the across-seed matrix: its table, the comparisons, how it was made."""
-    return (markdown_table(matrix) + f"\n\nEach cell: success / collision / time-out rate (%), the mean over training seeds "
+    return (markdown_table(matrix) + f"\n\nEach cell: {matrix_legend(matrix)} rate (%), the mean over training seeds "
             f"{matrix['training_seeds']}, {matrix['episodes']} episodes per seed (the same episodes for every seed); "
             "95 % stratified bootstrap intervals over seeds and episodes in `results/matrix_seeds/matrix_seeds.json` and "
             "the figure.\n\n" + improvement_table(matrix) + f"\n\n`{command}`: {matrix['wall_time_s'] / 60:.1f} min of matrix "
             "wall time over all seeds.\n\n![across-seed matrix](matrix_seeds.png)\n\n"
             "![training curves over seeds](training_curves_seeds.png)\n")
+
+
+def safety_tables(comparison: dict[str, Any]) -> str:
+    """Per merging level, its masked and unmasked outcomes (:func:`levelk_sumo.evaluation.safety.compare`):
+    pooled over the environments, then environment by environment, each rate with its 95 % interval."""
+    from levelk_sumo.evaluation.safety import COLUMNS, VARIANTS
+
+    heads = {"success": "success", "collision": "collision", UNAVOIDABLE: "unavoidable at spawn", "timeout": "time-out"}
+    parts = []
+    for level, rows in comparison["by_level"].items():
+        lines = [f"**Level {level}**", "",
+                 "| environment | variant | " + " | ".join(f"{heads[c]} (95 % CI)" for c in COLUMNS) + " |",
+                 "|---|---|" + "---|" * len(COLUMNS)]
+        for env, variants in rows.items():
+            where = f"all {len(comparison['columns'])} (pooled)" if env == "pooled" else env
+            for k, v in enumerate(VARIANTS):
+                e = variants[v]
+                cells = " | ".join(f"{100 * e[c]['rate']:.1f} % ({_interval(e[c])})" for c in COLUMNS)
+                lines.append(f"| {where if k == 0 else ''} | {v} | {cells} |")
+        parts.append("\n".join(lines))
+    return "\n\n".join(parts)

@@ -25,7 +25,7 @@ from typing import Callable
 from levelk_sumo.agents.store import PolicyStore, seed_store
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.evaluation.fanout import import_ray
-from levelk_sumo.rules import curriculum_population, learned_levels
+from levelk_sumo.rules import curriculum_population, learned_levels, task_of_level
 from levelk_sumo.training.trainer import TrainConfig, train_level
 
 
@@ -148,10 +148,22 @@ def run_seeds(plans: list[SeedPlan], parallel: int = 1, ray_address: str | None 
 
 def provide_lower_levels(plan: SeedPlan, source_root: Path, say: Callable[[str], None] = print) -> None:
     """Copy the lower levels of the plan's seed that its store lacks from ``source_root``'s same
-    seed (the shipped store), so the new store holds exactly what its level trains against."""
+    seed (the shipped store), so the new store holds exactly what its level trains against.
+
+    A plan trained with the safety layer (``agent.safety`` mask) copies only the levels of the other
+    task: its own task's lower levels (and the level it warm-starts from) must be masked ones trained
+    into the same store first, never the shipped unmasked ones."""
     store, source = PolicyStore(plan.store_dir), seed_store(source_root, plan.seed)
     if store.root.resolve() == source.root.resolve():
         return
+    first = plan.configs[0]
+    if first.agent.safety == "mask":
+        own = [lv for lv in lower_levels(plan) if task_of_level(lv) == task_of_level(first.level) and not store.has(lv)]
+        if own:
+            raise PolicyError(f"masked level {first.level} trains against (and starts from) masked level(s) {own} of its "
+                              f"task, which {store.root} lacks; train them first into the same store "
+                              f"(python -m levelk_sumo.cli train-level --level {own[0]} --store {Path(plan.store_dir).parent} "
+                              f"--config configs/train/level{own[0]}_masked.yaml)")
     missing = [lv for lv in lower_levels(plan) if not store.has(lv)]
     copied = []
     for level in missing:

@@ -26,11 +26,11 @@ from typing import Any
 
 import numpy as np
 
-from levelk_sumo.config import EnvConfig, PopulationParams, from_dict, read_yaml, save_config, to_dict
+from levelk_sumo.config import SAFETY_MODES, EnvConfig, PopulationParams, from_dict, read_yaml, save_config, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.sim.observation import EGO_DIM, SLOT_DIM
 from levelk_sumo.agents.schedules import LinearSchedule
-from levelk_sumo.agents.store import PolicyStore, load_background_policies
+from levelk_sumo.agents.store import PolicyStore, load_background_policies, trained_masked
 from levelk_sumo.rules import (
     SELECTION_SEED, TRAINING_EVAL_SEED, check_level, curriculum_population, env_seed_base, learned_levels, task_of_level,
 )
@@ -66,6 +66,9 @@ class AgentParams:
     ego_hidden: tuple[int, ...] = (32,)
     extractor_out: int = 64
     net_arch: tuple[int, ...] = (64,)
+    # "mask": the agent acts on the safety layer's masks (greedy, exploration, the double-Q target; docs/model.md
+    # section 11) and the training env computes them (env.safety.mode is set to mask); "none": the shipped levels
+    safety: str = "none"
 
 
 @dataclass(frozen=True)
@@ -109,14 +112,21 @@ class TrainConfig:
                               f"exploration_initial_eps ({a.exploration_initial_eps}) <= 1")
         if not 0 < a.gamma <= 1:
             raise ConfigError(f"agent.gamma must be in (0, 1], got {a.gamma}")
+        if a.safety not in SAFETY_MODES:
+            raise ConfigError(f"agent.safety must be one of {list(SAFETY_MODES)}, got {a.safety!r}")
+        if a.safety == "mask" and not a.prioritized_replay and a.n_steps > 1:
+            raise ConfigError("agent.safety=mask with agent.n_steps > 1 needs agent.prioritized_replay=true")
         self.env.validate()
         return self
 
 
 def level_env_config(config: TrainConfig) -> EnvConfig:
-    """The training env of ``config.level``: its task and its curriculum population."""
+    """The training env of ``config.level``: its task and its curriculum population; with
+    ``agent.safety`` mask the env computes the safety layer's masks (``env.safety.mode`` mask)."""
     env = config.env
     task = dataclasses.replace(env.task, task=task_of_level(config.level), end_at_success=config.train_end_at_success)
+    if config.agent.safety == "mask":
+        env = dataclasses.replace(env, safety=dataclasses.replace(env.safety, mode="mask"))
     return dataclasses.replace(env, task=task, population=curriculum_population(config.level))
 
 
@@ -296,12 +306,13 @@ def _rank(row: dict[str, float]) -> tuple[float, float]:
 EVAL_FIELDS = ("timesteps", "wall_time_s", "episodes", "success", "collision", "timeout", "mean_reward")
 
 
-def evaluate_q_net(q_net, env, seeds) -> dict[str, float]:
-    """Greedy episodes of ``q_net`` in ``env`` (one per seed): outcome rates and mean return."""
+def evaluate_q_net(q_net, env, seeds, masked: bool = False) -> dict[str, float]:
+    """Greedy episodes of ``q_net`` in ``env`` (one per seed): outcome rates and mean return; ``masked``:
+    greedy among the safety layer's allowed actions."""
     from levelk_sumo.evaluation.episodes import run_episode
     from levelk_sumo.agents.store import FrozenPolicy
 
-    greedy = FrozenPolicy(level=0, task="", q_net=q_net, obs_dim=int(env.observation_space.shape[0]))
+    greedy = FrozenPolicy(level=0, task="", q_net=q_net, obs_dim=int(env.observation_space.shape[0]), masked=masked)
     results = [run_episode(env, greedy, seed) for seed in seeds]
     n = len(results)
     return {
@@ -342,7 +353,7 @@ def _make_callback(config: TrainConfig, run_dir: Path, checkpoint: Checkpoint, p
 
         def evaluate(self) -> dict[str, float]:
             seeds = range(config.eval_seed, config.eval_seed + config.eval_episodes)
-            result = evaluate_q_net(self.model.policy.q_net, eval_env, seeds)
+            result = evaluate_q_net(self.model.policy.q_net, eval_env, seeds, masked=config.agent.safety == "mask")
             row = {"timesteps": self.model.num_timesteps, "wall_time_s": round(self.wall_time(), 1), **result}
             append_evaluations(run_dir / "evaluations.csv", [row])
             for key in ("success", "collision", "timeout", "mean_reward"):
@@ -423,7 +434,7 @@ def build_model(config: TrainConfig, env, store: PolicyStore, log_dir: Path):
         exploration_final_eps=a.exploration_final_eps,
         max_grad_norm=a.max_grad_norm, double_q=a.double_q, prioritized_replay=a.prioritized_replay, dueling=a.dueling,
         per_alpha=a.per_alpha, per_beta0=a.per_beta0, per_beta_anneal_steps=config.total_timesteps,
-        overlap_updates=a.overlap_updates,
+        overlap_updates=a.overlap_updates, safety=a.safety,
         policy_kwargs=policy_kwargs, seed=config.seed, device="cpu", verbose=0,
     )
     source = config.level - 2
@@ -435,6 +446,11 @@ def build_model(config: TrainConfig, env, store: PolicyStore, log_dir: Path):
         if meta.get("task") != task_of_level(config.level):
             raise PolicyError(f"level {source} in {store.level_dir(source)} is a {meta.get('task')!r} policy; "
                               f"level {config.level} needs {task_of_level(config.level)!r} weights")
+        donor_safety = "mask" if trained_masked(meta) else "none"
+        if donor_safety != config.agent.safety:
+            raise PolicyError(f"level {config.level} (agent.safety={config.agent.safety}) starts from level {source}'s "
+                              f"weights, but level {source} in {store.level_dir(source)} was trained with "
+                              f"agent.safety={donor_safety}; train it with the same setting into this store first")
         donor = store.load_model(source)
         try:
             model.policy.load_state_dict(donor.policy.state_dict())
@@ -629,7 +645,8 @@ def choose_candidate(config: TrainConfig, checkpoint: Checkpoint, eval_config: E
     from levelk_sumo.evaluation.fanout import EpisodeBatchSpec, LocalBackend, episode_results, policy_files, run_specs
 
     background = policy_files(store, learned_levels(eval_config.population))
-    meta = json.dumps({"level": config.level, "task": task_of_level(config.level)}).encode()
+    meta = json.dumps({"level": config.level, "task": task_of_level(config.level),
+                       "config": {"agent": {"safety": config.agent.safety}}}).encode()
     specs = [EpisodeBatchSpec(config.level, f"candidate_{row['timesteps']}", eval_config,
                               background + ((config.level, (checkpoint.dir / row["model"]).read_bytes(), meta),),
                               config.select_seed, config.select_episodes) for row in rows]
