@@ -66,7 +66,7 @@ class PolicyBank:
 
             try:
                 self._stacked = StackedQNetwork(q_nets)
-            except ValueError:  # architectures differ: fall back to one call per level
+            except (ValueError, AttributeError):  # architectures differ (or are not per-vehicle networks): one call per level
                 self._stacked = None
         self._index = {lv: k for k, lv in enumerate(self.levels)}
 

@@ -8,7 +8,8 @@ One folder per episode (``seed_<seed>`` or ``episode_<n>``)::
                      car, 0 rule-based, k learned level), ids; per decision (D rows):
                      ego_action, v_des (D, n) [m/s], decision_target_lane (D, n),
                      decision_frame (frame index at which the decision was taken), reward,
-                     reward_<component>
+                     reward_<component>; with the safety layer on (``safety.mode`` mask)
+                     ego_action_mask (D, 6), the actions it allowed at each decision
     meta.json        format, seed, resolved config, outcome, total reward, moments
     moments/<k>.snapshot.npz   env.snapshot() after k decisions (no pickle: arrays + one JSON entry)
     moments/<k>.sumo.xml       SUMO's saved state at the same moment (none at k = 0: SUMO
@@ -119,10 +120,12 @@ class RecordEpisode(gym.Wrapper):
         return obs, info
 
     def step(self, action):
+        b = self.base
+        mask = b.action_masks() if b.config.safety.mode == "mask" and self._ep is not None else None  # the one in force
         obs, reward, terminated, truncated, info = self.env.step(action)
-        ep, b = self._ep, self.base
+        ep = self._ep
         if ep is not None:
-            ep["decisions"].append({
+            ep["decisions"].append({**({"action_mask": mask} if mask is not None else {}),
                 "ego_action": int(action), "v_des": b.idm.v_des.copy(), "target_lane": b.target_lanes.copy(),
                 "frame": ep["decision_frame"], "reward": float(reward), **{f"reward_{k}": float(v) for k, v in info["reward_components"].items()},
             })
@@ -192,6 +195,8 @@ class RecordEpisode(gym.Wrapper):
         arrays["v_des"] = np.asarray([d["v_des"] for d in dec], dtype=np.float64).reshape(len(dec), n)
         arrays["decision_target_lane"] = np.asarray([d["target_lane"] for d in dec], dtype=np.int64).reshape(len(dec), n)
         arrays["decision_frame"] = np.asarray([d["frame"] for d in dec], dtype=np.int64)
+        if dec and all("action_mask" in d for d in dec):
+            arrays["ego_action_mask"] = np.asarray([d["action_mask"] for d in dec], dtype=bool)
         for key in sorted({k for d in dec for k in d if k.startswith("reward")}):
             arrays[key] = np.asarray([d.get(key, 0.0) for d in dec], dtype=np.float64)
         np.savez_compressed(folder / "episode.npz", **arrays)

@@ -3,7 +3,10 @@
 One round: run the env (50 level-0 cars, seeded random ego actions, resets included)
 while recording every call it makes to SUMO; replay exactly those calls on a fresh SUMO
 with nothing else computed (the SUMO limit of the same cars and poses); run the level-5
-environment (cars of levels 0..5, learned ones driven by one stacked forward pass).
+environment (cars of levels 0..5, learned ones driven by one stacked forward pass); and both
+again with the safety layer: the level-0 env computing the ego's mask before every decision
+(``safety.mode: mask``; the same episodes, the mask changes no motion), and the level-5 env with
+every learned car masked (one vectorised mask call for all of them per decision).
 Rounds are interleaved and medians reported, since the machine is shared and noisy.
 """
 
@@ -55,6 +58,9 @@ def bench_round(config: EnvConfig, level5: EnvConfig, policies: dict, n_decision
     env = measure_env(config, n_decisions, seed=seed, bridge_wrapper=record)
     limit = replay_sumo_work(env["sumocfg"], recorders[0].calls, seed=seed)
     l5 = measure_env(level5, n_decisions, seed=seed, background_policies=policies)
+    masked = measure_env(with_mask(config), n_decisions, seed=seed)
+    l5_masked = measure_env(level5, n_decisions, seed=seed,
+                            background_policies={lv: dataclasses.replace(p, masked=True) for lv, p in policies.items()})
     return {
         "env_decisions_per_s": env["decisions_per_s"],
         "limit_decisions_per_s": n_decisions / limit["wall_s"],  # the same decisions, SUMO work only
@@ -63,7 +69,16 @@ def bench_round(config: EnvConfig, level5: EnvConfig, policies: dict, n_decision
         "ratio": limit["wall_s"] / env["wall_s"],
         "level5_decisions_per_s": l5["decisions_per_s"],
         "level5_ratio": l5["decisions_per_s"] / env["decisions_per_s"],
+        "masked_decisions_per_s": masked["decisions_per_s"],
+        "mask_ratio": masked["decisions_per_s"] / env["decisions_per_s"],
+        "level5_masked_decisions_per_s": l5_masked["decisions_per_s"],
+        "level5_mask_ratio": l5_masked["decisions_per_s"] / l5["decisions_per_s"],
     }
+
+
+def with_mask(config: EnvConfig) -> EnvConfig:
+    """The config whose env computes the ego's safety mask before every decision."""
+    return dataclasses.replace(config, safety=dataclasses.replace(config.safety, mode="mask"))
 
 
 def level5_policies(level5: EnvConfig, store_root: str | Path | None) -> tuple[dict[int, Any], list[int]]:
@@ -132,6 +147,15 @@ def format_bench(result: dict[str, Any]) -> str:
         f"   (levels {result['levels_learned_in_level5']} learned, {_shipped_text(result)}; rounds: {l5_ratios})",
         f"(SUMO alone, straight-line jam:   {result['synthetic_jam']['decisions_per_s']:8.1f} decisions/s)",
     ]
+    if "mask_ratio" in m:  # results from before the safety layer have no mask lines
+        mask_ratios = ", ".join(f"{r['mask_ratio']:.3f}" for r in rounds)
+        l5_mask_ratios = ", ".join(f"{r['level5_mask_ratio']:.3f}" for r in rounds)
+        rows[-1:-1] = [
+            f"with the safety mask (the ego's): {m['masked_decisions_per_s']:8.1f} decisions/s = {m['mask_ratio']:.3f} x the "
+            f"level-0 env   (the same episodes; rounds: {mask_ratios})",
+            f"level-5, every learned car masked:{m['level5_masked_decisions_per_s']:8.1f} decisions/s = "
+            f"{m['level5_mask_ratio']:.3f} x the level-5 env   (rounds: {l5_mask_ratios})",
+        ]
     if "training" in result:
         t = result["training"]
         rows.append(f"training throughput (LevelKDQN learning, {t['n_envs']} env processes, U{{10..50}} cars): "

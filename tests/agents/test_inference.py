@@ -51,3 +51,26 @@ def test_policy_bank_matches_per_level_actions_and_rejects_mixed_shapes():
     np.testing.assert_array_equal(bank.act(levels, obs), expected)
     with pytest.raises(ValueError, match="differ"):
         StackedQNetwork([q_net(0), q_net(1, slot_hidden=(16, 16))])
+
+
+def test_masked_policies_choose_among_allowed_actions_in_the_bank_and_alone():
+    nets = {1: q_net(1), 3: q_net(3)}
+    obs = observations(30, seed=4)
+    levels = np.where(np.arange(30) % 2 == 0, 3, 1)
+    rng = np.random.default_rng(5)
+    masks = rng.random((30, 6)) < 0.4
+    masks[np.arange(30), rng.integers(0, 6, 30)] = True
+    with torch.no_grad():
+        q = {lv: n(torch.from_numpy(obs)).numpy() for lv, n in nets.items()}
+    expected = np.array([np.flatnonzero(masks[m])[np.argmax(q[lv][m][masks[m]])] for m, lv in enumerate(levels)])
+    masked = {lv: FrozenPolicy(level=lv, task="merge", q_net=n, obs_dim=EGO + SLOTS * SLOT, masked=True) for lv, n in nets.items()}
+    stacked, per_level = PolicyBank(masked), PolicyBank({1: masked[1], 3: masked[3]})
+    per_level._stacked = None  # the one-call-per-level path
+    np.testing.assert_array_equal(stacked.act(levels, obs, masks), expected)
+    np.testing.assert_array_equal(per_level.act(levels, obs, masks), expected)
+    rows = levels == 1
+    np.testing.assert_array_equal(masked[1].act(obs[rows], masks=masks[rows]), expected[rows])
+    assert masked[1](obs[1], masks[1]) == expected[1]
+    unmasked = np.array([np.argmax(q[lv][m]) for m, lv in enumerate(levels)])
+    np.testing.assert_array_equal(stacked.act(levels, obs), unmasked)  # no masks: the greedy actions
+    assert (expected != unmasked).any()  # the masks changed some choices

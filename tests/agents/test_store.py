@@ -29,3 +29,17 @@ def test_every_shipped_model_loads_with_every_pickled_object(level):
 def test_the_shipped_store_is_laid_out_by_training_seed():
     assert 0 in trained_seeds(level=1)
     assert PolicyStore().root.name == "seed0" and PolicyStore().seed == 0
+
+
+def test_the_store_says_which_levels_were_trained_masked(tmp_path):
+    import json
+    import shutil
+
+    from levelk_sumo.agents.store import trained_masked
+
+    assert not trained_masked(PolicyStore().metadata(1)) and not PolicyStore().load(1).masked  # shipped: unmasked
+    shutil.copytree(PolicyStore().level_dir(1), tmp_path / "level1")
+    meta = json.loads((tmp_path / "level1" / "metadata.json").read_text())
+    meta["config"]["agent"]["safety"] = "mask"
+    (tmp_path / "level1" / "metadata.json").write_text(json.dumps(meta))
+    assert trained_masked(meta) and PolicyStore(tmp_path).load(1).masked

@@ -23,8 +23,12 @@ def test_bench_round_replays_the_envs_own_sumo_work():
     assert r["ratio"] > 0 and r["level5_ratio"] > 0
     assert result["levels_learned_in_level5"] == [1, 2, 3, 4, 5]
     assert result["levels_shipped_in_level5"] == []
+    assert r["mask_ratio"] > 0 and r["level5_mask_ratio"] > 0  # the safety layer's cost, in the same round
     text = format_bench(result)
     assert "ratio env / SUMO limit" in text and "[1, 2, 3, 4, 5] untrained stand-ins" in text
+    assert "with the safety mask" in text and "every learned car masked" in text
+    old = {**result, "median": {k: v for k, v in result["median"].items() if "mask" not in k}}
+    assert "safety mask" not in format_bench(old)  # a result from before the safety layer prints as it did
 
 
 def test_the_level5_env_is_driven_by_the_stores_policies_where_it_has_them(tmp_path):

@@ -1,0 +1,103 @@
+"""Collisions unavoidable at spawn in the summaries and every outcome table (results from before the
+criterion render as they did), and the masked-against-unmasked comparison."""
+
+import copy
+import dataclasses
+
+import pytest
+
+from levelk_sumo.errors import ConfigError
+from levelk_sumo.evaluation.across_seeds import summarise_across_seeds
+from levelk_sumo.evaluation.episodes import UNAVOIDABLE, EpisodeResult, format_summary, summarise
+from levelk_sumo.evaluation.safety import compare
+from levelk_sumo.reporting.tables import (
+    format_across_seeds, markdown_table, matrix_legend, outcome_table, readme_body, safety_tables,
+)
+
+
+def results():
+    out = [EpisodeResult(seed=i, outcome="success", steps=20, time=10.0, reward=1.0) for i in range(16)]
+    out += [EpisodeResult(seed=16, outcome="collision", steps=1, time=0.2, reward=-1.0, unavoidable_at_spawn=True),
+            EpisodeResult(seed=17, outcome="collision", steps=9, time=4.5, reward=-1.0),
+            EpisodeResult(seed=18, outcome="timeout", steps=80, time=40.0, reward=0.0),
+            EpisodeResult(seed=19, outcome="collision", steps=2, time=0.6, reward=-1.0)]
+    return out
+
+
+def test_an_old_result_reads_as_not_unavoidable():
+    old = {"seed": 3, "outcome": "collision", "steps": 1, "time": 0.1, "reward": -1.0, "stopped_fraction": 0.0}
+    assert EpisodeResult(**old).unavoidable_at_spawn is False
+
+
+def test_the_summary_counts_the_unavoidable_collisions_apart():
+    s = summarise(results())
+    assert s["collision"]["count"] == 3 and s[UNAVOIDABLE]["count"] == 1
+    assert s[UNAVOIDABLE]["rate"] == pytest.approx(0.05) and s[UNAVOIDABLE]["ci95"][0] < 0.05 < s[UNAVOIDABLE]["ci95"][1]
+    assert "of which unavoidable at spawn: 5.0 %" in format_summary(s)
+
+
+def test_outcome_tables_show_the_column_beside_the_collisions_and_old_summaries_as_before():
+    s = summarise(results())
+    table = outcome_table(s).splitlines()
+    assert table[0].endswith("| unavoidable at spawn (95 % CI) |") and table[1] == "|---|---|---|---|---|"
+    assert table[3].startswith("| collision | 15.0 % |") and table[3].endswith(" 5.0 % (0.9–23.6 %) |")
+    assert table[2].endswith(" – |") and table[4].endswith(" – |")
+    old = {k: v for k, v in s.items() if k != UNAVOIDABLE}
+    assert outcome_table(old).splitlines()[0] == "| outcome | rate | 95 % CI | ego standing (< 0.2 m/s) |"
+    assert all(line.count("|") == 5 for line in outcome_table(old).splitlines())
+
+
+def matrix(with_unavoidable=True, rows=(1, 3), masked=False):
+    cells = []
+    for p in rows:
+        for e in (0, 1):
+            s = summarise(results())
+            if masked:  # the masked level: the avoidable collisions turned into successes
+                s = summarise([dataclasses.replace(r, outcome="success") if r.outcome == "collision" and not r.unavoidable_at_spawn
+                               else r for r in results()])
+            if not with_unavoidable:
+                del s[UNAVOIDABLE]
+            cells.append({"policy": p, "env": e, "key": f"k{p}{e}", "first_seed": 0, **s})
+    return {"rows": list(rows), "columns": [0, 1], "episodes": 20, "base_seed": 3_000_000, "cells": cells,
+            "config": {"scene": {"n_cars": [50, 50]}}, "wall_time_s": 60.0, "backend": "local", "cells_computed": [],
+            "episodes_run": 0, "worker_time_s": 60.0}
+
+
+def test_the_matrix_table_brackets_the_unavoidable_collisions_where_every_cell_has_them():
+    assert markdown_table(matrix()).splitlines()[2] == "| 1 | 80 / 15 (5) / 5 | 80 / 15 (5) / 5 |"
+    assert matrix_legend(matrix()) == "success / collision (of which unavoidable at spawn) / time-out"
+    old = matrix(with_unavoidable=False)
+    assert markdown_table(old).splitlines()[2] == "| 1 | 80 / 15 / 5 | 80 / 15 / 5 |"
+    assert "Each cell: success / collision / time-out rate (%)" in readme_body(old, "make evaluate")
+    mixed = matrix()
+    del mixed["cells"][0][UNAVOIDABLE]
+    assert "(" not in markdown_table(mixed).splitlines()[2]  # only where every cell counts them
+
+
+def test_the_across_seed_estimate_has_them_too():
+    across = summarise_across_seeds({0: results(), 1: results()}, reps=50)
+    assert across[UNAVOIDABLE]["mean"] == pytest.approx(0.05)
+    assert "unavoidable_at_spawn" in format_across_seeds(across)
+
+
+def test_masked_against_unmasked_per_level_pooled_and_by_environment():
+    comparison = compare(matrix(), matrix(masked=True))
+    assert comparison["levels"] == [1, 3] and comparison["columns"] == [0, 1]
+    pooled = comparison["by_level"]["1"]["pooled"]
+    assert pooled["unmasked"]["episodes"] == 40 and pooled["unmasked"]["collision"]["count"] == 6
+    assert pooled["masked"]["collision"]["count"] == pooled["masked"][UNAVOIDABLE]["count"] == 2
+    assert pooled["masked"]["success"]["count"] == 36
+    text = safety_tables(comparison)
+    assert text.startswith("**Level 1**") and "**Level 3**" in text
+    assert "| all 2 (pooled) | unmasked | 80.0 % (" in text and "|  | masked | 90.0 % (" in text
+    assert "unavoidable at spawn (95 % CI)" in text.splitlines()[2]
+
+
+def test_a_comparison_needs_the_same_episodes_and_the_counts():
+    with pytest.raises(ConfigError, match="other episodes"):
+        compare(matrix(), dict(matrix(masked=True), base_seed=1))
+    with pytest.raises(ConfigError, match="no merging level"):
+        compare(matrix(rows=(2,)), matrix(rows=(2,)))
+    with pytest.raises(ConfigError, match="unavoidable-at-spawn"):
+        compare(matrix(with_unavoidable=False), matrix())
+    assert compare(matrix(), copy.deepcopy(matrix()), levels=[3])["levels"] == [3]

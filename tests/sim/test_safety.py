@@ -1,0 +1,130 @@
+"""The safety layer's prediction (levelk_sumo/sim/safety.py) on hand-built scenes: a lane change into a
+car masks exactly the lane changes, an all-masked scene falls back to the least unsafe actions, many
+observers at once give what each gives alone, and the kernel's pieces (box overlap, pruning)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from levelk_sumo.config import EnvConfig, SafetyParams
+from levelk_sumo.sim.collision import boxes_overlap
+from levelk_sumo.sim.drivers import IdmTuple
+from levelk_sumo.sim.physics import lane_table
+from levelk_sumo.sim.road import RoadGeometry
+from levelk_sumo.sim.safety import action_masks, allowed_from_contacts, boxes_overlap_sized, safety_params
+
+ROAD = RoadGeometry("road", 0.0, 1000.0, 3.0, (1.5, 4.5))
+LANES = lane_table(np.array([0.0, 3.0]), np.array([3.0, 6.0]), np.array([1.5, 4.5]))
+SPEEDS = np.array([0.0, 3.0, 5.0])
+BLOCKED = (300.0, 1.5, 0.0, 0.0, 0.0)  # car 1: the blocked car, far ahead
+STAY, CHANGE = [0, 1, 2], [3, 4, 5]
+
+
+def predict(cars, observers=(0,), config=None):
+    """(allowed, contacts) of a scene of cars given as (x, y, speed, heading, steering); car 1 is the blocked car."""
+    params = safety_params(config or EnvConfig(), ROAD)
+    x, y, v, h, d = np.array(cars, dtype=float).T
+    n = len(x)
+    idm = IdmTuple(*(np.full(n, value) for value in (5.0, 1.5, 1.5, 3.0, 2.0, 4.0)))  # the agents' IDM
+    lanes = ROAD.lane_of(y)
+    movable = np.arange(n) != 1
+    return action_masks(np.array(observers), x, y, v * np.cos(h), v * np.sin(h), h, d, lanes, lanes.copy(), movable,
+                        idm, np.zeros(n), LANES, SPEEDS, params)
+
+
+def test_changing_lane_into_a_car_masks_exactly_those_actions():
+    # the ego (car 0) on its lane's centre at 3 m/s, starting to steer up; a car drives beside it in the top lane
+    ego = (100.0, 1.5, 3.0, 0.05, 0.1)
+    allowed, contacts = predict([ego, BLOCKED, (100.0, 4.5, 3.0, 0.0, 0.0)])
+    # changing lane at 3 or 5 m/s would run into it; staying, or "changing" at 0 m/s (it stops before the line), would not
+    assert allowed[0].tolist() == [True, True, True, True, False, False]
+    n_steps = safety_params(EnvConfig(), ROAD)[0]["n_steps"]
+    assert (contacts[0, [4, 5], 0] <= n_steps).all() and (contacts[0, :4, 0] == n_steps + 2).all()
+    # without the car every action is allowed
+    alone, free = predict([ego, BLOCKED])
+    assert alone.all() and (free[0, :, 0] == n_steps + 2).all()
+    # standing across the lane line is masked even on an empty road: it could only wait for that lane's cars
+    leaning, stuck = predict([(100.0, 2.3, 1.0, 0.25, 0.0), BLOCKED])
+    assert not leaning[0, 0] and stuck[0, 0, 0] == n_steps + 1
+
+
+def test_an_empty_road_allows_everything():
+    allowed, _ = predict([(100.0, 1.5, 2.0, 0.0, 0.0), BLOCKED])
+    assert allowed.all()
+
+
+def test_an_all_masked_scene_falls_back_to_the_latest_contact_of_the_bodies():
+    # the ego already leans far into the top lane, a top-lane car 2 m behind it: every action is predicted to touch
+    cars = [(100.0, 2.4, 2.0, 0.3, 0.1), BLOCKED, (98.0, 4.5, 2.0, 0.0, 0.0)]
+    allowed, contacts = predict(cars)
+    n_steps = safety_params(EnvConfig(), ROAD)[0]["n_steps"]
+    grown, bodies = contacts[0, :, 0], contacts[0, :, 1]
+    assert (grown <= n_steps).all()  # no action is safe ...
+    assert allowed[0].any() and not allowed[0].all()  # ... yet some are allowed: the least unsafe ones
+    assert allowed[0].tolist() == (bodies == bodies.max()).tolist()  # here the bodies' latest contact decides alone
+    assert allowed[0].tolist() == [True, True, True, True, False, False]
+
+
+def test_the_fallback_order_bodies_first_then_the_grown_footprint():
+    n = 20
+    contacts = np.array([[[5, 8], [6, 8], [3, 9], [4, 9], [2, 2], [n + 2, n + 1]],  # 5: safe
+                         [[5, 8], [6, 8], [3, 9], [4, 9], [2, 2], [n + 1, n + 1]]])  # 5: stuck, no contact
+    allowed = allowed_from_contacts(contacts[..., 0], contacts[..., 1], n)
+    assert allowed[0].tolist() == [False] * 5 + [True]  # a safe action: only it
+    assert allowed[1].tolist() == [False] * 5 + [True]  # none safe: no contact at all beats every contact
+    contacts[1, 5] = [3, 9]
+    allowed = allowed_from_contacts(contacts[..., 0], contacts[..., 1], n)
+    assert allowed[1].tolist() == [False, False, False, True, False, False]  # bodies touch latest (9), then grown latest (4)
+
+
+def test_many_observers_at_once_give_what_each_gives_alone():
+    rng = np.random.default_rng(3)
+    cars = [(100.0, 1.5, 1.0, 0.0, 0.0), BLOCKED]
+    for lane_y in (1.5, 4.5):
+        for x in np.arange(60.0, 130.0, 6.5):
+            cars.append((x + rng.uniform(-1, 1), lane_y + rng.uniform(-0.6, 0.6), rng.uniform(0, 3),
+                         rng.uniform(-0.15, 0.15), rng.uniform(-0.1, 0.1)))
+    observers = [0] + list(range(2, len(cars), 3))
+    together, contacts = predict(cars, observers)
+    assert not together.all()  # the dense scene masks something
+    for row, i in enumerate(observers):
+        alone, own = predict(cars, [i])
+        assert (alone[0] == together[row]).all() and (own[0] == contacts[row]).all()
+
+
+def test_a_far_car_changes_nothing_and_the_blocked_car_never_moves():
+    scene = [(100.0, 2.1, 3.0, 0.1, 0.1), BLOCKED, (100.0, 4.5, 3.0, 0.0, 0.0)]
+    allowed, contacts = predict(scene)
+    far_allowed, far_contacts = predict(scene + [(400.0, 4.5, 5.0, 0.0, 0.0)])
+    assert (allowed == far_allowed).all() and (contacts == far_contacts).all()
+    # the blocked car right ahead: driving on at 5 m/s would hit it only if it moved towards the ego
+    stuck_ahead, c = predict([(100.0, 1.5, 0.0, 0.0, 0.0), (106.0, 1.5, 0.0, 0.0, 0.0)])
+    assert stuck_ahead[0, STAY].all()
+
+
+def test_a_longer_horizon_masks_no_less():
+    cars = [(100.0, 1.9, 2.0, 0.15, 0.05), BLOCKED, (92.0, 4.5, 2.5, 0.0, 0.0), (112.0, 4.4, 1.0, 0.0, 0.0)]
+    short = dataclasses.replace(EnvConfig(), safety=SafetyParams(horizon=1.0))
+    longer = dataclasses.replace(EnvConfig(), safety=SafetyParams(horizon=3.0))
+    (a_short, c_short), (a_long, c_long) = predict(cars, config=short), predict(cars, config=longer)
+    safe_long = c_long[0, :, 0] > 31
+    assert not (safe_long & ~(c_short[0, :, 0] > 11)).any()  # safe over 3 s implies safe over 1 s
+
+
+def test_sized_boxes_agree_with_the_collision_test():
+    rng = np.random.default_rng(0)
+    for _ in range(2000):
+        xa, ya, xb, yb = rng.uniform(-4, 4, 4)
+        ha, hb = rng.uniform(-np.pi, np.pi, 2)
+        assert boxes_overlap_sized(xa, ya, ha, 2.0, 0.9, xb, yb, hb, 2.0, 0.9) == boxes_overlap(xa, ya, ha, xb, yb, hb, 4.0, 1.8)
+    assert boxes_overlap_sized(0.0, 0.0, 0.0, 2.0, 0.9, 6.0, 0.0, 0.0, 4.0, 0.9)  # a long box reaches further
+    assert not boxes_overlap_sized(0.0, 0.0, 0.0, 2.0, 0.9, 6.5, 0.0, 0.0, 4.0, 0.9) is True
+
+
+def test_the_parameters_follow_the_config():
+    config = dataclasses.replace(EnvConfig(), safety=SafetyParams(horizon=1.5, follower_reaction=0.3))
+    p = safety_params(config, ROAD)[0]
+    assert p["n_steps"] == 15 and p["action_steps"] == 5 and p["reaction_steps"] == 3
+    with pytest.raises(Exception, match="safety.mode"):
+        dataclasses.replace(EnvConfig(), safety=SafetyParams(mode="maybe")).validate()
