@@ -8,7 +8,7 @@ SEEDS ?= 0
 ARGS ?=
 
 .PHONY: help install system-deps net test test-fast smoke bench baseline train-level curriculum evaluate-level \
-        evaluate plots claims replay ablation wheel clean
+        evaluate plots claims replay ablation train-masked evaluate-masked wheel clean
 
 help:
 	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*##/\t/'
@@ -68,6 +68,20 @@ ablation: ## vanilla DQN at level 1, the full agent's budget: train (resumes), e
 	$(CLI) train-level --level 1 --store results/ablation/vanilla --runs runs/ablation $(ABLATION_SETTINGS) $(ARGS)
 	$(CLI) evaluate-level --level 1 --episodes $(EPISODES) --store results/ablation/vanilla --readme-section ablation --update-readme
 	$(CLI) plots --ablation results/ablation/vanilla --update-readme
+
+MASKED_STORE ?= policies_masked
+DENSE = --set scene.gap=[0.4,3.0]
+train-masked: ## train merging level LEVEL (1, then 3, then 5) with the safety layer into MASKED_STORE (resumes; docs/safety.md)
+	$(CLI) train-level --level $(LEVEL) --seeds $(SEEDS) --store $(MASKED_STORE) --runs runs_masked \
+	  --config configs/train/level$(LEVEL)_masked.yaml $(ARGS)
+
+evaluate-masked: ## masked levels 1, 3, 5 in the shipped environments and denser traffic, against the unmasked (publishes)
+	$(CLI) evaluate --levels 1,3,5 --policy-store $(MASKED_STORE) --episodes $(EPISODES) --out results/matrix_masked $(ARGS)
+	$(CLI) safety-table --masked results/matrix_masked --policy-store $(MASKED_STORE) --update-readme
+	$(CLI) evaluate --levels 1,3,5 --policy-store $(MASKED_STORE) --episodes $(EPISODES) $(DENSE) --out results/matrix_masked_dense $(ARGS)
+	$(CLI) evaluate --levels 1,3,5 --episodes $(EPISODES) $(DENSE) --out results/matrix_dense $(ARGS)
+	$(CLI) safety-table --unmasked results/matrix_dense --masked results/matrix_masked_dense --policy-store $(MASKED_STORE) \
+	  --readme-section safety_dense --out results/safety/comparison_dense.json --update-readme
 
 wheel: ## build the wheel (scenario and shipped policies inside) into dist/
 	$(PIP) wheel -q --no-deps -w dist .

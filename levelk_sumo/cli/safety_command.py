@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from levelk_sumo.cli.common import OUTPUTS, SHIPPED_RESULTS, add_publish_arg, add_store_args, results_dir, store_of
+from levelk_sumo.cli.common import SHIPPED_RESULTS, add_publish_arg, add_store_args, results_dir, store_of
 from levelk_sumo.evaluation.fanout import make_backend
 from levelk_sumo.evaluation.matrix import parse_levels
 from levelk_sumo.evaluation.safety import compare, fill_unavoidable, read_matrix
@@ -33,7 +33,7 @@ def cmd_safety_table(ns) -> int:
     out.write_text(json.dumps(comparison, indent=1))
     print(f"wrote {out}")
     if ns.update_readme:
-        replace_section("safety", safety_section(comparison, out))
+        replace_section(ns.readme_section, safety_section(comparison, out))
     return 0
 
 
@@ -60,8 +60,10 @@ def add_command(sub) -> None:
     p.add_argument("--ray-address", default=None)
     p.add_argument("--out", default=None, help="comparison JSON (default: outputs/safety/comparison.json; "
                    "results/safety/ with --update-readme)")
+    p.add_argument("--readme-section", default="safety", help="docs section to fill (default safety; safety_dense for the "
+                   "denser traffic)")
     add_publish_arg(p, "results/safety/comparison.json and the safety section of docs/safety.md")
     p.set_defaults(func=cmd_safety_table)
 
 
-__all__ = ["add_command", "cmd_safety_table", "safety_section", "OUTPUTS"]
+__all__ = ["add_command", "cmd_safety_table", "safety_section"]

@@ -120,8 +120,7 @@ def compare(unmasked: dict[str, Any], masked: dict[str, Any], levels: list[int] 
                 for name in COLUMNS:
                     pooled[v][name] += counts[name]
                 pooled_n[v] += c["episodes"]
-        rows["pooled"] = {v: _entry(pooled[v], pooled_n[v]) for v in VARIANTS}
-        out["by_level"][str(level)] = rows
+        out["by_level"][str(level)] = {"pooled": {v: _entry(pooled[v], pooled_n[v]) for v in VARIANTS}, **rows}
     return out
 
 

@@ -22,6 +22,7 @@ SECTION_PAGES = {
     "docs/results.md": ["baseline", "level1", "headroom1", "ablation", "level2", "level3", "headroom3", "level4",
                         "level5", "headroom5", "claims_policy_traffic", "matrix", "seeds", "matrix_seeds"],
     "docs/performance.md": ["bench"],
+    "docs/safety.md": ["safety", "safety_dense"],
 }
 
 # Files a project command produces that a page may link to before the command has run.

@@ -100,3 +100,20 @@ def test_level_2_evaluates_the_same_in_both_traffics_as_the_results_page_says():
     for key in ("success", "collision", "timeout", "mean_reward", "mean_time"):
         assert policy[key] == cruise[key], key
     assert any("`results/evaluate_level/level2-53fda054.json`" in page.read_text() for page in documents())
+
+
+@pytest.mark.parametrize("name", ["safety", "safety_dense"])
+def test_a_safety_section_is_its_comparison_file_or_not_computed_yet(name):
+    """docs/safety.md's masked-against-unmasked tables: written by safety-table --update-readme from the
+    comparison file they name, or the placeholder until the masked levels are trained."""
+    import re
+    from pathlib import Path
+
+    from levelk_sumo.cli.safety_command import safety_section
+
+    body = section(name)
+    if body.startswith("Not computed yet"):
+        return
+    source = re.search(r"computed into `([^`]+)`", body).group(1)
+    comparison = json.loads((REPO_ROOT / source).read_text())
+    assert body == safety_section(comparison, REPO_ROOT / Path(source)).rstrip()
