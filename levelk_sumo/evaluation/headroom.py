@@ -34,8 +34,9 @@ def play(env, policy: Callable[[np.ndarray], int], seed: int, eps: float, rng: n
     """One episode of ``policy`` with seed ``seed``, each action replaced with probability ``eps``."""
     obs, info = env.reset(seed=int(seed))
     previous = 0
+    masked = bool(getattr(policy, "masked", False))  # a level trained with the safety layer acts on its masks
     while True:
-        action = policy(obs)
+        action = policy(obs, env.unwrapped.action_masks()) if masked else policy(obs)
         if eps > 0 and rng.random() < eps:
             action = int(rng.integers(env.action_space.n)) if rng.random() < 0.5 else previous
         previous = int(action)

@@ -202,8 +202,8 @@ def continue_from(rec: Recording, step: int, gui: bool = False, ego_policy: EgoP
         env.sim_step_listeners.append(on_step)
         outcome, decisions, reward = env.outcome, 0, 0.0
         while outcome is None and not viewer.quit and (max_decisions is None or decisions < max_decisions):
-            if ego_policy is not None:
-                action = int(ego_policy(obs))
+            if ego_policy is not None:  # a level trained with the safety layer acts on its masks
+                action = int(ego_policy(obs, env.action_masks()) if getattr(ego_policy, "masked", False) else ego_policy(obs))
             elif decisions < len(recorded_actions):
                 action = int(recorded_actions[decisions])
             else:

@@ -100,11 +100,16 @@ def boxes_overlap_sized(xa, ya, ha, la, wa, xb, yb, hb, lb, wb):
     """Do two oriented rectangles overlap (touching counts)?  Centres (m), headings (rad), half
     lengths ``la``, ``lb`` and half widths ``wa``, ``wb`` (m).  Separating-axis theorem on the four
     edge normals, as :func:`~levelk_sumo.sim.collision.boxes_overlap` for boxes of any sizes."""
+    return _overlap_cs(xa, ya, np.cos(ha), np.sin(ha), la, wa, xb, yb, np.cos(hb), np.sin(hb), lb, wb)
+
+
+@njit(cache=True)
+def _overlap_cs(xa, ya, ca, sa, la, wa, xb, yb, cb, sb, lb, wb):
+    """:func:`boxes_overlap_sized` with each heading given by its cosine and sine."""
     dx, dy = xb - xa, yb - ya
     reach = np.hypot(la, wa) + np.hypot(lb, wb)
     if dx * dx + dy * dy > reach * reach:
         return False
-    ca, sa, cb, sb = np.cos(ha), np.sin(ha), np.cos(hb), np.sin(hb)
     c = abs(ca * cb + sa * sb)  # |cos D|
     s = abs(sa * cb - ca * sb)  # |sin D|
     return (
@@ -155,6 +160,7 @@ def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lan
     # neighbour_brake (rear bound) and speeding up at neighbour_accel (front bound, unless it follows the observer)
     lo = np.empty((K + 1, n, 4))  # x, y, heading, longitudinal speed
     free = np.empty((K + 1, n, 6))  # x, y, vx, vy, heading, steering
+    box = np.empty((K + 1, n, 6))  # x, y, cos and sin of the heading, half length and half width
     half_l_obs, half_w_obs = 0.5 * L + p.margin_long, 0.5 * W + p.margin_lat
     r_obs, r_car = np.hypot(half_l_obs, half_w_obs), np.hypot(0.5 * L, 0.5 * W)
     # neighbours that could reach an observer within the horizon, by the bounds of both cars' travel
@@ -185,6 +191,10 @@ def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lan
                     p.max_steering, p.max_steering_rate, p.max_heading, ty - fy, p.settle_factor)
             lo[k, j, 0], lo[k, j, 1], lo[k, j, 2], lo[k, j, 3] = lx, ly, lh, lvx
             free[k, j, 0], free[k, j, 1], free[k, j, 2], free[k, j, 3], free[k, j, 4], free[k, j, 5] = fx, fy, fvx, fvy, fh, fd
+            # the box of a car free at its front bound is the same for every observer and action
+            bx, by, bh, bl, bw = _bound_box(lx, ly, lh, fx, fy, fh, L, W)
+            box[k, j, 0], box[k, j, 1], box[k, j, 2], box[k, j, 3] = bx, by, np.cos(bh), np.sin(bh)
+            box[k, j, 4], box[k, j, 5] = bl, bw
     nearby = np.empty(n, dtype=np.int64)
     own = np.empty((n, 6))  # a follower's front bound, once it departs from the free one
     follow = np.empty(n, dtype=np.int64)  # steps it has followed the observer (-1: not following)
@@ -236,6 +246,7 @@ def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lan
                                                          p.max_steering, p.max_steering_rate, p.max_heading,
                                                          target_y - oy, p.settle_factor)
                 o_lane = _lane(oy, p.y_min, p.lane_width, n_lanes)
+                oc, os_ = np.cos(oh), np.sin(oh)
                 for c in range(count):
                     j = nearby[c]
                     # the front bound: free, unless the car follows the observer in its lane (it was behind it at the
@@ -259,10 +270,14 @@ def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lan
                                 own[j, f] = free[k, j, f]
                     else:
                         follow[j] = -1
-                    bx, by, bh, bl, bw = _bound_box(lo[k, j, 0], lo[k, j, 1], lo[k, j, 2], hx, hy, hh, L, W)
-                    if contact > K and boxes_overlap_sized(ox, oy, oh, half_l_obs, half_w_obs, bx, by, bh, bl, bw):
+                    if departed[j]:
+                        bx, by, bh, bl, bw = _bound_box(lo[k, j, 0], lo[k, j, 1], lo[k, j, 2], hx, hy, hh, L, W)
+                        bc, bs = np.cos(bh), np.sin(bh)
+                    else:
+                        bx, by, bc, bs, bl, bw = box[k, j, 0], box[k, j, 1], box[k, j, 2], box[k, j, 3], box[k, j, 4], box[k, j, 5]
+                    if contact > K and _overlap_cs(ox, oy, oc, os_, half_l_obs, half_w_obs, bx, by, bc, bs, bl, bw):
                         contact = k
-                    if contact <= K and boxes_overlap_sized(ox, oy, oh, 0.5 * L, 0.5 * W, bx, by, bh, bl, bw):
+                    if contact <= K and _overlap_cs(ox, oy, oc, os_, 0.5 * L, 0.5 * W, bx, by, bc, bs, bl, bw):
                         touch = k
                         break
                 if touch <= K:
