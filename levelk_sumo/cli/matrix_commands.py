@@ -63,7 +63,7 @@ def cmd_evaluate(ns) -> int:
     print(f"wrote {out / 'matrix.json'} and {out / 'matrix.csv'}; {len(matrix['cells_computed'])} cell(s) computed, "
           f"{len(matrix['cells']) - len(matrix['cells_computed'])} read back from {out / 'cells'}")
     if not ns.no_plots:
-        make_figures(matrix, store, figures)
+        make_figures(matrix, policy_store or store, figures)  # the training curves of the rows' levels
     if ns.update_readme:
         if not standard or policy_store is not None:
             print("docs not updated: only the standard 50-car matrix of the shipped store goes there")
