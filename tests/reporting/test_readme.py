@@ -133,3 +133,18 @@ def test_the_sumo_traffic_sections_are_their_results_once_computed():
         assert body.startswith(traffic_table_body(table, "", "").split("\n\n")[0])
     else:
         assert "traffic-table --level 1" in section("traffic_table")
+@pytest.mark.parametrize("name", ["safety", "safety_dense"])
+def test_a_safety_section_is_its_comparison_file_or_not_computed_yet(name):
+    """docs/safety.md's masked-against-unmasked tables: written by safety-table --update-readme from the
+    comparison file they name, or the placeholder until the masked levels are trained."""
+    import re
+    from pathlib import Path
+
+    from levelk_sumo.cli.safety_command import safety_section
+
+    body = section(name)
+    if body.startswith("Not computed yet"):
+        return
+    source = re.search(r"computed into `([^`]+)`", body).group(1)
+    comparison = json.loads((REPO_ROOT / source).read_text())
+    assert body == safety_section(comparison, REPO_ROOT / Path(source)).rstrip()
