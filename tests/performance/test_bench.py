@@ -29,6 +29,9 @@ def test_bench_round_replays_the_envs_own_sumo_work():
     # the SUMO-traffic env and its limit in the same run
     assert r["sumo_ratio"] > 0 and r["sumo_to_paper"] > 0 and r["sumo_limit_decisions_per_s"] > 0
     assert "SUMO-traffic env" in text and "its SUMO limit (same traffic, same moveToXY calls)" in text
+    assert "with the safety mask" in text and "every learned car masked" in text
+    old = {**result, "median": {k: v for k, v in result["median"].items() if "mask" not in k}}
+    assert "safety mask" not in format_bench(old)  # a result from before the safety layer prints as it did
 
 
 def test_the_sumo_limit_replays_the_same_sumo_traffic():
@@ -60,9 +63,6 @@ def test_the_sumo_limit_replays_the_same_sumo_traffic():
     finally:
         SumoBridge.step = original_step
     np.testing.assert_array_equal(replayed["state"]["x"], seen["x"])
-    assert "with the safety mask" in text and "every learned car masked" in text
-    old = {**result, "median": {k: v for k, v in result["median"].items() if "mask" not in k}}
-    assert "safety mask" not in format_bench(old)  # a result from before the safety layer prints as it did
 
 
 def test_the_level5_env_is_driven_by_the_stores_policies_where_it_has_them(tmp_path):
