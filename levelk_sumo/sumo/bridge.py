@@ -604,17 +604,7 @@ class SumoBridge:
         yf = (y if self.lane_box else y + self._half_len * s).tolist()
         ang = (90.0 - np.degrees(heading)).tolist()
         ln = np.asarray(lanes, dtype=np.int64).tolist()
-        move = api.vehicle.moveToXY
-        edge = self.edge_id
-        ids = self._ids
-        if speed is None:
-            for vid, lane, a, b, g in zip(ids, ln, xf, yf, ang):
-                move(vid, edge, lane, a, b, g, 2)
-        else:
-            set_speed = api.vehicle.setSpeed
-            for vid, lane, a, b, g, v in zip(ids, ln, xf, yf, ang, np.asarray(speed, dtype=float).tolist()):
-                move(vid, edge, lane, a, b, g, 2)
-                set_speed(vid, v)
+        self._move(api, self._ids, ln, xf, yf, ang, speed)
 
     def set_poses_of(
         self,
@@ -639,14 +629,18 @@ class SumoBridge:
         if key != self._index_ids[0]:  # the env moves the same cars every step
             self._index_ids = (key, [self._ids[k] for k in index.tolist()])
         ids = self._index_ids[1]
+        self._move(api, ids, np.asarray(lanes, dtype=np.int64).tolist(), xf, yf, ang, speed)
+
+    def _move(self, api, ids, lanes: list, x_front: list, y_front: list, angles: list, speed) -> None:
+        """moveToXY (keepRoute 2) of each car to its front-bumper point (m) and SUMO angle (deg), and
+        its speed (m/s) when given."""
         move, edge = api.vehicle.moveToXY, self.edge_id
-        ln = np.asarray(lanes, dtype=np.int64).tolist()
         if speed is None:
-            for vid, lane, a, b, g in zip(ids, ln, xf, yf, ang):
+            for vid, lane, a, b, g in zip(ids, lanes, x_front, y_front, angles):
                 move(vid, edge, lane, a, b, g, 2)
         else:
             set_speed = api.vehicle.setSpeed
-            for vid, lane, a, b, g, v in zip(ids, ln, xf, yf, ang, np.asarray(speed, dtype=float).tolist()):
+            for vid, lane, a, b, g, v in zip(ids, lanes, x_front, y_front, angles, np.asarray(speed, dtype=float).tolist()):
                 move(vid, edge, lane, a, b, g, 2)
                 set_speed(vid, v)
 
