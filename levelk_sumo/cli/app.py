@@ -187,10 +187,21 @@ def _evaluation_path(ns: argparse.Namespace, store, level: int, config: EnvConfi
         return Path(ns.out)
     own = ns.env_level is None and not ns.set and not ns.config
     if own and (ns.update_readme or not store.root.resolve().is_relative_to(shipped_policies().resolve())):
-        return store.level_dir(level) / "evaluation.json"
+        path = store.level_dir(level) / "evaluation.json"
+        if not (getattr(ns, "seeds", None) is not None and _other_episodes(path, ns)):
+            return path
+        # an evaluation over seeds on other episodes than a level's own evaluation: a file of its own
     digest = hashlib.sha256(json.dumps(identity_dict(config), sort_keys=True).encode())
     digest.update((store.level_dir(level) / "model.zip").read_bytes())  # another store's policy: another file
     return results_dir(ns) / "evaluate_level" / f"level{level}-{digest.hexdigest()[:8]}.json"
+
+
+def _other_episodes(path: Path, ns: argparse.Namespace) -> bool:
+    """Does the evaluation at ``path`` exist and cover other episodes than ``ns`` asks for?"""
+    if not path.is_file():
+        return False
+    saved = json.loads(path.read_text())
+    return (saved.get("episodes"), saved.get("first_seed")) != (ns.episodes, ns.seed)
 
 
 def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
@@ -242,7 +253,8 @@ def evaluate_one_seed(ns: argparse.Namespace, level: int, store: PolicyStore) ->
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(summary, indent=2))
     print(f"wrote {out}")
-    if ns.update_readme and store.seed in (0, None):  # the docs' level sections are of seed 0, the first shipped run
+    if ns.update_readme and store.seed in (0, None) and getattr(ns, "seeds", None) is None:
+        # the docs' level sections: seed 0 (the first shipped run), evaluated on its own (not in an evaluation over seeds)
         meta = store.metadata(level)
         shipped = meta.get("shipped", {})
         body = outcome_table(summary) + (

@@ -101,3 +101,24 @@ def test_claims_of_another_matrix_are_the_matrix_claims_alone(tmp_path, capsys):
     assert main(["claims", "--matrix", str(tmp_path / "matrix.json")]) == 0
     table = capsys.readouterr().out
     assert "… regardless of the environment" in table and "own training population" not in table  # not the store's
+
+
+def test_an_evaluation_over_seeds_keeps_a_level_s_own_evaluation_of_other_episodes(tmp_path):
+    import argparse
+    import shutil
+
+    import levelk_sumo.cli.app as cli
+    from levelk_sumo.agents.store import PolicyStore
+    from levelk_sumo.config import EnvConfig
+
+    store = PolicyStore(tmp_path / "store" / "seed0")
+    shutil.copytree(PolicyStore().level_dir(1), store.level_dir(1))
+    (store.level_dir(1) / "evaluation.json").write_text(json.dumps({"episodes": 2000, "first_seed": 2_000_000}))
+    ns = argparse.Namespace(out=None, env_level=None, set=None, config=None, update_readme=True, training_seed=0,
+                            seeds="all", episodes=500, seed=2_000_000)
+    kept = cli._evaluation_path(ns, store, 1, EnvConfig())
+    assert kept != store.level_dir(1) / "evaluation.json" and kept.parent.name == "evaluate_level"
+    same = argparse.Namespace(**{**vars(ns), "episodes": 2000})
+    assert cli._evaluation_path(same, store, 1, EnvConfig()) == store.level_dir(1) / "evaluation.json"
+    single = argparse.Namespace(**{**vars(ns), "seeds": None})  # one level on purpose: it replaces its own file
+    assert cli._evaluation_path(single, store, 1, EnvConfig()) == store.level_dir(1) / "evaluation.json"
