@@ -1,0 +1,14 @@
+"""docs/results.md's table over training seeds is what results/seeds/level<k>.json render to."""
+
+from levelk_sumo.reporting.documents import read_section
+from levelk_sumo.reporting.tables import seeds_table
+from levelk_sumo.resources import CHECKOUT
+
+
+def test_the_seeds_section_is_its_result_files_or_not_computed_yet():
+    body = read_section("seeds")
+    folder = CHECKOUT / "results" / "seeds"
+    if not list(folder.glob("level*.json")):
+        assert body.startswith("Not computed yet")
+        return
+    assert body.rstrip() == seeds_table(folder).rstrip()
