@@ -23,20 +23,6 @@ def config(n_cars=(10, 10), task="merge", **kw):
     return EnvConfig(scene=SceneParams(n_cars=n_cars), task=TaskParams(task=task), **kw)
 
 
-@pytest.fixture
-def make_env():
-    envs = []
-
-    def make(cfg=None, **kw):
-        env = LevelKMergeEnv(cfg or config(), **kw)
-        envs.append(env)
-        return env
-
-    yield make
-    for env in envs:
-        env.close()
-
-
 def run(env, policy, seed):
     obs, info = env.reset(seed=seed)
     trace = [obs]

@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 
 from levelk_sumo.config import EnvConfig, PopulationParams, load_config
-from levelk_sumo.envs.merge_env import LevelKMergeEnv
 from levelk_sumo.sim.spawn import BLOCKED, EGO, FIRST_BACKGROUND
 
 pytestmark = [pytest.mark.sumo]
@@ -15,20 +14,6 @@ STAY_0, STAY_3, STAY_5, CHANGE_0, CHANGE_3, CHANGE_5 = range(6)
 
 def config(n_cars=(10, 10), **overrides) -> EnvConfig:
     return load_config(EnvConfig, None, {"scene.n_cars": f"[{n_cars[0]},{n_cars[1]}]", "traffic": "sumo", **overrides})
-
-
-@pytest.fixture
-def make_env():
-    envs = []
-
-    def make(cfg=None, **kw):
-        env = LevelKMergeEnv(cfg or config(), **kw)
-        envs.append(env)
-        return env
-
-    yield make
-    for env in envs:
-        env.close()
 
 
 def run(env, policy, seed):
