@@ -9,8 +9,8 @@ limit replays the env's vehicle types, cars, moveToXY calls and ghosts, so SUMO 
 traffic with nothing else computed); and the first pair again with the safety layer: the level-0
 env computing the ego's mask before every decision (``safety.mode: mask``; the same episodes, the
 mask changes no motion), and the level-5 env with every learned car masked (one vectorised mask
-call for all of them per decision).  Rounds are interleaved and medians reported, since the
-machine is shared and noisy.
+call for all of them per decision).  After one short unreported warm-up round, rounds are
+interleaved and medians reported, since the machine is shared and noisy.
 """
 
 from __future__ import annotations
@@ -27,11 +27,23 @@ from levelk_sumo.config import EnvConfig
 
 
 def measure_env(config: EnvConfig, n_decisions: int, seed: int = 0, bridge_wrapper=None, background_policies=None) -> dict:
-    """Decisions/s of the env (resets included) with seeded random ego actions."""
+    """Decisions/s of the env (resets included) with seeded random ego actions, and the wall time
+    (s) its safety-layer mask calls took (``mask_s``; 0 when nothing is masked)."""
     from levelk_sumo.envs.merge_env import LevelKMergeEnv
 
     env = LevelKMergeEnv(config, bridge_wrapper=bridge_wrapper, background_policies=background_policies)
     rng = np.random.default_rng(seed)
+    mask_time = [0.0]
+    compute_masks = env.compute_masks
+
+    def timed_compute_masks(cars):
+        t = time.perf_counter()
+        try:
+            return compute_masks(cars)
+        finally:
+            mask_time[0] += time.perf_counter() - t
+
+    env.compute_masks = timed_compute_masks  # the ego's and the learned cars' masks both go through it
     try:
         env.reset(seed=seed)
         actions = rng.integers(0, env.action_space.n, size=n_decisions)
@@ -47,7 +59,7 @@ def measure_env(config: EnvConfig, n_decisions: int, seed: int = 0, bridge_wrapp
     finally:
         env.close()
     return {"decisions_per_s": n_decisions / wall, "wall_s": wall, "cpu_s": cpu, "episodes": episodes,
-            "sumocfg": str(sumocfg)}
+            "sumocfg": str(sumocfg), "mask_s": mask_time[0]}
 
 
 def env_and_limit(config: EnvConfig, n_decisions: int, seed: int) -> tuple[dict, dict]:
@@ -84,6 +96,11 @@ def bench_round(config: EnvConfig, level5: EnvConfig, policies: dict, n_decision
         "mask_ratio": masked["decisions_per_s"] / env["decisions_per_s"],
         "level5_masked_decisions_per_s": l5_masked["decisions_per_s"],
         "level5_mask_ratio": l5_masked["decisions_per_s"] / l5["decisions_per_s"],
+        # the mask's own time, timed around each call: per decision (µs) and its share of the run
+        "mask_us_per_decision": 1e6 * masked["mask_s"] / n_decisions,
+        "mask_share": masked["mask_s"] / masked["wall_s"],
+        "level5_mask_us_per_decision": 1e6 * l5_masked["mask_s"] / n_decisions,
+        "level5_mask_share": l5_masked["mask_s"] / l5_masked["wall_s"],
     }
     if sumo_traffic:
         sumo_env, sumo_limit = env_and_limit(dataclasses.replace(config, traffic="sumo"), n_decisions, seed)
@@ -133,6 +150,9 @@ def run_bench(config: EnvConfig, n_decisions: int = 2000, rounds: int = 3, seed:
     level5 = dataclasses.replace(config, population=curriculum_population(6))
     policies, shipped = level5_policies(level5, store_root)
     config = dataclasses.replace(config, traffic="paper")  # the paper-traffic env; the SUMO-traffic one beside it
+    # a short unreported round first: the first env of a process pays for numba's cache loads and
+    # torch's first passes, which otherwise land in round 1's env alone and skew its ratios
+    bench_round(config, level5, policies, min(100, n_decisions), seed, sumo_traffic)
     per_round = [bench_round(config, level5, policies, n_decisions, seed, sumo_traffic) for _ in range(rounds)]
     median = {k: statistics.median(r[k] for r in per_round) for k in per_round[0]}
     n_cars = config.scene.n_cars[0]
@@ -181,6 +201,12 @@ def format_bench(result: dict[str, Any]) -> str:
             f"level-5, every learned car masked:{m['level5_masked_decisions_per_s']:8.1f} decisions/s = "
             f"{m['level5_mask_ratio']:.3f} x the level-5 env   (rounds: {l5_mask_ratios})",
         ]
+        if "mask_us_per_decision" in m:
+            rows[-1:-1] = [
+                f"  the mask's own time, timed per call: {m['mask_us_per_decision']:.0f} µs per decision for the ego "
+                f"({100 * m['mask_share']:.1f} % of that run), {m['level5_mask_us_per_decision']:.0f} µs for every "
+                f"learned car of the level-5 env ({100 * m['level5_mask_share']:.1f} %)",
+            ]
     if "sumo_env_decisions_per_s" in m:
         sumo_ratios = ", ".join(f"{r['sumo_ratio']:.3f}" for r in rounds)
         rows += [

@@ -24,12 +24,15 @@ def test_bench_round_replays_the_envs_own_sumo_work():
     assert result["levels_learned_in_level5"] == [1, 2, 3, 4, 5]
     assert result["levels_shipped_in_level5"] == []
     assert r["mask_ratio"] > 0 and r["level5_mask_ratio"] > 0  # the safety layer's cost, in the same round
+    assert 0 < r["mask_share"] < 1 and 0 < r["level5_mask_share"] < 1  # the mask's own time, timed per call
+    assert r["mask_us_per_decision"] > 0 and r["level5_mask_us_per_decision"] > 0
     text = format_bench(result)
     assert "ratio env / SUMO limit" in text and "[1, 2, 3, 4, 5] untrained stand-ins" in text
     # the SUMO-traffic env and its limit in the same run
     assert r["sumo_ratio"] > 0 and r["sumo_to_paper"] > 0 and r["sumo_limit_decisions_per_s"] > 0
     assert "SUMO-traffic env" in text and "its SUMO limit (same traffic, same moveToXY calls)" in text
     assert "with the safety mask" in text and "every learned car masked" in text
+    assert "the mask's own time" in text
     old = {**result, "median": {k: v for k, v in result["median"].items() if "mask" not in k}}
     assert "safety mask" not in format_bench(old)  # a result from before the safety layer prints as it did
 
@@ -76,3 +79,11 @@ def test_the_level5_env_is_driven_by_the_stores_policies_where_it_has_them(tmp_p
         stand_in_q = stand_in_policies(level5)[2].q_net(torch.as_tensor(obs))
         stored_q = PolicyStore(tmp_path).load(2).q_net(torch.as_tensor(obs))
     assert torch.allclose(shipped_q, stored_q) and not torch.allclose(shipped_q, stand_in_q)
+
+
+def test_an_unmasked_env_spends_no_time_in_the_mask():
+    from levelk_sumo.performance.bench import measure_env, with_mask
+
+    config = EnvConfig(scene=SceneParams(n_cars=(10, 10)))
+    assert measure_env(config, 10)["mask_s"] == 0.0
+    assert measure_env(with_mask(config), 10)["mask_s"] > 0.0
