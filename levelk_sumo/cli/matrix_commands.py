@@ -99,7 +99,8 @@ def evaluate_over_seeds(ns, base, standard: bool, tag: str, t0: float) -> int:
     figures = Path(ns.figures) if ns.figures else (DOCS if standard and ns.update_readme else out)
     select_cells_over_seeds(stores, base, parse_levels(ns.levels), parse_levels(ns.env_levels))  # named before any worker starts
     matrix = run_matrix_over_seeds(base, stores, out, parse_levels(ns.levels), parse_levels(ns.env_levels), ns.episodes,
-                                   ns.seed, lambda: make_backend(ns.workers, ns.ray_address), progress=not ns.no_progress)
+                                   ns.seed, lambda: make_backend(ns.workers, ns.ray_address), progress=not ns.no_progress,
+                                   reuse={0: results_dir(ns) / f"matrix{tag}"})  # seed 0's own matrix: the same cells
     print(markdown_table(matrix))
     print(f"({matrix_legend(matrix)} %, mean over training seeds {seeds})")
     print(improvement_table(matrix))

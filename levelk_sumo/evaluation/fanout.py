@@ -315,6 +315,20 @@ def _spec_file(out: Path, spec: EpisodeBatchSpec) -> Path:
     return out / "cells" / f"{spec.name}-{spec.key}.json"
 
 
+def reuse_records(specs: list[EpisodeBatchSpec], source: Path, out: Path) -> list[str]:
+    """Copy into ``out/cells`` the current records of ``specs`` that ``source/cells`` holds and
+    ``out`` lacks: the same spec (config, policies, seeds) under the same key, so the same episodes.
+    Returns the names of the specs copied."""
+    copied = []
+    for spec in specs:
+        src, dst = _spec_file(source, spec), _spec_file(out, spec)
+        if src.is_file() and not dst.is_file() and is_current(json.loads(src.read_text())):
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, dst)
+            copied.append(spec.name)
+    return copied
+
+
 def write_json(path: Path, data: Any, indent: int | None = 1) -> None:
     """Written to a temporary name and renamed: a killed run leaves no half file."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -330,6 +344,12 @@ def batch_record(spec: EpisodeBatchSpec, results: list[EpisodeResult], worker_ti
             "worker_time_s": round(worker_time, 2), "results": [dataclasses.asdict(r) for r in results]}
 
 
+def is_current(record: dict[str, Any]) -> bool:
+    """Whether a spec's record counts everything an episode reports today: records written before
+    background collisions were counted (their episodes lack the count) are stale."""
+    return all(r.get("background_collisions") is not None for r in record["results"])
+
+
 def episode_results(record: dict[str, Any]) -> list[EpisodeResult]:
     return [EpisodeResult(**r) for r in record["results"]]
 
@@ -337,13 +357,18 @@ def episode_results(record: dict[str, Any]) -> list[EpisodeResult]:
 def run_specs(specs: list[EpisodeBatchSpec], backend, out: Path | None = None, progress: bool = True,
               chunk: int | None = None, description: str | None = None) -> tuple[dict[str, dict], list[str]]:
     """Records of every spec (finished ones read from ``out/cells``), and the names of the specs computed now."""
-    records, pending = {}, []
+    records, pending, stale = {}, [], []
     for spec in specs:
         path = _spec_file(out, spec) if out is not None else None
-        if path is not None and path.is_file():
-            records[spec.name] = json.loads(path.read_text())
+        record = json.loads(path.read_text()) if path is not None and path.is_file() else None
+        if record is not None and is_current(record):
+            records[spec.name] = record
         else:
             pending.append(spec)
+            stale += [spec.name] if record is not None else []
+    if stale and progress:
+        print(f"{len(stale)} cell(s) in {out / 'cells'} were written before background collisions were counted: "
+              f"computed again ({', '.join(stale)})")
     if not pending:
         return records, []
     tasks = []

@@ -29,7 +29,9 @@ from levelk_sumo.config import EnvConfig, PopulationParams, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.evaluation.across_seeds import improvement, summarise_across_seeds
 from levelk_sumo.evaluation.episodes import OUTCOMES, UNAVOIDABLE, evaluation_env_config, rule_based_ego
-from levelk_sumo.evaluation.fanout import EpisodeBatchSpec, LocalBackend, build_spec, episode_results, run_specs, write_json
+from levelk_sumo.evaluation.fanout import (
+    EpisodeBatchSpec, LocalBackend, build_spec, episode_results, reuse_records, run_specs, write_json,
+)
 from levelk_sumo.evaluation.stats import stratified_bootstrap_ci
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.rules import LEVELS, MATRIX_SEED, MAX_LEVEL, learned_levels, task_of_level
@@ -234,12 +236,21 @@ def select_cells_over_seeds(stores: dict[int, PolicyStore], base: EnvConfig, row
 
 def run_matrix_over_seeds(base: EnvConfig, stores: dict[int, PolicyStore], out: Path, rows: list[int] | None = None,
                           cols: list[int] | None = None, episodes: int = 500, base_seed: int = DEFAULT_BASE_SEED,
-                          make_backend=LocalBackend, progress: bool = True, say=print) -> dict[str, Any]:
+                          make_backend=LocalBackend, progress: bool = True, say=print,
+                          reuse: dict[int, Path] | None = None) -> dict[str, Any]:
     """The matrix of every training seed (``out/seed<s>/``, each cell on the same episodes for every
     seed), and ``out/matrix_seeds.json``: per cell the across-seed estimate of each outcome (as a
     matrix whose cell rates are the means over seeds and whose intervals are the bootstrap's), per
-    row the IQM of success over seeds and environments, and P(success of row a > row b)."""
+    row the IQM of success over seeds and environments, and P(success of row a > row b).  ``reuse``:
+    per seed, a matrix folder whose cells of the very same specs are copied instead of run again
+    (seed 0's shipped ``results/matrix/``)."""
     rows, cols = select_cells_over_seeds(stores, base, rows, cols, say)
+    for s, source in (reuse or {}).items():
+        if s in stores:
+            specs = [make_spec(p, e, base, stores[s], episodes, base_seed) for p in rows for e in cols]
+            copied = reuse_records(specs, Path(source), out / f"seed{s}")
+            if copied:
+                say(f"seed {s}: {len(copied)} cell(s) of the same episodes read from {source}, not run again")
     per_seed = {s: run_matrix(base, store, out / f"seed{s}", rows, cols, episodes, base_seed, make_backend(), progress, say)
                 for s, store in stores.items()}
     cells = []

@@ -133,6 +133,21 @@ def test_finished_cells_survive_interruption_and_are_not_recomputed(store, refer
     assert saved["rows"] == [0] and saved["columns"] == [0, 1] and (tmp_path / "matrix.csv").read_text().count("\n") == 3
 
 
+def test_a_cell_written_before_background_collisions_were_counted_is_computed_again(store, reference, tmp_path):
+    config = small_config()
+    run_matrix(config, store, tmp_path, [0], [0], EPISODES, backend=CountingBackend(), progress=False)
+    (cell,) = (tmp_path / "cells").glob("*.json")
+    record = json.loads(cell.read_text())
+    for r in record["results"]:
+        del r["background_collisions"]  # as the shipped matrix's cells were written
+    cell.write_text(json.dumps(record))
+    again = CountingBackend()
+    matrix = run_matrix(config, store, tmp_path, [0], [0], EPISODES, backend=again, progress=False)
+    assert again.episodes == EPISODES and matrix["cells_computed"] == ["p0_e0"]
+    assert "background_collisions" in matrix["cells"][0]
+    assert all(r["background_collisions"] is not None for r in json.loads(cell.read_text())["results"])
+
+
 def test_missing_levels_are_skipped_by_default_and_named_when_asked_for(store, capsys):
     said = []
     rows, cols = select_cells(store, small_config(), None, None, say=said.append)

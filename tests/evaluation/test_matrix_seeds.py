@@ -54,6 +54,24 @@ def test_every_seed_plays_the_same_episodes_and_the_cells_are_across_seed(root, 
     assert json.loads((tmp_path / "matrix_seeds.json").read_text())["cells"] == matrix["cells"]
 
 
+def test_seed_0s_cells_of_the_same_episodes_are_read_from_its_own_matrix(root, tmp_path):
+    from levelk_sumo.evaluation.matrix import run_matrix
+
+    stores = {s: PolicyStore(root / f"seed{s}") for s in (0, 1)}
+    config = load_config(EnvConfig, None, {"scene.n_cars": "[10,10]"})
+    own = run_matrix(config, stores[0], tmp_path / "own", [0, 1], [0], episodes=2, progress=False, say=lambda line: None)
+    said = []
+    matrix = run_matrix_over_seeds(config, stores, tmp_path / "seeds", [0, 1], [0], episodes=2, progress=False,
+                                   say=said.append, reuse={0: tmp_path / "own"})
+    assert any("seed 0: 2 cell(s) of the same episodes read from" in line for line in said)
+    seed0 = json.loads((tmp_path / "seeds" / "seed0" / "matrix.json").read_text())
+    seed1 = json.loads((tmp_path / "seeds" / "seed1" / "matrix.json").read_text())
+    assert seed0["cells_computed"] == [] and len(seed1["cells_computed"]) == 2  # seed 0 read back, seed 1 run
+    assert [c["success"] for c in seed0["cells"]] == [c["success"] for c in own["cells"]]
+    assert {c["policy"]: c["success"]["per_seed"]["0"] for c in matrix["cells"]} == \
+        {c["policy"]: c["success"]["rate"] for c in own["cells"]}
+
+
 def test_the_cli_writes_the_across_seed_matrix_and_its_figures(root, tmp_path, capsys):
     code = main(["evaluate", "--seeds", "all", "--store", str(root), "--episodes", "2", "--levels", "0,1", "--env-levels", "0",
                  "--workers", "1", "--set", "scene.n_cars=[10,10]", "--out", str(tmp_path), "--no-progress"])
