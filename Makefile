@@ -75,12 +75,13 @@ traffic-table: ## level LEVEL trained in paper and in SUMO traffic (store polici
 MASKED_STORE ?= policies_masked
 DENSE = --set scene.gap=[0.4,3.0]
 train-masked: ## train merging level LEVEL (1, then 3, then 5) with the safety layer into MASKED_STORE (resumes; docs/safety.md)
-	$(CLI) train-level --level $(LEVEL) --seeds $(SEEDS) --store $(MASKED_STORE) --runs runs_masked \
+	$(CLI) train-level --level $(LEVEL) --seeds $(SEEDS) --store $(MASKED_STORE) --runs runs/masked \
 	  --config configs/train/level$(LEVEL)_masked.yaml $(ARGS)
 
-evaluate-masked: ## masked levels 1, 3, 5 in the shipped environments and denser traffic, against the unmasked (publishes)
+evaluate-masked: ## masked levels 1, 3, 5 in the shipped environments, their own populations and denser traffic, against the unmasked (publishes)
 	$(CLI) evaluate --levels 1,3,5 --policy-store $(MASKED_STORE) --episodes $(EPISODES) --out results/matrix_masked $(ARGS)
 	$(CLI) safety-table --masked results/matrix_masked --policy-store $(MASKED_STORE) --update-readme
+	$(CLI) safety-own --policy-store $(MASKED_STORE) --episodes $(EPISODES) --update-readme
 	$(CLI) evaluate --levels 1,3,5 --policy-store $(MASKED_STORE) --episodes $(EPISODES) $(DENSE) --out results/matrix_masked_dense $(ARGS)
 	$(CLI) evaluate --levels 1,3,5 --episodes $(EPISODES) $(DENSE) --out results/matrix_dense $(ARGS)
 	$(CLI) safety-table --unmasked results/matrix_dense --masked results/matrix_masked_dense --policy-store $(MASKED_STORE) \

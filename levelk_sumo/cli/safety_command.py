@@ -8,10 +8,13 @@ from pathlib import Path
 from levelk_sumo.cli.common import SHIPPED_RESULTS, add_publish_arg, add_store_args, results_dir, store_of
 from levelk_sumo.evaluation.fanout import make_backend
 from levelk_sumo.evaluation.matrix import parse_levels
-from levelk_sumo.evaluation.safety import compare, fill_unavoidable, read_matrix
+from levelk_sumo.cli.common import add_config_args, env_config_from_args
+from levelk_sumo.errors import ConfigError
+from levelk_sumo.evaluation.safety import compare, fill_unavoidable, read_matrix, run_own_population
 from levelk_sumo.reporting.documents import replace_section
-from levelk_sumo.reporting.tables import safety_tables
-from levelk_sumo.agents.store import seed_store
+from levelk_sumo.reporting.tables import own_population_table, safety_tables
+from levelk_sumo.rules import EVALUATION_SEED, MERGING_LEVELS
+from levelk_sumo.agents.store import seed_store, trained_masked
 
 
 def cmd_safety_table(ns) -> int:
@@ -45,7 +48,57 @@ def safety_section(comparison: dict, source: Path) -> str:
         pass
     return (safety_tables(comparison) + f"\n\n{comparison['episodes']} episodes per cell and variant (the matrix's seeds, "
             f"base {comparison['base_seed']}); unmasked: `{comparison['unmasked']}`, masked: `{comparison['masked']}`; "
-            f"computed into `{source.as_posix()}` by `python -m levelk_sumo.cli safety-table`.\n")
+            f"computed into `{source.as_posix()}` by `python -m levelk_sumo.cli safety-table`.\n" + matrix_figures(comparison))
+
+
+def matrix_figures(comparison: dict) -> str:
+    """Image links (from docs/) to the heat maps ``evaluate --out`` drew beside the two matrices, where they exist."""
+    links = []
+    for variant in ("unmasked", "masked"):
+        figure = Path(comparison[variant]) / "matrix.png"
+        if figure.is_file():
+            try:
+                relative = figure.resolve().relative_to(SHIPPED_RESULTS.parent.resolve()).as_posix()
+            except ValueError:
+                continue  # outside the checkout: no link the docs could follow
+            links.append(f"![the {variant} levels' matrix](../{relative})")
+    return ("\n" + "\n".join(links) + "\n") if links else ""
+
+
+def cmd_safety_own(ns) -> int:
+    """Masked and unmasked merging levels, each in its own training population, on the same episodes."""
+    stores = {"unmasked": store_of(ns), "masked": seed_store(ns.policy_store, getattr(ns, "training_seed", 0))}
+    levels = parse_levels(ns.levels) or [lv for lv in MERGING_LEVELS if stores["masked"].has(lv)]
+    if not levels:
+        raise ConfigError(f"{stores['masked'].root} holds no masked merging level (make train-masked LEVEL=1 trains one)")
+    wrong = [lv for lv in levels if lv not in MERGING_LEVELS]
+    if wrong:
+        raise ConfigError(f"level(s) {wrong} are not merging levels; the safety layer's levels are {list(MERGING_LEVELS)}")
+    for lv in levels:
+        if stores["masked"].has(lv) and not trained_masked(stores["masked"].metadata(lv)):
+            raise ConfigError(f"level {lv} in {stores['masked'].level_dir(lv)} was not trained with the safety layer")
+    if ns.update_readme and (ns.set or ns.config):
+        raise ConfigError("--update-readme publishes the levels' own populations of 50 cars only; leave out --set/--config")
+    base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
+    out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / "own_population"
+    comparison = run_own_population(levels, base, stores, ns.episodes, ns.seed, out, make_backend(ns.workers, ns.ray_address))
+    text = own_population_table(comparison)
+    print(text)
+    print(f"wrote {out / 'own_population.json'}")
+    if ns.update_readme:
+        replace_section("safety_own", own_population_section(comparison, out / "own_population.json"))
+    return 0
+
+
+def own_population_section(comparison: dict, source: Path) -> str:
+    """The docs/safety.md section of the levels in their own training populations."""
+    try:
+        source = source.resolve().relative_to(SHIPPED_RESULTS.parent.resolve())
+    except ValueError:
+        pass
+    return (own_population_table(comparison) + f"\n\n{comparison['episodes']} episodes per level and variant (seeds "
+            f"{comparison['first_seed']}.., the same for both), 50 cars; masked: `{comparison['stores']['masked']}`; "
+            f"computed into `{source.as_posix()}` by `python -m levelk_sumo.cli safety-own --update-readme`.\n")
 
 
 def add_command(sub) -> None:
@@ -65,5 +118,20 @@ def add_command(sub) -> None:
     add_publish_arg(p, "results/safety/comparison.json and the safety section of docs/safety.md")
     p.set_defaults(func=cmd_safety_table)
 
+    p = sub.add_parser("safety-own", help="masked and unmasked merging levels, each in its own training population "
+                       "(docs/safety.md)")
+    add_config_args(p)
+    p.add_argument("--policy-store", default="policies_masked", help="store root of the masked levels (default policies_masked)")
+    p.add_argument("--levels", default=None, help="merging levels (default: those of 1,3,5 the masked store holds)")
+    p.add_argument("--episodes", type=int, default=500)
+    p.add_argument("--seed", type=int, default=EVALUATION_SEED, help="seed of the first episode (episode i uses seed+i)")
+    add_store_args(p)
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--ray-address", default=None)
+    p.add_argument("--out", default=None, help="folder of its cells and own_population.json (default: "
+                   "outputs/safety/own_population; results/safety/own_population with --update-readme)")
+    add_publish_arg(p, "results/safety/own_population/ and the safety_own section of docs/safety.md")
+    p.set_defaults(func=cmd_safety_own)
 
-__all__ = ["add_command", "cmd_safety_table", "safety_section"]
+
+__all__ = ["add_command", "cmd_safety_own", "cmd_safety_table", "own_population_section", "safety_section"]

@@ -1,5 +1,7 @@
 """Masked against unmasked: each merging level's outcomes with and without the safety layer, in the
-same environments (``python -m levelk_sumo.cli safety-table``, docs/safety.md).
+same environments (``python -m levelk_sumo.cli safety-table``, docs/safety.md), and in each one's
+own training population (``safety-own``: the masked level among the masked lower levels it was
+trained against, the shipped one among the shipped levels, on the same episodes).
 
 The inputs are two matrices run on the same environments and seeds: the unmasked levels' (the
 shipped ``results/matrix/``) and the masked levels' (``evaluate --policy-store``).  Per merging
@@ -22,8 +24,10 @@ from typing import Any, Callable
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.config import EnvConfig, from_dict
 from levelk_sumo.errors import ConfigError
-from levelk_sumo.evaluation.episodes import OUTCOMES, UNAVOIDABLE, wilson_interval
-from levelk_sumo.evaluation.fanout import LocalBackend, episode_results, run_specs
+import numpy as np
+
+from levelk_sumo.evaluation.episodes import OUTCOMES, UNAVOIDABLE, EpisodeResult, evaluation_env_config, wilson_interval
+from levelk_sumo.evaluation.fanout import LocalBackend, build_spec, episode_results, run_specs, write_json
 from levelk_sumo.evaluation.matrix import cell_name, make_spec
 from levelk_sumo.rules import MERGING_LEVELS
 
@@ -86,9 +90,12 @@ def fill_unavoidable(matrix: dict[str, Any], folder: str | Path, store: PolicySt
     return out
 
 
+BACKGROUND = "background_collisions"  # episodes with two other cars touching: where both matrices counted them
+
+
 def _entry(counts: dict[str, int], n: int) -> dict[str, Any]:
     return {name: {"count": counts[name], "rate": counts[name] / n if n else 0.0, "ci95": list(wilson_interval(counts[name], n))}
-            for name in COLUMNS} | {"episodes": n}
+            for name in COLUMNS + ((BACKGROUND,) if BACKGROUND in counts else ())} | {"episodes": n}
 
 
 def compare(unmasked: dict[str, Any], masked: dict[str, Any], levels: list[int] | None = None) -> dict[str, Any]:
@@ -102,11 +109,13 @@ def compare(unmasked: dict[str, Any], masked: dict[str, Any], levels: list[int] 
         raise ConfigError("the two matrices played other episodes (base seed or episodes per cell differ)")
     columns = [e for e in unmasked["columns"] if e in masked["columns"]]
     cells = {name: {(c["policy"], c["env"]): c for c in m["cells"]} for name, m in zip(VARIANTS, (unmasked, masked))}
+    names = COLUMNS + ((BACKGROUND,) if all(BACKGROUND in cells[v][lv, e] for v in VARIANTS for lv in levels
+                                            for e in columns) else ())
     out: dict[str, Any] = {"levels": levels, "columns": columns, "episodes": unmasked["episodes"],
                            "base_seed": unmasked["base_seed"], "by_level": {}}
     for level in levels:
         rows: dict[str, Any] = {}
-        pooled = {v: dict.fromkeys(COLUMNS, 0) for v in VARIANTS}
+        pooled = {v: dict.fromkeys(names, 0) for v in VARIANTS}
         pooled_n = dict.fromkeys(VARIANTS, 0)
         for e in columns:
             rows[str(e)] = {}
@@ -115,9 +124,9 @@ def compare(unmasked: dict[str, Any], masked: dict[str, Any], levels: list[int] 
                 if UNAVOIDABLE not in c:
                     raise ConfigError(f"cell ({level}, {e}) of the {v} matrix has no unavoidable-at-spawn counts; "
                                       f"fill them in first (fill_unavoidable)")
-                counts = {name: int(c[name]["count"]) for name in COLUMNS}
+                counts = {name: int(c[name]["count"]) for name in names}
                 rows[str(e)][v] = _entry(counts, c["episodes"])
-                for name in COLUMNS:
+                for name in names:
                     pooled[v][name] += counts[name]
                 pooled_n[v] += c["episodes"]
         out["by_level"][str(level)] = {"pooled": {v: _entry(pooled[v], pooled_n[v]) for v in VARIANTS}, **rows}
@@ -125,3 +134,81 @@ def compare(unmasked: dict[str, Any], masked: dict[str, Any], levels: list[int] 
 
 
 assert set(OUTCOMES) <= set(COLUMNS)
+
+
+# ------------------------------------------------------------------ in their own training populations
+
+AVOIDABLE = "avoidable_collision"  # a collision that is not unavoidable at spawn
+OWN_COLUMNS = ("success", "collision", UNAVOIDABLE, AVOIDABLE, "timeout")
+AVOIDABLE_TARGET = 0.01  # the issue's bar: masked levels collide in < 1 % of episodes, spawn collisions apart
+
+
+def own_population_specs(level: int, base: EnvConfig, stores: dict[str, PolicyStore], episodes: int,
+                         first_seed: int) -> dict[str, Any]:
+    """Per variant (unmasked: the shipped store, masked: the masked store), the spec of level
+    ``level`` in its own training population as that store holds it, on the same episodes."""
+    config = evaluation_env_config(level, None, base)
+    return {v: build_spec(level, f"level{level}_{v}_own_population", config, stores[v], first_seed, episodes)
+            for v in VARIANTS}
+
+
+def own_population_entry(results: list[EpisodeResult]) -> dict[str, Any]:
+    """Counts, rates and 95 % Wilson intervals of :data:`OWN_COLUMNS` over one variant's episodes."""
+    counts = {
+        "success": sum(r.outcome == "success" for r in results),
+        "collision": sum(r.outcome == "collision" for r in results),
+        UNAVOIDABLE: sum(r.outcome == "collision" and r.unavoidable_at_spawn for r in results),
+        "timeout": sum(r.outcome == "timeout" for r in results),
+    }
+    counts[AVOIDABLE] = counts["collision"] - counts[UNAVOIDABLE]
+    n = len(results)
+    return {name: {"count": counts[name], "rate": counts[name] / n, "ci95": list(wilson_interval(counts[name], n))}
+            for name in OWN_COLUMNS} | {"episodes": n}
+
+
+def paired_difference(masked: list[EpisodeResult], unmasked: list[EpisodeResult], outcome: str,
+                      reps: int = 10_000, seed: int = 0) -> dict[str, float]:
+    """Mean over the shared episodes of [masked had ``outcome``] - [unmasked had it], with a 95 %
+    percentile bootstrap interval over episodes (the pairs resampled together)."""
+    by_seed = {r.seed: r for r in unmasked}
+    if sorted(by_seed) != sorted(r.seed for r in masked):
+        raise ConfigError("the masked and unmasked variants played other episodes")
+    d = np.array([(r.outcome == outcome) - (by_seed[r.seed].outcome == outcome) for r in masked], dtype=float)
+    rng = np.random.default_rng(seed)
+    boot = d[rng.integers(0, d.size, size=(reps, d.size))].mean(axis=1)
+    lo, hi = np.percentile(boot, [2.5, 97.5])
+    return {"mean": float(d.mean()), "ci95": [float(lo), float(hi)]}
+
+
+def own_population_comparison(results: dict[int, dict[str, list[EpisodeResult]]]) -> dict[str, Any]:
+    """Per level, both variants' outcomes in their own training populations, the paired success
+    difference (masked - unmasked), and the two verdicts: avoidable collisions of the masked level
+    under :data:`AVOIDABLE_TARGET`, and its success no lower than the unmasked level's."""
+    out: dict[str, Any] = {"avoidable_target": AVOIDABLE_TARGET, "by_level": {}}
+    for level, variants in sorted(results.items()):
+        entries = {v: own_population_entry(variants[v]) for v in VARIANTS}
+        diff = paired_difference(variants["masked"], variants["unmasked"], "success")
+        out["by_level"][str(level)] = {
+            **entries, "success_difference": diff,
+            "avoidable_under_target": entries["masked"][AVOIDABLE]["rate"] < AVOIDABLE_TARGET,
+            "success_no_lower": entries["masked"]["success"]["rate"] >= entries["unmasked"]["success"]["rate"],
+        }
+    return out
+
+
+def run_own_population(levels: list[int], base: EnvConfig, stores: dict[str, PolicyStore], episodes: int,
+                       first_seed: int, out: Path | None, backend) -> dict[str, Any]:
+    """Run (or read back from ``out/cells``) each level's two variants and compare them."""
+    specs = {level: own_population_specs(level, base, stores, episodes, first_seed) for level in levels}
+    try:
+        records, computed = run_specs([s for pair in specs.values() for s in pair.values()], backend, out,
+                                      description="own populations")
+    finally:
+        backend.close()
+    comparison = own_population_comparison(
+        {level: {v: episode_results(records[s.name]) for v, s in pair.items()} for level, pair in specs.items()})
+    comparison.update(episodes=episodes, first_seed=first_seed, cells_computed=computed,
+                      stores={v: str(stores[v].root) for v in VARIANTS})
+    if out is not None:
+        write_json(Path(out) / "own_population.json", comparison)
+    return comparison

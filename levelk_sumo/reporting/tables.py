@@ -231,19 +231,48 @@ def traffic_table_body(table: dict[str, Any], command: str, source: str) -> str:
 def safety_tables(comparison: dict[str, Any]) -> str:
     """Per merging level, its masked and unmasked outcomes (:func:`levelk_sumo.evaluation.safety.compare`):
     pooled over the environments, then environment by environment, each rate with its 95 % interval."""
-    from levelk_sumo.evaluation.safety import COLUMNS, VARIANTS
+    from levelk_sumo.evaluation.safety import BACKGROUND, COLUMNS, VARIANTS
 
-    heads = {"success": "success", "collision": "collision", UNAVOIDABLE: "unavoidable at spawn", "timeout": "time-out"}
+    heads = {"success": "success", "collision": "collision", UNAVOIDABLE: "unavoidable at spawn", "timeout": "time-out",
+             BACKGROUND: "background collisions"}
     parts = []
     for level, rows in comparison["by_level"].items():
+        columns = COLUMNS + ((BACKGROUND,) if BACKGROUND in rows["pooled"]["masked"] else ())  # older matrices lack it
         lines = [f"**Level {level}**", "",
-                 "| environment | variant | " + " | ".join(f"{heads[c]} (95 % CI)" for c in COLUMNS) + " |",
-                 "|---|---|" + "---|" * len(COLUMNS)]
+                 "| environment | variant | " + " | ".join(f"{heads[c]} (95 % CI)" for c in columns) + " |",
+                 "|---|---|" + "---|" * len(columns)]
         for env, variants in rows.items():
             where = f"all {len(comparison['columns'])} (pooled)" if env == "pooled" else env
             for k, v in enumerate(VARIANTS):
                 e = variants[v]
-                cells = " | ".join(f"{100 * e[c]['rate']:.1f} % ({_interval(e[c])})" for c in COLUMNS)
+                cells = " | ".join(f"{100 * e[c]['rate']:.1f} % ({_interval(e[c])})" for c in columns)
                 lines.append(f"| {where if k == 0 else ''} | {v} | {cells} |")
         parts.append("\n".join(lines))
     return "\n\n".join(parts)
+
+
+def own_population_table(comparison: dict[str, Any]) -> str:
+    """Per merging level, masked and unmasked in their own training populations
+    (:func:`levelk_sumo.evaluation.safety.own_population_comparison`): each rate with its 95 %
+    interval, the paired success difference, and the two verdicts."""
+    from levelk_sumo.evaluation.safety import AVOIDABLE, OWN_COLUMNS, VARIANTS
+
+    heads = {"success": "success", "collision": "collision", UNAVOIDABLE: "unavoidable at spawn",
+             AVOIDABLE: "collision, spawn apart", "timeout": "time-out"}
+    target = 100 * comparison["avoidable_target"]
+    lines = ["| level | variant | " + " | ".join(f"{heads[c]} (95 % CI)" for c in OWN_COLUMNS) + " |",
+             "|---|---|" + "---|" * len(OWN_COLUMNS)]
+    verdicts = []
+    for level, entry in comparison["by_level"].items():
+        for k, v in enumerate(VARIANTS):
+            e = entry[v]
+            cells = " | ".join(f"{100 * e[c]['rate']:.1f} % ({_interval(e[c])})" for c in OWN_COLUMNS)
+            lines.append(f"| {level if k == 0 else ''} | {v} | {cells} |")
+        d = entry["success_difference"]
+        verdicts.append(
+            f"- Level {level}: collisions with spawn collisions apart "
+            f"{100 * entry['masked'][AVOIDABLE]['rate']:.1f} % masked, "
+            f"{'under' if entry['avoidable_under_target'] else 'not under'} {target:.0f} %; success masked minus unmasked "
+            f"{100 * d['mean']:+.1f} points (paired over the same episodes, 95 % CI {100 * d['ci95'][0]:+.1f} to "
+            f"{100 * d['ci95'][1]:+.1f}): {'no lower' if entry['success_no_lower'] else 'lower'}.")
+    return "\n".join(lines) + "\n\n" + "\n".join(verdicts)

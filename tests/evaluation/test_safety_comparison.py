@@ -56,3 +56,90 @@ def test_masked_rows_play_the_same_environments_and_older_matrices_get_their_cou
     assert filled["cells"][0][UNAVOIDABLE]["filled_in"] and UNAVOIDABLE not in old["cells"][0]
     with pytest.raises(ConfigError, match="other policies or settings"):
         fill_unavoidable(old, tmp_path / "plain", PolicyStore(), [1], policy_store=masked, backend=LocalBackend(1))
+
+
+def _episodes(outcomes, spawn=()):
+    from levelk_sumo.evaluation.episodes import EpisodeResult
+
+    return [EpisodeResult(seed=i, outcome=o, steps=10, time=5.0, reward=0.0, background_collisions=0,
+                          unavoidable_at_spawn=i in spawn) for i, o in enumerate(outcomes)]
+
+
+def test_own_population_counts_spawn_collisions_apart_and_pairs_the_episodes():
+    from levelk_sumo.evaluation.safety import AVOIDABLE, own_population_comparison, paired_difference
+
+    unmasked = _episodes(["success"] * 6 + ["collision"] * 3 + ["timeout"], spawn={6})
+    masked = _episodes(["success"] * 8 + ["collision"] + ["timeout"], spawn={8})
+    comparison = own_population_comparison({3: {"unmasked": unmasked, "masked": masked}})
+    entry = comparison["by_level"]["3"]
+    assert entry["unmasked"]["collision"]["count"] == 3 and entry["unmasked"][UNAVOIDABLE]["count"] == 1
+    assert entry["unmasked"][AVOIDABLE]["count"] == 2
+    assert entry["masked"][AVOIDABLE]["count"] == 0 and entry["masked"][UNAVOIDABLE]["count"] == 1
+    assert entry["avoidable_under_target"] and entry["success_no_lower"]  # 0 % < 1 %; 80 % >= 60 %
+    d = entry["success_difference"]
+    assert d["mean"] == pytest.approx(0.2) and d["ci95"][0] <= 0.2 <= d["ci95"][1]
+    same = paired_difference(unmasked, unmasked, "success")
+    assert same == {"mean": 0.0, "ci95": [0.0, 0.0]}  # identical episodes: no difference, no spread
+    worse = own_population_comparison({1: {"unmasked": masked, "masked": unmasked}})["by_level"]["1"]
+    assert not worse["avoidable_under_target"] and not worse["success_no_lower"]
+    with pytest.raises(ConfigError, match="other episodes"):
+        paired_difference(masked[:5], unmasked, "success")
+
+
+@pytest.mark.sumo
+def test_safety_own_plays_both_variants_on_the_same_episodes_and_names_bad_input(tmp_path, capsys):
+    from levelk_sumo.cli.app import main
+
+    masked = masked_copy(tmp_path)
+    root = str(masked.root.parent)
+    args = ["safety-own", "--policy-store", root, "--episodes", "3", "--workers", "1", "--set", "scene.n_cars=[10,10]"]
+    assert main(args + ["--out", str(tmp_path / "own")]) == 0
+    saved = json.loads((tmp_path / "own" / "own_population.json").read_text())
+    assert list(saved["by_level"]) == ["1"] and saved["episodes"] == 3
+    for variant in ("unmasked", "masked"):
+        e = saved["by_level"]["1"][variant]
+        assert e["episodes"] == 3 and sum(e[o]["count"] for o in ("success", "collision", "timeout")) == 3
+    out = capsys.readouterr().out
+    assert "| 1 | unmasked |" in out and "Level 1: collisions with spawn collisions apart" in out
+    # run again: both cells read back, none computed
+    assert main(args + ["--out", str(tmp_path / "own")]) == 0
+    assert json.loads((tmp_path / "own" / "own_population.json").read_text())["cells_computed"] == []
+    assert main(args + ["--levels", "2"]) == 2
+    assert "not merging levels" in capsys.readouterr().err
+    assert main(["safety-own", "--policy-store", str(PolicyStore().root.parent), "--levels", "1"]) == 2
+    assert "was not trained with the safety layer" in capsys.readouterr().err
+    assert main(args + ["--update-readme"]) == 2
+    assert "leave out --set/--config" in capsys.readouterr().err
+
+
+def test_the_safety_section_embeds_the_heat_maps_beside_its_matrices(tmp_path, monkeypatch):
+    from levelk_sumo.cli import safety_command
+
+    monkeypatch.setattr(safety_command, "SHIPPED_RESULTS", tmp_path / "results")
+    dense = tmp_path / "results" / "matrix_masked_dense"
+    dense.mkdir(parents=True)
+    (dense / "matrix.png").write_bytes(b"png")
+    links = safety_command.matrix_figures({"unmasked": str(tmp_path / "results" / "matrix"), "masked": str(dense)})
+    assert links.strip() == "![the masked levels' matrix](../results/matrix_masked_dense/matrix.png)"
+    assert safety_command.matrix_figures({"unmasked": str(tmp_path / "elsewhere"), "masked": str(tmp_path / "x")}) == ""
+
+
+def _matrix(background=None):
+    cell = {"policy": 1, "env": 0, "episodes": 10, "success": {"count": 7}, "collision": {"count": 2},
+            UNAVOIDABLE: {"count": 1}, "timeout": {"count": 1}}
+    if background is not None:
+        cell["background_collisions"] = {"count": background}
+    return {"rows": [1], "columns": [0], "episodes": 10, "base_seed": 3_000_000, "cells": [cell]}
+
+
+def test_the_comparison_reports_background_collisions_where_both_matrices_counted_them():
+    from levelk_sumo.evaluation.safety import compare
+    from levelk_sumo.reporting.tables import safety_tables
+
+    both = compare(_matrix(background=4), _matrix(background=6))
+    pooled = both["by_level"]["1"]["pooled"]
+    assert pooled["unmasked"]["background_collisions"]["rate"] == 0.4 and pooled["masked"]["background_collisions"]["count"] == 6
+    assert "background collisions (95 % CI)" in safety_tables(both)
+    older = compare(_matrix(), _matrix(background=6))  # a matrix from before they were counted: no column
+    assert "background_collisions" not in older["by_level"]["1"]["pooled"]["masked"]
+    assert "background collisions" not in safety_tables(older)

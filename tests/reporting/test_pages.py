@@ -23,7 +23,7 @@ SECTION_PAGES = {
                         "level5", "headroom5", "claims_policy_traffic", "matrix", "seeds", "matrix_seeds"],
     "docs/performance.md": ["bench"],
     "docs/traffic.md": ["lateral_resolution", "claims_sumo_traffic", "traffic_table"],
-    "docs/safety.md": ["safety", "safety_dense"],
+    "docs/safety.md": ["safety", "safety_own", "safety_dense"],
 }
 
 # Files a project command produces that a page may link to before the command has run.

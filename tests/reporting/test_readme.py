@@ -148,3 +148,20 @@ def test_a_safety_section_is_its_comparison_file_or_not_computed_yet(name):
     source = re.search(r"computed into `([^`]+)`", body).group(1)
     comparison = json.loads((REPO_ROOT / source).read_text())
     assert body == safety_section(comparison, REPO_ROOT / Path(source)).rstrip()
+
+
+def test_the_own_population_section_is_its_comparison_file_or_not_computed_yet():
+    """docs/safety.md's masked and shipped levels in their own training populations: written by
+    safety-own --update-readme from the file it names, or the placeholder until they are trained."""
+    import re
+    from pathlib import Path
+
+    from levelk_sumo.cli.safety_command import own_population_section
+
+    body = section("safety_own")
+    if body.startswith("Not computed yet"):
+        assert "make evaluate-masked" in body
+        return
+    source = re.search(r"computed into `([^`]+)`", body).group(1)
+    comparison = json.loads((REPO_ROOT / source).read_text())
+    assert body == own_population_section(comparison, REPO_ROOT / Path(source)).rstrip()
