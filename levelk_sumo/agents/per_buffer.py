@@ -193,6 +193,11 @@ class _NextMasks:
                 raise ValueError(f"store_masks needs a Discrete action space, got {action_space}")
             self.next_action_masks = np.ones((self.buffer_size, self.n_envs, int(action_space.n)), dtype=bool)
 
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # a buffer pickled before the safety layer existed (a checkpoint of an older run) keeps no masks
+        state.setdefault("store_masks", False)
+        self.__dict__.update(state)
+
     def _store_masks(self, row: int, infos: list[dict[str, Any]]) -> None:
         if not self.store_masks:
             return

@@ -235,6 +235,20 @@ def test_pickle_round_trip():
     th.testing.assert_close(a.observations, b.observations)
 
 
+def test_a_buffer_pickled_before_the_safety_layer_resumes_without_masks():
+    """A checkpoint's replay buffer from a run older than the safety layer has no store_masks: it
+    loads as a buffer that keeps no masks, and goes on taking and sampling transitions."""
+    buf = make_buffer(size=12)
+    fill(buf, 3)
+    del buf.__dict__["store_masks"]  # as such a buffer was pickled
+    clone = pickle.loads(pickle.dumps(buf))
+    assert clone.store_masks is False
+    fill(clone, 2)  # adding calls the mask storage, which failed on such a buffer before
+    assert clone.sample(4).next_action_masks is None
+    masked = pickle.loads(pickle.dumps(make_buffer(size=12, store_masks=True)))
+    assert masked.store_masks is True  # a buffer of today keeps what it had
+
+
 def test_reset_clears_priorities():
     buf = make_buffer()
     fill(buf, 3)
