@@ -57,7 +57,7 @@ plots: ## redraw docs/matrix.png and docs/training_curves.png from results/matri
 	$(CLI) plots --update-readme $(ARGS)
 
 claims: ## the paper's claims checked against results/matrix/ and the levels' evaluations (publishes)
-	$(CLI) claims --update-readme
+	$(CLI) claims --update-readme $(ARGS)
 
 replay: ## show a recorded episode in sumo-gui: make replay RECORDING=recordings/seed_3 [ARGS="--from-moment 20"]
 	@test -n "$(RECORDING)" || { echo "usage: make replay RECORDING=path/to/episode_folder [ARGS=...]"; exit 2; }

@@ -2,7 +2,7 @@
 # settings (configs/train/level1.yaml, which train-level reads first anyway) plus agent.safety: mask,
 # trained into its own store root, e.g.
 #   python -m levelk_sumo.cli train-level --level 1 --store policies_masked --config configs/train/level1_masked.yaml
-# tests/training/test_masked_configs.py checks that this file is level1.yaml plus the mask.
+# tests/training/test_masked_training.py checks that this file is level1.yaml plus the mask.
 total_timesteps: 1000000
 agent:
   safety: mask                    # the safety layer: greedy, exploration and double-Q target on its masks

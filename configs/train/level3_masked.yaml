@@ -2,7 +2,7 @@
 # settings (configs/train/level3.yaml, which train-level reads first anyway) plus agent.safety: mask,
 # trained into its own store root, e.g.
 #   python -m levelk_sumo.cli train-level --level 3 --store policies_masked --config configs/train/level3_masked.yaml
-# tests/training/test_masked_configs.py checks that this file is level3.yaml plus the mask.
+# tests/training/test_masked_training.py checks that this file is level3.yaml plus the mask.
 total_timesteps: 600000
 agent:
   safety: mask                    # the safety layer: greedy, exploration and double-Q target on its masks

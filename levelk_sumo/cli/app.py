@@ -204,8 +204,24 @@ def _other_episodes(path: Path, ns: argparse.Namespace) -> bool:
     return (saved.get("episodes"), saved.get("first_seed")) != (ns.episodes, ns.seed)
 
 
+def _refuse_unnamed_section(ns: argparse.Namespace, level: int) -> None:
+    """``--update-readme`` of a level's own evaluation fills the docs section ``level<k>`` of the shipped
+    level: refused (before any episode runs) for another store or another environment unless
+    ``--readme-section`` names the section it goes to."""
+    if not ns.update_readme or ns.readme_section is not None or ns.seeds is not None:
+        return
+    problems = [] if ns.store is None or Path(ns.store).resolve() == shipped_policies().resolve() else [f"--store {ns.store}"]
+    problems += [f"--env-level {ns.env_level}"] if ns.env_level is not None else []
+    problems += [f"--config {ns.config}"] if ns.config else []
+    problems += [f"--set {kv}" for kv in ns.set or []]
+    if problems:
+        raise ConfigError(f"--update-readme with {', '.join(problems)} would fill the shipped level's docs section "
+                          f"level{level} with another evaluation: pass --readme-section NAME (the docs section to fill)")
+
+
 def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     level = check_level(ns.level)
+    _refuse_unnamed_section(ns, level)
     if ns.seeds is None:
         evaluate_one_seed(ns, level, store_of(ns))
         return 0
@@ -227,6 +243,7 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     print(f"wrote {out}")
     if ns.update_readme and ns.store is None and ns.env_level is None and not ns.set and not ns.config:
         replace_section("seeds", seeds_table(SHIPPED_RESULTS / "seeds"))
+        refresh_claims_section()  # the claims turn to the across-seed estimates once all their files are published
     return 0
 
 
@@ -315,7 +332,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "adds the across-seed estimate (mean, bootstrap CI over seeds and episodes, IQM)")
     p.add_argument("--update-readme", action="store_true", help="publish: the store's evaluation.json (or results/), the "
                    "level's docs section and the claims")
-    p.add_argument("--readme-section", default=None, help="docs section to fill (default: level<k>)")
+    p.add_argument("--readme-section", default=None, help="docs section to fill (default: level<k>; required with "
+                   "--update-readme and another --store, --set, --config or --env-level)")
     p.add_argument("--out", default=None, help="write the summary here (default: outputs/evaluate_level/level<k>-<hash>.json; "
                    "with --update-readme the store's evaluation.json for the level's own evaluation, "
                    "results/evaluate_level/level<k>-<hash>.json with --set/--config/--env-level)")

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.cli.common import SHIPPED_RESULTS
-from levelk_sumo.reporting.documents import replace_section
+from levelk_sumo.reporting.documents import replace_section, section_page
 from levelk_sumo.reporting.tables import claims_readme_body
 from levelk_sumo.resources import CHECKOUT
 from levelk_sumo.rules import MERGING_LEVELS
@@ -44,7 +45,25 @@ def claims_sources(ns: argparse.Namespace | None) -> tuple[Path, Path | None, st
             f"--readme-section {section} --update-readme`.", section)
 
 
+def matrix_figure_link(matrix_file: Path, page: Path | None, root: Path = CHECKOUT) -> str | None:
+    """The link from ``page`` to the ``matrix.png`` beside ``matrix_file`` (e.g.
+    ``../results/matrix_sumo_traffic/matrix.png`` from docs/), if both are in the repository and the figure exists."""
+    matrix_file = Path(matrix_file)  # read as the claims read it: from the current directory (or the repository)
+    figure = (matrix_file if matrix_file.is_absolute() or matrix_file.exists() else root / matrix_file).resolve()
+    figure = figure.with_name("matrix.png")
+    if page is None or not figure.is_file() or not figure.is_relative_to(Path(root).resolve()):
+        return None
+    return Path(os.path.relpath(figure, Path(page).resolve().parent)).as_posix()
+
+
+def claims_section_body(ns: argparse.Namespace | None = None) -> tuple[str, str]:
+    """The claims section ``claims_sources`` names, and its body: for the claims of a matrix alone
+    (``--matrix``), the matrix table and its figure above the claims."""
+    matrix_file, store_root, footer, section = claims_sources(ns)
+    figure = matrix_figure_link(matrix_file, section_page(section)) if store_root is None else None
+    return section, claims_readme_body(matrix_file, store_root, footer, with_matrix=store_root is None, figure=figure)
+
+
 def refresh_claims_section(ns: argparse.Namespace | None = None) -> None:
     """Rewrite the table of the paper's claims from the results it names (levelk_sumo.evaluation.claims)."""
-    matrix_file, store_root, footer, section = claims_sources(ns)
-    replace_section(section, claims_readme_body(matrix_file, store_root, footer, with_matrix=store_root is None))
+    replace_section(*claims_section_body(ns))

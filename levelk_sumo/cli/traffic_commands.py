@@ -10,6 +10,8 @@ from levelk_sumo.agents.store import seed_store
 from levelk_sumo.cli.common import (
     OUTPUTS, SHIPPED_RESULTS, add_config_args, add_publish_arg, env_config_from_args, results_dir,
 )
+from levelk_sumo.config import EnvConfig, parse_overrides
+from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.fanout import make_backend
 from levelk_sumo.reporting.documents import replace_section
 from levelk_sumo.reporting.tables import traffic_table, traffic_table_body
@@ -23,6 +25,9 @@ SUMO_STORE = "policies_sumo"
 def cmd_traffic_table(ns) -> int:
     level = check_level(ns.level)
     base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
+    if "traffic" in parse_overrides(ns.set or []) or base.traffic != EnvConfig().traffic:
+        raise ConfigError(f"traffic-table sets the traffic of each cell itself (paper and sumo); leave traffic out of "
+                          f"--set and --config (got traffic={base.traffic})")
     stores = {"paper": seed_store(ns.paper_store, ns.training_seed), "sumo": seed_store(ns.sumo_store, ns.training_seed)}
     for store in stores.values():
         store.require([level])  # named before any worker starts

@@ -121,11 +121,15 @@ def claims_table(claims: list[Claim]) -> str:
     return "\n".join(rows)
 
 
-def claims_readme_body(matrix_file: Path, store_root: Path | None, footer: str, with_matrix: bool = False) -> str:
-    """The README section: the matrix table if asked (success / collision / time-out %), the claims,
-    then ``footer`` (which files, which command)."""
+def claims_readme_body(matrix_file: Path, store_root: Path | None, footer: str, with_matrix: bool = False,
+                       figure: str | None = None) -> str:
+    """The README section: the matrix table if asked (success / collision / time-out %) and its
+    figure (``figure``: the link of its ``matrix.png``, relative to the page), the claims, then
+    ``footer`` (which files, which command)."""
     matrix, own = read_claim_results(matrix_file, store_root)
     table = markdown_table(matrix) + f"\n\n({matrix_legend(matrix)} % per cell)\n\n" if with_matrix and matrix else ""
+    if table and figure:
+        table += f"![evaluation matrix]({figure})\n\n"
     return f"{table}{claims_table(check_claims(matrix, own))}\n\n{footer}\n"
 
 
@@ -210,7 +214,10 @@ def traffic_table(table: dict[str, Any]) -> str:
             if c is None:
                 out.append("–")
                 continue
-            text = (f"success {_rate(c['success'])}; collision {_rate(c['collision'])}; time-out {_rate(c['timeout'])}")
+            text = f"success {_rate(c['success'])}; collision {_rate(c['collision'])}"
+            if UNAVOIDABLE in c:  # beside the collisions (cells from before the criterion: as they were)
+                text += f" (unavoidable at spawn {_rate(c[UNAVOIDABLE])})"
+            text += f"; time-out {_rate(c['timeout'])}"
             b = c.get("background_collisions")
             if b is not None:
                 text += f"; background collisions in {_rate(b)} of the episodes"

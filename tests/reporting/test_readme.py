@@ -8,7 +8,7 @@ import json
 import pytest
 
 from levelk_sumo.agents.store import PolicyStore
-from levelk_sumo.cli.claims_section import claims_sources
+from levelk_sumo.cli.claims_section import claims_section_body, claims_sources, matrix_figure_link
 from levelk_sumo.reporting.documents import documents, read_section, section_page
 from levelk_sumo.reporting.tables import (
     RESULTS_PAGE_DIR, claims_readme_body, headroom_table, markdown_table, outcome_table, readme_body, wall_note,
@@ -87,7 +87,25 @@ def test_the_policy_traffic_claims_section_is_computed_from_its_matrix():
     assert store_root is None and name == "claims_policy_traffic"
     matrix = json.loads((REPO_ROOT / matrix_file).read_text())
     assert matrix["config"]["learned_after_passing"] == "policy"  # the traffic the page says it is
-    assert section(name) == claims_readme_body(REPO_ROOT / matrix_file, None, footer, with_matrix=True).rstrip()
+    assert section(name) == claims_section_body(ns)[1].rstrip()
+    assert "![evaluation matrix](../results/matrix_a4750c21/matrix.png)" in section(name)  # its figure, from docs/
+
+
+def test_the_claims_of_a_matrix_alone_embed_its_figure_where_it_exists(tmp_path):
+    from tests.evaluation.test_claims import matrix_of, paper_like
+
+    folder = tmp_path / "results" / "matrix_sumo_traffic"
+    folder.mkdir(parents=True)
+    (folder / "matrix.json").write_text(json.dumps(matrix_of(paper_like, lambda p, e: 0.03)))
+    page = tmp_path / "docs" / "traffic.md"
+    assert matrix_figure_link(folder / "matrix.json", page, root=tmp_path) is None  # no figure (yet): no link
+    (folder / "matrix.png").write_bytes(b"png")
+    link = matrix_figure_link(folder / "matrix.json", page, root=tmp_path)
+    assert link == "../results/matrix_sumo_traffic/matrix.png"
+    assert matrix_figure_link(folder / "matrix.json", page, root=tmp_path / "docs") is None  # outside the repository
+    body = claims_readme_body(folder / "matrix.json", None, "footer", with_matrix=True, figure=link)
+    table, claims = body.split("![evaluation matrix](../results/matrix_sumo_traffic/matrix.png)")
+    assert table.startswith("| policy \\ env |") and "| the paper (section V) |" in claims
 
 
 def test_level_2_evaluates_the_same_in_both_traffics_as_the_results_page_says():
@@ -122,8 +140,10 @@ def test_the_sumo_traffic_sections_are_their_results_once_computed():
     matrix_file = REPO_ROOT / "results" / "matrix_sumo_traffic" / "matrix.json"
     if matrix_file.is_file():
         ns = argparse.Namespace(matrix="results/matrix_sumo_traffic/matrix.json", readme_section="claims_sumo_traffic")
-        matrix, _, footer, name = claims_sources(ns)
-        assert section(name) == claims_readme_body(REPO_ROOT / matrix, None, footer, with_matrix=True).rstrip()
+        name, body = claims_section_body(ns)
+        assert section(name) == body.rstrip()
+        if (matrix_file.parent / "matrix.png").is_file():  # its figure, linked from docs/traffic.md
+            assert "![evaluation matrix](../results/matrix_sumo_traffic/matrix.png)" in section(name)
     else:
         assert "traffic=sumo --update-readme" in section("claims_sumo_traffic")
     table_file = REPO_ROOT / "results" / "traffic_table_level1" / "traffic_table.json"

@@ -11,7 +11,7 @@ from levelk_sumo.evaluation.across_seeds import summarise_across_seeds
 from levelk_sumo.evaluation.episodes import UNAVOIDABLE, EpisodeResult, format_summary, summarise
 from levelk_sumo.evaluation.safety import compare
 from levelk_sumo.reporting.tables import (
-    format_across_seeds, markdown_table, matrix_legend, outcome_table, readme_body, safety_tables,
+    format_across_seeds, markdown_table, matrix_legend, outcome_table, readme_body, safety_tables, traffic_table,
 )
 
 
@@ -45,6 +45,17 @@ def test_outcome_tables_show_the_column_beside_the_collisions_and_old_summaries_
     old = {k: v for k, v in s.items() if k != UNAVOIDABLE}
     assert outcome_table(old).splitlines()[0] == "| outcome | rate | 95 % CI | ego standing (< 0.2 m/s) |"
     assert all(line.count("|") == 5 for line in outcome_table(old).splitlines())
+
+
+def test_the_traffic_table_shows_them_beside_the_collisions_and_old_cells_as_before():
+    s = summarise(results())
+    cells = [{"trained_in": t, "traffic": e, **s} for t in ("paper", "sumo") for e in ("paper", "sumo")]
+    rows = traffic_table({"level": 1, "cells": cells}).splitlines()
+    assert len(rows) == 4 and all(row.count("|") == 4 for row in rows)
+    assert "collision 15.0 % (5.2–36.0) (unavoidable at spawn 5.0 % (0.9–23.6)); time-out" in rows[2]
+    old = [{k: v for k, v in c.items() if k != UNAVOIDABLE} for c in cells]
+    old_rows = traffic_table({"level": 1, "cells": old}).splitlines()
+    assert "unavoidable" not in "\n".join(old_rows) and "collision 15.0 % (5.2–36.0); time-out" in old_rows[2]
 
 
 def matrix(with_unavoidable=True, rows=(1, 3), masked=False):

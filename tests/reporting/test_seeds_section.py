@@ -12,3 +12,19 @@ def test_the_seeds_section_is_its_result_files_or_not_computed_yet():
         assert body.startswith("Not computed yet")
         return
     assert body.rstrip() == seeds_table(folder).rstrip()
+
+
+def test_the_matrix_seeds_section_is_its_result_file_or_not_computed_yet():
+    """docs/results.md's across-seed matrix is what results/matrix_seeds/matrix_seeds.json renders to
+    (``make evaluate ARGS="--seeds all"``), once that file exists."""
+    import json
+
+    from levelk_sumo.reporting.tables import seeds_matrix_body
+
+    body = read_section("matrix_seeds")
+    source = CHECKOUT / "results" / "matrix_seeds" / "matrix_seeds.json"
+    if not source.is_file():
+        assert body.startswith("Not computed yet")
+        return
+    matrix = json.loads(source.read_text())
+    assert body.rstrip() == seeds_matrix_body(matrix, "make evaluate ARGS=\"--seeds all\"").rstrip()

@@ -1,0 +1,151 @@
+"""What ``--update-readme`` may publish where: a shipped level's docs section only from the shipped
+level's own evaluation (else ``--readme-section`` names the section), the footers that name the
+command, and the sections an evaluation over seeds rewrites.  No episode runs here."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+
+import pytest
+
+import levelk_sumo.cli.app as app
+import levelk_sumo.cli.common as common
+import levelk_sumo.cli.headroom_command as headroom_command
+from levelk_sumo.agents.store import PolicyStore
+from levelk_sumo.cli.app import build_parser, main
+from levelk_sumo.evaluation.episodes import EpisodeResult
+
+
+def no_episodes(*args, **kwargs):
+    pytest.fail("an episode ran before the command was refused")
+
+
+def episodes(n: int = 4) -> list[EpisodeResult]:
+    return [EpisodeResult(seed=i, outcome="success" if i % 2 else "collision", steps=5, time=2.0, reward=1.0) for i in range(n)]
+
+
+@pytest.mark.parametrize("args, named", [
+    (["--store", "{tmp}"], "--store {tmp}"),
+    (["--store", "policies_masked"], "--store policies_masked"),
+    (["--set", "scene.n_cars=[10,10]"], "--set scene.n_cars=[10,10]"),
+    (["--config", "{tmp}/x.yaml"], "--config {tmp}/x.yaml"),
+    (["--env-level", "0"], "--env-level 0"),
+])
+def test_evaluate_level_refuses_to_fill_the_shipped_section_with_another_evaluation(args, named, tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(app, "run_batch", no_episodes)
+    args = [a.format(tmp=tmp_path) for a in args]
+    assert main(["evaluate-level", "--level", "1", "--episodes", "1", "--update-readme", *args]) == 2
+    err = capsys.readouterr().err
+    assert named.format(tmp=tmp_path) in err and "level1" in err and "pass --readme-section NAME" in err
+
+
+def test_the_shipped_evaluation_and_make_ablation_are_not_refused():
+    parser = build_parser()
+    for argv in (["evaluate-level", "--level", "3", "--episodes", "500", "--update-readme"],  # make evaluate-level
+                 ["evaluate-level", "--level", "1", "--store", str(PolicyStore().root.parent), "--update-readme"],
+                 ["evaluate-level", "--level", "1", "--episodes", "500", "--store", "results/ablation/vanilla",
+                  "--readme-section", "ablation", "--update-readme"],  # make ablation
+                 ["evaluate-level", "--level", "1", "--seeds", "all", "--update-readme"],  # the seeds section
+                 ["evaluate-level", "--level", "1", "--set", "scene.n_cars=[10,10]"]):  # no --update-readme: nothing published
+        ns = parser.parse_args(argv)
+        app._refuse_unnamed_section(ns, ns.level)
+
+
+def test_a_named_section_gets_the_other_evaluation_and_its_command(tmp_path, monkeypatch):
+    store = PolicyStore(tmp_path / "store" / "seed0")
+    shutil.copytree(PolicyStore().level_dir(1), store.level_dir(1))
+    written = {}
+    monkeypatch.setattr(app, "build_spec", lambda *a, **k: None)
+    monkeypatch.setattr(app, "run_batch", lambda ns, spec, description: (episodes(), 1.0))
+    monkeypatch.setattr(app, "replace_section", lambda name, body: written.setdefault(name, body))
+    monkeypatch.setattr(app, "refresh_claims_section", lambda *a: pytest.fail("the shipped claims were rewritten"))
+    out = tmp_path / "mine.json"
+    assert main(["evaluate-level", "--level", "1", "--episodes", "4", "--store", str(tmp_path / "store"), "--set",
+                 "scene.n_cars=[10,10]", "--readme-section", "mine", "--out", str(out), "--update-readme"]) == 0
+    assert list(written) == ["mine"] and json.loads(out.read_text())["episodes"] == 4
+    assert f"--store {tmp_path / 'store'} --set scene.n_cars=[10,10] --out {out}" in written["mine"]
+
+
+def test_an_evaluation_over_seeds_rewrites_the_seeds_and_the_claims_sections(tmp_path, monkeypatch):
+    monkeypatch.setattr(app, "SHIPPED_RESULTS", tmp_path / "results")
+    monkeypatch.setattr(common, "SHIPPED_RESULTS", tmp_path / "results")
+    monkeypatch.setattr(app, "evaluate_one_seed", lambda ns, level, store: episodes())
+    rewritten = []
+    monkeypatch.setattr(app, "replace_section", lambda name, body: rewritten.append(name))
+    monkeypatch.setattr(app, "refresh_claims_section", lambda *a: rewritten.append("claims"))
+    assert main(["evaluate-level", "--level", "1", "--seeds", "0,1", "--episodes", "4", "--update-readme"]) == 0
+    assert rewritten == ["seeds", "claims"]
+    assert json.loads((tmp_path / "results" / "seeds" / "level1.json").read_text())["seeds"] == [0, 1]
+
+
+@pytest.mark.parametrize("args, named", [
+    (["--store", "{tmp}"], "--store {tmp}"),
+    (["--training-seed", "1"], "--training-seed 1"),
+    (["--seed", "5"], "--seed 5"),
+    (["--set", "scene.n_cars=[10,10]"], "--set scene.n_cars=[10,10]"),
+    (["--env-level", "0"], "--env-level 0"),
+])
+def test_headroom_refuses_to_overwrite_the_shipped_verdicts_with_another_search(args, named, tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(headroom_command, "headroom", no_episodes)
+    monkeypatch.setattr(headroom_command, "SHIPPED_RESULTS", tmp_path / "results")
+    args = [a.format(tmp=tmp_path) for a in args]
+    assert main(["headroom", "--level", "1", "--episodes", "1", "--update-readme", *args]) == 2
+    err = capsys.readouterr().err
+    assert named.format(tmp=tmp_path) in err and "headroom1" in err and "pass --readme-section NAME" in err
+    assert not (tmp_path / "results").exists()
+
+
+def fake_headroom(env, policy, seeds, rollouts):
+    n = len(seeds)
+    return {"episodes": n, "success": 0.5, "failures": {"collision": n // 2}, "unavoidable_rate": 0.25,
+            "unavoidable_ci95": [0.1, 0.5], "reachable_success_bound": 0.75, "verdicts": []}
+
+
+class FakeStore:
+    root = PolicyStore().root
+
+    def load(self, level, expect_task=None):
+        return None
+
+
+class FakeEnv:
+    def __init__(self, config, background_policies=None):
+        self.config = config
+
+    def close(self):
+        pass
+
+
+def test_a_named_headroom_section_gets_its_own_file_and_its_whole_command(tmp_path, monkeypatch):
+    written = {}
+    monkeypatch.setattr(headroom_command, "SHIPPED_RESULTS", tmp_path / "results")
+    monkeypatch.setattr(headroom_command, "headroom", fake_headroom)
+    monkeypatch.setattr(headroom_command, "store_of", lambda ns: FakeStore())
+    monkeypatch.setattr(headroom_command, "LevelKMergeEnv", FakeEnv)
+    monkeypatch.setattr(headroom_command, "load_background_policies", lambda config, root: {})
+    monkeypatch.setattr(headroom_command, "replace_section", lambda name, body: written.setdefault(name, body))
+    assert main(["headroom", "--level", "1", "--episodes", "4", "--rollouts", "3", "--seed", "7", "--store", "policies_masked",
+                 "--env-level", "0", "--set", "scene.n_cars=[10,10]", "--readme-section", "headroom_masked1",
+                 "--update-readme"]) == 0
+    assert json.loads((tmp_path / "results" / "headroom_masked1.json").read_text())["episodes"] == 4
+    assert list(written) == ["headroom_masked1"]
+    assert ("`python -m levelk_sumo.cli headroom --level 1 --episodes 4 --rollouts 3 --seed 7 --store policies_masked "
+            "--env-level 0 --set scene.n_cars=[10,10] --readme-section headroom_masked1 --update-readme`") in written["headroom_masked1"]
+    assert not (tmp_path / "results" / "headroom_level1.json").exists()
+    out = tmp_path / "elsewhere.json"
+    assert main(["headroom", "--level", "1", "--episodes", "2", "--rollouts", "3", "--out", str(out)]) == 0  # no publishing
+    assert out.is_file() and list(written) == ["headroom_masked1"]
+
+
+def test_the_shipped_headroom_footer_is_unchanged():
+    ns = argparse.Namespace(episodes=200, rollouts=60, seed=2_000_000, store=None, training_seed=0, env_level=None,
+                            config=None, set=None, readme_section=None, out=None)
+    assert headroom_command.headroom_command(ns, 3) == (
+        "python -m levelk_sumo.cli headroom --level 3 --episodes 200 --rollouts 60 --update-readme")
+
+
+def test_traffic_table_refuses_a_traffic_of_the_user(capsys):
+    assert main(["traffic-table", "--level", "1", "--episodes", "1", "--set", "traffic=sumo"]) == 2
+    assert "traffic-table sets the traffic of each cell itself" in capsys.readouterr().err
