@@ -225,6 +225,11 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     if ns.seeds is None:
         evaluate_one_seed(ns, level, store_of(ns))
         return 0
+    shipped = ns.store is None or Path(ns.store).resolve() == shipped_policies().resolve()
+    if ns.update_readme and not ns.out and not (shipped and ns.env_level is None and not ns.set and not ns.config):
+        raise ConfigError("--seeds with --update-readme publishes results/seeds/level<k>.json, which the claims read, only "
+                          "for the shipped store in the level's own population: give --out FILE for another store or "
+                          "environment")
     seeds = parse_seeds(ns.seeds, ns.store, level)
     require_seeds(ns.store, seeds, level)
     stores = {s: seed_store(ns.store, s) for s in seeds}
@@ -241,7 +246,7 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(across, indent=2))
     print(f"wrote {out}")
-    if ns.update_readme and ns.store is None and ns.env_level is None and not ns.set and not ns.config:
+    if ns.update_readme and shipped and not ns.out and ns.env_level is None and not ns.set and not ns.config:
         replace_section("seeds", seeds_table(SHIPPED_RESULTS / "seeds"))
         refresh_claims_section()  # the claims turn to the across-seed estimates once all their files are published
     return 0

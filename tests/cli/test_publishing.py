@@ -149,3 +149,10 @@ def test_the_shipped_headroom_footer_is_unchanged():
 def test_traffic_table_refuses_a_traffic_of_the_user(capsys):
     assert main(["traffic-table", "--level", "1", "--episodes", "1", "--set", "traffic=sumo"]) == 2
     assert "traffic-table sets the traffic of each cell itself" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args", [["--store", "policies_masked"], ["--set", "scene.n_cars=[10,10]"], ["--env-level", "0"]])
+def test_an_evaluation_over_seeds_publishes_the_seeds_file_only_for_the_shipped_levels(args, monkeypatch, capsys):
+    monkeypatch.setattr(app, "run_batch", no_episodes)
+    assert main(["evaluate-level", "--level", "1", "--episodes", "1", "--seeds", "0", "--update-readme", *args]) == 2
+    assert "give --out FILE for another store or environment" in capsys.readouterr().err
