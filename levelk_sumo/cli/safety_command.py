@@ -40,15 +40,20 @@ def cmd_safety_table(ns) -> int:
     return 0
 
 
+def in_checkout(path: Path) -> str | None:
+    """``path`` relative to the checkout (posix), or None when it lies outside."""
+    try:
+        return Path(path).resolve().relative_to(SHIPPED_RESULTS.parent.resolve()).as_posix()
+    except ValueError:
+        return None
+
+
 def safety_section(comparison: dict, source: Path) -> str:
     """The docs/safety.md section: the tables and where they come from."""
-    try:
-        source = source.resolve().relative_to(SHIPPED_RESULTS.parent.resolve())
-    except ValueError:
-        pass
     return (safety_tables(comparison) + f"\n\n{comparison['episodes']} episodes per cell and variant (the matrix's seeds, "
             f"base {comparison['base_seed']}); unmasked: `{comparison['unmasked']}`, masked: `{comparison['masked']}`; "
-            f"computed into `{source.as_posix()}` by `python -m levelk_sumo.cli safety-table`.\n" + matrix_figures(comparison))
+            f"computed into `{in_checkout(source) or Path(source).as_posix()}` by `python -m levelk_sumo.cli safety-table`.\n"
+            + matrix_figures(comparison))
 
 
 def matrix_figures(comparison: dict) -> str:
@@ -56,11 +61,8 @@ def matrix_figures(comparison: dict) -> str:
     links = []
     for variant in ("unmasked", "masked"):
         figure = Path(comparison[variant]) / "matrix.png"
-        if figure.is_file():
-            try:
-                relative = figure.resolve().relative_to(SHIPPED_RESULTS.parent.resolve()).as_posix()
-            except ValueError:
-                continue  # outside the checkout: no link the docs could follow
+        relative = in_checkout(figure) if figure.is_file() else None  # outside the checkout: no link the docs could follow
+        if relative is not None:
             links.append(f"![the {variant} levels' matrix](../{relative})")
     return ("\n" + "\n".join(links) + "\n") if links else ""
 
@@ -92,13 +94,10 @@ def cmd_safety_own(ns) -> int:
 
 def own_population_section(comparison: dict, source: Path) -> str:
     """The docs/safety.md section of the levels in their own training populations."""
-    try:
-        source = source.resolve().relative_to(SHIPPED_RESULTS.parent.resolve())
-    except ValueError:
-        pass
+    source = in_checkout(source) or Path(source).as_posix()
     return (own_population_table(comparison) + f"\n\n{comparison['episodes']} episodes per level and variant (seeds "
             f"{comparison['first_seed']}.., the same for both), 50 cars; masked: `{comparison['stores']['masked']}`; "
-            f"computed into `{source.as_posix()}` by `python -m levelk_sumo.cli safety-own --update-readme`.\n")
+            f"computed into `{source}` by `python -m levelk_sumo.cli safety-own --update-readme`.\n")
 
 
 def add_command(sub) -> None:
