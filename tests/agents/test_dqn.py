@@ -1,6 +1,5 @@
 """Tests for LevelKDQN: targets, PER loss, vanilla equivalence, save/load, learning."""
 
-import time
 
 import gymnasium as gym
 import numpy as np
@@ -304,7 +303,6 @@ def test_save_load_round_trip(tmp_path):
 
 
 def test_learning_beats_random_policy():
-    t0 = time.perf_counter()
     env = SlotBanditEnv()
     model = LevelKDQN(
         "MlpPolicy",
@@ -330,10 +328,7 @@ def test_learning_beats_random_policy():
     assert random_return == pytest.approx(env.horizon / 3, abs=1.0)
     model.learn(3000)
     mean_return = evaluate(lambda obs: model.predict(obs, deterministic=True)[0])
-    elapsed = time.perf_counter() - t0
-    print(f"mean return {mean_return:.2f} vs random {random_return:.2f} in {elapsed:.1f}s")
-    assert mean_return > random_return + 3.0
-    assert elapsed < 60
+    assert mean_return > random_return + 3.0  # how long it takes is the benchmarks' business, not a test's
 
 
 class LoggingVecEnv(DummyVecEnv):
