@@ -21,7 +21,7 @@ from levelk_sumo.cli import headroom_command, matrix_commands, replay_command, s
 from levelk_sumo.cli.claims_section import claims_sources, refresh_claims_section
 from levelk_sumo.cli.common import (
     OUTPUTS, SHIPPED_RESULTS, add_config_args, add_fanout_args, add_level_args, add_store_args, env_config_from_args,
-    results_dir, run_batch, store_of,
+    results_dir, run_batch, store_of, unshipped_options,
 )
 from levelk_sumo.config import EnvConfig, identity_dict, load_config, parse_overrides, save_config, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError, RecordingError, ScenarioError, SumoNotFoundError
@@ -210,10 +210,7 @@ def _refuse_unnamed_section(ns: argparse.Namespace, level: int) -> None:
     ``--readme-section`` names the section it goes to."""
     if not ns.update_readme or ns.readme_section is not None or ns.seeds is not None:
         return
-    problems = [] if ns.store is None or Path(ns.store).resolve() == shipped_policies().resolve() else [f"--store {ns.store}"]
-    problems += [f"--env-level {ns.env_level}"] if ns.env_level is not None else []
-    problems += [f"--config {ns.config}"] if ns.config else []
-    problems += [f"--set {kv}" for kv in ns.set or []]
+    problems = unshipped_options(ns, training_seed=False)  # another training seed publishes its own evaluation.json only
     if problems:
         raise ConfigError(f"--update-readme with {', '.join(problems)} would fill the shipped level's docs section "
                           f"level{level} with another evaluation: pass --readme-section NAME (the docs section to fill)")
@@ -225,8 +222,8 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     if ns.seeds is None:
         evaluate_one_seed(ns, level, store_of(ns))
         return 0
-    shipped = ns.store is None or Path(ns.store).resolve() == shipped_policies().resolve()
-    if ns.update_readme and not ns.out and not (shipped and ns.env_level is None and not ns.set and not ns.config):
+    publish = ns.update_readme and not ns.out
+    if publish and unshipped_options(ns, training_seed=False):
         raise ConfigError("--seeds with --update-readme publishes results/seeds/level<k>.json, which the claims read, only "
                           "for the shipped store in the level's own population: give --out FILE for another store or "
                           "environment")
@@ -246,7 +243,7 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(across, indent=2))
     print(f"wrote {out}")
-    if ns.update_readme and shipped and not ns.out and ns.env_level is None and not ns.set and not ns.config:
+    if publish:
         replace_section("seeds", seeds_table(SHIPPED_RESULTS / "seeds"))
         refresh_claims_section()  # the claims turn to the across-seed estimates once all their files are published
     return 0

@@ -12,7 +12,7 @@ from levelk_sumo.config import EnvConfig, load_config, parse_overrides
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.episodes import OUTCOMES
 from levelk_sumo.evaluation.fanout import LocalBackend, RecordingTarget, make_backend, record_episodes, run_spec
-from levelk_sumo.resources import CHECKOUT
+from levelk_sumo.resources import CHECKOUT, shipped_policies
 from levelk_sumo.rules import EVALUATION_SEED
 
 OUTPUTS = Path("outputs")  # where results go without --out or --update-readme (relative to the current directory)
@@ -31,6 +31,19 @@ def store_of(ns: argparse.Namespace) -> PolicyStore:
     """The levels of training seed ``--training-seed`` (default 0) in the store root ``--store``
     (default: the shipped ``policies/``)."""
     return seed_store(getattr(ns, "store", None), getattr(ns, "training_seed", 0))
+
+
+def unshipped_options(ns: argparse.Namespace, training_seed: bool = True) -> list[str]:
+    """The options that make a level command's evaluation another one than the shipped level's own:
+    another ``--store``, ``--training-seed`` (unless ``training_seed`` is False), ``--env-level``,
+    ``--config`` or ``--set`` (as typed)."""
+    store = getattr(ns, "store", None)
+    problems = [] if store is None or Path(store).resolve() == shipped_policies().resolve() else [f"--store {store}"]
+    problems += [f"--training-seed {ns.training_seed}"] if training_seed and getattr(ns, "training_seed", 0) else []
+    problems += [f"--env-level {ns.env_level}"] if getattr(ns, "env_level", None) is not None else []
+    problems += [f"--config {ns.config}"] if getattr(ns, "config", None) else []
+    problems += [f"--set {kv}" for kv in getattr(ns, "set", None) or []]
+    return problems
 
 
 def results_dir(ns: argparse.Namespace) -> Path:

@@ -6,14 +6,14 @@ import json
 from pathlib import Path
 
 from levelk_sumo.agents.store import load_background_policies
-from levelk_sumo.cli.common import SHIPPED_RESULTS, add_level_args, env_config_from_args, store_of
+from levelk_sumo.cli.common import SHIPPED_RESULTS, add_level_args, env_config_from_args, store_of, unshipped_options
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.envs.merge_env import LevelKMergeEnv
 from levelk_sumo.evaluation.episodes import evaluation_env_config
 from levelk_sumo.evaluation.headroom import headroom
 from levelk_sumo.reporting.documents import replace_section
 from levelk_sumo.reporting.tables import headroom_table
-from levelk_sumo.resources import CHECKOUT, shipped_policies
+from levelk_sumo.resources import CHECKOUT
 from levelk_sumo.rules import EVALUATION_SEED, check_level, task_of_level
 
 
@@ -23,12 +23,7 @@ def _refuse_unnamed_section(ns, level: int) -> None:
     episodes unless ``--readme-section`` names the section it goes to."""
     if not ns.update_readme or ns.readme_section is not None:
         return
-    problems = [] if ns.store is None or Path(ns.store).resolve() == shipped_policies().resolve() else [f"--store {ns.store}"]
-    problems += [f"--training-seed {ns.training_seed}"] if ns.training_seed else []
-    problems += [f"--seed {ns.seed}"] if ns.seed != EVALUATION_SEED else []
-    problems += [f"--env-level {ns.env_level}"] if ns.env_level is not None else []
-    problems += [f"--config {ns.config}"] if ns.config else []
-    problems += [f"--set {kv}" for kv in ns.set or []]
+    problems = unshipped_options(ns) + ([f"--seed {ns.seed}"] if ns.seed != EVALUATION_SEED else [])
     if problems:
         raise ConfigError(f"--update-readme with {', '.join(problems)} would fill the shipped level's headroom{level} "
                           "section (and results/headroom_level<k>.json) with another search: pass --readme-section NAME "
