@@ -272,8 +272,10 @@ def evaluate_one_seed(ns: argparse.Namespace, level: int, store: PolicyStore) ->
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(summary, indent=2))
     print(f"wrote {out}")
-    if ns.update_readme and store.seed in (0, None) and getattr(ns, "seeds", None) is None:
-        # the docs' level sections: seed 0 (the first shipped run), evaluated on its own (not in an evaluation over seeds)
+    own_shipped = out == PolicyStore().level_dir(level) / "evaluation.json"
+    if ns.update_readme and store.seed in (0, None) and (getattr(ns, "seeds", None) is None or own_shipped):
+        # the docs' level sections: seed 0 (the first shipped run), evaluated on its own, or in an evaluation
+        # over seeds that rewrote its own evaluation (the same episodes): the section follows its file
         meta = store.metadata(level)
         shipped = meta.get("shipped", {})
         body = outcome_table(summary) + (
@@ -287,7 +289,7 @@ def evaluate_one_seed(ns: argparse.Namespace, level: int, store: PolicyStore) ->
         )
         section = ns.readme_section or f"level{level}"
         replace_section(section, body)
-        if out == PolicyStore().level_dir(level) / "evaluation.json":  # a shipped level's own evaluation changed
+        if own_shipped:  # a shipped level's own evaluation changed
             refresh_claims_section()
     return results
 
