@@ -82,6 +82,9 @@ evaluate-masked: ## masked levels 1, 3, 5 in the shipped environments, their own
 	$(CLI) evaluate --levels 1,3,5 --policy-store $(MASKED_STORE) --episodes $(EPISODES) --out results/matrix_masked $(ARGS)
 	$(CLI) safety-table --masked results/matrix_masked --policy-store $(MASKED_STORE) --update-readme
 	$(CLI) safety-own --policy-store $(MASKED_STORE) --episodes $(EPISODES) --update-readme
+	$(CLI) safety-causes --policy-store $(MASKED_STORE) --episodes $(EPISODES) --update-readme
+	$(CLI) safety-causes --policy-store $(MASKED_STORE) --episodes $(EPISODES) --set safety.neighbour_front=idm \
+	  --update-readme --readme-section safety_causes_idm
 	$(CLI) evaluate --levels 1,3,5 --policy-store $(MASKED_STORE) --episodes $(EPISODES) $(DENSE) --out results/matrix_masked_dense $(ARGS)
 	$(CLI) evaluate --levels 1,3,5 --episodes $(EPISODES) $(DENSE) --out results/matrix_dense $(ARGS)
 	$(CLI) safety-table --unmasked results/matrix_dense --masked results/matrix_masked_dense --policy-store $(MASKED_STORE) \

@@ -183,6 +183,7 @@ class SumoTrafficParams:
 
 
 SAFETY_MODES = ("none", "mask")
+NEIGHBOUR_FRONTS = ("constant", "idm")
 
 
 @dataclass(frozen=True)
@@ -203,6 +204,9 @@ class SafetyParams:
     follower_brake: float = 2.0  # m/s^2, a car following the observer in its lane brakes at least this hard ...
     follower_reaction: float = 0.1  # s, ... this long after the observer becomes its lane leader
     end_intrusion: float = 0.3  # m, at the horizon's end a (nearly) standing observer's body may reach this far out of its lane
+    # how far a neighbour may get ahead (its front bound): "constant", speeding up at neighbour_accel;
+    # "idm", as its own IDM would behind its lane leader's front bound (docs/model.md section 12)
+    neighbour_front: str = "constant"
 
 
 #: Fields added to EnvConfig after results were recorded whose defaults are the behaviour from before
@@ -283,6 +287,8 @@ class EnvConfig:
         if not s.horizon >= self.sim_step or min(s.neighbour_brake, s.follower_brake) <= 0:
             raise ConfigError(f"safety.horizon must be >= sim_step ({self.sim_step} s) and safety.neighbour_brake, "
                               f"safety.follower_brake > 0, got {s.horizon}, {s.neighbour_brake}, {s.follower_brake}")
+        if s.neighbour_front not in NEIGHBOUR_FRONTS:
+            raise ConfigError(f"safety.neighbour_front must be one of {list(NEIGHBOUR_FRONTS)}, got {s.neighbour_front!r}")
         if min(s.margin_long, s.margin_lat, s.neighbour_accel, s.follower_reaction) < 0:
             raise ConfigError("safety.margin_long, margin_lat, neighbour_accel and follower_reaction must be >= 0")
         if len(self.action_speeds) != 3:
@@ -403,6 +409,9 @@ def identity_dict(config: "EnvConfig | Mapping[str, Any]") -> dict[str, Any]:
         tree.pop("sumo", None)
     if tree.get("background_collisions") == "pass":
         tree.pop("background_collisions")
+    if tree["safety"].get("neighbour_front") == "constant":  # added after masked levels were trained
+        tree["safety"].pop("neighbour_front")
+        default["safety"].pop("neighbour_front")
     for name in ADDED_AT_DEFAULT:
         if tree.get(name) == default[name]:
             del tree[name]

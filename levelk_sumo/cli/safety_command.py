@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 from levelk_sumo.cli.common import SHIPPED_RESULTS, add_publish_arg, add_store_args, results_dir, store_of
@@ -11,7 +12,7 @@ from levelk_sumo.evaluation.matrix import parse_levels
 from levelk_sumo.cli.common import add_config_args, env_config_from_args
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.safety import compare, fill_unavoidable, read_matrix, run_own_population
-from levelk_sumo.reporting.documents import replace_section
+from levelk_sumo.reporting.documents import replace_section, section_page
 from levelk_sumo.reporting.tables import own_population_table, safety_tables
 from levelk_sumo.rules import EVALUATION_SEED, MERGING_LEVELS
 from levelk_sumo.agents.store import seed_store, trained_masked
@@ -70,15 +71,7 @@ def matrix_figures(comparison: dict) -> str:
 def cmd_safety_own(ns) -> int:
     """Masked and unmasked merging levels, each in its own training population, on the same episodes."""
     stores = {"unmasked": store_of(ns), "masked": seed_store(ns.policy_store, getattr(ns, "training_seed", 0))}
-    levels = parse_levels(ns.levels) or [lv for lv in MERGING_LEVELS if stores["masked"].has(lv)]
-    if not levels:
-        raise ConfigError(f"{stores['masked'].root} holds no masked merging level (make train-masked LEVEL=1 trains one)")
-    wrong = [lv for lv in levels if lv not in MERGING_LEVELS]
-    if wrong:
-        raise ConfigError(f"level(s) {wrong} are not merging levels; the safety layer's levels are {list(MERGING_LEVELS)}")
-    for lv in levels:
-        if stores["masked"].has(lv) and not trained_masked(stores["masked"].metadata(lv)):
-            raise ConfigError(f"level {lv} in {stores['masked'].level_dir(lv)} was not trained with the safety layer")
+    levels = masked_levels(ns, stores["masked"])
     if ns.update_readme and (ns.set or ns.config):
         raise ConfigError("--update-readme publishes the levels' own populations of 50 cars only; leave out --set/--config")
     base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
@@ -98,6 +91,65 @@ def own_population_section(comparison: dict, source: Path) -> str:
     return (own_population_table(comparison) + f"\n\n{comparison['episodes']} episodes per level and variant (seeds "
             f"{comparison['first_seed']}.., the same for both), 50 cars; masked: `{comparison['stores']['masked']}`; "
             f"computed into `{source}` by `python -m levelk_sumo.cli safety-own --update-readme`.\n")
+
+
+def cmd_safety_causes(ns) -> int:
+    """Each masked level's collisions in its own training population, by cause."""
+    from levelk_sumo.evaluation.collision_causes import run_collision_causes
+    from levelk_sumo.evaluation.safety import own_population_specs
+    from levelk_sumo.reporting.tables import collision_causes_table
+
+    stores = {"unmasked": store_of(ns), "masked": seed_store(ns.policy_store, getattr(ns, "training_seed", 0))}
+    levels = masked_levels(ns, stores["masked"])
+    if ns.update_readme and (ns.set or ns.config) and ns.readme_section == "safety_causes":
+        raise ConfigError("--update-readme with --set/--config fills another section than the default one: "
+                          "give --readme-section NAME (a section of docs/safety.md)")
+    if ns.update_readme and section_page(ns.readme_section) is None:
+        raise ConfigError(f"no page of README.md or docs/ holds a section {ns.readme_section!r} to fill")
+    base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
+    if base.traffic != "paper":
+        raise ConfigError("safety-causes replays the project's own kinematics: it takes traffic: paper only")
+    report = {"episodes": ns.episodes, "first_seed": ns.seed, "store": str(stores["masked"].root),
+              "overrides": list(ns.set or []), "config_file": ns.config, "by_level": {}}
+    for level in levels:
+        spec = own_population_specs(level, base, stores, ns.episodes, ns.seed)["masked"]
+        report["by_level"][str(level)] = run_collision_causes(spec, ns.workers or os.cpu_count() or 1)
+    text = collision_causes_table(report)
+    print(text)
+    out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / f"{ns.readme_section}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(report, indent=1))
+    print(f"wrote {out}")
+    if ns.update_readme:
+        replace_section(ns.readme_section, causes_section(report, out))
+    return 0
+
+
+def causes_section(report: dict, source: Path) -> str:
+    """The docs/safety.md section of the masked levels' collisions by cause."""
+    source = in_checkout(source) or Path(source).as_posix()
+    settings = " ".join(f"`--set {o}`" for o in report["overrides"]) + (f" `--config {report['config_file']}`"
+                                                                         if report["config_file"] else "")
+    return (collision_causes_table(report) + f"\n\n{report['episodes']} episodes per level (seeds {report['first_seed']}.., "
+            f"those of `safety-own`), 50 cars{', with ' + settings if settings.strip() else ''}; masked: `{report['store']}`; "
+            f"computed into `{source}` by `python -m levelk_sumo.cli safety-causes --update-readme"
+            f"{' --readme-section ' + Path(source).stem if Path(source).stem != 'safety_causes' else ''}`.\n")
+
+
+def masked_levels(ns, masked_store) -> list[int]:
+    """The merging levels of ``--levels`` (default: those the masked store holds), each trained with the mask."""
+    levels = parse_levels(ns.levels) or [lv for lv in MERGING_LEVELS if masked_store.has(lv)]
+    if not levels:
+        raise ConfigError(f"{masked_store.root} holds no masked merging level (make train-masked LEVEL=1 trains one)")
+    wrong = [lv for lv in levels if lv not in MERGING_LEVELS]
+    if wrong:
+        raise ConfigError(f"level(s) {wrong} are not merging levels; the safety layer's levels are {list(MERGING_LEVELS)}")
+    for lv in levels:
+        if not masked_store.has(lv):
+            raise ConfigError(f"{masked_store.level_dir(lv)} holds no trained level {lv} (make train-masked LEVEL={lv})")
+        if not trained_masked(masked_store.metadata(lv)):
+            raise ConfigError(f"level {lv} in {masked_store.level_dir(lv)} was not trained with the safety layer")
+    return levels
 
 
 def add_command(sub) -> None:
@@ -132,5 +184,21 @@ def add_command(sub) -> None:
     add_publish_arg(p, "results/safety/own_population/ and the safety_own section of docs/safety.md")
     p.set_defaults(func=cmd_safety_own)
 
+    p = sub.add_parser("safety-causes", help="the masked levels' collisions in their own training populations, by cause "
+                       "(docs/safety.md)")
+    add_config_args(p)
+    p.add_argument("--policy-store", default="policies_masked", help="store root of the masked levels (default policies_masked)")
+    p.add_argument("--levels", default=None, help="merging levels (default: those of 1,3,5 the masked store holds)")
+    p.add_argument("--episodes", type=int, default=500)
+    p.add_argument("--seed", type=int, default=EVALUATION_SEED, help="seed of the first episode (episode i uses seed+i)")
+    add_store_args(p)
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--out", default=None, help="report JSON (default: outputs/safety/<section>.json; results/safety/ with "
+                   "--update-readme)")
+    p.add_argument("--readme-section", default="safety_causes", help="docs/safety.md section to fill (default safety_causes)")
+    add_publish_arg(p, "results/safety/<section>.json and that section of docs/safety.md")
+    p.set_defaults(func=cmd_safety_causes)
 
-__all__ = ["add_command", "cmd_safety_own", "cmd_safety_table", "own_population_section", "safety_section"]
+
+__all__ = ["add_command", "causes_section", "cmd_safety_causes", "cmd_safety_own", "cmd_safety_table", "masked_levels",
+           "own_population_section", "safety_section"]

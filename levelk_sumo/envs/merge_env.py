@@ -489,6 +489,11 @@ class LevelKMergeEnv(gym.Env):
                                     self.target_lanes, self.movable, self.idm.as_tuple(), self.eta_percept, self._lane_table, self._speeds,
                                     self._safety_params)
 
+    @property
+    def safety_horizon_steps(self) -> int:
+        """0.1 s steps the safety layer predicts over (``safety.horizon``)."""
+        return int(self._safety_params[0]["n_steps"])
+
     def action_masks(self) -> np.ndarray:
         """Which of the 6 actions the safety layer allows the ego now (bool (6,), the sb3-contrib
         convention): those with no predicted contact, or, if none, the least unsafe ones."""
@@ -561,6 +566,39 @@ class LevelKMergeEnv(gym.Env):
             if found is None or found:
                 return found
         return False
+
+    def decision_state(self) -> dict[str, Any]:
+        """What the next decision and its steps start from (a copy; no SUMO state): for
+        :meth:`play_out`.  Paper traffic only, since SUMO's own cars cannot be replayed without SUMO."""
+        if self.state is None:
+            raise RuntimeError("call reset() before decision_state()")
+        if self.sumo_traffic:
+            raise ConfigError("decision_state/play_out replay the project's own kinematics: traffic: sumo cannot be replayed")
+        return self._moving_state()
+
+    def play_out(self, start: dict[str, Any], actions, steps: int) -> tuple[int | None, list[int]]:
+        """From ``start`` (:meth:`decision_state`): the ego takes ``actions`` one per decision (the last
+        one held), the background deciding as it would, for up to ``steps`` 0.1 s steps (no SUMO).
+        Returns the step (1..) of the ego's first contact, or None, and the cars it touches then.
+        The env's state is put back afterwards."""
+        actions = [int(a) for a in actions] or [0]
+        final = self._moving_state()
+        veh = self.config.vehicle
+        try:
+            self._set_moving_state(start)
+            ego = np.array([EGO])
+            for k in range(steps):
+                if k % self.config.decision_period == 0:
+                    action = actions[min(k // self.config.decision_period, len(actions) - 1)]
+                    self._apply_actions(ego, np.array([action]))
+                    self._decide_background()
+                    self._apply_actions(ego, np.array([action]))
+                if self._advance():
+                    s = self.state
+                    return k + 1, collisions_with(EGO, s.x, s.y, s.heading, veh.length, veh.width).tolist()
+            return None, []
+        finally:
+            self._set_moving_state(final)
 
     def _check_unavoidable(self) -> bool:
         """Docs/model.md section 12: a collision in the first ``SPAWN_WINDOW`` s is unavoidable at spawn if

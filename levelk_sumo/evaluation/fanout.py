@@ -155,6 +155,12 @@ class EpisodeWorker:
         out = [run_episode(self.env, self.controller, seed) for seed in seeds]
         return spec.name, out, time.perf_counter() - t0
 
+    def env_and_controller(self, spec: EpisodeBatchSpec):
+        """The worker's env and ego controller for ``spec`` (built on first use), to play episodes by hand."""
+        if (spec.env_key, spec.recording) != self.key:
+            self._build(spec)
+        return self.env, self.controller
+
     def _build(self, spec: EpisodeBatchSpec) -> None:
         from levelk_sumo.envs.merge_env import LevelKMergeEnv
         from levelk_sumo.agents.store import load_background_policies

@@ -283,3 +283,32 @@ def own_population_table(comparison: dict[str, Any]) -> str:
             f"{100 * d['mean']:+.1f} points (paired over the same episodes, 95 % CI {100 * d['ci95'][0]:+.1f} to "
             f"{100 * d['ci95'][1]:+.1f}): {'no lower' if entry['success_no_lower'] else 'lower'}.")
     return "\n".join(lines) + "\n\n" + "\n".join(verdicts)
+
+
+CAUSE_HEADS = {
+    "unavoidable_at_spawn": "unavoidable at spawn",
+    "trapped_from_the_start": "no safe action from the first decision on",
+    "missed_by_the_prediction": "missed by the prediction (a neighbour left its bounds within the horizon)",
+    "beyond_the_horizon": "beyond the horizon (the chosen plan touches later than the horizon)",
+    "left_the_plan_in_fallback": "left the plan in the fallback (the plan itself stayed free of contact)",
+}
+
+
+def collision_causes_table(report: dict[str, Any]) -> str:
+    """Per masked level, its collisions by cause (:mod:`levelk_sumo.evaluation.collision_causes`): count,
+    rate of all episodes with its 95 % interval; then who was touched and how far past the horizon."""
+    lines = ["| level | cause | collisions | of all episodes (95 % CI) |", "|---|---|---|---|"]
+    notes = []
+    for level, entry in report["by_level"].items():
+        for k, (cause, c) in enumerate(entry["causes"].items()):
+            lines.append(f"| {level if k == 0 else ''} | {CAUSE_HEADS.get(cause, cause)} | {c['count']} | "
+                         f"{100 * c['rate']:.1f} % ({_interval(c)}) |")
+        total = sum(c["count"] for c in entry["causes"].values())
+        partners = ", ".join(f"{name} {count}" for name, count in sorted(entry["partners"].items()))
+        later = entry["beyond_the_horizon_contact_after_s"]
+        notes.append(f"- Level {level}: {total} collisions in {entry['episodes']} episodes "
+                     f"({', '.join(f'{o} {n}' for o, n in sorted(entry['outcomes'].items()))}). Cars touched, spawn "
+                     f"collisions apart: {partners or 'none'}; {entry['partner_behind']} of them were behind the ego "
+                     f"at the last safe decision." + (f" Beyond the horizon, the plan's contact came after "
+                                                      f"{', '.join(f'{t:g}' for t in later)} s." if later else ""))
+    return "\n".join(lines) + "\n\n" + "\n".join(notes)

@@ -72,6 +72,7 @@ SAFETY_PARAMS_DTYPE = np.dtype([
     ("follower_brake", np.float64),  # m/s^2, front bound of a follower's travel once it reacted
     ("reaction_steps", np.int64),  # steps a follower takes to react
     ("end_intrusion", np.float64),  # m, how far the observer's body may reach out of its lane at the horizon's end
+    ("neighbour_idm", np.int64),  # 1: a neighbour's front bound by its own IDM (neighbour_front: idm); 0: at neighbour_accel
 ])
 
 
@@ -88,7 +89,7 @@ def safety_params(config: EnvConfig, road: RoadGeometry) -> np.ndarray:
         "lane_width": road.lane_width, "margin_long": s.margin_long, "margin_lat": s.margin_lat,
         "neighbour_brake": s.neighbour_brake, "neighbour_accel": s.neighbour_accel, "follower_brake": s.follower_brake,
         "reaction_steps": int(round(s.follower_reaction / config.sim_step)),
-        "end_intrusion": s.end_intrusion,
+        "end_intrusion": s.end_intrusion, "neighbour_idm": int(s.neighbour_front == "idm"),
     }
     for name, value in values.items():
         params[name] = value
@@ -142,6 +143,54 @@ def _bound_box(lo_x, lo_y, lo_h, hi_x, hi_y, hi_h, length, width):
 
 
 @njit(cache=True)
+def _idm_front_bounds(observers, x, y, vx, vy, heading, steering, lanes, target_lanes, movable, idm, speeds, lanes_table,
+                      params, free):
+    """Every car's front bound over the horizon by its own IDM (``neighbour_front: idm``), written to
+    ``free`` (K + 1, n, 6: x, y, vx, vy, heading, steering): from step to step each movable car
+    speeds up as its IDM would behind its lane leader's front bound, at the highest desired speed it
+    could hold (its own, or the agents' top speed).  A leader is the nearest car ahead whose centre
+    is in the car's lane and that keeps that lane (its target lane); the observers are never
+    leaders (the prediction follows each observer itself).  A car's real IDM leader is that one or
+    nearer, and the IDM speeds up less behind a nearer or slower leader, so a car that does not
+    yield and keeps its lane stays behind its front bound."""
+    p = params[0]
+    n, K, dt, L = x.shape[0], p.n_steps, p.dt, p.length
+    n_lanes = lanes_table.shape[0]
+    centres = lanes_table.centre
+    top_speed = 0.0
+    for s in range(speeds.shape[0]):
+        top_speed = max(top_speed, speeds[s])
+    leader_ok = np.ones(n, dtype=np.bool_)
+    for row in range(observers.shape[0]):
+        leader_ok[observers[row]] = False
+    for j in range(n):
+        free[0, j, 0], free[0, j, 1], free[0, j, 2], free[0, j, 3], free[0, j, 4], free[0, j, 5] = (
+            x[j], y[j], vx[j], vy[j], heading[j], steering[j])
+    lane_now = np.empty(n, dtype=np.int64)
+    for k in range(1, K + 1):
+        for j in range(n):
+            lane_now[j] = _lane(free[k - 1, j, 1], p.y_min, p.lane_width, n_lanes)
+        for j in range(n):
+            fx, fy, fvx, fvy, fh, fd = (free[k - 1, j, 0], free[k - 1, j, 1], free[k - 1, j, 2], free[k - 1, j, 3],
+                                        free[k - 1, j, 4], free[k - 1, j, 5])
+            if movable[j]:
+                best, v_lead = np.inf, 0.0
+                for q in range(n):
+                    if q == j or not leader_ok[q] or lane_now[q] != lane_now[j] or target_lanes[q] != lane_now[q]:
+                        continue
+                    dx = free[k - 1, q, 0] - fx
+                    if 0.0 < dx < best:
+                        best, v_lead = dx, free[k - 1, q, 2]
+                acc = idm_scalar(fvx, max(idm.v_des[j], top_speed), idm.time_headway[j], idm.s_min[j], idm.a_max[j],
+                                 idm.d_cmf[j], idm.delta[j], best - L, v_lead, best < np.inf)
+                ty = centres[target_lanes[j]]
+                fx, fy, fvx, fvy, fh, fd = integrate_car(
+                    fx, fy, fvx, fvy, fh, fd, max(acc, -p.max_brake), pd_lateral_accel(fy, fvy, ty, p.kp, p.kd), dt,
+                    p.wheelbase, p.max_steering, p.max_steering_rate, p.max_heading, ty - fy, p.settle_factor)
+            free[k, j, 0], free[k, j, 1], free[k, j, 2], free[k, j, 3], free[k, j, 4], free[k, j, 5] = fx, fy, fvx, fvy, fh, fd
+
+
+@njit(cache=True)
 def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lanes, movable, idm, eta_percept, lanes_table,
                    speeds, params):
     """Steps (1..n_steps) of each observer's and action's first predicted contact, (M, 6, 2): [..., 0] of
@@ -186,13 +235,22 @@ def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lan
                 lx, ly, lvx, lvy, lh, ld = integrate_car(
                     lx, ly, lvx, lvy, lh, ld, -p.neighbour_brake, pd_lateral_accel(ly, lvy, ty, p.kp, p.kd), dt, p.wheelbase,
                     p.max_steering, p.max_steering_rate, p.max_heading, ty - ly, p.settle_factor)
-                fx, fy, fvx, fvy, fh, fd = integrate_car(
-                    fx, fy, fvx, fvy, fh, fd, p.neighbour_accel, pd_lateral_accel(fy, fvy, ty, p.kp, p.kd), dt, p.wheelbase,
-                    p.max_steering, p.max_steering_rate, p.max_heading, ty - fy, p.settle_factor)
+                if not p.neighbour_idm:
+                    fx, fy, fvx, fvy, fh, fd = integrate_car(
+                        fx, fy, fvx, fvy, fh, fd, p.neighbour_accel, pd_lateral_accel(fy, fvy, ty, p.kp, p.kd), dt,
+                        p.wheelbase, p.max_steering, p.max_steering_rate, p.max_heading, ty - fy, p.settle_factor)
             lo[k, j, 0], lo[k, j, 1], lo[k, j, 2], lo[k, j, 3] = lx, ly, lh, lvx
-            free[k, j, 0], free[k, j, 1], free[k, j, 2], free[k, j, 3], free[k, j, 4], free[k, j, 5] = fx, fy, fvx, fvy, fh, fd
+            if not p.neighbour_idm:
+                free[k, j, 0], free[k, j, 1], free[k, j, 2], free[k, j, 3], free[k, j, 4], free[k, j, 5] = fx, fy, fvx, fvy, fh, fd
+    if p.neighbour_idm:
+        _idm_front_bounds(observers, x, y, vx, vy, heading, steering, lanes, target_lanes, movable, idm, speeds, lanes_table,
+                          params, free)
+    for j in range(n):
+        if not needed[j]:
+            continue
+        for k in range(1, K + 1):
             # the box of a car free at its front bound is the same for every observer and action
-            bx, by, bh, bl, bw = _bound_box(lx, ly, lh, fx, fy, fh, L, W)
+            bx, by, bh, bl, bw = _bound_box(lo[k, j, 0], lo[k, j, 1], lo[k, j, 2], free[k, j, 0], free[k, j, 1], free[k, j, 4], L, W)
             box[k, j, 0], box[k, j, 1], box[k, j, 2], box[k, j, 3] = bx, by, np.cos(bh), np.sin(bh)
             box[k, j, 4], box[k, j, 5] = bl, bw
     nearby = np.empty(n, dtype=np.int64)

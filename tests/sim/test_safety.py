@@ -21,14 +21,15 @@ BLOCKED = (300.0, 1.5, 0.0, 0.0, 0.0)  # car 1: the blocked car, far ahead
 STAY, CHANGE = [0, 1, 2], [3, 4, 5]
 
 
-def predict(cars, observers=(0,), config=None):
-    """(allowed, contacts) of a scene of cars given as (x, y, speed, heading, steering); car 1 is the blocked car."""
+def predict(cars, observers=(0,), config=None, standing=()):
+    """(allowed, contacts) of a scene of cars given as (x, y, speed, heading, steering); car 1 is the blocked car,
+    the cars in ``standing`` never move either."""
     params = safety_params(config or EnvConfig(), ROAD)
     x, y, v, h, d = np.array(cars, dtype=float).T
     n = len(x)
     idm = IdmTuple(*(np.full(n, value) for value in (5.0, 1.5, 1.5, 3.0, 2.0, 4.0)))  # the agents' IDM
     lanes = ROAD.lane_of(y)
-    movable = np.arange(n) != 1
+    movable = (np.arange(n) != 1) & ~np.isin(np.arange(n), standing)
     return action_masks(np.array(observers), x, y, v * np.cos(h), v * np.sin(h), h, d, lanes, lanes.copy(), movable,
                         idm, np.zeros(n), LANES, SPEEDS, params)
 
@@ -128,3 +129,79 @@ def test_the_parameters_follow_the_config():
     assert p["n_steps"] == 15 and p["action_steps"] == 5 and p["reaction_steps"] == 3
     with pytest.raises(Exception, match="safety.mode"):
         dataclasses.replace(EnvConfig(), safety=SafetyParams(mode="maybe")).validate()
+
+
+def idm_front(config=None):
+    config = config or EnvConfig()
+    return dataclasses.replace(config, safety=dataclasses.replace(config.safety, neighbour_front="idm"))
+
+
+def test_an_idm_front_bound_sees_a_standing_car_that_will_move_off():
+    # the ego stands leaning 0.8 m into the top lane; a top-lane car stands 2 m behind its rear, the lane ahead empty
+    ego = (100.0, 2.9, 0.0, 0.0, 0.0)
+    behind = (94.0, 4.5, 0.0, 0.0, 0.0)
+    n_steps = safety_params(EnvConfig(), ROAD)[0]["n_steps"]
+    _, constant = predict([ego, BLOCKED, behind])
+    assert (constant[0, [0, 3], 0] > n_steps).all()  # at constant speed it stays where it is: stopping shows no contact
+    _, idm = predict([ego, BLOCKED, behind], config=idm_front())
+    # by its IDM (a_max 3 m/s^2) it covers the 1.75 m to the ego's grown rear in about 1.1 s: stopping touches
+    assert (idm[0, [0, 3], 0] <= n_steps).all()
+    assert (idm[0, [0, 3], 0] <= 13).all()
+
+
+def front_bounds(cars, target_lanes=None, observers=(0,), standing=()):
+    """The IDM front bounds (K + 1, n, 6) of a scene as :func:`predict` takes it."""
+    from levelk_sumo.sim.safety import _idm_front_bounds
+
+    params = safety_params(idm_front(), ROAD)
+    x, y, v, h, d = np.array(cars, dtype=float).T
+    n = len(x)
+    idm = IdmTuple(*(np.full(n, value) for value in (5.0, 1.5, 1.5, 3.0, 2.0, 4.0)))
+    lanes = ROAD.lane_of(y)
+    targets = lanes.copy() if target_lanes is None else np.array(target_lanes)
+    movable = (np.arange(n) != 1) & ~np.isin(np.arange(n), standing)
+    out = np.empty((params[0]["n_steps"] + 1, n, 6))
+    _idm_front_bounds(np.array(observers), x, y, v * np.cos(h), v * np.sin(h), h, d, lanes, targets, movable, idm, SPEEDS,
+                      LANES, params, out)
+    return out
+
+
+def test_an_idm_front_bound_follows_the_idm_behind_its_lane_leader():
+    ego = (50.0, 1.5, 0.0, 0.0, 0.0)
+    # car 2 alone in the top lane from standstill: the IDM's free start, a_max (1 - 0) over the first 0.1 s step
+    alone = front_bounds([ego, BLOCKED, (88.0, 4.5, 0.0, 0.0, 0.0)])
+    assert alone[1, 2, 2] == pytest.approx(3.0 * 0.1)
+    assert alone[-1, 2, 0] > 88.0 + 4.0  # it covers metres within the 2 s horizon
+    # behind a car that cannot move, 1 m ahead of its front (below s_min): it never moves
+    held = front_bounds([ego, BLOCKED, (88.0, 4.5, 0.0, 0.0, 0.0), (93.0, 4.5, 0.0, 0.0, 0.0)], standing=(3,))
+    assert held[-1, 2, 0] == pytest.approx(88.0) and held[-1, 3, 0] == 93.0
+    # a leader changing out of the lane (its target lane the other one) holds nobody back
+    leaving = front_bounds([ego, BLOCKED, (88.0, 4.5, 0.0, 0.0, 0.0), (93.0, 4.5, 0.0, 0.0, 0.0)], target_lanes=[0, 0, 1, 0],
+                           standing=(3,))
+    assert leaving[-1, 2, 0] == pytest.approx(alone[-1, 2, 0])
+    # nor does an observer: the prediction follows each observer itself
+    observed = front_bounds([ego, BLOCKED, (88.0, 4.5, 0.0, 0.0, 0.0), (93.0, 4.5, 0.0, 0.0, 0.0)], observers=(0, 3),
+                            standing=(3,))
+    assert observed[-1, 2, 0] == pytest.approx(alone[-1, 2, 0])
+
+
+def test_the_idm_front_bound_is_never_behind_the_constant_speed_one():
+    # a moving top-lane car with nothing ahead: its IDM speeds it up, so any contact comes no later than at constant speed
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        ego = (100.0, rng.uniform(1.5, 2.6), rng.uniform(0.0, 3.0), rng.uniform(0.0, 0.3), 0.0)
+        other = (100.0 + rng.uniform(-12.0, -3.0), 4.5, rng.uniform(0.0, 4.0), 0.0, 0.0)
+        _, constant = predict([ego, BLOCKED, other])
+        _, idm = predict([ego, BLOCKED, other], config=idm_front())
+        assert (idm[0, :, 0] <= constant[0, :, 0]).all()
+
+
+def test_neighbour_front_is_checked_and_left_out_of_masked_identities_at_its_default():
+    from levelk_sumo.config import ConfigError, identity_dict
+
+    with pytest.raises(ConfigError, match="neighbour_front"):
+        dataclasses.replace(EnvConfig(), safety=SafetyParams(neighbour_front="fast")).validate()
+    masked = dataclasses.replace(EnvConfig(), safety=SafetyParams(mode="mask"))
+    assert "neighbour_front" not in identity_dict(masked)["safety"]
+    assert identity_dict(idm_front(masked))["safety"]["neighbour_front"] == "idm"
+    assert safety_params(idm_front(), ROAD)[0]["neighbour_idm"] == 1 and safety_params(EnvConfig(), ROAD)[0]["neighbour_idm"] == 0

@@ -1,0 +1,167 @@
+"""What the collisions of a masked level are (``python -m levelk_sumo.cli safety-causes``).
+
+Each episode is played with the masked policy (paper traffic); at every decision the env's state,
+the safety layer's mask and whether the mask was a fallback (no action predicted free of contact)
+are kept.  A collision episode gets one cause:
+
+* ``unavoidable_at_spawn``: the env's own criterion (docs/model.md section 12).
+* ``trapped_from_the_start``: every decision of the episode was a fallback, yet the spawn search
+  did not judge it unavoidable (it collided after the spawn window, or the search ran out).
+* ``missed_by_the_prediction``: at the last decision with a safe action, the action the policy
+  chose, played out from that very state (then "stay", as the prediction assumes), touches a car
+  within the horizon: a neighbour left the bounds the prediction gave it.
+* ``beyond_the_horizon``: that play-out is free of contact over the horizon but touches a car
+  later (within ``LOOK_FURTHER_S``), and at the next decision every action was predicted to touch:
+  the horizon was too short to see the trap.
+* ``left_the_plan_in_fallback``: that play-out touches nothing within ``LOOK_FURTHER_S`` either;
+  the next decisions' predictions (their neighbours' bounds wider than what happened) saw contact
+  for every action, and the fallback's choices among them led to the collision.
+
+For each one the car touched (its driver, whether it changed its target lane in the window, how
+far it got ahead of its constant-speed travel) and, for ``beyond_the_horizon``, the time of the
+first contact when the play-out goes on past the horizon (up to ``LOOK_FURTHER_S``).
+"""
+
+from __future__ import annotations
+
+import collections
+from typing import Any, Callable
+
+import numpy as np
+
+from levelk_sumo.evaluation.episodes import wilson_interval
+from levelk_sumo.sim.collision import collisions_with
+
+CAUSES = ("unavoidable_at_spawn", "trapped_from_the_start", "missed_by_the_prediction", "beyond_the_horizon",
+          "left_the_plan_in_fallback")
+LOOK_FURTHER_S = 10.0  # s, how long a beyond-the-horizon play-out goes on to find its contact
+
+
+def driver_name(code: int) -> str:
+    """A driver code of the env (``env.driver``) as a name."""
+    from levelk_sumo.envs.merge_env import AGENT, STATIC
+
+    names = {STATIC: "blocked car", AGENT: "ego", 0: "level 0"}
+    return names.get(int(code), f"level {int(code)}")
+
+
+def play_recorded(env, controller, seed: int) -> dict[str, Any]:
+    """One episode of the masked ``controller``, with every decision's state, mask, fallback flag and action."""
+    u = env.unwrapped
+    obs, info = env.reset(seed=int(seed))
+    n_steps = u.safety_horizon_steps
+    decisions = []
+    while True:
+        state = u.decision_state()
+        allowed, contacts = u.compute_masks(np.array([0]))
+        mask = allowed[0]
+        action = int(controller(obs, mask))
+        decisions.append({"state": state, "fallback": bool(not (contacts[0, :, 0] > n_steps + 1).any()), "action": action,
+                          "time": float(u.time), "target_lanes": u.target_lanes.copy(), "x": u.state.x.copy(),
+                          "speed": u.state.speed.copy()})
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            s, veh = u.state, u.config.vehicle
+            touched = collisions_with(0, s.x, s.y, s.heading, veh.length, veh.width).tolist() if info["outcome"] == "collision" else []
+            return {"seed": int(seed), "outcome": info["outcome"], "time": float(info["time"]),
+                    "unavoidable_at_spawn": bool(info.get("unavoidable_at_spawn", False)), "decisions": decisions,
+                    "touched": touched, "final_x": s.x.copy()}
+
+
+def classify(env, episode: dict[str, Any]) -> dict[str, Any]:
+    """The cause of a collision episode (:data:`CAUSES`) and what the car touched did."""
+    u = env.unwrapped
+    cfg = u.config
+    horizon_steps = u.safety_horizon_steps
+    decisions = episode["decisions"]
+    out = {"seed": episode["seed"], "time": episode["time"]}
+    if episode["unavoidable_at_spawn"]:
+        return out | {"cause": "unavoidable_at_spawn"}
+    safe = [i for i, d in enumerate(decisions) if not d["fallback"]]
+    if not safe:
+        return out | {"cause": "trapped_from_the_start"} | partner_facts(u, episode, decisions[0])
+    entry = safe[-1]
+    d = decisions[entry]
+    plan = [d["action"], d["action"] % 3]  # the action for one decision, then "stay" (the prediction's continuation)
+    step, _ = u.play_out(d["state"], plan, horizon_steps)
+    cause = "missed_by_the_prediction" if step is not None else "beyond_the_horizon"
+    out |= {"cause": cause, "entry_time": d["time"], "fallback_decisions_after": len(decisions) - 1 - entry}
+    if step is None:
+        step, _ = u.play_out(d["state"], plan, int(round(LOOK_FURTHER_S / cfg.sim_step)))
+        out["contact_after_s"] = None if step is None else round(step * cfg.sim_step, 1)
+        if step is None:
+            out["cause"] = "left_the_plan_in_fallback"
+    return out | partner_facts(u, episode, d)
+
+
+def partner_facts(u, episode: dict[str, Any], d: dict[str, Any]) -> dict[str, Any]:
+    """What the car the ego touched did from decision ``d`` to the collision."""
+    if not episode["touched"]:
+        return {}
+    j = int(episode["touched"][0])
+    later = [e for e in episode["decisions"] if e["time"] > d["time"] + 1e-9]
+    return {"partner_driver": driver_name(u.driver[j]), "partner_behind": bool(d["x"][j] < d["x"][0]),
+            "partner_changed_lane": bool(any(e["target_lanes"][j] != d["target_lanes"][j] for e in later)),
+            "partner_speed_at_entry": round(float(d["speed"][j]), 2),
+            # how much further than at its speed at d it drove up to the collision (m)
+            "partner_gain_m": round(float(episode["final_x"][j] - d["x"][j] - d["speed"][j] * (episode["time"] - d["time"])), 2)}
+
+
+def collision_causes(env, controller, seeds, say: Callable[[str], None] = print) -> dict[str, Any]:
+    """Play ``seeds``; every collision's cause and the counts, rates and 95 % Wilson intervals per cause."""
+    outcomes: collections.Counter = collections.Counter()
+    rows = []
+    for seed in seeds:
+        episode = play_recorded(env, controller, seed)
+        outcomes[episode["outcome"]] += 1
+        if episode["outcome"] == "collision":
+            rows.append(classify(env, episode))
+            say(f"seed {seed}: collision at {episode['time']:.1f} s, {rows[-1]['cause']}")
+    return merge_causes([{"episodes": sum(outcomes.values()), "outcomes": dict(outcomes), "collisions": rows}])
+
+
+def _causes_chunk(task) -> dict[str, Any]:
+    """One worker's chunk: ``(spec, seeds)`` of a masked level, its collisions classified."""
+    from levelk_sumo.evaluation.fanout import EpisodeWorker
+
+    spec, seeds = task
+    worker = EpisodeWorker()
+    try:
+        env, controller = worker.env_and_controller(spec)
+        if not getattr(controller, "masked", False):
+            from levelk_sumo.errors import PolicyError
+
+            raise PolicyError(f"level {spec.policy} of this store was not trained with the safety layer: its collisions "
+                              "have no mask to explain them")
+        return collision_causes(env, controller, seeds, say=lambda _msg: None)
+    finally:
+        worker.close()
+
+
+def merge_causes(parts: list[dict[str, Any]]) -> dict[str, Any]:
+    """One summary of several chunks' (:func:`collision_causes`), rates and intervals over all their episodes."""
+    n = sum(p["episodes"] for p in parts)
+    rows = sorted((r for p in parts for r in p["collisions"]), key=lambda r: r["seed"])
+    outcomes = collections.Counter()
+    for p in parts:
+        outcomes.update(p["outcomes"])
+    counts = collections.Counter(r["cause"] for r in rows)
+    causes = {c: {"count": counts[c], "rate": counts[c] / n, "ci95": list(wilson_interval(counts[c], n))} for c in CAUSES}
+    policy = [r for r in rows if r["cause"] != "unavoidable_at_spawn"]
+    return {"episodes": n, "outcomes": dict(outcomes), "causes": causes,
+            "beyond_the_horizon_contact_after_s": sorted(r["contact_after_s"] for r in rows if r.get("contact_after_s") is not None),
+            "partners": dict(collections.Counter(r.get("partner_driver", "none") for r in policy)),
+            "partner_behind": sum(bool(r.get("partner_behind")) for r in policy),
+            "collisions": rows}
+
+
+def run_collision_causes(spec, workers: int = 1) -> dict[str, Any]:
+    """:func:`collision_causes` over ``spec``'s episodes (seeds ``first_seed`` ..), split over ``workers`` processes."""
+    seeds = list(range(spec.first_seed, spec.first_seed + spec.episodes))
+    chunks = [(spec, part.tolist()) for part in np.array_split(np.array(seeds), max(1, workers)) if part.size]
+    if len(chunks) == 1:
+        return merge_causes([_causes_chunk(chunks[0])])
+    import multiprocessing as mp
+
+    with mp.get_context("spawn").Pool(len(chunks)) as pool:
+        return merge_causes(pool.map(_causes_chunk, chunks))

@@ -1,0 +1,149 @@
+"""The masked levels' collisions by cause (levelk_sumo/evaluation/collision_causes.py): the env's play-out
+replays an episode exactly and leaves it as it was, each cause is told apart on hand-made episodes, and the
+``safety-causes`` command runs on the committed masked level and refuses what it cannot explain."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from levelk_sumo.config import EnvConfig, SceneParams
+from levelk_sumo.errors import ConfigError, PolicyError
+from levelk_sumo.evaluation.collision_causes import CAUSES, classify, merge_causes
+
+
+def dense():
+    return EnvConfig(scene=SceneParams(n_cars=(50, 50)))
+
+
+@pytest.mark.sumo
+def test_a_play_out_replays_the_episode_and_leaves_it_as_it_was():
+    from levelk_sumo.envs.merge_env import LevelKMergeEnv
+
+    env = LevelKMergeEnv(dense())
+    try:
+        for seed in range(40):  # an episode of always "change lane at 5 m/s" that collides
+            env.reset(seed=seed)
+            states, actions, collided = [], [], False
+            while True:
+                states.append(env.decision_state())
+                actions.append(5)
+                _, _, terminated, truncated, info = env.step(5)
+                if terminated or truncated:
+                    collided = info["outcome"] == "collision"
+                    break
+            if collided and len(states) > 2:
+                break
+        assert collided
+        steps_left = int(round(info["time"] / env.config.sim_step))
+        before = env.decision_state()
+        # from the first and a later decision, the same actions reach the same contact at the same step
+        for k in (0, len(states) - 2):
+            step, touched = env.play_out(states[k], actions[k:], steps_left + 10)
+            assert step == steps_left - k * env.config.decision_period and touched
+        after = env.decision_state()
+        assert after["time"] == before["time"]
+        assert np.array_equal(after["state"].x, before["state"].x) and np.array_equal(after["lanes"], before["lanes"])
+        # a plan that stops at once (speed 0, stay) is another future: no contact in its first 0.5 s
+        assert env.play_out(states[0], [0], 5) == (None, [])
+    finally:
+        env.close()
+
+
+@pytest.mark.sumo
+def test_sumo_traffic_cannot_be_played_out():
+    from levelk_sumo.envs.merge_env import LevelKMergeEnv
+
+    env = LevelKMergeEnv(dataclasses.replace(EnvConfig(scene=SceneParams(n_cars=(4, 4))), traffic="sumo"))
+    try:
+        env.reset(seed=0)
+        with pytest.raises(ConfigError, match="traffic: sumo"):
+            env.decision_state()
+    finally:
+        env.close()
+
+
+class FakeEnv:
+    """An env whose play-outs give scripted contacts: first the horizon's, then the longer one's."""
+
+    def __init__(self, within, later):
+        self.results = [within, later]
+        self.unwrapped = self
+        self.config = EnvConfig()
+        self.safety_horizon_steps = 20
+        self.driver = np.array([-1, -2, 0, 3])
+
+    def play_out(self, state, actions, steps):
+        assert actions[1] == actions[0] % 3  # the action, then "stay"
+        return self.results.pop(0)
+
+
+def decision(time, fallback, action=4):
+    return {"state": None, "fallback": fallback, "action": action, "time": time, "target_lanes": np.array([0, 0, 1, 1]),
+            "x": np.array([100.0, 300.0, 95.0, 120.0]), "speed": np.array([1.0, 0.0, 1.0, 2.0])}
+
+
+def episode(fallbacks, spawn=False, touched=(2,)):
+    return {"seed": 7, "time": 0.5 * len(fallbacks), "unavoidable_at_spawn": spawn, "touched": list(touched),
+            "final_x": np.array([101.0, 300.0, 99.0, 121.0]),
+            "decisions": [decision(0.5 * k, f) for k, f in enumerate(fallbacks)]}
+
+
+def test_each_cause_is_told_apart():
+    assert classify(FakeEnv(None, None), episode([True, True], spawn=True))["cause"] == "unavoidable_at_spawn"
+    trapped = classify(FakeEnv(None, None), episode([True, True, True]))
+    assert trapped["cause"] == "trapped_from_the_start" and trapped["partner_driver"] == "level 0"
+    missed = classify(FakeEnv((12, [2]), None), episode([False, False, True]))
+    assert missed["cause"] == "missed_by_the_prediction" and missed["entry_time"] == 0.5
+    assert missed["fallback_decisions_after"] == 1
+    beyond = classify(FakeEnv((None, []), (35, [2])), episode([False, True, True, True]))
+    assert beyond["cause"] == "beyond_the_horizon" and beyond["contact_after_s"] == pytest.approx(3.5)
+    left = classify(FakeEnv((None, []), (None, [])), episode([False, True, True, True]))
+    assert left["cause"] == "left_the_plan_in_fallback" and left["contact_after_s"] is None
+    # the car touched: behind the ego at the entry decision; 4 m driven in 2 s at 1 m/s is 2 m more than at its speed
+    assert left["partner_behind"] and left["partner_gain_m"] == pytest.approx(4.0 - 1.0 * 2.0)
+    assert not left["partner_changed_lane"]
+
+
+def test_the_summary_counts_every_cause_over_all_chunks():
+    rows = [{"seed": s, "cause": c} for s, c in enumerate(["beyond_the_horizon", "unavoidable_at_spawn", "beyond_the_horizon"])]
+    merged = merge_causes([{"episodes": 60, "outcomes": {"success": 58, "collision": 2}, "collisions": rows[:2]},
+                           {"episodes": 40, "outcomes": {"success": 39, "collision": 1}, "collisions": rows[2:]}])
+    assert merged["episodes"] == 100 and merged["outcomes"] == {"success": 97, "collision": 3}
+    assert set(merged["causes"]) == set(CAUSES)
+    assert merged["causes"]["beyond_the_horizon"]["count"] == 2 and merged["causes"]["beyond_the_horizon"]["rate"] == 0.02
+    lo, hi = merged["causes"]["beyond_the_horizon"]["ci95"]
+    assert lo < 0.02 < hi
+    assert merged["causes"]["trapped_from_the_start"]["count"] == 0
+
+
+@pytest.mark.sumo
+def test_the_command_explains_the_committed_masked_level(tmp_path, capsys):
+    from levelk_sumo.cli.app import main
+
+    out = tmp_path / "causes.json"
+    assert main(["safety-causes", "--levels", "1", "--episodes", "6", "--workers", "1", "--out", str(out)]) == 0
+    report = json.loads(out.read_text())
+    level = report["by_level"]["1"]
+    assert level["episodes"] == 6 and sum(level["outcomes"].values()) == 6
+    assert sum(c["count"] for c in level["causes"].values()) == level["outcomes"].get("collision", 0)
+    assert "| level | cause |" in capsys.readouterr().out
+
+
+@pytest.mark.sumo
+def test_the_command_refuses_what_it_cannot_explain(tmp_path, capsys):
+    from levelk_sumo.cli.app import main
+
+    refusals = [
+        (["--policy-store", "policies", "--levels", "1"], "level 1 in policies/seed0/level1 was not trained with the safety layer"),
+        (["--levels", "2"], "not merging levels"),
+        (["--policy-store", str(tmp_path), "--levels", "5"], "holds no trained level 5"),
+        (["--update-readme", "--set", "safety.neighbour_front=idm"], "--readme-section"),
+        (["--set", "traffic=sumo"], "traffic: paper only"),
+        (["--set", "safety.neighbour_front=fast"], "safety.neighbour_front must be one of"),
+    ]
+    for args, message in refusals:
+        assert main(["safety-causes", "--episodes", "1", "--workers", "1", "--out", str(tmp_path / "x.json"), *args]) != 0
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "x.json").exists()
