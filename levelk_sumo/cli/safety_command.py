@@ -13,7 +13,7 @@ from levelk_sumo.cli.common import add_config_args, env_config_from_args
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.safety import compare, fill_unavoidable, read_matrix, run_own_population
 from levelk_sumo.reporting.documents import replace_section, section_page
-from levelk_sumo.reporting.tables import own_population_table, safety_tables
+from levelk_sumo.reporting.tables import collision_causes_table, own_population_table, safety_tables
 from levelk_sumo.rules import EVALUATION_SEED, MERGING_LEVELS
 from levelk_sumo.agents.store import seed_store, trained_masked
 
@@ -96,29 +96,36 @@ def own_population_section(comparison: dict, source: Path) -> str:
 def cmd_safety_causes(ns) -> int:
     """Each masked level's collisions in its own training population, by cause."""
     from levelk_sumo.evaluation.collision_causes import run_collision_causes
-    from levelk_sumo.evaluation.safety import own_population_specs
-    from levelk_sumo.reporting.tables import collision_causes_table
+    from levelk_sumo.evaluation.episodes import evaluation_env_config
+    from levelk_sumo.evaluation.fanout import build_spec
 
-    stores = {"unmasked": store_of(ns), "masked": seed_store(ns.policy_store, getattr(ns, "training_seed", 0))}
-    levels = masked_levels(ns, stores["masked"])
+    masked_store = seed_store(ns.policy_store, getattr(ns, "training_seed", 0))
+    levels = masked_levels(ns, masked_store)
+    if not ns.readme_section.startswith("safety_causes"):
+        raise ConfigError(f"--readme-section {ns.readme_section!r}: safety-causes fills sections named safety_causes...")
     if ns.update_readme and (ns.set or ns.config) and ns.readme_section == "safety_causes":
-        raise ConfigError("--update-readme with --set/--config fills another section than the default one: "
-                          "give --readme-section NAME (a section of docs/safety.md)")
+        raise ConfigError("--update-readme with --set/--config: give --readme-section safety_causes_NAME to publish a run "
+                          "with other settings (the safety_causes section is the default settings')")
     if ns.update_readme and section_page(ns.readme_section) is None:
         raise ConfigError(f"no page of README.md or docs/ holds a section {ns.readme_section!r} to fill")
     base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
     if base.traffic != "paper":
         raise ConfigError("safety-causes replays the project's own kinematics: it takes traffic: paper only")
-    report = {"episodes": ns.episodes, "first_seed": ns.seed, "store": str(stores["masked"].root),
-              "overrides": list(ns.set or []), "config_file": ns.config, "by_level": {}}
-    for level in levels:
-        spec = own_population_specs(level, base, stores, ns.episodes, ns.seed)["masked"]
-        report["by_level"][str(level)] = run_collision_causes(spec, ns.workers or os.cpu_count() or 1)
-    text = collision_causes_table(report)
-    print(text)
+    if base.background_collisions != "pass":
+        raise ConfigError("safety-causes replays decisions without SUMO and without wrecks: it takes "
+                          "background_collisions: pass only")
     out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / f"{ns.readme_section}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(report, indent=1))
+    report = {"episodes": ns.episodes, "first_seed": ns.seed, "store": str(masked_store.root), "n_cars": list(base.scene.n_cars),
+              "overrides": list(ns.set or []), "config_file": ns.config, "readme_section": ns.readme_section,
+              "policy_store": str(ns.policy_store), "by_level": {}}
+    for level in levels:
+        config = evaluation_env_config(level, None, base)
+        spec = build_spec(level, f"level{level}_masked_causes", config, masked_store, ns.seed, ns.episodes)
+        report["by_level"][str(level)] = run_collision_causes(spec, ns.workers or os.cpu_count() or 1)
+        out.write_text(json.dumps(report, indent=1))  # after each level: an interrupted run keeps the levels it finished
+    text = collision_causes_table(report)
+    print(text)
     print(f"wrote {out}")
     if ns.update_readme:
         replace_section(ns.readme_section, causes_section(report, out))
@@ -126,14 +133,20 @@ def cmd_safety_causes(ns) -> int:
 
 
 def causes_section(report: dict, source: Path) -> str:
-    """The docs/safety.md section of the masked levels' collisions by cause."""
+    """The docs/safety.md section of the masked levels' collisions by cause, with the command that made it."""
     source = in_checkout(source) or Path(source).as_posix()
-    settings = " ".join(f"`--set {o}`" for o in report["overrides"]) + (f" `--config {report['config_file']}`"
-                                                                         if report["config_file"] else "")
-    return (collision_causes_table(report) + f"\n\n{report['episodes']} episodes per level (seeds {report['first_seed']}.., "
-            f"those of `safety-own`), 50 cars{', with ' + settings if settings.strip() else ''}; masked: `{report['store']}`; "
-            f"computed into `{source}` by `python -m levelk_sumo.cli safety-causes --update-readme"
-            f"{' --readme-section ' + Path(source).stem if Path(source).stem != 'safety_causes' else ''}`.\n")
+    args = [f"--episodes {report['episodes']}", f"--seed {report['first_seed']}"]
+    if report.get("policy_store", "policies_masked") != "policies_masked":
+        args.append(f"--policy-store {report['policy_store']}")
+    args += [f"--set {o}" for o in report["overrides"]] + ([f"--config {report['config_file']}"] if report["config_file"] else [])
+    section = report.get("readme_section", "safety_causes")
+    if section != "safety_causes":
+        args.append(f"--readme-section {section}")
+    lo, hi = report.get("n_cars", [50, 50])
+    cars = f"{lo} cars" if lo == hi else f"{lo}–{hi} cars"
+    return (collision_causes_table(report) + f"\n\n{report['episodes']} episodes per level (seeds {report['first_seed']}..), "
+            f"{cars}; masked: `{report['store']}`; computed into `{source}` by "
+            f"`python -m levelk_sumo.cli safety-causes {' '.join(args)} --update-readme`.\n")
 
 
 def masked_levels(ns, masked_store) -> list[int]:

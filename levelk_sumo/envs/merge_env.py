@@ -574,6 +574,8 @@ class LevelKMergeEnv(gym.Env):
             raise RuntimeError("call reset() before decision_state()")
         if self.sumo_traffic:
             raise ConfigError("decision_state/play_out replay the project's own kinematics: traffic: sumo cannot be replayed")
+        if self.config.background_collisions != "pass":
+            raise ConfigError("decision_state/play_out replay no wrecks: they take background_collisions: pass only")
         return self._moving_state()
 
     def play_out(self, start: dict[str, Any], actions, steps: int) -> tuple[int | None, list[int]]:

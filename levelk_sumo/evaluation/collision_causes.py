@@ -6,10 +6,13 @@ are kept.  A collision episode gets one cause:
 
 * ``unavoidable_at_spawn``: the env's own criterion (docs/model.md section 12).
 * ``trapped_from_the_start``: every decision of the episode was a fallback, yet the spawn search
-  did not judge it unavoidable (it collided after the spawn window, or the search ran out).
-* ``missed_by_the_prediction``: at the last decision with a safe action, the action the policy
+  did not judge it unavoidable (it collided after the spawn window, the search found a sequence of
+  actions that escapes, or it ran out of budget).
+* ``contact_within_the_horizon``: at the last decision with a safe action, the action the policy
   chose, played out from that very state (then "stay", as the prediction assumes), touches a car
-  within the horizon: a neighbour left the bounds the prediction gave it.
+  within the horizon although the prediction saw none: a neighbour left the bounds the prediction
+  gave it (it sped up beyond them, or chose another lane at a later decision), or the ego's own
+  predicted path (behind its leader's rear bound) differed from the one it drove.
 * ``beyond_the_horizon``: that play-out is free of contact over the horizon but touches a car
   later (within ``LOOK_FURTHER_S``), and at the next decision every action was predicted to touch:
   the horizon was too short to see the trap.
@@ -32,7 +35,7 @@ import numpy as np
 from levelk_sumo.evaluation.episodes import wilson_interval
 from levelk_sumo.sim.collision import collisions_with
 
-CAUSES = ("unavoidable_at_spawn", "trapped_from_the_start", "missed_by_the_prediction", "beyond_the_horizon",
+CAUSES = ("unavoidable_at_spawn", "trapped_from_the_start", "contact_within_the_horizon", "beyond_the_horizon",
           "left_the_plan_in_fallback")
 LOOK_FURTHER_S = 10.0  # s, how long a beyond-the-horizon play-out goes on to find its contact
 
@@ -65,7 +68,7 @@ def play_recorded(env, controller, seed: int) -> dict[str, Any]:
             touched = collisions_with(0, s.x, s.y, s.heading, veh.length, veh.width).tolist() if info["outcome"] == "collision" else []
             return {"seed": int(seed), "outcome": info["outcome"], "time": float(info["time"]),
                     "unavoidable_at_spawn": bool(info.get("unavoidable_at_spawn", False)), "decisions": decisions,
-                    "touched": touched, "final_x": s.x.copy()}
+                    "touched": touched, "final_x": s.x.copy(), "final_target_lanes": u.target_lanes.copy()}
 
 
 def classify(env, episode: dict[str, Any]) -> dict[str, Any]:
@@ -84,7 +87,7 @@ def classify(env, episode: dict[str, Any]) -> dict[str, Any]:
     d = decisions[entry]
     plan = [d["action"], d["action"] % 3]  # the action for one decision, then "stay" (the prediction's continuation)
     step, _ = u.play_out(d["state"], plan, horizon_steps)
-    cause = "missed_by_the_prediction" if step is not None else "beyond_the_horizon"
+    cause = "contact_within_the_horizon" if step is not None else "beyond_the_horizon"
     out |= {"cause": cause, "entry_time": d["time"], "fallback_decisions_after": len(decisions) - 1 - entry}
     if step is None:
         step, _ = u.play_out(d["state"], plan, int(round(LOOK_FURTHER_S / cfg.sim_step)))
@@ -101,7 +104,8 @@ def partner_facts(u, episode: dict[str, Any], d: dict[str, Any]) -> dict[str, An
     j = int(episode["touched"][0])
     later = [e for e in episode["decisions"] if e["time"] > d["time"] + 1e-9]
     return {"partner_driver": driver_name(u.driver[j]), "partner_behind": bool(d["x"][j] < d["x"][0]),
-            "partner_changed_lane": bool(any(e["target_lanes"][j] != d["target_lanes"][j] for e in later)),
+            "partner_changed_lane": bool(any(e["target_lanes"][j] != d["target_lanes"][j] for e in later)
+                                         or episode["final_target_lanes"][j] != d["target_lanes"][j]),
             "partner_speed_at_entry": round(float(d["speed"][j]), 2),
             # how much further than at its speed at d it drove up to the collision (m)
             "partner_gain_m": round(float(episode["final_x"][j] - d["x"][j] - d["speed"][j] * (episode["time"] - d["time"])), 2)}

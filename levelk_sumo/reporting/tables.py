@@ -288,7 +288,7 @@ def own_population_table(comparison: dict[str, Any]) -> str:
 CAUSE_HEADS = {
     "unavoidable_at_spawn": "unavoidable at spawn",
     "trapped_from_the_start": "no safe action from the first decision on",
-    "missed_by_the_prediction": "missed by the prediction (a neighbour left its bounds within the horizon)",
+    "contact_within_the_horizon": "contact within the horizon although none was predicted",
     "beyond_the_horizon": "beyond the horizon (the chosen plan touches later than the horizon)",
     "left_the_plan_in_fallback": "left the plan in the fallback (the plan itself stayed free of contact)",
 }

@@ -219,7 +219,8 @@ def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lan
         i = observers[row]
         reach_obs = speed[i] * horizon + 0.5 * idm.a_max[i] * horizon * horizon
         for j in range(n):
-            reach_j = speed[j] * horizon + 0.5 * p.neighbour_accel * horizon * horizon
+            accel_j = max(p.neighbour_accel, idm.a_max[j]) if p.neighbour_idm else p.neighbour_accel
+            reach_j = speed[j] * horizon + 0.5 * accel_j * horizon * horizon
             if j != i and np.hypot(x[j] - x[i], y[j] - y[i]) <= r_obs + r_car + reach_obs + reach_j:
                 near[row, j] = needed[j] = True
     for j in range(n):

@@ -86,7 +86,7 @@ def decision(time, fallback, action=4):
 
 def episode(fallbacks, spawn=False, touched=(2,)):
     return {"seed": 7, "time": 0.5 * len(fallbacks), "unavoidable_at_spawn": spawn, "touched": list(touched),
-            "final_x": np.array([101.0, 300.0, 99.0, 121.0]),
+            "final_x": np.array([101.0, 300.0, 99.0, 121.0]), "final_target_lanes": np.array([0, 0, 1, 1]),
             "decisions": [decision(0.5 * k, f) for k, f in enumerate(fallbacks)]}
 
 
@@ -95,7 +95,7 @@ def test_each_cause_is_told_apart():
     trapped = classify(FakeEnv(None, None), episode([True, True, True]))
     assert trapped["cause"] == "trapped_from_the_start" and trapped["partner_driver"] == "level 0"
     missed = classify(FakeEnv((12, [2]), None), episode([False, False, True]))
-    assert missed["cause"] == "missed_by_the_prediction" and missed["entry_time"] == 0.5
+    assert missed["cause"] == "contact_within_the_horizon" and missed["entry_time"] == 0.5
     assert missed["fallback_decisions_after"] == 1
     beyond = classify(FakeEnv((None, []), (35, [2])), episode([False, True, True, True]))
     assert beyond["cause"] == "beyond_the_horizon" and beyond["contact_after_s"] == pytest.approx(3.5)
@@ -104,6 +104,10 @@ def test_each_cause_is_told_apart():
     # the car touched: behind the ego at the entry decision; 4 m driven in 2 s at 1 m/s is 2 m more than at its speed
     assert left["partner_behind"] and left["partner_gain_m"] == pytest.approx(4.0 - 1.0 * 2.0)
     assert not left["partner_changed_lane"]
+    # a lane chosen at the last decision (seen only at the episode's end) counts as a change
+    cut_in = episode([False, False])
+    cut_in["final_target_lanes"] = np.array([0, 0, 0, 1])
+    assert classify(FakeEnv((4, [2]), None), cut_in)["partner_changed_lane"]
 
 
 def test_the_summary_counts_every_cause_over_all_chunks():
@@ -140,6 +144,8 @@ def test_the_command_refuses_what_it_cannot_explain(tmp_path, capsys):
         (["--levels", "2"], "not merging levels"),
         (["--policy-store", str(tmp_path), "--levels", "5"], "holds no trained level 5"),
         (["--update-readme", "--set", "safety.neighbour_front=idm"], "--readme-section"),
+        (["--readme-section", "safety_own"], "fills sections named safety_causes"),
+        (["--set", "background_collisions=stop"], "background_collisions: pass only"),
         (["--set", "traffic=sumo"], "traffic: paper only"),
         (["--set", "safety.neighbour_front=fast"], "safety.neighbour_front must be one of"),
     ]
@@ -147,3 +153,19 @@ def test_the_command_refuses_what_it_cannot_explain(tmp_path, capsys):
         assert main(["safety-causes", "--episodes", "1", "--workers", "1", "--out", str(tmp_path / "x.json"), *args]) != 0
         assert message in capsys.readouterr().err
     assert not (tmp_path / "x.json").exists()
+
+
+def test_the_section_names_its_source_and_settings(tmp_path):
+    from levelk_sumo.cli.safety_command import causes_section
+
+    level = merge_causes([{"episodes": 10, "outcomes": {"success": 9, "collision": 1},
+                           "collisions": [{"seed": 3, "cause": "beyond_the_horizon", "contact_after_s": 3.5,
+                                           "partner_driver": "level 0", "partner_behind": True}]}])
+    report = {"episodes": 10, "first_seed": 2000000, "store": "policies_masked/seed0", "overrides": ["safety.horizon=4"],
+              "config_file": None, "readme_section": "safety_causes_h4", "n_cars": [50, 50], "policy_store": "policies_masked",
+              "by_level": {"1": level}}
+    text = causes_section(report, tmp_path / "elsewhere.json")
+    assert "| 1 | unavoidable at spawn | 0 |" in text and "beyond the horizon" in text and "after 3.5 s" in text
+    # the command it names computes this very report again
+    assert ("`python -m levelk_sumo.cli safety-causes --episodes 10 --seed 2000000 --set safety.horizon=4 "
+            "--readme-section safety_causes_h4 --update-readme`") in text and "50 cars" in text
