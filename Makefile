@@ -85,6 +85,8 @@ evaluate-masked: ## masked levels 1, 3, 5 in the shipped environments, their own
 	$(CLI) safety-causes --policy-store $(MASKED_STORE) --episodes $(EPISODES) --update-readme
 	$(CLI) safety-causes --policy-store $(MASKED_STORE) --episodes $(EPISODES) --set safety.neighbour_front=idm \
 	  --update-readme --readme-section safety_causes_idm
+	$(CLI) safety-causes --policy-store $(MASKED_STORE) --episodes $(EPISODES) --set safety.horizon=4.0 \
+	  --update-readme --readme-section safety_causes_h4
 	$(CLI) evaluate --levels 1,3,5 --policy-store $(MASKED_STORE) --episodes $(EPISODES) $(DENSE) --out results/matrix_masked_dense $(ARGS)
 	$(CLI) evaluate --levels 1,3,5 --episodes $(EPISODES) $(DENSE) --out results/matrix_dense $(ARGS)
 	$(CLI) safety-table --unmasked results/matrix_dense --masked results/matrix_masked_dense --policy-store $(MASKED_STORE) \
