@@ -106,3 +106,20 @@ sim_step: 0.1
 decision_period: 5
 scenario: merge
 yield_redraw_each_step: true
+learned_after_passing: cruise
+traffic: paper
+background_collisions: pass
+sumo:
+  lateral_resolution: 0.75
+  partial_intrusions: ghost
+safety:
+  mode: none
+  horizon: 2.0
+  margin_long: 0.25
+  margin_lat: 0.15
+  neighbour_brake: 8.0
+  neighbour_accel: 0.0
+  follower_brake: 2.0
+  follower_reaction: 0.1
+  end_intrusion: 0.3
+  neighbour_front: constant
