@@ -165,6 +165,17 @@ def masked_levels(ns, masked_store) -> list[int]:
     return levels
 
 
+def add_own_population_args(p) -> None:
+    """The arguments of the commands that play the masked levels in their own training populations."""
+    add_config_args(p)
+    p.add_argument("--policy-store", default="policies_masked", help="store root of the masked levels (default policies_masked)")
+    p.add_argument("--levels", default=None, help="merging levels (default: those of 1,3,5 the masked store holds)")
+    p.add_argument("--episodes", type=int, default=500)
+    p.add_argument("--seed", type=int, default=EVALUATION_SEED, help="seed of the first episode (episode i uses seed+i)")
+    add_store_args(p)
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+
+
 def add_command(sub) -> None:
     p = sub.add_parser("safety-table", help="masked against unmasked merging levels in the same environments (docs/safety.md)")
     p.add_argument("--unmasked", default=str(SHIPPED_RESULTS / "matrix"), help="matrix folder of the unmasked levels "
@@ -184,13 +195,7 @@ def add_command(sub) -> None:
 
     p = sub.add_parser("safety-own", help="masked and unmasked merging levels, each in its own training population "
                        "(docs/safety.md)")
-    add_config_args(p)
-    p.add_argument("--policy-store", default="policies_masked", help="store root of the masked levels (default policies_masked)")
-    p.add_argument("--levels", default=None, help="merging levels (default: those of 1,3,5 the masked store holds)")
-    p.add_argument("--episodes", type=int, default=500)
-    p.add_argument("--seed", type=int, default=EVALUATION_SEED, help="seed of the first episode (episode i uses seed+i)")
-    add_store_args(p)
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    add_own_population_args(p)
     p.add_argument("--ray-address", default=None)
     p.add_argument("--out", default=None, help="folder of its cells and own_population.json (default: "
                    "outputs/safety/own_population; results/safety/own_population with --update-readme)")
@@ -199,13 +204,7 @@ def add_command(sub) -> None:
 
     p = sub.add_parser("safety-causes", help="the masked levels' collisions in their own training populations, by cause "
                        "(docs/safety.md)")
-    add_config_args(p)
-    p.add_argument("--policy-store", default="policies_masked", help="store root of the masked levels (default policies_masked)")
-    p.add_argument("--levels", default=None, help="merging levels (default: those of 1,3,5 the masked store holds)")
-    p.add_argument("--episodes", type=int, default=500)
-    p.add_argument("--seed", type=int, default=EVALUATION_SEED, help="seed of the first episode (episode i uses seed+i)")
-    add_store_args(p)
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    add_own_population_args(p)
     p.add_argument("--out", default=None, help="report JSON (default: outputs/safety/<section>.json; results/safety/ with "
                    "--update-readme)")
     p.add_argument("--readme-section", default="safety_causes", help="docs/safety.md section to fill (default safety_causes)")
