@@ -130,7 +130,7 @@ def plot_training_curve_bands(stores: dict[int, PolicyStore], out: str | Path, l
     ax.set_ylim(0, 100)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
-    ax.set_title(f"Training curves over training seeds {sorted(stores)} (mean; band: lowest to highest seed)")
+    ax.set_title(f"Training curves over training seeds {sorted(stores)}\n(mean; band: lowest to highest seed)")
     return _save(fig, out)
 
 

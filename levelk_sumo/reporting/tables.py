@@ -188,13 +188,24 @@ def improvement_table(matrix: dict[str, Any]) -> str:
     return "\n".join(rows)
 
 
+def seeds_compute_note(matrix: dict[str, Any]) -> str:
+    """What the across-seed matrix cost: the worker time in all its cells (read back or not), and this run's share."""
+    cells = sum(len(matrix["cells"]) for _ in matrix["training_seeds"])
+    computed = len(matrix["cells_computed"])
+    note = f"{matrix['worker_time_s'] / 60:.0f} worker-minutes in all {cells} cells of the {len(matrix['training_seeds'])} seeds"
+    if computed < cells:
+        note += (f"; this run computed {computed} of them in {matrix['wall_time_s'] / 60:.1f} min of wall time, the rest were "
+                 "read back from earlier runs")
+    return note
+
+
 def seeds_matrix_body(matrix: dict[str, Any], command: str) -> str:
     """The docs section of the across-seed matrix: its table, the comparisons, how it was made."""
     return (markdown_table(matrix) + f"\n\nEach cell: {matrix_legend(matrix)} rate (%), the mean over training seeds "
             f"{matrix['training_seeds']}, {matrix['episodes']} episodes per seed (the same episodes for every seed); "
             "95 % stratified bootstrap intervals over seeds and episodes in `results/matrix_seeds/matrix_seeds.json` and "
-            "the figure.\n\n" + improvement_table(matrix) + f"\n\n`{command}`: {matrix['wall_time_s'] / 60:.1f} min of matrix "
-            "wall time over all seeds.\n\n![across-seed matrix](matrix_seeds.png)\n\n"
+            "the figure.\n\n" + improvement_table(matrix) + f"\n\n`{command}`: {seeds_compute_note(matrix)}.\n\n"
+            "![across-seed matrix](matrix_seeds.png)\n\n"
             "![training curves over seeds](training_curves_seeds.png)\n")
 
 

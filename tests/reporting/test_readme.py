@@ -77,7 +77,11 @@ def test_a_headroom_section_is_its_verdicts(level):
 
 def test_the_claims_section_is_computed_from_the_results():
     matrix_file, store_root, footer, name = claims_sources(None)
-    assert f"`{PolicyStore().root.relative_to(REPO_ROOT).as_posix()}/level<k>/evaluation.json`" in footer
+    if (REPO_ROOT / "results" / "matrix_seeds" / "matrix_seeds.json").is_file():  # three training seeds are published
+        assert "`results/matrix_seeds/matrix_seeds.json` and `results/seeds/level<k>.json`" in footer
+        assert "P(level 3 > level 1)" in section(name)  # the comparative claims carry their probability of improvement
+    else:
+        assert f"`{PolicyStore().root.relative_to(REPO_ROOT).as_posix()}/level<k>/evaluation.json`" in footer
     assert section(name) == claims_readme_body(matrix_file, store_root, footer).rstrip()
 
 
