@@ -540,11 +540,15 @@ class LevelKMergeEnv(gym.Env):
     def _decide_and_advance(self, action: int, steps: int) -> bool:
         """From a decision point: the ego takes ``action`` (a rule-based ego too), the background decides,
         and up to ``steps`` 0.1 s steps follow (no SUMO); True if the ego collided."""
+        self._decide_all(action)
+        return any(self._advance() for _ in range(steps))
+
+    def _decide_all(self, action: int) -> None:
+        """A decision point without SUMO: the ego takes ``action`` (a rule-based ego too), the background decides."""
         ego = np.array([EGO])
         self._apply_actions(ego, np.array([action]))
         self._decide_background()
         self._apply_actions(ego, np.array([action]))  # a rule-based ego's lane choice is the action's too
-        return any(self._advance() for _ in range(steps))
 
     def _some_actions_escape(self, start: dict[str, Any], decisions: int, budget: list[int], seen: set) -> bool | None:
         """Does some sequence of ``decisions`` actions from the decision point ``start`` get through them
@@ -588,13 +592,9 @@ class LevelKMergeEnv(gym.Env):
         veh = self.config.vehicle
         try:
             self._set_moving_state(start)
-            ego = np.array([EGO])
             for k in range(steps):
                 if k % self.config.decision_period == 0:
-                    action = actions[min(k // self.config.decision_period, len(actions) - 1)]
-                    self._apply_actions(ego, np.array([action]))
-                    self._decide_background()
-                    self._apply_actions(ego, np.array([action]))
+                    self._decide_all(actions[min(k // self.config.decision_period, len(actions) - 1)])
                 if self._advance():
                     s = self.state
                     return k + 1, collisions_with(EGO, s.x, s.y, s.heading, veh.length, veh.width).tolist()

@@ -150,9 +150,8 @@ class EpisodeWorker:
     def run(self, spec: EpisodeBatchSpec, seeds: Sequence[int]) -> tuple[str, list[EpisodeResult], float]:
         """Episodes of ``spec`` with the given seeds (in order), and the worker's wall time (s) for them."""
         t0 = time.perf_counter()
-        if (spec.env_key, spec.recording) != self.key:
-            self._build(spec)
-        out = [run_episode(self.env, self.controller, seed) for seed in seeds]
+        env, controller = self.env_and_controller(spec)
+        out = [run_episode(env, controller, seed) for seed in seeds]
         return spec.name, out, time.perf_counter() - t0
 
     def env_and_controller(self, spec: EpisodeBatchSpec):
