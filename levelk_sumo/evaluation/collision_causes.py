@@ -34,6 +34,7 @@ import numpy as np
 
 from levelk_sumo.evaluation.episodes import wilson_interval
 from levelk_sumo.sim.collision import collisions_with
+from levelk_sumo.sim.safety import safe_actions
 
 CAUSES = ("unavoidable_at_spawn", "trapped_from_the_start", "contact_within_the_horizon", "beyond_the_horizon",
           "left_the_plan_in_fallback")
@@ -59,7 +60,7 @@ def play_recorded(env, controller, seed: int) -> dict[str, Any]:
         allowed, contacts = u.compute_masks(np.array([0]))
         mask = allowed[0]
         action = int(controller(obs, mask))
-        decisions.append({"state": state, "fallback": bool(not (contacts[0, :, 0] > n_steps + 1).any()), "action": action,
+        decisions.append({"state": state, "fallback": bool(not safe_actions(contacts[0, :, 0], n_steps).any()), "action": action,
                           "time": float(u.time), "target_lanes": u.target_lanes.copy(), "x": u.state.x.copy(),
                           "speed": u.state.speed.copy()})
         obs, _, terminated, truncated, info = env.step(action)

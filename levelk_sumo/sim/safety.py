@@ -43,7 +43,7 @@ from levelk_sumo.sim.dynamics import integrate_car, pd_lateral_accel
 from levelk_sumo.sim.road import RoadGeometry
 
 __all__ = ["N_ACTIONS", "SAFETY_PARAMS_DTYPE", "action_masks", "allowed_from_contacts", "boxes_overlap_sized",
-           "safety_params"]
+           "safe_actions", "safety_params"]
 
 N_ACTIONS = 6  # {stay, change lane} x 3 desired speeds: action a = 3 * change + speed index
 STUCK_SPEED = 0.5  # m/s: an observer slower than this at the horizon's end, reaching out of its lane, is stuck there
@@ -355,13 +355,19 @@ def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lan
     return out
 
 
+def safe_actions(contacts: np.ndarray, n_steps: int) -> np.ndarray:
+    """The actions predicted free of contact and not ending stuck (bool, as ``contacts``): the grown
+    footprint's first-contact steps ``contacts`` beyond the horizon's ``n_steps + 1`` (the stuck mark)."""
+    return np.asarray(contacts) > n_steps + 1
+
+
 def allowed_from_contacts(contacts: np.ndarray, touches: np.ndarray, n_steps: int) -> np.ndarray:
     """The allowed actions (bool (M, 6)): those with no predicted contact of the margin-grown
     footprint within the horizon (``contacts > n_steps``); where an observer has none, the least
     unsafe ones: the latest predicted contact of the bodies themselves (``touches``), and among
     those the latest contact of the grown footprint."""
     contacts, touches = np.asarray(contacts), np.asarray(touches)
-    allowed = contacts > n_steps + 1
+    allowed = safe_actions(contacts, n_steps)
     none = ~allowed.any(axis=-1)
     if none.any():
         rank = touches * (n_steps + 3) + contacts  # lexicographic: touches first
