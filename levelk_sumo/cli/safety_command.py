@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 from levelk_sumo.cli.common import SHIPPED_RESULTS, add_publish_arg, add_store_args, results_dir, store_of
@@ -122,7 +121,7 @@ def cmd_safety_causes(ns) -> int:
     for level in levels:
         config = evaluation_env_config(level, None, base)
         spec = build_spec(level, f"level{level}_masked_causes", config, masked_store, ns.seed, ns.episodes)
-        report["by_level"][str(level)] = run_collision_causes(spec, ns.workers or os.cpu_count() or 1)
+        report["by_level"][str(level)] = run_collision_causes(spec, make_backend(ns.workers, ns.ray_address))
         out.write_text(json.dumps(report, indent=1))  # after each level: an interrupted run keeps the levels it finished
     text = collision_causes_table(report)
     print(text)
@@ -173,7 +172,9 @@ def add_own_population_args(p) -> None:
     p.add_argument("--episodes", type=int, default=500)
     p.add_argument("--seed", type=int, default=EVALUATION_SEED, help="seed of the first episode (episode i uses seed+i)")
     add_store_args(p)
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--workers", type=int, default=None, help="worker processes or Ray actors (default: all cores / "
+                   "cluster CPUs)")
+    p.add_argument("--ray-address", default=None, help="run on a Ray cluster (default: RAY_ADDRESS if set, else local processes)")
 
 
 def add_command(sub) -> None:
@@ -196,7 +197,6 @@ def add_command(sub) -> None:
     p = sub.add_parser("safety-own", help="masked and unmasked merging levels, each in its own training population "
                        "(docs/safety.md)")
     add_own_population_args(p)
-    p.add_argument("--ray-address", default=None)
     p.add_argument("--out", default=None, help="folder of its cells and own_population.json (default: "
                    "outputs/safety/own_population; results/safety/own_population with --update-readme)")
     add_publish_arg(p, "results/safety/own_population/ and the safety_own section of docs/safety.md")

@@ -23,12 +23,15 @@ are kept.  A collision episode gets one cause:
 For each one the car touched (its driver, whether it changed its target lane in the window, how
 far it got ahead of its constant-speed travel) and, for ``beyond_the_horizon``, the time of the
 first contact when the play-out goes on past the horizon (up to ``LOOK_FURTHER_S``).
+
+The episodes run on the project's fan-out backends (``fanout.map_episodes``: local processes or
+Ray actors), each worker classifying its own collisions, since they need the worker's env.
 """
 
 from __future__ import annotations
 
 import collections
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -112,44 +115,23 @@ def partner_facts(u, episode: dict[str, Any], d: dict[str, Any]) -> dict[str, An
             "partner_gain_m": round(float(episode["final_x"][j] - d["x"][j] - d["speed"][j] * (episode["time"] - d["time"])), 2)}
 
 
-def collision_causes(env, controller, seeds, say: Callable[[str], None] = print) -> dict[str, Any]:
-    """Play ``seeds``; every collision's cause and the counts, rates and 95 % Wilson intervals per cause."""
-    outcomes: collections.Counter = collections.Counter()
-    rows = []
-    for seed in seeds:
-        episode = play_recorded(env, controller, seed)
-        outcomes[episode["outcome"]] += 1
-        if episode["outcome"] == "collision":
-            rows.append(classify(env, episode))
-            say(f"seed {seed}: collision at {episode['time']:.1f} s, {rows[-1]['cause']}")
-    return merge_causes([{"episodes": sum(outcomes.values()), "outcomes": dict(outcomes), "collisions": rows}])
+def cause_of_episode(env, controller, seed: int) -> dict[str, Any]:
+    """One episode of a masked ``controller``: its outcome and, for a collision, its cause
+    (:func:`classify`).  A worker's ``play`` (``fanout.map_episodes``)."""
+    if not getattr(controller, "masked", False):
+        from levelk_sumo.errors import PolicyError
+
+        raise PolicyError("this level was not trained with the safety layer: its collisions have no mask to explain them")
+    episode = play_recorded(env, controller, seed)
+    collision = classify(env, episode) if episode["outcome"] == "collision" else None
+    return {"seed": int(seed), "outcome": episode["outcome"], "collision": collision}
 
 
-def _causes_chunk(task) -> dict[str, Any]:
-    """One worker's chunk: ``(spec, seeds)`` of a masked level, its collisions classified."""
-    from levelk_sumo.evaluation.fanout import EpisodeWorker
-
-    spec, seeds = task
-    worker = EpisodeWorker()
-    try:
-        env, controller = worker.env_and_controller(spec)
-        if not getattr(controller, "masked", False):
-            from levelk_sumo.errors import PolicyError
-
-            raise PolicyError(f"level {spec.policy} of this store was not trained with the safety layer: its collisions "
-                              "have no mask to explain them")
-        return collision_causes(env, controller, seeds, say=lambda _msg: None)
-    finally:
-        worker.close()
-
-
-def merge_causes(parts: list[dict[str, Any]]) -> dict[str, Any]:
-    """One summary of several chunks' (:func:`collision_causes`), rates and intervals over all their episodes."""
-    n = sum(p["episodes"] for p in parts)
-    rows = sorted((r for p in parts for r in p["collisions"]), key=lambda r: r["seed"])
-    outcomes = collections.Counter()
-    for p in parts:
-        outcomes.update(p["outcomes"])
+def summarise_causes(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """Counts, rates and 95 % Wilson intervals per cause over the episodes of :func:`cause_of_episode`."""
+    n = len(episodes)
+    rows = sorted((e["collision"] for e in episodes if e["collision"] is not None), key=lambda r: r["seed"])
+    outcomes = collections.Counter(e["outcome"] for e in episodes)
     counts = collections.Counter(r["cause"] for r in rows)
     causes = {c: {"count": counts[c], "rate": counts[c] / n, "ci95": list(wilson_interval(counts[c], n))} for c in CAUSES}
     policy = [r for r in rows if r["cause"] != "unavoidable_at_spawn"]
@@ -160,13 +142,9 @@ def merge_causes(parts: list[dict[str, Any]]) -> dict[str, Any]:
             "collisions": rows}
 
 
-def run_collision_causes(spec, workers: int = 1) -> dict[str, Any]:
-    """:func:`collision_causes` over ``spec``'s episodes (seeds ``first_seed`` ..), split over ``workers`` processes."""
-    seeds = list(range(spec.first_seed, spec.first_seed + spec.episodes))
-    chunks = [(spec, part.tolist()) for part in np.array_split(np.array(seeds), max(1, workers)) if part.size]
-    if len(chunks) == 1:
-        return merge_causes([_causes_chunk(chunks[0])])
-    import multiprocessing as mp
+def run_collision_causes(spec, backend, progress: bool = True) -> dict[str, Any]:
+    """:func:`summarise_causes` of ``spec``'s episodes (seeds ``first_seed`` ..), played on the backend's
+    workers (local processes or Ray actors, ``fanout.make_backend``); the backend is closed afterwards."""
+    from levelk_sumo.evaluation.fanout import map_episodes
 
-    with mp.get_context("spawn").Pool(len(chunks)) as pool:
-        return merge_causes(pool.map(_causes_chunk, chunks))
+    return summarise_causes(map_episodes(spec, cause_of_episode, backend, progress, description=f"{spec.label} causes"))

@@ -21,7 +21,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 from levelk_sumo.config import EnvConfig, PopulationParams, identity_dict
 from levelk_sumo.errors import ConfigError
@@ -147,11 +147,14 @@ class EpisodeWorker:
         torch.set_num_threads(1)
         self.key = self.env = self.controller = self.store_dir = None
 
-    def run(self, spec: EpisodeBatchSpec, seeds: Sequence[int]) -> tuple[str, list[EpisodeResult], float]:
-        """Episodes of ``spec`` with the given seeds (in order), and the worker's wall time (s) for them."""
+    def run(self, spec: EpisodeBatchSpec, seeds: Sequence[int],
+            play: Callable[[Any, Any, int], Any] = run_episode) -> tuple[str, list, float]:
+        """``play(env, controller, seed)`` for each seed of ``spec`` (in order; by default one
+        :class:`EpisodeResult` per episode), and the worker's wall time (s) for them.  ``play``
+        is a module-level function, so that it travels to processes and Ray actors by name."""
         t0 = time.perf_counter()
         env, controller = self.env_and_controller(spec)
-        out = [run_episode(env, controller, seed) for seed in seeds]
+        out = [play(env, controller, seed) for seed in seeds]
         return spec.name, out, time.perf_counter() - t0
 
     def env_and_controller(self, spec: EpisodeBatchSpec):
@@ -234,7 +237,7 @@ class LocalBackend:
         self.warm, self.started = warm, None
         self.label = f"local, {self.workers} worker process{'es' if self.workers > 1 else ''}"
 
-    def map(self, tasks: list) -> Iterator[tuple[str, list[EpisodeResult], float]]:
+    def map(self, tasks: list) -> Iterator[tuple[str, list, float]]:
         if self.in_process:
             worker = EpisodeWorker()
             try:
@@ -289,10 +292,10 @@ class RayBackend:
         self.actors = [actor.remote() for _ in range(self.workers)]
         self.label = f"ray, {self.workers} actors"
 
-    def map(self, tasks: list) -> Iterator[tuple[str, list[EpisodeResult], float]]:
+    def map(self, tasks: list) -> Iterator[tuple[str, list, float]]:
         from ray.util import ActorPool
 
-        if any(spec.recording is not None for spec, _ in tasks):
+        if any(task[0].recording is not None for task in tasks):
             raise ConfigError("recording episodes writes files on the worker's machine: use local workers for it")
         yield from ActorPool(self.actors).map_unordered(lambda actor, task: actor.run.remote(*task), tasks)
 
@@ -359,6 +362,11 @@ def episode_results(record: dict[str, Any]) -> list[EpisodeResult]:
     return [EpisodeResult(**r) for r in record["results"]]
 
 
+def chunk_size(episodes: int, workers: int) -> int:
+    """Seeds per task: about four tasks per worker (so they finish together), at most 20 (progress)."""
+    return max(1, min(20, math.ceil(episodes / (4 * workers))))
+
+
 def run_specs(specs: list[EpisodeBatchSpec], backend, out: Path | None = None, progress: bool = True,
               chunk: int | None = None, description: str | None = None) -> tuple[dict[str, dict], list[str]]:
     """Records of every spec (finished ones read from ``out/cells``), and the names of the specs computed now."""
@@ -378,7 +386,7 @@ def run_specs(specs: list[EpisodeBatchSpec], backend, out: Path | None = None, p
         return records, []
     tasks = []
     for spec in pending:  # chunks of seeds, spec after spec: a worker rebuilds its env only between specs
-        size = chunk or max(1, min(20, math.ceil(spec.episodes / (4 * backend.workers))))
+        size = chunk or chunk_size(spec.episodes, backend.workers)
         seeds = list(spec.seeds)
         tasks += [(spec, seeds[i:i + size]) for i in range(0, len(seeds), size)]
     by_name = {spec.name: spec for spec in pending}
@@ -399,6 +407,31 @@ def run_specs(specs: list[EpisodeBatchSpec], backend, out: Path | None = None, p
         if bar:
             bar.close()
     return records, [s.name for s in pending]
+
+
+def map_episodes(spec: EpisodeBatchSpec, play: Callable[[Any, Any, int], Any], backend, progress: bool = True,
+                 description: str | None = None) -> list:
+    """``play(env, controller, seed)`` for every seed of ``spec`` on the backend's workers (processes
+    or Ray actors), for what an :class:`EpisodeResult` does not hold (e.g. every decision of a
+    collision episode).  The values come back in the order their chunks finish: let each carry its
+    seed.  Nothing is cached; the backend is closed afterwards."""
+    if spec.recording is not None:
+        raise ConfigError("map_episodes plays episodes without recording them: record with record_episodes")
+    size = chunk_size(spec.episodes, backend.workers)
+    seeds = list(spec.seeds)
+    tasks = [(spec, seeds[i:i + size], play) for i in range(0, len(seeds), size)]
+    values: list = []
+    bar = _progress(spec.episodes, f"{description or spec.label} ({backend.label})") if progress else None
+    try:
+        for _name, part, _seconds in backend.map(tasks):
+            values += part
+            if bar:
+                bar.update(len(part))
+    finally:
+        if bar:
+            bar.close()
+        backend.close()
+    return values
 
 
 def run_spec(spec: EpisodeBatchSpec, backend, progress: bool = True, description: str | None = None) -> list[EpisodeResult]:

@@ -10,7 +10,7 @@ import pytest
 
 from levelk_sumo.config import EnvConfig, SceneParams
 from levelk_sumo.errors import ConfigError, PolicyError
-from levelk_sumo.evaluation.collision_causes import CAUSES, classify, merge_causes
+from levelk_sumo.evaluation.collision_causes import CAUSES, classify, run_collision_causes, summarise_causes
 
 
 def dense():
@@ -110,16 +110,53 @@ def test_each_cause_is_told_apart():
     assert classify(FakeEnv((4, [2]), None), cut_in)["partner_changed_lane"]
 
 
-def test_the_summary_counts_every_cause_over_all_chunks():
-    rows = [{"seed": s, "cause": c} for s, c in enumerate(["beyond_the_horizon", "unavoidable_at_spawn", "beyond_the_horizon"])]
-    merged = merge_causes([{"episodes": 60, "outcomes": {"success": 58, "collision": 2}, "collisions": rows[:2]},
-                           {"episodes": 40, "outcomes": {"success": 39, "collision": 1}, "collisions": rows[2:]}])
-    assert merged["episodes"] == 100 and merged["outcomes"] == {"success": 97, "collision": 3}
-    assert set(merged["causes"]) == set(CAUSES)
-    assert merged["causes"]["beyond_the_horizon"]["count"] == 2 and merged["causes"]["beyond_the_horizon"]["rate"] == 0.02
-    lo, hi = merged["causes"]["beyond_the_horizon"]["ci95"]
+def test_the_summary_counts_every_cause_over_all_episodes():
+    causes = {0: "beyond_the_horizon", 1: "unavoidable_at_spawn", 7: "beyond_the_horizon"}
+    episodes = [{"seed": s, "outcome": "collision" if s in causes else "success",
+                 "collision": {"seed": s, "cause": causes[s]} if s in causes else None} for s in reversed(range(100))]
+    summary = summarise_causes(episodes)
+    assert summary["episodes"] == 100 and summary["outcomes"] == {"success": 97, "collision": 3}
+    assert set(summary["causes"]) == set(CAUSES) and [r["seed"] for r in summary["collisions"]] == [0, 1, 7]
+    assert summary["causes"]["beyond_the_horizon"]["count"] == 2 and summary["causes"]["beyond_the_horizon"]["rate"] == 0.02
+    lo, hi = summary["causes"]["beyond_the_horizon"]["ci95"]
     assert lo < 0.02 < hi
-    assert merged["causes"]["trapped_from_the_start"]["count"] == 0
+    assert summary["causes"]["trapped_from_the_start"]["count"] == 0
+    assert summary["partners"] == {"none": 2}  # the spawn collision is not the policy's
+
+
+def masked_level_spec(first_seed, episodes):
+    from levelk_sumo.agents.store import PolicyStore
+    from levelk_sumo.evaluation.episodes import evaluation_env_config
+    from levelk_sumo.evaluation.fanout import build_spec
+
+    return build_spec(1, "level1_masked_causes", evaluation_env_config(1, None, dense()), PolicyStore("policies_masked/seed0"),
+                      first_seed, episodes)
+
+
+@pytest.mark.sumo
+@pytest.mark.slow
+def test_worker_processes_find_the_same_causes_as_one_in_process():
+    from levelk_sumo.evaluation.fanout import LocalBackend
+
+    spec = masked_level_spec(2_000_034, 3)  # the committed masked level: two of these collide early
+    alone = run_collision_causes(spec, LocalBackend(1), progress=False)
+    assert alone["episodes"] == 3 and alone["outcomes"].get("collision", 0) >= 1
+    assert run_collision_causes(spec, LocalBackend(2), progress=False) == alone
+
+
+@pytest.mark.sumo
+@pytest.mark.ray
+def test_ray_actors_find_the_same_causes_as_one_in_process():
+    ray = pytest.importorskip("ray")
+    from levelk_sumo.evaluation.fanout import LocalBackend, RayBackend
+
+    spec = masked_level_spec(2_000_034, 2)
+    alone = run_collision_causes(spec, LocalBackend(1), progress=False)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        assert run_collision_causes(spec, RayBackend(workers=2), progress=False) == alone
+    finally:
+        ray.shutdown()
 
 
 @pytest.mark.sumo
@@ -158,9 +195,10 @@ def test_the_command_refuses_what_it_cannot_explain(tmp_path, capsys):
 def test_the_section_names_its_source_and_settings(tmp_path):
     from levelk_sumo.cli.safety_command import causes_section
 
-    level = merge_causes([{"episodes": 10, "outcomes": {"success": 9, "collision": 1},
-                           "collisions": [{"seed": 3, "cause": "beyond_the_horizon", "contact_after_s": 3.5,
-                                           "partner_driver": "level 0", "partner_behind": True}]}])
+    collision = {"seed": 3, "cause": "beyond_the_horizon", "contact_after_s": 3.5, "partner_driver": "level 0",
+                 "partner_behind": True}
+    level = summarise_causes([{"seed": s, "outcome": "collision" if s == 3 else "success",
+                               "collision": collision if s == 3 else None} for s in range(10)])
     report = {"episodes": 10, "first_seed": 2000000, "store": "policies_masked/seed0", "overrides": ["safety.horizon=4"],
               "config_file": None, "readme_section": "safety_causes_h4", "n_cars": [50, 50], "policy_store": "policies_masked",
               "by_level": {"1": level}}
