@@ -184,6 +184,8 @@ class SumoTrafficParams:
 
 SAFETY_MODES = ("none", "mask")
 NEIGHBOUR_FRONTS = ("constant", "idm")
+#: What the safety layer allows when it predicts contact for every action (docs/model.md section 12).
+FALLBACKS = ("latest_contact", "keep_plan")
 
 
 @dataclass(frozen=True)
@@ -207,6 +209,14 @@ class SafetyParams:
     # how far a neighbour may get ahead (its front bound): "constant", speeding up at neighbour_accel;
     # "idm", as its own IDM would behind its lane leader's front bound (docs/model.md section 12)
     neighbour_front: str = "constant"
+    # when every action is predicted to touch: "latest_contact", the action(s) whose contact comes
+    # last; "keep_plan", the continuation of the plan the last decision chose (its speed, "stay")
+    fallback: str = "latest_contact"
+
+
+#: Fields of a section added after results with that section away from its defaults were recorded
+#: (the masked levels): at their defaults they are left out of a config's identity.
+SECTION_FIELDS_ADDED_AT_DEFAULT = {"safety": ("neighbour_front", "fallback")}
 
 
 #: Fields added to EnvConfig after results were recorded whose defaults are the behaviour from before
@@ -289,6 +299,8 @@ class EnvConfig:
                               f"safety.follower_brake > 0, got {s.horizon}, {s.neighbour_brake}, {s.follower_brake}")
         if s.neighbour_front not in NEIGHBOUR_FRONTS:
             raise ConfigError(f"safety.neighbour_front must be one of {list(NEIGHBOUR_FRONTS)}, got {s.neighbour_front!r}")
+        if s.fallback not in FALLBACKS:
+            raise ConfigError(f"safety.fallback must be one of {list(FALLBACKS)}, got {s.fallback!r}")
         if min(s.margin_long, s.margin_lat, s.neighbour_accel, s.follower_reaction) < 0:
             raise ConfigError("safety.margin_long, margin_lat, neighbour_accel and follower_reaction must be >= 0")
         if len(self.action_speeds) != 3:
@@ -398,8 +410,8 @@ def identity_dict(config: "EnvConfig | Mapping[str, Any]") -> dict[str, Any]:
     """What an env config's episodes depend on, as a plain dict for hashing (result keys, folder
     names) and for comparing snapshots: :func:`to_dict` without the fields added after results
     were recorded where they leave an episode as it was — ``traffic`` and ``background_collisions``
-    at their defaults, the ``sumo`` section under paper traffic, and the ``ADDED_AT_DEFAULT``
-    fields at their defaults — so results computed before those fields existed keep their keys.
+    at their defaults, the ``sumo`` section under paper traffic, the ``SECTION_FIELDS_ADDED_AT_DEFAULT``
+    and the ``ADDED_AT_DEFAULT`` fields at their defaults — so results computed before those fields existed keep their keys.
     A mapping (e.g. a recorded config from before a field existed) is read as an EnvConfig first."""
     if isinstance(config, Mapping):
         config = from_dict(EnvConfig, config)
@@ -409,9 +421,11 @@ def identity_dict(config: "EnvConfig | Mapping[str, Any]") -> dict[str, Any]:
         tree.pop("sumo", None)
     if tree.get("background_collisions") == "pass":
         tree.pop("background_collisions")
-    if tree["safety"].get("neighbour_front") == "constant":  # added after masked levels were trained
-        tree["safety"].pop("neighbour_front")
-        default["safety"].pop("neighbour_front")
+    for section, names in SECTION_FIELDS_ADDED_AT_DEFAULT.items():
+        for name in names:
+            if tree[section].get(name) == default[section][name]:
+                tree[section].pop(name)
+                default[section].pop(name)
     for name in ADDED_AT_DEFAULT:
         if tree.get(name) == default[name]:
             del tree[name]

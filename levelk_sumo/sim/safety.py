@@ -25,8 +25,11 @@ is tested against every neighbour's box after each 0.1 s step (separating axes, 
 An action is *allowed* if no contact is predicted within the horizon and the observer does not end
 it stuck (slower than ``STUCK_SPEED`` with its body reaching more than ``end_intrusion`` into
 another lane, where it could only wait for that lane's cars to go round it).  If no action of an
-observer is allowed, the least unsafe ones are: the latest predicted contact of the bodies
-themselves (without margins), and among those the latest contact of the grown footprints.
+observer is allowed, the fallback is (``fallback``) either the least unsafe ones, the latest
+predicted contact of the bodies themselves (without margins) and among those the latest contact of
+the grown footprints (``latest_contact``, the default), or the action that continues the plan of
+the last decision, "stay" at its desired speed, the plan that decision saw free of contact
+(``keep_plan``).
 
 All observers and actions of a decision go through one compiled call; neighbours that cannot
 reach an observer within the horizon (by the bounds of both cars' travel) are left out.
@@ -73,6 +76,7 @@ SAFETY_PARAMS_DTYPE = np.dtype([
     ("reaction_steps", np.int64),  # steps a follower takes to react
     ("end_intrusion", np.float64),  # m, how far the observer's body may reach out of its lane at the horizon's end
     ("neighbour_idm", np.int64),  # 1: a neighbour's front bound by its own IDM (neighbour_front: idm); 0: at neighbour_accel
+    ("keep_plan", np.int64),  # 1: the fallback continues the last decision's plan (fallback: keep_plan); 0: latest contact
 ])
 
 
@@ -90,6 +94,7 @@ def safety_params(config: EnvConfig, road: RoadGeometry) -> np.ndarray:
         "neighbour_brake": s.neighbour_brake, "neighbour_accel": s.neighbour_accel, "follower_brake": s.follower_brake,
         "reaction_steps": int(round(s.follower_reaction / config.sim_step)),
         "end_intrusion": s.end_intrusion, "neighbour_idm": int(s.neighbour_front == "idm"),
+        "keep_plan": int(s.fallback == "keep_plan"),
     }
     for name, value in values.items():
         params[name] = value
@@ -361,18 +366,30 @@ def safe_actions(contacts: np.ndarray, n_steps: int) -> np.ndarray:
     return np.asarray(contacts) > n_steps + 1
 
 
-def allowed_from_contacts(contacts: np.ndarray, touches: np.ndarray, n_steps: int) -> np.ndarray:
+def allowed_from_contacts(contacts: np.ndarray, touches: np.ndarray, n_steps: int,
+                          plan_actions: np.ndarray | None = None) -> np.ndarray:
     """The allowed actions (bool (M, 6)): those with no predicted contact of the margin-grown
-    footprint within the horizon (``contacts > n_steps``); where an observer has none, the least
-    unsafe ones: the latest predicted contact of the bodies themselves (``touches``), and among
-    those the latest contact of the grown footprint."""
+    footprint within the horizon (``contacts > n_steps``); where an observer has none, the
+    fallback: with ``plan_actions`` (M,) that action alone (``fallback: keep_plan``), else the
+    least unsafe ones, the latest predicted contact of the bodies themselves (``touches``), and
+    among those the latest contact of the grown footprint (``fallback: latest_contact``)."""
     contacts, touches = np.asarray(contacts), np.asarray(touches)
     allowed = safe_actions(contacts, n_steps)
     none = ~allowed.any(axis=-1)
     if none.any():
-        rank = touches * (n_steps + 3) + contacts  # lexicographic: touches first
-        allowed = np.where(none[..., None], rank == rank.max(axis=-1, keepdims=True), allowed)
+        if plan_actions is not None:
+            fallback = np.arange(N_ACTIONS) == np.asarray(plan_actions)[..., None]
+        else:
+            rank = touches * (n_steps + 3) + contacts  # lexicographic: touches first
+            fallback = rank == rank.max(axis=-1, keepdims=True)
+        allowed = np.where(none[..., None], fallback, allowed)
     return allowed
+
+
+def plan_actions(v_des: np.ndarray, speeds: np.ndarray) -> np.ndarray:
+    """The action that continues each observer's plan: "stay" at the desired speed (m/s) it was
+    last given, the nearest of the 3 action ``speeds`` (m/s)."""
+    return np.abs(np.asarray(v_des, dtype=np.float64)[:, None] - np.asarray(speeds, dtype=np.float64)[None, :]).argmin(axis=1)
 
 
 def action_masks(observers, x, y, vx, vy, heading, steering, lanes, target_lanes, movable, idm, eta_percept, lanes_table,
@@ -393,4 +410,5 @@ def action_masks(observers, x, y, vx, vy, heading, steering, lanes, target_lanes
     contacts = _contact_steps(observers, x, y, vx, vy, heading, steering, np.asarray(lanes, dtype=np.int64),
                               np.asarray(target_lanes, dtype=np.int64), np.asarray(movable, dtype=np.bool_), idm, eta_percept,
                               lanes_table, np.asarray(speeds, dtype=np.float64), params)
-    return allowed_from_contacts(contacts[..., 0], contacts[..., 1], int(params[0]["n_steps"])), contacts
+    plan = plan_actions(np.asarray(idm.v_des)[observers], speeds) if params[0]["keep_plan"] else None
+    return allowed_from_contacts(contacts[..., 0], contacts[..., 1], int(params[0]["n_steps"]), plan), contacts

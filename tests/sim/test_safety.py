@@ -79,6 +79,41 @@ def test_the_fallback_order_bodies_first_then_the_grown_footprint():
     assert allowed[1].tolist() == [False, False, False, True, False, False]  # bodies touch latest (9), then grown latest (4)
 
 
+def keep_plan(config=None):
+    config = config or EnvConfig()
+    return dataclasses.replace(config, safety=dataclasses.replace(config.safety, fallback="keep_plan"))
+
+
+def test_the_keep_plan_fallback_continues_the_last_plan_and_only_when_nothing_is_safe():
+    from levelk_sumo.sim.safety import plan_actions
+
+    # "stay" at the speed last given: the nearest of the 3 action speeds (m/s)
+    assert plan_actions(np.array([0.0, 3.0, 5.0, 2.9, 0.2]), SPEEDS).tolist() == [0, 1, 2, 1, 0]
+    # the all-masked scene above: the plan (stay at 5 m/s, the IDM's v_des in predict) is all that is allowed
+    cars = [(100.0, 2.4, 2.0, 0.3, 0.1), BLOCKED, (98.0, 4.5, 2.0, 0.0, 0.0)]
+    allowed, contacts = predict(cars, config=keep_plan())
+    assert np.array_equal(contacts, predict(cars)[1])  # the same prediction: only the choice among unsafe actions differs
+    assert allowed[0].tolist() == [False, False, True, False, False, False]
+    # where some action is safe, the fallback changes nothing
+    scene = [(100.0, 1.5, 3.0, 0.05, 0.1), BLOCKED, (100.0, 4.5, 3.0, 0.0, 0.0)]
+    assert np.array_equal(predict(scene, config=keep_plan())[0], predict(scene)[0])
+    n = 20
+    contacts = np.array([[[5, 8], [6, 8], [3, 9], [4, 9], [2, 2], [n + 2, n + 1]], [[5, 8]] * 6])
+    allowed = allowed_from_contacts(contacts[..., 0], contacts[..., 1], n, plan_actions=np.array([1, 4]))
+    assert allowed.tolist() == [[False] * 5 + [True], [False] * 4 + [True, False]]
+
+
+def test_the_fallback_is_checked_and_left_out_of_masked_identities_at_its_default():
+    from levelk_sumo.config import ConfigError, identity_dict
+
+    with pytest.raises(ConfigError, match="safety.fallback must be one of"):
+        dataclasses.replace(EnvConfig(), safety=SafetyParams(fallback="brake")).validate()
+    masked = dataclasses.replace(EnvConfig(), safety=SafetyParams(mode="mask"))
+    assert "fallback" not in identity_dict(masked)["safety"]
+    assert identity_dict(keep_plan(masked))["safety"]["fallback"] == "keep_plan"
+    assert safety_params(keep_plan(), ROAD)[0]["keep_plan"] == 1 and safety_params(EnvConfig(), ROAD)[0]["keep_plan"] == 0
+
+
 def test_many_observers_at_once_give_what_each_gives_alone():
     rng = np.random.default_rng(3)
     cars = [(100.0, 1.5, 1.0, 0.0, 0.0), BLOCKED]
