@@ -87,6 +87,8 @@ evaluate-masked: ## masked levels 1, 3, 5 in the shipped environments, their own
 	  --update-readme --readme-section safety_causes_idm
 	$(CLI) safety-causes --policy-store $(MASKED_STORE) --episodes $(EPISODES) --set safety.horizon=4.0 \
 	  --update-readme --readme-section safety_causes_h4
+	$(CLI) safety-causes --policy-store $(MASKED_STORE) --episodes $(EPISODES) --set safety.fallback=keep_plan \
+	  --update-readme --readme-section safety_causes_keep_plan
 	$(CLI) evaluate --levels 1,3,5 --policy-store $(MASKED_STORE) --episodes $(EPISODES) $(DENSE) --out results/matrix_masked_dense $(ARGS)
 	$(CLI) evaluate --levels 1,3,5 --episodes $(EPISODES) $(DENSE) --out results/matrix_dense $(ARGS)
 	$(CLI) safety-table --unmasked results/matrix_dense --masked results/matrix_masked_dense --policy-store $(MASKED_STORE) \
