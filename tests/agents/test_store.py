@@ -43,3 +43,25 @@ def test_the_store_says_which_levels_were_trained_masked(tmp_path):
     meta["config"]["agent"]["safety"] = "mask"
     (tmp_path / "level1" / "metadata.json").write_text(json.dumps(meta))
     assert trained_masked(meta) and PolicyStore(tmp_path).load(1).masked
+
+
+def committed_levels(root: str):
+    return [(root, level) for level in LEARNED_LEVELS if PolicyStore(f"{root}/seed0").has(level)]
+
+
+@pytest.mark.parametrize("root, level", committed_levels("policies_masked") + committed_levels("policies_sumo"))
+def test_every_committed_variant_loads_and_records_how_it_was_trained(root, level):
+    from levelk_sumo.agents.store import trained_masked
+
+    store = PolicyStore(f"{root}/seed0")
+    policy = store.load(level)
+    meta = store.metadata(level)
+    assert policy.level == level and meta["timesteps"] == meta["config"]["total_timesteps"]
+    if root == "policies_masked":  # trained with the safety layer, in paper traffic
+        assert trained_masked(meta) and policy.masked and meta["env_config"].get("traffic", "paper") == "paper"
+    else:  # trained in SUMO traffic (configs/train/level1_sumo.yaml), without the mask
+        assert meta["env_config"]["traffic"] == "sumo" and not policy.masked
+
+
+def test_the_level_trained_in_sumo_traffic_is_committed():
+    assert committed_levels("policies_sumo") == [("policies_sumo", 1)]
