@@ -34,7 +34,7 @@ from levelk_sumo.sim.dynamics import VehicleArrays
 from levelk_sumo.sim.physics import CarArrays, DriverArrays, advance_scene, lane_table, new_yield_state, step_params
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.sim.observation import OBS_BOUND, encode_observations, observation_size
-from levelk_sumo.sim.safety import action_masks as predict_action_masks, safety_params
+from levelk_sumo.sim.safety import action_masks as predict_action_masks, plan_actions, safety_params
 from levelk_sumo.envs.population import RULE_BASED, BackgroundPolicy, PolicyBank, check_policies, draw_levels
 from levelk_sumo.sumo.scenarios import load_road_geometry
 from levelk_sumo.rules import car_colours as colours_by_driver
@@ -484,10 +484,13 @@ class LevelKMergeEnv(gym.Env):
         """(allowed, contacts) of the 6 actions of each of ``cars`` (M,): bool (M, 6), and the step of
         each action's first predicted contact (M, 6; horizon steps + 1 where none), from the
         current state (:mod:`levelk_sumo.sim.safety`, docs/model.md section 12)."""
-        s = self.state
-        return predict_action_masks(np.asarray(cars), s.x, s.y, s.vx, s.vy, s.heading, s.steering, self.lanes,
+        s, cars = self.state, np.asarray(cars)
+        plans = None
+        if self.config.safety.fallback == "keep_plan":  # every observer has decided once the first decision is past
+            plans = plan_actions(self.idm.v_des[cars], self._speeds) if self.time > 0 else np.full(len(cars), -1)
+        return predict_action_masks(cars, s.x, s.y, s.vx, s.vy, s.heading, s.steering, self.lanes,
                                     self.target_lanes, self.movable, self.idm.as_tuple(), self.eta_percept, self._lane_table, self._speeds,
-                                    self._safety_params)
+                                    self._safety_params, plans)
 
     @property
     def safety_horizon_steps(self) -> int:

@@ -14,15 +14,16 @@ are kept.  A collision episode gets one cause:
   gave it (it sped up beyond them, or chose another lane at a later decision), or the ego's own
   predicted path (behind its leader's rear bound) differed from the one it drove.
 * ``beyond_the_horizon``: that play-out is free of contact over the horizon but touches a car
-  later (within ``LOOK_FURTHER_S``), and at the next decision every action was predicted to touch:
+  later (up to the collision itself), and at the next decision every action was predicted to touch:
   the horizon was too short to see the trap.
-* ``left_the_plan_in_fallback``: that play-out touches nothing within ``LOOK_FURTHER_S`` either;
+* ``left_the_plan_in_fallback``: that play-out touches nothing up to the collision either;
   the next decisions' predictions (their neighbours' bounds wider than what happened) saw contact
   for every action, and the fallback's choices among them led to the collision.
 
 For each one the car touched (its driver, whether it changed its target lane in the window, how
 far it got ahead of its constant-speed travel) and, for ``beyond_the_horizon``, the time of the
-first contact when the play-out goes on past the horizon (up to ``LOOK_FURTHER_S``).
+first contact when the play-out goes on past the horizon (up to ``LOOK_PAST_THE_COLLISION_S`` after
+the collision's time).
 
 The episodes run on the project's fan-out backends (``fanout.map_episodes``: local processes or
 Ray actors), each worker classifying its own collisions, since they need the worker's env.
@@ -31,6 +32,7 @@ Ray actors), each worker classifying its own collisions, since they need the wor
 from __future__ import annotations
 
 import collections
+import math
 from typing import Any
 
 import numpy as np
@@ -41,7 +43,7 @@ from levelk_sumo.sim.safety import safe_actions
 
 CAUSES = ("unavoidable_at_spawn", "trapped_from_the_start", "contact_within_the_horizon", "beyond_the_horizon",
           "left_the_plan_in_fallback")
-LOOK_FURTHER_S = 10.0  # s, how long a beyond-the-horizon play-out goes on to find its contact
+LOOK_PAST_THE_COLLISION_S = 0.5  # s, how far past the episode's collision a beyond-the-horizon play-out goes on
 
 
 def driver_name(code: int) -> str:
@@ -94,7 +96,8 @@ def classify(env, episode: dict[str, Any]) -> dict[str, Any]:
     cause = "contact_within_the_horizon" if step is not None else "beyond_the_horizon"
     out |= {"cause": cause, "entry_time": d["time"], "fallback_decisions_after": len(decisions) - 1 - entry}
     if step is None:
-        step, _ = u.play_out(d["state"], plan, int(round(LOOK_FURTHER_S / cfg.sim_step)))
+        to_the_collision = int(math.ceil((episode["time"] - d["time"] + LOOK_PAST_THE_COLLISION_S) / cfg.sim_step - 1e-9))
+        step, _ = u.play_out(d["state"], plan, max(horizon_steps, to_the_collision))
         out["contact_after_s"] = None if step is None else round(step * cfg.sim_step, 1)
         if step is None:
             out["cause"] = "left_the_plan_in_fallback"
@@ -121,7 +124,8 @@ def cause_of_episode(env, controller, seed: int) -> dict[str, Any]:
     if not getattr(controller, "masked", False):
         from levelk_sumo.errors import PolicyError
 
-        raise PolicyError("this level was not trained with the safety layer: its collisions have no mask to explain them")
+        raise PolicyError(f"level {getattr(controller, 'level', '?')} was not trained with the safety layer: its collisions "
+                          "have no mask to explain them")
     episode = play_recorded(env, controller, seed)
     collision = classify(env, episode) if episode["outcome"] == "collision" else None
     return {"seed": int(seed), "outcome": episode["outcome"], "collision": collision}
@@ -129,8 +133,9 @@ def cause_of_episode(env, controller, seed: int) -> dict[str, Any]:
 
 def summarise_causes(episodes: list[dict[str, Any]]) -> dict[str, Any]:
     """Counts, rates and 95 % Wilson intervals per cause over the episodes of :func:`cause_of_episode`."""
+    episodes = sorted(episodes, key=lambda e: e["seed"])  # in whatever order the workers finished: the same summary
     n = len(episodes)
-    rows = sorted((e["collision"] for e in episodes if e["collision"] is not None), key=lambda r: r["seed"])
+    rows = [e["collision"] for e in episodes if e["collision"] is not None]
     outcomes = collections.Counter(e["outcome"] for e in episodes)
     counts = collections.Counter(r["cause"] for r in rows)
     causes = {c: {"count": counts[c], "rate": counts[c] / n, "ci95": list(wilson_interval(counts[c], n))} for c in CAUSES}

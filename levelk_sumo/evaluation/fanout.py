@@ -215,7 +215,8 @@ def _pool_init(warm: EpisodeBatchSpec | None = None, barrier=None) -> None:
         barrier.wait()
 
 
-def _pool_run(task: tuple[EpisodeBatchSpec, Sequence[int]]) -> tuple[str, list[EpisodeResult], float]:
+def _pool_run(task: tuple) -> tuple[str, list, float]:
+    """``(spec, seeds)`` or ``(spec, seeds, play)`` on this process's worker."""
     return _worker.run(*task)
 
 
@@ -415,14 +416,15 @@ def map_episodes(spec: EpisodeBatchSpec, play: Callable[[Any, Any, int], Any], b
     or Ray actors), for what an :class:`EpisodeResult` does not hold (e.g. every decision of a
     collision episode).  The values come back in the order their chunks finish: let each carry its
     seed.  Nothing is cached; the backend is closed afterwards."""
-    if spec.recording is not None:
-        raise ConfigError("map_episodes plays episodes without recording them: record with record_episodes")
-    size = chunk_size(spec.episodes, backend.workers)
-    seeds = list(spec.seeds)
-    tasks = [(spec, seeds[i:i + size], play) for i in range(0, len(seeds), size)]
     values: list = []
-    bar = _progress(spec.episodes, f"{description or spec.label} ({backend.label})") if progress else None
+    bar = None
     try:
+        if spec.recording is not None:
+            raise ConfigError("map_episodes plays episodes without recording them: record with record_episodes")
+        size = chunk_size(spec.episodes, backend.workers)
+        seeds = list(spec.seeds)
+        tasks = [(spec, seeds[i:i + size], play) for i in range(0, len(seeds), size)]
+        bar = _progress(spec.episodes, f"{description or spec.label} ({backend.label})") if progress else None
         for _name, part, _seconds in backend.map(tasks):
             values += part
             if bar:

@@ -28,8 +28,8 @@ another lane, where it could only wait for that lane's cars to go round it).  If
 observer is allowed, the fallback is (``fallback``) either the least unsafe ones, the latest
 predicted contact of the bodies themselves (without margins) and among those the latest contact of
 the grown footprints (``latest_contact``, the default), or the action that continues the plan of
-the last decision, "stay" at its desired speed, the plan that decision saw free of contact
-(``keep_plan``).
+the last decision, "stay" at its desired speed (``keep_plan``; before an observer's first
+decision, the least unsafe ones as well).
 
 All observers and actions of a decision go through one compiled call; neighbours that cannot
 reach an observer within the horizon (by the bounds of both cars' travel) are left out.
@@ -46,7 +46,7 @@ from levelk_sumo.sim.dynamics import integrate_car, pd_lateral_accel
 from levelk_sumo.sim.road import RoadGeometry
 
 __all__ = ["N_ACTIONS", "SAFETY_PARAMS_DTYPE", "action_masks", "allowed_from_contacts", "boxes_overlap_sized",
-           "safe_actions", "safety_params"]
+           "plan_actions", "safe_actions", "safety_params"]
 
 N_ACTIONS = 6  # {stay, change lane} x 3 desired speeds: action a = 3 * change + speed index
 STUCK_SPEED = 0.5  # m/s: an observer slower than this at the horizon's end, reaching out of its lane, is stuck there
@@ -76,7 +76,6 @@ SAFETY_PARAMS_DTYPE = np.dtype([
     ("reaction_steps", np.int64),  # steps a follower takes to react
     ("end_intrusion", np.float64),  # m, how far the observer's body may reach out of its lane at the horizon's end
     ("neighbour_idm", np.int64),  # 1: a neighbour's front bound by its own IDM (neighbour_front: idm); 0: at neighbour_accel
-    ("keep_plan", np.int64),  # 1: the fallback continues the last decision's plan (fallback: keep_plan); 0: latest contact
 ])
 
 
@@ -94,7 +93,6 @@ def safety_params(config: EnvConfig, road: RoadGeometry) -> np.ndarray:
         "neighbour_brake": s.neighbour_brake, "neighbour_accel": s.neighbour_accel, "follower_brake": s.follower_brake,
         "reaction_steps": int(round(s.follower_reaction / config.sim_step)),
         "end_intrusion": s.end_intrusion, "neighbour_idm": int(s.neighbour_front == "idm"),
-        "keep_plan": int(s.fallback == "keep_plan"),
     }
     for name, value in values.items():
         params[name] = value
@@ -367,33 +365,34 @@ def safe_actions(contacts: np.ndarray, n_steps: int) -> np.ndarray:
 
 
 def allowed_from_contacts(contacts: np.ndarray, touches: np.ndarray, n_steps: int,
-                          plan_actions: np.ndarray | None = None) -> np.ndarray:
+                          plans: np.ndarray | None = None) -> np.ndarray:
     """The allowed actions (bool (M, 6)): those with no predicted contact of the margin-grown
     footprint within the horizon (``contacts > n_steps``); where an observer has none, the
-    fallback: with ``plan_actions`` (M,) that action alone (``fallback: keep_plan``), else the
-    least unsafe ones, the latest predicted contact of the bodies themselves (``touches``), and
-    among those the latest contact of the grown footprint (``fallback: latest_contact``)."""
+    fallback: its action in ``plans`` (M,) alone if it has one there (>= 0, ``fallback:
+    keep_plan``), else the least unsafe ones, the latest predicted contact of the bodies
+    themselves (``touches``), and among those the latest contact of the grown footprint
+    (``fallback: latest_contact``)."""
     contacts, touches = np.asarray(contacts), np.asarray(touches)
     allowed = safe_actions(contacts, n_steps)
     none = ~allowed.any(axis=-1)
     if none.any():
-        if plan_actions is not None:
-            fallback = np.arange(N_ACTIONS) == np.asarray(plan_actions)[..., None]
-        else:
-            rank = touches * (n_steps + 3) + contacts  # lexicographic: touches first
-            fallback = rank == rank.max(axis=-1, keepdims=True)
+        rank = touches * (n_steps + 3) + contacts  # lexicographic: touches first
+        fallback = rank == rank.max(axis=-1, keepdims=True)
+        if plans is not None:
+            plans = np.asarray(plans)
+            fallback = np.where((plans >= 0)[..., None], np.arange(N_ACTIONS) == plans[..., None], fallback)
         allowed = np.where(none[..., None], fallback, allowed)
     return allowed
 
 
 def plan_actions(v_des: np.ndarray, speeds: np.ndarray) -> np.ndarray:
-    """The action that continues each observer's plan: "stay" at the desired speed (m/s) it was
-    last given, the nearest of the 3 action ``speeds`` (m/s)."""
+    """The action that continues each observer's plan once it has decided: "stay" at the desired
+    speed (m/s) its last action gave it, the nearest of the 3 action ``speeds`` (m/s)."""
     return np.abs(np.asarray(v_des, dtype=np.float64)[:, None] - np.asarray(speeds, dtype=np.float64)[None, :]).argmin(axis=1)
 
 
 def action_masks(observers, x, y, vx, vy, heading, steering, lanes, target_lanes, movable, idm, eta_percept, lanes_table,
-                 speeds, params) -> tuple[np.ndarray, np.ndarray]:
+                 speeds, params, plans=None) -> tuple[np.ndarray, np.ndarray]:
     """(allowed, contacts) of every observer (M,) and action: bool (M, 6), and the steps of the first
     predicted contact (M, 6, 2) of the margin-grown footprint ([..., 0]) and of the body itself
     ([..., 1], followed only after the first), ``n_steps + 1`` where none is predicted.
@@ -402,7 +401,8 @@ def action_masks(observers, x, y, vx, vy, heading, steering, lanes, target_lanes
     never moves); ``idm``: an :class:`~levelk_sumo.sim.drivers.IdmTuple` of every car (the observers' own
     parameters are used; ``v_des`` is the action's); ``eta_percept`` (m): each observer's yield-area
     margin; ``lanes_table``: :func:`~levelk_sumo.sim.physics.lane_table`; ``speeds``: the 3 desired
-    speeds (m/s); ``params``: :func:`safety_params`.
+    speeds (m/s); ``params``: :func:`safety_params`; ``plans``: for the ``keep_plan`` fallback, each
+    observer's plan action (:func:`plan_actions`; -1: none yet), None for ``latest_contact``.
     """
     observers = np.ascontiguousarray(observers, dtype=np.int64)
     if observers.size == 0:
@@ -410,5 +410,4 @@ def action_masks(observers, x, y, vx, vy, heading, steering, lanes, target_lanes
     contacts = _contact_steps(observers, x, y, vx, vy, heading, steering, np.asarray(lanes, dtype=np.int64),
                               np.asarray(target_lanes, dtype=np.int64), np.asarray(movable, dtype=np.bool_), idm, eta_percept,
                               lanes_table, np.asarray(speeds, dtype=np.float64), params)
-    plan = plan_actions(np.asarray(idm.v_des)[observers], speeds) if params[0]["keep_plan"] else None
-    return allowed_from_contacts(contacts[..., 0], contacts[..., 1], int(params[0]["n_steps"]), plan), contacts
+    return allowed_from_contacts(contacts[..., 0], contacts[..., 1], int(params[0]["n_steps"]), plans), contacts

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 
 import pytest
 
@@ -45,15 +46,18 @@ def test_the_store_says_which_levels_were_trained_masked(tmp_path):
     assert trained_masked(meta) and PolicyStore(tmp_path).load(1).masked
 
 
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
 def committed_levels(root: str):
-    return [(root, level) for level in LEARNED_LEVELS if PolicyStore(f"{root}/seed0").has(level)]
+    return [(root, level) for level in LEARNED_LEVELS if PolicyStore(REPO_ROOT / root / "seed0").has(level)]
 
 
 @pytest.mark.parametrize("root, level", committed_levels("policies_masked") + committed_levels("policies_sumo"))
 def test_every_committed_variant_loads_and_records_how_it_was_trained(root, level):
     from levelk_sumo.agents.store import trained_masked
 
-    store = PolicyStore(f"{root}/seed0")
+    store = PolicyStore(REPO_ROOT / root / "seed0")
     policy = store.load(level)
     meta = store.metadata(level)
     assert policy.level == level and meta["timesteps"] == meta["config"]["total_timesteps"]

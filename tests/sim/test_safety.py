@@ -12,7 +12,7 @@ from levelk_sumo.sim.collision import boxes_overlap
 from levelk_sumo.sim.drivers import IdmTuple
 from levelk_sumo.sim.physics import lane_table
 from levelk_sumo.sim.road import RoadGeometry
-from levelk_sumo.sim.safety import action_masks, allowed_from_contacts, boxes_overlap_sized, safety_params
+from levelk_sumo.sim.safety import action_masks, allowed_from_contacts, boxes_overlap_sized, safe_actions, safety_params
 
 ROAD = RoadGeometry("road", 0.0, 1000.0, 3.0, (1.5, 4.5))
 LANES = lane_table(np.array([0.0, 3.0]), np.array([3.0, 6.0]), np.array([1.5, 4.5]))
@@ -21,9 +21,9 @@ BLOCKED = (300.0, 1.5, 0.0, 0.0, 0.0)  # car 1: the blocked car, far ahead
 STAY, CHANGE = [0, 1, 2], [3, 4, 5]
 
 
-def predict(cars, observers=(0,), config=None, standing=()):
+def predict(cars, observers=(0,), config=None, standing=(), plans=None):
     """(allowed, contacts) of a scene of cars given as (x, y, speed, heading, steering); car 1 is the blocked car,
-    the cars in ``standing`` never move either."""
+    the cars in ``standing`` never move either; ``plans``: the observers' plan actions (the keep_plan fallback)."""
     params = safety_params(config or EnvConfig(), ROAD)
     x, y, v, h, d = np.array(cars, dtype=float).T
     n = len(x)
@@ -31,7 +31,7 @@ def predict(cars, observers=(0,), config=None, standing=()):
     lanes = ROAD.lane_of(y)
     movable = (np.arange(n) != 1) & ~np.isin(np.arange(n), standing)
     return action_masks(np.array(observers), x, y, v * np.cos(h), v * np.sin(h), h, d, lanes, lanes.copy(), movable,
-                        idm, np.zeros(n), LANES, SPEEDS, params)
+                        idm, np.zeros(n), LANES, SPEEDS, params, plans)
 
 
 def test_changing_lane_into_a_car_masks_exactly_those_actions():
@@ -84,23 +84,53 @@ def keep_plan(config=None):
     return dataclasses.replace(config, safety=dataclasses.replace(config.safety, fallback="keep_plan"))
 
 
-def test_the_keep_plan_fallback_continues_the_last_plan_and_only_when_nothing_is_safe():
+def test_the_keep_plan_fallback_continues_each_observers_plan_and_only_when_nothing_is_safe():
     from levelk_sumo.sim.safety import plan_actions
 
     # "stay" at the speed last given: the nearest of the 3 action speeds (m/s)
     assert plan_actions(np.array([0.0, 3.0, 5.0, 2.9, 0.2]), SPEEDS).tolist() == [0, 1, 2, 1, 0]
-    # the all-masked scene above: the plan (stay at 5 m/s, the IDM's v_des in predict) is all that is allowed
+    # the all-masked scene above, seen by the ego (plan: stay at 3 m/s) and the top-lane car (plan: stay at 0 m/s)
     cars = [(100.0, 2.4, 2.0, 0.3, 0.1), BLOCKED, (98.0, 4.5, 2.0, 0.0, 0.0)]
-    allowed, contacts = predict(cars, config=keep_plan())
-    assert np.array_equal(contacts, predict(cars)[1])  # the same prediction: only the choice among unsafe actions differs
-    assert allowed[0].tolist() == [False, False, True, False, False, False]
+    latest, contacts = predict(cars, observers=(0, 2))
+    assert not safe_actions(contacts[0, :, 0], safety_params(EnvConfig(), ROAD)[0]["n_steps"]).any()
+    allowed, same = predict(cars, observers=(0, 2), plans=np.array([1, 0]))
+    assert np.array_equal(same, contacts)  # the same prediction: only the choice among unsafe actions differs
+    assert allowed[0].tolist() == [False, True, False, False, False, False]
+    n_steps = safety_params(EnvConfig(), ROAD)[0]["n_steps"]
+    if safe_actions(contacts[1, :, 0], n_steps).any():  # the car behind has a safe action: the plan plays no part
+        assert np.array_equal(allowed[1], latest[1])
+    else:
+        assert allowed[1].tolist() == [True] + [False] * 5
+    # an observer without a plan yet (-1) falls back to the latest contact, as without plans
+    first, _ = predict(cars, observers=(0, 2), plans=np.array([-1, -1]))
+    assert np.array_equal(first, latest)
     # where some action is safe, the fallback changes nothing
     scene = [(100.0, 1.5, 3.0, 0.05, 0.1), BLOCKED, (100.0, 4.5, 3.0, 0.0, 0.0)]
-    assert np.array_equal(predict(scene, config=keep_plan())[0], predict(scene)[0])
+    assert np.array_equal(predict(scene, plans=np.array([5]))[0], predict(scene)[0])
     n = 20
     contacts = np.array([[[5, 8], [6, 8], [3, 9], [4, 9], [2, 2], [n + 2, n + 1]], [[5, 8]] * 6])
-    allowed = allowed_from_contacts(contacts[..., 0], contacts[..., 1], n, plan_actions=np.array([1, 4]))
+    allowed = allowed_from_contacts(contacts[..., 0], contacts[..., 1], n, plans=np.array([1, 4]))
     assert allowed.tolist() == [[False] * 5 + [True], [False] * 4 + [True, False]]
+
+
+@pytest.mark.sumo
+def test_the_env_gives_the_keep_plan_fallback_its_cars_last_actions():
+    from levelk_sumo.envs.merge_env import EGO, LevelKMergeEnv
+    from levelk_sumo.sim.safety import plan_actions
+
+    config = keep_plan(dataclasses.replace(EnvConfig(), safety=SafetyParams(mode="mask")))
+    env = LevelKMergeEnv(config)
+    try:
+        env.reset(seed=3)
+        allowed, contacts = env.compute_masks(np.array([EGO]))  # before the first decision: no plan yet
+        n_steps = env.safety_horizon_steps
+        assert np.array_equal(allowed, allowed_from_contacts(contacts[..., 0], contacts[..., 1], n_steps))
+        env.step(4)  # change lane at 3 m/s: the plan is now "stay at 3 m/s"
+        assert plan_actions(env.idm.v_des[[EGO]], env._speeds).tolist() == [1]
+        allowed, contacts = env.compute_masks(np.array([EGO]))
+        assert np.array_equal(allowed, allowed_from_contacts(contacts[..., 0], contacts[..., 1], n_steps, np.array([1])))
+    finally:
+        env.close()
 
 
 def test_the_fallback_is_checked_and_left_out_of_masked_identities_at_its_default():
@@ -111,7 +141,6 @@ def test_the_fallback_is_checked_and_left_out_of_masked_identities_at_its_defaul
     masked = dataclasses.replace(EnvConfig(), safety=SafetyParams(mode="mask"))
     assert "fallback" not in identity_dict(masked)["safety"]
     assert identity_dict(keep_plan(masked))["safety"]["fallback"] == "keep_plan"
-    assert safety_params(keep_plan(), ROAD)[0]["keep_plan"] == 1 and safety_params(EnvConfig(), ROAD)[0]["keep_plan"] == 0
 
 
 def test_many_observers_at_once_give_what_each_gives_alone():
