@@ -42,6 +42,12 @@ def train_configs() -> Path:
     return data_folder("configs") / "train"
 
 
+def shown_path(path) -> str:
+    """``path`` as the pages name it: relative to the repository (posix) when it is inside it."""
+    path = Path(path).resolve()
+    return path.relative_to(CHECKOUT).as_posix() if path.is_relative_to(CHECKOUT) else path.as_posix()
+
+
 def in_checkout() -> bool:
     """True when the package runs from the repository (not from an installed wheel)."""
     return (CHECKOUT / "pyproject.toml").is_file() and (CHECKOUT / "levelk_sumo").is_dir()

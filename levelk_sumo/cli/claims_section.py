@@ -10,14 +10,8 @@ from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.cli.common import SHIPPED_RESULTS
 from levelk_sumo.reporting.documents import replace_section, section_page
 from levelk_sumo.reporting.tables import claims_readme_body
-from levelk_sumo.resources import CHECKOUT
+from levelk_sumo.resources import CHECKOUT, shown_path
 from levelk_sumo.rules import MERGING_LEVELS
-
-
-def shown_path(path: Path) -> str:
-    """``path`` as the pages name it: relative to the repository when it is inside it."""
-    path = Path(path).resolve()
-    return path.relative_to(CHECKOUT).as_posix() if path.is_relative_to(CHECKOUT) else str(path)
 
 
 def across_seed_results_complete() -> bool:

@@ -13,7 +13,7 @@ from levelk_sumo.evaluation.episodes import evaluation_env_config
 from levelk_sumo.evaluation.headroom import headroom
 from levelk_sumo.reporting.documents import replace_section
 from levelk_sumo.reporting.tables import headroom_table
-from levelk_sumo.resources import CHECKOUT
+from levelk_sumo.resources import shown_path
 from levelk_sumo.rules import EVALUATION_SEED, check_level, task_of_level
 
 
@@ -71,8 +71,7 @@ def cmd_headroom(ns) -> int:
         Path(out).write_text(json.dumps(result, indent=1))
         print(f"wrote {out}")
     if ns.update_readme:
-        shown = Path(out).resolve()
-        shown = shown.relative_to(CHECKOUT) if shown.is_relative_to(CHECKOUT) else shown
+        shown = shown_path(out)
 
         body = headroom_table(result) + (
             f"\n\n{result['episodes']} episodes (seeds {ns.seed}..{ns.seed + ns.episodes - 1}), up to {ns.rollouts} perturbed "

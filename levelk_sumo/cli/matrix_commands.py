@@ -10,7 +10,8 @@ import time
 from pathlib import Path
 
 from levelk_sumo.agents.store import parse_seeds, require_seeds, seed_store
-from levelk_sumo.cli.claims_section import refresh_claims_section, shown_path
+from levelk_sumo.cli.claims_section import refresh_claims_section
+from levelk_sumo.resources import shown_path
 from levelk_sumo.cli.common import (
     DOCS, OUTPUTS, SHIPPED_RESULTS, add_config_args, add_fanout_args, add_publish_arg, add_store_args, env_config_from_args,
     results_dir, store_of,

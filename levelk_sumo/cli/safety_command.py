@@ -13,6 +13,7 @@ from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.safety import compare, fill_unavoidable, read_matrix, run_own_population
 from levelk_sumo.reporting.documents import replace_section, section_page
 from levelk_sumo.reporting.tables import collision_causes_table, own_population_table, safety_tables
+from levelk_sumo.resources import shown_path
 from levelk_sumo.rules import EVALUATION_SEED, MERGING_LEVELS
 from levelk_sumo.agents.store import seed_store, trained_masked
 
@@ -40,8 +41,8 @@ def cmd_safety_table(ns) -> int:
     return 0
 
 
-def in_checkout(path: Path) -> str | None:
-    """``path`` relative to the checkout (posix), or None when it lies outside."""
+def checkout_relative(path: Path) -> str | None:
+    """``path`` relative to the checkout being published (posix), or None when it lies outside."""
     try:
         return Path(path).resolve().relative_to(SHIPPED_RESULTS.parent.resolve()).as_posix()
     except ValueError:
@@ -52,7 +53,7 @@ def safety_section(comparison: dict, source: Path) -> str:
     """The docs/safety.md section: the tables and where they come from."""
     return (safety_tables(comparison) + f"\n\n{comparison['episodes']} episodes per cell and variant (the matrix's seeds, "
             f"base {comparison['base_seed']}); unmasked: `{comparison['unmasked']}`, masked: `{comparison['masked']}`; "
-            f"computed into `{in_checkout(source) or Path(source).as_posix()}` by `python -m levelk_sumo.cli safety-table`.\n"
+            f"computed into `{shown_path(source)}` by `python -m levelk_sumo.cli safety-table`.\n"
             + matrix_figures(comparison))
 
 
@@ -61,7 +62,7 @@ def matrix_figures(comparison: dict) -> str:
     links = []
     for variant in ("unmasked", "masked"):
         figure = Path(comparison[variant]) / "matrix.png"
-        relative = in_checkout(figure) if figure.is_file() else None  # outside the checkout: no link the docs could follow
+        relative = checkout_relative(figure) if figure.is_file() else None  # outside the checkout: no link the docs could follow
         if relative is not None:
             links.append(f"![the {variant} levels' matrix](../{relative})")
     return ("\n" + "\n".join(links) + "\n") if links else ""
@@ -86,7 +87,7 @@ def cmd_safety_own(ns) -> int:
 
 def own_population_section(comparison: dict, source: Path) -> str:
     """The docs/safety.md section of the levels in their own training populations."""
-    source = in_checkout(source) or Path(source).as_posix()
+    source = shown_path(source)
     return (own_population_table(comparison) + f"\n\n{comparison['episodes']} episodes per level and variant (seeds "
             f"{comparison['first_seed']}.., the same for both), 50 cars; masked: `{comparison['stores']['masked']}`; "
             f"computed into `{source}` by `python -m levelk_sumo.cli safety-own --update-readme`.\n")
@@ -133,7 +134,7 @@ def cmd_safety_causes(ns) -> int:
 
 def causes_section(report: dict, source: Path) -> str:
     """The docs/safety.md section of the masked levels' collisions by cause, with the command that made it."""
-    source = in_checkout(source) or Path(source).as_posix()
+    source = shown_path(source)
     args = [f"--episodes {report['episodes']}", f"--seed {report['first_seed']}"]
     if report.get("policy_store", "policies_masked") != "policies_masked":
         args.append(f"--policy-store {report['policy_store']}")

@@ -15,7 +15,7 @@ from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.fanout import make_backend
 from levelk_sumo.reporting.documents import replace_section
 from levelk_sumo.reporting.tables import traffic_table, traffic_table_body
-from levelk_sumo.resources import CHECKOUT
+from levelk_sumo.resources import shown_path
 from levelk_sumo.rules import EVALUATION_SEED, check_level
 
 #: Where `make train-level` puts the levels trained in SUMO traffic (configs/train/level1_sumo.yaml).
@@ -39,9 +39,7 @@ def cmd_traffic_table(ns) -> int:
     print(traffic_table(table))
     print(f"wrote {out / 'traffic_table.json'}; {len(table['cells_computed'])} cell(s) computed")
     if ns.update_readme:
-        source = (out / "traffic_table.json").resolve()
-        shown = source.relative_to(CHECKOUT).as_posix() if source.is_relative_to(CHECKOUT) else str(source)
-        replace_section("traffic_table", traffic_table_body(table, traffic_table_command(ns, level), shown))
+        replace_section("traffic_table", traffic_table_body(table, traffic_table_command(ns, level), shown_path(out / "traffic_table.json")))
     return 0
 
 

@@ -8,6 +8,7 @@ from typing import Any
 
 from levelk_sumo.evaluation.claims import Claim, check_claims, read_claim_results
 from levelk_sumo.evaluation.episodes import OUTCOMES, UNAVOIDABLE
+from levelk_sumo.resources import shown_path
 
 
 def _interval(s: dict) -> str:
@@ -240,10 +241,11 @@ def traffic_table(table: dict[str, Any]) -> str:
 def traffic_table_body(table: dict[str, Any], command: str, source: str) -> str:
     """The docs/traffic.md section of the 2 x 2 table: the table, its episodes, where it came from."""
     first, n = table["first_seed"], table["episodes"]
+    worker_minutes = sum(c.get("worker_time_s", 0.0) for c in table["cells"]) / 60
     return (traffic_table(table) + f"\n\nEach cell: {n} episodes (seeds {first}..{first + n - 1}, the same in every cell), "
             f"{table['config']['scene']['n_cars'][0]} cars of level 0, 95 % Wilson intervals; stores "
-            + ", ".join(f"{name} traffic `{root}`" for name, root in table["stores"].items())
-            + f"; `{source}`, written by `{command}` ({table['wall_time_s'] / 60:.1f} min wall time, {table['backend']}).\n")
+            + ", ".join(f"{name} traffic `{shown_path(root)}`" for name, root in table["stores"].items())
+            + f"; `{source}`, written by `{command}` ({worker_minutes:.0f} worker-minutes over the four cells).\n")
 
 
 def safety_tables(comparison: dict[str, Any]) -> str:
