@@ -72,25 +72,42 @@ def cmd_safety_own(ns) -> int:
     """Masked and unmasked merging levels, each in its own training population, on the same episodes."""
     stores = {"unmasked": store_of(ns), "masked": seed_store(ns.policy_store, getattr(ns, "training_seed", 0))}
     levels = masked_levels(ns, stores["masked"])
-    if ns.update_readme and (ns.set or ns.config):
-        raise ConfigError("--update-readme publishes the levels' own populations of 50 cars only; leave out --set/--config")
+    section = ns.readme_section
+    if not section.startswith("safety_own"):
+        raise ConfigError(f"--readme-section {section!r}: safety-own fills sections named safety_own...")
+    if ns.update_readme and (ns.set or ns.config) and section == "safety_own":
+        raise ConfigError("--update-readme with --set/--config: give --readme-section safety_own_NAME to publish a run with "
+                          "other settings, or leave out --set/--config (the safety_own section is the default settings')")
+    if ns.update_readme and section_page(section) is None:
+        raise ConfigError(f"no page of README.md or docs/ holds a section {section!r} to fill")
     base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
-    out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / "own_population"
-    comparison = run_own_population(levels, base, stores, ns.episodes, ns.seed, out, make_backend(ns.workers, ns.ray_address))
+    default_out = "own_population" if section == "safety_own" else section
+    out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / default_out
+    about = {"readme_section": section, "overrides": list(ns.set or []), "config_file": ns.config,
+             "policy_store": str(ns.policy_store), "n_cars": list(base.scene.n_cars)}
+    comparison = run_own_population(levels, base, stores, ns.episodes, ns.seed, out, make_backend(ns.workers, ns.ray_address),
+                                    about=about)
     text = own_population_table(comparison)
     print(text)
     print(f"wrote {out / 'own_population.json'}")
     if ns.update_readme:
-        replace_section("safety_own", own_population_section(comparison, out / "own_population.json"))
+        replace_section(section, own_population_section(comparison, out / "own_population.json"))
     return 0
 
 
 def own_population_section(comparison: dict, source: Path) -> str:
-    """The docs/safety.md section of the levels in their own training populations."""
+    """The docs/safety.md section of the levels in their own training populations, with the command that made it."""
     source = shown_path(source)
+    args = [f"--policy-store {comparison['policy_store']}"] if comparison.get("policy_store", "policies_masked") != "policies_masked" else []
+    args += [f"--set {o}" for o in comparison.get("overrides", [])]
+    args += [f"--config {comparison['config_file']}"] if comparison.get("config_file") else []
+    section = comparison.get("readme_section", "safety_own")
+    args += [f"--readme-section {section}"] if section != "safety_own" else []
+    lo, hi = comparison.get("n_cars", [50, 50])
+    cars = f"{lo} cars" if lo == hi else f"{lo}–{hi} cars"
     return (own_population_table(comparison) + f"\n\n{comparison['episodes']} episodes per level and variant (seeds "
-            f"{comparison['first_seed']}.., the same for both), 50 cars; masked: `{comparison['stores']['masked']}`; "
-            f"computed into `{source}` by `python -m levelk_sumo.cli safety-own --update-readme`.\n")
+            f"{comparison['first_seed']}.., the same for both), {cars}; masked: `{comparison['stores']['masked']}`; "
+            f"computed into `{source}` by `python -m levelk_sumo.cli safety-own {' '.join(args + ['--update-readme'])}`.\n")
 
 
 def cmd_safety_causes(ns) -> int:
@@ -199,7 +216,10 @@ def add_command(sub) -> None:
                        "(docs/safety.md)")
     add_own_population_args(p)
     p.add_argument("--out", default=None, help="folder of its cells and own_population.json (default: "
-                   "outputs/safety/own_population; results/safety/own_population with --update-readme)")
+                   "outputs/safety/own_population; results/safety/own_population with --update-readme; "
+                   "results/safety/<section> for another --readme-section)")
+    p.add_argument("--readme-section", default="safety_own", help="docs/safety.md section to fill (default safety_own; "
+                   "safety_own_NAME for a run with other settings)")
     add_publish_arg(p, "results/safety/own_population/ and the safety_own section of docs/safety.md")
     p.set_defaults(func=cmd_safety_own)
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
-from levelk_sumo.config import EnvConfig, PopulationParams, identity_dict
+from levelk_sumo.config import EnvConfig, PopulationParams, SafetyParams, from_dict, identity_dict, to_dict
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.episodes import EpisodeResult, run_episode, summarise
 from levelk_sumo.agents.store import PolicyStore
@@ -123,6 +123,8 @@ def build_spec(policy: int, label: str, config: EnvConfig, store: PolicyStore, f
         if ego_store.metadata(policy).get("task") != task_of_level(policy):
             raise ConfigError(f"level {policy} in {ego_store.level_dir(policy)} is not a {task_of_level(policy)!r} policy")
         ego_policy = policy_files(ego_store, [policy])[0][1:]
+    if policy > 0:
+        warn_other_safety(ego_store if own_ego else store, policy, config)
     spec = EpisodeBatchSpec(policy, label, config, policy_files(store, levels), int(first_seed), int(episodes), recording,
                             ego_policy)
     if check:
@@ -133,6 +135,31 @@ def build_spec(policy: int, label: str, config: EnvConfig, store: PolicyStore, f
         if policy > 0:
             (ego_store if own_ego else store).load(policy, expect_task=task_of_level(policy))
     return spec
+
+
+def other_safety(meta: dict[str, Any], config: EnvConfig) -> dict[str, tuple[Any, Any]]:
+    """The safety-layer settings (but its mode) a masked level was trained with that ``config``
+    does not share: ``{field: (trained, here)}``; empty for an unmasked level."""
+    from levelk_sumo.agents.store import trained_masked
+
+    recorded = (meta.get("env_config") or {}).get("safety")
+    if not trained_masked(meta) or recorded is None:
+        return {}
+    trained, here = to_dict(from_dict(SafetyParams, recorded)), to_dict(config.safety)
+    return {name: (trained[name], here[name]) for name in trained if name != "mode" and trained[name] != here[name]}
+
+
+def warn_other_safety(store: PolicyStore, level: int, config: EnvConfig) -> None:
+    """Warn when a masked level is evaluated with other safety settings than it was trained with:
+    its mask is the env's (``config.safety``), not the one it learned under."""
+    differ = other_safety(store.metadata(level), config)
+    if differ:
+        import warnings
+
+        warnings.warn(f"level {level} of {store.root} was trained with " + ", ".join(f"safety.{k}={a}" for k, (a, _) in differ.items())
+                      + "; it is evaluated here with " + ", ".join(f"safety.{k}={b}" for k, (_, b) in differ.items())
+                      + " (" + " ".join(f"--set safety.{k}={a}" for k, (a, _) in differ.items()) + " evaluates it with its own)",
+                      stacklevel=3)
 
 
 # ------------------------------------------------------------------------ the worker

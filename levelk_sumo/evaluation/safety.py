@@ -197,8 +197,9 @@ def own_population_comparison(results: dict[int, dict[str, list[EpisodeResult]]]
 
 
 def run_own_population(levels: list[int], base: EnvConfig, stores: dict[str, PolicyStore], episodes: int,
-                       first_seed: int, out: Path | None, backend) -> dict[str, Any]:
-    """Run (or read back from ``out/cells``) each level's two variants and compare them."""
+                       first_seed: int, out: Path | None, backend, about: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Run (or read back from ``out/cells``) each level's two variants and compare them; ``about``
+    (the command's settings) is saved with the comparison."""
     specs = {level: own_population_specs(level, base, stores, episodes, first_seed) for level in levels}
     try:
         records, computed = run_specs([s for pair in specs.values() for s in pair.values()], backend, out,
@@ -208,7 +209,7 @@ def run_own_population(levels: list[int], base: EnvConfig, stores: dict[str, Pol
     comparison = own_population_comparison(
         {level: {v: episode_results(records[s.name]) for v, s in pair.items()} for level, pair in specs.items()})
     comparison.update(episodes=episodes, first_seed=first_seed, cells_computed=computed,
-                      stores={v: str(stores[v].root) for v in VARIANTS})
+                      stores={v: str(stores[v].root) for v in VARIANTS}, **(about or {}))
     if out is not None:
         write_json(Path(out) / "own_population.json", comparison)
     return comparison

@@ -110,6 +110,10 @@ def test_safety_own_plays_both_variants_on_the_same_episodes_and_names_bad_input
     assert "was not trained with the safety layer" in capsys.readouterr().err
     assert main(args + ["--update-readme"]) == 2
     assert "leave out --set/--config" in capsys.readouterr().err
+    assert main(args + ["--readme-section", "safety_causes"]) == 2
+    assert "fills sections named safety_own" in capsys.readouterr().err
+    assert main(args + ["--update-readme", "--readme-section", "safety_own_nowhere"]) == 2
+    assert "no page of README.md or docs/ holds a section 'safety_own_nowhere'" in capsys.readouterr().err
 
 
 def test_the_safety_section_embeds_the_heat_maps_beside_its_matrices(tmp_path, monkeypatch):
@@ -143,3 +147,25 @@ def test_the_comparison_reports_background_collisions_where_both_matrices_counte
     older = compare(_matrix(), _matrix(background=6))  # a matrix from before they were counted: no column
     assert "background_collisions" not in older["by_level"]["1"]["pooled"]["masked"]
     assert "background collisions" not in safety_tables(older)
+
+
+def test_a_masked_level_evaluated_under_other_safety_settings_is_warned_about():
+    import dataclasses
+    import warnings
+
+    from levelk_sumo.config import EnvConfig, SafetyParams
+    from levelk_sumo.evaluation.episodes import evaluation_env_config
+    from levelk_sumo.evaluation.fanout import build_spec, other_safety
+
+    masked = PolicyStore("policies_masked/seed0")  # the committed masked level 1, trained with the default 2 s horizon
+    own = evaluation_env_config(1, None, EnvConfig())
+    longer = dataclasses.replace(own, safety=SafetyParams(horizon=4.0))
+    assert other_safety(masked.metadata(1), own) == {}
+    assert other_safety(masked.metadata(1), longer) == {"horizon": (2.0, 4.0)}
+    assert other_safety(PolicyStore().metadata(1), longer) == {}  # an unmasked level has no mask to differ
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        build_spec(1, "own", own, masked, 0, 1, check=False)
+        assert not caught
+        build_spec(1, "longer", longer, masked, 0, 1, check=False)
+    assert len(caught) == 1 and "--set safety.horizon=2.0 evaluates it with its own" in str(caught[0].message)
