@@ -395,6 +395,14 @@ def chunk_size(episodes: int, workers: int) -> int:
     return max(1, min(20, math.ceil(episodes / (4 * workers))))
 
 
+def seed_chunks(spec: EpisodeBatchSpec, size: int, play: Callable[[Any, Any, int], Any] | None = None) -> list[tuple]:
+    """The tasks of one spec for :meth:`EpisodeWorker.run`: its seeds in order, ``size`` per task,
+    each ``(spec, seeds)``, or ``(spec, seeds, play)`` with a ``play`` function."""
+    seeds = list(spec.seeds)
+    with_play = () if play is None else (play,)
+    return [(spec, seeds[i:i + size], *with_play) for i in range(0, len(seeds), size)]
+
+
 def run_specs(specs: list[EpisodeBatchSpec], backend, out: Path | None = None, progress: bool = True,
               chunk: int | None = None, description: str | None = None) -> tuple[dict[str, dict], list[str]]:
     """Records of every spec (finished ones read from ``out/cells``), and the names of the specs computed now."""
@@ -414,9 +422,7 @@ def run_specs(specs: list[EpisodeBatchSpec], backend, out: Path | None = None, p
         return records, []
     tasks = []
     for spec in pending:  # chunks of seeds, spec after spec: a worker rebuilds its env only between specs
-        size = chunk or chunk_size(spec.episodes, backend.workers)
-        seeds = list(spec.seeds)
-        tasks += [(spec, seeds[i:i + size]) for i in range(0, len(seeds), size)]
+        tasks += seed_chunks(spec, chunk or chunk_size(spec.episodes, backend.workers))
     by_name = {spec.name: spec for spec in pending}
     done: dict[str, list[EpisodeResult]] = {name: [] for name in by_name}
     worker_time = dict.fromkeys(by_name, 0.0)
@@ -448,9 +454,7 @@ def map_episodes(spec: EpisodeBatchSpec, play: Callable[[Any, Any, int], Any], b
     try:
         if spec.recording is not None:
             raise ConfigError("map_episodes plays episodes without recording them: record with record_episodes")
-        size = chunk_size(spec.episodes, backend.workers)
-        seeds = list(spec.seeds)
-        tasks = [(spec, seeds[i:i + size], play) for i in range(0, len(seeds), size)]
+        tasks = seed_chunks(spec, chunk_size(spec.episodes, backend.workers), play)
         bar = _progress(spec.episodes, f"{description or spec.label} ({backend.label})") if progress else None
         for _name, part, _seconds in backend.map(tasks):
             values += part
