@@ -10,7 +10,7 @@ import pytest
 
 from levelk_sumo.agents.schedules import LinearSchedule
 from levelk_sumo.agents.store import PolicyStore, trained_seeds
-from levelk_sumo.rules import LEARNED_LEVELS
+from levelk_sumo.rules import LEARNED_LEVELS, task_of_level
 
 
 @pytest.mark.parametrize("level", LEARNED_LEVELS)
@@ -53,7 +53,10 @@ def committed_levels(root: str):
     return [(root, level) for level in LEARNED_LEVELS if PolicyStore(REPO_ROOT / root / "seed0").has(level)]
 
 
-@pytest.mark.parametrize("root, level", committed_levels("policies_masked") + committed_levels("policies_sumo"))
+MASKED_ROOTS = ("policies_masked", "policies_masked_h4")
+
+
+@pytest.mark.parametrize("root, level", [rl for root in MASKED_ROOTS + ("policies_sumo",) for rl in committed_levels(root)])
 def test_every_committed_variant_loads_and_records_how_it_was_trained(root, level):
     from levelk_sumo.agents.store import trained_masked
 
@@ -61,7 +64,11 @@ def test_every_committed_variant_loads_and_records_how_it_was_trained(root, leve
     policy = store.load(level)
     meta = store.metadata(level)
     assert policy.level == level and meta["timesteps"] == meta["config"]["total_timesteps"]
-    if root == "policies_masked":  # trained with the safety layer, in paper traffic
+    if root in MASKED_ROOTS and task_of_level(level) == "keep_lane":
+        # a masked store's keep-lane levels are the shipped ones its merging levels trained against, byte for byte
+        for name in ("model.zip", "metadata.json"):
+            assert (store.level_dir(level) / name).read_bytes() == (PolicyStore().level_dir(level) / name).read_bytes()
+    elif root in MASKED_ROOTS:  # trained with the safety layer, in paper traffic
         assert trained_masked(meta) and policy.masked and meta["env_config"].get("traffic", "paper") == "paper"
     else:  # trained in SUMO traffic (configs/train/level1_sumo.yaml), without the mask
         assert meta["env_config"]["traffic"] == "sumo" and not policy.masked
@@ -69,3 +76,17 @@ def test_every_committed_variant_loads_and_records_how_it_was_trained(root, leve
 
 def test_the_level_trained_in_sumo_traffic_is_committed():
     assert committed_levels("policies_sumo") == [("policies_sumo", 1)]
+
+
+@pytest.mark.parametrize("root", MASKED_ROOTS)
+def test_a_masked_store_holds_the_training_population_of_each_of_its_merging_levels(root):
+    from levelk_sumo.config import EnvConfig
+    from levelk_sumo.evaluation.fanout import learned_levels
+    from levelk_sumo.evaluation.episodes import evaluation_env_config
+
+    store = PolicyStore(REPO_ROOT / root / "seed0")
+    merging = [level for _, level in committed_levels(root) if task_of_level(level) == "merge"]
+    assert merging
+    for level in merging:
+        population = learned_levels(evaluation_env_config(level, None, EnvConfig()).population)
+        assert all(store.has(lv) for lv in population), (level, population)
