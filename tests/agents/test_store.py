@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from levelk_sumo.agents.schedules import LinearSchedule
-from levelk_sumo.agents.store import PolicyStore, trained_seeds
+from levelk_sumo.agents.store import PolicyStore, seed_store, trained_seeds
 from levelk_sumo.rules import LEARNED_LEVELS, task_of_level
 
 
@@ -66,8 +66,9 @@ def test_every_committed_variant_loads_and_records_how_it_was_trained(root, leve
     assert policy.level == level and meta["timesteps"] == meta["config"]["total_timesteps"]
     if root in MASKED_ROOTS and task_of_level(level) == "keep_lane":
         # a masked store's keep-lane levels are the shipped ones its merging levels trained against, byte for byte
-        for name in ("model.zip", "metadata.json"):
-            assert (store.level_dir(level) / name).read_bytes() == (PolicyStore().level_dir(level) / name).read_bytes()
+        shipped = seed_store(None, store.seed)
+        for name in ("model.zip", "metadata.json", "config.yaml"):
+            assert (store.level_dir(level) / name).read_bytes() == (shipped.level_dir(level) / name).read_bytes()
     elif root in MASKED_ROOTS:  # trained with the safety layer, in paper traffic
         assert trained_masked(meta) and policy.masked and meta["env_config"].get("traffic", "paper") == "paper"
     else:  # trained in SUMO traffic (configs/train/level1_sumo.yaml), without the mask

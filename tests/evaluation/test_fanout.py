@@ -11,15 +11,16 @@ def spec(first_seed: int, episodes: int) -> EpisodeBatchSpec:
 
 
 def test_seed_chunks_cover_every_seed_once_in_order():
-    tasks = seed_chunks(spec(100, 23), 5)
+    the_spec = spec(100, 23)
+    tasks = seed_chunks(the_spec, 5)
     assert [len(seeds) for _, seeds in tasks] == [5, 5, 5, 5, 3]
     assert [s for _, seeds in tasks for s in seeds] == list(range(100, 123))
-    assert all(task_spec.first_seed == 100 for task_spec, _ in tasks)
+    assert all(task_spec is the_spec for task_spec, _ in tasks)
 
 
 def test_seed_chunks_carry_the_play_function():
     tasks = seed_chunks(spec(0, 4), 3, run_episode)
-    assert [(len(t), t[2]) for t in tasks] == [(3, run_episode), (3, run_episode)]
+    assert [(len(seeds), play) for _, seeds, play in tasks] == [(3, run_episode), (1, run_episode)]
 
 
 def test_chunk_size_gives_each_worker_about_four_tasks_of_at_most_20():
