@@ -63,14 +63,19 @@ def cmd_evaluate(ns) -> int:
         print(f"total wall time: {time.perf_counter() - t0:.1f} s")
         return 0
     backend = make_backend(ns.workers, ns.ray_address)
+    previous = previous_speedup(out)
     matrix = run_matrix(base, store, out, rows, cols, ns.episodes, ns.seed, backend, progress=not ns.no_progress,
                         policy_store=policy_store)
     if ns.speedup_episodes > 0 and isinstance(backend, LocalBackend):
-        # the last cell (highest levels: the most learned cars) timed again with 1 and 2 workers
+        # the last cell (highest levels: the most learned cars) timed again with 1 and 2 workers, when this run computed
+        # cells; a matrix read back whole keeps the timing of the run that computed it (the same cell)
         spec = make_spec(rows[-1], cols[-1], base, store, min(ns.speedup_episodes, ns.episodes), ns.seed,
                          policy_store=policy_store)
-        matrix["speedup"] = {"cell": spec.name, "episodes": spec.episodes,
-                             **{k: round(v, 3) for k, v in measure_speedup(spec).items()}}
+        if matrix["cells_computed"]:
+            matrix["speedup"] = {"cell": spec.name, "episodes": spec.episodes,
+                                 **{k: round(v, 3) for k, v in measure_speedup(spec).items()}}
+        elif previous and (previous.get("cell"), previous.get("episodes")) == (spec.name, spec.episodes):
+            matrix["speedup"] = previous
         write_matrix(matrix, out)
     print(markdown_table(matrix))
     print(f"({matrix_legend(matrix)} %)")
@@ -89,6 +94,14 @@ def cmd_evaluate(ns) -> int:
             refresh_claims_section()
     print(f"total wall time: {time.perf_counter() - t0:.1f} s ({matrix['backend']}, {matrix['episodes_run']} episodes run)")
     return 0
+
+
+def previous_speedup(out: Path) -> dict | None:
+    """The speed-up record of the matrix saved in ``out`` before this run, if any."""
+    try:
+        return json.loads((out / "matrix.json").read_text()).get("speedup")
+    except (OSError, ValueError, AttributeError):
+        return None
 
 
 def evaluate_over_seeds(ns, base, standard: bool, tag: str, t0: float) -> int:

@@ -29,10 +29,11 @@ def cmd_safety_table(ns) -> int:
         matrices[name] = fill_unavoidable(matrix, folder, store, levels or matrix["rows"], policy_store=rows_store,
                                           backend=backend())
     comparison = compare(matrices["unmasked"], matrices["masked"], levels)
-    comparison.update(unmasked=str(ns.unmasked), masked=str(ns.masked), policy_store=str(ns.policy_store))
+    out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / "comparison.json"
+    comparison.update(unmasked=shown_path(ns.unmasked), masked=shown_path(ns.masked), policy_store=str(ns.policy_store),
+                      command=safety_table_command(ns))
     text = safety_tables(comparison)
     print(text)
-    out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / "comparison.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(comparison, indent=1))
     print(f"wrote {out}")
@@ -49,11 +50,25 @@ def checkout_relative(path: Path) -> str | None:
         return None
 
 
+def safety_table_command(ns) -> str:
+    """The ``safety-table`` command line that computes and publishes this comparison again."""
+    words = ["python -m levelk_sumo.cli safety-table"]
+    if Path(ns.unmasked).resolve() != (SHIPPED_RESULTS / "matrix").resolve():
+        words.append(f"--unmasked {shown_path(ns.unmasked)}")
+    words.append(f"--masked {shown_path(ns.masked)}")
+    words += [f"--policy-store {ns.policy_store}"] if str(ns.policy_store) != "policies_masked" else []
+    words += [f"--levels {ns.levels}"] if ns.levels else []
+    words += [f"--readme-section {ns.readme_section}"] if ns.readme_section != "safety" else []
+    words += [f"--out {shown_path(ns.out)}"] if ns.out else []
+    return " ".join(words + ["--update-readme"])
+
+
 def safety_section(comparison: dict, source: Path) -> str:
-    """The docs/safety.md section: the tables and where they come from."""
+    """The docs/safety.md section: the tables and where they come from, with the command that made it."""
+    command = comparison.get("command", "python -m levelk_sumo.cli safety-table")
     return (safety_tables(comparison) + f"\n\n{comparison['episodes']} episodes per cell and variant (the matrix's seeds, "
-            f"base {comparison['base_seed']}); unmasked: `{comparison['unmasked']}`, masked: `{comparison['masked']}`; "
-            f"computed into `{shown_path(source)}` by `python -m levelk_sumo.cli safety-table`.\n"
+            f"base {comparison['base_seed']}); unmasked: `{comparison['unmasked']}`, masked: "
+            f"`{comparison['masked']}`; computed into `{shown_path(source)}` by `{command}`.\n"
             + matrix_figures(comparison))
 
 
@@ -61,7 +76,8 @@ def matrix_figures(comparison: dict) -> str:
     """Image links (from docs/) to the heat maps ``evaluate --out`` drew beside the two matrices, where they exist."""
     links = []
     for variant in ("unmasked", "masked"):
-        figure = Path(comparison[variant]) / "matrix.png"
+        folder = Path(comparison[variant])  # as the comparison names it: relative to the checkout when inside it
+        figure = (folder if folder.is_absolute() else SHIPPED_RESULTS.parent / folder) / "matrix.png"
         relative = checkout_relative(figure) if figure.is_file() else None  # outside the checkout: no link the docs could follow
         if relative is not None:
             links.append(f"![the {variant} levels' matrix](../{relative})")

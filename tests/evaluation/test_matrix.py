@@ -181,10 +181,11 @@ def test_ray_asked_for_but_not_installed_is_named(monkeypatch):
     assert make_backend(workers=1).label == "local, 1 worker process"
 
 
-def test_held_out_population_through_the_cli(store, tmp_path):
-    code = main(["evaluate", "--episodes", "1", "--levels", "0,1", "--workers", "1", "--store", str(store.root.parent),
-                 "--set", "scene.n_cars=[10,10]", "--set", "driver_set=lineage_headway", "--set", "population.bottom_levels=[0,1]",
-                 "--out", str(tmp_path), "--figures", str(tmp_path), "--no-progress", "--speedup-episodes", "5"])
+def test_held_out_population_through_the_cli(store, tmp_path, monkeypatch):
+    args = ["evaluate", "--episodes", "1", "--levels", "0,1", "--workers", "1", "--store", str(store.root.parent),
+            "--set", "scene.n_cars=[10,10]", "--set", "driver_set=lineage_headway", "--set", "population.bottom_levels=[0,1]",
+            "--out", str(tmp_path), "--figures", str(tmp_path), "--no-progress", "--speedup-episodes", "5"]
+    code = main(args)
     assert code == 0
     matrix = json.loads((tmp_path / "matrix.json").read_text())
     assert matrix["columns"] == [CUSTOM] and matrix["config"]["driver_set"] == "lineage_headway"
@@ -197,6 +198,13 @@ def test_held_out_population_through_the_cli(store, tmp_path):
     assert "Speed-up from 1 to 2 worker processes on cell p1_custom" in wall_note(matrix)
     assert [c["first_seed"] for c in matrix["cells"]] == [cell_seed(matrix["base_seed"], p, CUSTOM) for p in (0, 1)]
     assert (tmp_path / "matrix.png").is_file()
+    # run again, every cell read back: nothing is timed, and the first run's timing is kept
+    from levelk_sumo.cli import matrix_commands
+
+    monkeypatch.setattr(matrix_commands, "measure_speedup", lambda spec: pytest.fail("timed a matrix it did not compute"))
+    assert main(args) == 0
+    again = json.loads((tmp_path / "matrix.json").read_text())
+    assert again["cells_computed"] == [] and again["speedup"] == speedup
 
 
 def test_figures_from_a_saved_matrix(store, reference, tmp_path):

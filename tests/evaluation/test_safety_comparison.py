@@ -128,6 +128,25 @@ def test_the_safety_section_embeds_the_heat_maps_beside_its_matrices(tmp_path, m
     assert safety_command.matrix_figures({"unmasked": str(tmp_path / "elsewhere"), "masked": str(tmp_path / "x")}) == ""
 
 
+def test_the_safety_section_names_its_matrices_within_the_checkout_and_the_command_that_makes_it():
+    import argparse
+
+    from levelk_sumo.cli import safety_command
+    from levelk_sumo.resources import CHECKOUT
+
+    dense = argparse.Namespace(unmasked=str(CHECKOUT / "results" / "matrix_dense"), masked="results/matrix_masked_dense",
+                               policy_store="policies_masked", levels=None, readme_section="safety_dense",
+                               out=str(CHECKOUT / "results" / "safety" / "comparison_dense.json"))
+    assert safety_command.safety_table_command(dense) == (
+        "python -m levelk_sumo.cli safety-table --unmasked results/matrix_dense --masked results/matrix_masked_dense "
+        "--readme-section safety_dense --out results/safety/comparison_dense.json --update-readme")
+    default = argparse.Namespace(unmasked=str(safety_command.SHIPPED_RESULTS / "matrix"), masked="results/matrix_masked",
+                                 policy_store="policies_h4", levels="1,3", readme_section="safety", out=None)
+    assert safety_command.safety_table_command(default) == (
+        "python -m levelk_sumo.cli safety-table --masked results/matrix_masked --policy-store policies_h4 --levels 1,3 "
+        "--update-readme")
+
+
 def _matrix(background=None):
     cell = {"policy": 1, "env": 0, "episodes": 10, "success": {"count": 7}, "collision": {"count": 2},
             UNAVOIDABLE: {"count": 1}, "timeout": {"count": 1}}
