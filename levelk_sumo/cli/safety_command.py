@@ -152,10 +152,16 @@ def cmd_safety_causes(ns) -> int:
     report = {"episodes": ns.episodes, "first_seed": ns.seed, "store": str(masked_store.root), "n_cars": list(base.scene.n_cars),
               "overrides": list(ns.set or []), "config_file": ns.config, "readme_section": ns.readme_section,
               "policy_store": str(ns.policy_store), "by_level": {}}
+    finished = finished_levels(out)
     for level in levels:
         config = evaluation_env_config(level, None, base)
         spec = build_spec(level, f"level{level}_masked_causes", config, masked_store, ns.seed, ns.episodes)
-        report["by_level"][str(level)] = run_collision_causes(spec, make_backend(ns.workers, ns.ray_address))
+        if finished.get(str(level), {}).get("spec_key") == spec.key:  # the same env, policies and episodes: read back
+            print(f"level {level}: read back from {shown_path(out)} (the same episodes of the same policies)")
+            report["by_level"][str(level)] = finished[str(level)]
+        else:
+            report["by_level"][str(level)] = run_collision_causes(spec, make_backend(ns.workers, ns.ray_address)) | {
+                "spec_key": spec.key}
         out.write_text(json.dumps(report, indent=1))  # after each level: an interrupted run keeps the levels it finished
     text = collision_causes_table(report)
     print(text)
@@ -163,6 +169,15 @@ def cmd_safety_causes(ns) -> int:
     if ns.update_readme:
         replace_section(ns.readme_section, causes_section(report, out))
     return 0
+
+
+def finished_levels(out: Path) -> dict[str, dict]:
+    """The levels a ``safety-causes`` report at ``out`` already holds (by level), each with the key of
+    the episodes it explains (``spec_key``); none if there is no readable report."""
+    try:
+        return json.loads(out.read_text()).get("by_level", {})
+    except (OSError, ValueError, AttributeError):
+        return {}
 
 
 def causes_section(report: dict, source: Path) -> str:

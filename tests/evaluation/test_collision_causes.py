@@ -160,7 +160,7 @@ def test_ray_actors_find_the_same_causes_as_one_in_process():
 
 
 @pytest.mark.sumo
-def test_the_command_explains_the_committed_masked_level(tmp_path, capsys):
+def test_the_command_explains_the_committed_masked_level(tmp_path, capsys, monkeypatch):
     from levelk_sumo.cli.app import main
 
     out = tmp_path / "causes.json"
@@ -170,6 +170,16 @@ def test_the_command_explains_the_committed_masked_level(tmp_path, capsys):
     assert level["episodes"] == 6 and sum(level["outcomes"].values()) == 6
     assert sum(c["count"] for c in level["causes"].values()) == level["outcomes"].get("collision", 0)
     assert "| level | cause |" in capsys.readouterr().out
+    # run again: the level is read back, not played (the same episodes of the same policy)
+    from levelk_sumo.cli import safety_command
+
+    monkeypatch.setattr(safety_command, "make_backend", lambda *a, **k: pytest.fail("played a level it had explained"))
+    assert main(["safety-causes", "--levels", "1", "--episodes", "6", "--workers", "1", "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["by_level"]["1"] == level and "read back" in capsys.readouterr().out
+    monkeypatch.undo()
+    # other episodes: played again
+    assert main(["safety-causes", "--levels", "1", "--episodes", "5", "--workers", "1", "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["by_level"]["1"]["episodes"] == 5
 
 
 @pytest.mark.sumo
