@@ -92,7 +92,7 @@ evaluate-masked: ## masked levels 1, 3, 5 in the shipped environments, their own
 	$(CLI) evaluate --levels 1,3,5 --policy-store $(MASKED_STORE) --episodes $(EPISODES) $(DENSE) --out results/matrix_masked_dense $(ARGS)
 	$(CLI) evaluate --levels 1,3,5 --episodes $(EPISODES) $(DENSE) --out results/matrix_dense $(ARGS)
 	$(CLI) safety-table --unmasked results/matrix_dense --masked results/matrix_masked_dense --policy-store $(MASKED_STORE) \
-	  --readme-section safety_dense --out results/safety/comparison_dense.json --update-readme
+	  --readme-section safety_dense --update-readme
 
 wheel: ## build the wheel (scenario and shipped policies inside) into dist/
 	$(PIP) wheel -q --no-deps -w dist .

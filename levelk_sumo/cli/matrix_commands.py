@@ -66,16 +66,16 @@ def cmd_evaluate(ns) -> int:
     previous = previous_speedup(out)
     matrix = run_matrix(base, store, out, rows, cols, ns.episodes, ns.seed, backend, progress=not ns.no_progress,
                         policy_store=policy_store)
-    if ns.speedup_episodes > 0 and isinstance(backend, LocalBackend):
-        # the last cell (highest levels: the most learned cars) timed again with 1 and 2 workers, when this run computed
-        # cells; a matrix read back whole keeps the timing of the run that computed it (the same cell)
-        spec = make_spec(rows[-1], cols[-1], base, store, min(ns.speedup_episodes, ns.episodes), ns.seed,
-                         policy_store=policy_store)
-        if matrix["cells_computed"]:
-            matrix["speedup"] = {"cell": spec.name, "episodes": spec.episodes,
-                                 **{k: round(v, 3) for k, v in measure_speedup(spec).items()}}
-        elif previous and (previous.get("cell"), previous.get("episodes")) == (spec.name, spec.episodes):
-            matrix["speedup"] = previous
+    # the last cell (highest levels: the most learned cars) timed with 1 and 2 local workers when this run computed
+    # cells; a matrix read back whole keeps the timing of the run that computed it (the same cell spec)
+    spec = make_spec(rows[-1], cols[-1], base, store, max(1, min(ns.speedup_episodes, ns.episodes)), ns.seed,
+                     policy_store=policy_store)
+    if matrix["cells_computed"] and ns.speedup_episodes > 0 and isinstance(backend, LocalBackend):
+        matrix["speedup"] = {"cell": spec.name, "episodes": spec.episodes, "spec_key": spec.key,
+                             **{k: round(v, 3) for k, v in measure_speedup(spec).items()}}
+        write_matrix(matrix, out)
+    elif not matrix["cells_computed"] and previous and previous.get("spec_key") == spec.key:
+        matrix["speedup"] = previous
         write_matrix(matrix, out)
     print(markdown_table(matrix))
     print(f"({matrix_legend(matrix)} %)")

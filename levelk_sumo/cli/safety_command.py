@@ -29,7 +29,7 @@ def cmd_safety_table(ns) -> int:
         matrices[name] = fill_unavoidable(matrix, folder, store, levels or matrix["rows"], policy_store=rows_store,
                                           backend=backend())
     comparison = compare(matrices["unmasked"], matrices["masked"], levels)
-    out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / "comparison.json"
+    out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / default_comparison_name(ns.readme_section)
     comparison.update(unmasked=shown_path(ns.unmasked), masked=shown_path(ns.masked), policy_store=str(ns.policy_store),
                       command=safety_table_command(ns))
     text = safety_tables(comparison)
@@ -50,16 +50,24 @@ def checkout_relative(path: Path) -> str | None:
         return None
 
 
+def default_comparison_name(section: str) -> str:
+    """The comparison file of a docs section: comparison.json for ``safety``, comparison_dense.json for ``safety_dense``."""
+    return f"comparison{section[len('safety'):]}.json" if section.startswith("safety") else f"comparison_{section}.json"
+
+
 def safety_table_command(ns) -> str:
     """The ``safety-table`` command line that computes and publishes this comparison again."""
     words = ["python -m levelk_sumo.cli safety-table"]
     if Path(ns.unmasked).resolve() != (SHIPPED_RESULTS / "matrix").resolve():
         words.append(f"--unmasked {shown_path(ns.unmasked)}")
     words.append(f"--masked {shown_path(ns.masked)}")
-    words += [f"--policy-store {ns.policy_store}"] if str(ns.policy_store) != "policies_masked" else []
+    words += [f"--policy-store {ns.policy_store}"] if Path(ns.policy_store) != Path("policies_masked") else []
+    words += [f"--store {shown_path(ns.store)}"] if getattr(ns, "store", None) else []
+    words += [f"--training-seed {ns.training_seed}"] if getattr(ns, "training_seed", 0) else []
     words += [f"--levels {ns.levels}"] if ns.levels else []
     words += [f"--readme-section {ns.readme_section}"] if ns.readme_section != "safety" else []
-    words += [f"--out {shown_path(ns.out)}"] if ns.out else []
+    default_out = SHIPPED_RESULTS / "safety" / default_comparison_name(ns.readme_section)
+    words += [f"--out {shown_path(ns.out)}"] if ns.out and Path(ns.out).resolve() != default_out.resolve() else []
     return " ".join(words + ["--update-readme"])
 
 
@@ -128,7 +136,7 @@ def own_population_section(comparison: dict, source: Path) -> str:
 
 def cmd_safety_causes(ns) -> int:
     """Each masked level's collisions in its own training population, by cause."""
-    from levelk_sumo.evaluation.collision_causes import run_collision_causes
+    from levelk_sumo.evaluation.collision_causes import causes_key, run_collision_causes
     from levelk_sumo.evaluation.episodes import evaluation_env_config
     from levelk_sumo.evaluation.fanout import build_spec
 
@@ -156,12 +164,12 @@ def cmd_safety_causes(ns) -> int:
     for level in levels:
         config = evaluation_env_config(level, None, base)
         spec = build_spec(level, f"level{level}_masked_causes", config, masked_store, ns.seed, ns.episodes)
-        if finished.get(str(level), {}).get("spec_key") == spec.key:  # the same env, policies and episodes: read back
+        if finished.get(str(level), {}).get("spec_key") == causes_key(spec):  # the same episodes and classification
             print(f"level {level}: read back from {shown_path(out)} (the same episodes of the same policies)")
             report["by_level"][str(level)] = finished[str(level)]
         else:
             report["by_level"][str(level)] = run_collision_causes(spec, make_backend(ns.workers, ns.ray_address)) | {
-                "spec_key": spec.key}
+                "spec_key": causes_key(spec)}
         out.write_text(json.dumps(report, indent=1))  # after each level: an interrupted run keeps the levels it finished
     text = collision_causes_table(report)
     print(text)
@@ -236,8 +244,8 @@ def add_command(sub) -> None:
     add_store_args(p)
     p.add_argument("--workers", type=int, default=None, help="worker processes for the episodes run again (default: all cores)")
     p.add_argument("--ray-address", default=None)
-    p.add_argument("--out", default=None, help="comparison JSON (default: outputs/safety/comparison.json; "
-                   "results/safety/ with --update-readme)")
+    p.add_argument("--out", default=None, help="comparison JSON (default: outputs/safety/comparison.json, "
+                   "comparison_dense.json for --readme-section safety_dense; in results/safety/ with --update-readme)")
     p.add_argument("--readme-section", default="safety", help="docs section to fill (default safety; safety_dense for the "
                    "denser traffic)")
     add_publish_arg(p, "results/safety/comparison.json and the safety section of docs/safety.md")

@@ -44,6 +44,13 @@ from levelk_sumo.sim.safety import safe_actions
 CAUSES = ("unavoidable_at_spawn", "trapped_from_the_start", "contact_within_the_horizon", "beyond_the_horizon",
           "left_the_plan_in_fallback")
 LOOK_PAST_THE_COLLISION_S = 0.5  # s, how far past the episode's collision a beyond-the-horizon play-out goes on
+#: Raised whenever the classification changes, so that a report's levels are not read back across it.
+CAUSES_VERSION = 1
+
+
+def causes_key(spec) -> str:
+    """What a level's causes depend on: its episodes (the spec's key: env, policies, seeds) and the classification."""
+    return f"{spec.key}-causes{CAUSES_VERSION}"
 
 
 def driver_name(code: int) -> str:

@@ -177,6 +177,13 @@ def test_the_command_explains_the_committed_masked_level(tmp_path, capsys, monke
     assert main(["safety-causes", "--levels", "1", "--episodes", "6", "--workers", "1", "--out", str(out)]) == 0
     assert json.loads(out.read_text())["by_level"]["1"] == level and "read back" in capsys.readouterr().out
     monkeypatch.undo()
+    # another classification (its version raised): played again
+    from levelk_sumo.evaluation import collision_causes
+
+    monkeypatch.setattr(collision_causes, "CAUSES_VERSION", collision_causes.CAUSES_VERSION + 1)
+    assert main(["safety-causes", "--levels", "1", "--episodes", "6", "--workers", "1", "--out", str(out)]) == 0
+    assert "read back" not in capsys.readouterr().out
+    monkeypatch.undo()
     # other episodes: played again
     assert main(["safety-causes", "--levels", "1", "--episodes", "5", "--workers", "1", "--out", str(out)]) == 0
     assert json.loads(out.read_text())["by_level"]["1"]["episodes"] == 5

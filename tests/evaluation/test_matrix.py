@@ -205,6 +205,11 @@ def test_held_out_population_through_the_cli(store, tmp_path, monkeypatch):
     assert main(args) == 0
     again = json.loads((tmp_path / "matrix.json").read_text())
     assert again["cells_computed"] == [] and again["speedup"] == speedup
+    # a timing of another spec (another config written into the same folder, say) is not kept
+    again["speedup"]["spec_key"] = "another"
+    (tmp_path / "matrix.json").write_text(json.dumps(again))
+    assert main(args) == 0
+    assert "speedup" not in json.loads((tmp_path / "matrix.json").read_text())
 
 
 def test_figures_from_a_saved_matrix(store, reference, tmp_path):

@@ -139,7 +139,12 @@ def test_the_safety_section_names_its_matrices_within_the_checkout_and_the_comma
                                out=str(CHECKOUT / "results" / "safety" / "comparison_dense.json"))
     assert safety_command.safety_table_command(dense) == (
         "python -m levelk_sumo.cli safety-table --unmasked results/matrix_dense --masked results/matrix_masked_dense "
-        "--readme-section safety_dense --out results/safety/comparison_dense.json --update-readme")
+        "--readme-section safety_dense --update-readme")  # the section's own file: no --out needed
+    dense.out, dense.store, dense.training_seed = str(CHECKOUT / "results" / "safety" / "other.json"), "/elsewhere/store", 1
+    assert safety_command.safety_table_command(dense).endswith(
+        "--store /elsewhere/store --training-seed 1 --readme-section safety_dense --out results/safety/other.json --update-readme")
+    assert safety_command.default_comparison_name("safety") == "comparison.json"
+    assert safety_command.default_comparison_name("safety_dense") == "comparison_dense.json"
     default = argparse.Namespace(unmasked=str(safety_command.SHIPPED_RESULTS / "matrix"), masked="results/matrix_masked",
                                  policy_store="policies_h4", levels="1,3", readme_section="safety", out=None)
     assert safety_command.safety_table_command(default) == (
