@@ -42,10 +42,15 @@ def train_configs() -> Path:
     return data_folder("configs") / "train"
 
 
+def relative_to_checkout(path, root: Path = CHECKOUT) -> str | None:
+    """``path`` relative to the repository ``root`` (posix), or None when it lies outside."""
+    path, root = Path(path).resolve(), Path(root).resolve()
+    return path.relative_to(root).as_posix() if path.is_relative_to(root) else None
+
+
 def shown_path(path) -> str:
     """``path`` as the pages name it: relative to the repository (posix) when it is inside it."""
-    path = Path(path).resolve()
-    return path.relative_to(CHECKOUT).as_posix() if path.is_relative_to(CHECKOUT) else path.as_posix()
+    return relative_to_checkout(path) or Path(path).resolve().as_posix()
 
 
 def in_checkout() -> bool:

@@ -13,7 +13,7 @@ from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.safety import compare, fill_unavoidable, read_matrix, run_own_population
 from levelk_sumo.reporting.documents import replace_section, section_page
 from levelk_sumo.reporting.tables import collision_causes_table, own_population_table, safety_tables
-from levelk_sumo.resources import shown_path
+from levelk_sumo.resources import relative_to_checkout, shown_path
 from levelk_sumo.rules import EVALUATION_SEED, MERGING_LEVELS
 from levelk_sumo.agents.store import seed_store, trained_masked
 
@@ -40,14 +40,6 @@ def cmd_safety_table(ns) -> int:
     if ns.update_readme:
         replace_section(ns.readme_section, safety_section(comparison, out))
     return 0
-
-
-def checkout_relative(path: Path) -> str | None:
-    """``path`` relative to the checkout being published (posix), or None when it lies outside."""
-    try:
-        return Path(path).resolve().relative_to(SHIPPED_RESULTS.parent.resolve()).as_posix()
-    except ValueError:
-        return None
 
 
 def default_comparison_name(section: str) -> str:
@@ -86,7 +78,8 @@ def matrix_figures(comparison: dict) -> str:
     for variant in ("unmasked", "masked"):
         folder = Path(comparison[variant])  # as the comparison names it: relative to the checkout when inside it
         figure = (folder if folder.is_absolute() else SHIPPED_RESULTS.parent / folder) / "matrix.png"
-        relative = checkout_relative(figure) if figure.is_file() else None  # outside the checkout: no link the docs could follow
+        # outside the checkout being published: no link the docs could follow
+        relative = relative_to_checkout(figure, SHIPPED_RESULTS.parent) if figure.is_file() else None
         if relative is not None:
             links.append(f"![the {variant} levels' matrix](../{relative})")
     return ("\n" + "\n".join(links) + "\n") if links else ""
@@ -121,17 +114,27 @@ def cmd_safety_own(ns) -> int:
 
 def own_population_section(comparison: dict, source: Path) -> str:
     """The docs/safety.md section of the levels in their own training populations, with the command that made it."""
-    source = shown_path(source)
-    args = [f"--policy-store {comparison['policy_store']}"] if comparison.get("policy_store", "policies_masked") != "policies_masked" else []
-    args += [f"--set {o}" for o in comparison.get("overrides", [])]
-    args += [f"--config {comparison['config_file']}"] if comparison.get("config_file") else []
-    section = comparison.get("readme_section", "safety_own")
-    args += [f"--readme-section {section}"] if section != "safety_own" else []
-    lo, hi = comparison.get("n_cars", [50, 50])
-    cars = f"{lo} cars" if lo == hi else f"{lo}–{hi} cars"
+    args = settings_args(comparison, "safety_own")
     return (own_population_table(comparison) + f"\n\n{comparison['episodes']} episodes per level and variant (seeds "
-            f"{comparison['first_seed']}.., the same for both), {cars}; masked: `{comparison['stores']['masked']}`; "
-            f"computed into `{source}` by `python -m levelk_sumo.cli safety-own {' '.join(args + ['--update-readme'])}`.\n")
+            f"{comparison['first_seed']}.., the same for both), {cars_text(comparison)}; masked: "
+            f"`{comparison['stores']['masked']}`; computed into `{shown_path(source)}` by "
+            f"`python -m levelk_sumo.cli safety-own {' '.join(args + ['--update-readme'])}`.\n")
+
+
+def settings_args(record: dict, default_section: str) -> list[str]:
+    """The command-line options a recorded run was made with (``safety-own``, ``safety-causes``): its
+    masked store, ``--set`` overrides, config file and docs section, each only where not the default."""
+    args = [f"--policy-store {record['policy_store']}"] if record.get("policy_store", "policies_masked") != "policies_masked" else []
+    args += [f"--set {o}" for o in record.get("overrides", [])]
+    args += [f"--config {record['config_file']}"] if record.get("config_file") else []
+    section = record.get("readme_section", default_section)
+    return args + ([f"--readme-section {section}"] if section != default_section else [])
+
+
+def cars_text(record: dict) -> str:
+    """The cars per episode of a recorded run, e.g. "50 cars"."""
+    lo, hi = record.get("n_cars", [50, 50])
+    return f"{lo} cars" if lo == hi else f"{lo}–{hi} cars"
 
 
 def cmd_safety_causes(ns) -> int:
@@ -190,18 +193,9 @@ def finished_levels(out: Path) -> dict[str, dict]:
 
 def causes_section(report: dict, source: Path) -> str:
     """The docs/safety.md section of the masked levels' collisions by cause, with the command that made it."""
-    source = shown_path(source)
-    args = [f"--episodes {report['episodes']}", f"--seed {report['first_seed']}"]
-    if report.get("policy_store", "policies_masked") != "policies_masked":
-        args.append(f"--policy-store {report['policy_store']}")
-    args += [f"--set {o}" for o in report["overrides"]] + ([f"--config {report['config_file']}"] if report["config_file"] else [])
-    section = report.get("readme_section", "safety_causes")
-    if section != "safety_causes":
-        args.append(f"--readme-section {section}")
-    lo, hi = report.get("n_cars", [50, 50])
-    cars = f"{lo} cars" if lo == hi else f"{lo}–{hi} cars"
+    args = [f"--episodes {report['episodes']}", f"--seed {report['first_seed']}"] + settings_args(report, "safety_causes")
     return (collision_causes_table(report) + f"\n\n{report['episodes']} episodes per level (seeds {report['first_seed']}..), "
-            f"{cars}; masked: `{report['store']}`; computed into `{source}` by "
+            f"{cars_text(report)}; masked: `{report['store']}`; computed into `{shown_path(source)}` by "
             f"`python -m levelk_sumo.cli safety-causes {' '.join(args)} --update-readme`.\n")
 
 
