@@ -186,6 +186,8 @@ SAFETY_MODES = ("none", "mask")
 NEIGHBOUR_FRONTS = ("constant", "idm")
 #: What the safety layer allows when it predicts contact for every action (docs/model.md section 12).
 FALLBACKS = ("latest_contact", "keep_plan")
+#: What the prediction assumes the observer does after the action (docs/model.md section 12).
+CONTINUATIONS = ("stay", "any")
 
 
 @dataclass(frozen=True)
@@ -212,11 +214,15 @@ class SafetyParams:
     # when every action is predicted to touch: "latest_contact", the action(s) whose contact comes
     # last; "keep_plan", the continuation of the plan the last decision chose (its speed, "stay")
     fallback: str = "latest_contact"
+    # after the action, until the horizon's end: "stay", in the lane its centre is in at the next decision, at the
+    # same desired speed; "any", an action is safe if one of the observer's 6 actions, taken at the next decision
+    # and then held, keeps it free of contact (a search one decision deeper)
+    continuation: str = "stay"
 
 
 #: Fields of a section added after results with that section away from its defaults were recorded
 #: (the masked levels): at their defaults they are left out of a config's identity.
-SECTION_FIELDS_ADDED_AT_DEFAULT = {"safety": ("neighbour_front", "fallback")}
+SECTION_FIELDS_ADDED_AT_DEFAULT = {"safety": ("neighbour_front", "fallback", "continuation")}
 
 
 #: Fields added to EnvConfig after results were recorded whose defaults are the behaviour from before
@@ -301,6 +307,8 @@ class EnvConfig:
             raise ConfigError(f"safety.neighbour_front must be one of {list(NEIGHBOUR_FRONTS)}, got {s.neighbour_front!r}")
         if s.fallback not in FALLBACKS:
             raise ConfigError(f"safety.fallback must be one of {list(FALLBACKS)}, got {s.fallback!r}")
+        if s.continuation not in CONTINUATIONS:
+            raise ConfigError(f"safety.continuation must be one of {list(CONTINUATIONS)}, got {s.continuation!r}")
         if min(s.margin_long, s.margin_lat, s.neighbour_accel, s.follower_reaction) < 0:
             raise ConfigError("safety.margin_long, margin_lat, neighbour_accel and follower_reaction must be >= 0")
         if len(self.action_speeds) != 3:

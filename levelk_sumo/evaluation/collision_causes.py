@@ -9,7 +9,8 @@ are kept.  A collision episode gets one cause:
   did not judge it unavoidable (it collided after the spawn window, the search found a sequence of
   actions that escapes, or it ran out of budget).
 * ``contact_within_the_horizon``: at the last decision with a safe action, the action the policy
-  chose, played out from that very state (then "stay", as the prediction assumes), touches a car
+  chose, played out from that very state (then "stay", as the prediction assumes; with
+  ``continuation: any``, each of the 6 actions held after it, and every one of them), touches a car
   within the horizon although the prediction saw none: a neighbour left the bounds the prediction
   gave it (it sped up beyond them, or chose another lane at a later decision), or the ego's own
   predicted path (behind its leader's rear bound) differed from the one it drove.
@@ -98,13 +99,17 @@ def classify(env, episode: dict[str, Any]) -> dict[str, Any]:
         return out | {"cause": "trapped_from_the_start"} | partner_facts(u, episode, decisions[0])
     entry = safe[-1]
     d = decisions[entry]
-    plan = [d["action"], d["action"] % 3]  # the action for one decision, then "stay" (the prediction's continuation)
-    step, _ = u.play_out(d["state"], plan, horizon_steps)
-    cause = "contact_within_the_horizon" if step is not None else "beyond_the_horizon"
+    # the action for one decision, then the prediction's continuation: "stay" at its speed, or (continuation: any)
+    # each of the 6 actions held; the plans among them free of contact over the horizon
+    continuations = range(6) if cfg.safety.continuation == "any" else [d["action"] % 3]
+    plans = [[d["action"], c] for c in continuations]
+    free = [plan for plan in plans if u.play_out(d["state"], plan, horizon_steps)[0] is None]
+    cause = "contact_within_the_horizon" if not free else "beyond_the_horizon"
     out |= {"cause": cause, "entry_time": d["time"], "fallback_decisions_after": len(decisions) - 1 - entry}
-    if step is None:
+    if free:
         to_the_collision = int(math.ceil((episode["time"] - d["time"] + LOOK_PAST_THE_COLLISION_S) / cfg.sim_step - 1e-9))
-        step, _ = u.play_out(d["state"], plan, max(horizon_steps, to_the_collision))
+        steps = [u.play_out(d["state"], plan, max(horizon_steps, to_the_collision))[0] for plan in free]
+        step = None if None in steps else max(steps)  # the plan that stays free longest
         out["contact_after_s"] = None if step is None else round(step * cfg.sim_step, 1)
         if step is None:
             out["cause"] = "left_the_plan_in_fallback"

@@ -4,7 +4,10 @@ Beyond the paper (docs/model.md section 12).  Before a decision, each action of 
 (the ego, or a learned background car of a masked level) is predicted over the horizon: the
 action itself for one decision period, then "stay" (the lane its centre is in at the next
 decision, the same desired speed), the continuation always open to it, so that an action is
-judged by whether the observer could still give up or finish a lane change after it.
+judged by whether the observer could still give up or finish a lane change after it.  With
+``continuation: any`` an action is judged by the best of the observer's 6 actions taken at the next
+decision and then held (a search one decision deeper): it is allowed if one of them keeps the
+observer free of contact, and otherwise ranks by the least unsafe of them.
 
 * **The observer** moves by the project's own kinematics (:func:`~levelk_sumo.sim.dynamics.integrate_car`,
   steering limits included): its PD law tracks the target lane, its IDM (its own parameters)
@@ -76,6 +79,7 @@ SAFETY_PARAMS_DTYPE = np.dtype([
     ("reaction_steps", np.int64),  # steps a follower takes to react
     ("end_intrusion", np.float64),  # m, how far the observer's body may reach out of its lane at the horizon's end
     ("neighbour_idm", np.int64),  # 1: a neighbour's front bound by its own IDM (neighbour_front: idm); 0: at neighbour_accel
+    ("any_continuation", np.int64),  # 1: safe if one of the 6 actions, taken at the next decision, keeps it free (continuation: any)
 ])
 
 
@@ -93,6 +97,7 @@ def safety_params(config: EnvConfig, road: RoadGeometry) -> np.ndarray:
         "neighbour_brake": s.neighbour_brake, "neighbour_accel": s.neighbour_accel, "follower_brake": s.follower_brake,
         "reaction_steps": int(round(s.follower_reaction / config.sim_step)),
         "end_intrusion": s.end_intrusion, "neighbour_idm": int(s.neighbour_front == "idm"),
+        "any_continuation": int(s.continuation == "any"),
     }
     for name, value in values.items():
         params[name] = value
@@ -269,92 +274,104 @@ def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lan
                 nearby[count] = j
                 count += 1
         for a in range(6):
-            v_des = speeds[a % 3]
-            target = lanes[i] if a < 3 else min(lanes[i] + 1, n_lanes - 1)
-            target_y = centres[target]
-            ox, oy, ovx, ovy, oh, od = x[i], y[i], vx[i], vy[i], heading[i], steering[i]
-            for c in range(count):
-                j = nearby[c]
-                follow[j], departed[j] = -1, False
-            contact, touch = K + 1, K + 1
-            for k in range(1, K + 1):
-                if k == p.action_steps + 1:  # the next decision: the lane change, if any, is given up ("stay")
-                    target = _lane(oy, p.y_min, p.lane_width, n_lanes)
-                    target_y = centres[target]
-                # the observer's IDM leader at the start of the step, among the neighbours' rear bounds
-                o_lane = _lane(oy, p.y_min, p.lane_width, n_lanes)
-                best, gap, v_lead = np.inf, np.inf, 0.0
+            best_contact, best_touch = -1, -1
+            for cont in range(6 if p.any_continuation else 1):  # the continuations tried after the action
+                v_des = speeds[a % 3]
+                target = lanes[i] if a < 3 else min(lanes[i] + 1, n_lanes - 1)
+                target_y = centres[target]
+                ox, oy, ovx, ovy, oh, od = x[i], y[i], vx[i], vy[i], heading[i], steering[i]
                 for c in range(count):
                     j = nearby[c]
-                    dx = lo[k - 1, j, 0] - ox
-                    if dx <= 0.0 or dx >= best:
-                        continue
-                    yj = lo[k - 1, j, 1]
-                    lj = _lane(yj, p.y_min, p.lane_width, n_lanes)
-                    leads = lj == o_lane or lj == target
-                    if not leads:
-                        half = lateral_half_extent(lo[k - 1, j, 2], L, W)
-                        if lj == o_lane - 1:
-                            leads = yj + half - low[o_lane] > eta_percept[i]
-                        elif lj == o_lane + 1:
-                            leads = high[o_lane] - (yj - half) > eta_percept[i]
-                    if leads:
-                        best, gap, v_lead = dx, dx - L, lo[k - 1, j, 3]
-                acc = idm_scalar(ovx, v_des, idm.time_headway[i], idm.s_min[i], idm.a_max[i], idm.d_cmf[i], idm.delta[i],
-                                 gap, v_lead, best < np.inf)
-                a_lon = max(acc, -p.max_brake)
-                a_lat = pd_lateral_accel(oy, ovy, target_y, p.kp, p.kd)
-                ox, oy, ovx, ovy, oh, od = integrate_car(ox, oy, ovx, ovy, oh, od, a_lon, a_lat, dt, p.wheelbase,
-                                                         p.max_steering, p.max_steering_rate, p.max_heading,
-                                                         target_y - oy, p.settle_factor)
-                o_lane = _lane(oy, p.y_min, p.lane_width, n_lanes)
-                oc, os_ = np.cos(oh), np.sin(oh)
-                for c in range(count):
-                    j = nearby[c]
-                    # the front bound: free, unless the car follows the observer in its lane (it was behind it at the
-                    # decision and its centre is in the observer's lane); from reaction_steps on it then brakes
-                    if departed[j]:
-                        ty = centres[target_lanes[j]]
-                        brakes = follow[j] >= p.reaction_steps
-                        own[j, 0], own[j, 1], own[j, 2], own[j, 3], own[j, 4], own[j, 5] = integrate_car(
-                            own[j, 0], own[j, 1], own[j, 2], own[j, 3], own[j, 4], own[j, 5],
-                            -p.follower_brake if brakes else p.neighbour_accel,
-                            pd_lateral_accel(own[j, 1], own[j, 3], ty, p.kp, p.kd), dt, p.wheelbase, p.max_steering,
-                            p.max_steering_rate, p.max_heading, ty - own[j, 1], p.settle_factor)
-                        hx, hy, hh = own[j, 0], own[j, 1], own[j, 4]
-                    else:
-                        hx, hy, hh = free[k, j, 0], free[k, j, 1], free[k, j, 4]
-                    if movable[j] and x[j] < x[i] and _lane(hy, p.y_min, p.lane_width, n_lanes) == o_lane:
-                        follow[j] += 1
-                        if not departed[j]:
-                            departed[j] = True
-                            for f in range(6):
-                                own[j, f] = free[k, j, f]
-                    else:
-                        follow[j] = -1
-                    if departed[j]:
-                        bx, by, bh, bl, bw = _bound_box(lo[k, j, 0], lo[k, j, 1], lo[k, j, 2], hx, hy, hh, L, W)
-                        bc, bs = np.cos(bh), np.sin(bh)
-                    else:
-                        bx, by, bc, bs, bl, bw = box[k, j, 0], box[k, j, 1], box[k, j, 2], box[k, j, 3], box[k, j, 4], box[k, j, 5]
-                    if contact > K and _overlap_cs(ox, oy, oc, os_, half_l_obs, half_w_obs, bx, by, bc, bs, bl, bw):
-                        contact = k
-                    if contact <= K and _overlap_cs(ox, oy, oc, os_, 0.5 * L, 0.5 * W, bx, by, bc, bs, bl, bw):
-                        touch = k
+                    follow[j], departed[j] = -1, False
+                contact, touch = K + 1, K + 1
+                for k in range(1, K + 1):
+                    if k == p.action_steps + 1:  # the next decision: "stay" (the lane change, if any, given up), or
+                        target = _lane(oy, p.y_min, p.lane_width, n_lanes)  # with any_continuation, action `cont`
+                        if p.any_continuation:
+                            v_des = speeds[cont % 3]
+                            if cont >= 3:
+                                target = min(target + 1, n_lanes - 1)
+                        target_y = centres[target]
+                    # the observer's IDM leader at the start of the step, among the neighbours' rear bounds
+                    o_lane = _lane(oy, p.y_min, p.lane_width, n_lanes)
+                    best, gap, v_lead = np.inf, np.inf, 0.0
+                    for c in range(count):
+                        j = nearby[c]
+                        dx = lo[k - 1, j, 0] - ox
+                        if dx <= 0.0 or dx >= best:
+                            continue
+                        yj = lo[k - 1, j, 1]
+                        lj = _lane(yj, p.y_min, p.lane_width, n_lanes)
+                        leads = lj == o_lane or lj == target
+                        if not leads:
+                            half = lateral_half_extent(lo[k - 1, j, 2], L, W)
+                            if lj == o_lane - 1:
+                                leads = yj + half - low[o_lane] > eta_percept[i]
+                            elif lj == o_lane + 1:
+                                leads = high[o_lane] - (yj - half) > eta_percept[i]
+                        if leads:
+                            best, gap, v_lead = dx, dx - L, lo[k - 1, j, 3]
+                    acc = idm_scalar(ovx, v_des, idm.time_headway[i], idm.s_min[i], idm.a_max[i], idm.d_cmf[i], idm.delta[i],
+                                     gap, v_lead, best < np.inf)
+                    a_lon = max(acc, -p.max_brake)
+                    a_lat = pd_lateral_accel(oy, ovy, target_y, p.kp, p.kd)
+                    ox, oy, ovx, ovy, oh, od = integrate_car(ox, oy, ovx, ovy, oh, od, a_lon, a_lat, dt, p.wheelbase,
+                                                             p.max_steering, p.max_steering_rate, p.max_heading,
+                                                             target_y - oy, p.settle_factor)
+                    o_lane = _lane(oy, p.y_min, p.lane_width, n_lanes)
+                    oc, os_ = np.cos(oh), np.sin(oh)
+                    for c in range(count):
+                        j = nearby[c]
+                        # the front bound: free, unless the car follows the observer in its lane (it was behind it at the
+                        # decision and its centre is in the observer's lane); from reaction_steps on it then brakes
+                        if departed[j]:
+                            ty = centres[target_lanes[j]]
+                            brakes = follow[j] >= p.reaction_steps
+                            own[j, 0], own[j, 1], own[j, 2], own[j, 3], own[j, 4], own[j, 5] = integrate_car(
+                                own[j, 0], own[j, 1], own[j, 2], own[j, 3], own[j, 4], own[j, 5],
+                                -p.follower_brake if brakes else p.neighbour_accel,
+                                pd_lateral_accel(own[j, 1], own[j, 3], ty, p.kp, p.kd), dt, p.wheelbase, p.max_steering,
+                                p.max_steering_rate, p.max_heading, ty - own[j, 1], p.settle_factor)
+                            hx, hy, hh = own[j, 0], own[j, 1], own[j, 4]
+                        else:
+                            hx, hy, hh = free[k, j, 0], free[k, j, 1], free[k, j, 4]
+                        if movable[j] and x[j] < x[i] and _lane(hy, p.y_min, p.lane_width, n_lanes) == o_lane:
+                            follow[j] += 1
+                            if not departed[j]:
+                                departed[j] = True
+                                for f in range(6):
+                                    own[j, f] = free[k, j, f]
+                        else:
+                            follow[j] = -1
+                        if departed[j]:
+                            bx, by, bh, bl, bw = _bound_box(lo[k, j, 0], lo[k, j, 1], lo[k, j, 2], hx, hy, hh, L, W)
+                            bc, bs = np.cos(bh), np.sin(bh)
+                        else:
+                            bx, by, bc, bs, bl, bw = box[k, j, 0], box[k, j, 1], box[k, j, 2], box[k, j, 3], box[k, j, 4], box[k, j, 5]
+                        if contact > K and _overlap_cs(ox, oy, oc, os_, half_l_obs, half_w_obs, bx, by, bc, bs, bl, bw):
+                            contact = k
+                        if contact <= K and _overlap_cs(ox, oy, oc, os_, 0.5 * L, 0.5 * W, bx, by, bc, bs, bl, bw):
+                            touch = k
+                            break
+                    if touch <= K:
                         break
-                if touch <= K:
+                if contact > K:  # no contact: is the observer settled at the end, its body (nearly) within its lane?
+                    half = lateral_half_extent(oh, L, W)
+                    over = 0.0
+                    if o_lane + 1 < n_lanes:
+                        over = max(over, oy + half - high[o_lane])
+                    if o_lane > 0:
+                        over = max(over, low[o_lane] - (oy - half))
+                    stuck = over > p.end_intrusion and np.hypot(ovx, ovy) < STUCK_SPEED
+                    contact = K + 1 if stuck else K + 2
+                # the least unsafe continuation, as the fallback ranks actions: the latest body contact, then the
+                # latest contact of the grown footprint (a continuation free of contact ranks first)
+                if touch > best_touch or (touch == best_touch and contact > best_contact):
+                    best_contact, best_touch = contact, touch
+                if best_contact == K + 2:  # a continuation free of contact: the action is safe
                     break
-            if contact > K:  # no contact: is the observer settled at the end, its body (nearly) within its lane?
-                half = lateral_half_extent(oh, L, W)
-                over = 0.0
-                if o_lane + 1 < n_lanes:
-                    over = max(over, oy + half - high[o_lane])
-                if o_lane > 0:
-                    over = max(over, low[o_lane] - (oy - half))
-                stuck = over > p.end_intrusion and np.hypot(ovx, ovy) < STUCK_SPEED
-                contact = K + 1 if stuck else K + 2
-            out[row, a, 0] = contact
-            out[row, a, 1] = touch
+            out[row, a, 0] = best_contact
+            out[row, a, 1] = best_touch
     return out
 
 

@@ -269,3 +269,47 @@ def test_neighbour_front_is_checked_and_left_out_of_masked_identities_at_its_def
     assert "neighbour_front" not in identity_dict(masked)["safety"]
     assert identity_dict(idm_front(masked))["safety"]["neighbour_front"] == "idm"
     assert safety_params(idm_front(), ROAD)[0]["neighbour_idm"] == 1 and safety_params(EnvConfig(), ROAD)[0]["neighbour_idm"] == 0
+
+
+def any_continuation(config=None):
+    config = config or EnvConfig()
+    return dataclasses.replace(config, safety=dataclasses.replace(config.safety, continuation="any"))
+
+
+def test_any_continuation_allows_a_lane_change_that_only_pressing_on_saves():
+    # the ego leans towards the top lane at 1 m/s; a slow top-lane car 10 m ahead, another 20 m behind.  Changing lane
+    # at 3 or 5 m/s, then "stay" (giving the change up), is predicted to touch; pressing on at the next decision is not
+    cars = [(100.0, 2.2, 1.0, 0.15, 0.05), BLOCKED, (80.0, 4.5, 3.0, 0.0, 0.0), (110.0, 4.5, 1.0, 0.0, 0.0)]
+    stay, _ = predict(cars)
+    deeper, _ = predict(cars, config=any_continuation())
+    assert not stay[0, [4, 5]].any() and deeper[0, [4, 5]].all()
+    assert safety_params(any_continuation(), ROAD)[0]["any_continuation"] == 1
+    assert safety_params(EnvConfig(), ROAD)[0]["any_continuation"] == 0
+
+
+def test_any_continuation_masks_no_more_and_ranks_every_action_no_lower():
+    # "stay" at the same speed is one of the continuations searched: whatever it allows, the search allows, and each
+    # action's least unsafe continuation ranks at least as high (body contact first, then the grown footprint)
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        cars = [(100.0, 1.5 + rng.uniform(0, 1.2), rng.uniform(0, 4), rng.uniform(0, 0.2), 0.0), BLOCKED]
+        for lane_y in (1.5, 4.5):
+            for x in np.arange(70.0, 130.0, 7.0):
+                if abs(x - 100.0) > 5.0 or lane_y > 3.0:
+                    cars.append((x + rng.uniform(-1, 1), lane_y + rng.uniform(-0.4, 0.4), rng.uniform(0, 4), 0.0, 0.0))
+        observers = [0] + list(range(2, len(cars), 4))
+        stay, c_stay = predict(cars, observers)
+        deeper, c_deep = predict(cars, observers, config=any_continuation())
+        assert not (stay & ~deeper).any()
+        rank = lambda c: c[..., 1] * 1000 + c[..., 0]  # noqa: E731
+        assert (rank(c_deep) >= rank(c_stay)).all()
+
+
+def test_the_continuation_is_checked_and_left_out_of_masked_identities_at_its_default():
+    from levelk_sumo.config import ConfigError, identity_dict
+
+    with pytest.raises(ConfigError, match="safety.continuation must be one of"):
+        dataclasses.replace(EnvConfig(), safety=SafetyParams(continuation="tree")).validate()
+    masked = dataclasses.replace(EnvConfig(), safety=SafetyParams(mode="mask"))
+    assert "continuation" not in identity_dict(masked)["safety"]
+    assert identity_dict(any_continuation(masked))["safety"]["continuation"] == "any"
