@@ -200,7 +200,7 @@ class SafetyParams:
     # "none": the env computes no masks by itself (the shipped levels; action_masks() still answers);
     # "mask": the env computes the ego's mask before every decision and reports it in info["action_mask"]
     mode: str = "none"
-    horizon: float = 2.0  # s, predicted: the action for one decision period, then "stay" (same speed) until here
+    horizon: float = 2.0  # s, predicted: the action for one decision period, then the continuation until here
     margin_long: float = 0.25  # m, added to the front and the rear of the observer's predicted footprint
     margin_lat: float = 0.15  # m, added to each side of it
     neighbour_brake: float = 8.0  # m/s^2, a neighbour may brake this hard (the physical limit): rear bound of its travel

@@ -58,7 +58,7 @@ STUCK_SPEED = 0.5  # m/s: an observer slower than this at the horizon's end, rea
 SAFETY_PARAMS_DTYPE = np.dtype([
     ("dt", np.float64),  # s, the simulation step
     ("n_steps", np.int64),  # steps of the horizon
-    ("action_steps", np.int64),  # steps the action itself is held (one decision period); then it "stays"
+    ("action_steps", np.int64),  # steps the action itself is held (one decision period); then the continuation
     ("kp", np.float64),  # 1/s^2, PD lateral gain
     ("kd", np.float64),  # 1/s, PD lateral damping
     ("max_brake", np.float64),  # m/s^2, the observer's IDM output is clipped at -max_brake
@@ -202,7 +202,8 @@ def _idm_front_bounds(observers, x, y, vx, vy, heading, steering, lanes, target_
 def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lanes, movable, idm, eta_percept, lanes_table,
                    speeds, params):
     """Steps (1..n_steps) of each observer's and action's first predicted contact, (M, 6, 2): [..., 0] of
-    the footprint grown by the margins, [..., 1] of the car's body itself; n_steps + 1: none."""
+    the footprint grown by the margins, [..., 1] of the car's body itself; n_steps + 1: none.  With
+    ``any_continuation``, of the action's least unsafe continuation (the first free of contact, if any)."""
     p = params[0]
     n, m = x.shape[0], observers.shape[0]
     n_lanes = lanes_table.shape[0]
@@ -284,13 +285,17 @@ def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lan
                     j = nearby[c]
                     follow[j], departed[j] = -1, False
                 contact, touch = K + 1, K + 1
+                repeated = False
                 for k in range(1, K + 1):
                     if k == p.action_steps + 1:  # the next decision: "stay" (the lane change, if any, given up), or
                         target = _lane(oy, p.y_min, p.lane_width, n_lanes)  # with any_continuation, action `cont`
                         if p.any_continuation:
                             v_des = speeds[cont % 3]
                             if cont >= 3:
-                                target = min(target + 1, n_lanes - 1)
+                                if target + 1 >= n_lanes:  # no lane above: the same path as "stay" at that speed
+                                    repeated = True
+                                    break
+                                target += 1
                         target_y = centres[target]
                     # the observer's IDM leader at the start of the step, among the neighbours' rear bounds
                     o_lane = _lane(oy, p.y_min, p.lane_width, n_lanes)
@@ -355,6 +360,8 @@ def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lan
                             break
                     if touch <= K:
                         break
+                if repeated:
+                    continue
                 if contact > K:  # no contact: is the observer settled at the end, its body (nearly) within its lane?
                     half = lateral_half_extent(oh, L, W)
                     over = 0.0
@@ -369,6 +376,8 @@ def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lan
                 if touch > best_touch or (touch == best_touch and contact > best_contact):
                     best_contact, best_touch = contact, touch
                 if best_contact == K + 2:  # a continuation free of contact: the action is safe
+                    break
+                if touch <= p.action_steps:  # the bodies touch within the action itself: every continuation alike
                     break
             out[row, a, 0] = best_contact
             out[row, a, 1] = best_touch

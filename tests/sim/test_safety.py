@@ -287,20 +287,22 @@ def test_any_continuation_allows_a_lane_change_that_only_pressing_on_saves():
     assert safety_params(EnvConfig(), ROAD)[0]["any_continuation"] == 0
 
 
-def test_any_continuation_masks_no_more_and_ranks_every_action_no_lower():
-    # "stay" at the same speed is one of the continuations searched: whatever it allows, the search allows, and each
+def test_any_continuation_finds_safe_what_stay_finds_safe_and_ranks_every_action_no_lower():
+    # "stay" at the same speed is one of the continuations searched: whatever it finds safe, the search does, and each
     # action's least unsafe continuation ranks at least as high (body contact first, then the grown footprint)
     rng = np.random.default_rng(7)
-    for _ in range(3):
+    for _ in range(20):
         cars = [(100.0, 1.5 + rng.uniform(0, 1.2), rng.uniform(0, 4), rng.uniform(0, 0.2), 0.0), BLOCKED]
         for lane_y in (1.5, 4.5):
             for x in np.arange(70.0, 130.0, 7.0):
                 if abs(x - 100.0) > 5.0 or lane_y > 3.0:
                     cars.append((x + rng.uniform(-1, 1), lane_y + rng.uniform(-0.4, 0.4), rng.uniform(0, 4), 0.0, 0.0))
         observers = [0] + list(range(2, len(cars), 4))
-        stay, c_stay = predict(cars, observers)
-        deeper, c_deep = predict(cars, observers, config=any_continuation())
-        assert not (stay & ~deeper).any()
+        _, c_stay = predict(cars, observers)
+        _, c_deep = predict(cars, observers, config=any_continuation())
+        n_steps = safety_params(EnvConfig(), ROAD)[0]["n_steps"]
+        safe_stay, safe_deep = safe_actions(c_stay[..., 0], n_steps), safe_actions(c_deep[..., 0], n_steps)
+        assert not (safe_stay & ~safe_deep).any()
         rank = lambda c: c[..., 1] * 1000 + c[..., 0]  # noqa: E731
         assert (rank(c_deep) >= rank(c_stay)).all()
 
