@@ -3,6 +3,7 @@ car masks exactly the lane changes, an all-masked scene falls back to the least 
 observers at once give what each gives alone, and the kernel's pieces (box overlap, pruning)."""
 
 import dataclasses
+import functools
 
 import numpy as np
 import pytest
@@ -79,9 +80,15 @@ def test_the_fallback_order_bodies_first_then_the_grown_footprint():
     assert allowed[1].tolist() == [False, False, False, True, False, False]  # bodies touch latest (9), then grown latest (4)
 
 
-def keep_plan(config=None):
+def with_safety(config=None, **fields):
+    """``config`` (default: the default env) with the given ``env.safety`` fields."""
     config = config or EnvConfig()
-    return dataclasses.replace(config, safety=dataclasses.replace(config.safety, fallback="keep_plan"))
+    return dataclasses.replace(config, safety=dataclasses.replace(config.safety, **fields))
+
+
+keep_plan = functools.partial(with_safety, fallback="keep_plan")
+idm_front = functools.partial(with_safety, neighbour_front="idm")
+any_continuation = functools.partial(with_safety, continuation="any")
 
 
 def test_the_keep_plan_fallback_continues_each_observers_plan_and_only_when_nothing_is_safe():
@@ -131,16 +138,6 @@ def test_the_env_gives_the_keep_plan_fallback_its_cars_last_actions():
         assert np.array_equal(allowed, allowed_from_contacts(contacts[..., 0], contacts[..., 1], n_steps, np.array([1])))
     finally:
         env.close()
-
-
-def test_the_fallback_is_checked_and_left_out_of_masked_identities_at_its_default():
-    from levelk_sumo.config import ConfigError, identity_dict
-
-    with pytest.raises(ConfigError, match="safety.fallback must be one of"):
-        dataclasses.replace(EnvConfig(), safety=SafetyParams(fallback="brake")).validate()
-    masked = dataclasses.replace(EnvConfig(), safety=SafetyParams(mode="mask"))
-    assert "fallback" not in identity_dict(masked)["safety"]
-    assert identity_dict(keep_plan(masked))["safety"]["fallback"] == "keep_plan"
 
 
 def test_many_observers_at_once_give_what_each_gives_alone():
@@ -193,11 +190,6 @@ def test_the_parameters_follow_the_config():
     assert p["n_steps"] == 15 and p["action_steps"] == 5 and p["reaction_steps"] == 3
     with pytest.raises(Exception, match="safety.mode"):
         dataclasses.replace(EnvConfig(), safety=SafetyParams(mode="maybe")).validate()
-
-
-def idm_front(config=None):
-    config = config or EnvConfig()
-    return dataclasses.replace(config, safety=dataclasses.replace(config.safety, neighbour_front="idm"))
 
 
 def test_an_idm_front_bound_sees_a_standing_car_that_will_move_off():
@@ -260,20 +252,20 @@ def test_the_idm_front_bound_is_never_behind_the_constant_speed_one():
         assert (idm[0, :, 0] <= constant[0, :, 0]).all()
 
 
-def test_neighbour_front_is_checked_and_left_out_of_masked_identities_at_its_default():
+@pytest.mark.parametrize("field, bad, other", [("fallback", "brake", "keep_plan"), ("neighbour_front", "fast", "idm"),
+                                               ("continuation", "tree", "any")])
+def test_a_safety_field_added_later_is_checked_and_left_out_of_masked_identities_at_its_default(field, bad, other):
     from levelk_sumo.config import ConfigError, identity_dict
 
-    with pytest.raises(ConfigError, match="neighbour_front"):
-        dataclasses.replace(EnvConfig(), safety=SafetyParams(neighbour_front="fast")).validate()
+    with pytest.raises(ConfigError, match=f"safety.{field} must be one of"):
+        with_safety(**{field: bad}).validate()
     masked = dataclasses.replace(EnvConfig(), safety=SafetyParams(mode="mask"))
-    assert "neighbour_front" not in identity_dict(masked)["safety"]
-    assert identity_dict(idm_front(masked))["safety"]["neighbour_front"] == "idm"
+    assert field not in identity_dict(masked)["safety"]
+    assert identity_dict(with_safety(masked, **{field: other}))["safety"][field] == other
+
+
+def test_the_idm_front_bound_reaches_the_kernel_parameters():
     assert safety_params(idm_front(), ROAD)[0]["neighbour_idm"] == 1 and safety_params(EnvConfig(), ROAD)[0]["neighbour_idm"] == 0
-
-
-def any_continuation(config=None):
-    config = config or EnvConfig()
-    return dataclasses.replace(config, safety=dataclasses.replace(config.safety, continuation="any"))
 
 
 def test_any_continuation_allows_a_lane_change_that_only_pressing_on_saves():
@@ -305,13 +297,3 @@ def test_any_continuation_finds_safe_what_stay_finds_safe_and_ranks_every_action
         assert not (safe_stay & ~safe_deep).any()
         rank = lambda c: c[..., 1] * 1000 + c[..., 0]  # noqa: E731
         assert (rank(c_deep) >= rank(c_stay)).all()
-
-
-def test_the_continuation_is_checked_and_left_out_of_masked_identities_at_its_default():
-    from levelk_sumo.config import ConfigError, identity_dict
-
-    with pytest.raises(ConfigError, match="safety.continuation must be one of"):
-        dataclasses.replace(EnvConfig(), safety=SafetyParams(continuation="tree")).validate()
-    masked = dataclasses.replace(EnvConfig(), safety=SafetyParams(mode="mask"))
-    assert "continuation" not in identity_dict(masked)["safety"]
-    assert identity_dict(any_continuation(masked))["safety"]["continuation"] == "any"
