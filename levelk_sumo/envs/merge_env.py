@@ -1,8 +1,13 @@
 """The SUMO co-simulated Gymnasium env of the merging (and keep-lane) task.
 
 ``traffic: paper`` (the default, the paper's model): every 0.1 s step the project computes all
-cars' motion (vectorised numpy) and pushes their poses to SUMO through
-:mod:`levelk_sumo.sumo.bridge`; SUMO holds the network, the scene for sumo-gui, and saved states.
+cars' motion (vectorised numpy); SUMO, through :mod:`levelk_sumo.sumo.bridge`, holds the
+network, the scene for sumo-gui, and saved states, and moves no car.  So SUMO follows the scene
+only once something reads it (``sumo_sync="on_demand"``, the default): a window
+(``render_mode="human"``), a recording, a saved SUMO state, or any use of :attr:`bridge`
+brings SUMO up to date at that moment and keeps it in step from then on.  Until then the env
+runs the project's kernels alone, with the same results to the bit (SUMO changes nothing in
+this traffic).  ``sumo_sync="always"`` pushes every pose into SUMO every step (benchmarks).
 
 ``traffic: sumo`` (docs/traffic.md): the level-0 background cars are SUMO's own (IDM and SL2015
 with each car's Table I draw, the blocked car a SUMO car held standing); the project moves only
@@ -41,12 +46,15 @@ from levelk_sumo.rules import car_colours as colours_by_driver
 from levelk_sumo.sim.spawn import BLOCKED, EGO, FIRST_BACKGROUND, check_capacity, spawn_scene
 
 N_ACTIONS = 6
+NO_PAIRS = np.empty((0, 2), dtype=np.int64)
 AGENT = -1  # driver code of the car the env's action drives
 STATIC = -2  # driver code of the blocked car
 #: Digits of SUMO's saved states under traffic: sumo (SUMO's cars continue from them; paper: 6).
 SUMO_STATE_PRECISION = 12
 SPAWN_WINDOW = 2.0  # s: a collision this early is checked for being unavoidable at spawn (docs/model.md section 12)
 SPAWN_SEARCH_BUDGET = 2000  # decisions replayed at most by that check
+#: When SUMO follows a paper-traffic scene: from the first moment something reads it, or every step.
+SUMO_SYNC_MODES = ("on_demand", "always")
 
 
 def decode_actions(actions: np.ndarray, speeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -77,6 +85,7 @@ class LevelKMergeEnv(gym.Env):
         background_policies: Mapping[int, BackgroundPolicy] | None = None,
         scenario_dir: str | Path | None = None,
         bridge_wrapper: Callable[[Any], Any] | None = None,
+        sumo_sync: str = "on_demand",
     ):
         if config is None:
             config = EnvConfig()
@@ -88,6 +97,9 @@ class LevelKMergeEnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
+        if sumo_sync not in SUMO_SYNC_MODES:
+            raise ConfigError(f"sumo_sync must be one of {list(SUMO_SYNC_MODES)}, got {sumo_sync!r}")
+        self.sumo_sync = sumo_sync
         self.files = scenarios.scenario_files(self.config.scenario, scenario_dir)
         self.road = load_road_geometry(self.files.net)
         check_capacity(self.config.scene, self.config.vehicle, self.road)
@@ -121,6 +133,11 @@ class LevelKMergeEnv(gym.Env):
         self._spawn_decisions = int(np.ceil(SPAWN_WINDOW / (self.config.sim_step * self.config.decision_period) - 1e-9))
         self.unavoidable_at_spawn = False
         self._bridge = None
+        # SUMO follows the scene: always in SUMO traffic and with a window; in paper traffic from the
+        # first read on (see the module docstring)
+        self._mirroring = self.sumo_traffic or render_mode == "human" or sumo_sync == "always"
+        self._sumo_seed = 0  # the episode's SUMO seed (drawn at every reset, SUMO running or not)
+        self._sumo_inserting = True  # paper traffic: SUMO inserts the cars at its next step (none taken since)
         self._bridge_wrapper = bridge_wrapper  # e.g. a recorder of the SUMO calls (benchmarks, replay)
         self._episode = 0
         self.state: VehicleArrays | None = None
@@ -150,7 +167,40 @@ class LevelKMergeEnv(gym.Env):
 
     @property
     def bridge(self):
+        """The SUMO simulation holding this moment's scene (None before the first reset).  In paper
+        traffic, reading it is what starts SUMO following the scene (:meth:`sync_sumo`)."""
+        if not self._mirroring and self.state is not None:
+            self.sync_sumo()
         return self._bridge
+
+    @property
+    def sumo_follows(self) -> bool:
+        """Does SUMO follow the scene step by step (SUMO traffic, a window, ``sumo_sync="always"``, or
+        since something read it)?"""
+        return self._mirroring
+
+    def sync_sumo(self):
+        """Bring SUMO up to date with this moment's scene and keep it in step from now on; returns
+        the bridge.  Paper traffic: starts SUMO if need be and inserts every car at its pose, as
+        SUMO would hold them had it followed every step (idempotent)."""
+        if self.state is None:
+            raise RuntimeError("call reset() before sync_sumo()")
+        if not self._mirroring:
+            self._mirroring = True
+            if self._bridge is None:
+                self._ensure_bridge(self._sumo_seed, reseed=False)
+            else:
+                self._bridge.clear()
+            self._add_paper_cars()
+            if not self._sumo_inserting:  # SUMO would have taken a step since the cars went in
+                self._bridge.step()
+        return self._bridge
+
+    def _add_paper_cars(self) -> None:
+        """Paper traffic: every car added to SUMO at its pose (SUMO inserts them at its next step)."""
+        types = ["ego", "blocked"] + ["car"] * (len(self.ids) - FIRST_BACKGROUND)
+        self._bridge.add_vehicles(self.ids, types, self.lanes)
+        self._push_poses()
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -160,8 +210,9 @@ class LevelKMergeEnv(gym.Env):
         self._episode_options = dict(options) if options else None
         self.ego_actions: list[int] = []
         cfg = self.config
-        sumo_seed = int(rng.integers(0, 2**31 - 1))
-        self._ensure_bridge(sumo_seed, reseed=seed is not None)
+        sumo_seed = self._sumo_seed = int(rng.integers(0, 2**31 - 1))
+        if self._mirroring:
+            self._ensure_bridge(sumo_seed, reseed=seed is not None)
         options = options or {}
         lo, hi = cfg.scene.n_cars
         n_bg = int(options.get("n_cars", rng.integers(lo, hi + 1)))
@@ -214,12 +265,11 @@ class LevelKMergeEnv(gym.Env):
         self._ego_mask = None
         self._episode += 1
         self.ids = [f"e{self._episode}_{i}" for i in range(n)]
+        self._sumo_inserting = True
         if self.sumo_traffic:
             self._insert_sumo_traffic(sumo_seed, self.state.vx)
-        else:
-            types = ["ego", "blocked"] + ["car"] * (n - FIRST_BACKGROUND)
-            self._bridge.add_vehicles(self.ids, types, self.lanes)
-            self._push_poses()
+        elif self._mirroring:
+            self._add_paper_cars()
         if self.render_mode == "human":
             self._bridge.set_colors(self.ids, self.car_colours())
             self._bridge.track(self.ids[EGO])
@@ -470,9 +520,11 @@ class LevelKMergeEnv(gym.Env):
             s, veh = self.state, self.config.vehicle
             collided = collisions_with(EGO, s.x, s.y, s.heading, veh.length, veh.width).size > 0 or sumo_hit
         else:
-            self._push_poses()
-            self._bridge.step()
-            reported = np.empty((0, 2), dtype=np.int64)
+            if self._mirroring:
+                self._push_poses()
+                self._bridge.step()
+            self._sumo_inserting = False
+            reported = NO_PAIRS
         self._note_background_collisions(reported)
         for listener in self.sim_step_listeners:
             listener()
@@ -746,8 +798,8 @@ class LevelKMergeEnv(gym.Env):
             raise ConfigError("the snapshot was taken with another env config; build the env from the recording's config")
         if self.sumo_traffic and snap.get("episode_start_rng") is not None:
             return self._play_again_to(snap)
-        if self._bridge is None:
-            self.reset(seed=0)  # starts SUMO; everything is overwritten below
+        if self.state is None or (self._mirroring and self._bridge is None):
+            self.reset(seed=0)  # sets up the episode's attributes (and SUMO, if it follows); overwritten below
         self._episode_start_rng = snap.get("episode_start_rng")
         self._episode_options = snap.get("episode_options")
         self.ego_actions = [int(a) for a in snap.get("ego_actions", [])]
@@ -780,15 +832,19 @@ class LevelKMergeEnv(gym.Env):
                 self._external_index = np.flatnonzero(self.external)
             else:  # SUMO's cars start again from the snapshot's poses and speeds
                 self._insert_sumo_traffic(seed, self.state.vx)
-        elif sumo_state is not None:
+        elif sumo_state is not None:  # someone reads SUMO: it follows the scene from here on
+            if self._bridge is None:
+                self._ensure_bridge(self._sumo_seed, reseed=False)
+            self._mirroring = True
             self._bridge.load_state(sumo_state)
             if list(self._bridge.ids) != self.ids:
                 raise ConfigError(f"SUMO state {sumo_state} holds other cars than the snapshot")
+            self._sumo_inserting = False
         else:
-            self._bridge.clear()
-            types = ["ego", "blocked"] + ["car"] * (len(self.ids) - FIRST_BACKGROUND)
-            self._bridge.add_vehicles(self.ids, types, self.lanes)
-            self._push_poses()
+            self._sumo_inserting = True
+            if self._mirroring:
+                self._bridge.clear()
+                self._add_paper_cars()
         self._update_ego_mask()
         return self._observe()
 

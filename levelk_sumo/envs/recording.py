@@ -104,6 +104,7 @@ class RecordEpisode(gym.Wrapper):
         self._finish()
         obs, info = self.env.reset(seed=seed, options=options)
         b = self.base
+        b.sync_sumo()  # saved moments hold SUMO's state: SUMO follows the scene from here on
         self._count += 1
         name = f"seed_{seed}" if seed is not None else f"episode_{self._count:04d}"
         folder = self.out_dir / name

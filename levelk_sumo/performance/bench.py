@@ -26,12 +26,14 @@ import numpy as np
 from levelk_sumo.config import EnvConfig
 
 
-def measure_env(config: EnvConfig, n_decisions: int, seed: int = 0, bridge_wrapper=None, background_policies=None) -> dict:
+def measure_env(config: EnvConfig, n_decisions: int, seed: int = 0, bridge_wrapper=None, background_policies=None,
+                sumo_sync: str = "on_demand") -> dict:
     """Decisions/s of the env (resets included) with seeded random ego actions, and the wall time
-    (s) its safety-layer mask calls took (``mask_s``; 0 when nothing is masked)."""
+    (s) its safety-layer mask calls took (``mask_s``; 0 when nothing is masked).  ``sumo_sync``:
+    the env's (``always``: paper traffic pushed into SUMO every step, as a window or a recording has it)."""
     from levelk_sumo.envs.merge_env import LevelKMergeEnv
 
-    env = LevelKMergeEnv(config, bridge_wrapper=bridge_wrapper, background_policies=background_policies)
+    env = LevelKMergeEnv(config, bridge_wrapper=bridge_wrapper, background_policies=background_policies, sumo_sync=sumo_sync)
     rng = np.random.default_rng(seed)
     mask_time = [0.0]
     compute_masks = env.compute_masks
@@ -72,24 +74,63 @@ def env_and_limit(config: EnvConfig, n_decisions: int, seed: int) -> tuple[dict,
         recorders.append(BridgeRecorder(bridge))
         return recorders[-1]
 
-    env = measure_env(config, n_decisions, seed=seed, bridge_wrapper=record)
+    env = measure_env(config, n_decisions, seed=seed, bridge_wrapper=record, sumo_sync="always")
     limit = replay_sumo_work(env["sumocfg"], recorders[0].calls, seed=seed, bridge_options=recorders[0].bridge_options)
     return env, limit
 
 
+def measure_kernel_limit(config: EnvConfig, n_decisions: int, seed: int) -> dict:
+    """Decisions/s of the project's compiled step alone (:func:`~levelk_sumo.sim.physics.advance_scene`,
+    ``decision_period`` steps a decision) for the cars of the episode ``seed``, with no env around
+    it: each 40 s of simulated time the scene starts again from its spawn."""
+    from levelk_sumo.envs.merge_env import LevelKMergeEnv
+    from levelk_sumo.sim.physics import CarArrays, DriverArrays, advance_scene, new_yield_state
+
+    env = LevelKMergeEnv(config)
+    env.reset(seed=seed)
+    start, n = env.state.copy(), len(env.state.x)
+    rng = np.random.default_rng(seed)
+    steps = n_decisions * config.decision_period
+    restart = int(round(40.0 / config.sim_step))
+    draws = rng.random((restart, n)) < env.cooperation
+    idm, lanes_table, params = env.idm.as_tuple(), env._lane_table, env._step_params
+    movable, eta = env.movable, env.eta_percept
+    elapsed = 0.0
+    done = 0
+    while done < steps:
+        s = start.copy()
+        cars = CarArrays(s.x, s.y, s.vx, s.vy, s.heading, s.steering, env.lanes.copy(), env.target_lanes.copy())
+        intruder, kept = new_yield_state(n)
+        chunk = min(restart, steps - done)
+        t0 = time.perf_counter()
+        for k in range(chunk):
+            advance_scene(cars, idm, DriverArrays(eta, movable, draws[k], intruder, kept), lanes_table, params)
+        elapsed += time.perf_counter() - t0
+        done += chunk
+    env.close()
+    return {"decisions_per_s": n_decisions / elapsed, "us_per_step": 1e6 * elapsed / steps, "n_cars": n}
+
+
 def bench_round(config: EnvConfig, level5: EnvConfig, policies: dict, n_decisions: int, seed: int,
                 sumo_traffic: bool = True) -> dict[str, Any]:
-    env, limit = env_and_limit(config, n_decisions, seed)
+    synced, limit = env_and_limit(config, n_decisions, seed)
+    env = measure_env(config, n_decisions, seed=seed)  # on demand: nothing reads SUMO, so it is never started
+    kernel = measure_kernel_limit(config, n_decisions, seed)
     l5 = measure_env(level5, n_decisions, seed=seed, background_policies=policies)
     masked = measure_env(with_mask(config), n_decisions, seed=seed)
     l5_masked = measure_env(level5, n_decisions, seed=seed,
                             background_policies={lv: dataclasses.replace(p, masked=True) for lv, p in policies.items()})
     out = {
         "env_decisions_per_s": env["decisions_per_s"],
+        "synced_decisions_per_s": synced["decisions_per_s"],
+        "on_demand_to_synced": env["decisions_per_s"] / synced["decisions_per_s"],
+        "kernel_decisions_per_s": kernel["decisions_per_s"],
+        "kernel_us_per_step": kernel["us_per_step"],
+        "kernel_share": env["decisions_per_s"] / kernel["decisions_per_s"],
         "limit_decisions_per_s": n_decisions / limit["wall_s"],  # the same decisions, SUMO work only
         "steps": limit["n_steps"],
         "resets": env["episodes"],
-        "ratio": limit["wall_s"] / env["wall_s"],
+        "ratio": limit["wall_s"] / synced["wall_s"],  # the synced env against SUMO replaying its calls
         "level5_decisions_per_s": l5["decisions_per_s"],
         "level5_ratio": l5["decisions_per_s"] / env["decisions_per_s"],
         "masked_decisions_per_s": masked["decisions_per_s"],
@@ -136,7 +177,8 @@ def level5_policies(level5: EnvConfig, store_root: str | Path | None) -> tuple[d
 
 
 def run_bench(config: EnvConfig, n_decisions: int = 2000, rounds: int = 3, seed: int = 0, training: bool = True,
-              train_envs: int = 2, store_root: str | Path | None = None, sumo_traffic: bool = True) -> dict[str, Any]:
+              train_envs: int = 2, store_root: str | Path | None = None, sumo_traffic: bool = True,
+              training_rounds: int = 3) -> dict[str, Any]:
     """Decisions/s of the level-0 env, its SUMO limit and the level-5 env (with the policies of
     ``store_root`` where it has them), of the SUMO-traffic env and its SUMO limit (unless
     ``sumo_traffic`` is False), and optionally the training throughput in env steps/s."""
@@ -163,10 +205,21 @@ def run_bench(config: EnvConfig, n_decisions: int = 2000, rounds: int = 3, seed:
         "synthetic_jam": measure_sumo_limit(n_cars=n_cars, n_steps=2000, seed=seed),
         "lateral_resolution": config.sumo.lateral_resolution,
     }
-    if training:
-        result["training"] = measure_training_throughput(n_envs=train_envs)
-        result["training_overlapped"] = measure_training_throughput(n_envs=train_envs, overlap_updates=True)
+    if training:  # today's path (every pose pushed into SUMO) and the new one, interleaved
+        today, new = [], []
+        for _ in range(training_rounds):
+            today.append(measure_training_throughput(n_envs=train_envs, sumo_sync="always"))
+            new.append(measure_training_throughput(n_envs=train_envs))
+        result["training_synced"] = _median_run(today)
+        result["training"] = _median_run(new)
+        result["training_ratios"] = [n["steps_per_s"] / t["steps_per_s"] for t, n in zip(today, new)]
+        result["training_ratio"] = statistics.median(result["training_ratios"])
     return result
+
+
+def _median_run(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The run of median throughput (the first of the two middle ones)."""
+    return sorted(runs, key=lambda r: r["steps_per_s"])[(len(runs) - 1) // 2]
 
 
 def _shipped_text(result: dict[str, Any]) -> str:
@@ -185,9 +238,29 @@ def format_bench(result: dict[str, Any]) -> str:
         f"cars: {result['n_cars']} level-0 + ego + blocked car; {result['decisions']} decisions of "
         f"{result['decision_period']} SUMO steps per measurement; random ego actions, resets included; "
         f"{len(rounds)} interleaved rounds, medians:",
-        f"env (level-0 traffic):            {m['env_decisions_per_s']:8.1f} decisions/s",
-        f"SUMO limit (same cars and poses): {m['limit_decisions_per_s']:8.1f} decisions/s  (SUMO replaying the env's own calls)",
-        f"ratio env / SUMO limit:           {m['ratio']:8.3f}   (rounds: {ratios})",
+    ]
+    if "synced_decisions_per_s" in m:
+        sync_ratios = ", ".join(f"{r['on_demand_to_synced']:.2f}" for r in rounds)
+        share = ", ".join(f"{r['kernel_share']:.3f}" for r in rounds)
+        rows += [
+            f"env (level-0 traffic), SUMO on demand: {m['env_decisions_per_s']:8.1f} decisions/s   (nothing reads SUMO: "
+            f"the project's kernels alone)",
+            f"env synced (every pose into SUMO):     {m['synced_decisions_per_s']:8.1f} decisions/s   (a window, a recording)",
+            f"  on demand / synced:                  {m['on_demand_to_synced']:8.2f} x   (rounds: {sync_ratios})",
+            f"kernel limit (the compiled step alone, same cars): {m['kernel_decisions_per_s']:8.1f} decisions/s "
+            f"({m['kernel_us_per_step']:.1f} µs a step)",
+            f"  env on demand / kernel limit:        {m['kernel_share']:8.3f}   (rounds: {share})",
+            f"SUMO limit (same cars and poses):      {m['limit_decisions_per_s']:8.1f} decisions/s  (SUMO replaying the "
+            f"synced env's own calls)",
+            f"  synced env / SUMO limit:             {m['ratio']:8.3f}   (rounds: {ratios})",
+        ]
+    else:  # a result from before SUMO followed on demand
+        rows += [
+            f"env (level-0 traffic):            {m['env_decisions_per_s']:8.1f} decisions/s",
+            f"SUMO limit (same cars and poses): {m['limit_decisions_per_s']:8.1f} decisions/s  (SUMO replaying the env's own calls)",
+            f"ratio env / SUMO limit:           {m['ratio']:8.3f}   (rounds: {ratios})",
+        ]
+    rows += [
         f"level-5 environment:              {m['level5_decisions_per_s']:8.1f} decisions/s = {m['level5_ratio']:.3f} x the level-0 env"
         f"   (levels {result['levels_learned_in_level5']} learned, {_shipped_text(result)}; rounds: {l5_ratios})",
         f"(SUMO alone, straight-line jam:   {result['synthetic_jam']['decisions_per_s']:8.1f} decisions/s)",
@@ -218,7 +291,16 @@ def format_bench(result: dict[str, Any]) -> str:
             f"  ratio env / SUMO limit:         {m['sumo_ratio']:8.3f}   (target >= 0.7; rounds: {sumo_ratios}; "
             f"on CPU time {m['sumo_ratio_cpu']:.3f})",
         ]
-    if "training" in result:
+    if "training_synced" in result:
+        t, old_path = result["training"], result["training_synced"]
+        train_ratios = ", ".join(f"{r:.2f}" for r in result["training_ratios"])
+        rows += [
+            f"training throughput (LevelKDQN learning, {t['n_envs']} env processes, U{{10..50}} cars, {t['steps']} steps):",
+            f"  envs synced with SUMO (the path before): {old_path['steps_per_s']:7.1f} env steps/s",
+            f"  the training path now:                   {t['steps_per_s']:7.1f} env steps/s = {result['training_ratio']:.2f} x"
+            f"   (rounds: {train_ratios})",
+        ]
+    elif "training" in result:
         t = result["training"]
         rows.append(f"training throughput (LevelKDQN learning, {t['n_envs']} env processes, U{{10..50}} cars): "
                     f"{t['steps_per_s']:7.1f} env steps/s over {t['steps']} steps")

@@ -147,9 +147,10 @@ def git_revision() -> str:
 class _EnvFactory:
     """Picklable constructor of one training env (runs inside its own process)."""
 
-    def __init__(self, env_config: EnvConfig, store_root: str):
+    def __init__(self, env_config: EnvConfig, store_root: str, sumo_sync: str = "on_demand"):
         self.env_config = env_config
         self.store_root = store_root
+        self.sumo_sync = sumo_sync
 
     def __call__(self):
         import torch
@@ -158,7 +159,8 @@ class _EnvFactory:
         from levelk_sumo.envs.merge_env import LevelKMergeEnv
 
         torch.set_num_threads(1)
-        return Monitor(LevelKMergeEnv(self.env_config, background_policies=load_background_policies(self.env_config, self.store_root)))
+        background = load_background_policies(self.env_config, self.store_root)
+        return Monitor(LevelKMergeEnv(self.env_config, background_policies=background, sumo_sync=self.sumo_sync))
 
 
 def stand_in_policies(env_config: EnvConfig, seed: int = 0) -> dict[int, Any]:
@@ -180,10 +182,12 @@ def stand_in_policies(env_config: EnvConfig, seed: int = 0) -> dict[int, Any]:
     return policies
 
 
-def make_vec_env(env_config: EnvConfig, n_envs: int, seed: int, store_root: str | Path | None = None):
+def make_vec_env(env_config: EnvConfig, n_envs: int, seed: int, store_root: str | Path | None = None,
+                 sumo_sync: str = "on_demand"):
+    """``n_envs`` training envs, one process each (``sumo_sync``: the envs', see LevelKMergeEnv)."""
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
-    factory = _EnvFactory(env_config, str(store_root) if store_root else None)
+    factory = _EnvFactory(env_config, str(store_root) if store_root else None, sumo_sync)
     vec = SubprocVecEnv([factory] * n_envs, start_method="spawn")
     vec.seed(seed)
     return vec
@@ -666,8 +670,9 @@ def _resume_count(checkpoint: Checkpoint) -> int:
 
 
 def measure_training_throughput(n_envs: int = 2, timesteps: int = 4_000, learning_starts: int = 1_000, seed: int = 0,
-                                overlap_updates: bool = False) -> dict:
-    """Env interactions per second while LevelKDQN learns (after ``learning_starts``), for ``make bench``."""
+                                overlap_updates: bool = False, sumo_sync: str = "on_demand") -> dict:
+    """Env interactions per second while LevelKDQN learns (after ``learning_starts``), for ``make bench``
+    (``sumo_sync="always"``: the training envs push every pose into SUMO, the path before SUMO followed on demand)."""
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -676,7 +681,7 @@ def measure_training_throughput(n_envs: int = 2, timesteps: int = 4_000, learnin
                          agent=dataclasses.replace(AgentParams(), learning_starts=learning_starts, buffer_size=50_000,
                                                    overlap_updates=overlap_updates))
     env_config = level_env_config(config)
-    vec_env = make_vec_env(env_config, n_envs, seed)
+    vec_env = make_vec_env(env_config, n_envs, seed, sumo_sync=sumo_sync)
     marks: dict[str, float] = {}
 
     class Clock(BaseCallback):

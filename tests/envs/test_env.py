@@ -306,10 +306,18 @@ def test_missing_sumo_binary_is_reported(monkeypatch):
         raise SumoNotFoundError("SUMO binary 'sumo' not found; install it with `make install`")
 
     monkeypatch.setattr(bridge, "sumo_binary", missing)
-    env = LevelKMergeEnv(config())
+    env = LevelKMergeEnv(config(), sumo_sync="always")
     try:
         with pytest.raises(SumoNotFoundError, match="make install"):
             env.reset(seed=0)
+    finally:
+        env.close()
+    env = LevelKMergeEnv(config())  # on demand: paper traffic needs SUMO only once something reads it
+    try:
+        env.reset(seed=0)
+        env.step(0)
+        with pytest.raises(SumoNotFoundError, match="make install"):
+            env.bridge
     finally:
         env.close()
 

@@ -21,13 +21,17 @@ def test_bench_round_replays_the_envs_own_sumo_work():
     r = result["rounds"][0]
     assert r["steps"] >= 20  # the replay ran the env's SUMO steps (up to 5 per decision)
     assert r["ratio"] > 0 and r["level5_ratio"] > 0
+    # the env on demand beside the synced one, and the compiled step alone, in the same round
+    assert r["synced_decisions_per_s"] > 0 and r["on_demand_to_synced"] > 0
+    assert r["kernel_decisions_per_s"] > 0 and 0 < r["kernel_share"] and r["kernel_us_per_step"] > 0
     assert result["levels_learned_in_level5"] == [1, 2, 3, 4, 5]
     assert result["levels_shipped_in_level5"] == []
     assert r["mask_ratio"] > 0 and r["level5_mask_ratio"] > 0  # the safety layer's cost, in the same round
     assert 0 < r["mask_share"] < 1 and 0 < r["level5_mask_share"] < 1  # the mask's own time, timed per call
     assert r["mask_us_per_decision"] > 0 and r["level5_mask_us_per_decision"] > 0
     text = format_bench(result)
-    assert "ratio env / SUMO limit" in text and "[1, 2, 3, 4, 5] untrained stand-ins" in text
+    assert "synced env / SUMO limit" in text and "[1, 2, 3, 4, 5] untrained stand-ins" in text
+    assert "on demand / synced" in text and "env on demand / kernel limit" in text
     # the SUMO-traffic env and its limit in the same run
     assert r["sumo_ratio"] > 0 and r["sumo_to_paper"] > 0 and r["sumo_limit_decisions_per_s"] > 0
     assert "SUMO-traffic env" in text and "its SUMO limit (same traffic, same moveToXY calls)" in text
