@@ -182,6 +182,32 @@ class SumoTrafficParams:
     partial_intrusions: str = "ghost"  # see PARTIAL_INTRUSIONS
 
 
+#: Where a car the project drives turns (docs/model.md section 13): about its body centre (the
+#: reproduction, v0) or about its rear axle, half a wheelbase behind the centre (a kinematic bicycle).
+REFERENCE_POINTS = ("centre", "rear_axle")
+#: What counts as a collision under SUMO traffic: the rotated footprints, with SUMO's own reports added
+#: (``footprint_or_sumo``, v0), or the footprints alone, SUMO's reports a cross-check counted apart (``footprint``).
+COLLISION_GEOMETRIES = ("footprint_or_sumo", "footprint")
+
+
+@dataclass(frozen=True)
+class PhysicsParams:
+    """Physical traffic (beyond the paper; docs/model.md section 13).  Every default is the
+    reproduction's model (``Merge-v0``); ``Merge-v1`` sets them all (:data:`ENV_VERSIONS`)."""
+
+    reference_point: str = "centre"  # see REFERENCE_POINTS; the position (x, y) is the body centre in both
+    # m: None draws the scene as v0 (only overlapping rotated footprints redrawn); a number redraws every car
+    # closer than this to another one, in the rotated footprint and, under SUMO traffic, in SUMO's lane box
+    spawn_clearance: float | None = None
+    # learned background cars hold their lateral position instead of a lateral move whose footprint, predicted
+    # lateral_guard_horizon ahead at constant velocities, would overlap a car beside them
+    lateral_guard: bool = False
+    lateral_guard_horizon: float = 1.5  # s
+    # level-0 cars of paper traffic brake, whatever their c, for a car whose body already covers their own path
+    brake_for_bodies: bool = False
+    collision_geometry: str = "footprint_or_sumo"  # see COLLISION_GEOMETRIES
+
+
 SAFETY_MODES = ("none", "mask")
 NEIGHBOUR_FRONTS = ("constant", "idm")
 #: What the safety layer allows when it predicts contact for every action (docs/model.md section 12).
@@ -228,7 +254,7 @@ SECTION_FIELDS_ADDED_AT_DEFAULT = {"safety": ("neighbour_front", "fallback", "co
 #: Fields added to EnvConfig after results were recorded whose defaults are the behaviour from before
 #: them: at their defaults they are left out of a config's identity (the hashes that name result files
 #: and matrix cells), so that adding them renamed no recorded result.
-ADDED_AT_DEFAULT = ("safety",)
+ADDED_AT_DEFAULT = ("safety", "physics")
 
 
 @dataclass(frozen=True)
@@ -264,6 +290,7 @@ class EnvConfig:
     background_collisions: str = "pass"
     sumo: SumoTrafficParams = field(default_factory=SumoTrafficParams)
     safety: SafetyParams = field(default_factory=SafetyParams)  # the safety layer; default: none (the shipped levels)
+    physics: PhysicsParams = field(default_factory=PhysicsParams)  # physical traffic; default: the reproduction's
 
     def driver_params(self) -> DriverParams:
         if self.driver_set == "custom":
@@ -311,6 +338,17 @@ class EnvConfig:
             raise ConfigError(f"safety.continuation must be one of {list(CONTINUATIONS)}, got {s.continuation!r}")
         if min(s.margin_long, s.margin_lat, s.neighbour_accel, s.follower_reaction) < 0:
             raise ConfigError("safety.margin_long, margin_lat, neighbour_accel and follower_reaction must be >= 0")
+        ph = self.physics
+        if ph.reference_point not in REFERENCE_POINTS:
+            raise ConfigError(f"physics.reference_point must be one of {list(REFERENCE_POINTS)}, got {ph.reference_point!r}")
+        if ph.collision_geometry not in COLLISION_GEOMETRIES:
+            raise ConfigError(f"physics.collision_geometry must be one of {list(COLLISION_GEOMETRIES)}, "
+                              f"got {ph.collision_geometry!r}")
+        if ph.spawn_clearance is not None and not 0 <= ph.spawn_clearance < self.scene.gap[0]:
+            raise ConfigError(f"physics.spawn_clearance must be None or in [0, scene.gap low = {self.scene.gap[0]}) m, "
+                              f"got {ph.spawn_clearance}")
+        if not ph.lateral_guard_horizon > 0:
+            raise ConfigError(f"physics.lateral_guard_horizon must be > 0 s, got {ph.lateral_guard_horizon}")
         if len(self.action_speeds) != 3:
             raise ConfigError(f"action_speeds must hold 3 desired speeds (6 actions), got {self.action_speeds}")
         if self.decision_period < 1 or self.sim_step <= 0:
@@ -323,6 +361,32 @@ class EnvConfig:
             if isinstance(rng, tuple) and len(rng) == 2 and rng[0] > rng[1]:
                 raise ConfigError(f"scene.{name}: low {rng[0]} is above high {rng[1]}")
         return self
+
+
+def rear_offset(config: "EnvConfig") -> float:
+    """How far behind a car's centre the point it turns about lies (m): 0, or half a wheelbase (rear axle)."""
+    return 0.5 * config.vehicle.wheelbase if config.physics.reference_point == "rear_axle" else 0.0
+
+
+#: The env versions (``levelk_sumo/Merge-vN``, ``KeepLane-vN``): the fields each sets on top of EnvConfig's
+#: defaults, before the user's config.  v0: the paper's reproduction; v1: physical traffic in SUMO's traffic.
+ENV_VERSIONS: dict[int, dict[str, Any]] = {
+    0: {},
+    1: {"traffic": "sumo", "physics": {"reference_point": "rear_axle", "spawn_clearance": 0.3, "lateral_guard": True,
+                                       "collision_geometry": "footprint"}},
+}
+
+
+def versioned_config(version: int, config: "EnvConfig | Mapping[str, Any] | None" = None) -> "EnvConfig":
+    """The EnvConfig of env version ``version`` with ``config`` (a mapping of fields) on top; an
+    EnvConfig passes as it is (it is already resolved)."""
+    if version not in ENV_VERSIONS:
+        raise ConfigError(f"unknown env version {version}; versions: {sorted(ENV_VERSIONS)}")
+    if isinstance(config, EnvConfig):
+        return config.validate()
+    if config is not None and not isinstance(config, Mapping):
+        raise ConfigError(f"config must be an EnvConfig or a mapping, got {type(config).__name__}")
+    return from_dict(EnvConfig, _merge(ENV_VERSIONS[version], config or {})).validate()
 
 
 # ----------------------------------------------------------------------------- loading

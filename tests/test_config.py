@@ -86,7 +86,7 @@ def test_paper_traffic_hashes_as_before_the_sumo_fields():
 
     paper = identity_dict(EnvConfig())
     assert {"traffic", "background_collisions", "sumo"}.isdisjoint(paper)
-    added = ("traffic", "background_collisions", "sumo", "safety")  # the safety layer's fields too, at their defaults
+    added = ("traffic", "background_collisions", "sumo", "safety", "physics")  # later sections too, at their defaults
     assert paper == {k: v for k, v in to_dict(EnvConfig()).items() if k not in added}
     sumo = identity_dict(load_config(EnvConfig, None, {"traffic": "sumo", "background_collisions": "stop"}))
     assert sumo["traffic"] == "sumo" and sumo["background_collisions"] == "stop" and "sumo" in sumo

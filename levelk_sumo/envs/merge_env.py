@@ -33,7 +33,7 @@ from levelk_sumo.sumo import scenarios
 from levelk_sumo.sumo import traffic as sumo_traffic
 from levelk_sumo.sim.collision import collisions_with, touching_pairs
 from levelk_sumo.sim.intrusion import ghost_boxes
-from levelk_sumo.config import EnvConfig, from_dict, identity_dict, to_dict
+from levelk_sumo.config import EnvConfig, from_dict, identity_dict, rear_offset, to_dict
 from levelk_sumo.sim.drivers import IdmArrays, mobil_lane_choice, sample_idm_arrays
 from levelk_sumo.sim.dynamics import VehicleArrays
 from levelk_sumo.sim.physics import CarArrays, DriverArrays, advance_scene, lane_table, new_yield_state, step_params
@@ -116,13 +116,16 @@ class LevelKMergeEnv(gym.Env):
         self._lane_centres = np.asarray(self.road.lane_centres_y, dtype=np.float64)
         self._lane_low = self._lane_centres - self.road.lane_width / 2
         self._lane_high = self._lane_centres + self.road.lane_width / 2
-        veh = self.config.vehicle
+        veh, physics = self.config.vehicle, self.config.physics
         self._lane_table = lane_table(self._lane_low, self._lane_high, self._lane_centres)
         self._step_params = step_params(
             kp=veh.kp_lat, kd=veh.kd_lat, max_brake=veh.max_brake, dt=self.config.sim_step, wheelbase=veh.wheelbase,
             max_steering=veh.max_steering, max_steering_rate=veh.max_steering_rate,
             max_heading=veh.max_lane_change_heading, settle_factor=veh.settle_factor, length=veh.length, width=veh.width,
             y_min=self.road.y_min, lane_width=self.road.lane_width, redraw_each_step=self.config.yield_redraw_each_step,
+            rear_offset=rear_offset(self.config),
+            guard_steps=int(round(physics.lateral_guard_horizon / self.config.sim_step)) if physics.lateral_guard else 0,
+            brake_for_bodies=physics.brake_for_bodies,
         )
         self.sumo_traffic = self.config.traffic == "sumo"
         if self.sumo_traffic:
@@ -279,6 +282,8 @@ class LevelKMergeEnv(gym.Env):
     def _derive_driver_masks(self) -> None:
         self.movable = (self.driver != STATIC) & ~self.wrecked
         self.rule_based = self.driver == RULE_BASED
+        # the lateral guard holds learned background cars' lateral moves into a car beside them
+        self.guarded = (self.driver > RULE_BASED) & self.config.physics.lateral_guard
         # traffic: sumo: SUMO drives the level-0 background cars and holds the blocked car; the project
         # moves the others (the ego, learned cars) and places them in SUMO
         background = np.arange(len(self.driver)) >= FIRST_BACKGROUND
@@ -504,7 +509,7 @@ class LevelKMergeEnv(gym.Env):
         advance_scene(
             CarArrays(s.x, s.y, s.vx, s.vy, s.heading, s.steering, self.lanes, self.target_lanes),
             self.idm.as_tuple(),
-            DriverArrays(self.eta_percept, movable, yields, self.yield_intruder, self.yield_kept),
+            DriverArrays(self.eta_percept, movable, yields, self.yield_intruder, self.yield_kept, self.guarded),
             self._lane_table,
             self._step_params,
         )

@@ -104,7 +104,7 @@ def measure_kernel_limit(config: EnvConfig, n_decisions: int, seed: int) -> dict
         chunk = min(restart, steps - done)
         t0 = time.perf_counter()
         for k in range(chunk):
-            advance_scene(cars, idm, DriverArrays(eta, movable, draws[k], intruder, kept), lanes_table, params)
+            advance_scene(cars, idm, DriverArrays(eta, movable, draws[k], intruder, kept, env.guarded), lanes_table, params)
         elapsed += time.perf_counter() - t0
         done += chunk
     env.close()

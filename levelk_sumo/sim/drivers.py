@@ -112,7 +112,7 @@ def lane_neighbours(x, lanes, i, lane, skip):
 
 
 @njit(cache=True)
-def leader_candidates(x, y, heading, lanes, target_lanes, lane_low, lane_high, eta_percept, length, width):
+def leader_candidates(x, y, heading, lanes, target_lanes, lane_low, lane_high, eta_percept, length, width, bodies=False):
     """(lane leader, intruder) of each car (NO_CAR if none).
 
     Lane leader: the nearest car ahead (larger x) in the same lane (by centre) or in the lane
@@ -122,6 +122,8 @@ def leader_candidates(x, y, heading, lanes, target_lanes, lane_low, lane_high, e
     lane by more than ``eta_percept[i]``, m; negative margins perceive cars before they cross
     the line) if nearer than the lane leader.  ``lane_low`` and ``lane_high``: each lane's
     borders (m), indexed by lane; ``length``, ``width`` in m.  Equal distances: the lower index.
+    ``bodies`` (``physics.brake_for_bodies``): a car of a neighbouring lane whose body already covers
+    part of car i's own width (their lateral extents overlap) counts as a lane leader, whoever yields.
     """
     n = x.shape[0]
     half = np.empty(n)
@@ -137,7 +139,7 @@ def leader_candidates(x, y, heading, lanes, target_lanes, lane_low, lane_high, e
             if j == i or dx <= 0.0 or dx >= best:
                 continue
             lj = lanes[j]
-            if lj == li or lj == target_lanes[i]:
+            if lj == li or lj == target_lanes[i] or (bodies and abs(y[j] - y[i]) < half[i] + half[j]):
                 best, leader[i] = dx, j
             elif dx < best_intruder:
                 if lj == li - 1:

@@ -53,14 +53,21 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
 
 @njit(cache=True)
 def integrate_car(x, y, vx, vy, phi, delta, a_lon, a_lat, dt, wheelbase, max_steering, max_steering_rate, max_heading,
-                  lateral_error, settle_factor):
+                  lateral_error, settle_factor, rear_offset):
     """One car's step of :func:`integrate`: its new ``(x, y, vx, vy, heading, steering)``.
 
     The one place the kinematics are written: :func:`integrate` runs it for every car of a
     scene, the safety layer (:mod:`levelk_sumo.sim.safety`) for predicted trajectories.
+    ``(x, y)`` is the body centre.  ``rear_offset`` (m): 0 moves the centre along the heading (the car
+    turns about its centre, the reproduction's model); ``d > 0`` moves the point ``d`` behind the
+    centre along the heading, the car turning about it (a kinematic bicycle's rear axle at
+    ``d = wheelbase / 2``), and ``(vx, vy)`` is that point's velocity.
     """
     step = max_steering_rate * dt
     settle = 2.0 * settle_factor * np.tan(max_steering) / wheelbase
+    if rear_offset > 0.0:  # the reference point behind the centre
+        x -= rear_offset * np.cos(phi)
+        y -= rear_offset * np.sin(phi)
     x += vx * dt
     y += vy * dt
     speed = max(np.hypot(vx, vy) + a_lon * dt, 0.0)
@@ -75,12 +82,15 @@ def integrate_car(x, y, vx, vy, phi, delta, a_lon, a_lat, dt, wheelbase, max_ste
         wanted_delta = np.arctan(np.copysign(yaw_rate, error) * wheelbase / speed)
         delta = min(max(wanted_delta, max(delta - step, -max_steering)), min(delta + step, max_steering))
         phi = phi + speed * np.tan(delta) / wheelbase * dt
+    if rear_offset > 0.0:  # back to the centre, ahead of the reference point along the new heading
+        x += rear_offset * np.cos(phi)
+        y += rear_offset * np.sin(phi)
     return x, y, speed * np.cos(phi), speed * np.sin(phi), phi, delta
 
 
 @njit(cache=True)
 def integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_steering, max_steering_rate, max_heading,
-              lateral_error, settle_factor):
+              lateral_error, settle_factor, rear_offset):
     """Advance every car one step ``dt`` (s), in place.
 
     Positions use the velocities before the update (explicit Euler, eqs. 4-5).  ``a_lon``
@@ -97,12 +107,13 @@ def integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_
     the target: at most ``sqrt(2 settle_factor tan(max_steering) |error| / L)``, from which the
     bicycle turns parallel again within the remaining offset (v cancels: the lateral travel while
     turning back at yaw rate ``f v tan(max_steering) / L`` is ``phi^2 L / (2 f tan(max_steering))``).
-    ``settle_factor`` 0 disables the bound.  Each car's step is :func:`integrate_car`.
+    ``settle_factor`` 0 disables the bound.  ``rear_offset`` (m): the point the car turns about, behind
+    its centre (0: the centre).  Each car's step is :func:`integrate_car`.
     """
     for i in range(x.shape[0]):
         x[i], y[i], vx[i], vy[i], heading[i], steering[i] = integrate_car(
             x[i], y[i], vx[i], vy[i], heading[i], steering[i], a_lon[i], a_lat[i], dt, wheelbase, max_steering,
-            max_steering_rate, max_heading, lateral_error[i], settle_factor)
+            max_steering_rate, max_heading, lateral_error[i], settle_factor, rear_offset)
 
 
 def step_kinematics(
@@ -116,17 +127,19 @@ def step_kinematics(
     max_heading: float = 0.4,
     lateral_error: np.ndarray | None = None,
     settle_factor: float = 0.0,
+    rear_offset: float = 0.0,
 ) -> VehicleArrays:
     """Advance ``state`` one step in place (see :func:`integrate`) and return it.
 
-    Without ``lateral_error`` (m, target centre minus y) no settling bound applies."""
+    Without ``lateral_error`` (m, target centre minus y) no settling bound applies; ``rear_offset``
+    (m): the point the cars turn about, behind their centres."""
     if lateral_error is None:
         lateral_error, settle_factor = np.zeros(state.x.shape[0]), 0.0
     integrate(
         state.x, state.y, state.vx, state.vy, state.heading, state.steering,
         np.asarray(a_lon, dtype=np.float64), np.asarray(a_lat, dtype=np.float64),
         float(dt), float(wheelbase), float(max_steering), float(max_steering_rate), float(max_heading),
-        np.asarray(lateral_error, dtype=np.float64), float(settle_factor),
+        np.asarray(lateral_error, dtype=np.float64), float(settle_factor), float(rear_offset),
     )
     return state
 

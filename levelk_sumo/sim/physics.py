@@ -19,6 +19,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from levelk_sumo.sim.collision import boxes_overlap
 from levelk_sumo.sim.drivers import NO_CAR, IdmTuple, idm_scalar, leader_candidates, pick_leaders
 from levelk_sumo.sim.dynamics import integrate, pd_lateral_accel
 
@@ -55,6 +56,7 @@ class DriverArrays(NamedTuple):
     draws: np.ndarray  # bool, this step's Bernoulli(c) draws, one per car
     intruder: np.ndarray  # int64, in/out: car index, NO_CAR if none
     yielding: np.ndarray  # bool, in/out: the decision in force (kept for ``intruder`` unless redrawn each step)
+    guarded: np.ndarray  # bool, the lateral guard holds this car's lateral moves into a car beside it (physics.lateral_guard)
 
 
 #: One record per lane (m), indexed by lane: its lower and upper border and its centre.
@@ -77,7 +79,13 @@ STEP_PARAMS_DTYPE = np.dtype([
     ("y_min", np.float64),  # m, lower edge of the road (lane k spans y_min + [k, k + 1) lane_width)
     ("lane_width", np.float64),  # m
     ("redraw_each_step", np.bool_),  # True: a yield draw every step; False: one per intruder
+    ("rear_offset", np.float64),  # m, the point the cars turn about, behind their centres (0: the centre)
+    ("guard_steps", np.int64),  # steps of dt the lateral guard looks ahead (0: no guard)
+    ("brake_for_bodies", np.bool_),  # every car brakes for a car whose body already covers its own width
 ])
+#: Fields of :data:`STEP_PARAMS_DTYPE` that :func:`step_params` may leave out, and their values then
+#: (the reproduction's model).
+OPTIONAL_STEP_PARAMS = {"rear_offset": 0.0, "guard_steps": 0, "brake_for_bodies": False}
 
 
 def lane_table(lane_low: np.ndarray, lane_high: np.ndarray, lane_centres: np.ndarray) -> np.ndarray:
@@ -88,12 +96,14 @@ def lane_table(lane_low: np.ndarray, lane_high: np.ndarray, lane_centres: np.nda
 
 
 def step_params(**values: float | bool) -> np.ndarray:
-    """A record array of shape (1,) of :data:`STEP_PARAMS_DTYPE`; every field by name."""
+    """A record array of shape (1,) of :data:`STEP_PARAMS_DTYPE`; every field by name (those of
+    :data:`OPTIONAL_STEP_PARAMS` may be left out)."""
     names = set(STEP_PARAMS_DTYPE.names)
-    if set(values) != names:
-        raise TypeError(f"step_params: missing {sorted(names - set(values))}, unknown {sorted(set(values) - names)}")
+    required = names - set(OPTIONAL_STEP_PARAMS)
+    if not required <= set(values) <= names:
+        raise TypeError(f"step_params: missing {sorted(required - set(values))}, unknown {sorted(set(values) - names)}")
     params = np.zeros(1, dtype=STEP_PARAMS_DTYPE)
-    for name, value in values.items():
+    for name, value in {**OPTIONAL_STEP_PARAMS, **values}.items():
         params[name] = value
     return params
 
@@ -101,6 +111,29 @@ def step_params(**values: float | bool) -> np.ndarray:
 def new_yield_state(n: int) -> tuple[np.ndarray, np.ndarray]:
     """(intruder, yielding) of ``n`` cars that face no intruder yet (start of an episode)."""
     return np.full(n, NO_CAR, dtype=np.int64), np.zeros(n, dtype=np.bool_)
+
+
+@njit(cache=True)
+def lateral_move_blocked(i, x, y, vx, vy, heading, n_steps, dt, length, width):
+    """Would car i's lateral move bring its footprint onto a car beside it within ``n_steps`` steps of
+    ``dt`` (s)?  Every car is predicted at its constant velocity (m/s) and heading; a contact counts
+    if car i's footprint, moving so, overlaps car j's at some step while the same footprint moved
+    along the road only (its lateral position held) does not: a contact the lateral move makes."""
+    reach = np.sqrt(length * length + width * width)
+    for j in range(x.shape[0]):
+        if j == i:
+            continue
+        horizon = n_steps * dt
+        if abs(x[j] - x[i]) > reach + (abs(vx[i]) + abs(vx[j])) * horizon or \
+                abs(y[j] - y[i]) > reach + (abs(vy[i]) + abs(vy[j])) * horizon:
+            continue
+        for k in range(1, n_steps + 1):
+            t = k * dt
+            xi, xj, yj = x[i] + vx[i] * t, x[j] + vx[j] * t, y[j] + vy[j] * t
+            if boxes_overlap(xi, y[i] + vy[i] * t, heading[i], xj, yj, heading[j], length, width) and \
+                    not boxes_overlap(xi, y[i], heading[i], xj, yj, heading[j], length, width):
+                return True
+    return False
 
 
 @njit  # not cached: numba's cache would not notice edits to the kernels it inlines from other modules
@@ -119,7 +152,8 @@ def advance_scene(cars, idm, drivers, lanes_table, params):
     lane_centres = lanes_table.centre
     n = x.shape[0]
     lane_leader, intruder = leader_candidates(
-        x, y, cars.heading, lanes, target_lanes, lanes_table.low, lanes_table.high, drivers.eta_percept, p.length, p.width
+        x, y, cars.heading, lanes, target_lanes, lanes_table.low, lanes_table.high, drivers.eta_percept, p.length, p.width,
+        p.brake_for_bodies,
     )
     draws, kept, last = drivers.draws, drivers.yielding, drivers.intruder
     for i in range(n):
@@ -141,10 +175,14 @@ def advance_scene(cars, idm, drivers, lanes_table, params):
             a = idm_scalar(vx[i], idm.v_des[i], idm.time_headway[i], idm.s_min[i], idm.a_max[i], idm.d_cmf[i], idm.delta[i],
                            x[j] - x[i] - p.length, vx[j], True)
         a_lon[i] = max(a, -p.max_brake)
-        a_lat[i] = pd_lateral_accel(y[i], vy[i], lane_centres[target_lanes[i]], p.kp, p.kd)
-        lateral_error[i] = lane_centres[target_lanes[i]] - y[i]
+        if p.guard_steps > 0 and drivers.guarded[i] and lateral_move_blocked(i, x, y, vx, vy, cars.heading, p.guard_steps,
+                                                                              p.dt, p.length, p.width):
+            a_lat[i] = pd_lateral_accel(y[i], vy[i], y[i], p.kp, p.kd)  # hold the lateral position: damp vy
+        else:
+            a_lat[i] = pd_lateral_accel(y[i], vy[i], lane_centres[target_lanes[i]], p.kp, p.kd)
+            lateral_error[i] = lane_centres[target_lanes[i]] - y[i]
     integrate(x, y, vx, vy, cars.heading, cars.steering, a_lon, a_lat, p.dt, p.wheelbase, p.max_steering,
-              p.max_steering_rate, p.max_heading, lateral_error, p.settle_factor)
+              p.max_steering_rate, p.max_heading, lateral_error, p.settle_factor, p.rear_offset)
     n_lanes = lane_centres.shape[0]
     for i in range(n):
         lane = int(np.floor((y[i] - p.y_min) / p.lane_width))

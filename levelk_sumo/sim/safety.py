@@ -43,7 +43,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from levelk_sumo.config import EnvConfig
+from levelk_sumo.config import EnvConfig, rear_offset
 from levelk_sumo.sim.drivers import idm_scalar, lateral_half_extent
 from levelk_sumo.sim.dynamics import integrate_car, pd_lateral_accel
 from levelk_sumo.sim.road import RoadGeometry
@@ -80,6 +80,7 @@ SAFETY_PARAMS_DTYPE = np.dtype([
     ("end_intrusion", np.float64),  # m, how far the observer's body may reach out of its lane at the horizon's end
     ("neighbour_idm", np.int64),  # 1: a neighbour's front bound by its own IDM (neighbour_front: idm); 0: at neighbour_accel
     ("any_continuation", np.int64),  # 1: safe if one of the 6 actions, taken at the next decision, keeps it free (continuation: any)
+    ("rear_offset", np.float64),  # m, the point the cars turn about, behind their centres (physics.reference_point)
 ])
 
 
@@ -97,7 +98,7 @@ def safety_params(config: EnvConfig, road: RoadGeometry) -> np.ndarray:
         "neighbour_brake": s.neighbour_brake, "neighbour_accel": s.neighbour_accel, "follower_brake": s.follower_brake,
         "reaction_steps": int(round(s.follower_reaction / config.sim_step)),
         "end_intrusion": s.end_intrusion, "neighbour_idm": int(s.neighbour_front == "idm"),
-        "any_continuation": int(s.continuation == "any"),
+        "any_continuation": int(s.continuation == "any"), "rear_offset": rear_offset(config),
     }
     for name, value in values.items():
         params[name] = value
@@ -194,7 +195,7 @@ def _idm_front_bounds(observers, x, y, vx, vy, heading, steering, lanes, target_
                 ty = centres[target_lanes[j]]
                 fx, fy, fvx, fvy, fh, fd = integrate_car(
                     fx, fy, fvx, fvy, fh, fd, max(acc, -p.max_brake), pd_lateral_accel(fy, fvy, ty, p.kp, p.kd), dt,
-                    p.wheelbase, p.max_steering, p.max_steering_rate, p.max_heading, ty - fy, p.settle_factor)
+                    p.wheelbase, p.max_steering, p.max_steering_rate, p.max_heading, ty - fy, p.settle_factor, p.rear_offset)
             free[k, j, 0], free[k, j, 1], free[k, j, 2], free[k, j, 3], free[k, j, 4], free[k, j, 5] = fx, fy, fvx, fvy, fh, fd
 
 
@@ -244,11 +245,11 @@ def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lan
             if movable[j]:
                 lx, ly, lvx, lvy, lh, ld = integrate_car(
                     lx, ly, lvx, lvy, lh, ld, -p.neighbour_brake, pd_lateral_accel(ly, lvy, ty, p.kp, p.kd), dt, p.wheelbase,
-                    p.max_steering, p.max_steering_rate, p.max_heading, ty - ly, p.settle_factor)
+                    p.max_steering, p.max_steering_rate, p.max_heading, ty - ly, p.settle_factor, p.rear_offset)
                 if not p.neighbour_idm:
                     fx, fy, fvx, fvy, fh, fd = integrate_car(
                         fx, fy, fvx, fvy, fh, fd, p.neighbour_accel, pd_lateral_accel(fy, fvy, ty, p.kp, p.kd), dt,
-                        p.wheelbase, p.max_steering, p.max_steering_rate, p.max_heading, ty - fy, p.settle_factor)
+                        p.wheelbase, p.max_steering, p.max_steering_rate, p.max_heading, ty - fy, p.settle_factor, p.rear_offset)
             lo[k, j, 0], lo[k, j, 1], lo[k, j, 2], lo[k, j, 3] = lx, ly, lh, lvx
             if not p.neighbour_idm:
                 free[k, j, 0], free[k, j, 1], free[k, j, 2], free[k, j, 3], free[k, j, 4], free[k, j, 5] = fx, fy, fvx, fvy, fh, fd
@@ -322,7 +323,7 @@ def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lan
                     a_lat = pd_lateral_accel(oy, ovy, target_y, p.kp, p.kd)
                     ox, oy, ovx, ovy, oh, od = integrate_car(ox, oy, ovx, ovy, oh, od, a_lon, a_lat, dt, p.wheelbase,
                                                              p.max_steering, p.max_steering_rate, p.max_heading,
-                                                             target_y - oy, p.settle_factor)
+                                                             target_y - oy, p.settle_factor, p.rear_offset)
                     o_lane = _lane(oy, p.y_min, p.lane_width, n_lanes)
                     oc, os_ = np.cos(oh), np.sin(oh)
                     for c in range(count):
@@ -336,7 +337,7 @@ def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lan
                                 own[j, 0], own[j, 1], own[j, 2], own[j, 3], own[j, 4], own[j, 5],
                                 -p.follower_brake if brakes else p.neighbour_accel,
                                 pd_lateral_accel(own[j, 1], own[j, 3], ty, p.kp, p.kd), dt, p.wheelbase, p.max_steering,
-                                p.max_steering_rate, p.max_heading, ty - own[j, 1], p.settle_factor)
+                                p.max_steering_rate, p.max_heading, ty - own[j, 1], p.settle_factor, p.rear_offset)
                             hx, hy, hh = own[j, 0], own[j, 1], own[j, 4]
                         else:
                             hx, hy, hh = free[k, j, 0], free[k, j, 1], free[k, j, 4]

@@ -73,7 +73,7 @@ def test_a_step_is_its_documented_pieces_bit_for_bit():
         error = np.where(movable, target_y - state.y, 0.0)
         step_kinematics(state, a_lon, a_lat, 0.1, 2.5, 0.5, 0.5, 0.4, error, 1.0)
         intruder, kept = new_yield_state(n)
-        advance_scene(cars, idm, DriverArrays(eta, movable, yields, intruder, kept), LANES, params(True))
+        advance_scene(cars, idm, DriverArrays(eta, movable, yields, intruder, kept, np.zeros(n, dtype=bool)), LANES, params(True))
         for got, want in zip(cars[:6], (state.x, state.y, state.vx, state.vy, state.heading, state.steering)):
             np.testing.assert_array_equal(got, want)
         np.testing.assert_array_equal(cars.lanes, np.clip(np.floor(state.y / 3.0).astype(np.int64), 0, 1))
@@ -101,7 +101,7 @@ def step(cars, idm, draws, state, redraw):
     n = len(cars.x)
     movable = np.zeros(n, dtype=bool)
     movable[0] = True
-    advance_scene(cars, idm, DriverArrays(np.zeros(n), movable, np.asarray(draws), *state), LANES, params(redraw))
+    advance_scene(cars, idm, DriverArrays(np.zeros(n), movable, np.asarray(draws), *state, np.zeros(n, dtype=bool)), LANES, params(redraw))
 
 
 def test_redrawn_each_step_every_draw_decides():
