@@ -8,7 +8,6 @@ from pathlib import Path
 from levelk_sumo.agents.store import load_background_policies
 from levelk_sumo.cli.common import SHIPPED_RESULTS, add_level_args, env_config_from_args, store_of, unshipped_options
 from levelk_sumo.errors import ConfigError
-from levelk_sumo.envs.merge_env import LevelKMergeEnv
 from levelk_sumo.evaluation.episodes import evaluation_env_config
 from levelk_sumo.evaluation.headroom import headroom
 from levelk_sumo.reporting.documents import replace_section
@@ -45,6 +44,8 @@ def headroom_command(ns, level: int) -> str:
 
 
 def cmd_headroom(ns) -> int:
+    from levelk_sumo.envs.merge_env import LevelKMergeEnv  # numba kernels: only when the command runs
+
     level = check_level(ns.level)
     _refuse_unnamed_section(ns, level)
     store = store_of(ns)

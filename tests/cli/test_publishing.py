@@ -123,7 +123,7 @@ def test_a_named_headroom_section_gets_its_own_file_and_its_whole_command(tmp_pa
     monkeypatch.setattr(headroom_command, "SHIPPED_RESULTS", tmp_path / "results")
     monkeypatch.setattr(headroom_command, "headroom", fake_headroom)
     monkeypatch.setattr(headroom_command, "store_of", lambda ns: FakeStore())
-    monkeypatch.setattr(headroom_command, "LevelKMergeEnv", FakeEnv)
+    monkeypatch.setattr("levelk_sumo.envs.merge_env.LevelKMergeEnv", FakeEnv)  # imported by the command
     monkeypatch.setattr(headroom_command, "load_background_policies", lambda config, root: {})
     monkeypatch.setattr(headroom_command, "replace_section", lambda name, body: written.setdefault(name, body))
     assert main(["headroom", "--level", "1", "--episodes", "4", "--rollouts", "3", "--seed", "7", "--store", "policies_masked",
