@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from levelk_sumo.sim.kernels import njit  # numba's, with the first-run compilation notice
 
 
 def rectangle_corners(x: np.ndarray, y: np.ndarray, heading: np.ndarray, length: float, width: float) -> np.ndarray:

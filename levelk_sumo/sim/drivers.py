@@ -12,7 +12,8 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+
+from levelk_sumo.sim.kernels import njit  # numba's, with the first-run compilation notice
 
 NO_CAR = -1
 MIN_GAP = 0.01  # m, gaps are floored here so that overlapping cars brake hard instead of dividing by zero

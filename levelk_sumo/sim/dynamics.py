@@ -18,7 +18,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+
+from levelk_sumo.sim.kernels import njit  # numba's, with the first-run compilation notice
 
 
 @dataclass

@@ -8,7 +8,8 @@ of its body inside that lane; this module computes that part from the car's rota
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from levelk_sumo.sim.kernels import njit  # numba's, with the first-run compilation notice
 
 NO_LANE = -1
 

@@ -20,9 +20,9 @@ field of view), everything else 0.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from levelk_sumo.config import ObservationParams
+from levelk_sumo.sim.kernels import njit  # numba's, with the first-run compilation notice
 
 EGO_DIM = 8
 SLOT_DIM = 5

@@ -17,10 +17,10 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
 from levelk_sumo.sim.drivers import NO_CAR, IdmTuple, idm_scalar, leader_candidates, pick_leaders
 from levelk_sumo.sim.dynamics import integrate, pd_lateral_accel
+from levelk_sumo.sim.kernels import njit  # numba's, with the first-run compilation notice
 
 __all__ = [
     "LANE_DTYPE", "STEP_PARAMS_DTYPE", "CarArrays", "DriverArrays", "IdmTuple",

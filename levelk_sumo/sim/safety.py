@@ -41,11 +41,11 @@ reach an observer within the horizon (by the bounds of both cars' travel) are le
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from levelk_sumo.config import EnvConfig
 from levelk_sumo.sim.drivers import idm_scalar, lateral_half_extent
 from levelk_sumo.sim.dynamics import integrate_car, pd_lateral_accel
+from levelk_sumo.sim.kernels import njit  # numba's, with the first-run compilation notice
 from levelk_sumo.sim.road import RoadGeometry
 
 __all__ = ["N_ACTIONS", "SAFETY_PARAMS_DTYPE", "action_masks", "allowed_from_contacts", "boxes_overlap_sized",
