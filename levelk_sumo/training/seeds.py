@@ -26,7 +26,7 @@ from levelk_sumo.agents.store import PolicyStore, seed_store
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.evaluation.fanout import import_ray
 from levelk_sumo.rules import curriculum_population, learned_levels, task_of_level
-from levelk_sumo.training.trainer import TrainConfig, train_level
+from levelk_sumo.training.trainer import TrainConfig, print_flushed, train_level
 
 
 @dataclass(frozen=True)
@@ -62,8 +62,9 @@ def lower_levels(plan: SeedPlan) -> list[int]:
     return learned_levels(curriculum_population(first))
 
 
-def run_seed(plan: SeedPlan, say: Callable[[str], None] = print) -> list[Path]:
-    """Train the plan's levels in order (resuming from checkpoints); the store folders written."""
+def run_seed(plan: SeedPlan, say: Callable[[str], None] = print_flushed) -> list[Path]:
+    """Train the plan's levels in order (resuming from checkpoints); the store folders written.  ``say``
+    gets what it does and each level's progress lines (default: stdout, flushed at once, also into a file)."""
     store = PolicyStore(plan.store_dir)
     written = []
     for config in plan.configs:
@@ -72,7 +73,7 @@ def run_seed(plan: SeedPlan, say: Callable[[str], None] = print) -> list[Path]:
             continue
         state = "resuming" if (plan.runs_dir / f"level{config.level}" / "checkpoint").is_dir() else "fresh"
         say(f"seed {plan.seed}, level {config.level}: training ({state})")
-        written.append(train_level(config, run_root=plan.runs_dir, store_root=plan.store_dir))
+        written.append(train_level(config, run_root=plan.runs_dir, store_root=plan.store_dir, say=say))
     return written
 
 
@@ -108,7 +109,7 @@ def run_seed_packed(plan: SeedPlan, store_tar: bytes, runs_tar: bytes) -> tuple[
 
 
 def run_seeds(plans: list[SeedPlan], parallel: int = 1, ray_address: str | None = None,
-              say: Callable[[str], None] = print) -> None:
+              say: Callable[[str], None] = print_flushed) -> None:
     """Every plan: one after another (``parallel`` 1), ``parallel`` at a time in processes, or as Ray
     tasks (``ray_address``; each with the CPUs its env processes and learner need)."""
     for plan in plans:
@@ -146,7 +147,7 @@ def run_seeds(plans: list[SeedPlan], parallel: int = 1, ray_address: str | None 
             say(f"seed {plan.seed}: wrote {', '.join(str(p) for p in written) or 'nothing (all trained)'}")
 
 
-def provide_lower_levels(plan: SeedPlan, source_root: Path, say: Callable[[str], None] = print) -> None:
+def provide_lower_levels(plan: SeedPlan, source_root: Path, say: Callable[[str], None] = print_flushed) -> None:
     """Copy the lower levels of the plan's seed that its store lacks from ``source_root``'s same
     seed (the shipped store), so the new store holds exactly what its level trains against.
 

@@ -22,7 +22,7 @@ import subprocess
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -305,6 +305,30 @@ def _rank(row: dict[str, float]) -> tuple[float, float]:
 
 EVAL_FIELDS = ("timesteps", "wall_time_s", "episodes", "success", "collision", "timeout", "mean_reward")
 
+#: Env interactions between two progress lines of a training run (one also follows each periodic evaluation).
+PROGRESS_EVERY = 10_000
+
+
+def print_flushed(line: str) -> None:
+    """Print ``line`` to stdout at once, also when stdout is a file (``nohup make train-level > log``)."""
+    print(line, flush=True)
+
+
+def progress_line(level: int, seed: int, timesteps: int, total: int, steps_per_s: float | None, wall_time_s: float,
+                  evaluation: Mapping[str, float] | None) -> str:
+    """One progress line of a training run: its interactions so far, the env interactions per second
+    since the previous line (None: no steps since), its wall time (all sessions) and the latest periodic
+    evaluation's success and collision rates, e.g.
+    ``level 1 seed 0: 20000/500000 timesteps (4 %), 512 env steps/s, 0.7 min; evaluation at 10000: success 45.0 %,
+    collision 10.0 %``."""
+    rate = f"{steps_per_s:.0f} env steps/s" if steps_per_s is not None else "- env steps/s"
+    line = (f"level {level} seed {seed}: {timesteps}/{total} timesteps ({100 * timesteps / max(1, total):.0f} %), {rate}, "
+            f"{wall_time_s / 60:.1f} min")
+    if evaluation is None:
+        return line + "; no evaluation yet"
+    return (line + f"; evaluation at {int(evaluation['timesteps'])}: success {100 * evaluation['success']:.1f} %, "
+            f"collision {100 * evaluation['collision']:.1f} %")
+
 
 def evaluate_q_net(q_net, env, seeds, masked: bool = False) -> dict[str, float]:
     """Greedy episodes of ``q_net`` in ``env`` (one per seed): outcome rates and mean return; ``masked``:
@@ -322,21 +346,48 @@ def evaluate_q_net(q_net, env, seeds, masked: bool = False) -> dict[str, float]:
     }
 
 
-def _make_callback(config: TrainConfig, run_dir: Path, checkpoint: Checkpoint, progress: dict[str, Any], eval_env):
+def _make_callback(config: TrainConfig, run_dir: Path, checkpoint: Checkpoint, progress: dict[str, Any], eval_env,
+                   say: Callable[[str], None] = print_flushed, every: int = PROGRESS_EVERY):
+    """The run's callback; ``say`` gets a :func:`progress_line` every ``every`` interactions and after
+    each periodic evaluation (not SB3's logger: its csv/tensorboard output stays as it was)."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class LevelCallback(BaseCallback):
-        """Periodic evaluation (the training curve) and checkpoints, on the env-interaction clock."""
+        """Periodic evaluation (the training curve), checkpoints and progress lines, on the env-interaction clock."""
 
         def __init__(self):
             super().__init__()
             self._on_training_start()  # also valid when a finished run is only re-shipped (no learn() call)
+            evaluations = read_evaluations(run_dir)
+            self.last_evaluation = evaluations[-1] if evaluations else None  # a resumed run's latest
+
+        def _init_callback(self) -> None:
+            self._start_rate_clock()
 
         def _on_training_start(self) -> None:
             self.session_start = time.perf_counter()
             self.wall_before = float(progress.get("wall_time_s", 0.0))
             self.next_eval = int(progress.get("next_eval", config.eval_every))
             self.next_checkpoint = int(progress.get("next_checkpoint", config.checkpoint_every))
+            if getattr(self, "model", None) is not None:
+                self._start_rate_clock()
+
+        def _start_rate_clock(self) -> None:
+            self.rate_from = (time.perf_counter(), int(self.model.num_timesteps))
+            self.next_report = (int(self.model.num_timesteps) // every + 1) * every
+
+        def steps_per_s(self) -> float | None:
+            """Env interactions per second since the previous progress line (or the session's start)."""
+            since, steps = self.rate_from
+            done = int(self.model.num_timesteps) - steps
+            elapsed = time.perf_counter() - since
+            return done / elapsed if done > 0 and elapsed > 0 else None
+
+        def report(self, steps_per_s: float | None) -> None:
+            t = int(self.model.num_timesteps)
+            say(progress_line(config.level, config.seed, t, config.total_timesteps, steps_per_s, self.wall_time(),
+                              self.last_evaluation))
+            self._start_rate_clock()
 
         def wall_time(self) -> float:
             return self.wall_before + time.perf_counter() - self.session_start
@@ -345,13 +396,16 @@ def _make_callback(config: TrainConfig, run_dir: Path, checkpoint: Checkpoint, p
             t = self.model.num_timesteps
             if t >= self.next_eval:
                 self.next_eval += config.eval_every
-                self.evaluate()
+                self.evaluate()  # reports
+            elif t >= self.next_report:
+                self.report(self.steps_per_s())
             if t >= self.next_checkpoint:
                 self.next_checkpoint += config.checkpoint_every
                 self.save()
             return True
 
         def evaluate(self) -> dict[str, float]:
+            rate = self.steps_per_s()  # of the training alone, before the evaluation's episodes
             seeds = range(config.eval_seed, config.eval_seed + config.eval_episodes)
             result = evaluate_q_net(self.model.policy.q_net, eval_env, seeds, masked=config.agent.safety == "mask")
             row = {"timesteps": self.model.num_timesteps, "wall_time_s": round(self.wall_time(), 1), **result}
@@ -359,6 +413,8 @@ def _make_callback(config: TrainConfig, run_dir: Path, checkpoint: Checkpoint, p
             for key in ("success", "collision", "timeout", "mean_reward"):
                 self.logger.record(f"eval/{key}", result[key])
             checkpoint.offer(self.model, row, keep=max(1, config.ship_candidates))
+            self.last_evaluation = row
+            self.report(rate)
             return row
 
         def save(self) -> None:
@@ -532,8 +588,11 @@ def train_level(
     config: TrainConfig,
     run_root: str | Path = "runs",
     store_root: str | Path | None = None,
+    say: Callable[[str], None] = print_flushed,
 ) -> Path:
-    """Train (or resume) ``config.level`` and save it to the policy store; returns its folder."""
+    """Train (or resume) ``config.level`` and save it to the policy store; returns its folder.
+
+    ``say`` gets the run's progress lines (:func:`progress_line`; default: stdout, flushed)."""
     import torch
     from stable_baselines3.common.logger import configure
 
@@ -578,7 +637,7 @@ def train_level(
         else:
             model, progress = build_model(config, vec_env, store, run_dir), {"resumes": 0}
         model.set_logger(configure(str(run_dir / "logs"), ["csv", "tensorboard"]))
-        callback = _make_callback(config, run_dir, checkpoint, progress, eval_env)
+        callback = _make_callback(config, run_dir, checkpoint, progress, eval_env, say=say)
         remaining = config.total_timesteps - int(model.num_timesteps)
         callback.init_callback(model)  # learn() does it again; a finished run only evaluates and saves
         if remaining > 0:

@@ -1,6 +1,7 @@
 """Training a level: curriculum population, resumable checkpoints, the policy store, bad input."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -137,6 +138,12 @@ def test_curriculum_skips_trained_levels(tmp_path, capsys):
     assert main(args) == 0
     out = capsys.readouterr().out
     assert "seed 0, level 1: already trained" in out and "seed 0, level 2: training (fresh)" in out
+    # a progress line after each periodic evaluation (at 200 and 400 of the 400 interactions), printed by the command
+    progress = [line for line in out.splitlines() if line.startswith("level 2 seed 0: ")]
+    assert len(progress) == 2, out
+    for line, t in zip(progress, (200, 400)):
+        assert re.fullmatch(rf"level 2 seed 0: {t}/400 timesteps \(\d+ %\), (\d+|-) env steps/s, [\d.]+ min; "
+                            rf"evaluation at {t}: success [\d.]+ %, collision [\d.]+ %", line), line
     assert (store / "level1" / "model.zip").stat().st_mtime_ns == before
     meta = json.loads((store / "level2" / "metadata.json").read_text())
     assert meta["task"] == "keep_lane" and meta["env_config"]["population"]["bottom_levels"] == [0, 1]
