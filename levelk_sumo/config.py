@@ -199,8 +199,9 @@ class PhysicsParams:
     # m: None draws the scene as v0 (only overlapping rotated footprints redrawn); a number redraws every car
     # closer than this to another one, in the rotated footprint and, under SUMO traffic, in SUMO's lane box
     spawn_clearance: float | None = None
-    # learned background cars hold their lateral position instead of a lateral move whose footprint, predicted
-    # lateral_guard_horizon ahead at constant velocities, would overlap a car beside them
+    # learned background cars take a step's lateral command only if after it their fail-safe manoeuvre (hold
+    # the lateral position and brake) keeps them off every car beside them for lateral_guard_horizon, the
+    # others predicted at constant velocities; else they take the fail-safe manoeuvre
     lateral_guard: bool = False
     lateral_guard_horizon: float = 1.5  # s
     # level-0 cars of paper traffic brake, whatever their c, for a car whose body already covers their own path
@@ -373,6 +374,7 @@ def rear_offset(config: "EnvConfig") -> float:
 ENV_VERSIONS: dict[int, dict[str, Any]] = {
     0: {},
     1: {"traffic": "sumo", "physics": {"reference_point": "rear_axle", "spawn_clearance": 0.3, "lateral_guard": True,
+                                       "brake_for_bodies": True,
                                        "collision_geometry": "footprint"}},
 }
 

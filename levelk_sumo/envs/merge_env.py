@@ -32,6 +32,7 @@ import numpy as np
 from levelk_sumo.sumo import scenarios
 from levelk_sumo.sumo import traffic as sumo_traffic
 from levelk_sumo.sim.collision import collisions_with, touching_pairs
+from levelk_sumo.sim.contacts import contact_cause, count_causes
 from levelk_sumo.sim.intrusion import ghost_boxes
 from levelk_sumo.config import EnvConfig, from_dict, identity_dict, rear_offset, to_dict
 from levelk_sumo.sim.drivers import IdmArrays, mobil_lane_choice, sample_idm_arrays
@@ -219,7 +220,8 @@ class LevelKMergeEnv(gym.Env):
         options = options or {}
         lo, hi = cfg.scene.n_cars
         n_bg = int(options.get("n_cars", rng.integers(lo, hi + 1)))
-        scene = spawn_scene(rng, n_bg, cfg.scene, cfg.task, cfg.vehicle, self.road)
+        scene = spawn_scene(rng, n_bg, cfg.scene, cfg.task, cfg.vehicle, self.road,
+                            clearance=cfg.physics.spawn_clearance, lane_box=self.sumo_traffic)
         n = len(scene.x)
         self.state = VehicleArrays(
             x=scene.x.copy(),
@@ -255,6 +257,12 @@ class LevelKMergeEnv(gym.Env):
         self.idm.v_des[BLOCKED] = 0.0
         self.wrecked = np.zeros(n, dtype=np.bool_)
         self.background_pairs = np.empty((0, 2), dtype=np.int64)  # pairs of non-ego cars that touched this episode
+        self.background_contacts: list[tuple[int, int, float, str]] = []  # (i, j, time s, cause) of each new pair
+        self.contact_causes = count_causes(())
+        # SUMO traffic's cross-check: every pair SUMO reported in contact, every pair whose footprints touched
+        self.sumo_reported_pairs: set[tuple[int, int]] = set()
+        self.footprint_pairs: set[tuple[int, int]] = set()
+        self.sumo_reported_ego = False
         self._derive_driver_masks()
         self.keeps_lane = np.zeros(n, dtype=np.bool_)  # SUMO-driven cars switched to KEEP_LANE (traffic: sumo)
 
@@ -468,14 +476,20 @@ class LevelKMergeEnv(gym.Env):
 
     # ------------------------------------------------------------------ collisions between other cars
 
-    def _note_background_collisions(self, reported: np.ndarray) -> None:
-        """Pairs of non-ego cars touching now (footprints on the current poses, and any SUMO reports):
-        counted once per episode; with ``background_collisions: stop`` both cars halt as wrecks."""
+    def _note_background_collisions(self, reported: np.ndarray, before: tuple[np.ndarray, ...]) -> None:
+        """Pairs of non-ego cars touching now (footprints on the current poses, and under the
+        ``footprint_or_sumo`` geometry any SUMO reports): counted once per episode, each with its cause
+        (:mod:`levelk_sumo.sim.contacts`, from the poses ``before`` the step); with
+        ``background_collisions: stop`` both cars halt as wrecks.  SUMO's reports are kept apart too."""
         veh = self.config.vehicle
         s = self.state
         pairs = touching_pairs(s.x, s.y, s.heading, veh.length, veh.width, EGO)
+        touching = {tuple(p) for p in pairs.tolist()}
+        self.footprint_pairs |= touching
         if len(reported):
-            pairs = np.concatenate([pairs, reported])
+            self.sumo_reported_pairs |= {tuple(p) for p in reported.tolist()}
+            if self.config.physics.collision_geometry == "footprint_or_sumo":
+                pairs = np.concatenate([pairs, reported])
         if not len(pairs):
             return
         known = {tuple(p) for p in self.background_pairs.tolist()}
@@ -484,6 +498,12 @@ class LevelKMergeEnv(gym.Env):
             return
         new.sort()
         self.background_pairs = np.concatenate([self.background_pairs, np.array(new, dtype=np.int64)])
+        after = (s.x, s.y, s.heading)
+        first_step = self.time <= self.config.sim_step + 1e-9
+        for i, j in new:
+            cause = contact_cause(i, j, before, after, veh.length, veh.width, first_step, (i, j) in touching)
+            self.background_contacts.append((i, j, round(self.time, 6), cause))
+            self.contact_causes[cause] += 1
         if self.config.background_collisions == "stop":
             cars = np.unique(np.array(new, dtype=np.int64))
             cars = cars[~self.wrecked[cars] & (self.driver[cars] != STATIC)]
@@ -519,18 +539,23 @@ class LevelKMergeEnv(gym.Env):
     def _sim_step(self) -> bool:
         """One 0.1 s step of every car (the project's kernels, then SUMO: under ``traffic: sumo`` SUMO
         moves its own cars and every pose is read back); returns True if the ego collided."""
+        s = self.state
+        before = (s.x.copy(), s.y.copy(), s.heading.copy())
         collided = self._advance()
         if self.sumo_traffic:
             sumo_hit, reported = self._sumo_sim_step()
-            s, veh = self.state, self.config.vehicle
-            collided = collisions_with(EGO, s.x, s.y, s.heading, veh.length, veh.width).size > 0 or sumo_hit
+            veh = self.config.vehicle
+            self.sumo_reported_ego |= sumo_hit
+            collided = collisions_with(EGO, s.x, s.y, s.heading, veh.length, veh.width).size > 0
+            if self.config.physics.collision_geometry == "footprint_or_sumo":
+                collided = collided or sumo_hit
         else:
             if self._mirroring:
                 self._push_poses()
                 self._bridge.step()
             self._sumo_inserting = False
             reported = NO_PAIRS
-        self._note_background_collisions(reported)
+        self._note_background_collisions(reported, before)
         for listener in self.sim_step_listeners:
             listener()
         return collided
@@ -739,6 +764,14 @@ class LevelKMergeEnv(gym.Env):
         self._update_ego_mask()
         return self._observe(), reward, terminated, truncated, self._info(components)
 
+    def sumo_cross_check(self) -> dict[str, Any]:
+        """SUMO's collision reports of this episode beside the footprint check: the pairs of other cars
+        SUMO reported, those whose footprints never touched (``sumo_only``), those whose footprints
+        touched but SUMO never reported (``footprint_only``), and whether SUMO reported the ego."""
+        sumo, foot = self.sumo_reported_pairs, self.footprint_pairs
+        return {"pairs": len(sumo), "sumo_only": sorted(sumo - foot), "footprint_only": sorted(foot - sumo),
+                "ego_reported": bool(self.sumo_reported_ego)}
+
     def _info(self, components: dict[str, float]) -> dict[str, Any]:
         info: dict[str, Any] = {
             "reward_components": components,
@@ -748,7 +781,10 @@ class LevelKMergeEnv(gym.Env):
             "ego_speed": float(self.state.speed[EGO]),  # m/s
             "outcome": self.outcome,
             "background_collisions": len(self.background_pairs),  # pairs of other cars that touched so far
+            "background_contact_causes": dict(self.contact_causes),  # those pairs by cause (sim.contacts)
         }
+        if self.sumo_traffic:  # SUMO's own collision reports, a cross-check of the footprints
+            info["sumo_cross_check"] = self.sumo_cross_check()
         if self._ego_mask is not None and self.config.safety.mode == "mask":
             info["action_mask"] = self._ego_mask.copy()  # of the next decision (of the final state at the end)
         if self.done:
@@ -787,6 +823,10 @@ class LevelKMergeEnv(gym.Env):
         snap["episode_options"] = self._episode_options
         snap["ego_actions"] = np.array(self.ego_actions, dtype=np.int64)
         snap["config"] = to_dict(self.config)
+        snap["background_contacts"] = [list(c) for c in self.background_contacts]
+        snap["sumo_reported_pairs"] = sorted(self.sumo_reported_pairs)
+        snap["footprint_pairs"] = sorted(self.footprint_pairs)
+        snap["sumo_reported_ego"] = bool(self.sumo_reported_ego)
         return snap
 
     def restore(self, snap: dict[str, Any], sumo_state: str | Path | None = None) -> np.ndarray:
@@ -819,6 +859,12 @@ class LevelKMergeEnv(gym.Env):
         self.wrecked = np.array(snap.get("wrecked", np.zeros(n)), dtype=np.bool_)
         self.background_pairs = np.array(snap.get("background_pairs", np.empty((0, 2))), dtype=np.int64).reshape(-1, 2)
         self.keeps_lane = np.array(snap.get("keeps_lane", np.zeros(n)), dtype=np.bool_)
+        # the contact record (absent from older snapshots: their pairs' causes unknown)
+        self.background_contacts = [(int(i), int(j), float(t), str(c)) for i, j, t, c in snap.get("background_contacts", [])]
+        self.contact_causes = count_causes(c for *_, c in self.background_contacts)
+        self.sumo_reported_pairs = {(int(i), int(j)) for i, j in snap.get("sumo_reported_pairs", [])}
+        self.footprint_pairs = {(int(i), int(j)) for i, j in snap.get("footprint_pairs", [])}
+        self.sumo_reported_ego = bool(snap.get("sumo_reported_ego", False))
         self.state = VehicleArrays(*(np.array(snap[f"state_{n}"], dtype=np.float64) for n in ("x", "y", "vx", "vy", "heading", "steering")))
         self.idm = IdmArrays(*(np.array(snap[f"idm_{n}"], dtype=np.float64) for n in IdmArrays.FIELDS))
         self.ids = list(snap["ids"])

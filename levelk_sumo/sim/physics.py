@@ -20,7 +20,7 @@ import numpy as np
 
 from levelk_sumo.sim.collision import boxes_overlap
 from levelk_sumo.sim.drivers import NO_CAR, IdmTuple, idm_scalar, leader_candidates, pick_leaders
-from levelk_sumo.sim.dynamics import integrate, pd_lateral_accel
+from levelk_sumo.sim.dynamics import integrate, integrate_car, pd_lateral_accel
 from levelk_sumo.sim.kernels import njit  # numba's, with the first-run compilation notice
 
 __all__ = [
@@ -113,27 +113,52 @@ def new_yield_state(n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.full(n, NO_CAR, dtype=np.int64), np.zeros(n, dtype=np.bool_)
 
 
+GUARD_MARGIN = 0.05  # m, added to every side of both footprints in the lateral guard's check
+
+
 @njit(cache=True)
-def lateral_move_blocked(i, x, y, vx, vy, heading, n_steps, dt, length, width):
-    """Would car i's lateral move bring its footprint onto a car beside it within ``n_steps`` steps of
-    ``dt`` (s)?  Every car is predicted at its constant velocity (m/s) and heading; a contact counts
-    if car i's footprint, moving so, overlaps car j's at some step while the same footprint moved
-    along the road only (its lateral position held) does not: a contact the lateral move makes."""
-    reach = np.sqrt(length * length + width * width)
-    for j in range(x.shape[0]):
-        if j == i:
-            continue
-        horizon = n_steps * dt
-        if abs(x[j] - x[i]) > reach + (abs(vx[i]) + abs(vx[j])) * horizon or \
-                abs(y[j] - y[i]) > reach + (abs(vy[i]) + abs(vy[j])) * horizon:
-            continue
-        for k in range(1, n_steps + 1):
-            t = k * dt
-            xi, xj, yj = x[i] + vx[i] * t, x[j] + vx[j] * t, y[j] + vy[j] * t
-            if boxes_overlap(xi, y[i] + vy[i] * t, heading[i], xj, yj, heading[j], length, width) and \
-                    not boxes_overlap(xi, y[i], heading[i], xj, yj, heading[j], length, width):
-                return True
-    return False
+def _lateral_contact(xi, yi, hi, y_now, h_now, t, j, x, y, vx, vy, heading, length, width):
+    """Does car i's footprint at ``(xi, yi, hi)`` touch car j's, predicted ``t`` s ahead at its constant
+    velocity, while the same footprint at i's present lateral position and heading (``y_now``,
+    ``h_now``) would not: a contact its lateral move or turn makes?"""
+    xj, yj = x[j] + vx[j] * t, y[j] + vy[j] * t
+    grown_l, grown_w = length + 2.0 * GUARD_MARGIN, width + 2.0 * GUARD_MARGIN
+    return boxes_overlap(xi, yi, hi, xj, yj, heading[j], grown_l, grown_w) and \
+        not boxes_overlap(xi, y_now, h_now, xj, yj, heading[j], grown_l, grown_w)
+
+
+@njit(cache=True)
+def lateral_move_safe(i, a_lon, a_lat, lateral_error, x, y, vx, vy, heading, steering, p):
+    """The lateral guard's check (docs/model.md section 13): may car i take this step's command
+    (``a_lon``, ``a_lat`` m/s^2; ``lateral_error`` m)?  Yes if, after one step of it, its fail-safe
+    manoeuvre (hold the lateral position, ``a_lat = -kd vy``, and brake at ``max_brake``) over the
+    next ``guard_steps - 1`` steps brings its footprint onto no other car by a lateral move or a
+    turn (:func:`_lateral_contact`), every other car predicted at its constant velocity."""
+    n = x.shape[0]
+    reach = np.sqrt(p.length * p.length + p.width * p.width) + 2.0 * GUARD_MARGIN
+    horizon = p.guard_steps * p.dt
+    near = np.zeros(n, dtype=np.bool_)
+    count = 0
+    for j in range(n):
+        if j != i and abs(x[j] - x[i]) <= reach + (abs(vx[i]) + abs(vx[j])) * horizon and \
+                abs(y[j] - y[i]) <= reach + (abs(vy[i]) + abs(vy[j])) * horizon:
+            near[j] = True
+            count += 1
+    if count == 0:
+        return True
+    cx, cy, cvx, cvy, ch, cd = x[i], y[i], vx[i], vy[i], heading[i], steering[i]
+    for k in range(1, p.guard_steps + 1):
+        if k == 1:
+            lon, lat, err = a_lon, a_lat, lateral_error
+        else:
+            lon, lat, err = -p.max_brake, pd_lateral_accel(cy, cvy, cy, p.kp, p.kd), 0.0
+        cx, cy, cvx, cvy, ch, cd = integrate_car(cx, cy, cvx, cvy, ch, cd, lon, lat, p.dt, p.wheelbase, p.max_steering,
+                                                 p.max_steering_rate, p.max_heading, err, p.settle_factor, p.rear_offset)
+        for j in range(n):
+            if near[j] and _lateral_contact(cx, cy, ch, y[i], heading[i], k * p.dt, j, x, y, vx, vy, heading, p.length,
+                                            p.width):
+                return False
+    return True
 
 
 @njit  # not cached: numba's cache would not notice edits to the kernels it inlines from other modules
@@ -175,12 +200,12 @@ def advance_scene(cars, idm, drivers, lanes_table, params):
             a = idm_scalar(vx[i], idm.v_des[i], idm.time_headway[i], idm.s_min[i], idm.a_max[i], idm.d_cmf[i], idm.delta[i],
                            x[j] - x[i] - p.length, vx[j], True)
         a_lon[i] = max(a, -p.max_brake)
-        if p.guard_steps > 0 and drivers.guarded[i] and lateral_move_blocked(i, x, y, vx, vy, cars.heading, p.guard_steps,
-                                                                              p.dt, p.length, p.width):
-            a_lat[i] = pd_lateral_accel(y[i], vy[i], y[i], p.kp, p.kd)  # hold the lateral position: damp vy
-        else:
-            a_lat[i] = pd_lateral_accel(y[i], vy[i], lane_centres[target_lanes[i]], p.kp, p.kd)
-            lateral_error[i] = lane_centres[target_lanes[i]] - y[i]
+        a_lat[i] = pd_lateral_accel(y[i], vy[i], lane_centres[target_lanes[i]], p.kp, p.kd)
+        lateral_error[i] = lane_centres[target_lanes[i]] - y[i]
+        if p.guard_steps > 0 and drivers.guarded[i] and not lateral_move_safe(
+                i, a_lon[i], a_lat[i], lateral_error[i], x, y, vx, vy, cars.heading, cars.steering, p):
+            # the fail-safe manoeuvre instead: hold the lateral position and brake
+            a_lon[i], a_lat[i], lateral_error[i] = -p.max_brake, pd_lateral_accel(y[i], vy[i], y[i], p.kp, p.kd), 0.0
     integrate(x, y, vx, vy, cars.heading, cars.steering, a_lon, a_lat, p.dt, p.wheelbase, p.max_steering,
               p.max_steering_rate, p.max_heading, lateral_error, p.settle_factor, p.rear_offset)
     n_lanes = lane_centres.shape[0]

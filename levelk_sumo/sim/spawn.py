@@ -12,7 +12,10 @@ Layout along the road (x grows to the right, lane 0 is the blocked bottom lane):
 
 Consecutive cars of a lane keep a bumper gap drawn from ``gap``; every car gets an initial
 speed, lateral offset and heading from Table II.  Cars of neighbouring lanes whose rotated
-footprints would overlap at spawn have their offset and heading redrawn.
+footprints would overlap at spawn have their offset and heading redrawn.  With a spawn
+clearance (``physics.spawn_clearance``, docs/model.md section 13) every car closer than it to
+another one is redrawn, in the rotated footprint and, for SUMO traffic, in SUMO's lane box too
+(a box along the lane at the car's lateral position, its front bumper where the env places it).
 """
 
 from __future__ import annotations
@@ -82,6 +85,33 @@ def _queue_backwards(rng: np.random.Generator, front_x: float, count: int, lengt
     return front_x - np.cumsum(pitch)
 
 
+def lane_box_pairs(x: np.ndarray, y: np.ndarray, heading: np.ndarray, length: float, width: float,
+                   clearance: float = 0.0) -> np.ndarray:
+    """Pairs (k, 2), i < j, whose SUMO lane boxes come closer than ``clearance`` (m; 0: touch).
+
+    SUMO's box of a car the env places (``lane_box``) runs along the lane, ``length`` back from the
+    front bumper ``x + length/2 cos(heading)``, ``width`` wide about ``y``."""
+    front = x + 0.5 * length * np.cos(heading)
+    i, j = np.triu_indices(len(x), k=1)
+    apart_x = np.abs(front[i] - front[j]) - length  # < 0: the boxes overlap along the road
+    apart_y = np.abs(y[i] - y[j]) - width
+    close = (apart_x < clearance) & (apart_y < clearance)
+    return np.stack([i[close], j[close]], axis=1)
+
+
+def too_close_pairs(x: np.ndarray, y: np.ndarray, heading: np.ndarray, length: float, width: float,
+                    clearance: float | None, lane_box: bool) -> np.ndarray:
+    """Pairs (k, 2) of cars too close at spawn: overlapping rotated footprints (``clearance`` None), or
+    footprints grown by ``clearance / 2`` (m) on every side overlapping, and with ``lane_box`` also
+    SUMO's lane boxes closer than ``clearance``."""
+    if clearance is None:
+        return overlapping_pairs(x, y, heading, length, width)
+    pairs = overlapping_pairs(x, y, heading, length + clearance, width + clearance)
+    if lane_box:
+        pairs = np.concatenate([pairs.reshape(-1, 2), lane_box_pairs(x, y, heading, length, width, clearance)])
+    return pairs.astype(np.int64).reshape(-1, 2)
+
+
 def spawn_scene(
     rng: np.random.Generator,
     n_background: int,
@@ -89,8 +119,14 @@ def spawn_scene(
     task: TaskParams,
     vehicle: VehicleParams,
     road: RoadGeometry,
+    clearance: float | None = None,
+    lane_box: bool = False,
 ) -> Scene:
-    """Draw an initial scene from ``rng`` (all randomness of the layout comes from it)."""
+    """Draw an initial scene from ``rng`` (all randomness of the layout comes from it).
+
+    ``clearance`` (m, None: the reproduction's draw) and ``lane_box``: see :func:`too_close_pairs`; a
+    draw too close is drawn again from ``rng``, and a car still too close after ``MAX_REDRAWS`` rounds
+    goes to its lane centre with heading 0."""
     length = vehicle.length
     bottom, top = lane_counts(n_background)
     low, high = scene.merging_lane, scene.target_lane
@@ -125,15 +161,18 @@ def spawn_scene(
     centres = np.asarray(road.lane_centres_y)[lanes]
     y = centres + offset
     for _ in range(MAX_REDRAWS):
-        pairs = overlapping_pairs(x, y, heading, length, vehicle.width)
+        pairs = too_close_pairs(x, y, heading, length, vehicle.width, clearance, lane_box)
         if len(pairs) == 0:
             break
-        redraw = np.unique(pairs[:, 1])  # the later car of each pair (never the blocked car)
+        if clearance is None:
+            redraw = np.unique(pairs[:, 1])  # the later car of each pair (never the blocked car)
+        else:  # the later car of each pair, or the other one where that is the blocked car
+            redraw = np.unique(np.where(pairs[:, 1] == BLOCKED, pairs[:, 0], pairs[:, 1]))
         redraw = redraw[redraw != BLOCKED]
         y[redraw] = centres[redraw] + rng.uniform(*scene.lateral_offset, size=len(redraw))
         heading[redraw] = rng.uniform(*scene.heading, size=len(redraw))
     else:  # fall back to lane centres for the few that still touch
-        pairs = overlapping_pairs(x, y, heading, length, vehicle.width)
+        pairs = too_close_pairs(x, y, heading, length, vehicle.width, clearance, lane_box)
         fix = np.unique(pairs)
         fix = fix[fix != BLOCKED]
         y[fix], heading[fix] = centres[fix], 0.0

@@ -96,3 +96,46 @@ def test_slow_cars_settle_on_the_lane_centre_without_weaving(speed):
             path.append((s.x[0], s.y[0], s.heading[0]))
         paths.append(np.array(path))
     np.testing.assert_array_equal(paths[0], paths[1])
+
+
+def rear_axle_of(s, d):
+    return s.x - d * np.cos(s.heading), s.y - d * np.sin(s.heading)
+
+
+def test_the_rear_axle_reference_moves_the_rear_axle_along_the_heading():
+    """With ``rear_offset`` d the point d behind the centre travels along the heading, and the car turns
+    about it: the centre sits d ahead of it on the new heading (the kinematic bicycle's rear axle)."""
+    d = 1.25
+    s = arrays(vx=[2.0], heading=[0.0])
+    for _ in range(30):  # a left turn at full steering rate
+        rx, ry = rear_axle_of(s, d)
+        vx, vy = s.vx.copy(), s.vy.copy()
+        step_kinematics(s, np.array([0.0]), np.array([2.0]), DT, L, MAX_D, MAX_RATE, rear_offset=d)
+        nx, ny = rear_axle_of(s, d)
+        np.testing.assert_allclose([nx[0], ny[0]], [rx[0] + vx[0] * DT, ry[0] + vy[0] * DT], atol=1e-12)
+    assert s.heading[0] > 0.2
+
+
+def test_turning_about_the_rear_axle_swings_no_rear_out():
+    """From straight ahead, a left turn about the centre swings the rear axle to the right (below its
+    start); about the rear axle it never goes below it."""
+    lowest = {}
+    for d in (0.0, 1.25):
+        s = arrays(vx=[2.0])
+        y_rear = []
+        for _ in range(20):
+            step_kinematics(s, np.array([0.0]), np.array([2.0]), DT, L, MAX_D, MAX_RATE, rear_offset=d)
+            y_rear.append((s.y - 1.25 * np.sin(s.heading))[0])
+        lowest[d] = min(y_rear)
+    assert lowest[0.0] < -1e-3 and lowest[1.25] >= -1e-12
+
+
+def test_a_zero_rear_offset_is_the_centre_reference_to_the_bit():
+    rng = np.random.default_rng(3)
+    a, b = (arrays(vx=rng.uniform(0, 5, 8), heading=rng.uniform(-0.2, 0.2, 8)) for _ in range(2))
+    b = a.copy()
+    for _ in range(10):
+        lon, lat = rng.uniform(-3, 3, 8), rng.uniform(-2, 2, 8)
+        step_kinematics(a, lon, lat, DT, L, MAX_D, MAX_RATE)
+        step_kinematics(b, lon, lat, DT, L, MAX_D, MAX_RATE, rear_offset=0.0)
+    assert all(np.array_equal(getattr(a, f), getattr(b, f)) for f in ("x", "y", "vx", "vy", "heading", "steering"))

@@ -60,3 +60,35 @@ def test_impossible_number_of_cars_is_named():
     with pytest.raises(ConfigError, match="n_cars=200 cannot fit"):
         check_capacity(too_many, VEH, ROAD)
     check_capacity(SCENE, VEH, ROAD)  # the default fits
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("lane_box", [False, True])
+def test_spawns_with_a_clearance_keep_it_in_every_geometry(lane_box):
+    """10 000 spawns of 50 cars: no two footprints closer than the clearance, rotated or (SUMO traffic)
+    SUMO's lane boxes; each drawn from its seed alone."""
+    from levelk_sumo.sim.spawn import lane_box_pairs, too_close_pairs
+
+    clearance = 0.3
+    for seed in range(5000):
+        s = spawn_scene(np.random.default_rng(seed), 50, SCENE, TaskParams(task="merge" if seed % 2 else "keep_lane"),
+                        VEH, ROAD, clearance=clearance, lane_box=lane_box)
+        assert len(overlapping_pairs(s.x, s.y, s.heading, VEH.length, VEH.width)) == 0
+        assert len(too_close_pairs(s.x, s.y, s.heading, VEH.length, VEH.width, clearance, lane_box)) == 0
+        if lane_box:
+            assert len(lane_box_pairs(s.x, s.y, s.heading, VEH.length, VEH.width)) == 0
+    again = spawn_scene(np.random.default_rng(seed), 50, SCENE, TaskParams(), VEH, ROAD, clearance=clearance,
+                        lane_box=lane_box)
+    first = spawn_scene(np.random.default_rng(seed), 50, SCENE, TaskParams(), VEH, ROAD, clearance=clearance,
+                        lane_box=lane_box)
+    assert np.array_equal(again.y, first.y) and np.array_equal(again.heading, first.heading)
+
+
+def test_lane_boxes_that_overlap_where_rotated_footprints_clear():
+    """Two cars of neighbouring lanes, offset towards each other and turned apart: their rotated
+    footprints clear, SUMO's boxes along the lane overlap; with the lane box the spawn draws them again."""
+    from levelk_sumo.sim.spawn import lane_box_pairs
+
+    x, y, h = np.array([100.0, 103.0]), np.array([2.3, 4.0]), np.array([-0.1, -0.1])
+    assert len(overlapping_pairs(x, y, h, VEH.length, VEH.width)) == 0
+    assert lane_box_pairs(x, y, h, VEH.length, VEH.width).tolist() == [[0, 1]]
