@@ -18,11 +18,63 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from numba import njit
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.vec_env import VecNormalize
 
 __all__ = ["MaskedReplayBuffer", "MaskedReplayBufferSamples", "SumTree", "PrioritizedReplayBuffer",
            "PrioritizedReplayBufferSamples"]
+
+
+@njit(cache=True)
+def _tree_update(tree_sum, tree_min, leaf0, indices, values):
+    """Set leaves ``indices`` to ``values`` and refresh their ancestors; 0 on success, 1 for an index out
+    of range, 2 for a negative or non-finite value (the tree is left unchanged then).
+
+    One leaf after the other, each walked up to the root (with duplicate indices the last value wins).
+    A node is recomputed after the last change below it, so every node touched ends as the sum (and
+    min) of its two children's final values: the same additions as a level-by-level walk or a rebuild
+    from the leaves, and the same tree bit for bit (tests/agents/test_fast_learner.py)."""
+    capacity = leaf0 + 1
+    n = indices.shape[0]
+    for k in range(n):
+        if indices[k] < 0 or indices[k] >= capacity:
+            return 1
+    for k in range(n):
+        v = values[k]
+        if not (np.isfinite(v) and v >= 0.0):
+            return 2
+    for k in range(n):
+        node = indices[k] + leaf0
+        v = values[k]
+        tree_sum[node] = v
+        tree_min[node] = v if v > 0.0 else np.inf
+        while node > 0:
+            node = (node - 1) // 2
+            left = 2 * node + 1
+            tree_sum[node] = tree_sum[left] + tree_sum[left + 1]
+            a, b = tree_min[left], tree_min[left + 1]
+            tree_min[node] = a if a <= b else b
+    return 0
+
+
+@njit(cache=True)
+def _tree_find(tree_sum, leaf0, queries):
+    """For each query, the leaf whose prefix-sum interval contains it (see :meth:`SumTree.find`)."""
+    out = np.empty(queries.shape[0], dtype=np.int64)
+    for k in range(queries.shape[0]):
+        q = queries[k]
+        node = 0
+        while node < leaf0:
+            left = 2 * node + 1
+            lsum = tree_sum[left]
+            if q >= lsum and tree_sum[left + 1] > 0.0:
+                q = q - lsum
+                node = left + 1
+            else:
+                node = left
+        out[k] = node - leaf0
+    return out
 
 
 class SumTree:
@@ -31,7 +83,8 @@ class SumTree:
     Heap layout of ``2 * capacity - 1`` nodes: internal nodes ``0 .. capacity - 2``,
     leaves ``capacity - 1 .. 2 * capacity - 2`` (leaf ``i`` holds value ``i``). Works for
     any capacity; leaves then lie on at most two depths. Updates and prefix-sum look-ups
-    cost O(log n) and are vectorised over batches of indices / query values.
+    cost O(log n) per index / query value (compiled loops, :func:`_tree_update` and
+    :func:`_tree_find`).
     """
 
     def __init__(self, capacity: int) -> None:
@@ -71,40 +124,19 @@ class SumTree:
 
         With duplicate indices the last value wins.
         """
-        idx = self._check_indices(indices)
-        vals = np.broadcast_to(np.asarray(values, dtype=np.float64).ravel(), idx.shape)
+        idx = np.asarray(indices, dtype=np.int64).ravel()
+        try:
+            vals = np.broadcast_to(np.asarray(values, dtype=np.float64).ravel(), idx.shape)
+        except ValueError:
+            self._check_indices(idx)  # a bad index is reported first, as it always was
+            raise
         if idx.size == 0:
             return
-        if not np.all(np.isfinite(vals)) or np.any(vals < 0):
+        status = _tree_update(self._sum, self._min, self._leaf0, idx, vals)
+        if status == 1:
+            raise IndexError(f"SumTree index out of range [0, {self.capacity})")
+        if status == 2:
             raise ValueError("SumTree values must be finite and non-negative")
-        if idx.size == 1:  # scalar fast path (one add per env step)
-            self._update_one(int(idx[0]) + self._leaf0, float(vals[0]))
-            return
-        nodes = idx + self._leaf0
-        self._sum[nodes] = vals
-        self._min[nodes] = np.where(vals > 0, vals, np.inf)
-        # Walk up level by level. Leaves can sit on two depths, so a node may be
-        # recomputed once too early; its last recomputation always comes after all of its
-        # children's, which makes the final values exact.
-        nodes = nodes[nodes > 0]
-        while nodes.size:
-            nodes = (nodes - 1) // 2
-            if nodes.size > 1:
-                nodes = np.unique(nodes)
-            left = 2 * nodes + 1
-            self._sum[nodes] = self._sum[left] + self._sum[left + 1]
-            self._min[nodes] = np.minimum(self._min[left], self._min[left + 1])
-            nodes = nodes[nodes > 0]
-
-    def _update_one(self, node: int, value: float) -> None:
-        s, m = self._sum, self._min
-        s[node] = value
-        m[node] = value if value > 0 else np.inf
-        while node > 0:
-            node = (node - 1) // 2
-            left = 2 * node + 1
-            s[node] = s[left] + s[left + 1]
-            m[node] = min(m[left], m[left + 1])
 
     def find(self, values: Any) -> np.ndarray:
         """Leaf indices whose prefix-sum interval contains each query in ``values``.
@@ -112,21 +144,7 @@ class SumTree:
         Queries should lie in ``[0, total)``; the descent never enters a zero-mass
         subtree, so the returned leaves always have positive value when ``total > 0``.
         """
-        v = np.array(values, dtype=np.float64).ravel()
-        node = np.zeros(v.shape, dtype=np.int64)
-        active = np.arange(v.size) if self._leaf0 > 0 else np.zeros(0, dtype=np.int64)
-        while active.size:
-            cur = node[active]
-            left = 2 * cur + 1
-            lsum = self._sum[left]
-            rsum = self._sum[left + 1]
-            q = v[active]
-            go_right = (q >= lsum) & (rsum > 0)
-            v[active] = np.where(go_right, q - lsum, q)
-            cur = np.where(go_right, left + 1, left)
-            node[active] = cur
-            active = active[cur < self._leaf0]
-        return node - self._leaf0
+        return _tree_find(self._sum, self._leaf0, np.asarray(values, dtype=np.float64).ravel())
 
     def sample(self, batch_size: int, rng: Any = None, stratified: bool = True) -> np.ndarray:
         """Draw ``batch_size`` leaf indices with probability proportional to their value.
