@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from contextlib import contextmanager
 from typing import Any, ClassVar
 
 import numpy as np
@@ -19,7 +20,7 @@ from torch.nn import functional as F
 from levelk_sumo.agents.networks import LevelKDQNPolicy
 from levelk_sumo.agents.per_buffer import MaskedReplayBuffer, PrioritizedReplayBuffer, PrioritizedReplayBufferSamples
 
-__all__ = ["LevelKDQN", "OverlappedUpdatesVecEnv", "SAFETY_MODES", "masked_argmax", "sample_allowed"]
+__all__ = ["LevelKDQN", "OverlappedUpdatesVecEnv", "SAFETY_MODES", "foreach_adam", "masked_argmax", "sample_allowed"]
 
 SAFETY_MODES = ("none", "mask")
 
@@ -36,6 +37,24 @@ def sample_allowed(masks: np.ndarray) -> np.ndarray:
     ``np.random``, which it seeds)."""
     masks = np.atleast_2d(np.asarray(masks, dtype=bool))
     return np.array([np.random.choice(np.flatnonzero(row)) if row.any() else np.random.randint(len(row)) for row in masks])
+
+
+@contextmanager
+def foreach_adam(optimizer: th.optim.Optimizer):
+    """Within the block, torch's multi-tensor ("foreach") implementation for the param groups of an
+    ``Adam`` that leave the choice to torch (``foreach=None``, which on the CPU means one tensor at a
+    time). Both run the same element-wise operations in the same order: the weights and the optimizer
+    state come out bit for bit the same (tests/agents/test_fast_learner.py), with less Python overhead
+    per step. The groups get ``None`` back afterwards, so what is saved stays as before."""
+    adam = type(optimizer) is th.optim.Adam  # subclasses (AdamW) are not covered by the test
+    groups = [g for g in optimizer.param_groups if g.get("foreach", False) is None] if adam else []
+    for group in groups:
+        group["foreach"] = True
+    try:
+        yield
+    finally:
+        for group in groups:
+            group["foreach"] = None
 
 
 class OverlappedUpdatesVecEnv(VecEnvWrapper):
@@ -363,20 +382,22 @@ class LevelKDQN(DQN):
             self.replay_buffer.timestep = self.num_timesteps  # type: ignore[union-attr]
 
         losses, mean_qs = [], []
-        for _ in range(gradient_steps):
-            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
-            loss, td_errors, current_q = self.compute_loss(replay_data)
-            losses.append(loss.item())
-            mean_qs.append(current_q.mean().item())
+        with foreach_adam(self.policy.optimizer):
+            for _ in range(gradient_steps):
+                replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+                loss, td_errors, current_q = self.compute_loss(replay_data)
+                losses.append(loss.item())
+                mean_qs.append(current_q.mean().item())
 
-            self.policy.optimizer.zero_grad()
-            loss.backward()
-            th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
-            self.policy.optimizer.step()
+                self.policy.optimizer.zero_grad()
+                loss.backward()
+                th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+                self.policy.optimizer.step()
 
-            if per:
-                assert isinstance(replay_data, PrioritizedReplayBufferSamples)
-                self.replay_buffer.update_priorities(replay_data.indices, td_errors.abs().cpu().numpy())  # type: ignore[union-attr]
+                if per:
+                    assert isinstance(replay_data, PrioritizedReplayBufferSamples)
+                    self.replay_buffer.update_priorities(  # type: ignore[union-attr]
+                        replay_data.indices, td_errors.abs().cpu().numpy())
 
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")

@@ -165,6 +165,15 @@ class LevelKDQNPolicy(DQNPolicy):
         data["dueling"] = self.dueling
         return data
 
+    def set_training_mode(self, mode: bool) -> None:
+        """SB3's switch (the online net's ``train(mode)``), skipped when the policy and the online net
+        are in ``mode`` already. SB3 calls it before every gradient round and every ``predict``; the
+        recursion over the modules costs about as much as a small forward pass, and these networks have
+        no dropout or batch norm, so the mode changes no result."""
+        if self.training == mode and self.q_net.training == mode:
+            return
+        super().set_training_mode(mode)
+
 
 def default_policy_kwargs(
     ego_dim: int,
