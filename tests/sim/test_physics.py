@@ -179,3 +179,71 @@ def test_one_draw_lets_a_follower_reach_its_intruder_far_more_often():
     assert fresh < 0.12  # ~0.04
     assert abs(once - 0.5) < 0.1  # one Bernoulli(0.5) per follower: 0.5 +- 3 sigma (0.075)
     assert once > 4 * fresh
+
+
+# ---------------------------------------------------------------- physical traffic (docs/model.md section 13)
+
+from levelk_sumo.sim.collision import touching_pairs  # noqa: E402
+
+
+def lane_change_beside_a_car(guarded: bool, steps: int = 60):
+    """Car 0 in the bottom lane, slow, turning up hard (0.18 rad, steering 0.48 rad) and told to change
+    lanes, alongside car 1 standing in the top lane 0.4 m behind it, nose down (a scene of a measured
+    contact); returns the steps at which their footprints touched, and the cars."""
+    x, y = np.array([100.0, 99.6]), np.array([1.95, 4.6])
+    heading = np.array([0.18, -0.256])
+    speed = np.array([0.5, 0.0])
+    cars = CarArrays(x, y, speed * np.cos(heading), speed * np.sin(heading), heading, np.array([0.48, 0.0]),
+                     np.array([0, 1]), np.array([1, 1]))
+    full = lambda v: np.full(2, float(v))  # noqa: E731
+    idm = IdmTuple(np.array([3.0, 0.0]), full(1.5), full(1.5), full(3.0), full(2.0), full(4.0))
+    movable = np.array([True, False])
+    state = new_yield_state(2)
+    p = step_params(**SCALARS, redraw_each_step=True, rear_offset=1.25, guard_steps=15)
+    touched = []
+    for k in range(steps):
+        advance_scene(cars, idm, DriverArrays(np.zeros(2), movable, np.zeros(2, dtype=bool), *state,
+                                              np.array([guarded, False])), LANES, p)
+        if len(touching_pairs(cars.x, cars.y, cars.heading, L, W, -1)):
+            touched.append(k)
+    return touched, cars
+
+
+def test_the_lateral_guard_keeps_a_learned_car_off_the_car_beside_it():
+    unguarded, _ = lane_change_beside_a_car(False)
+    guarded, cars = lane_change_beside_a_car(True)
+    assert unguarded and not guarded
+    assert cars.y[0] < 2.5  # it held its lane
+
+
+def test_the_guard_leaves_free_lane_changes_alone():
+    """Without a car beside it the guarded car's step is the unguarded one, to the bit."""
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        (a, idm), (b, _) = random_scene(np.random.default_rng(7), 20), random_scene(np.random.default_rng(7), 20)
+        far = np.arange(20) * 40.0  # 40 m apart: nothing beside anyone
+        for cars in (a, b):
+            cars.x[:] = far
+        movable = np.ones(20, dtype=bool)
+        draws = rng.random(20) < 0.5
+        for cars, guard in ((a, 0), (b, 15)):
+            p = step_params(**SCALARS, redraw_each_step=True, guard_steps=guard)
+            advance_scene(cars, idm, DriverArrays(np.zeros(20), movable, draws, *new_yield_state(20),
+                                                  np.ones(20, dtype=bool)), LANES, p)
+        assert all(np.array_equal(getattr(a, f), getattr(b, f)) for f in ("x", "y", "vx", "vy", "heading", "steering"))
+
+
+def test_braking_for_bodies_makes_a_body_in_the_path_a_leader_whoever_yields():
+    """Car 0 drives in the top lane; car 1, still in the bottom lane by its centre, covers part of car 0's
+    width ahead of it.  Under the yield area alone car 0 follows it only if it yields; with
+    brake_for_bodies it always does."""
+    from levelk_sumo.sim.drivers import leader_candidates
+
+    x, y, h = np.array([0.0, 6.0]), np.array([4.5, 2.9]), np.array([0.0, 0.35])
+    lanes = np.array([1, 0])
+    eta = np.array([5.0, 0.0])  # car 0 perceives no yield area at all
+    args = (x, y, h, lanes, lanes.copy(), LANE_LOW, LANE_HIGH, eta, L, W)
+    assert leader_candidates(*args)[0][0] == NO_CAR
+    assert leader_candidates(*args, True)[0][0] == 1
+    y_clear = np.array([4.5, 1.5])  # a car wholly in its own lane is no body in the path
+    assert leader_candidates(x, y_clear, np.zeros(2), *args[3:], True)[0][0] == NO_CAR
