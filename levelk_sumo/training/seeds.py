@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Callable
 
 from levelk_sumo.agents.store import PolicyStore, seed_store
+from levelk_sumo.config import PhysicsParams
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.evaluation.fanout import import_ray
 from levelk_sumo.rules import curriculum_population, learned_levels, task_of_level
@@ -158,6 +159,15 @@ def provide_lower_levels(plan: SeedPlan, source_root: Path, say: Callable[[str],
     if store.root.resolve() == source.root.resolve():
         return
     first = plan.configs[0]
+    if first.env.traffic != "paper" or first.env.physics != PhysicsParams():
+        # another env than the shipped levels' (e.g. Merge-v1): its lower levels are its own, never copies
+        own = [lv for lv in lower_levels(plan) if not store.has(lv)]
+        if own:
+            raise PolicyError(f"level {first.level} trains in another env than the shipped levels (traffic "
+                              f"{first.env.traffic}, physics {first.env.physics}) against its own lower level(s) {own}, "
+                              f"which {store.root} lacks; train them first into the same store (the curriculum command "
+                              f"trains every level in order)")
+        return
     if first.agent.safety == "mask":
         own = [lv for lv in lower_levels(plan) if task_of_level(lv) == task_of_level(first.level) and not store.has(lv)]
         if own:
