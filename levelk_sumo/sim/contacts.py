@@ -3,9 +3,9 @@
 A pair's cause is decided once, at the step its footprints first touch, from the poses before
 and after that step.  The first rule that holds names it:
 
-* ``spawn``: the footprints touch at the episode's first step (the scene was drawn so);
-* ``sumo_geometry``: SUMO reports the pair in contact, but the rotated footprints do not touch
-  (SUMO's boxes along the lane; SUMO traffic only);
+* ``spawn``: the pair touches at the episode's first step, in either geometry (the scene was drawn so);
+* ``sumo_geometry``: later, SUMO reports the pair in contact, but the rotated footprints do not
+  touch (SUMO's boxes along the lane; SUMO traffic only);
 * ``turning``: the footprints touch, but boxes without heading at the same centres would not:
   a car's turn swung a corner (its rear, turning about its centre) into the other;
 * ``lateral_move``: the contact needs the step's lateral motion (at the new x's and the old y's
@@ -40,10 +40,10 @@ def contact_cause(i: int, j: int, before: tuple[np.ndarray, ...], after: tuple[n
     ``before`` and ``after``: ``(x, y, heading)`` arrays (m, m, rad) of every car at the start and at
     the end of the step the contact began in; ``first_step``: it is the episode's first step;
     ``footprints_touch``: False for a pair only SUMO reports."""
-    if not footprints_touch:
-        return "sumo_geometry"
     if first_step:
         return "spawn"
+    if not footprints_touch:
+        return "sumo_geometry"
     (x0, y0, _), (x1, y1, h1) = before, after
     if not boxes_overlap(x1[i], y1[i], 0.0, x1[j], y1[j], 0.0, length, width):
         return "turning"

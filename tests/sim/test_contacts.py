@@ -35,7 +35,8 @@ def test_spawn_and_sumo_geometry_come_first():
     before = poses((100.0, 2.2, 0.0), (100.5, 4.3, 0.0))
     after = poses((100.1, 2.6, 0.0), (100.5, 4.3, 0.0))
     assert contact_cause(0, 1, before, after, L, W, first_step=True) == "spawn"
-    assert contact_cause(0, 1, before, after, L, W, first_step=True, footprints_touch=False) == "sumo_geometry"
+    assert contact_cause(0, 1, before, after, L, W, first_step=True, footprints_touch=False) == "spawn"
+    assert contact_cause(0, 1, before, after, L, W, first_step=False, footprints_touch=False) == "sumo_geometry"
 
 
 def test_counts_name_every_cause_in_order():
