@@ -17,7 +17,9 @@ import time
 from pathlib import Path
 
 from levelk_sumo.agents.store import PolicyStore, parse_seeds, require_seeds, seed_store
-from levelk_sumo.cli import headroom_command, matrix_commands, replay_command, safety_command, traffic_commands
+from levelk_sumo.cli import (
+    contact_causes_command, headroom_command, matrix_commands, replay_command, safety_command, traffic_commands,
+)
 from levelk_sumo.cli.claims_section import claims_sources, refresh_claims_section
 from levelk_sumo.cli.common import (
     OUTPUTS, SHIPPED_RESULTS, add_config_args, add_fanout_args, add_level_args, add_store_args, env_config_from_args,
@@ -368,6 +370,7 @@ def build_parser() -> argparse.ArgumentParser:
     headroom_command.add_command(sub)
     traffic_commands.add_commands(sub)  # traffic-table, lateral-resolution
     safety_command.add_command(sub)
+    contact_causes_command.add_command(sub)
     p = sub.add_parser("replay", help="a recorded episode in sumo-gui, or continued from a saved moment",
                        description=replay_command.replay_doc(), formatter_class=argparse.RawDescriptionHelpFormatter)
     replay_command.add_arguments(p)

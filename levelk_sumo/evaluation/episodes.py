@@ -33,6 +33,12 @@ class EpisodeResult:
     # a collision within the ego's first decision that each of its 6 first actions suffers too (docs/model.md
     # section 12); results recorded before the criterion existed read as False
     unavoidable_at_spawn: bool = False
+    # those pairs by cause (levelk_sumo.sim.contacts.CAUSES, every cause a key, in its order); None in results
+    # recorded before causes were
+    background_contact_causes: dict[str, int] | None = None
+    # SUMO traffic only: the counts of the env's ``sumo_cross_check`` at the episode's end (pairs SUMO reported,
+    # sumo_only, footprint_only: numbers of pairs; ego_reported); None in paper traffic and in older results
+    sumo_cross_check: dict[str, Any] | None = None
 
 
 STOPPED_SPEED = 0.2  # m/s: the ego "stands" below this
@@ -66,6 +72,10 @@ def summarise(results: Sequence[EpisodeResult]) -> dict[str, Any]:
     out["mean_time"] = float(np.mean([r.time for r in results])) if n else 0.0
     if n and all(r.background_collisions is not None for r in results):
         out["background_collisions"] = background_collision_summary(results)
+    if n and all(r.background_contact_causes is not None for r in results):
+        out["background_contact_causes"] = contact_cause_summary(results)
+    if n and all(r.sumo_cross_check is not None for r in results):
+        out["sumo_cross_check"] = cross_check_summary(results)
     return out
 
 
@@ -76,6 +86,41 @@ def background_collision_summary(results: Sequence[EpisodeResult]) -> dict[str, 
     lo, hi = wilson_interval(k, n)
     pairs = int(sum(r.background_collisions for r in results))
     return {"count": k, "rate": k / n, "ci95": [lo, hi], "pairs": pairs, "mean_pairs": pairs / n}
+
+
+def contact_cause_summary(results: Sequence[EpisodeResult]) -> dict[str, dict[str, Any]]:
+    """Per cause of contact between two other cars (every cause of :data:`CAUSES`, in its order): the pairs
+    with that cause in all, the episodes with at least one (count, rate, 95 % Wilson interval)."""
+    from levelk_sumo.sim.contacts import CAUSES  # here: the sim package loads numba, which --help does without
+
+    n = len(results)
+    out = {}
+    for cause in CAUSES:
+        counts = [int(r.background_contact_causes.get(cause, 0)) for r in results]
+        k = sum(c > 0 for c in counts)
+        lo, hi = wilson_interval(k, n)
+        out[cause] = {"pairs": sum(counts), "episodes": k, "rate": k / n, "ci95": [lo, hi]}
+    return out
+
+
+def cross_check_summary(results: Sequence[EpisodeResult]) -> dict[str, int]:
+    """SUMO's collision reports beside the footprints, summed over the episodes: the pairs SUMO
+    reported, those only SUMO reported, those only the footprints saw; the episodes with such a pair
+    (``episodes_with_disagreement``), those in which SUMO reported the ego, and those in which SUMO's
+    report of the ego and the episode's outcome (a collision or not) differ (``ego_disagreements``)."""
+    checks = [(r.sumo_cross_check, r.outcome == "collision") for r in results]
+    return {"pairs": sum(int(c["pairs"]) for c, _ in checks),
+            "sumo_only": sum(int(c["sumo_only"]) for c, _ in checks),
+            "footprint_only": sum(int(c["footprint_only"]) for c, _ in checks),
+            "episodes_with_disagreement": sum(bool(c["sumo_only"] or c["footprint_only"]) for c, _ in checks),
+            "ego_reported": sum(bool(c["ego_reported"]) for c, _ in checks),
+            "ego_disagreements": sum(bool(c["ego_reported"]) != collided for c, collided in checks)}
+
+
+def cross_check_counts(check: dict[str, Any]) -> dict[str, Any]:
+    """The counts of an env's ``info["sumo_cross_check"]`` (its pair lists as their lengths)."""
+    return {"pairs": int(check["pairs"]), "sumo_only": len(check["sumo_only"]), "footprint_only": len(check["footprint_only"]),
+            "ego_reported": bool(check["ego_reported"])}
 
 
 # An ego controller maps the ego observation to an action.
@@ -109,14 +154,19 @@ def run_episode(env, controller: EgoController, seed: int) -> EpisodeResult:
         steps += 1
         stopped += info["ego_speed"] < STOPPED_SPEED
         if terminated or truncated:
+            causes = info.get("background_contact_causes")
+            check = info.get("sumo_cross_check")
             return EpisodeResult(seed=int(seed), outcome=info["outcome"], steps=steps, time=info["time"], reward=total,
                                  stopped_fraction=stopped / steps,
                                  background_collisions=int(info.get("background_collisions", 0)),
-                                 unavoidable_at_spawn=bool(info.get("unavoidable_at_spawn", False)))
+                                 unavoidable_at_spawn=bool(info.get("unavoidable_at_spawn", False)),
+                                 background_contact_causes=None if causes is None else {c: int(k) for c, k in causes.items()},
+                                 sumo_cross_check=None if check is None else cross_check_counts(check))
 
 
 def format_summary(summary: dict[str, Any]) -> str:
-    """One line per outcome: rate and 95 % interval."""
+    """One line per outcome: rate and 95 % interval; then, where the summary has them, the background
+    collisions, their causes (the causes seen, most episodes first) and SUMO's cross-check."""
     lines = [f"episodes: {summary['episodes']}"]
     for name in OUTCOMES:
         s = summary[name]
@@ -132,4 +182,15 @@ def format_summary(summary: dict[str, Any]) -> str:
     if b is not None:
         lines.append(f"background collisions (two other cars touching): in {100 * b['rate']:.1f} % of the episodes "
                      f"(95 % CI {100 * b['ci95'][0]:.1f}-{100 * b['ci95'][1]:.1f} %, n={b['count']}), {b['pairs']} pairs in all")
+    causes = summary.get("background_contact_causes")
+    if causes is not None:
+        ranked = sorted((c for c in causes.items() if c[1]["pairs"]), key=lambda c: -c[1]["episodes"])  # ties: CAUSES order
+        seen = [f"{name} {c['episodes']} episode{'s' if c['episodes'] != 1 else ''} ({c['pairs']} pair{'s' if c['pairs'] != 1 else ''})"
+                for name, c in ranked]
+        lines.append(f"background contacts by cause: {', '.join(seen) if seen else 'none'}")
+    x = summary.get("sumo_cross_check")
+    if x is not None:
+        lines.append(f"SUMO's collision reports beside the footprints: {x['pairs']} pairs reported, {x['sumo_only']} by SUMO only, "
+                     f"{x['footprint_only']} by the footprints only ({x['episodes_with_disagreement']} episodes disagree); "
+                     f"the ego reported in {x['ego_reported']} episodes ({x['ego_disagreements']} unlike the outcome)")
     return "\n".join(lines)

@@ -381,12 +381,15 @@ def batch_record(spec: EpisodeBatchSpec, results: list[EpisodeResult], worker_ti
 
 
 def is_current(record: dict[str, Any]) -> bool:
-    """Whether a spec's record counts everything an episode reports today: records written before
-    background collisions were counted (their episodes lack the count) are stale."""
+    """Whether a spec's record counts what its summaries need: records written before background
+    collisions were counted (their episodes lack the count) are stale.  Records from before the
+    contacts' causes and SUMO's cross-check were kept are current (their episodes read them as None,
+    and their summaries and ``contact-causes`` say so): the committed cells are not run again for them."""
     return all(r.get("background_collisions") is not None for r in record["results"])
 
 
 def episode_results(record: dict[str, Any]) -> list[EpisodeResult]:
+    """The episodes of a record (:func:`batch_record`); the fields a record predates take their defaults."""
     return [EpisodeResult(**r) for r in record["results"]]
 
 

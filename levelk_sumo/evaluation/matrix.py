@@ -171,14 +171,17 @@ CSV_BACKGROUND_FIELDS = ["background_collision_rate", "background_collision_ci_l
 
 def write_matrix(matrix: dict[str, Any], out: Path) -> None:
     """``out/matrix.json`` (everything) and ``out/matrix.csv`` (one row per cell; with the collisions
-    unavoidable at spawn where every cell has them)."""
+    unavoidable at spawn where every cell has them, and the episodes and pairs of each cause of
+    contact between other cars where a cell has them)."""
     write_json(out / "matrix.json", matrix)
     with_unavoidable = all(UNAVOIDABLE in c for c in matrix["cells"])
     names = OUTCOMES + ((UNAVOIDABLE,) if with_unavoidable else ())
     fields = CSV_FIELDS + ([f"{UNAVOIDABLE}_{f}" for f in ("rate", "ci_low", "ci_high", "count")] if with_unavoidable else [])
     counted = any("background_collisions" in c for c in matrix["cells"])
+    causes = next((list(c["background_contact_causes"]) for c in matrix["cells"] if "background_contact_causes" in c), [])
+    cause_fields = [f"contact_{cause}_{f}" for cause in causes for f in ("episodes", "pairs")]
     with (out / "matrix.csv").open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=fields + (CSV_BACKGROUND_FIELDS if counted else []))
+        writer = csv.DictWriter(fh, fieldnames=fields + (CSV_BACKGROUND_FIELDS if counted else []) + cause_fields)
         writer.writeheader()
         for c in matrix["cells"]:
             row = {k: c[k] for k in ("policy", "env", "episodes", "first_seed", "mean_reward", "mean_time")}
@@ -188,6 +191,8 @@ def write_matrix(matrix: dict[str, Any], out: Path) -> None:
             b = c.get("background_collisions")
             if b is not None:
                 row.update(zip(CSV_BACKGROUND_FIELDS, (b["rate"], b["ci95"][0], b["ci95"][1], b["count"], b["pairs"])))
+            for cause, s in c.get("background_contact_causes", {}).items():  # empty for cells from before causes were kept
+                row.update({f"contact_{cause}_episodes": s["episodes"], f"contact_{cause}_pairs": s["pairs"]})
             writer.writerow(row)
 
 

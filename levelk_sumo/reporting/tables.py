@@ -325,3 +325,43 @@ def collision_causes_table(report: dict[str, Any]) -> str:
                      f"at the last safe decision." + (f" Beyond the horizon, the plan's contact came after "
                                                       f"{', '.join(f'{t:g}' for t in later)} s." if later else ""))
     return "\n".join(lines) + "\n\n" + "\n".join(notes)
+
+
+def _count(k: int, n: int) -> str:
+    return f"{k} ({100 * k / n:.1f} %)" if n else f"{k}"
+
+
+def contact_causes_table(report: dict[str, Any]) -> str:
+    """The background contacts of a matrix (one row per cell) or of one evaluation, by cause
+    (:func:`levelk_sumo.evaluation.contact_causes.read_contact_causes`): the episodes, those with two
+    other cars touching, and those with a contact of each cause (each with its share of the row's
+    episodes); for a matrix a totals row over the cells with causes.  Below it the pairs of each cause,
+    the cells computed before causes were recorded, and SUMO's cross-check where the rows have it."""
+    from levelk_sumo.sim.contacts import CAUSE_LABELS  # here: the sim package loads numba, which --help does without
+
+    rows, totals = report["rows"], report["totals"]
+    causes = list(totals["causes"])
+    lines = ["| policy level | env level | episodes | any contact | " + " | ".join(CAUSE_LABELS.get(c, c) for c in causes) + " |",
+             "|---|---|---|---|" + "---|" * len(causes)]
+    for r in rows:
+        n = r["episodes"]
+        seen = _count(r["any"]["episodes"], n) if r["any"] is not None else "–"
+        per_cause = [_count(r["causes"][c]["episodes"], n) if r["causes"] is not None and c in r["causes"] else "–" for c in causes]
+        lines.append(f"| {r['policy']} | {r['env']} | {n} | {seen} | " + " | ".join(per_cause) + " |")
+    n = totals["episodes"]
+    if report["kind"] == "matrix":
+        seen = _count(totals["any"]["episodes"], n) if "any" in totals else "–"
+        counted = "all" if not report["without_causes"] else f"{totals['cells']} cells"
+        lines.append(f"| **{counted}** | | {n} | {seen} | " + " | ".join(_count(totals["causes"][c]["episodes"], n) for c in causes) + " |")
+    notes = [f"Episodes with at least one contact of two other cars (any contact) and with one of each cause (a pair's cause "
+             f"is decided at its first touch, by the rules of `levelk_sumo/sim/contacts.py`); pairs in all: "
+             + ", ".join(f"{CAUSE_LABELS.get(c, c)} {totals['causes'][c]['pairs']}" for c in causes) + "."]
+    if report["without_causes"]:
+        notes.append(f"Computed before the causes of background contacts were recorded (no causes; left out of the totals): "
+                     f"{', '.join(report['without_causes'])}.")
+    x = totals.get("sumo_cross_check")
+    if x is not None:
+        notes.append(f"SUMO's collision reports beside the footprints: {x['pairs']} pairs reported, {x['sumo_only']} by SUMO only, "
+                     f"{x['footprint_only']} by the footprints only ({x['episodes_with_disagreement']} episodes disagree); "
+                     f"SUMO reported the ego in {x['ego_reported']} episodes ({x['ego_disagreements']} unlike their outcome).")
+    return "\n".join(lines) + "\n\n" + "\n\n".join(notes)

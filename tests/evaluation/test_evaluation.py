@@ -42,3 +42,19 @@ def test_summary_rates_intervals_and_standing_per_outcome():
     assert summary["collision"]["count"] == 0 and summary["collision"]["mean_stopped_fraction"] == 0.0
     lo, hi = wilson_interval(45, 50)  # the Wilson score interval, by its formula
     assert lo == pytest.approx(0.7864, abs=1e-4) and hi == pytest.approx(0.9565, abs=1e-4)
+
+
+def test_an_episode_result_carries_the_causes_of_its_background_contacts():
+    """Paper traffic (no SUMO started): every cause counted, none but SUMO traffic's cross-check."""
+    from levelk_sumo.sim.contacts import CAUSES
+
+    env = LevelKMergeEnv(EnvConfig(scene=SceneParams(n_cars=(10, 10))))
+    try:
+        results = [run_episode(env, lambda obs: STAY_5, seed=seed) for seed in (0, 1)]
+    finally:
+        env.close()
+    for r in results:
+        assert list(r.background_contact_causes) == list(CAUSES) and r.sumo_cross_check is None
+        assert sum(r.background_contact_causes.values()) == r.background_collisions
+    summary = summarise(results)
+    assert list(summary["background_contact_causes"]) == list(CAUSES) and "sumo_cross_check" not in summary
