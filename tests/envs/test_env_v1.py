@@ -77,6 +77,7 @@ def test_a_pair_only_sumo_reports_is_a_cross_check_under_the_footprint_geometry(
     cfg = config()
     env = make_env(dataclasses.replace(cfg, physics=dataclasses.replace(cfg.physics, collision_geometry=geometry)))
     env.reset(seed=1)
+    env.step(1)  # past the first step (a contact there is a spawn contact)
     far = [(i, j) for i in range(2, 14) for j in range(i + 1, 14)
            if abs(env.state.x[i] - env.state.x[j]) > 20][0]  # two cars 20 m apart: their footprints do not touch
     env.bridge.collisions = lambda: np.array([far], dtype=np.int64)  # SUMO "reports" them
