@@ -214,7 +214,34 @@ def run_bench(config: EnvConfig, n_decisions: int = 2000, rounds: int = 3, seed:
         result["training"] = _median_run(new)
         result["training_ratios"] = [n["steps_per_s"] / t["steps_per_s"] for t, n in zip(today, new)]
         result["training_ratio"] = statistics.median(result["training_ratios"])
+        if "synced_decisions_per_s" in median:
+            result["training_budget"] = training_budget(result)
     return result
+
+
+def training_budget(result: dict[str, Any], level: int = 1) -> dict[str, dict[str, float]]:
+    """Where a level's whole run spends its time (h), on the path before SUMO followed on demand and on
+    today's, from the bench's measured rates: learning (env steps at the training throughput), the
+    periodic evaluations (``eval_episodes`` each ``eval_every`` steps, one env process) and the final
+    choice of the model (``ship_candidates`` x ``select_episodes`` on ``n_envs`` processes); an
+    episode takes as many decisions as the bench's episodes did on average."""
+    from levelk_sumo.config import load_config
+    from levelk_sumo.resources import train_configs
+    from levelk_sumo.training.trainer import TrainConfig
+
+    config = load_config(TrainConfig, train_configs() / f"level{level}.yaml")
+    m, decisions = result["median"], result["decisions"]
+    per_episode = decisions / max(1, statistics.median(r["resets"] for r in result["rounds"]))
+    out = {"timesteps": config.total_timesteps, "decisions_per_episode": per_episode}
+    for name, env_rate, train_rate in (("synced", m["synced_decisions_per_s"], result["training_synced"]["steps_per_s"]),
+                                       ("now", m["env_decisions_per_s"], result["training"]["steps_per_s"])):
+        learning = config.total_timesteps / train_rate
+        evaluations = (config.total_timesteps // config.eval_every) * config.eval_episodes * per_episode / env_rate
+        selection = config.ship_candidates * config.select_episodes * per_episode / (config.n_envs * env_rate)
+        out[name] = {"learning_h": learning / 3600, "evaluations_h": evaluations / 3600, "selection_h": selection / 3600,
+                     "total_h": (learning + evaluations + selection) / 3600}
+    out["ratio"] = out["synced"]["total_h"] / out["now"]["total_h"]
+    return out
 
 
 def _median_run(runs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -300,6 +327,15 @@ def format_bench(result: dict[str, Any]) -> str:
             f"  the training path now:                   {t['steps_per_s']:7.1f} env steps/s = {result['training_ratio']:.2f} x"
             f"   (rounds: {train_ratios})",
         ]
+        b = result.get("training_budget")
+        if b:
+            rows.append(f"  a level-1 run ({b['timesteps']} steps; from these rates, {b['decisions_per_episode']:.0f} decisions "
+                        f"an episode): learning / periodic evaluations / choosing the model / all")
+            for name, label in (("synced", "before"), ("now", "now")):
+                r = b[name]
+                rows.append(f"    {label:>6}: {r['learning_h']:.2f} h / {60 * r['evaluations_h']:.1f} min / "
+                            f"{60 * r['selection_h']:.1f} min / {r['total_h']:.2f} h")
+            rows.append(f"    the whole run {b['ratio']:.2f} x faster")
     elif "training" in result:
         t = result["training"]
         rows.append(f"training throughput (LevelKDQN learning, {t['n_envs']} env processes, U{{10..50}} cars): "

@@ -91,3 +91,16 @@ def test_an_unmasked_env_spends_no_time_in_the_mask():
     config = EnvConfig(scene=SceneParams(n_cars=(10, 10)))
     assert measure_env(config, 10)["mask_s"] == 0.0
     assert measure_env(with_mask(config), 10)["mask_s"] > 0.0
+
+
+def test_a_training_budget_adds_up_learning_evaluations_and_the_choice():
+    from levelk_sumo.performance.bench import training_budget
+
+    result = {"median": {"synced_decisions_per_s": 500.0, "env_decisions_per_s": 2000.0}, "decisions": 2000,
+              "rounds": [{"resets": 40}], "training_synced": {"steps_per_s": 400.0}, "training": {"steps_per_s": 800.0}}
+    b = training_budget(result)  # level 1: 1 000 000 steps, 40 evaluations of 60 episodes, 5 x 300 on 2 envs
+    assert b["timesteps"] == 1_000_000 and b["decisions_per_episode"] == 50.0
+    assert b["synced"]["learning_h"] == pytest.approx(1e6 / 400 / 3600)
+    assert b["synced"]["evaluations_h"] == pytest.approx(40 * 60 * 50 / 500 / 3600)
+    assert b["now"]["selection_h"] == pytest.approx(5 * 300 * 50 / (2 * 2000) / 3600)
+    assert b["ratio"] == pytest.approx(b["synced"]["total_h"] / b["now"]["total_h"]) and b["ratio"] > 2
