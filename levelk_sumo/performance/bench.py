@@ -64,8 +64,9 @@ def measure_env(config: EnvConfig, n_decisions: int, seed: int = 0, bridge_wrapp
             "sumocfg": str(sumocfg), "mask_s": mask_time[0]}
 
 
-def env_and_limit(config: EnvConfig, n_decisions: int, seed: int) -> tuple[dict, dict]:
-    """The env's run with every SUMO call recorded, and the replay of those calls alone."""
+def env_and_limit(config: EnvConfig, n_decisions: int, seed: int, on_recorder=None) -> tuple[dict, dict]:
+    """The env's run with every SUMO call recorded, and the replay of those calls alone (``on_recorder``:
+    handed the recorder, for replays of one's own)."""
     from levelk_sumo.performance.sumo_limit import BridgeRecorder, replay_sumo_work
 
     recorders: list[BridgeRecorder] = []
@@ -76,7 +77,9 @@ def env_and_limit(config: EnvConfig, n_decisions: int, seed: int) -> tuple[dict,
 
     env = measure_env(config, n_decisions, seed=seed, bridge_wrapper=record, sumo_sync="always")
     limit = replay_sumo_work(env["sumocfg"], recorders[0].calls, seed=seed, bridge_options=recorders[0].bridge_options)
-    return env, limit
+    if on_recorder is not None:
+        on_recorder(recorders[0])
+    return env, dict(limit, sumocfg=env["sumocfg"])
 
 
 def measure_kernel_limit(config: EnvConfig, n_decisions: int, seed: int) -> dict:
@@ -205,6 +208,10 @@ def run_bench(config: EnvConfig, n_decisions: int = 2000, rounds: int = 3, seed:
         "synthetic_jam": measure_sumo_limit(n_cars=n_cars, n_steps=2000, seed=seed),
         "lateral_resolution": config.sumo.lateral_resolution,
     }
+    if sumo_traffic:
+        from levelk_sumo.performance.sumo_step import profile_sumo_step
+
+        result["sumo_step"] = profile_sumo_step(config, n_decisions, seed)
     if training:  # today's path (every pose pushed into SUMO) and the new one, interleaved
         today, new = [], []
         for _ in range(training_rounds):
@@ -318,6 +325,10 @@ def format_bench(result: dict[str, Any]) -> str:
             f"  ratio env / SUMO limit:         {m['sumo_ratio']:8.3f}   (target >= 0.7; rounds: {sumo_ratios}; "
             f"on CPU time {m['sumo_ratio_cpu']:.3f})",
         ]
+        if "sumo_step" in result:
+            from levelk_sumo.performance.sumo_step import format_sumo_step
+
+            rows += format_sumo_step(result["sumo_step"])
     if "training_synced" in result:
         t, old_path = result["training"], result["training_synced"]
         train_ratios = ", ".join(f"{r:.2f}" for r in result["training_ratios"])

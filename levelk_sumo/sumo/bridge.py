@@ -177,6 +177,8 @@ class SumoBridge:
         lane_box: the pose convention of SUMO traffic (see the module docstring): external cars
             placed with their front bumper at their lateral centre, SUMO's own cars read back as
             their boxes along the lane.
+        subscribe: subscribe to every car's pose, speed and lane (:meth:`read_state` needs it; False
+            only to time SUMO without them, ``levelk_sumo.performance.sumo_step``).
     """
 
     def __init__(
@@ -194,6 +196,7 @@ class SumoBridge:
         collisions: bool = False,
         state_precision: int = 6,
         lane_box: bool = False,
+        subscribe: bool = True,
     ) -> None:
         self.sumocfg = Path(sumocfg)
         self.gui = bool(gui)
@@ -210,6 +213,7 @@ class SumoBridge:
         self.detect_collisions = bool(collisions)
         self.state_precision = int(state_precision)
         self.lane_box = bool(lane_box)
+        self.subscribe = bool(subscribe)
         self._work_dir: Path | None = None  # per-episode files (vehicle types)
         self._additional: Path | None = None
 
@@ -516,7 +520,8 @@ class SumoBridge:
                         departSpeed=repr(max(float(v), 0.0)))
                 self._apply_control(vid, who, mode)
                 veh.setParameter(vid, ORDER_PARAM, str(self._next_order))
-                veh.subscribe(vid, _SUB_VARS)
+                if self.subscribe:
+                    veh.subscribe(vid, _SUB_VARS)
                 self._next_order += 1
                 self._index[vid] = len(self._ids)
                 self._ids.append(vid)
@@ -567,7 +572,8 @@ class SumoBridge:
         live = set(veh.getIDList())
         for vid in self._ids:
             try:
-                veh.unsubscribe(vid)  # a stale subscription would make the next step fail
+                if self.subscribe:
+                    veh.unsubscribe(vid)  # a stale subscription would make the next step fail
                 veh.remove(vid)
             except Exception:  # noqa: BLE001 - already gone (arrived at the road end)
                 if vid in live:

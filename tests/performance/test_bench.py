@@ -104,3 +104,16 @@ def test_a_training_budget_adds_up_learning_evaluations_and_the_choice():
     assert b["synced"]["evaluations_h"] == pytest.approx(40 * 60 * 50 / 500 / 3600)
     assert b["now"]["selection_h"] == pytest.approx(5 * 300 * 50 / (2 * 2000) / 3600)
     assert b["ratio"] == pytest.approx(b["synced"]["total_h"] / b["now"]["total_h"]) and b["ratio"] > 2
+
+
+def test_sumos_step_is_timed_without_each_of_its_parts():
+    from levelk_sumo.performance.sumo_step import VARIANTS, _without_lane_changes, format_sumo_step, profile_sumo_step
+
+    profile = profile_sumo_step(EnvConfig(scene=SceneParams(n_cars=(10, 10))), 20, rounds=1)
+    assert set(profile["wall_s"]) == set(VARIANTS) and all(t > 0 for t in profile["wall_s"].values())
+    assert set(profile["share"]) == set(VARIANTS[1:])
+    assert "sublane model" in format_sumo_step(profile)[0]
+    calls = [("add_vehicles", (["a", "b"],), {"lane_change_modes": [512, 256]}), ("set_lane_change_mode", ([0], 1), {}),
+             ("step", (), {})]
+    assert _without_lane_changes(calls) == [("add_vehicles", (["a", "b"],), {"lane_change_modes": [0, 0]}),
+                                            ("step", (), {})]
