@@ -183,12 +183,18 @@ def stand_in_policies(env_config: EnvConfig, seed: int = 0) -> dict[int, Any]:
 
 
 def make_vec_env(env_config: EnvConfig, n_envs: int, seed: int, store_root: str | Path | None = None,
-                 sumo_sync: str = "on_demand"):
-    """``n_envs`` training envs, one process each (``sumo_sync``: the envs', see LevelKMergeEnv)."""
-    from stable_baselines3.common.vec_env import SubprocVecEnv
+                 sumo_sync: str = "on_demand", in_process: bool | None = None):
+    """``n_envs`` training envs (``sumo_sync``: the envs', see LevelKMergeEnv).  ``in_process``: all of
+    them in this process, stepped one after the other (SB3's DummyVecEnv); else one process each.
+    Default: in this process where no env starts SUMO (paper traffic on demand), since an env's step
+    then costs less than handing it to another process; libsumo runs one simulation per process.
+    Both give the same transitions, in the same order."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
+    if in_process is None:
+        in_process = env_config.traffic == "paper" and sumo_sync == "on_demand"
     factory = _EnvFactory(env_config, str(store_root) if store_root else None, sumo_sync)
-    vec = SubprocVecEnv([factory] * n_envs, start_method="spawn")
+    vec = DummyVecEnv([factory] * n_envs) if in_process else SubprocVecEnv([factory] * n_envs, start_method="spawn")
     vec.seed(seed)
     return vec
 

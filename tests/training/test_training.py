@@ -233,3 +233,35 @@ def test_a_record_from_before_a_changed_default_reads_as_the_old_behaviour(tmp_p
     with pytest.raises(ConfigError, match=r"env.learned_after_passing: 'policy' in the run, 'cruise' now"):
         check_resumable(run_dir, tiny())
     check_resumable(run_dir, tiny(**{"env.learned_after_passing": "policy"}))  # as it was run: resumable
+
+
+@pytest.mark.slow
+@pytest.mark.sumo
+def test_envs_in_this_process_learn_the_same_network_as_env_processes(tmp_path):
+    """Paper-traffic envs on demand train in the learner's process (no SUMO is started there): the
+    same transitions in the same order as one process per env, so the same weights to the bit."""
+    import dataclasses
+
+    import torch
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    from levelk_sumo.training.trainer import AgentParams, TrainConfig, build_model, level_env_config, make_vec_env
+
+    config = TrainConfig(total_timesteps=600, n_envs=2, seed=3, progress_bar=False,
+                         agent=dataclasses.replace(AgentParams(), learning_starts=200, buffer_size=5_000))
+    env_config = dataclasses.replace(level_env_config(config), scene=dataclasses.replace(
+        level_env_config(config).scene, n_cars=(10, 20)))
+    weights = {}
+    for in_process in (True, False):
+        vec = make_vec_env(env_config, 2, seed=11, in_process=in_process)
+        assert isinstance(vec, DummyVecEnv if in_process else SubprocVecEnv)
+        try:
+            model = build_model(config, vec, PolicyStore(), tmp_path / str(in_process))
+            model.learn(total_timesteps=600)
+            weights[in_process] = [p.detach().clone() for p in model.policy.parameters()]
+        finally:
+            vec.close()
+    assert all(torch.equal(a, b) for a, b in zip(weights[True], weights[False]))
+    default = make_vec_env(env_config, 1, seed=0)
+    default.close()
+    assert isinstance(default, DummyVecEnv)  # the default for paper traffic on demand
