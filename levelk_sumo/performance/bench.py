@@ -333,10 +333,10 @@ def format_bench(result: dict[str, Any]) -> str:
         t, old_path = result["training"], result["training_synced"]
         train_ratios = ", ".join(f"{r:.2f}" for r in result["training_ratios"])
         rows += [
-            f"training throughput (LevelKDQN learning, {t['n_envs']} env processes, U{{10..50}} cars, {t['steps']} steps):",
-            f"  envs synced with SUMO (the path before): {old_path['steps_per_s']:7.1f} env steps/s",
-            f"  the training path now:                   {t['steps_per_s']:7.1f} env steps/s = {result['training_ratio']:.2f} x"
-            f"   (rounds: {train_ratios})",
+            f"training throughput (LevelKDQN learning, {t['n_envs']} envs, U{{10..50}} cars, {t['steps']} steps):",
+            f"  the path before (envs synced with SUMO, a process each): {old_path['steps_per_s']:7.1f} env steps/s",
+            f"  the path now (on demand, in the learner's process):      {t['steps_per_s']:7.1f} env steps/s = "
+            f"{result['training_ratio']:.2f} x   (rounds: {train_ratios})",
         ]
         b = result.get("training_budget")
         if b:
