@@ -204,7 +204,8 @@ class PhysicsParams:
     # others predicted at constant velocities; else they take the fail-safe manoeuvre
     lateral_guard: bool = False
     lateral_guard_horizon: float = 1.5  # s
-    # level-0 cars of paper traffic brake, whatever their c, for a car whose body already covers their own path
+    # every car the project drives (in paper traffic the level-0 cars too) brakes, whatever its c, for a car
+    # whose body already covers its own width; SUMO's own cars follow SUMO's model
     brake_for_bodies: bool = False
     collision_geometry: str = "footprint_or_sumo"  # see COLLISION_GEOMETRIES
 
@@ -385,10 +386,26 @@ def versioned_config(version: int, config: "EnvConfig | Mapping[str, Any] | None
     if version not in ENV_VERSIONS:
         raise ConfigError(f"unknown env version {version}; versions: {sorted(ENV_VERSIONS)}")
     if isinstance(config, EnvConfig):
+        have, wanted = _dotted(to_dict(config)), _dotted(to_dict(from_dict(EnvConfig, ENV_VERSIONS[version])))
+        differ = [key for key in _dotted(ENV_VERSIONS[version]) if have[key] != wanted[key]]
+        if differ:
+            raise ConfigError(f"env version {version} sets {', '.join(differ)}, which this EnvConfig has otherwise: pass a "
+                              f"mapping of fields (laid over version {version}), or versioned_config({version}, ...)")
         return config.validate()
     if config is not None and not isinstance(config, Mapping):
         raise ConfigError(f"config must be an EnvConfig or a mapping, got {type(config).__name__}")
     return from_dict(EnvConfig, _merge(ENV_VERSIONS[version], config or {})).validate()
+
+
+def _dotted(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A nested mapping's leaves by dotted key."""
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        if isinstance(value, Mapping):
+            out.update(_dotted(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
 
 
 # ----------------------------------------------------------------------------- loading

@@ -1,4 +1,4 @@
-"""Shared fixtures: a virtual X display for sumo-gui tests."""
+"""Shared fixtures: a virtual X display for sumo-gui tests, and recording an episode."""
 
 import shutil
 import subprocess
@@ -46,3 +46,25 @@ def pytest_collection_modifyitems(items):
         if "xvfb" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.gui)
             item.add_marker(pytest.mark.sumo)
+
+
+@pytest.fixture(scope="session")
+def record_episode():
+    """A function playing ``actions`` in ``env`` under a recorder into ``out`` (moments at the start,
+    every 4 decisions and at the end) until the episode ends; it closes the env and returns the
+    loaded recording of seed ``seed``."""
+    from levelk_sumo.envs.recording import RecordEpisode, load_recording
+
+    def record(env, out, actions, seed=0):
+        rec_env = RecordEpisode(env, out, save_every=4, save_on=("start", "end"))
+        try:
+            rec_env.reset(seed=seed)
+            for action in actions:
+                _, _, terminated, truncated, _ = rec_env.step(action)
+                if terminated or truncated:
+                    break
+        finally:
+            rec_env.close()
+        return load_recording(Path(out) / f"seed_{seed}")
+
+    return record

@@ -139,7 +139,7 @@ class LevelKMergeEnv(gym.Env):
         self._bridge = None
         # SUMO follows the scene: always in SUMO traffic and with a window; in paper traffic from the
         # first read on (see the module docstring)
-        self._mirroring = self.sumo_traffic or render_mode == "human" or sumo_sync == "always"
+        self._mirroring = self._always_mirrored = self.sumo_traffic or render_mode == "human" or sumo_sync == "always"
         self._sumo_seed = 0  # the episode's SUMO seed (drawn at every reset, SUMO running or not)
         self._sumo_inserting = True  # paper traffic: SUMO inserts the cars at its next step (none taken since)
         self._bridge_wrapper = bridge_wrapper  # e.g. a recorder of the SUMO calls (benchmarks, replay)
@@ -189,15 +189,21 @@ class LevelKMergeEnv(gym.Env):
         SUMO would hold them had it followed every step (idempotent)."""
         if self.state is None:
             raise RuntimeError("call reset() before sync_sumo()")
-        if not self._mirroring:
+        if not self._mirroring or self._bridge is None:
+            try:
+                if self._bridge is None:
+                    self._ensure_bridge(self._sumo_seed, reseed=False)
+                else:
+                    self._bridge.clear()
+                self._add_paper_cars()
+                if not self._sumo_inserting:  # SUMO would have taken a step since the cars went in
+                    self._bridge.step()
+            except BaseException:  # SUMO could not start: the env goes on without it, as before
+                if self._bridge is not None:
+                    self._bridge.close()
+                    self._bridge = None
+                raise
             self._mirroring = True
-            if self._bridge is None:
-                self._ensure_bridge(self._sumo_seed, reseed=False)
-            else:
-                self._bridge.clear()
-            self._add_paper_cars()
-            if not self._sumo_inserting:  # SUMO would have taken a step since the cars went in
-                self._bridge.step()
         return self._bridge
 
     def _add_paper_cars(self) -> None:
@@ -937,3 +943,4 @@ class LevelKMergeEnv(gym.Env):
         if self._bridge is not None:
             self._bridge.close()
             self._bridge = None
+        self._mirroring = self._always_mirrored  # a later episode starts SUMO again only if something reads it

@@ -6,8 +6,8 @@ and after that step.  The first rule that holds names it:
 * ``spawn``: the pair touches at the episode's first step, in either geometry (the scene was drawn so);
 * ``sumo_geometry``: later, SUMO reports the pair in contact, but the rotated footprints do not
   touch (SUMO's boxes along the lane; SUMO traffic only);
-* ``turning``: the footprints touch, but boxes without heading at the same centres would not:
-  a car's turn swung a corner (its rear, turning about its centre) into the other;
+* ``turning``: the step's turn is needed for the contact: at the new centres with the old headings
+  the footprints would not touch (a car turning about its centre swings its rear out);
 * ``lateral_move``: the contact needs the step's lateral motion (at the new x's and the old y's
   the footprints would not touch) and not its longitudinal motion, or both and the lateral
   closing speed is the larger (per car width against per car length);
@@ -44,8 +44,8 @@ def contact_cause(i: int, j: int, before: tuple[np.ndarray, ...], after: tuple[n
         return "spawn"
     if not footprints_touch:
         return "sumo_geometry"
-    (x0, y0, _), (x1, y1, h1) = before, after
-    if not boxes_overlap(x1[i], y1[i], 0.0, x1[j], y1[j], 0.0, length, width):
+    (x0, y0, h0), (x1, y1, h1) = before, after
+    if not boxes_overlap(x1[i], y1[i], h0[i], x1[j], y1[j], h0[j], length, width):
         return "turning"
     needs_lateral = not boxes_overlap(x1[i], y0[i], h1[i], x1[j], y0[j], h1[j], length, width)
     needs_longitudinal = not boxes_overlap(x0[i], y1[i], h1[i], x0[j], y1[j], h1[j], length, width)

@@ -186,13 +186,14 @@ def make_vec_env(env_config: EnvConfig, n_envs: int, seed: int, store_root: str 
                  sumo_sync: str = "on_demand", in_process: bool | None = None):
     """``n_envs`` training envs (``sumo_sync``: the envs', see LevelKMergeEnv).  ``in_process``: all of
     them in this process, stepped one after the other (SB3's DummyVecEnv); else one process each.
-    Default: in this process where no env starts SUMO (paper traffic on demand), since an env's step
-    then costs less than handing it to another process; libsumo runs one simulation per process.
+    Default: in this process where no env starts SUMO (paper traffic on demand) and no learned car
+    drives, since an env's step then costs less than handing it to another process; libsumo runs one
+    simulation per process, and learned cars' forward passes run in parallel in processes.
     Both give the same transitions, in the same order."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    if in_process is None:
-        in_process = env_config.traffic == "paper" and sumo_sync == "on_demand"
+    if in_process is None:  # no learned background car either: its forward passes are the envs' own work
+        in_process = env_config.traffic == "paper" and sumo_sync == "on_demand" and not learned_levels(env_config.population)
     factory = _EnvFactory(env_config, str(store_root) if store_root else None, sumo_sync)
     vec = DummyVecEnv([factory] * n_envs) if in_process else SubprocVecEnv([factory] * n_envs, start_method="spawn")
     vec.seed(seed)
@@ -634,7 +635,8 @@ def train_level(
     background = load_background_policies(eval_config, store.root)  # names a missing/wrong policy before any process starts
     eval_env = LevelKMergeEnv(eval_config, background_policies=background)
     try:
-        vec_env = make_vec_env(env_config, config.n_envs, env_seed_base(config.seed) + 7919 * _resume_count(checkpoint), store.root)
+        vec_env = make_vec_env(env_config, config.n_envs, env_seed_base(config.seed) + 7919 * _resume_count(checkpoint), store.root,
+                               in_process=False if config.agent.overlap_updates else None)  # overlap needs processes
     except BaseException:
         eval_env.close()
         raise
@@ -746,7 +748,7 @@ def measure_training_throughput(n_envs: int = 2, timesteps: int = 4_000, learnin
                          agent=dataclasses.replace(AgentParams(), learning_starts=learning_starts, buffer_size=50_000,
                                                    overlap_updates=overlap_updates))
     env_config = level_env_config(config)
-    vec_env = make_vec_env(env_config, n_envs, seed, sumo_sync=sumo_sync)
+    vec_env = make_vec_env(env_config, n_envs, seed, sumo_sync=sumo_sync, in_process=False if overlap_updates else None)
     marks: dict[str, float] = {}
 
     class Clock(BaseCallback):

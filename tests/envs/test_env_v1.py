@@ -48,6 +48,9 @@ def test_v0_ids_keep_the_reproduction():
         env.close()
     with pytest.raises(ConfigError, match="unknown env version 7"):
         versioned_config(7)
+    with pytest.raises(ConfigError, match=r"env version 1 sets traffic, physics.reference_point"):
+        gym.make("levelk_sumo/Merge-v1", config=EnvConfig())  # an EnvConfig of v0 asked to be v1
+    assert versioned_config(1, versioned_config(1, SMALL)) == versioned_config(1, SMALL)
     assert set(ENV_VERSIONS) == {0, 1}
 
 

@@ -9,7 +9,6 @@ import pytest
 from levelk_sumo.agents.store import PolicyStore, load_background_policies
 from levelk_sumo.config import EnvConfig, SceneParams
 from levelk_sumo.envs.merge_env import LevelKMergeEnv
-from levelk_sumo.envs.recording import RecordEpisode, load_recording
 from levelk_sumo.evaluation import replay
 from levelk_sumo.evaluation.matrix import DEFAULT_BASE_SEED, cell_seed, make_spec, standard_config
 
@@ -79,7 +78,7 @@ def test_an_unknown_sync_mode_is_named():
         LevelKMergeEnv(EnvConfig(), sumo_sync="sometimes")
 
 
-def test_a_recording_started_mid_run_matches_a_synced_one_and_continues_exactly(tmp_path):
+def test_a_recording_started_mid_run_matches_a_synced_one_and_continues_exactly(tmp_path, record_episode):
     actions = [STAY_3] * 6 + [CHANGE_3] * 60
     recordings = {}
     for mode in ("always", "on_demand"):
@@ -89,16 +88,7 @@ def test_a_recording_started_mid_run_matches_a_synced_one_and_continues_exactly(
                 env.reset(seed=7)
             env.step(a)
         assert env.sumo_follows == (mode == "always")
-        rec_env = RecordEpisode(env, tmp_path / mode, save_every=4, save_on=("start", "end"))
-        try:
-            rec_env.reset(seed=0)
-            for a in actions:
-                _, _, terminated, truncated, _ = rec_env.step(a)
-                if terminated or truncated:
-                    break
-        finally:
-            rec_env.close()
-        recordings[mode] = load_recording(tmp_path / mode / "seed_0")
+        recordings[mode] = record_episode(env, tmp_path / mode, actions)
     a, b = recordings["always"].arrays, recordings["on_demand"].arrays
     assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
     rec = recordings["on_demand"]
@@ -107,3 +97,26 @@ def test_a_recording_started_mid_run_matches_a_synced_one_and_continues_exactly(
         res = replay.continue_from(rec, step)
         assert res["outcome"] == rec.meta["outcome"]
         assert res["max_pose_error"] == 0.0 and res["max_sumo_error"] <= 1e-4
+
+
+def test_sumo_failing_to_start_leaves_the_env_on_the_fast_path(monkeypatch):
+    import levelk_sumo.sumo.bridge as bridge
+    from levelk_sumo.errors import SumoNotFoundError
+
+    env = LevelKMergeEnv(EnvConfig(scene=SceneParams(n_cars=(10, 10))))
+    try:
+        env.reset(seed=2)
+        env.step(STAY_3)
+        with monkeypatch.context() as patch:
+            patch.setattr(bridge, "sumo_binary", lambda gui=False: (_ for _ in ()).throw(SumoNotFoundError("no sumo")))
+            with pytest.raises(SumoNotFoundError):
+                env.sync_sumo()
+        assert not env.sumo_follows and env._bridge is None
+        env.step(CHANGE_3)  # goes on without SUMO
+        assert env.bridge is not None and env.sumo_follows  # and SUMO starts once it can
+        env.close()
+        assert not env.sumo_follows  # closed: a later episode starts SUMO only if something reads it
+        env.reset(seed=2)
+        assert env._bridge is None
+    finally:
+        env.close()

@@ -20,7 +20,7 @@ from levelk_sumo.config import EnvConfig, SceneParams
 from levelk_sumo.envs.merge_env import LevelKMergeEnv
 from levelk_sumo.rules import BLOCKED_COLOUR, EGO_COLOUR, LEVEL_COLOURS
 from levelk_sumo.errors import PolicyError
-from levelk_sumo.envs.recording import RecordEpisode, load_recording
+from levelk_sumo.envs.recording import load_recording
 from levelk_sumo.reporting.animation import CAPTION_HEIGHT
 
 pytestmark = [pytest.mark.sumo]  # starts SUMO
@@ -31,18 +31,9 @@ ACTIONS = [STAY_3] * 8 + [CHANGE_3] * 80
 
 
 @pytest.fixture(scope="module")
-def rec(tmp_path_factory):
-    out = tmp_path_factory.mktemp("rec")
-    env = RecordEpisode(LevelKMergeEnv(EnvConfig(scene=SceneParams(n_cars=(30, 30)))), out, save_every=4, save_on=("start", "end"))
-    try:
-        env.reset(seed=0)
-        for a in ACTIONS:
-            _, _, term, trunc, _ = env.step(a)
-            if term or trunc:
-                break
-    finally:
-        env.close()
-    recording = load_recording(out / "seed_0")
+def rec(tmp_path_factory, record_episode):
+    recording = record_episode(LevelKMergeEnv(EnvConfig(scene=SceneParams(n_cars=(30, 30)))), tmp_path_factory.mktemp("rec"),
+                               ACTIONS)
     assert recording.meta["n_decisions"] > 8
     return recording
 

@@ -9,7 +9,6 @@ from PIL import Image
 from levelk_sumo.cli import replay_command
 from levelk_sumo.config import EnvConfig, load_config
 from levelk_sumo.envs.merge_env import LevelKMergeEnv
-from levelk_sumo.envs.recording import RecordEpisode, load_recording
 from levelk_sumo.evaluation import replay
 from levelk_sumo.rules import EGO_COLOUR, LEVEL_COLOURS
 
@@ -21,19 +20,9 @@ ACTIONS = [STAY_3] * 8 + [CHANGE_3] * 80
 
 
 @pytest.fixture(scope="module")
-def rec(tmp_path_factory):
-    out = tmp_path_factory.mktemp("rec")
+def rec(tmp_path_factory, record_episode):
     config = load_config(EnvConfig, None, {"scene.n_cars": "[30,30]", "traffic": "sumo"})
-    env = RecordEpisode(LevelKMergeEnv(config), out, save_every=4, save_on=("start", "end"))
-    try:
-        env.reset(seed=0)
-        for a in ACTIONS:
-            _, _, term, trunc, _ = env.step(a)
-            if term or trunc:
-                break
-    finally:
-        env.close()
-    recording = load_recording(out / "seed_0")
+    recording = record_episode(LevelKMergeEnv(config), tmp_path_factory.mktemp("rec"), ACTIONS)
     assert recording.meta["n_decisions"] > 8 and recording.meta["config"]["traffic"] == "sumo"
     return recording
 

@@ -23,6 +23,8 @@ def touch(after):
     ("turning", poses((100.0, 2.3, 0.0), (103.0, 4.15, 0.0)), poses((100.3, 2.3, 0.0), (103.3, 4.15, 0.16))),
     # a car moving over (heading kept) into the car beside it
     ("lateral_move", poses((100.0, 2.2, 0.0), (100.5, 4.3, 0.0)), poses((100.1, 2.6, 0.0), (100.5, 4.3, 0.0))),
+    # the same with a body turned at a steady heading: a lateral move still, no turn
+    ("lateral_move", poses((100.0, 2.1, 0.1), (100.5, 4.3, 0.0)), poses((100.1, 2.4, 0.1), (100.5, 4.3, 0.0))),
     # the car behind drives into a body ahead that covers its path
     ("follower", poses((95.5, 4.5, 0.0), (100.0, 3.2, 0.0)), poses((96.2, 4.5, 0.0), (100.0, 3.2, 0.0))),
 ])
