@@ -32,7 +32,7 @@ def _without_lane_changes(calls: list[tuple[str, tuple, dict]]) -> list[tuple[st
 def profile_sumo_step(config: EnvConfig, n_decisions: int, seed: int = 0, rounds: int = 3) -> dict[str, Any]:
     """SUMO's wall time (s) for the SUMO-traffic env's recorded calls, as run and without each part
     (:data:`VARIANTS`; the fastest of ``rounds`` replays each), and each part's share of it."""
-    from levelk_sumo.performance.bench import env_and_limit
+    from levelk_sumo.performance.env_runs import env_and_limit
     from levelk_sumo.performance.sumo_limit import replay_sumo_work
 
     config = dataclasses.replace(config, traffic="sumo")
