@@ -426,7 +426,10 @@ def _coerce(value: Any, hint: Any, where: str) -> Any:
         return from_dict(hint, value, prefix=where + ".")
     if origin is tuple:
         if isinstance(value, str):
-            value = yaml.safe_load(value if value.strip().startswith("[") else f"[{value}]")
+            try:
+                value = yaml.safe_load(value if value.strip().startswith("[") else f"[{value}]")
+            except yaml.YAMLError as exc:
+                raise ConfigError(f"{where}: {value!r} is not a list ({' '.join(str(exc).split())})") from None
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{where}: expected a list, got {value!r}")
         args = typing.get_args(hint)

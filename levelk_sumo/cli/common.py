@@ -20,6 +20,17 @@ SHIPPED_RESULTS = CHECKOUT / "results"  # the committed results: written only wi
 DOCS = CHECKOUT / "docs"  # the committed figures: likewise
 
 
+def positive_int(text: str) -> int:
+    """An argparse type: a whole number >= 1 (``--workers 0`` is refused by name, not read as "all")."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value} (leave the option out for all cores)")
+    return value
+
+
 def env_config_from_args(ns: argparse.Namespace, defaults: dict[str, str] | None = None) -> EnvConfig:
     """The EnvConfig of ``--config`` and ``--set`` on top of ``defaults`` (unknown keys are named)."""
     overrides = dict(defaults or {})
@@ -73,7 +84,8 @@ def add_store_args(p: argparse.ArgumentParser) -> None:
 
 def add_fanout_args(p: argparse.ArgumentParser, record: bool = True) -> None:
     """--workers, --ray-address, --no-progress (and --record-collisions) of the evaluation commands."""
-    p.add_argument("--workers", type=int, default=None, help="worker processes or Ray actors (default: all cores / cluster CPUs)")
+    p.add_argument("--workers", type=positive_int, default=None,
+                   help="worker processes or Ray actors, at least 1 (default: all cores / cluster CPUs)")
     p.add_argument("--ray-address", default=None, help="run on a Ray cluster (e.g. auto, ray://host:10001, local; "
                    "default: RAY_ADDRESS if set, else local processes)")
     if record:

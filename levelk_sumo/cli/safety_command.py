@@ -8,7 +8,7 @@ from pathlib import Path
 from levelk_sumo.cli.common import SHIPPED_RESULTS, add_publish_arg, add_store_args, results_dir, store_of
 from levelk_sumo.evaluation.fanout import make_backend
 from levelk_sumo.evaluation.matrix import parse_levels
-from levelk_sumo.cli.common import add_config_args, env_config_from_args
+from levelk_sumo.cli.common import add_config_args, env_config_from_args, positive_int
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.safety import compare, fill_unavoidable, read_matrix, run_own_population
 from levelk_sumo.reporting.documents import replace_section, section_page
@@ -223,7 +223,7 @@ def add_own_population_args(p) -> None:
     p.add_argument("--episodes", type=int, default=500)
     p.add_argument("--seed", type=int, default=EVALUATION_SEED, help="seed of the first episode (episode i uses seed+i)")
     add_store_args(p)
-    p.add_argument("--workers", type=int, default=None, help="worker processes or Ray actors (default: all cores / "
+    p.add_argument("--workers", type=positive_int, default=None, help="worker processes or Ray actors (default: all cores / "
                    "cluster CPUs)")
     p.add_argument("--ray-address", default=None, help="run on a Ray cluster (default: RAY_ADDRESS if set, else local processes)")
 
@@ -236,7 +236,7 @@ def add_command(sub) -> None:
     p.add_argument("--policy-store", default="policies_masked", help="store root of the masked levels (default policies_masked)")
     p.add_argument("--levels", default=None, help="merging levels to compare (default: 1,3,5 where both matrices have them)")
     add_store_args(p)
-    p.add_argument("--workers", type=int, default=None, help="worker processes for the episodes run again (default: all cores)")
+    p.add_argument("--workers", type=positive_int, default=None, help="worker processes for the episodes run again (default: all cores)")
     p.add_argument("--ray-address", default=None)
     p.add_argument("--out", default=None, help="comparison JSON (default: outputs/safety/comparison.json, "
                    "comparison_dense.json for --readme-section safety_dense; in results/safety/ with --update-readme)")

@@ -26,6 +26,15 @@ def test_config_typo_is_a_clear_error(capsys):
     assert "unknown config key 'scene.n_carz'" in capsys.readouterr().err
     assert main(["baseline", "--episodes", "1", "--set", "scene.n_cars=[10,400]"]) == 2
     assert "cannot fit" in capsys.readouterr().err
+    assert main(["baseline", "--episodes", "1", "--set", "scene.n_cars=[10,10"]) == 2  # malformed: named, no traceback
+    assert "scene.n_cars: '[10,10' is not a list" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", [["baseline"], ["evaluate-level", "--level", "1"], ["safety-causes"]])
+def test_zero_workers_is_refused_not_read_as_all_cores(command, capsys):
+    with pytest.raises(SystemExit) as stop:
+        main([*command, "--workers", "0"])
+    assert stop.value.code == 2 and "--workers: must be at least 1, got 0" in capsys.readouterr().err
 
 
 def test_unknown_level_and_missing_policy(tmp_path, capsys):
