@@ -605,9 +605,9 @@ def train_level(
 
     ``say`` gets the run's progress lines (:func:`progress_line`; default: stdout, flushed)."""
     import torch
-    from stable_baselines3.common.logger import configure
 
     from levelk_sumo.envs.merge_env import LevelKMergeEnv
+    from levelk_sumo.training.logs import run_logger
 
     config.validate()
     torch.set_num_threads(1)
@@ -648,7 +648,7 @@ def train_level(
             set_aside_evaluations_after(run_dir, int(model.num_timesteps))
         else:
             model, progress = build_model(config, vec_env, store, run_dir), {"resumes": 0}
-        model.set_logger(configure(str(run_dir / "logs"), ["csv", "tensorboard"]))
+        model.set_logger(run_logger(run_dir / "logs"))  # progress.csv appended to on resume
         callback = _make_callback(config, run_dir, checkpoint, progress, eval_env, say=say)
         remaining = config.total_timesteps - int(model.num_timesteps)
         callback.init_callback(model)  # learn() does it again; a finished run only evaluates and saves

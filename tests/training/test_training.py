@@ -64,9 +64,15 @@ def test_train_resume_and_store(tmp_path):
     # ... and one killed after an evaluation past its last checkpoint evaluated a model that resuming discards
     with (runs / "level1" / "evaluations.csv").open("a") as fh:
         fh.write("500,9.9,2,1.0,0.0,0.0,0.5\n")
+    progress_csv = runs / "level1" / "logs" / "progress.csv"
+    rows_before = progress_csv.read_text().splitlines()
     out = train_level(tiny(total_timesteps="600"), run_root=runs, store_root=store_root)
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["timesteps"] == 600 and meta["resumes"] == 1  # continued, not restarted
+    rows_after = progress_csv.read_text().splitlines()  # SB3's log goes on where it stopped
+    assert len(rows_before) >= 2 and len(rows_after) > len(rows_before)
+    assert [row.split(",")[:len(rows_before[0].split(","))] for row in rows_after[1:len(rows_before)]] == \
+        [row.split(",") for row in rows_before[1:]]
     assert [row["timesteps"] for row in read_evaluations(runs / "level1")] == [200, 400, 600]
     assert [row["timesteps"] for row in meta["evaluations"]] == [200, 400, 600]  # the curve of the model's own history
     assert read_evaluations(runs / "level1", "evaluations.discarded.csv") == [
