@@ -34,6 +34,7 @@ from levelk_sumo.evaluation.fanout import (
 )
 from levelk_sumo.evaluation.stats import stratified_bootstrap_ci
 from levelk_sumo.agents.store import PolicyStore
+from levelk_sumo.resources import shown_path
 from levelk_sumo.rules import LEVELS, MATRIX_SEED, MAX_LEVEL, learned_levels, task_of_level
 
 CUSTOM = "custom"  # column of a config-given (held-out) population
@@ -152,8 +153,8 @@ def run_matrix(base: EnvConfig, store: PolicyStore, out: Path | None, rows: list
         "backend": backend.label, "wall_time_s": round(time.perf_counter() - t0, 1),
         "cells_computed": computed, "episodes_run": episodes * len(computed),
         "worker_time_s": round(sum(records[s.name]["worker_time_s"] for s in specs), 1),
-        "store": str(store.root), "config": to_dict(base),
-        **({"policy_store": str(policy_store.root)} if policy_store is not None else {}),
+        "store": shown_path(store.root), "config": to_dict(base),
+        **({"policy_store": shown_path(policy_store.root)} if policy_store is not None else {}),
         "cells": [{"policy": p, "env": e, **{k: v for k, v in records[s.name].items() if k not in ("results", "policy", "label")}}
                   for (p, e), s in zip(cells, specs)],
     }
