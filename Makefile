@@ -7,7 +7,7 @@ EPISODES ?= 500
 SEEDS ?= 0
 ARGS ?=
 
-.PHONY: help install system-deps net test test-fast smoke bench baseline train-level curriculum evaluate-level \
+.PHONY: help install system-deps net lint test test-fast smoke bench baseline train-level curriculum evaluate-level \
         evaluate plots claims replay ablation traffic-table train-masked evaluate-masked wheel clean
 
 help:
@@ -26,7 +26,11 @@ install: system-deps ## install the package (editable), SUMO (PyPI wheels) and t
 net: ## rebuild sumo_scenarios/merge/merge.net.xml from its plain-XML sources with netconvert
 	$(PYTHON) -m levelk_sumo.sumo.netbuild
 
-test: ## the whole test suite (CI runs this)
+lint: ## ruff's lint and format checks (configured in pyproject.toml)
+	$(PYTHON) -m ruff check .
+	$(PYTHON) -m ruff format --check .
+
+test: lint ## lint, then the whole test suite (CI runs this)
 	$(PYTHON) -m pytest -q
 
 test-fast: ## the pure-Python, numba and unit tests (no SUMO, no GUI, no Ray, nothing slow): under a minute

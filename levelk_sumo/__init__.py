@@ -18,8 +18,10 @@ __version__ = "0.1.0"
 
 #: (task, env version) -> Gymnasium id
 ENV_VERSION_IDS = {
-    ("merge", 0): "levelk_sumo/Merge-v0", ("keep_lane", 0): "levelk_sumo/KeepLane-v0",
-    ("merge", 1): "levelk_sumo/Merge-v1", ("keep_lane", 1): "levelk_sumo/KeepLane-v1",
+    ("merge", 0): "levelk_sumo/Merge-v0",
+    ("keep_lane", 0): "levelk_sumo/KeepLane-v0",
+    ("merge", 1): "levelk_sumo/Merge-v1",
+    ("keep_lane", 1): "levelk_sumo/KeepLane-v1",
 }
 ENV_IDS = {task: env_id for (task, version), env_id in ENV_VERSION_IDS.items() if version == 0}
 
@@ -52,7 +54,9 @@ def register_envs() -> None:
     for (task, version), env_id in ENV_VERSION_IDS.items():
         if env_id not in gymnasium.registry:
             entry = "levelk_sumo:make_merge_env" if task == "merge" else "levelk_sumo:make_keep_lane_env"
-            gymnasium.register(id=env_id, entry_point=entry, max_episode_steps=None, kwargs={"version": version})
+            gymnasium.register(
+                id=env_id, entry_point=entry, max_episode_steps=None, kwargs={"version": version}
+            )
 
 
 register_envs()

@@ -12,9 +12,10 @@ import difflib
 import json
 import types
 import typing
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import yaml
 
@@ -231,11 +232,19 @@ class SafetyParams:
     horizon: float = 2.0  # s, predicted: the action for one decision period, then the continuation until here
     margin_long: float = 0.25  # m, added to the front and the rear of the observer's predicted footprint
     margin_lat: float = 0.15  # m, added to each side of it
-    neighbour_brake: float = 8.0  # m/s^2, a neighbour may brake this hard (the physical limit): rear bound of its travel
-    neighbour_accel: float = 0.0  # m/s^2, a neighbour may speed up this much: front bound of its travel (0: constant speed)
-    follower_brake: float = 2.0  # m/s^2, a car following the observer in its lane brakes at least this hard ...
+    neighbour_brake: float = (
+        8.0  # m/s^2, a neighbour may brake this hard (the physical limit): rear bound of its travel
+    )
+    neighbour_accel: float = (
+        0.0  # m/s^2, a neighbour may speed up this much: front bound of its travel (0: constant speed)
+    )
+    follower_brake: float = (
+        2.0  # m/s^2, a car following the observer in its lane brakes at least this hard ...
+    )
     follower_reaction: float = 0.1  # s, ... this long after the observer becomes its lane leader
-    end_intrusion: float = 0.3  # m, at the horizon's end a (nearly) standing observer's body may reach this far out of its lane
+    end_intrusion: float = (
+        0.3  # m, at the horizon's end a (nearly) standing observer's body may reach this far out of its lane
+    )
     # how far a neighbour may get ahead (its front bound): "constant", speeding up at neighbour_accel;
     # "idm", as its own IDM would behind its lane leader's front bound (docs/model.md section 12)
     neighbour_front: str = "constant"
@@ -291,15 +300,19 @@ class EnvConfig:
     # two background cars touching: "pass" (nothing happens, the paper's model) or "stop" (both halt)
     background_collisions: str = "pass"
     sumo: SumoTrafficParams = field(default_factory=SumoTrafficParams)
-    safety: SafetyParams = field(default_factory=SafetyParams)  # the safety layer; default: none (the shipped levels)
-    physics: PhysicsParams = field(default_factory=PhysicsParams)  # physical traffic; default: the reproduction's
+    safety: SafetyParams = field(
+        default_factory=SafetyParams
+    )  # the safety layer; default: none (the shipped levels)
+    physics: PhysicsParams = field(
+        default_factory=PhysicsParams
+    )  # physical traffic; default: the reproduction's
 
     def driver_params(self) -> DriverParams:
         if self.driver_set == "custom":
             return self.driver
         return DRIVER_PARAM_SETS[self.driver_set]
 
-    def validate(self) -> "EnvConfig":
+    def validate(self) -> EnvConfig:
         """Raise ConfigError on values no episode can be built from."""
         lo, hi = self.scene.n_cars
         if not (isinstance(lo, int) and isinstance(hi, int)) or lo < 0 or hi < lo:
@@ -313,13 +326,22 @@ class EnvConfig:
         if self.ego_driver not in ("agent", "level0"):
             raise ConfigError(f"ego_driver must be 'agent' or 'level0', got {self.ego_driver!r}")
         if self.learned_after_passing not in LEARNED_AFTER_PASSING:
-            raise ConfigError(f"learned_after_passing must be one of {list(LEARNED_AFTER_PASSING)}, "
-                              f"got {self.learned_after_passing!r}")
-        for name, allowed in (("traffic", TRAFFICS), ("background_collisions", BACKGROUND_COLLISIONS),
-                              ("sumo.partial_intrusions", PARTIAL_INTRUSIONS)):
-            value = getattr(self.sumo, name.split(".")[1]) if name.startswith("sumo.") else getattr(self, name)
+            raise ConfigError(
+                f"learned_after_passing must be one of {list(LEARNED_AFTER_PASSING)}, "
+                f"got {self.learned_after_passing!r}"
+            )
+        for name, allowed in (
+            ("traffic", TRAFFICS),
+            ("background_collisions", BACKGROUND_COLLISIONS),
+            ("sumo.partial_intrusions", PARTIAL_INTRUSIONS),
+        ):
+            value = (
+                getattr(self.sumo, name.split(".")[1]) if name.startswith("sumo.") else getattr(self, name)
+            )
             if value not in allowed:
-                raise ConfigError(f"{name} must be one of {', '.join(repr(a) for a in allowed)}, got {value!r}")
+                raise ConfigError(
+                    f"{name} must be one of {', '.join(repr(a) for a in allowed)}, got {value!r}"
+                )
         if not self.sumo.lateral_resolution > 0:
             raise ConfigError(f"sumo.lateral_resolution must be > 0 m, got {self.sumo.lateral_resolution}")
         for lane_name in ("bottom_levels", "top_levels"):
@@ -330,29 +352,45 @@ class EnvConfig:
         if s.mode not in SAFETY_MODES:
             raise ConfigError(f"safety.mode must be one of {list(SAFETY_MODES)}, got {s.mode!r}")
         if not s.horizon >= self.sim_step or min(s.neighbour_brake, s.follower_brake) <= 0:
-            raise ConfigError(f"safety.horizon must be >= sim_step ({self.sim_step} s) and safety.neighbour_brake, "
-                              f"safety.follower_brake > 0, got {s.horizon}, {s.neighbour_brake}, {s.follower_brake}")
+            raise ConfigError(
+                f"safety.horizon must be >= sim_step ({self.sim_step} s) and safety.neighbour_brake, "
+                f"safety.follower_brake > 0, got {s.horizon}, {s.neighbour_brake}, {s.follower_brake}"
+            )
         if s.neighbour_front not in NEIGHBOUR_FRONTS:
-            raise ConfigError(f"safety.neighbour_front must be one of {list(NEIGHBOUR_FRONTS)}, got {s.neighbour_front!r}")
+            raise ConfigError(
+                f"safety.neighbour_front must be one of {list(NEIGHBOUR_FRONTS)}, got {s.neighbour_front!r}"
+            )
         if s.fallback not in FALLBACKS:
             raise ConfigError(f"safety.fallback must be one of {list(FALLBACKS)}, got {s.fallback!r}")
         if s.continuation not in CONTINUATIONS:
-            raise ConfigError(f"safety.continuation must be one of {list(CONTINUATIONS)}, got {s.continuation!r}")
+            raise ConfigError(
+                f"safety.continuation must be one of {list(CONTINUATIONS)}, got {s.continuation!r}"
+            )
         if min(s.margin_long, s.margin_lat, s.neighbour_accel, s.follower_reaction) < 0:
-            raise ConfigError("safety.margin_long, margin_lat, neighbour_accel and follower_reaction must be >= 0")
+            raise ConfigError(
+                "safety.margin_long, margin_lat, neighbour_accel and follower_reaction must be >= 0"
+            )
         ph = self.physics
         if ph.reference_point not in REFERENCE_POINTS:
-            raise ConfigError(f"physics.reference_point must be one of {list(REFERENCE_POINTS)}, got {ph.reference_point!r}")
+            raise ConfigError(
+                f"physics.reference_point must be one of {list(REFERENCE_POINTS)}, got {ph.reference_point!r}"
+            )
         if ph.collision_geometry not in COLLISION_GEOMETRIES:
-            raise ConfigError(f"physics.collision_geometry must be one of {list(COLLISION_GEOMETRIES)}, "
-                              f"got {ph.collision_geometry!r}")
+            raise ConfigError(
+                f"physics.collision_geometry must be one of {list(COLLISION_GEOMETRIES)}, "
+                f"got {ph.collision_geometry!r}"
+            )
         if ph.spawn_clearance is not None and not 0 <= ph.spawn_clearance < self.scene.gap[0]:
-            raise ConfigError(f"physics.spawn_clearance must be None or in [0, scene.gap low = {self.scene.gap[0]}) m, "
-                              f"got {ph.spawn_clearance}")
+            raise ConfigError(
+                f"physics.spawn_clearance must be None or in [0, scene.gap low = {self.scene.gap[0]}) m, "
+                f"got {ph.spawn_clearance}"
+            )
         if not ph.lateral_guard_horizon > 0:
             raise ConfigError(f"physics.lateral_guard_horizon must be > 0 s, got {ph.lateral_guard_horizon}")
         if len(self.action_speeds) != 3:
-            raise ConfigError(f"action_speeds must hold 3 desired speeds (6 actions), got {self.action_speeds}")
+            raise ConfigError(
+                f"action_speeds must hold 3 desired speeds (6 actions), got {self.action_speeds}"
+            )
         if self.decision_period < 1 or self.sim_step <= 0:
             raise ConfigError("decision_period must be >= 1 and sim_step > 0")
         if self.vehicle.settle_factor < 0 or self.vehicle.max_lane_change_heading <= 0:
@@ -365,7 +403,7 @@ class EnvConfig:
         return self
 
 
-def rear_offset(config: "EnvConfig") -> float:
+def rear_offset(config: EnvConfig) -> float:
     """How far behind a car's centre the point it turns about lies (m): 0, or half a wheelbase (rear axle)."""
     return 0.5 * config.vehicle.wheelbase if config.physics.reference_point == "rear_axle" else 0.0
 
@@ -374,13 +412,20 @@ def rear_offset(config: "EnvConfig") -> float:
 #: defaults, before the user's config.  v0: the paper's reproduction; v1: physical traffic in SUMO's traffic.
 ENV_VERSIONS: dict[int, dict[str, Any]] = {
     0: {},
-    1: {"traffic": "sumo", "physics": {"reference_point": "rear_axle", "spawn_clearance": 0.3, "lateral_guard": True,
-                                       "brake_for_bodies": True,
-                                       "collision_geometry": "footprint"}},
+    1: {
+        "traffic": "sumo",
+        "physics": {
+            "reference_point": "rear_axle",
+            "spawn_clearance": 0.3,
+            "lateral_guard": True,
+            "brake_for_bodies": True,
+            "collision_geometry": "footprint",
+        },
+    },
 }
 
 
-def versioned_config(version: int, config: "EnvConfig | Mapping[str, Any] | None" = None) -> "EnvConfig":
+def versioned_config(version: int, config: EnvConfig | Mapping[str, Any] | None = None) -> EnvConfig:
     """The EnvConfig of env version ``version`` with ``config`` (a mapping of fields) on top; an
     EnvConfig passes as it is (it is already resolved)."""
     if version not in ENV_VERSIONS:
@@ -389,8 +434,10 @@ def versioned_config(version: int, config: "EnvConfig | Mapping[str, Any] | None
         have, wanted = _dotted(to_dict(config)), _dotted(to_dict(from_dict(EnvConfig, ENV_VERSIONS[version])))
         differ = [key for key in _dotted(ENV_VERSIONS[version]) if have[key] != wanted[key]]
         if differ:
-            raise ConfigError(f"env version {version} sets {', '.join(differ)}, which this EnvConfig has otherwise: pass a "
-                              f"mapping of fields (laid over version {version}), or versioned_config({version}, ...)")
+            raise ConfigError(
+                f"env version {version} sets {', '.join(differ)}, which this EnvConfig has otherwise: pass a "
+                f"mapping of fields (laid over version {version}), or versioned_config({version}, ...)"
+            )
         return config.validate()
     if config is not None and not isinstance(config, Mapping):
         raise ConfigError(f"config must be an EnvConfig or a mapping, got {type(config).__name__}")
@@ -429,7 +476,9 @@ def _coerce(value: Any, hint: Any, where: str) -> Any:
             try:
                 value = yaml.safe_load(value if value.strip().startswith("[") else f"[{value}]")
             except yaml.YAMLError as exc:
-                raise ConfigError(f"{where}: {value!r} is not a list ({' '.join(str(exc).split())})") from None
+                raise ConfigError(
+                    f"{where}: {value!r} is not a list ({' '.join(str(exc).split())})"
+                ) from None
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{where}: expected a list, got {value!r}")
         args = typing.get_args(hint)
@@ -500,7 +549,7 @@ def to_dict(config: Any) -> dict[str, Any]:
     return json.loads(json.dumps(dataclasses.asdict(config)))
 
 
-def identity_dict(config: "EnvConfig | Mapping[str, Any]") -> dict[str, Any]:
+def identity_dict(config: EnvConfig | Mapping[str, Any]) -> dict[str, Any]:
     """What an env config's episodes depend on, as a plain dict for hashing (result keys, folder
     names) and for comparing snapshots: :func:`to_dict` without the fields added after results
     were recorded where they leave an episode as it was — ``traffic`` and ``background_collisions``
@@ -556,12 +605,19 @@ def _merge(base: dict[str, Any], top: Mapping[str, Any]) -> dict[str, Any]:
     """``top`` over ``base``, nested mappings merged key by key."""
     out = dict(base)
     for key, value in top.items():
-        out[key] = _merge(out[key], value) if isinstance(value, Mapping) and isinstance(out.get(key), dict) else value
+        out[key] = (
+            _merge(out[key], value)
+            if isinstance(value, Mapping) and isinstance(out.get(key), dict)
+            else value
+        )
     return out
 
 
-def load_config(cls: type, path: str | Path | Sequence[str | Path] | None = None,
-                overrides: Mapping[str, Any] | None = None) -> Any:
+def load_config(
+    cls: type,
+    path: str | Path | Sequence[str | Path] | None = None,
+    overrides: Mapping[str, Any] | None = None,
+) -> Any:
     """Read ``cls`` from optional YAML files (later files override earlier ones, key by key),
     then apply dotted ``overrides`` (``scene.n_cars=[50,50]``)."""
     paths = [] if path is None else [path] if isinstance(path, (str, Path)) else list(path)

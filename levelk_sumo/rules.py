@@ -32,7 +32,14 @@ TRAINING_SEED_STRIDE = 10_000  # training episodes of training seed s start at s
 
 # RGBA by driver level (index = level), and of the ego and the blocked car.
 LEVEL_COLOURS = np.array(
-    [[220, 220, 220, 255], [80, 160, 255, 255], [255, 170, 0, 255], [0, 200, 120, 255], [200, 60, 200, 255], [240, 70, 60, 255]],
+    [
+        [220, 220, 220, 255],
+        [80, 160, 255, 255],
+        [255, 170, 0, 255],
+        [0, 200, 120, 255],
+        [200, 60, 200, 255],
+        [240, 70, 60, 255],
+    ],
     dtype=np.uint8,
 )
 EGO_COLOUR = np.array([30, 60, 255, 255], dtype=np.uint8)
@@ -42,7 +49,11 @@ BLOCKED_COLOUR = np.array([20, 20, 20, 255], dtype=np.uint8)
 def check_level(level: Any, allow_zero: bool = False) -> int:
     """The level as an int, or a PolicyError naming the valid ones."""
     low = 0 if allow_zero else 1
-    if isinstance(level, bool) or not isinstance(level, (int, np.integer)) or not low <= int(level) <= MAX_LEVEL:
+    if (
+        isinstance(level, bool)
+        or not isinstance(level, (int, np.integer))
+        or not low <= int(level) <= MAX_LEVEL
+    ):
         raise PolicyError(f"unknown level {level!r}: levels are {low}..{MAX_LEVEL}")
     return int(level)
 

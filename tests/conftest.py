@@ -23,8 +23,11 @@ def xvfb(monkeypatch: pytest.MonkeyPatch):
     if exe is None:
         pytest.skip("Xvfb not on PATH (make system-deps installs it)")
     num = _free_display()
-    proc = subprocess.Popen([exe, f":{num}", "-screen", "0", "1280x720x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [exe, f":{num}", "-screen", "0", "1280x720x24", "-nolisten", "tcp"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.monotonic() + 10
     while not Path(f"/tmp/.X11-unix/X{num}").exists():
         if proc.poll() is not None or time.monotonic() > deadline:

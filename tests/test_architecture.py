@@ -48,7 +48,9 @@ def imports_of(path: Path, known: set[str]) -> set[str]:
         elif isinstance(node, ast.ImportFrom):
             base = node.module or ""
             if node.level:
-                base = ".".join(package.split(".")[: len(package.split(".")) - node.level + 1] + ([base] if base else []))
+                base = ".".join(
+                    package.split(".")[: len(package.split(".")) - node.level + 1] + ([base] if base else [])
+                )
             for alias in node.names:
                 found.add(f"{base}.{alias.name}" if f"{base}.{alias.name}" in known else base)
     return {m for m in found if m in known and m != own}
@@ -72,14 +74,22 @@ def test_every_module_has_a_layer(graph):
 
 
 def test_dependencies_point_down(graph):
-    upward = [f"{m} -> {d}" for m, deps in graph.items() if m != "levelk_sumo"
-              for d in deps if d != "levelk_sumo" and layer_of(d) > layer_of(m)]
+    upward = [
+        f"{m} -> {d}"
+        for m, deps in graph.items()
+        if m != "levelk_sumo"
+        for d in deps
+        if d != "levelk_sumo" and layer_of(d) > layer_of(m)
+    ]
     assert upward == []
 
 
 def test_nothing_imports_the_cli(graph):
-    assert [m for m, deps in graph.items() if not m.startswith("levelk_sumo.cli")
-            and any(d.startswith("levelk_sumo.cli") for d in deps)] == []
+    assert [
+        m
+        for m, deps in graph.items()
+        if not m.startswith("levelk_sumo.cli") and any(d.startswith("levelk_sumo.cli") for d in deps)
+    ] == []
 
 
 def find_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -131,7 +141,12 @@ def test_function_local_imports_are_edges():
     path = PACKAGE / "sim" / "dynamics.py"
     assert imports_of(path, known) == set()  # the kernels import no CLI
     text = "def f():\n    from levelk_sumo.cli import app\n"
-    tree_edges = {f"{n.module}.{a.name}" for n in ast.walk(ast.parse(text)) if isinstance(n, ast.ImportFrom) for a in n.names}
+    tree_edges = {
+        f"{n.module}.{a.name}"
+        for n in ast.walk(ast.parse(text))
+        if isinstance(n, ast.ImportFrom)
+        for a in n.names
+    }
     assert tree_edges & known == {"levelk_sumo.cli.app"}
 
 
@@ -139,8 +154,13 @@ def test_only_the_bridge_imports_libsumo_or_traci():
     users = []
     for name, path in modules().items():
         for node in ast.walk(ast.parse(path.read_text())):
-            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
-                [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+            names = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else [node.module or ""]
+                if isinstance(node, ast.ImportFrom)
+                else []
+            )
             if any(n.split(".")[0] in ("libsumo", "traci") for n in names):
                 users.append(name)
     assert sorted(set(users)) == ["levelk_sumo.sumo.bridge"]
@@ -149,13 +169,24 @@ def test_only_the_bridge_imports_libsumo_or_traci():
 def test_the_simulation_kernels_need_neither_sumo_nor_torch():
     for path in (PACKAGE / "sim").rglob("*.py"):
         for node in ast.walk(ast.parse(path.read_text())):
-            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
-                [node.module or ""] if isinstance(node, ast.ImportFrom) else []
-            assert not any(n.split(".")[0] in ("libsumo", "traci", "sumolib", "torch", "stable_baselines3") for n in names), path
+            names = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else [node.module or ""]
+                if isinstance(node, ast.ImportFrom)
+                else []
+            )
+            assert not any(
+                n.split(".")[0] in ("libsumo", "traci", "sumolib", "torch", "stable_baselines3")
+                for n in names
+            ), path
 
 
 def test_only_the_bridge_calls_sumo():
     """Beyond the imports: no module but the bridge reaches into a bridge's libsumo/TraCI handle."""
-    users = [name for name, path in modules().items()
-             if name != "levelk_sumo.sumo.bridge" and "._api" in path.read_text()]
+    users = [
+        name
+        for name, path in modules().items()
+        if name != "levelk_sumo.sumo.bridge" and "._api" in path.read_text()
+    ]
     assert users == []

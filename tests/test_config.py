@@ -10,7 +10,11 @@ def test_defaults_are_the_papers_numbers():
     c = EnvConfig()
     assert c.sim_step == 0.1 and c.decision_period == 5
     assert c.scene.n_cars == (10, 50) and c.scene.gap == (1.0, 6.0)
-    assert c.scene.v0 == (1.0, 2.0) and c.scene.lateral_offset == (-0.75, 0.75) and c.scene.heading == (-0.1, 0.1)
+    assert (
+        c.scene.v0 == (1.0, 2.0)
+        and c.scene.lateral_offset == (-0.75, 0.75)
+        and c.scene.heading == (-0.1, 0.1)
+    )
     assert c.vehicle.kp_lat == 3.0 and c.vehicle.kd_lat == 3.0
     assert c.vehicle.max_steering == 0.5 and c.vehicle.max_steering_rate == 0.4
     assert c.driver_params().time_headway == (3.5, 4.5)
@@ -86,7 +90,13 @@ def test_paper_traffic_hashes_as_before_the_sumo_fields():
 
     paper = identity_dict(EnvConfig())
     assert {"traffic", "background_collisions", "sumo"}.isdisjoint(paper)
-    added = ("traffic", "background_collisions", "sumo", "safety", "physics")  # later sections too, at their defaults
+    added = (
+        "traffic",
+        "background_collisions",
+        "sumo",
+        "safety",
+        "physics",
+    )  # later sections too, at their defaults
     assert paper == {k: v for k, v in to_dict(EnvConfig()).items() if k not in added}
     sumo = identity_dict(load_config(EnvConfig, None, {"traffic": "sumo", "background_collisions": "stop"}))
     assert sumo["traffic"] == "sumo" and sumo["background_collisions"] == "stop" and "sumo" in sumo

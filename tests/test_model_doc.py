@@ -21,8 +21,9 @@ import inspect
 import math
 import re
 import xml.etree.ElementTree as ET
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import pytest
 import yaml
@@ -71,12 +72,15 @@ def train_config():
 
 
 def curriculum_population(level: int):
-    return _find("curriculum_population", "levelk_sumo.rules", "levelk_sumo.training",
-                 "levelk_sumo.training.trainer")(level)
+    return _find(
+        "curriculum_population", "levelk_sumo.rules", "levelk_sumo.training", "levelk_sumo.training.trainer"
+    )(level)
 
 
 def task_of_level(level: int) -> str:
-    return _find("task_of_level", "levelk_sumo.rules", "levelk_sumo.agents.store", "levelk_sumo.policy_store")(level)
+    return _find(
+        "task_of_level", "levelk_sumo.rules", "levelk_sumo.agents.store", "levelk_sumo.policy_store"
+    )(level)
 
 
 # ----------------------------------------------------------------------------- reading the page
@@ -95,7 +99,11 @@ def tables(text: str) -> Iterator[tuple[tuple[str, ...], list[tuple[int, list[st
     lines = text.splitlines()
     i = 0
     while i < len(lines):
-        if lines[i].lstrip().startswith("|") and i + 1 < len(lines) and re.match(r"^\s*\|[\s:|-]+\|\s*$", lines[i + 1]):
+        if (
+            lines[i].lstrip().startswith("|")
+            and i + 1 < len(lines)
+            and re.match(r"^\s*\|[\s:|-]+\|\s*$", lines[i + 1])
+        ):
             header = tuple(cell.lower() for cell in split_row(lines[i]))
             rows = []
             j = i + 2
@@ -139,11 +147,17 @@ def same(documented: Any, actual: Any) -> bool:
     if documented is None or actual is None:
         return documented is None and actual is None
     if isinstance(actual, (tuple, list)):
-        return (isinstance(documented, (tuple, list)) and len(documented) == len(actual)
-                and all(same(d, a) for d, a in zip(documented, actual)))
+        return (
+            isinstance(documented, (tuple, list))
+            and len(documented) == len(actual)
+            and all(same(d, a) for d, a in zip(documented, actual))
+        )
     if isinstance(actual, (int, float)):
-        return (isinstance(documented, (int, float)) and not isinstance(documented, bool)
-                and math.isclose(float(documented), float(actual), rel_tol=1e-9, abs_tol=1e-12))
+        return (
+            isinstance(documented, (int, float))
+            and not isinstance(documented, bool)
+            and math.isclose(float(documented), float(actual), rel_tol=1e-9, abs_tol=1e-12)
+        )
     return documented == actual
 
 
@@ -198,7 +212,7 @@ def check_parameter_rows(text: str) -> list[str]:
             continue
         name = match.group(1)
         if name.startswith("train.env."):
-            problems.append(f"{where}: document {name} as env.{name[len('train.env.'):]}")
+            problems.append(f"{where}: document {name} as env.{name[len('train.env.') :]}")
             continue
         if name in seen:
             problems.append(f"{where}: {name} is documented twice (also line {seen[name]})")
@@ -208,13 +222,17 @@ def check_parameter_rows(text: str) -> list[str]:
             problems.append(f"{where}: {name} is not a config field (renamed or removed?)")
             continue
         if not same(parse_value(value_cell), fields[name]):
-            problems.append(f"{where}: {name} is documented as {value_cell!r}, its default is {show(fields[name])}")
+            problems.append(
+                f"{where}: {name} is documented as {value_cell!r}, its default is {show(fields[name])}"
+            )
         if not unit:
             problems.append(f"{where}: {name} has no unit (write '-' for none)")
         if not source.startswith(SOURCES):
             problems.append(f"{where}: {name}: source {source!r} must start with one of {SOURCES}")
         elif source.startswith("paper") and not any(p in source for p in PAPER_PLACES):
-            problems.append(f"{where}: {name}: a paper source must say where ({', '.join(PAPER_PLACES)}): {source!r}")
+            problems.append(
+                f"{where}: {name}: a paper source must say where ({', '.join(PAPER_PLACES)}): {source!r}"
+            )
         if not meaning:
             problems.append(f"{where}: {name} has no meaning")
     return problems
@@ -231,8 +249,11 @@ def documented_fields(text: str) -> set[str]:
 
 def check_coverage(text: str) -> list[str]:
     missing = sorted(set(all_fields()) - documented_fields(text) - UNDOCUMENTED_OK)
-    return [f"{name} (default {show(value)}) has no row in docs/model.md"
-            for name, value in all_fields().items() if name in missing]
+    return [
+        f"{name} (default {show(value)}) has no row in docs/model.md"
+        for name, value in all_fields().items()
+        if name in missing
+    ]
 
 
 # ----------------------------------------------------------------------------- constants table
@@ -257,7 +278,11 @@ def _xml_value(name: str, path: Path) -> Any:
         if name == "lane centre lines":
             return [float(ln.get("shape").split()[0].split(",")[1]) for ln in lanes]
     if path.name.endswith(".rou.xml"):
-        attribute = {"SUMO car length": "length", "SUMO car width": "width", "SUMO minimum gap": "minGap"}.get(name)
+        attribute = {
+            "SUMO car length": "length",
+            "SUMO car width": "width",
+            "SUMO minimum gap": "minGap",
+        }.get(name)
         if attribute:
             values = {float(vt.get(attribute)) for vt in tree.findall("vType")}
             return values.pop() if len(values) == 1 else sorted(values)
@@ -277,7 +302,9 @@ def check_constant_rows(text: str) -> list[str]:
             continue
         name, value_cell, unit, source, location = cells
         if not unit or not source.startswith(SOURCES):
-            problems.append(f"{where}: {name}: needs a unit (or '-') and a source starting with one of {SOURCES}")
+            problems.append(
+                f"{where}: {name}: needs a unit (or '-') and a source starting with one of {SOURCES}"
+            )
         documented = parse_value(value_cell)
         xml_files = [t for t in BACKTICKED.findall(location) if t.endswith(".xml")]
         module_name = _module_cell(location)
@@ -285,7 +312,9 @@ def check_constant_rows(text: str) -> list[str]:
             if xml_files:
                 actual = _xml_value(name, ROOT / xml_files[0])
             elif module_name is None:
-                problems.append(f"{where}: {name}: 'where in the code' names no `levelk_sumo.<module>` or scenario file")
+                problems.append(
+                    f"{where}: {name}: 'where in the code' names no `levelk_sumo.<module>` or scenario file"
+                )
                 continue
             else:
                 module = importlib.import_module(module_name)
@@ -305,12 +334,18 @@ def check_constant_rows(text: str) -> list[str]:
                     variants = {literal}
                     if isinstance(documented, (int, float)) and float(documented).is_integer():
                         variants |= {str(int(documented)), f"{int(documented):_}"}
-                    edge = r"[\w.]" if isinstance(documented, (int, float)) else r"\w"  # 0.5 must not match 10.5
-                    if not any(re.search(rf"(?<!{edge}){re.escape(v)}(?!{edge})", source_text) for v in variants):
+                    edge = (
+                        r"[\w.]" if isinstance(documented, (int, float)) else r"\w"
+                    )  # 0.5 must not match 10.5
+                    if not any(
+                        re.search(rf"(?<!{edge}){re.escape(v)}(?!{edge})", source_text) for v in variants
+                    ):
                         problems.append(f"{where}: {name}: literal {literal} not found in {module_name}")
                     continue
                 else:
-                    problems.append(f"{where}: {name!r} is neither `NAME`, `callable(parameter)` nor a literal row")
+                    problems.append(
+                        f"{where}: {name!r} is neither `NAME`, `callable(parameter)` nor a literal row"
+                    )
                     continue
         except (ImportError, AttributeError, KeyError) as exc:
             problems.append(f"{where}: {name}: cannot resolve it ({type(exc).__name__}: {exc})")
@@ -349,9 +384,13 @@ def check_curriculum_table(text: str) -> list[str]:
         pop = curriculum_population(level)
         if cells[1] != task_of_level(level):
             problems.append(f"{where}: task {cells[1]!r}, the code says {task_of_level(level)!r}")
-        if parse_levels(cells[2]) != tuple(pop.bottom_levels) or parse_levels(cells[3]) != tuple(pop.top_levels):
-            problems.append(f"{where}: population {cells[2]} / {cells[3]}, the code draws "
-                            f"{list(pop.bottom_levels)} / {list(pop.top_levels)}")
+        if parse_levels(cells[2]) != tuple(pop.bottom_levels) or parse_levels(cells[3]) != tuple(
+            pop.top_levels
+        ):
+            problems.append(
+                f"{where}: population {cells[2]} / {cells[3]}, the code draws "
+                f"{list(pop.bottom_levels)} / {list(pop.top_levels)}"
+            )
         expected_start = str(level - 2) if level >= 3 and train_config().warm_start else "none"
         if cells[4] != expected_start:
             problems.append(f"{where}: warm start from {cells[4]!r}, expected {expected_start!r}")
@@ -359,12 +398,18 @@ def check_curriculum_table(text: str) -> list[str]:
         for token in BACKTICKED.findall(cells[5]):
             key, _, value = token.partition("=")
             overrides[key] = parse_value(value)
-        shipped = flatten(yaml.safe_load((ROOT / "configs" / "train" / f"level{level}.yaml").read_text()) or {})
+        shipped = flatten(
+            yaml.safe_load((ROOT / "configs" / "train" / f"level{level}.yaml").read_text()) or {}
+        )
         if set(overrides) != set(shipped):
-            problems.append(f"{where}: overrides name {sorted(overrides)}, configs/train/level{level}.yaml sets {sorted(shipped)}")
+            problems.append(
+                f"{where}: overrides name {sorted(overrides)}, configs/train/level{level}.yaml sets {sorted(shipped)}"
+            )
         for key in set(overrides) & set(shipped):
             if not same(overrides[key], shipped[key]):
-                problems.append(f"{where}: {key}={overrides[key]!r}, configs/train/level{level}.yaml has {shipped[key]!r}")
+                problems.append(
+                    f"{where}: {key}={overrides[key]!r}, configs/train/level{level}.yaml has {shipped[key]!r}"
+                )
     return problems
 
 
@@ -375,9 +420,13 @@ def check_evaluation_populations(text: str) -> list[str]:
         problems.append("the evaluation-population table must list environment levels 0..5")
     for line, cells in rows:
         pop = curriculum_population(int(cells[0]) + 1)  # a level-e environment is what level e + 1 trains in
-        if parse_levels(cells[1]) != tuple(pop.bottom_levels) or parse_levels(cells[2]) != tuple(pop.top_levels):
-            problems.append(f"docs/model.md:{line}: environment level {cells[0]} is {cells[1]} / {cells[2]}, "
-                            f"the code has {list(pop.bottom_levels)} / {list(pop.top_levels)}")
+        if parse_levels(cells[1]) != tuple(pop.bottom_levels) or parse_levels(cells[2]) != tuple(
+            pop.top_levels
+        ):
+            problems.append(
+                f"docs/model.md:{line}: environment level {cells[0]} is {cells[1]} / {cells[2]}, "
+                f"the code has {list(pop.bottom_levels)} / {list(pop.top_levels)}"
+            )
     return problems
 
 
@@ -394,14 +443,19 @@ def check_driver_sets(text: str) -> list[str]:
             problems.append(f"docs/model.md:{line}: driver set {name!r} does not exist")
             continue
         params = config.DRIVER_PARAM_SETS[name]
-        expected = {f.name: getattr(params, f.name) for f in dataclasses.fields(params)
-                    if getattr(params, f.name) != getattr(table_i, f.name)}
+        expected = {
+            f.name: getattr(params, f.name)
+            for f in dataclasses.fields(params)
+            if getattr(params, f.name) != getattr(table_i, f.name)
+        }
         documented = {}
         for token in BACKTICKED.findall(cells[1]):
             key, _, value = token.partition("=")
             documented[key] = parse_value(value)
         if set(documented) != set(expected) or not all(same(documented[k], expected[k]) for k in expected):
-            problems.append(f"docs/model.md:{line}: {name} documented as {documented}, the code has {expected}")
+            problems.append(
+                f"docs/model.md:{line}: {name} documented as {documented}, the code has {expected}"
+            )
     missing = (set(config.DRIVER_PARAM_SETS) | {"custom"}) - named
     if missing:
         problems.append(f"driver sets without a row: {sorted(missing)}")
@@ -488,23 +542,30 @@ def _edit_row(text: str, first_cell: str, column: int, new: str) -> str:
     raise AssertionError(f"no row {first_cell} in docs/model.md")
 
 
-@pytest.mark.parametrize("field, edited", [
-    ("`env.scene.gap`", "[1.0, 7.0]"),
-    ("`env.vehicle.kp_lat`", "3.5"),
-    ("`env.yield_redraw_each_step`", "false"),
-    ("`train.agent.gamma`", "0.99"),
-    ("`env.task.task`", "keep_lane"),
-])
+@pytest.mark.parametrize(
+    "field, edited",
+    [
+        ("`env.scene.gap`", "[1.0, 7.0]"),
+        ("`env.vehicle.kp_lat`", "3.5"),
+        ("`env.yield_redraw_each_step`", "false"),
+        ("`train.agent.gamma`", "0.99"),
+        ("`env.task.task`", "keep_lane"),
+    ],
+)
 def test_an_edited_value_is_caught(field, edited):
     problems = check_parameter_rows(_edit_row(doc_text(), field, 1, edited))
     assert any(field.strip("`") in p and "default" in p for p in problems), problems
 
 
 def test_a_dropped_row_is_caught():
-    text = "\n".join(line for line in doc_text().splitlines() if not line.startswith("| `env.vehicle.wheelbase`"))
+    text = "\n".join(
+        line for line in doc_text().splitlines() if not line.startswith("| `env.vehicle.wheelbase`")
+    )
     assert any("env.vehicle.wheelbase" in p for p in check_coverage(text))
 
 
-@pytest.mark.parametrize("constant, edited", [("`MIN_GAP`", "0.02"), ("lane width", "3.5"), ("restart seed offset", "7920")])
+@pytest.mark.parametrize(
+    "constant, edited", [("`MIN_GAP`", "0.02"), ("lane width", "3.5"), ("restart seed offset", "7920")]
+)
 def test_an_edited_constant_is_caught(constant, edited):
     assert check_constant_rows(_edit_row(doc_text(), constant, 1, edited))

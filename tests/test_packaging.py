@@ -17,8 +17,23 @@ REPO = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("wheel")
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation", "-w", str(out), str(REPO)],
-                   check=True, capture_output=True, text=True)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "-q",
+            "--no-deps",
+            "--no-build-isolation",
+            "-w",
+            str(out),
+            str(REPO),
+        ],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     (built,) = out.glob("levelk_sumo-*.whl")
     return built
 
@@ -28,10 +43,22 @@ def test_the_wheel_holds_the_code_the_scenario_and_the_policies(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
     code = {str(p.relative_to(REPO)) for p in (REPO / "levelk_sumo").rglob("*.py")}
     assert code - names == set(), "modules missing from the wheel (list the package in pyproject.toml)"
-    data = {f"levelk_sumo/_data/scenarios/{p.relative_to(REPO / 'sumo_scenarios')}" for p in (REPO / "sumo_scenarios").rglob("*") if p.is_file()}
-    data |= {f"levelk_sumo/_data/policies/{p.relative_to(REPO / 'policies')}" for p in (REPO / "policies").rglob("model.zip")}
-    data |= {f"levelk_sumo/_data/configs/{p.relative_to(REPO / 'configs')}" for p in (REPO / "configs").rglob("*.yaml")}
-    assert any("policies/seed0/level1/model.zip" in n for n in data) and any(n.endswith("merge.net.xml") for n in data)
+    data = {
+        f"levelk_sumo/_data/scenarios/{p.relative_to(REPO / 'sumo_scenarios')}"
+        for p in (REPO / "sumo_scenarios").rglob("*")
+        if p.is_file()
+    }
+    data |= {
+        f"levelk_sumo/_data/policies/{p.relative_to(REPO / 'policies')}"
+        for p in (REPO / "policies").rglob("model.zip")
+    }
+    data |= {
+        f"levelk_sumo/_data/configs/{p.relative_to(REPO / 'configs')}"
+        for p in (REPO / "configs").rglob("*.yaml")
+    }
+    assert any("policies/seed0/level1/model.zip" in n for n in data) and any(
+        n.endswith("merge.net.xml") for n in data
+    )
     assert data - names == set()
 
 
@@ -39,17 +66,47 @@ def test_the_wheel_holds_the_code_the_scenario_and_the_policies(wheel):
 @pytest.mark.sumo
 def test_the_installed_wheel_runs_from_another_directory(wheel, tmp_path):
     env_dir = tmp_path / "venv"
-    venv.create(env_dir, system_site_packages=True, with_pip=True)  # the dependencies from this machine; the package from the wheel
+    venv.create(
+        env_dir, system_site_packages=True, with_pip=True
+    )  # the dependencies from this machine; the package from the wheel
     python = env_dir / "bin" / "python"
-    subprocess.run([str(python), "-m", "pip", "install", "-q", "--no-deps", "--no-index", str(wheel)], check=True)
+    subprocess.run(
+        [str(python), "-m", "pip", "install", "-q", "--no-deps", "--no-index", str(wheel)], check=True
+    )
     work = tmp_path / "elsewhere"
     work.mkdir()
-    where = subprocess.run([str(python), "-c", "import levelk_sumo, levelk_sumo.resources as r; print(levelk_sumo.__file__); "
-                            "print(r.scenario_root()); print(r.shipped_policies())"],
-                           cwd=work, check=True, capture_output=True, text=True).stdout.split()
-    assert all(str(env_dir) in line for line in where), where  # the installed copy and its package data, not the checkout
-    run = subprocess.run([str(env_dir / "bin" / "levelk-sumo"), "baseline", "--episodes", "3", "--set", "scene.n_cars=[10,10]",
-                          "--workers", "1", "--no-progress"], cwd=work, capture_output=True, text=True, timeout=300)
+    where = subprocess.run(
+        [
+            str(python),
+            "-c",
+            "import levelk_sumo, levelk_sumo.resources as r; print(levelk_sumo.__file__); "
+            "print(r.scenario_root()); print(r.shipped_policies())",
+        ],
+        cwd=work,
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.split()
+    assert all(str(env_dir) in line for line in where), (
+        where
+    )  # the installed copy and its package data, not the checkout
+    run = subprocess.run(
+        [
+            str(env_dir / "bin" / "levelk-sumo"),
+            "baseline",
+            "--episodes",
+            "3",
+            "--set",
+            "scene.n_cars=[10,10]",
+            "--workers",
+            "1",
+            "--no-progress",
+        ],
+        cwd=work,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert run.returncode == 0, run.stderr
     assert "episodes: 3" in run.stdout
     quickstart = (
@@ -61,7 +118,11 @@ def test_the_installed_wheel_runs_from_another_directory(wheel, tmp_path):
         "env.close()\n"
         "print('ok', obs.shape)\n"
     )
-    run = subprocess.run([str(python), "-c", quickstart], cwd=work, capture_output=True, text=True, timeout=300)
+    run = subprocess.run(
+        [str(python), "-c", quickstart], cwd=work, capture_output=True, text=True, timeout=300
+    )
     assert run.returncode == 0 and run.stdout.startswith("ok"), run.stderr
     package = Path(where[0]).parent
-    assert not [p for p in package.rglob("*") if p.suffix in (".json", ".csv", ".png") and "_data" not in p.parts]
+    assert not [
+        p for p in package.rglob("*") if p.suffix in (".json", ".csv", ".png") and "_data" not in p.parts
+    ]

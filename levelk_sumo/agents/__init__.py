@@ -37,7 +37,12 @@ __all__ = [
 
 if TYPE_CHECKING:  # for type checkers and IDEs only: at run time these load on first use
     from levelk_sumo.agents.dqn import LevelKDQN, OverlappedUpdatesVecEnv
-    from levelk_sumo.agents.networks import DuelingQNetwork, LevelKDQNPolicy, PerVehicleExtractor, default_policy_kwargs
+    from levelk_sumo.agents.networks import (
+        DuelingQNetwork,
+        LevelKDQNPolicy,
+        PerVehicleExtractor,
+        default_policy_kwargs,
+    )
     from levelk_sumo.agents.per_buffer import PrioritizedReplayBuffer, PrioritizedReplayBufferSamples, SumTree
 
 

@@ -18,9 +18,20 @@ from stable_baselines3.dqn.policies import DQNPolicy
 from torch.nn import functional as F
 
 from levelk_sumo.agents.networks import LevelKDQNPolicy
-from levelk_sumo.agents.per_buffer import MaskedReplayBuffer, PrioritizedReplayBuffer, PrioritizedReplayBufferSamples
+from levelk_sumo.agents.per_buffer import (
+    MaskedReplayBuffer,
+    PrioritizedReplayBuffer,
+    PrioritizedReplayBufferSamples,
+)
 
-__all__ = ["LevelKDQN", "OverlappedUpdatesVecEnv", "SAFETY_MODES", "foreach_adam", "masked_argmax", "sample_allowed"]
+__all__ = [
+    "LevelKDQN",
+    "OverlappedUpdatesVecEnv",
+    "SAFETY_MODES",
+    "foreach_adam",
+    "masked_argmax",
+    "sample_allowed",
+]
 
 SAFETY_MODES = ("none", "mask")
 
@@ -36,7 +47,9 @@ def sample_allowed(masks: np.ndarray) -> np.ndarray:
     """One action per row of ``masks`` (M, n) bool, uniform over the row's allowed ones (SB3's global
     ``np.random``, which it seeds)."""
     masks = np.atleast_2d(np.asarray(masks, dtype=bool))
-    return np.array([np.random.choice(np.flatnonzero(row)) if row.any() else np.random.randint(len(row)) for row in masks])
+    return np.array(
+        [np.random.choice(np.flatnonzero(row)) if row.any() else np.random.randint(len(row)) for row in masks]
+    )
 
 
 @contextmanager
@@ -191,7 +204,11 @@ class LevelKDQN(DQN):
             self._setup_model()
 
     def _wrap_for_overlap(self) -> None:
-        if self.overlap_updates and self.env is not None and not isinstance(self.env, OverlappedUpdatesVecEnv):
+        if (
+            self.overlap_updates
+            and self.env is not None
+            and not isinstance(self.env, OverlappedUpdatesVecEnv)
+        ):
             self.env = OverlappedUpdatesVecEnv(self.env, self._run_owed_updates)
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
@@ -216,7 +233,9 @@ class LevelKDQN(DQN):
     def _configure_switches(self) -> None:
         """Fill ``policy_kwargs`` / replay buffer settings from the switches (idempotent)."""
         self.policy_kwargs = dict(self.policy_kwargs)
-        is_levelk_policy = isinstance(self.policy_class, type) and issubclass(self.policy_class, LevelKDQNPolicy)
+        is_levelk_policy = isinstance(self.policy_class, type) and issubclass(
+            self.policy_class, LevelKDQNPolicy
+        )
         if "dueling" in self.policy_kwargs and bool(self.policy_kwargs["dueling"]) != self.dueling:
             raise ValueError(
                 f"policy_kwargs['dueling']={self.policy_kwargs['dueling']} contradicts dueling={self.dueling}"
@@ -245,16 +264,22 @@ class LevelKDQN(DQN):
             if self.masked:
                 kwargs.setdefault("store_masks", True)
             self.replay_buffer_kwargs = kwargs
-        elif self.replay_buffer_class is not None and issubclass(self.replay_buffer_class, PrioritizedReplayBuffer):
+        elif self.replay_buffer_class is not None and issubclass(
+            self.replay_buffer_class, PrioritizedReplayBuffer
+        ):
             raise ValueError("a PrioritizedReplayBuffer was given but prioritized_replay=False")
         elif self.masked:
             if self.n_steps > 1:
-                raise ValueError("safety='mask' with n_steps > 1 needs prioritized_replay (its buffer computes the n-step "
-                                 "returns and keeps the masks)")
+                raise ValueError(
+                    "safety='mask' with n_steps > 1 needs prioritized_replay (its buffer computes the n-step "
+                    "returns and keeps the masks)"
+                )
             if self.replay_buffer_class is None:
                 self.replay_buffer_class = MaskedReplayBuffer
             if not issubclass(self.replay_buffer_class, MaskedReplayBuffer):
-                raise ValueError(f"safety='mask' needs a buffer that keeps the masks, got {self.replay_buffer_class}")
+                raise ValueError(
+                    f"safety='mask' needs a buffer that keeps the masks, got {self.replay_buffer_class}"
+                )
 
     @property
     def masked(self) -> bool:
@@ -265,7 +290,9 @@ class LevelKDQN(DQN):
         self._configure_switches()
         with warnings.catch_warnings():
             # SB3 warns that n_steps is ignored with a custom buffer: ours was handed n_steps above
-            warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom `replay_buffer_class`")
+            warnings.filterwarnings(
+                "ignore", message=r"`n_steps=\d+` is ignored because a custom `replay_buffer_class`"
+            )
             super()._setup_model()
         self._owed_updates: list[tuple[int, int]] = []  # (gradient_steps, batch_size) rounds not yet run
         self._wrap_for_overlap()  # also after ``load``, which sets the switch from the saved data
@@ -285,7 +312,9 @@ class LevelKDQN(DQN):
                 self.replay_buffer.beta_anneal_steps = self._total_timesteps
             self.replay_buffer.timestep = self.num_timesteps
         if self.masked and (resets or self._current_masks is None):
-            self._current_masks = self._masks_after([{}] * self.env.num_envs, np.ones(self.env.num_envs, dtype=bool))
+            self._current_masks = self._masks_after(
+                [{}] * self.env.num_envs, np.ones(self.env.num_envs, dtype=bool)
+            )
         return out
 
     # ------------------------------------------------------------------ the safety layer's masks
@@ -297,7 +326,9 @@ class LevelKDQN(DQN):
         while isinstance(venv, VecEnvWrapper):
             venv = venv.venv
         reset_infos = getattr(venv, "reset_infos", None) or [{}] * len(infos)
-        found = [(reset_infos[i] if done else infos[i] or {}).get("action_mask") for i, done in enumerate(dones)]
+        found = [
+            (reset_infos[i] if done else infos[i] or {}).get("action_mask") for i, done in enumerate(dones)
+        ]
         if any(mask is None for mask in found):
             found = self.env.env_method("action_masks")
         return np.array([np.asarray(mask, dtype=bool) for mask in found])
@@ -307,19 +338,31 @@ class LevelKDQN(DQN):
         if self.masked:
             self._current_masks = self._masks_after(infos, dones)
 
-    def _sample_action(self, learning_starts: int, action_noise=None, n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    def _sample_action(
+        self, learning_starts: int, action_noise=None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
         """SB3's exploration; with ``safety="mask"`` only allowed actions, in the warm-up too."""
         if not self.masked:
             return super()._sample_action(learning_starts, action_noise, n_envs)
-        masks = self._current_masks if self._current_masks is not None else np.array(self.env.env_method("action_masks"))
+        masks = (
+            self._current_masks
+            if self._current_masks is not None
+            else np.array(self.env.env_method("action_masks"))
+        )
         if self.num_timesteps < learning_starts:
             action = sample_allowed(masks)
         else:
             action, _ = self.predict(self._last_obs, deterministic=False, action_masks=masks)
         return action, action
 
-    def predict(self, observation, state=None, episode_start=None, deterministic: bool = False,
-                action_masks: np.ndarray | None = None):
+    def predict(
+        self,
+        observation,
+        state=None,
+        episode_start=None,
+        deterministic: bool = False,
+        action_masks: np.ndarray | None = None,
+    ):
         """SB3's epsilon-greedy ``predict``; with ``action_masks`` ((n_actions,) or (batch, n_actions)
         bool) both the greedy and the random action are among the allowed ones."""
         if action_masks is None:
@@ -344,7 +387,9 @@ class LevelKDQN(DQN):
         masks = getattr(replay_data, "next_action_masks", None) if self.masked else None
         with th.no_grad():
             next_q_target = self.q_net_target(replay_data.next_observations)
-            if masks is not None:  # the max runs over the next state's allowed actions only (a row with none: all)
+            if (
+                masks is not None
+            ):  # the max runs over the next state's allowed actions only (a row with none: all)
                 masks = masks | ~masks.any(dim=1, keepdim=True)
             if self.double_q:
                 next_actions = masked_argmax(self.q_net(replay_data.next_observations), masks).unsqueeze(1)
@@ -397,7 +442,8 @@ class LevelKDQN(DQN):
                 if per:
                     assert isinstance(replay_data, PrioritizedReplayBufferSamples)
                     self.replay_buffer.update_priorities(  # type: ignore[union-attr]
-                        replay_data.indices, td_errors.abs().cpu().numpy())
+                        replay_data.indices, td_errors.abs().cpu().numpy()
+                    )
 
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")

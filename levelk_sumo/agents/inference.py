@@ -60,18 +60,34 @@ class StackedQNetwork:
                 raise ValueError("only per-vehicle networks can be stacked")
         ex = [q.features_extractor for q in q_nets]
         first = ex[0]
-        if any((e.ego_dim, e.n_slots, e.slot_dim, e.pooling) != (first.ego_dim, first.n_slots, first.slot_dim, first.pooling)
-               for e in ex):
+        if any(
+            (e.ego_dim, e.n_slots, e.slot_dim, e.pooling)
+            != (first.ego_dim, first.n_slots, first.slot_dim, first.pooling)
+            for e in ex
+        ):
             raise ValueError("the networks differ in their observation layout")
-        self.ego_dim, self.n_slots, self.slot_dim, self.pooling = first.ego_dim, first.n_slots, first.slot_dim, first.pooling
+        self.ego_dim, self.n_slots, self.slot_dim, self.pooling = (
+            first.ego_dim,
+            first.n_slots,
+            first.slot_dim,
+            first.pooling,
+        )
         self.dueling = isinstance(q_nets[0], DuelingQNetwork)
         if any(isinstance(q, DuelingQNetwork) != self.dueling for q in q_nets):
             raise ValueError("dueling and plain networks cannot be stacked")
         self.slot = _StackedMLP([_linears(e.slot_net) for e in ex], relu_last=True)
-        self.ego = _StackedMLP([_linears(e.ego_net) for e in ex], relu_last=True) if _linears(first.ego_net) else None
+        self.ego = (
+            _StackedMLP([_linears(e.ego_net) for e in ex], relu_last=True)
+            if _linears(first.ego_net)
+            else None
+        )
         self.fc = _StackedMLP([_linears(e.fc) for e in ex], relu_last=True)
         if self.dueling:
-            self.trunk = _StackedMLP([_linears(q.q_net) for q in q_nets], relu_last=True) if _linears(q_nets[0].q_net) else None
+            self.trunk = (
+                _StackedMLP([_linears(q.q_net) for q in q_nets], relu_last=True)
+                if _linears(q_nets[0].q_net)
+                else None
+            )
             self.value = _StackedMLP([[q.value_head] for q in q_nets], relu_last=False)
             self.advantage = _StackedMLP([[q.advantage_head] for q in q_nets], relu_last=False)
         else:

@@ -72,7 +72,9 @@ class PerVehicleExtractor(BaseFeaturesExtractor):
         activation_fn: type[nn.Module] = nn.ReLU,
     ) -> None:
         if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
-            raise ValueError(f"PerVehicleExtractor needs a flat Box observation space, got {observation_space}")
+            raise ValueError(
+                f"PerVehicleExtractor needs a flat Box observation space, got {observation_space}"
+            )
         expected = ego_dim + n_slots * slot_dim
         if observation_space.shape[0] != expected:
             raise ValueError(
@@ -201,4 +203,3 @@ def default_policy_kwargs(
         "net_arch": [int(h) for h in net_arch],
         "dueling": bool(dueling),
     }
-

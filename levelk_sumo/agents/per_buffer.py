@@ -22,8 +22,13 @@ from numba import njit
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.vec_env import VecNormalize
 
-__all__ = ["MaskedReplayBuffer", "MaskedReplayBufferSamples", "SumTree", "PrioritizedReplayBuffer",
-           "PrioritizedReplayBufferSamples"]
+__all__ = [
+    "MaskedReplayBuffer",
+    "MaskedReplayBufferSamples",
+    "SumTree",
+    "PrioritizedReplayBuffer",
+    "PrioritizedReplayBufferSamples",
+]
 
 
 @njit(cache=True)
@@ -224,18 +229,37 @@ class _NextMasks:
             self.next_action_masks[row, env] = True if mask is None else np.asarray(mask, dtype=bool)
 
     def _masks_at(self, rows: np.ndarray, env_indices: np.ndarray) -> th.Tensor | None:
-        return th.as_tensor(self.next_action_masks[rows, env_indices], device=self.device) if self.store_masks else None
+        return (
+            th.as_tensor(self.next_action_masks[rows, env_indices], device=self.device)
+            if self.store_masks
+            else None
+        )
 
 
 class MaskedReplayBuffer(_NextMasks, ReplayBuffer):
     """SB3's uniform ``ReplayBuffer`` (one-step samples) that also stores each transition's next mask
     (``store_masks``, on by default): what ``LevelKDQN(safety="mask")`` uses without prioritized replay."""
 
-    def __init__(self, buffer_size: int, observation_space: spaces.Space, action_space: spaces.Space,
-                 device: th.device | str = "auto", n_envs: int = 1, optimize_memory_usage: bool = False,
-                 handle_timeout_termination: bool = True, store_masks: bool = True) -> None:
-        super().__init__(buffer_size, observation_space, action_space, device=device, n_envs=n_envs,
-                         optimize_memory_usage=optimize_memory_usage, handle_timeout_termination=handle_timeout_termination)
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        store_masks: bool = True,
+    ) -> None:
+        super().__init__(
+            buffer_size,
+            observation_space,
+            action_space,
+            device=device,
+            n_envs=n_envs,
+            optimize_memory_usage=optimize_memory_usage,
+            handle_timeout_termination=handle_timeout_termination,
+        )
         self._init_masks(store_masks, action_space)
 
     def add(self, obs, next_obs, action, reward, done, infos) -> None:
@@ -243,22 +267,29 @@ class MaskedReplayBuffer(_NextMasks, ReplayBuffer):
         super().add(obs, next_obs, action, reward, done, infos)
         self._store_masks(row, infos)
 
-    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> MaskedReplayBufferSamples:
+    def _get_samples(
+        self, batch_inds: np.ndarray, env: VecNormalize | None = None
+    ) -> MaskedReplayBufferSamples:
         """``ReplayBuffer._get_samples`` (the same draws of env indices) plus the next masks."""
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
         if self.optimize_memory_usage:
-            next_obs = self._normalize_obs(self.observations[(batch_inds + 1) % self.buffer_size, env_indices, :], env)
+            next_obs = self._normalize_obs(
+                self.observations[(batch_inds + 1) % self.buffer_size, env_indices, :], env
+            )
         else:
             next_obs = self._normalize_obs(self.next_observations[batch_inds, env_indices, :], env)
         data = (
             self._normalize_obs(self.observations[batch_inds, env_indices, :], env),
             self.actions[batch_inds, env_indices, :],
             next_obs,
-            (self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])).reshape(-1, 1),
+            (self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])).reshape(
+                -1, 1
+            ),
             self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
         )
-        return MaskedReplayBufferSamples(*tuple(map(self.to_torch, data)),
-                                         next_action_masks=self._masks_at(batch_inds, env_indices))
+        return MaskedReplayBufferSamples(
+            *tuple(map(self.to_torch, data)), next_action_masks=self._masks_at(batch_inds, env_indices)
+        )
 
 
 class PrioritizedReplayBuffer(_NextMasks, ReplayBuffer):
@@ -406,7 +437,9 @@ class PrioritizedReplayBuffer(_NextMasks, ReplayBuffer):
             self.actions[batch_inds, env_indices, :],
             self._normalize_obs(next_obs, env),
             # dones caused by time limits are not terminal
-            (self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])).reshape(-1, 1),
+            (self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])).reshape(
+                -1, 1
+            ),
             self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
         )
         return tuple(map(self.to_torch, data))
@@ -434,7 +467,9 @@ class PrioritizedReplayBuffer(_NextMasks, ReplayBuffer):
         discounts = (self.gamma ** (last + 1)).astype(np.float32).reshape(-1, 1)
         return tuple(map(self.to_torch, data)), self.to_torch(discounts)
 
-    def _n_step_ends(self, rows: np.ndarray, env_indices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _n_step_ends(
+        self, rows: np.ndarray, env_indices: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The rows of each n-step sample (batch, n), the offset of the last one summed (cut after the
         first done or time-out, and at the newest row) and that last row."""
         n = self.n_steps

@@ -49,7 +49,9 @@ class FrozenPolicy:
         if obs.ndim == 1:
             obs = obs[None]
         if obs.shape[1] != self.obs_dim:
-            raise PolicyError(f"level-{self.level} policy expects observations of size {self.obs_dim}, got {obs.shape[1]}")
+            raise PolicyError(
+                f"level-{self.level} policy expects observations of size {self.obs_dim}, got {obs.shape[1]}"
+            )
         with torch.no_grad():
             q = self.q_net(torch.from_numpy(obs))
         if masks is not None:
@@ -70,7 +72,7 @@ def trained_masked(meta: dict[str, Any]) -> bool:
 SEED_PATTERN = re.compile(r"seed(\d+)")
 
 
-def seed_store(root: str | Path | None, seed: int) -> "PolicyStore":
+def seed_store(root: str | Path | None, seed: int) -> PolicyStore:
     """The levels of training seed ``seed`` in the store root ``root`` (default: the shipped one)."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise PolicyError(f"a training seed is an integer >= 0, got {seed!r}")
@@ -80,7 +82,9 @@ def seed_store(root: str | Path | None, seed: int) -> "PolicyStore":
 def trained_seeds(root: str | Path | None = None, level: int | None = None) -> list[int]:
     """The training seeds a store root holds (those with ``level``, if given), in order."""
     base = Path(root) if root is not None else shipped_policies()
-    found = [int(m.group(1)) for p in base.glob("seed*") if p.is_dir() and (m := SEED_PATTERN.fullmatch(p.name))]
+    found = [
+        int(m.group(1)) for p in base.glob("seed*") if p.is_dir() and (m := SEED_PATTERN.fullmatch(p.name))
+    ]
     return sorted(s for s in found if level is None or seed_store(base, s).has(level))
 
 
@@ -91,13 +95,17 @@ def parse_seeds(text: str | None, root: str | Path | None = None, level: int | N
     if text.strip() == "all":
         seeds = trained_seeds(root, level)
         if not seeds:
-            raise PolicyError(f"no trained seeds{'' if level is None else f' of level {level}'} in "
-                              f"{Path(root) if root is not None else shipped_policies()}")
+            raise PolicyError(
+                f"no trained seeds{'' if level is None else f' of level {level}'} in "
+                f"{Path(root) if root is not None else shipped_policies()}"
+            )
         return seeds
     try:
         seeds = [int(part) for part in text.split(",") if part.strip()]
     except ValueError:
-        raise PolicyError(f"training seeds are a comma-separated list of integers or 'all', got {text!r}") from None
+        raise PolicyError(
+            f"training seeds are a comma-separated list of integers or 'all', got {text!r}"
+        ) from None
     if not seeds or any(s < 0 for s in seeds) or len(set(seeds)) != len(seeds):
         raise PolicyError(f"training seeds must be distinct integers >= 0, got {text!r}")
     return seeds
@@ -109,8 +117,10 @@ def require_seeds(root: str | Path | None, seeds: list[int], level: int | None =
     missing = [s for s in seeds if s not in held]
     if missing:
         base = Path(root) if root is not None else shipped_policies()
-        raise PolicyError(f"training seed(s) {missing} have no trained level{'' if level is None else f' {level}'} in {base} "
-                          f"(it holds {held or 'none'}); train them with make train-level LEVEL=k SEEDS=...")
+        raise PolicyError(
+            f"training seed(s) {missing} have no trained level{'' if level is None else f' {level}'} in {base} "
+            f"(it holds {held or 'none'}); train them with make train-level LEVEL=k SEEDS=..."
+        )
 
 
 class PolicyStore:
@@ -134,7 +144,9 @@ class PolicyStore:
     def metadata(self, level: int) -> dict[str, Any]:
         path = self.level_dir(level) / "metadata.json"
         if not path.is_file():
-            raise PolicyError(f"level {level} has no metadata at {path}; train it with `make train-level LEVEL={level}`")
+            raise PolicyError(
+                f"level {level} has no metadata at {path}; train it with `make train-level LEVEL={level}`"
+            )
         try:
             return json.loads(path.read_text())
         except json.JSONDecodeError as exc:
@@ -156,9 +168,13 @@ class PolicyStore:
         meta = self.metadata(level)
         task = meta.get("task")
         if expect_task is not None and task != expect_task:
-            raise PolicyError(f"level {level} in {self.level_dir(level)} is a {task!r} policy, expected {expect_task!r}")
+            raise PolicyError(
+                f"level {level} in {self.level_dir(level)} is a {task!r} policy, expected {expect_task!r}"
+            )
         check_same_seed(self, level, meta)
-        return load_policy(self.level_dir(level) / "model.zip", level=level, task=task, masked=trained_masked(meta))
+        return load_policy(
+            self.level_dir(level) / "model.zip", level=level, task=task, masked=trained_masked(meta)
+        )
 
     def load_model(self, level: int, **kwargs):
         """The full SB3 model of a level (e.g. to warm-start the next level of the same task)."""
@@ -178,8 +194,10 @@ def check_same_seed(store: PolicyStore, level: int, meta: dict[str, Any] | None 
     meta = meta if meta is not None else store.metadata(level)
     trained = meta.get("config", {}).get("seed")
     if trained is not None and int(trained) != store.seed:
-        raise PolicyError(f"{store.level_dir(level)} holds a level trained with training seed {trained}, not {store.seed}: "
-                          f"seeds never mix (level k of seed s trains against levels 0..k-1 of seed s)")
+        raise PolicyError(
+            f"{store.level_dir(level)} holds a level trained with training seed {trained}, not {store.seed}: "
+            f"seeds never mix (level k of seed s trains against levels 0..k-1 of seed s)"
+        )
 
 
 def _load_model(cls, path: Path, **kwargs):
@@ -204,10 +222,14 @@ def load_policy(path: str | Path, level: int = 0, task: str = "merge", masked: b
     model = _load_model(LevelKDQN, path)
     q_net = model.policy.q_net
     q_net.eval()
-    return FrozenPolicy(level=level, task=task, q_net=q_net, obs_dim=int(model.observation_space.shape[0]), masked=masked)
+    return FrozenPolicy(
+        level=level, task=task, q_net=q_net, obs_dim=int(model.observation_space.shape[0]), masked=masked
+    )
 
 
-def load_background_policies(env_config: EnvConfig, store_root: str | Path | None = None) -> dict[int, FrozenPolicy]:
+def load_background_policies(
+    env_config: EnvConfig, store_root: str | Path | None = None
+) -> dict[int, FrozenPolicy]:
     """Frozen policies of every learned level the env's population draws (PolicyError if missing)."""
     levels = learned_levels(env_config.population)
     store = PolicyStore(store_root)

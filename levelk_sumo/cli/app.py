@@ -18,12 +18,26 @@ from pathlib import Path
 
 from levelk_sumo.agents.store import PolicyStore, parse_seeds, require_seeds, seed_store
 from levelk_sumo.cli import (
-    contact_causes_command, headroom_command, matrix_commands, replay_command, safety_command, traffic_commands,
+    contact_causes_command,
+    headroom_command,
+    matrix_commands,
+    replay_command,
+    safety_command,
+    traffic_commands,
 )
 from levelk_sumo.cli.claims_section import claims_sources, refresh_claims_section
 from levelk_sumo.cli.common import (
-    OUTPUTS, SHIPPED_RESULTS, add_config_args, add_fanout_args, add_level_args, add_store_args, env_config_from_args,
-    results_dir, run_batch, store_of, unshipped_options,
+    OUTPUTS,
+    SHIPPED_RESULTS,
+    add_config_args,
+    add_fanout_args,
+    add_level_args,
+    add_store_args,
+    env_config_from_args,
+    results_dir,
+    run_batch,
+    store_of,
+    unshipped_options,
 )
 from levelk_sumo.config import EnvConfig, identity_dict, load_config, parse_overrides, save_config, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError, RecordingError, ScenarioError, SumoNotFoundError
@@ -44,7 +58,9 @@ def cmd_claims(ns: argparse.Namespace) -> int:
         raise ConfigError(f"no matrix at {matrix_file} (python -m levelk_sumo.cli evaluate writes one)")
     claims = check_claims(*read_claim_results(matrix_file, store_root))
     if not claims:
-        print("no results to check the paper's claims against yet (make evaluate-level LEVEL=k, make evaluate)")
+        print(
+            "no results to check the paper's claims against yet (make evaluate-level LEVEL=k, make evaluate)"
+        )
         return 0
     print(claims_table(claims))
     if ns.update_readme:
@@ -60,7 +76,9 @@ def cmd_baseline(ns: argparse.Namespace) -> int:
     spec = build_spec(0, "baseline", config, store_of(ns), ns.seed, ns.episodes)
     results, wall = run_batch(ns, spec, "level-0 baseline")
     summary = summarise(results)
-    summary.update({"wall_time_s": wall, "workers": ns.workers, "first_seed": ns.seed, "config": to_dict(config)})
+    summary.update(
+        {"wall_time_s": wall, "workers": ns.workers, "first_seed": ns.seed, "config": to_dict(config)}
+    )
     print(format_summary(summary))
     print(f"wall time: {wall:.1f} s")
     if ns.out:
@@ -88,8 +106,16 @@ def cmd_bench(ns: argparse.Namespace) -> int:
 
     config = env_config_from_args(ns, {"scene.n_cars": f"[{ns.n_cars},{ns.n_cars}]"})
     store_root = None if ns.stand_ins else store_of(ns).root
-    result = run_bench(config, ns.decisions, rounds=ns.rounds, seed=ns.seed, training=not ns.no_training,
-                       train_envs=ns.train_envs, store_root=store_root, sumo_traffic=not ns.no_sumo_traffic)
+    result = run_bench(
+        config,
+        ns.decisions,
+        rounds=ns.rounds,
+        seed=ns.seed,
+        training=not ns.no_training,
+        train_envs=ns.train_envs,
+        store_root=store_root,
+        sumo_traffic=not ns.no_sumo_traffic,
+    )
     text = format_bench(result)
     print(text)
     if ns.json:
@@ -124,14 +150,20 @@ def _train_plans(ns: argparse.Namespace, levels: list[int], skip_trained: bool):
     seeds = parse_seeds(ns.seeds)
     plans = []
     for seed in seeds:
-        configs = [load_config(TrainConfig, train_config_files(level, ns.config), dict(overrides, level=str(level)))
-                   for level in levels]
+        configs = [
+            load_config(TrainConfig, train_config_files(level, ns.config), dict(overrides, level=str(level)))
+            for level in levels
+        ]
         plan = seed_plan(seed, configs, root, Path(ns.runs), skip_trained)
         if root.resolve() == shipped.resolve() and not ns.replace:
-            taken = [c.level for c in plan.configs if PolicyStore(plan.store_dir).has(c.level) and not skip_trained]
+            taken = [
+                c.level for c in plan.configs if PolicyStore(plan.store_dir).has(c.level) and not skip_trained
+            ]
             if taken:
-                raise ConfigError(f"{plan.store_dir}/level{taken[0]} is a shipped policy; --replace trains into it "
-                                  f"(overwriting it), or leave out --store to train into {OUTPUTS / 'policies'}")
+                raise ConfigError(
+                    f"{plan.store_dir}/level{taken[0]} is a shipped policy; --replace trains into it "
+                    f"(overwriting it), or leave out --store to train into {OUTPUTS / 'policies'}"
+                )
         provide_lower_levels(plan, shipped)
         plans.append(plan)
     return plans
@@ -141,9 +173,13 @@ def cmd_train_level(ns: argparse.Namespace) -> int:
     from levelk_sumo.training.seeds import run_seeds  # torch: only when training
     from levelk_sumo.training.trainer import TrainConfig
 
-    level = load_config(TrainConfig, ns.config, {"level": str(ns.level)} if ns.level is not None else {}).level  # checked first
+    level = load_config(
+        TrainConfig, ns.config, {"level": str(ns.level)} if ns.level is not None else {}
+    ).level  # checked first
     t0 = time.perf_counter()
-    run_seeds(_train_plans(ns, [level], skip_trained=False), parallel=ns.parallel, ray_address=_ray_address(ns))
+    run_seeds(
+        _train_plans(ns, [level], skip_trained=False), parallel=ns.parallel, ray_address=_ray_address(ns)
+    )
     print(f"level {level}: done ({time.perf_counter() - t0:.0f} s this session)")
     return 0
 
@@ -153,8 +189,11 @@ def cmd_curriculum(ns: argparse.Namespace) -> int:
     from levelk_sumo.training.seeds import run_seeds  # torch: only when training
 
     top = check_level(ns.max_level)
-    run_seeds(_train_plans(ns, list(range(1, top + 1)), skip_trained=True), parallel=ns.parallel,
-              ray_address=_ray_address(ns))
+    run_seeds(
+        _train_plans(ns, list(range(1, top + 1)), skip_trained=True),
+        parallel=ns.parallel,
+        ray_address=_ray_address(ns),
+    )
     return 0
 
 
@@ -165,9 +204,19 @@ def _ray_address(ns: argparse.Namespace) -> str | None:
 def _evaluate_level_command(ns: argparse.Namespace, level: int) -> str:
     """The command that reproduces this evaluation: the make target for the shipped store."""
     default_seed = ns.seed == EVALUATION_SEED
-    if (ns.store is None and getattr(ns, "training_seed", 0) == 0 and ns.readme_section is None and ns.env_level is None and not ns.set and not ns.config
-            and ns.out is None and default_seed):
-        return f"make evaluate-level LEVEL={level}" + (f" EPISODES={ns.episodes}" if ns.episodes != 500 else "")
+    if (
+        ns.store is None
+        and getattr(ns, "training_seed", 0) == 0
+        and ns.readme_section is None
+        and ns.env_level is None
+        and not ns.set
+        and not ns.config
+        and ns.out is None
+        and default_seed
+    ):
+        return f"make evaluate-level LEVEL={level}" + (
+            f" EPISODES={ns.episodes}" if ns.episodes != 500 else ""
+        )
     words = ["python -m levelk_sumo.cli evaluate-level", f"--level {level}", f"--episodes {ns.episodes}"]
     words += [] if default_seed else [f"--seed {ns.seed}"]
     words += [f"--store {ns.store}"] if ns.store else []
@@ -212,10 +261,14 @@ def _refuse_unnamed_section(ns: argparse.Namespace, level: int) -> None:
     ``--readme-section`` names the section it goes to."""
     if not ns.update_readme or ns.readme_section is not None or ns.seeds is not None:
         return
-    problems = unshipped_options(ns, training_seed=False)  # another training seed publishes its own evaluation.json only
+    problems = unshipped_options(
+        ns, training_seed=False
+    )  # another training seed publishes its own evaluation.json only
     if problems:
-        raise ConfigError(f"--update-readme with {', '.join(problems)} would fill the shipped level's docs section "
-                          f"level{level} with another evaluation: pass --readme-section NAME (the docs section to fill)")
+        raise ConfigError(
+            f"--update-readme with {', '.join(problems)} would fill the shipped level's docs section "
+            f"level{level} with another evaluation: pass --readme-section NAME (the docs section to fill)"
+        )
 
 
 def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
@@ -226,9 +279,11 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
         return 0
     publish = ns.update_readme and not ns.out
     if publish and unshipped_options(ns, training_seed=False):
-        raise ConfigError("--seeds with --update-readme publishes results/seeds/level<k>.json, which the claims read, only "
-                          "for the shipped store in the level's own population: give --out FILE for another store or "
-                          "environment")
+        raise ConfigError(
+            "--seeds with --update-readme publishes results/seeds/level<k>.json, which the claims read, only "
+            "for the shipped store in the level's own population: give --out FILE for another store or "
+            "environment"
+        )
     seeds = parse_seeds(ns.seeds, ns.store, level)
     require_seeds(ns.store, seeds, level)
     stores = {s: seed_store(ns.store, s) for s in seeds}
@@ -236,12 +291,24 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
         store.require([level])  # every seed checked before any episode runs
     results = {s: evaluate_one_seed(_with_seed_out(ns, s), level, store) for s, store in stores.items()}
     across = summarise_across_seeds(results)
-    across.update({"level": level, "store": str(stores[seeds[0]].root.parent), "first_seed": ns.seed,
-                   "per_seed": {str(s): summarise(r) for s, r in results.items()},
-                   "training_wall_time_s": {str(s): store.metadata(level).get("wall_time_s") for s, store in stores.items()}})
+    across.update(
+        {
+            "level": level,
+            "store": str(stores[seeds[0]].root.parent),
+            "first_seed": ns.seed,
+            "per_seed": {str(s): summarise(r) for s, r in results.items()},
+            "training_wall_time_s": {
+                str(s): store.metadata(level).get("wall_time_s") for s, store in stores.items()
+            },
+        }
+    )
     print(f"level {level} over training seeds {seeds}:")
     print(format_across_seeds(across))
-    out = Path(ns.out).with_suffix(".seeds.json") if ns.out else results_dir(ns) / "seeds" / f"level{level}.json"
+    out = (
+        Path(ns.out).with_suffix(".seeds.json")
+        if ns.out
+        else results_dir(ns) / "seeds" / f"level{level}.json"
+    )
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(across, indent=2))
     print(f"wrote {out}")
@@ -265,9 +332,13 @@ def evaluate_one_seed(ns: argparse.Namespace, level: int, store: PolicyStore) ->
     config = evaluation_env_config(level, ns.env_level, env_config_from_args(ns, {"scene.n_cars": "[50,50]"}))
     pop = config.population
     spec = build_spec(level, f"level{level}", config, store, ns.seed, ns.episodes)
-    results, wall = run_batch(ns, spec, f"level {level}" + (f", training seed {store.seed}" if store.seed else ""))
+    results, wall = run_batch(
+        ns, spec, f"level {level}" + (f", training seed {store.seed}" if store.seed else "")
+    )
     summary = summarise(results)
-    summary.update({"level": level, "env_population": to_dict(pop), "wall_time_s": wall, "first_seed": ns.seed})
+    summary.update(
+        {"level": level, "env_population": to_dict(pop), "wall_time_s": wall, "first_seed": ns.seed}
+    )
     print(format_summary(summary))
     summary["overrides"] = {"env_level": ns.env_level, "config": ns.config, "set": ns.set or []}
     out = _evaluation_path(ns, store, level, config)
@@ -300,7 +371,9 @@ def evaluate_one_seed(ns: argparse.Namespace, level: int, store: PolicyStore) ->
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="levelk-sumo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="levelk-sumo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("baseline", help="rule-based ego in level-0 traffic (default 50 cars)")
@@ -309,59 +382,129 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode (episode i uses seed+i)")
     add_fanout_args(p)
     add_store_args(p)
-    p.add_argument("--out", default=None, help="write the summary JSON here (and the resolved config beside it)")
-    p.add_argument("--update-readme", action="store_true", help="publish: the baseline section of docs/results.md")
+    p.add_argument(
+        "--out", default=None, help="write the summary JSON here (and the resolved config beside it)"
+    )
+    p.add_argument(
+        "--update-readme", action="store_true", help="publish: the baseline section of docs/results.md"
+    )
     p.set_defaults(func=cmd_baseline)
 
-    for name, help_text in (("train-level", "train one level of the curriculum for each training seed (resumes a killed run)"),
-                            ("curriculum", "train levels 1..MAX in order for each training seed, skipping trained ones")):
+    for name, help_text in (
+        ("train-level", "train one level of the curriculum for each training seed (resumes a killed run)"),
+        ("curriculum", "train levels 1..MAX in order for each training seed, skipping trained ones"),
+    ):
         p = sub.add_parser(name, help=help_text)
         if name == "train-level":
             p.add_argument("--level", type=int, required=True)
         else:
             p.add_argument("--max-level", type=int, default=5)
-        p.add_argument("--seeds", default=None, help="training seeds, e.g. 0,1,2 (default 0): one independent curriculum each")
-        p.add_argument("--config", help="YAML file of TrainConfig fields, on top of configs/train/level<k>.yaml")
-        p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a TrainConfig field, e.g. agent.learning_rate=1e-4")
-        p.add_argument("--runs", default="runs", help="scratch folder of runs: <runs>/seed<s>/level<k> (logs, checkpoints)")
-        p.add_argument("--store", default=None, help="store root: policies go to <store>/seed<s>/level<k> "
-                       "(default: outputs/policies; the shipped policies/ only with --replace)")
-        p.add_argument("--replace", action="store_true", help="train into the shipped policies/, overwriting its level(s)")
-        p.add_argument("--parallel", type=int, default=1, help="seeds trained at a time in local processes (default 1)")
-        p.add_argument("--ray-address", default=None, help="run each seed as a Ray task on this cluster (default: RAY_ADDRESS if set)")
+        p.add_argument(
+            "--seeds",
+            default=None,
+            help="training seeds, e.g. 0,1,2 (default 0): one independent curriculum each",
+        )
+        p.add_argument(
+            "--config", help="YAML file of TrainConfig fields, on top of configs/train/level<k>.yaml"
+        )
+        p.add_argument(
+            "--set",
+            action="append",
+            metavar="KEY=VALUE",
+            help="override a TrainConfig field, e.g. agent.learning_rate=1e-4",
+        )
+        p.add_argument(
+            "--runs",
+            default="runs",
+            help="scratch folder of runs: <runs>/seed<s>/level<k> (logs, checkpoints)",
+        )
+        p.add_argument(
+            "--store",
+            default=None,
+            help="store root: policies go to <store>/seed<s>/level<k> "
+            "(default: outputs/policies; the shipped policies/ only with --replace)",
+        )
+        p.add_argument(
+            "--replace",
+            action="store_true",
+            help="train into the shipped policies/, overwriting its level(s)",
+        )
+        p.add_argument(
+            "--parallel", type=int, default=1, help="seeds trained at a time in local processes (default 1)"
+        )
+        p.add_argument(
+            "--ray-address",
+            default=None,
+            help="run each seed as a Ray task on this cluster (default: RAY_ADDRESS if set)",
+        )
         p.set_defaults(func=cmd_train_level if name == "train-level" else cmd_curriculum)
 
     p = sub.add_parser("evaluate-level", help="evaluate a trained level over seeded episodes")
     add_level_args(p, episodes=500)
     add_fanout_args(p)
-    p.add_argument("--seeds", default=None, help="training seeds to evaluate on the same episodes, e.g. 0,1,2 or all: "
-                   "adds the across-seed estimate (mean, bootstrap CI over seeds and episodes, IQM)")
-    p.add_argument("--update-readme", action="store_true", help="publish: the store's evaluation.json (or results/), the "
-                   "level's docs section and the claims")
-    p.add_argument("--readme-section", default=None, help="docs section to fill (default: level<k>; required with "
-                   "--update-readme and another --store, --set, --config or --env-level)")
-    p.add_argument("--out", default=None, help="write the summary here (default: outputs/evaluate_level/level<k>-<hash>.json; "
-                   "with --update-readme the store's evaluation.json for the level's own evaluation, "
-                   "results/evaluate_level/level<k>-<hash>.json with --set/--config/--env-level)")
+    p.add_argument(
+        "--seeds",
+        default=None,
+        help="training seeds to evaluate on the same episodes, e.g. 0,1,2 or all: "
+        "adds the across-seed estimate (mean, bootstrap CI over seeds and episodes, IQM)",
+    )
+    p.add_argument(
+        "--update-readme",
+        action="store_true",
+        help="publish: the store's evaluation.json (or results/), the level's docs section and the claims",
+    )
+    p.add_argument(
+        "--readme-section",
+        default=None,
+        help="docs section to fill (default: level<k>; required with "
+        "--update-readme and another --store, --set, --config or --env-level)",
+    )
+    p.add_argument(
+        "--out",
+        default=None,
+        help="write the summary here (default: outputs/evaluate_level/level<k>-<hash>.json; "
+        "with --update-readme the store's evaluation.json for the level's own evaluation, "
+        "results/evaluate_level/level<k>-<hash>.json with --set/--config/--env-level)",
+    )
     p.set_defaults(func=cmd_evaluate_policy)
 
     p = sub.add_parser("bench", help="env decisions/s vs the SUMO limit")
     add_config_args(p)
     p.add_argument("--n-cars", type=int, default=50)
     p.add_argument("--decisions", type=int, default=2000, help="decisions per measurement")
-    p.add_argument("--rounds", type=int, default=3, help="interleaved rounds (env, its SUMO replay, level-5 env); medians reported")
+    p.add_argument(
+        "--rounds",
+        type=int,
+        default=3,
+        help="interleaved rounds (env, its SUMO replay, level-5 env); medians reported",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.add_argument("--no-training", action="store_true", help="skip the training-throughput measurement")
-    p.add_argument("--no-sumo-traffic", action="store_true", help="skip the SUMO-traffic env and its SUMO limit")
-    p.add_argument("--update-readme", action="store_true", help="publish: the bench section of docs/performance.md")
+    p.add_argument(
+        "--no-sumo-traffic", action="store_true", help="skip the SUMO-traffic env and its SUMO limit"
+    )
+    p.add_argument(
+        "--update-readme", action="store_true", help="publish: the bench section of docs/performance.md"
+    )
     p.add_argument("--train-envs", type=int, default=2)
     add_store_args(p)
-    p.add_argument("--stand-ins", action="store_true", help="untrained networks for every learned level of the level-5 env")
+    p.add_argument(
+        "--stand-ins",
+        action="store_true",
+        help="untrained networks for every learned level of the level-5 env",
+    )
     p.set_defaults(func=cmd_bench)
 
-    p = sub.add_parser("claims", help="the paper's claims checked against results/matrix/ and policies/level<k>/evaluation.json")
-    p.add_argument("--matrix", default=None, help="check the matrix claims against this matrix.json alone (e.g. of other traffic)")
+    p = sub.add_parser(
+        "claims",
+        help="the paper's claims checked against results/matrix/ and policies/level<k>/evaluation.json",
+    )
+    p.add_argument(
+        "--matrix",
+        default=None,
+        help="check the matrix claims against this matrix.json alone (e.g. of other traffic)",
+    )
     p.add_argument("--readme-section", default=None, help="section to fill with --matrix (default: claims)")
     p.add_argument("--update-readme", action="store_true", help="publish: the claims section of README.md")
     p.set_defaults(func=cmd_claims)
@@ -371,8 +514,12 @@ def build_parser() -> argparse.ArgumentParser:
     traffic_commands.add_commands(sub)  # traffic-table, lateral-resolution
     safety_command.add_command(sub)
     contact_causes_command.add_command(sub)
-    p = sub.add_parser("replay", help="a recorded episode in sumo-gui, or continued from a saved moment",
-                       description=replay_command.replay_doc(), formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "replay",
+        help="a recorded episode in sumo-gui, or continued from a saved moment",
+        description=replay_command.replay_doc(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     replay_command.add_arguments(p)
     p.set_defaults(func=replay_command.run)
     return parser

@@ -17,33 +17,50 @@ from levelk_sumo.rules import MERGING_LEVELS
 def across_seed_results_complete() -> bool:
     """The across-seed matrix and the across-seed evaluations of levels 1, 3 and 5 are all published."""
     return (SHIPPED_RESULTS / "matrix_seeds" / "matrix_seeds.json").is_file() and all(
-        (SHIPPED_RESULTS / "seeds" / f"level{k}.json").is_file() for k in MERGING_LEVELS)
+        (SHIPPED_RESULTS / "seeds" / f"level{k}.json").is_file() for k in MERGING_LEVELS
+    )
 
 
 def claims_sources(ns: argparse.Namespace | None) -> tuple[Path, Path | None, str, str]:
     """Matrix file, store (None for a matrix of other traffic), README footer and section of ``claims``."""
     if (ns is None or ns.matrix is None) and across_seed_results_complete():
-        return (SHIPPED_RESULTS / "matrix_seeds" / "matrix_seeds.json", SHIPPED_RESULTS / "seeds",
-                "Judged on the estimates over training seeds: `results/matrix_seeds/matrix_seeds.json` and "
-                "`results/seeds/level<k>.json` (means over seeds, 95 % bootstrap intervals over seeds and episodes, "
-                "P(improvement) over seeds and environments), by `python -m levelk_sumo.cli claims --update-readme`.", "claims")
+        return (
+            SHIPPED_RESULTS / "matrix_seeds" / "matrix_seeds.json",
+            SHIPPED_RESULTS / "seeds",
+            "Judged on the estimates over training seeds: `results/matrix_seeds/matrix_seeds.json` and "
+            "`results/seeds/level<k>.json` (means over seeds, 95 % bootstrap intervals over seeds and episodes, "
+            "P(improvement) over seeds and environments), by `python -m levelk_sumo.cli claims --update-readme`.",
+            "claims",
+        )
     if ns is None or ns.matrix is None:
         store = PolicyStore().root
-        return (SHIPPED_RESULTS / "matrix" / "matrix.json", store,
-                f"Computed from `results/matrix/matrix.json` and `{shown_path(store)}/level<k>/evaluation.json` by "
-                "`python -m levelk_sumo.cli claims --update-readme` (which `make evaluate` and `make evaluate-level` "
-                "also run).", "claims")
+        return (
+            SHIPPED_RESULTS / "matrix" / "matrix.json",
+            store,
+            f"Computed from `results/matrix/matrix.json` and `{shown_path(store)}/level<k>/evaluation.json` by "
+            "`python -m levelk_sumo.cli claims --update-readme` (which `make evaluate` and `make evaluate-level` "
+            "also run).",
+            "claims",
+        )
     section = ns.readme_section or "claims"
-    return (Path(ns.matrix), None,
-            f"Computed from `{ns.matrix}` alone by `python -m levelk_sumo.cli claims --matrix {ns.matrix} "
-            f"--readme-section {section} --update-readme`.", section)
+    return (
+        Path(ns.matrix),
+        None,
+        f"Computed from `{ns.matrix}` alone by `python -m levelk_sumo.cli claims --matrix {ns.matrix} "
+        f"--readme-section {section} --update-readme`.",
+        section,
+    )
 
 
 def matrix_figure_link(matrix_file: Path, page: Path | None, root: Path = CHECKOUT) -> str | None:
     """The link from ``page`` to the ``matrix.png`` beside ``matrix_file`` (e.g.
     ``../results/matrix_sumo_traffic/matrix.png`` from docs/), if both are in the repository and the figure exists."""
-    matrix_file = Path(matrix_file)  # read as the claims read it: from the current directory (or the repository)
-    figure = (matrix_file if matrix_file.is_absolute() or matrix_file.exists() else root / matrix_file).resolve()
+    matrix_file = Path(
+        matrix_file
+    )  # read as the claims read it: from the current directory (or the repository)
+    figure = (
+        matrix_file if matrix_file.is_absolute() or matrix_file.exists() else root / matrix_file
+    ).resolve()
     figure = figure.with_name("matrix.png")
     if page is None or not figure.is_file() or not figure.is_relative_to(Path(root).resolve()):
         return None
@@ -55,7 +72,9 @@ def claims_section_body(ns: argparse.Namespace | None = None) -> tuple[str, str]
     (``--matrix``), the matrix table and its figure above the claims."""
     matrix_file, store_root, footer, section = claims_sources(ns)
     figure = matrix_figure_link(matrix_file, section_page(section)) if store_root is None else None
-    return section, claims_readme_body(matrix_file, store_root, footer, with_matrix=store_root is None, figure=figure)
+    return section, claims_readme_body(
+        matrix_file, store_root, footer, with_matrix=store_root is None, figure=figure
+    )
 
 
 def refresh_claims_section(ns: argparse.Namespace | None = None) -> None:

@@ -11,11 +11,19 @@ from levelk_sumo.agents.store import PolicyStore, seed_store
 from levelk_sumo.config import EnvConfig, load_config, parse_overrides
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.episodes import OUTCOMES
-from levelk_sumo.evaluation.fanout import LocalBackend, RecordingTarget, make_backend, record_episodes, run_spec
+from levelk_sumo.evaluation.fanout import (
+    LocalBackend,
+    RecordingTarget,
+    make_backend,
+    record_episodes,
+    run_spec,
+)
 from levelk_sumo.resources import CHECKOUT, shipped_policies
 from levelk_sumo.rules import EVALUATION_SEED
 
-OUTPUTS = Path("outputs")  # where results go without --out or --update-readme (relative to the current directory)
+OUTPUTS = Path(
+    "outputs"
+)  # where results go without --out or --update-readme (relative to the current directory)
 SHIPPED_RESULTS = CHECKOUT / "results"  # the committed results: written only with --update-readme
 DOCS = CHECKOUT / "docs"  # the committed figures: likewise
 
@@ -27,7 +35,9 @@ def positive_int(text: str) -> int:
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
     if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value} (leave the option out for all cores)")
+        raise argparse.ArgumentTypeError(
+            f"must be at least 1, got {value} (leave the option out for all cores)"
+        )
     return value
 
 
@@ -49,8 +59,12 @@ def unshipped_options(ns: argparse.Namespace, training_seed: bool = True) -> lis
     another ``--store``, ``--training-seed`` (unless ``training_seed`` is False), ``--env-level``,
     ``--config`` or ``--set`` (as typed)."""
     store = getattr(ns, "store", None)
-    problems = [] if store is None or Path(store).resolve() == shipped_policies().resolve() else [f"--store {store}"]
-    problems += [f"--training-seed {ns.training_seed}"] if training_seed and getattr(ns, "training_seed", 0) else []
+    problems = (
+        [] if store is None or Path(store).resolve() == shipped_policies().resolve() else [f"--store {store}"]
+    )
+    problems += (
+        [f"--training-seed {ns.training_seed}"] if training_seed and getattr(ns, "training_seed", 0) else []
+    )
     problems += [f"--env-level {ns.env_level}"] if getattr(ns, "env_level", None) is not None else []
     problems += [f"--config {ns.config}"] if getattr(ns, "config", None) else []
     problems += [f"--set {kv}" for kv in getattr(ns, "set", None) or []]
@@ -71,54 +85,100 @@ def add_level_args(p: argparse.ArgumentParser, episodes: int) -> None:
     """The env config options, --level, --env-level, --episodes, --seed and --store of a command on one trained level."""
     add_config_args(p)
     p.add_argument("--level", type=int, required=True)
-    p.add_argument("--env-level", type=int, default=None, help="population of a level-j environment (default: its training one)")
+    p.add_argument(
+        "--env-level",
+        type=int,
+        default=None,
+        help="population of a level-j environment (default: its training one)",
+    )
     p.add_argument("--episodes", type=int, default=episodes)
-    p.add_argument("--seed", type=int, default=EVALUATION_SEED, help="seed of the first episode (episode i uses seed+i)")
+    p.add_argument(
+        "--seed", type=int, default=EVALUATION_SEED, help="seed of the first episode (episode i uses seed+i)"
+    )
     add_store_args(p)
 
 
 def add_store_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--store", default=None, help="store root: <store>/seed<s>/level<k> (default: the shipped policies/)")
+    p.add_argument(
+        "--store", default=None, help="store root: <store>/seed<s>/level<k> (default: the shipped policies/)"
+    )
     p.add_argument("--training-seed", type=int, default=0, help="which training seed's levels (default 0)")
 
 
 def add_fanout_args(p: argparse.ArgumentParser, record: bool = True) -> None:
     """--workers, --ray-address, --no-progress (and --record-collisions) of the evaluation commands."""
-    p.add_argument("--workers", type=positive_int, default=None,
-                   help="worker processes or Ray actors, at least 1 (default: all cores / cluster CPUs)")
-    p.add_argument("--ray-address", default=None, help="run on a Ray cluster (e.g. auto, ray://host:10001, local; "
-                   "default: RAY_ADDRESS if set, else local processes)")
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        default=None,
+        help="worker processes or Ray actors, at least 1 (default: all cores / cluster CPUs)",
+    )
+    p.add_argument(
+        "--ray-address",
+        default=None,
+        help="run on a Ray cluster (e.g. auto, ray://host:10001, local; "
+        "default: RAY_ADDRESS if set, else local processes)",
+    )
     if record:
-        p.add_argument("--record-collisions", default=None, metavar="DIR",
-                       help="run the collision episodes again, recorded for `replay`, into DIR/seed_<seed>")
-        p.add_argument("--record", default=None, metavar="DIR",
-                       help="run the episodes ending in --record-outcomes again, recorded for `replay`, into DIR/seed_<seed>")
-        p.add_argument("--record-outcomes", default="collision",
-                       help="comma-separated outcomes that --record keeps, of success, collision, timeout (default collision)")
+        p.add_argument(
+            "--record-collisions",
+            default=None,
+            metavar="DIR",
+            help="run the collision episodes again, recorded for `replay`, into DIR/seed_<seed>",
+        )
+        p.add_argument(
+            "--record",
+            default=None,
+            metavar="DIR",
+            help="run the episodes ending in --record-outcomes again, recorded for `replay`, into DIR/seed_<seed>",
+        )
+        p.add_argument(
+            "--record-outcomes",
+            default="collision",
+            help="comma-separated outcomes that --record keeps, of success, collision, timeout (default collision)",
+        )
     p.add_argument("--no-progress", action="store_true")
 
 
 def add_publish_arg(p: argparse.ArgumentParser, what: str) -> None:
-    p.add_argument("--update-readme", action="store_true",
-                   help=f"publish: write {what} (committed files; without it nothing committed changes)")
+    p.add_argument(
+        "--update-readme",
+        action="store_true",
+        help=f"publish: write {what} (committed files; without it nothing committed changes)",
+    )
 
 
 def run_batch(ns: argparse.Namespace, spec, description: str) -> tuple[list, float]:
     """The spec's episodes on the chosen backend (and, with --record-collisions or --record, the
     episodes of the chosen outcomes run again and recorded for ``replay``); the results and the wall time (s)."""
     folder = ns.record or ns.record_collisions
-    kept = {"collision"} if ns.record_collisions else {o.strip() for o in ns.record_outcomes.split(",") if o.strip()}
+    kept = (
+        {"collision"}
+        if ns.record_collisions
+        else {o.strip() for o in ns.record_outcomes.split(",") if o.strip()}
+    )
     if folder and (not kept or kept - set(OUTCOMES)):  # before any episode runs
-        raise ConfigError(f"--record-outcomes takes outcomes of {', '.join(OUTCOMES)}, got {ns.record_outcomes!r}")
+        raise ConfigError(
+            f"--record-outcomes takes outcomes of {', '.join(OUTCOMES)}, got {ns.record_outcomes!r}"
+        )
     t0 = time.perf_counter()
-    results = run_spec(spec, make_backend(ns.workers, ns.ray_address), progress=not ns.no_progress, description=description)
+    results = run_spec(
+        spec, make_backend(ns.workers, ns.ray_address), progress=not ns.no_progress, description=description
+    )
     if folder:
         hit = [r for r in results if r.outcome in kept]
-        again = record_episodes(spec, [r.seed for r in hit], RecordingTarget(str(folder)), LocalBackend(ns.workers))
+        again = record_episodes(
+            spec, [r.seed for r in hit], RecordingTarget(str(folder)), LocalBackend(ns.workers)
+        )
         for first, rerun in zip(hit, again):
             if (rerun.outcome, rerun.steps) != (first.outcome, first.steps):
-                print(f"warning: seed {first.seed} re-ran as {rerun.outcome} after {rerun.steps} decisions, not "
-                      f"{first.outcome} after {first.steps}: the controller is not deterministic", file=sys.stderr)
-        print(f"recorded {len(hit)} {'/'.join(sorted(kept))} episode(s) in {folder}: "
-              f"{' '.join(f'seed_{r.seed}' for r in hit) or '-'} (python -m levelk_sumo.cli replay DIR/seed_<seed>)")
+                print(
+                    f"warning: seed {first.seed} re-ran as {rerun.outcome} after {rerun.steps} decisions, not "
+                    f"{first.outcome} after {first.steps}: the controller is not deterministic",
+                    file=sys.stderr,
+                )
+        print(
+            f"recorded {len(hit)} {'/'.join(sorted(kept))} episode(s) in {folder}: "
+            f"{' '.join(f'seed_{r.seed}' for r in hit) or '-'} (python -m levelk_sumo.cli replay DIR/seed_<seed>)"
+        )
     return results, time.perf_counter() - t0

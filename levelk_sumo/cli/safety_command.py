@@ -5,17 +5,25 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from levelk_sumo.cli.common import SHIPPED_RESULTS, add_publish_arg, add_store_args, results_dir, store_of
+from levelk_sumo.agents.store import seed_store, trained_masked
+from levelk_sumo.cli.common import (
+    SHIPPED_RESULTS,
+    add_config_args,
+    add_publish_arg,
+    add_store_args,
+    env_config_from_args,
+    positive_int,
+    results_dir,
+    store_of,
+)
+from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.fanout import make_backend
 from levelk_sumo.evaluation.matrix import parse_levels
-from levelk_sumo.cli.common import add_config_args, env_config_from_args, positive_int
-from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.safety import compare, fill_unavoidable, read_matrix, run_own_population
 from levelk_sumo.reporting.documents import replace_section, section_page
 from levelk_sumo.reporting.tables import collision_causes_table, own_population_table, safety_tables
 from levelk_sumo.resources import relative_to_checkout, shown_path
 from levelk_sumo.rules import EVALUATION_SEED, MERGING_LEVELS
-from levelk_sumo.agents.store import seed_store, trained_masked
 
 
 def cmd_safety_table(ns) -> int:
@@ -26,12 +34,17 @@ def cmd_safety_table(ns) -> int:
     matrices = {}
     for name, folder, rows_store in (("unmasked", ns.unmasked, None), ("masked", ns.masked, masked_store)):
         matrix = read_matrix(folder)
-        matrices[name] = fill_unavoidable(matrix, folder, store, levels or matrix["rows"], policy_store=rows_store,
-                                          backend=backend())
+        matrices[name] = fill_unavoidable(
+            matrix, folder, store, levels or matrix["rows"], policy_store=rows_store, backend=backend()
+        )
     comparison = compare(matrices["unmasked"], matrices["masked"], levels)
     out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / default_comparison_name(ns.readme_section)
-    comparison.update(unmasked=shown_path(ns.unmasked), masked=shown_path(ns.masked), policy_store=str(ns.policy_store),
-                      command=safety_table_command(ns))
+    comparison.update(
+        unmasked=shown_path(ns.unmasked),
+        masked=shown_path(ns.masked),
+        policy_store=str(ns.policy_store),
+        command=safety_table_command(ns),
+    )
     text = safety_tables(comparison)
     print(text)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -44,7 +57,11 @@ def cmd_safety_table(ns) -> int:
 
 def default_comparison_name(section: str) -> str:
     """The comparison file of a docs section: comparison.json for ``safety``, comparison_dense.json for ``safety_dense``."""
-    return f"comparison{section[len('safety'):]}.json" if section.startswith("safety") else f"comparison_{section}.json"
+    return (
+        f"comparison{section[len('safety') :]}.json"
+        if section.startswith("safety")
+        else f"comparison_{section}.json"
+    )
 
 
 def safety_table_command(ns) -> str:
@@ -59,24 +76,31 @@ def safety_table_command(ns) -> str:
     words += [f"--levels {ns.levels}"] if ns.levels else []
     words += [f"--readme-section {ns.readme_section}"] if ns.readme_section != "safety" else []
     default_out = SHIPPED_RESULTS / "safety" / default_comparison_name(ns.readme_section)
-    words += [f"--out {shown_path(ns.out)}"] if ns.out and Path(ns.out).resolve() != default_out.resolve() else []
+    words += (
+        [f"--out {shown_path(ns.out)}"] if ns.out and Path(ns.out).resolve() != default_out.resolve() else []
+    )
     return " ".join(words + ["--update-readme"])
 
 
 def safety_section(comparison: dict, source: Path) -> str:
     """The docs/safety.md section: the tables and where they come from, with the command that made it."""
     command = comparison.get("command", "python -m levelk_sumo.cli safety-table")
-    return (safety_tables(comparison) + f"\n\n{comparison['episodes']} episodes per cell and variant (the matrix's seeds, "
-            f"base {comparison['base_seed']}); unmasked: `{comparison['unmasked']}`, masked: "
-            f"`{comparison['masked']}`; computed into `{shown_path(source)}` by `{command}`.\n"
-            + matrix_figures(comparison))
+    return (
+        safety_tables(comparison)
+        + f"\n\n{comparison['episodes']} episodes per cell and variant (the matrix's seeds, "
+        f"base {comparison['base_seed']}); unmasked: `{comparison['unmasked']}`, masked: "
+        f"`{comparison['masked']}`; computed into `{shown_path(source)}` by `{command}`.\n"
+        + matrix_figures(comparison)
+    )
 
 
 def matrix_figures(comparison: dict) -> str:
     """Image links (from docs/) to the heat maps ``evaluate --out`` drew beside the two matrices, where they exist."""
     links = []
     for variant in ("unmasked", "masked"):
-        folder = Path(comparison[variant])  # as the comparison names it: relative to the checkout when inside it
+        folder = Path(
+            comparison[variant]
+        )  # as the comparison names it: relative to the checkout when inside it
         figure = (folder if folder.is_absolute() else SHIPPED_RESULTS.parent / folder) / "matrix.png"
         # outside the checkout being published: no link the docs could follow
         relative = relative_to_checkout(figure, SHIPPED_RESULTS.parent) if figure.is_file() else None
@@ -87,23 +111,34 @@ def matrix_figures(comparison: dict) -> str:
 
 def cmd_safety_own(ns) -> int:
     """Masked and unmasked merging levels, each in its own training population, on the same episodes."""
-    stores = {"unmasked": store_of(ns), "masked": seed_store(ns.policy_store, getattr(ns, "training_seed", 0))}
+    stores = {
+        "unmasked": store_of(ns),
+        "masked": seed_store(ns.policy_store, getattr(ns, "training_seed", 0)),
+    }
     levels = masked_levels(ns, stores["masked"])
     section = ns.readme_section
     if not section.startswith("safety_own"):
         raise ConfigError(f"--readme-section {section!r}: safety-own fills sections named safety_own...")
     if ns.update_readme and (ns.set or ns.config) and section == "safety_own":
-        raise ConfigError("--update-readme with --set/--config: give --readme-section safety_own_NAME to publish a run with "
-                          "other settings, or leave out --set/--config (the safety_own section is the default settings')")
+        raise ConfigError(
+            "--update-readme with --set/--config: give --readme-section safety_own_NAME to publish a run with "
+            "other settings, or leave out --set/--config (the safety_own section is the default settings')"
+        )
     if ns.update_readme and section_page(section) is None:
         raise ConfigError(f"no page of README.md or docs/ holds a section {section!r} to fill")
     base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
     default_out = "own_population" if section == "safety_own" else section
     out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / default_out
-    about = {"readme_section": section, "overrides": list(ns.set or []), "config_file": ns.config,
-             "policy_store": str(ns.policy_store), "n_cars": list(base.scene.n_cars)}
-    comparison = run_own_population(levels, base, stores, ns.episodes, ns.seed, out, make_backend(ns.workers, ns.ray_address),
-                                    about=about)
+    about = {
+        "readme_section": section,
+        "overrides": list(ns.set or []),
+        "config_file": ns.config,
+        "policy_store": str(ns.policy_store),
+        "n_cars": list(base.scene.n_cars),
+    }
+    comparison = run_own_population(
+        levels, base, stores, ns.episodes, ns.seed, out, make_backend(ns.workers, ns.ray_address), about=about
+    )
     text = own_population_table(comparison)
     print(text)
     print(f"wrote {out / 'own_population.json'}")
@@ -115,16 +150,23 @@ def cmd_safety_own(ns) -> int:
 def own_population_section(comparison: dict, source: Path) -> str:
     """The docs/safety.md section of the levels in their own training populations, with the command that made it."""
     args = settings_args(comparison, "safety_own")
-    return (own_population_table(comparison) + f"\n\n{comparison['episodes']} episodes per level and variant (seeds "
-            f"{comparison['first_seed']}.., the same for both), {cars_text(comparison)}; masked: "
-            f"`{comparison['stores']['masked']}`; computed into `{shown_path(source)}` by "
-            f"`python -m levelk_sumo.cli safety-own {' '.join(args + ['--update-readme'])}`.\n")
+    return (
+        own_population_table(comparison)
+        + f"\n\n{comparison['episodes']} episodes per level and variant (seeds "
+        f"{comparison['first_seed']}.., the same for both), {cars_text(comparison)}; masked: "
+        f"`{comparison['stores']['masked']}`; computed into `{shown_path(source)}` by "
+        f"`python -m levelk_sumo.cli safety-own {' '.join(args + ['--update-readme'])}`.\n"
+    )
 
 
 def settings_args(record: dict, default_section: str) -> list[str]:
     """The command-line options a recorded run was made with (``safety-own``, ``safety-causes``): its
     masked store, ``--set`` overrides, config file and docs section, each only where not the default."""
-    args = [f"--policy-store {record['policy_store']}"] if record.get("policy_store", "policies_masked") != "policies_masked" else []
+    args = (
+        [f"--policy-store {record['policy_store']}"]
+        if record.get("policy_store", "policies_masked") != "policies_masked"
+        else []
+    )
     args += [f"--set {o}" for o in record.get("overrides", [])]
     args += [f"--config {record['config_file']}"] if record.get("config_file") else []
     section = record.get("readme_section", default_section)
@@ -146,34 +188,53 @@ def cmd_safety_causes(ns) -> int:
     masked_store = seed_store(ns.policy_store, getattr(ns, "training_seed", 0))
     levels = masked_levels(ns, masked_store)
     if not ns.readme_section.startswith("safety_causes"):
-        raise ConfigError(f"--readme-section {ns.readme_section!r}: safety-causes fills sections named safety_causes...")
+        raise ConfigError(
+            f"--readme-section {ns.readme_section!r}: safety-causes fills sections named safety_causes..."
+        )
     if ns.update_readme and (ns.set or ns.config) and ns.readme_section == "safety_causes":
-        raise ConfigError("--update-readme with --set/--config: give --readme-section safety_causes_NAME to publish a run "
-                          "with other settings (the safety_causes section is the default settings')")
+        raise ConfigError(
+            "--update-readme with --set/--config: give --readme-section safety_causes_NAME to publish a run "
+            "with other settings (the safety_causes section is the default settings')"
+        )
     if ns.update_readme and section_page(ns.readme_section) is None:
         raise ConfigError(f"no page of README.md or docs/ holds a section {ns.readme_section!r} to fill")
     base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
     if base.traffic != "paper":
         raise ConfigError("safety-causes replays the project's own kinematics: it takes traffic: paper only")
     if base.background_collisions != "pass":
-        raise ConfigError("safety-causes replays decisions without SUMO and without wrecks: it takes "
-                          "background_collisions: pass only")
+        raise ConfigError(
+            "safety-causes replays decisions without SUMO and without wrecks: it takes "
+            "background_collisions: pass only"
+        )
     out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / f"{ns.readme_section}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
-    report = {"episodes": ns.episodes, "first_seed": ns.seed, "store": str(masked_store.root), "n_cars": list(base.scene.n_cars),
-              "overrides": list(ns.set or []), "config_file": ns.config, "readme_section": ns.readme_section,
-              "policy_store": str(ns.policy_store), "by_level": {}}
+    report = {
+        "episodes": ns.episodes,
+        "first_seed": ns.seed,
+        "store": str(masked_store.root),
+        "n_cars": list(base.scene.n_cars),
+        "overrides": list(ns.set or []),
+        "config_file": ns.config,
+        "readme_section": ns.readme_section,
+        "policy_store": str(ns.policy_store),
+        "by_level": {},
+    }
     finished = finished_levels(out)
     for level in levels:
         config = evaluation_env_config(level, None, base)
         spec = build_spec(level, f"level{level}_masked_causes", config, masked_store, ns.seed, ns.episodes)
-        if finished.get(str(level), {}).get("spec_key") == causes_key(spec):  # the same episodes and classification
+        if finished.get(str(level), {}).get("spec_key") == causes_key(
+            spec
+        ):  # the same episodes and classification
             print(f"level {level}: read back from {shown_path(out)} (the same episodes of the same policies)")
             report["by_level"][str(level)] = finished[str(level)]
         else:
-            report["by_level"][str(level)] = run_collision_causes(spec, make_backend(ns.workers, ns.ray_address)) | {
-                "spec_key": causes_key(spec)}
-        out.write_text(json.dumps(report, indent=1))  # after each level: an interrupted run keeps the levels it finished
+            report["by_level"][str(level)] = run_collision_causes(
+                spec, make_backend(ns.workers, ns.ray_address)
+            ) | {"spec_key": causes_key(spec)}
+        out.write_text(
+            json.dumps(report, indent=1)
+        )  # after each level: an interrupted run keeps the levels it finished
     text = collision_causes_table(report)
     print(text)
     print(f"wrote {out}")
@@ -193,78 +254,164 @@ def finished_levels(out: Path) -> dict[str, dict]:
 
 def causes_section(report: dict, source: Path) -> str:
     """The docs/safety.md section of the masked levels' collisions by cause, with the command that made it."""
-    args = [f"--episodes {report['episodes']}", f"--seed {report['first_seed']}"] + settings_args(report, "safety_causes")
-    return (collision_causes_table(report) + f"\n\n{report['episodes']} episodes per level (seeds {report['first_seed']}..), "
-            f"{cars_text(report)}; masked: `{report['store']}`; computed into `{shown_path(source)}` by "
-            f"`python -m levelk_sumo.cli safety-causes {' '.join(args)} --update-readme`.\n")
+    args = [f"--episodes {report['episodes']}", f"--seed {report['first_seed']}"] + settings_args(
+        report, "safety_causes"
+    )
+    return (
+        collision_causes_table(report)
+        + f"\n\n{report['episodes']} episodes per level (seeds {report['first_seed']}..), "
+        f"{cars_text(report)}; masked: `{report['store']}`; computed into `{shown_path(source)}` by "
+        f"`python -m levelk_sumo.cli safety-causes {' '.join(args)} --update-readme`.\n"
+    )
 
 
 def masked_levels(ns, masked_store) -> list[int]:
     """The merging levels of ``--levels`` (default: those the masked store holds), each trained with the mask."""
     levels = parse_levels(ns.levels) or [lv for lv in MERGING_LEVELS if masked_store.has(lv)]
     if not levels:
-        raise ConfigError(f"{masked_store.root} holds no masked merging level (make train-masked LEVEL=1 trains one)")
+        raise ConfigError(
+            f"{masked_store.root} holds no masked merging level (make train-masked LEVEL=1 trains one)"
+        )
     wrong = [lv for lv in levels if lv not in MERGING_LEVELS]
     if wrong:
-        raise ConfigError(f"level(s) {wrong} are not merging levels; the safety layer's levels are {list(MERGING_LEVELS)}")
+        raise ConfigError(
+            f"level(s) {wrong} are not merging levels; the safety layer's levels are {list(MERGING_LEVELS)}"
+        )
     for lv in levels:
         if not masked_store.has(lv):
-            raise ConfigError(f"{masked_store.level_dir(lv)} holds no trained level {lv} (make train-masked LEVEL={lv})")
+            raise ConfigError(
+                f"{masked_store.level_dir(lv)} holds no trained level {lv} (make train-masked LEVEL={lv})"
+            )
         if not trained_masked(masked_store.metadata(lv)):
-            raise ConfigError(f"level {lv} in {masked_store.level_dir(lv)} was not trained with the safety layer")
+            raise ConfigError(
+                f"level {lv} in {masked_store.level_dir(lv)} was not trained with the safety layer"
+            )
     return levels
 
 
 def add_own_population_args(p) -> None:
     """The arguments of the commands that play the masked levels in their own training populations."""
     add_config_args(p)
-    p.add_argument("--policy-store", default="policies_masked", help="store root of the masked levels (default policies_masked)")
-    p.add_argument("--levels", default=None, help="merging levels (default: those of 1,3,5 the masked store holds)")
+    p.add_argument(
+        "--policy-store",
+        default="policies_masked",
+        help="store root of the masked levels (default policies_masked)",
+    )
+    p.add_argument(
+        "--levels", default=None, help="merging levels (default: those of 1,3,5 the masked store holds)"
+    )
     p.add_argument("--episodes", type=int, default=500)
-    p.add_argument("--seed", type=int, default=EVALUATION_SEED, help="seed of the first episode (episode i uses seed+i)")
+    p.add_argument(
+        "--seed", type=int, default=EVALUATION_SEED, help="seed of the first episode (episode i uses seed+i)"
+    )
     add_store_args(p)
-    p.add_argument("--workers", type=positive_int, default=None, help="worker processes or Ray actors (default: all cores / "
-                   "cluster CPUs)")
-    p.add_argument("--ray-address", default=None, help="run on a Ray cluster (default: RAY_ADDRESS if set, else local processes)")
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        default=None,
+        help="worker processes or Ray actors (default: all cores / cluster CPUs)",
+    )
+    p.add_argument(
+        "--ray-address",
+        default=None,
+        help="run on a Ray cluster (default: RAY_ADDRESS if set, else local processes)",
+    )
 
 
 def add_command(sub) -> None:
-    p = sub.add_parser("safety-table", help="masked against unmasked merging levels in the same environments (docs/safety.md)")
-    p.add_argument("--unmasked", default=str(SHIPPED_RESULTS / "matrix"), help="matrix folder of the unmasked levels "
-                   "(default: the shipped results/matrix)")
-    p.add_argument("--masked", required=True, help="matrix folder of the masked levels (evaluate --policy-store ... --out DIR)")
-    p.add_argument("--policy-store", default="policies_masked", help="store root of the masked levels (default policies_masked)")
-    p.add_argument("--levels", default=None, help="merging levels to compare (default: 1,3,5 where both matrices have them)")
+    p = sub.add_parser(
+        "safety-table",
+        help="masked against unmasked merging levels in the same environments (docs/safety.md)",
+    )
+    p.add_argument(
+        "--unmasked",
+        default=str(SHIPPED_RESULTS / "matrix"),
+        help="matrix folder of the unmasked levels (default: the shipped results/matrix)",
+    )
+    p.add_argument(
+        "--masked",
+        required=True,
+        help="matrix folder of the masked levels (evaluate --policy-store ... --out DIR)",
+    )
+    p.add_argument(
+        "--policy-store",
+        default="policies_masked",
+        help="store root of the masked levels (default policies_masked)",
+    )
+    p.add_argument(
+        "--levels",
+        default=None,
+        help="merging levels to compare (default: 1,3,5 where both matrices have them)",
+    )
     add_store_args(p)
-    p.add_argument("--workers", type=positive_int, default=None, help="worker processes for the episodes run again (default: all cores)")
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        default=None,
+        help="worker processes for the episodes run again (default: all cores)",
+    )
     p.add_argument("--ray-address", default=None)
-    p.add_argument("--out", default=None, help="comparison JSON (default: outputs/safety/comparison.json, "
-                   "comparison_dense.json for --readme-section safety_dense; in results/safety/ with --update-readme)")
-    p.add_argument("--readme-section", default="safety", help="docs section to fill (default safety; safety_dense for the "
-                   "denser traffic)")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="comparison JSON (default: outputs/safety/comparison.json, "
+        "comparison_dense.json for --readme-section safety_dense; in results/safety/ with --update-readme)",
+    )
+    p.add_argument(
+        "--readme-section",
+        default="safety",
+        help="docs section to fill (default safety; safety_dense for the denser traffic)",
+    )
     add_publish_arg(p, "results/safety/comparison.json and the safety section of docs/safety.md")
     p.set_defaults(func=cmd_safety_table)
 
-    p = sub.add_parser("safety-own", help="masked and unmasked merging levels, each in its own training population "
-                       "(docs/safety.md)")
+    p = sub.add_parser(
+        "safety-own",
+        help="masked and unmasked merging levels, each in its own training population (docs/safety.md)",
+    )
     add_own_population_args(p)
-    p.add_argument("--out", default=None, help="folder of its cells and own_population.json (default: "
-                   "outputs/safety/own_population; results/safety/own_population with --update-readme; "
-                   "results/safety/<section> for another --readme-section)")
-    p.add_argument("--readme-section", default="safety_own", help="docs/safety.md section to fill (default safety_own; "
-                   "safety_own_NAME for a run with other settings)")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="folder of its cells and own_population.json (default: "
+        "outputs/safety/own_population; results/safety/own_population with --update-readme; "
+        "results/safety/<section> for another --readme-section)",
+    )
+    p.add_argument(
+        "--readme-section",
+        default="safety_own",
+        help="docs/safety.md section to fill (default safety_own; "
+        "safety_own_NAME for a run with other settings)",
+    )
     add_publish_arg(p, "results/safety/own_population/ and the safety_own section of docs/safety.md")
     p.set_defaults(func=cmd_safety_own)
 
-    p = sub.add_parser("safety-causes", help="the masked levels' collisions in their own training populations, by cause "
-                       "(docs/safety.md)")
+    p = sub.add_parser(
+        "safety-causes",
+        help="the masked levels' collisions in their own training populations, by cause (docs/safety.md)",
+    )
     add_own_population_args(p)
-    p.add_argument("--out", default=None, help="report JSON (default: outputs/safety/<section>.json; results/safety/ with "
-                   "--update-readme)")
-    p.add_argument("--readme-section", default="safety_causes", help="docs/safety.md section to fill (default safety_causes)")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="report JSON (default: outputs/safety/<section>.json; results/safety/ with --update-readme)",
+    )
+    p.add_argument(
+        "--readme-section",
+        default="safety_causes",
+        help="docs/safety.md section to fill (default safety_causes)",
+    )
     add_publish_arg(p, "results/safety/<section>.json and that section of docs/safety.md")
     p.set_defaults(func=cmd_safety_causes)
 
 
-__all__ = ["add_command", "causes_section", "cmd_safety_causes", "cmd_safety_own", "cmd_safety_table", "masked_levels",
-           "own_population_section", "safety_section"]
+__all__ = [
+    "add_command",
+    "causes_section",
+    "cmd_safety_causes",
+    "cmd_safety_own",
+    "cmd_safety_table",
+    "masked_levels",
+    "own_population_section",
+    "safety_section",
+]

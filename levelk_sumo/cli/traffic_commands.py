@@ -8,7 +8,12 @@ from pathlib import Path
 
 from levelk_sumo.agents.store import seed_store
 from levelk_sumo.cli.common import (
-    OUTPUTS, SHIPPED_RESULTS, add_config_args, add_publish_arg, env_config_from_args, results_dir,
+    OUTPUTS,
+    SHIPPED_RESULTS,
+    add_config_args,
+    add_publish_arg,
+    env_config_from_args,
+    results_dir,
 )
 from levelk_sumo.config import EnvConfig, parse_overrides
 from levelk_sumo.errors import ConfigError
@@ -26,20 +31,38 @@ def cmd_traffic_table(ns) -> int:
     level = check_level(ns.level)
     base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
     if "traffic" in parse_overrides(ns.set or []) or base.traffic != EnvConfig().traffic:
-        raise ConfigError(f"traffic-table sets the traffic of each cell itself (paper and sumo); leave traffic out of "
-                          f"--set and --config (got traffic={base.traffic})")
-    stores = {"paper": seed_store(ns.paper_store, ns.training_seed), "sumo": seed_store(ns.sumo_store, ns.training_seed)}
+        raise ConfigError(
+            f"traffic-table sets the traffic of each cell itself (paper and sumo); leave traffic out of "
+            f"--set and --config (got traffic={base.traffic})"
+        )
+    stores = {
+        "paper": seed_store(ns.paper_store, ns.training_seed),
+        "sumo": seed_store(ns.sumo_store, ns.training_seed),
+    }
     for store in stores.values():
         store.require([level])  # named before any worker starts
     out = Path(ns.out) if ns.out else results_dir(ns) / f"traffic_table_level{level}"
     from levelk_sumo.evaluation.traffic_table import run_traffic_table
 
-    table = run_traffic_table(level, stores, base, ns.episodes, ns.seed, out, make_backend(ns.workers, ns.ray_address),
-                              progress=not ns.no_progress)
+    table = run_traffic_table(
+        level,
+        stores,
+        base,
+        ns.episodes,
+        ns.seed,
+        out,
+        make_backend(ns.workers, ns.ray_address),
+        progress=not ns.no_progress,
+    )
     print(traffic_table(table))
     print(f"wrote {out / 'traffic_table.json'}; {len(table['cells_computed'])} cell(s) computed")
     if ns.update_readme:
-        replace_section("traffic_table", traffic_table_body(table, traffic_table_command(ns, level), shown_path(out / "traffic_table.json")))
+        replace_section(
+            "traffic_table",
+            traffic_table_body(
+                table, traffic_table_command(ns, level), shown_path(out / "traffic_table.json")
+            ),
+        )
     return 0
 
 
@@ -72,21 +95,40 @@ def add_commands(sub) -> None:
     from levelk_sumo.cli.common import add_fanout_args
     from levelk_sumo.performance.lateral_resolution import add_arguments
 
-    p = sub.add_parser("traffic-table", help="a level trained in paper and in SUMO traffic, each evaluated in both traffics")
+    p = sub.add_parser(
+        "traffic-table", help="a level trained in paper and in SUMO traffic, each evaluated in both traffics"
+    )
     add_config_args(p)
     p.add_argument("--level", type=int, default=1)
     p.add_argument("--episodes", type=int, default=500, help="episodes per cell")
-    p.add_argument("--seed", type=int, default=EVALUATION_SEED, help="seed of the first episode of every cell")
-    p.add_argument("--paper-store", default=None, help="store root of the level trained in paper traffic (default: policies/)")
-    p.add_argument("--sumo-store", default=SUMO_STORE, help=f"store root of the level trained in SUMO traffic (default: {SUMO_STORE})")
+    p.add_argument(
+        "--seed", type=int, default=EVALUATION_SEED, help="seed of the first episode of every cell"
+    )
+    p.add_argument(
+        "--paper-store",
+        default=None,
+        help="store root of the level trained in paper traffic (default: policies/)",
+    )
+    p.add_argument(
+        "--sumo-store",
+        default=SUMO_STORE,
+        help=f"store root of the level trained in SUMO traffic (default: {SUMO_STORE})",
+    )
     p.add_argument("--training-seed", type=int, default=0)
-    p.add_argument("--out", default=None, help=f"results folder (default: {OUTPUTS}/traffic_table_level<k>; "
-                   "results/ with --update-readme)")
+    p.add_argument(
+        "--out",
+        default=None,
+        help=f"results folder (default: {OUTPUTS}/traffic_table_level<k>; results/ with --update-readme)",
+    )
     add_fanout_args(p, record=False)
     add_publish_arg(p, "results/traffic_table_level<k>/ and the traffic_table section of docs/traffic.md")
     p.set_defaults(func=cmd_traffic_table)
 
-    p = sub.add_parser("lateral-resolution", help="what SUMO's lateral resolution changes: the yield margin, the cost")
+    p = sub.add_parser(
+        "lateral-resolution", help="what SUMO's lateral resolution changes: the yield margin, the cost"
+    )
     add_arguments(p)
-    add_publish_arg(p, "results/lateral_resolution.json and the lateral_resolution section of docs/traffic.md")
+    add_publish_arg(
+        p, "results/lateral_resolution.json and the lateral_resolution section of docs/traffic.md"
+    )
     p.set_defaults(func=cmd_lateral_resolution)

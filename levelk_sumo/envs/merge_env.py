@@ -23,28 +23,37 @@ collisions between background cars are detected each step and counted in
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from levelk_sumo.sumo import scenarios
-from levelk_sumo.sumo import traffic as sumo_traffic
+from levelk_sumo.config import EnvConfig, from_dict, identity_dict, rear_offset, to_dict
+from levelk_sumo.envs.population import RULE_BASED, BackgroundPolicy, PolicyBank, check_policies, draw_levels
+from levelk_sumo.errors import ConfigError, PolicyError
+from levelk_sumo.rules import car_colours as colours_by_driver
 from levelk_sumo.sim.collision import collisions_with, touching_pairs
 from levelk_sumo.sim.contacts import contact_cause, count_causes
-from levelk_sumo.sim.intrusion import ghost_boxes
-from levelk_sumo.config import EnvConfig, from_dict, identity_dict, rear_offset, to_dict
 from levelk_sumo.sim.drivers import IdmArrays, mobil_lane_choice, sample_idm_arrays
 from levelk_sumo.sim.dynamics import VehicleArrays
-from levelk_sumo.sim.physics import CarArrays, DriverArrays, advance_scene, lane_table, new_yield_state, step_params
-from levelk_sumo.errors import ConfigError, PolicyError
+from levelk_sumo.sim.intrusion import ghost_boxes
 from levelk_sumo.sim.observation import OBS_BOUND, encode_observations, observation_size
-from levelk_sumo.sim.safety import action_masks as predict_action_masks, plan_actions, safety_params
-from levelk_sumo.envs.population import RULE_BASED, BackgroundPolicy, PolicyBank, check_policies, draw_levels
-from levelk_sumo.sumo.scenarios import load_road_geometry
-from levelk_sumo.rules import car_colours as colours_by_driver
+from levelk_sumo.sim.physics import (
+    CarArrays,
+    DriverArrays,
+    advance_scene,
+    lane_table,
+    new_yield_state,
+    step_params,
+)
+from levelk_sumo.sim.safety import action_masks as predict_action_masks
+from levelk_sumo.sim.safety import plan_actions, safety_params
 from levelk_sumo.sim.spawn import BLOCKED, EGO, FIRST_BACKGROUND, check_capacity, spawn_scene
+from levelk_sumo.sumo import scenarios
+from levelk_sumo.sumo import traffic as sumo_traffic
+from levelk_sumo.sumo.scenarios import load_road_geometry
 
 N_ACTIONS = 6
 NO_PAIRS = np.empty((0, 2), dtype=np.int64)
@@ -52,7 +61,9 @@ AGENT = -1  # driver code of the car the env's action drives
 STATIC = -2  # driver code of the blocked car
 #: Digits of SUMO's saved states under traffic: sumo (SUMO's cars continue from them; paper: 6).
 SUMO_STATE_PRECISION = 12
-SPAWN_WINDOW = 2.0  # s: a collision this early is checked for being unavoidable at spawn (docs/model.md section 12)
+SPAWN_WINDOW = (
+    2.0  # s: a collision this early is checked for being unavoidable at spawn (docs/model.md section 12)
+)
 SPAWN_SEARCH_BUDGET = 2000  # decisions replayed at most by that check
 #: When SUMO follows a paper-traffic scene: from the first moment something reads it, or every step.
 SUMO_SYNC_MODES = ("on_demand", "always")
@@ -96,7 +107,9 @@ class LevelKMergeEnv(gym.Env):
             raise ConfigError(f"config must be an EnvConfig or a mapping, got {type(config).__name__}")
         self.config = config.validate()
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ConfigError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+            raise ConfigError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
+            )
         self.render_mode = render_mode
         if sumo_sync not in SUMO_SYNC_MODES:
             raise ConfigError(f"sumo_sync must be one of {list(SUMO_SYNC_MODES)}, got {sumo_sync!r}")
@@ -108,7 +121,9 @@ class LevelKMergeEnv(gym.Env):
         check_policies(self.config.population, self.background_policies)
         self._policy_bank = PolicyBank(self.background_policies)
         # learned levels trained with the safety layer: their cars act on its mask too
-        self.masked_levels = frozenset(lv for lv, pol in self.background_policies.items() if getattr(pol, "masked", False))
+        self.masked_levels = frozenset(
+            lv for lv, pol in self.background_policies.items() if getattr(pol, "masked", False)
+        )
 
         self.action_space = gym.spaces.Discrete(N_ACTIONS)
         dim = observation_size(self.config.observation)
@@ -120,28 +135,50 @@ class LevelKMergeEnv(gym.Env):
         veh, physics = self.config.vehicle, self.config.physics
         self._lane_table = lane_table(self._lane_low, self._lane_high, self._lane_centres)
         self._step_params = step_params(
-            kp=veh.kp_lat, kd=veh.kd_lat, max_brake=veh.max_brake, dt=self.config.sim_step, wheelbase=veh.wheelbase,
-            max_steering=veh.max_steering, max_steering_rate=veh.max_steering_rate,
-            max_heading=veh.max_lane_change_heading, settle_factor=veh.settle_factor, length=veh.length, width=veh.width,
-            y_min=self.road.y_min, lane_width=self.road.lane_width, redraw_each_step=self.config.yield_redraw_each_step,
+            kp=veh.kp_lat,
+            kd=veh.kd_lat,
+            max_brake=veh.max_brake,
+            dt=self.config.sim_step,
+            wheelbase=veh.wheelbase,
+            max_steering=veh.max_steering,
+            max_steering_rate=veh.max_steering_rate,
+            max_heading=veh.max_lane_change_heading,
+            settle_factor=veh.settle_factor,
+            length=veh.length,
+            width=veh.width,
+            y_min=self.road.y_min,
+            lane_width=self.road.lane_width,
+            redraw_each_step=self.config.yield_redraw_each_step,
             rear_offset=rear_offset(self.config),
-            guard_steps=int(round(physics.lateral_guard_horizon / self.config.sim_step)) if physics.lateral_guard else 0,
+            guard_steps=int(round(physics.lateral_guard_horizon / self.config.sim_step))
+            if physics.lateral_guard
+            else 0,
             brake_for_bodies=physics.brake_for_bodies,
         )
         self.sumo_traffic = self.config.traffic == "sumo"
         if self.sumo_traffic:
-            self._sumo_template = sumo_traffic.template_attributes(self.files.root / f"{self.config.scenario}.rou.xml")
+            self._sumo_template = sumo_traffic.template_attributes(
+                self.files.root / f"{self.config.scenario}.rou.xml"
+            )
         self._safety_params = safety_params(self.config, self.road)
         self._ego_mask: np.ndarray | None = None  # the mask of the ego's next decision, once computed
-        self._spawn: dict[str, Any] | None = None  # the scene before the first decision (unavoidable-at-spawn check)
-        self._spawn_decisions = int(np.ceil(SPAWN_WINDOW / (self.config.sim_step * self.config.decision_period) - 1e-9))
+        self._spawn: dict[str, Any] | None = (
+            None  # the scene before the first decision (unavoidable-at-spawn check)
+        )
+        self._spawn_decisions = int(
+            np.ceil(SPAWN_WINDOW / (self.config.sim_step * self.config.decision_period) - 1e-9)
+        )
         self.unavoidable_at_spawn = False
         self._bridge = None
         # SUMO follows the scene: always in SUMO traffic and with a window; in paper traffic from the
         # first read on (see the module docstring)
-        self._mirroring = self._always_mirrored = self.sumo_traffic or render_mode == "human" or sumo_sync == "always"
+        self._mirroring = self._always_mirrored = (
+            self.sumo_traffic or render_mode == "human" or sumo_sync == "always"
+        )
         self._sumo_seed = 0  # the episode's SUMO seed (drawn at every reset, SUMO running or not)
-        self._sumo_inserting = True  # paper traffic: SUMO inserts the cars at its next step (none taken since)
+        self._sumo_inserting = (
+            True  # paper traffic: SUMO inserts the cars at its next step (none taken since)
+        )
         self._bridge_wrapper = bridge_wrapper  # e.g. a recorder of the SUMO calls (benchmarks, replay)
         self._episode = 0
         self.state: VehicleArrays | None = None
@@ -155,11 +192,21 @@ class LevelKMergeEnv(gym.Env):
 
         if self._bridge is None:
             options = {}
-            if self.sumo_traffic:  # the sublane model, SUMO's collision detection, states precise enough to continue from
-                options = {"lateral_resolution": self.config.sumo.lateral_resolution, "collisions": True,
-                           "state_precision": SUMO_STATE_PRECISION, "lane_box": True}
-            bridge = SumoBridge(self.files.sumocfg, gui=self.render_mode == "human", view_settings=self.files.view_settings,
-                                **options)
+            if (
+                self.sumo_traffic
+            ):  # the sublane model, SUMO's collision detection, states precise enough to continue from
+                options = {
+                    "lateral_resolution": self.config.sumo.lateral_resolution,
+                    "collisions": True,
+                    "state_precision": SUMO_STATE_PRECISION,
+                    "lane_box": True,
+                }
+            bridge = SumoBridge(
+                self.files.sumocfg,
+                gui=self.render_mode == "human",
+                view_settings=self.files.view_settings,
+                **options,
+            )
             bridge.start(sumo_seed)
             self._bridge = self._bridge_wrapper(bridge) if self._bridge_wrapper else bridge
         elif self.sumo_traffic:
@@ -226,8 +273,16 @@ class LevelKMergeEnv(gym.Env):
         options = options or {}
         lo, hi = cfg.scene.n_cars
         n_bg = int(options.get("n_cars", rng.integers(lo, hi + 1)))
-        scene = spawn_scene(rng, n_bg, cfg.scene, cfg.task, cfg.vehicle, self.road,
-                            clearance=cfg.physics.spawn_clearance, lane_box=self.sumo_traffic)
+        scene = spawn_scene(
+            rng,
+            n_bg,
+            cfg.scene,
+            cfg.task,
+            cfg.vehicle,
+            self.road,
+            clearance=cfg.physics.spawn_clearance,
+            lane_box=self.sumo_traffic,
+        )
         n = len(scene.x)
         self.state = VehicleArrays(
             x=scene.x.copy(),
@@ -245,7 +300,9 @@ class LevelKMergeEnv(gym.Env):
         self.eta_percept = rng.uniform(*dp.eta_percept, size=n)
         self.cooperation = rng.uniform(*dp.cooperation, size=n)
         self.driver = np.zeros(n, dtype=np.int64)
-        self.driver[FIRST_BACKGROUND:] = draw_levels(rng, scene.lanes[FIRST_BACKGROUND:], cfg.scene.merging_lane, cfg.population)
+        self.driver[FIRST_BACKGROUND:] = draw_levels(
+            rng, scene.lanes[FIRST_BACKGROUND:], cfg.scene.merging_lane, cfg.population
+        )
         self.driver[BLOCKED] = STATIC
         self.driver[EGO] = AGENT if cfg.ego_driver == "agent" else RULE_BASED
         learned = self.driver > RULE_BASED
@@ -262,15 +319,21 @@ class LevelKMergeEnv(gym.Env):
         self.merging_role = scene.lanes == cfg.scene.merging_lane
         self.idm.v_des[BLOCKED] = 0.0
         self.wrecked = np.zeros(n, dtype=np.bool_)
-        self.background_pairs = np.empty((0, 2), dtype=np.int64)  # pairs of non-ego cars that touched this episode
-        self.background_contacts: list[tuple[int, int, float, str]] = []  # (i, j, time s, cause) of each new pair
+        self.background_pairs = np.empty(
+            (0, 2), dtype=np.int64
+        )  # pairs of non-ego cars that touched this episode
+        self.background_contacts: list[
+            tuple[int, int, float, str]
+        ] = []  # (i, j, time s, cause) of each new pair
         self.contact_causes = count_causes(())
         # SUMO traffic's cross-check: every pair SUMO reported in contact, every pair whose footprints touched
         self.sumo_reported_pairs: set[tuple[int, int]] = set()
         self.footprint_pairs: set[tuple[int, int]] = set()
         self.sumo_reported_ego = False
         self._derive_driver_masks()
-        self.keeps_lane = np.zeros(n, dtype=np.bool_)  # SUMO-driven cars switched to KEEP_LANE (traffic: sumo)
+        self.keeps_lane = np.zeros(
+            n, dtype=np.bool_
+        )  # SUMO-driven cars switched to KEEP_LANE (traffic: sumo)
 
         self.time = 0.0
         self.top_lane_time = 0.0
@@ -301,8 +364,14 @@ class LevelKMergeEnv(gym.Env):
         # traffic: sumo: SUMO drives the level-0 background cars and holds the blocked car; the project
         # moves the others (the ego, learned cars) and places them in SUMO
         background = np.arange(len(self.driver)) >= FIRST_BACKGROUND
-        self.sumo_driven = (self.rule_based & background) if self.sumo_traffic else np.zeros(len(self.driver), dtype=np.bool_)
-        self.external = ~self.sumo_driven & (self.driver != STATIC) if self.sumo_traffic else self.driver != STATIC
+        self.sumo_driven = (
+            (self.rule_based & background)
+            if self.sumo_traffic
+            else np.zeros(len(self.driver), dtype=np.bool_)
+        )
+        self.external = (
+            ~self.sumo_driven & (self.driver != STATIC) if self.sumo_traffic else self.driver != STATIC
+        )
         self.learned_levels = [int(lv) for lv in np.unique(self.driver[self.driver > RULE_BASED])]
         missing = [lv for lv in self.learned_levels if lv not in self.background_policies]
         if missing:
@@ -357,8 +426,16 @@ class LevelKMergeEnv(gym.Env):
         if settled.any():
             m = cfg.mobil
             choice = mobil_lane_choice(
-                s.x, s.vx, self.lanes, self.road.n_lanes, self.idm, cfg.vehicle.length,
-                m.politeness, m.safe_braking, m.advantage_threshold, settled,
+                s.x,
+                s.vx,
+                self.lanes,
+                self.road.n_lanes,
+                self.idm,
+                cfg.vehicle.length,
+                m.politeness,
+                m.safe_braking,
+                m.advantage_threshold,
+                settled,
             )
             self.target_lanes = np.where(settled, choice.target_lane, self.target_lanes)
         if self.learned_levels:
@@ -377,7 +454,9 @@ class LevelKMergeEnv(gym.Env):
                     if masked.any():
                         masks = np.ones((len(cars), N_ACTIONS), dtype=bool)
                         masks[masked] = self.compute_masks(cars[masked])[0]
-                self._apply_actions(cars, self._policy_bank.act(self.driver[cars], self._observe_cars(cars), masks))
+                self._apply_actions(
+                    cars, self._policy_bank.act(self.driver[cars], self._observe_cars(cars), masks)
+                )
 
     def _past_blocked(self) -> np.ndarray:
         """Cars whose rear bumper is ahead of the blocked car's front bumper (bool per car)."""
@@ -393,8 +472,13 @@ class LevelKMergeEnv(gym.Env):
     def _episode_vtypes(self) -> list[tuple[str, dict[str, str]]]:
         """Each SUMO-driven car's own vehicle type: the template with its Table I draw."""
         cars = np.flatnonzero(self.sumo_driven)
-        return sumo_traffic.car_vtypes([self.ids[k] for k in cars], self.idm.take(cars), self.cooperation[cars],
-                                       self.config.vehicle.max_brake, self._sumo_template)
+        return sumo_traffic.car_vtypes(
+            [self.ids[k] for k in cars],
+            self.idm.take(cars),
+            self.cooperation[cars],
+            self.config.vehicle.max_brake,
+            self._sumo_template,
+        )
 
     def _insert_sumo_traffic(self, sumo_seed: int, speeds: np.ndarray) -> None:
         """A fresh SUMO run with this episode's vehicle types; every car inserted at its pose (one
@@ -404,20 +488,44 @@ class LevelKMergeEnv(gym.Env):
         bridge.reload(sumo_seed, vtypes=self._episode_vtypes())
         control = np.where(self.sumo_driven, "sumo", "external").astype(object)
         control[self.driver == STATIC] = "held"
-        types = ["ego", "blocked"] + [sumo_traffic.type_id_of(vid) if d else "car"
-                                      for vid, d in zip(self.ids[FIRST_BACKGROUND:], self.sumo_driven[FIRST_BACKGROUND:])]
-        modes = sumo_traffic.lane_change_modes(self.merging_role & ~self.keeps_lane, self.lanes, cfg.scene.merging_lane,
-                                               cfg.mobil.lanes_keep_roles)
-        bridge.add_vehicles(self.ids, types, self.lanes, speeds, control=list(control), lane_change_modes=modes)
+        types = ["ego", "blocked"] + [
+            sumo_traffic.type_id_of(vid) if d else "car"
+            for vid, d in zip(self.ids[FIRST_BACKGROUND:], self.sumo_driven[FIRST_BACKGROUND:])
+        ]
+        modes = sumo_traffic.lane_change_modes(
+            self.merging_role & ~self.keeps_lane,
+            self.lanes,
+            cfg.scene.merging_lane,
+            cfg.mobil.lanes_keep_roles,
+        )
+        bridge.add_vehicles(
+            self.ids, types, self.lanes, speeds, control=list(control), lane_change_modes=modes
+        )
         self._external_index = np.flatnonzero(self.external)
-        self._ghost_owners = np.flatnonzero(self.external) if cfg.sumo.partial_intrusions == "ghost" else np.empty(0, dtype=np.int64)
+        self._ghost_owners = (
+            np.flatnonzero(self.external)
+            if cfg.sumo.partial_intrusions == "ghost"
+            else np.empty(0, dtype=np.int64)
+        )
         bridge.add_ghosts(self._ghost_owners)
         s = self.state
         placed_by_sumo = ~self.external
-        bridge.set_poses_of(np.flatnonzero(self.external), s.x[self.external], s.y[self.external], s.heading[self.external],
-                            s.speed[self.external], self.lanes[self.external])
-        bridge.set_poses_of(np.flatnonzero(placed_by_sumo), s.x[placed_by_sumo], s.y[placed_by_sumo],
-                            s.heading[placed_by_sumo], None, self.lanes[placed_by_sumo])
+        bridge.set_poses_of(
+            np.flatnonzero(self.external),
+            s.x[self.external],
+            s.y[self.external],
+            s.heading[self.external],
+            s.speed[self.external],
+            self.lanes[self.external],
+        )
+        bridge.set_poses_of(
+            np.flatnonzero(placed_by_sumo),
+            s.x[placed_by_sumo],
+            s.y[placed_by_sumo],
+            s.heading[placed_by_sumo],
+            None,
+            self.lanes[placed_by_sumo],
+        )
         self._place_ghosts()
         bridge.step()
         bridge.hold(np.flatnonzero((self.driver == STATIC) | (self.wrecked & self.sumo_driven)))
@@ -429,9 +537,16 @@ class LevelKMergeEnv(gym.Env):
         if not len(owners):
             return
         s, veh = self.state, self.config.vehicle
-        active, into, x_rear, x_front, y_low, y_high = ghost_boxes(s.x[owners], s.y[owners], s.heading[owners],
-                                                                   self.lanes[owners], veh.length, veh.width,
-                                                                   self._lane_low, self._lane_high)
+        active, into, x_rear, x_front, y_low, y_high = ghost_boxes(
+            s.x[owners],
+            s.y[owners],
+            s.heading[owners],
+            self.lanes[owners],
+            veh.length,
+            veh.width,
+            self._lane_low,
+            self._lane_high,
+        )
         self._bridge.place_ghosts(active, into, x_rear, x_front, y_low, y_high, s.vx[owners])
 
     def _read_back(self) -> None:
@@ -462,7 +577,9 @@ class LevelKMergeEnv(gym.Env):
         Returns whether the ego collided and the pairs of other cars SUMO reports in contact."""
         s = self.state
         ext = self._external_index
-        self._bridge.set_poses_of(ext, s.x[ext], s.y[ext], s.heading[ext], np.hypot(s.vx[ext], s.vy[ext]), self.lanes[ext])
+        self._bridge.set_poses_of(
+            ext, s.x[ext], s.y[ext], s.heading[ext], np.hypot(s.vx[ext], s.vy[ext]), self.lanes[ext]
+        )
         self._place_ghosts()
         self._bridge.step()
         self._read_back()
@@ -535,7 +652,9 @@ class LevelKMergeEnv(gym.Env):
         advance_scene(
             CarArrays(s.x, s.y, s.vx, s.vy, s.heading, s.steering, self.lanes, self.target_lanes),
             self.idm.as_tuple(),
-            DriverArrays(self.eta_percept, movable, yields, self.yield_intruder, self.yield_kept, self.guarded),
+            DriverArrays(
+                self.eta_percept, movable, yields, self.yield_intruder, self.yield_kept, self.guarded
+            ),
             self._lane_table,
             self._step_params,
         )
@@ -574,11 +693,30 @@ class LevelKMergeEnv(gym.Env):
         current state (:mod:`levelk_sumo.sim.safety`, docs/model.md section 12)."""
         s, cars = self.state, np.asarray(cars)
         plans = None
-        if self.config.safety.fallback == "keep_plan":  # every observer has decided once the first decision is past
-            plans = plan_actions(self.idm.v_des[cars], self._speeds) if self.time > 0 else np.full(len(cars), -1)
-        return predict_action_masks(cars, s.x, s.y, s.vx, s.vy, s.heading, s.steering, self.lanes,
-                                    self.target_lanes, self.movable, self.idm.as_tuple(), self.eta_percept, self._lane_table, self._speeds,
-                                    self._safety_params, plans)
+        if (
+            self.config.safety.fallback == "keep_plan"
+        ):  # every observer has decided once the first decision is past
+            plans = (
+                plan_actions(self.idm.v_des[cars], self._speeds) if self.time > 0 else np.full(len(cars), -1)
+            )
+        return predict_action_masks(
+            cars,
+            s.x,
+            s.y,
+            s.vx,
+            s.vy,
+            s.heading,
+            s.steering,
+            self.lanes,
+            self.target_lanes,
+            self.movable,
+            self.idm.as_tuple(),
+            self.eta_percept,
+            self._lane_table,
+            self._speeds,
+            self._safety_params,
+            plans,
+        )
 
     @property
     def safety_horizon_steps(self) -> int:
@@ -607,8 +745,12 @@ class LevelKMergeEnv(gym.Env):
     def _moving_state(self) -> dict[str, Any]:
         """Copies of everything a decision and its steps change (no SUMO), for replaying them."""
         saved = {name: getattr(self, name).copy() for name in self._SPAWN_ARRAYS}
-        saved.update(state=self.state.copy(), v_des=self.idm.v_des.copy(), time=self.time,
-                     rng=self.np_random.bit_generator.state)
+        saved.update(
+            state=self.state.copy(),
+            v_des=self.idm.v_des.copy(),
+            time=self.time,
+            rng=self.np_random.bit_generator.state,
+        )
         return saved
 
     def _set_moving_state(self, saved: dict[str, Any]) -> None:
@@ -624,8 +766,19 @@ class LevelKMergeEnv(gym.Env):
         """What the next decisions depend on, minus the ego's command (the next action sets it anew)."""
         s = self.state
         others = np.arange(len(s.x)) != EGO
-        parts = [s.x, s.y, s.vx, s.vy, s.heading, s.steering, self.lanes, self.target_lanes[others],
-                 self.idm.v_des[others], self.yield_intruder, self.yield_kept]
+        parts = [
+            s.x,
+            s.y,
+            s.vx,
+            s.vy,
+            s.heading,
+            s.steering,
+            self.lanes,
+            self.target_lanes[others],
+            self.idm.v_des[others],
+            self.yield_intruder,
+            self.yield_kept,
+        ]
         return b"".join(np.ascontiguousarray(part).tobytes() for part in parts)
 
     def _decide_and_advance(self, action: int, steps: int) -> bool:
@@ -641,7 +794,9 @@ class LevelKMergeEnv(gym.Env):
         self._decide_background()
         self._apply_actions(ego, np.array([action]))  # a rule-based ego's lane choice is the action's too
 
-    def _some_actions_escape(self, start: dict[str, Any], decisions: int, budget: list[int], seen: set) -> bool | None:
+    def _some_actions_escape(
+        self, start: dict[str, Any], decisions: int, budget: list[int], seen: set
+    ) -> bool | None:
         """Does some sequence of ``decisions`` actions from the decision point ``start`` get through them
         without a collision?  None when the search ran out of ``budget`` (decisions replayed)."""
         for action in range(N_ACTIONS):
@@ -668,9 +823,13 @@ class LevelKMergeEnv(gym.Env):
         if self.state is None:
             raise RuntimeError("call reset() before decision_state()")
         if self.sumo_traffic:
-            raise ConfigError("decision_state/play_out replay the project's own kinematics: traffic: sumo cannot be replayed")
+            raise ConfigError(
+                "decision_state/play_out replay the project's own kinematics: traffic: sumo cannot be replayed"
+            )
         if self.config.background_collisions != "pass":
-            raise ConfigError("decision_state/play_out replay no wrecks: they take background_collisions: pass only")
+            raise ConfigError(
+                "decision_state/play_out replay no wrecks: they take background_collisions: pass only"
+            )
         return self._moving_state()
 
     def play_out(self, start: dict[str, Any], actions, steps: int) -> tuple[int | None, list[int]]:
@@ -701,7 +860,9 @@ class LevelKMergeEnv(gym.Env):
         search over its budget shows nothing (False)."""
         final = self._moving_state()
         try:
-            found = self._some_actions_escape(self._spawn, self._spawn_decisions, [SPAWN_SEARCH_BUDGET], set())
+            found = self._some_actions_escape(
+                self._spawn, self._spawn_decisions, [SPAWN_SEARCH_BUDGET], set()
+            )
             return found is False
         finally:
             self._set_moving_state(final)
@@ -762,7 +923,8 @@ class LevelKMergeEnv(gym.Env):
         top_reward = task.top_lane_reward_merge if merging else task.top_lane_reward_keep
         components = {
             "collision": task.collision_reward if collided else 0.0,
-            "speed_deviation": -task.speed_deviation_weight * abs(float(self.state.speed[EGO]) - task.desired_speed),
+            "speed_deviation": -task.speed_deviation_weight
+            * abs(float(self.state.speed[EGO]) - task.desired_speed),
             "top_lane": top_reward if in_top else 0.0,
             "passing": task.passing_reward if passed_now else 0.0,
         }
@@ -775,8 +937,12 @@ class LevelKMergeEnv(gym.Env):
         SUMO reported, those whose footprints never touched (``sumo_only``), those whose footprints
         touched but SUMO never reported (``footprint_only``), and whether SUMO reported the ego."""
         sumo, foot = self.sumo_reported_pairs, self.footprint_pairs
-        return {"pairs": len(sumo), "sumo_only": sorted(sumo - foot), "footprint_only": sorted(foot - sumo),
-                "ego_reported": bool(self.sumo_reported_ego)}
+        return {
+            "pairs": len(sumo),
+            "sumo_only": sorted(sumo - foot),
+            "footprint_only": sorted(foot - sumo),
+            "ego_reported": bool(self.sumo_reported_ego),
+        }
 
     def _info(self, components: dict[str, float]) -> dict[str, Any]:
         info: dict[str, Any] = {
@@ -792,7 +958,9 @@ class LevelKMergeEnv(gym.Env):
         if self.sumo_traffic:  # SUMO's own collision reports, a cross-check of the footprints
             info["sumo_cross_check"] = self.sumo_cross_check()
         if self._ego_mask is not None and self.config.safety.mode == "mask":
-            info["action_mask"] = self._ego_mask.copy()  # of the next decision (of the final state at the end)
+            info["action_mask"] = (
+                self._ego_mask.copy()
+            )  # of the next decision (of the final state at the end)
         if self.done:
             info["is_success"] = self.outcome == "success"
             info["unavoidable_at_spawn"] = self.unavoidable_at_spawn
@@ -816,8 +984,10 @@ class LevelKMergeEnv(gym.Env):
         """
         if self.state is None:
             raise RuntimeError("call reset() before snapshot()")
-        snap: dict[str, Any] = {name: getattr(self, name).copy()
-                                for name in self._SNAPSHOT_ARRAYS + self._SNAPSHOT_YIELD + self._SNAPSHOT_TRAFFIC}
+        snap: dict[str, Any] = {
+            name: getattr(self, name).copy()
+            for name in self._SNAPSHOT_ARRAYS + self._SNAPSHOT_YIELD + self._SNAPSHOT_TRAFFIC
+        }
         snap.update({name: getattr(self, name) for name in self._SNAPSHOT_SCALARS})
         for name in ("x", "y", "vx", "vy", "heading", "steering"):
             snap[f"state_{name}"] = getattr(self.state, name).copy()
@@ -846,11 +1016,15 @@ class LevelKMergeEnv(gym.Env):
         the ego's observation.  The env's config must be the one the snapshot was taken with.
         """
         if identity_dict(snap.get("config") or {}) != identity_dict(self.config):
-            raise ConfigError("the snapshot was taken with another env config; build the env from the recording's config")
+            raise ConfigError(
+                "the snapshot was taken with another env config; build the env from the recording's config"
+            )
         if self.sumo_traffic and snap.get("episode_start_rng") is not None:
             return self._play_again_to(snap)
         if self.state is None or (self._mirroring and self._bridge is None):
-            self.reset(seed=0)  # sets up the episode's attributes (and SUMO, if it follows); overwritten below
+            self.reset(
+                seed=0
+            )  # sets up the episode's attributes (and SUMO, if it follows); overwritten below
         self._episode_start_rng = snap.get("episode_start_rng")
         self._episode_options = snap.get("episode_options")
         self.ego_actions = [int(a) for a in snap.get("ego_actions", [])]
@@ -863,15 +1037,24 @@ class LevelKMergeEnv(gym.Env):
         self.yield_kept = np.array(snap.get("yield_kept", kept), dtype=np.bool_)
         n = len(snap["lanes"])
         self.wrecked = np.array(snap.get("wrecked", np.zeros(n)), dtype=np.bool_)
-        self.background_pairs = np.array(snap.get("background_pairs", np.empty((0, 2))), dtype=np.int64).reshape(-1, 2)
+        self.background_pairs = np.array(
+            snap.get("background_pairs", np.empty((0, 2))), dtype=np.int64
+        ).reshape(-1, 2)
         self.keeps_lane = np.array(snap.get("keeps_lane", np.zeros(n)), dtype=np.bool_)
         # the contact record (absent from older snapshots: their pairs' causes unknown)
-        self.background_contacts = [(int(i), int(j), float(t), str(c)) for i, j, t, c in snap.get("background_contacts", [])]
+        self.background_contacts = [
+            (int(i), int(j), float(t), str(c)) for i, j, t, c in snap.get("background_contacts", [])
+        ]
         self.contact_causes = count_causes(c for *_, c in self.background_contacts)
         self.sumo_reported_pairs = {(int(i), int(j)) for i, j in snap.get("sumo_reported_pairs", [])}
         self.footprint_pairs = {(int(i), int(j)) for i, j in snap.get("footprint_pairs", [])}
         self.sumo_reported_ego = bool(snap.get("sumo_reported_ego", False))
-        self.state = VehicleArrays(*(np.array(snap[f"state_{n}"], dtype=np.float64) for n in ("x", "y", "vx", "vy", "heading", "steering")))
+        self.state = VehicleArrays(
+            *(
+                np.array(snap[f"state_{n}"], dtype=np.float64)
+                for n in ("x", "y", "vx", "vy", "heading", "steering")
+            )
+        )
         self.idm = IdmArrays(*(np.array(snap[f"idm_{n}"], dtype=np.float64) for n in IdmArrays.FIELDS))
         self.ids = list(snap["ids"])
         self.np_random.bit_generator.state = snap["rng_state"]
@@ -916,11 +1099,19 @@ class LevelKMergeEnv(gym.Env):
                 obs = self.step(action)[0]
         finally:
             self.sim_step_listeners = listeners
-        same = self.ids == list(snap["ids"]) and abs(self.time - float(snap["time"])) < 1e-9 and all(
-            np.allclose(getattr(self.state, name), snap[f"state_{name}"], atol=1e-6) for name in ("x", "y", "vx"))
+        same = (
+            self.ids == list(snap["ids"])
+            and abs(self.time - float(snap["time"])) < 1e-9
+            and all(
+                np.allclose(getattr(self.state, name), snap[f"state_{name}"], atol=1e-6)
+                for name in ("x", "y", "vx")
+            )
+        )
         if not same:
-            raise ConfigError("the episode played again from its start does not reach the snapshot's moment "
-                              "(other background policies than when it was recorded?)")
+            raise ConfigError(
+                "the episode played again from its start does not reach the snapshot's moment "
+                "(other background policies than when it was recorded?)"
+            )
         return obs
 
     # ------------------------------------------------------------------ rendering & lifecycle
@@ -935,7 +1126,13 @@ class LevelKMergeEnv(gym.Env):
 
             s = self.state
             return draw_scene(
-                s.x, s.y, s.heading, self.car_colours(), self.road, self.config.vehicle, centre_x=float(s.x[EGO])
+                s.x,
+                s.y,
+                s.heading,
+                self.car_colours(),
+                self.road,
+                self.config.vehicle,
+                centre_x=float(s.x[EGO]),
             )
         return None
 
@@ -943,4 +1140,6 @@ class LevelKMergeEnv(gym.Env):
         if self._bridge is not None:
             self._bridge.close()
             self._bridge = None
-        self._mirroring = self._always_mirrored  # a later episode starts SUMO again only if something reads it
+        self._mirroring = (
+            self._always_mirrored
+        )  # a later episode starts SUMO again only if something reads it

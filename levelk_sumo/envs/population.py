@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Mapping, Protocol, runtime_checkable
+from collections.abc import Mapping
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -26,7 +27,9 @@ class BackgroundPolicy(Protocol):
     def act(self, observations: np.ndarray) -> np.ndarray: ...
 
 
-def draw_levels(rng: np.random.Generator, lanes: np.ndarray, bottom_lane: int, params: PopulationParams) -> np.ndarray:
+def draw_levels(
+    rng: np.random.Generator, lanes: np.ndarray, bottom_lane: int, params: PopulationParams
+) -> np.ndarray:
     """Level of each background car, uniform over its lane's allowed levels."""
     bottom = lanes == bottom_lane
     levels = np.empty(len(lanes), dtype=np.int64)
@@ -66,17 +69,24 @@ class PolicyBank:
 
             try:
                 self._stacked = StackedQNetwork(q_nets)
-            except (ValueError, AttributeError):  # architectures differ (or are not per-vehicle networks): one call per level
+            except (
+                ValueError,
+                AttributeError,
+            ):  # architectures differ (or are not per-vehicle networks): one call per level
                 self._stacked = None
         self._index = {lv: k for k, lv in enumerate(self.levels)}
 
-    def act(self, levels: np.ndarray, observations: np.ndarray, masks: np.ndarray | None = None) -> np.ndarray:
+    def act(
+        self, levels: np.ndarray, observations: np.ndarray, masks: np.ndarray | None = None
+    ) -> np.ndarray:
         """Discrete actions (M,) of cars of ``levels`` (M,) observing ``observations`` (M, obs_dim);
         with ``masks`` (M, 6) bool, each car's greedy action among its allowed ones."""
         if self._stacked is not None:
             import torch
 
-            group = torch.from_numpy(np.fromiter((self._index[int(lv)] for lv in levels), dtype=np.int64, count=len(levels)))
+            group = torch.from_numpy(
+                np.fromiter((self._index[int(lv)] for lv in levels), dtype=np.int64, count=len(levels))
+            )
             q = self._stacked(torch.from_numpy(np.ascontiguousarray(observations, dtype=np.float32)), group)
             if masks is not None:
                 q = q.masked_fill(~torch.from_numpy(np.asarray(masks, dtype=bool)), -torch.inf)

@@ -26,9 +26,10 @@ import shutil
 import xml.etree.ElementTree as ET
 import zipfile
 import zlib
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -83,8 +84,14 @@ class RecordEpisode(gym.Wrapper):
             An episode reset before it ended is written with outcome None.
     """
 
-    def __init__(self, env: gym.Env, out_dir: str | Path, save_every: int | None = None,
-                 save_on: Iterable[str] = ("start", "collision"), outcomes: Iterable[str] | None = None):
+    def __init__(
+        self,
+        env: gym.Env,
+        out_dir: str | Path,
+        save_every: int | None = None,
+        save_on: Iterable[str] = ("start", "collision"),
+        outcomes: Iterable[str] | None = None,
+    ):
         super().__init__(env)
         self.save_on = tuple(save_on)
         bad = [r for r in self.save_on if r not in SAVE_REASONS]
@@ -113,8 +120,17 @@ class RecordEpisode(gym.Wrapper):
                 raise RecordingError(f"{folder} exists and is not a recording; choose another out_dir")
             shutil.rmtree(folder)
         (folder / "moments").mkdir(parents=True)
-        self._ep = {"folder": folder, "seed": seed, "frames": [], "decisions": [], "moments": [],
-                    "driver": b.driver.copy(), "ids": list(b.ids), "outcome": None, "sumo_stepped": False}
+        self._ep = {
+            "folder": folder,
+            "seed": seed,
+            "frames": [],
+            "decisions": [],
+            "moments": [],
+            "driver": b.driver.copy(),
+            "ids": list(b.ids),
+            "outcome": None,
+            "sumo_stepped": False,
+        }
         self._on_sim_step()
         if "start" in self.save_on:
             self._save_moment("start")
@@ -122,14 +138,23 @@ class RecordEpisode(gym.Wrapper):
 
     def step(self, action):
         b = self.base
-        mask = b.action_masks() if b.config.safety.mode == "mask" and self._ep is not None else None  # the one in force
+        mask = (
+            b.action_masks() if b.config.safety.mode == "mask" and self._ep is not None else None
+        )  # the one in force
         obs, reward, terminated, truncated, info = self.env.step(action)
         ep = self._ep
         if ep is not None:
-            ep["decisions"].append({**({"action_mask": mask} if mask is not None else {}),
-                "ego_action": int(action), "v_des": b.idm.v_des.copy(), "target_lane": b.target_lanes.copy(),
-                "frame": ep["decision_frame"], "reward": float(reward), **{f"reward_{k}": float(v) for k, v in info["reward_components"].items()},
-            })
+            ep["decisions"].append(
+                {
+                    **({"action_mask": mask} if mask is not None else {}),
+                    "ego_action": int(action),
+                    "v_des": b.idm.v_des.copy(),
+                    "target_lane": b.target_lanes.copy(),
+                    "frame": ep["decision_frame"],
+                    "reward": float(reward),
+                    **{f"reward_{k}": float(v) for k, v in info["reward_components"].items()},
+                }
+            )
             ep["decision_frame"] = len(ep["frames"]) - 1
             outcome = info.get("outcome")
             k = len(ep["decisions"])
@@ -156,8 +181,12 @@ class RecordEpisode(gym.Wrapper):
         if ep is None:
             return
         s = b.state
-        ep["frames"].append((b.time, s.x.copy(), s.y.copy(), s.heading.copy(), s.speed, b.lanes.copy(), b.target_lanes.copy()))
-        ep["sumo_stepped"] = len(ep["frames"]) > 1 or getattr(b, "sumo_traffic", False)  # traffic: sumo inserts at reset
+        ep["frames"].append(
+            (b.time, s.x.copy(), s.y.copy(), s.heading.copy(), s.speed, b.lanes.copy(), b.target_lanes.copy())
+        )
+        ep["sumo_stepped"] = len(ep["frames"]) > 1 or getattr(
+            b, "sumo_traffic", False
+        )  # traffic: sumo inserts at reset
         ep.setdefault("decision_frame", 0)
 
     def _save_moment(self, reason: str) -> None:
@@ -172,8 +201,16 @@ class RecordEpisode(gym.Wrapper):
         if ep["sumo_stepped"]:  # paper traffic: before the first step SUMO holds no cars yet
             sumo_state = f"moments/{k}.sumo.xml"
             b.bridge.save_state(ep["folder"] / sumo_state)
-        ep["moments"].append({"step": k, "sim_step": len(ep["frames"]) - 1, "time": float(b.time), "reasons": [reason],
-                              "snapshot": f"moments/{k}.snapshot.npz", "sumo_state": sumo_state})
+        ep["moments"].append(
+            {
+                "step": k,
+                "sim_step": len(ep["frames"]) - 1,
+                "time": float(b.time),
+                "reasons": [reason],
+                "snapshot": f"moments/{k}.snapshot.npz",
+                "sumo_state": sumo_state,
+            }
+        )
 
     def _finish(self) -> None:
         """Write the current episode (if any) and forget it."""
@@ -194,7 +231,9 @@ class RecordEpisode(gym.Wrapper):
         n = len(ep["ids"])
         arrays["ego_action"] = np.asarray([d["ego_action"] for d in dec], dtype=np.int64)
         arrays["v_des"] = np.asarray([d["v_des"] for d in dec], dtype=np.float64).reshape(len(dec), n)
-        arrays["decision_target_lane"] = np.asarray([d["target_lane"] for d in dec], dtype=np.int64).reshape(len(dec), n)
+        arrays["decision_target_lane"] = np.asarray([d["target_lane"] for d in dec], dtype=np.int64).reshape(
+            len(dec), n
+        )
         arrays["decision_frame"] = np.asarray([d["frame"] for d in dec], dtype=np.int64)
         if dec and all("action_mask" in d for d in dec):
             arrays["ego_action_mask"] = np.asarray([d["action_mask"] for d in dec], dtype=bool)
@@ -223,7 +262,16 @@ class RecordEpisode(gym.Wrapper):
 # -------------------------------------------------------------------- loading
 
 REQUIRED_META = ("format", "config", "outcome", "n_cars", "moments")
-REQUIRED_ARRAYS = ("time", *FRAME_FIELDS, "driver", "ids", "ego_action", "v_des", "decision_target_lane", "decision_frame")
+REQUIRED_ARRAYS = (
+    "time",
+    *FRAME_FIELDS,
+    "driver",
+    "ids",
+    "ego_action",
+    "v_des",
+    "decision_target_lane",
+    "decision_frame",
+)
 
 
 @dataclass
@@ -252,7 +300,9 @@ class Recording:
         """(moment entry, snapshot, SUMO state path or None) saved after ``step`` decisions."""
         entries = {m["step"]: m for m in self.meta["moments"]}
         if step not in entries:
-            raise RecordingError(f"{self.path / 'meta.json'} has no moment at decision step {step}; saved: {sorted(entries)}")
+            raise RecordingError(
+                f"{self.path / 'meta.json'} has no moment at decision step {step}; saved: {sorted(entries)}"
+            )
         entry = entries[step]
         snap = load_snapshot(self.path / entry["snapshot"])
         state = None

@@ -9,13 +9,18 @@ unlike a Wilson interval of one run, which covers episode noise only.
 
 from __future__ import annotations
 
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.episodes import OUTCOMES, UNAVOIDABLE, EpisodeResult
-from levelk_sumo.evaluation.stats import interquartile_mean, probability_of_improvement, seed_episode_bootstrap_ci
+from levelk_sumo.evaluation.stats import (
+    interquartile_mean,
+    probability_of_improvement,
+    seed_episode_bootstrap_ci,
+)
 
 BOOTSTRAP_REPS = 2000
 BOOTSTRAP_SEED = 0  # the bootstrap's own RNG: the same results give the same intervals
@@ -29,36 +34,64 @@ def outcome_matrix(results_by_seed: Mapping[int, Sequence[EpisodeResult]], outco
     if not seeds or any(e != episodes[0] for e in episodes):
         raise ConfigError("an across-seed estimate needs every training seed evaluated on the same episodes")
     if outcome == UNAVOIDABLE:
-        return np.array([[r.outcome == "collision" and r.unavoidable_at_spawn for r in results_by_seed[s]] for s in seeds],
-                        dtype=float)
+        return np.array(
+            [
+                [r.outcome == "collision" and r.unavoidable_at_spawn for r in results_by_seed[s]]
+                for s in seeds
+            ],
+            dtype=float,
+        )
     return np.array([[r.outcome == outcome for r in results_by_seed[s]] for s in seeds], dtype=float)
 
 
-def summarise_across_seeds(results_by_seed: Mapping[int, Sequence[EpisodeResult]], reps: int = BOOTSTRAP_REPS,
-                           rng: int = BOOTSTRAP_SEED) -> dict[str, Any]:
+def summarise_across_seeds(
+    results_by_seed: Mapping[int, Sequence[EpisodeResult]],
+    reps: int = BOOTSTRAP_REPS,
+    rng: int = BOOTSTRAP_SEED,
+) -> dict[str, Any]:
     """Per outcome: mean over seeds, 95 % CI over seeds and episodes, IQM of the seeds' rates, each seed's rate."""
     seeds = sorted(results_by_seed)
-    out: dict[str, Any] = {"seeds": seeds, "episodes": len(results_by_seed[seeds[0]]) if seeds else 0,
-                           "bootstrap": {"reps": reps, "rng": rng, "kind": "stratified over seeds, then episodes within each seed"}}
+    out: dict[str, Any] = {
+        "seeds": seeds,
+        "episodes": len(results_by_seed[seeds[0]]) if seeds else 0,
+        "bootstrap": {
+            "reps": reps,
+            "rng": rng,
+            "kind": "stratified over seeds, then episodes within each seed",
+        },
+    }
     for name in OUTCOMES + (UNAVOIDABLE,):
         matrix = outcome_matrix(results_by_seed, name)
         est = seed_episode_bootstrap_ci(list(matrix), reps=reps, rng=rng)
         per_seed = matrix.mean(axis=1)
-        out[name] = {"mean": est.mean, "ci95": [est.lo, est.hi], "iqm": float(interquartile_mean(per_seed)),
-                     "per_seed": {str(s): float(r) for s, r in zip(seeds, per_seed)}}
+        out[name] = {
+            "mean": est.mean,
+            "ci95": [est.lo, est.hi],
+            "iqm": float(interquartile_mean(per_seed)),
+            "per_seed": {str(s): float(r) for s, r in zip(seeds, per_seed)},
+        }
     if seeds and all(r.background_collisions is not None for s in seeds for r in results_by_seed[s]):
         # episodes in which two other cars touched (results from before they were counted have no such count)
-        matrix = np.array([[r.background_collisions > 0 for r in results_by_seed[s]] for s in seeds], dtype=float)
+        matrix = np.array(
+            [[r.background_collisions > 0 for r in results_by_seed[s]] for s in seeds], dtype=float
+        )
         est = seed_episode_bootstrap_ci(list(matrix), reps=reps, rng=rng)
         per_seed = matrix.mean(axis=1)
-        out["background_collisions"] = {"mean": est.mean, "ci95": [est.lo, est.hi],
-                                        "iqm": float(interquartile_mean(per_seed)),
-                                        "per_seed": {str(s): float(r) for s, r in zip(seeds, per_seed)}}
+        out["background_collisions"] = {
+            "mean": est.mean,
+            "ci95": [est.lo, est.hi],
+            "iqm": float(interquartile_mean(per_seed)),
+            "per_seed": {str(s): float(r) for s, r in zip(seeds, per_seed)},
+        }
     return out
 
 
-def improvement(x_rates: np.ndarray, y_rates: np.ndarray, reps: int = BOOTSTRAP_REPS, rng: int = BOOTSTRAP_SEED) -> dict[str, float]:
+def improvement(
+    x_rates: np.ndarray, y_rates: np.ndarray, reps: int = BOOTSTRAP_REPS, rng: int = BOOTSTRAP_SEED
+) -> dict[str, float]:
     """P(X > Y) of two policies' success rates, (n_seeds, n_tasks) each (tasks: e.g. environments),
     with its 95 % stratified bootstrap interval."""
-    est = probability_of_improvement(np.asarray(x_rates, dtype=float), np.asarray(y_rates, dtype=float), reps=reps, rng=rng)
+    est = probability_of_improvement(
+        np.asarray(x_rates, dtype=float), np.asarray(y_rates, dtype=float), reps=reps, rng=rng
+    )
     return {"probability": est.mean, "ci95": [est.lo, est.hi]}

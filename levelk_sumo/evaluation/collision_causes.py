@@ -42,9 +42,16 @@ from levelk_sumo.evaluation.episodes import wilson_interval
 from levelk_sumo.sim.collision import collisions_with
 from levelk_sumo.sim.safety import safe_actions
 
-CAUSES = ("unavoidable_at_spawn", "trapped_from_the_start", "contact_within_the_horizon", "beyond_the_horizon",
-          "left_the_plan_in_fallback")
-LOOK_PAST_THE_COLLISION_S = 0.5  # s, how far past the episode's collision a beyond-the-horizon play-out goes on
+CAUSES = (
+    "unavoidable_at_spawn",
+    "trapped_from_the_start",
+    "contact_within_the_horizon",
+    "beyond_the_horizon",
+    "left_the_plan_in_fallback",
+)
+LOOK_PAST_THE_COLLISION_S = (
+    0.5  # s, how far past the episode's collision a beyond-the-horizon play-out goes on
+)
 #: Raised whenever the classification changes, so that a report's levels are not read back across it.
 CAUSES_VERSION = 1
 
@@ -73,16 +80,35 @@ def play_recorded(env, controller, seed: int) -> dict[str, Any]:
         allowed, contacts = u.compute_masks(np.array([0]))
         mask = allowed[0]
         action = int(controller(obs, mask))
-        decisions.append({"state": state, "fallback": bool(not safe_actions(contacts[0, :, 0], n_steps).any()), "action": action,
-                          "time": float(u.time), "target_lanes": u.target_lanes.copy(), "x": u.state.x.copy(),
-                          "speed": u.state.speed.copy()})
+        decisions.append(
+            {
+                "state": state,
+                "fallback": bool(not safe_actions(contacts[0, :, 0], n_steps).any()),
+                "action": action,
+                "time": float(u.time),
+                "target_lanes": u.target_lanes.copy(),
+                "x": u.state.x.copy(),
+                "speed": u.state.speed.copy(),
+            }
+        )
         obs, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
             s, veh = u.state, u.config.vehicle
-            touched = collisions_with(0, s.x, s.y, s.heading, veh.length, veh.width).tolist() if info["outcome"] == "collision" else []
-            return {"seed": int(seed), "outcome": info["outcome"], "time": float(info["time"]),
-                    "unavoidable_at_spawn": bool(info.get("unavoidable_at_spawn", False)), "decisions": decisions,
-                    "touched": touched, "final_x": s.x.copy(), "final_target_lanes": u.target_lanes.copy()}
+            touched = (
+                collisions_with(0, s.x, s.y, s.heading, veh.length, veh.width).tolist()
+                if info["outcome"] == "collision"
+                else []
+            )
+            return {
+                "seed": int(seed),
+                "outcome": info["outcome"],
+                "time": float(info["time"]),
+                "unavoidable_at_spawn": bool(info.get("unavoidable_at_spawn", False)),
+                "decisions": decisions,
+                "touched": touched,
+                "final_x": s.x.copy(),
+                "final_target_lanes": u.target_lanes.copy(),
+            }
 
 
 def classify(env, episode: dict[str, Any]) -> dict[str, Any]:
@@ -107,7 +133,9 @@ def classify(env, episode: dict[str, Any]) -> dict[str, Any]:
     cause = "contact_within_the_horizon" if not free else "beyond_the_horizon"
     out |= {"cause": cause, "entry_time": d["time"], "fallback_decisions_after": len(decisions) - 1 - entry}
     if free:
-        to_the_collision = int(math.ceil((episode["time"] - d["time"] + LOOK_PAST_THE_COLLISION_S) / cfg.sim_step - 1e-9))
+        to_the_collision = int(
+            math.ceil((episode["time"] - d["time"] + LOOK_PAST_THE_COLLISION_S) / cfg.sim_step - 1e-9)
+        )
         steps = [u.play_out(d["state"], plan, max(horizon_steps, to_the_collision))[0] for plan in free]
         step = None if None in steps else max(steps)  # the plan that stays free longest
         out["contact_after_s"] = None if step is None else round(step * cfg.sim_step, 1)
@@ -122,12 +150,19 @@ def partner_facts(u, episode: dict[str, Any], d: dict[str, Any]) -> dict[str, An
         return {}
     j = int(episode["touched"][0])
     later = [e for e in episode["decisions"] if e["time"] > d["time"] + 1e-9]
-    return {"partner_driver": driver_name(u.driver[j]), "partner_behind": bool(d["x"][j] < d["x"][0]),
-            "partner_changed_lane": bool(any(e["target_lanes"][j] != d["target_lanes"][j] for e in later)
-                                         or episode["final_target_lanes"][j] != d["target_lanes"][j]),
-            "partner_speed_at_entry": round(float(d["speed"][j]), 2),
-            # how much further than at its speed at d it drove up to the collision (m)
-            "partner_gain_m": round(float(episode["final_x"][j] - d["x"][j] - d["speed"][j] * (episode["time"] - d["time"])), 2)}
+    return {
+        "partner_driver": driver_name(u.driver[j]),
+        "partner_behind": bool(d["x"][j] < d["x"][0]),
+        "partner_changed_lane": bool(
+            any(e["target_lanes"][j] != d["target_lanes"][j] for e in later)
+            or episode["final_target_lanes"][j] != d["target_lanes"][j]
+        ),
+        "partner_speed_at_entry": round(float(d["speed"][j]), 2),
+        # how much further than at its speed at d it drove up to the collision (m)
+        "partner_gain_m": round(
+            float(episode["final_x"][j] - d["x"][j] - d["speed"][j] * (episode["time"] - d["time"])), 2
+        ),
+    }
 
 
 def cause_of_episode(env, controller, seed: int) -> dict[str, Any]:
@@ -136,8 +171,10 @@ def cause_of_episode(env, controller, seed: int) -> dict[str, Any]:
     if not getattr(controller, "masked", False):
         from levelk_sumo.errors import PolicyError
 
-        raise PolicyError(f"level {getattr(controller, 'level', '?')} was not trained with the safety layer: its collisions "
-                          "have no mask to explain them")
+        raise PolicyError(
+            f"level {getattr(controller, 'level', '?')} was not trained with the safety layer: its collisions "
+            "have no mask to explain them"
+        )
     episode = play_recorded(env, controller, seed)
     collision = classify(env, episode) if episode["outcome"] == "collision" else None
     return {"seed": int(seed), "outcome": episode["outcome"], "collision": collision}
@@ -145,18 +182,29 @@ def cause_of_episode(env, controller, seed: int) -> dict[str, Any]:
 
 def summarise_causes(episodes: list[dict[str, Any]]) -> dict[str, Any]:
     """Counts, rates and 95 % Wilson intervals per cause over the episodes of :func:`cause_of_episode`."""
-    episodes = sorted(episodes, key=lambda e: e["seed"])  # in whatever order the workers finished: the same summary
+    episodes = sorted(
+        episodes, key=lambda e: e["seed"]
+    )  # in whatever order the workers finished: the same summary
     n = len(episodes)
     rows = [e["collision"] for e in episodes if e["collision"] is not None]
     outcomes = collections.Counter(e["outcome"] for e in episodes)
     counts = collections.Counter(r["cause"] for r in rows)
-    causes = {c: {"count": counts[c], "rate": counts[c] / n, "ci95": list(wilson_interval(counts[c], n))} for c in CAUSES}
+    causes = {
+        c: {"count": counts[c], "rate": counts[c] / n, "ci95": list(wilson_interval(counts[c], n))}
+        for c in CAUSES
+    }
     policy = [r for r in rows if r["cause"] != "unavoidable_at_spawn"]
-    return {"episodes": n, "outcomes": dict(outcomes), "causes": causes,
-            "beyond_the_horizon_contact_after_s": sorted(r["contact_after_s"] for r in rows if r.get("contact_after_s") is not None),
-            "partners": dict(collections.Counter(r.get("partner_driver", "none") for r in policy)),
-            "partner_behind": sum(bool(r.get("partner_behind")) for r in policy),
-            "collisions": rows}
+    return {
+        "episodes": n,
+        "outcomes": dict(outcomes),
+        "causes": causes,
+        "beyond_the_horizon_contact_after_s": sorted(
+            r["contact_after_s"] for r in rows if r.get("contact_after_s") is not None
+        ),
+        "partners": dict(collections.Counter(r.get("partner_driver", "none") for r in policy)),
+        "partner_behind": sum(bool(r.get("partner_behind")) for r in policy),
+        "collisions": rows,
+    }
 
 
 def run_collision_causes(spec, backend, progress: bool = True) -> dict[str, Any]:
@@ -164,4 +212,6 @@ def run_collision_causes(spec, backend, progress: bool = True) -> dict[str, Any]
     workers (local processes or Ray actors, ``fanout.make_backend``); the backend is closed afterwards."""
     from levelk_sumo.evaluation.fanout import map_episodes
 
-    return summarise_causes(map_episodes(spec, cause_of_episode, backend, progress, description=f"{spec.label} causes"))
+    return summarise_causes(
+        map_episodes(spec, cause_of_episode, backend, progress, description=f"{spec.label} causes")
+    )

@@ -21,8 +21,14 @@ from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.episodes import OUTCOMES, wilson_interval
 from levelk_sumo.evaluation.matrix import cell_name
 
-CROSS_CHECK_COUNTS = ("pairs", "sumo_only", "footprint_only", "episodes_with_disagreement", "ego_reported",
-                      "ego_disagreements")
+CROSS_CHECK_COUNTS = (
+    "pairs",
+    "sumo_only",
+    "footprint_only",
+    "episodes_with_disagreement",
+    "ego_reported",
+    "ego_disagreements",
+)
 _CELL_LABEL = re.compile(r"p(\d+)_(?:e(\d+)|custom)$")
 
 
@@ -40,12 +46,19 @@ def read_contact_causes(path: str | Path) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ConfigError(f"{file} is neither a matrix nor an evaluation summary")
     if "training_seeds" in data:
-        raise ConfigError(f"{file} is an across-seed matrix, whose cells pool no causes: pass one seed's matrix "
-                          f"({file.parent}/seed<s>/)")
+        raise ConfigError(
+            f"{file} is an across-seed matrix, whose cells pool no causes: pass one seed's matrix "
+            f"({file.parent}/seed<s>/)"
+        )
     if "cells" in data:
         if not all(isinstance(c, dict) and "policy" in c and "env" in c for c in data["cells"]):
-            raise ConfigError(f"{file} is not a matrix of policy and environment levels (its cells lack them)")
-        kind, rows = "matrix", [cause_row(cell_name(c["policy"], c["env"]), c["policy"], c["env"], c) for c in data["cells"]]
+            raise ConfigError(
+                f"{file} is not a matrix of policy and environment levels (its cells lack them)"
+            )
+        kind, rows = (
+            "matrix",
+            [cause_row(cell_name(c["policy"], c["env"]), c["policy"], c["env"], c) for c in data["cells"]],
+        )
     elif "episodes" in data and all(isinstance(data.get(o), dict) for o in OUTCOMES):
         kind, rows = "summary", [summary_row(data)]
     else:
@@ -55,10 +68,17 @@ def read_contact_causes(path: str | Path) -> dict[str, Any]:
     without = [r["name"] for r in rows if r["causes"] is None]
     if len(without) == len(rows):
         what = "this evaluation" if kind == "summary" else f"every cell ({', '.join(without)})"
-        raise ConfigError(f"{file} was computed before the causes of background contacts were recorded: {what} lacks "
-                          "them; evaluate it again with another --out to record them (in its own folder its cells are read back, not run again)")
-    return {"source": str(file), "kind": kind, "rows": rows, "without_causes": without,
-            "totals": pooled([r for r in rows if r["causes"] is not None])}
+        raise ConfigError(
+            f"{file} was computed before the causes of background contacts were recorded: {what} lacks "
+            "them; evaluate it again with another --out to record them (in its own folder its cells are read back, not run again)"
+        )
+    return {
+        "source": str(file),
+        "kind": kind,
+        "rows": rows,
+        "without_causes": without,
+        "totals": pooled([r for r in rows if r["causes"] is not None]),
+    }
 
 
 def _json_file(path: Path) -> Path:
@@ -77,9 +97,17 @@ def cause_row(name: str, policy: Any, env: Any, summary: dict[str, Any]) -> dict
     """One row: the summary's episodes, the episodes with any contact of two other cars, those of each
     cause (None for a summary from before they were recorded) and SUMO's cross-check (None outside SUMO traffic)."""
     b = summary.get("background_collisions")
-    return {"name": name, "policy": policy, "env": env, "episodes": int(summary["episodes"]),
-            "any": None if b is None else {"episodes": int(b["count"]), "pairs": int(b["pairs"]), "rate": b["rate"]},
-            "causes": summary.get("background_contact_causes"), "sumo_cross_check": summary.get("sumo_cross_check")}
+    return {
+        "name": name,
+        "policy": policy,
+        "env": env,
+        "episodes": int(summary["episodes"]),
+        "any": None
+        if b is None
+        else {"episodes": int(b["count"]), "pairs": int(b["pairs"]), "rate": b["rate"]},
+        "causes": summary.get("background_contact_causes"),
+        "sumo_cross_check": summary.get("sumo_cross_check"),
+    }
 
 
 def summary_row(summary: dict[str, Any]) -> dict[str, Any]:
@@ -109,11 +137,18 @@ def pooled(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
     out: dict[str, Any] = {"episodes": n, "cells": len(rows)}
     if rows and all(r["any"] is not None for r in rows):
-        out["any"] = share(sum(r["any"]["episodes"] for r in rows)) | {"pairs": sum(r["any"]["pairs"] for r in rows)}
+        out["any"] = share(sum(r["any"]["episodes"] for r in rows)) | {
+            "pairs": sum(r["any"]["pairs"] for r in rows)
+        }
     causes = list(dict.fromkeys(c for r in rows for c in r["causes"]))  # every row has CAUSES, in its order
     none = {"episodes": 0, "pairs": 0}
-    out["causes"] = {c: share(sum(r["causes"].get(c, none)["episodes"] for r in rows))
-                     | {"pairs": sum(r["causes"].get(c, none)["pairs"] for r in rows)} for c in causes}
+    out["causes"] = {
+        c: share(sum(r["causes"].get(c, none)["episodes"] for r in rows))
+        | {"pairs": sum(r["causes"].get(c, none)["pairs"] for r in rows)}
+        for c in causes
+    }
     if rows and all(r["sumo_cross_check"] is not None for r in rows):
-        out["sumo_cross_check"] = {k: sum(int(r["sumo_cross_check"][k]) for r in rows) for k in CROSS_CHECK_COUNTS}
+        out["sumo_cross_check"] = {
+            k: sum(int(r["sumo_cross_check"][k]) for r in rows) for k in CROSS_CHECK_COUNTS
+        }
     return out

@@ -6,8 +6,9 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -64,7 +65,8 @@ def summarise(results: Sequence[EpisodeResult]) -> dict[str, Any]:
         lo, hi = wilson_interval(k, n)
         out[name] = {"count": k, "rate": k / n if n else 0.0, "ci95": [lo, hi]}
         out[name]["mean_stopped_fraction"] = (
-            float(np.mean([r.stopped_fraction for r in results if r.outcome == name])) if k else 0.0)
+            float(np.mean([r.stopped_fraction for r in results if r.outcome == name])) if k else 0.0
+        )
     k = sum(r.outcome == "collision" and r.unavoidable_at_spawn for r in results)
     lo, hi = wilson_interval(k, n)
     out[UNAVOIDABLE] = {"count": k, "rate": k / n if n else 0.0, "ci95": [lo, hi]}  # a part of the collisions
@@ -91,7 +93,9 @@ def background_collision_summary(results: Sequence[EpisodeResult]) -> dict[str, 
 def contact_cause_summary(results: Sequence[EpisodeResult]) -> dict[str, dict[str, Any]]:
     """Per cause of contact between two other cars (every cause of :data:`CAUSES`, in its order): the pairs
     with that cause in all, the episodes with at least one (count, rate, 95 % Wilson interval)."""
-    from levelk_sumo.sim.contacts import CAUSES  # here: the sim package loads numba, which --help does without
+    from levelk_sumo.sim.contacts import (
+        CAUSES,  # here: the sim package loads numba, which --help does without
+    )
 
     n = len(results)
     out = {}
@@ -109,18 +113,24 @@ def cross_check_summary(results: Sequence[EpisodeResult]) -> dict[str, int]:
     (``episodes_with_disagreement``), those in which SUMO reported the ego, and those in which SUMO's
     report of the ego and the episode's outcome (a collision or not) differ (``ego_disagreements``)."""
     checks = [(r.sumo_cross_check, r.outcome == "collision") for r in results]
-    return {"pairs": sum(int(c["pairs"]) for c, _ in checks),
-            "sumo_only": sum(int(c["sumo_only"]) for c, _ in checks),
-            "footprint_only": sum(int(c["footprint_only"]) for c, _ in checks),
-            "episodes_with_disagreement": sum(bool(c["sumo_only"] or c["footprint_only"]) for c, _ in checks),
-            "ego_reported": sum(bool(c["ego_reported"]) for c, _ in checks),
-            "ego_disagreements": sum(bool(c["ego_reported"]) != collided for c, collided in checks)}
+    return {
+        "pairs": sum(int(c["pairs"]) for c, _ in checks),
+        "sumo_only": sum(int(c["sumo_only"]) for c, _ in checks),
+        "footprint_only": sum(int(c["footprint_only"]) for c, _ in checks),
+        "episodes_with_disagreement": sum(bool(c["sumo_only"] or c["footprint_only"]) for c, _ in checks),
+        "ego_reported": sum(bool(c["ego_reported"]) for c, _ in checks),
+        "ego_disagreements": sum(bool(c["ego_reported"]) != collided for c, collided in checks),
+    }
 
 
 def cross_check_counts(check: dict[str, Any]) -> dict[str, Any]:
     """The counts of an env's ``info["sumo_cross_check"]`` (its pair lists as their lengths)."""
-    return {"pairs": int(check["pairs"]), "sumo_only": len(check["sumo_only"]), "footprint_only": len(check["footprint_only"]),
-            "ego_reported": bool(check["ego_reported"])}
+    return {
+        "pairs": int(check["pairs"]),
+        "sumo_only": len(check["sumo_only"]),
+        "footprint_only": len(check["footprint_only"]),
+        "ego_reported": bool(check["ego_reported"]),
+    }
 
 
 # An ego controller maps the ego observation to an action.
@@ -156,12 +166,18 @@ def run_episode(env, controller: EgoController, seed: int) -> EpisodeResult:
         if terminated or truncated:
             causes = info.get("background_contact_causes")
             check = info.get("sumo_cross_check")
-            return EpisodeResult(seed=int(seed), outcome=info["outcome"], steps=steps, time=info["time"], reward=total,
-                                 stopped_fraction=stopped / steps,
-                                 background_collisions=int(info.get("background_collisions", 0)),
-                                 unavoidable_at_spawn=bool(info.get("unavoidable_at_spawn", False)),
-                                 background_contact_causes=None if causes is None else {c: int(k) for c, k in causes.items()},
-                                 sumo_cross_check=None if check is None else cross_check_counts(check))
+            return EpisodeResult(
+                seed=int(seed),
+                outcome=info["outcome"],
+                steps=steps,
+                time=info["time"],
+                reward=total,
+                stopped_fraction=stopped / steps,
+                background_collisions=int(info.get("background_collisions", 0)),
+                unavoidable_at_spawn=bool(info.get("unavoidable_at_spawn", False)),
+                background_contact_causes=None if causes is None else {c: int(k) for c, k in causes.items()},
+                sumo_cross_check=None if check is None else cross_check_counts(check),
+            )
 
 
 def format_summary(summary: dict[str, Any]) -> str:
@@ -170,27 +186,42 @@ def format_summary(summary: dict[str, Any]) -> str:
     lines = [f"episodes: {summary['episodes']}"]
     for name in OUTCOMES:
         s = summary[name]
-        stood = f"; ego standing (< {STOPPED_SPEED} m/s) in {100 * s['mean_stopped_fraction']:.0f} % of their decisions" \
-            if s.get("count") and "mean_stopped_fraction" in s else ""
-        lines.append(f"{name:>9}: {100 * s['rate']:5.1f} %  (95 % CI {100 * s['ci95'][0]:.1f}-{100 * s['ci95'][1]:.1f} %, "
-                     f"n={s['count']}{stood})")
+        stood = (
+            f"; ego standing (< {STOPPED_SPEED} m/s) in {100 * s['mean_stopped_fraction']:.0f} % of their decisions"
+            if s.get("count") and "mean_stopped_fraction" in s
+            else ""
+        )
+        lines.append(
+            f"{name:>9}: {100 * s['rate']:5.1f} %  (95 % CI {100 * s['ci95'][0]:.1f}-{100 * s['ci95'][1]:.1f} %, "
+            f"n={s['count']}{stood})"
+        )
         if name == "collision" and UNAVOIDABLE in summary:
             u = summary[UNAVOIDABLE]
-            lines.append(f"{'of which unavoidable at spawn':>9}: {100 * u['rate']:.1f} %  (95 % CI {100 * u['ci95'][0]:.1f}-"
-                         f"{100 * u['ci95'][1]:.1f} %, n={u['count']})")
+            lines.append(
+                f"{'of which unavoidable at spawn':>9}: {100 * u['rate']:.1f} %  (95 % CI {100 * u['ci95'][0]:.1f}-"
+                f"{100 * u['ci95'][1]:.1f} %, n={u['count']})"
+            )
     b = summary.get("background_collisions")
     if b is not None:
-        lines.append(f"background collisions (two other cars touching): in {100 * b['rate']:.1f} % of the episodes "
-                     f"(95 % CI {100 * b['ci95'][0]:.1f}-{100 * b['ci95'][1]:.1f} %, n={b['count']}), {b['pairs']} pairs in all")
+        lines.append(
+            f"background collisions (two other cars touching): in {100 * b['rate']:.1f} % of the episodes "
+            f"(95 % CI {100 * b['ci95'][0]:.1f}-{100 * b['ci95'][1]:.1f} %, n={b['count']}), {b['pairs']} pairs in all"
+        )
     causes = summary.get("background_contact_causes")
     if causes is not None:
-        ranked = sorted((c for c in causes.items() if c[1]["pairs"]), key=lambda c: -c[1]["episodes"])  # ties: CAUSES order
-        seen = [f"{name} {c['episodes']} episode{'s' if c['episodes'] != 1 else ''} ({c['pairs']} pair{'s' if c['pairs'] != 1 else ''})"
-                for name, c in ranked]
+        ranked = sorted(
+            (c for c in causes.items() if c[1]["pairs"]), key=lambda c: -c[1]["episodes"]
+        )  # ties: CAUSES order
+        seen = [
+            f"{name} {c['episodes']} episode{'s' if c['episodes'] != 1 else ''} ({c['pairs']} pair{'s' if c['pairs'] != 1 else ''})"
+            for name, c in ranked
+        ]
         lines.append(f"background contacts by cause: {', '.join(seen) if seen else 'none'}")
     x = summary.get("sumo_cross_check")
     if x is not None:
-        lines.append(f"SUMO's collision reports beside the footprints: {x['pairs']} pairs reported, {x['sumo_only']} by SUMO only, "
-                     f"{x['footprint_only']} by the footprints only ({x['episodes_with_disagreement']} episodes disagree); "
-                     f"the ego reported in {x['ego_reported']} episodes ({x['ego_disagreements']} unlike the outcome)")
+        lines.append(
+            f"SUMO's collision reports beside the footprints: {x['pairs']} pairs reported, {x['sumo_only']} by SUMO only, "
+            f"{x['footprint_only']} by the footprints only ({x['episodes_with_disagreement']} episodes disagree); "
+            f"the ego reported in {x['ego_reported']} episodes ({x['ego_disagreements']} unlike the outcome)"
+        )
     return "\n".join(lines)

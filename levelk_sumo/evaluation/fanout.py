@@ -19,14 +19,15 @@ import os
 import shutil
 import tempfile
 import time
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any
 
+from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.config import EnvConfig, PopulationParams, SafetyParams, from_dict, identity_dict, to_dict
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.episodes import EpisodeResult, run_episode, summarise
-from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.rules import task_of_level
 
 
@@ -75,7 +76,8 @@ class EpisodeBatchSpec:
     def env_key(self) -> str:
         """Hash of what the worker's env and controller depend on (not the seeds); computed once."""
         content = {
-            "config": identity_dict(self.config), "policy": self.policy,
+            "config": identity_dict(self.config),
+            "policy": self.policy,
             "policies": {lv: hashlib.sha256(model).hexdigest() for lv, model, _ in self.policies},
         }
         if self.ego_policy is not None:  # only then: the keys of the specs from before it existed stay
@@ -92,13 +94,27 @@ class EpisodeBatchSpec:
 
 def policy_files(store: PolicyStore, levels) -> tuple[tuple[int, bytes, bytes], ...]:
     """(level, model.zip, metadata.json) bytes of the given levels of ``store``, as specs carry them."""
-    return tuple((lv, (store.level_dir(lv) / "model.zip").read_bytes(), (store.level_dir(lv) / "metadata.json").read_bytes())
-                 for lv in levels)
+    return tuple(
+        (
+            lv,
+            (store.level_dir(lv) / "model.zip").read_bytes(),
+            (store.level_dir(lv) / "metadata.json").read_bytes(),
+        )
+        for lv in levels
+    )
 
 
-def build_spec(policy: int, label: str, config: EnvConfig, store: PolicyStore, first_seed: int, episodes: int,
-               recording: RecordingTarget | None = None, check: bool = True,
-               ego_store: PolicyStore | None = None) -> EpisodeBatchSpec:
+def build_spec(
+    policy: int,
+    label: str,
+    config: EnvConfig,
+    store: PolicyStore,
+    first_seed: int,
+    episodes: int,
+    recording: RecordingTarget | None = None,
+    check: bool = True,
+    ego_store: PolicyStore | None = None,
+) -> EpisodeBatchSpec:
     """The spec of ``episodes`` episodes from ``first_seed`` of ``config`` with a level-``policy`` ego.
 
     The ego's and the background's policy files are read from ``store`` into the spec (so a
@@ -112,24 +128,38 @@ def build_spec(policy: int, label: str, config: EnvConfig, store: PolicyStore, f
     if policy > 0 and config.ego_driver != "agent":
         raise ConfigError(f"a level-{policy} ego needs ego_driver 'agent', got {config.ego_driver!r}")
     own_ego = ego_store is not None and policy > 0 and ego_store.root.resolve() != store.root.resolve()
-    levels = sorted(set(learned_levels(config.population)) | ({policy} if policy > 0 and not own_ego else set()))
+    levels = sorted(
+        set(learned_levels(config.population)) | ({policy} if policy > 0 and not own_ego else set())
+    )
     store.require(levels)
     for level in levels:
         if store.metadata(level).get("task") != task_of_level(level):
-            raise ConfigError(f"level {level} in {store.level_dir(level)} is not a {task_of_level(level)!r} policy")
+            raise ConfigError(
+                f"level {level} in {store.level_dir(level)} is not a {task_of_level(level)!r} policy"
+            )
     ego_policy = None
     if own_ego:
         ego_store.require([policy])
         if ego_store.metadata(policy).get("task") != task_of_level(policy):
-            raise ConfigError(f"level {policy} in {ego_store.level_dir(policy)} is not a {task_of_level(policy)!r} policy")
+            raise ConfigError(
+                f"level {policy} in {ego_store.level_dir(policy)} is not a {task_of_level(policy)!r} policy"
+            )
         ego_policy = policy_files(ego_store, [policy])[0][1:]
     if policy > 0:
         warn_other_safety(ego_store if own_ego else store, policy, config)
-    spec = EpisodeBatchSpec(policy, label, config, policy_files(store, levels), int(first_seed), int(episodes), recording,
-                            ego_policy)
+    spec = EpisodeBatchSpec(
+        policy,
+        label,
+        config,
+        policy_files(store, levels),
+        int(first_seed),
+        int(episodes),
+        recording,
+        ego_policy,
+    )
     if check:
-        from levelk_sumo.envs.merge_env import LevelKMergeEnv
         from levelk_sumo.agents.store import load_background_policies
+        from levelk_sumo.envs.merge_env import LevelKMergeEnv
 
         LevelKMergeEnv(config, background_policies=load_background_policies(config, store.root)).close()
         if policy > 0:
@@ -146,7 +176,11 @@ def other_safety(meta: dict[str, Any], config: EnvConfig) -> dict[str, tuple[Any
     if not trained_masked(meta) or recorded is None:
         return {}
     trained, here = to_dict(from_dict(SafetyParams, recorded)), to_dict(config.safety)
-    return {name: (trained[name], here[name]) for name in trained if name != "mode" and trained[name] != here[name]}
+    return {
+        name: (trained[name], here[name])
+        for name in trained
+        if name != "mode" and trained[name] != here[name]
+    }
 
 
 def warn_other_safety(store: PolicyStore, level: int, config: EnvConfig) -> None:
@@ -156,10 +190,16 @@ def warn_other_safety(store: PolicyStore, level: int, config: EnvConfig) -> None
     if differ:
         import warnings
 
-        warnings.warn(f"level {level} of {store.root} was trained with " + ", ".join(f"safety.{k}={a}" for k, (a, _) in differ.items())
-                      + "; it is evaluated here with " + ", ".join(f"safety.{k}={b}" for k, (_, b) in differ.items())
-                      + " (" + " ".join(f"--set safety.{k}={a}" for k, (a, _) in differ.items()) + " evaluates it with its own)",
-                      stacklevel=3)
+        warnings.warn(
+            f"level {level} of {store.root} was trained with "
+            + ", ".join(f"safety.{k}={a}" for k, (a, _) in differ.items())
+            + "; it is evaluated here with "
+            + ", ".join(f"safety.{k}={b}" for k, (_, b) in differ.items())
+            + " ("
+            + " ".join(f"--set safety.{k}={a}" for k, (a, _) in differ.items())
+            + " evaluates it with its own)",
+            stacklevel=3,
+        )
 
 
 # ------------------------------------------------------------------------ the worker
@@ -174,8 +214,9 @@ class EpisodeWorker:
         torch.set_num_threads(1)
         self.key = self.env = self.controller = self.store_dir = None
 
-    def run(self, spec: EpisodeBatchSpec, seeds: Sequence[int],
-            play: Callable[[Any, Any, int], Any] = run_episode) -> tuple[str, list, float]:
+    def run(
+        self, spec: EpisodeBatchSpec, seeds: Sequence[int], play: Callable[[Any, Any, int], Any] = run_episode
+    ) -> tuple[str, list, float]:
         """``play(env, controller, seed)`` for each seed of ``spec`` (in order; by default one
         :class:`EpisodeResult` per episode), and the worker's wall time (s) for them.  ``play``
         is a module-level function, so that it travels to processes and Ray actors by name."""
@@ -191,8 +232,8 @@ class EpisodeWorker:
         return self.env, self.controller
 
     def _build(self, spec: EpisodeBatchSpec) -> None:
-        from levelk_sumo.envs.merge_env import LevelKMergeEnv
         from levelk_sumo.agents.store import load_background_policies
+        from levelk_sumo.envs.merge_env import LevelKMergeEnv
 
         self.close()
         self.store_dir = tempfile.mkdtemp(prefix="levelk_worker_store_")
@@ -201,7 +242,9 @@ class EpisodeWorker:
             folder.mkdir()
             (folder / "model.zip").write_bytes(model)
             (folder / "metadata.json").write_bytes(meta)
-        self.env = LevelKMergeEnv(spec.config, background_policies=load_background_policies(spec.config, self.store_dir))
+        self.env = LevelKMergeEnv(
+            spec.config, background_policies=load_background_policies(spec.config, self.store_dir)
+        )
         if spec.recording is not None:
             from levelk_sumo.envs.recording import RecordEpisode
 
@@ -212,9 +255,13 @@ class EpisodeWorker:
             folder.mkdir(parents=True)
             (folder / "model.zip").write_bytes(spec.ego_policy[0])
             (folder / "metadata.json").write_bytes(spec.ego_policy[1])
-            self.controller = PolicyStore(folder.parent).load(spec.policy, expect_task=task_of_level(spec.policy))
+            self.controller = PolicyStore(folder.parent).load(
+                spec.policy, expect_task=task_of_level(spec.policy)
+            )
         elif spec.policy > 0:
-            self.controller = PolicyStore(self.store_dir).load(spec.policy, expect_task=task_of_level(spec.policy))
+            self.controller = PolicyStore(self.store_dir).load(
+                spec.policy, expect_task=task_of_level(spec.policy)
+            )
         else:
             self.controller = lambda _obs: 0  # the rule-based ego ignores actions
         self.key = (spec.env_key, spec.recording)
@@ -235,7 +282,9 @@ def _pool_init(warm: EpisodeBatchSpec | None = None, barrier=None) -> None:
     from multiprocessing.util import Finalize
 
     _worker = EpisodeWorker()
-    Finalize(_worker, _worker.close, exitpriority=10)  # on the worker's normal exit: close SUMO, remove its files
+    Finalize(
+        _worker, _worker.close, exitpriority=10
+    )  # on the worker's normal exit: close SUMO, remove its files
     if warm is not None:  # one discarded episode: env built, SUMO started, kernels loaded
         _worker.run(warm, [warm.first_seed])
     if barrier is not None:
@@ -257,7 +306,9 @@ class LocalBackend:
     is when all are warm (for timing without start-up).
     """
 
-    def __init__(self, workers: int | None = None, in_process: bool | None = None, warm: EpisodeBatchSpec | None = None):
+    def __init__(
+        self, workers: int | None = None, in_process: bool | None = None, warm: EpisodeBatchSpec | None = None
+    ):
         self.workers = workers or os.cpu_count() or 1
         if self.workers < 1:
             raise ConfigError(f"workers must be >= 1, got {self.workers}")
@@ -297,8 +348,10 @@ def import_ray():
     try:
         import ray
     except ImportError:
-        raise ConfigError("a Ray cluster was asked for (--ray-address or RAY_ADDRESS) but ray is not installed; "
-                          "install it with pip install -e \".[ray]\"") from None
+        raise ConfigError(
+            "a Ray cluster was asked for (--ray-address or RAY_ADDRESS) but ray is not installed; "
+            'install it with pip install -e ".[ray]"'
+        ) from None
     return ray
 
 
@@ -314,7 +367,11 @@ class RayBackend:
         ray = import_ray()
         self.ray, self.owns = ray, not ray.is_initialized()
         if self.owns:
-            ray.init(address=address, log_to_driver=False, **({"include_dashboard": False} if address == "local" else {}))
+            ray.init(
+                address=address,
+                log_to_driver=False,
+                **({"include_dashboard": False} if address == "local" else {}),
+            )
         self.workers = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
         actor = ray.remote(num_cpus=1)(EpisodeWorker)
         self.actors = [actor.remote() for _ in range(self.workers)]
@@ -324,7 +381,9 @@ class RayBackend:
         from ray.util import ActorPool
 
         if any(task[0].recording is not None for task in tasks):
-            raise ConfigError("recording episodes writes files on the worker's machine: use local workers for it")
+            raise ConfigError(
+                "recording episodes writes files on the worker's machine: use local workers for it"
+            )
         yield from ActorPool(self.actors).map_unordered(lambda actor, task: actor.run.remote(*task), tasks)
 
     def close(self) -> None:
@@ -376,8 +435,15 @@ def write_json(path: Path, data: Any, indent: int | None = 1) -> None:
 def batch_record(spec: EpisodeBatchSpec, results: list[EpisodeResult], worker_time: float) -> dict[str, Any]:
     """Summary of a finished spec, with every episode's result in seed order."""
     results = sorted(results, key=lambda r: r.seed)
-    return {"policy": spec.policy, "label": spec.label, "first_seed": spec.first_seed, "key": spec.key, **summarise(results),
-            "worker_time_s": round(worker_time, 2), "results": [dataclasses.asdict(r) for r in results]}
+    return {
+        "policy": spec.policy,
+        "label": spec.label,
+        "first_seed": spec.first_seed,
+        "key": spec.key,
+        **summarise(results),
+        "worker_time_s": round(worker_time, 2),
+        "results": [dataclasses.asdict(r) for r in results],
+    }
 
 
 def is_current(record: dict[str, Any]) -> bool:
@@ -398,16 +464,24 @@ def chunk_size(episodes: int, workers: int) -> int:
     return max(1, min(20, math.ceil(episodes / (4 * workers))))
 
 
-def seed_chunks(spec: EpisodeBatchSpec, size: int, play: Callable[[Any, Any, int], Any] | None = None) -> list[tuple]:
+def seed_chunks(
+    spec: EpisodeBatchSpec, size: int, play: Callable[[Any, Any, int], Any] | None = None
+) -> list[tuple]:
     """The tasks of one spec for :meth:`EpisodeWorker.run`: its seeds in order, ``size`` per task,
     each ``(spec, seeds)``, or ``(spec, seeds, play)`` with a ``play`` function."""
     seeds = list(spec.seeds)
     with_play = () if play is None else (play,)
-    return [(spec, seeds[i:i + size], *with_play) for i in range(0, len(seeds), size)]
+    return [(spec, seeds[i : i + size], *with_play) for i in range(0, len(seeds), size)]
 
 
-def run_specs(specs: list[EpisodeBatchSpec], backend, out: Path | None = None, progress: bool = True,
-              chunk: int | None = None, description: str | None = None) -> tuple[dict[str, dict], list[str]]:
+def run_specs(
+    specs: list[EpisodeBatchSpec],
+    backend,
+    out: Path | None = None,
+    progress: bool = True,
+    chunk: int | None = None,
+    description: str | None = None,
+) -> tuple[dict[str, dict], list[str]]:
     """Records of every spec (finished ones read from ``out/cells``), and the names of the specs computed now."""
     records, pending, stale = {}, [], []
     for spec in specs:
@@ -419,8 +493,10 @@ def run_specs(specs: list[EpisodeBatchSpec], backend, out: Path | None = None, p
             pending.append(spec)
             stale += [spec.name] if record is not None else []
     if stale and progress:
-        print(f"{len(stale)} cell(s) in {out / 'cells'} were written before background collisions were counted: "
-              f"computed again ({', '.join(stale)})")
+        print(
+            f"{len(stale)} cell(s) in {out / 'cells'} were written before background collisions were counted: "
+            f"computed again ({', '.join(stale)})"
+        )
     if not pending:
         return records, []
     tasks = []
@@ -429,14 +505,20 @@ def run_specs(specs: list[EpisodeBatchSpec], backend, out: Path | None = None, p
     by_name = {spec.name: spec for spec in pending}
     done: dict[str, list[EpisodeResult]] = {name: [] for name in by_name}
     worker_time = dict.fromkeys(by_name, 0.0)
-    bar = _progress(sum(s.episodes for s in pending), f"{description or 'episodes'} ({backend.label})") if progress else None
+    bar = (
+        _progress(sum(s.episodes for s in pending), f"{description or 'episodes'} ({backend.label})")
+        if progress
+        else None
+    )
     try:
         for name, results, seconds in backend.map(tasks):
             done[name] += results
             worker_time[name] += seconds
             if bar:
                 bar.update(len(results))
-            if len(done[name]) == by_name[name].episodes:  # finished: on disk at once, kept if interrupted later
+            if (
+                len(done[name]) == by_name[name].episodes
+            ):  # finished: on disk at once, kept if interrupted later
                 records[name] = batch_record(by_name[name], done[name], worker_time[name])
                 if out is not None:
                     write_json(_spec_file(out, by_name[name]), records[name], indent=None)
@@ -446,8 +528,13 @@ def run_specs(specs: list[EpisodeBatchSpec], backend, out: Path | None = None, p
     return records, [s.name for s in pending]
 
 
-def map_episodes(spec: EpisodeBatchSpec, play: Callable[[Any, Any, int], Any], backend, progress: bool = True,
-                 description: str | None = None) -> list:
+def map_episodes(
+    spec: EpisodeBatchSpec,
+    play: Callable[[Any, Any, int], Any],
+    backend,
+    progress: bool = True,
+    description: str | None = None,
+) -> list:
     """``play(env, controller, seed)`` for every seed of ``spec`` on the backend's workers (processes
     or Ray actors), for what an :class:`EpisodeResult` does not hold (e.g. every decision of a
     collision episode).  The values come back in the order their chunks finish: let each carry its
@@ -456,7 +543,9 @@ def map_episodes(spec: EpisodeBatchSpec, play: Callable[[Any, Any, int], Any], b
     bar = None
     try:
         if spec.recording is not None:
-            raise ConfigError("map_episodes plays episodes without recording them: record with record_episodes")
+            raise ConfigError(
+                "map_episodes plays episodes without recording them: record with record_episodes"
+            )
         tasks = seed_chunks(spec, chunk_size(spec.episodes, backend.workers), play)
         bar = _progress(spec.episodes, f"{description or spec.label} ({backend.label})") if progress else None
         for _name, part, _seconds in backend.map(tasks):
@@ -470,7 +559,9 @@ def map_episodes(spec: EpisodeBatchSpec, play: Callable[[Any, Any, int], Any], b
     return values
 
 
-def run_spec(spec: EpisodeBatchSpec, backend, progress: bool = True, description: str | None = None) -> list[EpisodeResult]:
+def run_spec(
+    spec: EpisodeBatchSpec, backend, progress: bool = True, description: str | None = None
+) -> list[EpisodeResult]:
     """The episodes of one spec, in seed order; the backend is closed afterwards."""
     try:
         records, _ = run_specs([spec], backend, progress=progress, description=description or spec.label)
@@ -479,15 +570,21 @@ def run_spec(spec: EpisodeBatchSpec, backend, progress: bool = True, description
     return episode_results(records[spec.name])
 
 
-def record_episodes(spec: EpisodeBatchSpec, seeds: Sequence[int], recording: RecordingTarget, backend) -> list[EpisodeResult]:
+def record_episodes(
+    spec: EpisodeBatchSpec, seeds: Sequence[int], recording: RecordingTarget, backend
+) -> list[EpisodeResult]:
     """Run again and record the episodes of ``spec`` with the given seeds, into
     ``recording.out_dir/seed_<seed>/``; their results in the order of ``seeds``.
 
     Episodes are deterministic given the seed and the policy: a re-run that ends otherwise
     than the first run is warned about.
     """
-    specs = [dataclasses.replace(spec, label=f"{spec.label}_seed{seed}", first_seed=int(seed), episodes=1, recording=recording)
-             for seed in seeds]
+    specs = [
+        dataclasses.replace(
+            spec, label=f"{spec.label}_seed{seed}", first_seed=int(seed), episodes=1, recording=recording
+        )
+        for seed in seeds
+    ]
     if not specs:
         return []
     try:

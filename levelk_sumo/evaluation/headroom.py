@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import collections
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -63,16 +63,24 @@ def headroom(env, policy, seeds, rollouts: int = 60, search_seed: int = 0, say=p
         verdicts.append(judge_seed(env, policy, seed, rollouts, rng))
         v = verdicts[-1]
         if v.avoidable is not None:
-            say(f"seed {v.seed}: {v.outcome}, {'avoidable after %d rollouts' % v.rollouts if v.avoidable else 'no success in %d rollouts' % v.rollouts}"
-                f" ({time.perf_counter() - t0:.0f} s)")
+            say(
+                f"seed {v.seed}: {v.outcome}, {'avoidable after' if v.avoidable else 'no success in'} {v.rollouts} rollouts"
+                f" ({time.perf_counter() - t0:.0f} s)"
+            )
     n = len(verdicts)
     counts = collections.Counter((v.outcome, v.avoidable) for v in verdicts)
     unavoidable = sum(1 for v in verdicts if v.avoidable is False)
     return {
-        "episodes": n, "rollouts_per_failure": rollouts,
+        "episodes": n,
+        "rollouts_per_failure": rollouts,
         "success": counts["success", None] / n,
-        "failures": {f"{o} ({'avoidable' if a else 'none found'})": c for (o, a), c in sorted(counts.items(), key=str) if a is not None},
-        "unavoidable_rate": unavoidable / n, "unavoidable_ci95": list(wilson_interval(unavoidable, n)),
+        "failures": {
+            f"{o} ({'avoidable' if a else 'none found'})": c
+            for (o, a), c in sorted(counts.items(), key=str)
+            if a is not None
+        },
+        "unavoidable_rate": unavoidable / n,
+        "unavoidable_ci95": list(wilson_interval(unavoidable, n)),
         "reachable_success_bound": 1 - unavoidable / n,
         "verdicts": [v.__dict__ for v in verdicts],
     }

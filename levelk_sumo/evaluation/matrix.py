@@ -17,23 +17,29 @@ files, episodes and first seed) and never recomputed.
 from __future__ import annotations
 
 import csv
-import json
 import dataclasses
+import json
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.config import EnvConfig, PopulationParams, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.evaluation.across_seeds import improvement, summarise_across_seeds
 from levelk_sumo.evaluation.episodes import OUTCOMES, UNAVOIDABLE, evaluation_env_config, rule_based_ego
 from levelk_sumo.evaluation.fanout import (
-    EpisodeBatchSpec, LocalBackend, build_spec, episode_results, reuse_records, run_specs, write_json,
+    EpisodeBatchSpec,
+    LocalBackend,
+    build_spec,
+    episode_results,
+    reuse_records,
+    run_specs,
+    write_json,
 )
 from levelk_sumo.evaluation.stats import stratified_bootstrap_ci
-from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.resources import shown_path
 from levelk_sumo.rules import LEVELS, MATRIX_SEED, MAX_LEVEL, learned_levels, task_of_level
 
@@ -62,12 +68,28 @@ def cell_config(policy: int, env: int | str, base: EnvConfig) -> EnvConfig:
     return rule_based_ego(config) if policy == 0 else config
 
 
-def make_spec(policy: int, env: int | str, base: EnvConfig, store: PolicyStore, episodes: int, base_seed: int,
-              check: bool = False, policy_store: PolicyStore | None = None) -> EpisodeBatchSpec:
+def make_spec(
+    policy: int,
+    env: int | str,
+    base: EnvConfig,
+    store: PolicyStore,
+    episodes: int,
+    base_seed: int,
+    check: bool = False,
+    policy_store: PolicyStore | None = None,
+) -> EpisodeBatchSpec:
     """The spec of cell (policy, env): its env config, the policy files it needs, its seeds; the row's
     policy from ``policy_store`` if given (the environment's levels always from ``store``)."""
-    return build_spec(policy, cell_name(policy, env), cell_config(policy, env, base), store,
-                      cell_seed(base_seed, policy, env), episodes, check=check, ego_store=policy_store)
+    return build_spec(
+        policy,
+        cell_name(policy, env),
+        cell_config(policy, env, base),
+        store,
+        cell_seed(base_seed, policy, env),
+        episodes,
+        check=check,
+        ego_store=policy_store,
+    )
 
 
 # ------------------------------------------------------------------------ running the matrix
@@ -87,8 +109,14 @@ def parse_levels(text: str | None) -> list[int] | None:
     return sorted(set(levels))
 
 
-def select_cells(store: PolicyStore, base: EnvConfig, rows: list[int] | None, cols: list[int] | None,
-                 say=print, policy_store: PolicyStore | None = None) -> tuple[list[int], list[int | str]]:
+def select_cells(
+    store: PolicyStore,
+    base: EnvConfig,
+    rows: list[int] | None,
+    cols: list[int] | None,
+    say=print,
+    policy_store: PolicyStore | None = None,
+) -> tuple[list[int], list[int | str]]:
     """Rows and columns to run: missing policies skip default ones (with a message), and raise for asked
     ones.  The rows' policies are looked for in ``policy_store`` if given, the columns' levels in ``store``."""
     row_store = policy_store or store
@@ -105,7 +133,9 @@ def select_cells(store: PolicyStore, base: EnvConfig, rows: list[int] | None, co
     else:
         rows = [p for p in LEVELS if p == 0 or row_store.has(p)]
         if len(rows) < len(LEVELS):
-            say(f"skipping policy rows {sorted(set(LEVELS) - set(rows))}: not in the policy store {row_store.root}")
+            say(
+                f"skipping policy rows {sorted(set(LEVELS) - set(rows))}: not in the policy store {row_store.root}"
+            )
     if custom:
         store.require(learned_levels(base.population))
         out_cols: list[int | str] = [CUSTOM]
@@ -113,15 +143,22 @@ def select_cells(store: PolicyStore, base: EnvConfig, rows: list[int] | None, co
         for e in cols:
             missing = [lv for lv in range(1, e + 1) if not store.has(lv)]
             if missing:
-                raise PolicyError(f"environment level {e} draws levels 1..{e}, but level(s) {missing} are missing in "
-                                  f"{store.root}; train them first (make train-level LEVEL={missing[0]})")
+                raise PolicyError(
+                    f"environment level {e} draws levels 1..{e}, but level(s) {missing} are missing in "
+                    f"{store.root}; train them first (make train-level LEVEL={missing[0]})"
+                )
         out_cols = list(cols)
     else:
         out_cols = [e for e in LEVELS if all(store.has(lv) for lv in range(1, e + 1))]
         if len(out_cols) < len(LEVELS):
-            say(f"skipping environment columns {sorted(set(LEVELS) - set(out_cols))}: their levels are not all in {store.root}")
-    for lv in sorted({lv for e in out_cols if e != CUSTOM for lv in range(1, e + 1)} | set(learned_levels(base.population))
-                     | ({p for p in rows if p > 0} if policy_store is None else set())):
+            say(
+                f"skipping environment columns {sorted(set(LEVELS) - set(out_cols))}: their levels are not all in {store.root}"
+            )
+    for lv in sorted(
+        {lv for e in out_cols if e != CUSTOM for lv in range(1, e + 1)}
+        | set(learned_levels(base.population))
+        | ({p for p in rows if p > 0} if policy_store is None else set())
+    ):
         check_task(lv)
     if policy_store is not None:
         for p in rows:
@@ -130,9 +167,19 @@ def select_cells(store: PolicyStore, base: EnvConfig, rows: list[int] | None, co
     return rows, out_cols
 
 
-def run_matrix(base: EnvConfig, store: PolicyStore, out: Path | None, rows: list[int] | None = None,
-               cols: list[int] | None = None, episodes: int = 500, base_seed: int = DEFAULT_BASE_SEED,
-               backend=None, progress: bool = True, say=print, policy_store: PolicyStore | None = None) -> dict[str, Any]:
+def run_matrix(
+    base: EnvConfig,
+    store: PolicyStore,
+    out: Path | None,
+    rows: list[int] | None = None,
+    cols: list[int] | None = None,
+    episodes: int = 500,
+    base_seed: int = DEFAULT_BASE_SEED,
+    backend=None,
+    progress: bool = True,
+    say=print,
+    policy_store: PolicyStore | None = None,
+) -> dict[str, Any]:
     """Run (or read back) every selected cell; write ``matrix.json`` and ``matrix.csv`` to ``out``.  With
     ``policy_store`` the rows' policies come from there (e.g. masked levels) and the environments'
     levels from ``store``: the same environments, other rows."""
@@ -143,31 +190,53 @@ def run_matrix(base: EnvConfig, store: PolicyStore, out: Path | None, rows: list
     try:
         rows, cols = select_cells(store, base, rows, cols, say, policy_store)
         cells = [(p, e) for p in rows for e in cols]
-        specs = [make_spec(p, e, base, store, episodes, base_seed, policy_store=policy_store) for p, e in cells]
+        specs = [
+            make_spec(p, e, base, store, episodes, base_seed, policy_store=policy_store) for p, e in cells
+        ]
         records, computed = run_specs(specs, backend, out, progress, description="matrix")
     finally:
         backend.close()
     matrix = {
-        "rows": rows, "columns": cols, "episodes": episodes, "base_seed": base_seed,
+        "rows": rows,
+        "columns": cols,
+        "episodes": episodes,
+        "base_seed": base_seed,
         "seed_rule": "episode i of cell (p, e): base_seed + 1_000_000 p + 100_000 e + i (custom column: e = 9)",
-        "backend": backend.label, "wall_time_s": round(time.perf_counter() - t0, 1),
-        "cells_computed": computed, "episodes_run": episodes * len(computed),
+        "backend": backend.label,
+        "wall_time_s": round(time.perf_counter() - t0, 1),
+        "cells_computed": computed,
+        "episodes_run": episodes * len(computed),
         "worker_time_s": round(sum(records[s.name]["worker_time_s"] for s in specs), 1),
-        "store": shown_path(store.root), "config": to_dict(base),
+        "store": shown_path(store.root),
+        "config": to_dict(base),
         **({"policy_store": shown_path(policy_store.root)} if policy_store is not None else {}),
-        "cells": [{"policy": p, "env": e, **{k: v for k, v in records[s.name].items() if k not in ("results", "policy", "label")}}
-                  for (p, e), s in zip(cells, specs)],
+        "cells": [
+            {
+                "policy": p,
+                "env": e,
+                **{k: v for k, v in records[s.name].items() if k not in ("results", "policy", "label")},
+            }
+            for (p, e), s in zip(cells, specs)
+        ],
     }
     if out is not None:
         write_matrix(matrix, out)
     return matrix
 
 
-CSV_FIELDS = ["policy", "env", "episodes", "first_seed"] + [
-    f"{o}_{f}" for o in OUTCOMES for f in ("rate", "ci_low", "ci_high", "count")] + ["mean_reward", "mean_time"]
+CSV_FIELDS = (
+    ["policy", "env", "episodes", "first_seed"]
+    + [f"{o}_{f}" for o in OUTCOMES for f in ("rate", "ci_low", "ci_high", "count")]
+    + ["mean_reward", "mean_time"]
+)
 #: Episodes with two other cars touching, and the pairs in all (empty for cells from before they were counted).
-CSV_BACKGROUND_FIELDS = ["background_collision_rate", "background_collision_ci_low", "background_collision_ci_high",
-                         "background_collision_count", "background_collision_pairs"]
+CSV_BACKGROUND_FIELDS = [
+    "background_collision_rate",
+    "background_collision_ci_low",
+    "background_collision_ci_high",
+    "background_collision_count",
+    "background_collision_pairs",
+]
 
 
 def write_matrix(matrix: dict[str, Any], out: Path) -> None:
@@ -177,22 +246,41 @@ def write_matrix(matrix: dict[str, Any], out: Path) -> None:
     write_json(out / "matrix.json", matrix)
     with_unavoidable = all(UNAVOIDABLE in c for c in matrix["cells"])
     names = OUTCOMES + ((UNAVOIDABLE,) if with_unavoidable else ())
-    fields = CSV_FIELDS + ([f"{UNAVOIDABLE}_{f}" for f in ("rate", "ci_low", "ci_high", "count")] if with_unavoidable else [])
+    fields = CSV_FIELDS + (
+        [f"{UNAVOIDABLE}_{f}" for f in ("rate", "ci_low", "ci_high", "count")] if with_unavoidable else []
+    )
     counted = any("background_collisions" in c for c in matrix["cells"])
-    causes = next((list(c["background_contact_causes"]) for c in matrix["cells"] if "background_contact_causes" in c), [])
+    causes = next(
+        (list(c["background_contact_causes"]) for c in matrix["cells"] if "background_contact_causes" in c),
+        [],
+    )
     cause_fields = [f"contact_{cause}_{f}" for cause in causes for f in ("episodes", "pairs")]
     with (out / "matrix.csv").open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=fields + (CSV_BACKGROUND_FIELDS if counted else []) + cause_fields)
+        writer = csv.DictWriter(
+            fh, fieldnames=fields + (CSV_BACKGROUND_FIELDS if counted else []) + cause_fields
+        )
         writer.writeheader()
         for c in matrix["cells"]:
             row = {k: c[k] for k in ("policy", "env", "episodes", "first_seed", "mean_reward", "mean_time")}
             for o in names:
-                row.update({f"{o}_rate": c[o]["rate"], f"{o}_ci_low": c[o]["ci95"][0], f"{o}_ci_high": c[o]["ci95"][1],
-                            f"{o}_count": c[o]["count"]})
+                row.update(
+                    {
+                        f"{o}_rate": c[o]["rate"],
+                        f"{o}_ci_low": c[o]["ci95"][0],
+                        f"{o}_ci_high": c[o]["ci95"][1],
+                        f"{o}_count": c[o]["count"],
+                    }
+                )
             b = c.get("background_collisions")
             if b is not None:
-                row.update(zip(CSV_BACKGROUND_FIELDS, (b["rate"], b["ci95"][0], b["ci95"][1], b["count"], b["pairs"])))
-            for cause, s in c.get("background_contact_causes", {}).items():  # empty for cells from before causes were kept
+                row.update(
+                    zip(
+                        CSV_BACKGROUND_FIELDS, (b["rate"], b["ci95"][0], b["ci95"][1], b["count"], b["pairs"])
+                    )
+                )
+            for cause, s in c.get(
+                "background_contact_causes", {}
+            ).items():  # empty for cells from before causes were kept
                 row.update({f"contact_{cause}_episodes": s["episodes"], f"contact_{cause}_pairs": s["pairs"]})
             writer.writerow(row)
 
@@ -206,8 +294,10 @@ def measure_speedup(spec: EpisodeBatchSpec, say=print) -> dict[str, float]:
         records, _ = run_specs([spec], backend, out=None, progress=False)
         end = time.perf_counter()
         walls[workers], results[workers] = end - backend.started, records[spec.name]["results"]
-        say(f"cell {spec.name}, {spec.episodes} episodes, {workers} worker(s): {walls[workers]:.1f} s "
-            f"(+ {backend.started - t0:.1f} s start-up and warm-up episode)")
+        say(
+            f"cell {spec.name}, {spec.episodes} episodes, {workers} worker(s): {walls[workers]:.1f} s "
+            f"(+ {backend.started - t0:.1f} s start-up and warm-up episode)"
+        )
     if results[1] != results[2]:
         raise RuntimeError(f"cell {spec.name} gave different episodes with 1 and 2 workers")
     result = {"wall_1_s": walls[1], "wall_2_s": walls[2], "speedup": walls[1] / walls[2]}
@@ -224,11 +314,16 @@ def standard_config() -> EnvConfig:
 
 # ------------------------------------------------------------------------ over training seeds
 
-COMPARISONS = ((3, 1), (5, 1), (5, 3))  # P(row a's success > row b's) over seeds and environments: the paper's comparative claims
+COMPARISONS = (
+    (3, 1),
+    (5, 1),
+    (5, 3),
+)  # P(row a's success > row b's) over seeds and environments: the paper's comparative claims
 
 
-def select_cells_over_seeds(stores: dict[int, PolicyStore], base: EnvConfig, rows: list[int] | None,
-                            cols: list[int] | None, say=print) -> tuple[list[int], list[int | str]]:
+def select_cells_over_seeds(
+    stores: dict[int, PolicyStore], base: EnvConfig, rows: list[int] | None, cols: list[int] | None, say=print
+) -> tuple[list[int], list[int | str]]:
     """The rows and columns every seed's store can fill (asked-for ones must be in every store)."""
     chosen = [select_cells(store, base, rows, cols, say=lambda line: None) for store in stores.values()]
     common_rows = [p for p in chosen[0][0] if all(p in c[0] for c in chosen)]
@@ -240,10 +335,19 @@ def select_cells_over_seeds(stores: dict[int, PolicyStore], base: EnvConfig, row
     return common_rows, common_cols
 
 
-def run_matrix_over_seeds(base: EnvConfig, stores: dict[int, PolicyStore], out: Path, rows: list[int] | None = None,
-                          cols: list[int] | None = None, episodes: int = 500, base_seed: int = DEFAULT_BASE_SEED,
-                          make_backend=LocalBackend, progress: bool = True, say=print,
-                          reuse: dict[int, Path] | None = None) -> dict[str, Any]:
+def run_matrix_over_seeds(
+    base: EnvConfig,
+    stores: dict[int, PolicyStore],
+    out: Path,
+    rows: list[int] | None = None,
+    cols: list[int] | None = None,
+    episodes: int = 500,
+    base_seed: int = DEFAULT_BASE_SEED,
+    make_backend=LocalBackend,
+    progress: bool = True,
+    say=print,
+    reuse: dict[int, Path] | None = None,
+) -> dict[str, Any]:
     """The matrix of every training seed (``out/seed<s>/``, each cell on the same episodes for every
     seed), and ``out/matrix_seeds.json``: per cell the across-seed estimate of each outcome (as a
     matrix whose cell rates are the means over seeds and whose intervals are the bootstrap's), per
@@ -257,40 +361,86 @@ def run_matrix_over_seeds(base: EnvConfig, stores: dict[int, PolicyStore], out: 
             copied = reuse_records(specs, Path(source), out / f"seed{s}")
             if copied:
                 say(f"seed {s}: {len(copied)} cell(s) of the same episodes read from {source}, not run again")
-    per_seed = {s: run_matrix(base, store, out / f"seed{s}", rows, cols, episodes, base_seed, make_backend(), progress, say)
-                for s, store in stores.items()}
+    per_seed = {
+        s: run_matrix(
+            base, store, out / f"seed{s}", rows, cols, episodes, base_seed, make_backend(), progress, say
+        )
+        for s, store in stores.items()
+    }
     cells = []
     for p in rows:
         for e in cols:
             by_seed, background = {}, {}
             for s, m in per_seed.items():
                 cell = next(c for c in m["cells"] if c["policy"] == p and c["env"] == e)
-                record = json.loads((out / f"seed{s}" / "cells" / f"{cell_name(p, e)}-{cell['key']}.json").read_text())
+                record = json.loads(
+                    (out / f"seed{s}" / "cells" / f"{cell_name(p, e)}-{cell['key']}.json").read_text()
+                )
                 by_seed[s] = episode_results(record)
                 if "background_collisions" in cell:
                     background[str(s)] = cell["background_collisions"]["rate"]
             across = summarise_across_seeds(by_seed)
-            cells.append({"policy": p, "env": e, "episodes": episodes, "first_seed": cell_seed(base_seed, p, e),
-                          **{o: {"rate": across[o]["mean"], "ci95": across[o]["ci95"], "iqm": across[o]["iqm"],
-                                 "per_seed": across[o]["per_seed"]} for o in OUTCOMES + (UNAVOIDABLE,)}})
+            cells.append(
+                {
+                    "policy": p,
+                    "env": e,
+                    "episodes": episodes,
+                    "first_seed": cell_seed(base_seed, p, e),
+                    **{
+                        o: {
+                            "rate": across[o]["mean"],
+                            "ci95": across[o]["ci95"],
+                            "iqm": across[o]["iqm"],
+                            "per_seed": across[o]["per_seed"],
+                        }
+                        for o in OUTCOMES + (UNAVOIDABLE,)
+                    },
+                }
+            )
             if len(background) == len(per_seed):  # episodes with two other cars touching, the mean over seeds
-                cells[-1]["background_collisions"] = {"rate": float(np.mean(list(background.values()))),
-                                                      "per_seed": background}
-    success = {p: np.array([[next(c for c in cells if c["policy"] == p and c["env"] == e)["success"]["per_seed"][str(s)]
-                             for e in cols] for s in sorted(stores)]) for p in rows}  # (seeds, environments)
+                cells[-1]["background_collisions"] = {
+                    "rate": float(np.mean(list(background.values()))),
+                    "per_seed": background,
+                }
+    success = {
+        p: np.array(
+            [
+                [
+                    next(c for c in cells if c["policy"] == p and c["env"] == e)["success"]["per_seed"][
+                        str(s)
+                    ]
+                    for e in cols
+                ]
+                for s in sorted(stores)
+            ]
+        )
+        for p in rows
+    }  # (seeds, environments)
     row_iqm = {}
     for p in rows:
         est = stratified_bootstrap_ci(success[p])
         row_iqm[str(p)] = {"iqm": est.mean, "ci95": [est.lo, est.hi]}
-    comparisons = [{"better": a, "than": b, **improvement(success[a], success[b])}
-                   for a, b in COMPARISONS if a in rows and b in rows]
-    matrix = {"rows": rows, "columns": cols, "episodes": episodes, "base_seed": base_seed, "training_seeds": sorted(stores),
-              "estimate": "mean over training seeds; 95 % stratified bootstrap CI over seeds and episodes",
-              "config": to_dict(base), "cells": cells, "row_success_iqm": row_iqm, "probability_of_improvement": comparisons,
-              "wall_time_s": round(sum(m["wall_time_s"] for m in per_seed.values()), 1),
-              "backend": next(iter(per_seed.values()))["backend"],
-              "cells_computed": [f"seed{s}/{c}" for s, m in per_seed.items() for c in m["cells_computed"]],
-              "episodes_run": sum(m["episodes_run"] for m in per_seed.values()),
-              "worker_time_s": round(sum(m["worker_time_s"] for m in per_seed.values()), 1)}
+    comparisons = [
+        {"better": a, "than": b, **improvement(success[a], success[b])}
+        for a, b in COMPARISONS
+        if a in rows and b in rows
+    ]
+    matrix = {
+        "rows": rows,
+        "columns": cols,
+        "episodes": episodes,
+        "base_seed": base_seed,
+        "training_seeds": sorted(stores),
+        "estimate": "mean over training seeds; 95 % stratified bootstrap CI over seeds and episodes",
+        "config": to_dict(base),
+        "cells": cells,
+        "row_success_iqm": row_iqm,
+        "probability_of_improvement": comparisons,
+        "wall_time_s": round(sum(m["wall_time_s"] for m in per_seed.values()), 1),
+        "backend": next(iter(per_seed.values()))["backend"],
+        "cells_computed": [f"seed{s}/{c}" for s, m in per_seed.items() for c in m["cells_computed"]],
+        "episodes_run": sum(m["episodes_run"] for m in per_seed.values()),
+        "worker_time_s": round(sum(m["worker_time_s"] for m in per_seed.values()), 1),
+    }
     write_json(out / "matrix_seeds.json", matrix)
     return matrix

@@ -23,8 +23,9 @@ from __future__ import annotations
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -47,8 +48,15 @@ def _ask(prompt: str) -> str:
 class _Viewer:
     """Per-0.1 s-step pacing (delay / Enter), the screenshot and the final wait of a replay."""
 
-    def __init__(self, bridge, delay: float = 0.0, step_by_step: bool = False, screenshot: str | Path | None = None,
-                 screenshot_at: int | None = None, keep_open: bool = False):
+    def __init__(
+        self,
+        bridge,
+        delay: float = 0.0,
+        step_by_step: bool = False,
+        screenshot: str | Path | None = None,
+        screenshot_at: int | None = None,
+        keep_open: bool = False,
+    ):
         self.bridge, self.delay, self.step_by_step, self.keep_open = bridge, delay, step_by_step, keep_open
         self.screenshot = Path(screenshot).resolve() if screenshot else None
         self.screenshot_at = screenshot_at
@@ -80,7 +88,10 @@ class _Viewer:
                 self.bridge.set_poses(*poses)
                 self.bridge.step()
             deadline = time.monotonic() + 10
-            while not (self.screenshot.exists() and self.screenshot.stat().st_size > 0) and time.monotonic() < deadline:
+            while (
+                not (self.screenshot.exists() and self.screenshot.stat().st_size > 0)
+                and time.monotonic() < deadline
+            ):
                 time.sleep(0.05)
             if not self.screenshot.exists():
                 raise RuntimeError(f"sumo-gui did not write the screenshot {self.screenshot}")
@@ -99,21 +110,34 @@ def _follow(bridge, ego_id: str, x: float, zoom: float | None) -> None:
 
 def _check_display(gui: bool, screenshot) -> None:
     if gui and not os.environ.get("DISPLAY") and os.name != "nt":
-        raise ConfigError("sumo-gui needs an X display: set DISPLAY (e.g. run under xvfb-run) or use --headless")
+        raise ConfigError(
+            "sumo-gui needs an X display: set DISPLAY (e.g. run under xvfb-run) or use --headless"
+        )
     if screenshot and not gui:
-        raise ConfigError("--screenshot needs sumo-gui; drop --headless (run under Xvfb if there is no display)")
+        raise ConfigError(
+            "--screenshot needs sumo-gui; drop --headless (run under Xvfb if there is no display)"
+        )
 
 
-def play(rec: Recording, gui: bool = True, delay: float = 0.0, step_by_step: bool = False,
-         first: int = 0, last: int | None = None, screenshot: str | Path | None = None,
-         screenshot_at: int | None = None, keep_open: bool = False, zoom: float | None = None) -> dict[str, Any]:
+def play(
+    rec: Recording,
+    gui: bool = True,
+    delay: float = 0.0,
+    step_by_step: bool = False,
+    first: int = 0,
+    last: int | None = None,
+    screenshot: str | Path | None = None,
+    screenshot_at: int | None = None,
+    keep_open: bool = False,
+    zoom: float | None = None,
+) -> dict[str, Any]:
     """Show frames ``first..last`` of a recording in sumo-gui (or headless SUMO).
 
     Returns ``frames`` shown and ``max_pose_error`` [m]: the largest distance between the
     pose SUMO reports and the recorded one (x, y).
     """
-    from levelk_sumo.sumo.scenarios import scenario_files
     from levelk_sumo.sumo.bridge import SumoBridge
+    from levelk_sumo.sumo.scenarios import scenario_files
 
     _check_display(gui, screenshot)
     a = rec.arrays
@@ -148,17 +172,31 @@ def play(rec: Recording, gui: bool = True, delay: float = 0.0, step_by_step: boo
 def load_ego_policy(path: str | Path) -> EgoPolicy:
     """The ego's policy of ``--policy``: a model.zip (or its folder) as obs -> action."""
     policy = load_policy(path)
-    return policy if not hasattr(policy, "act") else (lambda obs: int(np.asarray(policy.act(obs[None])).reshape(-1)[0]))
+    return (
+        policy
+        if not hasattr(policy, "act")
+        else (lambda obs: int(np.asarray(policy.act(obs[None])).reshape(-1)[0]))
+    )
 
 
 def _background_policies(config, store: str | Path | None) -> dict[int, Any]:
     return load_background_policies(config, store) if learned_levels(config.population) else {}
 
 
-def continue_from(rec: Recording, step: int, gui: bool = False, ego_policy: EgoPolicy | None = None,
-                  store: str | Path | None = None, delay: float = 0.0, step_by_step: bool = False,
-                  screenshot: str | Path | None = None, screenshot_at: int | None = None,
-                  keep_open: bool = False, zoom: float | None = None, max_decisions: int | None = None) -> dict[str, Any]:
+def continue_from(
+    rec: Recording,
+    step: int,
+    gui: bool = False,
+    ego_policy: EgoPolicy | None = None,
+    store: str | Path | None = None,
+    delay: float = 0.0,
+    step_by_step: bool = False,
+    screenshot: str | Path | None = None,
+    screenshot_at: int | None = None,
+    keep_open: bool = False,
+    zoom: float | None = None,
+    max_decisions: int | None = None,
+) -> dict[str, Any]:
     """Restore the moment saved after ``step`` decisions into a live env and continue the episode.
 
     The ego follows the recorded actions after that moment unless ``ego_policy`` (obs -> action)
@@ -174,7 +212,9 @@ def continue_from(rec: Recording, step: int, gui: bool = False, ego_policy: EgoP
     config = rec.env_config()
     entry, snap, sumo_state = rec.moment(step)
     recorded_actions = rec.arrays["ego_action"][step:]
-    env = LevelKMergeEnv(config, render_mode="human" if gui else None, background_policies=_background_policies(config, store))
+    env = LevelKMergeEnv(
+        config, render_mode="human" if gui else None, background_policies=_background_policies(config, store)
+    )
     frames: dict[str, list] = {n: [] for n in ("x", "y", "heading", "speed", "lane", "sumo_x", "sumo_y")}
     try:
         try:
@@ -192,7 +232,13 @@ def continue_from(rec: Recording, step: int, gui: bool = False, ego_policy: EgoP
 
         def on_step() -> None:
             s = env.state
-            for name, v in (("x", s.x), ("y", s.y), ("heading", s.heading), ("speed", s.speed), ("lane", env.lanes)):
+            for name, v in (
+                ("x", s.x),
+                ("y", s.y),
+                ("heading", s.heading),
+                ("speed", s.speed),
+                ("lane", env.lanes),
+            ):
                 frames[name].append(np.array(v))
             st = bridge.read_state()
             frames["sumo_x"].append(st["x"])
@@ -203,7 +249,11 @@ def continue_from(rec: Recording, step: int, gui: bool = False, ego_policy: EgoP
         outcome, decisions, reward = env.outcome, 0, 0.0
         while outcome is None and not viewer.quit and (max_decisions is None or decisions < max_decisions):
             if ego_policy is not None:  # a level trained with the safety layer acts on its masks
-                action = int(ego_policy(obs, env.action_masks()) if getattr(ego_policy, "masked", False) else ego_policy(obs))
+                action = int(
+                    ego_policy(obs, env.action_masks())
+                    if getattr(ego_policy, "masked", False)
+                    else ego_policy(obs)
+                )
             elif decisions < len(recorded_actions):
                 action = int(recorded_actions[decisions])
             else:
@@ -217,12 +267,22 @@ def continue_from(rec: Recording, step: int, gui: bool = False, ego_policy: EgoP
     finally:
         env.close()
     out = {n: np.array(v) for n, v in frames.items()}
-    result: dict[str, Any] = {"moment": entry, "sumo_state": sumo_state, "frames": out, "decisions": decisions, "outcome": outcome,
-                              "recorded_outcome": rec.meta["outcome"], "reward": reward, "screenshot": shot}
+    result: dict[str, Any] = {
+        "moment": entry,
+        "sumo_state": sumo_state,
+        "frames": out,
+        "decisions": decisions,
+        "outcome": outcome,
+        "recorded_outcome": rec.meta["outcome"],
+        "reward": reward,
+        "screenshot": shot,
+    }
     if ego_policy is None and len(out["x"]):
         a, t = rec.arrays, len(out["x"])
         ref = slice(k0 + 1, k0 + 1 + t)
         if a["x"][ref].shape == out["x"].shape:
             result["max_pose_error"] = float(np.max(np.hypot(out["x"] - a["x"][ref], out["y"] - a["y"][ref])))
-            result["max_sumo_error"] = float(np.max(np.hypot(out["sumo_x"] - a["x"][ref], out["sumo_y"] - a["y"][ref])))
+            result["max_sumo_error"] = float(
+                np.max(np.hypot(out["sumo_x"] - a["x"][ref], out["sumo_y"] - a["y"][ref]))
+            )
     return result

@@ -18,15 +18,22 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
+
+import numpy as np
 
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.config import EnvConfig, from_dict
 from levelk_sumo.errors import ConfigError
-import numpy as np
-
-from levelk_sumo.evaluation.episodes import OUTCOMES, UNAVOIDABLE, EpisodeResult, evaluation_env_config, wilson_interval
+from levelk_sumo.evaluation.episodes import (
+    OUTCOMES,
+    UNAVOIDABLE,
+    EpisodeResult,
+    evaluation_env_config,
+    wilson_interval,
+)
 from levelk_sumo.evaluation.fanout import LocalBackend, build_spec, episode_results, run_specs, write_json
 from levelk_sumo.evaluation.matrix import cell_name, make_spec
 from levelk_sumo.rules import MERGING_LEVELS
@@ -48,9 +55,16 @@ def cell_file(folder: Path, cell: dict[str, Any]) -> Path:
     return folder / "cells" / f"{cell_name(cell['policy'], cell['env'])}-{cell['key']}.json"
 
 
-def fill_unavoidable(matrix: dict[str, Any], folder: str | Path, store: PolicyStore, levels: list[int],
-                     policy_store: PolicyStore | None = None, spawn_window: float | None = None, backend=None,
-                     say: Callable[[str], None] = print) -> dict[str, Any]:
+def fill_unavoidable(
+    matrix: dict[str, Any],
+    folder: str | Path,
+    store: PolicyStore,
+    levels: list[int],
+    policy_store: PolicyStore | None = None,
+    spawn_window: float | None = None,
+    backend=None,
+    say: Callable[[str], None] = print,
+) -> dict[str, Any]:
     """The matrix with the unavoidable-at-spawn counts in every cell of ``levels``' rows: cells that
     lack them get them from their collisions within the spawn window, run again (the rest of a cell
     cannot qualify).  The matrix's files are not changed."""
@@ -65,16 +79,24 @@ def fill_unavoidable(matrix: dict[str, Any], folder: str | Path, store: PolicySt
         return out
     specs, early = [], {}
     for c in todo:
-        spec = make_spec(c["policy"], c["env"], base, store, c["episodes"], matrix["base_seed"], policy_store=policy_store)
+        spec = make_spec(
+            c["policy"], c["env"], base, store, c["episodes"], matrix["base_seed"], policy_store=policy_store
+        )
         if spec.key != c["key"]:
-            raise ConfigError(f"cell {cell_name(c['policy'], c['env'])} of {folder} was computed with other policies or "
-                              f"settings than {store.root}{' and ' + str(policy_store.root) if policy_store else ''} give "
-                              f"(key {c['key']}, now {spec.key}): its unavoidable-at-spawn counts cannot be filled in")
+            raise ConfigError(
+                f"cell {cell_name(c['policy'], c['env'])} of {folder} was computed with other policies or "
+                f"settings than {store.root}{' and ' + str(policy_store.root) if policy_store else ''} give "
+                f"(key {c['key']}, now {spec.key}): its unavoidable-at-spawn counts cannot be filled in"
+            )
         results = episode_results(json.loads(cell_file(folder, c).read_text()))
         early[spec.name] = [r for r in results if r.outcome == "collision" and r.time <= window + 1e-9]
-        specs += [dataclasses.replace(spec, label=f"{spec.label}_seed{r.seed}", first_seed=r.seed, episodes=1)
-                  for r in early[spec.name]]
-    say(f"{len(specs)} early collision(s) of {len(todo)} cell(s) of {folder} run again for the unavoidable-at-spawn check")
+        specs += [
+            dataclasses.replace(spec, label=f"{spec.label}_seed{r.seed}", first_seed=r.seed, episodes=1)
+            for r in early[spec.name]
+        ]
+    say(
+        f"{len(specs)} early collision(s) of {len(todo)} cell(s) of {folder} run again for the unavoidable-at-spawn check"
+    )
     records, _ = run_specs(specs, backend or LocalBackend(), progress=False) if specs else ({}, [])
     for c in todo:
         name = cell_name(c["policy"], c["env"])
@@ -82,37 +104,62 @@ def fill_unavoidable(matrix: dict[str, Any], folder: str | Path, store: PolicySt
         for r in early[name]:
             again = episode_results(records[f"{name}_seed{r.seed}"])[0]
             if (again.outcome, again.steps) != (r.outcome, r.steps):
-                raise ConfigError(f"episode {r.seed} of cell {name} ran again as {again.outcome} after {again.steps} "
-                                  f"decisions, not {r.outcome} after {r.steps}: it is not the episode of {folder}")
+                raise ConfigError(
+                    f"episode {r.seed} of cell {name} ran again as {again.outcome} after {again.steps} "
+                    f"decisions, not {r.outcome} after {r.steps}: it is not the episode of {folder}"
+                )
             k += again.unavoidable_at_spawn
         lo, hi = wilson_interval(k, c["episodes"])
         c[UNAVOIDABLE] = {"count": k, "rate": k / c["episodes"], "ci95": [lo, hi], "filled_in": True}
     return out
 
 
-BACKGROUND = "background_collisions"  # episodes with two other cars touching: where both matrices counted them
+BACKGROUND = (
+    "background_collisions"  # episodes with two other cars touching: where both matrices counted them
+)
 
 
 def _entry(counts: dict[str, int], n: int) -> dict[str, Any]:
-    return {name: {"count": counts[name], "rate": counts[name] / n if n else 0.0, "ci95": list(wilson_interval(counts[name], n))}
-            for name in COLUMNS + ((BACKGROUND,) if BACKGROUND in counts else ())} | {"episodes": n}
+    return {
+        name: {
+            "count": counts[name],
+            "rate": counts[name] / n if n else 0.0,
+            "ci95": list(wilson_interval(counts[name], n)),
+        }
+        for name in COLUMNS + ((BACKGROUND,) if BACKGROUND in counts else ())
+    } | {"episodes": n}
 
 
-def compare(unmasked: dict[str, Any], masked: dict[str, Any], levels: list[int] | None = None) -> dict[str, Any]:
+def compare(
+    unmasked: dict[str, Any], masked: dict[str, Any], levels: list[int] | None = None
+) -> dict[str, Any]:
     """Per merging level: each environment column both matrices hold, and the pool of them, with the
     outcome counts and 95 % intervals of the unmasked and the masked level."""
     levels = [lv for lv in (levels or MERGING_LEVELS) if lv in unmasked["rows"] and lv in masked["rows"]]
     if not levels:
-        raise ConfigError(f"no merging level is a row of both matrices (unmasked rows {unmasked['rows']}, "
-                          f"masked rows {masked['rows']})")
+        raise ConfigError(
+            f"no merging level is a row of both matrices (unmasked rows {unmasked['rows']}, "
+            f"masked rows {masked['rows']})"
+        )
     if unmasked["base_seed"] != masked["base_seed"] or unmasked["episodes"] != masked["episodes"]:
         raise ConfigError("the two matrices played other episodes (base seed or episodes per cell differ)")
     columns = [e for e in unmasked["columns"] if e in masked["columns"]]
-    cells = {name: {(c["policy"], c["env"]): c for c in m["cells"]} for name, m in zip(VARIANTS, (unmasked, masked))}
-    names = COLUMNS + ((BACKGROUND,) if all(BACKGROUND in cells[v][lv, e] for v in VARIANTS for lv in levels
-                                            for e in columns) else ())
-    out: dict[str, Any] = {"levels": levels, "columns": columns, "episodes": unmasked["episodes"],
-                           "base_seed": unmasked["base_seed"], "by_level": {}}
+    cells = {
+        name: {(c["policy"], c["env"]): c for c in m["cells"]}
+        for name, m in zip(VARIANTS, (unmasked, masked))
+    }
+    names = COLUMNS + (
+        (BACKGROUND,)
+        if all(BACKGROUND in cells[v][lv, e] for v in VARIANTS for lv in levels for e in columns)
+        else ()
+    )
+    out: dict[str, Any] = {
+        "levels": levels,
+        "columns": columns,
+        "episodes": unmasked["episodes"],
+        "base_seed": unmasked["base_seed"],
+        "by_level": {},
+    }
     for level in levels:
         rows: dict[str, Any] = {}
         pooled = {v: dict.fromkeys(names, 0) for v in VARIANTS}
@@ -122,14 +169,19 @@ def compare(unmasked: dict[str, Any], masked: dict[str, Any], levels: list[int] 
             for v in VARIANTS:
                 c = cells[v][level, e]
                 if UNAVOIDABLE not in c:
-                    raise ConfigError(f"cell ({level}, {e}) of the {v} matrix has no unavoidable-at-spawn counts; "
-                                      f"fill them in first (fill_unavoidable)")
+                    raise ConfigError(
+                        f"cell ({level}, {e}) of the {v} matrix has no unavoidable-at-spawn counts; "
+                        f"fill them in first (fill_unavoidable)"
+                    )
                 counts = {name: int(c[name]["count"]) for name in names}
                 rows[str(e)][v] = _entry(counts, c["episodes"])
                 for name in names:
                     pooled[v][name] += counts[name]
                 pooled_n[v] += c["episodes"]
-        out["by_level"][str(level)] = {"pooled": {v: _entry(pooled[v], pooled_n[v]) for v in VARIANTS}, **rows}
+        out["by_level"][str(level)] = {
+            "pooled": {v: _entry(pooled[v], pooled_n[v]) for v in VARIANTS},
+            **rows,
+        }
     return out
 
 
@@ -143,13 +195,16 @@ OWN_COLUMNS = ("success", "collision", UNAVOIDABLE, AVOIDABLE, "timeout")
 AVOIDABLE_TARGET = 0.01  # the issue's bar: masked levels collide in < 1 % of episodes, spawn collisions apart
 
 
-def own_population_specs(level: int, base: EnvConfig, stores: dict[str, PolicyStore], episodes: int,
-                         first_seed: int) -> dict[str, Any]:
+def own_population_specs(
+    level: int, base: EnvConfig, stores: dict[str, PolicyStore], episodes: int, first_seed: int
+) -> dict[str, Any]:
     """Per variant (unmasked: the shipped store, masked: the masked store), the spec of level
     ``level`` in its own training population as that store holds it, on the same episodes."""
     config = evaluation_env_config(level, None, base)
-    return {v: build_spec(level, f"level{level}_{v}_own_population", config, stores[v], first_seed, episodes)
-            for v in VARIANTS}
+    return {
+        v: build_spec(level, f"level{level}_{v}_own_population", config, stores[v], first_seed, episodes)
+        for v in VARIANTS
+    }
 
 
 def own_population_entry(results: list[EpisodeResult]) -> dict[str, Any]:
@@ -162,12 +217,23 @@ def own_population_entry(results: list[EpisodeResult]) -> dict[str, Any]:
     }
     counts[AVOIDABLE] = counts["collision"] - counts[UNAVOIDABLE]
     n = len(results)
-    return {name: {"count": counts[name], "rate": counts[name] / n, "ci95": list(wilson_interval(counts[name], n))}
-            for name in OWN_COLUMNS} | {"episodes": n}
+    return {
+        name: {
+            "count": counts[name],
+            "rate": counts[name] / n,
+            "ci95": list(wilson_interval(counts[name], n)),
+        }
+        for name in OWN_COLUMNS
+    } | {"episodes": n}
 
 
-def paired_difference(masked: list[EpisodeResult], unmasked: list[EpisodeResult], outcome: str,
-                      reps: int = 10_000, seed: int = 0) -> dict[str, float]:
+def paired_difference(
+    masked: list[EpisodeResult],
+    unmasked: list[EpisodeResult],
+    outcome: str,
+    reps: int = 10_000,
+    seed: int = 0,
+) -> dict[str, float]:
     """Mean over the shared episodes of [masked had ``outcome``] - [unmasked had it], with a 95 %
     percentile bootstrap interval over episodes (the pairs resampled together)."""
     by_seed = {r.seed: r for r in unmasked}
@@ -189,27 +255,47 @@ def own_population_comparison(results: dict[int, dict[str, list[EpisodeResult]]]
         entries = {v: own_population_entry(variants[v]) for v in VARIANTS}
         diff = paired_difference(variants["masked"], variants["unmasked"], "success")
         out["by_level"][str(level)] = {
-            **entries, "success_difference": diff,
+            **entries,
+            "success_difference": diff,
             "avoidable_under_target": entries["masked"][AVOIDABLE]["rate"] < AVOIDABLE_TARGET,
-            "success_no_lower": entries["masked"]["success"]["rate"] >= entries["unmasked"]["success"]["rate"],
+            "success_no_lower": entries["masked"]["success"]["rate"]
+            >= entries["unmasked"]["success"]["rate"],
         }
     return out
 
 
-def run_own_population(levels: list[int], base: EnvConfig, stores: dict[str, PolicyStore], episodes: int,
-                       first_seed: int, out: Path | None, backend, about: dict[str, Any] | None = None) -> dict[str, Any]:
+def run_own_population(
+    levels: list[int],
+    base: EnvConfig,
+    stores: dict[str, PolicyStore],
+    episodes: int,
+    first_seed: int,
+    out: Path | None,
+    backend,
+    about: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """Run (or read back from ``out/cells``) each level's two variants and compare them; ``about``
     (the command's settings) is saved with the comparison."""
     specs = {level: own_population_specs(level, base, stores, episodes, first_seed) for level in levels}
     try:
-        records, computed = run_specs([s for pair in specs.values() for s in pair.values()], backend, out,
-                                      description="own populations")
+        records, computed = run_specs(
+            [s for pair in specs.values() for s in pair.values()], backend, out, description="own populations"
+        )
     finally:
         backend.close()
     comparison = own_population_comparison(
-        {level: {v: episode_results(records[s.name]) for v, s in pair.items()} for level, pair in specs.items()})
-    comparison.update(episodes=episodes, first_seed=first_seed, cells_computed=computed,
-                      stores={v: str(stores[v].root) for v in VARIANTS}, **(about or {}))
+        {
+            level: {v: episode_results(records[s.name]) for v, s in pair.items()}
+            for level, pair in specs.items()
+        }
+    )
+    comparison.update(
+        episodes=episodes,
+        first_seed=first_seed,
+        cells_computed=computed,
+        stores={v: str(stores[v].root) for v in VARIANTS},
+        **(about or {}),
+    )
     if out is not None:
         write_json(Path(out) / "own_population.json", comparison)
     return comparison

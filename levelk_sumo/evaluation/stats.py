@@ -16,17 +16,22 @@ Pure numpy; imports nothing from :mod:`levelk_sumo`.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
-from typing import Any, Callable, Sequence, Union
+from typing import Any
 
 import numpy as np
 
 __all__ = [
-    "Estimate", "Improvement", "interquartile_mean", "stratified_bootstrap_ci",
-    "seed_episode_bootstrap_ci", "probability_of_improvement",
+    "Estimate",
+    "Improvement",
+    "interquartile_mean",
+    "stratified_bootstrap_ci",
+    "seed_episode_bootstrap_ci",
+    "probability_of_improvement",
 ]
 
-RngLike = Union[int, np.random.Generator, np.random.SeedSequence, None]
+RngLike = int | np.random.Generator | np.random.SeedSequence | None
 
 # Upper bound on the elements of one block of bootstrap samples held in memory at once.
 _BLOCK_ELEMENTS = 4_000_000
@@ -67,12 +72,15 @@ class Improvement:
 
 # ---------------------------------------------------------------------------------------------- checks
 
+
 def _rng(rng: RngLike) -> np.random.Generator:
     if isinstance(rng, np.random.Generator):
         return rng
     seedlike = rng is None or isinstance(rng, (int, np.integer, np.random.SeedSequence))
     if isinstance(rng, (bool, np.bool_)) or not seedlike:
-        raise ValueError(f"rng must be an int seed, a np.random.Generator, a SeedSequence or None; got {rng!r}")
+        raise ValueError(
+            f"rng must be an int seed, a np.random.Generator, a SeedSequence or None; got {rng!r}"
+        )
     return np.random.default_rng(rng)
 
 
@@ -112,6 +120,7 @@ def _percentile_interval(replicates: np.ndarray, confidence: float) -> tuple[flo
 
 # ---------------------------------------------------------------------------------------------- IQM
 
+
 def interquartile_mean(x: Any, axis: int | tuple[int, ...] | None = None) -> float | np.ndarray:
     """The interquartile mean: the 25 % trimmed mean, as ``scipy.stats.trim_mean(x, 0.25, axis)``.
 
@@ -132,7 +141,9 @@ def interquartile_mean(x: Any, axis: int | tuple[int, ...] | None = None) -> flo
         a = np.transpose(a, rest + list(axes)).reshape([a.shape[ax] for ax in rest] + [-1])
         axis = a.ndim - 1
     elif not -a.ndim <= axis < a.ndim:
-        raise ValueError(f"interquartile_mean: axis {axis} out of range for an array of {a.ndim} dimension(s)")
+        raise ValueError(
+            f"interquartile_mean: axis {axis} out of range for an array of {a.ndim} dimension(s)"
+        )
     n = a.shape[axis]
     cut = int(0.25 * n)
     kept = np.take(np.sort(a, axis=axis), np.arange(cut, n - cut), axis=axis)
@@ -154,7 +165,9 @@ def _batched_median(batch: np.ndarray) -> np.ndarray:
 
 # Statistics known to pool all scores, with their vectorised form over a leading replicate axis.
 _KNOWN_BATCHED: tuple[tuple[Callable[..., Any], Callable[[np.ndarray], np.ndarray]], ...] = (
-    (interquartile_mean, _batched_iqm), (np.mean, _batched_mean), (np.median, _batched_median),
+    (interquartile_mean, _batched_iqm),
+    (np.mean, _batched_mean),
+    (np.median, _batched_median),
 )
 
 
@@ -164,12 +177,15 @@ def _known_batched(statistic: Callable[..., Any]) -> Callable[[np.ndarray], np.n
 
 # ---------------------------------------------------------------------------------------------- bootstrap
 
+
 def _strata(scores: Any) -> list[np.ndarray]:
     """Per-task arrays of shape (n_runs_k, ...) from a (runs x tasks) matrix or a list over tasks."""
     if isinstance(scores, np.ndarray) or not isinstance(scores, (list, tuple)):
         m = _as_float_array(scores, "scores")
         if m.ndim != 2:
-            raise ValueError(f"scores must be a 2-D (n_runs, n_tasks) array or a list over tasks; got shape {m.shape}")
+            raise ValueError(
+                f"scores must be a 2-D (n_runs, n_tasks) array or a list over tasks; got shape {m.shape}"
+            )
         return [m[:, k] for k in range(m.shape[1])]
     if len(scores) == 0:
         raise ValueError("scores is an empty list of tasks")
@@ -209,7 +225,9 @@ def stratified_bootstrap_ci(
     uniform = len(set(runs)) == 1
     fast = None if batched else _known_batched(statistic)
 
-    def matrix(parts: list[np.ndarray], axis: int) -> Any:  # the statistic's input: stacked, or a list if ragged
+    def matrix(
+        parts: list[np.ndarray], axis: int
+    ) -> Any:  # the statistic's input: stacked, or a list if ragged
         return np.stack(parts, axis=axis) if uniform else list(parts)
 
     def pooled(parts: list[np.ndarray]) -> np.ndarray:  # (b, all scores of a replicate) for a known statistic
@@ -218,7 +236,9 @@ def stratified_bootstrap_ci(
     if batched:  # the data as a block of one replicate
         point = np.asarray(statistic(matrix([a[None] for a in strata], 2)), dtype=float)
         if point.shape != (1,):
-            raise ValueError(f"batched statistic must give one scalar per replicate, shape (1,); got {point.shape}")
+            raise ValueError(
+                f"batched statistic must give one scalar per replicate, shape (1,); got {point.shape}"
+            )
         point = point[0]
     elif fast is not None:
         point = fast(pooled([a[None] for a in strata]))[0]
@@ -241,7 +261,7 @@ def stratified_bootstrap_ci(
             out = np.array([statistic(matrix([p[r] for p in parts], 1)) for r in range(b)], dtype=float)
         if out.shape != (b,):
             raise ValueError(f"statistic must give one scalar per replicate, shape ({b},); got {out.shape}")
-        values[start:start + b] = out
+        values[start : start + b] = out
     lo, hi = _percentile_interval(values, confidence)
     return Estimate(float(point), lo, hi, n_seeds=min(runs), n_episodes=None)
 
@@ -262,14 +282,17 @@ def seed_episode_bootstrap_ci(
     """
     if isinstance(outcomes_per_seed, np.ndarray):
         if outcomes_per_seed.ndim != 2:
-            raise ValueError("outcomes_per_seed as an array must be 2-D (n_seeds, n_episodes); "
-                             f"got shape {outcomes_per_seed.shape}")
+            raise ValueError(
+                "outcomes_per_seed as an array must be 2-D (n_seeds, n_episodes); "
+                f"got shape {outcomes_per_seed.shape}"
+            )
         seeds = list(outcomes_per_seed)
     elif isinstance(outcomes_per_seed, (list, tuple)):
         seeds = list(outcomes_per_seed)
     else:
-        raise ValueError("outcomes_per_seed must be a list of per-seed 0/1 arrays; "
-                         f"got {type(outcomes_per_seed).__name__}")
+        raise ValueError(
+            f"outcomes_per_seed must be a list of per-seed 0/1 arrays; got {type(outcomes_per_seed).__name__}"
+        )
     if not seeds:
         raise ValueError("outcomes_per_seed is empty: no seeds")
     arrays = []
@@ -282,8 +305,9 @@ def seed_episode_bootstrap_ci(
         arrays.append(a)
     counts = sorted({len(a) for a in arrays})
     if len(counts) > 1:
-        raise ValueError(f"seeds differ in their episode count ({counts}); "
-                         "they must share the same evaluation episodes")
+        raise ValueError(
+            f"seeds differ in their episode count ({counts}); they must share the same evaluation episodes"
+        )
     reps, confidence, gen = _check_reps(reps), _check_confidence(confidence), _rng(rng)
     n_seeds, n_episodes = len(arrays), counts[0]
     rates = np.array([a.mean() for a in arrays])
@@ -295,6 +319,7 @@ def seed_episode_bootstrap_ci(
 
 
 # ---------------------------------------------------------------------------------------------- P(X > Y)
+
 
 def _score_matrix(a: Any, name: str) -> np.ndarray:
     m = _as_float_array(a, name)
@@ -324,7 +349,9 @@ def probability_of_improvement(
     """
     x, y = _score_matrix(x, "x"), _score_matrix(y, "y")
     if x.shape[1] != y.shape[1]:
-        raise ValueError(f"x and y must have the same number of tasks; x has {x.shape[1]}, y has {y.shape[1]}")
+        raise ValueError(
+            f"x and y must have the same number of tasks; x has {x.shape[1]}, y has {y.shape[1]}"
+        )
     reps, confidence, gen = _check_reps(reps), _check_confidence(confidence), _rng(rng)
     (nx, n_tasks), ny = x.shape, y.shape[0]
     # wins[k, i, j]: 1 if run i of X beats run j of Y on task k, 1/2 on a tie, else 0
@@ -336,7 +363,7 @@ def probability_of_improvement(
         for start in range(0, reps, block):
             b = min(block, reps - start)
             wx, wy = _multinomial_counts(gen, nx, b), _multinomial_counts(gen, ny, b)
-            values[start:start + b] += np.einsum("ri,ij,rj->r", wx, wins[k], wy) / (nx * ny)
+            values[start : start + b] += np.einsum("ri,ij,rj->r", wx, wins[k], wy) / (nx * ny)
     values /= n_tasks
     lo, hi = _percentile_interval(values, confidence)
     return Improvement(point, lo, hi, n_runs_x=nx, n_runs_y=ny, n_tasks=n_tasks)

@@ -28,21 +28,40 @@ def cell_label(level: int, trained_in: str, traffic: str) -> str:
     return f"level{level}_trained_{trained_in}_in_{traffic}"
 
 
-def traffic_table_specs(level: int, stores: dict[str, PolicyStore], base: EnvConfig, episodes: int,
-                        first_seed: int = EVALUATION_SEED) -> list[tuple[str, str, Any]]:
+def traffic_table_specs(
+    level: int,
+    stores: dict[str, PolicyStore],
+    base: EnvConfig,
+    episodes: int,
+    first_seed: int = EVALUATION_SEED,
+) -> list[tuple[str, str, Any]]:
     """(trained in, evaluated in, spec) of every cell; ``stores`` maps each row (paper, sumo) to its store."""
     cells = []
     for trained_in in TRAINED_IN:
         for traffic in TRAFFICS:
             config = evaluation_env_config(level, None, dataclasses.replace(base, traffic=traffic))
-            spec = build_spec(level, cell_label(level, trained_in, traffic), config, stores[trained_in], first_seed, episodes)
+            spec = build_spec(
+                level,
+                cell_label(level, trained_in, traffic),
+                config,
+                stores[trained_in],
+                first_seed,
+                episodes,
+            )
             cells.append((trained_in, traffic, spec))
     return cells
 
 
-def run_traffic_table(level: int, stores: dict[str, PolicyStore], base: EnvConfig, episodes: int = 500,
-                      first_seed: int = EVALUATION_SEED, out: Path | None = None, backend=None,
-                      progress: bool = True) -> dict[str, Any]:
+def run_traffic_table(
+    level: int,
+    stores: dict[str, PolicyStore],
+    base: EnvConfig,
+    episodes: int = 500,
+    first_seed: int = EVALUATION_SEED,
+    out: Path | None = None,
+    backend=None,
+    progress: bool = True,
+) -> dict[str, Any]:
     """Run (or read back) the four cells; write ``<out>/traffic_table.json``."""
     from levelk_sumo.evaluation.fanout import LocalBackend
 
@@ -50,16 +69,28 @@ def run_traffic_table(level: int, stores: dict[str, PolicyStore], base: EnvConfi
     t0 = time.perf_counter()
     try:
         cells = traffic_table_specs(level, stores, base, episodes, first_seed)
-        records, computed = run_specs([spec for _, _, spec in cells], backend, out, progress, description="traffic table")
+        records, computed = run_specs(
+            [spec for _, _, spec in cells], backend, out, progress, description="traffic table"
+        )
     finally:
         backend.close()
     table = {
-        "level": level, "episodes": episodes, "first_seed": first_seed, "backend": backend.label,
-        "wall_time_s": round(time.perf_counter() - t0, 1), "cells_computed": computed,
-        "stores": {name: str(store.root) for name, store in stores.items()}, "config": identity_dict(base),
-        "cells": [{"trained_in": trained_in, "traffic": traffic,
-                   **{k: v for k, v in records[spec.name].items() if k not in ("results", "policy", "label")}}
-                  for trained_in, traffic, spec in cells],
+        "level": level,
+        "episodes": episodes,
+        "first_seed": first_seed,
+        "backend": backend.label,
+        "wall_time_s": round(time.perf_counter() - t0, 1),
+        "cells_computed": computed,
+        "stores": {name: str(store.root) for name, store in stores.items()},
+        "config": identity_dict(base),
+        "cells": [
+            {
+                "trained_in": trained_in,
+                "traffic": traffic,
+                **{k: v for k, v in records[spec.name].items() if k not in ("results", "policy", "label")},
+            }
+            for trained_in, traffic, spec in cells
+        ],
     }
     if out is not None:
         write_json(out / "traffic_table.json", table)

@@ -26,8 +26,16 @@ import numpy as np
 from levelk_sumo.config import EnvConfig
 from levelk_sumo.performance.env_runs import env_and_limit, measure_env
 
-__all__ = ["env_and_limit", "format_bench", "level5_policies", "measure_env", "measure_kernel_limit", "run_bench",
-           "training_budget", "with_mask"]
+__all__ = [
+    "env_and_limit",
+    "format_bench",
+    "level5_policies",
+    "measure_env",
+    "measure_kernel_limit",
+    "run_bench",
+    "training_budget",
+    "with_mask",
+]
 
 
 def measure_kernel_limit(config: EnvConfig, n_decisions: int, seed: int) -> dict:
@@ -50,27 +58,45 @@ def measure_kernel_limit(config: EnvConfig, n_decisions: int, seed: int) -> dict
     done = 0
     while done < steps:
         s = start.copy()
-        cars = CarArrays(s.x, s.y, s.vx, s.vy, s.heading, s.steering, env.lanes.copy(), env.target_lanes.copy())
+        cars = CarArrays(
+            s.x, s.y, s.vx, s.vy, s.heading, s.steering, env.lanes.copy(), env.target_lanes.copy()
+        )
         intruder, kept = new_yield_state(n)
         chunk = min(restart, steps - done)
         t0 = time.perf_counter()
         for k in range(chunk):
-            advance_scene(cars, idm, DriverArrays(eta, movable, draws[k], intruder, kept, env.guarded), lanes_table, params)
+            advance_scene(
+                cars,
+                idm,
+                DriverArrays(eta, movable, draws[k], intruder, kept, env.guarded),
+                lanes_table,
+                params,
+            )
         elapsed += time.perf_counter() - t0
         done += chunk
     env.close()
     return {"decisions_per_s": n_decisions / elapsed, "us_per_step": 1e6 * elapsed / steps, "n_cars": n}
 
 
-def bench_round(config: EnvConfig, level5: EnvConfig, policies: dict, n_decisions: int, seed: int,
-                sumo_traffic: bool = True) -> dict[str, Any]:
+def bench_round(
+    config: EnvConfig,
+    level5: EnvConfig,
+    policies: dict,
+    n_decisions: int,
+    seed: int,
+    sumo_traffic: bool = True,
+) -> dict[str, Any]:
     synced, limit = env_and_limit(config, n_decisions, seed)
     env = measure_env(config, n_decisions, seed=seed)  # on demand: nothing reads SUMO, so it is never started
     kernel = measure_kernel_limit(config, n_decisions, seed)
     l5 = measure_env(level5, n_decisions, seed=seed, background_policies=policies)
     masked = measure_env(with_mask(config), n_decisions, seed=seed)
-    l5_masked = measure_env(level5, n_decisions, seed=seed,
-                            background_policies={lv: dataclasses.replace(p, masked=True) for lv, p in policies.items()})
+    l5_masked = measure_env(
+        level5,
+        n_decisions,
+        seed=seed,
+        background_policies={lv: dataclasses.replace(p, masked=True) for lv, p in policies.items()},
+    )
     out = {
         "env_decisions_per_s": env["decisions_per_s"],
         "synced_decisions_per_s": synced["decisions_per_s"],
@@ -96,14 +122,17 @@ def bench_round(config: EnvConfig, level5: EnvConfig, policies: dict, n_decision
     }
     if sumo_traffic:
         sumo_env, sumo_limit = env_and_limit(dataclasses.replace(config, traffic="sumo"), n_decisions, seed)
-        out.update({
-            "sumo_env_decisions_per_s": sumo_env["decisions_per_s"],
-            "sumo_limit_decisions_per_s": n_decisions / sumo_limit["wall_s"],
-            "sumo_ratio": sumo_limit["wall_s"] / sumo_env["wall_s"],
-            "sumo_ratio_cpu": sumo_limit["cpu_s"] / sumo_env["cpu_s"],  # libsumo runs in the process: its CPU time
-            "sumo_to_paper": sumo_env["decisions_per_s"] / env["decisions_per_s"],
-            "sumo_resets": sumo_env["episodes"],
-        })
+        out.update(
+            {
+                "sumo_env_decisions_per_s": sumo_env["decisions_per_s"],
+                "sumo_limit_decisions_per_s": n_decisions / sumo_limit["wall_s"],
+                "sumo_ratio": sumo_limit["wall_s"] / sumo_env["wall_s"],
+                "sumo_ratio_cpu": sumo_limit["cpu_s"]
+                / sumo_env["cpu_s"],  # libsumo runs in the process: its CPU time
+                "sumo_to_paper": sumo_env["decisions_per_s"] / env["decisions_per_s"],
+                "sumo_resets": sumo_env["episodes"],
+            }
+        )
     return out
 
 
@@ -127,31 +156,47 @@ def level5_policies(level5: EnvConfig, store_root: str | Path | None) -> tuple[d
     return policies, shipped
 
 
-def run_bench(config: EnvConfig, n_decisions: int = 2000, rounds: int = 3, seed: int = 0, training: bool = True,
-              train_envs: int = 2, store_root: str | Path | None = None, sumo_traffic: bool = True,
-              training_rounds: int = 3) -> dict[str, Any]:
+def run_bench(
+    config: EnvConfig,
+    n_decisions: int = 2000,
+    rounds: int = 3,
+    seed: int = 0,
+    training: bool = True,
+    train_envs: int = 2,
+    store_root: str | Path | None = None,
+    sumo_traffic: bool = True,
+    training_rounds: int = 3,
+) -> dict[str, Any]:
     """Decisions/s of the level-0 env, its SUMO limit and the level-5 env (with the policies of
     ``store_root`` where it has them), of the SUMO-traffic env and its SUMO limit (unless
     ``sumo_traffic`` is False), and optionally the training throughput in env steps/s."""
     import torch
 
     from levelk_sumo.performance.sumo_limit import measure_sumo_limit
-    from levelk_sumo.training.trainer import measure_training_throughput
     from levelk_sumo.rules import curriculum_population
+    from levelk_sumo.training.trainer import measure_training_throughput
 
     torch.set_num_threads(1)  # one env per process, as in training and evaluation workers
     level5 = dataclasses.replace(config, population=curriculum_population(6))
     policies, shipped = level5_policies(level5, store_root)
-    config = dataclasses.replace(config, traffic="paper")  # the paper-traffic env; the SUMO-traffic one beside it
+    config = dataclasses.replace(
+        config, traffic="paper"
+    )  # the paper-traffic env; the SUMO-traffic one beside it
     # a short unreported round first: the first env of a process pays for numba's cache loads and
     # torch's first passes, which otherwise land in round 1's env alone and skew its ratios
     bench_round(config, level5, policies, min(100, n_decisions), seed, sumo_traffic)
-    per_round = [bench_round(config, level5, policies, n_decisions, seed, sumo_traffic) for _ in range(rounds)]
+    per_round = [
+        bench_round(config, level5, policies, n_decisions, seed, sumo_traffic) for _ in range(rounds)
+    ]
     median = {k: statistics.median(r[k] for r in per_round) for k in per_round[0]}
     n_cars = config.scene.n_cars[0]
     result: dict[str, Any] = {
-        "n_cars": n_cars, "decisions": n_decisions, "decision_period": config.decision_period,
-        "rounds": per_round, "median": median, "levels_learned_in_level5": sorted(policies),
+        "n_cars": n_cars,
+        "decisions": n_decisions,
+        "decision_period": config.decision_period,
+        "rounds": per_round,
+        "median": median,
+        "levels_learned_in_level5": sorted(policies),
         "levels_shipped_in_level5": shipped,
         "synthetic_jam": measure_sumo_limit(n_cars=n_cars, n_steps=2000, seed=seed),
         "lateral_resolution": config.sumo.lateral_resolution,
@@ -188,13 +233,21 @@ def training_budget(result: dict[str, Any], level: int = 1) -> dict[str, dict[st
     m, decisions = result["median"], result["decisions"]
     per_episode = decisions / max(1, statistics.median(r["resets"] for r in result["rounds"]))
     out = {"timesteps": config.total_timesteps, "decisions_per_episode": per_episode}
-    for name, env_rate, train_rate in (("synced", m["synced_decisions_per_s"], result["training_synced"]["steps_per_s"]),
-                                       ("now", m["env_decisions_per_s"], result["training"]["steps_per_s"])):
+    for name, env_rate, train_rate in (
+        ("synced", m["synced_decisions_per_s"], result["training_synced"]["steps_per_s"]),
+        ("now", m["env_decisions_per_s"], result["training"]["steps_per_s"]),
+    ):
         learning = config.total_timesteps / train_rate
-        evaluations = (config.total_timesteps // config.eval_every) * config.eval_episodes * per_episode / env_rate
+        evaluations = (
+            (config.total_timesteps // config.eval_every) * config.eval_episodes * per_episode / env_rate
+        )
         selection = config.ship_candidates * config.select_episodes * per_episode / (config.n_envs * env_rate)
-        out[name] = {"learning_h": learning / 3600, "evaluations_h": evaluations / 3600, "selection_h": selection / 3600,
-                     "total_h": (learning + evaluations + selection) / 3600}
+        out[name] = {
+            "learning_h": learning / 3600,
+            "evaluations_h": evaluations / 3600,
+            "selection_h": selection / 3600,
+            "total_h": (learning + evaluations + selection) / 3600,
+        }
     out["ratio"] = out["synced"]["total_h"] / out["now"]["total_h"]
     return out
 
@@ -288,19 +341,27 @@ def format_bench(result: dict[str, Any]) -> str:
         ]
         b = result.get("training_budget")
         if b:
-            rows.append(f"  a level-1 run ({b['timesteps']} steps; from these rates, {b['decisions_per_episode']:.0f} decisions "
-                        f"an episode): learning / periodic evaluations / choosing the model / all")
+            rows.append(
+                f"  a level-1 run ({b['timesteps']} steps; from these rates, {b['decisions_per_episode']:.0f} decisions "
+                f"an episode): learning / periodic evaluations / choosing the model / all"
+            )
             for name, label in (("synced", "before"), ("now", "now")):
                 r = b[name]
-                rows.append(f"    {label:>6}: {r['learning_h']:.2f} h / {60 * r['evaluations_h']:.1f} min / "
-                            f"{60 * r['selection_h']:.1f} min / {r['total_h']:.2f} h")
+                rows.append(
+                    f"    {label:>6}: {r['learning_h']:.2f} h / {60 * r['evaluations_h']:.1f} min / "
+                    f"{60 * r['selection_h']:.1f} min / {r['total_h']:.2f} h"
+                )
             rows.append(f"    the whole run {b['ratio']:.2f} x faster")
     elif "training" in result:
         t = result["training"]
-        rows.append(f"training throughput (LevelKDQN learning, {t['n_envs']} env processes, U{{10..50}} cars): "
-                    f"{t['steps_per_s']:7.1f} env steps/s over {t['steps']} steps")
+        rows.append(
+            f"training throughput (LevelKDQN learning, {t['n_envs']} env processes, U{{10..50}} cars): "
+            f"{t['steps_per_s']:7.1f} env steps/s over {t['steps']} steps"
+        )
     if "training_overlapped" in result:
         o = result["training_overlapped"]
-        rows.append(f"  with agent.overlap_updates (gradient steps while the envs step): {o['steps_per_s']:7.1f} env steps/s"
-                    f" = {o['steps_per_s'] / result['training']['steps_per_s']:.2f} x")
+        rows.append(
+            f"  with agent.overlap_updates (gradient steps while the envs step): {o['steps_per_s']:7.1f} env steps/s"
+            f" = {o['steps_per_s'] / result['training']['steps_per_s']:.2f} x"
+        )
     return "\n".join(rows)

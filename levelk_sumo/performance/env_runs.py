@@ -10,14 +10,22 @@ import numpy as np
 from levelk_sumo.config import EnvConfig
 
 
-def measure_env(config: EnvConfig, n_decisions: int, seed: int = 0, bridge_wrapper=None, background_policies=None,
-                sumo_sync: str = "on_demand") -> dict:
+def measure_env(
+    config: EnvConfig,
+    n_decisions: int,
+    seed: int = 0,
+    bridge_wrapper=None,
+    background_policies=None,
+    sumo_sync: str = "on_demand",
+) -> dict:
     """Decisions/s of the env (resets included) with seeded random ego actions, and the wall time
     (s) its safety-layer mask calls took (``mask_s``; 0 when nothing is masked).  ``sumo_sync``:
     the env's (``always``: paper traffic pushed into SUMO every step, as a window or a recording has it)."""
     from levelk_sumo.envs.merge_env import LevelKMergeEnv
 
-    env = LevelKMergeEnv(config, bridge_wrapper=bridge_wrapper, background_policies=background_policies, sumo_sync=sumo_sync)
+    env = LevelKMergeEnv(
+        config, bridge_wrapper=bridge_wrapper, background_policies=background_policies, sumo_sync=sumo_sync
+    )
     rng = np.random.default_rng(seed)
     mask_time = [0.0]
     compute_masks = env.compute_masks
@@ -44,8 +52,14 @@ def measure_env(config: EnvConfig, n_decisions: int, seed: int = 0, bridge_wrapp
         sumocfg = env.files.sumocfg
     finally:
         env.close()
-    return {"decisions_per_s": n_decisions / wall, "wall_s": wall, "cpu_s": cpu, "episodes": episodes,
-            "sumocfg": str(sumocfg), "mask_s": mask_time[0]}
+    return {
+        "decisions_per_s": n_decisions / wall,
+        "wall_s": wall,
+        "cpu_s": cpu,
+        "episodes": episodes,
+        "sumocfg": str(sumocfg),
+        "mask_s": mask_time[0],
+    }
 
 
 def env_and_limit(config: EnvConfig, n_decisions: int, seed: int, on_recorder=None) -> tuple[dict, dict]:
@@ -60,7 +74,9 @@ def env_and_limit(config: EnvConfig, n_decisions: int, seed: int, on_recorder=No
         return recorders[-1]
 
     env = measure_env(config, n_decisions, seed=seed, bridge_wrapper=record, sumo_sync="always")
-    limit = replay_sumo_work(env["sumocfg"], recorders[0].calls, seed=seed, bridge_options=recorders[0].bridge_options)
+    limit = replay_sumo_work(
+        env["sumocfg"], recorders[0].calls, seed=seed, bridge_options=recorders[0].bridge_options
+    )
     if on_recorder is not None:
         on_recorder(recorders[0])
     return env, dict(limit, sumocfg=env["sumocfg"])

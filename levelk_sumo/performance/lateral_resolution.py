@@ -48,10 +48,10 @@ def follower_stays_behind(config: EnvConfig, depth: float, ghost: bool, seconds:
     lane centre and drifts sideways at 0.5 m/s from t = 1 s until it reaches the depth, as an ego
     nosing out of its lane does (SUMO registers a car on the neighbouring lane only when it is
     inserted or changes lane, so an intrusion present at insertion would be seen anyway)."""
+    from levelk_sumo.sim.drivers import IdmArrays
     from levelk_sumo.sumo import traffic
     from levelk_sumo.sumo.bridge import SumoBridge
     from levelk_sumo.sumo.scenarios import scenario_files
-    from levelk_sumo.sim.drivers import IdmArrays
 
     files = scenario_files(config.scenario)
     template = traffic.template_attributes(files.root / f"{config.scenario}.rou.xml")
@@ -62,12 +62,23 @@ def follower_stays_behind(config: EnvConfig, depth: float, ghost: bool, seconds:
     y_border = 3.0
     lead_y = y_border + depth - veh.width / 2
     centre = 1.5
-    with SumoBridge(files.sumocfg, lateral_resolution=config.sumo.lateral_resolution, collisions=True,
-                    step_length=dt, lane_box=True) as sim:
+    with SumoBridge(
+        files.sumocfg,
+        lateral_resolution=config.sumo.lateral_resolution,
+        collisions=True,
+        step_length=dt,
+        lane_box=True,
+    ) as sim:
         sim.start(0)
         sim.reload(0, vtypes=vtypes)
-        sim.add_vehicles(["lead", "fol"], ["car", traffic.type_id_of("fol")], np.array([0, 1]), np.array([1.0, 4.0]),
-                         control=["external", "sumo"], lane_change_modes=[0, traffic.KEEP_LANE])
+        sim.add_vehicles(
+            ["lead", "fol"],
+            ["car", traffic.type_id_of("fol")],
+            np.array([0, 1]),
+            np.array([1.0, 4.0]),
+            control=["external", "sumo"],
+            lane_change_modes=[0, traffic.KEEP_LANE],
+        )
         if ghost:
             sim.add_ghosts([0])
         x = 100.0
@@ -75,11 +86,19 @@ def follower_stays_behind(config: EnvConfig, depth: float, ghost: bool, seconds:
         for k in range(int(round(seconds / dt))):
             y = min(lead_y, centre + 0.5 * max(0.0, k * dt - 1.0))
             reach = y + veh.width / 2 - y_border
-            sim.set_poses_of(np.array([0]), np.array([x]), np.array([y]), np.zeros(1), np.array([1.0]), np.array([0]))
+            sim.set_poses_of(
+                np.array([0]), np.array([x]), np.array([y]), np.zeros(1), np.array([1.0]), np.array([0])
+            )
             if ghost:
-                sim.place_ghosts(np.array([reach > 0]), np.array([1]), np.array([x - veh.length / 2]),
-                                 np.array([x + veh.length / 2]), np.array([y_border]), np.array([y_border + max(reach, 0.0)]),
-                                 np.array([1.0]))
+                sim.place_ghosts(
+                    np.array([reach > 0]),
+                    np.array([1]),
+                    np.array([x - veh.length / 2]),
+                    np.array([x + veh.length / 2]),
+                    np.array([y_border]),
+                    np.array([y_border + max(reach, 0.0)]),
+                    np.array([1.0]),
+                )
             sim.step()
             state = sim.read_state()
             if state["x"][1] > state["x"][0]:  # the follower's centre got past the intruder's
@@ -146,10 +165,16 @@ def step_cost(config: EnvConfig, episodes: int, seed: int = 0) -> dict[str, floa
             sumo, steps = sumo + clock.seconds, steps + clock.steps
     finally:
         env.close()
-    return {"sumo_step_ms": 1e3 * sumo / max(steps, 1), "env_decisions_per_s": decisions / wall, "steps": steps}
+    return {
+        "sumo_step_ms": 1e3 * sumo / max(steps, 1),
+        "env_decisions_per_s": decisions / wall,
+        "steps": steps,
+    }
 
 
-def measure(resolutions=RESOLUTIONS, episodes: int = 5, n_cars: int = 50, seed: int = 0, say=print) -> dict[str, Any]:
+def measure(
+    resolutions=RESOLUTIONS, episodes: int = 5, n_cars: int = 50, seed: int = 0, say=print
+) -> dict[str, Any]:
     """One row per resolution: sublanes per lane, the smallest seen intrusion (ghost / SUMO alone),
     and the step cost: the median over ``episodes`` interleaved rounds (one episode of every
     resolution per round, the same seed within a round)."""
@@ -157,19 +182,35 @@ def measure(resolutions=RESOLUTIONS, episodes: int = 5, n_cars: int = 50, seed: 
 
     base = load_config(EnvConfig, None, {"scene.n_cars": f"[{n_cars},{n_cars}]", "traffic": "sumo"})
     lane_width = 3.0
-    configs = [dataclasses.replace(base, sumo=dataclasses.replace(base.sumo, lateral_resolution=float(r))) for r in resolutions]
+    configs = [
+        dataclasses.replace(base, sumo=dataclasses.replace(base.sumo, lateral_resolution=float(r)))
+        for r in resolutions
+    ]
     costs = [[step_cost(config, 1, seed + k) for config in configs] for k in range(episodes)]
     rows = []
     for i, (r, config) in enumerate(zip(resolutions, configs)):
-        row = {"lateral_resolution": float(r), "sublanes_per_lane": math.ceil(round(lane_width / r, 9)),
-               "seen_with_ghost": smallest_seen_intrusion(config, ghost=True),
-               "seen_by_sumo_alone": smallest_seen_intrusion(config, ghost=False),
-               **{key: statistics.median(c[i][key] for c in costs) for key in ("sumo_step_ms", "env_decisions_per_s")},
-               "sumo_step_ms_rounds": [c[i]["sumo_step_ms"] for c in costs]}
+        row = {
+            "lateral_resolution": float(r),
+            "sublanes_per_lane": math.ceil(round(lane_width / r, 9)),
+            "seen_with_ghost": smallest_seen_intrusion(config, ghost=True),
+            "seen_by_sumo_alone": smallest_seen_intrusion(config, ghost=False),
+            **{
+                key: statistics.median(c[i][key] for c in costs)
+                for key in ("sumo_step_ms", "env_decisions_per_s")
+            },
+            "sumo_step_ms_rounds": [c[i]["sumo_step_ms"] for c in costs],
+        }
         say(format_row(row))
         rows.append(row)
-    return {"rows": rows, "episodes": episodes, "n_cars": n_cars, "seed": seed, "depth_step": DEPTH_STEP,
-            "max_depth": MAX_DEPTH, "chosen": SumoTrafficParams().lateral_resolution}
+    return {
+        "rows": rows,
+        "episodes": episodes,
+        "n_cars": n_cars,
+        "seed": seed,
+        "depth_step": DEPTH_STEP,
+        "max_depth": MAX_DEPTH,
+        "chosen": SumoTrafficParams().lateral_resolution,
+    }
 
 
 def _depth(value: float | None) -> str:
@@ -177,33 +218,47 @@ def _depth(value: float | None) -> str:
 
 
 def format_row(row: dict[str, Any]) -> str:
-    return (f"| {row['lateral_resolution']:.2f} m | {row['sublanes_per_lane']} | {_depth(row['seen_with_ghost'])} | "
-            f"{_depth(row['seen_by_sumo_alone'])} | {row['sumo_step_ms']:.2f} ms | {row['env_decisions_per_s']:.0f} |")
+    return (
+        f"| {row['lateral_resolution']:.2f} m | {row['sublanes_per_lane']} | {_depth(row['seen_with_ghost'])} | "
+        f"{_depth(row['seen_by_sumo_alone'])} | {row['sumo_step_ms']:.2f} ms | {row['env_decisions_per_s']:.0f} |"
+    )
 
 
 def markdown(result: dict[str, Any]) -> str:
     """The docs/traffic.md section: the table, the choice, the command."""
-    head = ("| lateral resolution | sublanes per lane | smallest intrusion a centred follower brakes for, with the ghost "
-            "| the same, SUMO alone | SUMO step, " + f"{result['n_cars']} cars (CPU) | env decisions per CPU second |\n"
-            "|---|---|---|---|---|---|")
+    head = (
+        "| lateral resolution | sublanes per lane | smallest intrusion a centred follower brakes for, with the ghost "
+        "| the same, SUMO alone | SUMO step, "
+        + f"{result['n_cars']} cars (CPU) | env decisions per CPU second |\n"
+        "|---|---|---|---|---|---|"
+    )
     rows = "\n".join(format_row(r) for r in result["rows"])
     chosen = next((r for r in result["rows"] if r["lateral_resolution"] == result["chosen"]), None)
     note = ""
     if chosen is not None:
         seen = chosen["seen_with_ghost"]
-        brakes = (f"for any intrusion (from the smallest tried, {seen:.2f} m)" if seen is not None and seen <= result["depth_step"]
-                  else f"for intrusions from {_depth(seen)}")
-        note = (f"\n\nThe default, `sumo.lateral_resolution: {result['chosen']}`, costs {chosen['sumo_step_ms']:.2f} ms per "
-                f"SUMO step, and with it a centred follower brakes {brakes}.")
-    return (head + "\n" + rows + note + f"\n\nIntrusions tried in steps of {result['depth_step']} m up to "
-            f"{result['max_depth']} m; step cost: the median of {result['episodes']} interleaved rounds, each one full "
-            f"episode per resolution (seeds {result['seed']} on) of an ego standing behind the blocked car, insertion steps "
-            "and resets left out; CPU time of the process libsumo runs in. "
-            "`python -m levelk_sumo.cli lateral-resolution --update-readme`.\n")
+        brakes = (
+            f"for any intrusion (from the smallest tried, {seen:.2f} m)"
+            if seen is not None and seen <= result["depth_step"]
+            else f"for intrusions from {_depth(seen)}"
+        )
+        note = (
+            f"\n\nThe default, `sumo.lateral_resolution: {result['chosen']}`, costs {chosen['sumo_step_ms']:.2f} ms per "
+            f"SUMO step, and with it a centred follower brakes {brakes}."
+        )
+    return (
+        head + "\n" + rows + note + f"\n\nIntrusions tried in steps of {result['depth_step']} m up to "
+        f"{result['max_depth']} m; step cost: the median of {result['episodes']} interleaved rounds, each one full "
+        f"episode per resolution (seeds {result['seed']} on) of an ego standing behind the blocked car, insertion steps "
+        "and resets left out; CPU time of the process libsumo runs in. "
+        "`python -m levelk_sumo.cli lateral-resolution --update-readme`.\n"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description="Measure what SUMO's lateral resolution changes (traffic: sumo).")
+    parser = argparse.ArgumentParser(
+        description="Measure what SUMO's lateral resolution changes (traffic: sumo)."
+    )
     add_arguments(parser)
     ns = parser.parse_args(argv)
     result = run(ns)
@@ -213,8 +268,15 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--resolutions", default=",".join(str(r) for r in RESOLUTIONS), help="m, comma-separated")
-    parser.add_argument("--episodes", type=int, default=5, help="rounds of the step-cost measurement (one episode per resolution each)")
+    parser.add_argument(
+        "--resolutions", default=",".join(str(r) for r in RESOLUTIONS), help="m, comma-separated"
+    )
+    parser.add_argument(
+        "--episodes",
+        type=int,
+        default=5,
+        help="rounds of the step-cost measurement (one episode per resolution each)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="also write the result here")
 

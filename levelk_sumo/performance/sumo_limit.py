@@ -19,16 +19,17 @@ from pathlib import Path
 
 import numpy as np
 
-from levelk_sumo.sumo.netbuild import MERGE_DIR
 from levelk_sumo.sumo.bridge import SumoBridge
+from levelk_sumo.sumo.netbuild import MERGE_DIR
 
 DEFAULT_SUMOCFG = MERGE_DIR / "merge.sumocfg"
 #: Simulation steps per agent decision (docs/model.md section 5: 0.5 s / 0.1 s).
 STEPS_PER_DECISION = 5
 
 
-def jam_scene(n_cars: int, seed: int = 0, spacing: float = 7.0, speed: float = 1.5,
-              x0: float = 100.0) -> dict[str, np.ndarray | list[str]]:
+def jam_scene(
+    n_cars: int, seed: int = 0, spacing: float = 7.0, speed: float = 1.5, x0: float = 100.0
+) -> dict[str, np.ndarray | list[str]]:
     """A dense two-lane jam: ``n_cars`` cars + ego + blocked car (total n_cars + 2).
 
     Cars alternate between lanes 0 (y = 1.5 m) and 1 (y = 4.5 m), ``spacing`` [m] apart
@@ -56,8 +57,13 @@ def jam_scene(n_cars: int, seed: int = 0, spacing: float = 7.0, speed: float = 1
     }
 
 
-def measure_sumo_limit(sumocfg: str | Path = DEFAULT_SUMOCFG, n_cars: int = 50, n_steps: int = 2000,
-                       seed: int = 0, set_speed: bool = True) -> dict:
+def measure_sumo_limit(
+    sumocfg: str | Path = DEFAULT_SUMOCFG,
+    n_cars: int = 50,
+    n_steps: int = 2000,
+    seed: int = 0,
+    set_speed: bool = True,
+) -> dict:
     """Time ``set_poses`` + ``step`` per step for ``n_cars`` + 2 cars over ``n_steps`` steps.
 
     Returns a dict: ``steps_per_s``, ``decisions_per_s`` (a decision = 5 steps),
@@ -133,8 +139,18 @@ class BridgeRecorder:
     (states, collisions) are not recorded: the env's use of them is its own work.
     """
 
-    RECORDED = ("clear", "reload", "add_vehicles", "set_poses", "set_poses_of", "add_ghosts", "place_ghosts", "hold",
-                "set_lane_change_mode", "step")
+    RECORDED = (
+        "clear",
+        "reload",
+        "add_vehicles",
+        "set_poses",
+        "set_poses_of",
+        "add_ghosts",
+        "place_ghosts",
+        "hold",
+        "set_lane_change_mode",
+        "step",
+    )
 
     def __init__(self, bridge: SumoBridge):
         self._bridge = bridge
@@ -144,8 +160,12 @@ class BridgeRecorder:
     def bridge_options(self) -> dict:
         """The options a fresh bridge needs to replay the calls (the sublane model, collision detection)."""
         b = self._bridge
-        return {"lateral_resolution": b.lateral_resolution, "collisions": b.detect_collisions,
-                "state_precision": b.state_precision, "lane_box": b.lane_box}
+        return {
+            "lateral_resolution": b.lateral_resolution,
+            "collisions": b.detect_collisions,
+            "state_precision": b.state_precision,
+            "lane_box": b.lane_box,
+        }
 
     def __getattr__(self, name):
         attr = getattr(self._bridge, name)
@@ -170,15 +190,21 @@ class BridgeRecorder:
         return record
 
 
-def replay_sumo_work(sumocfg: str | Path, calls: list[tuple[str, tuple, dict]], seed: int = 0,
-                     bridge_options: dict | None = None) -> dict:
+def replay_sumo_work(
+    sumocfg: str | Path,
+    calls: list[tuple[str, tuple, dict]],
+    seed: int = 0,
+    bridge_options: dict | None = None,
+) -> dict:
     """Time a fresh bridge (with ``bridge_options``) running the recorded ``calls``; returns steps/s and decisions/s.
 
     The calls before the first pose (the first episode's cars, added by the env's untimed first
     reset) are replayed untimed too.
     """
     steps = sum(name == "step" for name, _, _ in calls)
-    first = next((k for k, (name, _, _) in enumerate(calls) if name in ("set_poses", "set_poses_of")), len(calls))
+    first = next(
+        (k for k, (name, _, _) in enumerate(calls) if name in ("set_poses", "set_poses_of")), len(calls)
+    )
     with SumoBridge(sumocfg, **(bridge_options or {})) as sim:
         sim.start(seed)
         methods = {name: getattr(sim, name) for name in BridgeRecorder.RECORDED}
@@ -194,5 +220,10 @@ def replay_sumo_work(sumocfg: str | Path, calls: list[tuple[str, tuple, dict]], 
             else:
                 methods[name](*args, **kwargs)
         wall, cpu = clock() - t0, time.process_time() - c0
-    return {"steps_per_s": steps / wall, "decisions_per_s": steps / wall / STEPS_PER_DECISION, "n_steps": steps, "wall_s": wall,
-            "cpu_s": cpu}
+    return {
+        "steps_per_s": steps / wall,
+        "decisions_per_s": steps / wall / STEPS_PER_DECISION,
+        "n_steps": steps,
+        "wall_s": wall,
+        "cpu_s": cpu,
+    }

@@ -52,15 +52,28 @@ def profile_sumo_step(config: EnvConfig, n_decisions: int, seed: int = 0, rounds
         "no lane changes": (_without_lane_changes(rec.calls), options),
         "no subscriptions": (rec.calls, dict(options, subscribe=False)),
     }
-    wall = {name: min(replay_sumo_work(limit["sumocfg"], calls, seed=seed, bridge_options=opts)["wall_s"]
-                      for _ in range(rounds)) for name, (calls, opts) in variants.items()}
+    wall = {
+        name: min(
+            replay_sumo_work(limit["sumocfg"], calls, seed=seed, bridge_options=opts)["wall_s"]
+            for _ in range(rounds)
+        )
+        for name, (calls, opts) in variants.items()
+    }
     base = wall["as run"]
-    return {"wall_s": wall, "share": {name: 1.0 - wall[name] / base for name in VARIANTS[1:]},
-            "decisions": n_decisions, "lateral_resolution": config.sumo.lateral_resolution}
+    return {
+        "wall_s": wall,
+        "share": {name: 1.0 - wall[name] / base for name in VARIANTS[1:]},
+        "decisions": n_decisions,
+        "lateral_resolution": config.sumo.lateral_resolution,
+    }
 
 
 def format_sumo_step(profile: dict[str, Any]) -> list[str]:
     """The printout's lines: each part's share of SUMO's step."""
-    parts = ", ".join(f"{name.removeprefix('no ')} {100 * share:.0f} %" for name, share in profile["share"].items())
-    return [f"  SUMO's step, by replaying its calls without each part: {parts}"
-            f" (of {profile['wall_s']['as run']:.2f} s for {profile['decisions']} decisions)"]
+    parts = ", ".join(
+        f"{name.removeprefix('no ')} {100 * share:.0f} %" for name, share in profile["share"].items()
+    )
+    return [
+        f"  SUMO's step, by replaying its calls without each part: {parts}"
+        f" (of {profile['wall_s']['as run']:.2f} s for {profile['decisions']} decisions)"
+    ]

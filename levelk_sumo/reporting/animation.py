@@ -19,9 +19,9 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
@@ -39,7 +39,9 @@ MAX_FPS = 50  # GIF durations are in 1/100 s; viewers slow down shorter ones
 CAPTION_BG = np.array([32, 32, 40], dtype=np.uint8)
 CAPTION_TEXT = np.array([235, 235, 235], dtype=np.uint8)
 # every colour a frame holds: its palette (index order)
-PALETTE = np.vstack([GRASS, ROAD, MARKING, CAPTION_BG, CAPTION_TEXT, EGO_COLOUR[:3], BLOCKED_COLOUR[:3], LEVEL_COLOURS[:, :3]]).astype(np.uint8)
+PALETTE = np.vstack(
+    [GRASS, ROAD, MARKING, CAPTION_BG, CAPTION_TEXT, EGO_COLOUR[:3], BLOCKED_COLOUR[:3], LEVEL_COLOURS[:, :3]]
+).astype(np.uint8)
 
 
 @dataclass(frozen=True)
@@ -64,19 +66,27 @@ def frame_steps(n_frames: int, first: int = 0, last: int | None = None, every: i
     end = n_frames - 1
     last = end if last is None else min(int(last), end)
     if not 0 <= first <= last:
-        raise ConfigError(f"--first-step {first} .. --last-step {last} is an empty range: "
-                          f"the recording has steps 0..{end}")
+        raise ConfigError(
+            f"--first-step {first} .. --last-step {last} is an empty range: the recording has steps 0..{end}"
+        )
     return range(int(first), last + 1, int(every))
 
 
 def _pixels_per_metre(width: int, view_length: float) -> float:
     if isinstance(width, bool) or int(width) != width or width < 16 or not view_length > 0:
-        raise ConfigError(f"the GIF needs a width >= 16 px and a view length > 0 m, got {width} px, {view_length} m")
+        raise ConfigError(
+            f"the GIF needs a width >= 16 px and a view length > 0 m, got {width} px, {view_length} m"
+        )
     return width / view_length
 
 
-def frame_size(road: RoadGeometry, width: int = WIDTH, view_length: float = VIEW_LENGTH, margin: float = MARGIN,
-               caption: bool = True) -> tuple[int, int]:
+def frame_size(
+    road: RoadGeometry,
+    width: int = WIDTH,
+    view_length: float = VIEW_LENGTH,
+    margin: float = MARGIN,
+    caption: bool = True,
+) -> tuple[int, int]:
     """(width, height) [px] of the frames of a road (see the module docstring)."""
     ppm = _pixels_per_metre(width, view_length)
     road_px = int((road.y_max - road.y_min + 2 * margin) * ppm)
@@ -112,12 +122,17 @@ class _Caption:
         draw = self._draw(self.strip)
         driver = np.asarray(rec.arrays["driver"])
         levels = sorted({int(d) for d in driver if d >= 0})
-        items = [("ego", EGO_COLOUR), ("blocked", BLOCKED_COLOUR)] + [(f"L{lv}", LEVEL_COLOURS[min(lv, len(LEVEL_COLOURS) - 1)]) for lv in levels]
+        items = [("ego", EGO_COLOUR), ("blocked", BLOCKED_COLOUR)] + [
+            (f"L{lv}", LEVEL_COLOURS[min(lv, len(LEVEL_COLOURS) - 1)]) for lv in levels
+        ]
         x = 72  # after the time
         mid = CAPTION_HEIGHT // 2
         for label, colour in items:
-            draw.rectangle([x, mid - 4, x + 12, mid + 4], fill=tuple(int(c) for c in colour[:3]),
-                           outline=tuple(int(c) for c in CAPTION_TEXT) if label == "blocked" else None)
+            draw.rectangle(
+                [x, mid - 4, x + 12, mid + 4],
+                fill=tuple(int(c) for c in colour[:3]),
+                outline=tuple(int(c) for c in CAPTION_TEXT) if label == "blocked" else None,
+            )
             draw.text((x + 16, mid), label, font=self.font, fill=self.text, anchor="lm")
             x += 22 + int(draw.textlength(label, font=self.font)) + 8
         meta = rec.meta
@@ -141,8 +156,15 @@ class _Caption:
         return np.asarray(img)
 
 
-def render_frames(rec: Recording, steps: range, width: int = WIDTH, view_length: float = VIEW_LENGTH,
-                  margin: float = MARGIN, caption: bool = True, road: RoadGeometry | None = None) -> Iterator[np.ndarray]:
+def render_frames(
+    rec: Recording,
+    steps: range,
+    width: int = WIDTH,
+    view_length: float = VIEW_LENGTH,
+    margin: float = MARGIN,
+    caption: bool = True,
+    road: RoadGeometry | None = None,
+) -> Iterator[np.ndarray]:
     """(height, width, 3) uint8 RGB frames of the given recorded steps, the window following the ego."""
     road = recording_road(rec) if road is None else road
     vehicle = rec.env_config().vehicle
@@ -153,8 +175,18 @@ def render_frames(rec: Recording, steps: range, width: int = WIDTH, view_length:
     strip = _Caption(rec, width) if caption else None
     for k in steps:
         x = np.asarray(a["x"][k], dtype=float)
-        img = draw_scene(x, a["y"][k], a["heading"][k], colours, road, vehicle, centre_x=float(x[0]),
-                         view_length=span, pixels_per_metre=ppm, margin=margin)
+        img = draw_scene(
+            x,
+            a["y"][k],
+            a["heading"][k],
+            colours,
+            road,
+            vehicle,
+            centre_x=float(x[0]),
+            view_length=span,
+            pixels_per_metre=ppm,
+            margin=margin,
+        )
         yield img if strip is None else np.concatenate([strip.render(float(a["time"][k])), img], axis=0)
 
 
@@ -189,9 +221,18 @@ def check_gif_path(path: str | Path) -> Path:
     return path
 
 
-def write_gif(rec: Recording, path: str | Path, first: int = 0, last: int | None = None, every: int = 1,
-              fps: float = 10.0, width: int = WIDTH, view_length: float = VIEW_LENGTH, margin: float = MARGIN,
-              caption: bool = True) -> GifResult:
+def write_gif(
+    rec: Recording,
+    path: str | Path,
+    first: int = 0,
+    last: int | None = None,
+    every: int = 1,
+    fps: float = 10.0,
+    width: int = WIDTH,
+    view_length: float = VIEW_LENGTH,
+    margin: float = MARGIN,
+    caption: bool = True,
+) -> GifResult:
     """Write the recorded steps ``first..last`` (every ``every``-th) of ``rec`` as a looping GIF at ``fps``.
 
     A bad path, an empty range or bad options are a ConfigError naming them (nothing is written then).
@@ -205,8 +246,15 @@ def write_gif(rec: Recording, path: str | Path, first: int = 0, last: int | None
     frames = [to_palette(f) for f in render_frames(rec, steps, width, view_length, margin, caption, road)]
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        frames[0].save(tmp, format="GIF", save_all=True, append_images=frames[1:], duration=int(round(1000 / fps)),
-                       loop=0, optimize=False)
+        frames[0].save(
+            tmp,
+            format="GIF",
+            save_all=True,
+            append_images=frames[1:],
+            duration=int(round(1000 / fps)),
+            loop=0,
+            optimize=False,
+        )
         os.replace(tmp, path)
     except OSError as exc:
         raise ConfigError(f"cannot write the GIF {path} ({exc.strerror or exc})") from None

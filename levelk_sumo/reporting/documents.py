@@ -49,7 +49,9 @@ def read_section(name: str, root: Path = CHECKOUT) -> str | None:
 def replace_section(name: str, body: str, root: Path = CHECKOUT, say=print) -> Path | None:
     """Write ``body`` into section ``name`` of whichever page holds it; the page, or None if none does."""
     if root == CHECKOUT and not in_checkout():
-        raise ConfigError("--update-readme writes the repository's README.md and docs/: run it from a checkout")
+        raise ConfigError(
+            "--update-readme writes the repository's README.md and docs/: run it from a checkout"
+        )
     page = section_page(name, root)
     if page is None:
         return None

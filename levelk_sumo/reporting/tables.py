@@ -21,19 +21,30 @@ def outcome_table(summary: dict) -> str:
     where the summary has them (summaries from before the criterion render as they did)."""
     unavoidable = summary.get(UNAVOIDABLE)
     extra = (" unavoidable at spawn (95 % CI) |", "---|") if unavoidable is not None else ("", "")
-    rows = ["| outcome | rate | 95 % CI | ego standing (< 0.2 m/s) |" + extra[0], "|---|---|---|---|" + extra[1]]
+    rows = [
+        "| outcome | rate | 95 % CI | ego standing (< 0.2 m/s) |" + extra[0],
+        "|---|---|---|---|" + extra[1],
+    ]
     for name in ("success", "collision", "timeout"):
         s = summary[name]
         standing = s.get("mean_stopped_fraction")
         stood = f"{100 * standing:.0f} % of the decisions" if standing is not None and s["count"] else "–"
         row = f"| {name} | {100 * s['rate']:.1f} % | {_interval(s)} | {stood} |"
         if unavoidable is not None:
-            row += f" {100 * unavoidable['rate']:.1f} % ({_interval(unavoidable)}) |" if name == "collision" else " – |"
+            row += (
+                f" {100 * unavoidable['rate']:.1f} % ({_interval(unavoidable)}) |"
+                if name == "collision"
+                else " – |"
+            )
         rows.append(row)
-    b = summary.get("background_collisions")  # absent from results from before it was counted: the table of then
+    b = summary.get(
+        "background_collisions"
+    )  # absent from results from before it was counted: the table of then
     if b is not None:
-        rows.append(f"| two other cars touching (any outcome; {b['pairs']} pairs) | {100 * b['rate']:.1f} % | "
-                    f"{_interval(b)} | – |" + (" – |" if unavoidable is not None else ""))
+        rows.append(
+            f"| two other cars touching (any outcome; {b['pairs']} pairs) | {100 * b['rate']:.1f} % | "
+            f"{_interval(b)} | – |" + (" – |" if unavoidable is not None else "")
+        )
     return "\n".join(rows)
 
 
@@ -50,8 +61,11 @@ def counts_background_collisions(matrix: dict[str, Any]) -> bool:
 
 def matrix_legend(matrix: dict[str, Any]) -> str:
     """What a cell of :func:`markdown_table` shows."""
-    legend = ("success / collision (of which unavoidable at spawn) / time-out" if has_unavoidable(matrix)
-              else "success / collision / time-out")
+    legend = (
+        "success / collision (of which unavoidable at spawn) / time-out"
+        if has_unavoidable(matrix)
+        else "success / collision / time-out"
+    )
     if counts_background_collisions(matrix):
         legend += "; in brackets: episodes with two other cars touching"
     return legend
@@ -82,14 +96,18 @@ def markdown_table(matrix: dict[str, Any]) -> str:
 def wall_note(matrix: dict[str, Any]) -> str:
     """The run's wall time, what it computed, and the 1 -> 2 worker speed-up if it was measured."""
     computed, total = len(matrix["cells_computed"]), len(matrix["cells"])
-    note = (f"{matrix['wall_time_s'] / 60:.1f} min wall time ({matrix['backend']}) for {computed} of {total} cells "
-            f"({matrix['episodes_run']} episodes; {matrix['worker_time_s'] / 60:.0f} worker-minutes in all cells)")
+    note = (
+        f"{matrix['wall_time_s'] / 60:.1f} min wall time ({matrix['backend']}) for {computed} of {total} cells "
+        f"({matrix['episodes_run']} episodes; {matrix['worker_time_s'] / 60:.0f} worker-minutes in all cells)"
+    )
     if computed < total:
         note += f"; {total - computed} cell(s) were read back from an earlier run"
     s = matrix.get("speedup")
     if s:
-        note += (f".  Speed-up from 1 to 2 worker processes on cell {s['cell']} ({s['episodes']} episodes, warm workers): "
-                 f"{s['wall_1_s']:.1f} s -> {s['wall_2_s']:.1f} s = {s['speedup']:.2f}x")
+        note += (
+            f".  Speed-up from 1 to 2 worker processes on cell {s['cell']} ({s['episodes']} episodes, warm workers): "
+            f"{s['wall_1_s']:.1f} s -> {s['wall_2_s']:.1f} s = {s['speedup']:.2f}x"
+        )
     return note + "."
 
 
@@ -108,12 +126,14 @@ def figure_link(name: str, page_dir: str = RESULTS_PAGE_DIR) -> str:
 def readme_body(matrix: dict[str, Any], command: str, page_dir: str = RESULTS_PAGE_DIR) -> str:
     """The ``matrix`` section: the table, its seeds, the run's wall time and the figures, linked
     relative to the page's folder ``page_dir`` (default: docs/, where docs/results.md holds it)."""
-    return (markdown_table(matrix) + f"\n\nEach cell: {matrix_legend(matrix)} rate (%) over "
-            f"{matrix['episodes']} episodes (95 % Wilson intervals in `results/matrix/matrix.csv`); "
-            f"{matrix['config']['scene']['n_cars'][0]} cars; episode i of cell (p, e) has seed "
-            f"{matrix['base_seed']} + 1000000 p + 100000 e + i.\n\n`{command}` on this machine: {wall_note(matrix)}\n\n"
-            f"![evaluation matrix]({figure_link('matrix.png', page_dir)})\n\n"
-            f"![training curves]({figure_link('training_curves.png', page_dir)})\n")
+    return (
+        markdown_table(matrix) + f"\n\nEach cell: {matrix_legend(matrix)} rate (%) over "
+        f"{matrix['episodes']} episodes (95 % Wilson intervals in `results/matrix/matrix.csv`); "
+        f"{matrix['config']['scene']['n_cars'][0]} cars; episode i of cell (p, e) has seed "
+        f"{matrix['base_seed']} + 1000000 p + 100000 e + i.\n\n`{command}` on this machine: {wall_note(matrix)}\n\n"
+        f"![evaluation matrix]({figure_link('matrix.png', page_dir)})\n\n"
+        f"![training curves]({figure_link('training_curves.png', page_dir)})\n"
+    )
 
 
 def claims_table(claims: list[Claim]) -> str:
@@ -122,13 +142,22 @@ def claims_table(claims: list[Claim]) -> str:
     return "\n".join(rows)
 
 
-def claims_readme_body(matrix_file: Path, store_root: Path | None, footer: str, with_matrix: bool = False,
-                       figure: str | None = None) -> str:
+def claims_readme_body(
+    matrix_file: Path,
+    store_root: Path | None,
+    footer: str,
+    with_matrix: bool = False,
+    figure: str | None = None,
+) -> str:
     """The README section: the matrix table if asked (success / collision / time-out %) and its
     figure (``figure``: the link of its ``matrix.png``, relative to the page), the claims, then
     ``footer`` (which files, which command)."""
     matrix, own = read_claim_results(matrix_file, store_root)
-    table = markdown_table(matrix) + f"\n\n({matrix_legend(matrix)} % per cell)\n\n" if with_matrix and matrix else ""
+    table = (
+        markdown_table(matrix) + f"\n\n({matrix_legend(matrix)} % per cell)\n\n"
+        if with_matrix and matrix
+        else ""
+    )
     if table and figure:
         table += f"![evaluation matrix]({figure})\n\n"
     return f"{table}{claims_table(check_claims(matrix, own))}\n\n{footer}\n"
@@ -136,7 +165,11 @@ def claims_readme_body(matrix_file: Path, store_root: Path | None, footer: str, 
 
 def headroom_table(result: dict) -> str:
     """Markdown table of a ``headroom`` result: the policy's successes and each kind of failure."""
-    rows = ["| episodes of the policy | count |", "|---|---|", f"| success | {round(result['success'] * result['episodes'])} |"]
+    rows = [
+        "| episodes of the policy | count |",
+        "|---|---|",
+        f"| success | {round(result['success'] * result['episodes'])} |",
+    ]
     rows += [f"| {name} | {count} |" for name, count in result["failures"].items()]
     return "\n".join(rows)
 
@@ -147,12 +180,16 @@ def format_across_seeds(across: dict[str, Any]) -> str:
     for name in OUTCOMES + ((UNAVOIDABLE,) if UNAVOIDABLE in across else ()):
         o = across[name]
         seeds = ", ".join(f"{s}: {100 * r:.1f}" for s, r in o["per_seed"].items())
-        lines.append(f"{name:>9}: {100 * o['mean']:5.1f} %  (95 % CI {100 * o['ci95'][0]:.1f}-{100 * o['ci95'][1]:.1f} %, "
-                     f"IQM {100 * o['iqm']:.1f} %; per seed {seeds})")
+        lines.append(
+            f"{name:>9}: {100 * o['mean']:5.1f} %  (95 % CI {100 * o['ci95'][0]:.1f}-{100 * o['ci95'][1]:.1f} %, "
+            f"IQM {100 * o['iqm']:.1f} %; per seed {seeds})"
+        )
     b = across.get("background_collisions")
     if b is not None:
-        lines.append(f"background collisions (two other cars touching): in {100 * b['mean']:.1f} % of the episodes "
-                     f"(95 % CI {100 * b['ci95'][0]:.1f}-{100 * b['ci95'][1]:.1f} %)")
+        lines.append(
+            f"background collisions (two other cars touching): in {100 * b['mean']:.1f} % of the episodes "
+            f"(95 % CI {100 * b['ci95'][0]:.1f}-{100 * b['ci95'][1]:.1f} %)"
+        )
     return "\n".join(lines)
 
 
@@ -161,31 +198,54 @@ def seeds_table(folder: Path) -> str:
     import json
 
     found = [json.loads(path.read_text()) for path in sorted(folder.glob("level*.json"))]
-    spawn = bool(found) and all(UNAVOIDABLE in a for a in found)  # files from before the criterion: without the column
-    rows = ["| level | training seeds | success (95 % CI) | collision (95 % CI) |"
-            + (" unavoidable at spawn (95 % CI) |" if spawn else "") + " time-out (95 % CI) | success per seed | "
-            "training per seed (min) |", "|---|---|---|---|---|---|---|" + ("---|" if spawn else "")]
+    spawn = bool(found) and all(
+        UNAVOIDABLE in a for a in found
+    )  # files from before the criterion: without the column
+    rows = [
+        "| level | training seeds | success (95 % CI) | collision (95 % CI) |"
+        + (" unavoidable at spawn (95 % CI) |" if spawn else "")
+        + " time-out (95 % CI) | success per seed | "
+        "training per seed (min) |",
+        "|---|---|---|---|---|---|---|" + ("---|" if spawn else ""),
+    ]
     for a in found:
-        cell = lambda o: f"{100 * a[o]['mean']:.1f} % ({100 * a[o]['ci95'][0]:.1f}–{100 * a[o]['ci95'][1]:.1f})"  # noqa: E731
+
+        def cell(o, a=a):
+            return f"{100 * a[o]['mean']:.1f} % ({100 * a[o]['ci95'][0]:.1f}–{100 * a[o]['ci95'][1]:.1f})"
+
         per_seed = ", ".join(f"{100 * r:.1f}" for r in a["success"]["per_seed"].values())
-        walls = ", ".join("–" if w is None else f"{w / 60:.0f}" for w in a.get("training_wall_time_s", {}).values()) or "–"
-        rows.append(f"| {a['level']} | {', '.join(map(str, a['seeds']))} | {cell('success')} | {cell('collision')} | "
-                    + (f"{cell(UNAVOIDABLE)} | " if spawn else "") + f"{cell('timeout')} | {per_seed} | {walls} |")
+        walls = (
+            ", ".join(
+                "–" if w is None else f"{w / 60:.0f}" for w in a.get("training_wall_time_s", {}).values()
+            )
+            or "–"
+        )
+        rows.append(
+            f"| {a['level']} | {', '.join(map(str, a['seeds']))} | {cell('success')} | {cell('collision')} | "
+            + (f"{cell(UNAVOIDABLE)} | " if spawn else "")
+            + f"{cell('timeout')} | {per_seed} | {walls} |"
+        )
     return "\n".join(rows) + (
         "\n\nMean over training seeds; 95 % stratified bootstrap intervals over seeds and episodes "
-        f"({len(rows) - 2} level(s); `make evaluate-level LEVEL=k ARGS=\"--seeds all\"`).\n")
+        f'({len(rows) - 2} level(s); `make evaluate-level LEVEL=k ARGS="--seeds all"`).\n'
+    )
 
 
 def improvement_table(matrix: dict[str, Any]) -> str:
     """P(success of level a > level b) over training seeds and environments, with its 95 % CI, and each row's IQM."""
     rows = ["| comparison | P(improvement) | 95 % CI |", "|---|---|---|"]
     for c in matrix.get("probability_of_improvement", []):
-        rows.append(f"| level {c['better']} over level {c['than']} | {c['probability']:.2f} | "
-                    f"{c['ci95'][0]:.2f}–{c['ci95'][1]:.2f} |")
+        rows.append(
+            f"| level {c['better']} over level {c['than']} | {c['probability']:.2f} | "
+            f"{c['ci95'][0]:.2f}–{c['ci95'][1]:.2f} |"
+        )
     iqm = matrix.get("row_success_iqm", {})
     if iqm:
         rows += ["", "| policy level | success IQM over seeds x environments (95 % CI) |", "|---|---|"]
-        rows += [f"| {p} | {100 * v['iqm']:.1f} % ({100 * v['ci95'][0]:.1f}–{100 * v['ci95'][1]:.1f}) |" for p, v in iqm.items()]
+        rows += [
+            f"| {p} | {100 * v['iqm']:.1f} % ({100 * v['ci95'][0]:.1f}–{100 * v['ci95'][1]:.1f}) |"
+            for p, v in iqm.items()
+        ]
     return "\n".join(rows)
 
 
@@ -195,19 +255,24 @@ def seeds_compute_note(matrix: dict[str, Any]) -> str:
     computed = len(matrix["cells_computed"])
     note = f"{matrix['worker_time_s'] / 60:.0f} worker-minutes in all {cells} cells of the {len(matrix['training_seeds'])} seeds"
     if computed < cells:
-        note += (f"; this run computed {computed} of them in {matrix['wall_time_s'] / 60:.1f} min of wall time, the rest were "
-                 "read back from earlier runs")
+        note += (
+            f"; this run computed {computed} of them in {matrix['wall_time_s'] / 60:.1f} min of wall time, the rest were "
+            "read back from earlier runs"
+        )
     return note
 
 
 def seeds_matrix_body(matrix: dict[str, Any], command: str) -> str:
     """The docs section of the across-seed matrix: its table, the comparisons, how it was made."""
-    return (markdown_table(matrix) + f"\n\nEach cell: {matrix_legend(matrix)} rate (%), the mean over training seeds "
-            f"{matrix['training_seeds']}, {matrix['episodes']} episodes per seed (the same episodes for every seed); "
-            "95 % stratified bootstrap intervals over seeds and episodes in `results/matrix_seeds/matrix_seeds.json` and "
-            "the figure.\n\n" + improvement_table(matrix) + f"\n\n`{command}`: {seeds_compute_note(matrix)}.\n\n"
-            "![across-seed matrix](matrix_seeds.png)\n\n"
-            "![training curves over seeds](training_curves_seeds.png)\n")
+    return (
+        markdown_table(matrix)
+        + f"\n\nEach cell: {matrix_legend(matrix)} rate (%), the mean over training seeds "
+        f"{matrix['training_seeds']}, {matrix['episodes']} episodes per seed (the same episodes for every seed); "
+        "95 % stratified bootstrap intervals over seeds and episodes in `results/matrix_seeds/matrix_seeds.json` and "
+        "the figure.\n\n" + improvement_table(matrix) + f"\n\n`{command}`: {seeds_compute_note(matrix)}.\n\n"
+        "![across-seed matrix](matrix_seeds.png)\n\n"
+        "![training curves over seeds](training_curves_seeds.png)\n"
+    )
 
 
 def _rate(s: dict[str, Any]) -> str:
@@ -242,10 +307,13 @@ def traffic_table_body(table: dict[str, Any], command: str, source: str) -> str:
     """The docs/traffic.md section of the 2 x 2 table: the table, its episodes, where it came from."""
     first, n = table["first_seed"], table["episodes"]
     worker_minutes = sum(c.get("worker_time_s", 0.0) for c in table["cells"]) / 60
-    return (traffic_table(table) + f"\n\nEach cell: {n} episodes (seeds {first}..{first + n - 1}, the same in every cell), "
-            f"{table['config']['scene']['n_cars'][0]} cars of level 0, 95 % Wilson intervals; stores "
-            + ", ".join(f"{name} traffic `{shown_path(root)}`" for name, root in table["stores"].items())
-            + f"; `{source}`, written by `{command}` ({worker_minutes:.0f} worker-minutes over the four cells).\n")
+    return (
+        traffic_table(table)
+        + f"\n\nEach cell: {n} episodes (seeds {first}..{first + n - 1}, the same in every cell), "
+        f"{table['config']['scene']['n_cars'][0]} cars of level 0, 95 % Wilson intervals; stores "
+        + ", ".join(f"{name} traffic `{shown_path(root)}`" for name, root in table["stores"].items())
+        + f"; `{source}`, written by `{command}` ({worker_minutes:.0f} worker-minutes over the four cells).\n"
+    )
 
 
 def safety_tables(comparison: dict[str, Any]) -> str:
@@ -253,14 +321,24 @@ def safety_tables(comparison: dict[str, Any]) -> str:
     pooled over the environments, then environment by environment, each rate with its 95 % interval."""
     from levelk_sumo.evaluation.safety import BACKGROUND, COLUMNS, VARIANTS
 
-    heads = {"success": "success", "collision": "collision", UNAVOIDABLE: "unavoidable at spawn", "timeout": "time-out",
-             BACKGROUND: "background collisions"}
+    heads = {
+        "success": "success",
+        "collision": "collision",
+        UNAVOIDABLE: "unavoidable at spawn",
+        "timeout": "time-out",
+        BACKGROUND: "background collisions",
+    }
     parts = []
     for level, rows in comparison["by_level"].items():
-        columns = COLUMNS + ((BACKGROUND,) if BACKGROUND in rows["pooled"]["masked"] else ())  # older matrices lack it
-        lines = [f"**Level {level}**", "",
-                 "| environment | variant | " + " | ".join(f"{heads[c]} (95 % CI)" for c in columns) + " |",
-                 "|---|---|" + "---|" * len(columns)]
+        columns = COLUMNS + (
+            (BACKGROUND,) if BACKGROUND in rows["pooled"]["masked"] else ()
+        )  # older matrices lack it
+        lines = [
+            f"**Level {level}**",
+            "",
+            "| environment | variant | " + " | ".join(f"{heads[c]} (95 % CI)" for c in columns) + " |",
+            "|---|---|" + "---|" * len(columns),
+        ]
         for env, variants in rows.items():
             where = f"all {len(comparison['columns'])} (pooled)" if env == "pooled" else env
             for k, v in enumerate(VARIANTS):
@@ -277,11 +355,18 @@ def own_population_table(comparison: dict[str, Any]) -> str:
     interval, the paired success difference, and the two verdicts."""
     from levelk_sumo.evaluation.safety import AVOIDABLE, OWN_COLUMNS, VARIANTS
 
-    heads = {"success": "success", "collision": "collision", UNAVOIDABLE: "unavoidable at spawn",
-             AVOIDABLE: "collision, spawn apart", "timeout": "time-out"}
+    heads = {
+        "success": "success",
+        "collision": "collision",
+        UNAVOIDABLE: "unavoidable at spawn",
+        AVOIDABLE: "collision, spawn apart",
+        "timeout": "time-out",
+    }
     target = 100 * comparison["avoidable_target"]
-    lines = ["| level | variant | " + " | ".join(f"{heads[c]} (95 % CI)" for c in OWN_COLUMNS) + " |",
-             "|---|---|" + "---|" * len(OWN_COLUMNS)]
+    lines = [
+        "| level | variant | " + " | ".join(f"{heads[c]} (95 % CI)" for c in OWN_COLUMNS) + " |",
+        "|---|---|" + "---|" * len(OWN_COLUMNS),
+    ]
     verdicts = []
     for level, entry in comparison["by_level"].items():
         for k, v in enumerate(VARIANTS):
@@ -294,7 +379,8 @@ def own_population_table(comparison: dict[str, Any]) -> str:
             f"{100 * entry['masked'][AVOIDABLE]['rate']:.1f} % masked, "
             f"{'under' if entry['avoidable_under_target'] else 'not under'} {target:.0f} %; success masked minus unmasked "
             f"{100 * d['mean']:+.1f} points (paired over the same episodes, 95 % CI {100 * d['ci95'][0]:+.1f} to "
-            f"{100 * d['ci95'][1]:+.1f}): {'no lower' if entry['success_no_lower'] else 'lower'}.")
+            f"{100 * d['ci95'][1]:+.1f}): {'no lower' if entry['success_no_lower'] else 'lower'}."
+        )
     return "\n".join(lines) + "\n\n" + "\n".join(verdicts)
 
 
@@ -314,16 +400,24 @@ def collision_causes_table(report: dict[str, Any]) -> str:
     notes = []
     for level, entry in report["by_level"].items():
         for k, (cause, c) in enumerate(entry["causes"].items()):
-            lines.append(f"| {level if k == 0 else ''} | {CAUSE_HEADS.get(cause, cause)} | {c['count']} | "
-                         f"{100 * c['rate']:.1f} % ({_interval(c)}) |")
+            lines.append(
+                f"| {level if k == 0 else ''} | {CAUSE_HEADS.get(cause, cause)} | {c['count']} | "
+                f"{100 * c['rate']:.1f} % ({_interval(c)}) |"
+            )
         total = sum(c["count"] for c in entry["causes"].values())
         partners = ", ".join(f"{name} {count}" for name, count in sorted(entry["partners"].items()))
         later = entry["beyond_the_horizon_contact_after_s"]
-        notes.append(f"- Level {level}: {total} collisions in {entry['episodes']} episodes "
-                     f"({', '.join(f'{o} {n}' for o, n in sorted(entry['outcomes'].items()))}). Cars touched, spawn "
-                     f"collisions apart: {partners or 'none'}; {entry['partner_behind']} of them were behind the ego "
-                     f"at the last safe decision." + (f" Beyond the horizon, the plan's contact came after "
-                                                      f"{', '.join(f'{t:g}' for t in later)} s." if later else ""))
+        notes.append(
+            f"- Level {level}: {total} collisions in {entry['episodes']} episodes "
+            f"({', '.join(f'{o} {n}' for o, n in sorted(entry['outcomes'].items()))}). Cars touched, spawn "
+            f"collisions apart: {partners or 'none'}; {entry['partner_behind']} of them were behind the ego "
+            f"at the last safe decision."
+            + (
+                f" Beyond the horizon, the plan's contact came after {', '.join(f'{t:g}' for t in later)} s."
+                if later
+                else ""
+            )
+        )
     return "\n".join(lines) + "\n\n" + "\n".join(notes)
 
 
@@ -337,31 +431,51 @@ def contact_causes_table(report: dict[str, Any]) -> str:
     other cars touching, and those with a contact of each cause (each with its share of the row's
     episodes); for a matrix a totals row over the cells with causes.  Below it the pairs of each cause,
     the cells computed before causes were recorded, and SUMO's cross-check where the rows have it."""
-    from levelk_sumo.sim.contacts import CAUSE_LABELS  # here: the sim package loads numba, which --help does without
+    from levelk_sumo.sim.contacts import (
+        CAUSE_LABELS,  # here: the sim package loads numba, which --help does without
+    )
 
     rows, totals = report["rows"], report["totals"]
     causes = list(totals["causes"])
-    lines = ["| policy level | env level | episodes | any contact | " + " | ".join(CAUSE_LABELS.get(c, c) for c in causes) + " |",
-             "|---|---|---|---|" + "---|" * len(causes)]
+    lines = [
+        "| policy level | env level | episodes | any contact | "
+        + " | ".join(CAUSE_LABELS.get(c, c) for c in causes)
+        + " |",
+        "|---|---|---|---|" + "---|" * len(causes),
+    ]
     for r in rows:
         n = r["episodes"]
         seen = _count(r["any"]["episodes"], n) if r["any"] is not None else "–"
-        per_cause = [_count(r["causes"][c]["episodes"], n) if r["causes"] is not None and c in r["causes"] else "–" for c in causes]
+        per_cause = [
+            _count(r["causes"][c]["episodes"], n) if r["causes"] is not None and c in r["causes"] else "–"
+            for c in causes
+        ]
         lines.append(f"| {r['policy']} | {r['env']} | {n} | {seen} | " + " | ".join(per_cause) + " |")
     n = totals["episodes"]
     if report["kind"] == "matrix":
         seen = _count(totals["any"]["episodes"], n) if "any" in totals else "–"
         counted = "all" if not report["without_causes"] else f"{totals['cells']} cells"
-        lines.append(f"| **{counted}** | | {n} | {seen} | " + " | ".join(_count(totals["causes"][c]["episodes"], n) for c in causes) + " |")
-    notes = [f"Episodes with at least one contact of two other cars (any contact) and with one of each cause (a pair's cause "
-             f"is decided at its first touch, by the rules of `levelk_sumo/sim/contacts.py`); pairs in all: "
-             + ", ".join(f"{CAUSE_LABELS.get(c, c)} {totals['causes'][c]['pairs']}" for c in causes) + "."]
+        lines.append(
+            f"| **{counted}** | | {n} | {seen} | "
+            + " | ".join(_count(totals["causes"][c]["episodes"], n) for c in causes)
+            + " |"
+        )
+    notes = [
+        "Episodes with at least one contact of two other cars (any contact) and with one of each cause (a pair's cause "
+        "is decided at its first touch, by the rules of `levelk_sumo/sim/contacts.py`); pairs in all: "
+        + ", ".join(f"{CAUSE_LABELS.get(c, c)} {totals['causes'][c]['pairs']}" for c in causes)
+        + "."
+    ]
     if report["without_causes"]:
-        notes.append(f"Computed before the causes of background contacts were recorded (no causes; left out of the totals): "
-                     f"{', '.join(report['without_causes'])}.")
+        notes.append(
+            f"Computed before the causes of background contacts were recorded (no causes; left out of the totals): "
+            f"{', '.join(report['without_causes'])}."
+        )
     x = totals.get("sumo_cross_check")
     if x is not None:
-        notes.append(f"SUMO's collision reports beside the footprints: {x['pairs']} pairs reported, {x['sumo_only']} by SUMO only, "
-                     f"{x['footprint_only']} by the footprints only ({x['episodes_with_disagreement']} episodes disagree); "
-                     f"SUMO reported the ego in {x['ego_reported']} episodes ({x['ego_disagreements']} unlike their outcome).")
+        notes.append(
+            f"SUMO's collision reports beside the footprints: {x['pairs']} pairs reported, {x['sumo_only']} by SUMO only, "
+            f"{x['footprint_only']} by the footprints only ({x['episodes_with_disagreement']} episodes disagree); "
+            f"SUMO reported the ego in {x['ego_reported']} episodes ({x['ego_disagreements']} unlike their outcome)."
+        )
     return "\n".join(lines) + "\n\n" + "\n\n".join(notes)

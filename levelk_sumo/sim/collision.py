@@ -7,7 +7,9 @@ import numpy as np
 from levelk_sumo.sim.kernels import njit  # numba's, with the first-run compilation notice
 
 
-def rectangle_corners(x: np.ndarray, y: np.ndarray, heading: np.ndarray, length: float, width: float) -> np.ndarray:
+def rectangle_corners(
+    x: np.ndarray, y: np.ndarray, heading: np.ndarray, length: float, width: float
+) -> np.ndarray:
     """Corners (..., 4, 2) of cars centred at (x, y) with the given heading (rad), length and width (m)."""
     c, s = np.cos(heading), np.sin(heading)
     hl, hw = 0.5 * length, 0.5 * width
@@ -63,12 +65,16 @@ def collisions_with(index, x, y, heading, length, width):
     """Indices of the cars whose footprint overlaps car ``index``'s."""
     hits = []
     for j in range(x.shape[0]):
-        if j != index and boxes_overlap(x[index], y[index], heading[index], x[j], y[j], heading[j], length, width):
+        if j != index and boxes_overlap(
+            x[index], y[index], heading[index], x[j], y[j], heading[j], length, width
+        ):
             hits.append(j)
     return np.array(hits, dtype=np.int64)
 
 
-def overlapping_pairs(x: np.ndarray, y: np.ndarray, heading: np.ndarray, length: float, width: float) -> np.ndarray:
+def overlapping_pairs(
+    x: np.ndarray, y: np.ndarray, heading: np.ndarray, length: float, width: float
+) -> np.ndarray:
     """All pairs (k, 2) with i < j whose footprints overlap."""
     reach = np.hypot(length, width)
     i, j = np.triu_indices(len(x), k=1)

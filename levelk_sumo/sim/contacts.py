@@ -33,8 +33,16 @@ CAUSE_LABELS = {
 }
 
 
-def contact_cause(i: int, j: int, before: tuple[np.ndarray, ...], after: tuple[np.ndarray, ...], length: float,
-                  width: float, first_step: bool, footprints_touch: bool = True) -> str:
+def contact_cause(
+    i: int,
+    j: int,
+    before: tuple[np.ndarray, ...],
+    after: tuple[np.ndarray, ...],
+    length: float,
+    width: float,
+    first_step: bool,
+    footprints_touch: bool = True,
+) -> str:
     """The cause (one of :data:`CAUSES`) of the first contact of cars ``i`` and ``j``.
 
     ``before`` and ``after``: ``(x, y, heading)`` arrays (m, m, rad) of every car at the start and at

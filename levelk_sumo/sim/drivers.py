@@ -44,7 +44,7 @@ class IdmArrays:
 
     FIELDS = ("v_des", "time_headway", "s_min", "a_max", "d_cmf", "delta")
 
-    def take(self, idx: np.ndarray) -> "IdmArrays":
+    def take(self, idx: np.ndarray) -> IdmArrays:
         return IdmArrays(*(getattr(self, f)[idx] for f in self.FIELDS))
 
     def as_tuple(self) -> IdmTuple:
@@ -73,16 +73,32 @@ def idm_scalar(v, v_des, time_headway, s_min, a_max, d_cmf, delta, gap, v_leader
 def _idm_many(v, v_des, time_headway, s_min, a_max, d_cmf, delta, gap, v_leader, has_leader):
     out = np.empty(v.shape[0])
     for i in range(v.shape[0]):
-        out[i] = idm_scalar(v[i], v_des[i], time_headway[i], s_min[i], a_max[i], d_cmf[i], delta[i], gap[i], v_leader[i], has_leader[i])
+        out[i] = idm_scalar(
+            v[i],
+            v_des[i],
+            time_headway[i],
+            s_min[i],
+            a_max[i],
+            d_cmf[i],
+            delta[i],
+            gap[i],
+            v_leader[i],
+            has_leader[i],
+        )
     return out
 
 
-def idm_accel(v: np.ndarray, params: IdmArrays, gap: np.ndarray, v_leader: np.ndarray, has_leader: np.ndarray) -> np.ndarray:
+def idm_accel(
+    v: np.ndarray, params: IdmArrays, gap: np.ndarray, v_leader: np.ndarray, has_leader: np.ndarray
+) -> np.ndarray:
     """IDM acceleration of every car (m/s^2); see :func:`idm_scalar`."""
     n = len(v)
     arr = lambda a: np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=np.float64), n))  # noqa: E731
     return _idm_many(
-        arr(v), *(arr(p) for p in params.as_tuple()), arr(gap), arr(v_leader),
+        arr(v),
+        *(arr(p) for p in params.as_tuple()),
+        arr(gap),
+        arr(v_leader),
         np.ascontiguousarray(np.broadcast_to(np.asarray(has_leader, dtype=np.bool_), n)),
     )
 
@@ -113,7 +129,9 @@ def lane_neighbours(x, lanes, i, lane, skip):
 
 
 @njit(cache=True)
-def leader_candidates(x, y, heading, lanes, target_lanes, lane_low, lane_high, eta_percept, length, width, bodies=False):
+def leader_candidates(
+    x, y, heading, lanes, target_lanes, lane_low, lane_high, eta_percept, length, width, bodies=False
+):
     """(lane leader, intruder) of each car (NO_CAR if none).
 
     Lane leader: the nearest car ahead (larger x) in the same lane (by centre) or in the lane
@@ -151,7 +169,9 @@ def leader_candidates(x, y, heading, lanes, target_lanes, lane_low, lane_high, e
                     continue
                 if intrusion > eta_percept[i]:
                     best_intruder, intruder[i] = dx, j
-        if best_intruder > best:  # a nearer lane leader came later in the scan (ties: the intruder's index is lower)
+        if (
+            best_intruder > best
+        ):  # a nearer lane leader came later in the scan (ties: the intruder's index is lower)
             intruder[i] = NO_CAR
     return leader, intruder
 
@@ -167,7 +187,9 @@ def pick_leaders(lane_leader, intruder, yields):
 
 
 @njit(cache=True)
-def cooperative_leaders(x, y, heading, lanes, target_lanes, lane_low, lane_high, eta_percept, yields, length, width):
+def cooperative_leaders(
+    x, y, heading, lanes, target_lanes, lane_low, lane_high, eta_percept, yields, length, width
+):
     """Leader of each car under the cooperative IDM (NO_CAR if none).
 
     The nearest car ahead that is a lane leader or, if ``yields[i]`` (car i's yield decision
@@ -193,7 +215,9 @@ def _idm_of(k, v, v_des, th, s0, am, dc, de, gap, v_leader, has_leader):
 
 
 @njit(cache=True)
-def _mobil(x, vx, lanes, n_lanes, v_des, th, s0, am, dc, de, length, politeness, safe_braking, threshold, deciders):
+def _mobil(
+    x, vx, lanes, n_lanes, v_des, th, s0, am, dc, de, length, politeness, safe_braking, threshold, deciders
+):
     n = x.shape[0]
     target = lanes.copy()
     for i in range(n):
@@ -201,13 +225,35 @@ def _mobil(x, vx, lanes, n_lanes, v_des, th, s0, am, dc, de, length, politeness,
             continue
         lane = lanes[i]
         ol, of = lane_neighbours(x, lanes, i, lane, i)
-        a_self_old = _idm_of(i, vx, v_des, th, s0, am, dc, de,
-                             x[ol] - x[i] - length if ol != NO_CAR else np.inf, vx[ol] if ol != NO_CAR else 0.0, ol != NO_CAR)
+        a_self_old = _idm_of(
+            i,
+            vx,
+            v_des,
+            th,
+            s0,
+            am,
+            dc,
+            de,
+            x[ol] - x[i] - length if ol != NO_CAR else np.inf,
+            vx[ol] if ol != NO_CAR else 0.0,
+            ol != NO_CAR,
+        )
         of_gain = 0.0
         if of != NO_CAR:  # old follower: behind me now, behind my old leader after I leave
             a_of_old = _idm_of(of, vx, v_des, th, s0, am, dc, de, x[i] - x[of] - length, vx[i], True)
-            a_of_new = _idm_of(of, vx, v_des, th, s0, am, dc, de,
-                               x[ol] - x[of] - length if ol != NO_CAR else np.inf, vx[ol] if ol != NO_CAR else 0.0, ol != NO_CAR)
+            a_of_new = _idm_of(
+                of,
+                vx,
+                v_des,
+                th,
+                s0,
+                am,
+                dc,
+                de,
+                x[ol] - x[of] - length if ol != NO_CAR else np.inf,
+                vx[ol] if ol != NO_CAR else 0.0,
+                ol != NO_CAR,
+            )
             of_gain = a_of_new - a_of_old
         best = -np.inf
         for cand in (lane - 1, lane + 1):
@@ -217,7 +263,9 @@ def _mobil(x, vx, lanes, n_lanes, v_des, th, s0, am, dc, de, length, politeness,
             nl_gap = x[nl] - x[i] - length if nl != NO_CAR else np.inf
             if nl_gap <= 0.0:
                 continue  # no room beside the new leader
-            a_self_new = _idm_of(i, vx, v_des, th, s0, am, dc, de, nl_gap, vx[nl] if nl != NO_CAR else 0.0, nl != NO_CAR)
+            a_self_new = _idm_of(
+                i, vx, v_des, th, s0, am, dc, de, nl_gap, vx[nl] if nl != NO_CAR else 0.0, nl != NO_CAR
+            )
             nf_gain = 0.0
             if nf != NO_CAR:
                 nf_gap_new = x[i] - x[nf] - length
@@ -226,8 +274,19 @@ def _mobil(x, vx, lanes, n_lanes, v_des, th, s0, am, dc, de, length, politeness,
                 a_nf_new = _idm_of(nf, vx, v_des, th, s0, am, dc, de, nf_gap_new, vx[i], True)
                 if a_nf_new < -safe_braking:
                     continue  # safety criterion
-                a_nf_old = _idm_of(nf, vx, v_des, th, s0, am, dc, de,
-                                   x[nl] - x[nf] - length if nl != NO_CAR else np.inf, vx[nl] if nl != NO_CAR else 0.0, nl != NO_CAR)
+                a_nf_old = _idm_of(
+                    nf,
+                    vx,
+                    v_des,
+                    th,
+                    s0,
+                    am,
+                    dc,
+                    de,
+                    x[nl] - x[nf] - length if nl != NO_CAR else np.inf,
+                    vx[nl] if nl != NO_CAR else 0.0,
+                    nl != NO_CAR,
+                )
                 nf_gain = a_nf_new - a_nf_old
             incentive = a_self_new - a_self_old + politeness * (nf_gain + of_gain)
             if incentive > threshold and incentive > best:
@@ -257,9 +316,16 @@ def mobil_lane_choice(
     """
     lanes = np.asarray(lanes, dtype=np.int64)
     target = _mobil(
-        np.asarray(x, dtype=np.float64), np.asarray(vx, dtype=np.float64), lanes, int(n_lanes),
+        np.asarray(x, dtype=np.float64),
+        np.asarray(vx, dtype=np.float64),
+        lanes,
+        int(n_lanes),
         *(np.asarray(p, dtype=np.float64) for p in params.as_tuple()),
-        float(length), float(politeness), float(safe_braking), float(advantage_threshold), np.asarray(deciders, dtype=np.bool_),
+        float(length),
+        float(politeness),
+        float(safe_braking),
+        float(advantage_threshold),
+        np.asarray(deciders, dtype=np.bool_),
     )
     return MobilDecision(target_lane=target, changed=target != lanes)
 

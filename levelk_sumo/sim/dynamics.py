@@ -37,8 +37,10 @@ class VehicleArrays:
     def speed(self) -> np.ndarray:
         return np.hypot(self.vx, self.vy)
 
-    def copy(self) -> "VehicleArrays":
-        return VehicleArrays(*(a.copy() for a in (self.x, self.y, self.vx, self.vy, self.heading, self.steering)))
+    def copy(self) -> VehicleArrays:
+        return VehicleArrays(
+            *(a.copy() for a in (self.x, self.y, self.vx, self.vy, self.heading, self.steering))
+        )
 
 
 @njit(cache=True)
@@ -53,8 +55,24 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def integrate_car(x, y, vx, vy, phi, delta, a_lon, a_lat, dt, wheelbase, max_steering, max_steering_rate, max_heading,
-                  lateral_error, settle_factor, rear_offset):
+def integrate_car(
+    x,
+    y,
+    vx,
+    vy,
+    phi,
+    delta,
+    a_lon,
+    a_lat,
+    dt,
+    wheelbase,
+    max_steering,
+    max_steering_rate,
+    max_heading,
+    lateral_error,
+    settle_factor,
+    rear_offset,
+):
     """One car's step of :func:`integrate`: its new ``(x, y, vx, vy, heading, steering)``.
 
     The one place the kinematics are written: :func:`integrate` runs it for every car of a
@@ -90,8 +108,24 @@ def integrate_car(x, y, vx, vy, phi, delta, a_lon, a_lat, dt, wheelbase, max_ste
 
 
 @njit(cache=True)
-def integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_steering, max_steering_rate, max_heading,
-              lateral_error, settle_factor, rear_offset):
+def integrate(
+    x,
+    y,
+    vx,
+    vy,
+    heading,
+    steering,
+    a_lon,
+    a_lat,
+    dt,
+    wheelbase,
+    max_steering,
+    max_steering_rate,
+    max_heading,
+    lateral_error,
+    settle_factor,
+    rear_offset,
+):
     """Advance every car one step ``dt`` (s), in place.
 
     Positions use the velocities before the update (explicit Euler, eqs. 4-5).  ``a_lon``
@@ -113,8 +147,23 @@ def integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, dt, wheelbase, max_
     """
     for i in range(x.shape[0]):
         x[i], y[i], vx[i], vy[i], heading[i], steering[i] = integrate_car(
-            x[i], y[i], vx[i], vy[i], heading[i], steering[i], a_lon[i], a_lat[i], dt, wheelbase, max_steering,
-            max_steering_rate, max_heading, lateral_error[i], settle_factor, rear_offset)
+            x[i],
+            y[i],
+            vx[i],
+            vy[i],
+            heading[i],
+            steering[i],
+            a_lon[i],
+            a_lat[i],
+            dt,
+            wheelbase,
+            max_steering,
+            max_steering_rate,
+            max_heading,
+            lateral_error[i],
+            settle_factor,
+            rear_offset,
+        )
 
 
 def step_kinematics(
@@ -137,10 +186,22 @@ def step_kinematics(
     if lateral_error is None:
         lateral_error, settle_factor = np.zeros(state.x.shape[0]), 0.0
     integrate(
-        state.x, state.y, state.vx, state.vy, state.heading, state.steering,
-        np.asarray(a_lon, dtype=np.float64), np.asarray(a_lat, dtype=np.float64),
-        float(dt), float(wheelbase), float(max_steering), float(max_steering_rate), float(max_heading),
-        np.asarray(lateral_error, dtype=np.float64), float(settle_factor), float(rear_offset),
+        state.x,
+        state.y,
+        state.vx,
+        state.vy,
+        state.heading,
+        state.steering,
+        np.asarray(a_lon, dtype=np.float64),
+        np.asarray(a_lat, dtype=np.float64),
+        float(dt),
+        float(wheelbase),
+        float(max_steering),
+        float(max_steering_rate),
+        float(max_heading),
+        np.asarray(lateral_error, dtype=np.float64),
+        float(settle_factor),
+        float(rear_offset),
     )
     return state
 

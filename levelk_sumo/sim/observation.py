@@ -70,18 +70,56 @@ def encode_observations(
     n = len(x)
     seen_mask = np.ones(n, dtype=np.bool_) if visible is None else np.asarray(visible, dtype=np.bool_)
     return _encode(
-        np.asarray(observers, dtype=np.int64), x, y, vx, vy, heading, steering,
-        np.asarray(lanes, dtype=np.int64), np.asarray(target_lanes, dtype=np.int64), seen_mask,
-        np.asarray(lane_centres, dtype=np.float64), float(lane_width), float(blocked_x), int(top_lane), float(max_steering),
-        int(params.n_slots), float(params.radius), int(params.lane_reach), float(params.position_scale),
-        float(params.lateral_scale), float(params.speed_scale), float(params.blocked_distance_scale),
+        np.asarray(observers, dtype=np.int64),
+        x,
+        y,
+        vx,
+        vy,
+        heading,
+        steering,
+        np.asarray(lanes, dtype=np.int64),
+        np.asarray(target_lanes, dtype=np.int64),
+        seen_mask,
+        np.asarray(lane_centres, dtype=np.float64),
+        float(lane_width),
+        float(blocked_x),
+        int(top_lane),
+        float(max_steering),
+        int(params.n_slots),
+        float(params.radius),
+        int(params.lane_reach),
+        float(params.position_scale),
+        float(params.lateral_scale),
+        float(params.speed_scale),
+        float(params.blocked_distance_scale),
     )
 
 
 @njit(cache=True)
-def _encode(observers, x, y, vx, vy, heading, steering, lanes, target_lanes, visible, lane_centres, lane_width,
-            blocked_x, top_lane, max_steering, n_slots, radius, lane_reach, position_scale, lateral_scale,
-            speed_scale, blocked_distance_scale):
+def _encode(
+    observers,
+    x,
+    y,
+    vx,
+    vy,
+    heading,
+    steering,
+    lanes,
+    target_lanes,
+    visible,
+    lane_centres,
+    lane_width,
+    blocked_x,
+    top_lane,
+    max_steering,
+    n_slots,
+    radius,
+    lane_reach,
+    position_scale,
+    lateral_scale,
+    speed_scale,
+    blocked_distance_scale,
+):
     m, n = observers.shape[0], x.shape[0]
     out = np.empty((m, EGO_DIM + n_slots * SLOT_DIM), dtype=np.float32)
     best_d = np.empty(n_slots)

@@ -24,8 +24,15 @@ from levelk_sumo.sim.dynamics import integrate, integrate_car, pd_lateral_accel
 from levelk_sumo.sim.kernels import njit  # numba's, with the first-run compilation notice
 
 __all__ = [
-    "LANE_DTYPE", "STEP_PARAMS_DTYPE", "CarArrays", "DriverArrays", "IdmTuple",
-    "advance_scene", "lane_table", "new_yield_state", "step_params",
+    "LANE_DTYPE",
+    "STEP_PARAMS_DTYPE",
+    "CarArrays",
+    "DriverArrays",
+    "IdmTuple",
+    "advance_scene",
+    "lane_table",
+    "new_yield_state",
+    "step_params",
 ]
 
 
@@ -55,8 +62,12 @@ class DriverArrays(NamedTuple):
     movable: np.ndarray  # bool, False freezes the car (the blocked one)
     draws: np.ndarray  # bool, this step's Bernoulli(c) draws, one per car
     intruder: np.ndarray  # int64, in/out: car index, NO_CAR if none
-    yielding: np.ndarray  # bool, in/out: the decision in force (kept for ``intruder`` unless redrawn each step)
-    guarded: np.ndarray  # bool, the lateral guard holds this car's lateral moves into a car beside it (physics.lateral_guard)
+    yielding: (
+        np.ndarray
+    )  # bool, in/out: the decision in force (kept for ``intruder`` unless redrawn each step)
+    guarded: (
+        np.ndarray
+    )  # bool, the lateral guard holds this car's lateral moves into a car beside it (physics.lateral_guard)
 
 
 #: One record per lane (m), indexed by lane: its lower and upper border and its centre.
@@ -64,25 +75,27 @@ LANE_DTYPE = np.dtype([("low", np.float64), ("high", np.float64), ("centre", np.
 
 #: The scalars of a step, shared by all cars (one record; a numpy record array of shape (1,)
 #: crosses into numba faster than a namedtuple of scalars).
-STEP_PARAMS_DTYPE = np.dtype([
-    ("kp", np.float64),  # 1/s^2, PD lateral gain on the offset from the target lane centre
-    ("kd", np.float64),  # 1/s, PD lateral gain on vy
-    ("max_brake", np.float64),  # m/s^2, IDM outputs are clipped at -max_brake
-    ("dt", np.float64),  # s, step
-    ("wheelbase", np.float64),  # m
-    ("max_steering", np.float64),  # rad
-    ("max_steering_rate", np.float64),  # rad/s
-    ("max_heading", np.float64),  # rad
-    ("settle_factor", np.float64),  # -, 0 disables the settling bound of the heading
-    ("length", np.float64),  # m, car length
-    ("width", np.float64),  # m, car width
-    ("y_min", np.float64),  # m, lower edge of the road (lane k spans y_min + [k, k + 1) lane_width)
-    ("lane_width", np.float64),  # m
-    ("redraw_each_step", np.bool_),  # True: a yield draw every step; False: one per intruder
-    ("rear_offset", np.float64),  # m, the point the cars turn about, behind their centres (0: the centre)
-    ("guard_steps", np.int64),  # steps of dt the lateral guard looks ahead (0: no guard)
-    ("brake_for_bodies", np.bool_),  # every car brakes for a car whose body already covers its own width
-])
+STEP_PARAMS_DTYPE = np.dtype(
+    [
+        ("kp", np.float64),  # 1/s^2, PD lateral gain on the offset from the target lane centre
+        ("kd", np.float64),  # 1/s, PD lateral gain on vy
+        ("max_brake", np.float64),  # m/s^2, IDM outputs are clipped at -max_brake
+        ("dt", np.float64),  # s, step
+        ("wheelbase", np.float64),  # m
+        ("max_steering", np.float64),  # rad
+        ("max_steering_rate", np.float64),  # rad/s
+        ("max_heading", np.float64),  # rad
+        ("settle_factor", np.float64),  # -, 0 disables the settling bound of the heading
+        ("length", np.float64),  # m, car length
+        ("width", np.float64),  # m, car width
+        ("y_min", np.float64),  # m, lower edge of the road (lane k spans y_min + [k, k + 1) lane_width)
+        ("lane_width", np.float64),  # m
+        ("redraw_each_step", np.bool_),  # True: a yield draw every step; False: one per intruder
+        ("rear_offset", np.float64),  # m, the point the cars turn about, behind their centres (0: the centre)
+        ("guard_steps", np.int64),  # steps of dt the lateral guard looks ahead (0: no guard)
+        ("brake_for_bodies", np.bool_),  # every car brakes for a car whose body already covers its own width
+    ]
+)
 #: Fields of :data:`STEP_PARAMS_DTYPE` that :func:`step_params` may leave out, and their values then
 #: (the reproduction's model).
 OPTIONAL_STEP_PARAMS = {"rear_offset": 0.0, "guard_steps": 0, "brake_for_bodies": False}
@@ -101,7 +114,9 @@ def step_params(**values: float | bool) -> np.ndarray:
     names = set(STEP_PARAMS_DTYPE.names)
     required = names - set(OPTIONAL_STEP_PARAMS)
     if not required <= set(values) <= names:
-        raise TypeError(f"step_params: missing {sorted(required - set(values))}, unknown {sorted(set(values) - names)}")
+        raise TypeError(
+            f"step_params: missing {sorted(required - set(values))}, unknown {sorted(set(values) - names)}"
+        )
     params = np.zeros(1, dtype=STEP_PARAMS_DTYPE)
     for name, value in {**OPTIONAL_STEP_PARAMS, **values}.items():
         params[name] = value
@@ -123,8 +138,9 @@ def _lateral_contact(xi, yi, hi, y_now, h_now, t, j, x, y, vx, vy, heading, leng
     ``h_now``) would not: a contact its lateral move or turn makes?"""
     xj, yj = x[j] + vx[j] * t, y[j] + vy[j] * t
     grown_l, grown_w = length + 2.0 * GUARD_MARGIN, width + 2.0 * GUARD_MARGIN
-    return boxes_overlap(xi, yi, hi, xj, yj, heading[j], grown_l, grown_w) and \
-        not boxes_overlap(xi, y_now, h_now, xj, yj, heading[j], grown_l, grown_w)
+    return boxes_overlap(xi, yi, hi, xj, yj, heading[j], grown_l, grown_w) and not boxes_overlap(
+        xi, y_now, h_now, xj, yj, heading[j], grown_l, grown_w
+    )
 
 
 @njit(cache=True)
@@ -140,8 +156,11 @@ def lateral_move_safe(i, a_lon, a_lat, lateral_error, x, y, vx, vy, heading, ste
     near = np.zeros(n, dtype=np.bool_)
     count = 0
     for j in range(n):
-        if j != i and abs(x[j] - x[i]) <= reach + (abs(vx[i]) + abs(vx[j])) * horizon and \
-                abs(y[j] - y[i]) <= reach + (abs(vy[i]) + abs(vy[j])) * horizon:
+        if (
+            j != i
+            and abs(x[j] - x[i]) <= reach + (abs(vx[i]) + abs(vx[j])) * horizon
+            and abs(y[j] - y[i]) <= reach + (abs(vy[i]) + abs(vy[j])) * horizon
+        ):
             near[j] = True
             count += 1
     if count == 0:
@@ -152,11 +171,28 @@ def lateral_move_safe(i, a_lon, a_lat, lateral_error, x, y, vx, vy, heading, ste
             lon, lat, err = a_lon, a_lat, lateral_error
         else:
             lon, lat, err = -p.max_brake, pd_lateral_accel(cy, cvy, cy, p.kp, p.kd), 0.0
-        cx, cy, cvx, cvy, ch, cd = integrate_car(cx, cy, cvx, cvy, ch, cd, lon, lat, p.dt, p.wheelbase, p.max_steering,
-                                                 p.max_steering_rate, p.max_heading, err, p.settle_factor, p.rear_offset)
+        cx, cy, cvx, cvy, ch, cd = integrate_car(
+            cx,
+            cy,
+            cvx,
+            cvy,
+            ch,
+            cd,
+            lon,
+            lat,
+            p.dt,
+            p.wheelbase,
+            p.max_steering,
+            p.max_steering_rate,
+            p.max_heading,
+            err,
+            p.settle_factor,
+            p.rear_offset,
+        )
         for j in range(n):
-            if near[j] and _lateral_contact(cx, cy, ch, y[i], heading[i], k * p.dt, j, x, y, vx, vy, heading, p.length,
-                                            p.width):
+            if near[j] and _lateral_contact(
+                cx, cy, ch, y[i], heading[i], k * p.dt, j, x, y, vx, vy, heading, p.length, p.width
+            ):
                 return False
     return True
 
@@ -177,7 +213,16 @@ def advance_scene(cars, idm, drivers, lanes_table, params):
     lane_centres = lanes_table.centre
     n = x.shape[0]
     lane_leader, intruder = leader_candidates(
-        x, y, cars.heading, lanes, target_lanes, lanes_table.low, lanes_table.high, drivers.eta_percept, p.length, p.width,
+        x,
+        y,
+        cars.heading,
+        lanes,
+        target_lanes,
+        lanes_table.low,
+        lanes_table.high,
+        drivers.eta_percept,
+        p.length,
+        p.width,
         p.brake_for_bodies,
     )
     draws, kept, last = drivers.draws, drivers.yielding, drivers.intruder
@@ -194,20 +239,65 @@ def advance_scene(cars, idm, drivers, lanes_table, params):
             continue
         j = leader[i]
         if j == NO_CAR:
-            a = idm_scalar(vx[i], idm.v_des[i], idm.time_headway[i], idm.s_min[i], idm.a_max[i], idm.d_cmf[i], idm.delta[i],
-                           np.inf, 0.0, False)
+            a = idm_scalar(
+                vx[i],
+                idm.v_des[i],
+                idm.time_headway[i],
+                idm.s_min[i],
+                idm.a_max[i],
+                idm.d_cmf[i],
+                idm.delta[i],
+                np.inf,
+                0.0,
+                False,
+            )
         else:
-            a = idm_scalar(vx[i], idm.v_des[i], idm.time_headway[i], idm.s_min[i], idm.a_max[i], idm.d_cmf[i], idm.delta[i],
-                           x[j] - x[i] - p.length, vx[j], True)
+            a = idm_scalar(
+                vx[i],
+                idm.v_des[i],
+                idm.time_headway[i],
+                idm.s_min[i],
+                idm.a_max[i],
+                idm.d_cmf[i],
+                idm.delta[i],
+                x[j] - x[i] - p.length,
+                vx[j],
+                True,
+            )
         a_lon[i] = max(a, -p.max_brake)
         a_lat[i] = pd_lateral_accel(y[i], vy[i], lane_centres[target_lanes[i]], p.kp, p.kd)
         lateral_error[i] = lane_centres[target_lanes[i]] - y[i]
-        if p.guard_steps > 0 and drivers.guarded[i] and not lateral_move_safe(
-                i, a_lon[i], a_lat[i], lateral_error[i], x, y, vx, vy, cars.heading, cars.steering, p):
+        if (
+            p.guard_steps > 0
+            and drivers.guarded[i]
+            and not lateral_move_safe(
+                i, a_lon[i], a_lat[i], lateral_error[i], x, y, vx, vy, cars.heading, cars.steering, p
+            )
+        ):
             # the fail-safe manoeuvre instead: hold the lateral position and brake
-            a_lon[i], a_lat[i], lateral_error[i] = -p.max_brake, pd_lateral_accel(y[i], vy[i], y[i], p.kp, p.kd), 0.0
-    integrate(x, y, vx, vy, cars.heading, cars.steering, a_lon, a_lat, p.dt, p.wheelbase, p.max_steering,
-              p.max_steering_rate, p.max_heading, lateral_error, p.settle_factor, p.rear_offset)
+            a_lon[i], a_lat[i], lateral_error[i] = (
+                -p.max_brake,
+                pd_lateral_accel(y[i], vy[i], y[i], p.kp, p.kd),
+                0.0,
+            )
+    integrate(
+        x,
+        y,
+        vx,
+        vy,
+        cars.heading,
+        cars.steering,
+        a_lon,
+        a_lat,
+        p.dt,
+        p.wheelbase,
+        p.max_steering,
+        p.max_steering_rate,
+        p.max_heading,
+        lateral_error,
+        p.settle_factor,
+        p.rear_offset,
+    )
     n_lanes = lane_centres.shape[0]
     for i in range(n):
         lane = int(np.floor((y[i] - p.y_min) / p.lane_width))

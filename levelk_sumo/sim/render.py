@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from levelk_sumo.sim.collision import rectangle_corners
 from levelk_sumo.config import VehicleParams
+from levelk_sumo.sim.collision import rectangle_corners
 from levelk_sumo.sim.road import RoadGeometry
 
 ROAD = np.array([90, 90, 90], dtype=np.uint8)

@@ -11,7 +11,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
 REBUILD_HINT = "rebuild it with `make net` (python -m levelk_sumo.sumo.netbuild)"
 
 

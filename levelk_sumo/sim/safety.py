@@ -48,40 +48,67 @@ from levelk_sumo.sim.dynamics import integrate_car, pd_lateral_accel
 from levelk_sumo.sim.kernels import njit  # numba's, with the first-run compilation notice
 from levelk_sumo.sim.road import RoadGeometry
 
-__all__ = ["N_ACTIONS", "SAFETY_PARAMS_DTYPE", "action_masks", "allowed_from_contacts", "boxes_overlap_sized",
-           "plan_actions", "safe_actions", "safety_params"]
+__all__ = [
+    "N_ACTIONS",
+    "SAFETY_PARAMS_DTYPE",
+    "action_masks",
+    "allowed_from_contacts",
+    "boxes_overlap_sized",
+    "plan_actions",
+    "safe_actions",
+    "safety_params",
+]
 
 N_ACTIONS = 6  # {stay, change lane} x 3 desired speeds: action a = 3 * change + speed index
-STUCK_SPEED = 0.5  # m/s: an observer slower than this at the horizon's end, reaching out of its lane, is stuck there
+STUCK_SPEED = (
+    0.5  # m/s: an observer slower than this at the horizon's end, reaching out of its lane, is stuck there
+)
 
 #: The scalars of a prediction (one record, as :data:`~levelk_sumo.sim.physics.STEP_PARAMS_DTYPE`).
-SAFETY_PARAMS_DTYPE = np.dtype([
-    ("dt", np.float64),  # s, the simulation step
-    ("n_steps", np.int64),  # steps of the horizon
-    ("action_steps", np.int64),  # steps the action itself is held (one decision period); then the continuation
-    ("kp", np.float64),  # 1/s^2, PD lateral gain
-    ("kd", np.float64),  # 1/s, PD lateral damping
-    ("max_brake", np.float64),  # m/s^2, the observer's IDM output is clipped at -max_brake
-    ("wheelbase", np.float64),  # m
-    ("max_steering", np.float64),  # rad
-    ("max_steering_rate", np.float64),  # rad/s
-    ("max_heading", np.float64),  # rad
-    ("settle_factor", np.float64),  # -
-    ("length", np.float64),  # m, car length
-    ("width", np.float64),  # m, car width
-    ("y_min", np.float64),  # m, lower edge of the road
-    ("lane_width", np.float64),  # m
-    ("margin_long", np.float64),  # m, added to the observer's front and rear
-    ("margin_lat", np.float64),  # m, added to each of its sides
-    ("neighbour_brake", np.float64),  # m/s^2, rear bound of a neighbour's travel
-    ("neighbour_accel", np.float64),  # m/s^2, front bound of a neighbour's travel
-    ("follower_brake", np.float64),  # m/s^2, front bound of a follower's travel once it reacted
-    ("reaction_steps", np.int64),  # steps a follower takes to react
-    ("end_intrusion", np.float64),  # m, how far the observer's body may reach out of its lane at the horizon's end
-    ("neighbour_idm", np.int64),  # 1: a neighbour's front bound by its own IDM (neighbour_front: idm); 0: at neighbour_accel
-    ("any_continuation", np.int64),  # 1: safe if one of the 6 actions, taken at the next decision, keeps it free (continuation: any)
-    ("rear_offset", np.float64),  # m, the point the cars turn about, behind their centres (physics.reference_point)
-])
+SAFETY_PARAMS_DTYPE = np.dtype(
+    [
+        ("dt", np.float64),  # s, the simulation step
+        ("n_steps", np.int64),  # steps of the horizon
+        (
+            "action_steps",
+            np.int64,
+        ),  # steps the action itself is held (one decision period); then the continuation
+        ("kp", np.float64),  # 1/s^2, PD lateral gain
+        ("kd", np.float64),  # 1/s, PD lateral damping
+        ("max_brake", np.float64),  # m/s^2, the observer's IDM output is clipped at -max_brake
+        ("wheelbase", np.float64),  # m
+        ("max_steering", np.float64),  # rad
+        ("max_steering_rate", np.float64),  # rad/s
+        ("max_heading", np.float64),  # rad
+        ("settle_factor", np.float64),  # -
+        ("length", np.float64),  # m, car length
+        ("width", np.float64),  # m, car width
+        ("y_min", np.float64),  # m, lower edge of the road
+        ("lane_width", np.float64),  # m
+        ("margin_long", np.float64),  # m, added to the observer's front and rear
+        ("margin_lat", np.float64),  # m, added to each of its sides
+        ("neighbour_brake", np.float64),  # m/s^2, rear bound of a neighbour's travel
+        ("neighbour_accel", np.float64),  # m/s^2, front bound of a neighbour's travel
+        ("follower_brake", np.float64),  # m/s^2, front bound of a follower's travel once it reacted
+        ("reaction_steps", np.int64),  # steps a follower takes to react
+        (
+            "end_intrusion",
+            np.float64,
+        ),  # m, how far the observer's body may reach out of its lane at the horizon's end
+        (
+            "neighbour_idm",
+            np.int64,
+        ),  # 1: a neighbour's front bound by its own IDM (neighbour_front: idm); 0: at neighbour_accel
+        (
+            "any_continuation",
+            np.int64,
+        ),  # 1: safe if one of the 6 actions, taken at the next decision, keeps it free (continuation: any)
+        (
+            "rear_offset",
+            np.float64,
+        ),  # m, the point the cars turn about, behind their centres (physics.reference_point)
+    ]
+)
 
 
 def safety_params(config: EnvConfig, road: RoadGeometry) -> np.ndarray:
@@ -89,16 +116,31 @@ def safety_params(config: EnvConfig, road: RoadGeometry) -> np.ndarray:
     s, veh = config.safety, config.vehicle
     params = np.zeros(1, dtype=SAFETY_PARAMS_DTYPE)
     values = {
-        "dt": config.sim_step, "n_steps": int(round(s.horizon / config.sim_step)),
-        "action_steps": min(config.decision_period, int(round(s.horizon / config.sim_step))), "kp": veh.kp_lat, "kd": veh.kd_lat,
-        "max_brake": veh.max_brake, "wheelbase": veh.wheelbase, "max_steering": veh.max_steering,
-        "max_steering_rate": veh.max_steering_rate, "max_heading": veh.max_lane_change_heading,
-        "settle_factor": veh.settle_factor, "length": veh.length, "width": veh.width, "y_min": road.y_min,
-        "lane_width": road.lane_width, "margin_long": s.margin_long, "margin_lat": s.margin_lat,
-        "neighbour_brake": s.neighbour_brake, "neighbour_accel": s.neighbour_accel, "follower_brake": s.follower_brake,
+        "dt": config.sim_step,
+        "n_steps": int(round(s.horizon / config.sim_step)),
+        "action_steps": min(config.decision_period, int(round(s.horizon / config.sim_step))),
+        "kp": veh.kp_lat,
+        "kd": veh.kd_lat,
+        "max_brake": veh.max_brake,
+        "wheelbase": veh.wheelbase,
+        "max_steering": veh.max_steering,
+        "max_steering_rate": veh.max_steering_rate,
+        "max_heading": veh.max_lane_change_heading,
+        "settle_factor": veh.settle_factor,
+        "length": veh.length,
+        "width": veh.width,
+        "y_min": road.y_min,
+        "lane_width": road.lane_width,
+        "margin_long": s.margin_long,
+        "margin_lat": s.margin_lat,
+        "neighbour_brake": s.neighbour_brake,
+        "neighbour_accel": s.neighbour_accel,
+        "follower_brake": s.follower_brake,
         "reaction_steps": int(round(s.follower_reaction / config.sim_step)),
-        "end_intrusion": s.end_intrusion, "neighbour_idm": int(s.neighbour_front == "idm"),
-        "any_continuation": int(s.continuation == "any"), "rear_offset": rear_offset(config),
+        "end_intrusion": s.end_intrusion,
+        "neighbour_idm": int(s.neighbour_front == "idm"),
+        "any_continuation": int(s.continuation == "any"),
+        "rear_offset": rear_offset(config),
     }
     for name, value in values.items():
         params[name] = value
@@ -152,8 +194,23 @@ def _bound_box(lo_x, lo_y, lo_h, hi_x, hi_y, hi_h, length, width):
 
 
 @njit(cache=True)
-def _idm_front_bounds(observers, x, y, vx, vy, heading, steering, lanes, target_lanes, movable, idm, speeds, lanes_table,
-                      params, free):
+def _idm_front_bounds(
+    observers,
+    x,
+    y,
+    vx,
+    vy,
+    heading,
+    steering,
+    lanes,
+    target_lanes,
+    movable,
+    idm,
+    speeds,
+    lanes_table,
+    params,
+    free,
+):
     """Every car's front bound over the horizon by its own IDM (``neighbour_front: idm``), written to
     ``free`` (K + 1, n, 6: x, y, vx, vy, heading, steering): from step to step each movable car
     speeds up as its IDM would behind its lane leader's front bound, at the highest desired speed it
@@ -174,34 +231,98 @@ def _idm_front_bounds(observers, x, y, vx, vy, heading, steering, lanes, target_
         leader_ok[observers[row]] = False
     for j in range(n):
         free[0, j, 0], free[0, j, 1], free[0, j, 2], free[0, j, 3], free[0, j, 4], free[0, j, 5] = (
-            x[j], y[j], vx[j], vy[j], heading[j], steering[j])
+            x[j],
+            y[j],
+            vx[j],
+            vy[j],
+            heading[j],
+            steering[j],
+        )
     lane_now = np.empty(n, dtype=np.int64)
     for k in range(1, K + 1):
         for j in range(n):
             lane_now[j] = _lane(free[k - 1, j, 1], p.y_min, p.lane_width, n_lanes)
         for j in range(n):
-            fx, fy, fvx, fvy, fh, fd = (free[k - 1, j, 0], free[k - 1, j, 1], free[k - 1, j, 2], free[k - 1, j, 3],
-                                        free[k - 1, j, 4], free[k - 1, j, 5])
+            fx, fy, fvx, fvy, fh, fd = (
+                free[k - 1, j, 0],
+                free[k - 1, j, 1],
+                free[k - 1, j, 2],
+                free[k - 1, j, 3],
+                free[k - 1, j, 4],
+                free[k - 1, j, 5],
+            )
             if movable[j]:
                 best, v_lead = np.inf, 0.0
                 for q in range(n):
-                    if q == j or not leader_ok[q] or lane_now[q] != lane_now[j] or target_lanes[q] != lane_now[q]:
+                    if (
+                        q == j
+                        or not leader_ok[q]
+                        or lane_now[q] != lane_now[j]
+                        or target_lanes[q] != lane_now[q]
+                    ):
                         continue
                     dx = free[k - 1, q, 0] - fx
                     if 0.0 < dx < best:
                         best, v_lead = dx, free[k - 1, q, 2]
-                acc = idm_scalar(fvx, max(idm.v_des[j], top_speed), idm.time_headway[j], idm.s_min[j], idm.a_max[j],
-                                 idm.d_cmf[j], idm.delta[j], best - L, v_lead, best < np.inf)
+                acc = idm_scalar(
+                    fvx,
+                    max(idm.v_des[j], top_speed),
+                    idm.time_headway[j],
+                    idm.s_min[j],
+                    idm.a_max[j],
+                    idm.d_cmf[j],
+                    idm.delta[j],
+                    best - L,
+                    v_lead,
+                    best < np.inf,
+                )
                 ty = centres[target_lanes[j]]
                 fx, fy, fvx, fvy, fh, fd = integrate_car(
-                    fx, fy, fvx, fvy, fh, fd, max(acc, -p.max_brake), pd_lateral_accel(fy, fvy, ty, p.kp, p.kd), dt,
-                    p.wheelbase, p.max_steering, p.max_steering_rate, p.max_heading, ty - fy, p.settle_factor, p.rear_offset)
-            free[k, j, 0], free[k, j, 1], free[k, j, 2], free[k, j, 3], free[k, j, 4], free[k, j, 5] = fx, fy, fvx, fvy, fh, fd
+                    fx,
+                    fy,
+                    fvx,
+                    fvy,
+                    fh,
+                    fd,
+                    max(acc, -p.max_brake),
+                    pd_lateral_accel(fy, fvy, ty, p.kp, p.kd),
+                    dt,
+                    p.wheelbase,
+                    p.max_steering,
+                    p.max_steering_rate,
+                    p.max_heading,
+                    ty - fy,
+                    p.settle_factor,
+                    p.rear_offset,
+                )
+            free[k, j, 0], free[k, j, 1], free[k, j, 2], free[k, j, 3], free[k, j, 4], free[k, j, 5] = (
+                fx,
+                fy,
+                fvx,
+                fvy,
+                fh,
+                fd,
+            )
 
 
 @njit(cache=True)
-def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lanes, movable, idm, eta_percept, lanes_table,
-                   speeds, params):
+def _contact_steps(
+    observers,
+    x,
+    y,
+    vx,
+    vy,
+    heading,
+    steering,
+    lanes,
+    target_lanes,
+    movable,
+    idm,
+    eta_percept,
+    lanes_table,
+    speeds,
+    params,
+):
     """Steps (1..n_steps) of each observer's and action's first predicted contact, (M, 6, 2): [..., 0] of
     the footprint grown by the margins, [..., 1] of the car's body itself; n_steps + 1: none.  With
     ``any_continuation``, of the action's least unsafe continuation (the first free of contact, if any)."""
@@ -240,28 +361,89 @@ def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lan
         fx, fy, fvx, fvy, fh, fd = lx, ly, lvx, lvy, lh, ld
         ty = centres[target_lanes[j]]
         lo[0, j, 0], lo[0, j, 1], lo[0, j, 2], lo[0, j, 3] = lx, ly, lh, lvx
-        free[0, j, 0], free[0, j, 1], free[0, j, 2], free[0, j, 3], free[0, j, 4], free[0, j, 5] = fx, fy, fvx, fvy, fh, fd
+        free[0, j, 0], free[0, j, 1], free[0, j, 2], free[0, j, 3], free[0, j, 4], free[0, j, 5] = (
+            fx,
+            fy,
+            fvx,
+            fvy,
+            fh,
+            fd,
+        )
         for k in range(1, K + 1):
             if movable[j]:
                 lx, ly, lvx, lvy, lh, ld = integrate_car(
-                    lx, ly, lvx, lvy, lh, ld, -p.neighbour_brake, pd_lateral_accel(ly, lvy, ty, p.kp, p.kd), dt, p.wheelbase,
-                    p.max_steering, p.max_steering_rate, p.max_heading, ty - ly, p.settle_factor, p.rear_offset)
+                    lx,
+                    ly,
+                    lvx,
+                    lvy,
+                    lh,
+                    ld,
+                    -p.neighbour_brake,
+                    pd_lateral_accel(ly, lvy, ty, p.kp, p.kd),
+                    dt,
+                    p.wheelbase,
+                    p.max_steering,
+                    p.max_steering_rate,
+                    p.max_heading,
+                    ty - ly,
+                    p.settle_factor,
+                    p.rear_offset,
+                )
                 if not p.neighbour_idm:
                     fx, fy, fvx, fvy, fh, fd = integrate_car(
-                        fx, fy, fvx, fvy, fh, fd, p.neighbour_accel, pd_lateral_accel(fy, fvy, ty, p.kp, p.kd), dt,
-                        p.wheelbase, p.max_steering, p.max_steering_rate, p.max_heading, ty - fy, p.settle_factor, p.rear_offset)
+                        fx,
+                        fy,
+                        fvx,
+                        fvy,
+                        fh,
+                        fd,
+                        p.neighbour_accel,
+                        pd_lateral_accel(fy, fvy, ty, p.kp, p.kd),
+                        dt,
+                        p.wheelbase,
+                        p.max_steering,
+                        p.max_steering_rate,
+                        p.max_heading,
+                        ty - fy,
+                        p.settle_factor,
+                        p.rear_offset,
+                    )
             lo[k, j, 0], lo[k, j, 1], lo[k, j, 2], lo[k, j, 3] = lx, ly, lh, lvx
             if not p.neighbour_idm:
-                free[k, j, 0], free[k, j, 1], free[k, j, 2], free[k, j, 3], free[k, j, 4], free[k, j, 5] = fx, fy, fvx, fvy, fh, fd
+                free[k, j, 0], free[k, j, 1], free[k, j, 2], free[k, j, 3], free[k, j, 4], free[k, j, 5] = (
+                    fx,
+                    fy,
+                    fvx,
+                    fvy,
+                    fh,
+                    fd,
+                )
     if p.neighbour_idm:
-        _idm_front_bounds(observers, x, y, vx, vy, heading, steering, lanes, target_lanes, movable, idm, speeds, lanes_table,
-                          params, free)
+        _idm_front_bounds(
+            observers,
+            x,
+            y,
+            vx,
+            vy,
+            heading,
+            steering,
+            lanes,
+            target_lanes,
+            movable,
+            idm,
+            speeds,
+            lanes_table,
+            params,
+            free,
+        )
     for j in range(n):
         if not needed[j]:
             continue
         for k in range(1, K + 1):
             # the box of a car free at its front bound is the same for every observer and action
-            bx, by, bh, bl, bw = _bound_box(lo[k, j, 0], lo[k, j, 1], lo[k, j, 2], free[k, j, 0], free[k, j, 1], free[k, j, 4], L, W)
+            bx, by, bh, bl, bw = _bound_box(
+                lo[k, j, 0], lo[k, j, 1], lo[k, j, 2], free[k, j, 0], free[k, j, 1], free[k, j, 4], L, W
+            )
             box[k, j, 0], box[k, j, 1], box[k, j, 2], box[k, j, 3] = bx, by, np.cos(bh), np.sin(bh)
             box[k, j, 4], box[k, j, 5] = bl, bw
     nearby = np.empty(n, dtype=np.int64)
@@ -288,12 +470,18 @@ def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lan
                 contact, touch = K + 1, K + 1
                 repeated = False
                 for k in range(1, K + 1):
-                    if k == p.action_steps + 1:  # the next decision: "stay" (the lane change, if any, given up), or
-                        target = _lane(oy, p.y_min, p.lane_width, n_lanes)  # with any_continuation, action `cont`
+                    if (
+                        k == p.action_steps + 1
+                    ):  # the next decision: "stay" (the lane change, if any, given up), or
+                        target = _lane(
+                            oy, p.y_min, p.lane_width, n_lanes
+                        )  # with any_continuation, action `cont`
                         if p.any_continuation:
                             v_des = speeds[cont % 3]
                             if cont >= 3:
-                                if target + 1 >= n_lanes:  # no lane above: the same path as "stay" at that speed
+                                if (
+                                    target + 1 >= n_lanes
+                                ):  # no lane above: the same path as "stay" at that speed
                                     repeated = True
                                     break
                                 target += 1
@@ -317,13 +505,38 @@ def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lan
                                 leads = high[o_lane] - (yj - half) > eta_percept[i]
                         if leads:
                             best, gap, v_lead = dx, dx - L, lo[k - 1, j, 3]
-                    acc = idm_scalar(ovx, v_des, idm.time_headway[i], idm.s_min[i], idm.a_max[i], idm.d_cmf[i], idm.delta[i],
-                                     gap, v_lead, best < np.inf)
+                    acc = idm_scalar(
+                        ovx,
+                        v_des,
+                        idm.time_headway[i],
+                        idm.s_min[i],
+                        idm.a_max[i],
+                        idm.d_cmf[i],
+                        idm.delta[i],
+                        gap,
+                        v_lead,
+                        best < np.inf,
+                    )
                     a_lon = max(acc, -p.max_brake)
                     a_lat = pd_lateral_accel(oy, ovy, target_y, p.kp, p.kd)
-                    ox, oy, ovx, ovy, oh, od = integrate_car(ox, oy, ovx, ovy, oh, od, a_lon, a_lat, dt, p.wheelbase,
-                                                             p.max_steering, p.max_steering_rate, p.max_heading,
-                                                             target_y - oy, p.settle_factor, p.rear_offset)
+                    ox, oy, ovx, ovy, oh, od = integrate_car(
+                        ox,
+                        oy,
+                        ovx,
+                        ovy,
+                        oh,
+                        od,
+                        a_lon,
+                        a_lat,
+                        dt,
+                        p.wheelbase,
+                        p.max_steering,
+                        p.max_steering_rate,
+                        p.max_heading,
+                        target_y - oy,
+                        p.settle_factor,
+                        p.rear_offset,
+                    )
                     o_lane = _lane(oy, p.y_min, p.lane_width, n_lanes)
                     oc, os_ = np.cos(oh), np.sin(oh)
                     for c in range(count):
@@ -334,10 +547,23 @@ def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lan
                             ty = centres[target_lanes[j]]
                             brakes = follow[j] >= p.reaction_steps
                             own[j, 0], own[j, 1], own[j, 2], own[j, 3], own[j, 4], own[j, 5] = integrate_car(
-                                own[j, 0], own[j, 1], own[j, 2], own[j, 3], own[j, 4], own[j, 5],
+                                own[j, 0],
+                                own[j, 1],
+                                own[j, 2],
+                                own[j, 3],
+                                own[j, 4],
+                                own[j, 5],
                                 -p.follower_brake if brakes else p.neighbour_accel,
-                                pd_lateral_accel(own[j, 1], own[j, 3], ty, p.kp, p.kd), dt, p.wheelbase, p.max_steering,
-                                p.max_steering_rate, p.max_heading, ty - own[j, 1], p.settle_factor, p.rear_offset)
+                                pd_lateral_accel(own[j, 1], own[j, 3], ty, p.kp, p.kd),
+                                dt,
+                                p.wheelbase,
+                                p.max_steering,
+                                p.max_steering_rate,
+                                p.max_heading,
+                                ty - own[j, 1],
+                                p.settle_factor,
+                                p.rear_offset,
+                            )
                             hx, hy, hh = own[j, 0], own[j, 1], own[j, 4]
                         else:
                             hx, hy, hh = free[k, j, 0], free[k, j, 1], free[k, j, 4]
@@ -350,20 +576,35 @@ def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lan
                         else:
                             follow[j] = -1
                         if departed[j]:
-                            bx, by, bh, bl, bw = _bound_box(lo[k, j, 0], lo[k, j, 1], lo[k, j, 2], hx, hy, hh, L, W)
+                            bx, by, bh, bl, bw = _bound_box(
+                                lo[k, j, 0], lo[k, j, 1], lo[k, j, 2], hx, hy, hh, L, W
+                            )
                             bc, bs = np.cos(bh), np.sin(bh)
                         else:
-                            bx, by, bc, bs, bl, bw = box[k, j, 0], box[k, j, 1], box[k, j, 2], box[k, j, 3], box[k, j, 4], box[k, j, 5]
-                        if contact > K and _overlap_cs(ox, oy, oc, os_, half_l_obs, half_w_obs, bx, by, bc, bs, bl, bw):
+                            bx, by, bc, bs, bl, bw = (
+                                box[k, j, 0],
+                                box[k, j, 1],
+                                box[k, j, 2],
+                                box[k, j, 3],
+                                box[k, j, 4],
+                                box[k, j, 5],
+                            )
+                        if contact > K and _overlap_cs(
+                            ox, oy, oc, os_, half_l_obs, half_w_obs, bx, by, bc, bs, bl, bw
+                        ):
                             contact = k
-                        if contact <= K and _overlap_cs(ox, oy, oc, os_, 0.5 * L, 0.5 * W, bx, by, bc, bs, bl, bw):
+                        if contact <= K and _overlap_cs(
+                            ox, oy, oc, os_, 0.5 * L, 0.5 * W, bx, by, bc, bs, bl, bw
+                        ):
                             touch = k
                             break
                     if touch <= K:
                         break
                 if repeated:
                     continue
-                if contact > K:  # no contact: is the observer settled at the end, its body (nearly) within its lane?
+                if (
+                    contact > K
+                ):  # no contact: is the observer settled at the end, its body (nearly) within its lane?
                     half = lateral_half_extent(oh, L, W)
                     over = 0.0
                     if o_lane + 1 < n_lanes:
@@ -378,7 +619,9 @@ def _contact_steps(observers, x, y, vx, vy, heading, steering, lanes, target_lan
                     best_contact, best_touch = contact, touch
                 if best_contact == K + 2:  # a continuation free of contact: the action is safe
                     break
-                if touch <= p.action_steps:  # the bodies touch within the action itself: every continuation alike
+                if (
+                    touch <= p.action_steps
+                ):  # the bodies touch within the action itself: every continuation alike
                     break
             out[row, a, 0] = best_contact
             out[row, a, 1] = best_touch
@@ -391,8 +634,9 @@ def safe_actions(contacts: np.ndarray, n_steps: int) -> np.ndarray:
     return np.asarray(contacts) > n_steps + 1
 
 
-def allowed_from_contacts(contacts: np.ndarray, touches: np.ndarray, n_steps: int,
-                          plans: np.ndarray | None = None) -> np.ndarray:
+def allowed_from_contacts(
+    contacts: np.ndarray, touches: np.ndarray, n_steps: int, plans: np.ndarray | None = None
+) -> np.ndarray:
     """The allowed actions (bool (M, 6)): those with no predicted contact of the margin-grown
     footprint within the horizon (``contacts > n_steps``); where an observer has none, the
     fallback: its action in ``plans`` (M,) alone if it has one there (>= 0, ``fallback:
@@ -415,11 +659,29 @@ def allowed_from_contacts(contacts: np.ndarray, touches: np.ndarray, n_steps: in
 def plan_actions(v_des: np.ndarray, speeds: np.ndarray) -> np.ndarray:
     """The action that continues each observer's plan once it has decided: "stay" at the desired
     speed (m/s) its last action gave it, the nearest of the 3 action ``speeds`` (m/s)."""
-    return np.abs(np.asarray(v_des, dtype=np.float64)[:, None] - np.asarray(speeds, dtype=np.float64)[None, :]).argmin(axis=1)
+    return np.abs(
+        np.asarray(v_des, dtype=np.float64)[:, None] - np.asarray(speeds, dtype=np.float64)[None, :]
+    ).argmin(axis=1)
 
 
-def action_masks(observers, x, y, vx, vy, heading, steering, lanes, target_lanes, movable, idm, eta_percept, lanes_table,
-                 speeds, params, plans=None) -> tuple[np.ndarray, np.ndarray]:
+def action_masks(
+    observers,
+    x,
+    y,
+    vx,
+    vy,
+    heading,
+    steering,
+    lanes,
+    target_lanes,
+    movable,
+    idm,
+    eta_percept,
+    lanes_table,
+    speeds,
+    params,
+    plans=None,
+) -> tuple[np.ndarray, np.ndarray]:
     """(allowed, contacts) of every observer (M,) and action: bool (M, 6), and the steps of the first
     predicted contact (M, 6, 2) of the margin-grown footprint ([..., 0]) and of the body itself
     ([..., 1], followed only after the first), ``n_steps + 1`` where none is predicted.
@@ -434,7 +696,23 @@ def action_masks(observers, x, y, vx, vy, heading, steering, lanes, target_lanes
     observers = np.ascontiguousarray(observers, dtype=np.int64)
     if observers.size == 0:
         return np.zeros((0, N_ACTIONS), dtype=bool), np.zeros((0, N_ACTIONS, 2), dtype=np.int64)
-    contacts = _contact_steps(observers, x, y, vx, vy, heading, steering, np.asarray(lanes, dtype=np.int64),
-                              np.asarray(target_lanes, dtype=np.int64), np.asarray(movable, dtype=np.bool_), idm, eta_percept,
-                              lanes_table, np.asarray(speeds, dtype=np.float64), params)
-    return allowed_from_contacts(contacts[..., 0], contacts[..., 1], int(params[0]["n_steps"]), plans), contacts
+    contacts = _contact_steps(
+        observers,
+        x,
+        y,
+        vx,
+        vy,
+        heading,
+        steering,
+        np.asarray(lanes, dtype=np.int64),
+        np.asarray(target_lanes, dtype=np.int64),
+        np.asarray(movable, dtype=np.bool_),
+        idm,
+        eta_percept,
+        lanes_table,
+        np.asarray(speeds, dtype=np.float64),
+        params,
+    )
+    return allowed_from_contacts(
+        contacts[..., 0], contacts[..., 1], int(params[0]["n_steps"]), plans
+    ), contacts

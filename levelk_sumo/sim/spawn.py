@@ -24,9 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from levelk_sumo.sim.collision import overlapping_pairs
 from levelk_sumo.config import SceneParams, TaskParams, VehicleParams
 from levelk_sumo.errors import ConfigError
+from levelk_sumo.sim.collision import overlapping_pairs
 from levelk_sumo.sim.road import RoadGeometry
 
 EGO = 0
@@ -79,14 +79,17 @@ def check_capacity(scene: SceneParams, vehicle: VehicleParams, road: RoadGeometr
             raise ConfigError(f"lane {lane} does not exist: the road has {road.n_lanes} lanes")
 
 
-def _queue_backwards(rng: np.random.Generator, front_x: float, count: int, length: float, gap: tuple[float, float]) -> np.ndarray:
+def _queue_backwards(
+    rng: np.random.Generator, front_x: float, count: int, length: float, gap: tuple[float, float]
+) -> np.ndarray:
     """Centres of ``count`` cars queued behind a car centred at ``front_x`` (first entry is behind it)."""
     pitch = length + rng.uniform(*gap, size=count)
     return front_x - np.cumsum(pitch)
 
 
-def lane_box_pairs(x: np.ndarray, y: np.ndarray, heading: np.ndarray, length: float, width: float,
-                   clearance: float = 0.0) -> np.ndarray:
+def lane_box_pairs(
+    x: np.ndarray, y: np.ndarray, heading: np.ndarray, length: float, width: float, clearance: float = 0.0
+) -> np.ndarray:
     """Pairs (k, 2), i < j, whose SUMO lane boxes come closer than ``clearance`` (m; 0: touch).
 
     SUMO's box of a car the env places (``lane_box``) runs along the lane, ``length`` back from the
@@ -99,8 +102,15 @@ def lane_box_pairs(x: np.ndarray, y: np.ndarray, heading: np.ndarray, length: fl
     return np.stack([i[close], j[close]], axis=1)
 
 
-def too_close_pairs(x: np.ndarray, y: np.ndarray, heading: np.ndarray, length: float, width: float,
-                    clearance: float | None, lane_box: bool) -> np.ndarray:
+def too_close_pairs(
+    x: np.ndarray,
+    y: np.ndarray,
+    heading: np.ndarray,
+    length: float,
+    width: float,
+    clearance: float | None,
+    lane_box: bool,
+) -> np.ndarray:
     """Pairs (k, 2) of cars too close at spawn: overlapping rotated footprints (``clearance`` None), or
     footprints grown by ``clearance / 2`` (m) on every side overlapping, and with ``lane_box`` also
     SUMO's lane boxes closer than ``clearance``."""
@@ -108,7 +118,9 @@ def too_close_pairs(x: np.ndarray, y: np.ndarray, heading: np.ndarray, length: f
         return overlapping_pairs(x, y, heading, length, width)
     pairs = overlapping_pairs(x, y, heading, length + clearance, width + clearance)
     if lane_box:
-        pairs = np.concatenate([pairs.reshape(-1, 2), lane_box_pairs(x, y, heading, length, width, clearance)])
+        pairs = np.concatenate(
+            [pairs.reshape(-1, 2), lane_box_pairs(x, y, heading, length, width, clearance)]
+        )
     return pairs.astype(np.int64).reshape(-1, 2)
 
 
@@ -131,7 +143,11 @@ def spawn_scene(
     bottom, top = lane_counts(n_background)
     low, high = scene.merging_lane, scene.target_lane
     top_front = scene.blocked_x + scene.top_lane_ahead
-    top_x = np.concatenate([[top_front], _queue_backwards(rng, top_front, top - 1, length, scene.gap)]) if top else np.empty(0)
+    top_x = (
+        np.concatenate([[top_front], _queue_backwards(rng, top_front, top - 1, length, scene.gap)])
+        if top
+        else np.empty(0)
+    )
 
     if task.task == "merge":
         ego_x = scene.blocked_x - length - rng.uniform(*scene.ego_gap_to_blocked)
@@ -150,7 +166,9 @@ def spawn_scene(
         bottom_x = _queue_backwards(rng, scene.blocked_x, bottom, length, scene.gap)
 
     x = np.concatenate([[ego_x, scene.blocked_x], bottom_x, top_x])
-    lanes = np.concatenate([[ego_lane, low], np.full(len(bottom_x), low), np.full(len(top_x), high)]).astype(np.int64)
+    lanes = np.concatenate([[ego_lane, low], np.full(len(bottom_x), low), np.full(len(top_x), high)]).astype(
+        np.int64
+    )
     n = len(x)
     if x.min() - length / 2 < road.x_min:
         raise ConfigError(f"{n_background} background cars do not fit on the road; lower scene.n_cars")

@@ -54,9 +54,10 @@ import os
 import tempfile
 import weakref
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -90,7 +91,7 @@ _INVALID = -1073741824.0  # libsumo/traci INVALID_DOUBLE_VALUE (vehicle not on t
 
 # Weak reference to the bridge owning the process's single libsumo simulation, if any
 # (weak, so a bridge dropped without close() is collected and frees the slot).
-_LIBSUMO_OWNER: "weakref.ref[SumoBridge] | None" = None
+_LIBSUMO_OWNER: weakref.ref[SumoBridge] | None = None
 _LABELS = itertools.count()
 
 
@@ -144,7 +145,9 @@ def check_net_file(net: Path) -> None:
                 f"edge '{edge.get('id')}' of SUMO network {net} does not join two junctions; {REBUILD_HINT}"
             )
         if not all(lane.get("shape") for lane in edge.iter("lane")) or edge.find("lane") is None:
-            raise ScenarioError(f"edge '{edge.get('id')}' of SUMO network {net} has no lane shapes; {REBUILD_HINT}")
+            raise ScenarioError(
+                f"edge '{edge.get('id')}' of SUMO network {net} has no lane shapes; {REBUILD_HINT}"
+            )
 
 
 class SumoBridge:
@@ -224,14 +227,18 @@ class SumoBridge:
         self._view_id: str | None = None
         self._ids: list[str] = []
         self._half_len = np.zeros(0)  # L/2 per vehicle [m]
-        self._boxed = np.zeros(0, dtype=np.bool_)  # SUMO drives (or holds) it: read back as its box (lane_box)
+        self._boxed = np.zeros(
+            0, dtype=np.bool_
+        )  # SUMO drives (or holds) it: read back as its box (lane_box)
         self._type_len: dict[str, float] = {}
         self._next_order = 0
         self._index: dict[str, int] = {}
         self._ghosts: list[str] = []
         self._ghost_owner = np.zeros(0, dtype=np.int64)
         self._ghost_size = np.zeros((0, 2))
-        self._ghost_parked = np.zeros(0, dtype=np.bool_)  # parked (off the road) since the last step: nothing to send
+        self._ghost_parked = np.zeros(
+            0, dtype=np.bool_
+        )  # parked (off the road) since the last step: nothing to send
         self._index_ids: tuple[bytes, list[str]] = (b"", [])
 
     # ------------------------------------------------------------------ lifecycle
@@ -243,13 +250,20 @@ class SumoBridge:
     def _sumo_args(self, seed: int) -> list[str]:
         """SUMO options (without the binary) for a run with ``seed``."""
         args = [
-            "-c", str(self.sumocfg.resolve()),
-            "--seed", str(int(seed)),
-            "--no-step-log", "true",
-            "--no-warnings", "true",
-            "--collision.action", "warn" if self.detect_collisions else "none",
-            "--step-length", repr(self.step_length),
-            "--save-state.precision", str(self.state_precision),
+            "-c",
+            str(self.sumocfg.resolve()),
+            "--seed",
+            str(int(seed)),
+            "--no-step-log",
+            "true",
+            "--no-warnings",
+            "true",
+            "--collision.action",
+            "warn" if self.detect_collisions else "none",
+            "--step-length",
+            repr(self.step_length),
+            "--save-state.precision",
+            str(self.state_precision),
         ]
         if self.detect_collisions:
             args += ["--collision.mingap-factor", "0"]
@@ -260,8 +274,14 @@ class SumoBridge:
         if self._err_log is not None:
             args += ["--error-log", str(self._err_log)]
         if self.gui:
-            args += ["--start", "true", "--quit-on-end", "true",
-                     "--window-size", f"{self.window_size[0]},{self.window_size[1]}"]
+            args += [
+                "--start",
+                "true",
+                "--quit-on-end",
+                "true",
+                "--window-size",
+                f"{self.window_size[0]},{self.window_size[1]}",
+            ]
             if self.view_settings is not None:
                 args += ["--gui-settings-file", str(self.view_settings.resolve())]
         return [*args, *self.extra_args]
@@ -325,7 +345,9 @@ class SumoBridge:
         try:
             import libsumo
         except ImportError as exc:
-            raise SumoNotFoundError(f"python package 'libsumo' not importable ({exc}); {INSTALL_HINT}") from exc
+            raise SumoNotFoundError(
+                f"python package 'libsumo' not importable ({exc}); {INSTALL_HINT}"
+            ) from exc
         if libsumo.simulation.isLoaded():
             raise RuntimeError("a libsumo simulation is already running in this process (one per process)")
         try:
@@ -417,11 +439,12 @@ class SumoBridge:
             self._err_log.unlink(missing_ok=True)
             self._err_log = None
 
-    def __enter__(self) -> "SumoBridge":
+    def __enter__(self) -> SumoBridge:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         self.close()
 
     def __del__(self) -> None:  # best effort: free the process's libsumo slot
@@ -445,7 +468,9 @@ class SumoBridge:
         self._ghosts = []
         self._ghost_owner = np.zeros(0, dtype=np.int64)
         self._ghost_size = np.zeros((0, 2))
-        self._ghost_parked = np.zeros(0, dtype=np.bool_)  # parked (off the road) since the last step: nothing to send
+        self._ghost_parked = np.zeros(
+            0, dtype=np.bool_
+        )  # parked (off the road) since the last step: nothing to send
         self._index_ids: tuple[bytes, list[str]] = (b"", [])
 
     @property
@@ -500,8 +525,10 @@ class SumoBridge:
         control = ["external"] * n if control is None else list(control)
         modes = [1621] * n if lane_change_modes is None else [int(m) for m in lane_change_modes]
         if len(type_ids) != n or len(lanes) != n or len(control) != n or len(modes) != n:
-            raise ValueError(f"ids, type_ids, lanes, control, lane_change_modes differ in length: {n}, "
-                             f"{len(type_ids)}, {len(lanes)}, {len(control)}, {len(modes)}")
+            raise ValueError(
+                f"ids, type_ids, lanes, control, lane_change_modes differ in length: {n}, "
+                f"{len(type_ids)}, {len(lanes)}, {len(control)}, {len(modes)}"
+            )
         bad = sorted(set(control) - set(CONTROLS))
         if bad:
             raise ValueError(f"control must be one of {CONTROLS}, got {bad}")
@@ -516,8 +543,14 @@ class SumoBridge:
         try:
             for vid, tid, lane, v, who, mode in zip(ids, type_ids, lanes_l, speeds_l, control, modes):
                 length = self._length_of(tid)
-                veh.add(vid, self.route_id, typeID=tid, depart="now", departLane=str(lane),
-                        departSpeed=repr(max(float(v), 0.0)))
+                veh.add(
+                    vid,
+                    self.route_id,
+                    typeID=tid,
+                    depart="now",
+                    departLane=str(lane),
+                    departSpeed=repr(max(float(v), 0.0)),
+                )
                 self._apply_control(vid, who, mode)
                 veh.setParameter(vid, ORDER_PARAM, str(self._next_order))
                 if self.subscribe:
@@ -646,7 +679,9 @@ class SumoBridge:
                 move(vid, edge, lane, a, b, g, 2)
         else:
             set_speed = api.vehicle.setSpeed
-            for vid, lane, a, b, g, v in zip(ids, lanes, x_front, y_front, angles, np.asarray(speed, dtype=float).tolist()):
+            for vid, lane, a, b, g, v in zip(
+                ids, lanes, x_front, y_front, angles, np.asarray(speed, dtype=float).tolist()
+            ):
                 move(vid, edge, lane, a, b, g, 2)
                 set_speed(vid, v)
 
@@ -673,7 +708,9 @@ class SumoBridge:
             veh.setParameter(gid, GHOST_OWNER_PARAM, self._ids[k])
             self._ghosts.append(gid)
         self._ghost_owner = np.concatenate([self._ghost_owner, owners])
-        size = np.array([[self._length_of(GHOST_TYPE), self._api.vehicletype.getWidth(GHOST_TYPE)]] * len(owners))
+        size = np.array(
+            [[self._length_of(GHOST_TYPE), self._api.vehicletype.getWidth(GHOST_TYPE)]] * len(owners)
+        )
         self._ghost_size = np.concatenate([self._ghost_size, size.reshape(-1, 2)])
         self._ghost_parked = np.concatenate([self._ghost_parked, np.zeros(len(owners), dtype=np.bool_)])
 
@@ -682,8 +719,16 @@ class SumoBridge:
         """Position in :attr:`ids` of each ghost's owner."""
         return self._ghost_owner.copy()
 
-    def place_ghosts(self, active: np.ndarray, lane: np.ndarray, x_rear: np.ndarray, x_front: np.ndarray,
-                     y_low: np.ndarray, y_high: np.ndarray, speed: np.ndarray) -> None:
+    def place_ghosts(
+        self,
+        active: np.ndarray,
+        lane: np.ndarray,
+        x_rear: np.ndarray,
+        x_front: np.ndarray,
+        y_low: np.ndarray,
+        y_high: np.ndarray,
+        speed: np.ndarray,
+    ) -> None:
         """For the next :meth:`step`, each ghost (order of :attr:`ghost_ids`) covers the box
         ``[x_rear, x_front] x [y_low, y_high]`` [m] on ``lane`` at ``speed`` [m/s] where ``active``,
         heading along the road; the others are parked off the road at their owner's ``x_front`` (a
@@ -696,9 +741,16 @@ class SumoBridge:
         length = np.maximum(np.asarray(x_front) - np.asarray(x_rear), 0.1)
         width = np.maximum(np.asarray(y_high) - np.asarray(y_low), 0.05)
         y_mid = 0.5 * (np.asarray(y_low) + np.asarray(y_high))
-        rows = zip(self._ghosts, np.asarray(active, dtype=bool).tolist(), np.asarray(lane, dtype=np.int64).tolist(),
-                   np.asarray(x_front, dtype=float).tolist(), y_mid.tolist(), length.tolist(), width.tolist(),
-                   np.asarray(speed, dtype=float).tolist())
+        rows = zip(
+            self._ghosts,
+            np.asarray(active, dtype=bool).tolist(),
+            np.asarray(lane, dtype=np.int64).tolist(),
+            np.asarray(x_front, dtype=float).tolist(),
+            y_mid.tolist(),
+            length.tolist(),
+            width.tolist(),
+            np.asarray(speed, dtype=float).tolist(),
+        )
         parked = self._ghost_parked
         for k, (gid, on, ln, xf, ym, lg, wd, v) in enumerate(rows):
             if not on and parked[k]:
@@ -722,8 +774,11 @@ class SumoBridge:
         Needs ``collisions=True``."""
         api = self._require()
         index = self._index
-        pairs = [(index[c.collider], index[c.victim]) for c in api.simulation.getCollisions()
-                 if c.collider in index and c.victim in index]
+        pairs = [
+            (index[c.collider], index[c.victim])
+            for c in api.simulation.getCollisions()
+            if c.collider in index and c.victim in index
+        ]
         return np.array(pairs, dtype=np.int64).reshape(-1, 2)
 
     def step(self) -> None:
@@ -831,12 +886,14 @@ class SumoBridge:
         if held:
             self.hold(held)
         ghosts.sort(key=lambda g: self._index.get(g[0], 1 << 62))
-        for owner, gid in ghosts:
+        for _, gid in ghosts:
             veh.setSpeedMode(gid, 0)
             veh.setLaneChangeMode(gid, 0)
             self._ghosts.append(gid)
         self._ghost_owner = np.array([self._index.get(owner, -1) for owner, _ in ghosts], dtype=np.int64)
-        self._ghost_size = np.array([[veh.getLength(gid), veh.getWidth(gid)] for _, gid in ghosts]).reshape(-1, 2)
+        self._ghost_size = np.array([[veh.getLength(gid), veh.getWidth(gid)] for _, gid in ghosts]).reshape(
+            -1, 2
+        )
         self._ghost_parked = np.zeros(len(ghosts), dtype=np.bool_)
 
     # ------------------------------------------------------------------ display

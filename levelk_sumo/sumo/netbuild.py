@@ -24,7 +24,6 @@ import sys
 from pathlib import Path
 
 from levelk_sumo.errors import ScenarioError, SumoNotFoundError
-
 from levelk_sumo.resources import scenario_root
 
 #: Default scenario directory.
@@ -63,22 +62,28 @@ def find_sumo_tool(name: str) -> Path:
     if on_path:
         return Path(on_path)
     tried = ", ".join(str(c) for c in candidates) or "(no SUMO_HOME)"
-    raise SumoNotFoundError(
-        f"SUMO binary '{name}' not found (tried {tried} and PATH); {INSTALL_HINT}"
-    )
+    raise SumoNotFoundError(f"SUMO binary '{name}' not found (tried {tried} and PATH); {INSTALL_HINT}")
 
 
 def netconvert_args(scenario_dir: Path) -> list[str]:
     """netconvert arguments (relative to ``scenario_dir``) for the merge network."""
     return [
-        "--node-files", SOURCES[0],
-        "--edge-files", SOURCES[1],
-        "--type-files", SOURCES[2],
-        "--output-file", NET_FILE,
-        "--no-turnarounds", "true",
-        "--no-internal-links", "true",
-        "--offset.disable-normalization", "true",
-        "--geometry.remove", "false",
+        "--node-files",
+        SOURCES[0],
+        "--edge-files",
+        SOURCES[1],
+        "--type-files",
+        SOURCES[2],
+        "--output-file",
+        NET_FILE,
+        "--no-turnarounds",
+        "true",
+        "--no-internal-links",
+        "true",
+        "--offset.disable-normalization",
+        "true",
+        "--geometry.remove",
+        "false",
     ]
 
 

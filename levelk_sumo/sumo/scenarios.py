@@ -13,7 +13,6 @@ from levelk_sumo.resources import scenario_root as shipped_scenario_root
 from levelk_sumo.sim.road import REBUILD_HINT, RoadGeometry
 
 
-
 @dataclass(frozen=True)
 class ScenarioFiles:
     """The files of one scenario: ``<name>.sumocfg``, ``<name>.net.xml`` and ``<name>.view.xml``."""
@@ -27,14 +26,20 @@ class ScenarioFiles:
 def scenario_root(override: str | Path | None = None) -> Path:
     if override is not None:
         return Path(override)
-    return Path(os.environ.get("LEVELK_SUMO_SCENARIOS") or shipped_scenario_root())  # env var: another folder of scenarios
+    return Path(
+        os.environ.get("LEVELK_SUMO_SCENARIOS") or shipped_scenario_root()
+    )  # env var: another folder of scenarios
 
 
 def scenario_files(name: str, root: str | Path | None = None) -> ScenarioFiles:
     """Locate scenario ``name``; a missing folder or file names what is missing and how to fix it."""
     base = scenario_root(root) / name
     if not base.is_dir():
-        known = sorted(p.name for p in scenario_root(root).glob("*") if p.is_dir()) if scenario_root(root).is_dir() else []
+        known = (
+            sorted(p.name for p in scenario_root(root).glob("*") if p.is_dir())
+            if scenario_root(root).is_dir()
+            else []
+        )
         raise ScenarioError(f"scenario {name!r} not found at {base}; known scenarios: {known or 'none'}")
     sumocfg, net, view = base / f"{name}.sumocfg", base / f"{name}.net.xml", base / f"{name}.view.xml"
     for path in (sumocfg, net):

@@ -35,7 +35,17 @@ FREE = 1621
 #: alignment, the lane centre) and respecting others, no lane change of its own.
 KEEP_LANE = 1536
 #: Attributes a car's draw replaces (the template's values of them are never used).
-PER_CAR = ("accel", "decel", "tau", "minGap", "delta", "maxSpeed", "emergencyDecel", "lcCooperative", "lcCooperativeSpeed")
+PER_CAR = (
+    "accel",
+    "decel",
+    "tau",
+    "minGap",
+    "delta",
+    "maxSpeed",
+    "emergencyDecel",
+    "lcCooperative",
+    "lcCooperativeSpeed",
+)
 
 
 def template_attributes(routes_file: str | Path, type_id: str = TEMPLATE_TYPE) -> dict[str, str]:
@@ -56,8 +66,9 @@ def type_id_of(vehicle_id: str) -> str:
     return f"{vehicle_id}.type"
 
 
-def car_vtypes(vehicle_ids, idm, cooperation: np.ndarray, max_brake: float,
-               template: dict[str, str]) -> list[tuple[str, dict[str, str]]]:
+def car_vtypes(
+    vehicle_ids, idm, cooperation: np.ndarray, max_brake: float, template: dict[str, str]
+) -> list[tuple[str, dict[str, str]]]:
     """(type id, attributes) of each SUMO-driven car: the template with the car's own draw.
 
     ``idm``: the cars' :class:`~levelk_sumo.sim.drivers.IdmArrays` rows (SI units), ``cooperation``
@@ -66,17 +77,26 @@ def car_vtypes(vehicle_ids, idm, cooperation: np.ndarray, max_brake: float,
     out = []
     for k, vid in enumerate(vehicle_ids):
         attributes = dict(template)
-        attributes.update({
-            "accel": repr(float(idm.a_max[k])), "decel": repr(float(idm.d_cmf[k])), "tau": repr(float(idm.time_headway[k])),
-            "minGap": repr(float(idm.s_min[k])), "delta": repr(float(idm.delta[k])), "maxSpeed": repr(float(idm.v_des[k])),
-            "emergencyDecel": repr(float(max_brake)),
-            "lcCooperative": repr(float(cooperation[k])), "lcCooperativeSpeed": repr(float(cooperation[k])),
-        })
+        attributes.update(
+            {
+                "accel": repr(float(idm.a_max[k])),
+                "decel": repr(float(idm.d_cmf[k])),
+                "tau": repr(float(idm.time_headway[k])),
+                "minGap": repr(float(idm.s_min[k])),
+                "delta": repr(float(idm.delta[k])),
+                "maxSpeed": repr(float(idm.v_des[k])),
+                "emergencyDecel": repr(float(max_brake)),
+                "lcCooperative": repr(float(cooperation[k])),
+                "lcCooperativeSpeed": repr(float(cooperation[k])),
+            }
+        )
         out.append((type_id_of(vid), attributes))
     return out
 
 
-def lane_change_modes(merging_role: np.ndarray, lanes: np.ndarray, merging_lane: int, keep_roles: bool) -> np.ndarray:
+def lane_change_modes(
+    merging_role: np.ndarray, lanes: np.ndarray, merging_lane: int, keep_roles: bool
+) -> np.ndarray:
     """laneChangeMode of each car: with lane roles only merging cars still in the blocked lane are free."""
     if not keep_roles:
         return np.full(len(lanes), FREE, dtype=np.int64)

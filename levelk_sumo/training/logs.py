@@ -16,7 +16,9 @@ class ResumingCSVOutputFormat(CSVOutputFormat):
         if not path.is_file() or path.stat().st_size == 0:
             super().__init__(filename)
             return
-        self.file = open(filename, "r+")  # read and write without truncating: SB3 rewrites the header in place
+        self.file = open(
+            filename, "r+"
+        )  # read and write without truncating: SB3 rewrites the header in place
         header = self.file.readline().rstrip("\n")
         self.keys = header.split(",") if header else []
         self.separator, self.quotechar = ",", '"'
@@ -27,4 +29,6 @@ def run_logger(folder: Path) -> Logger:
     """The run's logger writing ``progress.csv`` (appended to on resume) and TensorBoard files into ``folder``."""
     folder.mkdir(parents=True, exist_ok=True)
     csv_format = ResumingCSVOutputFormat(str(folder / "progress.csv"))
-    return Logger(folder=str(folder), output_formats=[csv_format, make_output_format("tensorboard", str(folder))])
+    return Logger(
+        folder=str(folder), output_formats=[csv_format, make_output_format("tensorboard", str(folder))]
+    )

@@ -16,11 +16,11 @@ import io
 import shutil
 import tarfile
 import tempfile
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Callable
 
 from levelk_sumo.agents.store import PolicyStore, seed_store
 from levelk_sumo.config import PhysicsParams
@@ -42,19 +42,30 @@ class SeedPlan:
 
     def describe(self) -> str:
         levels = ", ".join(str(c.level) for c in self.configs)
-        return (f"training seed {self.seed}: level(s) {levels}; checkpoints and logs in {self.runs_dir}/level<k>, "
-                f"policies to {self.store_dir}/level<k>")
+        return (
+            f"training seed {self.seed}: level(s) {levels}; checkpoints and logs in {self.runs_dir}/level<k>, "
+            f"policies to {self.store_dir}/level<k>"
+        )
 
 
-def seed_plan(seed: int, configs: list[TrainConfig], store_root: Path, runs_root: Path, skip_trained: bool) -> SeedPlan:
+def seed_plan(
+    seed: int, configs: list[TrainConfig], store_root: Path, runs_root: Path, skip_trained: bool
+) -> SeedPlan:
     """The plan of training seed ``seed``: every config gets ``seed``, every path ``seed<s>``."""
     for config in configs:
         if config.seed not in (0, seed):
-            raise ConfigError(f"training seed {seed} was asked for, but the config sets seed={config.seed}; "
-                              f"give training seeds with --seeds only")
+            raise ConfigError(
+                f"training seed {seed} was asked for, but the config sets seed={config.seed}; "
+                f"give training seeds with --seeds only"
+            )
     store = seed_store(store_root, seed)
-    return SeedPlan(seed=seed, configs=tuple(dataclasses.replace(c, seed=seed) for c in configs),
-                    store_dir=store.root, runs_dir=Path(runs_root) / f"seed{seed}", skip_trained=skip_trained)
+    return SeedPlan(
+        seed=seed,
+        configs=tuple(dataclasses.replace(c, seed=seed) for c in configs),
+        store_dir=store.root,
+        runs_dir=Path(runs_root) / f"seed{seed}",
+        skip_trained=skip_trained,
+    )
 
 
 def lower_levels(plan: SeedPlan) -> list[int]:
@@ -70,7 +81,9 @@ def run_seed(plan: SeedPlan, say: Callable[[str], None] = print_flushed) -> list
     written = []
     for config in plan.configs:
         if plan.skip_trained and store.has(config.level):
-            say(f"seed {plan.seed}, level {config.level}: already trained ({store.level_dir(config.level)}), skipped")
+            say(
+                f"seed {plan.seed}, level {config.level}: already trained ({store.level_dir(config.level)}), skipped"
+            )
             continue
         state = "resuming" if (plan.runs_dir / f"level{config.level}" / "checkpoint").is_dir() else "fresh"
         say(f"seed {plan.seed}, level {config.level}: training ({state})")
@@ -109,8 +122,12 @@ def run_seed_packed(plan: SeedPlan, store_tar: bytes, runs_tar: bytes) -> tuple[
         return _pack(store_dir), _pack(runs_dir, keep=lambda p: not p.name.startswith("replay_buffer")), lines
 
 
-def run_seeds(plans: list[SeedPlan], parallel: int = 1, ray_address: str | None = None,
-              say: Callable[[str], None] = print_flushed) -> None:
+def run_seeds(
+    plans: list[SeedPlan],
+    parallel: int = 1,
+    ray_address: str | None = None,
+    say: Callable[[str], None] = print_flushed,
+) -> None:
     """Every plan: one after another (``parallel`` 1), ``parallel`` at a time in processes, or as Ray
     tasks (``ray_address``; each with the CPUs its env processes and learner need)."""
     for plan in plans:
@@ -119,7 +136,11 @@ def run_seeds(plans: list[SeedPlan], parallel: int = 1, ray_address: str | None 
         ray = import_ray()
         owns = not ray.is_initialized()
         if owns:
-            ray.init(address=ray_address, log_to_driver=False, **({"include_dashboard": False} if ray_address == "local" else {}))
+            ray.init(
+                address=ray_address,
+                log_to_driver=False,
+                **({"include_dashboard": False} if ray_address == "local" else {}),
+            )
         try:
             futures = []
             for plan in plans:
@@ -148,7 +169,9 @@ def run_seeds(plans: list[SeedPlan], parallel: int = 1, ray_address: str | None 
             say(f"seed {plan.seed}: wrote {', '.join(str(p) for p in written) or 'nothing (all trained)'}")
 
 
-def provide_lower_levels(plan: SeedPlan, source_root: Path, say: Callable[[str], None] = print_flushed) -> None:
+def provide_lower_levels(
+    plan: SeedPlan, source_root: Path, say: Callable[[str], None] = print_flushed
+) -> None:
     """Copy the lower levels of the plan's seed that its store lacks from ``source_root``'s same
     seed (the shipped store), so the new store holds exactly what its level trains against.
 
@@ -163,18 +186,26 @@ def provide_lower_levels(plan: SeedPlan, source_root: Path, say: Callable[[str],
         # another env than the shipped levels' (e.g. Merge-v1): its lower levels are its own, never copies
         own = [lv for lv in lower_levels(plan) if not store.has(lv)]
         if own:
-            raise PolicyError(f"level {first.level} trains in another env than the shipped levels (traffic "
-                              f"{first.env.traffic}, physics {first.env.physics}) against its own lower level(s) {own}, "
-                              f"which {store.root} lacks; train them first into the same store (the curriculum command "
-                              f"trains every level in order)")
+            raise PolicyError(
+                f"level {first.level} trains in another env than the shipped levels (traffic "
+                f"{first.env.traffic}, physics {first.env.physics}) against its own lower level(s) {own}, "
+                f"which {store.root} lacks; train them first into the same store (the curriculum command "
+                f"trains every level in order)"
+            )
         return
     if first.agent.safety == "mask":
-        own = [lv for lv in lower_levels(plan) if task_of_level(lv) == task_of_level(first.level) and not store.has(lv)]
+        own = [
+            lv
+            for lv in lower_levels(plan)
+            if task_of_level(lv) == task_of_level(first.level) and not store.has(lv)
+        ]
         if own:
-            raise PolicyError(f"masked level {first.level} trains against (and starts from) masked level(s) {own} of its "
-                              f"task, which {store.root} lacks; train them first into the same store "
-                              f"(python -m levelk_sumo.cli train-level --level {own[0]} --store {Path(plan.store_dir).parent} "
-                              f"--config configs/train/level{own[0]}_masked.yaml)")
+            raise PolicyError(
+                f"masked level {first.level} trains against (and starts from) masked level(s) {own} of its "
+                f"task, which {store.root} lacks; train them first into the same store "
+                f"(python -m levelk_sumo.cli train-level --level {own[0]} --store {Path(plan.store_dir).parent} "
+                f"--config configs/train/level{own[0]}_masked.yaml)"
+            )
     missing = [lv for lv in lower_levels(plan) if not store.has(lv)]
     copied = []
     for level in missing:
@@ -182,8 +213,12 @@ def provide_lower_levels(plan: SeedPlan, source_root: Path, say: Callable[[str],
             shutil.copytree(source.level_dir(level), store.level_dir(level))
             copied.append(level)
     if copied:
-        say(f"seed {plan.seed}: level(s) {copied} copied from {source.root} into {store.root} (what this run trains against)")
+        say(
+            f"seed {plan.seed}: level(s) {copied} copied from {source.root} into {store.root} (what this run trains against)"
+        )
     still = [lv for lv in missing if lv not in copied]
     if still:
-        raise PolicyError(f"training seed {plan.seed} lacks level(s) {still} in {store.root} and in {source.root}; "
-                          f"train them first for the same seed (make train-level LEVEL={still[0]} SEEDS={plan.seed})")
+        raise PolicyError(
+            f"training seed {plan.seed} lacks level(s) {still} in {store.root} and in {source.root}; "
+            f"train them first for the same seed (make train-level LEVEL={still[0]} SEEDS={plan.seed})"
+        )

@@ -20,20 +20,35 @@ import os
 import shutil
 import subprocess
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
-from levelk_sumo.config import SAFETY_MODES, EnvConfig, PopulationParams, from_dict, read_yaml, save_config, to_dict
-from levelk_sumo.errors import ConfigError, PolicyError
-from levelk_sumo.sim.observation import EGO_DIM, SLOT_DIM
 from levelk_sumo.agents.schedules import LinearSchedule
 from levelk_sumo.agents.store import PolicyStore, load_background_policies, trained_masked
-from levelk_sumo.rules import (
-    SELECTION_SEED, TRAINING_EVAL_SEED, check_level, curriculum_population, env_seed_base, learned_levels, task_of_level,
+from levelk_sumo.config import (
+    SAFETY_MODES,
+    EnvConfig,
+    PopulationParams,
+    from_dict,
+    read_yaml,
+    save_config,
+    to_dict,
 )
+from levelk_sumo.errors import ConfigError, PolicyError
+from levelk_sumo.rules import (
+    SELECTION_SEED,
+    TRAINING_EVAL_SEED,
+    check_level,
+    curriculum_population,
+    env_seed_base,
+    learned_levels,
+    task_of_level,
+)
+from levelk_sumo.sim.observation import EGO_DIM, SLOT_DIM
 
 PACKAGE_DIR = Path(__file__).resolve().parent  # git_revision asks git from here
 
@@ -78,38 +93,61 @@ class TrainConfig:
     level: int = 1
     total_timesteps: int = 500_000  # env interactions (decisions), all env processes together
     n_envs: int = 2  # env processes (libsumo allows one simulation per process)
-    seed: int = 0  # the training seed: network init, exploration and the training episodes (see env_seed_base)
+    seed: int = (
+        0  # the training seed: network init, exploration and the training episodes (see env_seed_base)
+    )
     eval_every: int = 25_000  # env interactions between evaluations
     eval_episodes: int = 60
     eval_n_cars: int = 50
-    eval_seed: int = TRAINING_EVAL_SEED  # evaluation episodes use seeds eval_seed + i: the same at every evaluation
+    eval_seed: int = (
+        TRAINING_EVAL_SEED  # evaluation episodes use seeds eval_seed + i: the same at every evaluation
+    )
     checkpoint_every: int = 50_000
     warm_start: bool = True  # start from level k-2 (same task) where it exists; levels 1 and 2 start fresh
-    train_end_at_success: bool = False  # training episodes go on to the passing reward (see TaskParams.end_at_success)
+    train_end_at_success: bool = (
+        False  # training episodes go on to the passing reward (see TaskParams.end_at_success)
+    )
     progress_bar: bool = True
     ship: str = "best"  # "best": the best of the kept models (see below); "last": the final one
     ship_candidates: int = 5  # models of the best periodic evaluations kept for the final choice
-    select_episodes: int = 300  # validation episodes per kept model for the final choice (0: best periodic evaluation)
-    select_seed: int = SELECTION_SEED  # validation episodes use seeds select_seed + i (evaluate-level: EVALUATION_SEED + i)
+    select_episodes: int = (
+        300  # validation episodes per kept model for the final choice (0: best periodic evaluation)
+    )
+    select_seed: int = (
+        SELECTION_SEED  # validation episodes use seeds select_seed + i (evaluate-level: EVALUATION_SEED + i)
+    )
     agent: AgentParams = field(default_factory=AgentParams)
     env: EnvConfig = field(default_factory=EnvConfig)
 
-    def validate(self) -> "TrainConfig":
+    def validate(self) -> TrainConfig:
         check_level(self.level)
         if self.ship not in ("best", "last"):
             raise ConfigError(f"ship must be 'best' or 'last', got {self.ship!r}")
-        for name in ("total_timesteps", "n_envs", "eval_every", "eval_episodes", "checkpoint_every", "ship_candidates"):
+        for name in (
+            "total_timesteps",
+            "n_envs",
+            "eval_every",
+            "eval_episodes",
+            "checkpoint_every",
+            "ship_candidates",
+        ):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.select_episodes < 0:
             raise ConfigError(f"select_episodes must be >= 0, got {self.select_episodes}")
         a = self.agent
-        if not a.learning_rate > 0 or (a.learning_rate_final is not None and not 0 <= a.learning_rate_final <= a.learning_rate):
-            raise ConfigError(f"learning rates must satisfy 0 < learning_rate ({a.learning_rate}) and "
-                              f"0 <= learning_rate_final ({a.learning_rate_final}) <= learning_rate")
+        if not a.learning_rate > 0 or (
+            a.learning_rate_final is not None and not 0 <= a.learning_rate_final <= a.learning_rate
+        ):
+            raise ConfigError(
+                f"learning rates must satisfy 0 < learning_rate ({a.learning_rate}) and "
+                f"0 <= learning_rate_final ({a.learning_rate_final}) <= learning_rate"
+            )
         if not 0 <= a.exploration_final_eps <= a.exploration_initial_eps <= 1:
-            raise ConfigError(f"exploration must satisfy 0 <= exploration_final_eps ({a.exploration_final_eps}) <= "
-                              f"exploration_initial_eps ({a.exploration_initial_eps}) <= 1")
+            raise ConfigError(
+                f"exploration must satisfy 0 <= exploration_final_eps ({a.exploration_final_eps}) <= "
+                f"exploration_initial_eps ({a.exploration_initial_eps}) <= 1"
+            )
         if not 0 < a.gamma <= 1:
             raise ConfigError(f"agent.gamma must be in (0, 1], got {a.gamma}")
         if a.safety not in SAFETY_MODES:
@@ -124,7 +162,9 @@ def level_env_config(config: TrainConfig) -> EnvConfig:
     """The training env of ``config.level``: its task and its curriculum population; with
     ``agent.safety`` mask the env computes the safety layer's masks (``env.safety.mode`` mask)."""
     env = config.env
-    task = dataclasses.replace(env.task, task=task_of_level(config.level), end_at_success=config.train_end_at_success)
+    task = dataclasses.replace(
+        env.task, task=task_of_level(config.level), end_at_success=config.train_end_at_success
+    )
     if config.agent.safety == "mask":
         env = dataclasses.replace(env, safety=dataclasses.replace(env.safety, mode="mask"))
     return dataclasses.replace(env, task=task, population=curriculum_population(config.level))
@@ -132,10 +172,17 @@ def level_env_config(config: TrainConfig) -> EnvConfig:
 
 def git_revision() -> str:
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=PACKAGE_DIR, capture_output=True, text=True, timeout=10)
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=PACKAGE_DIR, capture_output=True, text=True, timeout=10
+        )
         rev = out.stdout.strip() or "unknown"
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=PACKAGE_DIR,
-                               capture_output=True, text=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=PACKAGE_DIR,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        ).stdout.strip()
         return rev + ("+dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         return "unknown"
@@ -160,30 +207,41 @@ class _EnvFactory:
 
         torch.set_num_threads(1)
         background = load_background_policies(self.env_config, self.store_root)
-        return Monitor(LevelKMergeEnv(self.env_config, background_policies=background, sumo_sync=self.sumo_sync))
+        return Monitor(
+            LevelKMergeEnv(self.env_config, background_policies=background, sumo_sync=self.sumo_sync)
+        )
 
 
 def stand_in_policies(env_config: EnvConfig, seed: int = 0) -> dict[int, Any]:
     """Untrained frozen policies, with the trained ones' network, for every learned level the
     population draws: they cost exactly what trained ones cost (benchmarks, tests)."""
-    from levelk_sumo.envs.merge_env import LevelKMergeEnv
     from levelk_sumo.agents.store import FrozenPolicy
+    from levelk_sumo.envs.merge_env import LevelKMergeEnv
 
     pop = env_config.population
     levels = learned_levels(pop)
-    probe = LevelKMergeEnv(dataclasses.replace(env_config, population=PopulationParams()))  # spaces only; SUMO not started
+    probe = LevelKMergeEnv(
+        dataclasses.replace(env_config, population=PopulationParams())
+    )  # spaces only; SUMO not started
     policies = {}
     for level in levels:
         model = build_model(TrainConfig(seed=seed + level), probe, PolicyStore(), Path("."))
         q_net = model.policy.q_net.eval()
-        policies[level] = FrozenPolicy(level=level, task=task_of_level(level), q_net=q_net,
-                                       obs_dim=int(probe.observation_space.shape[0]))
+        policies[level] = FrozenPolicy(
+            level=level, task=task_of_level(level), q_net=q_net, obs_dim=int(probe.observation_space.shape[0])
+        )
     probe.close()
     return policies
 
 
-def make_vec_env(env_config: EnvConfig, n_envs: int, seed: int, store_root: str | Path | None = None,
-                 sumo_sync: str = "on_demand", in_process: bool | None = None):
+def make_vec_env(
+    env_config: EnvConfig,
+    n_envs: int,
+    seed: int,
+    store_root: str | Path | None = None,
+    sumo_sync: str = "on_demand",
+    in_process: bool | None = None,
+):
     """``n_envs`` training envs (``sumo_sync``: the envs', see LevelKMergeEnv).  ``in_process``: all of
     them in this process, stepped one after the other (SB3's DummyVecEnv); else one process each.
     Default: in this process where no env starts SUMO (paper traffic on demand) and no learned car
@@ -193,9 +251,17 @@ def make_vec_env(env_config: EnvConfig, n_envs: int, seed: int, store_root: str 
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     if in_process is None:  # no learned background car either: its forward passes are the envs' own work
-        in_process = env_config.traffic == "paper" and sumo_sync == "on_demand" and not learned_levels(env_config.population)
+        in_process = (
+            env_config.traffic == "paper"
+            and sumo_sync == "on_demand"
+            and not learned_levels(env_config.population)
+        )
     factory = _EnvFactory(env_config, str(store_root) if store_root else None, sumo_sync)
-    vec = DummyVecEnv([factory] * n_envs) if in_process else SubprocVecEnv([factory] * n_envs, start_method="spawn")
+    vec = (
+        DummyVecEnv([factory] * n_envs)
+        if in_process
+        else SubprocVecEnv([factory] * n_envs, start_method="spawn")
+    )
     vec.seed(seed)
     return vec
 
@@ -226,7 +292,9 @@ class Checkpoint:
         try:
             return json.loads(self.progress_file.read_text())
         except (OSError, json.JSONDecodeError) as exc:
-            raise PolicyError(f"checkpoint {self.progress_file} is corrupt ({exc}); delete {self.dir} to start over") from None
+            raise PolicyError(
+                f"checkpoint {self.progress_file} is corrupt ({exc}); delete {self.dir} to start over"
+            ) from None
 
     def save(self, model, progress: dict[str, Any]) -> None:
         self.dir.mkdir(parents=True, exist_ok=True)
@@ -241,7 +309,9 @@ class Checkpoint:
 
     def record_wall_time(self, wall_time_s: float) -> None:
         """Set the run's wall time (s) in progress.json, the model and buffer files unchanged."""
-        _atomic_write_text(self.progress_file, json.dumps(dict(self.progress(), wall_time_s=wall_time_s), indent=2))
+        _atomic_write_text(
+            self.progress_file, json.dumps(dict(self.progress(), wall_time_s=wall_time_s), indent=2)
+        )
 
     # ---- the best evaluated models (what ships, with TrainConfig.ship = "best")
 
@@ -252,7 +322,9 @@ class Checkpoint:
     def candidates(self) -> list[dict[str, Any]]:
         """The kept models, best periodic evaluation first (each row names its model file)."""
         legacy = self.dir / "best.json"  # runs from before top-k candidates kept one best model
-        path = self.candidates_file if self.candidates_file.is_file() else legacy if legacy.is_file() else None
+        path = (
+            self.candidates_file if self.candidates_file.is_file() else legacy if legacy.is_file() else None
+        )
         if path is None:
             return []
         try:
@@ -275,7 +347,9 @@ class Checkpoint:
         self.dir.mkdir(parents=True, exist_ok=True)
         name = f"best_model.{int(row['timesteps'])}.zip"
         model.save(self.dir / name)  # a new file; the list switches to it only once it is complete
-        rows = sorted([r for r in rows if r["model"] != name] + [dict(row, model=name)], key=_rank, reverse=True)
+        rows = sorted(
+            [r for r in rows if r["model"] != name] + [dict(row, model=name)], key=_rank, reverse=True
+        )
         kept, dropped = rows[:keep], rows[keep:]
         _atomic_write_text(self.candidates_file, json.dumps(kept, indent=2))
         (self.dir / "best.json").unlink(missing_ok=True)
@@ -299,11 +373,15 @@ class Checkpoint:
             model = LevelKDQN.load(model_path, env=env, device="cpu", custom_objects=custom_objects)
             model.load_replay_buffer(buffer_path)
         except Exception as exc:  # noqa: BLE001
-            raise PolicyError(f"checkpoint in {self.dir} could not be loaded ({type(exc).__name__}: {exc}); "
-                              f"delete it to start over") from None
+            raise PolicyError(
+                f"checkpoint in {self.dir} could not be loaded ({type(exc).__name__}: {exc}); "
+                f"delete it to start over"
+            ) from None
         if int(model.num_timesteps) != int(progress["timesteps"]):
-            raise PolicyError(f"checkpoint {self.dir} is inconsistent (model at {model.num_timesteps} steps, "
-                              f"progress at {progress['timesteps']}); delete it to start over")
+            raise PolicyError(
+                f"checkpoint {self.dir} is inconsistent (model at {model.num_timesteps} steps, "
+                f"progress at {progress['timesteps']}); delete it to start over"
+            )
         return model, progress
 
 
@@ -325,29 +403,43 @@ def print_flushed(line: str) -> None:
     print(line, flush=True)
 
 
-def progress_line(level: int, seed: int, timesteps: int, total: int, steps_per_s: float | None, wall_time_s: float,
-                  evaluation: Mapping[str, float] | None) -> str:
+def progress_line(
+    level: int,
+    seed: int,
+    timesteps: int,
+    total: int,
+    steps_per_s: float | None,
+    wall_time_s: float,
+    evaluation: Mapping[str, float] | None,
+) -> str:
     """One progress line of a training run: its interactions so far, the env interactions per second
     since the previous line (None: no steps since), its wall time (all sessions) and the latest periodic
     evaluation's success and collision rates, e.g.
     ``level 1 seed 0: 20000/500000 timesteps (4 %), 512 env steps/s, 0.7 min; evaluation at 10000: success 45.0 %,
     collision 10.0 %``."""
     rate = f"{steps_per_s:.0f} env steps/s" if steps_per_s is not None else "- env steps/s"
-    line = (f"level {level} seed {seed}: {timesteps}/{total} timesteps ({100 * timesteps / max(1, total):.0f} %), {rate}, "
-            f"{wall_time_s / 60:.1f} min")
+    line = (
+        f"level {level} seed {seed}: {timesteps}/{total} timesteps ({100 * timesteps / max(1, total):.0f} %), {rate}, "
+        f"{wall_time_s / 60:.1f} min"
+    )
     if evaluation is None:
         return line + "; no evaluation yet"
-    return (line + f"; evaluation at {int(evaluation['timesteps'])}: success {100 * evaluation['success']:.1f} %, "
-            f"collision {100 * evaluation['collision']:.1f} %")
+    return (
+        line
+        + f"; evaluation at {int(evaluation['timesteps'])}: success {100 * evaluation['success']:.1f} %, "
+        f"collision {100 * evaluation['collision']:.1f} %"
+    )
 
 
 def evaluate_q_net(q_net, env, seeds, masked: bool = False) -> dict[str, float]:
     """Greedy episodes of ``q_net`` in ``env`` (one per seed): outcome rates and mean return; ``masked``:
     greedy among the safety layer's allowed actions."""
-    from levelk_sumo.evaluation.episodes import run_episode
     from levelk_sumo.agents.store import FrozenPolicy
+    from levelk_sumo.evaluation.episodes import run_episode
 
-    greedy = FrozenPolicy(level=0, task="", q_net=q_net, obs_dim=int(env.observation_space.shape[0]), masked=masked)
+    greedy = FrozenPolicy(
+        level=0, task="", q_net=q_net, obs_dim=int(env.observation_space.shape[0]), masked=masked
+    )
     results = [run_episode(env, greedy, seed) for seed in seeds]
     n = len(results)
     return {
@@ -357,8 +449,15 @@ def evaluate_q_net(q_net, env, seeds, masked: bool = False) -> dict[str, float]:
     }
 
 
-def _make_callback(config: TrainConfig, run_dir: Path, checkpoint: Checkpoint, progress: dict[str, Any], eval_env,
-                   say: Callable[[str], None] = print_flushed, every: int = PROGRESS_EVERY):
+def _make_callback(
+    config: TrainConfig,
+    run_dir: Path,
+    checkpoint: Checkpoint,
+    progress: dict[str, Any],
+    eval_env,
+    say: Callable[[str], None] = print_flushed,
+    every: int = PROGRESS_EVERY,
+):
     """The run's callback; ``say`` gets a :func:`progress_line` every ``every`` interactions and after
     each periodic evaluation (not SB3's logger: its csv/tensorboard output stays as it was)."""
     from stable_baselines3.common.callbacks import BaseCallback
@@ -396,8 +495,17 @@ def _make_callback(config: TrainConfig, run_dir: Path, checkpoint: Checkpoint, p
 
         def report(self, steps_per_s: float | None) -> None:
             t = int(self.model.num_timesteps)
-            say(progress_line(config.level, config.seed, t, config.total_timesteps, steps_per_s, self.wall_time(),
-                              self.last_evaluation))
+            say(
+                progress_line(
+                    config.level,
+                    config.seed,
+                    t,
+                    config.total_timesteps,
+                    steps_per_s,
+                    self.wall_time(),
+                    self.last_evaluation,
+                )
+            )
             self._start_rate_clock()
 
         def wall_time(self) -> float:
@@ -418,7 +526,9 @@ def _make_callback(config: TrainConfig, run_dir: Path, checkpoint: Checkpoint, p
         def evaluate(self) -> dict[str, float]:
             rate = self.steps_per_s()  # of the training alone, before the evaluation's episodes
             seeds = range(config.eval_seed, config.eval_seed + config.eval_episodes)
-            result = evaluate_q_net(self.model.policy.q_net, eval_env, seeds, masked=config.agent.safety == "mask")
+            result = evaluate_q_net(
+                self.model.policy.q_net, eval_env, seeds, masked=config.agent.safety == "mask"
+            )
             row = {"timesteps": self.model.num_timesteps, "wall_time_s": round(self.wall_time(), 1), **result}
             append_evaluations(run_dir / "evaluations.csv", [row])
             for key in ("success", "collision", "timeout", "mean_reward"):
@@ -429,10 +539,16 @@ def _make_callback(config: TrainConfig, run_dir: Path, checkpoint: Checkpoint, p
             return row
 
         def save(self) -> None:
-            checkpoint.save(self.model, {
-                "wall_time_s": self.wall_time(), "next_eval": self.next_eval, "next_checkpoint": self.next_checkpoint,
-                "git_revision": git_revision(), "resumes": int(progress.get("resumes", 0)),
-            })
+            checkpoint.save(
+                self.model,
+                {
+                    "wall_time_s": self.wall_time(),
+                    "next_eval": self.next_eval,
+                    "next_checkpoint": self.next_checkpoint,
+                    "git_revision": git_revision(),
+                    "resumes": int(progress.get("resumes", 0)),
+                },
+            )
 
     return LevelCallback()
 
@@ -459,7 +575,10 @@ def set_aside_evaluations_after(run_dir: Path, timesteps: int) -> int:
     """Move the periodic evaluations made after ``timesteps`` (a run killed after its last checkpoint
     evaluated models that resuming discards) to ``evaluations.discarded.csv``, so the training curve
     is the resumed model's own history.  Returns how many rows were moved."""
-    rows = [{**row, "timesteps": int(row["timesteps"]), "episodes": int(row["episodes"])} for row in read_evaluations(run_dir)]
+    rows = [
+        {**row, "timesteps": int(row["timesteps"]), "episodes": int(row["episodes"])}
+        for row in read_evaluations(run_dir)
+    ]
     later = [row for row in rows if row["timesteps"] > timesteps]
     if not later:
         return 0
@@ -489,40 +608,71 @@ def build_model(config: TrainConfig, env, store: PolicyStore, log_dir: Path):
     a = config.agent
     obs_cfg = config.env.observation
     policy_kwargs = default_policy_kwargs(
-        EGO_DIM, obs_cfg.n_slots, SLOT_DIM, dueling=a.dueling, slot_hidden=a.slot_hidden,
-        ego_hidden=a.ego_hidden, out_dim=a.extractor_out, net_arch=a.net_arch,
+        EGO_DIM,
+        obs_cfg.n_slots,
+        SLOT_DIM,
+        dueling=a.dueling,
+        slot_hidden=a.slot_hidden,
+        ego_hidden=a.ego_hidden,
+        out_dim=a.extractor_out,
+        net_arch=a.net_arch,
     )
     model = LevelKDQN(
-        "MlpPolicy", env, learning_rate=learning_rate_schedule(a), buffer_size=a.buffer_size, learning_starts=a.learning_starts,
-        batch_size=a.batch_size, gamma=a.gamma, train_freq=max(1, a.train_freq // config.n_envs),
-        gradient_steps=a.gradient_steps, n_steps=a.n_steps,
+        "MlpPolicy",
+        env,
+        learning_rate=learning_rate_schedule(a),
+        buffer_size=a.buffer_size,
+        learning_starts=a.learning_starts,
+        batch_size=a.batch_size,
+        gamma=a.gamma,
+        train_freq=max(1, a.train_freq // config.n_envs),
+        gradient_steps=a.gradient_steps,
+        n_steps=a.n_steps,
         target_update_interval=a.target_update_interval,  # SB3 divides it by n_envs itself
-        exploration_fraction=a.exploration_fraction, exploration_initial_eps=a.exploration_initial_eps,
+        exploration_fraction=a.exploration_fraction,
+        exploration_initial_eps=a.exploration_initial_eps,
         exploration_final_eps=a.exploration_final_eps,
-        max_grad_norm=a.max_grad_norm, double_q=a.double_q, prioritized_replay=a.prioritized_replay, dueling=a.dueling,
-        per_alpha=a.per_alpha, per_beta0=a.per_beta0, per_beta_anneal_steps=config.total_timesteps,
-        overlap_updates=a.overlap_updates, safety=a.safety,
-        policy_kwargs=policy_kwargs, seed=config.seed, device="cpu", verbose=0,
+        max_grad_norm=a.max_grad_norm,
+        double_q=a.double_q,
+        prioritized_replay=a.prioritized_replay,
+        dueling=a.dueling,
+        per_alpha=a.per_alpha,
+        per_beta0=a.per_beta0,
+        per_beta_anneal_steps=config.total_timesteps,
+        overlap_updates=a.overlap_updates,
+        safety=a.safety,
+        policy_kwargs=policy_kwargs,
+        seed=config.seed,
+        device="cpu",
+        verbose=0,
     )
     source = config.level - 2
     if config.warm_start and source >= 1:
         if not store.has(source):
-            raise PolicyError(f"level {config.level} starts from level {source}'s weights, which are missing in "
-                              f"{store.root}; train it first (make train-level LEVEL={source})")
+            raise PolicyError(
+                f"level {config.level} starts from level {source}'s weights, which are missing in "
+                f"{store.root}; train it first (make train-level LEVEL={source})"
+            )
         meta = store.metadata(source)
         if meta.get("task") != task_of_level(config.level):
-            raise PolicyError(f"level {source} in {store.level_dir(source)} is a {meta.get('task')!r} policy; "
-                              f"level {config.level} needs {task_of_level(config.level)!r} weights")
+            raise PolicyError(
+                f"level {source} in {store.level_dir(source)} is a {meta.get('task')!r} policy; "
+                f"level {config.level} needs {task_of_level(config.level)!r} weights"
+            )
         donor_safety = "mask" if trained_masked(meta) else "none"
         if donor_safety != config.agent.safety:
-            raise PolicyError(f"level {config.level} (agent.safety={config.agent.safety}) starts from level {source}'s "
-                              f"weights, but level {source} in {store.level_dir(source)} was trained with "
-                              f"agent.safety={donor_safety}; train it with the same setting into this store first")
+            raise PolicyError(
+                f"level {config.level} (agent.safety={config.agent.safety}) starts from level {source}'s "
+                f"weights, but level {source} in {store.level_dir(source)} was trained with "
+                f"agent.safety={donor_safety}; train it with the same setting into this store first"
+            )
         donor = store.load_model(source)
         try:
             model.policy.load_state_dict(donor.policy.state_dict())
         except RuntimeError as exc:
-            raise PolicyError(f"level {source}'s network does not fit level {config.level}'s ({exc})") from None
+            raise PolicyError(
+                f"level {source}'s network does not fit level {config.level}'s ({exc})"
+            ) from None
     return model
 
 
@@ -569,17 +719,22 @@ def check_resumable(run_dir: Path, config: TrainConfig) -> None:
         return  # a run from before configs were saved beside it
     saved = _flatten(with_defaults(read_yaml(saved_file)))
     wanted = _flatten(to_dict(config))
-    differs = [f"{key}: {saved.get(key, '<absent>')!r} in the run, {wanted.get(key, '<absent>')!r} now"
-               for key in sorted(set(saved) | set(wanted))
-               if key not in RESUME_FREE_FIELDS and saved.get(key) != wanted.get(key)]
+    differs = [
+        f"{key}: {saved.get(key, '<absent>')!r} in the run, {wanted.get(key, '<absent>')!r} now"
+        for key in sorted(set(saved) | set(wanted))
+        if key not in RESUME_FREE_FIELDS and saved.get(key) != wanted.get(key)
+    ]
     if differs:
         raise ConfigError(
             f"{run_dir} holds a level-{config.level} run trained with other settings ({'; '.join(differs)}); "
             f"resume it with the settings it was started with, or give --runs another folder "
-            f"(or delete {run_dir}) to start a new run")
+            f"(or delete {run_dir}) to start a new run"
+        )
 
 
-def finished_run_in_store(config: TrainConfig, run_root: str | Path, store_root: str | Path | None) -> Path | None:
+def finished_run_in_store(
+    config: TrainConfig, run_root: str | Path, store_root: str | Path | None
+) -> Path | None:
     """The store folder of ``config.level`` if it holds what this run's finished training saved
     (the run reached ``total_timesteps`` and the store's metadata has its interactions and wall
     time), else None.  A finished run whose model choice or save was cut off is not in the store."""
@@ -591,7 +746,9 @@ def finished_run_in_store(config: TrainConfig, run_root: str | Path, store_root:
     if int(progress.get("timesteps", 0)) < config.total_timesteps or "wall_time_s" not in progress:
         return None
     meta = store.metadata(config.level)
-    same = meta.get("timesteps") == progress["timesteps"] and meta.get("wall_time_s") == round(progress["wall_time_s"], 1)
+    same = meta.get("timesteps") == progress["timesteps"] and meta.get("wall_time_s") == round(
+        progress["wall_time_s"], 1
+    )
     return store.level_dir(config.level) if same else None
 
 
@@ -613,8 +770,10 @@ def train_level(
     torch.set_num_threads(1)
     store = PolicyStore(store_root)
     if store.seed is not None and store.seed != config.seed:
-        raise PolicyError(f"{store.root} is the store of training seed {store.seed}, but the run's seed is {config.seed}: "
-                          f"level k of seed s trains only against levels of seed s")
+        raise PolicyError(
+            f"{store.root} is the store of training seed {store.seed}, but the run's seed is {config.seed}: "
+            f"level k of seed s trains only against levels of seed s"
+        )
     env_config = level_env_config(config)
     lower = learned_levels(env_config.population)
     store.require(lower)  # before starting any process: name what is missing
@@ -628,15 +787,25 @@ def train_level(
         return shipped
     save_config(config, run_dir / "config.yaml")
 
-    eval_config = dataclasses.replace(  # evaluations count outcomes the paper's way: 50 cars, ending at success
-        env_config, scene=dataclasses.replace(env_config.scene, n_cars=(config.eval_n_cars,) * 2),
-        task=dataclasses.replace(env_config.task, end_at_success=True),
+    eval_config = (
+        dataclasses.replace(  # evaluations count outcomes the paper's way: 50 cars, ending at success
+            env_config,
+            scene=dataclasses.replace(env_config.scene, n_cars=(config.eval_n_cars,) * 2),
+            task=dataclasses.replace(env_config.task, end_at_success=True),
+        )
     )
-    background = load_background_policies(eval_config, store.root)  # names a missing/wrong policy before any process starts
+    background = load_background_policies(
+        eval_config, store.root
+    )  # names a missing/wrong policy before any process starts
     eval_env = LevelKMergeEnv(eval_config, background_policies=background)
     try:
-        vec_env = make_vec_env(env_config, config.n_envs, env_seed_base(config.seed) + 7919 * _resume_count(checkpoint), store.root,
-                               in_process=False if config.agent.overlap_updates else None)  # overlap needs processes
+        vec_env = make_vec_env(
+            env_config,
+            config.n_envs,
+            env_seed_base(config.seed) + 7919 * _resume_count(checkpoint),
+            store.root,
+            in_process=False if config.agent.overlap_updates else None,
+        )  # overlap needs processes
     except BaseException:
         eval_env.close()
         raise
@@ -653,8 +822,12 @@ def train_level(
         remaining = config.total_timesteps - int(model.num_timesteps)
         callback.init_callback(model)  # learn() does it again; a finished run only evaluates and saves
         if remaining > 0:
-            model.learn(total_timesteps=remaining, callback=callback, reset_num_timesteps=False,
-                        progress_bar=config.progress_bar)
+            model.learn(
+                total_timesteps=remaining,
+                callback=callback,
+                reset_num_timesteps=False,
+                progress_bar=config.progress_bar,
+            )
         if not read_evaluations(run_dir) or read_evaluations(run_dir)[-1]["timesteps"] < model.num_timesteps:
             callback.evaluate()
         callback.save()
@@ -672,10 +845,16 @@ def train_level(
     if best is not None:
         shutil.copyfile(checkpoint.dir / best["model"], out / "model.zip")
         if selection:
-            shipped = {"from": f"best of the {len(selection)} kept models on {config.select_episodes} validation episodes",
-                       "timesteps": best["timesteps"], **best["validation"]}
+            shipped = {
+                "from": f"best of the {len(selection)} kept models on {config.select_episodes} validation episodes",
+                "timesteps": best["timesteps"],
+                **best["validation"],
+            }
         else:
-            shipped = {"from": "best evaluation", **{k: best[k] for k in ("timesteps", "success", "collision", "timeout")}}
+            shipped = {
+                "from": "best evaluation",
+                **{k: best[k] for k in ("timesteps", "success", "collision", "timeout")},
+            }
     else:
         model.save(out / "model.zip")
         shipped = {"from": "end of training", "timesteps": int(model.num_timesteps)}
@@ -698,8 +877,9 @@ def train_level(
     return out
 
 
-def choose_candidate(config: TrainConfig, checkpoint: Checkpoint, eval_config: EnvConfig,
-                     store: PolicyStore) -> tuple[dict[str, Any] | None, list[dict[str, Any]] | None]:
+def choose_candidate(
+    config: TrainConfig, checkpoint: Checkpoint, eval_config: EnvConfig, store: PolicyStore
+) -> tuple[dict[str, Any] | None, list[dict[str, Any]] | None]:
     """The kept model to ship, and the validation table it was chosen from (None without one).
 
     The periodic evaluations rank models on few episodes, so their best is partly luck: each
@@ -713,19 +893,42 @@ def choose_candidate(config: TrainConfig, checkpoint: Checkpoint, eval_config: E
     if config.select_episodes == 0 or len(rows) == 1:
         return rows[0], None
     from levelk_sumo.evaluation.episodes import summarise
-    from levelk_sumo.evaluation.fanout import EpisodeBatchSpec, LocalBackend, episode_results, policy_files, run_specs
+    from levelk_sumo.evaluation.fanout import (
+        EpisodeBatchSpec,
+        LocalBackend,
+        episode_results,
+        policy_files,
+        run_specs,
+    )
 
     background = policy_files(store, learned_levels(eval_config.population))
-    meta = json.dumps({"level": config.level, "task": task_of_level(config.level),
-                       "config": {"agent": {"safety": config.agent.safety}}}).encode()
-    specs = [EpisodeBatchSpec(config.level, f"candidate_{row['timesteps']}", eval_config,
-                              background + ((config.level, (checkpoint.dir / row["model"]).read_bytes(), meta),),
-                              config.select_seed, config.select_episodes) for row in rows]
-    records, _ = run_specs(specs, LocalBackend(config.n_envs), progress=config.progress_bar, description="choosing the model")
+    meta = json.dumps(
+        {
+            "level": config.level,
+            "task": task_of_level(config.level),
+            "config": {"agent": {"safety": config.agent.safety}},
+        }
+    ).encode()
+    specs = [
+        EpisodeBatchSpec(
+            config.level,
+            f"candidate_{row['timesteps']}",
+            eval_config,
+            background + ((config.level, (checkpoint.dir / row["model"]).read_bytes(), meta),),
+            config.select_seed,
+            config.select_episodes,
+        )
+        for row in rows
+    ]
+    records, _ = run_specs(
+        specs, LocalBackend(config.n_envs), progress=config.progress_bar, description="choosing the model"
+    )
     table = []
     for row, spec in zip(rows, specs):
         summary = summarise(episode_results(records[spec.name]))
-        table.append(dict(row, validation={k: summary[k]["rate"] for k in ("success", "collision", "timeout")}))
+        table.append(
+            dict(row, validation={k: summary[k]["rate"] for k in ("success", "collision", "timeout")})
+        )
     return max(table, key=lambda r: _rank(r["validation"])), table
 
 
@@ -736,19 +939,36 @@ def _resume_count(checkpoint: Checkpoint) -> int:
     return int(checkpoint.progress().get("resumes", 0)) + 1
 
 
-def measure_training_throughput(n_envs: int = 2, timesteps: int = 4_000, learning_starts: int = 1_000, seed: int = 0,
-                                overlap_updates: bool = False, sumo_sync: str = "on_demand") -> dict:
+def measure_training_throughput(
+    n_envs: int = 2,
+    timesteps: int = 4_000,
+    learning_starts: int = 1_000,
+    seed: int = 0,
+    overlap_updates: bool = False,
+    sumo_sync: str = "on_demand",
+) -> dict:
     """Env interactions per second while LevelKDQN learns (after ``learning_starts``), for ``make bench``
     (``sumo_sync="always"``: the training envs push every pose into SUMO, the path before SUMO followed on demand)."""
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
     torch.set_num_threads(1)
-    config = TrainConfig(total_timesteps=timesteps, n_envs=n_envs, seed=seed, progress_bar=False,
-                         agent=dataclasses.replace(AgentParams(), learning_starts=learning_starts, buffer_size=50_000,
-                                                   overlap_updates=overlap_updates))
+    config = TrainConfig(
+        total_timesteps=timesteps,
+        n_envs=n_envs,
+        seed=seed,
+        progress_bar=False,
+        agent=dataclasses.replace(
+            AgentParams(),
+            learning_starts=learning_starts,
+            buffer_size=50_000,
+            overlap_updates=overlap_updates,
+        ),
+    )
     env_config = level_env_config(config)
-    vec_env = make_vec_env(env_config, n_envs, seed, sumo_sync=sumo_sync, in_process=False if overlap_updates else None)
+    vec_env = make_vec_env(
+        env_config, n_envs, seed, sumo_sync=sumo_sync, in_process=False if overlap_updates else None
+    )
     marks: dict[str, float] = {}
 
     class Clock(BaseCallback):

@@ -1,6 +1,5 @@
 """Tests for LevelKDQN: targets, PER loss, vanilla equivalence, save/load, learning."""
 
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -206,9 +205,13 @@ def test_switches_configure_buffer_and_policy():
 
 
 def test_all_switches_off_equals_sb3_dqn():
-    kwargs = dict(learning_starts=50, batch_size=16, train_freq=1, target_update_interval=40, seed=3, device="cpu")
+    kwargs = dict(
+        learning_starts=50, batch_size=16, train_freq=1, target_update_interval=40, seed=3, device="cpu"
+    )
     # build and train one after the other: both use the global numpy / torch RNGs
-    ours = LevelKDQN("MlpPolicy", TinyEnv(), double_q=False, prioritized_replay=False, dueling=False, **kwargs)
+    ours = LevelKDQN(
+        "MlpPolicy", TinyEnv(), double_q=False, prioritized_replay=False, dueling=False, **kwargs
+    )
     ours.learn(300)
     ref = DQN("MlpPolicy", TinyEnv(), **kwargs)
     ref.learn(300)
@@ -289,8 +292,9 @@ def test_save_load_round_trip(tmp_path):
     with th.no_grad():
         th.testing.assert_close(loaded.q_net(obs), model.q_net(obs), rtol=0, atol=0)
         th.testing.assert_close(loaded.q_net_target(obs), model.q_net_target(obs), rtol=0, atol=0)
-    np.testing.assert_array_equal(loaded.predict(obs.numpy(), deterministic=True)[0],
-                                  model.predict(obs.numpy(), deterministic=True)[0])
+    np.testing.assert_array_equal(
+        loaded.predict(obs.numpy(), deterministic=True)[0], model.predict(obs.numpy(), deterministic=True)[0]
+    )
     assert isinstance(loaded.replay_buffer, PrioritizedReplayBuffer) and loaded.replay_buffer.alpha == 0.7
 
     loaded.load_replay_buffer(tmp_path / "buffer.pkl")
@@ -355,9 +359,19 @@ class LoggingDQN(LevelKDQN):
 
 def overlap_model(overlap, events, env_cls=LoggingVecEnv):
     env = env_cls([make_env, make_env], events)
-    return LoggingDQN("MlpPolicy", env, learning_starts=50, batch_size=16, train_freq=2, buffer_size=1000,
-                      target_update_interval=60, policy_kwargs=default_policy_kwargs(EGO, N_SLOTS, SLOT),
-                      overlap_updates=overlap, seed=0, device="cpu")
+    return LoggingDQN(
+        "MlpPolicy",
+        env,
+        learning_starts=50,
+        batch_size=16,
+        train_freq=2,
+        buffer_size=1000,
+        target_update_interval=60,
+        policy_kwargs=default_policy_kwargs(EGO, N_SLOTS, SLOT),
+        overlap_updates=overlap,
+        seed=0,
+        device="cpu",
+    )
 
 
 def test_overlapped_updates_run_while_the_envs_step():
@@ -368,7 +382,9 @@ def test_overlapped_updates_run_while_the_envs_step():
     # the same number of gradient steps (the last round is run when learn ends)
     assert m_plain._n_updates == m_over._n_updates == plain.count("update") == overlapped.count("update") > 50
     # SB3's order: after a step's results are in; overlapped: between handing over actions and collecting results
-    assert all(plain[i - 1] == "wait" or plain[i - 1] == "update" for i, e in enumerate(plain) if e == "update")
+    assert all(
+        plain[i - 1] == "wait" or plain[i - 1] == "update" for i, e in enumerate(plain) if e == "update"
+    )
     inner = [i for i, e in enumerate(overlapped[:-1]) if e == "update"]
     assert inner and all(overlapped[i - 1] == "async" and overlapped[i + 1] == "wait" for i in inner)
     assert overlapped[-1] == "update"  # the round owed when the loop ended
@@ -379,7 +395,9 @@ def test_overlapped_updates_survive_save_and_load(tmp_path):
     model = overlap_model(True, events)
     model.learn(200)
     model.save(tmp_path / "model.zip")
-    loaded = LoggingDQN.load(tmp_path / "model.zip", env=LoggingVecEnv([make_env, make_env], events), device="cpu")
+    loaded = LoggingDQN.load(
+        tmp_path / "model.zip", env=LoggingVecEnv([make_env, make_env], events), device="cpu"
+    )
     assert loaded.overlap_updates and isinstance(loaded.get_env(), OverlappedUpdatesVecEnv)
     before = loaded._n_updates
     events.clear()

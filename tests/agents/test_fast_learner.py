@@ -113,15 +113,23 @@ def test_the_compiled_sum_tree_is_the_numpy_one_bit_for_bit(capacity):
         s, m = rebuilt(tree)
         assert np.array_equal(tree._sum, s) and np.array_equal(tree._min, m), step
         if tree.total > 0:
-            leaves = tree._sum[tree._leaf0:]
+            leaves = tree._sum[tree._leaf0 :]
             bounds = np.cumsum(leaves)
-            queries = np.concatenate([rng.uniform(0, tree.total, 64), [0.0, np.nextafter(tree.total, 0.0)],
-                                      bounds[:-1], np.nextafter(bounds[:-1], 0.0)])
+            queries = np.concatenate(
+                [
+                    rng.uniform(0, tree.total, 64),
+                    [0.0, np.nextafter(tree.total, 0.0)],
+                    bounds[:-1],
+                    np.nextafter(bounds[:-1], 0.0),
+                ]
+            )
             assert np.array_equal(tree.find(queries), ref.find(queries)), step
             for stratified in (True, False):
                 seed = int(rng.integers(1 << 30))
                 drawn = tree.sample(32, rng=np.random.default_rng(seed), stratified=stratified)
-                assert np.array_equal(drawn, ref.sample(32, rng=np.random.default_rng(seed), stratified=stratified))
+                assert np.array_equal(
+                    drawn, ref.sample(32, rng=np.random.default_rng(seed), stratified=stratified)
+                )
                 assert np.all(leaves[drawn] > 0)
             order_matters |= bounds[-1] != tree.total
     if capacity >= 100:  # the data tell summation orders apart: a wrong order would have shown
@@ -132,10 +140,15 @@ def test_the_compiled_sum_tree_rejects_bad_input_and_then_is_unchanged():
     tree = SumTree(6)
     tree.update([0, 3, 5], [1.0, 2.0, 3.0])
     before = tree._sum.copy(), tree._min.copy()
-    for idx, vals, error in [([1, 6], [1.0, 1.0], IndexError), ([-1], [1.0], IndexError),
-                             ([1, 2], [1.0, -1.0], ValueError), ([2], [np.nan], ValueError),
-                             ([2], [np.inf], ValueError), ([1, 2, 3], [1.0, 2.0], ValueError),
-                             ([9, 2, 3], [1.0, 2.0], IndexError)]:
+    for idx, vals, error in [
+        ([1, 6], [1.0, 1.0], IndexError),
+        ([-1], [1.0], IndexError),
+        ([1, 2], [1.0, -1.0], ValueError),
+        ([2], [np.nan], ValueError),
+        ([2], [np.inf], ValueError),
+        ([1, 2, 3], [1.0, 2.0], ValueError),
+        ([9, 2, 3], [1.0, 2.0], IndexError),
+    ]:
         with pytest.raises(error):
             tree.update(idx, vals)
         assert np.array_equal(tree._sum, before[0]) and np.array_equal(tree._min, before[1])
@@ -158,7 +171,9 @@ def test_a_sum_tree_pickled_before_the_kernels_resumes():
         tree.update(idx, vals)
         old.update(idx, vals)
         assert np.array_equal(tree._sum, old._sum) and np.array_equal(tree._min, old._min)
-        assert np.array_equal(tree.sample(16, rng=np.random.default_rng(1)), old.sample(16, rng=np.random.default_rng(1)))
+        assert np.array_equal(
+            tree.sample(16, rng=np.random.default_rng(1)), old.sample(16, rng=np.random.default_rng(1))
+        )
 
 
 # ---------------------------------------------------------------- Adam
@@ -168,8 +183,10 @@ def test_foreach_adam_is_the_one_tensor_adam_bit_for_bit():
     shapes = [(32, 5), (32,), (32, 32), (32,), (32, 8), (32,), (64, 64), (64,), (6, 64), (6,)]
     gen = th.Generator().manual_seed(0)
     init = [th.randn(s, generator=gen) for s in shapes]
-    grads = [[th.randn(s, generator=gen) * 10.0 ** float(th.randint(-6, 2, (), generator=gen)) for s in shapes]
-             for _ in range(300)]
+    grads = [
+        [th.randn(s, generator=gen) * 10.0 ** float(th.randint(-6, 2, (), generator=gen)) for s in shapes]
+        for _ in range(300)
+    ]
     runs = {}
     for foreach in (False, True):
         params = [th.nn.Parameter(p.clone()) for p in init]
@@ -235,10 +252,21 @@ class NoisyEnv(gym.Env):
 
 
 def make_model(**kwargs):
-    return LevelKDQN("MlpPolicy", DummyVecEnv([NoisyEnv, NoisyEnv]), learning_rate=lambda p: 1e-3 * p, buffer_size=600,
-                     learning_starts=100, batch_size=32, train_freq=1, target_update_interval=200,
-                     exploration_fraction=0.5, policy_kwargs=default_policy_kwargs(EGO, N_SLOTS, SLOT),
-                     seed=7, device="cpu", **kwargs)
+    return LevelKDQN(
+        "MlpPolicy",
+        DummyVecEnv([NoisyEnv, NoisyEnv]),
+        learning_rate=lambda p: 1e-3 * p,
+        buffer_size=600,
+        learning_starts=100,
+        batch_size=32,
+        train_freq=1,
+        target_update_interval=200,
+        exploration_fraction=0.5,
+        policy_kwargs=default_policy_kwargs(EGO, N_SLOTS, SLOT),
+        seed=7,
+        device="cpu",
+        **kwargs,
+    )
 
 
 def test_the_networks_have_no_layer_whose_mode_matters_and_the_switch_still_follows_sb3():
@@ -301,8 +329,11 @@ def run(model, timesteps=1200):
     return np.concatenate(drawn), actions
 
 
-@pytest.mark.parametrize("kwargs", [{}, {"n_steps": 3, "safety": "mask"}, {"double_q": False}],
-                         ids=["default", "nstep_masked", "vanilla"])
+@pytest.mark.parametrize(
+    "kwargs",
+    [{}, {"n_steps": 3, "safety": "mask"}, {"double_q": False}],
+    ids=["default", "nstep_masked", "vanilla"],
+)
 def test_training_is_bit_identical_to_the_reference_code_paths(kwargs):
     """Two models from the same seed learn on the same env: one on today's code, one on the reference
     paths. Weights, optimizer state, priorities, sampled indices, actions and the global RNG states
@@ -336,6 +367,10 @@ def test_training_is_bit_identical_to_the_reference_code_paths(kwargs):
     assert opt_fast["param_groups"][0]["foreach"] is None  # saved as before
     buf_fast, buf_ref = fast.replay_buffer, ref.replay_buffer
     assert isinstance(buf_fast, PrioritizedReplayBuffer)
-    assert np.array_equal(buf_fast.tree._sum, buf_ref.tree._sum) and np.array_equal(buf_fast.tree._min, buf_ref.tree._min)
+    assert np.array_equal(buf_fast.tree._sum, buf_ref.tree._sum) and np.array_equal(
+        buf_fast.tree._min, buf_ref.tree._min
+    )
     assert buf_fast.max_priority == buf_ref.max_priority
-    assert np.array_equal(np.random.get_state()[1], state_ref[0]) and th.equal(th.get_rng_state(), state_ref[1])
+    assert np.array_equal(np.random.get_state()[1], state_ref[0]) and th.equal(
+        th.get_rng_state(), state_ref[1]
+    )

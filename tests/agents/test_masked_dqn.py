@@ -12,7 +12,10 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from levelk_sumo.agents import LevelKDQN
 from levelk_sumo.agents.dqn import masked_argmax, sample_allowed
 from levelk_sumo.agents.per_buffer import (
-    MaskedReplayBuffer, MaskedReplayBufferSamples, PrioritizedReplayBuffer, PrioritizedReplayBufferSamples,
+    MaskedReplayBuffer,
+    MaskedReplayBufferSamples,
+    PrioritizedReplayBuffer,
+    PrioritizedReplayBufferSamples,
 )
 
 th.set_num_threads(1)
@@ -66,30 +69,46 @@ class FixedQ(th.nn.Module):
 
 
 def masked_model(double_q=True, prioritized=True, **kw):
-    return LevelKDQN("MlpPolicy", MaskedToyEnv(), gamma=0.9, double_q=double_q, prioritized_replay=prioritized,
-                     dueling=False, policy_kwargs={"net_arch": []}, device="cpu", seed=0, safety="mask",
-                     learning_starts=20, buffer_size=500, **kw)
+    return LevelKDQN(
+        "MlpPolicy",
+        MaskedToyEnv(),
+        gamma=0.9,
+        double_q=double_q,
+        prioritized_replay=prioritized,
+        dueling=False,
+        policy_kwargs={"net_arch": []},
+        device="cpu",
+        seed=0,
+        safety="mask",
+        learning_starts=20,
+        buffer_size=500,
+        **kw,
+    )
 
 
 # The hand-made batch: 3 next states (looked up by index), their online and target Q-values and masks.
-ONLINE = [[5.0, 1.0, 0.0, 0.0, 0.0, 0.0],   # unmasked argmax 0; masked (allowed 1, 4): argmax 1
-          [0.0, 0.0, 3.0, 2.0, 0.0, 9.0],   # unmasked argmax 5; masked (allowed 2, 3): argmax 2
-          [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]]   # no action allowed in the stored mask: all are, argmax 5
-TARGET = [[10.0, 7.0, 0.0, 0.0, 8.0, 0.0],
-          [0.0, 0.0, 1.5, 4.0, 0.0, 20.0],
-          [0.0, 0.0, 0.0, 0.0, 0.0, 3.0]]
-MASKS = [[False, True, False, False, True, False],
-         [False, False, True, True, False, False],
-         [False] * 6]
+ONLINE = [
+    [5.0, 1.0, 0.0, 0.0, 0.0, 0.0],  # unmasked argmax 0; masked (allowed 1, 4): argmax 1
+    [0.0, 0.0, 3.0, 2.0, 0.0, 9.0],  # unmasked argmax 5; masked (allowed 2, 3): argmax 2
+    [1.0, 2.0, 3.0, 4.0, 5.0, 6.0],
+]  # no action allowed in the stored mask: all are, argmax 5
+TARGET = [[10.0, 7.0, 0.0, 0.0, 8.0, 0.0], [0.0, 0.0, 1.5, 4.0, 0.0, 20.0], [0.0, 0.0, 0.0, 0.0, 0.0, 3.0]]
+MASKS = [[False, True, False, False, True, False], [False, False, True, True, False, False], [False] * 6]
 
 
 def hand_batch(masks=MASKS):
     next_obs = th.tensor([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
     return PrioritizedReplayBufferSamples(
-        observations=next_obs, actions=th.zeros((3, 1), dtype=th.long), next_observations=next_obs,
-        dones=th.tensor([[0.0], [0.0], [1.0]]), rewards=th.tensor([[1.0], [0.5], [-1.0]]),
-        discounts=th.tensor([[0.9], [0.81], [0.9]]), weights=th.ones((3, 1)), indices=np.arange(3),
-        next_action_masks=None if masks is None else th.tensor(masks))
+        observations=next_obs,
+        actions=th.zeros((3, 1), dtype=th.long),
+        next_observations=next_obs,
+        dones=th.tensor([[0.0], [0.0], [1.0]]),
+        rewards=th.tensor([[1.0], [0.5], [-1.0]]),
+        discounts=th.tensor([[0.9], [0.81], [0.9]]),
+        weights=th.ones((3, 1)),
+        indices=np.arange(3),
+        next_action_masks=None if masks is None else th.tensor(masks),
+    )
 
 
 def test_the_masked_double_q_target_on_a_hand_made_batch():
@@ -119,11 +138,20 @@ def test_a_row_with_no_allowed_action_is_not_nan():
 
 
 def test_an_unmasked_agent_ignores_masks_in_the_batch():
-    model = LevelKDQN("MlpPolicy", MaskedToyEnv(), gamma=0.9, dueling=False, prioritized_replay=False,
-                      policy_kwargs={"net_arch": []}, device="cpu", seed=0)
+    model = LevelKDQN(
+        "MlpPolicy",
+        MaskedToyEnv(),
+        gamma=0.9,
+        dueling=False,
+        prioritized_replay=False,
+        policy_kwargs={"net_arch": []},
+        device="cpu",
+        seed=0,
+    )
     model.q_net, model.q_net_target = FixedQ(ONLINE), FixedQ(TARGET)
     assert model.compute_target_q_values(hand_batch()).squeeze(1).tolist() == pytest.approx(
-        [1 + 0.9 * 10.0, 0.5 + 0.81 * 20.0, -1.0])
+        [1 + 0.9 * 10.0, 0.5 + 0.81 * 20.0, -1.0]
+    )
 
 
 def test_greedy_and_random_actions_are_allowed_ones():
@@ -146,7 +174,9 @@ def test_greedy_and_random_actions_are_allowed_ones():
 def test_the_buffers_keep_the_next_states_masks(prioritized):
     space_o, space_a = spaces.Box(-1, 1, (2,)), spaces.Discrete(N)
     if prioritized:
-        buf = PrioritizedReplayBuffer(20, space_o, space_a, device="cpu", n_envs=2, store_masks=True, n_steps=2, gamma=0.5)
+        buf = PrioritizedReplayBuffer(
+            20, space_o, space_a, device="cpu", n_envs=2, store_masks=True, n_steps=2, gamma=0.5
+        )
     else:
         buf = MaskedReplayBuffer(20, space_o, space_a, device="cpu", n_envs=2)
     rng = np.random.default_rng(0)
@@ -155,25 +185,50 @@ def test_the_buffers_keep_the_next_states_masks(prioritized):
         masks = rng.random((2, N)) < 0.5
         infos = [{"action_mask": masks[0]}, {"action_mask": masks[1]} if t != 3 else {}]
         stored.append(np.array([masks[0], masks[1] if t != 3 else np.ones(N, dtype=bool)]))
-        buf.add(np.zeros((2, 2)), np.zeros((2, 2)), np.zeros((2, 1)), np.zeros(2), np.array([False, t == 2]), infos)
+        buf.add(
+            np.zeros((2, 2)),
+            np.zeros((2, 2)),
+            np.zeros((2, 1)),
+            np.zeros(2),
+            np.array([False, t == 2]),
+            infos,
+        )
     assert (buf.next_action_masks[:6] == np.array(stored)).all()
     sample = buf.sample(8)
     assert isinstance(sample, PrioritizedReplayBufferSamples if prioritized else MaskedReplayBufferSamples)
     assert sample.next_action_masks.shape == (8, N) and sample.next_action_masks.dtype == th.bool
-    if prioritized:  # an n-step sample carries the mask of the last transition it sums: row 1 of env 1 ends at row 2
+    if (
+        prioritized
+    ):  # an n-step sample carries the mask of the last transition it sums: row 1 of env 1 ends at row 2
         end = buf._n_step_ends(np.array([1, 2, 4]), np.array([1, 1, 0]))[2]
         assert end.tolist() == [2, 2, 5]
 
 
 def test_a_short_masked_run_never_takes_a_masked_action():
     env = DummyVecEnv([MaskedToyEnv, MaskedToyEnv])
-    model = LevelKDQN("MlpPolicy", env, gamma=0.9, learning_starts=40, buffer_size=1000, batch_size=16, train_freq=2,
-                      n_steps=3, dueling=True, policy_kwargs={"net_arch": [16]}, device="cpu", seed=1, safety="mask",
-                      exploration_fraction=0.5)
+    model = LevelKDQN(
+        "MlpPolicy",
+        env,
+        gamma=0.9,
+        learning_starts=40,
+        buffer_size=1000,
+        batch_size=16,
+        train_freq=2,
+        n_steps=3,
+        dueling=True,
+        policy_kwargs={"net_arch": [16]},
+        device="cpu",
+        seed=1,
+        safety="mask",
+        exploration_fraction=0.5,
+    )
     model.learn(total_timesteps=400)
     toys = env.envs
     assert sum(t.decisions for t in toys) >= 400 and sum(t.violations for t in toys) == 0
-    assert model.replay_buffer.store_masks and not model.replay_buffer.next_action_masks[: model.replay_buffer.pos].all()
+    assert (
+        model.replay_buffer.store_masks
+        and not model.replay_buffer.next_action_masks[: model.replay_buffer.pos].all()
+    )
 
 
 def test_the_safety_switch_is_saved_with_the_model(tmp_path):
@@ -184,4 +239,6 @@ def test_the_safety_switch_is_saved_with_the_model(tmp_path):
     with pytest.raises(ValueError, match="safety"):
         LevelKDQN("MlpPolicy", MaskedToyEnv(), device="cpu", safety="maybe")
     with pytest.raises(ValueError, match="n_steps > 1 needs prioritized_replay"):
-        LevelKDQN("MlpPolicy", MaskedToyEnv(), device="cpu", safety="mask", prioritized_replay=False, n_steps=3)
+        LevelKDQN(
+            "MlpPolicy", MaskedToyEnv(), device="cpu", safety="mask", prioritized_replay=False, n_steps=3
+        )

@@ -20,7 +20,9 @@ def test_every_shipped_model_loads_with_every_pickled_object(level):
         warnings.simplefilter("always")
         model = store.load_model(level)
     assert not [w for w in caught if "deserializ" in str(w.message).lower()], [str(w.message) for w in caught]
-    schedule = getattr(model.lr_schedule, "value_schedule", model.lr_schedule)  # SB3 wraps it in a FloatSchedule
+    schedule = getattr(
+        model.lr_schedule, "value_schedule", model.lr_schedule
+    )  # SB3 wraps it in a FloatSchedule
     assert isinstance(schedule, LinearSchedule)  # unpickled through the levelk_sumo.training alias
     assert type(model.policy).__module__ == "levelk_sumo.agents.networks"
     policy = store.load(level)
@@ -38,7 +40,9 @@ def test_the_store_says_which_levels_were_trained_masked(tmp_path):
 
     from levelk_sumo.agents.store import trained_masked
 
-    assert not trained_masked(PolicyStore().metadata(1)) and not PolicyStore().load(1).masked  # shipped: unmasked
+    assert (
+        not trained_masked(PolicyStore().metadata(1)) and not PolicyStore().load(1).masked
+    )  # shipped: unmasked
     shutil.copytree(PolicyStore().level_dir(1), tmp_path / "level1")
     meta = json.loads((tmp_path / "level1" / "metadata.json").read_text())
     meta["config"]["agent"]["safety"] = "mask"
@@ -56,7 +60,9 @@ def committed_levels(root: str):
 MASKED_ROOTS = ("policies_masked", "policies_masked_h4")
 
 
-@pytest.mark.parametrize("root, level", [rl for root in MASKED_ROOTS + ("policies_sumo",) for rl in committed_levels(root)])
+@pytest.mark.parametrize(
+    "root, level", [rl for root in MASKED_ROOTS + ("policies_sumo",) for rl in committed_levels(root)]
+)
 def test_every_committed_variant_loads_and_records_how_it_was_trained(root, level):
     from levelk_sumo.agents.store import trained_masked
 
@@ -68,9 +74,13 @@ def test_every_committed_variant_loads_and_records_how_it_was_trained(root, leve
         # a masked store's keep-lane levels are the shipped ones its merging levels trained against, byte for byte
         shipped = seed_store(None, store.seed)
         for name in ("model.zip", "metadata.json", "config.yaml"):
-            assert (store.level_dir(level) / name).read_bytes() == (shipped.level_dir(level) / name).read_bytes()
+            assert (store.level_dir(level) / name).read_bytes() == (
+                shipped.level_dir(level) / name
+            ).read_bytes()
     elif root in MASKED_ROOTS:  # trained with the safety layer, in paper traffic
-        assert trained_masked(meta) and policy.masked and meta["env_config"].get("traffic", "paper") == "paper"
+        assert (
+            trained_masked(meta) and policy.masked and meta["env_config"].get("traffic", "paper") == "paper"
+        )
     else:  # trained in SUMO traffic (configs/train/level1_sumo.yaml), without the mask
         assert meta["env_config"]["traffic"] == "sumo" and not policy.masked
 
@@ -82,8 +92,8 @@ def test_the_level_trained_in_sumo_traffic_is_committed():
 @pytest.mark.parametrize("root", MASKED_ROOTS)
 def test_a_masked_store_holds_the_training_population_of_each_of_its_merging_levels(root):
     from levelk_sumo.config import EnvConfig
-    from levelk_sumo.evaluation.fanout import learned_levels
     from levelk_sumo.evaluation.episodes import evaluation_env_config
+    from levelk_sumo.evaluation.fanout import learned_levels
 
     store = PolicyStore(REPO_ROOT / root / "seed0")
     merging = [level for _, level in committed_levels(root) if task_of_level(level) == "merge"]

@@ -1,8 +1,9 @@
 """The command line: results, README sections, and errors that name the problem."""
 
-import pytest
 import json
 from pathlib import Path
+
+import pytest
 
 from levelk_sumo.cli.app import main
 from levelk_sumo.reporting.documents import replace_section
@@ -12,7 +13,20 @@ pytestmark = [pytest.mark.sumo]  # starts SUMO
 
 def test_baseline_runs_and_writes_summary(tmp_path, capsys):
     out = tmp_path / "baseline.json"
-    code = main(["baseline", "--episodes", "2", "--workers", "1", "--no-progress", "--set", "scene.n_cars=[10,10]", "--out", str(out)])
+    code = main(
+        [
+            "baseline",
+            "--episodes",
+            "2",
+            "--workers",
+            "1",
+            "--no-progress",
+            "--set",
+            "scene.n_cars=[10,10]",
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 0
     summary = json.loads(out.read_text())
     assert summary["episodes"] == 2
@@ -26,7 +40,9 @@ def test_config_typo_is_a_clear_error(capsys):
     assert "unknown config key 'scene.n_carz'" in capsys.readouterr().err
     assert main(["baseline", "--episodes", "1", "--set", "scene.n_cars=[10,400]"]) == 2
     assert "cannot fit" in capsys.readouterr().err
-    assert main(["baseline", "--episodes", "1", "--set", "scene.n_cars=[10,10"]) == 2  # malformed: named, no traceback
+    assert (
+        main(["baseline", "--episodes", "1", "--set", "scene.n_cars=[10,10"]) == 2
+    )  # malformed: named, no traceback
     assert "scene.n_cars: '[10,10' is not a list" in capsys.readouterr().err
 
 
@@ -59,17 +75,32 @@ def test_the_readme_names_the_command_that_reproduces_an_evaluation():
 
     from levelk_sumo.cli.app import _evaluate_level_command
 
-    shipped = argparse.Namespace(store=None, readme_section=None, env_level=None, set=None, config=None, episodes=500,
-                                 seed=2_000_000, out=None)
+    shipped = argparse.Namespace(
+        store=None,
+        readme_section=None,
+        env_level=None,
+        set=None,
+        config=None,
+        episodes=500,
+        seed=2_000_000,
+        out=None,
+    )
     assert _evaluate_level_command(shipped, 3) == "make evaluate-level LEVEL=3"
     assert _evaluate_level_command(argparse.Namespace(**{**vars(shipped), "episodes": 2000}), 3) == (
-        "make evaluate-level LEVEL=3 EPISODES=2000")
-    ablation = argparse.Namespace(**{**vars(shipped), "store": "results/ablation/vanilla", "readme_section": "ablation"})
+        "make evaluate-level LEVEL=3 EPISODES=2000"
+    )
+    ablation = argparse.Namespace(
+        **{**vars(shipped), "store": "results/ablation/vanilla", "readme_section": "ablation"}
+    )
     assert _evaluate_level_command(ablation, 1) == (
-        "python -m levelk_sumo.cli evaluate-level --level 1 --episodes 500 --store results/ablation/vanilla")
+        "python -m levelk_sumo.cli evaluate-level --level 1 --episodes 500 --store results/ablation/vanilla"
+    )
     elsewhere = argparse.Namespace(**{**vars(shipped), "seed": 5_000_000, "out": "results/x.json"})
-    assert _evaluate_level_command(elsewhere, 1) == (  # rerun as printed, it writes the same file, not the shipped one
-        "python -m levelk_sumo.cli evaluate-level --level 1 --episodes 500 --seed 5000000 --out results/x.json")
+    assert _evaluate_level_command(
+        elsewhere, 1
+    ) == (  # rerun as printed, it writes the same file, not the shipped one
+        "python -m levelk_sumo.cli evaluate-level --level 1 --episodes 500 --seed 5000000 --out results/x.json"
+    )
 
 
 def test_an_evaluation_in_other_traffic_never_overwrites_the_shipped_one(tmp_path, monkeypatch):
@@ -85,12 +116,20 @@ def test_an_evaluation_in_other_traffic_never_overwrites_the_shipped_one(tmp_pat
     monkeypatch.setattr(common, "OUTPUTS", tmp_path / "outputs")
     shipped, other = PolicyStore(), PolicyStore(tmp_path / "store")
     shutil.copytree(shipped.level_dir(1), other.level_dir(1))
-    own = argparse.Namespace(out=None, env_level=None, set=None, config=None, update_readme=False, training_seed=0)
+    own = argparse.Namespace(
+        out=None, env_level=None, set=None, config=None, update_readme=False, training_seed=0
+    )
     quick_look = cli._evaluation_path(own, shipped, 1, EnvConfig())  # no flag: never the shipped file
-    assert quick_look.parent == tmp_path / "outputs" / "evaluate_level" and quick_look.name.startswith("level1-")
+    assert quick_look.parent == tmp_path / "outputs" / "evaluate_level" and quick_look.name.startswith(
+        "level1-"
+    )
     published = argparse.Namespace(**{**vars(own), "update_readme": True})
-    assert cli._evaluation_path(published, shipped, 1, EnvConfig()) == shipped.level_dir(1) / "evaluation.json"
-    assert cli._evaluation_path(own, other, 1, EnvConfig()) == other.level_dir(1) / "evaluation.json"  # a user's store
+    assert (
+        cli._evaluation_path(published, shipped, 1, EnvConfig()) == shipped.level_dir(1) / "evaluation.json"
+    )
+    assert (
+        cli._evaluation_path(own, other, 1, EnvConfig()) == other.level_dir(1) / "evaluation.json"
+    )  # a user's store
     varied = argparse.Namespace(**{**vars(published), "set": ["learned_after_passing=policy"]})
     as_policy = EnvConfig(learned_after_passing="policy")
     path = cli._evaluation_path(varied, shipped, 1, as_policy)
@@ -98,7 +137,9 @@ def test_an_evaluation_in_other_traffic_never_overwrites_the_shipped_one(tmp_pat
     assert cli._evaluation_path(varied, shipped, 1, EnvConfig()) != path  # another config, another file
     (other.level_dir(1) / "model.zip").write_bytes(b"another policy")
     assert cli._evaluation_path(varied, other, 1, as_policy) != path  # another policy, another file
-    assert cli._evaluation_path(argparse.Namespace(**{**vars(varied), "out": "x.json"}), shipped, 1, as_policy) == Path("x.json")
+    assert cli._evaluation_path(
+        argparse.Namespace(**{**vars(varied), "out": "x.json"}), shipped, 1, as_policy
+    ) == Path("x.json")
 
 
 def test_claims_of_another_matrix_are_the_matrix_claims_alone(tmp_path, capsys):
@@ -109,7 +150,9 @@ def test_claims_of_another_matrix_are_the_matrix_claims_alone(tmp_path, capsys):
     (tmp_path / "matrix.json").write_text(json.dumps(matrix_of(paper_like, lambda p, e: 0.03)))
     assert main(["claims", "--matrix", str(tmp_path / "matrix.json")]) == 0
     table = capsys.readouterr().out
-    assert "… regardless of the environment" in table and "own training population" not in table  # not the store's
+    assert (
+        "… regardless of the environment" in table and "own training population" not in table
+    )  # not the store's
 
 
 def test_an_evaluation_over_seeds_keeps_a_level_s_own_evaluation_of_other_episodes(tmp_path):
@@ -122,12 +165,25 @@ def test_an_evaluation_over_seeds_keeps_a_level_s_own_evaluation_of_other_episod
 
     store = PolicyStore(tmp_path / "store" / "seed0")
     shutil.copytree(PolicyStore().level_dir(1), store.level_dir(1))
-    (store.level_dir(1) / "evaluation.json").write_text(json.dumps({"episodes": 2000, "first_seed": 2_000_000}))
-    ns = argparse.Namespace(out=None, env_level=None, set=None, config=None, update_readme=True, training_seed=0,
-                            seeds="all", episodes=500, seed=2_000_000)
+    (store.level_dir(1) / "evaluation.json").write_text(
+        json.dumps({"episodes": 2000, "first_seed": 2_000_000})
+    )
+    ns = argparse.Namespace(
+        out=None,
+        env_level=None,
+        set=None,
+        config=None,
+        update_readme=True,
+        training_seed=0,
+        seeds="all",
+        episodes=500,
+        seed=2_000_000,
+    )
     kept = cli._evaluation_path(ns, store, 1, EnvConfig())
     assert kept != store.level_dir(1) / "evaluation.json" and kept.parent.name == "evaluate_level"
     same = argparse.Namespace(**{**vars(ns), "episodes": 2000})
     assert cli._evaluation_path(same, store, 1, EnvConfig()) == store.level_dir(1) / "evaluation.json"
-    single = argparse.Namespace(**{**vars(ns), "seeds": None})  # one level on purpose: it replaces its own file
+    single = argparse.Namespace(
+        **{**vars(ns), "seeds": None}
+    )  # one level on purpose: it replaces its own file
     assert cli._evaluation_path(single, store, 1, EnvConfig()) == store.level_dir(1) / "evaluation.json"

@@ -18,7 +18,9 @@ SMALL = ["--set", "scene.n_cars=[10,10]"]
 
 
 def tracked_files() -> dict[str, str]:
-    names = subprocess.run(["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True).stdout.split()
+    names = subprocess.run(
+        ["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True
+    ).stdout.split()
     return {n: hashlib.sha256((REPO / n).read_bytes()).hexdigest() for n in names if (REPO / n).is_file()}
 
 
@@ -39,17 +41,56 @@ def test_baseline_without_flags(unchanged):
 
 
 def test_evaluate_level_quick_look_another_seed_and_out(unchanged):
-    assert main(["evaluate-level", "--level", "1", "--episodes", "1", "--workers", "1", "--no-progress", *SMALL]) == 0
+    assert (
+        main(["evaluate-level", "--level", "1", "--episodes", "1", "--workers", "1", "--no-progress", *SMALL])
+        == 0
+    )
     assert list((unchanged / "outputs" / "evaluate_level").glob("level1-*.json"))
-    assert main(["evaluate-level", "--level", "1", "--episodes", "1", "--seed", "7", "--workers", "1", "--no-progress",
-                 "--out", str(unchanged / "mine.json")]) == 0
+    assert (
+        main(
+            [
+                "evaluate-level",
+                "--level",
+                "1",
+                "--episodes",
+                "1",
+                "--seed",
+                "7",
+                "--workers",
+                "1",
+                "--no-progress",
+                "--out",
+                str(unchanged / "mine.json"),
+            ]
+        )
+        == 0
+    )
     assert (unchanged / "mine.json").is_file()
 
 
 def test_evaluate_quick_look_writes_its_own_folder(unchanged):
-    assert main(["evaluate", "--episodes", "1", "--levels", "0,1", "--env-levels", "0", "--workers", "1", "--no-progress",
-                 "--speedup-episodes", "0"]) == 0
-    assert (unchanged / "outputs" / "matrix" / "matrix.json").is_file() and (unchanged / "outputs" / "matrix" / "matrix.png").is_file()
+    assert (
+        main(
+            [
+                "evaluate",
+                "--episodes",
+                "1",
+                "--levels",
+                "0,1",
+                "--env-levels",
+                "0",
+                "--workers",
+                "1",
+                "--no-progress",
+                "--speedup-episodes",
+                "0",
+            ]
+        )
+        == 0
+    )
+    assert (unchanged / "outputs" / "matrix" / "matrix.json").is_file() and (
+        unchanged / "outputs" / "matrix" / "matrix.png"
+    ).is_file()
 
 
 def test_plots_and_headroom_without_flags(unchanged):
@@ -59,13 +100,38 @@ def test_plots_and_headroom_without_flags(unchanged):
 
 
 def test_train_level_says_where_it_writes_and_never_into_the_shipped_store(unchanged, capsys):
-    tiny = ["--set", "total_timesteps=200", "--set", "n_envs=1", "--set", "eval_every=200", "--set", "eval_episodes=1",
-            "--set", "eval_n_cars=10", "--set", "checkpoint_every=200", "--set", "progress_bar=false",
-            "--set", "agent.learning_starts=100", "--set", "agent.buffer_size=1000", "--set", "env.scene.n_cars=[6,10]",
-            "--set", "select_episodes=1"]
+    tiny = [
+        "--set",
+        "total_timesteps=200",
+        "--set",
+        "n_envs=1",
+        "--set",
+        "eval_every=200",
+        "--set",
+        "eval_episodes=1",
+        "--set",
+        "eval_n_cars=10",
+        "--set",
+        "checkpoint_every=200",
+        "--set",
+        "progress_bar=false",
+        "--set",
+        "agent.learning_starts=100",
+        "--set",
+        "agent.buffer_size=1000",
+        "--set",
+        "env.scene.n_cars=[6,10]",
+        "--set",
+        "select_episodes=1",
+    ]
     assert main(["train-level", "--level", "1", *tiny]) == 0
     said = capsys.readouterr().out
-    assert "training seed 0: level(s) 1; checkpoints and logs in runs/seed0/level<k>, policies to outputs/policies/seed0/level<k>" in said
+    assert (
+        "training seed 0: level(s) 1; checkpoints and logs in runs/seed0/level<k>, policies to outputs/policies/seed0/level<k>"
+        in said
+    )
     assert (unchanged / "outputs" / "policies" / "seed0" / "level1" / "model.zip").is_file()
-    assert main(["train-level", "--level", "1", "--store", str(REPO / "policies"), *tiny]) == 2  # the shipped store: --replace only
+    assert (
+        main(["train-level", "--level", "1", "--store", str(REPO / "policies"), *tiny]) == 2
+    )  # the shipped store: --replace only
     assert "is a shipped policy; --replace trains into it" in capsys.readouterr().err

@@ -23,17 +23,25 @@ def no_episodes(*args, **kwargs):
 
 
 def episodes(n: int = 4) -> list[EpisodeResult]:
-    return [EpisodeResult(seed=i, outcome="success" if i % 2 else "collision", steps=5, time=2.0, reward=1.0) for i in range(n)]
+    return [
+        EpisodeResult(seed=i, outcome="success" if i % 2 else "collision", steps=5, time=2.0, reward=1.0)
+        for i in range(n)
+    ]
 
 
-@pytest.mark.parametrize("args, named", [
-    (["--store", "{tmp}"], "--store {tmp}"),
-    (["--store", "policies_masked"], "--store policies_masked"),
-    (["--set", "scene.n_cars=[10,10]"], "--set scene.n_cars=[10,10]"),
-    (["--config", "{tmp}/x.yaml"], "--config {tmp}/x.yaml"),
-    (["--env-level", "0"], "--env-level 0"),
-])
-def test_evaluate_level_refuses_to_fill_the_shipped_section_with_another_evaluation(args, named, tmp_path, monkeypatch, capsys):
+@pytest.mark.parametrize(
+    "args, named",
+    [
+        (["--store", "{tmp}"], "--store {tmp}"),
+        (["--store", "policies_masked"], "--store policies_masked"),
+        (["--set", "scene.n_cars=[10,10]"], "--set scene.n_cars=[10,10]"),
+        (["--config", "{tmp}/x.yaml"], "--config {tmp}/x.yaml"),
+        (["--env-level", "0"], "--env-level 0"),
+    ],
+)
+def test_evaluate_level_refuses_to_fill_the_shipped_section_with_another_evaluation(
+    args, named, tmp_path, monkeypatch, capsys
+):
     monkeypatch.setattr(app, "run_batch", no_episodes)
     args = [a.format(tmp=tmp_path) for a in args]
     assert main(["evaluate-level", "--level", "1", "--episodes", "1", "--update-readme", *args]) == 2
@@ -43,12 +51,24 @@ def test_evaluate_level_refuses_to_fill_the_shipped_section_with_another_evaluat
 
 def test_the_shipped_evaluation_and_make_ablation_are_not_refused():
     parser = build_parser()
-    for argv in (["evaluate-level", "--level", "3", "--episodes", "500", "--update-readme"],  # make evaluate-level
-                 ["evaluate-level", "--level", "1", "--store", str(PolicyStore().root.parent), "--update-readme"],
-                 ["evaluate-level", "--level", "1", "--episodes", "500", "--store", "results/ablation/vanilla",
-                  "--readme-section", "ablation", "--update-readme"],  # make ablation
-                 ["evaluate-level", "--level", "1", "--seeds", "all", "--update-readme"],  # the seeds section
-                 ["evaluate-level", "--level", "1", "--set", "scene.n_cars=[10,10]"]):  # no --update-readme: nothing published
+    for argv in (
+        ["evaluate-level", "--level", "3", "--episodes", "500", "--update-readme"],  # make evaluate-level
+        ["evaluate-level", "--level", "1", "--store", str(PolicyStore().root.parent), "--update-readme"],
+        [
+            "evaluate-level",
+            "--level",
+            "1",
+            "--episodes",
+            "500",
+            "--store",
+            "results/ablation/vanilla",
+            "--readme-section",
+            "ablation",
+            "--update-readme",
+        ],  # make ablation
+        ["evaluate-level", "--level", "1", "--seeds", "all", "--update-readme"],  # the seeds section
+        ["evaluate-level", "--level", "1", "--set", "scene.n_cars=[10,10]"],
+    ):  # no --update-readme: nothing published
         ns = parser.parse_args(argv)
         app._refuse_unnamed_section(ns, ns.level)
 
@@ -60,10 +80,31 @@ def test_a_named_section_gets_the_other_evaluation_and_its_command(tmp_path, mon
     monkeypatch.setattr(app, "build_spec", lambda *a, **k: None)
     monkeypatch.setattr(app, "run_batch", lambda ns, spec, description: (episodes(), 1.0))
     monkeypatch.setattr(app, "replace_section", lambda name, body: written.setdefault(name, body))
-    monkeypatch.setattr(app, "refresh_claims_section", lambda *a: pytest.fail("the shipped claims were rewritten"))
+    monkeypatch.setattr(
+        app, "refresh_claims_section", lambda *a: pytest.fail("the shipped claims were rewritten")
+    )
     out = tmp_path / "mine.json"
-    assert main(["evaluate-level", "--level", "1", "--episodes", "4", "--store", str(tmp_path / "store"), "--set",
-                 "scene.n_cars=[10,10]", "--readme-section", "mine", "--out", str(out), "--update-readme"]) == 0
+    assert (
+        main(
+            [
+                "evaluate-level",
+                "--level",
+                "1",
+                "--episodes",
+                "4",
+                "--store",
+                str(tmp_path / "store"),
+                "--set",
+                "scene.n_cars=[10,10]",
+                "--readme-section",
+                "mine",
+                "--out",
+                str(out),
+                "--update-readme",
+            ]
+        )
+        == 0
+    )
     assert list(written) == ["mine"] and json.loads(out.read_text())["episodes"] == 4
     assert f"--store {tmp_path / 'store'} --set scene.n_cars=[10,10] --out {out}" in written["mine"]
 
@@ -75,19 +116,26 @@ def test_an_evaluation_over_seeds_rewrites_the_seeds_and_the_claims_sections(tmp
     rewritten = []
     monkeypatch.setattr(app, "replace_section", lambda name, body: rewritten.append(name))
     monkeypatch.setattr(app, "refresh_claims_section", lambda *a: rewritten.append("claims"))
-    assert main(["evaluate-level", "--level", "1", "--seeds", "0,1", "--episodes", "4", "--update-readme"]) == 0
+    assert (
+        main(["evaluate-level", "--level", "1", "--seeds", "0,1", "--episodes", "4", "--update-readme"]) == 0
+    )
     assert rewritten == ["seeds", "claims"]
     assert json.loads((tmp_path / "results" / "seeds" / "level1.json").read_text())["seeds"] == [0, 1]
 
 
-@pytest.mark.parametrize("args, named", [
-    (["--store", "{tmp}"], "--store {tmp}"),
-    (["--training-seed", "1"], "--training-seed 1"),
-    (["--seed", "5"], "--seed 5"),
-    (["--set", "scene.n_cars=[10,10]"], "--set scene.n_cars=[10,10]"),
-    (["--env-level", "0"], "--env-level 0"),
-])
-def test_headroom_refuses_to_overwrite_the_shipped_verdicts_with_another_search(args, named, tmp_path, monkeypatch, capsys):
+@pytest.mark.parametrize(
+    "args, named",
+    [
+        (["--store", "{tmp}"], "--store {tmp}"),
+        (["--training-seed", "1"], "--training-seed 1"),
+        (["--seed", "5"], "--seed 5"),
+        (["--set", "scene.n_cars=[10,10]"], "--set scene.n_cars=[10,10]"),
+        (["--env-level", "0"], "--env-level 0"),
+    ],
+)
+def test_headroom_refuses_to_overwrite_the_shipped_verdicts_with_another_search(
+    args, named, tmp_path, monkeypatch, capsys
+):
     monkeypatch.setattr(headroom_command, "headroom", no_episodes)
     monkeypatch.setattr(headroom_command, "SHIPPED_RESULTS", tmp_path / "results")
     args = [a.format(tmp=tmp_path) for a in args]
@@ -99,8 +147,15 @@ def test_headroom_refuses_to_overwrite_the_shipped_verdicts_with_another_search(
 
 def fake_headroom(env, policy, seeds, rollouts):
     n = len(seeds)
-    return {"episodes": n, "success": 0.5, "failures": {"collision": n // 2}, "unavoidable_rate": 0.25,
-            "unavoidable_ci95": [0.1, 0.5], "reachable_success_bound": 0.75, "verdicts": []}
+    return {
+        "episodes": n,
+        "success": 0.5,
+        "failures": {"collision": n // 2},
+        "unavoidable_rate": 0.25,
+        "unavoidable_ci95": [0.1, 0.5],
+        "reachable_success_bound": 0.75,
+        "verdicts": [],
+    }
 
 
 class FakeStore:
@@ -125,25 +180,64 @@ def test_a_named_headroom_section_gets_its_own_file_and_its_whole_command(tmp_pa
     monkeypatch.setattr(headroom_command, "store_of", lambda ns: FakeStore())
     monkeypatch.setattr("levelk_sumo.envs.merge_env.LevelKMergeEnv", FakeEnv)  # imported by the command
     monkeypatch.setattr(headroom_command, "load_background_policies", lambda config, root: {})
-    monkeypatch.setattr(headroom_command, "replace_section", lambda name, body: written.setdefault(name, body))
-    assert main(["headroom", "--level", "1", "--episodes", "4", "--rollouts", "3", "--seed", "7", "--store", "policies_masked",
-                 "--env-level", "0", "--set", "scene.n_cars=[10,10]", "--readme-section", "headroom_masked1",
-                 "--update-readme"]) == 0
+    monkeypatch.setattr(
+        headroom_command, "replace_section", lambda name, body: written.setdefault(name, body)
+    )
+    assert (
+        main(
+            [
+                "headroom",
+                "--level",
+                "1",
+                "--episodes",
+                "4",
+                "--rollouts",
+                "3",
+                "--seed",
+                "7",
+                "--store",
+                "policies_masked",
+                "--env-level",
+                "0",
+                "--set",
+                "scene.n_cars=[10,10]",
+                "--readme-section",
+                "headroom_masked1",
+                "--update-readme",
+            ]
+        )
+        == 0
+    )
     assert json.loads((tmp_path / "results" / "headroom_masked1.json").read_text())["episodes"] == 4
     assert list(written) == ["headroom_masked1"]
-    assert ("`python -m levelk_sumo.cli headroom --level 1 --episodes 4 --rollouts 3 --seed 7 --store policies_masked "
-            "--env-level 0 --set scene.n_cars=[10,10] --readme-section headroom_masked1 --update-readme`") in written["headroom_masked1"]
+    assert (
+        "`python -m levelk_sumo.cli headroom --level 1 --episodes 4 --rollouts 3 --seed 7 --store policies_masked "
+        "--env-level 0 --set scene.n_cars=[10,10] --readme-section headroom_masked1 --update-readme`"
+    ) in written["headroom_masked1"]
     assert not (tmp_path / "results" / "headroom_level1.json").exists()
     out = tmp_path / "elsewhere.json"
-    assert main(["headroom", "--level", "1", "--episodes", "2", "--rollouts", "3", "--out", str(out)]) == 0  # no publishing
+    assert (
+        main(["headroom", "--level", "1", "--episodes", "2", "--rollouts", "3", "--out", str(out)]) == 0
+    )  # no publishing
     assert out.is_file() and list(written) == ["headroom_masked1"]
 
 
 def test_the_shipped_headroom_footer_is_unchanged():
-    ns = argparse.Namespace(episodes=200, rollouts=60, seed=2_000_000, store=None, training_seed=0, env_level=None,
-                            config=None, set=None, readme_section=None, out=None)
+    ns = argparse.Namespace(
+        episodes=200,
+        rollouts=60,
+        seed=2_000_000,
+        store=None,
+        training_seed=0,
+        env_level=None,
+        config=None,
+        set=None,
+        readme_section=None,
+        out=None,
+    )
     assert headroom_command.headroom_command(ns, 3) == (
-        "python -m levelk_sumo.cli headroom --level 3 --episodes 200 --rollouts 60 --update-readme")
+        "python -m levelk_sumo.cli headroom --level 3 --episodes 200 --rollouts 60 --update-readme"
+    )
 
 
 def test_traffic_table_refuses_a_traffic_of_the_user(capsys):
@@ -151,8 +245,15 @@ def test_traffic_table_refuses_a_traffic_of_the_user(capsys):
     assert "traffic-table sets the traffic of each cell itself" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("args", [["--store", "policies_masked"], ["--set", "scene.n_cars=[10,10]"], ["--env-level", "0"]])
-def test_an_evaluation_over_seeds_publishes_the_seeds_file_only_for_the_shipped_levels(args, monkeypatch, capsys):
+@pytest.mark.parametrize(
+    "args", [["--store", "policies_masked"], ["--set", "scene.n_cars=[10,10]"], ["--env-level", "0"]]
+)
+def test_an_evaluation_over_seeds_publishes_the_seeds_file_only_for_the_shipped_levels(
+    args, monkeypatch, capsys
+):
     monkeypatch.setattr(app, "run_batch", no_episodes)
-    assert main(["evaluate-level", "--level", "1", "--episodes", "1", "--seeds", "0", "--update-readme", *args]) == 2
+    assert (
+        main(["evaluate-level", "--level", "1", "--episodes", "1", "--seeds", "0", "--update-readme", *args])
+        == 2
+    )
     assert "give --out FILE for another store or environment" in capsys.readouterr().err

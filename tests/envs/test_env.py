@@ -8,10 +8,10 @@ import pytest
 
 import levelk_sumo
 from levelk_sumo.config import DriverParams, EnvConfig, PopulationParams, SceneParams, TaskParams
-from levelk_sumo.sim.drivers import NO_CAR
-from levelk_sumo.sim.dynamics import implied_steering
 from levelk_sumo.envs.merge_env import LevelKMergeEnv
 from levelk_sumo.errors import ConfigError, PolicyError, SumoNotFoundError
+from levelk_sumo.sim.drivers import NO_CAR
+from levelk_sumo.sim.dynamics import implied_steering
 from levelk_sumo.sim.spawn import BLOCKED, EGO
 
 pytestmark = [pytest.mark.sumo]  # starts SUMO
@@ -29,7 +29,9 @@ def run(env, policy, seed):
     infos, rewards = [], []
     while True:
         obs, r, term, trunc, info = env.step(policy(obs))
-        trace.append(obs); rewards.append(r); infos.append(info)
+        trace.append(obs)
+        rewards.append(r)
+        infos.append(info)
         if term or trunc:
             return np.array(trace), rewards, infos, term, trunc
 
@@ -60,7 +62,7 @@ def test_gymnasium_and_sb3_check_env(make_env):
 
 def test_same_seed_same_episode(make_env):
     env = make_env(config((20, 30)))
-    rng_policy = lambda seed: (lambda r: (lambda obs: int(r.integers(6))))(np.random.default_rng(seed))  # noqa: E731
+    rng_policy = lambda seed: (lambda r: lambda obs: int(r.integers(6)))(np.random.default_rng(seed))  # noqa: E731
     a = run(env, rng_policy(1), seed=123)
     b = run(env, rng_policy(1), seed=123)
     np.testing.assert_array_equal(a[0], b[0])
@@ -115,7 +117,13 @@ def test_collision_when_footprints_overlap(make_env):
     other = 2
     s = env.state
     # put a background car beside the ego, rotated into it: bodies overlap by heading alone
-    s.x[other], s.y[other], s.heading[other], s.vx[other], s.vy[other] = s.x[EGO], s.y[EGO] + 2.0, -0.6, 0.0, 0.0
+    s.x[other], s.y[other], s.heading[other], s.vx[other], s.vy[other] = (
+        s.x[EGO],
+        s.y[EGO] + 2.0,
+        -0.6,
+        0.0,
+        0.0,
+    )
     _, reward, term, _, info = env.step(STAY_0)
     assert term and info["outcome"] == "collision"
     assert info["reward_components"]["collision"] == -1.0 and reward < -0.99
@@ -160,7 +168,11 @@ def test_trajectories_respect_steering_limits_and_blocked_car_stays(make_env):
     rng = np.random.default_rng(0)
     for seed in range(3):
         env.reset(seed=seed)
-        headings, speeds, steering = [env.state.heading.copy()], [env.state.speed.copy()], [env.state.steering.copy()]
+        headings, speeds, steering = (
+            [env.state.heading.copy()],
+            [env.state.speed.copy()],
+            [env.state.steering.copy()],
+        )
         blocked = (env.state.x[BLOCKED], env.state.y[BLOCKED])
         done = False
         while not done:  # record every 0.1 s step through the decision loop
@@ -168,7 +180,8 @@ def test_trajectories_respect_steering_limits_and_blocked_car_stays(make_env):
             env._decide_background()
             for _ in range(env.config.decision_period):
                 collided = env._sim_step()
-                headings.append(env.state.heading.copy()); speeds.append(env.state.speed.copy())
+                headings.append(env.state.heading.copy())
+                speeds.append(env.state.speed.copy())
                 steering.append(env.state.steering.copy())
                 if collided or env.time >= 40.0:
                     done = True
@@ -258,8 +271,9 @@ class StandingPolicy(CountingPolicy):
 def test_learned_cars_past_the_blocked_car_follow_learned_after_passing(make_env, after_passing):
     pop = PopulationParams(bottom_levels=(0,), top_levels=(2,))
     policy = StandingPolicy(2)
-    env = make_env(config((20, 20), population=pop, learned_after_passing=after_passing),
-                   background_policies={2: policy})
+    env = make_env(
+        config((20, 20), population=pop, learned_after_passing=after_passing), background_policies={2: policy}
+    )
     env.reset(seed=0)
     length = env.config.vehicle.length
     past = (env.driver == 2) & (env.state.x - length / 2 > env.state.x[BLOCKED] + length / 2)
@@ -280,7 +294,9 @@ def test_learned_cars_past_the_blocked_car_follow_learned_after_passing(make_env
 
 
 def test_unknown_learned_after_passing_is_named():
-    with pytest.raises(ConfigError, match=r"learned_after_passing must be one of \['policy', 'cruise'\], got 'crusie'"):
+    with pytest.raises(
+        ConfigError, match=r"learned_after_passing must be one of \['policy', 'cruise'\], got 'crusie'"
+    ):
         LevelKMergeEnv(config(learned_after_passing="crusie"))
 
 
@@ -317,7 +333,7 @@ def test_missing_sumo_binary_is_reported(monkeypatch):
         env.reset(seed=0)
         env.step(0)
         with pytest.raises(SumoNotFoundError, match="make install"):
-            env.bridge
+            _ = env.bridge
     finally:
         env.close()
 
@@ -386,7 +402,8 @@ def test_human_mode_opens_sumo_gui(xvfb, tmp_path):
 def test_training_episodes_go_on_to_the_passing_reward(make_env):
     cfg = config((0, 0))
     cfg = dataclasses.replace(  # far behind the blocked car: the 5 s in the top lane come before passing it
-        cfg, task=dataclasses.replace(cfg.task, end_at_success=False),
+        cfg,
+        task=dataclasses.replace(cfg.task, end_at_success=False),
         scene=dataclasses.replace(cfg.scene, ego_gap_to_blocked=(38.0, 40.0)),
     )
     env = make_env(cfg)
@@ -419,7 +436,13 @@ def test_agent_speed_command_brakes_for_a_car_cutting_in(make_env, intrusion, br
     s, other = env.state, 2
     s.x[EGO], s.y[EGO], s.heading[EGO], s.vx[EGO], s.vy[EGO] = 300.0, 1.5, 0.0, 3.0, 0.0
     # a stopped top-lane car 8 m ahead whose body reaches `intrusion` m into the ego's lane
-    s.x[other], s.y[other], s.heading[other], s.vx[other], s.vy[other] = 308.0, 3.0 + 0.9 - intrusion, 0.0, 0.0, 0.0
+    s.x[other], s.y[other], s.heading[other], s.vx[other], s.vy[other] = (
+        308.0,
+        3.0 + 0.9 - intrusion,
+        0.0,
+        0.0,
+        0.0,
+    )
     env.lanes = env.road.lane_of(s.y)
     env.idm.v_des[other] = 0.0
     env.step(STAY_5)
@@ -431,7 +454,12 @@ def test_agent_speed_command_brakes_for_a_car_cutting_in(make_env, intrusion, br
 
 
 def yield_config(redraw, n_cars=(50, 50)):
-    return config(n_cars, driver_set="custom", driver=DriverParams(cooperation=(0.3, 0.3)), yield_redraw_each_step=redraw)
+    return config(
+        n_cars,
+        driver_set="custom",
+        driver=DriverParams(cooperation=(0.3, 0.3)),
+        yield_redraw_each_step=redraw,
+    )
 
 
 def yield_log(env, seeds, decisions=40):
@@ -441,7 +469,11 @@ def yield_log(env, seeds, decisions=40):
         env.reset(seed=seed)
         level0 = env.cooperation < 1.0
         log = [(env.yield_intruder[level0].copy(), env.yield_kept[level0].copy())]
-        env.sim_step_listeners[:] = [lambda: log.append((env.yield_intruder[level0].copy(), env.yield_kept[level0].copy()))]
+        env.sim_step_listeners[:] = [
+            lambda log=log, level0=level0: log.append(
+                (env.yield_intruder[level0].copy(), env.yield_kept[level0].copy())
+            )
+        ]
         for _ in range(decisions):
             _, _, term, trunc, _ = env.step(STAY_3)
             if term or trunc:

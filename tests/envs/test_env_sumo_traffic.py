@@ -13,7 +13,9 @@ STAY_0, STAY_3, STAY_5, CHANGE_0, CHANGE_3, CHANGE_5 = range(6)
 
 
 def config(n_cars=(10, 10), **overrides) -> EnvConfig:
-    return load_config(EnvConfig, None, {"scene.n_cars": f"[{n_cars[0]},{n_cars[1]}]", "traffic": "sumo", **overrides})
+    return load_config(
+        EnvConfig, None, {"scene.n_cars": f"[{n_cars[0]},{n_cars[1]}]", "traffic": "sumo", **overrides}
+    )
 
 
 def run(env, policy, seed):
@@ -54,7 +56,9 @@ def test_lateral_offsets_and_partial_lane_occupancy_exist(make_env):
     env.reset(seed=5)
     cars = env.sumo_driven
     offset = env.state.y - np.asarray(env.road.lane_centres_y)[env.lanes]
-    assert np.abs(offset[cars]).max() > 0.5 and np.abs(offset[cars]).mean() > 0.2  # Table II's offsets, in SUMO
+    assert (
+        np.abs(offset[cars]).max() > 0.5 and np.abs(offset[cars]).mean() > 0.2
+    )  # Table II's offsets, in SUMO
     half = 0.5 * env.config.vehicle.width
     over_the_line = (np.abs(offset[cars]) + half > 0.5 * env.road.lane_width).sum()
     assert over_the_line > 0  # bodies reaching into the next lane
@@ -67,7 +71,7 @@ def test_lateral_offsets_and_partial_lane_occupancy_exist(make_env):
 
 def test_same_seed_same_episode_and_not_the_paper_s(make_env):
     env = make_env(config((20, 30)))
-    rng_policy = lambda seed: (lambda r: (lambda obs: int(r.integers(6))))(np.random.default_rng(seed))  # noqa: E731
+    rng_policy = lambda seed: (lambda r: lambda obs: int(r.integers(6)))(np.random.default_rng(seed))  # noqa: E731
     a, ia = run(env, rng_policy(1), seed=123)
     b, ib = run(env, rng_policy(1), seed=123)
     np.testing.assert_array_equal(a, b)
@@ -109,7 +113,9 @@ def test_a_collision_between_two_background_cars_is_counted(make_env, traffic):
     assert info["background_collisions"] == 0
     overlap_two_background_cars(env)
     infos = [env.step(STAY_0)[4] for _ in range(2)]
-    assert infos[-1]["background_collisions"] >= 1 and (2, 3) in {tuple(p) for p in env.background_pairs.tolist()}
+    assert infos[-1]["background_collisions"] >= 1 and (2, 3) in {
+        tuple(p) for p in env.background_pairs.tolist()
+    }
     assert infos[-1]["outcome"] in (None, "timeout")  # the ego is not involved
 
 

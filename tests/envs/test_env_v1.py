@@ -10,7 +10,6 @@ import pytest
 
 import levelk_sumo
 from levelk_sumo.config import ENV_VERSIONS, EnvConfig, versioned_config
-from levelk_sumo.envs.merge_env import LevelKMergeEnv
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.sim.contacts import CAUSES
 
@@ -31,7 +30,9 @@ def test_v1_ids_pass_the_env_checkers(env_id):
     env = gym.make(env_id, config=SMALL)
     try:
         cfg = env.unwrapped.config
-        assert cfg.traffic == "sumo" and cfg.physics.reference_point == "rear_axle" and cfg.physics.lateral_guard
+        assert (
+            cfg.traffic == "sumo" and cfg.physics.reference_point == "rear_axle" and cfg.physics.lateral_guard
+        )
         assert cfg.physics.collision_geometry == "footprint" and cfg.physics.spawn_clearance == 0.3
         check_env(env.unwrapped, skip_render_check=True)
         sb3_check_env(env.unwrapped, warn=False)
@@ -78,11 +79,14 @@ def test_v1_is_deterministic_per_seed(make_env):
 @pytest.mark.parametrize("geometry, counted", [("footprint", 0), ("footprint_or_sumo", 1)])
 def test_a_pair_only_sumo_reports_is_a_cross_check_under_the_footprint_geometry(make_env, geometry, counted):
     cfg = config()
-    env = make_env(dataclasses.replace(cfg, physics=dataclasses.replace(cfg.physics, collision_geometry=geometry)))
+    env = make_env(
+        dataclasses.replace(cfg, physics=dataclasses.replace(cfg.physics, collision_geometry=geometry))
+    )
     env.reset(seed=1)
     env.step(1)  # past the first step (a contact there is a spawn contact)
-    far = [(i, j) for i in range(2, 14) for j in range(i + 1, 14)
-           if abs(env.state.x[i] - env.state.x[j]) > 20][0]  # two cars 20 m apart: their footprints do not touch
+    far = [
+        (i, j) for i in range(2, 14) for j in range(i + 1, 14) if abs(env.state.x[i] - env.state.x[j]) > 20
+    ][0]  # two cars 20 m apart: their footprints do not touch
     env.bridge.collisions = lambda: np.array([far], dtype=np.int64)  # SUMO "reports" them
     _, _, _, _, info = env.step(1)
     assert info["background_collisions"] == counted

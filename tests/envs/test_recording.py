@@ -10,14 +10,14 @@ import json
 import numpy as np
 import pytest
 
+from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.cli import app as cli
 from levelk_sumo.config import EnvConfig, SceneParams
 from levelk_sumo.envs.merge_env import AGENT, STATIC, LevelKMergeEnv
+from levelk_sumo.envs.recording import RecordEpisode, load_recording, load_snapshot
 from levelk_sumo.errors import RecordingError
 from levelk_sumo.evaluation.episodes import rule_based_ego
 from levelk_sumo.evaluation.fanout import LocalBackend, RecordingTarget, build_spec, record_episodes, run_spec
-from levelk_sumo.agents.store import PolicyStore
-from levelk_sumo.envs.recording import RecordEpisode, load_recording, load_snapshot
 
 pytestmark = [pytest.mark.sumo]  # starts SUMO
 
@@ -48,7 +48,13 @@ def recorded(tmp_path_factory):
         snap_end = base.snapshot()
     finally:
         env.close()
-    return {"path": out / "seed_3", "trace": np.array(trace), "rewards": rewards, "info": info, "snap_end": snap_end}
+    return {
+        "path": out / "seed_3",
+        "trace": np.array(trace),
+        "rewards": rewards,
+        "info": info,
+        "snap_end": snap_end,
+    }
 
 
 def test_frames_decisions_and_meta(recorded):
@@ -72,7 +78,9 @@ def test_frames_decisions_and_meta(recorded):
     np.testing.assert_allclose(a["v_des"][:, 0], 3.0)  # the ego's desired speed of actions 1 and 4
     assert (a["v_des"][:, 1] == 0).all() and a["decision_target_lane"].shape == (n_dec, 22)
     np.testing.assert_allclose(a["reward"], recorded["rewards"])
-    parts = sum(a[k] for k in ("reward_collision", "reward_speed_deviation", "reward_top_lane", "reward_passing"))
+    parts = sum(
+        a[k] for k in ("reward_collision", "reward_speed_deviation", "reward_top_lane", "reward_passing")
+    )
     np.testing.assert_allclose(parts, a["reward"])
     assert m["total_reward"] == pytest.approx(sum(recorded["rewards"]))
 
@@ -82,7 +90,9 @@ def test_moments_saved_with_sumo_state_and_snapshot(recorded):
     moments = rec.meta["moments"]
     n_dec = rec.meta["n_decisions"]
     assert [e["step"] for e in moments] == sorted({*range(0, n_dec, 3), n_dec})
-    assert moments[0]["reasons"] == ["start"] and moments[0]["sumo_state"] is None  # SUMO inserts cars at the first step
+    assert (
+        moments[0]["reasons"] == ["start"] and moments[0]["sumo_state"] is None
+    )  # SUMO inserts cars at the first step
     assert "end" in moments[-1]["reasons"]
     for entry in moments[1:]:
         _, snap, state = rec.moment(entry["step"])
@@ -115,8 +125,20 @@ def test_missing_recording_names_the_file(tmp_path):
         load_recording(tmp_path / "empty")
 
 
-@pytest.mark.parametrize("damage", ["meta_json", "meta_keys", "npz_missing", "npz_truncated", "npz_garbage",
-                                    "moment", "snapshot", "sumo_state", "sumo_state_missing"])
+@pytest.mark.parametrize(
+    "damage",
+    [
+        "meta_json",
+        "meta_keys",
+        "npz_missing",
+        "npz_truncated",
+        "npz_garbage",
+        "moment",
+        "snapshot",
+        "sumo_state",
+        "sumo_state_missing",
+    ],
+)
 def test_corrupt_recording_names_the_file(recorded, tmp_path, damage):
     path = _copy(recorded, tmp_path)
     meta = json.loads((path / "meta.json").read_text())
@@ -183,11 +205,30 @@ def test_evaluation_records_chosen_outcomes(tmp_path):
         assert meta["outcome"] == r.outcome and meta["n_decisions"] == r.steps and meta["seed"] == r.seed
     # the baseline command records its collision episodes only: find a seed whose episode collides
     dense = rule_based_ego(config(30))
-    outcomes = {r.seed: r.outcome for r in run_spec(build_spec(0, "scan", dense, PolicyStore(), 0, 150), LocalBackend(1), progress=False)}
+    outcomes = {
+        r.seed: r.outcome
+        for r in run_spec(
+            build_spec(0, "scan", dense, PolicyStore(), 0, 150), LocalBackend(1), progress=False
+        )
+    }
     first = next((seed for seed, outcome in outcomes.items() if outcome == "collision"), None)
     assert first is not None, "no level-0 collision among 150 seeds: pick another scene for this test"
-    code = cli.main(["baseline", "--episodes", "2", "--seed", str(first), "--workers", "1", "--no-progress",
-                     "--set", "scene.n_cars=[30,30]", "--record-collisions", str(tmp_path / "col")])
+    code = cli.main(
+        [
+            "baseline",
+            "--episodes",
+            "2",
+            "--seed",
+            str(first),
+            "--workers",
+            "1",
+            "--no-progress",
+            "--set",
+            "scene.n_cars=[30,30]",
+            "--record-collisions",
+            str(tmp_path / "col"),
+        ]
+    )
     assert code == 0
     expected = {f"seed_{seed}" for seed in (first, first + 1) if outcomes.get(seed) == "collision"}
     assert {p.name for p in (tmp_path / "col").iterdir()} == expected

@@ -2,7 +2,6 @@
 policy that never takes a masked action over a recorded episode, masked background levels, and the
 collisions unavoidable at spawn."""
 
-import dataclasses
 import json
 from pathlib import Path
 
@@ -11,8 +10,8 @@ import pytest
 import torch
 
 from levelk_sumo.agents.store import FrozenPolicy, PolicyStore, load_background_policies
-from levelk_sumo.config import EnvConfig, PopulationParams, SafetyParams, SceneParams, load_config
-from levelk_sumo.envs.merge_env import LevelKMergeEnv, SPAWN_WINDOW
+from levelk_sumo.config import EnvConfig, PopulationParams, SafetyParams, SceneParams
+from levelk_sumo.envs.merge_env import SPAWN_WINDOW, LevelKMergeEnv
 from levelk_sumo.envs.recording import RecordEpisode, load_recording
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.episodes import run_episode
@@ -38,7 +37,9 @@ class Prefers(torch.nn.Module):
 
 def eager(level=1, masked=True):
     """A policy that always wants to change lane at 5 m/s, then at 3, ...: it tests the mask often."""
-    return FrozenPolicy(level=level, task="merge", q_net=Prefers([5, 4, 2, 1, 3, 0]), obs_dim=48, masked=masked)
+    return FrozenPolicy(
+        level=level, task="merge", q_net=Prefers([5, 4, 2, 1, 3, 0]), obs_dim=48, masked=masked
+    )
 
 
 def dense(**kw):
@@ -86,7 +87,9 @@ def test_masks_before_every_decision_and_the_default_unchanged():
         assert b_info["action_mask"].dtype == bool and b_info["action_mask"].shape == (6,)
         assert (b_info["action_mask"] == b[-1]).all()  # ... the masked env the one action_masks() gives
         assert (a[-1] == b[-1]).all()  # asked for, the default env computes the same
-        assert (a[0] == b[0]).all() and a[1:-2] == b[1:-2]  # the mask changes no motion, reward or random draw
+        assert (a[0] == b[0]).all() and a[1:-2] == b[
+            1:-2
+        ]  # the mask changes no motion, reward or random draw
         assert {k: v for k, v in b_info.items() if k != "action_mask"} == a_info
     assert any(not m[-1].all() for m in masked)
 
@@ -101,7 +104,9 @@ def test_a_masked_policy_never_takes_a_masked_action_over_a_recorded_episode(mak
         assert masks.shape == (len(actions), 6)
         assert masks[np.arange(len(actions)), actions].all()  # every action taken was allowed
         masked_decisions += int((~masks[:, 5]).sum())
-        assert (actions[~masks[:, 5]] != 5).all() and (actions[masks[:, 5]] == 5).all()  # greedy among the allowed
+        assert (actions[~masks[:, 5]] != 5).all() and (
+            actions[masks[:, 5]] == 5
+        ).all()  # greedy among the allowed
     assert masked_decisions > 0  # the mask took the policy's favourite away sometimes
     env.close()
 
@@ -140,8 +145,12 @@ def test_collisions_unavoidable_at_spawn_are_told_apart():
     sequence of actions avoids, and one at 1.6 s, which some sequence does.  The check leaves the episode as it was."""
     matrix = json.loads((ROOT / "results" / "matrix" / "matrix.json").read_text())
     cell = next(c for c in matrix["cells"] if (c["policy"], c["env"]) == (1, 0))
-    stored = {r["seed"]: r for r in json.loads((ROOT / "results" / "matrix" / "cells" / f"p1_e0-{cell['key']}.json")
-                                               .read_text())["results"]}
+    stored = {
+        r["seed"]: r
+        for r in json.loads(
+            (ROOT / "results" / "matrix" / "cells" / f"p1_e0-{cell['key']}.json").read_text()
+        )["results"]
+    }
     config = cell_config(1, 0, standard_config())
     env = LevelKMergeEnv(config, background_policies=load_background_policies(config))
     policy = PolicyStore().load(1)
@@ -149,8 +158,11 @@ def test_collisions_unavoidable_at_spawn_are_told_apart():
         for seed, unavoidable in ((4000209, True), (4000420, False)):
             assert stored[seed]["outcome"] == "collision" and stored[seed]["time"] <= SPAWN_WINDOW
             result = run_episode(env, policy, seed)
-            assert (result.outcome, result.steps, result.time) == (stored[seed]["outcome"], stored[seed]["steps"],
-                                                                   pytest.approx(stored[seed]["time"]))
+            assert (result.outcome, result.steps, result.time) == (
+                stored[seed]["outcome"],
+                stored[seed]["steps"],
+                pytest.approx(stored[seed]["time"]),
+            )
             assert result.unavoidable_at_spawn is unavoidable
         later = next(s for s, r in stored.items() if r["outcome"] == "collision" and r["time"] > SPAWN_WINDOW)
         assert not run_episode(env, policy, later).unavoidable_at_spawn  # too late to be the scenario's

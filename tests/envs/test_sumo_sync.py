@@ -23,19 +23,33 @@ def trace(env, controller, seed: int) -> list[tuple]:
     out = [(obs.copy(), info["n_cars"])]
     while True:
         obs, reward, terminated, truncated, info = env.step(controller(obs))
-        out.append((obs.copy(), reward, terminated, truncated, info["outcome"], info["time"],
-                    info["background_collisions"], info.get("unavoidable_at_spawn")))
+        out.append(
+            (
+                obs.copy(),
+                reward,
+                terminated,
+                truncated,
+                info["outcome"],
+                info["time"],
+                info["background_collisions"],
+                info.get("unavoidable_at_spawn"),
+            )
+        )
         if terminated or truncated:
             return out
 
 
 def same(a: list[tuple], b: list[tuple]) -> bool:
     return len(a) == len(b) and all(
-        len(x) == len(y) and all(np.array_equal(u, v) if isinstance(u, np.ndarray) else u == v for u, v in zip(x, y))
-        for x, y in zip(a, b))
+        len(x) == len(y)
+        and all(np.array_equal(u, v) if isinstance(u, np.ndarray) else u == v for u, v in zip(x, y))
+        for x, y in zip(a, b)
+    )
 
 
-@pytest.mark.parametrize("level, env_level", [(1, 0), (5, 5)])  # a shipped matrix cell, and the level-5 environment
+@pytest.mark.parametrize(
+    "level, env_level", [(1, 0), (5, 5)]
+)  # a shipped matrix cell, and the level-5 environment
 def test_on_demand_and_synced_episodes_are_the_same_to_the_bit(level, env_level):
     store = PolicyStore()
     spec = make_spec(level, env_level, standard_config(), store, 3, DEFAULT_BASE_SEED)
@@ -43,11 +57,15 @@ def test_on_demand_and_synced_episodes_are_the_same_to_the_bit(level, env_level)
     controller = store.load(level)
     traces = {}
     for mode in ("always", "on_demand"):
-        env = LevelKMergeEnv(spec.config, background_policies=load_background_policies(spec.config), sumo_sync=mode)
+        env = LevelKMergeEnv(
+            spec.config, background_policies=load_background_policies(spec.config), sumo_sync=mode
+        )
         try:
             traces[mode] = [trace(env, controller, seed) for seed in spec.seeds]
             assert env.sumo_follows == (mode == "always")
-            assert (env.bridge is not None) if mode == "always" else env._bridge is None  # never started on demand
+            assert (
+                (env.bridge is not None) if mode == "always" else env._bridge is None
+            )  # never started on demand
         finally:
             env.close()
     assert all(same(a, b) for a, b in zip(traces["always"], traces["on_demand"]))
@@ -108,7 +126,9 @@ def test_sumo_failing_to_start_leaves_the_env_on_the_fast_path(monkeypatch):
         env.reset(seed=2)
         env.step(STAY_3)
         with monkeypatch.context() as patch:
-            patch.setattr(bridge, "sumo_binary", lambda gui=False: (_ for _ in ()).throw(SumoNotFoundError("no sumo")))
+            patch.setattr(
+                bridge, "sumo_binary", lambda gui=False: (_ for _ in ()).throw(SumoNotFoundError("no sumo"))
+            )
             with pytest.raises(SumoNotFoundError):
                 env.sync_sumo()
         assert not env.sumo_follows and env._bridge is None

@@ -12,8 +12,10 @@ from levelk_sumo.evaluation.episodes import EpisodeResult
 
 def results(outcomes: str, first: int = 100) -> list[EpisodeResult]:
     names = {"s": "success", "c": "collision", "t": "timeout"}
-    return [EpisodeResult(seed=first + i, outcome=names[o], steps=10, time=5.0, reward=0.0, stopped_fraction=0.0)
-            for i, o in enumerate(outcomes)]
+    return [
+        EpisodeResult(seed=first + i, outcome=names[o], steps=10, time=5.0, reward=0.0, stopped_fraction=0.0)
+        for i, o in enumerate(outcomes)
+    ]
 
 
 def test_the_mean_is_over_seeds_and_each_seed_is_reported():

@@ -15,8 +15,17 @@ def summary(rate: float, episodes: int = 500, low: float | None = None) -> dict:
 def matrix_of(success, collision, timeout=None) -> dict:
     """A 6 x 6 matrix whose cell rates are ``success(p, e)`` and so on."""
     timeout = timeout or (lambda p, e: 1.0 - success(p, e) - collision(p, e))
-    cells = [{"policy": p, "env": e, "success": summary(success(p, e)), "collision": summary(collision(p, e)),
-              "timeout": summary(timeout(p, e))} for p in range(6) for e in range(6)]
+    cells = [
+        {
+            "policy": p,
+            "env": e,
+            "success": summary(success(p, e)),
+            "collision": summary(collision(p, e)),
+            "timeout": summary(timeout(p, e)),
+        }
+        for p in range(6)
+        for e in range(6)
+    ]
     return {"rows": list(range(6)), "columns": list(range(6)), "cells": cells}
 
 
@@ -35,13 +44,17 @@ def paper_like(p, e):  # merging levels at 93 %, keep-lane 85 %, level 0 never m
 
 
 def test_the_paper_s_picture_holds_claim_by_claim():
-    claims = check_claims(matrix_of(paper_like, lambda p, e: 0.01 if p == 0 else 0.03),
-                          own_of({1: 0.93, 2: 0.85, 3: 0.94, 4: 0.86, 5: 0.935}))
+    claims = check_claims(
+        matrix_of(paper_like, lambda p, e: 0.01 if p == 0 else 0.03),
+        own_of({1: 0.93, 2: 0.85, 3: 0.94, 4: 0.86, 5: 0.935}),
+    )
     assert by_start(claims, "Levels 1, 3 and 5 learn").verdict == "yes"
     assert by_start(claims, "… regardless").verdict == "yes"
     assert by_start(claims, "None of the learned").verdict == "yes"
     assert by_start(claims, "The hand-engineered").verdict.startswith("yes")
-    assert by_start(claims, "The learned policies are safer").verdict == "no"  # level 0 collides 1 %, they 3 %
+    assert (
+        by_start(claims, "The learned policies are safer").verdict == "no"
+    )  # level 0 collides 1 %, they 3 %
     assert by_start(claims, "… and have fewer time-outs").verdict == "yes"
     assert by_start(claims, "The success of levels 3 and 5").verdict.startswith("yes")
     assert by_start(claims, "Levels 3 and 5 generalize").verdict == "no"  # level 1 is as good as they are
@@ -53,11 +66,20 @@ def test_each_verdict_turns_with_its_numbers():
     assert by_start(check_claims(None, own), "Levels 1, 3 and 5 learn").verdict == "no"  # level 5 under 90 %
     own[5]["success"] = summary(0.90, low=0.88)
     assert by_start(check_claims(None, own), "Levels 1, 3 and 5 learn").verdict == (
-        "yes; the 95 % interval of level 5 reaches below 90 %")
+        "yes; the 95 % interval of level 5 reaches below 90 %"
+    )
     second = matrix_of(lambda p, e: 0.89 if (p, e) == (5, 4) else paper_like(p, e), lambda p, e: 0.03)
-    claim = by_start(check_claims(second, own), "Levels 1, 3 and 5 learn")  # the matrix's own-population cell: other seeds
-    assert claim.verdict == "yes; the 95 % interval of level 5 reaches below 90 %; on the matrix's seeds, level 5 below 90 %"
-    assert "level 5: 90.0 % (450 of 500, 95 % CI 88.0–92.0 %), 89.0 % on the matrix's seeds (environment 4)" in claim.measured
+    claim = by_start(
+        check_claims(second, own), "Levels 1, 3 and 5 learn"
+    )  # the matrix's own-population cell: other seeds
+    assert (
+        claim.verdict
+        == "yes; the 95 % interval of level 5 reaches below 90 %; on the matrix's seeds, level 5 below 90 %"
+    )
+    assert (
+        "level 5: 90.0 % (450 of 500, 95 % CI 88.0–92.0 %), 89.0 % on the matrix's seeds (environment 4)"
+        in claim.measured
+    )
 
     def generalising(p, e):  # level 1 falls in the higher environments, levels 3 and 5 do not
         return 0.80 if p == 1 and e >= 4 else paper_like(p, e)
@@ -65,7 +87,10 @@ def test_each_verdict_turns_with_its_numbers():
     claims = check_claims(matrix_of(generalising, lambda p, e: 0.03 if p % 2 else 0.015), {})
     assert by_start(claims, "Levels 3 and 5 generalize").verdict == "yes"
     assert by_start(claims, "… regardless").verdict == "no"
-    assert "level 1: ≥ 90 % in 4 of 6, lowest 80.0 % (environment 4)" in by_start(claims, "… regardless").measured
+    assert (
+        "level 1: ≥ 90 % in 4 of 6, lowest 80.0 % (environment 4)"
+        in by_start(claims, "… regardless").measured
+    )
     assert by_start(claims, "None of the learned").verdict == "for the merging levels"  # keep-lane at 1.5 %
     safer = check_claims(matrix_of(paper_like, lambda p, e: 0.05 if p == 0 else 0.03), {})
     assert by_start(safer, "The learned policies are safer").verdict == "yes"

@@ -12,14 +12,17 @@ def across_seed_matrix(p31, p51, p53) -> dict:
     matrix = matrix_of(paper_like, lambda p, e: 0.03)
     matrix["training_seeds"] = [0, 1, 2]
     matrix["probability_of_improvement"] = [
-        {"better": a, "than": b, "probability": p, "ci95": ci} for (a, b), (p, ci) in
-        {(3, 1): p31, (5, 1): p51, (5, 3): p53}.items()]
+        {"better": a, "than": b, "probability": p, "ci95": ci}
+        for (a, b), (p, ci) in {(3, 1): p31, (5, 1): p51, (5, 3): p53}.items()
+    ]
     return matrix
 
 
 def own_seeds(rates: dict[int, float]) -> dict:
-    return {k: {"episodes": 500, "seeds": [0, 1, 2], "success": {"rate": r, "ci95": [r - 0.03, r + 0.03]}}
-            for k, r in rates.items()}
+    return {
+        k: {"episodes": 500, "seeds": [0, 1, 2], "success": {"rate": r, "ci95": [r - 0.03, r + 0.03]}}
+        for k, r in rates.items()
+    }
 
 
 def test_generalising_better_needs_every_interval_of_p_improvement_above_one_half():
@@ -33,23 +36,39 @@ def test_generalising_better_needs_every_interval_of_p_improvement_above_one_hal
 
 def test_similar_success_of_levels_3_and_5_is_an_interval_containing_one_half():
     own = own_seeds({1: 0.93, 3: 0.94, 5: 0.935})
-    similar = by_start(check_claims(across_seed_matrix((0.9, [0.7, 1.0]), (0.8, [0.6, 0.95]), (0.45, [0.2, 0.7])), own),
-                       "The success of levels 3 and 5")
+    similar = by_start(
+        check_claims(across_seed_matrix((0.9, [0.7, 1.0]), (0.8, [0.6, 0.95]), (0.45, [0.2, 0.7])), own),
+        "The success of levels 3 and 5",
+    )
     assert similar.verdict.startswith("yes") and "P(level 5 > level 3) = 0.45" in similar.measured
-    apart = by_start(check_claims(across_seed_matrix((0.9, [0.7, 1.0]), (0.8, [0.6, 0.95]), (0.1, [0.0, 0.3])), own),
-                     "The success of levels 3 and 5")
+    apart = by_start(
+        check_claims(across_seed_matrix((0.9, [0.7, 1.0]), (0.8, [0.6, 0.95]), (0.1, [0.0, 0.3])), own),
+        "The success of levels 3 and 5",
+    )
     assert apart.verdict == "no"
-    own_claim = by_start(check_claims(across_seed_matrix((0.9, [0.7, 1.0]), (0.8, [0.6, 0.95]), (0.5, [0.2, 0.8])), own),
-                         "Levels 1, 3 and 5 learn")
+    own_claim = by_start(
+        check_claims(across_seed_matrix((0.9, [0.7, 1.0]), (0.8, [0.6, 0.95]), (0.5, [0.2, 0.8])), own),
+        "Levels 1, 3 and 5 learn",
+    )
     assert "mean of training seeds [0, 1, 2]" in own_claim.measured
 
 
 def test_the_across_seed_files_are_read_in_the_claims_form(tmp_path):
-    (tmp_path / "matrix_seeds.json").write_text(json.dumps(across_seed_matrix((0.9, [0.7, 1.0]), (0.8, [0.6, 0.9]), (0.5, [0.2, 0.8]))))
+    (tmp_path / "matrix_seeds.json").write_text(
+        json.dumps(across_seed_matrix((0.9, [0.7, 1.0]), (0.8, [0.6, 0.9]), (0.5, [0.2, 0.8])))
+    )
     seeds = tmp_path / "seeds"
     seeds.mkdir()
-    (seeds / "level3.json").write_text(json.dumps({"level": 3, "seeds": [0, 1, 2], "episodes": 500,
-                                                   **{o: {"mean": 0.3, "ci95": [0.2, 0.4]} for o in ("success", "collision", "timeout")}}))
+    (seeds / "level3.json").write_text(
+        json.dumps(
+            {
+                "level": 3,
+                "seeds": [0, 1, 2],
+                "episodes": 500,
+                **{o: {"mean": 0.3, "ci95": [0.2, 0.4]} for o in ("success", "collision", "timeout")},
+            }
+        )
+    )
     matrix, own = read_claim_results(tmp_path / "matrix_seeds.json", seeds)
     assert matrix["training_seeds"] == [0, 1, 2] and own[3]["success"] == {"rate": 0.3, "ci95": [0.2, 0.4]}
     assert read_claim_results(tmp_path / "matrix_seeds.json", None)[1] == {}

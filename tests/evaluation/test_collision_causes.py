@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from levelk_sumo.config import EnvConfig, SceneParams
-from levelk_sumo.errors import ConfigError, PolicyError
+from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.collision_causes import CAUSES, classify, run_collision_causes, summarise_causes
 
 
@@ -44,7 +44,9 @@ def test_a_play_out_replays_the_episode_and_leaves_it_as_it_was():
             assert step == steps_left - k * env.config.decision_period and touched
         after = env.decision_state()
         assert after["time"] == before["time"]
-        assert np.array_equal(after["state"].x, before["state"].x) and np.array_equal(after["lanes"], before["lanes"])
+        assert np.array_equal(after["state"].x, before["state"].x) and np.array_equal(
+            after["lanes"], before["lanes"]
+        )
         # a plan that stops at once (speed 0, stay) is another future: no contact in its first 0.5 s
         assert env.play_out(states[0], [0], 5) == (None, [])
     finally:
@@ -80,14 +82,27 @@ class FakeEnv:
 
 
 def decision(time, fallback, action=4):
-    return {"state": None, "fallback": fallback, "action": action, "time": time, "target_lanes": np.array([0, 0, 1, 1]),
-            "x": np.array([100.0, 300.0, 95.0, 120.0]), "speed": np.array([1.0, 0.0, 1.0, 2.0])}
+    return {
+        "state": None,
+        "fallback": fallback,
+        "action": action,
+        "time": time,
+        "target_lanes": np.array([0, 0, 1, 1]),
+        "x": np.array([100.0, 300.0, 95.0, 120.0]),
+        "speed": np.array([1.0, 0.0, 1.0, 2.0]),
+    }
 
 
 def episode(fallbacks, spawn=False, touched=(2,)):
-    return {"seed": 7, "time": 0.5 * len(fallbacks), "unavoidable_at_spawn": spawn, "touched": list(touched),
-            "final_x": np.array([101.0, 300.0, 99.0, 121.0]), "final_target_lanes": np.array([0, 0, 1, 1]),
-            "decisions": [decision(0.5 * k, f) for k, f in enumerate(fallbacks)]}
+    return {
+        "seed": 7,
+        "time": 0.5 * len(fallbacks),
+        "unavoidable_at_spawn": spawn,
+        "touched": list(touched),
+        "final_x": np.array([101.0, 300.0, 99.0, 121.0]),
+        "final_target_lanes": np.array([0, 0, 1, 1]),
+        "decisions": [decision(0.5 * k, f) for k, f in enumerate(fallbacks)],
+    }
 
 
 def test_each_cause_is_told_apart():
@@ -112,12 +127,21 @@ def test_each_cause_is_told_apart():
 
 def test_the_summary_counts_every_cause_over_all_episodes():
     causes = {0: "beyond_the_horizon", 1: "unavoidable_at_spawn", 7: "beyond_the_horizon"}
-    episodes = [{"seed": s, "outcome": "collision" if s in causes else "success",
-                 "collision": {"seed": s, "cause": causes[s]} if s in causes else None} for s in reversed(range(100))]
+    episodes = [
+        {
+            "seed": s,
+            "outcome": "collision" if s in causes else "success",
+            "collision": {"seed": s, "cause": causes[s]} if s in causes else None,
+        }
+        for s in reversed(range(100))
+    ]
     summary = summarise_causes(episodes)
     assert summary["episodes"] == 100 and summary["outcomes"] == {"success": 97, "collision": 3}
     assert set(summary["causes"]) == set(CAUSES) and [r["seed"] for r in summary["collisions"]] == [0, 1, 7]
-    assert summary["causes"]["beyond_the_horizon"]["count"] == 2 and summary["causes"]["beyond_the_horizon"]["rate"] == 0.02
+    assert (
+        summary["causes"]["beyond_the_horizon"]["count"] == 2
+        and summary["causes"]["beyond_the_horizon"]["rate"] == 0.02
+    )
     lo, hi = summary["causes"]["beyond_the_horizon"]["ci95"]
     assert lo < 0.02 < hi
     assert summary["causes"]["trapped_from_the_start"]["count"] == 0
@@ -129,8 +153,14 @@ def masked_level_spec(first_seed, episodes):
     from levelk_sumo.evaluation.episodes import evaluation_env_config
     from levelk_sumo.evaluation.fanout import build_spec
 
-    return build_spec(1, "level1_masked_causes", evaluation_env_config(1, None, dense()), PolicyStore("policies_masked/seed0"),
-                      first_seed, episodes)
+    return build_spec(
+        1,
+        "level1_masked_causes",
+        evaluation_env_config(1, None, dense()),
+        PolicyStore("policies_masked/seed0"),
+        first_seed,
+        episodes,
+    )
 
 
 @pytest.mark.sumo
@@ -164,7 +194,9 @@ def test_the_command_explains_the_committed_masked_level(tmp_path, capsys, monke
     from levelk_sumo.cli.app import main
 
     out = tmp_path / "causes.json"
-    assert main(["safety-causes", "--levels", "1", "--episodes", "6", "--workers", "1", "--out", str(out)]) == 0
+    assert (
+        main(["safety-causes", "--levels", "1", "--episodes", "6", "--workers", "1", "--out", str(out)]) == 0
+    )
     report = json.loads(out.read_text())
     level = report["by_level"]["1"]
     assert level["episodes"] == 6 and sum(level["outcomes"].values()) == 6
@@ -173,19 +205,27 @@ def test_the_command_explains_the_committed_masked_level(tmp_path, capsys, monke
     # run again: the level is read back, not played (the same episodes of the same policy)
     from levelk_sumo.cli import safety_command
 
-    monkeypatch.setattr(safety_command, "make_backend", lambda *a, **k: pytest.fail("played a level it had explained"))
-    assert main(["safety-causes", "--levels", "1", "--episodes", "6", "--workers", "1", "--out", str(out)]) == 0
+    monkeypatch.setattr(
+        safety_command, "make_backend", lambda *a, **k: pytest.fail("played a level it had explained")
+    )
+    assert (
+        main(["safety-causes", "--levels", "1", "--episodes", "6", "--workers", "1", "--out", str(out)]) == 0
+    )
     assert json.loads(out.read_text())["by_level"]["1"] == level and "read back" in capsys.readouterr().out
     monkeypatch.undo()
     # another classification (its version raised): played again
     from levelk_sumo.evaluation import collision_causes
 
     monkeypatch.setattr(collision_causes, "CAUSES_VERSION", collision_causes.CAUSES_VERSION + 1)
-    assert main(["safety-causes", "--levels", "1", "--episodes", "6", "--workers", "1", "--out", str(out)]) == 0
+    assert (
+        main(["safety-causes", "--levels", "1", "--episodes", "6", "--workers", "1", "--out", str(out)]) == 0
+    )
     assert "read back" not in capsys.readouterr().out
     monkeypatch.undo()
     # other episodes: played again
-    assert main(["safety-causes", "--levels", "1", "--episodes", "5", "--workers", "1", "--out", str(out)]) == 0
+    assert (
+        main(["safety-causes", "--levels", "1", "--episodes", "5", "--workers", "1", "--out", str(out)]) == 0
+    )
     assert json.loads(out.read_text())["by_level"]["1"]["episodes"] == 5
 
 
@@ -194,7 +234,10 @@ def test_the_command_refuses_what_it_cannot_explain(tmp_path, capsys):
     from levelk_sumo.cli.app import main
 
     refusals = [
-        (["--policy-store", "policies", "--levels", "1"], "level 1 in policies/seed0/level1 was not trained with the safety layer"),
+        (
+            ["--policy-store", "policies", "--levels", "1"],
+            "level 1 in policies/seed0/level1 was not trained with the safety layer",
+        ),
         (["--levels", "2"], "not merging levels"),
         (["--policy-store", str(tmp_path), "--levels", "5"], "holds no trained level 5"),
         (["--update-readme", "--set", "safety.neighbour_front=idm"], "--readme-section"),
@@ -204,7 +247,21 @@ def test_the_command_refuses_what_it_cannot_explain(tmp_path, capsys):
         (["--set", "safety.neighbour_front=fast"], "safety.neighbour_front must be one of"),
     ]
     for args, message in refusals:
-        assert main(["safety-causes", "--episodes", "1", "--workers", "1", "--out", str(tmp_path / "x.json"), *args]) != 0
+        assert (
+            main(
+                [
+                    "safety-causes",
+                    "--episodes",
+                    "1",
+                    "--workers",
+                    "1",
+                    "--out",
+                    str(tmp_path / "x.json"),
+                    *args,
+                ]
+            )
+            != 0
+        )
         assert message in capsys.readouterr().err
     assert not (tmp_path / "x.json").exists()
 
@@ -212,15 +269,40 @@ def test_the_command_refuses_what_it_cannot_explain(tmp_path, capsys):
 def test_the_section_names_its_source_and_settings(tmp_path):
     from levelk_sumo.cli.safety_command import causes_section
 
-    collision = {"seed": 3, "cause": "beyond_the_horizon", "contact_after_s": 3.5, "partner_driver": "level 0",
-                 "partner_behind": True}
-    level = summarise_causes([{"seed": s, "outcome": "collision" if s == 3 else "success",
-                               "collision": collision if s == 3 else None} for s in range(10)])
-    report = {"episodes": 10, "first_seed": 2000000, "store": "policies_masked/seed0", "overrides": ["safety.horizon=4"],
-              "config_file": None, "readme_section": "safety_causes_h4", "n_cars": [50, 50], "policy_store": "policies_masked",
-              "by_level": {"1": level}}
+    collision = {
+        "seed": 3,
+        "cause": "beyond_the_horizon",
+        "contact_after_s": 3.5,
+        "partner_driver": "level 0",
+        "partner_behind": True,
+    }
+    level = summarise_causes(
+        [
+            {
+                "seed": s,
+                "outcome": "collision" if s == 3 else "success",
+                "collision": collision if s == 3 else None,
+            }
+            for s in range(10)
+        ]
+    )
+    report = {
+        "episodes": 10,
+        "first_seed": 2000000,
+        "store": "policies_masked/seed0",
+        "overrides": ["safety.horizon=4"],
+        "config_file": None,
+        "readme_section": "safety_causes_h4",
+        "n_cars": [50, 50],
+        "policy_store": "policies_masked",
+        "by_level": {"1": level},
+    }
     text = causes_section(report, tmp_path / "elsewhere.json")
-    assert "| 1 | unavoidable at spawn | 0 |" in text and "beyond the horizon" in text and "after 3.5 s" in text
+    assert (
+        "| 1 | unavoidable at spawn | 0 |" in text and "beyond the horizon" in text and "after 3.5 s" in text
+    )
     # the command it names computes this very report again
-    assert ("`python -m levelk_sumo.cli safety-causes --episodes 10 --seed 2000000 --set safety.horizon=4 "
-            "--readme-section safety_causes_h4 --update-readme`") in text and "50 cars" in text
+    assert (
+        "`python -m levelk_sumo.cli safety-causes --episodes 10 --seed 2000000 --set safety.horizon=4 "
+        "--readme-section safety_causes_h4 --update-readme`"
+    ) in text and "50 cars" in text

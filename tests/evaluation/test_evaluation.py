@@ -4,7 +4,13 @@ import pytest
 
 from levelk_sumo.config import EnvConfig, SceneParams, TaskParams
 from levelk_sumo.envs.merge_env import LevelKMergeEnv
-from levelk_sumo.evaluation.episodes import STOPPED_SPEED, EpisodeResult, run_episode, summarise, wilson_interval
+from levelk_sumo.evaluation.episodes import (
+    STOPPED_SPEED,
+    EpisodeResult,
+    run_episode,
+    summarise,
+    wilson_interval,
+)
 
 pytestmark = [pytest.mark.sumo]  # starts SUMO
 
@@ -14,7 +20,9 @@ STAY_0, STAY_5 = 0, 2
 def test_stopped_fraction_counts_the_decisions_the_ego_stands():
     env = LevelKMergeEnv(EnvConfig(scene=SceneParams(n_cars=(0, 0)), task=TaskParams(task="merge")))
     try:
-        waiting = run_episode(env, lambda obs: STAY_0, seed=3)  # wants 0 m/s in the blocked lane: stands, times out
+        waiting = run_episode(
+            env, lambda obs: STAY_0, seed=3
+        )  # wants 0 m/s in the blocked lane: stands, times out
         infos = []
         env.reset(seed=3)
         while True:  # the same episode by hand: the fraction is the share of decisions ending below 0.2 m/s
@@ -23,17 +31,23 @@ def test_stopped_fraction_counts_the_decisions_the_ego_stands():
             if term or trunc:
                 break
         assert waiting.outcome == "timeout" and waiting.steps == len(infos)
-        assert waiting.stopped_fraction == pytest.approx(sum(i["ego_speed"] < STOPPED_SPEED for i in infos) / len(infos))
+        assert waiting.stopped_fraction == pytest.approx(
+            sum(i["ego_speed"] < STOPPED_SPEED for i in infos) / len(infos)
+        )
         assert waiting.stopped_fraction > 0.8
-        moving = run_episode(env, lambda obs: STAY_5, seed=3)  # drives up to the blocked car, then stands behind it
+        moving = run_episode(
+            env, lambda obs: STAY_5, seed=3
+        )  # drives up to the blocked car, then stands behind it
         assert moving.stopped_fraction < waiting.stopped_fraction
     finally:
         env.close()
 
 
 def test_summary_rates_intervals_and_standing_per_outcome():
-    results = [EpisodeResult(seed=i, outcome=o, steps=10, time=5.0, reward=0.0, stopped_fraction=f)
-               for i, (o, f) in enumerate([("success", 0.0), ("success", 0.2), ("timeout", 0.9), ("timeout", 0.5)])]
+    results = [
+        EpisodeResult(seed=i, outcome=o, steps=10, time=5.0, reward=0.0, stopped_fraction=f)
+        for i, (o, f) in enumerate([("success", 0.0), ("success", 0.2), ("timeout", 0.9), ("timeout", 0.5)])
+    ]
     summary = summarise(results)
     assert summary["success"]["count"] == 2 and summary["success"]["rate"] == 0.5
     assert summary["success"]["ci95"] == pytest.approx(list(wilson_interval(2, 4)))

@@ -6,8 +6,9 @@ from levelk_sumo.evaluation.fanout import EpisodeBatchSpec, chunk_size, seed_chu
 
 
 def spec(first_seed: int, episodes: int) -> EpisodeBatchSpec:
-    return EpisodeBatchSpec(policy=0, label="p0_e0", config=EnvConfig(), policies=(), first_seed=first_seed,
-                            episodes=episodes)
+    return EpisodeBatchSpec(
+        policy=0, label="p0_e0", config=EnvConfig(), policies=(), first_seed=first_seed, episodes=episodes
+    )
 
 
 def test_seed_chunks_cover_every_seed_once_in_order():

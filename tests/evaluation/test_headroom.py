@@ -1,7 +1,7 @@
 """The headroom search: which failures of a policy a perturbed copy of it turns into successes."""
 
-import pytest
 import numpy as np
+import pytest
 
 from levelk_sumo.config import EnvConfig, SceneParams
 from levelk_sumo.envs.merge_env import LevelKMergeEnv
@@ -27,6 +27,9 @@ def test_a_policy_that_never_moves_fails_avoidably_and_a_merging_one_is_left_alo
         result = headroom(env, STAND_STILL, [5, 6], rollouts=40, say=lambda _msg: None)
         assert result["episodes"] == 2 and result["success"] == 0.0
         unavoidable = sum(1 for v in result["verdicts"] if v["avoidable"] is False)
-        assert result["unavoidable_rate"] == unavoidable / 2 and result["reachable_success_bound"] == 1 - unavoidable / 2
+        assert (
+            result["unavoidable_rate"] == unavoidable / 2
+            and result["reachable_success_bound"] == 1 - unavoidable / 2
+        )
     finally:
         env.close()

@@ -6,14 +6,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.cli.app import main
 from levelk_sumo.config import EnvConfig, load_config
 from levelk_sumo.errors import ConfigError, PolicyError
-from levelk_sumo.evaluation.matrix import (
-    CUSTOM, LocalBackend, cell_seed, make_spec, run_matrix, select_cells,
-)
 from levelk_sumo.evaluation.fanout import run_specs
-from levelk_sumo.agents.store import PolicyStore
+from levelk_sumo.evaluation.matrix import (
+    CUSTOM,
+    LocalBackend,
+    cell_seed,
+    make_spec,
+    run_matrix,
+    select_cells,
+)
 from levelk_sumo.rules import task_of_level
 
 pytestmark = [pytest.mark.sumo, pytest.mark.slow]  # starts SUMO (and takes a while)
@@ -33,15 +38,32 @@ def store(tmp_path_factory) -> PolicyStore:
 
     root = tmp_path_factory.mktemp("store") / "seed0"  # seed 0 of a store root
     for level in (1, 2):
-        config = load_config(TrainConfig, None, {"level": str(level), "warm_start": "false", "agent.buffer_size": "1000",
-                                                 "env.scene.n_cars": "[10,10]"})
+        config = load_config(
+            TrainConfig,
+            None,
+            {
+                "level": str(level),
+                "warm_start": "false",
+                "agent.buffer_size": "1000",
+                "env.scene.n_cars": "[10,10]",
+            },
+        )
         env = LevelKMergeEnv(config.env)
         (root / f"level{level}").mkdir(parents=True)
         build_model(config, env, PolicyStore(root), root).save(root / f"level{level}" / "model.zip")
-        evaluations = [{"timesteps": t, "episodes": 20, "success": 0.3 + 0.1 * level + t / 4000, "collision": 0.1,
-                        "timeout": 0.0} for t in (0, 500, 1000, 1500)]
+        evaluations = [
+            {
+                "timesteps": t,
+                "episodes": 20,
+                "success": 0.3 + 0.1 * level + t / 4000,
+                "collision": 0.1,
+                "timeout": 0.0,
+            }
+            for t in (0, 500, 1000, 1500)
+        ]
         (root / f"level{level}" / "metadata.json").write_text(
-            json.dumps({"level": level, "task": task_of_level(level), "evaluations": evaluations}))
+            json.dumps({"level": level, "task": task_of_level(level), "evaluations": evaluations})
+        )
     return PolicyStore(root)
 
 
@@ -49,7 +71,9 @@ def store(tmp_path_factory) -> PolicyStore:
 def reference(store, tmp_path_factory):
     """Cells (0..1) x (0..1), one worker in this process, saved to a results folder."""
     out = tmp_path_factory.mktemp("matrix")
-    matrix = run_matrix(small_config(), store, out, [0, 1], [0, 1], EPISODES, backend=LocalBackend(1), progress=False)
+    matrix = run_matrix(
+        small_config(), store, out, [0, 1], [0, 1], EPISODES, backend=LocalBackend(1), progress=False
+    )
     return out, matrix
 
 
@@ -78,7 +102,8 @@ def test_cell_seeds_are_distinct_and_each_cell_reproducible_on_its_own(store, re
     assert len(set(firsts)) == len(firsts) and min(np.diff(sorted(firsts))) >= 100_000
     out, matrix = reference
     assert [(c["policy"], c["env"], c["first_seed"]) for c in matrix["cells"]] == [
-        (p, e, cell_seed(matrix["base_seed"], p, e)) for p in (0, 1) for e in (0, 1)]
+        (p, e, cell_seed(matrix["base_seed"], p, e)) for p in (0, 1) for e in (0, 1)
+    ]
     assert all(c["episodes"] == EPISODES for c in matrix["cells"])
     # one cell alone, in a fresh runner, gives the same episodes as inside the matrix
     spec = make_spec(1, 1, small_config(), store, EPISODES, matrix["base_seed"])
@@ -87,12 +112,17 @@ def test_cell_seeds_are_distinct_and_each_cell_reproducible_on_its_own(store, re
     # the key changes with what the numbers depend on
     assert make_spec(1, 1, small_config(), store, EPISODES + 1, matrix["base_seed"]).key != spec.key
     assert make_spec(1, 1, small_config(), store, EPISODES, matrix["base_seed"] + 1).key != spec.key
-    assert make_spec(1, 1, small_config(driver_set="lineage_headway"), store, EPISODES, matrix["base_seed"]).key != spec.key
+    assert (
+        make_spec(1, 1, small_config(driver_set="lineage_headway"), store, EPISODES, matrix["base_seed"]).key
+        != spec.key
+    )
 
 
 def test_one_and_two_local_workers_agree(store, reference, tmp_path):
     out, matrix = reference
-    two = run_matrix(small_config(), store, tmp_path, [0, 1], [0, 1], EPISODES, backend=LocalBackend(2), progress=False)
+    two = run_matrix(
+        small_config(), store, tmp_path, [0, 1], [0, 1], EPISODES, backend=LocalBackend(2), progress=False
+    )
     assert episodes_of(tmp_path) == episodes_of(out)
     strip = lambda cells: [{k: v for k, v in c.items() if k != "worker_time_s"} for c in cells]  # noqa: E731
     assert strip(two["cells"]) == strip(matrix["cells"]) and two["backend"].startswith("local, 2 worker")
@@ -106,8 +136,16 @@ def test_ray_local_instance_agrees_with_local(store, reference, tmp_path):
     out, _ = reference
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
-        matrix = run_matrix(small_config(), store, tmp_path, [0, 1], [1], EPISODES, backend=RayBackend(workers=2),
-                            progress=False)
+        matrix = run_matrix(
+            small_config(),
+            store,
+            tmp_path,
+            [0, 1],
+            [1],
+            EPISODES,
+            backend=RayBackend(workers=2),
+            progress=False,
+        )
     finally:
         ray.shutdown()
     assert matrix["backend"] == "ray, 2 actors"
@@ -119,7 +157,16 @@ def test_finished_cells_survive_interruption_and_are_not_recomputed(store, refer
     config = small_config()
     # interrupted after 2 one-episode chunks: the first cell is finished and on disk, the second is not
     with pytest.raises(KeyboardInterrupt):
-        run_matrix(config, store, tmp_path, [0], [0, 1], EPISODES, backend=CountingBackend(stop_after=2), progress=False)
+        run_matrix(
+            config,
+            store,
+            tmp_path,
+            [0],
+            [0, 1],
+            EPISODES,
+            backend=CountingBackend(stop_after=2),
+            progress=False,
+        )
     assert [p.name.split("-")[0] for p in (tmp_path / "cells").glob("*.json")] == ["p0_e0"]
     again = CountingBackend()
     matrix = run_matrix(config, store, tmp_path, [0], [0, 1], EPISODES, backend=again, progress=False)
@@ -130,10 +177,16 @@ def test_finished_cells_survive_interruption_and_are_not_recomputed(store, refer
     ref_out, _ = reference
     assert all(episodes_of(ref_out)[name] == results for name, results in episodes_of(tmp_path).items())
     saved = json.loads((tmp_path / "matrix.json").read_text())
-    assert saved["rows"] == [0] and saved["columns"] == [0, 1] and (tmp_path / "matrix.csv").read_text().count("\n") == 3
+    assert (
+        saved["rows"] == [0]
+        and saved["columns"] == [0, 1]
+        and (tmp_path / "matrix.csv").read_text().count("\n") == 3
+    )
 
 
-def test_a_cell_written_before_background_collisions_were_counted_is_computed_again(store, reference, tmp_path):
+def test_a_cell_written_before_background_collisions_were_counted_is_computed_again(
+    store, reference, tmp_path
+):
     config = small_config()
     run_matrix(config, store, tmp_path, [0], [0], EPISODES, backend=CountingBackend(), progress=False)
     (cell,) = (tmp_path / "cells").glob("*.json")
@@ -182,9 +235,30 @@ def test_ray_asked_for_but_not_installed_is_named(monkeypatch):
 
 
 def test_held_out_population_through_the_cli(store, tmp_path, monkeypatch):
-    args = ["evaluate", "--episodes", "1", "--levels", "0,1", "--workers", "1", "--store", str(store.root.parent),
-            "--set", "scene.n_cars=[10,10]", "--set", "driver_set=lineage_headway", "--set", "population.bottom_levels=[0,1]",
-            "--out", str(tmp_path), "--figures", str(tmp_path), "--no-progress", "--speedup-episodes", "5"]
+    args = [
+        "evaluate",
+        "--episodes",
+        "1",
+        "--levels",
+        "0,1",
+        "--workers",
+        "1",
+        "--store",
+        str(store.root.parent),
+        "--set",
+        "scene.n_cars=[10,10]",
+        "--set",
+        "driver_set=lineage_headway",
+        "--set",
+        "population.bottom_levels=[0,1]",
+        "--out",
+        str(tmp_path),
+        "--figures",
+        str(tmp_path),
+        "--no-progress",
+        "--speedup-episodes",
+        "5",
+    ]
     code = main(args)
     assert code == 0
     matrix = json.loads((tmp_path / "matrix.json").read_text())
@@ -196,12 +270,16 @@ def test_held_out_population_through_the_cli(store, tmp_path, monkeypatch):
     from levelk_sumo.reporting.tables import wall_note
 
     assert "Speed-up from 1 to 2 worker processes on cell p1_custom" in wall_note(matrix)
-    assert [c["first_seed"] for c in matrix["cells"]] == [cell_seed(matrix["base_seed"], p, CUSTOM) for p in (0, 1)]
+    assert [c["first_seed"] for c in matrix["cells"]] == [
+        cell_seed(matrix["base_seed"], p, CUSTOM) for p in (0, 1)
+    ]
     assert (tmp_path / "matrix.png").is_file()
     # run again, every cell read back: nothing is timed, and the first run's timing is kept
     from levelk_sumo.cli import matrix_commands
 
-    monkeypatch.setattr(matrix_commands, "measure_speedup", lambda spec: pytest.fail("timed a matrix it did not compute"))
+    monkeypatch.setattr(
+        matrix_commands, "measure_speedup", lambda spec: pytest.fail("timed a matrix it did not compute")
+    )
     assert main(args) == 0
     again = json.loads((tmp_path / "matrix.json").read_text())
     assert again["cells_computed"] == [] and again["speedup"] == speedup
@@ -216,11 +294,26 @@ def test_figures_from_a_saved_matrix(store, reference, tmp_path):
     import matplotlib.pyplot as plt
 
     out, _ = reference
-    assert main(["plots", "--matrix", str(out / "matrix.json"), "--store", str(store.root.parent), "--figures", str(tmp_path)]) == 0
+    assert (
+        main(
+            [
+                "plots",
+                "--matrix",
+                str(out / "matrix.json"),
+                "--store",
+                str(store.root.parent),
+                "--figures",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
     for name, (min_h, min_w) in {"matrix.png": (250, 800), "training_curves.png": (300, 500)}.items():
         image = plt.imread(tmp_path / name)
         assert image.shape[0] >= min_h and image.shape[1] >= min_w, name
-        assert image[..., :3].std() > 0.05 and len(np.unique(image[..., :3].reshape(-1, 3), axis=0)) > 20, name
+        assert image[..., :3].std() > 0.05 and len(np.unique(image[..., :3].reshape(-1, 3), axis=0)) > 20, (
+            name
+        )
     assert main(["plots", "--matrix", str(tmp_path / "absent.json")]) == 2
 
 
@@ -232,7 +325,11 @@ def test_readme_section_is_filled(reference, tmp_path):
     readme.write_text("intro\n<!-- matrix:start -->\nnot yet\n<!-- matrix:end -->\nrest\n")
     assert replace_section("matrix", readme_body(reference[1], "make evaluate"), tmp_path) == readme
     text = readme.read_text()
-    assert "| policy \\ env | 0 | 1 |" in text and "not yet" not in text and text.endswith("<!-- matrix:end -->\nrest\n")
+    assert (
+        "| policy \\ env | 0 | 1 |" in text
+        and "not yet" not in text
+        and text.endswith("<!-- matrix:end -->\nrest\n")
+    )
     assert text.count("| 1 | ") == 1 and f"over {EPISODES} episodes" in text
 
 
@@ -247,8 +344,12 @@ def test_the_shipped_matrix_reproduces_from_the_shipped_policies(level):
     root = Path(__file__).resolve().parents[2] / "results" / "matrix"
     matrix = json.loads((root / "matrix.json").read_text())
     cell = next(c for c in matrix["cells"] if (c["policy"], c["env"]) == (level, level - 1))
-    stored = json.loads((root / "cells" / f"p{level}_e{level - 1}-{cell['key']}.json").read_text())["results"][:3]
+    stored = json.loads((root / "cells" / f"p{level}_e{level - 1}-{cell['key']}.json").read_text())[
+        "results"
+    ][:3]
     spec = make_spec(level, level - 1, standard_config(), PolicyStore(), 3, matrix["base_seed"])
     assert matrix["base_seed"] == DEFAULT_BASE_SEED and spec.first_seed == stored[0]["seed"]
     again = run_spec(spec, LocalBackend(1), progress=False)
-    assert [(r.seed, r.outcome, r.steps) for r in again] == [(s["seed"], s["outcome"], s["steps"]) for s in stored]
+    assert [(r.seed, r.outcome, r.steps) for r in again] == [
+        (s["seed"], s["outcome"], s["steps"]) for s in stored
+    ]

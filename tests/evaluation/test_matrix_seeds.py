@@ -26,23 +26,48 @@ def root(tmp_path_factory):
     for seed in (0, 1):
         store = base / f"seed{seed}"
         for level in (1, 2):
-            config = load_config(TrainConfig, None, {"level": str(level), "seed": str(seed), "warm_start": "false",
-                                                     "agent.buffer_size": "1000", "env.scene.n_cars": "[10,10]"})
+            config = load_config(
+                TrainConfig,
+                None,
+                {
+                    "level": str(level),
+                    "seed": str(seed),
+                    "warm_start": "false",
+                    "agent.buffer_size": "1000",
+                    "env.scene.n_cars": "[10,10]",
+                },
+            )
             (store / f"level{level}").mkdir(parents=True)
-            build_model(config, LevelKMergeEnv(config.env), PolicyStore(store), store).save(store / f"level{level}" / "model.zip")
-            (store / f"level{level}" / "metadata.json").write_text(json.dumps(
-                {"level": level, "task": task_of_level(level), "config": {"seed": seed},
-                 "evaluations": [{"timesteps": t, "episodes": 20, "success": 0.2 + 0.1 * seed + t / 4000} for t in (0, 500, 1000)]}))
+            build_model(config, LevelKMergeEnv(config.env), PolicyStore(store), store).save(
+                store / f"level{level}" / "model.zip"
+            )
+            (store / f"level{level}" / "metadata.json").write_text(
+                json.dumps(
+                    {
+                        "level": level,
+                        "task": task_of_level(level),
+                        "config": {"seed": seed},
+                        "evaluations": [
+                            {"timesteps": t, "episodes": 20, "success": 0.2 + 0.1 * seed + t / 4000}
+                            for t in (0, 500, 1000)
+                        ],
+                    }
+                )
+            )
     return base
 
 
 def test_every_seed_plays_the_same_episodes_and_the_cells_are_across_seed(root, tmp_path):
     stores = {s: PolicyStore(root / f"seed{s}") for s in (0, 1)}
     config = load_config(EnvConfig, None, {"scene.n_cars": "[10,10]"})
-    matrix = run_matrix_over_seeds(config, stores, tmp_path, [0, 1], [0, 1], episodes=3, progress=False, say=lambda line: None)
+    matrix = run_matrix_over_seeds(
+        config, stores, tmp_path, [0, 1], [0, 1], episodes=3, progress=False, say=lambda line: None
+    )
     assert matrix["training_seeds"] == [0, 1] and len(matrix["cells"]) == 4
     seed_cells = [json.loads((tmp_path / f"seed{s}" / "matrix.json").read_text())["cells"] for s in (0, 1)]
-    assert [c["first_seed"] for c in seed_cells[0]] == [c["first_seed"] for c in seed_cells[1]]  # the same episodes
+    assert [c["first_seed"] for c in seed_cells[0]] == [
+        c["first_seed"] for c in seed_cells[1]
+    ]  # the same episodes
     for cell in matrix["cells"]:
         per_seed = cell["success"]["per_seed"]
         assert set(per_seed) == {"0", "1"}
@@ -59,35 +84,102 @@ def test_seed_0s_cells_of_the_same_episodes_are_read_from_its_own_matrix(root, t
 
     stores = {s: PolicyStore(root / f"seed{s}") for s in (0, 1)}
     config = load_config(EnvConfig, None, {"scene.n_cars": "[10,10]"})
-    own = run_matrix(config, stores[0], tmp_path / "own", [0, 1], [0], episodes=2, progress=False, say=lambda line: None)
+    own = run_matrix(
+        config, stores[0], tmp_path / "own", [0, 1], [0], episodes=2, progress=False, say=lambda line: None
+    )
     said = []
-    matrix = run_matrix_over_seeds(config, stores, tmp_path / "seeds", [0, 1], [0], episodes=2, progress=False,
-                                   say=said.append, reuse={0: tmp_path / "own"})
+    matrix = run_matrix_over_seeds(
+        config,
+        stores,
+        tmp_path / "seeds",
+        [0, 1],
+        [0],
+        episodes=2,
+        progress=False,
+        say=said.append,
+        reuse={0: tmp_path / "own"},
+    )
     assert any("seed 0: 2 cell(s) of the same episodes read from" in line for line in said)
     seed0 = json.loads((tmp_path / "seeds" / "seed0" / "matrix.json").read_text())
     seed1 = json.loads((tmp_path / "seeds" / "seed1" / "matrix.json").read_text())
     assert seed0["cells_computed"] == [] and len(seed1["cells_computed"]) == 2  # seed 0 read back, seed 1 run
     assert [c["success"] for c in seed0["cells"]] == [c["success"] for c in own["cells"]]
-    assert {c["policy"]: c["success"]["per_seed"]["0"] for c in matrix["cells"]} == \
-        {c["policy"]: c["success"]["rate"] for c in own["cells"]}
+    assert {c["policy"]: c["success"]["per_seed"]["0"] for c in matrix["cells"]} == {
+        c["policy"]: c["success"]["rate"] for c in own["cells"]
+    }
 
 
 def test_the_cli_writes_the_across_seed_matrix_and_its_figures(root, tmp_path, capsys):
-    code = main(["evaluate", "--seeds", "all", "--store", str(root), "--episodes", "2", "--levels", "0,1", "--env-levels", "0",
-                 "--workers", "1", "--set", "scene.n_cars=[10,10]", "--out", str(tmp_path), "--no-progress"])
+    code = main(
+        [
+            "evaluate",
+            "--seeds",
+            "all",
+            "--store",
+            str(root),
+            "--episodes",
+            "2",
+            "--levels",
+            "0,1",
+            "--env-levels",
+            "0",
+            "--workers",
+            "1",
+            "--set",
+            "scene.n_cars=[10,10]",
+            "--out",
+            str(tmp_path),
+            "--no-progress",
+        ]
+    )
     assert code == 0
     out = capsys.readouterr().out
     assert "mean over training seeds [0, 1]" in out and "P(improvement)" in out
     assert (tmp_path / "matrix_seeds.png").is_file() and (tmp_path / "training_curves_seeds.png").is_file()
-    assert main(["evaluate", "--seeds", "0,7", "--store", str(root), "--episodes", "2", "--no-progress",
-                 "--set", "scene.n_cars=[10,10]", "--out", str(tmp_path)]) == 2
+    assert (
+        main(
+            [
+                "evaluate",
+                "--seeds",
+                "0,7",
+                "--store",
+                str(root),
+                "--episodes",
+                "2",
+                "--no-progress",
+                "--set",
+                "scene.n_cars=[10,10]",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 2
+    )
     assert "training seed(s) [7] have no trained level" in capsys.readouterr().err
 
 
 def test_evaluate_level_over_seeds_writes_each_seed_and_the_estimate(root, tmp_path, capsys):
     out = tmp_path / "level1.json"
-    code = main(["evaluate-level", "--level", "1", "--seeds", "all", "--store", str(root), "--episodes", "3", "--workers", "1",
-                 "--set", "scene.n_cars=[10,10]", "--out", str(out), "--no-progress"])
+    code = main(
+        [
+            "evaluate-level",
+            "--level",
+            "1",
+            "--seeds",
+            "all",
+            "--store",
+            str(root),
+            "--episodes",
+            "3",
+            "--workers",
+            "1",
+            "--set",
+            "scene.n_cars=[10,10]",
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
+    )
     assert code == 0
     across = json.loads((tmp_path / "level1.seeds.json").read_text())
     assert across["seeds"] == [0, 1] and across["episodes"] == 3
@@ -95,5 +187,7 @@ def test_evaluate_level_over_seeds_writes_each_seed_and_the_estimate(root, tmp_p
         own = json.loads((tmp_path / f"level1.seed{s}.json").read_text())
         assert across["success"]["per_seed"][str(s)] == own["success"]["rate"]
     assert "over training seeds [0, 1]" in capsys.readouterr().out
-    assert main(["evaluate-level", "--level", "3", "--seeds", "all", "--store", str(root), "--no-progress"]) == 2
+    assert (
+        main(["evaluate-level", "--level", "3", "--seeds", "all", "--store", str(root), "--no-progress"]) == 2
+    )
     assert "no trained seeds of level 3" in capsys.readouterr().err

@@ -7,7 +7,6 @@ every replay closes its bridge; sumo-gui runs over TraCI.
 from __future__ import annotations
 
 import shutil
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,13 +14,12 @@ import pytest
 from PIL import Image
 
 from levelk_sumo.cli import replay_command
-from levelk_sumo.evaluation import replay
 from levelk_sumo.config import EnvConfig, SceneParams
 from levelk_sumo.envs.merge_env import LevelKMergeEnv
-from levelk_sumo.rules import BLOCKED_COLOUR, EGO_COLOUR, LEVEL_COLOURS
-from levelk_sumo.errors import PolicyError
 from levelk_sumo.envs.recording import load_recording
+from levelk_sumo.evaluation import replay
 from levelk_sumo.reporting.animation import CAPTION_HEIGHT
+from levelk_sumo.rules import BLOCKED_COLOUR, EGO_COLOUR, LEVEL_COLOURS
 
 pytestmark = [pytest.mark.sumo]  # starts SUMO
 
@@ -32,8 +30,9 @@ ACTIONS = [STAY_3] * 8 + [CHANGE_3] * 80
 
 @pytest.fixture(scope="module")
 def rec(tmp_path_factory, record_episode):
-    recording = record_episode(LevelKMergeEnv(EnvConfig(scene=SceneParams(n_cars=(30, 30)))), tmp_path_factory.mktemp("rec"),
-                               ACTIONS)
+    recording = record_episode(
+        LevelKMergeEnv(EnvConfig(scene=SceneParams(n_cars=(30, 30)))), tmp_path_factory.mktemp("rec"), ACTIONS
+    )
     assert recording.meta["n_decisions"] > 8
     return recording
 
@@ -69,7 +68,7 @@ def test_final_moment_and_a_state_missing_a_car(rec, tmp_path, capsys):
     state = damaged / "moments" / "8.sumo.xml"
     text = state.read_text()
     start = text.index('<vehicle id="e1_5"')
-    state.write_text(text[:start] + text[text.index("</vehicle>", start) + len("</vehicle>"):])
+    state.write_text(text[:start] + text[text.index("</vehicle>", start) + len("</vehicle>") :])
     res = replay.continue_from(load_recording(damaged), 8)
     assert res["sumo_state"] is None and "re-adding every car" in capsys.readouterr().err
     assert res["max_pose_error"] <= TOL and res["max_sumo_error"] <= TOL
@@ -104,13 +103,20 @@ def test_gif_of_a_recorded_episode(rec, tmp_path, monkeypatch, capsys):
     """--gif draws the recorded frames with numpy (tests/reporting/test_animation.py has the details)."""
     monkeypatch.delenv("DISPLAY", raising=False)
     out = tmp_path / "ep.gif"
-    assert replay_command.main([str(rec.path), "--gif", str(out), "--first-step", "5", "--last-step", "25", "--every", "5"]) == 0
+    assert (
+        replay_command.main(
+            [str(rec.path), "--gif", str(out), "--first-step", "5", "--last-step", "25", "--every", "5"]
+        )
+        == 0
+    )
     assert "5 frames (steps 5..25 every 5) of 640x98 px" in capsys.readouterr().out
     with Image.open(out) as im:
         assert (im.n_frames, im.size) == (5, (640, 98))
         pixels = np.asarray(im.convert("RGB")).astype(int)[CAPTION_HEIGHT:]  # the scene below the caption
     ego = _mask(pixels, EGO_COLOUR, tol=0)
-    assert ego.sum() > 200 and abs(np.nonzero(ego)[1].mean() - 320) < 20, "the ego is not drawn in the window's centre"
+    assert ego.sum() > 200 and abs(np.nonzero(ego)[1].mean() - 320) < 20, (
+        "the ego is not drawn in the window's centre"
+    )
     assert _mask(pixels, LEVEL_COLOURS[0], tol=0).sum() > 500, "no level-0 cars"
 
 
@@ -130,23 +136,35 @@ def _check_shows_the_cars(path: Path) -> None:
     ego = _mask(pixels, EGO_COLOUR)
     assert ego.sum() >= 50, "no ego-coloured pixels"
     ys, xs = np.nonzero(ego)
-    assert abs(xs.mean() - w / 2) < 0.15 * w and abs(ys.mean() - h / 2) < 0.15 * h, "the ego is not in the view's centre"
+    assert abs(xs.mean() - w / 2) < 0.15 * w and abs(ys.mean() - h / 2) < 0.15 * h, (
+        "the ego is not in the view's centre"
+    )
     assert _mask(pixels, LEVEL_COLOURS[0]).sum() >= 500, "no level-0 cars"
-    assert _mask(pixels, BLOCKED_COLOUR, tol=3).sum() + _mask(pixels, np.zeros(4, np.uint8), tol=3).sum() > 0.02 * h * w  # the road
+    assert (
+        _mask(pixels, BLOCKED_COLOUR, tol=3).sum() + _mask(pixels, np.zeros(4, np.uint8), tol=3).sum()
+        > 0.02 * h * w
+    )  # the road
 
 
 @pytest.mark.timeout(120)
 def test_gui_replay_screenshot_shows_the_cars(rec, xvfb, tmp_path):
     shot = tmp_path / "play.png"
     res = replay.play(rec, gui=True, screenshot=shot, screenshot_at=30)
-    assert res["frames"] == rec.n_frames and res["max_pose_error"] < TOL and res["screenshot"] == shot.resolve()
+    assert (
+        res["frames"] == rec.n_frames and res["max_pose_error"] < TOL and res["screenshot"] == shot.resolve()
+    )
     _check_shows_the_cars(shot)
 
 
 @pytest.mark.timeout(120)
 def test_gui_continue_from_moment_with_screenshot(rec, xvfb, tmp_path):
     shot = tmp_path / "cont.png"
-    assert replay_command.main([str(rec.path), "--from-moment", "4", "--delay", "0", "--screenshot", str(shot), "--zoom", "1000"]) == 0
+    assert (
+        replay_command.main(
+            [str(rec.path), "--from-moment", "4", "--delay", "0", "--screenshot", str(shot), "--zoom", "1000"]
+        )
+        == 0
+    )
     _check_shows_the_cars(shot)
     res = replay.continue_from(rec, 8, gui=True)  # TraCI (sumo-gui) reproduces the rest too
     assert res["max_pose_error"] <= TOL and res["max_sumo_error"] <= TOL

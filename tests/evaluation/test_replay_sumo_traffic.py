@@ -49,8 +49,12 @@ def test_continue_from_saved_moment_reproduces_the_rest(rec, step):
 @pytest.mark.timeout(120)
 def test_gui_colours_under_sumo_traffic(rec, xvfb, tmp_path):
     shot = tmp_path / "cont.png"
-    assert replay_command.main([str(rec.path), "--from-moment", "4", "--delay", "0", "--screenshot", str(shot),
-                                "--zoom", "1000"]) == 0
+    assert (
+        replay_command.main(
+            [str(rec.path), "--from-moment", "4", "--delay", "0", "--screenshot", str(shot), "--zoom", "1000"]
+        )
+        == 0
+    )
     pixels = np.asarray(Image.open(shot).convert("RGB")).astype(int)
     for colour, least in ((EGO_COLOUR, 50), (LEVEL_COLOURS[0], 500)):
         assert np.all(np.abs(pixels - colour[:3].astype(int)) <= 10, axis=2).sum() >= least

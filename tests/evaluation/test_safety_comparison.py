@@ -32,7 +32,10 @@ def test_a_row_from_another_store_gets_its_own_key_and_the_shipped_keys_stay(tmp
     assert shipped.ego_policy is None and spec.ego_policy is not None
     assert [lv for lv, _, _ in spec.policies] == [1]  # the environment's level-1 cars: the shipped level 1
     assert spec.key != shipped.key and spec.env_key != shipped.env_key
-    assert make_spec(1, 1, standard_config(), PolicyStore(), 10, 3_000_000, policy_store=PolicyStore()).key == shipped.key
+    assert (
+        make_spec(1, 1, standard_config(), PolicyStore(), 10, 3_000_000, policy_store=PolicyStore()).key
+        == shipped.key
+    )
 
 
 @pytest.mark.sumo
@@ -40,10 +43,31 @@ def test_masked_rows_play_the_same_environments_and_older_matrices_get_their_cou
     masked = masked_copy(tmp_path)
     base = standard_config()
     first = 3_000_048  # the cell's episodes 4000048.. hold two collisions unavoidable at spawn (the shipped matrix's)
-    plain = run_matrix(base, PolicyStore(), tmp_path / "plain", rows=[1], cols=[0], episodes=6, base_seed=first,
-                       backend=LocalBackend(1), progress=False, say=lambda _: None)
-    rows = run_matrix(base, PolicyStore(), tmp_path / "rows", rows=[1], cols=[0], episodes=6, base_seed=first,
-                      backend=LocalBackend(1), progress=False, say=lambda _: None, policy_store=masked)
+    plain = run_matrix(
+        base,
+        PolicyStore(),
+        tmp_path / "plain",
+        rows=[1],
+        cols=[0],
+        episodes=6,
+        base_seed=first,
+        backend=LocalBackend(1),
+        progress=False,
+        say=lambda _: None,
+    )
+    rows = run_matrix(
+        base,
+        PolicyStore(),
+        tmp_path / "rows",
+        rows=[1],
+        cols=[0],
+        episodes=6,
+        base_seed=first,
+        backend=LocalBackend(1),
+        progress=False,
+        say=lambda _: None,
+        policy_store=masked,
+    )
     assert rows["policy_store"] == str(masked.root) and UNAVOIDABLE in rows["cells"][0]
     assert rows["cells"][0]["first_seed"] == plain["cells"][0]["first_seed"]  # the same episodes ...
     assert rows["cells"][0]["key"] != plain["cells"][0]["key"]  # ... of another ego
@@ -51,18 +75,32 @@ def test_masked_rows_play_the_same_environments_and_older_matrices_get_their_cou
     old = json.loads((tmp_path / "plain" / "matrix.json").read_text())
     for cell in old["cells"]:
         del cell[UNAVOIDABLE]
-    filled = fill_unavoidable(old, tmp_path / "plain", PolicyStore(), [1], backend=LocalBackend(1), say=lambda _: None)
+    filled = fill_unavoidable(
+        old, tmp_path / "plain", PolicyStore(), [1], backend=LocalBackend(1), say=lambda _: None
+    )
     assert filled["cells"][0][UNAVOIDABLE]["count"] == plain["cells"][0][UNAVOIDABLE]["count"] >= 1
     assert filled["cells"][0][UNAVOIDABLE]["filled_in"] and UNAVOIDABLE not in old["cells"][0]
     with pytest.raises(ConfigError, match="other policies or settings"):
-        fill_unavoidable(old, tmp_path / "plain", PolicyStore(), [1], policy_store=masked, backend=LocalBackend(1))
+        fill_unavoidable(
+            old, tmp_path / "plain", PolicyStore(), [1], policy_store=masked, backend=LocalBackend(1)
+        )
 
 
 def _episodes(outcomes, spawn=()):
     from levelk_sumo.evaluation.episodes import EpisodeResult
 
-    return [EpisodeResult(seed=i, outcome=o, steps=10, time=5.0, reward=0.0, background_collisions=0,
-                          unavoidable_at_spawn=i in spawn) for i, o in enumerate(outcomes)]
+    return [
+        EpisodeResult(
+            seed=i,
+            outcome=o,
+            steps=10,
+            time=5.0,
+            reward=0.0,
+            background_collisions=0,
+            unavoidable_at_spawn=i in spawn,
+        )
+        for i, o in enumerate(outcomes)
+    ]
 
 
 def test_own_population_counts_spawn_collisions_apart_and_pairs_the_episodes():
@@ -92,7 +130,17 @@ def test_safety_own_plays_both_variants_on_the_same_episodes_and_names_bad_input
 
     masked = masked_copy(tmp_path)
     root = str(masked.root.parent)
-    args = ["safety-own", "--policy-store", root, "--episodes", "3", "--workers", "1", "--set", "scene.n_cars=[10,10]"]
+    args = [
+        "safety-own",
+        "--policy-store",
+        root,
+        "--episodes",
+        "3",
+        "--workers",
+        "1",
+        "--set",
+        "scene.n_cars=[10,10]",
+    ]
     assert main(args + ["--out", str(tmp_path / "own")]) == 0
     saved = json.loads((tmp_path / "own" / "own_population.json").read_text())
     assert list(saved["by_level"]) == ["1"] and saved["episodes"] == 3
@@ -123,9 +171,16 @@ def test_the_safety_section_embeds_the_heat_maps_beside_its_matrices(tmp_path, m
     dense = tmp_path / "results" / "matrix_masked_dense"
     dense.mkdir(parents=True)
     (dense / "matrix.png").write_bytes(b"png")
-    links = safety_command.matrix_figures({"unmasked": str(tmp_path / "results" / "matrix"), "masked": str(dense)})
+    links = safety_command.matrix_figures(
+        {"unmasked": str(tmp_path / "results" / "matrix"), "masked": str(dense)}
+    )
     assert links.strip() == "![the masked levels' matrix](../results/matrix_masked_dense/matrix.png)"
-    assert safety_command.matrix_figures({"unmasked": str(tmp_path / "elsewhere"), "masked": str(tmp_path / "x")}) == ""
+    assert (
+        safety_command.matrix_figures(
+            {"unmasked": str(tmp_path / "elsewhere"), "masked": str(tmp_path / "x")}
+        )
+        == ""
+    )
 
 
 def test_the_safety_section_names_its_matrices_within_the_checkout_and_the_command_that_makes_it():
@@ -134,27 +189,52 @@ def test_the_safety_section_names_its_matrices_within_the_checkout_and_the_comma
     from levelk_sumo.cli import safety_command
     from levelk_sumo.resources import CHECKOUT
 
-    dense = argparse.Namespace(unmasked=str(CHECKOUT / "results" / "matrix_dense"), masked="results/matrix_masked_dense",
-                               policy_store="policies_masked", levels=None, readme_section="safety_dense",
-                               out=str(CHECKOUT / "results" / "safety" / "comparison_dense.json"))
+    dense = argparse.Namespace(
+        unmasked=str(CHECKOUT / "results" / "matrix_dense"),
+        masked="results/matrix_masked_dense",
+        policy_store="policies_masked",
+        levels=None,
+        readme_section="safety_dense",
+        out=str(CHECKOUT / "results" / "safety" / "comparison_dense.json"),
+    )
     assert safety_command.safety_table_command(dense) == (
         "python -m levelk_sumo.cli safety-table --unmasked results/matrix_dense --masked results/matrix_masked_dense "
-        "--readme-section safety_dense --update-readme")  # the section's own file: no --out needed
-    dense.out, dense.store, dense.training_seed = str(CHECKOUT / "results" / "safety" / "other.json"), "/elsewhere/store", 1
+        "--readme-section safety_dense --update-readme"
+    )  # the section's own file: no --out needed
+    dense.out, dense.store, dense.training_seed = (
+        str(CHECKOUT / "results" / "safety" / "other.json"),
+        "/elsewhere/store",
+        1,
+    )
     assert safety_command.safety_table_command(dense).endswith(
-        "--store /elsewhere/store --training-seed 1 --readme-section safety_dense --out results/safety/other.json --update-readme")
+        "--store /elsewhere/store --training-seed 1 --readme-section safety_dense --out results/safety/other.json --update-readme"
+    )
     assert safety_command.default_comparison_name("safety") == "comparison.json"
     assert safety_command.default_comparison_name("safety_dense") == "comparison_dense.json"
-    default = argparse.Namespace(unmasked=str(safety_command.SHIPPED_RESULTS / "matrix"), masked="results/matrix_masked",
-                                 policy_store="policies_h4", levels="1,3", readme_section="safety", out=None)
+    default = argparse.Namespace(
+        unmasked=str(safety_command.SHIPPED_RESULTS / "matrix"),
+        masked="results/matrix_masked",
+        policy_store="policies_h4",
+        levels="1,3",
+        readme_section="safety",
+        out=None,
+    )
     assert safety_command.safety_table_command(default) == (
         "python -m levelk_sumo.cli safety-table --masked results/matrix_masked --policy-store policies_h4 --levels 1,3 "
-        "--update-readme")
+        "--update-readme"
+    )
 
 
 def _matrix(background=None):
-    cell = {"policy": 1, "env": 0, "episodes": 10, "success": {"count": 7}, "collision": {"count": 2},
-            UNAVOIDABLE: {"count": 1}, "timeout": {"count": 1}}
+    cell = {
+        "policy": 1,
+        "env": 0,
+        "episodes": 10,
+        "success": {"count": 7},
+        "collision": {"count": 2},
+        UNAVOIDABLE: {"count": 1},
+        "timeout": {"count": 1},
+    }
     if background is not None:
         cell["background_collisions"] = {"count": background}
     return {"rows": [1], "columns": [0], "episodes": 10, "base_seed": 3_000_000, "cells": [cell]}
@@ -166,7 +246,10 @@ def test_the_comparison_reports_background_collisions_where_both_matrices_counte
 
     both = compare(_matrix(background=4), _matrix(background=6))
     pooled = both["by_level"]["1"]["pooled"]
-    assert pooled["unmasked"]["background_collisions"]["rate"] == 0.4 and pooled["masked"]["background_collisions"]["count"] == 6
+    assert (
+        pooled["unmasked"]["background_collisions"]["rate"] == 0.4
+        and pooled["masked"]["background_collisions"]["count"] == 6
+    )
     assert "background collisions (95 % CI)" in safety_tables(both)
     older = compare(_matrix(), _matrix(background=6))  # a matrix from before they were counted: no column
     assert "background_collisions" not in older["by_level"]["1"]["pooled"]["masked"]
@@ -181,7 +264,9 @@ def test_a_masked_level_evaluated_under_other_safety_settings_is_warned_about():
     from levelk_sumo.evaluation.episodes import evaluation_env_config
     from levelk_sumo.evaluation.fanout import build_spec, other_safety
 
-    masked = PolicyStore("policies_masked/seed0")  # the committed masked level 1, trained with the default 2 s horizon
+    masked = PolicyStore(
+        "policies_masked/seed0"
+    )  # the committed masked level 1, trained with the default 2 s horizon
     own = evaluation_env_config(1, None, EnvConfig())
     longer = dataclasses.replace(own, safety=SafetyParams(horizon=4.0))
     assert other_safety(masked.metadata(1), own) == {}

@@ -7,7 +7,11 @@ import numpy as np
 import pytest
 
 from levelk_sumo.evaluation.stats import (
-    Estimate, Improvement, interquartile_mean, probability_of_improvement, seed_episode_bootstrap_ci,
+    Estimate,
+    Improvement,
+    interquartile_mean,
+    probability_of_improvement,
+    seed_episode_bootstrap_ci,
     stratified_bootstrap_ci,
 )
 
@@ -16,16 +20,20 @@ REPS = 2000
 
 # ------------------------------------------------------------------------------------------------ IQM
 
-@pytest.mark.parametrize("values, expected", [
-    (range(1, 9), 4.5),                 # n=8: cut 2 each end, mean(3, 4, 5, 6)
-    ([5, 1, 4, 2, 3], 3.0),             # n=5: cut 1 each end, mean(2, 3, 4)
-    ([1, 2, 3, 4, 100], 3.0),           # the outlier is trimmed
-    ([0, 0, 1, 10, 10], 11 / 3),        # mean(0, 1, 10)
-    ([1, 2, 3, 10], 2.5),               # n=4: mean(2, 3)
-    ([1, 2, 9], 4.0),                   # n=3: int(0.75) = 0, nothing cut
-    ([7], 7.0),
-    ([[1, 2, 3, 4], [5, 6, 7, 8]], 4.5),  # a matrix is pooled, as rliable's aggregate_iqm
-])
+
+@pytest.mark.parametrize(
+    "values, expected",
+    [
+        (range(1, 9), 4.5),  # n=8: cut 2 each end, mean(3, 4, 5, 6)
+        ([5, 1, 4, 2, 3], 3.0),  # n=5: cut 1 each end, mean(2, 3, 4)
+        ([1, 2, 3, 4, 100], 3.0),  # the outlier is trimmed
+        ([0, 0, 1, 10, 10], 11 / 3),  # mean(0, 1, 10)
+        ([1, 2, 3, 10], 2.5),  # n=4: mean(2, 3)
+        ([1, 2, 9], 4.0),  # n=3: int(0.75) = 0, nothing cut
+        ([7], 7.0),
+        ([[1, 2, 3, 4], [5, 6, 7, 8]], 4.5),  # a matrix is pooled, as rliable's aggregate_iqm
+    ],
+)
 def test_iqm_known_values(values, expected):
     assert interquartile_mean(values) == pytest.approx(expected)
     assert isinstance(interquartile_mean(values), float)
@@ -44,6 +52,7 @@ def test_iqm_along_axes():
 
 
 # ------------------------------------------------------------------------------------------------ stratified bootstrap
+
 
 @pytest.mark.parametrize("statistic", [interquartile_mean, np.mean, np.median, lambda m: float(m.max())])
 def test_bootstrap_of_constant_matrix_is_degenerate(statistic):
@@ -90,8 +99,9 @@ def test_vectorised_loop_and_batched_statistics_agree_exactly():
     m = np.random.default_rng(7).normal(size=(8, 4))
     fast = stratified_bootstrap_ci(m, interquartile_mean, reps=300, rng=4)
     looped = stratified_bootstrap_ci(m, lambda s: interquartile_mean(s), reps=300, rng=4)
-    batched = stratified_bootstrap_ci(m, lambda b: interquartile_mean(b.reshape(len(b), -1), axis=1), reps=300,
-                                      rng=4, batched=True)
+    batched = stratified_bootstrap_ci(
+        m, lambda b: interquartile_mean(b.reshape(len(b), -1), axis=1), reps=300, rng=4, batched=True
+    )
     assert fast == looped == batched
 
 
@@ -113,13 +123,15 @@ def test_bootstrap_of_tasks_with_different_run_counts():
 def test_bootstrap_is_deterministic():
     m = np.random.default_rng(9).normal(size=(7, 3))
     assert stratified_bootstrap_ci(m, rng=13) == stratified_bootstrap_ci(m, rng=13)
-    assert (stratified_bootstrap_ci(m, rng=np.random.default_rng(13))
-            == stratified_bootstrap_ci(m, rng=np.random.default_rng(13)))
+    assert stratified_bootstrap_ci(m, rng=np.random.default_rng(13)) == stratified_bootstrap_ci(
+        m, rng=np.random.default_rng(13)
+    )
     assert stratified_bootstrap_ci(m, rng=13) != stratified_bootstrap_ci(m, rng=14)
     assert stratified_bootstrap_ci(m) == stratified_bootstrap_ci(m)  # the default seed is fixed
 
 
 # ------------------------------------------------------------------------------------------------ seeds x episodes
+
 
 def _binomial_quantile(q: float, n: int, p: float) -> int:
     cdf = 0.0
@@ -137,7 +149,9 @@ def test_seed_episode_mean_is_the_mean_of_seed_means():
     assert est.mean == pytest.approx(np.mean([o.mean() for o in outcomes]))
     assert (est.n_seeds, est.n_episodes) == (4, 50)
     assert est.lo <= est.mean <= est.hi
-    assert seed_episode_bootstrap_ci(np.array(outcomes, dtype=int), reps=REPS, rng=0) == est  # a 2-D array too
+    assert (
+        seed_episode_bootstrap_ci(np.array(outcomes, dtype=int), reps=REPS, rng=0) == est
+    )  # a 2-D array too
 
 
 def test_one_seed_matches_an_episode_only_bootstrap():
@@ -167,10 +181,13 @@ def test_seed_episode_degenerate_and_deterministic():
     assert (est.mean, est.lo, est.hi) == (1.0, 1.0, 1.0)
     outcomes = [[1, 0, 1, 1, 0, 1], [0, 0, 1, 0, 1, 1], [True, True, True, False, True, True]]
     assert seed_episode_bootstrap_ci(outcomes, rng=5) == seed_episode_bootstrap_ci(outcomes, rng=5)
-    assert (seed_episode_bootstrap_ci(outcomes, rng=np.random.default_rng(5))
-            == seed_episode_bootstrap_ci(outcomes, rng=np.random.default_rng(5)))
+    assert seed_episode_bootstrap_ci(outcomes, rng=np.random.default_rng(5)) == seed_episode_bootstrap_ci(
+        outcomes, rng=np.random.default_rng(5)
+    )
     many = np.random.default_rng(8).random((5, 37)) < 0.6  # fine-grained enough for the quantiles to move
-    assert seed_episode_bootstrap_ci(many, reps=200, rng=5) != seed_episode_bootstrap_ci(many, reps=200, rng=6)
+    assert seed_episode_bootstrap_ci(many, reps=200, rng=5) != seed_episode_bootstrap_ci(
+        many, reps=200, rng=6
+    )
 
 
 def test_estimate_is_frozen_with_a_plain_dict():
@@ -178,10 +195,18 @@ def test_estimate_is_frozen_with_a_plain_dict():
     assert est.as_dict() == {"mean": 0.5, "lo": 0.25, "hi": 0.75, "n_seeds": 3, "n_episodes": 10}
     with pytest.raises(AttributeError):
         est.mean = 1.0
-    assert set(Improvement(0.5, 0.4, 0.6, 2, 3, 1).as_dict()) == {"mean", "lo", "hi", "n_runs_x", "n_runs_y", "n_tasks"}
+    assert set(Improvement(0.5, 0.4, 0.6, 2, 3, 1).as_dict()) == {
+        "mean",
+        "lo",
+        "hi",
+        "n_runs_x",
+        "n_runs_y",
+        "n_tasks",
+    }
 
 
 # ------------------------------------------------------------------------------------------------ P(X > Y)
+
 
 def test_probability_of_improvement_under_dominance():
     rng = np.random.default_rng(0)
@@ -202,14 +227,19 @@ def test_probability_of_improvement_of_identical_scores_and_ties():
     assert (tie.mean, tie.lo, tie.hi) == (0.5, 0.5, 0.5)
 
 
-@pytest.mark.parametrize("x, y, expected", [
-    ([[1], [3]], [[2], [2]], 0.5),
-    ([[1], [2]], [[2], [0]], 0.625),        # pairs: 0, 1, 1/2 (tie), 1
-    ([[1], [2], [3]], [[2]], 0.5),          # 0, 1/2, 1
-    ([[1, 5], [3, 5]], [[2, 1], [2, 1]], 0.75),  # task 0: 1/2, task 1: 1
-])
+@pytest.mark.parametrize(
+    "x, y, expected",
+    [
+        ([[1], [3]], [[2], [2]], 0.5),
+        ([[1], [2]], [[2], [0]], 0.625),  # pairs: 0, 1, 1/2 (tie), 1
+        ([[1], [2], [3]], [[2]], 0.5),  # 0, 1/2, 1
+        ([[1, 5], [3, 5]], [[2, 1], [2, 1]], 0.75),  # task 0: 1/2, task 1: 1
+    ],
+)
 def test_probability_of_improvement_hand_cases(x, y, expected):
-    assert probability_of_improvement(np.array(x, float), np.array(y, float), reps=100, rng=0).mean == expected
+    assert (
+        probability_of_improvement(np.array(x, float), np.array(y, float), reps=100, rng=0).mean == expected
+    )
 
 
 def test_probability_of_improvement_interval():
@@ -225,7 +255,9 @@ def test_probability_of_improvement_interval():
     for k in range(5):
         xs = x[draws.integers(0, 10, size=(REPS, 10)), k]
         ys = y[draws.integers(0, 8, size=(REPS, 8)), k]
-        values += ((xs[:, :, None] > ys[:, None, :]) + 0.5 * (xs[:, :, None] == ys[:, None, :])).mean(axis=(1, 2))
+        values += ((xs[:, :, None] > ys[:, None, :]) + 0.5 * (xs[:, :, None] == ys[:, None, :])).mean(
+            axis=(1, 2)
+        )
     lo, hi = np.quantile(values / 5, [0.025, 0.975])
     assert est.lo == pytest.approx(lo, abs=0.02) and est.hi == pytest.approx(hi, abs=0.02)
 
@@ -235,32 +267,38 @@ def test_probability_of_improvement_interval():
 GOOD = np.ones((3, 2))
 
 
-@pytest.mark.parametrize("call, match", [
-    (lambda: interquartile_mean([]), "empty"),
-    (lambda: interquartile_mean([1.0, np.nan]), "NaN"),
-    (lambda: interquartile_mean(GOOD, axis=2), "axis"),
-    (lambda: stratified_bootstrap_ci(np.ones((0, 3))), "empty"),
-    (lambda: stratified_bootstrap_ci([]), "empty list of tasks"),
-    (lambda: stratified_bootstrap_ci([np.ones(3), np.array([])]), r"scores\[1\] is empty"),
-    (lambda: stratified_bootstrap_ci(np.ones(4)), "2-D"),
-    (lambda: stratified_bootstrap_ci([np.ones((3, 2)), np.ones((3, 4))]), "per-run shape"),
-    (lambda: stratified_bootstrap_ci(GOOD, confidence=0.0), "confidence"),
-    (lambda: stratified_bootstrap_ci(GOOD, confidence=1.0), "confidence"),
-    (lambda: stratified_bootstrap_ci(GOOD, confidence=95), "confidence"),
-    (lambda: stratified_bootstrap_ci(GOOD, reps=0), "reps"),
-    (lambda: stratified_bootstrap_ci(GOOD, lambda m: m.mean(axis=0)), "scalar"),
-    (lambda: stratified_bootstrap_ci(GOOD, rng="seed"), "rng"),
-    (lambda: probability_of_improvement(np.ones((3, 2)), np.ones((3, 3))), "same number of tasks; x has 2, y has 3"),
-    (lambda: probability_of_improvement(np.ones((0, 2)), np.ones((3, 2))), "x is empty"),
-    (lambda: probability_of_improvement(np.ones(3), np.ones(3)), "2-D"),
-    (lambda: probability_of_improvement(GOOD, GOOD, confidence=-0.1), "confidence"),
-    (lambda: seed_episode_bootstrap_ci([]), "no seeds"),
-    (lambda: seed_episode_bootstrap_ci([np.ones(10), np.ones(9)]), "episode count"),
-    (lambda: seed_episode_bootstrap_ci([np.ones(3), np.array([])]), "empty"),
-    (lambda: seed_episode_bootstrap_ci([np.array([0, 1, 2])]), "0/1"),
-    (lambda: seed_episode_bootstrap_ci(np.ones(5)), "2-D"),
-    (lambda: seed_episode_bootstrap_ci([np.ones(5)], confidence=1.5), "confidence"),
-])
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda: interquartile_mean([]), "empty"),
+        (lambda: interquartile_mean([1.0, np.nan]), "NaN"),
+        (lambda: interquartile_mean(GOOD, axis=2), "axis"),
+        (lambda: stratified_bootstrap_ci(np.ones((0, 3))), "empty"),
+        (lambda: stratified_bootstrap_ci([]), "empty list of tasks"),
+        (lambda: stratified_bootstrap_ci([np.ones(3), np.array([])]), r"scores\[1\] is empty"),
+        (lambda: stratified_bootstrap_ci(np.ones(4)), "2-D"),
+        (lambda: stratified_bootstrap_ci([np.ones((3, 2)), np.ones((3, 4))]), "per-run shape"),
+        (lambda: stratified_bootstrap_ci(GOOD, confidence=0.0), "confidence"),
+        (lambda: stratified_bootstrap_ci(GOOD, confidence=1.0), "confidence"),
+        (lambda: stratified_bootstrap_ci(GOOD, confidence=95), "confidence"),
+        (lambda: stratified_bootstrap_ci(GOOD, reps=0), "reps"),
+        (lambda: stratified_bootstrap_ci(GOOD, lambda m: m.mean(axis=0)), "scalar"),
+        (lambda: stratified_bootstrap_ci(GOOD, rng="seed"), "rng"),
+        (
+            lambda: probability_of_improvement(np.ones((3, 2)), np.ones((3, 3))),
+            "same number of tasks; x has 2, y has 3",
+        ),
+        (lambda: probability_of_improvement(np.ones((0, 2)), np.ones((3, 2))), "x is empty"),
+        (lambda: probability_of_improvement(np.ones(3), np.ones(3)), "2-D"),
+        (lambda: probability_of_improvement(GOOD, GOOD, confidence=-0.1), "confidence"),
+        (lambda: seed_episode_bootstrap_ci([]), "no seeds"),
+        (lambda: seed_episode_bootstrap_ci([np.ones(10), np.ones(9)]), "episode count"),
+        (lambda: seed_episode_bootstrap_ci([np.ones(3), np.array([])]), "empty"),
+        (lambda: seed_episode_bootstrap_ci([np.array([0, 1, 2])]), "0/1"),
+        (lambda: seed_episode_bootstrap_ci(np.ones(5)), "2-D"),
+        (lambda: seed_episode_bootstrap_ci([np.ones(5)], confidence=1.5), "confidence"),
+    ],
+)
 def test_bad_input_is_named(call, match):
     with pytest.raises(ValueError, match=match):
         call()
@@ -268,14 +306,19 @@ def test_bad_input_is_named(call, match):
 
 # ------------------------------------------------------------------------------------------------ against rliable
 
+
 def test_point_estimates_match_rliable():
     rliable_metrics = pytest.importorskip("rliable.metrics")
     rng = np.random.default_rng(21)
     x = rng.normal(size=(7, 5))
     y = rng.normal(0.3, 1.0, size=(9, 5))
-    tied_x, tied_y = rng.integers(0, 4, size=(6, 3)).astype(float), rng.integers(0, 4, size=(5, 3)).astype(float)
+    tied_x, tied_y = (
+        rng.integers(0, 4, size=(6, 3)).astype(float),
+        rng.integers(0, 4, size=(5, 3)).astype(float),
+    )
     for m in (x, y, tied_x):
         assert interquartile_mean(m) == pytest.approx(rliable_metrics.aggregate_iqm(m))
     for a, b in ((x, y), (y, x), (tied_x, tied_y), (x, x)):
         assert probability_of_improvement(a, b, reps=10).mean == pytest.approx(
-            rliable_metrics.probability_of_improvement(a, b))
+            rliable_metrics.probability_of_improvement(a, b)
+        )

@@ -1,23 +1,25 @@
 """The benchmark machinery (numbers come from `make bench`, never from tests)."""
 
-import pytest
 import dataclasses
 import shutil
 
 import numpy as np
+import pytest
 import torch
 
-from levelk_sumo.performance.bench import format_bench, level5_policies, run_bench
-from levelk_sumo.config import EnvConfig, SceneParams
 from levelk_sumo.agents.store import PolicyStore
-from levelk_sumo.training.trainer import stand_in_policies
+from levelk_sumo.config import EnvConfig, SceneParams
+from levelk_sumo.performance.bench import format_bench, level5_policies, run_bench
 from levelk_sumo.rules import curriculum_population
+from levelk_sumo.training.trainer import stand_in_policies
 
 pytestmark = [pytest.mark.sumo, pytest.mark.slow]  # starts SUMO (and takes a while)
 
 
 def test_bench_round_replays_the_envs_own_sumo_work():
-    result = run_bench(EnvConfig(scene=SceneParams(n_cars=(10, 10))), n_decisions=20, rounds=1, training=False)
+    result = run_bench(
+        EnvConfig(scene=SceneParams(n_cars=(10, 10))), n_decisions=20, rounds=1, training=False
+    )
     r = result["rounds"][0]
     assert r["steps"] >= 20  # the replay ran the env's SUMO steps (up to 5 per decision)
     assert r["ratio"] > 0 and r["level5_ratio"] > 0
@@ -49,8 +51,10 @@ def test_the_sumo_limit_replays_the_same_sumo_traffic():
     from levelk_sumo.sumo.bridge import SumoBridge
 
     recorders = []
-    env = LevelKMergeEnv(load_config(EnvConfig, None, {"scene.n_cars": "[10,10]", "traffic": "sumo"}),
-                         bridge_wrapper=lambda b: recorders.append(BridgeRecorder(b)) or recorders[-1])
+    env = LevelKMergeEnv(
+        load_config(EnvConfig, None, {"scene.n_cars": "[10,10]", "traffic": "sumo"}),
+        bridge_wrapper=lambda b: recorders.append(BridgeRecorder(b)) or recorders[-1],
+    )
     env.reset(seed=4)
     for _ in range(6):
         env.step(5)
@@ -96,8 +100,13 @@ def test_an_unmasked_env_spends_no_time_in_the_mask():
 def test_a_training_budget_adds_up_learning_evaluations_and_the_choice():
     from levelk_sumo.performance.bench import training_budget
 
-    result = {"median": {"synced_decisions_per_s": 500.0, "env_decisions_per_s": 2000.0}, "decisions": 2000,
-              "rounds": [{"resets": 40}], "training_synced": {"steps_per_s": 400.0}, "training": {"steps_per_s": 800.0}}
+    result = {
+        "median": {"synced_decisions_per_s": 500.0, "env_decisions_per_s": 2000.0},
+        "decisions": 2000,
+        "rounds": [{"resets": 40}],
+        "training_synced": {"steps_per_s": 400.0},
+        "training": {"steps_per_s": 800.0},
+    }
     b = training_budget(result)  # level 1: 1 000 000 steps, 40 evaluations of 60 episodes, 5 x 300 on 2 envs
     assert b["timesteps"] == 1_000_000 and b["decisions_per_episode"] == 50.0
     assert b["synced"]["learning_h"] == pytest.approx(1e6 / 400 / 3600)
@@ -107,13 +116,23 @@ def test_a_training_budget_adds_up_learning_evaluations_and_the_choice():
 
 
 def test_sumos_step_is_timed_without_each_of_its_parts():
-    from levelk_sumo.performance.sumo_step import VARIANTS, _without_lane_changes, format_sumo_step, profile_sumo_step
+    from levelk_sumo.performance.sumo_step import (
+        VARIANTS,
+        _without_lane_changes,
+        format_sumo_step,
+        profile_sumo_step,
+    )
 
     profile = profile_sumo_step(EnvConfig(scene=SceneParams(n_cars=(10, 10))), 20, rounds=1)
     assert set(profile["wall_s"]) == set(VARIANTS) and all(t > 0 for t in profile["wall_s"].values())
     assert set(profile["share"]) == set(VARIANTS[1:])
     assert "sublane model" in format_sumo_step(profile)[0]
-    calls = [("add_vehicles", (["a", "b"],), {"lane_change_modes": [512, 256]}), ("set_lane_change_mode", ([0], 1), {}),
-             ("step", (), {})]
-    assert _without_lane_changes(calls) == [("add_vehicles", (["a", "b"],), {"lane_change_modes": [0, 0]}),
-                                            ("step", (), {})]
+    calls = [
+        ("add_vehicles", (["a", "b"],), {"lane_change_modes": [512, 256]}),
+        ("set_lane_change_mode", ([0], 1), {}),
+        ("step", (), {}),
+    ]
+    assert _without_lane_changes(calls) == [
+        ("add_vehicles", (["a", "b"],), {"lane_change_modes": [0, 0]}),
+        ("step", (), {}),
+    ]

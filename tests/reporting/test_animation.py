@@ -38,15 +38,32 @@ def recording(tmp_path_factory) -> Path:
     heading[:, 0] = np.where((t > 1.0) & (t < 3.0), 0.3, 0.0)
     lane = (y > 3.0).astype(np.int64)
     arrays = {
-        "time": t, "x": x, "y": y, "heading": heading, "speed": np.full((T, n), 3.0), "lane": lane,
-        "target_lane": np.ones((T, n), dtype=np.int64), "driver": np.array([-1, -2, 0, 1]),
-        "ids": np.array(["ego", "blocked", "c0", "c1"]), "ego_action": np.zeros(7, dtype=np.int64),
-        "v_des": np.zeros((7, n)), "decision_target_lane": np.zeros((7, n), dtype=np.int64),
-        "decision_frame": np.arange(7) * 5, "reward": np.zeros(7),
+        "time": t,
+        "x": x,
+        "y": y,
+        "heading": heading,
+        "speed": np.full((T, n), 3.0),
+        "lane": lane,
+        "target_lane": np.ones((T, n), dtype=np.int64),
+        "driver": np.array([-1, -2, 0, 1]),
+        "ids": np.array(["ego", "blocked", "c0", "c1"]),
+        "ego_action": np.zeros(7, dtype=np.int64),
+        "v_des": np.zeros((7, n)),
+        "decision_target_lane": np.zeros((7, n), dtype=np.int64),
+        "decision_frame": np.arange(7) * 5,
+        "reward": np.zeros(7),
     }
     np.savez_compressed(folder / "episode.npz", **arrays)
-    meta = {"format": FORMAT, "seed": 7, "scenario": "merge", "config": to_dict(EnvConfig()), "outcome": "success",
-            "n_cars": n, "n_decisions": 7, "moments": []}
+    meta = {
+        "format": FORMAT,
+        "seed": 7,
+        "scenario": "merge",
+        "config": to_dict(EnvConfig()),
+        "outcome": "success",
+        "n_cars": n,
+        "n_decisions": 7,
+        "moments": [],
+    }
     (folder / "meta.json").write_text(json.dumps(meta))
     return folder
 
@@ -74,7 +91,7 @@ def test_frames_size_and_colours(recording, tmp_path):
         assert (im.n_frames, im.size, im.info["duration"], im.info["loop"]) == (5, res.size, 200, 0)
     assert res.bytes == res.path.stat().st_size
     frames = _frames(res.path)
-    first = frames[0][animation.CAPTION_HEIGHT:]  # the scene below the caption
+    first = frames[0][animation.CAPTION_HEIGHT :]  # the scene below the caption
     ego = _mask(first, EGO_COLOUR)
     assert ego.sum() > 200, "no ego-coloured pixels in the first frame"
     assert abs(np.nonzero(ego)[1].mean() - 320) < 3, "the window does not follow the ego"
@@ -94,27 +111,38 @@ def test_cli_writes_the_gif_without_display(recording, tmp_path, monkeypatch, ca
 
 
 def test_the_writer_needs_no_sumo(recording, tmp_path):
-    code = ("import sys; from levelk_sumo.envs.recording import load_recording; "
-            "from levelk_sumo.reporting.animation import write_gif; "
-            f"write_gif(load_recording({str(recording)!r}), {str(tmp_path / 'c.gif')!r}, every=10); "
-            "print(sorted(m for m in ('libsumo', 'traci', 'torch') if m in sys.modules))")
+    code = (
+        "import sys; from levelk_sumo.envs.recording import load_recording; "
+        "from levelk_sumo.reporting.animation import write_gif; "
+        f"write_gif(load_recording({str(recording)!r}), {str(tmp_path / 'c.gif')!r}, every=10); "
+        "print(sorted(m for m in ('libsumo', 'traci', 'torch') if m in sys.modules))"
+    )
     env = {k: v for k, v in __import__("os").environ.items() if k != "DISPLAY"}
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60)
     assert run.returncode == 0, run.stderr
     assert run.stdout.strip() == "[]" and Image.open(tmp_path / "c.gif").n_frames == 4
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--gif", "{tmp}/missing/ep.gif"], "missing/ep.gif: folder {tmp}/missing not found"),
-    (["--gif", "{tmp}/ep.png"], "ep.png: the file name must end in .gif"),
-    (["--gif", "{tmp}/dir.gif"], "dir.gif is a folder"),
-    (["--gif", "{tmp}/ep.gif", "--first-step", "30", "--last-step", "20"], "--first-step 30 .. --last-step 20 is an empty range: the recording has steps 0..39"),
-    (["--gif", "{tmp}/ep.gif", "--first-step", "40"], "--first-step 40 .. --last-step 39 is an empty range"),
-    (["--gif", "{tmp}/ep.gif", "--every", "0"], "--every must be a whole number of steps >= 1, got 0"),
-    (["--gif", "{tmp}/ep.gif", "--fps", "0"], "--fps must be in (0, 50]"),
-    (["--gif", "{tmp}/ep.gif", "--from-moment", "0"], "drop --from-moment"),
-    (["--headless", "--every", "2"], "--fps and --every set the frames of --gif FILE"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--gif", "{tmp}/missing/ep.gif"], "missing/ep.gif: folder {tmp}/missing not found"),
+        (["--gif", "{tmp}/ep.png"], "ep.png: the file name must end in .gif"),
+        (["--gif", "{tmp}/dir.gif"], "dir.gif is a folder"),
+        (
+            ["--gif", "{tmp}/ep.gif", "--first-step", "30", "--last-step", "20"],
+            "--first-step 30 .. --last-step 20 is an empty range: the recording has steps 0..39",
+        ),
+        (
+            ["--gif", "{tmp}/ep.gif", "--first-step", "40"],
+            "--first-step 40 .. --last-step 39 is an empty range",
+        ),
+        (["--gif", "{tmp}/ep.gif", "--every", "0"], "--every must be a whole number of steps >= 1, got 0"),
+        (["--gif", "{tmp}/ep.gif", "--fps", "0"], "--fps must be in (0, 50]"),
+        (["--gif", "{tmp}/ep.gif", "--from-moment", "0"], "drop --from-moment"),
+        (["--headless", "--every", "2"], "--fps and --every set the frames of --gif FILE"),
+    ],
+)
 def test_bad_options_are_named(recording, tmp_path, capsys, args, message):
     (tmp_path / "dir.gif").mkdir()
     args = [a.format(tmp=tmp_path) for a in args]

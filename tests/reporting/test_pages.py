@@ -19,8 +19,22 @@ README_LIMIT = 12288  # bytes: a product page; depth goes to docs/
 # the pages link to it there).
 SECTION_PAGES = {
     "README.md": ["claims", "gif"],
-    "docs/results.md": ["baseline", "level1", "headroom1", "ablation", "level2", "level3", "headroom3", "level4",
-                        "level5", "headroom5", "claims_policy_traffic", "matrix", "seeds", "matrix_seeds"],
+    "docs/results.md": [
+        "baseline",
+        "level1",
+        "headroom1",
+        "ablation",
+        "level2",
+        "level3",
+        "headroom3",
+        "level4",
+        "level5",
+        "headroom5",
+        "claims_policy_traffic",
+        "matrix",
+        "seeds",
+        "matrix_seeds",
+    ],
     "docs/performance.md": ["bench"],
     "docs/traffic.md": ["lateral_resolution", "claims_sumo_traffic", "traffic_table"],
     "docs/safety.md": ["safety", "safety_own", "safety_dense"],
@@ -28,8 +42,8 @@ SECTION_PAGES = {
 
 # Files a project command produces that a page may link to before the command has run.
 PRODUCED_BY_A_COMMAND = {
-    "docs/matrix_seeds.png": "make evaluate ARGS=\"--seeds all\"",
-    "docs/training_curves_seeds.png": "make evaluate ARGS=\"--seeds all\"",
+    "docs/matrix_seeds.png": 'make evaluate ARGS="--seeds all"',
+    "docs/training_curves_seeds.png": 'make evaluate ARGS="--seeds all"',
     "docs/merge.gif": "python -m levelk_sumo.cli replay RECORDING --gif docs/merge.gif",
     "results/matrix_sumo_traffic/matrix.png": "python -m levelk_sumo.cli evaluate --set traffic=sumo --update-readme",
 }
@@ -89,8 +103,10 @@ def test_every_relative_link_resolves(page):
 
 def test_the_link_check_sees_broken_links(tmp_path):
     page = tmp_path / "page.md"
-    page.write_text("# A title\n[ok](#a-title) [gone](missing.md) `[code](nope.md)` ![x](img.png)\n"
-                    "```\n[in a block](nope.md)\n```\n[web](https://example.org)\n")
+    page.write_text(
+        "# A title\n[ok](#a-title) [gone](missing.md) `[code](nope.md)` ![x](img.png)\n"
+        "```\n[in a block](nope.md)\n```\n[web](https://example.org)\n"
+    )
     assert relative_links(page) == ["#a-title", "missing.md", "img.png"]
     assert anchors(page) == {"a-title"}
     assert anchor("The paper's claims") == "the-papers-claims"
@@ -117,15 +133,18 @@ def test_no_page_names_files_outside_the_repository():
 
 
 # A measurement: a number with a unit of what the commands measure (95 % names the intervals).
-MEASUREMENT = re.compile(r"(?<![\w.])(?!95 %)\d[\d.,]*\s?(%|min\b|s\b|ms\b|x\b|episodes\b|decisions/s\b|steps/s\b)")
+MEASUREMENT = re.compile(
+    r"(?<![\w.])(?!95 %)\d[\d.,]*\s?(%|min\b|s\b|ms\b|x\b|episodes\b|decisions/s\b|steps/s\b)"
+)
 
 
 def typed_measurements(text: str) -> list[str]:
     return [m.group(0) for m in MEASUREMENT.finditer(prose(GENERATED.sub("", text)))]
 
 
-@pytest.mark.parametrize("page", [p for p in documents() if p.name != "model.md"],
-                         ids=lambda p: p.relative_to(ROOT).as_posix())
+@pytest.mark.parametrize(
+    "page", [p for p in documents() if p.name != "model.md"], ids=lambda p: p.relative_to(ROOT).as_posix()
+)
 def test_no_measurement_is_typed_outside_a_generated_section(page):
     """Results are quoted only by the sections the commands write (docs/model.md's numbers are the
     model's parameters, checked by tests/test_model_doc.py)."""

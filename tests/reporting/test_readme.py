@@ -11,7 +11,13 @@ from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.cli.claims_section import claims_section_body, claims_sources, matrix_figure_link
 from levelk_sumo.reporting.documents import documents, read_section, section_page
 from levelk_sumo.reporting.tables import (
-    RESULTS_PAGE_DIR, claims_readme_body, headroom_table, markdown_table, outcome_table, readme_body, wall_note,
+    RESULTS_PAGE_DIR,
+    claims_readme_body,
+    headroom_table,
+    markdown_table,
+    outcome_table,
+    readme_body,
+    wall_note,
 )
 from levelk_sumo.resources import CHECKOUT as REPO_ROOT
 
@@ -63,7 +69,10 @@ def test_matrix_figures_link_relative_to_their_page():
     matrix = json.loads((REPO_ROOT / "results" / "matrix" / "matrix.json").read_text())
     in_docs, in_root = readme_body(matrix, "make evaluate", "docs"), readme_body(matrix, "make evaluate", ".")
     assert "![evaluation matrix](matrix.png)" in in_docs and "(docs/matrix.png)" not in in_docs
-    assert "![evaluation matrix](docs/matrix.png)" in in_root and "![training curves](docs/training_curves.png)" in in_root
+    assert (
+        "![evaluation matrix](docs/matrix.png)" in in_root
+        and "![training curves](docs/training_curves.png)" in in_root
+    )
 
 
 @pytest.mark.parametrize("level", [1, 3, 5])
@@ -72,27 +81,38 @@ def test_a_headroom_section_is_its_verdicts(level):
     result = json.loads((REPO_ROOT / result_file).read_text())
     body = section(f"headroom{level}")
     assert body.startswith(headroom_table(result) + "\n\n") and f"`{result_file}`" in body
-    assert f"{result['episodes']} episodes" in body and f"{100 * result['unavoidable_rate']:.1f} % of the episodes" in body
+    assert (
+        f"{result['episodes']} episodes" in body
+        and f"{100 * result['unavoidable_rate']:.1f} % of the episodes" in body
+    )
 
 
 def test_the_claims_section_is_computed_from_the_results():
     matrix_file, store_root, footer, name = claims_sources(None)
-    if (REPO_ROOT / "results" / "matrix_seeds" / "matrix_seeds.json").is_file():  # three training seeds are published
+    if (
+        REPO_ROOT / "results" / "matrix_seeds" / "matrix_seeds.json"
+    ).is_file():  # three training seeds are published
         assert "`results/matrix_seeds/matrix_seeds.json` and `results/seeds/level<k>.json`" in footer
-        assert "P(level 3 > level 1)" in section(name)  # the comparative claims carry their probability of improvement
+        assert "P(level 3 > level 1)" in section(
+            name
+        )  # the comparative claims carry their probability of improvement
     else:
         assert f"`{PolicyStore().root.relative_to(REPO_ROOT).as_posix()}/level<k>/evaluation.json`" in footer
     assert section(name) == claims_readme_body(matrix_file, store_root, footer).rstrip()
 
 
 def test_the_policy_traffic_claims_section_is_computed_from_its_matrix():
-    ns = argparse.Namespace(matrix="results/matrix_a4750c21/matrix.json", readme_section="claims_policy_traffic")
+    ns = argparse.Namespace(
+        matrix="results/matrix_a4750c21/matrix.json", readme_section="claims_policy_traffic"
+    )
     matrix_file, store_root, footer, name = claims_sources(ns)
     assert store_root is None and name == "claims_policy_traffic"
     matrix = json.loads((REPO_ROOT / matrix_file).read_text())
     assert matrix["config"]["learned_after_passing"] == "policy"  # the traffic the page says it is
     assert section(name) == claims_section_body(ns)[1].rstrip()
-    assert "![evaluation matrix](../results/matrix_a4750c21/matrix.png)" in section(name)  # its figure, from docs/
+    assert "![evaluation matrix](../results/matrix_a4750c21/matrix.png)" in section(
+        name
+    )  # its figure, from docs/
 
 
 def test_the_claims_of_a_matrix_alone_embed_its_figure_where_it_exists(tmp_path):
@@ -106,7 +126,9 @@ def test_the_claims_of_a_matrix_alone_embed_its_figure_where_it_exists(tmp_path)
     (folder / "matrix.png").write_bytes(b"png")
     link = matrix_figure_link(folder / "matrix.json", page, root=tmp_path)
     assert link == "../results/matrix_sumo_traffic/matrix.png"
-    assert matrix_figure_link(folder / "matrix.json", page, root=tmp_path / "docs") is None  # outside the repository
+    assert (
+        matrix_figure_link(folder / "matrix.json", page, root=tmp_path / "docs") is None
+    )  # outside the repository
     body = claims_readme_body(folder / "matrix.json", None, "footer", with_matrix=True, figure=link)
     table, claims = body.split("![evaluation matrix](../results/matrix_sumo_traffic/matrix.png)")
     assert table.startswith("| policy \\ env |") and "| the paper (section V) |" in claims
@@ -133,7 +155,9 @@ def test_the_lateral_resolution_section_is_its_measurement():
     chosen = [r for r in result["rows"] if r["lateral_resolution"] == result["chosen"]]
     from levelk_sumo.config import EnvConfig
 
-    assert result["chosen"] == EnvConfig().sumo.lateral_resolution and len(chosen) == 1  # the default is the measured choice
+    assert (
+        result["chosen"] == EnvConfig().sumo.lateral_resolution and len(chosen) == 1
+    )  # the default is the measured choice
 
 
 def test_the_sumo_traffic_sections_are_their_results_once_computed():
@@ -143,7 +167,9 @@ def test_the_sumo_traffic_sections_are_their_results_once_computed():
 
     matrix_file = REPO_ROOT / "results" / "matrix_sumo_traffic" / "matrix.json"
     if matrix_file.is_file():
-        ns = argparse.Namespace(matrix="results/matrix_sumo_traffic/matrix.json", readme_section="claims_sumo_traffic")
+        ns = argparse.Namespace(
+            matrix="results/matrix_sumo_traffic/matrix.json", readme_section="claims_sumo_traffic"
+        )
         name, body = claims_section_body(ns)
         assert section(name) == body.rstrip()
         if (matrix_file.parent / "matrix.png").is_file():  # its figure, linked from docs/traffic.md
@@ -157,6 +183,8 @@ def test_the_sumo_traffic_sections_are_their_results_once_computed():
         assert body.startswith(traffic_table_body(table, "", "").split("\n\n")[0])
     else:
         assert "traffic-table --level 1" in section("traffic_table")
+
+
 @pytest.mark.parametrize("name", ["safety", "safety_dense"])
 def test_a_safety_section_is_its_comparison_file_or_not_computed_yet(name):
     """docs/safety.md's masked-against-unmasked tables: written by safety-table --update-readme from the

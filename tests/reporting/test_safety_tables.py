@@ -11,28 +11,48 @@ from levelk_sumo.evaluation.across_seeds import summarise_across_seeds
 from levelk_sumo.evaluation.episodes import UNAVOIDABLE, EpisodeResult, format_summary, summarise
 from levelk_sumo.evaluation.safety import compare
 from levelk_sumo.reporting.tables import (
-    format_across_seeds, markdown_table, matrix_legend, outcome_table, readme_body, safety_tables, traffic_table,
+    format_across_seeds,
+    markdown_table,
+    matrix_legend,
+    outcome_table,
+    readme_body,
+    safety_tables,
+    traffic_table,
 )
 
 
 def results():
     out = [EpisodeResult(seed=i, outcome="success", steps=20, time=10.0, reward=1.0) for i in range(16)]
-    out += [EpisodeResult(seed=16, outcome="collision", steps=1, time=0.2, reward=-1.0, unavoidable_at_spawn=True),
-            EpisodeResult(seed=17, outcome="collision", steps=9, time=4.5, reward=-1.0),
-            EpisodeResult(seed=18, outcome="timeout", steps=80, time=40.0, reward=0.0),
-            EpisodeResult(seed=19, outcome="collision", steps=2, time=0.6, reward=-1.0)]
+    out += [
+        EpisodeResult(
+            seed=16, outcome="collision", steps=1, time=0.2, reward=-1.0, unavoidable_at_spawn=True
+        ),
+        EpisodeResult(seed=17, outcome="collision", steps=9, time=4.5, reward=-1.0),
+        EpisodeResult(seed=18, outcome="timeout", steps=80, time=40.0, reward=0.0),
+        EpisodeResult(seed=19, outcome="collision", steps=2, time=0.6, reward=-1.0),
+    ]
     return out
 
 
 def test_an_old_result_reads_as_not_unavoidable():
-    old = {"seed": 3, "outcome": "collision", "steps": 1, "time": 0.1, "reward": -1.0, "stopped_fraction": 0.0}
+    old = {
+        "seed": 3,
+        "outcome": "collision",
+        "steps": 1,
+        "time": 0.1,
+        "reward": -1.0,
+        "stopped_fraction": 0.0,
+    }
     assert EpisodeResult(**old).unavoidable_at_spawn is False
 
 
 def test_the_summary_counts_the_unavoidable_collisions_apart():
     s = summarise(results())
     assert s["collision"]["count"] == 3 and s[UNAVOIDABLE]["count"] == 1
-    assert s[UNAVOIDABLE]["rate"] == pytest.approx(0.05) and s[UNAVOIDABLE]["ci95"][0] < 0.05 < s[UNAVOIDABLE]["ci95"][1]
+    assert (
+        s[UNAVOIDABLE]["rate"] == pytest.approx(0.05)
+        and s[UNAVOIDABLE]["ci95"][0] < 0.05 < s[UNAVOIDABLE]["ci95"][1]
+    )
     assert "of which unavoidable at spawn: 5.0 %" in format_summary(s)
 
 
@@ -64,14 +84,30 @@ def matrix(with_unavoidable=True, rows=(1, 3), masked=False):
         for e in (0, 1):
             s = summarise(results())
             if masked:  # the masked level: the avoidable collisions turned into successes
-                s = summarise([dataclasses.replace(r, outcome="success") if r.outcome == "collision" and not r.unavoidable_at_spawn
-                               else r for r in results()])
+                s = summarise(
+                    [
+                        dataclasses.replace(r, outcome="success")
+                        if r.outcome == "collision" and not r.unavoidable_at_spawn
+                        else r
+                        for r in results()
+                    ]
+                )
             if not with_unavoidable:
                 del s[UNAVOIDABLE]
             cells.append({"policy": p, "env": e, "key": f"k{p}{e}", "first_seed": 0, **s})
-    return {"rows": list(rows), "columns": [0, 1], "episodes": 20, "base_seed": 3_000_000, "cells": cells,
-            "config": {"scene": {"n_cars": [50, 50]}}, "wall_time_s": 60.0, "backend": "local", "cells_computed": [],
-            "episodes_run": 0, "worker_time_s": 60.0}
+    return {
+        "rows": list(rows),
+        "columns": [0, 1],
+        "episodes": 20,
+        "base_seed": 3_000_000,
+        "cells": cells,
+        "config": {"scene": {"n_cars": [50, 50]}},
+        "wall_time_s": 60.0,
+        "backend": "local",
+        "cells_computed": [],
+        "episodes_run": 0,
+        "worker_time_s": 60.0,
+    }
 
 
 def test_the_matrix_table_brackets_the_unavoidable_collisions_where_every_cell_has_them():

@@ -27,4 +27,4 @@ def test_the_matrix_seeds_section_is_its_result_file_or_not_computed_yet():
         assert body.startswith("Not computed yet")
         return
     matrix = json.loads(source.read_text())
-    assert body.rstrip() == seeds_matrix_body(matrix, "make evaluate ARGS=\"--seeds all\"").rstrip()
+    assert body.rstrip() == seeds_matrix_body(matrix, 'make evaluate ARGS="--seeds all"').rstrip()

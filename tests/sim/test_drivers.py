@@ -8,8 +8,8 @@ from levelk_sumo.sim.drivers import (
     IdmArrays,
     cooperative_leaders,
     idm_accel,
-    leader_candidates,
     lane_neighbours,
+    leader_candidates,
     mobil_lane_choice,
 )
 
@@ -62,7 +62,17 @@ def leaders_for_yield(intruder_y, eta, yields=True):
     x = np.array([0.0, 8.0, 20.0])
     lanes = np.array([1, 0, 1])
     return cooperative_leaders(
-        x, y, np.zeros(3), lanes, lanes, LANE_LOW, LANE_HIGH, np.full(3, eta), np.array([yields, False, False]), L, W
+        x,
+        y,
+        np.zeros(3),
+        lanes,
+        lanes,
+        LANE_LOW,
+        LANE_HIGH,
+        np.full(3, eta),
+        np.array([yields, False, False]),
+        L,
+        W,
     )
 
 
@@ -121,7 +131,9 @@ def test_leaders_match_pairwise_definition_on_random_scenes():
                     cands.append(j)
                 elif yields[i] and lanes[j] == lanes[i] - 1 and y[j] + half[j] - LANE_LOW[lanes[i]] > eta[i]:
                     cands.append(j)
-                elif yields[i] and lanes[j] == lanes[i] + 1 and LANE_HIGH[lanes[i]] - (y[j] - half[j]) > eta[i]:
+                elif (
+                    yields[i] and lanes[j] == lanes[i] + 1 and LANE_HIGH[lanes[i]] - (y[j] - half[j]) > eta[i]
+                ):
                     cands.append(j)
             want = min(cands, key=lambda j: x[j]) if cands else NO_CAR
             assert got[i] == want
@@ -177,8 +189,12 @@ def test_mobil_incentive_matches_formula():
     vx = np.array([2.0, 1.0, 2.0])
     lanes = np.array([0, 0, 1])
     p = idm(3)
-    a_old = idm_accel(np.array([2.0]), p.take(np.array([0])), np.array([5.0]), np.array([1.0]), np.array([True]))[0]
-    a_new = idm_accel(np.array([2.0]), p.take(np.array([0])), np.array([26.0]), np.array([2.0]), np.array([True]))[0]
+    a_old = idm_accel(
+        np.array([2.0]), p.take(np.array([0])), np.array([5.0]), np.array([1.0]), np.array([True])
+    )[0]
+    a_new = idm_accel(
+        np.array([2.0]), p.take(np.array([0])), np.array([26.0]), np.array([2.0]), np.array([True])
+    )[0]
     assert a_new - a_old > 0.1
     d = mobil(x, vx, lanes, p, deciders=np.array([True, False, False]))
     assert d.target_lane[0] == 1

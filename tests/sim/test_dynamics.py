@@ -10,7 +10,14 @@ DT, L, MAX_D, MAX_RATE, MAX_HEADING = 0.1, 2.5, 0.5, 0.4, 0.4
 
 def arrays(**kw):
     n = len(next(iter(kw.values())))
-    base = dict(x=np.zeros(n), y=np.zeros(n), vx=np.zeros(n), vy=np.zeros(n), heading=np.zeros(n), steering=np.zeros(n))
+    base = dict(
+        x=np.zeros(n),
+        y=np.zeros(n),
+        vx=np.zeros(n),
+        vy=np.zeros(n),
+        heading=np.zeros(n),
+        steering=np.zeros(n),
+    )
     base.update({k: np.asarray(v, dtype=float) for k, v in kw.items()})
     return VehicleArrays(**base)
 
@@ -47,7 +54,9 @@ def test_steering_rate_and_angle_limits_bound_lateral_motion():
     headings, vxs, steer = [0.0], [2.0], [0.0]
     for _ in range(60):  # hard lateral command, held
         step_kinematics(s, np.array([0.0]), np.array([50.0]), DT, L, MAX_D, MAX_RATE)
-        headings.append(s.heading[0]); vxs.append(s.speed[0]); steer.append(s.steering[0])
+        headings.append(s.heading[0])
+        vxs.append(s.speed[0])
+        steer.append(s.steering[0])
     steer = np.array(steer)
     assert np.all(np.abs(steer) <= MAX_D + 1e-12)
     assert np.all(np.abs(np.diff(steer)) <= MAX_RATE * DT + 1e-12)
@@ -63,15 +72,24 @@ def test_steering_rate_and_angle_limits_bound_lateral_motion():
     assert abs(headings[1]) <= 2.0 * np.tan(MAX_RATE * DT) / L * DT + 1e-12
 
 
-
-
 def settle_from(offset: float, speed: float, settle_factor: float, seconds: float = 30.0) -> np.ndarray:
     """Lateral offsets (m) of a car recentring from ``offset`` under the PD law at ``speed``."""
     s = arrays(y=[offset], vx=[speed])
     out = []
     for _ in range(int(seconds / DT)):
         a_lat = pd_lateral_accel(s.y, s.vy, np.zeros(1), kp=3.0, kd=3.0)
-        step_kinematics(s, np.zeros(1), a_lat, DT, L, MAX_D, MAX_RATE, MAX_HEADING, lateral_error=-s.y, settle_factor=settle_factor)
+        step_kinematics(
+            s,
+            np.zeros(1),
+            a_lat,
+            DT,
+            L,
+            MAX_D,
+            MAX_RATE,
+            MAX_HEADING,
+            lateral_error=-s.y,
+            settle_factor=settle_factor,
+        )
         out.append(s.y[0])
     return np.array(out)
 
@@ -92,7 +110,18 @@ def test_slow_cars_settle_on_the_lane_centre_without_weaving(speed):
         path = []
         while s.y[0] < -1.5:
             a_lat = pd_lateral_accel(s.y, s.vy, np.zeros(1), kp=3.0, kd=3.0)
-            step_kinematics(s, np.zeros(1), a_lat, DT, L, MAX_D, MAX_RATE, MAX_HEADING, lateral_error=-s.y, settle_factor=factor)
+            step_kinematics(
+                s,
+                np.zeros(1),
+                a_lat,
+                DT,
+                L,
+                MAX_D,
+                MAX_RATE,
+                MAX_HEADING,
+                lateral_error=-s.y,
+                settle_factor=factor,
+            )
             path.append((s.x[0], s.y[0], s.heading[0]))
         paths.append(np.array(path))
     np.testing.assert_array_equal(paths[0], paths[1])
@@ -138,4 +167,6 @@ def test_a_zero_rear_offset_is_the_centre_reference_to_the_bit():
         lon, lat = rng.uniform(-3, 3, 8), rng.uniform(-2, 2, 8)
         step_kinematics(a, lon, lat, DT, L, MAX_D, MAX_RATE)
         step_kinematics(b, lon, lat, DT, L, MAX_D, MAX_RATE, rear_offset=0.0)
-    assert all(np.array_equal(getattr(a, f), getattr(b, f)) for f in ("x", "y", "vx", "vy", "heading", "steering"))
+    assert all(
+        np.array_equal(getattr(a, f), getattr(b, f)) for f in ("x", "y", "vx", "vy", "heading", "steering")
+    )

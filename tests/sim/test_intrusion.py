@@ -11,15 +11,29 @@ L, W = 4.0, 1.8
 
 
 def intrusions(x, y, heading, lanes):
-    return lane_intrusions(np.asarray(x, float), np.asarray(y, float), np.asarray(heading, float),
-                           np.asarray(lanes, np.int64), L, W, LOW, HIGH)
+    return lane_intrusions(
+        np.asarray(x, float),
+        np.asarray(y, float),
+        np.asarray(heading, float),
+        np.asarray(lanes, np.int64),
+        L,
+        W,
+        LOW,
+        HIGH,
+    )
 
 
 @pytest.mark.parametrize("depth", [0.3, 0.6, 0.9])
 def test_a_straight_car_reaching_over_the_line_by_depth(depth):
     lane, d, rear, front = intrusions([100.0], [3.0 - W / 2 + depth], [0.0], [0])
-    assert lane.tolist() == [1] and d[0] == pytest.approx(depth) and (rear[0], front[0]) == pytest.approx((98.0, 102.0))
-    lane, d, rear, front = intrusions([100.0], [3.0 + W / 2 - depth], [0.0], [1])  # from above, into the bottom lane
+    assert (
+        lane.tolist() == [1]
+        and d[0] == pytest.approx(depth)
+        and (rear[0], front[0]) == pytest.approx((98.0, 102.0))
+    )
+    lane, d, rear, front = intrusions(
+        [100.0], [3.0 + W / 2 - depth], [0.0], [1]
+    )  # from above, into the bottom lane
     assert lane.tolist() == [0] and d[0] == pytest.approx(depth)
 
 
@@ -43,7 +57,11 @@ def test_a_turned_car_reaches_over_with_its_front_corner_only():
 
 def test_ghost_boxes_span_from_the_border_to_the_depth():
     x, y = np.array([100.0, 200.0, 300.0]), np.array([3.0 - W / 2 + 0.6, 3.0 + W / 2 - 0.4, 1.5])
-    active, lane, rear, front, low, high = ghost_boxes(x, y, np.zeros(3), np.array([0, 1, 0]), L, W, LOW, HIGH)
+    active, lane, rear, front, low, high = ghost_boxes(
+        x, y, np.zeros(3), np.array([0, 1, 0]), L, W, LOW, HIGH
+    )
     assert active.tolist() == [True, True, False] and lane[:2].tolist() == [1, 0]
     assert (low[0], high[0]) == pytest.approx((3.0, 3.6)) and (low[1], high[1]) == pytest.approx((2.6, 3.0))
-    assert (rear[0], front[0]) == pytest.approx((98.0, 102.0)) and front[2] == pytest.approx(302.0)  # parked at its front
+    assert (rear[0], front[0]) == pytest.approx((98.0, 102.0)) and front[2] == pytest.approx(
+        302.0
+    )  # parked at its front

@@ -16,14 +16,21 @@ from levelk_sumo.sim.physics import advance_scene
 REPO = Path(__file__).resolve().parents[2]
 
 # one small kernel: compiled in about a second
-CALL_ONE_KERNEL = ("from levelk_sumo.sim.collision import boxes_overlap; "
-                   "print(boxes_overlap(0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 4.5, 1.8))")
+CALL_ONE_KERNEL = (
+    "from levelk_sumo.sim.collision import boxes_overlap; "
+    "print(boxes_overlap(0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 4.5, 1.8))"
+)
 
 
 def run_with_cache(cache_dir: Path) -> subprocess.CompletedProcess:
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache_dir),
-               PYTHONPATH=os.pathsep.join([str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])]))
-    return subprocess.run([sys.executable, "-c", CALL_ONE_KERNEL], capture_output=True, text=True, env=env, timeout=300)
+    env = dict(
+        os.environ,
+        NUMBA_CACHE_DIR=str(cache_dir),
+        PYTHONPATH=os.pathsep.join([str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])]),
+    )
+    return subprocess.run(
+        [sys.executable, "-c", CALL_ONE_KERNEL], capture_output=True, text=True, env=env, timeout=300
+    )
 
 
 def test_the_notice_shows_when_a_kernel_compiles_and_not_when_its_cache_is_read(tmp_path):

@@ -9,18 +9,34 @@ from levelk_sumo.sim.observation import ABSENT_SLOT, EGO_DIM, SLOT_DIM, encode_o
 CENTRES = np.array([1.5, 4.5])
 
 
-def encode(observers, x, y, lanes=None, vx=None, params=ObservationParams(), **kw):
+def encode(observers, x, y, lanes=None, vx=None, params=None, **kw):
+    params = params or ObservationParams()
     n = len(x)
     x, y = np.asarray(x, float), np.asarray(y, float)
     lanes = (y // 3.0).astype(np.int64) if lanes is None else np.asarray(lanes)
     vx = np.zeros(n) if vx is None else np.asarray(vx, float)
     return encode_observations(
-        np.asarray(observers), x, y, vx, np.zeros(n), np.zeros(n), np.zeros(n), lanes, lanes.copy(),
-        lane_centres=CENTRES, lane_width=3.0, blocked_x=100.0, top_lane=1, max_steering=0.5, params=params, **kw,
+        np.asarray(observers),
+        x,
+        y,
+        vx,
+        np.zeros(n),
+        np.zeros(n),
+        np.zeros(n),
+        lanes,
+        lanes.copy(),
+        lane_centres=CENTRES,
+        lane_width=3.0,
+        blocked_x=100.0,
+        top_lane=1,
+        max_steering=0.5,
+        params=params,
+        **kw,
     )
 
 
-def slots(obs, params=ObservationParams()):
+def slots(obs, params=None):
+    params = params or ObservationParams()
     return obs[EGO_DIM:].reshape(params.n_slots, SLOT_DIM)
 
 

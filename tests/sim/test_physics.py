@@ -18,8 +18,21 @@ from levelk_sumo.sim.physics import (
 L, W = 4.0, 1.8
 LANE_LOW, LANE_HIGH, CENTRES = np.array([0.0, 3.0]), np.array([3.0, 6.0]), np.array([1.5, 4.5])
 LANES = lane_table(LANE_LOW, LANE_HIGH, CENTRES)
-SCALARS = dict(kp=1.0, kd=2.0, max_brake=8.0, dt=0.1, wheelbase=2.5, max_steering=0.5, max_steering_rate=0.5,
-               max_heading=0.4, settle_factor=1.0, length=L, width=W, y_min=0.0, lane_width=3.0)
+SCALARS = dict(
+    kp=1.0,
+    kd=2.0,
+    max_brake=8.0,
+    dt=0.1,
+    wheelbase=2.5,
+    max_steering=0.5,
+    max_steering_rate=0.5,
+    max_heading=0.4,
+    settle_factor=1.0,
+    length=L,
+    width=W,
+    y_min=0.0,
+    lane_width=3.0,
+)
 
 
 def params(redraw):
@@ -47,10 +60,24 @@ def random_scene(rng, n):
     y = CENTRES[lanes] + rng.uniform(-1.2, 1.2, n)
     lanes = (y // 3.0).astype(np.int64)
     speed, heading = rng.uniform(0, 5, n), rng.uniform(-0.2, 0.2, n)
-    cars = CarArrays(x, y, speed * np.cos(heading), speed * np.sin(heading), heading, rng.uniform(-0.3, 0.3, n),
-                     lanes, np.where(rng.random(n) < 0.3, 1 - lanes, lanes))
-    idm = IdmTuple(rng.uniform(0, 5, n), rng.uniform(1, 4.5, n), rng.uniform(1, 2, n), rng.uniform(2.5, 3.5, n),
-                   rng.uniform(1.5, 2.5, n), rng.uniform(3.5, 4.5, n))
+    cars = CarArrays(
+        x,
+        y,
+        speed * np.cos(heading),
+        speed * np.sin(heading),
+        heading,
+        rng.uniform(-0.3, 0.3, n),
+        lanes,
+        np.where(rng.random(n) < 0.3, 1 - lanes, lanes),
+    )
+    idm = IdmTuple(
+        rng.uniform(0, 5, n),
+        rng.uniform(1, 4.5, n),
+        rng.uniform(1, 2, n),
+        rng.uniform(2.5, 3.5, n),
+        rng.uniform(1.5, 2.5, n),
+        rng.uniform(3.5, 4.5, n),
+    )
     return cars, idm
 
 
@@ -63,17 +90,43 @@ def test_a_step_is_its_documented_pieces_bit_for_bit():
         eta, yields, movable = rng.uniform(-0.15, 0.15, n), rng.random(n) < 0.5, rng.random(n) < 0.9
         x0, vx0 = cars.x.copy(), cars.vx.copy()
         state = VehicleArrays(*(a.copy() for a in cars[:6]))
-        leader = cooperative_leaders(cars.x, cars.y, cars.heading, cars.lanes, cars.target_lanes, LANE_LOW, LANE_HIGH,
-                                     eta, yields, L, W)
+        leader = cooperative_leaders(
+            cars.x,
+            cars.y,
+            cars.heading,
+            cars.lanes,
+            cars.target_lanes,
+            LANE_LOW,
+            LANE_HIGH,
+            eta,
+            yields,
+            L,
+            W,
+        )
         has = leader != NO_CAR
-        a_lon = idm_accel(vx0, IdmArrays(*idm), np.where(has, x0[leader] - x0 - L, np.inf), np.where(has, vx0[leader], 0.0), has)
+        a_lon = idm_accel(
+            vx0,
+            IdmArrays(*idm),
+            np.where(has, x0[leader] - x0 - L, np.inf),
+            np.where(has, vx0[leader], 0.0),
+            has,
+        )
         target_y = CENTRES[cars.target_lanes]
         a_lat = -SCALARS["kp"] * (state.y - target_y) - SCALARS["kd"] * state.vy
-        a_lon, a_lat = np.where(movable, np.maximum(a_lon, -SCALARS["max_brake"]), 0.0), np.where(movable, a_lat, 0.0)
+        a_lon, a_lat = (
+            np.where(movable, np.maximum(a_lon, -SCALARS["max_brake"]), 0.0),
+            np.where(movable, a_lat, 0.0),
+        )
         error = np.where(movable, target_y - state.y, 0.0)
         step_kinematics(state, a_lon, a_lat, 0.1, 2.5, 0.5, 0.5, 0.4, error, 1.0)
         intruder, kept = new_yield_state(n)
-        advance_scene(cars, idm, DriverArrays(eta, movable, yields, intruder, kept, np.zeros(n, dtype=bool)), LANES, params(True))
+        advance_scene(
+            cars,
+            idm,
+            DriverArrays(eta, movable, yields, intruder, kept, np.zeros(n, dtype=bool)),
+            LANES,
+            params(True),
+        )
         for got, want in zip(cars[:6], (state.x, state.y, state.vx, state.vy, state.heading, state.steering)):
             np.testing.assert_array_equal(got, want)
         np.testing.assert_array_equal(cars.lanes, np.clip(np.floor(state.y / 3.0).astype(np.int64), 0, 1))
@@ -90,8 +143,16 @@ def follower_scene(v0=2.0, gap=4.0, extra=()):
     y = [4.5, 2.5] + [e[1] for e in extra]
     lanes = np.array([1, 0] + [e[2] for e in extra], dtype=np.int64)
     n = len(x)
-    cars = CarArrays(np.array(x), np.array(y), np.r_[v0, np.zeros(n - 1)], np.zeros(n), np.zeros(n), np.zeros(n),
-                     lanes, lanes.copy())
+    cars = CarArrays(
+        np.array(x),
+        np.array(y),
+        np.r_[v0, np.zeros(n - 1)],
+        np.zeros(n),
+        np.zeros(n),
+        np.zeros(n),
+        lanes,
+        lanes.copy(),
+    )
     full = lambda v: np.full(n, float(v))  # noqa: E731
     idm = IdmTuple(full(3.0), full(4.0), full(1.5), full(3.0), full(2.0), full(4.0))
     return cars, idm
@@ -101,7 +162,13 @@ def step(cars, idm, draws, state, redraw):
     n = len(cars.x)
     movable = np.zeros(n, dtype=bool)
     movable[0] = True
-    advance_scene(cars, idm, DriverArrays(np.zeros(n), movable, np.asarray(draws), *state, np.zeros(n, dtype=bool)), LANES, params(redraw))
+    advance_scene(
+        cars,
+        idm,
+        DriverArrays(np.zeros(n), movable, np.asarray(draws), *state, np.zeros(n, dtype=bool)),
+        LANES,
+        params(redraw),
+    )
 
 
 def test_redrawn_each_step_every_draw_decides():
@@ -193,8 +260,16 @@ def lane_change_beside_a_car(guarded: bool, steps: int = 60):
     x, y = np.array([100.0, 99.6]), np.array([1.95, 4.6])
     heading = np.array([0.18, -0.256])
     speed = np.array([0.5, 0.0])
-    cars = CarArrays(x, y, speed * np.cos(heading), speed * np.sin(heading), heading, np.array([0.48, 0.0]),
-                     np.array([0, 1]), np.array([1, 1]))
+    cars = CarArrays(
+        x,
+        y,
+        speed * np.cos(heading),
+        speed * np.sin(heading),
+        heading,
+        np.array([0.48, 0.0]),
+        np.array([0, 1]),
+        np.array([1, 1]),
+    )
     full = lambda v: np.full(2, float(v))  # noqa: E731
     idm = IdmTuple(np.array([3.0, 0.0]), full(1.5), full(1.5), full(3.0), full(2.0), full(4.0))
     movable = np.array([True, False])
@@ -202,8 +277,13 @@ def lane_change_beside_a_car(guarded: bool, steps: int = 60):
     p = step_params(**SCALARS, redraw_each_step=True, rear_offset=1.25, guard_steps=15)
     touched = []
     for k in range(steps):
-        advance_scene(cars, idm, DriverArrays(np.zeros(2), movable, np.zeros(2, dtype=bool), *state,
-                                              np.array([guarded, False])), LANES, p)
+        advance_scene(
+            cars,
+            idm,
+            DriverArrays(np.zeros(2), movable, np.zeros(2, dtype=bool), *state, np.array([guarded, False])),
+            LANES,
+            p,
+        )
         if len(touching_pairs(cars.x, cars.y, cars.heading, L, W, -1)):
             touched.append(k)
     return touched, cars
@@ -220,7 +300,10 @@ def test_the_guard_leaves_free_lane_changes_alone():
     """Without a car beside it the guarded car's step is the unguarded one, to the bit."""
     rng = np.random.default_rng(5)
     for _ in range(10):
-        (a, idm), (b, _) = random_scene(np.random.default_rng(7), 20), random_scene(np.random.default_rng(7), 20)
+        (a, idm), (b, _) = (
+            random_scene(np.random.default_rng(7), 20),
+            random_scene(np.random.default_rng(7), 20),
+        )
         far = np.arange(20) * 40.0  # 40 m apart: nothing beside anyone
         for cars in (a, b):
             cars.x[:] = far
@@ -228,9 +311,17 @@ def test_the_guard_leaves_free_lane_changes_alone():
         draws = rng.random(20) < 0.5
         for cars, guard in ((a, 0), (b, 15)):
             p = step_params(**SCALARS, redraw_each_step=True, guard_steps=guard)
-            advance_scene(cars, idm, DriverArrays(np.zeros(20), movable, draws, *new_yield_state(20),
-                                                  np.ones(20, dtype=bool)), LANES, p)
-        assert all(np.array_equal(getattr(a, f), getattr(b, f)) for f in ("x", "y", "vx", "vy", "heading", "steering"))
+            advance_scene(
+                cars,
+                idm,
+                DriverArrays(np.zeros(20), movable, draws, *new_yield_state(20), np.ones(20, dtype=bool)),
+                LANES,
+                p,
+            )
+        assert all(
+            np.array_equal(getattr(a, f), getattr(b, f))
+            for f in ("x", "y", "vx", "vy", "heading", "steering")
+        )
 
 
 def test_braking_for_bodies_makes_a_body_in_the_path_a_leader_whoever_yields():

@@ -10,8 +10,8 @@ import pytest
 
 from levelk_sumo.errors import ScenarioError, SumoNotFoundError
 from levelk_sumo.sim.road import RoadGeometry
-from levelk_sumo.sumo.scenarios import load_road_geometry
 from levelk_sumo.sumo.netbuild import SOURCES, build_net, find_sumo_tool
+from levelk_sumo.sumo.scenarios import load_road_geometry
 
 MERGE_DIR = Path(__file__).resolve().parents[2] / "sumo_scenarios" / "merge"
 NET = MERGE_DIR / "merge.net.xml"

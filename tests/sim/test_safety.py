@@ -13,7 +13,13 @@ from levelk_sumo.sim.collision import boxes_overlap
 from levelk_sumo.sim.drivers import IdmTuple
 from levelk_sumo.sim.physics import lane_table
 from levelk_sumo.sim.road import RoadGeometry
-from levelk_sumo.sim.safety import action_masks, allowed_from_contacts, boxes_overlap_sized, safe_actions, safety_params
+from levelk_sumo.sim.safety import (
+    action_masks,
+    allowed_from_contacts,
+    boxes_overlap_sized,
+    safe_actions,
+    safety_params,
+)
 
 ROAD = RoadGeometry("road", 0.0, 1000.0, 3.0, (1.5, 4.5))
 LANES = lane_table(np.array([0.0, 3.0]), np.array([3.0, 6.0]), np.array([1.5, 4.5]))
@@ -31,8 +37,24 @@ def predict(cars, observers=(0,), config=None, standing=(), plans=None):
     idm = IdmTuple(*(np.full(n, value) for value in (5.0, 1.5, 1.5, 3.0, 2.0, 4.0)))  # the agents' IDM
     lanes = ROAD.lane_of(y)
     movable = (np.arange(n) != 1) & ~np.isin(np.arange(n), standing)
-    return action_masks(np.array(observers), x, y, v * np.cos(h), v * np.sin(h), h, d, lanes, lanes.copy(), movable,
-                        idm, np.zeros(n), LANES, SPEEDS, params, plans)
+    return action_masks(
+        np.array(observers),
+        x,
+        y,
+        v * np.cos(h),
+        v * np.sin(h),
+        h,
+        d,
+        lanes,
+        lanes.copy(),
+        movable,
+        idm,
+        np.zeros(n),
+        LANES,
+        SPEEDS,
+        params,
+        plans,
+    )
 
 
 def test_changing_lane_into_a_car_masks_exactly_those_actions():
@@ -64,20 +86,33 @@ def test_an_all_masked_scene_falls_back_to_the_latest_contact_of_the_bodies():
     grown, bodies = contacts[0, :, 0], contacts[0, :, 1]
     assert (grown <= n_steps).all()  # no action is safe ...
     assert allowed[0].any() and not allowed[0].all()  # ... yet some are allowed: the least unsafe ones
-    assert allowed[0].tolist() == (bodies == bodies.max()).tolist()  # here the bodies' latest contact decides alone
+    assert (
+        allowed[0].tolist() == (bodies == bodies.max()).tolist()
+    )  # here the bodies' latest contact decides alone
     assert allowed[0].tolist() == [True, True, True, True, False, False]
 
 
 def test_the_fallback_order_bodies_first_then_the_grown_footprint():
     n = 20
-    contacts = np.array([[[5, 8], [6, 8], [3, 9], [4, 9], [2, 2], [n + 2, n + 1]],  # 5: safe
-                         [[5, 8], [6, 8], [3, 9], [4, 9], [2, 2], [n + 1, n + 1]]])  # 5: stuck, no contact
+    contacts = np.array(
+        [
+            [[5, 8], [6, 8], [3, 9], [4, 9], [2, 2], [n + 2, n + 1]],  # 5: safe
+            [[5, 8], [6, 8], [3, 9], [4, 9], [2, 2], [n + 1, n + 1]],
+        ]
+    )  # 5: stuck, no contact
     allowed = allowed_from_contacts(contacts[..., 0], contacts[..., 1], n)
     assert allowed[0].tolist() == [False] * 5 + [True]  # a safe action: only it
     assert allowed[1].tolist() == [False] * 5 + [True]  # none safe: no contact at all beats every contact
     contacts[1, 5] = [3, 9]
     allowed = allowed_from_contacts(contacts[..., 0], contacts[..., 1], n)
-    assert allowed[1].tolist() == [False, False, False, True, False, False]  # bodies touch latest (9), then grown latest (4)
+    assert allowed[1].tolist() == [
+        False,
+        False,
+        False,
+        True,
+        False,
+        False,
+    ]  # bodies touch latest (9), then grown latest (4)
 
 
 def with_safety(config=None, **fields):
@@ -104,7 +139,9 @@ def test_the_keep_plan_fallback_continues_each_observers_plan_and_only_when_noth
     assert np.array_equal(same, contacts)  # the same prediction: only the choice among unsafe actions differs
     assert allowed[0].tolist() == [False, True, False, False, False, False]
     n_steps = safety_params(EnvConfig(), ROAD)[0]["n_steps"]
-    if safe_actions(contacts[1, :, 0], n_steps).any():  # the car behind has a safe action: the plan plays no part
+    if safe_actions(
+        contacts[1, :, 0], n_steps
+    ).any():  # the car behind has a safe action: the plan plays no part
         assert np.array_equal(allowed[1], latest[1])
     else:
         assert allowed[1].tolist() == [True] + [False] * 5
@@ -135,7 +172,9 @@ def test_the_env_gives_the_keep_plan_fallback_its_cars_last_actions():
         env.step(4)  # change lane at 3 m/s: the plan is now "stay at 3 m/s"
         assert plan_actions(env.idm.v_des[[EGO]], env._speeds).tolist() == [1]
         allowed, contacts = env.compute_masks(np.array([EGO]))
-        assert np.array_equal(allowed, allowed_from_contacts(contacts[..., 0], contacts[..., 1], n_steps, np.array([1])))
+        assert np.array_equal(
+            allowed, allowed_from_contacts(contacts[..., 0], contacts[..., 1], n_steps, np.array([1]))
+        )
     finally:
         env.close()
 
@@ -145,8 +184,15 @@ def test_many_observers_at_once_give_what_each_gives_alone():
     cars = [(100.0, 1.5, 1.0, 0.0, 0.0), BLOCKED]
     for lane_y in (1.5, 4.5):
         for x in np.arange(60.0, 130.0, 6.5):
-            cars.append((x + rng.uniform(-1, 1), lane_y + rng.uniform(-0.6, 0.6), rng.uniform(0, 3),
-                         rng.uniform(-0.15, 0.15), rng.uniform(-0.1, 0.1)))
+            cars.append(
+                (
+                    x + rng.uniform(-1, 1),
+                    lane_y + rng.uniform(-0.6, 0.6),
+                    rng.uniform(0, 3),
+                    rng.uniform(-0.15, 0.15),
+                    rng.uniform(-0.1, 0.1),
+                )
+            )
     observers = [0] + list(range(2, len(cars), 3))
     together, contacts = predict(cars, observers)
     assert not together.all()  # the dense scene masks something
@@ -169,7 +215,7 @@ def test_a_longer_horizon_masks_no_less():
     cars = [(100.0, 1.9, 2.0, 0.15, 0.05), BLOCKED, (92.0, 4.5, 2.5, 0.0, 0.0), (112.0, 4.4, 1.0, 0.0, 0.0)]
     short = dataclasses.replace(EnvConfig(), safety=SafetyParams(horizon=1.0))
     longer = dataclasses.replace(EnvConfig(), safety=SafetyParams(horizon=3.0))
-    (a_short, c_short), (a_long, c_long) = predict(cars, config=short), predict(cars, config=longer)
+    (_, c_short), (_, c_long) = predict(cars, config=short), predict(cars, config=longer)
     safe_long = c_long[0, :, 0] > 31
     assert not (safe_long & ~(c_short[0, :, 0] > 11)).any()  # safe over 3 s implies safe over 1 s
 
@@ -179,9 +225,11 @@ def test_sized_boxes_agree_with_the_collision_test():
     for _ in range(2000):
         xa, ya, xb, yb = rng.uniform(-4, 4, 4)
         ha, hb = rng.uniform(-np.pi, np.pi, 2)
-        assert boxes_overlap_sized(xa, ya, ha, 2.0, 0.9, xb, yb, hb, 2.0, 0.9) == boxes_overlap(xa, ya, ha, xb, yb, hb, 4.0, 1.8)
+        assert boxes_overlap_sized(xa, ya, ha, 2.0, 0.9, xb, yb, hb, 2.0, 0.9) == boxes_overlap(
+            xa, ya, ha, xb, yb, hb, 4.0, 1.8
+        )
     assert boxes_overlap_sized(0.0, 0.0, 0.0, 2.0, 0.9, 6.0, 0.0, 0.0, 4.0, 0.9)  # a long box reaches further
-    assert not boxes_overlap_sized(0.0, 0.0, 0.0, 2.0, 0.9, 6.5, 0.0, 0.0, 4.0, 0.9) is True
+    assert boxes_overlap_sized(0.0, 0.0, 0.0, 2.0, 0.9, 6.5, 0.0, 0.0, 4.0, 0.9) is not True
 
 
 def test_the_parameters_follow_the_config():
@@ -198,7 +246,9 @@ def test_an_idm_front_bound_sees_a_standing_car_that_will_move_off():
     behind = (94.0, 4.5, 0.0, 0.0, 0.0)
     n_steps = safety_params(EnvConfig(), ROAD)[0]["n_steps"]
     _, constant = predict([ego, BLOCKED, behind])
-    assert (constant[0, [0, 3], 0] > n_steps).all()  # at constant speed it stays where it is: stopping shows no contact
+    assert (
+        constant[0, [0, 3], 0] > n_steps
+    ).all()  # at constant speed it stays where it is: stopping shows no contact
     _, idm = predict([ego, BLOCKED, behind], config=idm_front())
     # by its IDM (a_max 3 m/s^2) it covers the 1.75 m to the ego's grown rear in about 1.1 s: stopping touches
     assert (idm[0, [0, 3], 0] <= n_steps).all()
@@ -217,8 +267,23 @@ def front_bounds(cars, target_lanes=None, observers=(0,), standing=()):
     targets = lanes.copy() if target_lanes is None else np.array(target_lanes)
     movable = (np.arange(n) != 1) & ~np.isin(np.arange(n), standing)
     out = np.empty((params[0]["n_steps"] + 1, n, 6))
-    _idm_front_bounds(np.array(observers), x, y, v * np.cos(h), v * np.sin(h), h, d, lanes, targets, movable, idm, SPEEDS,
-                      LANES, params, out)
+    _idm_front_bounds(
+        np.array(observers),
+        x,
+        y,
+        v * np.cos(h),
+        v * np.sin(h),
+        h,
+        d,
+        lanes,
+        targets,
+        movable,
+        idm,
+        SPEEDS,
+        LANES,
+        params,
+        out,
+    )
     return out
 
 
@@ -232,12 +297,18 @@ def test_an_idm_front_bound_follows_the_idm_behind_its_lane_leader():
     held = front_bounds([ego, BLOCKED, (88.0, 4.5, 0.0, 0.0, 0.0), (93.0, 4.5, 0.0, 0.0, 0.0)], standing=(3,))
     assert held[-1, 2, 0] == pytest.approx(88.0) and held[-1, 3, 0] == 93.0
     # a leader changing out of the lane (its target lane the other one) holds nobody back
-    leaving = front_bounds([ego, BLOCKED, (88.0, 4.5, 0.0, 0.0, 0.0), (93.0, 4.5, 0.0, 0.0, 0.0)], target_lanes=[0, 0, 1, 0],
-                           standing=(3,))
+    leaving = front_bounds(
+        [ego, BLOCKED, (88.0, 4.5, 0.0, 0.0, 0.0), (93.0, 4.5, 0.0, 0.0, 0.0)],
+        target_lanes=[0, 0, 1, 0],
+        standing=(3,),
+    )
     assert leaving[-1, 2, 0] == pytest.approx(alone[-1, 2, 0])
     # nor does an observer: the prediction follows each observer itself
-    observed = front_bounds([ego, BLOCKED, (88.0, 4.5, 0.0, 0.0, 0.0), (93.0, 4.5, 0.0, 0.0, 0.0)], observers=(0, 3),
-                            standing=(3,))
+    observed = front_bounds(
+        [ego, BLOCKED, (88.0, 4.5, 0.0, 0.0, 0.0), (93.0, 4.5, 0.0, 0.0, 0.0)],
+        observers=(0, 3),
+        standing=(3,),
+    )
     assert observed[-1, 2, 0] == pytest.approx(alone[-1, 2, 0])
 
 
@@ -252,9 +323,13 @@ def test_the_idm_front_bound_is_never_behind_the_constant_speed_one():
         assert (idm[0, :, 0] <= constant[0, :, 0]).all()
 
 
-@pytest.mark.parametrize("field, bad, other", [("fallback", "brake", "keep_plan"), ("neighbour_front", "fast", "idm"),
-                                               ("continuation", "tree", "any")])
-def test_a_safety_field_added_later_is_checked_and_left_out_of_masked_identities_at_its_default(field, bad, other):
+@pytest.mark.parametrize(
+    "field, bad, other",
+    [("fallback", "brake", "keep_plan"), ("neighbour_front", "fast", "idm"), ("continuation", "tree", "any")],
+)
+def test_a_safety_field_added_later_is_checked_and_left_out_of_masked_identities_at_its_default(
+    field, bad, other
+):
     from levelk_sumo.config import ConfigError, identity_dict
 
     with pytest.raises(ConfigError, match=f"safety.{field} must be one of"):
@@ -265,7 +340,10 @@ def test_a_safety_field_added_later_is_checked_and_left_out_of_masked_identities
 
 
 def test_the_idm_front_bound_reaches_the_kernel_parameters():
-    assert safety_params(idm_front(), ROAD)[0]["neighbour_idm"] == 1 and safety_params(EnvConfig(), ROAD)[0]["neighbour_idm"] == 0
+    assert (
+        safety_params(idm_front(), ROAD)[0]["neighbour_idm"] == 1
+        and safety_params(EnvConfig(), ROAD)[0]["neighbour_idm"] == 0
+    )
 
 
 def test_any_continuation_allows_a_lane_change_that_only_pressing_on_saves():
@@ -288,7 +366,9 @@ def test_any_continuation_finds_safe_what_stay_finds_safe_and_ranks_every_action
         for lane_y in (1.5, 4.5):
             for x in np.arange(70.0, 130.0, 7.0):
                 if abs(x - 100.0) > 5.0 or lane_y > 3.0:
-                    cars.append((x + rng.uniform(-1, 1), lane_y + rng.uniform(-0.4, 0.4), rng.uniform(0, 4), 0.0, 0.0))
+                    cars.append(
+                        (x + rng.uniform(-1, 1), lane_y + rng.uniform(-0.4, 0.4), rng.uniform(0, 4), 0.0, 0.0)
+                    )
         observers = [0] + list(range(2, len(cars), 4))
         _, c_stay = predict(cars, observers)
         _, c_deep = predict(cars, observers, config=any_continuation())

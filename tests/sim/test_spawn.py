@@ -5,9 +5,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from levelk_sumo.sim.collision import overlapping_pairs
 from levelk_sumo.config import SceneParams, TaskParams, VehicleParams
 from levelk_sumo.errors import ConfigError
+from levelk_sumo.sim.collision import overlapping_pairs
 from levelk_sumo.sim.road import RoadGeometry
 from levelk_sumo.sim.spawn import BLOCKED, EGO, FIRST_BACKGROUND, check_capacity, spawn_scene
 
@@ -71,16 +71,40 @@ def test_spawns_with_a_clearance_keep_it_in_every_geometry(lane_box):
 
     clearance = 0.3
     for seed in range(5000):
-        s = spawn_scene(np.random.default_rng(seed), 50, SCENE, TaskParams(task="merge" if seed % 2 else "keep_lane"),
-                        VEH, ROAD, clearance=clearance, lane_box=lane_box)
+        s = spawn_scene(
+            np.random.default_rng(seed),
+            50,
+            SCENE,
+            TaskParams(task="merge" if seed % 2 else "keep_lane"),
+            VEH,
+            ROAD,
+            clearance=clearance,
+            lane_box=lane_box,
+        )
         assert len(overlapping_pairs(s.x, s.y, s.heading, VEH.length, VEH.width)) == 0
         assert len(too_close_pairs(s.x, s.y, s.heading, VEH.length, VEH.width, clearance, lane_box)) == 0
         if lane_box:
             assert len(lane_box_pairs(s.x, s.y, s.heading, VEH.length, VEH.width)) == 0
-    again = spawn_scene(np.random.default_rng(seed), 50, SCENE, TaskParams(), VEH, ROAD, clearance=clearance,
-                        lane_box=lane_box)
-    first = spawn_scene(np.random.default_rng(seed), 50, SCENE, TaskParams(), VEH, ROAD, clearance=clearance,
-                        lane_box=lane_box)
+    again = spawn_scene(
+        np.random.default_rng(seed),
+        50,
+        SCENE,
+        TaskParams(),
+        VEH,
+        ROAD,
+        clearance=clearance,
+        lane_box=lane_box,
+    )
+    first = spawn_scene(
+        np.random.default_rng(seed),
+        50,
+        SCENE,
+        TaskParams(),
+        VEH,
+        ROAD,
+        clearance=clearance,
+        lane_box=lane_box,
+    )
     assert np.array_equal(again.y, first.y) and np.array_equal(again.heading, first.heading)
 
 

@@ -26,7 +26,9 @@ IDM_TOLERANCE = 1e-6
 
 
 def sumo_bridge(**kw) -> SumoBridge:
-    return SumoBridge(CFG, lateral_resolution=EnvConfig().sumo.lateral_resolution, collisions=True, lane_box=True, **kw)
+    return SumoBridge(
+        CFG, lateral_resolution=EnvConfig().sumo.lateral_resolution, collisions=True, lane_box=True, **kw
+    )
 
 
 def idm_row(v_des, time_headway, s_min, a_max, d_cmf, delta) -> IdmArrays:
@@ -47,19 +49,33 @@ def test_a_sumo_follower_accelerates_by_the_idm_of_its_own_draw():
     with sumo_bridge() as sim:
         sim.start(0)
         sim.reload(0, vtypes=traffic.car_vtypes(["fol"], p, np.array([0.5]), MAX_BRAKE, TEMPLATE))
-        sim.add_vehicles(["lead", "fol"], ["car", traffic.type_id_of("fol")], np.array([1, 1]), np.array([3.0, 1.0]),
-                         control=["external", "sumo"], lane_change_modes=[0, traffic.KEEP_LANE])
+        sim.add_vehicles(
+            ["lead", "fol"],
+            ["car", traffic.type_id_of("fol")],
+            np.array([1, 1]),
+            np.array([3.0, 1.0]),
+            control=["external", "sumo"],
+            lane_change_modes=[0, traffic.KEEP_LANE],
+        )
         x_lead, v_lead = 118.0, 3.0
         sim.set_poses_of(np.array([1]), np.array([100.0]), np.array([4.5]), np.zeros(1), None, np.array([1]))
-        sim.set_poses_of(np.array([0]), np.array([x_lead]), np.array([4.5]), np.zeros(1), np.array([v_lead]), np.array([1]))
+        sim.set_poses_of(
+            np.array([0]), np.array([x_lead]), np.array([4.5]), np.zeros(1), np.array([v_lead]), np.array([1])
+        )
         sim.step()
         before = sim.read_state()
         errors, braking = [], 0
         for k in range(250):
             v_lead = 3.0 if k < 30 else 0.0 if k < 150 else 2.0
             x_lead += v_lead * DT
-            sim.set_poses_of(np.array([0]), np.array([x_lead]), np.array([4.5]), np.zeros(1), np.array([v_lead]),
-                             np.array([1]))
+            sim.set_poses_of(
+                np.array([0]),
+                np.array([x_lead]),
+                np.array([4.5]),
+                np.zeros(1),
+                np.array([v_lead]),
+                np.array([1]),
+            )
             sim.step()
             after = sim.read_state()
             v = before["speed"][1]
@@ -89,15 +105,31 @@ def test_a_sumo_car_brakes_for_an_external_car_placed_in_front_of_it():
         with sumo_bridge() as sim:
             sim.start(0)
             sim.reload(0, vtypes=traffic.car_vtypes(["fol"], p, np.array([1.0]), MAX_BRAKE, TEMPLATE))
-            sim.add_vehicles(["ego", "fol"], ["ego", traffic.type_id_of("fol")], np.array([0, 1]), np.array([2.0, 4.0]),
-                             control=["external", "sumo"], lane_change_modes=[0, traffic.KEEP_LANE])
-            sim.set_poses_of(np.array([1]), np.array([100.0]), np.array([4.5]), np.zeros(1), None, np.array([1]))
+            sim.add_vehicles(
+                ["ego", "fol"],
+                ["ego", traffic.type_id_of("fol")],
+                np.array([0, 1]),
+                np.array([2.0, 4.0]),
+                control=["external", "sumo"],
+                lane_change_modes=[0, traffic.KEEP_LANE],
+            )
+            sim.set_poses_of(
+                np.array([1]), np.array([100.0]), np.array([4.5]), np.zeros(1), None, np.array([1])
+            )
             speeds, x = [], 118.0
             for k in range(40):
                 x += 2.0 * DT
-                y = 4.5 if cut_in and k >= 5 else 1.5  # from the bottom lane into the follower's, 14 m ahead of it
-                sim.set_poses_of(np.array([0]), np.array([x]), np.array([y]), np.zeros(1), np.array([2.0]),
-                                 np.array([1 if y > 3 else 0]))
+                y = (
+                    4.5 if cut_in and k >= 5 else 1.5
+                )  # from the bottom lane into the follower's, 14 m ahead of it
+                sim.set_poses_of(
+                    np.array([0]),
+                    np.array([x]),
+                    np.array([y]),
+                    np.zeros(1),
+                    np.array([2.0]),
+                    np.array([1 if y > 3 else 0]),
+                )
                 sim.step()
                 speeds.append(sim.read_state()["speed"][1])
         return np.array(speeds)
@@ -111,21 +143,48 @@ def test_collisions_are_reported_by_index_and_ghosts_are_left_out(tmp_path):
     with sumo_bridge() as sim:
         sim.start(0)
         sim.reload(0, vtypes=traffic.car_vtypes(["s"], p, np.array([1.0]), MAX_BRAKE, TEMPLATE))
-        sim.add_vehicles(["a", "s", "b"], ["car", traffic.type_id_of("s"), "blocked"], np.array([0, 0, 1]),
-                         np.array([0.0, 3.0, 0.0]), control=["external", "sumo", "held"],
-                         lane_change_modes=[0, traffic.KEEP_LANE, 0])
+        sim.add_vehicles(
+            ["a", "s", "b"],
+            ["car", traffic.type_id_of("s"), "blocked"],
+            np.array([0, 0, 1]),
+            np.array([0.0, 3.0, 0.0]),
+            control=["external", "sumo", "held"],
+            lane_change_modes=[0, traffic.KEEP_LANE, 0],
+        )
         sim.add_ghosts([0])
         assert sim.ids == ("a", "s", "b") and sim.ghost_ids == ("a.ghost",)
         # the external car a stands on top of SUMO's car s: physical contact
-        sim.set_poses_of(np.array([0, 1, 2]), np.array([100.0, 101.0, 200.0]), np.array([1.5, 1.5, 4.5]), np.zeros(3),
-                         None, np.array([0, 0, 1]))
-        sim.place_ghosts(np.array([True]), np.array([1]), np.array([98.0]), np.array([102.0]), np.array([3.0]),
-                         np.array([3.3]), np.array([0.0]))
+        sim.set_poses_of(
+            np.array([0, 1, 2]),
+            np.array([100.0, 101.0, 200.0]),
+            np.array([1.5, 1.5, 4.5]),
+            np.zeros(3),
+            None,
+            np.array([0, 0, 1]),
+        )
+        sim.place_ghosts(
+            np.array([True]),
+            np.array([1]),
+            np.array([98.0]),
+            np.array([102.0]),
+            np.array([3.0]),
+            np.array([3.3]),
+            np.array([0.0]),
+        )
         sim.step()  # the insertion step: cars placed at its end, after SUMO's collision check
         sim.hold([2])
-        sim.set_poses_of(np.array([0]), np.array([100.0]), np.array([1.5]), np.zeros(1), np.array([0.0]), np.array([0]))
-        sim.place_ghosts(np.array([True]), np.array([1]), np.array([98.0]), np.array([102.0]), np.array([3.0]),
-                         np.array([3.3]), np.array([0.0]))
+        sim.set_poses_of(
+            np.array([0]), np.array([100.0]), np.array([1.5]), np.zeros(1), np.array([0.0]), np.array([0])
+        )
+        sim.place_ghosts(
+            np.array([True]),
+            np.array([1]),
+            np.array([98.0]),
+            np.array([102.0]),
+            np.array([3.0]),
+            np.array([3.3]),
+            np.array([0.0]),
+        )
         sim.step()
         pairs = sim.collisions()
         assert {tuple(sorted(p)) for p in pairs.tolist()} == {(0, 1)}
@@ -134,11 +193,22 @@ def test_collisions_are_reported_by_index_and_ghosts_are_left_out(tmp_path):
         state = sim.save_state(tmp_path / "s.xml")
         sim.reload(1)
         sim.load_state(state)
-        assert sim.ids == ("a", "s", "b") and sim.ghost_ids == ("a.ghost",) and sim.ghost_owners.tolist() == [0]
+        assert (
+            sim.ids == ("a", "s", "b") and sim.ghost_ids == ("a.ghost",) and sim.ghost_owners.tolist() == [0]
+        )
         for _ in range(20):
-            sim.set_poses_of(np.array([0]), np.array([100.0]), np.array([1.5]), np.zeros(1), np.array([0.0]), np.array([0]))
-            sim.place_ghosts(np.array([False]), np.array([0]), np.array([98.0]), np.array([102.0]), np.array([0.0]),
-                             np.array([0.1]), np.array([0.0]))
+            sim.set_poses_of(
+                np.array([0]), np.array([100.0]), np.array([1.5]), np.zeros(1), np.array([0.0]), np.array([0])
+            )
+            sim.place_ghosts(
+                np.array([False]),
+                np.array([0]),
+                np.array([98.0]),
+                np.array([102.0]),
+                np.array([0.0]),
+                np.array([0.1]),
+                np.array([0.0]),
+            )
             sim.step()
         state = sim.read_state()
         assert state["speed"][2] == 0.0 and state["x"][2] == pytest.approx(200.0)  # held

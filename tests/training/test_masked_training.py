@@ -31,8 +31,11 @@ def test_a_masked_config_is_the_shipped_one_plus_the_mask(level):
     shipped = flat(yaml.safe_load((train_configs() / f"level{level}.yaml").read_text()))
     masked = flat(yaml.safe_load((train_configs() / f"level{level}_masked.yaml").read_text()))
     assert masked == {**shipped, "agent.safety": "mask"}
-    config = load_config(TrainConfig, [train_configs() / f"level{level}.yaml", train_configs() / f"level{level}_masked.yaml"],
-                         {"level": str(level)})
+    config = load_config(
+        TrainConfig,
+        [train_configs() / f"level{level}.yaml", train_configs() / f"level{level}_masked.yaml"],
+        {"level": str(level)},
+    )
     assert config.agent.safety == "mask" and level_env_config(config).safety.mode == "mask"
     assert level_env_config(load_config(TrainConfig, None, {"level": str(level)})).safety.mode == "none"
 
@@ -41,7 +44,11 @@ def test_bad_safety_settings_are_named():
     with pytest.raises(ConfigError, match="agent.safety"):
         load_config(TrainConfig, None, {"agent.safety": "maybe"})
     with pytest.raises(ConfigError, match="prioritized_replay"):
-        load_config(TrainConfig, None, {"agent.safety": "mask", "agent.prioritized_replay": "false", "agent.n_steps": "3"})
+        load_config(
+            TrainConfig,
+            None,
+            {"agent.safety": "mask", "agent.prioritized_replay": "false", "agent.n_steps": "3"},
+        )
 
 
 def fake_level(store_dir, level, masked):
@@ -63,28 +70,40 @@ def test_a_masked_level_never_gets_the_shipped_levels_of_its_own_task(tmp_path):
     with pytest.raises(PolicyError, match=r"masked level\(s\) \[1\]"):
         provide_lower_levels(plan, PolicyStore().root.parent, say=lambda _: None)
     fake_level(plan.store_dir, 1, masked=True)
-    provide_lower_levels(plan, PolicyStore().root.parent, say=lambda _: None)  # level 2, of the other task, is copied
+    provide_lower_levels(
+        plan, PolicyStore().root.parent, say=lambda _: None
+    )  # level 2, of the other task, is copied
     store = PolicyStore(plan.store_dir)
     assert store.has(2) and not store.load(2).masked and store.load(1).masked
-    unmasked = seed_plan(0, [load_config(TrainConfig, None, {"level": "3"})], tmp_path / "other", tmp_path / "runs", False)
-    provide_lower_levels(unmasked, PolicyStore().root.parent, say=lambda _: None)  # unmasked: both copied, as before
+    unmasked = seed_plan(
+        0, [load_config(TrainConfig, None, {"level": "3"})], tmp_path / "other", tmp_path / "runs", False
+    )
+    provide_lower_levels(
+        unmasked, PolicyStore().root.parent, say=lambda _: None
+    )  # unmasked: both copied, as before
     assert PolicyStore(unmasked.store_dir).has(1) and PolicyStore(unmasked.store_dir).has(2)
 
 
 def test_a_masked_level_starts_only_from_a_masked_level(tmp_path):
     from levelk_sumo.envs.merge_env import LevelKMergeEnv
 
-    env = LevelKMergeEnv(level_env_config(load_config(TrainConfig, None, {"level": "1"})))  # spaces only: no SUMO
+    env = LevelKMergeEnv(
+        level_env_config(load_config(TrainConfig, None, {"level": "1"}))
+    )  # spaces only: no SUMO
     store = PolicyStore(tmp_path / "seed0")
     fake_level(store.root, 1, masked=False)
-    config = load_config(TrainConfig, None, {"level": "3", "agent.safety": "mask", "agent.learning_starts": "10"})
+    config = load_config(
+        TrainConfig, None, {"level": "3", "agent.safety": "mask", "agent.learning_starts": "10"}
+    )
     with pytest.raises(PolicyError, match="trained with agent.safety=none"):
         build_model(config, env, store, tmp_path)
     shutil.rmtree(store.level_dir(1))
     fake_level(store.root, 1, masked=True)
     model = build_model(config, env, store, tmp_path)
     assert model.safety == "mask" and model.replay_buffer_kwargs["store_masks"]
-    with pytest.raises(PolicyError, match="trained with agent.safety=mask"):  # and an unmasked one not from a masked one
+    with pytest.raises(
+        PolicyError, match="trained with agent.safety=mask"
+    ):  # and an unmasked one not from a masked one
         build_model(load_config(TrainConfig, None, {"level": "3"}), env, store, tmp_path)
     env.close()
 
@@ -92,10 +111,23 @@ def test_a_masked_level_starts_only_from_a_masked_level(tmp_path):
 @pytest.mark.sumo
 @pytest.mark.slow
 def test_a_tiny_masked_run_ships_a_masked_policy(tmp_path):
-    tiny = {"total_timesteps": "300", "n_envs": "1", "eval_every": "150", "eval_episodes": "2", "eval_n_cars": "10",
-            "checkpoint_every": "150", "progress_bar": "false", "agent.learning_starts": "100", "agent.buffer_size": "2000",
-            "env.scene.n_cars": "[6,10]", "select_episodes": "2", "level": "1"}
-    config = load_config(TrainConfig, [train_configs() / "level1.yaml", train_configs() / "level1_masked.yaml"], tiny)
+    tiny = {
+        "total_timesteps": "300",
+        "n_envs": "1",
+        "eval_every": "150",
+        "eval_episodes": "2",
+        "eval_n_cars": "10",
+        "checkpoint_every": "150",
+        "progress_bar": "false",
+        "agent.learning_starts": "100",
+        "agent.buffer_size": "2000",
+        "env.scene.n_cars": "[6,10]",
+        "select_episodes": "2",
+        "level": "1",
+    }
+    config = load_config(
+        TrainConfig, [train_configs() / "level1.yaml", train_configs() / "level1_masked.yaml"], tiny
+    )
     out = train_level(config, run_root=tmp_path / "runs", store_root=tmp_path / "store" / "seed0")
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["config"]["agent"]["safety"] == "mask" and meta["env_config"]["safety"]["mode"] == "mask"

@@ -75,5 +75,8 @@ def test_seeds_run_in_parallel_local_processes(tmp_path):
     said = []
     run_seeds(plans, parallel=2, say=said.append)
     assert trained_seeds(root, level=1) == [3, 4]
-    assert [json.loads((seed_store(root, s).level_dir(1) / "metadata.json").read_text())["config"]["seed"] for s in (3, 4)] == [3, 4]
+    assert [
+        json.loads((seed_store(root, s).level_dir(1) / "metadata.json").read_text())["config"]["seed"]
+        for s in (3, 4)
+    ] == [3, 4]
     assert any(line.startswith("training seed 3: level(s) 1") for line in said)

@@ -6,22 +6,34 @@ import re
 import numpy as np
 import pytest
 
-from levelk_sumo.config import load_config
-from levelk_sumo.errors import ConfigError
-from levelk_sumo.errors import PolicyError
 from levelk_sumo.agents.store import PolicyStore, load_policy
+from levelk_sumo.config import load_config
+from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.rules import task_of_level
 from levelk_sumo.training.trainer import (
-    Checkpoint, TrainConfig, curriculum_population, finished_run_in_store, read_evaluations, train_level,
+    Checkpoint,
+    TrainConfig,
+    curriculum_population,
+    finished_run_in_store,
+    read_evaluations,
+    train_level,
     with_defaults,
 )
 
 pytestmark = [pytest.mark.sumo, pytest.mark.slow]  # starts SUMO (and takes a while)
 
 TINY = {
-    "total_timesteps": "400", "n_envs": "1", "eval_every": "200", "eval_episodes": "2", "eval_n_cars": "10",
-    "checkpoint_every": "200", "progress_bar": "false", "agent.learning_starts": "100", "agent.buffer_size": "5000",
-    "env.scene.n_cars": "[6,10]", "select_episodes": "2",
+    "total_timesteps": "400",
+    "n_envs": "1",
+    "eval_every": "200",
+    "eval_episodes": "2",
+    "eval_n_cars": "10",
+    "checkpoint_every": "200",
+    "progress_bar": "false",
+    "agent.learning_starts": "100",
+    "agent.buffer_size": "5000",
+    "env.scene.n_cars": "[6,10]",
+    "select_episodes": "2",
 }
 
 
@@ -33,7 +45,11 @@ def test_curriculum_population_follows_algorithm_1():
     assert curriculum_population(1).bottom_levels == (0,) and curriculum_population(1).top_levels == (0,)
     assert curriculum_population(2).bottom_levels == (0, 1) and curriculum_population(2).top_levels == (0,)
     assert curriculum_population(3).top_levels == (0, 2)
-    assert curriculum_population(5).bottom_levels == (0, 1, 3) and curriculum_population(5).top_levels == (0, 2, 4)
+    assert curriculum_population(5).bottom_levels == (0, 1, 3) and curriculum_population(5).top_levels == (
+        0,
+        2,
+        4,
+    )
     assert [task_of_level(k) for k in range(1, 6)] == ["merge", "keep_lane", "merge", "keep_lane", "merge"]
 
 
@@ -48,13 +64,20 @@ def test_train_resume_and_store(tmp_path):
     selection = meta["selection"]
     assert sorted(r["timesteps"] for r in selection) == [200, 400] and all(r["validation"] for r in selection)
     chosen = max(selection, key=lambda r: (r["validation"]["success"], -r["validation"]["collision"]))
-    assert meta["shipped"]["timesteps"] == chosen["timesteps"] and "2 validation episodes" in meta["shipped"]["from"]
-    assert (out / "model.zip").read_bytes() == (Checkpoint(runs / "level1").dir / chosen["model"]).read_bytes()
+    assert (
+        meta["shipped"]["timesteps"] == chosen["timesteps"]
+        and "2 validation episodes" in meta["shipped"]["from"]
+    )
+    assert (out / "model.zip").read_bytes() == (
+        Checkpoint(runs / "level1").dir / chosen["model"]
+    ).read_bytes()
 
     # resuming under other settings would mix two experiments: refused, naming the field, nothing overwritten
     saved_config = (runs / "level1" / "config.yaml").read_text()
     with pytest.raises(ConfigError, match=r"agent.gamma: 0.95 in the run, 0.9 now.*--runs another folder"):
-        train_level(tiny(total_timesteps="600", **{"agent.gamma": "0.9"}), run_root=runs, store_root=store_root)
+        train_level(
+            tiny(total_timesteps="600", **{"agent.gamma": "0.9"}), run_root=runs, store_root=store_root
+        )
     assert (runs / "level1" / "config.yaml").read_text() == saved_config
 
     # a run killed mid-write leaves temporary files behind: they must not matter
@@ -71,24 +94,46 @@ def test_train_resume_and_store(tmp_path):
     assert meta["timesteps"] == 600 and meta["resumes"] == 1  # continued, not restarted
     rows_after = progress_csv.read_text().splitlines()  # SB3's log goes on where it stopped
     assert len(rows_before) >= 2 and len(rows_after) > len(rows_before)
-    assert [row.split(",")[:len(rows_before[0].split(","))] for row in rows_after[1:len(rows_before)]] == \
-        [row.split(",") for row in rows_before[1:]]
+    assert [row.split(",")[: len(rows_before[0].split(","))] for row in rows_after[1 : len(rows_before)]] == [
+        row.split(",") for row in rows_before[1:]
+    ]
     assert [row["timesteps"] for row in read_evaluations(runs / "level1")] == [200, 400, 600]
-    assert [row["timesteps"] for row in meta["evaluations"]] == [200, 400, 600]  # the curve of the model's own history
+    assert [row["timesteps"] for row in meta["evaluations"]] == [
+        200,
+        400,
+        600,
+    ]  # the curve of the model's own history
     assert read_evaluations(runs / "level1", "evaluations.discarded.csv") == [
-        {"timesteps": 500, "wall_time_s": 9.9, "episodes": 2, "success": 1.0, "collision": 0.0, "timeout": 0.0, "mean_reward": 0.5}]
+        {
+            "timesteps": 500,
+            "wall_time_s": 9.9,
+            "episodes": 2,
+            "success": 1.0,
+            "collision": 0.0,
+            "timeout": 0.0,
+            "mean_reward": 0.5,
+        }
+    ]
     # a finished run started again, its policy in the store: nothing to do, the store's record untouched
-    shipped_bytes = {name: (out / name).read_bytes() for name in ("metadata.json", "model.zip", "config.yaml")}
+    shipped_bytes = {
+        name: (out / name).read_bytes() for name in ("metadata.json", "model.zip", "config.yaml")
+    }
     assert finished_run_in_store(tiny(total_timesteps="600"), runs, store_root) == out
     assert train_level(tiny(total_timesteps="600"), run_root=runs, store_root=store_root) == out
     assert {name: (out / name).read_bytes() for name in shipped_bytes} == shipped_bytes
     # ... but if the store lost it (or the save was cut off), it trains nothing more and only chooses and ships again
     (out / "model.zip").unlink()
     assert finished_run_in_store(tiny(total_timesteps="600"), runs, store_root) is None
-    again = json.loads((train_level(tiny(total_timesteps="600"), run_root=runs, store_root=store_root) / "metadata.json").read_text())
+    again = json.loads(
+        (
+            train_level(tiny(total_timesteps="600"), run_root=runs, store_root=store_root) / "metadata.json"
+        ).read_text()
+    )
     assert again["timesteps"] == 600 and again["resumes"] == 2 and again["wall_time_s"] > meta["wall_time_s"]
     assert [row["timesteps"] for row in read_evaluations(runs / "level1")] == [200, 400, 600]
-    assert finished_run_in_store(tiny(total_timesteps="800"), runs, store_root) is None  # a raised budget trains on
+    assert (
+        finished_run_in_store(tiny(total_timesteps="800"), runs, store_root) is None
+    )  # a raised budget trains on
 
     policy = PolicyStore(store_root).load(1, expect_task="merge")
     obs = np.zeros((7, policy.obs_dim), dtype=np.float32)
@@ -148,8 +193,11 @@ def test_curriculum_skips_trained_levels(tmp_path, capsys):
     progress = [line for line in out.splitlines() if line.startswith("level 2 seed 0: ")]
     assert len(progress) == 2, out
     for line, t in zip(progress, (200, 400)):
-        assert re.fullmatch(rf"level 2 seed 0: {t}/400 timesteps \(\d+ %\), (\d+|-) env steps/s, [\d.]+ min; "
-                            rf"evaluation at {t}: success [\d.]+ %, collision [\d.]+ %", line), line
+        assert re.fullmatch(
+            rf"level 2 seed 0: {t}/400 timesteps \(\d+ %\), (\d+|-) env steps/s, [\d.]+ min; "
+            rf"evaluation at {t}: success [\d.]+ %, collision [\d.]+ %",
+            line,
+        ), line
     assert (store / "level1" / "model.zip").stat().st_mtime_ns == before
     meta = json.loads((store / "level2" / "metadata.json").read_text())
     assert meta["task"] == "keep_lane" and meta["env_config"]["population"]["bottom_levels"] == [0, 1]
@@ -172,13 +220,18 @@ def test_best_model_keeps_the_most_successful_evaluation(tmp_path):
     assert ckpt.offer(FakeModel(), row(500, 0.48, 0.0), keep=2)
     assert not ckpt.offer(FakeModel(), row(600, 0.40, 0.0), keep=2)
     assert [r["timesteps"] for r in ckpt.candidates()] == [300, 500]
-    assert sorted(p.name for p in ckpt.dir.glob("best_model.*")) == ["best_model.300.zip", "best_model.500.zip"]
+    assert sorted(p.name for p in ckpt.dir.glob("best_model.*")) == [
+        "best_model.300.zip",
+        "best_model.500.zip",
+    ]
 
 
 def test_learning_rate_decays_linearly_to_its_final_value():
     from levelk_sumo.training.trainer import AgentParams, learning_rate_schedule
 
-    assert learning_rate_schedule(AgentParams(learning_rate=3e-4)) == 3e-4  # constant unless a final rate is set
+    assert (
+        learning_rate_schedule(AgentParams(learning_rate=3e-4)) == 3e-4
+    )  # constant unless a final rate is set
     schedule = learning_rate_schedule(AgentParams(learning_rate=3e-4, learning_rate_final=1e-4))
     # SB3 passes progress_remaining: 1 at the start of the run, 0 at its end
     assert schedule(1.0) == pytest.approx(3e-4)
@@ -203,8 +256,14 @@ def test_make_train_level_reproduces_the_shipped_run(level):
     if not store.has(level):
         pytest.skip(f"level {level} is not shipped yet")
     shipped = with_defaults(store.metadata(level)["config"])  # fields added since: at their defaults
-    now = json.loads(json.dumps(to_dict(load_config(TrainConfig, train_config_files(level, None), {"level": str(level)}))))
-    differ = {key: (shipped.get(key), now[key]) for key in now if key != "progress_bar" and shipped.get(key) != now[key]}
+    now = json.loads(
+        json.dumps(to_dict(load_config(TrainConfig, train_config_files(level, None), {"level": str(level)})))
+    )
+    differ = {
+        key: (shipped.get(key), now[key])
+        for key in now
+        if key != "progress_bar" and shipped.get(key) != now[key]
+    }
     assert not differ, f"level {level}: shipped config differs from make train-level's in {differ}"
 
 
@@ -215,7 +274,11 @@ def test_overlapped_updates_train_and_resume(tmp_path):
     train_level(tiny(**overlap), run_root=runs, store_root=store_root)
     out = train_level(tiny(**dict(overlap, total_timesteps="400")), run_root=runs, store_root=store_root)
     meta = json.loads((out / "metadata.json").read_text())
-    assert meta["timesteps"] == 400 and meta["resumes"] == 1 and meta["config"]["agent"]["overlap_updates"] is True
+    assert (
+        meta["timesteps"] == 400
+        and meta["resumes"] == 1
+        and meta["config"]["agent"]["overlap_updates"] is True
+    )
     with pytest.raises(ConfigError, match="agent.overlap_updates: True in the run, False now"):
         train_level(tiny(total_timesteps="600"), run_root=runs, store_root=store_root)
 
@@ -230,7 +293,9 @@ def test_a_record_from_before_a_changed_default_reads_as_the_old_behaviour(tmp_p
     recorded = to_dict(tiny())
     del recorded["env"]["learned_after_passing"]
     assert with_defaults(recorded)["env"]["learned_after_passing"] == "policy"
-    assert with_defaults(to_dict(tiny()))["env"]["learned_after_passing"] == "cruise"  # a recorded value stays
+    assert (
+        with_defaults(to_dict(tiny()))["env"]["learned_after_passing"] == "cruise"
+    )  # a recorded value stays
     run_dir = tmp_path / "level1"
     run_dir.mkdir()
     save_config(tiny(), run_dir / "config.yaml")
@@ -251,12 +316,24 @@ def test_envs_in_this_process_learn_the_same_network_as_env_processes(tmp_path):
     import torch
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    from levelk_sumo.training.trainer import AgentParams, TrainConfig, build_model, level_env_config, make_vec_env
+    from levelk_sumo.training.trainer import (
+        AgentParams,
+        TrainConfig,
+        build_model,
+        level_env_config,
+        make_vec_env,
+    )
 
-    config = TrainConfig(total_timesteps=600, n_envs=2, seed=3, progress_bar=False,
-                         agent=dataclasses.replace(AgentParams(), learning_starts=200, buffer_size=5_000))
-    env_config = dataclasses.replace(level_env_config(config), scene=dataclasses.replace(
-        level_env_config(config).scene, n_cars=(10, 20)))
+    config = TrainConfig(
+        total_timesteps=600,
+        n_envs=2,
+        seed=3,
+        progress_bar=False,
+        agent=dataclasses.replace(AgentParams(), learning_starts=200, buffer_size=5_000),
+    )
+    env_config = dataclasses.replace(
+        level_env_config(config), scene=dataclasses.replace(level_env_config(config).scene, n_cars=(10, 20))
+    )
     weights = {}
     for in_process in (True, False):
         vec = make_vec_env(env_config, 2, seed=11, in_process=in_process)
