@@ -2,8 +2,11 @@
 
 Installed from a wheel they are package data (``levelk_sumo/_data/...``, read through
 :mod:`importlib.resources`); in a checkout they are the repository's own folders
-(``sumo_scenarios/``, ``policies/``, ``configs/``).  Outputs never go here: commands write
-under the current directory or ``--out``.
+(``sumo_scenarios/``, ``experiments/curriculum/policies/``, ``configs/``).  Outputs never go here:
+commands write under the current directory or ``--out``.
+
+An experiment is a folder ``experiments/<name>/`` of a checkout: its config, its recorded commands
+(``commands.yaml``), its policy stores (``policies/``) and its results (``results/``).
 """
 
 from __future__ import annotations
@@ -13,8 +16,15 @@ from pathlib import Path
 
 CHECKOUT = Path(__file__).resolve().parent.parent  # the repository root, when run from a checkout
 
+EXPERIMENTS = "experiments"  # the experiments' folder of a checkout
+SHIPPED_EXPERIMENT = "curriculum"  # the experiment whose policies the package ships
+
 # package-data name -> the repository folder it is built from (pyproject.toml maps one to the other)
-DATA_FOLDERS = {"scenarios": "sumo_scenarios", "policies": "policies", "configs": "configs"}
+DATA_FOLDERS = {
+    "scenarios": "sumo_scenarios",
+    "policies": f"{EXPERIMENTS}/{SHIPPED_EXPERIMENT}/policies",
+    "configs": "configs",
+}
 
 
 def data_folder(name: str) -> Path:
@@ -35,6 +45,19 @@ def scenario_root() -> Path:
 def shipped_policies() -> Path:
     """The shipped policy store."""
     return data_folder("policies")
+
+
+def experiment_dir(name: str, root: Path = CHECKOUT) -> Path:
+    """The folder of experiment ``name`` in the checkout ``root``."""
+    return root / EXPERIMENTS / name
+
+
+def experiment_of(path, root: Path = CHECKOUT) -> Path | None:
+    """The experiment folder (``experiments/<name>``) that holds ``path``, or None outside every one."""
+    inside = relative_to_checkout(path, root / EXPERIMENTS)
+    if inside is None or inside in ("", "."):
+        return None
+    return root / EXPERIMENTS / inside.split("/", 1)[0]
 
 
 def train_configs() -> Path:

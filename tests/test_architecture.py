@@ -13,7 +13,13 @@ PACKAGE = Path(__file__).resolve().parents[1] / "levelk_sumo"
 
 # bottom to top; a module may import its own layer and the layers below it
 LAYERS = [
-    {"levelk_sumo.errors", "levelk_sumo.config", "levelk_sumo.resources", "levelk_sumo.rules"},
+    {
+        "levelk_sumo.errors",
+        "levelk_sumo.config",
+        "levelk_sumo.resources",
+        "levelk_sumo.rules",
+        "levelk_sumo.experiments",
+    },
     {"levelk_sumo.sim"},
     {"levelk_sumo.sumo"},
     {"levelk_sumo.agents"},

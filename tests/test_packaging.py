@@ -50,7 +50,7 @@ def test_the_wheel_holds_the_code_the_scenario_and_the_policies(wheel):
     }
     data |= {
         f"levelk_sumo/_data/policies/{p.relative_to(REPO / 'policies')}"
-        for p in (REPO / "policies").rglob("model.zip")
+        for p in (REPO / "experiments" / "curriculum" / "policies").rglob("model.zip")
     }
     data |= {
         f"levelk_sumo/_data/configs/{p.relative_to(REPO / 'configs')}"

@@ -19,6 +19,7 @@ from pathlib import Path
 from levelk_sumo.agents.store import PolicyStore, parse_seeds, require_seeds, seed_store
 from levelk_sumo.cli import (
     contact_causes_command,
+    experiment_command,
     headroom_command,
     matrix_commands,
     replay_command,
@@ -33,12 +34,15 @@ from levelk_sumo.cli.common import (
     add_fanout_args,
     add_level_args,
     add_store_args,
+    command_line,
     env_config_from_args,
     results_dir,
     run_batch,
     store_of,
     unshipped_options,
+    wrote,
 )
+from levelk_sumo.cli.publishing import Publishes
 from levelk_sumo.config import EnvConfig, identity_dict, load_config, parse_overrides, save_config, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError, RecordingError, ScenarioError, SumoNotFoundError
 from levelk_sumo.evaluation.across_seeds import summarise_across_seeds
@@ -47,8 +51,8 @@ from levelk_sumo.evaluation.episodes import evaluation_env_config, format_summar
 from levelk_sumo.evaluation.fanout import build_spec
 from levelk_sumo.reporting.documents import replace_section
 from levelk_sumo.reporting.tables import claims_table, format_across_seeds, outcome_table, seeds_table
-from levelk_sumo.resources import shipped_policies, train_configs
-from levelk_sumo.rules import EVALUATION_SEED, check_level
+from levelk_sumo.resources import shipped_policies, shown_path, train_configs
+from levelk_sumo.rules import check_level
 
 
 def cmd_claims(ns: argparse.Namespace) -> int:
@@ -87,6 +91,7 @@ def cmd_baseline(ns: argparse.Namespace) -> int:
         out.write_text(json.dumps(summary, indent=2))
         save_config(config, out.with_suffix(".config.yaml"))
         print(f"wrote {out}")
+        wrote(ns, out, out.with_suffix(".config.yaml"))
     if ns.update_readme:
         n = summary["episodes"]
         body = (
@@ -177,10 +182,10 @@ def cmd_train_level(ns: argparse.Namespace) -> int:
         TrainConfig, ns.config, {"level": str(ns.level)} if ns.level is not None else {}
     ).level  # checked first
     t0 = time.perf_counter()
-    run_seeds(
-        _train_plans(ns, [level], skip_trained=False), parallel=ns.parallel, ray_address=_ray_address(ns)
-    )
+    plans = _train_plans(ns, [level], skip_trained=False)
+    run_seeds(plans, parallel=ns.parallel, ray_address=_ray_address(ns))
     print(f"level {level}: done ({time.perf_counter() - t0:.0f} s this session)")
+    wrote(ns, *(Path(plan.store_dir) / f"level{level}" for plan in plans))
     return 0
 
 
@@ -189,43 +194,14 @@ def cmd_curriculum(ns: argparse.Namespace) -> int:
     from levelk_sumo.training.seeds import run_seeds  # torch: only when training
 
     top = check_level(ns.max_level)
-    run_seeds(
-        _train_plans(ns, list(range(1, top + 1)), skip_trained=True),
-        parallel=ns.parallel,
-        ray_address=_ray_address(ns),
-    )
+    plans = _train_plans(ns, list(range(1, top + 1)), skip_trained=True)
+    run_seeds(plans, parallel=ns.parallel, ray_address=_ray_address(ns))
+    wrote(ns, *(Path(plan.store_dir) for plan in plans))
     return 0
 
 
 def _ray_address(ns: argparse.Namespace) -> str | None:
     return ns.ray_address or os.environ.get("RAY_ADDRESS") or None
-
-
-def _evaluate_level_command(ns: argparse.Namespace, level: int) -> str:
-    """The command that reproduces this evaluation: the make target for the shipped store."""
-    default_seed = ns.seed == EVALUATION_SEED
-    if (
-        ns.store is None
-        and getattr(ns, "training_seed", 0) == 0
-        and ns.readme_section is None
-        and ns.env_level is None
-        and not ns.set
-        and not ns.config
-        and ns.out is None
-        and default_seed
-    ):
-        return f"make evaluate-level LEVEL={level}" + (
-            f" EPISODES={ns.episodes}" if ns.episodes != 500 else ""
-        )
-    words = ["python -m levelk_sumo.cli evaluate-level", f"--level {level}", f"--episodes {ns.episodes}"]
-    words += [] if default_seed else [f"--seed {ns.seed}"]
-    words += [f"--store {ns.store}"] if ns.store else []
-    words += [f"--training-seed {ns.training_seed}"] if getattr(ns, "training_seed", 0) else []
-    words += [f"--env-level {ns.env_level}"] if ns.env_level is not None else []
-    words += [f"--config {ns.config}"] if ns.config else []
-    words += [f"--set {kv}" for kv in ns.set or []]
-    words += [f"--out {ns.out}"] if ns.out else []
-    return " ".join(words)
 
 
 def _evaluation_path(ns: argparse.Namespace, store, level: int, config: EnvConfig) -> Path:
@@ -255,35 +231,26 @@ def _other_episodes(path: Path, ns: argparse.Namespace) -> bool:
     return (saved.get("episodes"), saved.get("first_seed")) != (ns.episodes, ns.seed)
 
 
-def _refuse_unnamed_section(ns: argparse.Namespace, level: int) -> None:
-    """``--update-readme`` of a level's own evaluation fills the docs section ``level<k>`` of the shipped
-    level: refused (before any episode runs) for another store or another environment unless
-    ``--readme-section`` names the section it goes to."""
-    if not ns.update_readme or ns.readme_section is not None or ns.seeds is not None:
-        return
-    problems = unshipped_options(
-        ns, training_seed=False
-    )  # another training seed publishes its own evaluation.json only
-    if problems:
-        raise ConfigError(
-            f"--update-readme with {', '.join(problems)} would fill the shipped level's docs section "
-            f"level{level} with another evaluation: pass --readme-section NAME (the docs section to fill)"
-        )
+def _evaluation_departures(ns: argparse.Namespace) -> list[str]:
+    """What makes a published level evaluation another one than the shipped level's own (another
+    training seed publishes its own evaluation.json only; over seeds, ``--out`` keeps it apart)."""
+    if ns.seeds is not None and ns.out:
+        return []
+    return unshipped_options(ns, training_seed=False)
+
+
+EVALUATE_LEVEL_PUBLISHES = Publishes(
+    section=lambda ns: "seeds" if ns.seeds is not None else f"level{ns.level}",
+    departures=_evaluation_departures,
+)
 
 
 def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     level = check_level(ns.level)
-    _refuse_unnamed_section(ns, level)
     if ns.seeds is None:
         evaluate_one_seed(ns, level, store_of(ns))
         return 0
     publish = ns.update_readme and not ns.out
-    if publish and unshipped_options(ns, training_seed=False):
-        raise ConfigError(
-            "--seeds with --update-readme publishes results/seeds/level<k>.json, which the claims read, only "
-            "for the shipped store in the level's own population: give --out FILE for another store or "
-            "environment"
-        )
     seeds = parse_seeds(ns.seeds, ns.store, level)
     require_seeds(ns.store, seeds, level)
     stores = {s: seed_store(ns.store, s) for s in seeds}
@@ -312,6 +279,7 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(across, indent=2))
     print(f"wrote {out}")
+    wrote(ns, out)
     if publish:
         replace_section("seeds", seeds_table(SHIPPED_RESULTS / "seeds"))
         refresh_claims_section()  # the claims turn to the across-seed estimates once all their files are published
@@ -345,6 +313,7 @@ def evaluate_one_seed(ns: argparse.Namespace, level: int, store: PolicyStore) ->
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(summary, indent=2))
     print(f"wrote {out}")
+    wrote(ns, out)
     own_shipped = out == PolicyStore().level_dir(level) / "evaluation.json"
     if ns.update_readme and store.seed in (0, None) and (getattr(ns, "seeds", None) is None or own_shipped):
         # the docs' level sections: seed 0 (the first shipped run), evaluated on its own, or in an evaluation
@@ -353,7 +322,7 @@ def evaluate_one_seed(ns: argparse.Namespace, level: int, store: PolicyStore) ->
         shipped = meta.get("shipped", {})
         body = outcome_table(summary) + (
             f"\n\n{summary['episodes']} episodes (seeds {ns.seed}..{ns.seed + ns.episodes - 1}), {config.scene.n_cars[0]} cars "
-            f"of levels {sorted(set(pop.bottom_levels + pop.top_levels))}; `{_evaluate_level_command(ns, level)}`.  "
+            f"of levels {sorted(set(pop.bottom_levels + pop.top_levels))}; `{command_line(ns)}`.  "
             f"Shipped: the {shipped.get('from', 'end of training')}, the model at "
             f"{shipped.get('timesteps', meta['timesteps'])} of the run's {meta['timesteps']} interactions; "
             f"training took {meta['wall_time_s'] / 60:.0f} min wall time on this machine"
@@ -388,7 +357,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--update-readme", action="store_true", help="publish: the baseline section of docs/results.md"
     )
-    p.set_defaults(func=cmd_baseline)
+    p.set_defaults(func=cmd_baseline, publishes=Publishes(section="baseline"))
 
     for name, help_text in (
         ("train-level", "train one level of the curriculum for each training seed (resumes a killed run)"),
@@ -464,9 +433,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="write the summary here (default: outputs/evaluate_level/level<k>-<hash>.json; "
         "with --update-readme the store's evaluation.json for the level's own evaluation, "
-        "results/evaluate_level/level<k>-<hash>.json with --set/--config/--env-level)",
+        "experiments/curriculum/results/evaluate_level/level<k>-<hash>.json with --set/--config/--env-level)",
     )
-    p.set_defaults(func=cmd_evaluate_policy)
+    p.set_defaults(func=cmd_evaluate_policy, publishes=EVALUATE_LEVEL_PUBLISHES)
 
     p = sub.add_parser("bench", help="env decisions/s vs the SUMO limit")
     add_config_args(p)
@@ -494,11 +463,11 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="untrained networks for every learned level of the level-5 env",
     )
-    p.set_defaults(func=cmd_bench)
+    p.set_defaults(func=cmd_bench, publishes=Publishes(section="bench"))
 
     p = sub.add_parser(
         "claims",
-        help="the paper's claims checked against results/matrix/ and policies/level<k>/evaluation.json",
+        help="the paper's claims checked against experiments/curriculum/results/matrix/ and policies/level<k>/evaluation.json",
     )
     p.add_argument(
         "--matrix",
@@ -507,13 +476,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--readme-section", default=None, help="section to fill with --matrix (default: claims)")
     p.add_argument("--update-readme", action="store_true", help="publish: the claims section of README.md")
-    p.set_defaults(func=cmd_claims)
+    p.set_defaults(func=cmd_claims, publishes=Publishes(section="claims"))
 
     matrix_commands.add_commands(sub)  # evaluate, plots
     headroom_command.add_command(sub)
     traffic_commands.add_commands(sub)  # traffic-table, lateral-resolution
     safety_command.add_command(sub)
     contact_causes_command.add_command(sub)
+    experiment_command.add_command(sub)
     p = sub.add_parser(
         "replay",
         help="a recorded episode in sumo-gui, or continued from a saved moment",
@@ -526,13 +496,25 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from levelk_sumo.cli.publishing import check_publishing
+    from levelk_sumo.experiments import record_outputs, record_sections, recorded_command
+
+    argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser()
     ns = parser.parse_args(argv)
+    ns.command_line = recorded_command(argv)
     try:
-        return ns.func(ns)
+        check_publishing(ns)  # before any episode runs or any file is written
+        status = ns.func(ns)
     except (ConfigError, ScenarioError, SumoNotFoundError, PolicyError, RecordingError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if status == 0:
+        for path in record_outputs(getattr(ns, "outputs", []), ns.command_line) + record_sections(
+            getattr(ns, "sections", []), ns.command_line
+        ):
+            print(f"recorded the command in {shown_path(path)}")
+    return status
 
 
 if __name__ == "__main__":

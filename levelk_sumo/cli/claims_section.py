@@ -27,8 +27,8 @@ def claims_sources(ns: argparse.Namespace | None) -> tuple[Path, Path | None, st
         return (
             SHIPPED_RESULTS / "matrix_seeds" / "matrix_seeds.json",
             SHIPPED_RESULTS / "seeds",
-            "Judged on the estimates over training seeds: `results/matrix_seeds/matrix_seeds.json` and "
-            "`results/seeds/level<k>.json` (means over seeds, 95 % bootstrap intervals over seeds and episodes, "
+            "Judged on the estimates over training seeds: `experiments/curriculum/results/matrix_seeds/matrix_seeds.json` and "
+            "`experiments/curriculum/results/seeds/level<k>.json` (means over seeds, 95 % bootstrap intervals over seeds and episodes, "
             "P(improvement) over seeds and environments), by `python -m levelk_sumo.cli claims --update-readme`.",
             "claims",
         )
@@ -37,7 +37,7 @@ def claims_sources(ns: argparse.Namespace | None) -> tuple[Path, Path | None, st
         return (
             SHIPPED_RESULTS / "matrix" / "matrix.json",
             store,
-            f"Computed from `results/matrix/matrix.json` and `{shown_path(store)}/level<k>/evaluation.json` by "
+            f"Computed from `experiments/curriculum/results/matrix/matrix.json` and `{shown_path(store)}/level<k>/evaluation.json` by "
             "`python -m levelk_sumo.cli claims --update-readme` (which `make evaluate` and `make evaluate-level` "
             "also run).",
             "claims",
@@ -54,7 +54,7 @@ def claims_sources(ns: argparse.Namespace | None) -> tuple[Path, Path | None, st
 
 def matrix_figure_link(matrix_file: Path, page: Path | None, root: Path = CHECKOUT) -> str | None:
     """The link from ``page`` to the ``matrix.png`` beside ``matrix_file`` (e.g.
-    ``../results/matrix_sumo_traffic/matrix.png`` from docs/), if both are in the repository and the figure exists."""
+    ``../experiments/sumo_traffic/results/matrix/matrix.png`` from docs/), if both are in the repository and the figure exists."""
     matrix_file = Path(
         matrix_file
     )  # read as the claims read it: from the current directory (or the repository)

@@ -18,13 +18,20 @@ from levelk_sumo.evaluation.fanout import (
     record_episodes,
     run_spec,
 )
-from levelk_sumo.resources import CHECKOUT, shipped_policies
+from levelk_sumo.resources import (
+    CHECKOUT,
+    SHIPPED_EXPERIMENT,
+    experiment_dir,
+    experiment_of,
+    shipped_policies,
+)
 from levelk_sumo.rules import EVALUATION_SEED
 
 OUTPUTS = Path(
     "outputs"
 )  # where results go without --out or --update-readme (relative to the current directory)
-SHIPPED_RESULTS = CHECKOUT / "results"  # the committed results: written only with --update-readme
+# the shipped curriculum's committed results: written only with --update-readme
+SHIPPED_RESULTS = experiment_dir(SHIPPED_EXPERIMENT) / "results"
 DOCS = CHECKOUT / "docs"  # the committed figures: likewise
 
 
@@ -72,8 +79,16 @@ def unshipped_options(ns: argparse.Namespace, training_seed: bool = True) -> lis
 
 
 def results_dir(ns: argparse.Namespace) -> Path:
-    """The committed results folder with --update-readme, else ``outputs/``."""
-    return SHIPPED_RESULTS if getattr(ns, "update_readme", False) else OUTPUTS
+    """With --update-readme, the results folder of the experiment whose policy store the command
+    reads (``--policy-store`` or ``--store`` inside ``experiments/<name>/``; the shipped curriculum
+    otherwise); without it, ``outputs/``."""
+    if not getattr(ns, "update_readme", False):
+        return OUTPUTS
+    for store in (getattr(ns, "policy_store", None), getattr(ns, "store", None)):
+        experiment = experiment_of(store) if store else None
+        if experiment is not None:
+            return experiment / "results"
+    return SHIPPED_RESULTS
 
 
 def add_config_args(p: argparse.ArgumentParser) -> None:
@@ -182,3 +197,21 @@ def run_batch(ns: argparse.Namespace, spec, description: str) -> tuple[list, flo
             f"{' '.join(f'seed_{r.seed}' for r in hit) or '-'} (python -m levelk_sumo.cli replay DIR/seed_<seed>)"
         )
     return results, time.perf_counter() - t0
+
+
+def command_line(ns: argparse.Namespace) -> str:
+    """The command line this run was started with, as recorded (``main`` sets it)."""
+    return getattr(ns, "command_line", None) or "python -m levelk_sumo.cli"
+
+
+def wrote(ns: argparse.Namespace, *paths: Path) -> None:
+    """Note files or folders this run wrote: ``main`` records its command line for those inside an experiment."""
+    ns.__dict__.setdefault("outputs", []).extend(Path(p) for p in paths)
+
+
+def published(ns: argparse.Namespace, section: str, source: Path) -> None:
+    """Note that this run filled docs section ``section`` from the result ``source``: recorded in the
+    experiment holding ``source`` as the output ``section:<name>``."""
+    experiment = experiment_of(source)
+    if experiment is not None:
+        ns.__dict__.setdefault("sections", []).append((experiment, section))

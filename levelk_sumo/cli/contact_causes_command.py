@@ -7,34 +7,28 @@ the docs section NAME, which a page must already hold.
 
 from __future__ import annotations
 
-from levelk_sumo.errors import ConfigError
+from pathlib import Path
+
+from levelk_sumo.cli.common import command_line, published
+from levelk_sumo.cli.publishing import Publishes
 from levelk_sumo.evaluation.contact_causes import read_contact_causes
-from levelk_sumo.reporting.documents import replace_section, section_page
+from levelk_sumo.reporting.documents import replace_section
 from levelk_sumo.reporting.tables import contact_causes_table
 from levelk_sumo.resources import shown_path
 
 
 def cmd_contact_causes(ns) -> int:
-    if ns.update_readme and not ns.readme_section:
-        raise ConfigError(
-            "--update-readme needs --readme-section NAME: the docs section to fill with the table"
-        )
-    if ns.update_readme and section_page(ns.readme_section) is None:
-        raise ConfigError(f"no page of README.md or docs/ holds a section {ns.readme_section!r} to fill")
     report = read_contact_causes(ns.source)
     print(contact_causes_table(report))
     if ns.update_readme:
-        replace_section(ns.readme_section, contact_causes_section(report, ns.readme_section))
+        replace_section(ns.readme_section, contact_causes_section(report, command_line(ns)))
+        published(ns, ns.readme_section, Path(report["source"]))
     return 0
 
 
-def contact_causes_section(report: dict, section: str) -> str:
+def contact_causes_section(report: dict, command: str) -> str:
     """The docs section of the table: the table, where it was read from, the command that wrote it."""
-    source = shown_path(report["source"])
-    return (
-        contact_causes_table(report) + f"\n\nRead from `{source}` by "
-        f"`python -m levelk_sumo.cli contact-causes {source} --readme-section {section} --update-readme`.\n"
-    )
+    return contact_causes_table(report) + f"\n\nRead from `{shown_path(report['source'])}` by `{command}`.\n"
 
 
 def add_command(sub) -> None:
@@ -57,4 +51,4 @@ def add_command(sub) -> None:
         action="store_true",
         help="publish: the table into the docs section --readme-section",
     )
-    p.set_defaults(func=cmd_contact_causes)
+    p.set_defaults(func=cmd_contact_causes, publishes=Publishes())

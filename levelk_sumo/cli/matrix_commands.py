@@ -19,9 +19,11 @@ from levelk_sumo.cli.common import (
     add_fanout_args,
     add_publish_arg,
     add_store_args,
+    command_line,
     env_config_from_args,
     results_dir,
     store_of,
+    wrote,
 )
 from levelk_sumo.config import identity_dict, to_dict
 from levelk_sumo.errors import ConfigError
@@ -142,6 +144,7 @@ def cmd_evaluate(ns) -> int:
         f"wrote {out / 'matrix.json'} and {out / 'matrix.csv'}; {len(matrix['cells_computed'])} cell(s) computed, "
         f"{len(matrix['cells']) - len(matrix['cells_computed'])} read back from {out / 'cells'}"
     )
+    wrote(ns, out)
     if not ns.no_plots:
         make_figures(matrix, policy_store or store, figures)  # the training curves of the rows' levels
     if ns.update_readme:
@@ -154,7 +157,7 @@ def cmd_evaluate(ns) -> int:
             )
         elif not standard or policy_store is not None:
             print("docs not updated: only the standard 50-car matrix of the shipped store goes there")
-        elif replace_section("matrix", readme_body(matrix, "make evaluate")):
+        elif replace_section("matrix", readme_body(matrix, command_line(ns))):
             refresh_claims_section()
     print(
         f"total wall time: {time.perf_counter() - t0:.1f} s ({matrix['backend']}, {matrix['episodes_run']} episodes run)"
@@ -196,6 +199,7 @@ def evaluate_over_seeds(ns, base, standard: bool, tag: str, t0: float) -> int:
     print(f"({matrix_legend(matrix)} %, mean over training seeds {seeds})")
     print(improvement_table(matrix))
     print(f"wrote {out / 'matrix_seeds.json'} and each seed's matrix in {out}/seed<s>/")
+    wrote(ns, out)
     if not ns.no_plots:
         print(
             f"wrote {plot_matrix(matrix, figures / 'matrix_seeds.png', title_suffix=f' (mean of training seeds {seeds})')}"
@@ -258,13 +262,13 @@ def add_commands(sub) -> None:
         "--policy-store",
         default=None,
         help="store root of the rows' policies (default: --store), e.g. the "
-        "masked levels of policies_masked in the environments of the shipped levels",
+        "masked levels of experiments/masked/policies in the environments of the shipped levels",
     )
     p.add_argument(
         "--out",
         default=None,
         help="results folder (default: outputs/matrix, with --update-readme the committed "
-        "results/matrix; a held-out config: matrix_<hash>)",
+        "experiments/curriculum/results/matrix; a held-out config: matrix_<hash>)",
     )
     p.add_argument(
         "--figures",
@@ -289,13 +293,18 @@ def add_commands(sub) -> None:
         help="after the matrix, time its last cell's first N episodes with 1 and 2 local workers (0: skip)",
     )
     add_publish_arg(
-        p, "results/matrix/, docs/matrix.png, docs/training_curves.png and the matrix and claims sections"
+        p,
+        "experiments/curriculum/results/matrix/, docs/matrix.png, docs/training_curves.png and the matrix and claims sections",
     )
     p.add_argument("--no-plots", action="store_true")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("plots", help="redraw docs/matrix.png and docs/training_curves.png from saved results")
-    p.add_argument("--matrix", default=None, help="matrix JSON (default: results/matrix/matrix.json)")
+    p.add_argument(
+        "--matrix",
+        default=None,
+        help="matrix JSON (default: experiments/curriculum/results/matrix/matrix.json)",
+    )
     add_store_args(p)
     p.add_argument(
         "--ablation",

@@ -11,18 +11,22 @@ from levelk_sumo.cli.common import (
     add_config_args,
     add_publish_arg,
     add_store_args,
+    command_line,
     env_config_from_args,
     positive_int,
+    published,
     results_dir,
     store_of,
+    wrote,
 )
+from levelk_sumo.cli.publishing import Publishes
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.fanout import make_backend
 from levelk_sumo.evaluation.matrix import parse_levels
 from levelk_sumo.evaluation.safety import compare, fill_unavoidable, read_matrix, run_own_population
-from levelk_sumo.reporting.documents import replace_section, section_page
+from levelk_sumo.reporting.documents import replace_section
 from levelk_sumo.reporting.tables import collision_causes_table, own_population_table, safety_tables
-from levelk_sumo.resources import relative_to_checkout, shown_path
+from levelk_sumo.resources import CHECKOUT, relative_to_checkout, shown_path
 from levelk_sumo.rules import EVALUATION_SEED, MERGING_LEVELS
 
 
@@ -43,15 +47,17 @@ def cmd_safety_table(ns) -> int:
         unmasked=shown_path(ns.unmasked),
         masked=shown_path(ns.masked),
         policy_store=str(ns.policy_store),
-        command=safety_table_command(ns),
+        command=command_line(ns),
     )
     text = safety_tables(comparison)
     print(text)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(comparison, indent=1))
     print(f"wrote {out}")
+    wrote(ns, out)
     if ns.update_readme:
         replace_section(ns.readme_section, safety_section(comparison, out))
+        published(ns, ns.readme_section, out)
     return 0
 
 
@@ -62,24 +68,6 @@ def default_comparison_name(section: str) -> str:
         if section.startswith("safety")
         else f"comparison_{section}.json"
     )
-
-
-def safety_table_command(ns) -> str:
-    """The ``safety-table`` command line that computes and publishes this comparison again."""
-    words = ["python -m levelk_sumo.cli safety-table"]
-    if Path(ns.unmasked).resolve() != (SHIPPED_RESULTS / "matrix").resolve():
-        words.append(f"--unmasked {shown_path(ns.unmasked)}")
-    words.append(f"--masked {shown_path(ns.masked)}")
-    words += [f"--policy-store {ns.policy_store}"] if Path(ns.policy_store) != Path("policies_masked") else []
-    words += [f"--store {shown_path(ns.store)}"] if getattr(ns, "store", None) else []
-    words += [f"--training-seed {ns.training_seed}"] if getattr(ns, "training_seed", 0) else []
-    words += [f"--levels {ns.levels}"] if ns.levels else []
-    words += [f"--readme-section {ns.readme_section}"] if ns.readme_section != "safety" else []
-    default_out = SHIPPED_RESULTS / "safety" / default_comparison_name(ns.readme_section)
-    words += (
-        [f"--out {shown_path(ns.out)}"] if ns.out and Path(ns.out).resolve() != default_out.resolve() else []
-    )
-    return " ".join(words + ["--update-readme"])
 
 
 def safety_section(comparison: dict, source: Path) -> str:
@@ -101,9 +89,9 @@ def matrix_figures(comparison: dict) -> str:
         folder = Path(
             comparison[variant]
         )  # as the comparison names it: relative to the checkout when inside it
-        figure = (folder if folder.is_absolute() else SHIPPED_RESULTS.parent / folder) / "matrix.png"
+        figure = (folder if folder.is_absolute() else CHECKOUT / folder) / "matrix.png"
         # outside the checkout being published: no link the docs could follow
-        relative = relative_to_checkout(figure, SHIPPED_RESULTS.parent) if figure.is_file() else None
+        relative = relative_to_checkout(figure, CHECKOUT) if figure.is_file() else None
         if relative is not None:
             links.append(f"![the {variant} levels' matrix](../{relative})")
     return ("\n" + "\n".join(links) + "\n") if links else ""
@@ -117,15 +105,6 @@ def cmd_safety_own(ns) -> int:
     }
     levels = masked_levels(ns, stores["masked"])
     section = ns.readme_section
-    if not section.startswith("safety_own"):
-        raise ConfigError(f"--readme-section {section!r}: safety-own fills sections named safety_own...")
-    if ns.update_readme and (ns.set or ns.config) and section == "safety_own":
-        raise ConfigError(
-            "--update-readme with --set/--config: give --readme-section safety_own_NAME to publish a run with "
-            "other settings, or leave out --set/--config (the safety_own section is the default settings')"
-        )
-    if ns.update_readme and section_page(section) is None:
-        raise ConfigError(f"no page of README.md or docs/ holds a section {section!r} to fill")
     base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
     default_out = "own_population" if section == "safety_own" else section
     out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / default_out
@@ -135,6 +114,7 @@ def cmd_safety_own(ns) -> int:
         "config_file": ns.config,
         "policy_store": str(ns.policy_store),
         "n_cars": list(base.scene.n_cars),
+        "command": command_line(ns),
     }
     comparison = run_own_population(
         levels, base, stores, ns.episodes, ns.seed, out, make_backend(ns.workers, ns.ray_address), about=about
@@ -142,35 +122,27 @@ def cmd_safety_own(ns) -> int:
     text = own_population_table(comparison)
     print(text)
     print(f"wrote {out / 'own_population.json'}")
+    wrote(ns, out)
     if ns.update_readme:
         replace_section(section, own_population_section(comparison, out / "own_population.json"))
+        published(ns, section, out / "own_population.json")
     return 0
 
 
 def own_population_section(comparison: dict, source: Path) -> str:
     """The docs/safety.md section of the levels in their own training populations, with the command that made it."""
-    args = settings_args(comparison, "safety_own")
     return (
         own_population_table(comparison)
         + f"\n\n{comparison['episodes']} episodes per level and variant (seeds "
         f"{comparison['first_seed']}.., the same for both), {cars_text(comparison)}; masked: "
         f"`{comparison['stores']['masked']}`; computed into `{shown_path(source)}` by "
-        f"`python -m levelk_sumo.cli safety-own {' '.join(args + ['--update-readme'])}`.\n"
+        f"`{comparison['command']}`.\n"
     )
 
 
-def settings_args(record: dict, default_section: str) -> list[str]:
-    """The command-line options a recorded run was made with (``safety-own``, ``safety-causes``): its
-    masked store, ``--set`` overrides, config file and docs section, each only where not the default."""
-    args = (
-        [f"--policy-store {record['policy_store']}"]
-        if record.get("policy_store", "policies_masked") != "policies_masked"
-        else []
-    )
-    args += [f"--set {o}" for o in record.get("overrides", [])]
-    args += [f"--config {record['config_file']}"] if record.get("config_file") else []
-    section = record.get("readme_section", default_section)
-    return args + ([f"--readme-section {section}"] if section != default_section else [])
+def _settings_departures(ns) -> list[str]:
+    """Other settings than the default section's: ``--set`` and ``--config``, as typed."""
+    return [f"--set {kv}" for kv in ns.set or []] + ([f"--config {ns.config}"] if ns.config else [])
 
 
 def cars_text(record: dict) -> str:
@@ -187,17 +159,6 @@ def cmd_safety_causes(ns) -> int:
 
     masked_store = seed_store(ns.policy_store, getattr(ns, "training_seed", 0))
     levels = masked_levels(ns, masked_store)
-    if not ns.readme_section.startswith("safety_causes"):
-        raise ConfigError(
-            f"--readme-section {ns.readme_section!r}: safety-causes fills sections named safety_causes..."
-        )
-    if ns.update_readme and (ns.set or ns.config) and ns.readme_section == "safety_causes":
-        raise ConfigError(
-            "--update-readme with --set/--config: give --readme-section safety_causes_NAME to publish a run "
-            "with other settings (the safety_causes section is the default settings')"
-        )
-    if ns.update_readme and section_page(ns.readme_section) is None:
-        raise ConfigError(f"no page of README.md or docs/ holds a section {ns.readme_section!r} to fill")
     base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
     if base.traffic != "paper":
         raise ConfigError("safety-causes replays the project's own kinematics: it takes traffic: paper only")
@@ -217,6 +178,7 @@ def cmd_safety_causes(ns) -> int:
         "config_file": ns.config,
         "readme_section": ns.readme_section,
         "policy_store": str(ns.policy_store),
+        "command": command_line(ns),
         "by_level": {},
     }
     finished = finished_levels(out)
@@ -238,8 +200,10 @@ def cmd_safety_causes(ns) -> int:
     text = collision_causes_table(report)
     print(text)
     print(f"wrote {out}")
+    wrote(ns, out)
     if ns.update_readme:
         replace_section(ns.readme_section, causes_section(report, out))
+        published(ns, ns.readme_section, out)
     return 0
 
 
@@ -254,14 +218,11 @@ def finished_levels(out: Path) -> dict[str, dict]:
 
 def causes_section(report: dict, source: Path) -> str:
     """The docs/safety.md section of the masked levels' collisions by cause, with the command that made it."""
-    args = [f"--episodes {report['episodes']}", f"--seed {report['first_seed']}"] + settings_args(
-        report, "safety_causes"
-    )
     return (
         collision_causes_table(report)
         + f"\n\n{report['episodes']} episodes per level (seeds {report['first_seed']}..), "
         f"{cars_text(report)}; masked: `{report['store']}`; computed into `{shown_path(source)}` by "
-        f"`python -m levelk_sumo.cli safety-causes {' '.join(args)} --update-readme`.\n"
+        f"`{report['command']}`.\n"
     )
 
 
@@ -270,7 +231,7 @@ def masked_levels(ns, masked_store) -> list[int]:
     levels = parse_levels(ns.levels) or [lv for lv in MERGING_LEVELS if masked_store.has(lv)]
     if not levels:
         raise ConfigError(
-            f"{masked_store.root} holds no masked merging level (make train-masked LEVEL=1 trains one)"
+            f"{masked_store.root} holds no masked merging level (experiments/masked/commands.yaml records how each was trained: make experiment NAME=masked)"
         )
     wrong = [lv for lv in levels if lv not in MERGING_LEVELS]
     if wrong:
@@ -280,7 +241,7 @@ def masked_levels(ns, masked_store) -> list[int]:
     for lv in levels:
         if not masked_store.has(lv):
             raise ConfigError(
-                f"{masked_store.level_dir(lv)} holds no trained level {lv} (make train-masked LEVEL={lv})"
+                f"{masked_store.level_dir(lv)} holds no trained level {lv} (see experiments/masked/commands.yaml)"
             )
         if not trained_masked(masked_store.metadata(lv)):
             raise ConfigError(
@@ -294,8 +255,8 @@ def add_own_population_args(p) -> None:
     add_config_args(p)
     p.add_argument(
         "--policy-store",
-        default="policies_masked",
-        help="store root of the masked levels (default policies_masked)",
+        default="experiments/masked/policies",
+        help="store root of the masked levels (default experiments/masked/policies)",
     )
     p.add_argument(
         "--levels", default=None, help="merging levels (default: those of 1,3,5 the masked store holds)"
@@ -326,7 +287,7 @@ def add_command(sub) -> None:
     p.add_argument(
         "--unmasked",
         default=str(SHIPPED_RESULTS / "matrix"),
-        help="matrix folder of the unmasked levels (default: the shipped results/matrix)",
+        help="matrix folder of the unmasked levels (default: the shipped experiments/curriculum/results/matrix)",
     )
     p.add_argument(
         "--masked",
@@ -335,8 +296,8 @@ def add_command(sub) -> None:
     )
     p.add_argument(
         "--policy-store",
-        default="policies_masked",
-        help="store root of the masked levels (default policies_masked)",
+        default="experiments/masked/policies",
+        help="store root of the masked levels (default experiments/masked/policies)",
     )
     p.add_argument(
         "--levels",
@@ -355,15 +316,17 @@ def add_command(sub) -> None:
         "--out",
         default=None,
         help="comparison JSON (default: outputs/safety/comparison.json, "
-        "comparison_dense.json for --readme-section safety_dense; in results/safety/ with --update-readme)",
+        "comparison_dense.json for --readme-section safety_dense; in experiments/masked/results/ with --update-readme)",
     )
     p.add_argument(
         "--readme-section",
         default="safety",
         help="docs section to fill (default safety; safety_dense for the denser traffic)",
     )
-    add_publish_arg(p, "results/safety/comparison.json and the safety section of docs/safety.md")
-    p.set_defaults(func=cmd_safety_table)
+    add_publish_arg(
+        p, "experiments/masked/results/safety/comparison.json and the safety section of docs/safety.md"
+    )
+    p.set_defaults(func=cmd_safety_table, publishes=Publishes(prefix="safety"))
 
     p = sub.add_parser(
         "safety-own",
@@ -374,8 +337,8 @@ def add_command(sub) -> None:
         "--out",
         default=None,
         help="folder of its cells and own_population.json (default: "
-        "outputs/safety/own_population; results/safety/own_population with --update-readme; "
-        "results/safety/<section> for another --readme-section)",
+        "outputs/safety/own_population; experiments/masked/results/safety/own_population with --update-readme; "
+        "experiments/masked/results/<section> for another --readme-section)",
     )
     p.add_argument(
         "--readme-section",
@@ -383,8 +346,13 @@ def add_command(sub) -> None:
         help="docs/safety.md section to fill (default safety_own; "
         "safety_own_NAME for a run with other settings)",
     )
-    add_publish_arg(p, "results/safety/own_population/ and the safety_own section of docs/safety.md")
-    p.set_defaults(func=cmd_safety_own)
+    add_publish_arg(
+        p, "experiments/masked/results/safety/own_population/ and the safety_own section of docs/safety.md"
+    )
+    p.set_defaults(
+        func=cmd_safety_own,
+        publishes=Publishes("safety_own", departures=_settings_departures, prefix="safety_own"),
+    )
 
     p = sub.add_parser(
         "safety-causes",
@@ -394,15 +362,18 @@ def add_command(sub) -> None:
     p.add_argument(
         "--out",
         default=None,
-        help="report JSON (default: outputs/safety/<section>.json; results/safety/ with --update-readme)",
+        help="report JSON (default: outputs/safety/<section>.json; experiments/masked/results/ with --update-readme)",
     )
     p.add_argument(
         "--readme-section",
         default="safety_causes",
         help="docs/safety.md section to fill (default safety_causes)",
     )
-    add_publish_arg(p, "results/safety/<section>.json and that section of docs/safety.md")
-    p.set_defaults(func=cmd_safety_causes)
+    add_publish_arg(p, "experiments/masked/results/<section>.json and that section of docs/safety.md")
+    p.set_defaults(
+        func=cmd_safety_causes,
+        publishes=Publishes("safety_causes", departures=_settings_departures, prefix="safety_causes"),
+    )
 
 
 __all__ = [

@@ -9,22 +9,25 @@ from pathlib import Path
 from levelk_sumo.agents.store import seed_store
 from levelk_sumo.cli.common import (
     OUTPUTS,
-    SHIPPED_RESULTS,
     add_config_args,
     add_publish_arg,
+    command_line,
     env_config_from_args,
+    published,
     results_dir,
+    wrote,
 )
+from levelk_sumo.cli.publishing import Publishes
 from levelk_sumo.config import EnvConfig, parse_overrides
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.fanout import make_backend
 from levelk_sumo.reporting.documents import replace_section
 from levelk_sumo.reporting.tables import traffic_table, traffic_table_body
-from levelk_sumo.resources import shown_path
+from levelk_sumo.resources import experiment_dir, shown_path
 from levelk_sumo.rules import EVALUATION_SEED, check_level
 
-#: Where `make train-level` puts the levels trained in SUMO traffic (configs/train/level1_sumo.yaml).
-SUMO_STORE = "policies_sumo"
+#: Where `make train-level` puts the levels trained in SUMO traffic (experiments/sumo_traffic/train.yaml).
+SUMO_STORE = "experiments/sumo_traffic/policies"
 
 
 def cmd_traffic_table(ns) -> int:
@@ -56,23 +59,14 @@ def cmd_traffic_table(ns) -> int:
     )
     print(traffic_table(table))
     print(f"wrote {out / 'traffic_table.json'}; {len(table['cells_computed'])} cell(s) computed")
+    wrote(ns, out)
     if ns.update_readme:
         replace_section(
             "traffic_table",
-            traffic_table_body(
-                table, traffic_table_command(ns, level), shown_path(out / "traffic_table.json")
-            ),
+            traffic_table_body(table, command_line(ns), shown_path(out / "traffic_table.json")),
         )
+        published(ns, "traffic_table", out / "traffic_table.json")
     return 0
-
-
-def traffic_table_command(ns, level: int) -> str:
-    words = ["python -m levelk_sumo.cli traffic-table", f"--level {level}", f"--episodes {ns.episodes}"]
-    words += [f"--seed {ns.seed}"] if ns.seed != EVALUATION_SEED else []
-    words += [f"--paper-store {ns.paper_store}"] if ns.paper_store else []
-    words += [f"--sumo-store {ns.sumo_store}"] if ns.sumo_store != SUMO_STORE else []
-    words += [f"--set {kv}" for kv in ns.set or []]
-    return " ".join(words + ["--update-readme"])
 
 
 def cmd_lateral_resolution(ns) -> int:
@@ -81,13 +75,15 @@ def cmd_lateral_resolution(ns) -> int:
     result = run(ns)
     outs = [Path(ns.json)] if ns.json else []
     if ns.update_readme:
-        outs.append(SHIPPED_RESULTS / "lateral_resolution.json")
+        outs.append(experiment_dir("sumo_traffic") / "results" / "lateral_resolution.json")
     for out in outs:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(result, indent=1))
         print(f"wrote {out}")
+        wrote(ns, out)
     if ns.update_readme:
         replace_section("lateral_resolution", markdown(result))
+        published(ns, "lateral_resolution", outs[-1])
     return 0
 
 
@@ -122,13 +118,14 @@ def add_commands(sub) -> None:
     )
     add_fanout_args(p, record=False)
     add_publish_arg(p, "results/traffic_table_level<k>/ and the traffic_table section of docs/traffic.md")
-    p.set_defaults(func=cmd_traffic_table)
+    p.set_defaults(func=cmd_traffic_table, publishes=Publishes(section="traffic_table"))
 
     p = sub.add_parser(
         "lateral-resolution", help="what SUMO's lateral resolution changes: the yield margin, the cost"
     )
     add_arguments(p)
     add_publish_arg(
-        p, "results/lateral_resolution.json and the lateral_resolution section of docs/traffic.md"
+        p,
+        "experiments/sumo_traffic/results/lateral_resolution.json and the lateral_resolution section of docs/traffic.md",
     )
-    p.set_defaults(func=cmd_lateral_resolution)
+    p.set_defaults(func=cmd_lateral_resolution, publishes=Publishes(section="lateral_resolution"))

@@ -1,6 +1,6 @@
 """The paper's claims (section V) checked against this project's results (``python -m levelk_sumo.cli claims``).
 
-Every row is computed from the result files: the evaluation matrix (``results/matrix/matrix.json``)
+Every row is computed from the result files: the evaluation matrix (``experiments/curriculum/results/matrix/matrix.json``)
 and each level's evaluation in its own training population (``policies/level<k>/evaluation.json``).
 ``evaluate`` and ``evaluate-level`` rewrite the README's table of claims whenever they rewrite one of
 those results there, so the verdicts are never typed.
@@ -251,7 +251,7 @@ def check_claims(matrix: dict[str, Any] | None, own: dict[int, dict[str, Any]]) 
 def read_seed_results(
     matrix_file: Path, seeds_dir: Path
 ) -> tuple[dict[str, Any] | None, dict[int, dict[str, Any]]]:
-    """The across-seed matrix and each level's across-seed evaluation (``results/seeds/level<k>.json``), in
+    """The across-seed matrix and each level's across-seed evaluation (``experiments/curriculum/results/seeds/level<k>.json``), in
     the form of :func:`read_results` (rate: the mean over seeds; ci95: the bootstrap interval)."""
     matrix = json.loads(matrix_file.read_text()) if matrix_file.is_file() else None
     own = {}

@@ -353,7 +353,7 @@ def run_matrix_over_seeds(
     matrix whose cell rates are the means over seeds and whose intervals are the bootstrap's), per
     row the IQM of success over seeds and environments, and P(success of row a > row b).  ``reuse``:
     per seed, a matrix folder whose cells of the very same specs are copied instead of run again
-    (seed 0's shipped ``results/matrix/``)."""
+    (seed 0's shipped ``experiments/curriculum/results/matrix/``)."""
     rows, cols = select_cells_over_seeds(stores, base, rows, cols, say)
     for s, source in (reuse or {}).items():
         if s in stores:

@@ -4,7 +4,7 @@ own training population (``safety-own``: the masked level among the masked lower
 trained against, the shipped one among the shipped levels, on the same episodes).
 
 The inputs are two matrices run on the same environments and seeds: the unmasked levels' (the
-shipped ``results/matrix/``) and the masked levels' (``evaluate --policy-store``).  Per merging
+shipped ``experiments/curriculum/results/matrix/``) and the masked levels' (``evaluate --policy-store``).  Per merging
 level and environment, and pooled over the environments both matrices hold, each variant gets its
 success, collision, unavoidable-at-spawn and time-out counts with 95 % Wilson intervals.
 

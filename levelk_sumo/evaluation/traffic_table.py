@@ -1,7 +1,7 @@
 """A level trained in each traffic, evaluated in each traffic: the 2 x 2 table of docs/traffic.md.
 
 Rows: the level's policy trained in paper traffic (the shipped one) and the one trained in SUMO
-traffic (``configs/train/level1_sumo.yaml``, its own store); columns: evaluated in paper and in
+traffic (``experiments/sumo_traffic/train.yaml``, its own store); columns: evaluated in paper and in
 SUMO traffic.  Every cell plays the same episodes (seeds ``first_seed + i``, by default those of
 ``evaluate-level``) in the level's own training population, 50 cars, and reports each outcome
 with its 95 % Wilson interval and the episodes with a background collision.  Cells are saved to

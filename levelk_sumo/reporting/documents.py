@@ -1,7 +1,8 @@
 """The generated sections of README.md and docs/*.md: the only writer of documents.
 
 A section is the text between ``<!-- name:start -->`` and ``<!-- name:end -->``; each one
-stands in exactly one page, and is rewritten only by a command given ``--update-readme``.
+stands in exactly one page (README.md, docs/*.md or an experiment's README.md), and is rewritten only
+by a command given ``--update-readme``.
 """
 
 from __future__ import annotations
@@ -10,12 +11,14 @@ import re
 from pathlib import Path
 
 from levelk_sumo.errors import ConfigError
-from levelk_sumo.resources import CHECKOUT, in_checkout
+from levelk_sumo.resources import CHECKOUT, EXPERIMENTS, in_checkout
 
 
 def documents(root: Path = CHECKOUT) -> list[Path]:
-    """The pages that may hold generated sections: README.md and docs/*.md."""
-    return [p for p in [root / "README.md", *sorted((root / "docs").glob("*.md"))] if p.is_file()]
+    """The pages that may hold generated sections: README.md, docs/*.md and each experiment's README.md."""
+    pages = [root / "README.md", *sorted((root / "docs").glob("*.md"))]
+    pages += sorted((root / EXPERIMENTS).glob("*/README.md"))
+    return [p for p in pages if p.is_file()]
 
 
 _START = re.compile(r"<!-- ([\w.-]+):start -->")

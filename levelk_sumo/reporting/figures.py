@@ -1,6 +1,6 @@
 """Figures of the paper's section V: the evaluation matrix heat maps and the training curves.
 
-Both are drawn from saved files only (``results/matrix/matrix.json``, each level's
+Both are drawn from saved files only (``experiments/curriculum/results/matrix/matrix.json``, each level's
 ``policies/level<k>/metadata.json``), with matplotlib's Agg backend (no display needed).
 """
 

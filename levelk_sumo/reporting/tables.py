@@ -128,7 +128,7 @@ def readme_body(matrix: dict[str, Any], command: str, page_dir: str = RESULTS_PA
     relative to the page's folder ``page_dir`` (default: docs/, where docs/results.md holds it)."""
     return (
         markdown_table(matrix) + f"\n\nEach cell: {matrix_legend(matrix)} rate (%) over "
-        f"{matrix['episodes']} episodes (95 % Wilson intervals in `results/matrix/matrix.csv`); "
+        f"{matrix['episodes']} episodes (95 % Wilson intervals in `experiments/curriculum/results/matrix/matrix.csv`); "
         f"{matrix['config']['scene']['n_cars'][0]} cars; episode i of cell (p, e) has seed "
         f"{matrix['base_seed']} + 1000000 p + 100000 e + i.\n\n`{command}` on this machine: {wall_note(matrix)}\n\n"
         f"![evaluation matrix]({figure_link('matrix.png', page_dir)})\n\n"
@@ -268,7 +268,7 @@ def seeds_matrix_body(matrix: dict[str, Any], command: str) -> str:
         markdown_table(matrix)
         + f"\n\nEach cell: {matrix_legend(matrix)} rate (%), the mean over training seeds "
         f"{matrix['training_seeds']}, {matrix['episodes']} episodes per seed (the same episodes for every seed); "
-        "95 % stratified bootstrap intervals over seeds and episodes in `results/matrix_seeds/matrix_seeds.json` and "
+        "95 % stratified bootstrap intervals over seeds and episodes in `experiments/curriculum/results/matrix_seeds/matrix_seeds.json` and "
         "the figure.\n\n" + improvement_table(matrix) + f"\n\n`{command}`: {seeds_compute_note(matrix)}.\n\n"
         "![across-seed matrix](matrix_seeds.png)\n\n"
         "![training curves over seeds](training_curves_seeds.png)\n"

@@ -57,11 +57,12 @@ def committed_levels(root: str):
     return [(root, level) for level in LEARNED_LEVELS if PolicyStore(REPO_ROOT / root / "seed0").has(level)]
 
 
-MASKED_ROOTS = ("policies_masked", "policies_masked_h4")
+MASKED_ROOTS = ("experiments/masked/policies", "experiments/masked_h4/policies")
 
 
 @pytest.mark.parametrize(
-    "root, level", [rl for root in MASKED_ROOTS + ("policies_sumo",) for rl in committed_levels(root)]
+    "root, level",
+    [rl for root in MASKED_ROOTS + ("experiments/sumo_traffic/policies",) for rl in committed_levels(root)],
 )
 def test_every_committed_variant_loads_and_records_how_it_was_trained(root, level):
     from levelk_sumo.agents.store import trained_masked
@@ -81,12 +82,12 @@ def test_every_committed_variant_loads_and_records_how_it_was_trained(root, leve
         assert (
             trained_masked(meta) and policy.masked and meta["env_config"].get("traffic", "paper") == "paper"
         )
-    else:  # trained in SUMO traffic (configs/train/level1_sumo.yaml), without the mask
+    else:  # trained in SUMO traffic (experiments/sumo_traffic/train.yaml), without the mask
         assert meta["env_config"]["traffic"] == "sumo" and not policy.masked
 
 
 def test_the_level_trained_in_sumo_traffic_is_committed():
-    assert committed_levels("policies_sumo") == [("policies_sumo", 1)]
+    assert committed_levels("experiments/sumo_traffic/policies") == [("experiments/sumo_traffic/policies", 1)]
 
 
 @pytest.mark.parametrize("root", MASKED_ROOTS)

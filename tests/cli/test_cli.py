@@ -70,37 +70,18 @@ def test_readme_section_replacement(tmp_path):
     assert replace_section("missing", "t", tmp_path) is None
 
 
-def test_the_readme_names_the_command_that_reproduces_an_evaluation():
-    import argparse
+def test_a_run_records_the_command_line_it_was_given(monkeypatch):
+    import levelk_sumo.cli.app as cli
 
-    from levelk_sumo.cli.app import _evaluate_level_command
-
-    shipped = argparse.Namespace(
-        store=None,
-        readme_section=None,
-        env_level=None,
-        set=None,
-        config=None,
-        episodes=500,
-        seed=2_000_000,
-        out=None,
-    )
-    assert _evaluate_level_command(shipped, 3) == "make evaluate-level LEVEL=3"
-    assert _evaluate_level_command(argparse.Namespace(**{**vars(shipped), "episodes": 2000}), 3) == (
-        "make evaluate-level LEVEL=3 EPISODES=2000"
-    )
-    ablation = argparse.Namespace(
-        **{**vars(shipped), "store": "results/ablation/vanilla", "readme_section": "ablation"}
-    )
-    assert _evaluate_level_command(ablation, 1) == (
-        "python -m levelk_sumo.cli evaluate-level --level 1 --episodes 500 --store results/ablation/vanilla"
-    )
-    elsewhere = argparse.Namespace(**{**vars(shipped), "seed": 5_000_000, "out": "results/x.json"})
-    assert _evaluate_level_command(
-        elsewhere, 1
-    ) == (  # rerun as printed, it writes the same file, not the shipped one
-        "python -m levelk_sumo.cli evaluate-level --level 1 --episodes 500 --seed 5000000 --out results/x.json"
-    )
+    seen = {}
+    monkeypatch.setattr(cli, "cmd_claims", lambda ns: seen.setdefault("line", ns.command_line) and 0)
+    parser = cli.build_parser()
+    parser._subparsers._group_actions[0].choices["claims"].set_defaults(func=cli.cmd_claims)  # the stand-in
+    monkeypatch.setattr(cli, "build_parser", lambda: parser)
+    assert cli.main(["claims", "--matrix", str(cli.SHIPPED_RESULTS / "matrix" / "matrix.json")]) == 0
+    assert seen["line"] == (
+        "python -m levelk_sumo.cli claims --matrix experiments/curriculum/results/matrix/matrix.json"
+    )  # as typed, the checkout's absolute path made relative
 
 
 def test_an_evaluation_in_other_traffic_never_overwrites_the_shipped_one(tmp_path, monkeypatch):

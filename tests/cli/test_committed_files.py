@@ -132,6 +132,16 @@ def test_train_level_says_where_it_writes_and_never_into_the_shipped_store(uncha
     )
     assert (unchanged / "outputs" / "policies" / "seed0" / "level1" / "model.zip").is_file()
     assert (
-        main(["train-level", "--level", "1", "--store", str(REPO / "policies"), *tiny]) == 2
+        main(
+            [
+                "train-level",
+                "--level",
+                "1",
+                "--store",
+                str(REPO / "experiments" / "curriculum" / "policies"),
+                *tiny,
+            ]
+        )
+        == 2
     )  # the shipped store: --replace only
     assert "is a shipped policy; --replace trains into it" in capsys.readouterr().err

@@ -130,14 +130,19 @@ def test_publishing_needs_a_named_section_that_a_page_holds(tmp_path, monkeypatc
     assert (
         main(["contact-causes", str(folder), "--update-readme", "--readme-section", "no_such_section"]) == 2
     )
-    assert "no page of README.md or docs/ holds a section 'no_such_section'" in capsys.readouterr().err
+    assert (
+        "no page of README.md, docs/ or experiments/ holds a section 'no_such_section'"
+        in capsys.readouterr().err
+    )
     written = {}
-    monkeypatch.setattr(command, "section_page", lambda name: tmp_path / "page.md")
+    from levelk_sumo.cli import publishing
+
+    monkeypatch.setattr(publishing, "section_page", lambda name: tmp_path / "page.md")
     monkeypatch.setattr(command, "replace_section", lambda name, body: written.setdefault(name, body))
     assert main(["contact-causes", str(folder), "--update-readme", "--readme-section", "contacts"]) == 0
     assert list(written) == ["contacts"] and written["contacts"].startswith("| policy level | env level |")
     assert (
-        f"contact-causes {(folder / 'matrix.json').resolve().as_posix()} --readme-section contacts --update-readme"
+        f"by `python -m levelk_sumo.cli contact-causes {folder} --update-readme --readme-section contacts`"
         in written["contacts"]
     )
 

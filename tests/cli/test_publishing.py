@@ -4,7 +4,6 @@ command, and the sections an evaluation over seeds rewrites.  No episode runs he
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
 
@@ -13,8 +12,10 @@ import pytest
 import levelk_sumo.cli.app as app
 import levelk_sumo.cli.common as common
 import levelk_sumo.cli.headroom_command as headroom_command
+import levelk_sumo.cli.publishing as publishing
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.cli.app import build_parser, main
+from levelk_sumo.cli.publishing import check_publishing
 from levelk_sumo.evaluation.episodes import EpisodeResult
 
 
@@ -33,7 +34,7 @@ def episodes(n: int = 4) -> list[EpisodeResult]:
     "args, named",
     [
         (["--store", "{tmp}"], "--store {tmp}"),
-        (["--store", "policies_masked"], "--store policies_masked"),
+        (["--store", "experiments/masked/policies"], "--store experiments/masked/policies"),
         (["--set", "scene.n_cars=[10,10]"], "--set scene.n_cars=[10,10]"),
         (["--config", "{tmp}/x.yaml"], "--config {tmp}/x.yaml"),
         (["--env-level", "0"], "--env-level 0"),
@@ -61,7 +62,7 @@ def test_the_shipped_evaluation_and_make_ablation_are_not_refused():
             "--episodes",
             "500",
             "--store",
-            "results/ablation/vanilla",
+            "experiments/ablation/policies",
             "--readme-section",
             "ablation",
             "--update-readme",
@@ -70,7 +71,7 @@ def test_the_shipped_evaluation_and_make_ablation_are_not_refused():
         ["evaluate-level", "--level", "1", "--set", "scene.n_cars=[10,10]"],
     ):  # no --update-readme: nothing published
         ns = parser.parse_args(argv)
-        app._refuse_unnamed_section(ns, ns.level)
+        check_publishing(ns)  # the one guard main runs first: nothing refused
 
 
 def test_a_named_section_gets_the_other_evaluation_and_its_command(tmp_path, monkeypatch):
@@ -83,6 +84,7 @@ def test_a_named_section_gets_the_other_evaluation_and_its_command(tmp_path, mon
     monkeypatch.setattr(
         app, "refresh_claims_section", lambda *a: pytest.fail("the shipped claims were rewritten")
     )
+    monkeypatch.setattr(publishing, "section_page", lambda name: tmp_path / "page.md")
     out = tmp_path / "mine.json"
     assert (
         main(
@@ -106,7 +108,10 @@ def test_a_named_section_gets_the_other_evaluation_and_its_command(tmp_path, mon
         == 0
     )
     assert list(written) == ["mine"] and json.loads(out.read_text())["episodes"] == 4
-    assert f"--store {tmp_path / 'store'} --set scene.n_cars=[10,10] --out {out}" in written["mine"]
+    assert (
+        f"`python -m levelk_sumo.cli evaluate-level --level 1 --episodes 4 --store {tmp_path / 'store'} "
+        f"--set 'scene.n_cars=[10,10]' --readme-section mine --out {out} --update-readme`" in written["mine"]
+    )  # the command as it was run
 
 
 def test_an_evaluation_over_seeds_rewrites_the_seeds_and_the_claims_sections(tmp_path, monkeypatch):
@@ -137,7 +142,7 @@ def test_headroom_refuses_to_overwrite_the_shipped_verdicts_with_another_search(
     args, named, tmp_path, monkeypatch, capsys
 ):
     monkeypatch.setattr(headroom_command, "headroom", no_episodes)
-    monkeypatch.setattr(headroom_command, "SHIPPED_RESULTS", tmp_path / "results")
+    monkeypatch.setattr(headroom_command, "results_dir", lambda ns: tmp_path / "results")
     args = [a.format(tmp=tmp_path) for a in args]
     assert main(["headroom", "--level", "1", "--episodes", "1", "--update-readme", *args]) == 2
     err = capsys.readouterr().err
@@ -175,7 +180,8 @@ class FakeEnv:
 
 def test_a_named_headroom_section_gets_its_own_file_and_its_whole_command(tmp_path, monkeypatch):
     written = {}
-    monkeypatch.setattr(headroom_command, "SHIPPED_RESULTS", tmp_path / "results")
+    monkeypatch.setattr(headroom_command, "results_dir", lambda ns: tmp_path / "results")
+    monkeypatch.setattr(publishing, "section_page", lambda name: tmp_path / "page.md")
     monkeypatch.setattr(headroom_command, "headroom", fake_headroom)
     monkeypatch.setattr(headroom_command, "store_of", lambda ns: FakeStore())
     monkeypatch.setattr("levelk_sumo.envs.merge_env.LevelKMergeEnv", FakeEnv)  # imported by the command
@@ -196,7 +202,7 @@ def test_a_named_headroom_section_gets_its_own_file_and_its_whole_command(tmp_pa
                 "--seed",
                 "7",
                 "--store",
-                "policies_masked",
+                "experiments/masked/policies",
                 "--env-level",
                 "0",
                 "--set",
@@ -211,8 +217,8 @@ def test_a_named_headroom_section_gets_its_own_file_and_its_whole_command(tmp_pa
     assert json.loads((tmp_path / "results" / "headroom_masked1.json").read_text())["episodes"] == 4
     assert list(written) == ["headroom_masked1"]
     assert (
-        "`python -m levelk_sumo.cli headroom --level 1 --episodes 4 --rollouts 3 --seed 7 --store policies_masked "
-        "--env-level 0 --set scene.n_cars=[10,10] --readme-section headroom_masked1 --update-readme`"
+        "`python -m levelk_sumo.cli headroom --level 1 --episodes 4 --rollouts 3 --seed 7 --store experiments/masked/policies "
+        "--env-level 0 --set 'scene.n_cars=[10,10]' --readme-section headroom_masked1 --update-readme`"
     ) in written["headroom_masked1"]
     assert not (tmp_path / "results" / "headroom_level1.json").exists()
     out = tmp_path / "elsewhere.json"
@@ -222,31 +228,14 @@ def test_a_named_headroom_section_gets_its_own_file_and_its_whole_command(tmp_pa
     assert out.is_file() and list(written) == ["headroom_masked1"]
 
 
-def test_the_shipped_headroom_footer_is_unchanged():
-    ns = argparse.Namespace(
-        episodes=200,
-        rollouts=60,
-        seed=2_000_000,
-        store=None,
-        training_seed=0,
-        env_level=None,
-        config=None,
-        set=None,
-        readme_section=None,
-        out=None,
-    )
-    assert headroom_command.headroom_command(ns, 3) == (
-        "python -m levelk_sumo.cli headroom --level 3 --episodes 200 --rollouts 60 --update-readme"
-    )
-
-
 def test_traffic_table_refuses_a_traffic_of_the_user(capsys):
     assert main(["traffic-table", "--level", "1", "--episodes", "1", "--set", "traffic=sumo"]) == 2
     assert "traffic-table sets the traffic of each cell itself" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(
-    "args", [["--store", "policies_masked"], ["--set", "scene.n_cars=[10,10]"], ["--env-level", "0"]]
+    "args",
+    [["--store", "experiments/masked/policies"], ["--set", "scene.n_cars=[10,10]"], ["--env-level", "0"]],
 )
 def test_an_evaluation_over_seeds_publishes_the_seeds_file_only_for_the_shipped_levels(
     args, monkeypatch, capsys
@@ -256,4 +245,4 @@ def test_an_evaluation_over_seeds_publishes_the_seeds_file_only_for_the_shipped_
         main(["evaluate-level", "--level", "1", "--episodes", "1", "--seeds", "0", "--update-readme", *args])
         == 2
     )
-    assert "give --out FILE for another store or environment" in capsys.readouterr().err
+    assert "would fill the docs section 'seeds' of the default run" in capsys.readouterr().err

@@ -143,12 +143,22 @@ def test_background_cars_of_a_masked_level_act_on_the_mask(make_env):
 def test_collisions_unavoidable_at_spawn_are_told_apart():
     """Level 1 in level-0 traffic, two collisions of the shipped matrix: one 0.2 s after the start, which no
     sequence of actions avoids, and one at 1.6 s, which some sequence does.  The check leaves the episode as it was."""
-    matrix = json.loads((ROOT / "results" / "matrix" / "matrix.json").read_text())
+    matrix = json.loads(
+        (ROOT / "experiments" / "curriculum" / "results" / "matrix" / "matrix.json").read_text()
+    )
     cell = next(c for c in matrix["cells"] if (c["policy"], c["env"]) == (1, 0))
     stored = {
         r["seed"]: r
         for r in json.loads(
-            (ROOT / "results" / "matrix" / "cells" / f"p1_e0-{cell['key']}.json").read_text()
+            (
+                ROOT
+                / "experiments"
+                / "curriculum"
+                / "results"
+                / "matrix"
+                / "cells"
+                / f"p1_e0-{cell['key']}.json"
+            ).read_text()
         )["results"]
     }
     config = cell_config(1, 0, standard_config())

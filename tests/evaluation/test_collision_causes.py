@@ -157,7 +157,7 @@ def masked_level_spec(first_seed, episodes):
         1,
         "level1_masked_causes",
         evaluation_env_config(1, None, dense()),
-        PolicyStore("policies_masked/seed0"),
+        PolicyStore("experiments/masked/policies/seed0"),
         first_seed,
         episodes,
     )
@@ -235,8 +235,8 @@ def test_the_command_refuses_what_it_cannot_explain(tmp_path, capsys):
 
     refusals = [
         (
-            ["--policy-store", "policies", "--levels", "1"],
-            "level 1 in policies/seed0/level1 was not trained with the safety layer",
+            ["--policy-store", "experiments/curriculum/policies", "--levels", "1"],
+            "level 1 in experiments/curriculum/policies/seed0/level1 was not trained with the safety layer",
         ),
         (["--levels", "2"], "not merging levels"),
         (["--policy-store", str(tmp_path), "--levels", "5"], "holds no trained level 5"),
@@ -289,19 +289,21 @@ def test_the_section_names_its_source_and_settings(tmp_path):
     report = {
         "episodes": 10,
         "first_seed": 2000000,
-        "store": "policies_masked/seed0",
+        "store": "experiments/masked/policies/seed0",
         "overrides": ["safety.horizon=4"],
         "config_file": None,
         "readme_section": "safety_causes_h4",
         "n_cars": [50, 50],
-        "policy_store": "policies_masked",
+        "policy_store": "experiments/masked/policies",
+        "command": "python -m levelk_sumo.cli safety-causes --episodes 10 --seed 2000000 --set safety.horizon=4 "
+        "--readme-section safety_causes_h4 --update-readme",
         "by_level": {"1": level},
     }
     text = causes_section(report, tmp_path / "elsewhere.json")
     assert (
         "| 1 | unavoidable at spawn | 0 |" in text and "beyond the horizon" in text and "after 3.5 s" in text
     )
-    # the command it names computes this very report again
+    # the command it names is the one recorded in the report (the run's own command line)
     assert (
         "`python -m levelk_sumo.cli safety-causes --episodes 10 --seed 2000000 --set safety.horizon=4 "
         "--readme-section safety_causes_h4 --update-readme`"

@@ -155,7 +155,9 @@ def test_a_record_from_before_the_causes_loads_and_is_not_stale():
 
 
 def test_the_committed_cells_load_are_current_and_summarise_as_they_were_written():
-    for path in sorted((REPO / "results" / "matrix" / "cells").glob("*.json"))[:6]:
+    for path in sorted((REPO / "experiments" / "curriculum" / "results" / "matrix" / "cells").glob("*.json"))[
+        :6
+    ]:
         record = json.loads(path.read_text())
         loaded = episode_results(record)
         assert is_current(record) and all(r.background_contact_causes is None for r in loaded)
@@ -230,7 +232,9 @@ def test_a_matrix_without_any_causes_is_refused_by_name(tmp_path):
     with pytest.raises(ConfigError, match=r"computed before the causes .* \(p0_e0, p0_e1, p1_e0, p1_e1\)"):
         read_contact_causes(folder)
     with pytest.raises(ConfigError, match="computed before the causes"):
-        read_contact_causes(REPO / "results" / "matrix")  # the committed matrix predates them
+        read_contact_causes(
+            REPO / "experiments" / "curriculum" / "results" / "matrix"
+        )  # the committed matrix predates them
 
 
 def test_one_evaluation_summary_is_one_row(tmp_path):

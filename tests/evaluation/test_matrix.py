@@ -335,13 +335,13 @@ def test_readme_section_is_filled(reference, tmp_path):
 
 @pytest.mark.parametrize("level", [1, 2, 3, 4, 5])
 def test_the_shipped_matrix_reproduces_from_the_shipped_policies(level):
-    """The first episodes of each level's own-population cell of results/matrix/ come out the same
+    """The first episodes of each level's own-population cell of experiments/curriculum/results/matrix/ come out the same
     when run again now: a changed default, env or policy file that silently invalidates the
     committed results fails here."""
     from levelk_sumo.evaluation.fanout import LocalBackend, run_spec
     from levelk_sumo.evaluation.matrix import DEFAULT_BASE_SEED, make_spec, standard_config
 
-    root = Path(__file__).resolve().parents[2] / "results" / "matrix"
+    root = Path(__file__).resolve().parents[2] / "experiments" / "curriculum" / "results" / "matrix"
     matrix = json.loads((root / "matrix.json").read_text())
     cell = next(c for c in matrix["cells"] if (c["policy"], c["env"]) == (level, level - 1))
     stored = json.loads((root / "cells" / f"p{level}_e{level - 1}-{cell['key']}.json").read_text())[

@@ -3,6 +3,7 @@ counts of an older matrix filled in from its early collisions alone."""
 
 import json
 import shutil
+from pathlib import Path
 
 import pytest
 
@@ -16,7 +17,7 @@ from levelk_sumo.evaluation.safety import fill_unavoidable
 
 def masked_copy(tmp_path, level=1):
     """A store holding the shipped level as if it had been trained with the mask."""
-    root = tmp_path / "policies_masked" / "seed0"
+    root = tmp_path / "experiments/masked/policies" / "seed0"
     shutil.copytree(PolicyStore().level_dir(level), root / f"level{level}")
     meta_file = root / f"level{level}" / "metadata.json"
     meta = json.loads(meta_file.read_text())
@@ -157,24 +158,32 @@ def test_safety_own_plays_both_variants_on_the_same_episodes_and_names_bad_input
     assert main(["safety-own", "--policy-store", str(PolicyStore().root.parent), "--levels", "1"]) == 2
     assert "was not trained with the safety layer" in capsys.readouterr().err
     assert main(args + ["--update-readme"]) == 2
-    assert "leave out --set/--config" in capsys.readouterr().err
+    assert "would fill the docs section 'safety_own' of the default run" in capsys.readouterr().err
     assert main(args + ["--readme-section", "safety_causes"]) == 2
     assert "fills sections named safety_own" in capsys.readouterr().err
     assert main(args + ["--update-readme", "--readme-section", "safety_own_nowhere"]) == 2
-    assert "no page of README.md or docs/ holds a section 'safety_own_nowhere'" in capsys.readouterr().err
+    assert (
+        "no page of README.md, docs/ or experiments/ holds a section 'safety_own_nowhere'"
+        in capsys.readouterr().err
+    )
 
 
 def test_the_safety_section_embeds_the_heat_maps_beside_its_matrices(tmp_path, monkeypatch):
     from levelk_sumo.cli import safety_command
 
-    monkeypatch.setattr(safety_command, "SHIPPED_RESULTS", tmp_path / "results")
-    dense = tmp_path / "results" / "matrix_masked_dense"
+    monkeypatch.setattr(safety_command, "CHECKOUT", tmp_path)
+    dense = tmp_path / "experiments" / "masked" / "results" / "matrix_dense"
     dense.mkdir(parents=True)
     (dense / "matrix.png").write_bytes(b"png")
     links = safety_command.matrix_figures(
-        {"unmasked": str(tmp_path / "results" / "matrix"), "masked": str(dense)}
+        {
+            "unmasked": str(tmp_path / "experiments" / "curriculum" / "results" / "matrix"),
+            "masked": str(dense),
+        }
     )
-    assert links.strip() == "![the masked levels' matrix](../results/matrix_masked_dense/matrix.png)"
+    assert (
+        links.strip() == "![the masked levels' matrix](../experiments/masked/results/matrix_dense/matrix.png)"
+    )
     assert (
         safety_command.matrix_figures(
             {"unmasked": str(tmp_path / "elsewhere"), "masked": str(tmp_path / "x")}
@@ -183,46 +192,26 @@ def test_the_safety_section_embeds_the_heat_maps_beside_its_matrices(tmp_path, m
     )
 
 
-def test_the_safety_section_names_its_matrices_within_the_checkout_and_the_command_that_makes_it():
-    import argparse
-
+def test_the_safety_section_names_its_matrices_and_the_recorded_command():
     from levelk_sumo.cli import safety_command
-    from levelk_sumo.resources import CHECKOUT
 
-    dense = argparse.Namespace(
-        unmasked=str(CHECKOUT / "results" / "matrix_dense"),
-        masked="results/matrix_masked_dense",
-        policy_store="policies_masked",
-        levels=None,
-        readme_section="safety_dense",
-        out=str(CHECKOUT / "results" / "safety" / "comparison_dense.json"),
+    comparison = json.loads(
+        (
+            safety_command.CHECKOUT
+            / "experiments"
+            / "masked"
+            / "results"
+            / "safety"
+            / "comparison_dense.json"
+        ).read_text()
     )
-    assert safety_command.safety_table_command(dense) == (
-        "python -m levelk_sumo.cli safety-table --unmasked results/matrix_dense --masked results/matrix_masked_dense "
-        "--readme-section safety_dense --update-readme"
-    )  # the section's own file: no --out needed
-    dense.out, dense.store, dense.training_seed = (
-        str(CHECKOUT / "results" / "safety" / "other.json"),
-        "/elsewhere/store",
-        1,
+    text = safety_command.safety_section(
+        comparison, Path("experiments/masked/results/safety/comparison_dense.json")
     )
-    assert safety_command.safety_table_command(dense).endswith(
-        "--store /elsewhere/store --training-seed 1 --readme-section safety_dense --out results/safety/other.json --update-readme"
-    )
+    assert f"by `{comparison['command']}`" in text
+    assert "unmasked: `experiments/masked/results/matrix_dense_unmasked`" in text
     assert safety_command.default_comparison_name("safety") == "comparison.json"
     assert safety_command.default_comparison_name("safety_dense") == "comparison_dense.json"
-    default = argparse.Namespace(
-        unmasked=str(safety_command.SHIPPED_RESULTS / "matrix"),
-        masked="results/matrix_masked",
-        policy_store="policies_h4",
-        levels="1,3",
-        readme_section="safety",
-        out=None,
-    )
-    assert safety_command.safety_table_command(default) == (
-        "python -m levelk_sumo.cli safety-table --masked results/matrix_masked --policy-store policies_h4 --levels 1,3 "
-        "--update-readme"
-    )
 
 
 def _matrix(background=None):
@@ -265,7 +254,7 @@ def test_a_masked_level_evaluated_under_other_safety_settings_is_warned_about():
     from levelk_sumo.evaluation.fanout import build_spec, other_safety
 
     masked = PolicyStore(
-        "policies_masked/seed0"
+        "experiments/masked/policies/seed0"
     )  # the committed masked level 1, trained with the default 2 s horizon
     own = evaluation_env_config(1, None, EnvConfig())
     longer = dataclasses.replace(own, safety=SafetyParams(horizon=4.0))

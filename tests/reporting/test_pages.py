@@ -45,7 +45,7 @@ PRODUCED_BY_A_COMMAND = {
     "docs/matrix_seeds.png": 'make evaluate ARGS="--seeds all"',
     "docs/training_curves_seeds.png": 'make evaluate ARGS="--seeds all"',
     "docs/merge.gif": "python -m levelk_sumo.cli replay RECORDING --gif docs/merge.gif",
-    "results/matrix_sumo_traffic/matrix.png": "python -m levelk_sumo.cli evaluate --set traffic=sumo --update-readme",
+    "experiments/sumo_traffic/results/matrix/matrix.png": "python -m levelk_sumo.cli evaluate --set traffic=sumo --update-readme",
 }
 
 # Names that no page may mention (spelled in pieces so that this file does not contain them either).

@@ -36,12 +36,15 @@ def shipped_evaluation(level: int) -> str:
 
 def ablation_evaluation() -> str:
     """Level 1 of the vanilla-DQN store (``make ablation``), in whichever seed folder it stands."""
-    found = sorted((REPO_ROOT / "results" / "ablation" / "vanilla").rglob("level1/evaluation.json"))
+    found = sorted((REPO_ROOT / "experiments" / "ablation" / "policies").rglob("level1/evaluation.json"))
     assert len(found) == 1, f"expected one vanilla-DQN level-1 evaluation, found {found}"
     return found[0].relative_to(REPO_ROOT).as_posix()
 
 
-EVALUATIONS = [("baseline", lambda: "results/baseline_level0.json"), ("ablation", ablation_evaluation)]
+EVALUATIONS = [
+    ("baseline", lambda: "experiments/curriculum/results/baseline_level0.json"),
+    ("ablation", ablation_evaluation),
+]
 EVALUATIONS += [(f"level{k}", lambda k=k: shipped_evaluation(k)) for k in range(1, 6)]
 
 
@@ -57,7 +60,9 @@ def test_an_evaluation_section_is_its_result_file(name, result_file):
 
 def test_the_matrix_section_is_what_make_evaluate_writes():
     """The whole body, figure links included: ``make evaluate`` renders them relative to the results page."""
-    matrix = json.loads((REPO_ROOT / "results" / "matrix" / "matrix.json").read_text())
+    matrix = json.loads(
+        (REPO_ROOT / "experiments" / "curriculum" / "results" / "matrix" / "matrix.json").read_text()
+    )
     page = section_page("matrix")
     assert page is not None and page.parent == REPO_ROOT / RESULTS_PAGE_DIR, page
     body = section("matrix")
@@ -66,7 +71,9 @@ def test_the_matrix_section_is_what_make_evaluate_writes():
 
 
 def test_matrix_figures_link_relative_to_their_page():
-    matrix = json.loads((REPO_ROOT / "results" / "matrix" / "matrix.json").read_text())
+    matrix = json.loads(
+        (REPO_ROOT / "experiments" / "curriculum" / "results" / "matrix" / "matrix.json").read_text()
+    )
     in_docs, in_root = readme_body(matrix, "make evaluate", "docs"), readme_body(matrix, "make evaluate", ".")
     assert "![evaluation matrix](matrix.png)" in in_docs and "(docs/matrix.png)" not in in_docs
     assert (
@@ -77,7 +84,7 @@ def test_matrix_figures_link_relative_to_their_page():
 
 @pytest.mark.parametrize("level", [1, 3, 5])
 def test_a_headroom_section_is_its_verdicts(level):
-    result_file = f"results/headroom_level{level}.json"
+    result_file = f"experiments/curriculum/results/headroom_level{level}.json"
     result = json.loads((REPO_ROOT / result_file).read_text())
     body = section(f"headroom{level}")
     assert body.startswith(headroom_table(result) + "\n\n") and f"`{result_file}`" in body
@@ -90,9 +97,12 @@ def test_a_headroom_section_is_its_verdicts(level):
 def test_the_claims_section_is_computed_from_the_results():
     matrix_file, store_root, footer, name = claims_sources(None)
     if (
-        REPO_ROOT / "results" / "matrix_seeds" / "matrix_seeds.json"
+        REPO_ROOT / "experiments" / "curriculum" / "results" / "matrix_seeds" / "matrix_seeds.json"
     ).is_file():  # three training seeds are published
-        assert "`results/matrix_seeds/matrix_seeds.json` and `results/seeds/level<k>.json`" in footer
+        assert (
+            "`experiments/curriculum/results/matrix_seeds/matrix_seeds.json` and `experiments/curriculum/results/seeds/level<k>.json`"
+            in footer
+        )
         assert "P(level 3 > level 1)" in section(
             name
         )  # the comparative claims carry their probability of improvement
@@ -103,14 +113,14 @@ def test_the_claims_section_is_computed_from_the_results():
 
 def test_the_policy_traffic_claims_section_is_computed_from_its_matrix():
     ns = argparse.Namespace(
-        matrix="results/matrix_a4750c21/matrix.json", readme_section="claims_policy_traffic"
+        matrix="experiments/policy_traffic/results/matrix/matrix.json", readme_section="claims_policy_traffic"
     )
     matrix_file, store_root, footer, name = claims_sources(ns)
     assert store_root is None and name == "claims_policy_traffic"
     matrix = json.loads((REPO_ROOT / matrix_file).read_text())
     assert matrix["config"]["learned_after_passing"] == "policy"  # the traffic the page says it is
     assert section(name) == claims_section_body(ns)[1].rstrip()
-    assert "![evaluation matrix](../results/matrix_a4750c21/matrix.png)" in section(
+    assert "![evaluation matrix](../experiments/policy_traffic/results/matrix/matrix.png)" in section(
         name
     )  # its figure, from docs/
 
@@ -118,19 +128,19 @@ def test_the_policy_traffic_claims_section_is_computed_from_its_matrix():
 def test_the_claims_of_a_matrix_alone_embed_its_figure_where_it_exists(tmp_path):
     from tests.evaluation.test_claims import matrix_of, paper_like
 
-    folder = tmp_path / "results" / "matrix_sumo_traffic"
+    folder = tmp_path / "experiments" / "sumo_traffic" / "results" / "matrix"
     folder.mkdir(parents=True)
     (folder / "matrix.json").write_text(json.dumps(matrix_of(paper_like, lambda p, e: 0.03)))
     page = tmp_path / "docs" / "traffic.md"
     assert matrix_figure_link(folder / "matrix.json", page, root=tmp_path) is None  # no figure (yet): no link
     (folder / "matrix.png").write_bytes(b"png")
     link = matrix_figure_link(folder / "matrix.json", page, root=tmp_path)
-    assert link == "../results/matrix_sumo_traffic/matrix.png"
+    assert link == "../experiments/sumo_traffic/results/matrix/matrix.png"
     assert (
         matrix_figure_link(folder / "matrix.json", page, root=tmp_path / "docs") is None
     )  # outside the repository
     body = claims_readme_body(folder / "matrix.json", None, "footer", with_matrix=True, figure=link)
-    table, claims = body.split("![evaluation matrix](../results/matrix_sumo_traffic/matrix.png)")
+    table, claims = body.split("![evaluation matrix](../experiments/sumo_traffic/results/matrix/matrix.png)")
     assert table.startswith("| policy \\ env |") and "| the paper (section V) |" in claims
 
 
@@ -138,19 +148,28 @@ def test_level_2_evaluates_the_same_in_both_traffics_as_the_results_page_says():
     """Why level 2 was not retrained with cruise: its shipped evaluation (cruise, the default) and the
     same episodes in policy traffic have the same outcomes."""
     cruise = json.loads((PolicyStore().level_dir(2) / "evaluation.json").read_text())
-    policy = json.loads((REPO_ROOT / "results" / "evaluate_level" / "level2-53fda054.json").read_text())
+    policy = json.loads(
+        (
+            REPO_ROOT / "experiments" / "curriculum" / "results" / "evaluate_level" / "level2-53fda054.json"
+        ).read_text()
+    )
     assert policy["overrides"]["set"] == ["learned_after_passing=policy"] and not cruise["overrides"]["set"]
     assert policy["first_seed"] == cruise["first_seed"] and policy["episodes"] == cruise["episodes"] == 500
     for key in ("success", "collision", "timeout", "mean_reward", "mean_time"):
         assert policy[key] == cruise[key], key
-    assert any("`results/evaluate_level/level2-53fda054.json`" in page.read_text() for page in documents())
+    assert any(
+        "`experiments/curriculum/results/evaluate_level/level2-53fda054.json`" in page.read_text()
+        for page in documents()
+    )
 
 
 def test_the_lateral_resolution_section_is_its_measurement():
-    """docs/traffic.md's table of what SUMO's lateral resolution changes, from results/lateral_resolution.json."""
+    """docs/traffic.md's table of what SUMO's lateral resolution changes, from experiments/sumo_traffic/results/lateral_resolution.json."""
     from levelk_sumo.performance.lateral_resolution import markdown
 
-    result = json.loads((REPO_ROOT / "results" / "lateral_resolution.json").read_text())
+    result = json.loads(
+        (REPO_ROOT / "experiments" / "sumo_traffic" / "results" / "lateral_resolution.json").read_text()
+    )
     assert section("lateral_resolution") == markdown(result).rstrip()
     chosen = [r for r in result["rows"] if r["lateral_resolution"] == result["chosen"]]
     from levelk_sumo.config import EnvConfig
@@ -165,18 +184,22 @@ def test_the_sumo_traffic_sections_are_their_results_once_computed():
     lead has run them (until then the sections name the command)."""
     from levelk_sumo.reporting.tables import traffic_table_body
 
-    matrix_file = REPO_ROOT / "results" / "matrix_sumo_traffic" / "matrix.json"
+    matrix_file = REPO_ROOT / "experiments" / "sumo_traffic" / "results" / "matrix" / "matrix.json"
     if matrix_file.is_file():
         ns = argparse.Namespace(
-            matrix="results/matrix_sumo_traffic/matrix.json", readme_section="claims_sumo_traffic"
+            matrix="experiments/sumo_traffic/results/matrix/matrix.json", readme_section="claims_sumo_traffic"
         )
         name, body = claims_section_body(ns)
         assert section(name) == body.rstrip()
         if (matrix_file.parent / "matrix.png").is_file():  # its figure, linked from docs/traffic.md
-            assert "![evaluation matrix](../results/matrix_sumo_traffic/matrix.png)" in section(name)
+            assert "![evaluation matrix](../experiments/sumo_traffic/results/matrix/matrix.png)" in section(
+                name
+            )
     else:
         assert "traffic=sumo --update-readme" in section("claims_sumo_traffic")
-    table_file = REPO_ROOT / "results" / "traffic_table_level1" / "traffic_table.json"
+    table_file = (
+        REPO_ROOT / "experiments" / "sumo_traffic" / "results" / "traffic_table_level1" / "traffic_table.json"
+    )
     if table_file.is_file():
         table = json.loads(table_file.read_text())
         body = section("traffic_table")

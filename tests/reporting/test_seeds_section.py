@@ -1,4 +1,4 @@
-"""docs/results.md's table over training seeds is what results/seeds/level<k>.json render to."""
+"""docs/results.md's table over training seeds is what experiments/curriculum/results/seeds/level<k>.json render to."""
 
 from levelk_sumo.reporting.documents import read_section
 from levelk_sumo.reporting.tables import seeds_table
@@ -7,7 +7,7 @@ from levelk_sumo.resources import CHECKOUT
 
 def test_the_seeds_section_is_its_result_files_or_not_computed_yet():
     body = read_section("seeds")
-    folder = CHECKOUT / "results" / "seeds"
+    folder = CHECKOUT / "experiments" / "curriculum" / "results" / "seeds"
     if not list(folder.glob("level*.json")):
         assert body.startswith("Not computed yet")
         return
@@ -15,14 +15,14 @@ def test_the_seeds_section_is_its_result_files_or_not_computed_yet():
 
 
 def test_the_matrix_seeds_section_is_its_result_file_or_not_computed_yet():
-    """docs/results.md's across-seed matrix is what results/matrix_seeds/matrix_seeds.json renders to
+    """docs/results.md's across-seed matrix is what experiments/curriculum/results/matrix_seeds/matrix_seeds.json renders to
     (``make evaluate ARGS="--seeds all"``), once that file exists."""
     import json
 
     from levelk_sumo.reporting.tables import seeds_matrix_body
 
     body = read_section("matrix_seeds")
-    source = CHECKOUT / "results" / "matrix_seeds" / "matrix_seeds.json"
+    source = CHECKOUT / "experiments" / "curriculum" / "results" / "matrix_seeds" / "matrix_seeds.json"
     if not source.is_file():
         assert body.startswith("Not computed yet")
         return

@@ -12,7 +12,7 @@ import yaml
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.config import load_config
 from levelk_sumo.errors import ConfigError, PolicyError
-from levelk_sumo.resources import train_configs
+from levelk_sumo.resources import experiment_dir, train_configs
 from levelk_sumo.training.seeds import provide_lower_levels, seed_plan
 from levelk_sumo.training.trainer import TrainConfig, build_model, level_env_config, train_level
 
@@ -29,11 +29,11 @@ def flat(tree, prefix=""):
 @pytest.mark.parametrize("level", MERGING)
 def test_a_masked_config_is_the_shipped_one_plus_the_mask(level):
     shipped = flat(yaml.safe_load((train_configs() / f"level{level}.yaml").read_text()))
-    masked = flat(yaml.safe_load((train_configs() / f"level{level}_masked.yaml").read_text()))
+    masked = flat(yaml.safe_load((experiment_dir("masked") / "train" / f"level{level}.yaml").read_text()))
     assert masked == {**shipped, "agent.safety": "mask"}
     config = load_config(
         TrainConfig,
-        [train_configs() / f"level{level}.yaml", train_configs() / f"level{level}_masked.yaml"],
+        [train_configs() / f"level{level}.yaml", experiment_dir("masked") / "train" / f"level{level}.yaml"],
         {"level": str(level)},
     )
     assert config.agent.safety == "mask" and level_env_config(config).safety.mode == "mask"
@@ -62,7 +62,9 @@ def fake_level(store_dir, level, masked):
 
 def masked_plan(tmp_path, level):
     config = load_config(TrainConfig, None, {"level": str(level), "agent.safety": "mask"})
-    return seed_plan(0, [config], tmp_path / "policies_masked", tmp_path / "runs", skip_trained=False)
+    return seed_plan(
+        0, [config], tmp_path / "experiments/masked/policies", tmp_path / "runs", skip_trained=False
+    )
 
 
 def test_a_masked_level_never_gets_the_shipped_levels_of_its_own_task(tmp_path):
@@ -126,7 +128,9 @@ def test_a_tiny_masked_run_ships_a_masked_policy(tmp_path):
         "level": "1",
     }
     config = load_config(
-        TrainConfig, [train_configs() / "level1.yaml", train_configs() / "level1_masked.yaml"], tiny
+        TrainConfig,
+        [train_configs() / "level1.yaml", experiment_dir("masked") / "train" / "level1.yaml"],
+        tiny,
     )
     out = train_level(config, run_root=tmp_path / "runs", store_root=tmp_path / "store" / "seed0")
     meta = json.loads((out / "metadata.json").read_text())
