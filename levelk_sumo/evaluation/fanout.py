@@ -406,7 +406,7 @@ def make_backend(workers: int | None = None, ray_address: str | None = None):
 # ------------------------------------------------------------------------ running specs
 
 
-def _spec_file(out: Path, spec: EpisodeBatchSpec) -> Path:
+def spec_file(out: Path, spec: EpisodeBatchSpec) -> Path:
     return out / "cells" / f"{spec.name}-{spec.key}.json"
 
 
@@ -416,7 +416,7 @@ def reuse_records(specs: list[EpisodeBatchSpec], source: Path, out: Path) -> lis
     Returns the names of the specs copied."""
     copied = []
     for spec in specs:
-        src, dst = _spec_file(source, spec), _spec_file(out, spec)
+        src, dst = spec_file(source, spec), spec_file(out, spec)
         if src.is_file() and not dst.is_file() and is_current(json.loads(src.read_text())):
             dst.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(src, dst)
@@ -485,7 +485,7 @@ def run_specs(
     """Records of every spec (finished ones read from ``out/cells``), and the names of the specs computed now."""
     records, pending, stale = {}, [], []
     for spec in specs:
-        path = _spec_file(out, spec) if out is not None else None
+        path = spec_file(out, spec) if out is not None else None
         record = json.loads(path.read_text()) if path is not None and path.is_file() else None
         if record is not None and is_current(record):
             records[spec.name] = record
@@ -521,7 +521,7 @@ def run_specs(
             ):  # finished: on disk at once, kept if interrupted later
                 records[name] = batch_record(by_name[name], done[name], worker_time[name])
                 if out is not None:
-                    write_json(_spec_file(out, by_name[name]), records[name], indent=None)
+                    write_json(spec_file(out, by_name[name]), records[name], indent=None)
     finally:
         if bar:
             bar.close()

@@ -35,8 +35,10 @@ from levelk_sumo.evaluation.fanout import (
     LocalBackend,
     build_spec,
     episode_results,
+    is_current,
     reuse_records,
     run_specs,
+    spec_file,
     write_json,
 )
 from levelk_sumo.evaluation.stats import stratified_bootstrap_ci
@@ -335,6 +337,27 @@ def select_cells_over_seeds(
     return common_rows, common_cols
 
 
+def is_current_file(path: Path) -> bool:
+    """Does ``path`` hold a current cell record?"""
+    return path.is_file() and is_current(json.loads(path.read_text()))
+
+
+def read_seed_matrix(folder: Path, specs: list) -> dict[str, Any]:
+    """A seed's complete matrix read back in place: its cells (policy, env, key, background
+    collisions) for ``specs``, and nothing computed this time."""
+    saved = json.loads((folder / "matrix.json").read_text())
+    keys = {spec_file(folder, spec).name for spec in specs}
+    cells = [c for c in saved["cells"] if f"{cell_name(c['policy'], c['env'])}-{c['key']}.json" in keys]
+    return {
+        "cells": cells,
+        "cells_computed": [],
+        "wall_time_s": 0.0,
+        "episodes_run": 0,
+        "worker_time_s": 0.0,
+        "backend": saved.get("backend", "local"),
+    }
+
+
 def run_matrix_over_seeds(
     base: EnvConfig,
     stores: dict[int, PolicyStore],
@@ -355,18 +378,25 @@ def run_matrix_over_seeds(
     per seed, a matrix folder whose cells of the very same specs are copied instead of run again
     (seed 0's shipped ``experiments/curriculum/results/matrix/``)."""
     rows, cols = select_cells_over_seeds(stores, base, rows, cols, say)
+    folders = {s: out / f"seed{s}" for s in stores}  # each seed's matrix
+    per_seed = {}
     for s, source in (reuse or {}).items():
         if s in stores:
             specs = [make_spec(p, e, base, stores[s], episodes, base_seed) for p in rows for e in cols]
-            copied = reuse_records(specs, Path(source), out / f"seed{s}")
+            if all(is_current_file(spec_file(Path(source), spec)) for spec in specs):
+                # the seed's own matrix holds every cell: read in place, not copied (no duplicate files)
+                folders[s], per_seed[s] = Path(source), read_seed_matrix(Path(source), specs)
+                say(f"seed {s}: every cell read from {source}, not run again")
+                continue
+            copied = reuse_records(specs, Path(source), folders[s])
             if copied:
                 say(f"seed {s}: {len(copied)} cell(s) of the same episodes read from {source}, not run again")
-    per_seed = {
-        s: run_matrix(
-            base, store, out / f"seed{s}", rows, cols, episodes, base_seed, make_backend(), progress, say
-        )
-        for s, store in stores.items()
-    }
+    for s, store in stores.items():
+        if s not in per_seed:
+            per_seed[s] = run_matrix(
+                base, store, folders[s], rows, cols, episodes, base_seed, make_backend(), progress, say
+            )
+    per_seed = {s: per_seed[s] for s in stores}
     cells = []
     for p in rows:
         for e in cols:
@@ -374,7 +404,7 @@ def run_matrix_over_seeds(
             for s, m in per_seed.items():
                 cell = next(c for c in m["cells"] if c["policy"] == p and c["env"] == e)
                 record = json.loads(
-                    (out / f"seed{s}" / "cells" / f"{cell_name(p, e)}-{cell['key']}.json").read_text()
+                    (folders[s] / "cells" / f"{cell_name(p, e)}-{cell['key']}.json").read_text()
                 )
                 by_seed[s] = episode_results(record)
                 if "background_collisions" in cell:

@@ -99,11 +99,11 @@ def test_seed_0s_cells_of_the_same_episodes_are_read_from_its_own_matrix(root, t
         say=said.append,
         reuse={0: tmp_path / "own"},
     )
-    assert any("seed 0: 2 cell(s) of the same episodes read from" in line for line in said)
-    seed0 = json.loads((tmp_path / "seeds" / "seed0" / "matrix.json").read_text())
+    assert any("seed 0: every cell read from" in line for line in said)
+    assert not (tmp_path / "seeds" / "seed0").exists()  # read in place: no copy of seed 0's cells
     seed1 = json.loads((tmp_path / "seeds" / "seed1" / "matrix.json").read_text())
-    assert seed0["cells_computed"] == [] and len(seed1["cells_computed"]) == 2  # seed 0 read back, seed 1 run
-    assert [c["success"] for c in seed0["cells"]] == [c["success"] for c in own["cells"]]
+    assert len(seed1["cells_computed"]) == 2  # seed 0 read back, seed 1 run
+    assert matrix["cells_computed"] == [f"seed1/{c}" for c in seed1["cells_computed"]]
     assert {c["policy"]: c["success"]["per_seed"]["0"] for c in matrix["cells"]} == {
         c["policy"]: c["success"]["rate"] for c in own["cells"]
     }
