@@ -49,7 +49,7 @@ def test_the_wheel_holds_the_code_the_scenario_and_the_policies(wheel):
         if p.is_file()
     }
     data |= {
-        f"levelk_sumo/_data/policies/{p.relative_to(REPO / 'policies')}"
+        f"levelk_sumo/_data/policies/{p.relative_to(REPO / 'experiments' / 'curriculum' / 'policies')}"
         for p in (REPO / "experiments" / "curriculum" / "policies").rglob("model.zip")
     }
     data |= {
@@ -126,3 +126,57 @@ def test_the_installed_wheel_runs_from_another_directory(wheel, tmp_path):
     assert not [
         p for p in package.rglob("*") if p.suffix in (".json", ".csv", ".png") and "_data" not in p.parts
     ]
+
+
+def test_the_installed_wheel_passes_a_newcomers_checks(wheel, tmp_path):
+    """From a wheel, outside a checkout: publishing is refused before anything runs and nothing in the
+    package changes; claims and plots name the results they miss instead of printing a partial table."""
+    env_dir = tmp_path / "venv"
+    venv.create(env_dir, system_site_packages=True, with_pip=True)
+    python = env_dir / "bin" / "python"
+    subprocess.run(
+        [str(python), "-m", "pip", "install", "-q", "--no-deps", "--no-index", str(wheel)], check=True
+    )
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+    cli = str(env_dir / "bin" / "levelk-sumo")
+    package = Path(
+        subprocess.run(
+            [str(python), "-c", "import levelk_sumo; print(levelk_sumo.__file__)"],
+            cwd=work,
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout.strip()
+    ).parent
+    before = {
+        p: p.read_bytes()
+        for p in package.rglob("*")
+        if p.is_file() and p.suffix in (".json", ".zip", ".yaml")
+    }
+
+    def run(*args):
+        return subprocess.run([cli, *args], cwd=work, capture_output=True, text=True, timeout=300)
+
+    published = run("evaluate-level", "--level", "1", "--episodes", "1", "--workers", "1", "--update-readme")
+    assert published.returncode == 2 and "run it from a checkout" in published.stderr
+    assert "episodes:" not in published.stdout  # refused before any episode ran
+    claims = run("claims")
+    assert claims.returncode == 2 and "the claims need results that are missing" in claims.stderr
+    assert "matrix.json" in claims.stderr
+    plots = run("plots")
+    assert plots.returncode == 2 and "does not exist" in plots.stderr
+    assert run("evaluate", "--workers", "0").returncode == 2  # --workers 0 is an error, not "all cores"
+    malformed = run("baseline", "--episodes", "1", "--set", "scene.n_cars=[10,10")
+    assert (
+        malformed.returncode == 2
+        and "scene.n_cars" in malformed.stderr
+        and "Traceback" not in malformed.stderr
+    )
+    after = {
+        p: p.read_bytes()
+        for p in package.rglob("*")
+        if p.is_file() and p.suffix in (".json", ".zip", ".yaml")
+    }
+    assert after == before  # nothing written into the installed package
+    assert not (work / "outputs").exists() or not any((work / "outputs").rglob("*.json"))

@@ -26,7 +26,12 @@ from levelk_sumo.cli import (
     safety_command,
     traffic_commands,
 )
-from levelk_sumo.cli.claims_section import claims_sources, refresh_claims_section
+from levelk_sumo.cli.claims_section import (
+    across_seed_results_complete,
+    claims_sources,
+    missing_claim_inputs,
+    refresh_claims_section,
+)
 from levelk_sumo.cli.common import (
     OUTPUTS,
     SHIPPED_RESULTS,
@@ -58,14 +63,19 @@ from levelk_sumo.rules import check_level
 def cmd_claims(ns: argparse.Namespace) -> int:
     """The paper's claims checked against the standard results, or against the matrix of ``--matrix`` alone."""
     matrix_file, store_root, _, _ = claims_sources(ns)
-    if ns.matrix is not None and not matrix_file.is_file():
-        raise ConfigError(f"no matrix at {matrix_file} (python -m levelk_sumo.cli evaluate writes one)")
-    claims = check_claims(*read_claim_results(matrix_file, store_root))
-    if not claims:
-        print(
-            "no results to check the paper's claims against yet (make evaluate-level LEVEL=k, make evaluate)"
+    missing = missing_claim_inputs(matrix_file, store_root)
+    if missing:
+        raise ConfigError(
+            "the claims need results that are missing: "
+            + ", ".join(shown_path(p) for p in missing)
+            + " (the shipped ones are in a checkout's experiments/curriculum/results/; `make evaluate` and "
+            "`make evaluate-level LEVEL=k` compute them)"
         )
-        return 0
+    if ns.matrix is None and not across_seed_results_complete():
+        print(
+            f"judged on training seed 0 alone ({shown_path(matrix_file)}): the estimates over seeds are not all computed"
+        )
+    claims = check_claims(*read_claim_results(matrix_file, store_root))
     print(claims_table(claims))
     if ns.update_readme:
         refresh_claims_section(ns)

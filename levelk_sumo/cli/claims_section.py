@@ -21,6 +21,22 @@ def across_seed_results_complete() -> bool:
     )
 
 
+def missing_claim_inputs(matrix_file: Path, source: Path | None) -> list[Path]:
+    """The files the claims would be judged on that do not exist (a partial table is refused)."""
+    if not Path(matrix_file).is_file():
+        return [Path(matrix_file)]
+    if source is None:
+        return []
+    if Path(matrix_file).name == "matrix_seeds.json":
+        return [p for p in (Path(source) / f"level{k}.json" for k in MERGING_LEVELS) if not p.is_file()]
+    store = PolicyStore(source)
+    return [
+        store.level_dir(k) / "evaluation.json"
+        for k in MERGING_LEVELS
+        if not (store.level_dir(k) / "evaluation.json").is_file()
+    ]
+
+
 def claims_sources(ns: argparse.Namespace | None) -> tuple[Path, Path | None, str, str]:
     """Matrix file, store (None for a matrix of other traffic), README footer and section of ``claims``."""
     if (ns is None or ns.matrix is None) and across_seed_results_complete():

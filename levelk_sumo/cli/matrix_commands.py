@@ -217,11 +217,13 @@ def evaluate_over_seeds(ns, base, standard: bool, tag: str, t0: float) -> int:
 
 def cmd_plots(ns) -> int:
     path = Path(ns.matrix) if ns.matrix else SHIPPED_RESULTS / "matrix" / "matrix.json"
-    if ns.matrix is None and not path.is_file():
-        print(f"no matrix at {path} yet (make evaluate): drawing the training curves only")
-        matrix = None
-    else:
-        matrix = load_matrix(path)
+    if not path.is_file():
+        raise ConfigError(
+            f"plots draws the matrix of {shown_path(path)}, which does not exist: compute it with "
+            "`make evaluate` (the shipped one is in a checkout's experiments/curriculum/results/matrix/), "
+            "or name one with --matrix"
+        )
+    matrix = load_matrix(path)
     folder = Path(ns.figures) if ns.figures else (DOCS if ns.update_readme else OUTPUTS / "figures")
     make_figures(matrix, store_of(ns), folder)
     if ns.ablation:
