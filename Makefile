@@ -42,8 +42,8 @@ smoke: ## a few short episodes with few cars, through the CLI
 bench: ## decisions/s of the env with 50 level-0 cars beside the SUMO limit, and their ratio
 	$(CLI) bench $(ARGS)
 
-baseline: ## level-0 ego against level-0 traffic, 50 cars, EPISODES episodes: the matrix's first row (publishes)
-	$(CLI) baseline --episodes $(EPISODES) --out experiments/curriculum/results/baseline_level0.json --update-readme $(ARGS)
+baseline: ## level-0 ego against level-0 traffic, 50 cars, EPISODES episodes, into outputs/ (ARGS=--update-readme publishes)
+	$(CLI) baseline --episodes $(EPISODES) --out outputs/baseline_level0.json $(ARGS)
 
 train-level: ## train level LEVEL for training seeds SEEDS (resumes); into outputs/policies unless ARGS=--replace
 	$(CLI) train-level --level $(LEVEL) --seeds $(SEEDS) $(ARGS)
