@@ -22,6 +22,7 @@ from levelk_sumo.cli import (
     experiment_command,
     headroom_command,
     matrix_commands,
+    publish_command,
     replay_command,
     safety_command,
     traffic_commands,
@@ -47,14 +48,13 @@ from levelk_sumo.cli.common import (
     unshipped_options,
     wrote,
 )
-from levelk_sumo.cli.publishing import Publishes
+from levelk_sumo.cli.publishing import Publishes, publish
 from levelk_sumo.config import EnvConfig, identity_dict, load_config, parse_overrides, save_config, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError, RecordingError, ScenarioError, SumoNotFoundError
 from levelk_sumo.evaluation.across_seeds import summarise_across_seeds
 from levelk_sumo.evaluation.claims import check_claims, read_claim_results
 from levelk_sumo.evaluation.episodes import evaluation_env_config, format_summary, rule_based_ego, summarise
 from levelk_sumo.evaluation.fanout import build_spec
-from levelk_sumo.reporting.documents import replace_section
 from levelk_sumo.reporting.tables import claims_table, format_across_seeds, outcome_table, seeds_table
 from levelk_sumo.resources import shipped_policies, shown_path, train_configs
 from levelk_sumo.rules import check_level
@@ -107,9 +107,9 @@ def cmd_baseline(ns: argparse.Namespace) -> int:
         body = (
             outcome_table(summary)
             + f"\n\n{n} episodes (seeds {ns.seed}..{ns.seed + n - 1}), {config.scene.n_cars[0]} level-0 cars, rule-based ego; "
-            + f"`make baseline` ({wall:.0f} s wall time with {ns.workers or 'all'} workers).\n"
+            + f"`{command_line(ns)}` ({wall:.0f} s wall time with {ns.workers or 'all'} workers).\n"
         )
-        replace_section("baseline", body)
+        publish(ns, "baseline", body, Path(ns.out) if ns.out else None)
     return 0
 
 
@@ -136,7 +136,7 @@ def cmd_bench(ns: argparse.Namespace) -> int:
     if ns.json:
         print(json.dumps(result))
     if ns.update_readme:
-        replace_section("bench", f"```\n$ make bench\n{text}\n```")
+        publish(ns, "bench", f"```\n$ make bench\n{text}\n```")
     return 0
 
 
@@ -260,7 +260,7 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     if ns.seeds is None:
         evaluate_one_seed(ns, level, store_of(ns))
         return 0
-    publish = ns.update_readme and not ns.out
+    publishing_seeds = ns.update_readme and not ns.out
     seeds = parse_seeds(ns.seeds, ns.store, level)
     require_seeds(ns.store, seeds, level)
     stores = {s: seed_store(ns.store, s) for s in seeds}
@@ -290,8 +290,8 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     out.write_text(json.dumps(across, indent=2))
     print(f"wrote {out}")
     wrote(ns, out)
-    if publish:
-        replace_section("seeds", seeds_table(SHIPPED_RESULTS / "seeds"))
+    if publishing_seeds:
+        publish(ns, "seeds", seeds_table(SHIPPED_RESULTS / "seeds"), out)
         refresh_claims_section()  # the claims turn to the across-seed estimates once all their files are published
     return 0
 
@@ -340,7 +340,7 @@ def evaluate_one_seed(ns: argparse.Namespace, level: int, store: PolicyStore) ->
             f"(git {meta['git_revision'][:10]}).\n"
         )
         section = ns.readme_section or f"level{level}"
-        replace_section(section, body)
+        publish(ns, section, body, out)
         if own_shipped:  # a shipped level's own evaluation changed
             refresh_claims_section()
     return results
@@ -494,6 +494,7 @@ def build_parser() -> argparse.ArgumentParser:
     safety_command.add_command(sub)
     contact_causes_command.add_command(sub)
     experiment_command.add_command(sub)
+    publish_command.add_command(sub)
     p = sub.add_parser(
         "replay",
         help="a recorded episode in sumo-gui, or continued from a saved moment",

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.cli.common import SHIPPED_RESULTS
-from levelk_sumo.reporting.documents import replace_section, section_page
+from levelk_sumo.reporting.documents import section_page
 from levelk_sumo.reporting.tables import claims_readme_body
 from levelk_sumo.resources import CHECKOUT, shown_path
 from levelk_sumo.rules import MERGING_LEVELS
@@ -95,4 +95,6 @@ def claims_section_body(ns: argparse.Namespace | None = None) -> tuple[str, str]
 
 def refresh_claims_section(ns: argparse.Namespace | None = None) -> None:
     """Rewrite the table of the paper's claims from the results it names (levelk_sumo.evaluation.claims)."""
-    replace_section(*claims_section_body(ns))
+    from levelk_sumo.cli.publishing import publish  # publishing imports the commands' common helpers
+
+    publish(ns, *claims_section_body(ns))

@@ -9,10 +9,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from levelk_sumo.cli.common import command_line, published
-from levelk_sumo.cli.publishing import Publishes
+from levelk_sumo.cli.common import command_line
+from levelk_sumo.cli.publishing import Publishes, publish
 from levelk_sumo.evaluation.contact_causes import read_contact_causes
-from levelk_sumo.reporting.documents import replace_section
 from levelk_sumo.reporting.tables import contact_causes_table
 from levelk_sumo.resources import shown_path
 
@@ -21,8 +20,9 @@ def cmd_contact_causes(ns) -> int:
     report = read_contact_causes(ns.source)
     print(contact_causes_table(report))
     if ns.update_readme:
-        replace_section(ns.readme_section, contact_causes_section(report, command_line(ns)))
-        published(ns, ns.readme_section, Path(report["source"]))
+        publish(
+            ns, ns.readme_section, contact_causes_section(report, command_line(ns)), Path(report["source"])
+        )
     return 0
 
 

@@ -10,16 +10,14 @@ from levelk_sumo.cli.common import (
     add_level_args,
     command_line,
     env_config_from_args,
-    published,
     results_dir,
     store_of,
     unshipped_options,
     wrote,
 )
-from levelk_sumo.cli.publishing import Publishes
+from levelk_sumo.cli.publishing import Publishes, publish
 from levelk_sumo.evaluation.episodes import evaluation_env_config
 from levelk_sumo.evaluation.headroom import headroom
-from levelk_sumo.reporting.documents import replace_section
 from levelk_sumo.reporting.tables import headroom_table
 from levelk_sumo.resources import shown_path
 from levelk_sumo.rules import EVALUATION_SEED, check_level, task_of_level
@@ -73,8 +71,7 @@ def cmd_headroom(ns) -> int:
             f"rollouts per failure; `{command_line(ns)}` (each seed's verdict: `{shown}`).  No rollout avoided the failures of "
             f"{100 * result['unavoidable_rate']:.1f} % of the episodes (95 % CI {100 * lo:.1f}-{100 * hi:.1f} %).\n"
         )
-        replace_section(section, body)
-        published(ns, section, Path(out))
+        publish(ns, section, body, Path(out))
     return 0
 
 

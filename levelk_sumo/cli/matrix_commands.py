@@ -25,6 +25,7 @@ from levelk_sumo.cli.common import (
     store_of,
     wrote,
 )
+from levelk_sumo.cli.publishing import Publishes, publish
 from levelk_sumo.config import identity_dict, to_dict
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.fanout import LocalBackend, make_backend
@@ -40,7 +41,6 @@ from levelk_sumo.evaluation.matrix import (
     standard_config,
     write_matrix,
 )
-from levelk_sumo.reporting.documents import replace_section
 from levelk_sumo.reporting.figures import (
     load_matrix,
     make_figures,
@@ -157,7 +157,7 @@ def cmd_evaluate(ns) -> int:
             )
         elif not standard or policy_store is not None:
             print("docs not updated: only the standard 50-car matrix of the shipped store goes there")
-        elif replace_section("matrix", readme_body(matrix, command_line(ns))):
+        elif publish(ns, "matrix", readme_body(matrix, command_line(ns)), out):
             refresh_claims_section()
     print(
         f"total wall time: {time.perf_counter() - t0:.1f} s ({matrix['backend']}, {matrix['episodes_run']} episodes run)"
@@ -209,7 +209,7 @@ def evaluate_over_seeds(ns, base, standard: bool, tag: str, t0: float) -> int:
         if not standard:
             print("docs not updated: only the standard 50-car matrix goes there")
         else:
-            replace_section("matrix_seeds", seeds_matrix_body(matrix, 'make evaluate ARGS="--seeds all"'))
+            publish(ns, "matrix_seeds", seeds_matrix_body(matrix, command_line(ns)), out)
             refresh_claims_section()
     print(f"total wall time: {time.perf_counter() - t0:.1f} s")
     return 0
@@ -299,7 +299,10 @@ def add_commands(sub) -> None:
         "experiments/curriculum/results/matrix/, docs/matrix.png, docs/training_curves.png and the matrix and claims sections",
     )
     p.add_argument("--no-plots", action="store_true")
-    p.set_defaults(func=cmd_evaluate)
+    p.set_defaults(
+        func=cmd_evaluate,
+        publishes=Publishes(section=lambda ns: "matrix_seeds" if ns.seeds is not None else "matrix"),
+    )
 
     p = sub.add_parser("plots", help="redraw docs/matrix.png and docs/training_curves.png from saved results")
     p.add_argument(

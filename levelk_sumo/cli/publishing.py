@@ -11,9 +11,11 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
+from levelk_sumo.cli.common import published
 from levelk_sumo.errors import ConfigError
-from levelk_sumo.reporting.documents import section_page
+from levelk_sumo.reporting.documents import replace_section, section_page
 from levelk_sumo.resources import in_checkout
 
 
@@ -68,3 +70,15 @@ def check_publishing(ns: argparse.Namespace) -> None:
         )
     if section_page(section) is None:
         raise ConfigError(f"no page of README.md, docs/ or experiments/ holds a section {section!r} to fill")
+
+
+def publish(
+    ns: argparse.Namespace | None, section: str, body: str, source: Path | None = None
+) -> Path | None:
+    """The one writer of a docs section: ``body`` into ``section`` (on whichever page holds it); for a
+    result ``source`` inside an experiment, this run's command is recorded there as the section's
+    publisher.  The page written, or None if no page holds the section."""
+    page = replace_section(section, body)
+    if ns is not None and source is not None:
+        published(ns, section, Path(source))
+    return page

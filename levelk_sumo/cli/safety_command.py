@@ -14,17 +14,15 @@ from levelk_sumo.cli.common import (
     command_line,
     env_config_from_args,
     positive_int,
-    published,
     results_dir,
     store_of,
     wrote,
 )
-from levelk_sumo.cli.publishing import Publishes
+from levelk_sumo.cli.publishing import Publishes, publish
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.fanout import make_backend
 from levelk_sumo.evaluation.matrix import parse_levels
 from levelk_sumo.evaluation.safety import compare, fill_unavoidable, read_matrix, run_own_population
-from levelk_sumo.reporting.documents import replace_section
 from levelk_sumo.reporting.tables import collision_causes_table, own_population_table, safety_tables
 from levelk_sumo.resources import CHECKOUT, relative_to_checkout, shown_path
 from levelk_sumo.rules import EVALUATION_SEED, MERGING_LEVELS
@@ -56,8 +54,7 @@ def cmd_safety_table(ns) -> int:
     print(f"wrote {out}")
     wrote(ns, out)
     if ns.update_readme:
-        replace_section(ns.readme_section, safety_section(comparison, out))
-        published(ns, ns.readme_section, out)
+        publish(ns, ns.readme_section, safety_section(comparison, out), out)
     return 0
 
 
@@ -124,8 +121,7 @@ def cmd_safety_own(ns) -> int:
     print(f"wrote {out / 'own_population.json'}")
     wrote(ns, out)
     if ns.update_readme:
-        replace_section(section, own_population_section(comparison, out / "own_population.json"))
-        published(ns, section, out / "own_population.json")
+        publish(ns, section, own_population_section(comparison, out / "own_population.json"), out)
     return 0
 
 
@@ -202,8 +198,7 @@ def cmd_safety_causes(ns) -> int:
     print(f"wrote {out}")
     wrote(ns, out)
     if ns.update_readme:
-        replace_section(ns.readme_section, causes_section(report, out))
-        published(ns, ns.readme_section, out)
+        publish(ns, ns.readme_section, causes_section(report, out), out)
     return 0
 
 

@@ -13,15 +13,13 @@ from levelk_sumo.cli.common import (
     add_publish_arg,
     command_line,
     env_config_from_args,
-    published,
     results_dir,
     wrote,
 )
-from levelk_sumo.cli.publishing import Publishes
+from levelk_sumo.cli.publishing import Publishes, publish
 from levelk_sumo.config import EnvConfig, parse_overrides
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.fanout import make_backend
-from levelk_sumo.reporting.documents import replace_section
 from levelk_sumo.reporting.tables import traffic_table, traffic_table_body
 from levelk_sumo.resources import experiment_dir, shown_path
 from levelk_sumo.rules import EVALUATION_SEED, check_level
@@ -61,11 +59,8 @@ def cmd_traffic_table(ns) -> int:
     print(f"wrote {out / 'traffic_table.json'}; {len(table['cells_computed'])} cell(s) computed")
     wrote(ns, out)
     if ns.update_readme:
-        replace_section(
-            "traffic_table",
-            traffic_table_body(table, command_line(ns), shown_path(out / "traffic_table.json")),
-        )
-        published(ns, "traffic_table", out / "traffic_table.json")
+        body = traffic_table_body(table, command_line(ns), shown_path(out / "traffic_table.json"))
+        publish(ns, "traffic_table", body, out)
     return 0
 
 
@@ -82,8 +77,7 @@ def cmd_lateral_resolution(ns) -> int:
         print(f"wrote {out}")
         wrote(ns, out)
     if ns.update_readme:
-        replace_section("lateral_resolution", markdown(result))
-        published(ns, "lateral_resolution", outs[-1])
+        publish(ns, "lateral_resolution", markdown(result), outs[-1])
     return 0
 
 

@@ -127,7 +127,7 @@ def test_claims_of_another_matrix_are_the_matrix_claims_alone(tmp_path, capsys):
     from tests.evaluation.test_claims import matrix_of, paper_like
 
     assert main(["claims", "--matrix", str(tmp_path / "nope.json")]) == 2
-    assert f"no matrix at {tmp_path / 'nope.json'}" in capsys.readouterr().err
+    assert f"the claims need results that are missing: {tmp_path / 'nope.json'}" in capsys.readouterr().err
     (tmp_path / "matrix.json").write_text(json.dumps(matrix_of(paper_like, lambda p, e: 0.03)))
     assert main(["claims", "--matrix", str(tmp_path / "matrix.json")]) == 0
     table = capsys.readouterr().out

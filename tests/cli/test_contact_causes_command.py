@@ -138,7 +138,7 @@ def test_publishing_needs_a_named_section_that_a_page_holds(tmp_path, monkeypatc
     from levelk_sumo.cli import publishing
 
     monkeypatch.setattr(publishing, "section_page", lambda name: tmp_path / "page.md")
-    monkeypatch.setattr(command, "replace_section", lambda name, body: written.setdefault(name, body))
+    monkeypatch.setattr(publishing, "replace_section", lambda name, body: written.setdefault(name, body))
     assert main(["contact-causes", str(folder), "--update-readme", "--readme-section", "contacts"]) == 0
     assert list(written) == ["contacts"] and written["contacts"].startswith("| policy level | env level |")
     assert (

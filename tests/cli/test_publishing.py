@@ -80,7 +80,7 @@ def test_a_named_section_gets_the_other_evaluation_and_its_command(tmp_path, mon
     written = {}
     monkeypatch.setattr(app, "build_spec", lambda *a, **k: None)
     monkeypatch.setattr(app, "run_batch", lambda ns, spec, description: (episodes(), 1.0))
-    monkeypatch.setattr(app, "replace_section", lambda name, body: written.setdefault(name, body))
+    monkeypatch.setattr(publishing, "replace_section", lambda name, body: written.setdefault(name, body))
     monkeypatch.setattr(
         app, "refresh_claims_section", lambda *a: pytest.fail("the shipped claims were rewritten")
     )
@@ -119,7 +119,7 @@ def test_an_evaluation_over_seeds_rewrites_the_seeds_and_the_claims_sections(tmp
     monkeypatch.setattr(common, "SHIPPED_RESULTS", tmp_path / "results")
     monkeypatch.setattr(app, "evaluate_one_seed", lambda ns, level, store: episodes())
     rewritten = []
-    monkeypatch.setattr(app, "replace_section", lambda name, body: rewritten.append(name))
+    monkeypatch.setattr(publishing, "replace_section", lambda name, body: rewritten.append(name))
     monkeypatch.setattr(app, "refresh_claims_section", lambda *a: rewritten.append("claims"))
     assert (
         main(["evaluate-level", "--level", "1", "--seeds", "0,1", "--episodes", "4", "--update-readme"]) == 0
@@ -186,9 +186,7 @@ def test_a_named_headroom_section_gets_its_own_file_and_its_whole_command(tmp_pa
     monkeypatch.setattr(headroom_command, "store_of", lambda ns: FakeStore())
     monkeypatch.setattr("levelk_sumo.envs.merge_env.LevelKMergeEnv", FakeEnv)  # imported by the command
     monkeypatch.setattr(headroom_command, "load_background_policies", lambda config, root: {})
-    monkeypatch.setattr(
-        headroom_command, "replace_section", lambda name, body: written.setdefault(name, body)
-    )
+    monkeypatch.setattr(publishing, "replace_section", lambda name, body: written.setdefault(name, body))
     assert (
         main(
             [

@@ -1,0 +1,55 @@
+"""``publish``: a docs section written again from a committed result and its recorded command."""
+
+import shlex
+
+import pytest
+
+from levelk_sumo.cli import main
+from levelk_sumo.cli.app import build_parser
+from levelk_sumo.cli.publish_command import RENDERERS, parser_of, resolve
+from levelk_sumo.experiments import experiment_names, read_commands
+from levelk_sumo.reporting.documents import read_section
+from levelk_sumo.resources import CHECKOUT, experiment_dir
+
+
+def recorded_publishable():
+    for name in experiment_names():
+        for output, command in read_commands(experiment_dir(name))["outputs"].items():
+            if shlex.split(command)[3] in RENDERERS:
+                yield name, output
+
+
+@pytest.mark.parametrize(("experiment", "output"), list(recorded_publishable()))
+def test_every_published_section_is_its_result_and_recorded_command(experiment, output):
+    """Publishing again from the committed result and its recorded command changes nothing."""
+    target = output if output.startswith("section:") else str(experiment_dir(experiment) / output)
+    result, command, section = resolve(target, parser_of(build_parser()._subparsers._group_actions[0]))
+    subcommand = shlex.split(command)[3]
+    body = RENDERERS[subcommand](result if result.is_absolute() else CHECKOUT / result, command)
+    assert read_section(section) is not None, section
+    assert read_section(section).rstrip() == body.rstrip()
+
+
+def test_publish_writes_the_section_and_names_bad_targets(monkeypatch, capsys):
+    import levelk_sumo.cli.publish_command as command
+
+    written = {}
+
+    def publish(ns, section, body):
+        assert ns is None  # publishing again records nothing: the section keeps its recorded producer
+        return written.setdefault(section, body)
+
+    monkeypatch.setattr(command, "publish", publish)
+    assert main(["publish", "experiments/masked/results/safety/safety_causes_idm.json"]) == 0
+    assert list(written) == ["safety_causes_idm"] and written["safety_causes_idm"].startswith("|")
+    assert "published safety_causes_idm" in capsys.readouterr().out
+    assert main(["publish", "outputs/x.json"]) == 2
+    assert "is not inside an experiment" in capsys.readouterr().err
+    assert main(["publish", "experiments/masked/results/nothing.json"]) == 2
+    assert "records no command for results/nothing.json" in capsys.readouterr().err
+    assert main(["publish", "no_such_section"]) == 2
+    assert "no experiment records a command for the docs section 'no_such_section'" in capsys.readouterr().err
+    assert (
+        main(["publish", "experiments/curriculum/results/matrix"]) == 2
+    )  # the matrix: its own command writes it
+    assert "run that command" in capsys.readouterr().err
