@@ -1,5 +1,5 @@
-"""The pages (README.md, docs/*.md, CHANGELOG.md) hold together: the README stays a short product
-page, every relative link resolves, each generated section stands in the page the others link to,
+"""The pages (README.md, docs/*.md, the experiments' READMEs, CHANGELOG.md) hold together: the README
+and docs/safety.md stay short, every relative link resolves, each generated section stands in the page the others link to,
 and no measurement is typed by hand outside a generated section."""
 
 from __future__ import annotations
@@ -13,7 +13,9 @@ from levelk_sumo.reporting.documents import documents, section_names
 from levelk_sumo.resources import CHECKOUT as ROOT
 
 README = ROOT / "README.md"
-README_LIMIT = 12288  # bytes: a product page; depth goes to docs/
+README_LIMIT = 12_000  # bytes: a product page; depth goes to docs/
+SAFETY = ROOT / "docs" / "safety.md"
+SAFETY_LIMIT = 15_000  # bytes: the design and the main tables; the variants live in their experiments' pages
 
 # Where each generated section stands (the commands find it by name in whichever page holds it;
 # the pages link to it there).
@@ -37,7 +39,17 @@ SECTION_PAGES = {
     ],
     "docs/performance.md": ["bench"],
     "docs/traffic.md": ["lateral_resolution", "claims_sumo_traffic", "traffic_table"],
-    "docs/safety.md": ["safety", "safety_own", "safety_dense"],
+    "docs/safety.md": ["safety", "safety_own", "safety_causes"],
+    "docs/safety_dense.md": ["safety_dense"],
+    "experiments/masked/README.md": ["safety_causes_idm", "safety_causes_h4", "safety_causes_keep_plan"],
+    "experiments/masked_h4/README.md": [
+        "safety_own_h4",
+        "safety_causes_trained_h4",
+        "safety_causes_trained_h4_idm",
+        "safety_own_h4_idm",
+        "safety_causes_trained_h4_idm_any",
+        "safety_own_h4_idm_any",
+    ],
 }
 
 # Files a project command produces that a page may link to before the command has run.
@@ -59,7 +71,9 @@ GENERATED = re.compile(r"<!-- ([\w.-]+):start -->\n.*?<!-- \1:end -->", re.S)
 
 
 def pages() -> list[Path]:
-    return documents() + [p for p in [ROOT / "CHANGELOG.md"] if p.is_file()]
+    return documents() + [
+        p for p in [ROOT / "experiments" / "README.md", ROOT / "CHANGELOG.md"] if p.is_file()
+    ]
 
 
 def prose(text: str) -> str:
@@ -84,6 +98,19 @@ def relative_links(page: Path) -> list[str]:
 def test_the_readme_is_a_short_product_page():
     size = len(README.read_bytes())
     assert size <= README_LIMIT, f"README.md is {size} bytes, over {README_LIMIT}: move depth into docs/"
+
+
+def test_the_safety_page_holds_the_design_and_the_main_tables_only():
+    size = len(SAFETY.read_bytes())
+    assert size <= SAFETY_LIMIT, (
+        f"docs/safety.md is {size} bytes, over {SAFETY_LIMIT}: move variants into experiments/<name>/README.md"
+    )
+
+
+def test_the_experiments_index_lists_every_experiment():
+    index = (ROOT / "experiments" / "README.md").read_text()
+    folders = sorted(p.name for p in (ROOT / "experiments").iterdir() if (p / "commands.yaml").is_file())
+    assert folders and [name for name in folders if f"[{name}]({name}/" not in index] == []
 
 
 @pytest.mark.parametrize("page", pages(), ids=lambda p: p.relative_to(ROOT).as_posix())
