@@ -16,6 +16,7 @@ from pathlib import Path
 from levelk_sumo.cli.publishing import Publishes, publish, publishing_section
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.experiments import CLI, experiment_names, read_commands
+from levelk_sumo.reporting.documents import section_page
 from levelk_sumo.resources import CHECKOUT, experiment_dir, experiment_of, shown_path
 
 
@@ -26,25 +27,25 @@ def _record(path: Path, name: str | None = None) -> dict:
     return json.loads(path.read_text())
 
 
-def _safety_table(result: Path, command: str) -> str:
+def _safety_table(result: Path, command: str, section: str) -> str:
     from levelk_sumo.cli.safety_command import safety_section
 
-    return safety_section(_record(result), result)
+    return safety_section(_record(result), result, section_page(section))
 
 
-def _safety_own(result: Path, command: str) -> str:
+def _safety_own(result: Path, command: str, section: str) -> str:
     from levelk_sumo.cli.safety_command import own_population_section
 
     return own_population_section(_record(result, "own_population.json"), result / "own_population.json")
 
 
-def _safety_causes(result: Path, command: str) -> str:
+def _safety_causes(result: Path, command: str, section: str) -> str:
     from levelk_sumo.cli.safety_command import causes_section
 
     return causes_section(_record(result), result)
 
 
-def _traffic_table(result: Path, command: str) -> str:
+def _traffic_table(result: Path, command: str, section: str) -> str:
     from levelk_sumo.reporting.tables import traffic_table_body
 
     return traffic_table_body(
@@ -52,20 +53,20 @@ def _traffic_table(result: Path, command: str) -> str:
     )
 
 
-def _contact_causes(result: Path, command: str) -> str:
+def _contact_causes(result: Path, command: str, section: str) -> str:
     from levelk_sumo.cli.contact_causes_command import contact_causes_section
     from levelk_sumo.evaluation.contact_causes import read_contact_causes
 
     return contact_causes_section(read_contact_causes(str(result)), command)
 
 
-def _lateral_resolution(result: Path, command: str) -> str:
+def _lateral_resolution(result: Path, command: str, section: str) -> str:
     from levelk_sumo.performance.lateral_resolution import markdown
 
     return markdown(_record(result))
 
 
-#: the recorded command's subcommand -> the body of its section, from its result and the command
+#: the recorded command's subcommand -> the body of its section, from its result, the command and the section
 RENDERERS = {
     "safety-table": _safety_table,
     "safety-own": _safety_own,
@@ -88,6 +89,10 @@ def resolve(target: str, parse, root: Path = CHECKOUT) -> tuple[Path, str, str]:
                 results = [o for o, c in outputs.items() if c == command and not o.startswith("section:")]
                 result = experiment / results[0] if results else _source_of(parse(command))
                 return result, command, name
+        for experiment in (experiment_dir(e, root) for e in experiment_names(root)):
+            for output, command in read_commands(experiment)["outputs"].items():
+                if not output.startswith("section:") and _fills(command, parse) == name:
+                    return experiment / output, command, name
         raise ConfigError(f"no experiment records a command for the docs section {name!r}")
     result = Path(target)
     experiment = experiment_of(result, root)
@@ -114,6 +119,16 @@ def parser_of(subparsers) -> callable:
     return parse
 
 
+def _fills(command: str, parse) -> str | None:
+    """The docs section a recorded command fills with --update-readme, if any."""
+    if "--update-readme" not in shlex.split(command):
+        return None
+    try:
+        return publishing_section(parse(command))
+    except (ConfigError, SystemExit):
+        return None
+
+
 def _source_of(ns: argparse.Namespace) -> Path:
     source = getattr(ns, "source", None)
     if source is None:
@@ -137,7 +152,7 @@ def cmd_publish(ns) -> int:
             f"publish renders the sections of {', '.join(sorted(RENDERERS))}; {section!r} comes from "
             f"`{command}`: run that command (make experiment NAME=... --only ...) to write it"
         )
-    body = render(result if result.is_absolute() else CHECKOUT / result, command)
+    body = render(result if result.is_absolute() else CHECKOUT / result, command, section)
     if publish(None, section, body) is None:  # the section keeps its recorded producer
         raise ConfigError(f"no page holds a section {section!r} to fill")
     print(f"published {section} from {shown_path(result)} (`{command}`)")

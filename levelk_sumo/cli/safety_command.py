@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 from levelk_sumo.agents.store import seed_store, trained_masked
@@ -23,6 +24,7 @@ from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.fanout import make_backend
 from levelk_sumo.evaluation.matrix import parse_levels
 from levelk_sumo.evaluation.safety import compare, fill_unavoidable, read_matrix, run_own_population
+from levelk_sumo.reporting.documents import section_page
 from levelk_sumo.reporting.tables import collision_causes_table, own_population_table, safety_tables
 from levelk_sumo.resources import CHECKOUT, relative_to_checkout, shown_path
 from levelk_sumo.rules import EVALUATION_SEED, MERGING_LEVELS
@@ -54,7 +56,7 @@ def cmd_safety_table(ns) -> int:
     print(f"wrote {out}")
     wrote(ns, out)
     if ns.update_readme:
-        publish(ns, ns.readme_section, safety_section(comparison, out), out)
+        publish(ns, ns.readme_section, safety_section(comparison, out, section_page(ns.readme_section)), out)
     return 0
 
 
@@ -67,20 +69,23 @@ def default_comparison_name(section: str) -> str:
     )
 
 
-def safety_section(comparison: dict, source: Path) -> str:
-    """The docs/safety.md section: the tables and where they come from, with the command that made it."""
+def safety_section(comparison: dict, source: Path, page: Path | None = None) -> str:
+    """A comparison's docs section: the tables and where they come from, with the command that made
+    it, and its heat maps linked from ``page`` (the page holding the section; default docs/)."""
     command = comparison.get("command", "python -m levelk_sumo.cli safety-table")
     return (
         safety_tables(comparison)
         + f"\n\n{comparison['episodes']} episodes per cell and variant (the matrix's seeds, "
         f"base {comparison['base_seed']}); unmasked: `{comparison['unmasked']}`, masked: "
         f"`{comparison['masked']}`; computed into `{shown_path(source)}` by `{command}`.\n"
-        + matrix_figures(comparison)
+        + matrix_figures(comparison, page)
     )
 
 
-def matrix_figures(comparison: dict) -> str:
-    """Image links (from docs/) to the heat maps ``evaluate --out`` drew beside the two matrices, where they exist."""
+def matrix_figures(comparison: dict, page: Path | None = None) -> str:
+    """Image links from ``page`` (default: a page of docs/) to the heat maps ``evaluate --out`` drew
+    beside the two matrices, where they exist."""
+    page_dir = (page or CHECKOUT / "docs" / "safety.md").parent
     links = []
     for variant in ("unmasked", "masked"):
         folder = Path(
@@ -88,9 +93,9 @@ def matrix_figures(comparison: dict) -> str:
         )  # as the comparison names it: relative to the checkout when inside it
         figure = (folder if folder.is_absolute() else CHECKOUT / folder) / "matrix.png"
         # outside the checkout being published: no link the docs could follow
-        relative = relative_to_checkout(figure, CHECKOUT) if figure.is_file() else None
-        if relative is not None:
-            links.append(f"![the {variant} levels' matrix](../{relative})")
+        if figure.is_file() and relative_to_checkout(figure, CHECKOUT) is not None:
+            link = Path(os.path.relpath(figure.resolve(), page_dir.resolve())).as_posix()
+            links.append(f"![the {variant} levels' matrix]({link})")
     return ("\n" + "\n".join(links) + "\n") if links else ""
 
 

@@ -25,7 +25,7 @@ def test_every_published_section_is_its_result_and_recorded_command(experiment, 
     target = output if output.startswith("section:") else str(experiment_dir(experiment) / output)
     result, command, section = resolve(target, parser_of(build_parser()._subparsers._group_actions[0]))
     subcommand = shlex.split(command)[3]
-    body = RENDERERS[subcommand](result if result.is_absolute() else CHECKOUT / result, command)
+    body = RENDERERS[subcommand](result if result.is_absolute() else CHECKOUT / result, command, section)
     assert read_section(section) is not None, section
     assert read_section(section).rstrip() == body.rstrip()
 

@@ -40,8 +40,12 @@ SECTION_PAGES = {
     "docs/performance.md": ["bench"],
     "docs/traffic.md": ["lateral_resolution", "claims_sumo_traffic", "traffic_table"],
     "docs/safety.md": ["safety", "safety_own", "safety_causes"],
-    "docs/safety_dense.md": ["safety_dense"],
-    "experiments/masked/README.md": ["safety_causes_idm", "safety_causes_h4", "safety_causes_keep_plan"],
+    "experiments/masked/README.md": [
+        "safety_causes_idm",
+        "safety_causes_h4",
+        "safety_causes_keep_plan",
+        "safety_dense",
+    ],
     "experiments/masked_h4/README.md": [
         "safety_own_h4",
         "safety_causes_trained_h4",

@@ -216,13 +216,15 @@ def test_a_safety_section_is_its_comparison_file_or_not_computed_yet(name):
     from pathlib import Path
 
     from levelk_sumo.cli.safety_command import safety_section
+    from levelk_sumo.reporting.documents import section_page
 
     body = section(name)
     if body.startswith("Not computed yet"):
         return
     source = re.search(r"computed into `([^`]+)`", body).group(1)
     comparison = json.loads((REPO_ROOT / source).read_text())
-    assert body == safety_section(comparison, REPO_ROOT / Path(source)).rstrip()
+    page = section_page(name)
+    assert body == safety_section(comparison, REPO_ROOT / Path(source), page).rstrip()
 
 
 def test_the_own_population_section_is_its_comparison_file_or_not_computed_yet():
