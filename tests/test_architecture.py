@@ -15,7 +15,9 @@ PACKAGE = Path(__file__).resolve().parents[1] / "levelk_sumo"
 LAYERS = [
     {
         "levelk_sumo.errors",
+        "levelk_sumo.schema",
         "levelk_sumo.config",
+        "levelk_sumo.training_config",
         "levelk_sumo.resources",
         "levelk_sumo.rules",
         "levelk_sumo.experiments",

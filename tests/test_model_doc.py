@@ -68,7 +68,7 @@ def env_config():
 
 
 def train_config():
-    return _find("TrainConfig", "levelk_sumo.training", "levelk_sumo.training.trainer")()
+    return _find("TrainConfig", "levelk_sumo.training_config", "levelk_sumo.training.trainer")()
 
 
 def curriculum_population(level: int):

@@ -155,7 +155,7 @@ def _train_plans(ns: argparse.Namespace, levels: list[int], skip_trained: bool):
     """One plan per training seed of ``--seeds``, into the store root the options name: ``--store``,
     the shipped ``policies/`` with ``--replace``, else ``outputs/policies`` (never the shipped one)."""
     from levelk_sumo.training.seeds import provide_lower_levels, seed_plan
-    from levelk_sumo.training.trainer import TrainConfig
+    from levelk_sumo.training_config import TrainConfig
 
     shipped = PolicyStore().root.parent
     root = Path(ns.store) if ns.store else shipped if ns.replace else OUTPUTS / "policies"
@@ -186,7 +186,7 @@ def _train_plans(ns: argparse.Namespace, levels: list[int], skip_trained: bool):
 
 def cmd_train_level(ns: argparse.Namespace) -> int:
     from levelk_sumo.training.seeds import run_seeds  # torch: only when training
-    from levelk_sumo.training.trainer import TrainConfig
+    from levelk_sumo.training_config import TrainConfig
 
     level = load_config(
         TrainConfig, ns.config, {"level": str(ns.level)} if ns.level is not None else {}

@@ -145,8 +145,8 @@ def level5_policies(level5: EnvConfig, store_root: str | Path | None) -> tuple[d
     """The frozen policies the level-5 environment draws: the store's shipped ones, and untrained
     networks of the same shape for levels it does not hold.  Returns them and the shipped levels."""
     from levelk_sumo.agents.store import PolicyStore
+    from levelk_sumo.performance.training_bench import stand_in_policies
     from levelk_sumo.rules import task_of_level
-    from levelk_sumo.training.trainer import stand_in_policies
 
     policies = stand_in_policies(level5)
     store = PolicyStore(store_root) if store_root is not None else None
@@ -173,8 +173,8 @@ def run_bench(
     import torch
 
     from levelk_sumo.performance.sumo_limit import measure_sumo_limit
+    from levelk_sumo.performance.training_bench import measure_training_throughput
     from levelk_sumo.rules import curriculum_population
-    from levelk_sumo.training.trainer import measure_training_throughput
 
     torch.set_num_threads(1)  # one env per process, as in training and evaluation workers
     level5 = dataclasses.replace(config, population=curriculum_population(6))
@@ -227,7 +227,7 @@ def training_budget(result: dict[str, Any], level: int = 1) -> dict[str, dict[st
     episode takes as many decisions as the bench's episodes did on average."""
     from levelk_sumo.config import load_config
     from levelk_sumo.resources import train_configs
-    from levelk_sumo.training.trainer import TrainConfig
+    from levelk_sumo.training_config import TrainConfig
 
     config = load_config(TrainConfig, train_configs() / f"level{level}.yaml")
     m, decisions = result["median"], result["decisions"]

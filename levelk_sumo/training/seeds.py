@@ -27,7 +27,9 @@ from levelk_sumo.config import PhysicsParams
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.evaluation.fanout import import_ray
 from levelk_sumo.rules import curriculum_population, learned_levels, task_of_level
-from levelk_sumo.training.trainer import TrainConfig, print_flushed, train_level
+from levelk_sumo.training.progress import print_flushed
+from levelk_sumo.training.trainer import train_level
+from levelk_sumo.training_config import TrainConfig
 
 
 @dataclass(frozen=True)

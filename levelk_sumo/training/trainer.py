@@ -1,161 +1,40 @@
 """Train one level of the curriculum with LevelKDQN, resumably (``make train-level LEVEL=k``).
 
-A run lives in ``runs/level<k>/`` (scratch, not committed): SB3 CSV/TensorBoard logs, the
-periodic evaluation (``evaluations.csv``: success/collision/time-out rates against
-environment interactions) and ``checkpoint/`` (model, replay buffer, progress).  Every
-file of a checkpoint is written to a temporary name and renamed into place, and
-``progress.json`` is written last: a run killed at any moment restarts from the last
-complete checkpoint with nothing lost.  The finished policy goes to the policy store
-(``policies/level<k>/``) with its resolved config, step count, wall time and git revision.
+A run lives in ``runs/level<k>/`` (scratch, not committed; :mod:`levelk_sumo.training.run_files`): SB3
+CSV/TensorBoard logs, the periodic evaluation (``evaluations.csv``: success/collision/time-out rates against
+environment interactions) and ``checkpoint/`` (model, replay buffer, progress), written by the run's callbacks
+(:mod:`levelk_sumo.training.callbacks`); a run killed at any moment restarts from the last complete checkpoint
+with nothing lost.  The finished policy goes to the policy store (``policies/level<k>/``) with its resolved
+config, step count, wall time and git revision.  The run's config, ``TrainConfig`` and ``AgentParams``, is
+:mod:`levelk_sumo.training_config`'s (both names are still importable from here).
 """
 
 from __future__ import annotations
 
 import copy
-import csv
 import dataclasses
-import io
 import json
-import os
 import shutil
-import subprocess
-import time
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from levelk_sumo.agents.schedules import LinearSchedule
 from levelk_sumo.agents.store import PolicyStore, load_background_policies, trained_masked
-from levelk_sumo.config import (
-    SAFETY_MODES,
-    EnvConfig,
-    PopulationParams,
-    from_dict,
-    read_yaml,
-    save_config,
-    to_dict,
-)
+from levelk_sumo.config import EnvConfig, from_dict, read_yaml, save_config, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError
-from levelk_sumo.rules import (
-    SELECTION_SEED,
-    TRAINING_EVAL_SEED,
-    check_level,
-    curriculum_population,
-    env_seed_base,
-    learned_levels,
-    task_of_level,
-)
+from levelk_sumo.rules import curriculum_population, env_seed_base, learned_levels, task_of_level
 from levelk_sumo.sim.observation import EGO_DIM, SLOT_DIM
-
-PACKAGE_DIR = Path(__file__).resolve().parent  # git_revision asks git from here
-
-
-@dataclass(frozen=True)
-class AgentParams:
-    """LevelKDQN hyper-parameters (docs/model.md section 7)."""
-
-    learning_rate: float = 2.5e-4
-    learning_rate_final: float | None = None  # if set: linear decay from learning_rate to this over the run
-    gamma: float = 0.95  # at a 0.5 s decision period
-    batch_size: int = 32
-    buffer_size: int = 400_000
-    learning_starts: int = 5_000  # env steps before the first update
-    train_freq: int = 4  # transitions (all envs together) per gradient update
-    gradient_steps: int = 1
-    n_steps: int = 1  # n-step returns (with or without prioritized replay)
-    target_update_interval: int = 5_000  # env steps
-    exploration_fraction: float = 0.3  # of the run, epsilon initial -> final
-    exploration_initial_eps: float = 1.0  # a warm-started level may start lower
-    exploration_final_eps: float = 0.01
-    max_grad_norm: float = 10.0
-    double_q: bool = True
-    prioritized_replay: bool = True
-    dueling: bool = True
-    per_alpha: float = 0.6
-    per_beta0: float = 0.4
-    overlap_updates: bool = False  # gradient steps run while the env processes step (both cores busy)
-    slot_hidden: tuple[int, ...] = (32, 32)
-    ego_hidden: tuple[int, ...] = (32,)
-    extractor_out: int = 64
-    net_arch: tuple[int, ...] = (64,)
-    # "mask": the agent acts on the safety layer's masks (greedy, exploration, the double-Q target; docs/model.md
-    # section 12) and the training env computes them (env.safety.mode is set to mask); "none": the shipped levels
-    safety: str = "none"
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """One level's training run."""
-
-    level: int = 1
-    total_timesteps: int = 500_000  # env interactions (decisions), all env processes together
-    n_envs: int = 2  # env processes (libsumo allows one simulation per process)
-    seed: int = (
-        0  # the training seed: network init, exploration and the training episodes (see env_seed_base)
-    )
-    eval_every: int = 25_000  # env interactions between evaluations
-    eval_episodes: int = 60
-    eval_n_cars: int = 50
-    eval_seed: int = (
-        TRAINING_EVAL_SEED  # evaluation episodes use seeds eval_seed + i: the same at every evaluation
-    )
-    checkpoint_every: int = 50_000
-    warm_start: bool = True  # start from level k-2 (same task) where it exists; levels 1 and 2 start fresh
-    train_end_at_success: bool = (
-        False  # training episodes go on to the passing reward (see TaskParams.end_at_success)
-    )
-    progress_bar: bool = True
-    ship: str = "best"  # "best": the best of the kept models (see below); "last": the final one
-    ship_candidates: int = 5  # models of the best periodic evaluations kept for the final choice
-    select_episodes: int = (
-        300  # validation episodes per kept model for the final choice (0: best periodic evaluation)
-    )
-    select_seed: int = (
-        SELECTION_SEED  # validation episodes use seeds select_seed + i (evaluate-level: EVALUATION_SEED + i)
-    )
-    agent: AgentParams = field(default_factory=AgentParams)
-    env: EnvConfig = field(default_factory=EnvConfig)
-
-    def validate(self) -> TrainConfig:
-        check_level(self.level)
-        if self.ship not in ("best", "last"):
-            raise ConfigError(f"ship must be 'best' or 'last', got {self.ship!r}")
-        for name in (
-            "total_timesteps",
-            "n_envs",
-            "eval_every",
-            "eval_episodes",
-            "checkpoint_every",
-            "ship_candidates",
-        ):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.select_episodes < 0:
-            raise ConfigError(f"select_episodes must be >= 0, got {self.select_episodes}")
-        a = self.agent
-        if not a.learning_rate > 0 or (
-            a.learning_rate_final is not None and not 0 <= a.learning_rate_final <= a.learning_rate
-        ):
-            raise ConfigError(
-                f"learning rates must satisfy 0 < learning_rate ({a.learning_rate}) and "
-                f"0 <= learning_rate_final ({a.learning_rate_final}) <= learning_rate"
-            )
-        if not 0 <= a.exploration_final_eps <= a.exploration_initial_eps <= 1:
-            raise ConfigError(
-                f"exploration must satisfy 0 <= exploration_final_eps ({a.exploration_final_eps}) <= "
-                f"exploration_initial_eps ({a.exploration_initial_eps}) <= 1"
-            )
-        if not 0 < a.gamma <= 1:
-            raise ConfigError(f"agent.gamma must be in (0, 1], got {a.gamma}")
-        if a.safety not in SAFETY_MODES:
-            raise ConfigError(f"agent.safety must be one of {list(SAFETY_MODES)}, got {a.safety!r}")
-        if a.safety == "mask" and not a.prioritized_replay and a.n_steps > 1:
-            raise ConfigError("agent.safety=mask with agent.n_steps > 1 needs agent.prioritized_replay=true")
-        self.env.validate()
-        return self
+from levelk_sumo.training.progress import print_flushed
+from levelk_sumo.training.run_files import (
+    Checkpoint,
+    atomic_write_text,
+    git_revision,
+    rank,
+    read_evaluations,
+    set_aside_evaluations_after,
+)
+from levelk_sumo.training_config import AgentParams, TrainConfig
 
 
 def level_env_config(config: TrainConfig) -> EnvConfig:
@@ -168,24 +47,6 @@ def level_env_config(config: TrainConfig) -> EnvConfig:
     if config.agent.safety == "mask":
         env = dataclasses.replace(env, safety=dataclasses.replace(env.safety, mode="mask"))
     return dataclasses.replace(env, task=task, population=curriculum_population(config.level))
-
-
-def git_revision() -> str:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=PACKAGE_DIR, capture_output=True, text=True, timeout=10
-        )
-        rev = out.stdout.strip() or "unknown"
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=PACKAGE_DIR,
-            capture_output=True,
-            text=True,
-            timeout=10,
-        ).stdout.strip()
-        return rev + ("+dirty" if dirty else "")
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 # ------------------------------------------------------------------------ env construction
@@ -210,28 +71,6 @@ class _EnvFactory:
         return Monitor(
             LevelKMergeEnv(self.env_config, background_policies=background, sumo_sync=self.sumo_sync)
         )
-
-
-def stand_in_policies(env_config: EnvConfig, seed: int = 0) -> dict[int, Any]:
-    """Untrained frozen policies, with the trained ones' network, for every learned level the
-    population draws: they cost exactly what trained ones cost (benchmarks, tests)."""
-    from levelk_sumo.agents.store import FrozenPolicy
-    from levelk_sumo.envs.merge_env import LevelKMergeEnv
-
-    pop = env_config.population
-    levels = learned_levels(pop)
-    probe = LevelKMergeEnv(
-        dataclasses.replace(env_config, population=PopulationParams())
-    )  # spaces only; SUMO not started
-    policies = {}
-    for level in levels:
-        model = build_model(TrainConfig(seed=seed + level), probe, PolicyStore(), Path("."))
-        q_net = model.policy.q_net.eval()
-        policies[level] = FrozenPolicy(
-            level=level, task=task_of_level(level), q_net=q_net, obs_dim=int(probe.observation_space.shape[0])
-        )
-    probe.close()
-    return policies
 
 
 def make_vec_env(
@@ -264,331 +103,6 @@ def make_vec_env(
     )
     vec.seed(seed)
     return vec
-
-
-# ------------------------------------------------------------------------ checkpoints
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-class Checkpoint:
-    """``runs/level<k>/checkpoint/``: model.zip, replay_buffer.pkl, progress.json (written last)."""
-
-    def __init__(self, run_dir: Path):
-        self.dir = run_dir / "checkpoint"
-
-    @property
-    def progress_file(self) -> Path:
-        return self.dir / "progress.json"
-
-    def exists(self) -> bool:
-        return self.progress_file.is_file()
-
-    def progress(self) -> dict[str, Any]:
-        try:
-            return json.loads(self.progress_file.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise PolicyError(
-                f"checkpoint {self.progress_file} is corrupt ({exc}); delete {self.dir} to start over"
-            ) from None
-
-    def save(self, model, progress: dict[str, Any]) -> None:
-        self.dir.mkdir(parents=True, exist_ok=True)
-        step = int(model.num_timesteps)
-        model_tmp = self.dir / f"model.{step}.zip"
-        buffer_tmp = self.dir / f"replay_buffer.{step}.pkl"
-        model.save(model_tmp)
-        model.save_replay_buffer(buffer_tmp)
-        os.replace(model_tmp, self.dir / "model.zip")
-        os.replace(buffer_tmp, self.dir / "replay_buffer.pkl")
-        _atomic_write_text(self.progress_file, json.dumps(dict(progress, timesteps=step), indent=2))
-
-    def record_wall_time(self, wall_time_s: float) -> None:
-        """Set the run's wall time (s) in progress.json, the model and buffer files unchanged."""
-        _atomic_write_text(
-            self.progress_file, json.dumps(dict(self.progress(), wall_time_s=wall_time_s), indent=2)
-        )
-
-    # ---- the best evaluated models (what ships, with TrainConfig.ship = "best")
-
-    @property
-    def candidates_file(self) -> Path:
-        return self.dir / "candidates.json"
-
-    def candidates(self) -> list[dict[str, Any]]:
-        """The kept models, best periodic evaluation first (each row names its model file)."""
-        legacy = self.dir / "best.json"  # runs from before top-k candidates kept one best model
-        path = (
-            self.candidates_file if self.candidates_file.is_file() else legacy if legacy.is_file() else None
-        )
-        if path is None:
-            return []
-        try:
-            data = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise PolicyError(f"{path} is corrupt ({exc}); delete it to forget the kept models") from None
-        rows = data if isinstance(data, list) else [data]
-        return sorted(rows, key=_rank, reverse=True)
-
-    def best(self) -> dict[str, Any] | None:
-        """The best periodic evaluation so far and its model file, or None."""
-        rows = self.candidates()
-        return rows[0] if rows else None
-
-    def offer(self, model, row: dict[str, float], keep: int = 1) -> bool:
-        """Keep ``model`` if its evaluation is among the ``keep`` best (more successes, then fewer collisions)."""
-        rows = self.candidates()
-        if len(rows) >= keep and _rank(row) <= _rank(rows[keep - 1]):
-            return False
-        self.dir.mkdir(parents=True, exist_ok=True)
-        name = f"best_model.{int(row['timesteps'])}.zip"
-        model.save(self.dir / name)  # a new file; the list switches to it only once it is complete
-        rows = sorted(
-            [r for r in rows if r["model"] != name] + [dict(row, model=name)], key=_rank, reverse=True
-        )
-        kept, dropped = rows[:keep], rows[keep:]
-        _atomic_write_text(self.candidates_file, json.dumps(kept, indent=2))
-        (self.dir / "best.json").unlink(missing_ok=True)
-        for old in dropped:
-            (self.dir / old["model"]).unlink(missing_ok=True)
-        return True
-
-    def offer_best(self, model, row: dict[str, float]) -> bool:
-        """Keep ``model`` only if it beats the best one."""
-        return self.offer(model, row, keep=1)
-
-    def load(self, env, custom_objects: dict | None = None):
-        from levelk_sumo.agents import LevelKDQN
-
-        progress = self.progress()
-        model_path, buffer_path = self.dir / "model.zip", self.dir / "replay_buffer.pkl"
-        for path in (model_path, buffer_path):
-            if not path.is_file():
-                raise PolicyError(f"checkpoint file missing: {path}; delete {self.dir} to start over")
-        try:
-            model = LevelKDQN.load(model_path, env=env, device="cpu", custom_objects=custom_objects)
-            model.load_replay_buffer(buffer_path)
-        except Exception as exc:  # noqa: BLE001
-            raise PolicyError(
-                f"checkpoint in {self.dir} could not be loaded ({type(exc).__name__}: {exc}); "
-                f"delete it to start over"
-            ) from None
-        if int(model.num_timesteps) != int(progress["timesteps"]):
-            raise PolicyError(
-                f"checkpoint {self.dir} is inconsistent (model at {model.num_timesteps} steps, "
-                f"progress at {progress['timesteps']}); delete it to start over"
-            )
-        return model, progress
-
-
-def _rank(row: dict[str, float]) -> tuple[float, float]:
-    return (row["success"], -row["collision"])
-
-
-# ------------------------------------------------------------------------ evaluation during training
-
-
-EVAL_FIELDS = ("timesteps", "wall_time_s", "episodes", "success", "collision", "timeout", "mean_reward")
-
-#: Env interactions between two progress lines of a training run (one also follows each periodic evaluation).
-PROGRESS_EVERY = 10_000
-
-
-def print_flushed(line: str) -> None:
-    """Print ``line`` to stdout at once, also when stdout is a file (``nohup make train-level > log``)."""
-    print(line, flush=True)
-
-
-def progress_line(
-    level: int,
-    seed: int,
-    timesteps: int,
-    total: int,
-    steps_per_s: float | None,
-    wall_time_s: float,
-    evaluation: Mapping[str, float] | None,
-) -> str:
-    """One progress line of a training run: its interactions so far, the env interactions per second
-    since the previous line (None: no steps since), its wall time (all sessions) and the latest periodic
-    evaluation's success and collision rates, e.g.
-    ``level 1 seed 0: 20000/500000 timesteps (4 %), 512 env steps/s, 0.7 min; evaluation at 10000: success 45.0 %,
-    collision 10.0 %``."""
-    rate = f"{steps_per_s:.0f} env steps/s" if steps_per_s is not None else "- env steps/s"
-    line = (
-        f"level {level} seed {seed}: {timesteps}/{total} timesteps ({100 * timesteps / max(1, total):.0f} %), {rate}, "
-        f"{wall_time_s / 60:.1f} min"
-    )
-    if evaluation is None:
-        return line + "; no evaluation yet"
-    return (
-        line
-        + f"; evaluation at {int(evaluation['timesteps'])}: success {100 * evaluation['success']:.1f} %, "
-        f"collision {100 * evaluation['collision']:.1f} %"
-    )
-
-
-def evaluate_q_net(q_net, env, seeds, masked: bool = False) -> dict[str, float]:
-    """Greedy episodes of ``q_net`` in ``env`` (one per seed): outcome rates and mean return; ``masked``:
-    greedy among the safety layer's allowed actions."""
-    from levelk_sumo.agents.store import FrozenPolicy
-    from levelk_sumo.evaluation.episodes import run_episode
-
-    greedy = FrozenPolicy(
-        level=0, task="", q_net=q_net, obs_dim=int(env.observation_space.shape[0]), masked=masked
-    )
-    results = [run_episode(env, greedy, seed) for seed in seeds]
-    n = len(results)
-    return {
-        "episodes": n,
-        **{name: sum(r.outcome == name for r in results) / n for name in ("success", "collision", "timeout")},
-        "mean_reward": float(np.mean([r.reward for r in results])),
-    }
-
-
-def _make_callback(
-    config: TrainConfig,
-    run_dir: Path,
-    checkpoint: Checkpoint,
-    progress: dict[str, Any],
-    eval_env,
-    say: Callable[[str], None] = print_flushed,
-    every: int = PROGRESS_EVERY,
-):
-    """The run's callback; ``say`` gets a :func:`progress_line` every ``every`` interactions and after
-    each periodic evaluation (not SB3's logger: its csv/tensorboard output stays as it was)."""
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    class LevelCallback(BaseCallback):
-        """Periodic evaluation (the training curve), checkpoints and progress lines, on the env-interaction clock."""
-
-        def __init__(self):
-            super().__init__()
-            self._on_training_start()  # also valid when a finished run is only re-shipped (no learn() call)
-            evaluations = read_evaluations(run_dir)
-            self.last_evaluation = evaluations[-1] if evaluations else None  # a resumed run's latest
-
-        def _init_callback(self) -> None:
-            self._start_rate_clock()
-
-        def _on_training_start(self) -> None:
-            self.session_start = time.perf_counter()
-            self.wall_before = float(progress.get("wall_time_s", 0.0))
-            self.next_eval = int(progress.get("next_eval", config.eval_every))
-            self.next_checkpoint = int(progress.get("next_checkpoint", config.checkpoint_every))
-            if getattr(self, "model", None) is not None:
-                self._start_rate_clock()
-
-        def _start_rate_clock(self) -> None:
-            self.rate_from = (time.perf_counter(), int(self.model.num_timesteps))
-            self.next_report = (int(self.model.num_timesteps) // every + 1) * every
-
-        def steps_per_s(self) -> float | None:
-            """Env interactions per second since the previous progress line (or the session's start)."""
-            since, steps = self.rate_from
-            done = int(self.model.num_timesteps) - steps
-            elapsed = time.perf_counter() - since
-            return done / elapsed if done > 0 and elapsed > 0 else None
-
-        def report(self, steps_per_s: float | None) -> None:
-            t = int(self.model.num_timesteps)
-            say(
-                progress_line(
-                    config.level,
-                    config.seed,
-                    t,
-                    config.total_timesteps,
-                    steps_per_s,
-                    self.wall_time(),
-                    self.last_evaluation,
-                )
-            )
-            self._start_rate_clock()
-
-        def wall_time(self) -> float:
-            return self.wall_before + time.perf_counter() - self.session_start
-
-        def _on_step(self) -> bool:
-            t = self.model.num_timesteps
-            if t >= self.next_eval:
-                self.next_eval += config.eval_every
-                self.evaluate()  # reports
-            elif t >= self.next_report:
-                self.report(self.steps_per_s())
-            if t >= self.next_checkpoint:
-                self.next_checkpoint += config.checkpoint_every
-                self.save()
-            return True
-
-        def evaluate(self) -> dict[str, float]:
-            rate = self.steps_per_s()  # of the training alone, before the evaluation's episodes
-            seeds = range(config.eval_seed, config.eval_seed + config.eval_episodes)
-            result = evaluate_q_net(
-                self.model.policy.q_net, eval_env, seeds, masked=config.agent.safety == "mask"
-            )
-            row = {"timesteps": self.model.num_timesteps, "wall_time_s": round(self.wall_time(), 1), **result}
-            append_evaluations(run_dir / "evaluations.csv", [row])
-            for key in ("success", "collision", "timeout", "mean_reward"):
-                self.logger.record(f"eval/{key}", result[key])
-            checkpoint.offer(self.model, row, keep=max(1, config.ship_candidates))
-            self.last_evaluation = row
-            self.report(rate)
-            return row
-
-        def save(self) -> None:
-            checkpoint.save(
-                self.model,
-                {
-                    "wall_time_s": self.wall_time(),
-                    "next_eval": self.next_eval,
-                    "next_checkpoint": self.next_checkpoint,
-                    "git_revision": git_revision(),
-                    "resumes": int(progress.get("resumes", 0)),
-                },
-            )
-
-    return LevelCallback()
-
-
-def read_evaluations(run_dir: Path, name: str = "evaluations.csv") -> list[dict[str, float]]:
-    path = run_dir / name
-    if not path.is_file():
-        return []
-    with path.open() as fh:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
-
-
-def append_evaluations(path: Path, rows: list[dict[str, float]]) -> None:
-    """Append periodic-evaluation rows to a CSV file, writing its header if the file is new."""
-    new = not path.is_file()
-    with path.open("a", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=EVAL_FIELDS)
-        if new:
-            writer.writeheader()
-        writer.writerows(rows)
-
-
-def set_aside_evaluations_after(run_dir: Path, timesteps: int) -> int:
-    """Move the periodic evaluations made after ``timesteps`` (a run killed after its last checkpoint
-    evaluated models that resuming discards) to ``evaluations.discarded.csv``, so the training curve
-    is the resumed model's own history.  Returns how many rows were moved."""
-    rows = [
-        {**row, "timesteps": int(row["timesteps"]), "episodes": int(row["episodes"])}
-        for row in read_evaluations(run_dir)
-    ]
-    later = [row for row in rows if row["timesteps"] > timesteps]
-    if not later:
-        return 0
-    append_evaluations(run_dir / "evaluations.discarded.csv", later)
-    kept = io.StringIO()
-    writer = csv.DictWriter(kept, fieldnames=EVAL_FIELDS)
-    writer.writeheader()
-    writer.writerows(row for row in rows if row["timesteps"] <= timesteps)
-    _atomic_write_text(run_dir / "evaluations.csv", kept.getvalue())
-    return len(later)
 
 
 # ------------------------------------------------------------------------ the run
@@ -764,6 +278,7 @@ def train_level(
     import torch
 
     from levelk_sumo.envs.merge_env import LevelKMergeEnv
+    from levelk_sumo.training.callbacks import LevelCallbacks
     from levelk_sumo.training.logs import run_logger
 
     config.validate()
@@ -818,7 +333,7 @@ def train_level(
         else:
             model, progress = build_model(config, vec_env, store, run_dir), {"resumes": 0}
         model.set_logger(run_logger(run_dir / "logs"))  # progress.csv appended to on resume
-        callback = _make_callback(config, run_dir, checkpoint, progress, eval_env, say=say)
+        callback = LevelCallbacks(config, run_dir, checkpoint, progress, eval_env, say=say)
         remaining = config.total_timesteps - int(model.num_timesteps)
         callback.init_callback(model)  # learn() does it again; a finished run only evaluates and saves
         if remaining > 0:
@@ -872,7 +387,7 @@ def train_level(
         "env_config": to_dict(env_config),
         "evaluations": read_evaluations(run_dir),
     }
-    _atomic_write_text(out / "metadata.json", json.dumps(metadata, indent=2))
+    atomic_write_text(out / "metadata.json", json.dumps(metadata, indent=2))
     save_config(config, out / "config.yaml")
     return out
 
@@ -929,7 +444,7 @@ def choose_candidate(
         table.append(
             dict(row, validation={k: summary[k]["rate"] for k in ("success", "collision", "timeout")})
         )
-    return max(table, key=lambda r: _rank(r["validation"])), table
+    return max(table, key=lambda r: rank(r["validation"])), table
 
 
 def _resume_count(checkpoint: Checkpoint) -> int:
@@ -937,51 +452,3 @@ def _resume_count(checkpoint: Checkpoint) -> int:
     if not checkpoint.exists():
         return 0
     return int(checkpoint.progress().get("resumes", 0)) + 1
-
-
-def measure_training_throughput(
-    n_envs: int = 2,
-    timesteps: int = 4_000,
-    learning_starts: int = 1_000,
-    seed: int = 0,
-    overlap_updates: bool = False,
-    sumo_sync: str = "on_demand",
-) -> dict:
-    """Env interactions per second while LevelKDQN learns (after ``learning_starts``), for ``make bench``
-    (``sumo_sync="always"``: the training envs push every pose into SUMO, the path before SUMO followed on demand)."""
-    import torch
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    torch.set_num_threads(1)
-    config = TrainConfig(
-        total_timesteps=timesteps,
-        n_envs=n_envs,
-        seed=seed,
-        progress_bar=False,
-        agent=dataclasses.replace(
-            AgentParams(),
-            learning_starts=learning_starts,
-            buffer_size=50_000,
-            overlap_updates=overlap_updates,
-        ),
-    )
-    env_config = level_env_config(config)
-    vec_env = make_vec_env(
-        env_config, n_envs, seed, sumo_sync=sumo_sync, in_process=False if overlap_updates else None
-    )
-    marks: dict[str, float] = {}
-
-    class Clock(BaseCallback):
-        def _on_step(self) -> bool:
-            if "start" not in marks and self.model.num_timesteps >= learning_starts:
-                marks["start"], marks["start_steps"] = time.perf_counter(), self.model.num_timesteps
-            return True
-
-    try:
-        model = build_model(config, vec_env, PolicyStore(), Path("."))
-        model.learn(total_timesteps=timesteps, callback=Clock())
-        wall = time.perf_counter() - marks["start"]
-        steps = model.num_timesteps - marks["start_steps"]
-    finally:
-        vec_env.close()
-    return {"steps_per_s": steps / wall, "steps": steps, "n_envs": n_envs, "overlap_updates": overlap_updates}

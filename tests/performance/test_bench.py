@@ -10,8 +10,8 @@ import torch
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.config import EnvConfig, SceneParams
 from levelk_sumo.performance.bench import format_bench, level5_policies, run_bench
+from levelk_sumo.performance.training_bench import stand_in_policies
 from levelk_sumo.rules import curriculum_population
-from levelk_sumo.training.trainer import stand_in_policies
 
 pytestmark = [pytest.mark.sumo, pytest.mark.slow]  # starts SUMO (and takes a while)
 

@@ -1,6 +1,6 @@
-"""A run's callbacks (periodic evaluation, checkpoints, progress lines) against a reference recorded before
-they were rewritten as SB3 callback classes: a tiny run and its resume give the very same weights, training
-curve, kept models, checkpoint progress and progress lines."""
+"""A run's callbacks (periodic evaluation, checkpoints, progress lines): against a reference recorded before
+they were SB3 callback classes, a tiny run and its resume give the very same weights, training curve, kept
+models, checkpoint progress and progress lines; the progress lines and the run's clock on their own."""
 
 from __future__ import annotations
 
@@ -9,13 +9,13 @@ import io
 import json
 import zipfile
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
 from levelk_sumo.config import load_config
+from levelk_sumo.training.callbacks import ProgressLines, RunClock
 from levelk_sumo.training.trainer import Checkpoint, TrainConfig, read_evaluations, train_level
-
-pytestmark = [pytest.mark.sumo, pytest.mark.slow]
 
 #: Recorded on main at a401204 (before the callbacks were module-level classes) by :func:`fingerprint`.
 REFERENCE = Path(__file__).parent / "data" / "tiny_run_reference.json"
@@ -77,5 +77,39 @@ def fingerprint(tmp: Path) -> dict:
     return out
 
 
+@pytest.mark.sumo
+@pytest.mark.slow
 def test_a_tiny_run_and_its_resume_are_the_reference_run(tmp_path):
     assert fingerprint(tmp_path) == json.loads(REFERENCE.read_text())
+
+
+def test_a_resumed_clock_carries_the_due_evaluation_and_checkpoint_and_the_wall_time():
+    fresh = RunClock({"resumes": 0}, eval_every=200, checkpoint_every=500)
+    assert (fresh.next_eval, fresh.next_checkpoint, fresh.resumes) == (200, 500, 0)
+    resumed = RunClock(
+        {"wall_time_s": 60.0, "next_eval": 800, "next_checkpoint": 1000, "resumes": 2}, 200, 500
+    )
+    record = resumed.record()
+    assert (record["next_eval"], record["next_checkpoint"], record["resumes"]) == (800, 1000, 2)
+    assert 60.0 <= record["wall_time_s"] < 70.0 and record["git_revision"]
+
+
+def test_progress_lines_come_every_so_many_interactions_and_once_after_an_evaluation():
+    said: list[str] = []
+    config = TrainConfig(total_timesteps=1_000)
+    lines = ProgressLines(config, RunClock({}, 200, 500), said.append, every=100, last_evaluation=None)
+    model = SimpleNamespace(num_timesteps=0)
+    lines.init_callback(model)
+    for t in range(1, 351):
+        model.num_timesteps = t
+        if t == 250:  # an evaluation reports; the periodic lines go on at the multiples of 100
+            lines.last_evaluation = {"timesteps": 250, "success": 0.5, "collision": 0.25}
+            lines.report(None)
+        lines.on_step()
+    assert [line.split(":")[1].split(",")[0] for line in said] == [
+        " 100/1000 timesteps (10 %)",
+        " 200/1000 timesteps (20 %)",
+        " 250/1000 timesteps (25 %)",
+        " 300/1000 timesteps (30 %)",
+    ]
+    assert said[0].endswith("no evaluation yet") and said[-1].endswith("success 50.0 %, collision 25.0 %")

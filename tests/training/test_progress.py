@@ -1,6 +1,6 @@
 """The progress lines of a training run (the tiny run's lines: tests/training/test_training.py)."""
 
-from levelk_sumo.training.trainer import PROGRESS_EVERY, progress_line
+from levelk_sumo.training.progress import PROGRESS_EVERY, progress_line
 
 
 def test_a_progress_line_names_the_run_its_rate_and_its_latest_evaluation():
