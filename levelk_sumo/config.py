@@ -19,6 +19,7 @@ from typing import Any
 
 import yaml
 
+from levelk_sumo import schema
 from levelk_sumo.errors import ConfigError
 
 Range = tuple[float, float]
@@ -255,17 +256,6 @@ class SafetyParams:
     # same desired speed; "any", an action is safe if one of the observer's 6 actions, taken at the next decision
     # and then held, keeps it free of contact (a search one decision deeper)
     continuation: str = "stay"
-
-
-#: Fields of a section added after results with that section away from its defaults were recorded
-#: (the masked levels): at their defaults they are left out of a config's identity.
-SECTION_FIELDS_ADDED_AT_DEFAULT = {"safety": ("neighbour_front", "fallback", "continuation")}
-
-
-#: Fields added to EnvConfig after results were recorded whose defaults are the behaviour from before
-#: them: at their defaults they are left out of a config's identity (the hashes that name result files
-#: and matrix cells), so that adding them renamed no recorded result.
-ADDED_AT_DEFAULT = ("safety", "physics")
 
 
 @dataclass(frozen=True)
@@ -550,29 +540,12 @@ def to_dict(config: Any) -> dict[str, Any]:
 
 
 def identity_dict(config: EnvConfig | Mapping[str, Any]) -> dict[str, Any]:
-    """What an env config's episodes depend on, as a plain dict for hashing (result keys, folder
-    names) and for comparing snapshots: :func:`to_dict` without the fields added after results
-    were recorded where they leave an episode as it was — ``traffic`` and ``background_collisions``
-    at their defaults, the ``sumo`` section under paper traffic, the ``SECTION_FIELDS_ADDED_AT_DEFAULT``
-    and the ``ADDED_AT_DEFAULT`` fields at their defaults — so results computed before those fields existed keep their keys.
-    A mapping (e.g. a recorded config from before a field existed) is read as an EnvConfig first."""
+    """What an env config's episodes depend on, as a plain dict for hashing (result keys, folder names) and
+    for comparing snapshots: the settings its schema's identity covers and those it declares
+    (:func:`levelk_sumo.schema.identity`).  A mapping is read as an EnvConfig first."""
     if isinstance(config, Mapping):
         config = from_dict(EnvConfig, config)
-    tree, default = to_dict(config), to_dict(EnvConfig())
-    if tree.get("traffic") == "paper":
-        tree.pop("traffic")
-        tree.pop("sumo", None)
-    if tree.get("background_collisions") == "pass":
-        tree.pop("background_collisions")
-    for section, names in SECTION_FIELDS_ADDED_AT_DEFAULT.items():
-        for name in names:
-            if tree[section].get(name) == default[section][name]:
-                tree[section].pop(name)
-                default[section].pop(name)
-    for name in ADDED_AT_DEFAULT:
-        if tree.get(name) == default[name]:
-            del tree[name]
-    return tree
+    return schema.identity(to_dict(config), to_dict(EnvConfig()))
 
 
 def _set_dotted(tree: dict[str, Any], dotted: str, value: Any) -> None:
@@ -601,6 +574,16 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     return loaded
 
 
+def read_config_file(path: str | Path, cls: type) -> dict[str, Any]:
+    """The settings a YAML file gives ``cls``: a config the project saved (it carries its schema version) is
+    brought to the current schema (:func:`levelk_sumo.schema.migrate`); a file without one is taken as it is,
+    settings on top of the defaults."""
+    tree = read_yaml(path)
+    if schema.VERSION_KEY not in tree:
+        return tree
+    return schema.migrate(tree, schema.CONFIG_KINDS.get(cls.__name__, cls.__name__), source=path)
+
+
 def _merge(base: dict[str, Any], top: Mapping[str, Any]) -> dict[str, Any]:
     """``top`` over ``base``, nested mappings merged key by key."""
     out = dict(base)
@@ -623,7 +606,7 @@ def load_config(
     paths = [] if path is None else [path] if isinstance(path, (str, Path)) else list(path)
     tree: dict[str, Any] = {}
     for one in paths:
-        tree = _merge(tree, read_yaml(one))
+        tree = _merge(tree, read_config_file(one, cls))
     for dotted, value in (overrides or {}).items():
         if isinstance(value, str):
             try:
@@ -649,5 +632,5 @@ def parse_overrides(items: list[str]) -> dict[str, str]:
 
 
 def save_config(config: Any, path: str | Path) -> None:
-    """Write the resolved config beside a run."""
-    Path(path).write_text(yaml.safe_dump(to_dict(config), sort_keys=False))
+    """Write the resolved config beside a run, with its schema version (a record: :func:`read_config_file`)."""
+    Path(path).write_text(yaml.safe_dump(schema.stamped(to_dict(config)), sort_keys=False))

@@ -6,11 +6,15 @@ config.  :mod:`levelk_sumo.training.trainer` re-exports both names (they were de
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
-from levelk_sumo.config import SAFETY_MODES, EnvConfig
+from levelk_sumo.config import SAFETY_MODES, EnvConfig, from_dict
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.rules import SELECTION_SEED, TRAINING_EVAL_SEED, check_level
+from levelk_sumo.schema import migrate
 
 
 @dataclass(frozen=True)
@@ -116,3 +120,9 @@ class TrainConfig:
             raise ConfigError("agent.safety=mask with agent.n_steps > 1 needs agent.prioritized_replay=true")
         self.env.validate()
         return self
+
+
+def recorded_train_config(record: Mapping[str, Any], source: str | Path | None = None) -> TrainConfig:
+    """The TrainConfig a run or a policy recorded (its ``config.yaml``, its metadata's ``config``), brought to
+    the current schema (:func:`levelk_sumo.schema.migrate`); the fields added since are at their defaults."""
+    return from_dict(TrainConfig, migrate(record, "train_config", source))

@@ -24,6 +24,7 @@ from levelk_sumo.config import EnvConfig
 from levelk_sumo.errors import PolicyError
 from levelk_sumo.resources import shipped_policies
 from levelk_sumo.rules import check_level, learned_levels, task_of_level
+from levelk_sumo.schema import migrate
 
 
 @dataclass
@@ -142,15 +143,17 @@ class PolicyStore:
         return (self.level_dir(level) / "model.zip").is_file()
 
     def metadata(self, level: int) -> dict[str, Any]:
+        """Level ``level``'s ``metadata.json``, brought to the current schema."""
         path = self.level_dir(level) / "metadata.json"
         if not path.is_file():
             raise PolicyError(
                 f"level {level} has no metadata at {path}; train it with `make train-level LEVEL={level}`"
             )
         try:
-            return json.loads(path.read_text())
+            data = json.loads(path.read_text())
         except json.JSONDecodeError as exc:
             raise PolicyError(f"metadata of level {level} is corrupt ({path}: {exc})") from None
+        return migrate(data, "policy_metadata", path)
 
     def require(self, levels) -> None:
         """Raise a PolicyError naming every missing level and how to train it."""

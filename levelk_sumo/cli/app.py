@@ -58,6 +58,7 @@ from levelk_sumo.evaluation.fanout import build_spec
 from levelk_sumo.reporting.tables import claims_table, format_across_seeds, outcome_table, seeds_table
 from levelk_sumo.resources import shipped_policies, shown_path, train_configs
 from levelk_sumo.rules import check_level
+from levelk_sumo.schema import read_record, write_record
 
 
 def cmd_claims(ns: argparse.Namespace) -> int:
@@ -97,8 +98,7 @@ def cmd_baseline(ns: argparse.Namespace) -> int:
     print(f"wall time: {wall:.1f} s")
     if ns.out:
         out = Path(ns.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(summary, indent=2))
+        write_record(out, summary, indent=2)
         save_config(config, out.with_suffix(".config.yaml"))
         print(f"wrote {out}")
         wrote(ns, out, out.with_suffix(".config.yaml"))
@@ -237,8 +237,8 @@ def _other_episodes(path: Path, ns: argparse.Namespace) -> bool:
     """Does the evaluation at ``path`` exist and cover other episodes than ``ns`` asks for?"""
     if not path.is_file():
         return False
-    saved = json.loads(path.read_text())
-    return (saved.get("episodes"), saved.get("first_seed")) != (ns.episodes, ns.seed)
+    saved = read_record(path, "summary")
+    return (saved["episodes"], saved["first_seed"]) != (ns.episodes, ns.seed)
 
 
 def _evaluation_departures(ns: argparse.Namespace) -> list[str]:
@@ -286,8 +286,7 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
         if ns.out
         else results_dir(ns) / "seeds" / f"level{level}.json"
     )
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(across, indent=2))
+    write_record(out, across, indent=2)
     print(f"wrote {out}")
     wrote(ns, out)
     if publishing_seeds:
@@ -320,8 +319,7 @@ def evaluate_one_seed(ns: argparse.Namespace, level: int, store: PolicyStore) ->
     print(format_summary(summary))
     summary["overrides"] = {"env_level": ns.env_level, "config": ns.config, "set": ns.set or []}
     out = _evaluation_path(ns, store, level, config)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(summary, indent=2))
+    write_record(out, summary, indent=2)
     print(f"wrote {out}")
     wrote(ns, out)
     own_shipped = out == PolicyStore().level_dir(level) / "evaluation.json"

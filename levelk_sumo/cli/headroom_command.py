@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from levelk_sumo.agents.store import load_background_policies
@@ -21,6 +20,7 @@ from levelk_sumo.evaluation.headroom import headroom
 from levelk_sumo.reporting.tables import headroom_table
 from levelk_sumo.resources import shown_path
 from levelk_sumo.rules import EVALUATION_SEED, check_level, task_of_level
+from levelk_sumo.schema import write_record
 
 
 def _headroom_departures(ns) -> list[str]:
@@ -59,8 +59,7 @@ def cmd_headroom(ns) -> int:
         )
     result["command"] = command_line(ns)
     if out:
-        Path(out).parent.mkdir(parents=True, exist_ok=True)
-        Path(out).write_text(json.dumps(result, indent=1))
+        write_record(out, result)
         print(f"wrote {out}")
         wrote(ns, Path(out))
     if ns.update_readme:

@@ -49,14 +49,15 @@ from levelk_sumo.reporting.figures import (
     plot_training_curves,
 )
 from levelk_sumo.reporting.tables import (
+    MATRIX_LEGEND,
     improvement_table,
     markdown_table,
-    matrix_legend,
     readme_body,
     seeds_matrix_body,
     wall_note,
 )
 from levelk_sumo.resources import shown_path
+from levelk_sumo.schema import read_record
 
 #: The results folder suffix of the standard matrix in SUMO traffic (docs/traffic.md).
 SUMO_TRAFFIC_TAG = "_sumo_traffic"
@@ -138,7 +139,7 @@ def cmd_evaluate(ns) -> int:
         matrix["speedup"] = previous
         write_matrix(matrix, out)
     print(markdown_table(matrix))
-    print(f"({matrix_legend(matrix)} %)")
+    print(f"({MATRIX_LEGEND} %)")
     print(wall_note(matrix))
     print(
         f"wrote {out / 'matrix.json'} and {out / 'matrix.csv'}; {len(matrix['cells_computed'])} cell(s) computed, "
@@ -168,8 +169,8 @@ def cmd_evaluate(ns) -> int:
 def previous_speedup(out: Path) -> dict | None:
     """The speed-up record of the matrix saved in ``out`` before this run, if any."""
     try:
-        return json.loads((out / "matrix.json").read_text()).get("speedup")
-    except (OSError, ValueError, AttributeError):
+        return read_record(out / "matrix.json", "matrix").get("speedup")
+    except (OSError, ValueError, AttributeError):  # no readable matrix (a SchemaError is a ValueError)
         return None
 
 
@@ -196,7 +197,7 @@ def evaluate_over_seeds(ns, base, standard: bool, tag: str, t0: float) -> int:
         reuse={0: results_dir(ns) / f"matrix{tag}"},
     )  # seed 0's own matrix: the same cells
     print(markdown_table(matrix))
-    print(f"({matrix_legend(matrix)} %, mean over training seeds {seeds})")
+    print(f"({MATRIX_LEGEND} %, mean over training seeds {seeds})")
     print(improvement_table(matrix))
     print(f"wrote {out / 'matrix_seeds.json'} and each seed's matrix in {out}/seed<s>/")
     wrote(ns, out)

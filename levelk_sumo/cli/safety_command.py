@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
@@ -23,25 +22,17 @@ from levelk_sumo.cli.publishing import Publishes, publish
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.fanout import make_backend
 from levelk_sumo.evaluation.matrix import parse_levels
-from levelk_sumo.evaluation.safety import compare, fill_unavoidable, read_matrix, run_own_population
+from levelk_sumo.evaluation.safety import compare, read_matrix, run_own_population
 from levelk_sumo.reporting.documents import section_page
 from levelk_sumo.reporting.tables import collision_causes_table, own_population_table, safety_tables
 from levelk_sumo.resources import CHECKOUT, relative_to_checkout, shown_path
 from levelk_sumo.rules import EVALUATION_SEED, MERGING_LEVELS
+from levelk_sumo.schema import read_record, write_record
 
 
 def cmd_safety_table(ns) -> int:
     levels = parse_levels(ns.levels)
-    store = store_of(ns)
-    masked_store = seed_store(ns.policy_store, getattr(ns, "training_seed", 0))
-    backend = lambda: make_backend(ns.workers, ns.ray_address)  # noqa: E731 - one backend per matrix, closed by each
-    matrices = {}
-    for name, folder, rows_store in (("unmasked", ns.unmasked, None), ("masked", ns.masked, masked_store)):
-        matrix = read_matrix(folder)
-        matrices[name] = fill_unavoidable(
-            matrix, folder, store, levels or matrix["rows"], policy_store=rows_store, backend=backend()
-        )
-    comparison = compare(matrices["unmasked"], matrices["masked"], levels)
+    comparison = compare(read_matrix(ns.unmasked), read_matrix(ns.masked), levels)
     out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / default_comparison_name(ns.readme_section)
     comparison.update(
         unmasked=shown_path(ns.unmasked),
@@ -51,8 +42,7 @@ def cmd_safety_table(ns) -> int:
     )
     text = safety_tables(comparison)
     print(text)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(comparison, indent=1))
+    write_record(out, comparison)
     print(f"wrote {out}")
     wrote(ns, out)
     if ns.update_readme:
@@ -195,9 +185,7 @@ def cmd_safety_causes(ns) -> int:
             report["by_level"][str(level)] = run_collision_causes(
                 spec, make_backend(ns.workers, ns.ray_address)
             ) | {"spec_key": causes_key(spec)}
-        out.write_text(
-            json.dumps(report, indent=1)
-        )  # after each level: an interrupted run keeps the levels it finished
+        write_record(out, report)  # after each level: an interrupted run keeps the levels it finished
     text = collision_causes_table(report)
     print(text)
     print(f"wrote {out}")
@@ -211,8 +199,8 @@ def finished_levels(out: Path) -> dict[str, dict]:
     """The levels a ``safety-causes`` report at ``out`` already holds (by level), each with the key of
     the episodes it explains (``spec_key``); none if there is no readable report."""
     try:
-        return json.loads(out.read_text()).get("by_level", {})
-    except (OSError, ValueError, AttributeError):
+        return read_record(out, "safety_causes").get("by_level", {})
+    except (OSError, ValueError, AttributeError):  # no readable report (a SchemaError is a ValueError)
         return {}
 
 
@@ -305,13 +293,6 @@ def add_command(sub) -> None:
         help="merging levels to compare (default: 1,3,5 where both matrices have them)",
     )
     add_store_args(p)
-    p.add_argument(
-        "--workers",
-        type=positive_int,
-        default=None,
-        help="worker processes for the episodes run again (default: all cores)",
-    )
-    p.add_argument("--ray-address", default=None)
     p.add_argument(
         "--out",
         default=None,

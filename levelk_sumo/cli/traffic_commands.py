@@ -3,7 +3,6 @@ each) and ``lateral-resolution`` (the measurement behind ``sumo.lateral_resoluti
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from levelk_sumo.agents.store import seed_store
@@ -23,6 +22,7 @@ from levelk_sumo.evaluation.fanout import make_backend
 from levelk_sumo.reporting.tables import traffic_table, traffic_table_body
 from levelk_sumo.resources import experiment_dir, shown_path
 from levelk_sumo.rules import EVALUATION_SEED, check_level
+from levelk_sumo.schema import write_record
 
 #: Where `make train-level` puts the levels trained in SUMO traffic (experiments/sumo_traffic/train.yaml).
 SUMO_STORE = "experiments/sumo_traffic/policies"
@@ -72,8 +72,7 @@ def cmd_lateral_resolution(ns) -> int:
     if ns.update_readme:
         outs.append(experiment_dir("sumo_traffic") / "results" / "lateral_resolution.json")
     for out in outs:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(result, indent=1))
+        write_record(out, result)
         print(f"wrote {out}")
         wrote(ns, out)
     if ns.update_readme:

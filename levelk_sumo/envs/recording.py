@@ -36,6 +36,7 @@ import numpy as np
 
 from levelk_sumo.config import to_dict
 from levelk_sumo.errors import RecordingError
+from levelk_sumo.schema import migrate, stamped
 
 FORMAT = "levelk_sumo.recording/1"  # the file format's name (from its first module's name): recordings stay readable
 FRAME_FIELDS = ("x", "y", "heading", "speed", "lane", "target_lane")
@@ -255,7 +256,7 @@ class RecordEpisode(gym.Wrapper):
             "levels": sorted({int(v) for v in ep["driver"]}),
             "moments": ep["moments"],
         }
-        (folder / "meta.json").write_text(json.dumps(meta, indent=1, default=_json_default))
+        (folder / "meta.json").write_text(json.dumps(stamped(meta), indent=1, default=_json_default))
         self.episodes_written.append(folder)
 
 
@@ -341,6 +342,7 @@ def load_recording(path: str | Path) -> Recording:
     missing = [k for k in REQUIRED_META if not isinstance(meta, dict) or k not in meta]
     if missing or meta.get("format") != FORMAT:
         raise RecordingError(f"{meta_path} is not a {FORMAT} recording (missing {missing or 'format'})")
+    meta = migrate(meta, "recording", meta_path)
     if not npz_path.is_file():
         raise RecordingError(f"{npz_path} not found: {path} is not a complete recording")
     try:

@@ -70,19 +70,16 @@ def summarise_across_seeds(
             "iqm": float(interquartile_mean(per_seed)),
             "per_seed": {str(s): float(r) for s, r in zip(seeds, per_seed)},
         }
-    if seeds and all(r.background_collisions is not None for s in seeds for r in results_by_seed[s]):
-        # episodes in which two other cars touched (results from before they were counted have no such count)
-        matrix = np.array(
-            [[r.background_collisions > 0 for r in results_by_seed[s]] for s in seeds], dtype=float
-        )
-        est = seed_episode_bootstrap_ci(list(matrix), reps=reps, rng=rng)
-        per_seed = matrix.mean(axis=1)
-        out["background_collisions"] = {
-            "mean": est.mean,
-            "ci95": [est.lo, est.hi],
-            "iqm": float(interquartile_mean(per_seed)),
-            "per_seed": {str(s): float(r) for s, r in zip(seeds, per_seed)},
-        }
+    # the episodes in which two other cars touched
+    matrix = np.array([[r.background_collisions > 0 for r in results_by_seed[s]] for s in seeds], dtype=float)
+    est = seed_episode_bootstrap_ci(list(matrix), reps=reps, rng=rng)
+    per_seed = matrix.mean(axis=1)
+    out["background_collisions"] = {
+        "mean": est.mean,
+        "ci95": [est.lo, est.hi],
+        "iqm": float(interquartile_mean(per_seed)),
+        "per_seed": {str(s): float(r) for s, r in zip(seeds, per_seed)},
+    }
     return out
 
 

@@ -8,12 +8,12 @@ those results there, so the verdicts are never typed.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from levelk_sumo.rules import KEEP_LANE_LEVELS, LEARNED_LEVELS, MERGING_LEVELS
+from levelk_sumo.schema import read_record
 
 SUCCESS_LINE = 0.90  # "more than 90 % success"
 SAFE_COLLISION_RATE = 0.02  # "the collision rate is higher than 2 %"
@@ -253,12 +253,12 @@ def read_seed_results(
 ) -> tuple[dict[str, Any] | None, dict[int, dict[str, Any]]]:
     """The across-seed matrix and each level's across-seed evaluation (``experiments/curriculum/results/seeds/level<k>.json``), in
     the form of :func:`read_results` (rate: the mean over seeds; ci95: the bootstrap interval)."""
-    matrix = json.loads(matrix_file.read_text()) if matrix_file.is_file() else None
+    matrix = read_record(matrix_file, "matrix_seeds") if matrix_file.is_file() else None
     own = {}
     for k in LEARNED_LEVELS:
         path = seeds_dir / f"level{k}.json"
         if path.is_file():
-            a = json.loads(path.read_text())
+            a = read_record(path, "across_seeds")
             own[k] = {
                 "episodes": a["episodes"],
                 "seeds": a["seeds"],
@@ -275,12 +275,12 @@ def read_results(
 ) -> tuple[dict[str, Any] | None, dict[int, dict[str, Any]]]:
     """The matrix (None if not computed yet) and each level's own evaluation found in the store
     (none without a store: a matrix of other traffic is not compared with the levels' own evaluations)."""
-    matrix = json.loads(matrix_file.read_text()) if matrix_file.is_file() else None
+    matrix = read_record(matrix_file, "matrix") if matrix_file.is_file() else None
     own = {}
     for k in LEARNED_LEVELS if store_root is not None else ():
         path = store_root / f"level{k}" / "evaluation.json"
         if path.is_file():
-            own[k] = json.loads(path.read_text())
+            own[k] = read_record(path, "summary")
     return matrix, own
 
 
@@ -295,5 +295,5 @@ def read_claim_results(
     if Path(matrix_file).name != ACROSS_SEEDS_MATRIX:
         return read_results(matrix_file, source)
     if source is None:  # the matrix alone (claims --matrix)
-        return (json.loads(Path(matrix_file).read_text()) if Path(matrix_file).is_file() else None), {}
+        return (read_record(matrix_file, "matrix_seeds") if Path(matrix_file).is_file() else None), {}
     return read_seed_results(Path(matrix_file), Path(source))

@@ -6,7 +6,7 @@ Every episode recorded since the causes were kept carries, per cause of
 with at least one contact of each cause (``summarise``: ``background_contact_causes``).  This
 module reads those summaries back from a matrix (its folder or its ``matrix.json``: one row per
 cell) or from one evaluation summary (e.g. ``evaluate-level --out X.json``, or one cell's record
-in ``cells/``), and pools the rows.  Cells computed before the causes were kept have none: they
+in ``cells/``), brought to the current schema, and pools the rows.  Cells whose causes were not recorded
 are named, and left out of the totals.
 """
 
@@ -20,6 +20,7 @@ from typing import Any
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.episodes import OUTCOMES, wilson_interval
 from levelk_sumo.evaluation.matrix import cell_name
+from levelk_sumo.schema import migrate
 
 CROSS_CHECK_COUNTS = (
     "pairs",
@@ -55,11 +56,13 @@ def read_contact_causes(path: str | Path) -> dict[str, Any]:
             raise ConfigError(
                 f"{file} is not a matrix of policy and environment levels (its cells lack them)"
             )
+        data = migrate(data, "matrix", file)
         kind, rows = (
             "matrix",
             [cause_row(cell_name(c["policy"], c["env"]), c["policy"], c["env"], c) for c in data["cells"]],
         )
     elif "episodes" in data and all(isinstance(data.get(o), dict) for o in OUTCOMES):
+        data = migrate(data, "batch" if "results" in data else "summary", file)
         kind, rows = "summary", [summary_row(data)]
     else:
         raise ConfigError(f"{file} is neither a matrix nor an evaluation summary")
@@ -69,8 +72,8 @@ def read_contact_causes(path: str | Path) -> dict[str, Any]:
     if len(without) == len(rows):
         what = "this evaluation" if kind == "summary" else f"every cell ({', '.join(without)})"
         raise ConfigError(
-            f"{file} was computed before the causes of background contacts were recorded: {what} lacks "
-            "them; evaluate it again with another --out to record them (in its own folder its cells are read back, not run again)"
+            f"{file} was computed without the causes of background contacts: {what} lacks them; evaluate it "
+            "again with another --out to record them (in its own folder its cells are read back, not run again)"
         )
     return {
         "source": str(file),
@@ -95,16 +98,14 @@ def _json_file(path: Path) -> Path:
 
 def cause_row(name: str, policy: Any, env: Any, summary: dict[str, Any]) -> dict[str, Any]:
     """One row: the summary's episodes, the episodes with any contact of two other cars, those of each
-    cause (None for a summary from before they were recorded) and SUMO's cross-check (None outside SUMO traffic)."""
-    b = summary.get("background_collisions")
+    cause (None where they were not recorded) and SUMO's cross-check (None outside SUMO traffic)."""
+    b = summary["background_collisions"]
     return {
         "name": name,
         "policy": policy,
         "env": env,
         "episodes": int(summary["episodes"]),
-        "any": None
-        if b is None
-        else {"episodes": int(b["count"]), "pairs": int(b["pairs"]), "rate": b["rate"]},
+        "any": {"episodes": int(b["count"]), "pairs": int(b["pairs"]), "rate": b["rate"]},
         "causes": summary.get("background_contact_causes"),
         "sumo_cross_check": summary.get("sumo_cross_check"),
     }
@@ -136,10 +137,9 @@ def pooled(rows: list[dict[str, Any]]) -> dict[str, Any]:
         return {"episodes": k, "rate": k / n if n else 0.0, "ci95": list(wilson_interval(k, n))}
 
     out: dict[str, Any] = {"episodes": n, "cells": len(rows)}
-    if rows and all(r["any"] is not None for r in rows):
-        out["any"] = share(sum(r["any"]["episodes"] for r in rows)) | {
-            "pairs": sum(r["any"]["pairs"] for r in rows)
-        }
+    out["any"] = share(sum(r["any"]["episodes"] for r in rows)) | {
+        "pairs": sum(r["any"]["pairs"] for r in rows)
+    }
     causes = list(dict.fromkeys(c for r in rows for c in r["causes"]))  # every row has CAUSES, in its order
     none = {"episodes": 0, "pairs": 0}
     out["causes"] = {

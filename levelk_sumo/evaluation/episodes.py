@@ -27,18 +27,16 @@ class EpisodeResult:
     steps: int  # decisions
     time: float  # simulated s
     reward: float
-    stopped_fraction: float = 0.0  # of the decisions, ego slower than STOPPED_SPEED at their end
-    # pairs of other cars (background and blocked car) that touched during the episode; None in
-    # results from before it was counted
-    background_collisions: int | None = None
+    stopped_fraction: float  # of the decisions, ego slower than STOPPED_SPEED at their end
+    background_collisions: int  # pairs of other cars (background and blocked car) that touched in the episode
     # a collision within the ego's first decision that each of its 6 first actions suffers too (docs/model.md
-    # section 12); results recorded before the criterion existed read as False
-    unavoidable_at_spawn: bool = False
-    # those pairs by cause (levelk_sumo.sim.contacts.CAUSES, every cause a key, in its order); None in results
-    # recorded before causes were
+    # section 12)
+    unavoidable_at_spawn: bool
+    # those pairs by cause (levelk_sumo.sim.contacts.CAUSES, every cause a key, in its order); None: not recorded
+    # (records of schema version 0 may lack them)
     background_contact_causes: dict[str, int] | None = None
     # SUMO traffic only: the counts of the env's ``sumo_cross_check`` at the episode's end (pairs SUMO reported,
-    # sumo_only, footprint_only: numbers of pairs; ego_reported); None in paper traffic and in older results
+    # sumo_only, footprint_only: numbers of pairs; ego_reported); None: not recorded (paper traffic)
     sumo_cross_check: dict[str, Any] | None = None
 
 
@@ -72,8 +70,7 @@ def summarise(results: Sequence[EpisodeResult]) -> dict[str, Any]:
     out[UNAVOIDABLE] = {"count": k, "rate": k / n if n else 0.0, "ci95": [lo, hi]}  # a part of the collisions
     out["mean_reward"] = float(np.mean([r.reward for r in results])) if n else 0.0
     out["mean_time"] = float(np.mean([r.time for r in results])) if n else 0.0
-    if n and all(r.background_collisions is not None for r in results):
-        out["background_collisions"] = background_collision_summary(results)
+    out["background_collisions"] = background_collision_summary(results)
     if n and all(r.background_contact_causes is not None for r in results):
         out["background_contact_causes"] = contact_cause_summary(results)
     if n and all(r.sumo_cross_check is not None for r in results):
@@ -87,7 +84,13 @@ def background_collision_summary(results: Sequence[EpisodeResult]) -> dict[str, 
     k = sum(r.background_collisions > 0 for r in results)
     lo, hi = wilson_interval(k, n)
     pairs = int(sum(r.background_collisions for r in results))
-    return {"count": k, "rate": k / n, "ci95": [lo, hi], "pairs": pairs, "mean_pairs": pairs / n}
+    return {
+        "count": k,
+        "rate": k / n if n else 0.0,
+        "ci95": [lo, hi],
+        "pairs": pairs,
+        "mean_pairs": pairs / max(1, n),
+    }
 
 
 def contact_cause_summary(results: Sequence[EpisodeResult]) -> dict[str, dict[str, Any]]:
@@ -195,18 +198,17 @@ def format_summary(summary: dict[str, Any]) -> str:
             f"{name:>9}: {100 * s['rate']:5.1f} %  (95 % CI {100 * s['ci95'][0]:.1f}-{100 * s['ci95'][1]:.1f} %, "
             f"n={s['count']}{stood})"
         )
-        if name == "collision" and UNAVOIDABLE in summary:
+        if name == "collision":
             u = summary[UNAVOIDABLE]
             lines.append(
                 f"{'of which unavoidable at spawn':>9}: {100 * u['rate']:.1f} %  (95 % CI {100 * u['ci95'][0]:.1f}-"
                 f"{100 * u['ci95'][1]:.1f} %, n={u['count']})"
             )
-    b = summary.get("background_collisions")
-    if b is not None:
-        lines.append(
-            f"background collisions (two other cars touching): in {100 * b['rate']:.1f} % of the episodes "
-            f"(95 % CI {100 * b['ci95'][0]:.1f}-{100 * b['ci95'][1]:.1f} %, n={b['count']}), {b['pairs']} pairs in all"
-        )
+    b = summary["background_collisions"]
+    lines.append(
+        f"background collisions (two other cars touching): in {100 * b['rate']:.1f} % of the episodes "
+        f"(95 % CI {100 * b['ci95'][0]:.1f}-{100 * b['ci95'][1]:.1f} %, n={b['count']}), {b['pairs']} pairs in all"
+    )
     causes = summary.get("background_contact_causes")
     if causes is not None:
         ranked = sorted(

@@ -29,6 +29,7 @@ from levelk_sumo.config import EnvConfig, PopulationParams, SafetyParams, from_d
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.episodes import EpisodeResult, run_episode, summarise
 from levelk_sumo.rules import task_of_level
+from levelk_sumo.schema import StaleRecordError, read_record, write_record
 
 
 def learned_levels(population: PopulationParams) -> list[int]:
@@ -80,7 +81,7 @@ class EpisodeBatchSpec:
             "policy": self.policy,
             "policies": {lv: hashlib.sha256(model).hexdigest() for lv, model, _ in self.policies},
         }
-        if self.ego_policy is not None:  # only then: the keys of the specs from before it existed stay
+        if self.ego_policy is not None:  # the ego's own policy, where it is not the level's in ``policies``
             content["ego_policy"] = hashlib.sha256(self.ego_policy[0]).hexdigest()
         blob = json.dumps(content, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
@@ -172,10 +173,10 @@ def other_safety(meta: dict[str, Any], config: EnvConfig) -> dict[str, tuple[Any
     does not share: ``{field: (trained, here)}``; empty for an unmasked level."""
     from levelk_sumo.agents.store import trained_masked
 
-    recorded = (meta.get("env_config") or {}).get("safety")
-    if not trained_masked(meta) or recorded is None:
+    if not trained_masked(meta):
         return {}
-    trained, here = to_dict(from_dict(SafetyParams, recorded)), to_dict(config.safety)
+    trained = to_dict(from_dict(SafetyParams, meta["env_config"].get("safety", {})))  # absent: the defaults
+    here = to_dict(config.safety)
     return {
         name: (trained[name], here[name])
         for name in trained
@@ -410,26 +411,29 @@ def spec_file(out: Path, spec: EpisodeBatchSpec) -> Path:
     return out / "cells" / f"{spec.name}-{spec.key}.json"
 
 
+def read_batch(path: Path) -> dict[str, Any] | None:
+    """The record of a finished spec at ``path`` (:func:`batch_record`), brought to the current schema; None
+    if there is none, or if it is stale (it lacks what the current schema counts: it is computed again)."""
+    if not path.is_file():
+        return None
+    try:
+        return read_record(path, "batch")
+    except StaleRecordError:
+        return None
+
+
 def reuse_records(specs: list[EpisodeBatchSpec], source: Path, out: Path) -> list[str]:
-    """Copy into ``out/cells`` the current records of ``specs`` that ``source/cells`` holds and
-    ``out`` lacks: the same spec (config, policies, seeds) under the same key, so the same episodes.
+    """Copy into ``out/cells`` the records of ``specs`` that ``source/cells`` holds (and that are not stale)
+    and ``out`` lacks: the same spec (config, policies, seeds) under the same key, so the same episodes.
     Returns the names of the specs copied."""
     copied = []
     for spec in specs:
         src, dst = spec_file(source, spec), spec_file(out, spec)
-        if src.is_file() and not dst.is_file() and is_current(json.loads(src.read_text())):
+        if not dst.is_file() and read_batch(src) is not None:
             dst.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(src, dst)
             copied.append(spec.name)
     return copied
-
-
-def write_json(path: Path, data: Any, indent: int | None = 1) -> None:
-    """Written to a temporary name and renamed: a killed run leaves no half file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=indent))
-    os.replace(tmp, path)
 
 
 def batch_record(spec: EpisodeBatchSpec, results: list[EpisodeResult], worker_time: float) -> dict[str, Any]:
@@ -446,16 +450,8 @@ def batch_record(spec: EpisodeBatchSpec, results: list[EpisodeResult], worker_ti
     }
 
 
-def is_current(record: dict[str, Any]) -> bool:
-    """Whether a spec's record counts what its summaries need: records written before background
-    collisions were counted (their episodes lack the count) are stale.  Records from before the
-    contacts' causes and SUMO's cross-check were kept are current (their episodes read them as None,
-    and their summaries and ``contact-causes`` say so): the committed cells are not run again for them."""
-    return all(r.get("background_collisions") is not None for r in record["results"])
-
-
 def episode_results(record: dict[str, Any]) -> list[EpisodeResult]:
-    """The episodes of a record (:func:`batch_record`); the fields a record predates take their defaults."""
+    """The episodes of a record of the current schema (:func:`batch_record`, :func:`read_batch`)."""
     return [EpisodeResult(**r) for r in record["results"]]
 
 
@@ -486,16 +482,16 @@ def run_specs(
     records, pending, stale = {}, [], []
     for spec in specs:
         path = spec_file(out, spec) if out is not None else None
-        record = json.loads(path.read_text()) if path is not None and path.is_file() else None
-        if record is not None and is_current(record):
+        record = read_batch(path) if path is not None else None
+        if record is not None:
             records[spec.name] = record
         else:
             pending.append(spec)
-            stale += [spec.name] if record is not None else []
+            stale += [spec.name] if path is not None and path.is_file() else []
     if stale and progress:
         print(
-            f"{len(stale)} cell(s) in {out / 'cells'} were written before background collisions were counted: "
-            f"computed again ({', '.join(stale)})"
+            f"{len(stale)} cell(s) in {out / 'cells'} lack what the current schema counts: computed again "
+            f"({', '.join(stale)})"
         )
     if not pending:
         return records, []
@@ -521,7 +517,7 @@ def run_specs(
             ):  # finished: on disk at once, kept if interrupted later
                 records[name] = batch_record(by_name[name], done[name], worker_time[name])
                 if out is not None:
-                    write_json(spec_file(out, by_name[name]), records[name], indent=None)
+                    write_record(spec_file(out, by_name[name]), records[name], indent=None)
     finally:
         if bar:
             bar.close()

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 import time
 from pathlib import Path
 from typing import Any
@@ -35,15 +34,15 @@ from levelk_sumo.evaluation.fanout import (
     LocalBackend,
     build_spec,
     episode_results,
-    is_current,
+    read_batch,
     reuse_records,
     run_specs,
     spec_file,
-    write_json,
 )
 from levelk_sumo.evaluation.stats import stratified_bootstrap_ci
 from levelk_sumo.resources import shown_path
 from levelk_sumo.rules import LEVELS, MATRIX_SEED, MAX_LEVEL, learned_levels, task_of_level
+from levelk_sumo.schema import read_record, write_record
 
 CUSTOM = "custom"  # column of a config-given (held-out) population
 DEFAULT_BASE_SEED = MATRIX_SEED
@@ -231,7 +230,7 @@ CSV_FIELDS = (
     + [f"{o}_{f}" for o in OUTCOMES for f in ("rate", "ci_low", "ci_high", "count")]
     + ["mean_reward", "mean_time"]
 )
-#: Episodes with two other cars touching, and the pairs in all (empty for cells from before they were counted).
+#: Episodes with two other cars touching, and the pairs in all.
 CSV_BACKGROUND_FIELDS = [
     "background_collision_rate",
     "background_collision_ci_low",
@@ -242,25 +241,19 @@ CSV_BACKGROUND_FIELDS = [
 
 
 def write_matrix(matrix: dict[str, Any], out: Path) -> None:
-    """``out/matrix.json`` (everything) and ``out/matrix.csv`` (one row per cell; with the collisions
-    unavoidable at spawn where every cell has them, and the episodes and pairs of each cause of
-    contact between other cars where a cell has them)."""
-    write_json(out / "matrix.json", matrix)
-    with_unavoidable = all(UNAVOIDABLE in c for c in matrix["cells"])
-    names = OUTCOMES + ((UNAVOIDABLE,) if with_unavoidable else ())
-    fields = CSV_FIELDS + (
-        [f"{UNAVOIDABLE}_{f}" for f in ("rate", "ci_low", "ci_high", "count")] if with_unavoidable else []
-    )
-    counted = any("background_collisions" in c for c in matrix["cells"])
+    """``out/matrix.json`` (everything) and ``out/matrix.csv`` (one row per cell: the outcomes, the collisions
+    unavoidable at spawn, the background collisions, and the episodes and pairs of each cause of contact
+    between other cars where a cell recorded them)."""
+    write_record(out / "matrix.json", matrix)
+    names = OUTCOMES + (UNAVOIDABLE,)
+    fields = CSV_FIELDS + [f"{UNAVOIDABLE}_{f}" for f in ("rate", "ci_low", "ci_high", "count")]
     causes = next(
         (list(c["background_contact_causes"]) for c in matrix["cells"] if "background_contact_causes" in c),
         [],
     )
     cause_fields = [f"contact_{cause}_{f}" for cause in causes for f in ("episodes", "pairs")]
     with (out / "matrix.csv").open("w", newline="") as fh:
-        writer = csv.DictWriter(
-            fh, fieldnames=fields + (CSV_BACKGROUND_FIELDS if counted else []) + cause_fields
-        )
+        writer = csv.DictWriter(fh, fieldnames=fields + CSV_BACKGROUND_FIELDS + cause_fields)
         writer.writeheader()
         for c in matrix["cells"]:
             row = {k: c[k] for k in ("policy", "env", "episodes", "first_seed", "mean_reward", "mean_time")}
@@ -273,16 +266,11 @@ def write_matrix(matrix: dict[str, Any], out: Path) -> None:
                         f"{o}_count": c[o]["count"],
                     }
                 )
-            b = c.get("background_collisions")
-            if b is not None:
-                row.update(
-                    zip(
-                        CSV_BACKGROUND_FIELDS, (b["rate"], b["ci95"][0], b["ci95"][1], b["count"], b["pairs"])
-                    )
-                )
-            for cause, s in c.get(
-                "background_contact_causes", {}
-            ).items():  # empty for cells from before causes were kept
+            b = c["background_collisions"]
+            row.update(
+                zip(CSV_BACKGROUND_FIELDS, (b["rate"], b["ci95"][0], b["ci95"][1], b["count"], b["pairs"]))
+            )
+            for cause, s in c.get("background_contact_causes", {}).items():  # none where none were recorded
                 row.update({f"contact_{cause}_episodes": s["episodes"], f"contact_{cause}_pairs": s["pairs"]})
             writer.writerow(row)
 
@@ -337,15 +325,10 @@ def select_cells_over_seeds(
     return common_rows, common_cols
 
 
-def is_current_file(path: Path) -> bool:
-    """Does ``path`` hold a current cell record?"""
-    return path.is_file() and is_current(json.loads(path.read_text()))
-
-
 def read_seed_matrix(folder: Path, specs: list) -> dict[str, Any]:
     """A seed's complete matrix read back in place: its cells (policy, env, key, background
     collisions) for ``specs``, and nothing computed this time."""
-    saved = json.loads((folder / "matrix.json").read_text())
+    saved = read_record(folder / "matrix.json", "matrix")
     keys = {spec_file(folder, spec).name for spec in specs}
     cells = [c for c in saved["cells"] if f"{cell_name(c['policy'], c['env'])}-{c['key']}.json" in keys]
     return {
@@ -383,7 +366,7 @@ def run_matrix_over_seeds(
     for s, source in (reuse or {}).items():
         if s in stores:
             specs = [make_spec(p, e, base, stores[s], episodes, base_seed) for p in rows for e in cols]
-            if all(is_current_file(spec_file(Path(source), spec)) for spec in specs):
+            if all(read_batch(spec_file(Path(source), spec)) is not None for spec in specs):
                 # the seed's own matrix holds every cell: read in place, not copied (no duplicate files)
                 folders[s], per_seed[s] = Path(source), read_seed_matrix(Path(source), specs)
                 say(f"seed {s}: every cell read from {source}, not run again")
@@ -403,12 +386,9 @@ def run_matrix_over_seeds(
             by_seed, background = {}, {}
             for s, m in per_seed.items():
                 cell = next(c for c in m["cells"] if c["policy"] == p and c["env"] == e)
-                record = json.loads(
-                    (folders[s] / "cells" / f"{cell_name(p, e)}-{cell['key']}.json").read_text()
-                )
+                record = read_record(folders[s] / "cells" / f"{cell_name(p, e)}-{cell['key']}.json", "batch")
                 by_seed[s] = episode_results(record)
-                if "background_collisions" in cell:
-                    background[str(s)] = cell["background_collisions"]["rate"]
+                background[str(s)] = cell["background_collisions"]["rate"]
             across = summarise_across_seeds(by_seed)
             cells.append(
                 {
@@ -427,11 +407,12 @@ def run_matrix_over_seeds(
                     },
                 }
             )
-            if len(background) == len(per_seed):  # episodes with two other cars touching, the mean over seeds
-                cells[-1]["background_collisions"] = {
-                    "rate": float(np.mean(list(background.values()))),
-                    "per_seed": background,
-                }
+            cells[-1][
+                "background_collisions"
+            ] = {  # episodes with two other cars touching, the mean over seeds
+                "rate": float(np.mean(list(background.values()))),
+                "per_seed": background,
+            }
     success = {
         p: np.array(
             [
@@ -472,5 +453,5 @@ def run_matrix_over_seeds(
         "episodes_run": sum(m["episodes_run"] for m in per_seed.values()),
         "worker_time_s": round(sum(m["worker_time_s"] for m in per_seed.values()), 1),
     }
-    write_json(out / "matrix_seeds.json", matrix)
+    write_record(out / "matrix_seeds.json", matrix)
     return matrix

@@ -7,25 +7,17 @@ The inputs are two matrices run on the same environments and seeds: the unmasked
 shipped ``experiments/curriculum/results/matrix/``) and the masked levels' (``evaluate --policy-store``).  Per merging
 level and environment, and pooled over the environments both matrices hold, each variant gets its
 success, collision, unavoidable-at-spawn and time-out counts with 95 % Wilson intervals.
-
-A matrix run before the unavoidable-at-spawn criterion existed has no such counts.  Its episodes
-are deterministic, so :func:`fill_unavoidable` runs again only the episodes that could qualify
-(collisions within the spawn window) and judges them, after checking that the cell's spec (its
-config, policies, seeds) is the one the cell was computed with.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import json
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from levelk_sumo.agents.store import PolicyStore
-from levelk_sumo.config import EnvConfig, from_dict
+from levelk_sumo.config import EnvConfig
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.episodes import (
     OUTCOMES,
@@ -34,89 +26,24 @@ from levelk_sumo.evaluation.episodes import (
     evaluation_env_config,
     wilson_interval,
 )
-from levelk_sumo.evaluation.fanout import LocalBackend, build_spec, episode_results, run_specs, write_json
-from levelk_sumo.evaluation.matrix import cell_name, make_spec
+from levelk_sumo.evaluation.fanout import build_spec, episode_results, run_specs
 from levelk_sumo.rules import MERGING_LEVELS
+from levelk_sumo.schema import read_record, write_record
 
 VARIANTS = ("unmasked", "masked")
 COLUMNS = ("success", "collision", UNAVOIDABLE, "timeout")
 
 
 def read_matrix(folder: str | Path) -> dict[str, Any]:
-    """``<folder>/matrix.json`` (a folder or the file itself)."""
+    """``<folder>/matrix.json`` (a folder or the file itself), brought to the current schema."""
     path = Path(folder)
     path = path / "matrix.json" if path.is_dir() else path
     if not path.is_file():
         raise ConfigError(f"no matrix at {path} (python -m levelk_sumo.cli evaluate writes one)")
-    return json.loads(path.read_text())
+    return read_record(path, "matrix")
 
 
-def cell_file(folder: Path, cell: dict[str, Any]) -> Path:
-    return folder / "cells" / f"{cell_name(cell['policy'], cell['env'])}-{cell['key']}.json"
-
-
-def fill_unavoidable(
-    matrix: dict[str, Any],
-    folder: str | Path,
-    store: PolicyStore,
-    levels: list[int],
-    policy_store: PolicyStore | None = None,
-    spawn_window: float | None = None,
-    backend=None,
-    say: Callable[[str], None] = print,
-) -> dict[str, Any]:
-    """The matrix with the unavoidable-at-spawn counts in every cell of ``levels``' rows: cells that
-    lack them get them from their collisions within the spawn window, run again (the rest of a cell
-    cannot qualify).  The matrix's files are not changed."""
-    from levelk_sumo.envs.merge_env import SPAWN_WINDOW
-
-    window = SPAWN_WINDOW if spawn_window is None else spawn_window
-    folder = Path(folder if Path(folder).is_dir() else Path(folder).parent)
-    base = from_dict(EnvConfig, matrix["config"])
-    out = dict(matrix, cells=[dict(c) for c in matrix["cells"]])
-    todo = [c for c in out["cells"] if c["policy"] in levels and UNAVOIDABLE not in c]
-    if not todo:
-        return out
-    specs, early = [], {}
-    for c in todo:
-        spec = make_spec(
-            c["policy"], c["env"], base, store, c["episodes"], matrix["base_seed"], policy_store=policy_store
-        )
-        if spec.key != c["key"]:
-            raise ConfigError(
-                f"cell {cell_name(c['policy'], c['env'])} of {folder} was computed with other policies or "
-                f"settings than {store.root}{' and ' + str(policy_store.root) if policy_store else ''} give "
-                f"(key {c['key']}, now {spec.key}): its unavoidable-at-spawn counts cannot be filled in"
-            )
-        results = episode_results(json.loads(cell_file(folder, c).read_text()))
-        early[spec.name] = [r for r in results if r.outcome == "collision" and r.time <= window + 1e-9]
-        specs += [
-            dataclasses.replace(spec, label=f"{spec.label}_seed{r.seed}", first_seed=r.seed, episodes=1)
-            for r in early[spec.name]
-        ]
-    say(
-        f"{len(specs)} early collision(s) of {len(todo)} cell(s) of {folder} run again for the unavoidable-at-spawn check"
-    )
-    records, _ = run_specs(specs, backend or LocalBackend(), progress=False) if specs else ({}, [])
-    for c in todo:
-        name = cell_name(c["policy"], c["env"])
-        k = 0
-        for r in early[name]:
-            again = episode_results(records[f"{name}_seed{r.seed}"])[0]
-            if (again.outcome, again.steps) != (r.outcome, r.steps):
-                raise ConfigError(
-                    f"episode {r.seed} of cell {name} ran again as {again.outcome} after {again.steps} "
-                    f"decisions, not {r.outcome} after {r.steps}: it is not the episode of {folder}"
-                )
-            k += again.unavoidable_at_spawn
-        lo, hi = wilson_interval(k, c["episodes"])
-        c[UNAVOIDABLE] = {"count": k, "rate": k / c["episodes"], "ci95": [lo, hi], "filled_in": True}
-    return out
-
-
-BACKGROUND = (
-    "background_collisions"  # episodes with two other cars touching: where both matrices counted them
-)
+BACKGROUND = "background_collisions"  # episodes with two other cars touching
 
 
 def _entry(counts: dict[str, int], n: int) -> dict[str, Any]:
@@ -126,7 +53,7 @@ def _entry(counts: dict[str, int], n: int) -> dict[str, Any]:
             "rate": counts[name] / n if n else 0.0,
             "ci95": list(wilson_interval(counts[name], n)),
         }
-        for name in COLUMNS + ((BACKGROUND,) if BACKGROUND in counts else ())
+        for name in COLUMNS + (BACKGROUND,)
     } | {"episodes": n}
 
 
@@ -148,11 +75,7 @@ def compare(
         name: {(c["policy"], c["env"]): c for c in m["cells"]}
         for name, m in zip(VARIANTS, (unmasked, masked))
     }
-    names = COLUMNS + (
-        (BACKGROUND,)
-        if all(BACKGROUND in cells[v][lv, e] for v in VARIANTS for lv in levels for e in columns)
-        else ()
-    )
+    names = COLUMNS + (BACKGROUND,)
     out: dict[str, Any] = {
         "levels": levels,
         "columns": columns,
@@ -168,11 +91,6 @@ def compare(
             rows[str(e)] = {}
             for v in VARIANTS:
                 c = cells[v][level, e]
-                if UNAVOIDABLE not in c:
-                    raise ConfigError(
-                        f"cell ({level}, {e}) of the {v} matrix has no unavoidable-at-spawn counts; "
-                        f"fill them in first (fill_unavoidable)"
-                    )
                 counts = {name: int(c[name]["count"]) for name in names}
                 rows[str(e)][v] = _entry(counts, c["episodes"])
                 for name in names:
@@ -297,5 +215,5 @@ def run_own_population(
         **(about or {}),
     )
     if out is not None:
-        write_json(Path(out) / "own_population.json", comparison)
+        write_record(Path(out) / "own_population.json", comparison)
     return comparison

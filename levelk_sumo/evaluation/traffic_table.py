@@ -18,7 +18,7 @@ from typing import Any
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.config import TRAFFICS, EnvConfig, identity_dict
 from levelk_sumo.evaluation.episodes import evaluation_env_config
-from levelk_sumo.evaluation.fanout import build_spec, run_specs, write_json
+from levelk_sumo.evaluation.fanout import build_spec, run_specs, write_record
 from levelk_sumo.rules import EVALUATION_SEED
 
 TRAINED_IN = TRAFFICS  # the rows: where each policy was trained
@@ -93,5 +93,5 @@ def run_traffic_table(
         ],
     }
     if out is not None:
-        write_json(out / "traffic_table.json", table)
+        write_record(out / "traffic_table.json", table)
     return table

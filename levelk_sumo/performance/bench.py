@@ -274,47 +274,36 @@ def format_bench(result: dict[str, Any]) -> str:
         f"{result['decision_period']} SUMO steps per measurement; random ego actions, resets included; "
         f"{len(rounds)} interleaved rounds, medians:",
     ]
-    if "synced_decisions_per_s" in m:
-        sync_ratios = ", ".join(f"{r['on_demand_to_synced']:.2f}" for r in rounds)
-        share = ", ".join(f"{r['kernel_share']:.3f}" for r in rounds)
-        rows += [
-            f"env (level-0 traffic), SUMO on demand: {m['env_decisions_per_s']:8.1f} decisions/s   (nothing reads SUMO: "
-            f"the project's kernels alone)",
-            f"env synced (every pose into SUMO):     {m['synced_decisions_per_s']:8.1f} decisions/s   (a window, a recording)",
-            f"  on demand / synced:                  {m['on_demand_to_synced']:8.2f} x   (rounds: {sync_ratios})",
-            f"kernel limit (the compiled step alone, same cars): {m['kernel_decisions_per_s']:8.1f} decisions/s "
-            f"({m['kernel_us_per_step']:.1f} µs a step)",
-            f"  env on demand / kernel limit:        {m['kernel_share']:8.3f}   (rounds: {share})",
-            f"SUMO limit (same cars and poses):      {m['limit_decisions_per_s']:8.1f} decisions/s  (SUMO replaying the "
-            f"synced env's own calls)",
-            f"  synced env / SUMO limit:             {m['ratio']:8.3f}   (rounds: {ratios})",
-        ]
-    else:  # a result from before SUMO followed on demand
-        rows += [
-            f"env (level-0 traffic):            {m['env_decisions_per_s']:8.1f} decisions/s",
-            f"SUMO limit (same cars and poses): {m['limit_decisions_per_s']:8.1f} decisions/s  (SUMO replaying the env's own calls)",
-            f"ratio env / SUMO limit:           {m['ratio']:8.3f}   (rounds: {ratios})",
-        ]
+    sync_ratios = ", ".join(f"{r['on_demand_to_synced']:.2f}" for r in rounds)
+    share = ", ".join(f"{r['kernel_share']:.3f}" for r in rounds)
+    rows += [
+        f"env (level-0 traffic), SUMO on demand: {m['env_decisions_per_s']:8.1f} decisions/s   (nothing reads SUMO: "
+        f"the project's kernels alone)",
+        f"env synced (every pose into SUMO):     {m['synced_decisions_per_s']:8.1f} decisions/s   (a window, a recording)",
+        f"  on demand / synced:                  {m['on_demand_to_synced']:8.2f} x   (rounds: {sync_ratios})",
+        f"kernel limit (the compiled step alone, same cars): {m['kernel_decisions_per_s']:8.1f} decisions/s "
+        f"({m['kernel_us_per_step']:.1f} µs a step)",
+        f"  env on demand / kernel limit:        {m['kernel_share']:8.3f}   (rounds: {share})",
+        f"SUMO limit (same cars and poses):      {m['limit_decisions_per_s']:8.1f} decisions/s  (SUMO replaying the "
+        f"synced env's own calls)",
+        f"  synced env / SUMO limit:             {m['ratio']:8.3f}   (rounds: {ratios})",
+    ]
     rows += [
         f"level-5 environment:              {m['level5_decisions_per_s']:8.1f} decisions/s = {m['level5_ratio']:.3f} x the level-0 env"
         f"   (levels {result['levels_learned_in_level5']} learned, {_shipped_text(result)}; rounds: {l5_ratios})",
         f"(SUMO alone, straight-line jam:   {result['synthetic_jam']['decisions_per_s']:8.1f} decisions/s)",
     ]
-    if "mask_ratio" in m:  # results from before the safety layer have no mask lines
-        mask_ratios = ", ".join(f"{r['mask_ratio']:.3f}" for r in rounds)
-        l5_mask_ratios = ", ".join(f"{r['level5_mask_ratio']:.3f}" for r in rounds)
-        rows[-1:-1] = [
-            f"with the safety mask (the ego's): {m['masked_decisions_per_s']:8.1f} decisions/s = {m['mask_ratio']:.3f} x the "
-            f"level-0 env   (the same episodes; rounds: {mask_ratios})",
-            f"level-5, every learned car masked:{m['level5_masked_decisions_per_s']:8.1f} decisions/s = "
-            f"{m['level5_mask_ratio']:.3f} x the level-5 env   (rounds: {l5_mask_ratios})",
-        ]
-        if "mask_us_per_decision" in m:
-            rows[-1:-1] = [
-                f"  the mask's own time, timed per call: {m['mask_us_per_decision']:.0f} µs per decision for the ego "
-                f"({100 * m['mask_share']:.1f} % of that run), {m['level5_mask_us_per_decision']:.0f} µs for every "
-                f"learned car of the level-5 env ({100 * m['level5_mask_share']:.1f} %)",
-            ]
+    mask_ratios = ", ".join(f"{r['mask_ratio']:.3f}" for r in rounds)
+    l5_mask_ratios = ", ".join(f"{r['level5_mask_ratio']:.3f}" for r in rounds)
+    rows[-1:-1] = [
+        f"with the safety mask (the ego's): {m['masked_decisions_per_s']:8.1f} decisions/s = {m['mask_ratio']:.3f} x the "
+        f"level-0 env   (the same episodes; rounds: {mask_ratios})",
+        f"level-5, every learned car masked:{m['level5_masked_decisions_per_s']:8.1f} decisions/s = "
+        f"{m['level5_mask_ratio']:.3f} x the level-5 env   (rounds: {l5_mask_ratios})",
+        f"  the mask's own time, timed per call: {m['mask_us_per_decision']:.0f} µs per decision for the ego "
+        f"({100 * m['mask_share']:.1f} % of that run), {m['level5_mask_us_per_decision']:.0f} µs for every "
+        f"learned car of the level-5 env ({100 * m['level5_mask_share']:.1f} %)",
+    ]
     if "sumo_env_decisions_per_s" in m:
         sumo_ratios = ", ".join(f"{r['sumo_ratio']:.3f}" for r in rounds)
         rows += [

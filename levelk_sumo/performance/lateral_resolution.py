@@ -26,15 +26,14 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from levelk_sumo.config import EnvConfig, SumoTrafficParams, load_config
+from levelk_sumo.schema import write_record
 
 RESOLUTIONS = (0.1, 0.2, 0.25, 0.3, 0.4, 0.5, 0.6, 0.75, 1.0, 1.5)  # m
 DEPTH_STEP = 0.05  # m
@@ -263,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
     ns = parser.parse_args(argv)
     result = run(ns)
     if ns.json:
-        Path(ns.json).write_text(json.dumps(result, indent=1))
+        write_record(ns.json, result)
     return 0
 
 

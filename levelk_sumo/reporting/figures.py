@@ -6,7 +6,6 @@ Both are drawn from saved files only (``experiments/curriculum/results/matrix/ma
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -17,6 +16,7 @@ from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.episodes import OUTCOMES, wilson_interval
 from levelk_sumo.rules import MERGING_LEVELS
+from levelk_sumo.schema import read_record
 
 CMAPS = {"success": "Greens", "collision": "Reds", "timeout": "Blues"}
 
@@ -36,7 +36,7 @@ def load_matrix(path: str | Path) -> dict[str, Any]:
         raise ConfigError(
             f"no matrix at {path}; run `make evaluate` (python -m levelk_sumo.cli evaluate) first"
         )
-    return json.loads(path.read_text())
+    return read_record(path, "matrix_seeds" if path.name == "matrix_seeds.json" else "matrix")
 
 
 def matrix_arrays(matrix: dict[str, Any]) -> dict[str, np.ndarray]:

@@ -9,6 +9,7 @@ from typing import Any
 from levelk_sumo.evaluation.claims import Claim, check_claims, read_claim_results
 from levelk_sumo.evaluation.episodes import OUTCOMES, UNAVOIDABLE
 from levelk_sumo.resources import shown_path
+from levelk_sumo.schema import read_record
 
 
 def _interval(s: dict) -> str:
@@ -17,75 +18,51 @@ def _interval(s: dict) -> str:
 
 def outcome_table(summary: dict) -> str:
     """Markdown table of the three outcome rates with their 95 % intervals, and how much of those
-    episodes the ego stood still; beside the collision rate the collisions unavoidable at spawn,
-    where the summary has them (summaries from before the criterion render as they did)."""
-    unavoidable = summary.get(UNAVOIDABLE)
-    extra = (" unavoidable at spawn (95 % CI) |", "---|") if unavoidable is not None else ("", "")
+    episodes the ego stood still; beside the collision rate the collisions unavoidable at spawn; below
+    them the episodes in which two other cars touched."""
+    unavoidable = summary[UNAVOIDABLE]
     rows = [
-        "| outcome | rate | 95 % CI | ego standing (< 0.2 m/s) |" + extra[0],
-        "|---|---|---|---|" + extra[1],
+        "| outcome | rate | 95 % CI | ego standing (< 0.2 m/s) | unavoidable at spawn (95 % CI) |",
+        "|---|---|---|---|---|",
     ]
     for name in ("success", "collision", "timeout"):
         s = summary[name]
         standing = s.get("mean_stopped_fraction")
         stood = f"{100 * standing:.0f} % of the decisions" if standing is not None and s["count"] else "–"
         row = f"| {name} | {100 * s['rate']:.1f} % | {_interval(s)} | {stood} |"
-        if unavoidable is not None:
-            row += (
-                f" {100 * unavoidable['rate']:.1f} % ({_interval(unavoidable)}) |"
-                if name == "collision"
-                else " – |"
-            )
-        rows.append(row)
-    b = summary.get(
-        "background_collisions"
-    )  # absent from results from before it was counted: the table of then
-    if b is not None:
-        rows.append(
-            f"| two other cars touching (any outcome; {b['pairs']} pairs) | {100 * b['rate']:.1f} % | "
-            f"{_interval(b)} | – |" + (" – |" if unavoidable is not None else "")
+        row += (
+            f" {100 * unavoidable['rate']:.1f} % ({_interval(unavoidable)}) |"
+            if name == "collision"
+            else " – |"
         )
+        rows.append(row)
+    b = summary["background_collisions"]
+    rows.append(
+        f"| two other cars touching (any outcome; {b['pairs']} pairs) | {100 * b['rate']:.1f} % | "
+        f"{_interval(b)} | – | – |"
+    )
     return "\n".join(rows)
 
 
-def has_unavoidable(matrix: dict[str, Any]) -> bool:
-    """Do all cells of the matrix count the collisions unavoidable at spawn (results from before the
-    criterion do not)?"""
-    return bool(matrix["cells"]) and all(UNAVOIDABLE in c for c in matrix["cells"])
-
-
-def counts_background_collisions(matrix: dict[str, Any]) -> bool:
-    """Whether every cell of a matrix counted collisions between background cars (matrices from before did not)."""
-    return bool(matrix["cells"]) and all("background_collisions" in c for c in matrix["cells"])
-
-
-def matrix_legend(matrix: dict[str, Any]) -> str:
-    """What a cell of :func:`markdown_table` shows."""
-    legend = (
-        "success / collision (of which unavoidable at spawn) / time-out"
-        if has_unavoidable(matrix)
-        else "success / collision / time-out"
-    )
-    if counts_background_collisions(matrix):
-        legend += "; in brackets: episodes with two other cars touching"
-    return legend
+#: What a cell of :func:`markdown_table` shows.
+MATRIX_LEGEND = (
+    "success / collision (of which unavoidable at spawn) / time-out; in brackets: episodes with two other "
+    "cars touching"
+)
 
 
 def markdown_table(matrix: dict[str, Any]) -> str:
-    """Success / collision / time-out % per cell, rows policy level, columns env level; where every
-    cell has them, the collisions unavoidable at spawn in parentheses after the collision rate, and
-    the share of episodes in which two other cars touched in brackets after the cell."""
+    """Success / collision / time-out % per cell, rows policy level, columns env level; the collisions
+    unavoidable at spawn in parentheses after the collision rate, and the share of episodes in which two
+    other cars touched in brackets after the cell."""
     cells = {(c["policy"], c["env"]): c for c in matrix["cells"]}
-    counted = counts_background_collisions(matrix)
     head = "| policy \\ env | " + " | ".join(str(e) for e in matrix["columns"]) + " |"
     lines = [head, "|---" * (len(matrix["columns"]) + 1) + "|"]
-    spawn = has_unavoidable(matrix)
 
     def text(c: dict[str, Any]) -> str:
         parts = [f"{100 * c[o]['rate']:.0f}" for o in OUTCOMES]
-        if spawn:
-            parts[1] += f" ({100 * c[UNAVOIDABLE]['rate']:.0f})"
-        return " / ".join(parts) + (f" [{100 * c['background_collisions']['rate']:.0f}]" if counted else "")
+        parts[1] += f" ({100 * c[UNAVOIDABLE]['rate']:.0f})"
+        return " / ".join(parts) + f" [{100 * c['background_collisions']['rate']:.0f}]"
 
     for p in matrix["rows"]:
         row = [text(cells[p, e]) if (p, e) in cells else "–" for e in matrix["columns"]]
@@ -127,7 +104,7 @@ def readme_body(matrix: dict[str, Any], command: str, page_dir: str = RESULTS_PA
     """The ``matrix`` section: the table, its seeds, the run's wall time and the figures, linked
     relative to the page's folder ``page_dir`` (default: docs/, where docs/results.md holds it)."""
     return (
-        markdown_table(matrix) + f"\n\nEach cell: {matrix_legend(matrix)} rate (%) over "
+        markdown_table(matrix) + f"\n\nEach cell: {MATRIX_LEGEND} rate (%) over "
         f"{matrix['episodes']} episodes (95 % Wilson intervals in `experiments/curriculum/results/matrix/matrix.csv`); "
         f"{matrix['config']['scene']['n_cars'][0]} cars; episode i of cell (p, e) has seed "
         f"{matrix['base_seed']} + 1000000 p + 100000 e + i.\n\n`{command}` on this machine: {wall_note(matrix)}\n\n"
@@ -153,11 +130,7 @@ def claims_readme_body(
     figure (``figure``: the link of its ``matrix.png``, relative to the page), the claims, then
     ``footer`` (which files, which command)."""
     matrix, own = read_claim_results(matrix_file, store_root)
-    table = (
-        markdown_table(matrix) + f"\n\n({matrix_legend(matrix)} % per cell)\n\n"
-        if with_matrix and matrix
-        else ""
-    )
+    table = markdown_table(matrix) + f"\n\n({MATRIX_LEGEND} % per cell)\n\n" if with_matrix and matrix else ""
     if table and figure:
         table += f"![evaluation matrix]({figure})\n\n"
     return f"{table}{claims_table(check_claims(matrix, own))}\n\n{footer}\n"
@@ -177,36 +150,28 @@ def headroom_table(result: dict) -> str:
 def format_across_seeds(across: dict[str, Any]) -> str:
     """One line per outcome: the mean over seeds, its bootstrap interval, the IQM and each seed's rate."""
     lines = []
-    for name in OUTCOMES + ((UNAVOIDABLE,) if UNAVOIDABLE in across else ()):
+    for name in OUTCOMES + (UNAVOIDABLE,):
         o = across[name]
         seeds = ", ".join(f"{s}: {100 * r:.1f}" for s, r in o["per_seed"].items())
         lines.append(
             f"{name:>9}: {100 * o['mean']:5.1f} %  (95 % CI {100 * o['ci95'][0]:.1f}-{100 * o['ci95'][1]:.1f} %, "
             f"IQM {100 * o['iqm']:.1f} %; per seed {seeds})"
         )
-    b = across.get("background_collisions")
-    if b is not None:
-        lines.append(
-            f"background collisions (two other cars touching): in {100 * b['mean']:.1f} % of the episodes "
-            f"(95 % CI {100 * b['ci95'][0]:.1f}-{100 * b['ci95'][1]:.1f} %)"
-        )
+    b = across["background_collisions"]
+    lines.append(
+        f"background collisions (two other cars touching): in {100 * b['mean']:.1f} % of the episodes "
+        f"(95 % CI {100 * b['ci95'][0]:.1f}-{100 * b['ci95'][1]:.1f} %)"
+    )
     return "\n".join(lines)
 
 
 def seeds_table(folder: Path) -> str:
     """Markdown table of every ``level<k>.json`` across-seed evaluation in ``folder``."""
-    import json
-
-    found = [json.loads(path.read_text()) for path in sorted(folder.glob("level*.json"))]
-    spawn = bool(found) and all(
-        UNAVOIDABLE in a for a in found
-    )  # files from before the criterion: without the column
+    found = [read_record(path, "across_seeds") for path in sorted(folder.glob("level*.json"))]
     rows = [
-        "| level | training seeds | success (95 % CI) | collision (95 % CI) |"
-        + (" unavoidable at spawn (95 % CI) |" if spawn else "")
-        + " time-out (95 % CI) | success per seed | "
-        "training per seed (min) |",
-        "|---|---|---|---|---|---|---|" + ("---|" if spawn else ""),
+        "| level | training seeds | success (95 % CI) | collision (95 % CI) | unavoidable at spawn (95 % CI) |"
+        " time-out (95 % CI) | success per seed | training per seed (min) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for a in found:
 
@@ -222,8 +187,7 @@ def seeds_table(folder: Path) -> str:
         )
         rows.append(
             f"| {a['level']} | {', '.join(map(str, a['seeds']))} | {cell('success')} | {cell('collision')} | "
-            + (f"{cell(UNAVOIDABLE)} | " if spawn else "")
-            + f"{cell('timeout')} | {per_seed} | {walls} |"
+            f"{cell(UNAVOIDABLE)} | {cell('timeout')} | {per_seed} | {walls} |"
         )
     return "\n".join(rows) + (
         "\n\nMean over training seeds; 95 % stratified bootstrap intervals over seeds and episodes "
@@ -265,8 +229,7 @@ def seeds_compute_note(matrix: dict[str, Any]) -> str:
 def seeds_matrix_body(matrix: dict[str, Any], command: str) -> str:
     """The docs section of the across-seed matrix: its table, the comparisons, how it was made."""
     return (
-        markdown_table(matrix)
-        + f"\n\nEach cell: {matrix_legend(matrix)} rate (%), the mean over training seeds "
+        markdown_table(matrix) + f"\n\nEach cell: {MATRIX_LEGEND} rate (%), the mean over training seeds "
         f"{matrix['training_seeds']}, {matrix['episodes']} episodes per seed (the same episodes for every seed); "
         "95 % stratified bootstrap intervals over seeds and episodes in `experiments/curriculum/results/matrix_seeds/matrix_seeds.json` and "
         "the figure.\n\n" + improvement_table(matrix) + f"\n\n`{command}`: {seeds_compute_note(matrix)}.\n\n"
@@ -291,14 +254,11 @@ def traffic_table(table: dict[str, Any]) -> str:
             if c is None:
                 out.append("–")
                 continue
-            text = f"success {_rate(c['success'])}; collision {_rate(c['collision'])}"
-            if UNAVOIDABLE in c:  # beside the collisions (cells from before the criterion: as they were)
-                text += f" (unavoidable at spawn {_rate(c[UNAVOIDABLE])})"
-            text += f"; time-out {_rate(c['timeout'])}"
-            b = c.get("background_collisions")
-            if b is not None:
-                text += f"; background collisions in {_rate(b)} of the episodes"
-            out.append(text)
+            out.append(
+                f"success {_rate(c['success'])}; collision {_rate(c['collision'])} (unavoidable at spawn "
+                f"{_rate(c[UNAVOIDABLE])}); time-out {_rate(c['timeout'])}; background collisions in "
+                f"{_rate(c['background_collisions'])} of the episodes"
+            )
         rows.append(f"| {trained_in} traffic | " + " | ".join(out) + " |")
     return "\n".join(rows)
 
@@ -329,10 +289,8 @@ def safety_tables(comparison: dict[str, Any]) -> str:
         BACKGROUND: "background collisions",
     }
     parts = []
+    columns = COLUMNS + (BACKGROUND,)
     for level, rows in comparison["by_level"].items():
-        columns = COLUMNS + (
-            (BACKGROUND,) if BACKGROUND in rows["pooled"]["masked"] else ()
-        )  # older matrices lack it
         lines = [
             f"**Level {level}**",
             "",
@@ -430,7 +388,7 @@ def contact_causes_table(report: dict[str, Any]) -> str:
     (:func:`levelk_sumo.evaluation.contact_causes.read_contact_causes`): the episodes, those with two
     other cars touching, and those with a contact of each cause (each with its share of the row's
     episodes); for a matrix a totals row over the cells with causes.  Below it the pairs of each cause,
-    the cells computed before causes were recorded, and SUMO's cross-check where the rows have it."""
+    the cells without recorded causes, and SUMO's cross-check where the rows have it."""
     from levelk_sumo.sim.contacts import (
         CAUSE_LABELS,  # here: the sim package loads numba, which --help does without
     )
@@ -445,7 +403,7 @@ def contact_causes_table(report: dict[str, Any]) -> str:
     ]
     for r in rows:
         n = r["episodes"]
-        seen = _count(r["any"]["episodes"], n) if r["any"] is not None else "–"
+        seen = _count(r["any"]["episodes"], n)
         per_cause = [
             _count(r["causes"][c]["episodes"], n) if r["causes"] is not None and c in r["causes"] else "–"
             for c in causes
@@ -453,7 +411,7 @@ def contact_causes_table(report: dict[str, Any]) -> str:
         lines.append(f"| {r['policy']} | {r['env']} | {n} | {seen} | " + " | ".join(per_cause) + " |")
     n = totals["episodes"]
     if report["kind"] == "matrix":
-        seen = _count(totals["any"]["episodes"], n) if "any" in totals else "–"
+        seen = _count(totals["any"]["episodes"], n)
         counted = "all" if not report["without_causes"] else f"{totals['cells']} cells"
         lines.append(
             f"| **{counted}** | | {n} | {seen} | "
@@ -468,7 +426,7 @@ def contact_causes_table(report: dict[str, Any]) -> str:
     ]
     if report["without_causes"]:
         notes.append(
-            f"Computed before the causes of background contacts were recorded (no causes; left out of the totals): "
+            f"Computed without the causes of background contacts (none recorded; left out of the totals): "
             f"{', '.join(report['without_causes'])}."
         )
     x = totals.get("sumo_cross_check")

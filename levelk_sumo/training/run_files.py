@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from levelk_sumo.errors import PolicyError
+from levelk_sumo.schema import migrate, write_record
 
 PACKAGE_DIR = Path(__file__).resolve().parent  # git_revision asks git from here
 
@@ -59,11 +60,12 @@ class Checkpoint:
 
     def progress(self) -> dict[str, Any]:
         try:
-            return json.loads(self.progress_file.read_text())
+            data = json.loads(self.progress_file.read_text())
         except (OSError, json.JSONDecodeError) as exc:
             raise PolicyError(
                 f"checkpoint {self.progress_file} is corrupt ({exc}); delete {self.dir} to start over"
             ) from None
+        return migrate(data, "checkpoint_progress", self.progress_file)
 
     def save(self, model, progress: dict[str, Any]) -> None:
         self.dir.mkdir(parents=True, exist_ok=True)
@@ -74,13 +76,11 @@ class Checkpoint:
         model.save_replay_buffer(buffer_tmp)
         os.replace(model_tmp, self.dir / "model.zip")
         os.replace(buffer_tmp, self.dir / "replay_buffer.pkl")
-        atomic_write_text(self.progress_file, json.dumps(dict(progress, timesteps=step), indent=2))
+        write_record(self.progress_file, dict(progress, timesteps=step), indent=2)
 
     def record_wall_time(self, wall_time_s: float) -> None:
         """Set the run's wall time (s) in progress.json, the model and buffer files unchanged."""
-        atomic_write_text(
-            self.progress_file, json.dumps(dict(self.progress(), wall_time_s=wall_time_s), indent=2)
-        )
+        write_record(self.progress_file, dict(self.progress(), wall_time_s=wall_time_s), indent=2)
 
     # ---- the best evaluated models (what ships, with TrainConfig.ship = "best")
 
@@ -90,18 +90,14 @@ class Checkpoint:
 
     def candidates(self) -> list[dict[str, Any]]:
         """The kept models, best periodic evaluation first (each row names its model file)."""
-        legacy = self.dir / "best.json"  # runs from before top-k candidates kept one best model
-        path = (
-            self.candidates_file if self.candidates_file.is_file() else legacy if legacy.is_file() else None
-        )
-        if path is None:
+        path = next((p for p in (self.candidates_file, self.dir / "best.json") if p.is_file()), None)
+        if path is None:  # (best.json: a schema-0 run's one kept model)
             return []
         try:
             data = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError) as exc:
             raise PolicyError(f"{path} is corrupt ({exc}); delete it to forget the kept models") from None
-        rows = data if isinstance(data, list) else [data]
-        return sorted(rows, key=rank, reverse=True)
+        return sorted(migrate(data, "candidates", path)["candidates"], key=rank, reverse=True)
 
     def best(self) -> dict[str, Any] | None:
         """The best periodic evaluation so far and its model file, or None."""
@@ -120,7 +116,7 @@ class Checkpoint:
             [r for r in rows if r["model"] != name] + [dict(row, model=name)], key=rank, reverse=True
         )
         kept, dropped = rows[:keep], rows[keep:]
-        atomic_write_text(self.candidates_file, json.dumps(kept, indent=2))
+        write_record(self.candidates_file, {"candidates": kept}, indent=2)
         (self.dir / "best.json").unlink(missing_ok=True)
         for old in dropped:
             (self.dir / old["model"]).unlink(missing_ok=True)

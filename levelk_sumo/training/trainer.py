@@ -11,7 +11,6 @@ config, step count, wall time and git revision.  The run's config, ``TrainConfig
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import json
 import shutil
@@ -21,20 +20,20 @@ from typing import Any
 
 from levelk_sumo.agents.schedules import LinearSchedule
 from levelk_sumo.agents.store import PolicyStore, load_background_policies, trained_masked
-from levelk_sumo.config import EnvConfig, from_dict, read_yaml, save_config, to_dict
+from levelk_sumo.config import EnvConfig, read_yaml, save_config, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.rules import curriculum_population, env_seed_base, learned_levels, task_of_level
+from levelk_sumo.schema import stamped, write_record
 from levelk_sumo.sim.observation import EGO_DIM, SLOT_DIM
 from levelk_sumo.training.progress import print_flushed
 from levelk_sumo.training.run_files import (
     Checkpoint,
-    atomic_write_text,
     git_revision,
     rank,
     read_evaluations,
     set_aside_evaluations_after,
 )
-from levelk_sumo.training_config import AgentParams, TrainConfig
+from levelk_sumo.training_config import AgentParams, TrainConfig, recorded_train_config
 
 
 def level_env_config(config: TrainConfig) -> EnvConfig:
@@ -195,25 +194,6 @@ def build_model(config: TrainConfig, env, store: PolicyStore, log_dir: Path):
 RESUME_FREE_FIELDS = frozenset({"total_timesteps", "progress_bar", "ship", "select_episodes", "select_seed"})
 
 
-# Fields whose default changed after they were added: a record without the field was made under
-# the old value, which is the behaviour from before the field existed, not the new default.
-RECORDED_BEFORE_THE_FIELD = {"env.learned_after_passing": "policy"}
-
-
-def with_defaults(recorded: dict[str, Any]) -> dict[str, Any]:
-    """A run's recorded TrainConfig with the fields added since then at their defaults (which keep
-    the old behaviour: that is the rule for a new field), or, for a field whose default changed
-    since, at ``RECORDED_BEFORE_THE_FIELD``'s value."""
-    tree = copy.deepcopy(recorded)
-    for dotted, value in RECORDED_BEFORE_THE_FIELD.items():
-        *parents, leaf = dotted.split(".")
-        node = tree
-        for key in parents:
-            node = node.setdefault(key, {})
-        node.setdefault(leaf, value)
-    return to_dict(from_dict(TrainConfig, tree))
-
-
 def _flatten(tree: Any, prefix: str = "") -> dict[str, Any]:
     if not isinstance(tree, dict):
         return {prefix[:-1]: tree}
@@ -230,8 +210,8 @@ def check_resumable(run_dir: Path, config: TrainConfig) -> None:
     differing field with both values.  Only ``RESUME_FREE_FIELDS`` may change."""
     saved_file = run_dir / "config.yaml"
     if not saved_file.is_file():
-        return  # a run from before configs were saved beside it
-    saved = _flatten(with_defaults(read_yaml(saved_file)))
+        return  # no settings recorded beside the checkpoint to compare with
+    saved = _flatten(to_dict(recorded_train_config(read_yaml(saved_file), saved_file)))
     wanted = _flatten(to_dict(config))
     differs = [
         f"{key}: {saved.get(key, '<absent>')!r} in the run, {wanted.get(key, '<absent>')!r} now"
@@ -387,7 +367,7 @@ def train_level(
         "env_config": to_dict(env_config),
         "evaluations": read_evaluations(run_dir),
     }
-    atomic_write_text(out / "metadata.json", json.dumps(metadata, indent=2))
+    write_record(out / "metadata.json", metadata, indent=2)
     save_config(config, out / "config.yaml")
     return out
 
@@ -418,11 +398,13 @@ def choose_candidate(
 
     background = policy_files(store, learned_levels(eval_config.population))
     meta = json.dumps(
-        {
-            "level": config.level,
-            "task": task_of_level(config.level),
-            "config": {"agent": {"safety": config.agent.safety}},
-        }
+        stamped(
+            {
+                "level": config.level,
+                "task": task_of_level(config.level),
+                "config": {"agent": {"safety": config.agent.safety}},
+            }
+        )
     ).encode()
     specs = [
         EpisodeBatchSpec(

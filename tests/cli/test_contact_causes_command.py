@@ -1,5 +1,5 @@
 """``contact-causes``: the table of a hand-made matrix's background contacts by cause (a row per cell
-and the totals), the cells computed before causes were recorded, one evaluation summary, and
+and the totals), the cells computed without causes, one evaluation summary, and
 publishing into a named docs section.  No episode runs here."""
 
 from __future__ import annotations
@@ -26,7 +26,9 @@ def episodes(with_causes: bool = True, sumo: bool = False) -> list[EpisodeResult
             steps=10,
             time=5.0,
             reward=1.0,
+            stopped_fraction=0.0,
             background_collisions=sum(c.values()),
+            unavoidable_at_spawn=False,
             background_contact_causes={k: c.get(k, 0) for k in CAUSES} if with_causes else None,
             sumo_cross_check={
                 "pairs": sum(c.values()),
@@ -86,14 +88,14 @@ def test_a_matrix_prints_a_row_per_cell_and_the_totals(tmp_path, capsys):
     )
 
 
-def test_the_cells_computed_before_causes_are_named(tmp_path, capsys):
+def test_the_cells_computed_without_causes_are_named(tmp_path, capsys):
     folder = matrix_folder(tmp_path, {(0, 0): episodes(), (0, 1): episodes(with_causes=False)})
     assert main(["contact-causes", str(folder / "matrix.json")]) == 0
     out = capsys.readouterr().out
     assert "| 0 | 1 | 4 | 3 (75.0 %) | – | – |" in out  # its contacts were counted, their causes not
     assert "| **1 cells** | | 4 |" in out
     assert (
-        "Computed before the causes of background contacts were recorded (no causes; left out of the totals): p0_e1."
+        "Computed without the causes of background contacts (none recorded; left out of the totals): p0_e1."
         in out
     )
 
@@ -107,7 +109,7 @@ def test_a_matrix_without_causes_is_an_error_that_names_its_cells(tmp_path, caps
     assert captured.out == ""
     assert (
         captured.err.startswith("error: ")
-        and "computed before the causes of background contacts were recorded" in captured.err
+        and "computed without the causes of background contacts" in captured.err
     )
     assert "(p0_e0, p2_e1)" in captured.err
 

@@ -25,7 +25,16 @@ def no_episodes(*args, **kwargs):
 
 def episodes(n: int = 4) -> list[EpisodeResult]:
     return [
-        EpisodeResult(seed=i, outcome="success" if i % 2 else "collision", steps=5, time=2.0, reward=1.0)
+        EpisodeResult(
+            i,
+            "success" if i % 2 else "collision",
+            5,
+            2.0,
+            1.0,
+            0.0,
+            background_collisions=0,
+            unavoidable_at_spawn=False,
+        )
         for i in range(n)
     ]
 

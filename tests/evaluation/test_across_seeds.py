@@ -13,7 +13,16 @@ from levelk_sumo.evaluation.episodes import EpisodeResult
 def results(outcomes: str, first: int = 100) -> list[EpisodeResult]:
     names = {"s": "success", "c": "collision", "t": "timeout"}
     return [
-        EpisodeResult(seed=first + i, outcome=names[o], steps=10, time=5.0, reward=0.0, stopped_fraction=0.0)
+        EpisodeResult(
+            first + i,
+            names[o],
+            10,
+            5.0,
+            0.0,
+            stopped_fraction=0.0,
+            background_collisions=0,
+            unavoidable_at_spawn=False,
+        )
         for i, o in enumerate(outcomes)
     ]
 

@@ -22,6 +22,8 @@ def matrix_of(success, collision, timeout=None) -> dict:
             "success": summary(success(p, e)),
             "collision": summary(collision(p, e)),
             "timeout": summary(timeout(p, e)),
+            "unavoidable_at_spawn": summary(0.0),
+            "background_collisions": summary(0.0),
         }
         for p in range(6)
         for e in range(6)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 from levelk_sumo.evaluation.claims import check_claims, read_claim_results
+from levelk_sumo.schema import stamped
 from tests.evaluation.test_claims import by_start, matrix_of, paper_like
 
 
@@ -55,18 +56,20 @@ def test_similar_success_of_levels_3_and_5_is_an_interval_containing_one_half():
 
 def test_the_across_seed_files_are_read_in_the_claims_form(tmp_path):
     (tmp_path / "matrix_seeds.json").write_text(
-        json.dumps(across_seed_matrix((0.9, [0.7, 1.0]), (0.8, [0.6, 0.9]), (0.5, [0.2, 0.8])))
+        json.dumps(stamped(across_seed_matrix((0.9, [0.7, 1.0]), (0.8, [0.6, 0.9]), (0.5, [0.2, 0.8]))))
     )
     seeds = tmp_path / "seeds"
     seeds.mkdir()
     (seeds / "level3.json").write_text(
         json.dumps(
-            {
-                "level": 3,
-                "seeds": [0, 1, 2],
-                "episodes": 500,
-                **{o: {"mean": 0.3, "ci95": [0.2, 0.4]} for o in ("success", "collision", "timeout")},
-            }
+            stamped(
+                {
+                    "level": 3,
+                    "seeds": [0, 1, 2],
+                    "episodes": 500,
+                    **{o: {"mean": 0.3, "ci95": [0.2, 0.4]} for o in ("success", "collision", "timeout")},
+                }
+            )
         )
     )
     matrix, own = read_claim_results(tmp_path / "matrix_seeds.json", seeds)

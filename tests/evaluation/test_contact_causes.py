@@ -1,6 +1,6 @@
 """The causes of background contacts in results, summaries and matrix cells: summarised per cause,
-kept in a cell's record and read back, older records still loading (and not stale), and read back
-from a matrix or an evaluation summary by ``contact-causes``.  No episode runs here."""
+kept in a cell's record and read back, records of schema version 0 without them loading (and not stale),
+and read back from a matrix or an evaluation summary by ``contact-causes``.  No episode runs here."""
 
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ import pytest
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.contact_causes import read_contact_causes
 from levelk_sumo.evaluation.episodes import EpisodeResult, format_summary, summarise, wilson_interval
-from levelk_sumo.evaluation.fanout import batch_record, episode_results, is_current
+from levelk_sumo.evaluation.fanout import batch_record, episode_results
+from levelk_sumo.schema import migrate, read_record
 from levelk_sumo.sim.contacts import CAUSES
 
 REPO = Path(__file__).resolve().parents[2]
@@ -53,6 +54,7 @@ def results(cross_check: bool = False) -> list[EpisodeResult]:
             reward=1.0 - i,
             stopped_fraction=0.1 * i,
             background_collisions=sum(c.values()),
+            unavoidable_at_spawn=False,
             background_contact_causes=c,
             sumo_cross_check=checks[i] if cross_check else None,
         )
@@ -137,30 +139,29 @@ def test_a_cell_record_keeps_the_causes_and_reads_them_back():
     record = record_of(rs)
     assert record["results"][2]["background_contact_causes"] == causes(spawn=1, turning=1)
     assert record["results"][2]["sumo_cross_check"] == check(2, sumo_only=1, footprint_only=1)
-    assert episode_results(record) == rs and is_current(record)
+    assert episode_results(migrate(record, "batch")) == rs
     assert record["background_contact_causes"] == json.loads(
         json.dumps(summarise(rs)["background_contact_causes"])
     )
 
 
-def test_a_record_from_before_the_causes_loads_and_is_not_stale():
+def test_a_schema_0_record_without_the_causes_loads_and_is_not_stale():
     record = record_of(results())
     for r in record["results"]:
         for name in NEW_FIELDS:
             del r[name]  # as the committed cells were written
-    loaded = episode_results(record)
+    loaded = episode_results(migrate(record, "batch"))  # not stale: not run again for them
     assert all(r.background_contact_causes is None and r.sumo_cross_check is None for r in loaded)
-    assert is_current(record)  # not run again for them
     assert not set(NEW_FIELDS) & set(summarise(loaded))
 
 
-def test_the_committed_cells_load_are_current_and_summarise_as_they_were_written():
+def test_the_committed_cells_load_and_summarise_as_they_were_written():
     for path in sorted((REPO / "experiments" / "curriculum" / "results" / "matrix" / "cells").glob("*.json"))[
         :6
     ]:
-        record = json.loads(path.read_text())
+        record = read_record(path, "batch")
         loaded = episode_results(record)
-        assert is_current(record) and all(r.background_contact_causes is None for r in loaded)
+        assert all(r.background_contact_causes is None for r in loaded)
         again = json.loads(json.dumps(summarise(loaded)))
         assert again == {
             k: v
@@ -213,7 +214,7 @@ def test_a_matrix_is_read_back_cell_by_cell_with_its_totals(tmp_path):
     assert header[-2 * len(CAUSES) :] == [f"contact_{c}_{f}" for c in CAUSES for f in ("episodes", "pairs")]
 
 
-def test_cells_from_before_the_causes_are_named_and_left_out_of_the_totals(tmp_path):
+def test_cells_without_causes_are_named_and_left_out_of_the_totals(tmp_path):
     folder = write_matrix_folder(
         tmp_path, [matrix_cell(0, 0, results()), matrix_cell(0, 1, without_new_fields(results()))]
     )
@@ -229,12 +230,12 @@ def test_a_matrix_without_any_causes_is_refused_by_name(tmp_path):
     folder = write_matrix_folder(
         tmp_path, [matrix_cell(p, e, without_new_fields(results())) for p in (0, 1) for e in (0, 1)]
     )
-    with pytest.raises(ConfigError, match=r"computed before the causes .* \(p0_e0, p0_e1, p1_e0, p1_e1\)"):
+    with pytest.raises(ConfigError, match=r"computed without the causes .* \(p0_e0, p0_e1, p1_e0, p1_e1\)"):
         read_contact_causes(folder)
-    with pytest.raises(ConfigError, match="computed before the causes"):
+    with pytest.raises(ConfigError, match="computed without the causes"):
         read_contact_causes(
             REPO / "experiments" / "curriculum" / "results" / "matrix"
-        )  # the committed matrix predates them
+        )  # the committed matrix recorded none
 
 
 def test_one_evaluation_summary_is_one_row(tmp_path):

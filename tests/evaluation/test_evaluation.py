@@ -45,7 +45,16 @@ def test_stopped_fraction_counts_the_decisions_the_ego_stands():
 
 def test_summary_rates_intervals_and_standing_per_outcome():
     results = [
-        EpisodeResult(seed=i, outcome=o, steps=10, time=5.0, reward=0.0, stopped_fraction=f)
+        EpisodeResult(
+            seed=i,
+            outcome=o,
+            steps=10,
+            time=5.0,
+            reward=0.0,
+            stopped_fraction=f,
+            background_collisions=0,
+            unavoidable_at_spawn=False,
+        )
         for i, (o, f) in enumerate([("success", 0.0), ("success", 0.2), ("timeout", 0.9), ("timeout", 0.5)])
     ]
     summary = summarise(results)

@@ -191,8 +191,9 @@ def test_a_cell_written_before_background_collisions_were_counted_is_computed_ag
     run_matrix(config, store, tmp_path, [0], [0], EPISODES, backend=CountingBackend(), progress=False)
     (cell,) = (tmp_path / "cells").glob("*.json")
     record = json.loads(cell.read_text())
+    del record["schema_version"]  # a record of schema version 0 ...
     for r in record["results"]:
-        del r["background_collisions"]  # as the shipped matrix's cells were written
+        del r["background_collisions"]  # ... from before background collisions were counted: stale
     cell.write_text(json.dumps(record))
     again = CountingBackend()
     matrix = run_matrix(config, store, tmp_path, [0], [0], EPISODES, backend=again, progress=False)

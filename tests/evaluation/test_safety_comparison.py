@@ -1,5 +1,5 @@
-"""Masked rows against the shipped environments (evaluate --policy-store) and the unavoidable-at-spawn
-counts of an older matrix filled in from its early collisions alone."""
+"""Masked rows against the shipped environments (evaluate --policy-store), the comparison of two matrices
+and of each level in its own training population."""
 
 import json
 import shutil
@@ -12,7 +12,6 @@ from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.episodes import UNAVOIDABLE
 from levelk_sumo.evaluation.fanout import LocalBackend
 from levelk_sumo.evaluation.matrix import make_spec, run_matrix, standard_config
-from levelk_sumo.evaluation.safety import fill_unavoidable
 
 
 def masked_copy(tmp_path, level=1):
@@ -40,7 +39,7 @@ def test_a_row_from_another_store_gets_its_own_key_and_the_shipped_keys_stay(tmp
 
 
 @pytest.mark.sumo
-def test_masked_rows_play_the_same_environments_and_older_matrices_get_their_counts(tmp_path):
+def test_masked_rows_play_the_same_environments(tmp_path):
     masked = masked_copy(tmp_path)
     base = standard_config()
     first = 3_000_048  # the cell's episodes 4000048.. hold two collisions unavoidable at spawn (the shipped matrix's)
@@ -72,19 +71,7 @@ def test_masked_rows_play_the_same_environments_and_older_matrices_get_their_cou
     assert rows["policy_store"] == str(masked.root) and UNAVOIDABLE in rows["cells"][0]
     assert rows["cells"][0]["first_seed"] == plain["cells"][0]["first_seed"]  # the same episodes ...
     assert rows["cells"][0]["key"] != plain["cells"][0]["key"]  # ... of another ego
-    # a matrix from before the criterion: its cells lack the counts; they are filled in from its early collisions
-    old = json.loads((tmp_path / "plain" / "matrix.json").read_text())
-    for cell in old["cells"]:
-        del cell[UNAVOIDABLE]
-    filled = fill_unavoidable(
-        old, tmp_path / "plain", PolicyStore(), [1], backend=LocalBackend(1), say=lambda _: None
-    )
-    assert filled["cells"][0][UNAVOIDABLE]["count"] == plain["cells"][0][UNAVOIDABLE]["count"] >= 1
-    assert filled["cells"][0][UNAVOIDABLE]["filled_in"] and UNAVOIDABLE not in old["cells"][0]
-    with pytest.raises(ConfigError, match="other policies or settings"):
-        fill_unavoidable(
-            old, tmp_path / "plain", PolicyStore(), [1], policy_store=masked, backend=LocalBackend(1)
-        )
+    assert plain["cells"][0][UNAVOIDABLE]["count"] >= 1
 
 
 def _episodes(outcomes, spawn=()):
@@ -97,6 +84,7 @@ def _episodes(outcomes, spawn=()):
             steps=10,
             time=5.0,
             reward=0.0,
+            stopped_fraction=0.0,
             background_collisions=0,
             unavoidable_at_spawn=i in spawn,
         )
@@ -214,7 +202,7 @@ def test_the_safety_section_names_its_matrices_and_the_recorded_command():
     assert safety_command.default_comparison_name("safety_dense") == "comparison_dense.json"
 
 
-def _matrix(background=None):
+def _matrix(background):
     cell = {
         "policy": 1,
         "env": 0,
@@ -223,13 +211,12 @@ def _matrix(background=None):
         "collision": {"count": 2},
         UNAVOIDABLE: {"count": 1},
         "timeout": {"count": 1},
+        "background_collisions": {"count": background},
     }
-    if background is not None:
-        cell["background_collisions"] = {"count": background}
     return {"rows": [1], "columns": [0], "episodes": 10, "base_seed": 3_000_000, "cells": [cell]}
 
 
-def test_the_comparison_reports_background_collisions_where_both_matrices_counted_them():
+def test_the_comparison_reports_background_collisions():
     from levelk_sumo.evaluation.safety import compare
     from levelk_sumo.reporting.tables import safety_tables
 
@@ -240,9 +227,6 @@ def test_the_comparison_reports_background_collisions_where_both_matrices_counte
         and pooled["masked"]["background_collisions"]["count"] == 6
     )
     assert "background collisions (95 % CI)" in safety_tables(both)
-    older = compare(_matrix(), _matrix(background=6))  # a matrix from before they were counted: no column
-    assert "background_collisions" not in older["by_level"]["1"]["pooled"]["masked"]
-    assert "background collisions" not in safety_tables(older)
 
 
 def test_a_masked_level_evaluated_under_other_safety_settings_is_warned_about():

@@ -39,8 +39,6 @@ def test_bench_round_replays_the_envs_own_sumo_work():
     assert "SUMO-traffic env" in text and "its SUMO limit (same traffic, same moveToXY calls)" in text
     assert "with the safety mask" in text and "every learned car masked" in text
     assert "the mask's own time" in text
-    old = {**result, "median": {k: v for k, v in result["median"].items() if "mask" not in k}}
-    assert "safety mask" not in format_bench(old)  # a result from before the safety layer prints as it did
 
 
 def test_the_sumo_limit_replays_the_same_sumo_traffic():

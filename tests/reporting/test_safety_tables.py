@@ -1,5 +1,5 @@
-"""Collisions unavoidable at spawn in the summaries and every outcome table (results from before the
-criterion render as they did), and the masked-against-unmasked comparison."""
+"""Collisions unavoidable at spawn in the summaries and every outcome table, and the masked-against-unmasked
+comparison.  (A record without the counts is of schema version 0 and stale: tests/test_schema.py.)"""
 
 import copy
 import dataclasses
@@ -11,9 +11,9 @@ from levelk_sumo.evaluation.across_seeds import summarise_across_seeds
 from levelk_sumo.evaluation.episodes import UNAVOIDABLE, EpisodeResult, format_summary, summarise
 from levelk_sumo.evaluation.safety import compare
 from levelk_sumo.reporting.tables import (
+    MATRIX_LEGEND,
     format_across_seeds,
     markdown_table,
-    matrix_legend,
     outcome_table,
     readme_body,
     safety_tables,
@@ -21,29 +21,19 @@ from levelk_sumo.reporting.tables import (
 )
 
 
+def episode(seed, outcome, steps, time, reward, unavoidable=False, pairs=0):
+    return EpisodeResult(seed, outcome, steps, time, reward, 0.0, pairs, unavoidable)
+
+
 def results():
-    out = [EpisodeResult(seed=i, outcome="success", steps=20, time=10.0, reward=1.0) for i in range(16)]
+    out = [episode(i, "success", 20, 10.0, 1.0) for i in range(16)]
     out += [
-        EpisodeResult(
-            seed=16, outcome="collision", steps=1, time=0.2, reward=-1.0, unavoidable_at_spawn=True
-        ),
-        EpisodeResult(seed=17, outcome="collision", steps=9, time=4.5, reward=-1.0),
-        EpisodeResult(seed=18, outcome="timeout", steps=80, time=40.0, reward=0.0),
-        EpisodeResult(seed=19, outcome="collision", steps=2, time=0.6, reward=-1.0),
+        episode(16, "collision", 1, 0.2, -1.0, unavoidable=True),
+        episode(17, "collision", 9, 4.5, -1.0, pairs=2),
+        episode(18, "timeout", 80, 40.0, 0.0),
+        episode(19, "collision", 2, 0.6, -1.0),
     ]
     return out
-
-
-def test_an_old_result_reads_as_not_unavoidable():
-    old = {
-        "seed": 3,
-        "outcome": "collision",
-        "steps": 1,
-        "time": 0.1,
-        "reward": -1.0,
-        "stopped_fraction": 0.0,
-    }
-    assert EpisodeResult(**old).unavoidable_at_spawn is False
 
 
 def test_the_summary_counts_the_unavoidable_collisions_apart():
@@ -56,29 +46,26 @@ def test_the_summary_counts_the_unavoidable_collisions_apart():
     assert "of which unavoidable at spawn: 5.0 %" in format_summary(s)
 
 
-def test_outcome_tables_show_the_column_beside_the_collisions_and_old_summaries_as_before():
+def test_outcome_tables_show_the_column_beside_the_collisions_and_the_background_collisions_below():
     s = summarise(results())
     table = outcome_table(s).splitlines()
     assert table[0].endswith("| unavoidable at spawn (95 % CI) |") and table[1] == "|---|---|---|---|---|"
     assert table[3].startswith("| collision | 15.0 % |") and table[3].endswith(" 5.0 % (0.9–23.6 %) |")
     assert table[2].endswith(" – |") and table[4].endswith(" – |")
-    old = {k: v for k, v in s.items() if k != UNAVOIDABLE}
-    assert outcome_table(old).splitlines()[0] == "| outcome | rate | 95 % CI | ego standing (< 0.2 m/s) |"
-    assert all(line.count("|") == 5 for line in outcome_table(old).splitlines())
+    assert table[5].startswith("| two other cars touching (any outcome; 2 pairs) | 5.0 % |")
+    assert all(line.count("|") == 6 for line in table)
 
 
-def test_the_traffic_table_shows_them_beside_the_collisions_and_old_cells_as_before():
+def test_the_traffic_table_shows_them_beside_the_collisions():
     s = summarise(results())
     cells = [{"trained_in": t, "traffic": e, **s} for t in ("paper", "sumo") for e in ("paper", "sumo")]
     rows = traffic_table({"level": 1, "cells": cells}).splitlines()
     assert len(rows) == 4 and all(row.count("|") == 4 for row in rows)
     assert "collision 15.0 % (5.2–36.0) (unavoidable at spawn 5.0 % (0.9–23.6)); time-out" in rows[2]
-    old = [{k: v for k, v in c.items() if k != UNAVOIDABLE} for c in cells]
-    old_rows = traffic_table({"level": 1, "cells": old}).splitlines()
-    assert "unavoidable" not in "\n".join(old_rows) and "collision 15.0 % (5.2–36.0); time-out" in old_rows[2]
+    assert rows[2].endswith("background collisions in 5.0 % (0.9–23.6) of the episodes |")
 
 
-def matrix(with_unavoidable=True, rows=(1, 3), masked=False):
+def matrix(rows=(1, 3), masked=False):
     cells = []
     for p in rows:
         for e in (0, 1):
@@ -92,8 +79,6 @@ def matrix(with_unavoidable=True, rows=(1, 3), masked=False):
                         for r in results()
                     ]
                 )
-            if not with_unavoidable:
-                del s[UNAVOIDABLE]
             cells.append({"policy": p, "env": e, "key": f"k{p}{e}", "first_seed": 0, **s})
     return {
         "rows": list(rows),
@@ -110,15 +95,12 @@ def matrix(with_unavoidable=True, rows=(1, 3), masked=False):
     }
 
 
-def test_the_matrix_table_brackets_the_unavoidable_collisions_where_every_cell_has_them():
-    assert markdown_table(matrix()).splitlines()[2] == "| 1 | 80 / 15 (5) / 5 | 80 / 15 (5) / 5 |"
-    assert matrix_legend(matrix()) == "success / collision (of which unavoidable at spawn) / time-out"
-    old = matrix(with_unavoidable=False)
-    assert markdown_table(old).splitlines()[2] == "| 1 | 80 / 15 / 5 | 80 / 15 / 5 |"
-    assert "Each cell: success / collision / time-out rate (%)" in readme_body(old, "make evaluate")
-    mixed = matrix()
-    del mixed["cells"][0][UNAVOIDABLE]
-    assert "(" not in markdown_table(mixed).splitlines()[2]  # only where every cell counts them
+def test_the_matrix_table_puts_the_unavoidable_collisions_in_parentheses_and_the_background_in_brackets():
+    assert markdown_table(matrix()).splitlines()[2] == "| 1 | 80 / 15 (5) / 5 [5] | 80 / 15 (5) / 5 [5] |"
+    assert MATRIX_LEGEND.startswith(
+        "success / collision (of which unavoidable at spawn) / time-out; in brackets"
+    )
+    assert f"Each cell: {MATRIX_LEGEND} rate (%)" in readme_body(matrix(), "make evaluate")
 
 
 def test_the_across_seed_estimate_has_them_too():
@@ -140,11 +122,9 @@ def test_masked_against_unmasked_per_level_pooled_and_by_environment():
     assert "unavoidable at spawn (95 % CI)" in text.splitlines()[2]
 
 
-def test_a_comparison_needs_the_same_episodes_and_the_counts():
+def test_a_comparison_needs_the_same_episodes():
     with pytest.raises(ConfigError, match="other episodes"):
         compare(matrix(), dict(matrix(masked=True), base_seed=1))
     with pytest.raises(ConfigError, match="no merging level"):
         compare(matrix(rows=(2,)), matrix(rows=(2,)))
-    with pytest.raises(ConfigError, match="unavoidable-at-spawn"):
-        compare(matrix(with_unavoidable=False), matrix())
     assert compare(matrix(), copy.deepcopy(matrix()), levels=[3])["levels"] == [3]

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from levelk_sumo.agents.store import PolicyStore, load_policy
-from levelk_sumo.config import load_config
+from levelk_sumo.config import load_config, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.rules import task_of_level
 from levelk_sumo.training.trainer import (
@@ -17,8 +17,8 @@ from levelk_sumo.training.trainer import (
     finished_run_in_store,
     read_evaluations,
     train_level,
-    with_defaults,
 )
+from levelk_sumo.training_config import recorded_train_config
 
 pytestmark = [pytest.mark.sumo, pytest.mark.slow]  # starts SUMO (and takes a while)
 
@@ -250,12 +250,11 @@ def test_make_train_level_reproduces_the_shipped_run(level):
     """The shipped policy's TrainConfig is what `make train-level LEVEL=k` trains now (defaults,
     then configs/train/level<k>.yaml): a changed default or YAML value without a retrained policy fails."""
     from levelk_sumo.cli.app import train_config_files
-    from levelk_sumo.config import to_dict
 
     store = PolicyStore()
     if not store.has(level):
         pytest.skip(f"level {level} is not shipped yet")
-    shipped = with_defaults(store.metadata(level)["config"])  # fields added since: at their defaults
+    shipped = to_dict(recorded_train_config(store.metadata(level)["config"]))  # fields added since: defaults
     now = json.loads(
         json.dumps(to_dict(load_config(TrainConfig, train_config_files(level, None), {"level": str(level)})))
     )
@@ -283,24 +282,20 @@ def test_overlapped_updates_train_and_resume(tmp_path):
         train_level(tiny(total_timesteps="600"), run_root=runs, store_root=store_root)
 
 
-def test_a_record_from_before_a_changed_default_reads_as_the_old_behaviour(tmp_path):
+def test_a_run_recorded_before_a_changed_default_resumes_only_under_the_old_behaviour(tmp_path):
     """learned_after_passing came in with "policy" (the old behaviour) as default and then became
-    "cruise": a record without it was made under "policy", and resuming such a run in cruise traffic
-    is refused, naming the field."""
-    from levelk_sumo.config import save_config, to_dict
+    "cruise": a run's config of schema version 0 without it was made under "policy" (the migration
+    says so, tests/test_schema.py), and resuming such a run in cruise traffic is refused, naming the field."""
+    from levelk_sumo.config import save_config
     from levelk_sumo.training.trainer import check_resumable
 
-    recorded = to_dict(tiny())
-    del recorded["env"]["learned_after_passing"]
-    assert with_defaults(recorded)["env"]["learned_after_passing"] == "policy"
-    assert (
-        with_defaults(to_dict(tiny()))["env"]["learned_after_passing"] == "cruise"
-    )  # a recorded value stays
     run_dir = tmp_path / "level1"
     run_dir.mkdir()
     save_config(tiny(), run_dir / "config.yaml")
     text = (run_dir / "config.yaml").read_text()
-    (run_dir / "config.yaml").write_text(text.replace("  learned_after_passing: cruise\n", ""))
+    check_resumable(run_dir, tiny())  # a current record, as it was run
+    old = text.replace("schema_version: 1\n", "").replace("  learned_after_passing: cruise\n", "")
+    (run_dir / "config.yaml").write_text(old)
     with pytest.raises(ConfigError, match=r"env.learned_after_passing: 'policy' in the run, 'cruise' now"):
         check_resumable(run_dir, tiny())
     check_resumable(run_dir, tiny(**{"env.learned_after_passing": "policy"}))  # as it was run: resumable
