@@ -143,11 +143,12 @@ def test_an_evaluation_over_seeds_keeps_a_level_s_own_evaluation_of_other_episod
     import levelk_sumo.cli.app as cli
     from levelk_sumo.agents.store import PolicyStore
     from levelk_sumo.config import EnvConfig
+    from levelk_sumo.schema import stamped
 
     store = PolicyStore(tmp_path / "store" / "seed0")
     shutil.copytree(PolicyStore().level_dir(1), store.level_dir(1))
     (store.level_dir(1) / "evaluation.json").write_text(
-        json.dumps({"episodes": 2000, "first_seed": 2_000_000})
+        json.dumps(stamped({"episodes": 2000, "first_seed": 2_000_000}))  # the part of it that counts here
     )
     ns = argparse.Namespace(
         out=None,
