@@ -9,7 +9,6 @@ the same rules as when it ran (``--readme-section`` or the command's default), a
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 from pathlib import Path
 
@@ -18,38 +17,44 @@ from levelk_sumo.errors import ConfigError
 from levelk_sumo.experiments import CLI, experiment_names, read_commands
 from levelk_sumo.reporting.documents import section_page
 from levelk_sumo.resources import CHECKOUT, experiment_dir, experiment_of, shown_path
+from levelk_sumo.schema import read_record
 
 
-def _record(path: Path, name: str | None = None) -> dict:
+def _record(path: Path, kind: str, name: str | None = None) -> dict:
+    """The result of kind ``kind`` at ``path`` (or ``path/name`` for a folder), brought to the current schema."""
     path = path / name if name and path.is_dir() else path
     if not path.is_file():
         raise ConfigError(f"no result at {shown_path(path)} to publish")
-    return json.loads(path.read_text())
+    return read_record(path, kind)
 
 
 def _safety_table(result: Path, command: str, section: str) -> str:
     from levelk_sumo.cli.safety_command import safety_section
 
-    return safety_section(_record(result), result, section_page(section))
+    return safety_section(_record(result, "safety_comparison"), result, section_page(section))
 
 
 def _safety_own(result: Path, command: str, section: str) -> str:
     from levelk_sumo.cli.safety_command import own_population_section
 
-    return own_population_section(_record(result, "own_population.json"), result / "own_population.json")
+    return own_population_section(
+        _record(result, "own_population", "own_population.json"), result / "own_population.json"
+    )
 
 
 def _safety_causes(result: Path, command: str, section: str) -> str:
     from levelk_sumo.cli.safety_command import causes_section
 
-    return causes_section(_record(result), result)
+    return causes_section(_record(result, "safety_causes"), result)
 
 
 def _traffic_table(result: Path, command: str, section: str) -> str:
     from levelk_sumo.reporting.tables import traffic_table_body
 
     return traffic_table_body(
-        _record(result, "traffic_table.json"), command, shown_path(result / "traffic_table.json")
+        _record(result, "traffic_table", "traffic_table.json"),
+        command,
+        shown_path(result / "traffic_table.json"),
     )
 
 
@@ -63,7 +68,7 @@ def _contact_causes(result: Path, command: str, section: str) -> str:
 def _lateral_resolution(result: Path, command: str, section: str) -> str:
     from levelk_sumo.performance.lateral_resolution import markdown
 
-    return markdown(_record(result))
+    return markdown(_record(result, "lateral_resolution"))
 
 
 #: the recorded command's subcommand -> the body of its section, from its result, the command and the section
