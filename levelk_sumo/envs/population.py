@@ -10,7 +10,10 @@ import numpy as np
 from levelk_sumo.config import PopulationParams
 from levelk_sumo.errors import PolicyError
 
-RULE_BASED = 0
+#: Driver codes of ``env.driver``: a level k >= 1 is a learned level's frozen policy.
+RULE_BASED = 0  # the level-0 driver (IDM and MOBIL)
+AGENT = -1  # the car the env's action drives
+STATIC = -2  # the blocked car
 
 
 @runtime_checkable

@@ -184,9 +184,7 @@ class RecordEpisode(gym.Wrapper):
         ep["frames"].append(
             (b.time, s.x.copy(), s.y.copy(), s.heading.copy(), s.speed, b.lanes.copy(), b.target_lanes.copy())
         )
-        ep["sumo_stepped"] = len(ep["frames"]) > 1 or getattr(
-            b, "sumo_traffic", False
-        )  # traffic: sumo inserts at reset
+        ep["sumo_stepped"] = len(ep["frames"]) > 1 or b.traffic.sumo_steps_at_reset
         ep.setdefault("decision_frame", 0)
 
     def _save_moment(self, reason: str) -> None:

@@ -63,7 +63,7 @@ def causes_key(spec) -> str:
 
 def driver_name(code: int) -> str:
     """A driver code of the env (``env.driver``) as a name."""
-    from levelk_sumo.envs.merge_env import AGENT, STATIC
+    from levelk_sumo.envs.population import AGENT, STATIC
 
     names = {STATIC: "blocked car", AGENT: "ego", 0: "level 0"}
     return names.get(int(code), f"level {int(code)}")
