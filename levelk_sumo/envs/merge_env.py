@@ -42,7 +42,7 @@ import numpy as np
 
 from levelk_sumo.config import EnvConfig, from_dict, identity_dict, rear_offset, to_dict
 from levelk_sumo.envs import play_out as replays
-from levelk_sumo.envs.play_out import SPAWN_SEARCH_BUDGET, SPAWN_WINDOW, SpawnCheck
+from levelk_sumo.envs.play_out import SPAWN_WINDOW, SpawnCheck
 from levelk_sumo.envs.population import (
     AGENT,
     RULE_BASED,
@@ -52,7 +52,7 @@ from levelk_sumo.envs.population import (
     check_policies,
     draw_levels,
 )
-from levelk_sumo.envs.traffic import NO_PAIRS, SUMO_STATE_PRECISION, make_traffic
+from levelk_sumo.envs.traffic import make_traffic
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.rules import car_colours as colours_by_driver
 from levelk_sumo.sim.collision import collisions_with, touching_pairs
@@ -74,18 +74,17 @@ from levelk_sumo.sim.spawn import BLOCKED, EGO, FIRST_BACKGROUND, check_capacity
 from levelk_sumo.sumo import scenarios
 from levelk_sumo.sumo.scenarios import load_road_geometry
 
-__all__ = [
+__all__ = [  # besides the env, the names other modules import from here
     "AGENT",
     "N_ACTIONS",
-    "NO_PAIRS",
-    "SPAWN_SEARCH_BUDGET",
     "SPAWN_WINDOW",
     "STATIC",
-    "SUMO_STATE_PRECISION",
     "SUMO_SYNC_MODES",
+    "TASK_ENVS",
     "KeepLaneEnv",
     "LevelKMergeEnv",
     "MergeEnv",
+    "as_env_config",
     "decode_actions",
 ]
 
