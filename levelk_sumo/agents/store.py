@@ -5,8 +5,11 @@ folder per level (a :class:`PolicyStore`).  Level k of seed s was trained agains
 0..k-1 of seed s and warm-started from level k-2 of seed s; :func:`check_same_seed` refuses
 anything else.  ``policies/seed<s>/level<k>/`` holds ``model.zip`` (the SB3 model, no replay buffer) and
 ``metadata.json`` (level, task, resolved training config, timesteps, wall time, git
-revision, evaluation history).  A frozen policy maps a batch of observations to greedy
-actions with one forward pass; it drives background cars and evaluation egos alike.
+revision, evaluation history, and its provenance: the hashes of the levels it trained against and
+started from, the revision and time of each session, :mod:`levelk_sumo.agents.provenance`).  Loading
+a level checks that provenance against the store's files (:func:`check_provenance`).  A frozen policy
+maps a batch of observations to greedy actions with one forward pass; it drives background cars and
+evaluation egos alike.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from levelk_sumo.agents.provenance import check_provenance
 from levelk_sumo.config import EnvConfig
 from levelk_sumo.errors import PolicyError
 from levelk_sumo.resources import shipped_policies
@@ -174,10 +178,17 @@ class PolicyStore:
             raise PolicyError(
                 f"level {level} in {self.level_dir(level)} is a {task!r} policy, expected {expect_task!r}"
             )
-        check_same_seed(self, level, meta)
+        self.check(level, meta)
         return load_policy(
             self.level_dir(level) / "model.zip", level=level, task=task, masked=trained_masked(meta)
         )
+
+    def check(self, level: int, meta: dict[str, Any] | None = None) -> None:
+        """Refuse level ``level`` if it was trained with another seed than its folder's, or on other
+        files than the store's (:func:`check_same_seed`, :func:`check_provenance`)."""
+        meta = meta if meta is not None else self.metadata(level)
+        check_same_seed(self, level, meta)
+        check_provenance(self.root, level, meta)
 
     def load_model(self, level: int, **kwargs):
         """The full SB3 model of a level (e.g. to warm-start the next level of the same task)."""
@@ -185,7 +196,7 @@ class PolicyStore:
 
         path = self.level_dir(level) / "model.zip"
         self.require([level])
-        check_same_seed(self, level)
+        self.check(level)
         return _load_model(LevelKDQN, path, **kwargs)
 
 

@@ -22,6 +22,7 @@ from levelk_sumo.cli import (
     experiment_command,
     headroom_command,
     matrix_commands,
+    provenance_command,
     publish_command,
     replay_command,
     safety_command,
@@ -493,6 +494,7 @@ def build_parser() -> argparse.ArgumentParser:
     contact_causes_command.add_command(sub)
     experiment_command.add_command(sub)
     publish_command.add_command(sub)
+    provenance_command.add_command(sub)
     p = sub.add_parser(
         "replay",
         help="a recorded episode in sumo-gui, or continued from a saved moment",

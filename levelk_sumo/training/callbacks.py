@@ -26,7 +26,13 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback, EvalCallback
 
 from levelk_sumo.training.progress import PROGRESS_EVERY, print_flushed, progress_line
-from levelk_sumo.training.run_files import Checkpoint, append_evaluations, git_revision, read_evaluations
+from levelk_sumo.training.run_files import (
+    RUN_PROVENANCE,
+    Checkpoint,
+    append_evaluations,
+    git_revision,
+    read_evaluations,
+)
 from levelk_sumo.training_config import TrainConfig
 
 
@@ -51,13 +57,15 @@ def evaluate_q_net(q_net, env, seeds, masked: bool = False) -> dict[str, float]:
 class RunClock:
     """What a run's callbacks share and its ``progress.json`` records: the wall time (s) of the sessions
     before this one, this session's start, the next due evaluation and checkpoint (env interactions) and
-    how often the run was resumed; from a checkpoint's ``progress`` (empty for a fresh run)."""
+    how often the run was resumed, and what the run is built on (``RUN_PROVENANCE``: its sessions, the hashes
+    of its lower levels and warm-start source); from a checkpoint's ``progress`` (empty for a fresh run)."""
 
     def __init__(self, progress: Mapping[str, Any], eval_every: int, checkpoint_every: int):
         self.wall_before = float(progress.get("wall_time_s", 0.0))
         self.next_eval = int(progress.get("next_eval", eval_every))
         self.next_checkpoint = int(progress.get("next_checkpoint", checkpoint_every))
         self.resumes = int(progress.get("resumes", 0))
+        self.provenance = {key: progress[key] for key in RUN_PROVENANCE if key in progress}
         self.restart()
 
     def restart(self) -> None:
@@ -76,6 +84,7 @@ class RunClock:
             "next_checkpoint": self.next_checkpoint,
             "git_revision": git_revision(),
             "resumes": self.resumes,
+            **self.provenance,
         }
 
 

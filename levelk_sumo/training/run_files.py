@@ -1,5 +1,5 @@
 """A run's files in ``runs/level<k>/``: its checkpoint (model, replay buffer, progress, the kept models),
-its training curve (``evaluations.csv``), and the git revision they record.
+its training curve (``evaluations.csv``), and the git revision and sessions they record.
 
 Every file of a checkpoint is written to a temporary name and renamed into place, and ``progress.json`` is
 written last: a run killed at any moment restarts from the last complete checkpoint with nothing lost.
@@ -8,6 +8,7 @@ written last: a run killed at any moment restarts from the last complete checkpo
 from __future__ import annotations
 
 import csv
+import datetime
 import io
 import json
 import os
@@ -21,12 +22,15 @@ from levelk_sumo.schema import migrate, write_record
 PACKAGE_DIR = Path(__file__).resolve().parent  # git_revision asks git from here
 
 
-def git_revision() -> str:
+def git_state() -> tuple[str, bool | None]:
+    """The package's git commit and whether tracked files differ from it (``("unknown", None)`` outside git)."""
     try:
         out = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=PACKAGE_DIR, capture_output=True, text=True, timeout=10
         )
-        rev = out.stdout.strip() or "unknown"
+        rev = out.stdout.strip()
+        if not rev:
+            return "unknown", None
         dirty = subprocess.run(
             ["git", "status", "--porcelain", "--untracked-files=no"],
             cwd=PACKAGE_DIR,
@@ -34,9 +38,27 @@ def git_revision() -> str:
             text=True,
             timeout=10,
         ).stdout.strip()
-        return rev + ("+dirty" if dirty else "")
+        return rev, bool(dirty)
     except (OSError, subprocess.SubprocessError):
-        return "unknown"
+        return "unknown", None
+
+
+def git_revision() -> str:
+    """The git commit, ``+dirty`` when tracked files differ from it."""
+    rev, dirty = git_state()
+    return rev + ("+dirty" if dirty else "")
+
+
+#: What a run's ``progress.json`` carries over its resumes about what the level is built on (see
+#: :mod:`levelk_sumo.agents.provenance`): its sessions, the hashes of its lower levels and warm-start source.
+RUN_PROVENANCE = ("sessions", "lower_level_hashes", "warm_start_source", "provenance_recorded")
+
+
+def session_entry(event: str) -> dict[str, Any]:
+    """One session of a run (``event``: "start" or "resume"): its git commit, dirty flag and UTC start time."""
+    commit, dirty = git_state()
+    utc = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    return {"event": event, "git_commit": commit, "dirty": dirty, "utc": utc}
 
 
 def atomic_write_text(path: Path, text: str) -> None:

@@ -6,7 +6,8 @@ trains against levels 0..k-1 of ``seed<s>`` and warm-starts from level k-2 of ``
 with ``TrainConfig.seed = s``.  :func:`seed_plan` is the only place that builds those paths
 and that config, so a level cannot be trained against another seed's lower levels; the
 policy store refuses a level whose recorded seed is not its folder's
-(:func:`levelk_sumo.agents.store.check_same_seed`).
+(:func:`levelk_sumo.agents.store.check_same_seed`), and one whose recorded lower-level hashes are not
+its store's files (:func:`levelk_sumo.agents.provenance.check_provenance`).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 
+from levelk_sumo.agents.provenance import mark_copied
 from levelk_sumo.agents.store import PolicyStore, seed_store
 from levelk_sumo.config import PhysicsParams
 from levelk_sumo.errors import ConfigError, PolicyError
@@ -213,6 +215,8 @@ def provide_lower_levels(
     for level in missing:
         if source.has(level):
             shutil.copytree(source.level_dir(level), store.level_dir(level))
+            # its records name its origin's files, not this store's
+            mark_copied(store.level_dir(level), source.level_dir(level))
             copied.append(level)
     if copied:
         say(

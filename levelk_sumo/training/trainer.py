@@ -5,7 +5,9 @@ CSV/TensorBoard logs, the periodic evaluation (``evaluations.csv``: success/coll
 environment interactions) and ``checkpoint/`` (model, replay buffer, progress), written by the run's callbacks
 (:mod:`levelk_sumo.training.callbacks`); a run killed at any moment restarts from the last complete checkpoint
 with nothing lost.  The finished policy goes to the policy store (``policies/level<k>/``) with its resolved
-config, step count, wall time and git revision.  The run's config, ``TrainConfig`` and ``AgentParams``, is
+config, step count, wall time, git revision and provenance: the hashes of the levels it trained against and
+started from, and the revision and time of its start and of each resume (carried over resumes in the
+checkpoint's ``progress.json``; a resume against other lower-level files is refused).  The run's config, ``TrainConfig`` and ``AgentParams``, is
 :mod:`levelk_sumo.training_config`'s (both names are still importable from here).
 """
 
@@ -18,6 +20,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from levelk_sumo.agents.provenance import (
+    RECORDED_AT_TRAINING,
+    backfilled_sessions,
+    level_hashes,
+    policy_file,
+    warm_start_record,
+)
 from levelk_sumo.agents.schedules import LinearSchedule
 from levelk_sumo.agents.store import PolicyStore, load_background_policies, trained_masked
 from levelk_sumo.config import EnvConfig, read_yaml, save_config, to_dict
@@ -27,10 +36,12 @@ from levelk_sumo.schema import stamped, write_record
 from levelk_sumo.sim.observation import EGO_DIM, SLOT_DIM
 from levelk_sumo.training.progress import print_flushed
 from levelk_sumo.training.run_files import (
+    RUN_PROVENANCE,
     Checkpoint,
     git_revision,
     rank,
     read_evaluations,
+    session_entry,
     set_aside_evaluations_after,
 )
 from levelk_sumo.training_config import AgentParams, TrainConfig, recorded_train_config
@@ -114,6 +125,11 @@ def learning_rate_schedule(agent: AgentParams):
     return LinearSchedule(agent.learning_rate, agent.learning_rate_final)
 
 
+def warm_start_source(config: TrainConfig) -> int | None:
+    """The level whose weights ``config.level`` starts from (k-2 of the same task), or None."""
+    return config.level - 2 if config.warm_start and config.level > 2 else None
+
+
 def build_model(config: TrainConfig, env, store: PolicyStore, log_dir: Path):
     """A fresh LevelKDQN for ``config.level``, warm-started from level k-2 where the curriculum says so."""
     from levelk_sumo.agents import LevelKDQN, default_policy_kwargs
@@ -159,8 +175,8 @@ def build_model(config: TrainConfig, env, store: PolicyStore, log_dir: Path):
         device="cpu",
         verbose=0,
     )
-    source = config.level - 2
-    if config.warm_start and source >= 1:
+    source = warm_start_source(config)
+    if source is not None:
         if not store.has(source):
             raise PolicyError(
                 f"level {config.level} starts from level {source}'s weights, which are missing in "
@@ -226,6 +242,46 @@ def check_resumable(run_dir: Path, config: TrainConfig) -> None:
         )
 
 
+def run_provenance(config: TrainConfig, checkpoint: Checkpoint, store: PolicyStore) -> dict[str, Any]:
+    """What this session of the run records about what it is built on (``RUN_PROVENANCE``): its sessions with
+    this one appended, and the hashes of its lower levels and warm-start source, taken at the start.
+
+    A resume whose lower levels' files differ from those the run started against is refused (a PolicyError
+    naming the level, the file and both hashes): it would train one level against two populations."""
+    hashes = level_hashes(store.root, learned_levels(level_env_config(config).population))
+    if not checkpoint.exists():
+        return {
+            "sessions": [session_entry("start")],
+            "lower_level_hashes": hashes,
+            "warm_start_source": warm_start_record(store.root, warm_start_source(config)),
+            "provenance_recorded": RECORDED_AT_TRAINING,
+        }
+    saved = checkpoint.progress()
+    if "lower_level_hashes" not in saved:  # a checkpoint of a run started before sessions were recorded
+        resume = int(saved.get("resumes", 0)) + 1
+        saved = {
+            "sessions": backfilled_sessions(saved),
+            "lower_level_hashes": hashes,
+            "warm_start_source": warm_start_record(store.root, warm_start_source(config)),
+            "provenance_recorded": (
+                f"from resume {resume} on: the run's earlier sessions recorded only their last git revision; "
+                f"the hashes are of the files the store held at resume {resume}"
+            ),
+        }
+    for level, recorded in sorted(saved["lower_level_hashes"].items()):
+        if hashes.get(level) != recorded:
+            raise PolicyError(
+                f"{checkpoint.dir} is a level-{config.level} run trained against lower level {level} with "
+                f"sha256 {recorded}, but {policy_file(store.root, level)} now has sha256 {hashes.get(level)}: "
+                f"resuming would train one level against two populations; restore that file, or give --runs "
+                f"another folder to start a new run"
+            )
+    return {
+        **{key: saved[key] for key in RUN_PROVENANCE if key != "sessions"},
+        "sessions": [*saved["sessions"], session_entry("resume")],
+    }
+
+
 def finished_run_in_store(
     config: TrainConfig, run_root: str | Path, store_root: str | Path | None
 ) -> Path | None:
@@ -280,6 +336,7 @@ def train_level(
     shipped = finished_run_in_store(config, run_root, store.root)
     if shipped is not None:  # nothing left to do: the store's record of it stays as it was
         return shipped
+    provenance = run_provenance(config, checkpoint, store)  # a resume on other lower levels: refused here
     save_config(config, run_dir / "config.yaml")
 
     eval_config = (
@@ -308,10 +365,10 @@ def train_level(
         if checkpoint.exists():
             model, progress = checkpoint.load(vec_env)
             saved = checkpoint.progress()
-            progress = dict(saved, resumes=int(saved.get("resumes", 0)) + 1)
+            progress = dict(saved, resumes=int(saved.get("resumes", 0)) + 1, **provenance)
             set_aside_evaluations_after(run_dir, int(model.num_timesteps))
         else:
-            model, progress = build_model(config, vec_env, store, run_dir), {"resumes": 0}
+            model, progress = build_model(config, vec_env, store, run_dir), {"resumes": 0, **provenance}
         model.set_logger(run_logger(run_dir / "logs"))  # progress.csv appended to on resume
         callback = LevelCallbacks(config, run_dir, checkpoint, progress, eval_env, say=say)
         remaining = config.total_timesteps - int(model.num_timesteps)
@@ -334,7 +391,9 @@ def train_level(
     out.mkdir(parents=True, exist_ok=True)
     best, selection = None, None
     if config.ship == "best":
-        best, selection = choose_candidate(config, checkpoint, eval_config, store)
+        best, selection = choose_candidate(
+            config, checkpoint, eval_config, store, provenance["lower_level_hashes"]
+        )
     wall = callback.wall_time()  # training, evaluations and the choice of the model, over all sessions
     checkpoint.record_wall_time(wall)  # a later restart counts on from here
     if best is not None:
@@ -362,7 +421,8 @@ def train_level(
         "resumes": int(progress.get("resumes", 0)),
         "shipped": shipped,
         "selection": selection,
-        "warm_start_from": config.level - 2 if config.warm_start and config.level > 2 else None,
+        "warm_start_from": warm_start_source(config),
+        **{key: progress[key] for key in RUN_PROVENANCE},
         "config": to_dict(config),
         "env_config": to_dict(env_config),
         "evaluations": read_evaluations(run_dir),
@@ -373,14 +433,19 @@ def train_level(
 
 
 def choose_candidate(
-    config: TrainConfig, checkpoint: Checkpoint, eval_config: EnvConfig, store: PolicyStore
+    config: TrainConfig,
+    checkpoint: Checkpoint,
+    eval_config: EnvConfig,
+    store: PolicyStore,
+    lower_level_hashes: dict[str, str],
 ) -> tuple[dict[str, Any] | None, list[dict[str, Any]] | None]:
     """The kept model to ship, and the validation table it was chosen from (None without one).
 
     The periodic evaluations rank models on few episodes, so their best is partly luck: each
     kept model plays ``select_episodes`` validation episodes (seeds ``select_seed + i``, apart
     from the training-curve and the evaluate-level seeds) in ``n_envs`` worker processes, and
-    the most successful one (then the fewest collisions) ships.
+    the most successful one (then the fewest collisions) ships.  Each candidate's metadata records the
+    run's ``lower_level_hashes``, which the workers check against the background's files.
     """
     rows = checkpoint.candidates()
     if not rows:
@@ -403,6 +468,7 @@ def choose_candidate(
                 "level": config.level,
                 "task": task_of_level(config.level),
                 "config": {"agent": {"safety": config.agent.safety}},
+                "lower_level_hashes": lower_level_hashes,
             }
         )
     ).encode()

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import warnings
 from pathlib import Path
 
@@ -35,7 +36,6 @@ def test_the_shipped_store_is_laid_out_by_training_seed():
 
 
 def test_the_store_says_which_levels_were_trained_masked(tmp_path):
-    import json
     import shutil
 
     from levelk_sumo.agents.store import trained_masked
@@ -72,12 +72,16 @@ def test_every_committed_variant_loads_and_records_how_it_was_trained(root, leve
     meta = store.metadata(level)
     assert policy.level == level and meta["timesteps"] == meta["config"]["total_timesteps"]
     if root in MASKED_ROOTS and task_of_level(level) == "keep_lane":
-        # a masked store's keep-lane levels are the shipped ones its merging levels trained against, byte for byte
+        # a masked store's keep-lane levels are the shipped ones its merging levels trained against, byte for
+        # byte, and their metadata, which says where they were copied from
         shipped = seed_store(None, store.seed)
-        for name in ("model.zip", "metadata.json", "config.yaml"):
+        for name in ("model.zip", "config.yaml"):
             assert (store.level_dir(level) / name).read_bytes() == (
                 shipped.level_dir(level) / name
             ).read_bytes()
+        copy = json.loads((store.level_dir(level) / "metadata.json").read_text())
+        assert copy.pop("copied_from") == f"experiments/curriculum/policies/seed{store.seed}/level{level}"
+        assert copy == json.loads((shipped.level_dir(level) / "metadata.json").read_text())
     elif root in MASKED_ROOTS:  # trained with the safety layer, in paper traffic
         assert (
             trained_masked(meta) and policy.masked and meta["env_config"].get("traffic", "paper") == "paper"
