@@ -2,9 +2,9 @@
 
 A level trained by code older than the records (:mod:`levelk_sumo.agents.provenance`) holds no hashes of the
 levels it trained against, and the store refuses it until they are recorded.  Copying such a level into a
-store, e.g. ``cp -r /work/store_v1/seed0/level2 experiments/merge_v1/policies/seed0/``, is followed by
+store, e.g. ``cp -r OTHER/seed0/level2 experiments/merge_v1/policies/seed0/``, is followed by
 ``python -m levelk_sumo.cli record-hashes experiments/merge_v1/policies/seed0/level2 --trained-in
-/work/store_v1/seed0``: the hashes of the files it trained against, then checked against its new store's.
+OTHER/seed0``: the hashes of the files it trained against, then checked against its new store's.
 """
 
 from __future__ import annotations

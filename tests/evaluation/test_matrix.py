@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from levelk_sumo.agents.provenance import level_hashes
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.cli.app import main
 from levelk_sumo.config import EnvConfig, load_config
@@ -62,7 +63,16 @@ def store(tmp_path_factory) -> PolicyStore:
             for t in (0, 500, 1000, 1500)
         ]
         (root / f"level{level}" / "metadata.json").write_text(
-            json.dumps({"level": level, "task": task_of_level(level), "evaluations": evaluations})
+            json.dumps(
+                {
+                    "level": level,
+                    "task": task_of_level(level),
+                    "evaluations": evaluations,
+                    "lower_level_hashes": level_hashes(
+                        root, range(1, level)
+                    ),  # the level-1 file, for level 2
+                }
+            )
         )
     return PolicyStore(root)
 

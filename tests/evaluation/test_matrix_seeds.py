@@ -7,6 +7,7 @@ import json
 
 import pytest
 
+from levelk_sumo.agents.provenance import level_hashes
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.cli.app import main
 from levelk_sumo.config import EnvConfig, load_config
@@ -47,6 +48,7 @@ def root(tmp_path_factory):
                         "level": level,
                         "task": task_of_level(level),
                         "config": {"seed": seed},
+                        "lower_level_hashes": level_hashes(store, range(1, level)),
                         "evaluations": [
                             {"timesteps": t, "episodes": 20, "success": 0.2 + 0.1 * seed + t / 4000}
                             for t in (0, 500, 1000)

@@ -15,6 +15,7 @@ import pytest
 
 from levelk_sumo.config import load_config
 from levelk_sumo.training.callbacks import ProgressLines, RunClock
+from levelk_sumo.training.run_files import RUN_PROVENANCE
 from levelk_sumo.training.trainer import Checkpoint, TrainConfig, read_evaluations, train_level
 
 #: Recorded on main at a401204 (before the callbacks were module-level classes) by :func:`fingerprint`.
@@ -66,7 +67,10 @@ def fingerprint(tmp: Path) -> dict:
             "evaluations": without_wall_time(read_evaluations(runs / "level1")),
             "candidates": without_wall_time(checkpoint.candidates()),
             "progress": {
-                k: v for k, v in checkpoint.progress().items() if k not in ("wall_time_s", "git_revision")
+                k: v
+                for k, v in checkpoint.progress().items()
+                if k
+                not in ("wall_time_s", "git_revision", *RUN_PROVENANCE)  # (test_training.py checks those)
             },
             "shipped_from": meta["shipped"],
             "selection": without_wall_time(meta["selection"]),
@@ -92,6 +96,16 @@ def test_a_resumed_clock_carries_the_due_evaluation_and_checkpoint_and_the_wall_
     record = resumed.record()
     assert (record["next_eval"], record["next_checkpoint"], record["resumes"]) == (800, 1000, 2)
     assert 60.0 <= record["wall_time_s"] < 70.0 and record["git_revision"]
+    assert "sessions" not in record  # a clock of a run from before the provenance records carries none
+    provenance = {
+        "sessions": [
+            {"event": "start", "git_commit": "abc", "dirty": False, "utc": "2026-12-20T00:00:00+00:00"}
+        ],
+        "lower_level_hashes": {"1": "f" * 64},
+        "warm_start_source": None,
+        "provenance_recorded": "at training",
+    }
+    assert RunClock(dict(provenance, resumes=1), 200, 500).record().items() >= provenance.items()
 
 
 def test_progress_lines_come_every_so_many_interactions_and_once_after_an_evaluation():

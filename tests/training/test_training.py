@@ -6,6 +6,7 @@ import re
 import numpy as np
 import pytest
 
+from levelk_sumo.agents.provenance import file_sha256
 from levelk_sumo.agents.store import PolicyStore, load_policy
 from levelk_sumo.config import load_config, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError
@@ -59,6 +60,12 @@ def test_train_resume_and_store(tmp_path):
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["level"] == 1 and meta["task"] == "merge" and meta["timesteps"] == 400
     assert meta["wall_time_s"] > 0 and meta["git_revision"] and meta["config"]["total_timesteps"] == 400
+    # what it was built on: no learned level (level 1 trains against level 0), no warm start, one session
+    assert meta["lower_level_hashes"] == {} and meta["warm_start_source"] is None
+    assert meta["provenance_recorded"] == "at training"
+    (start,) = meta["sessions"]
+    assert start["event"] == "start" and start["git_commit"] == meta["git_revision"].removesuffix("+dirty")
+    assert start["dirty"] == meta["git_revision"].endswith("+dirty") and start["utc"].endswith("+00:00")
     assert [row["timesteps"] for row in read_evaluations(runs / "level1")] == [200, 400]
     # both evaluated models are kept; the one with the best validation episodes ships
     selection = meta["selection"]
@@ -92,6 +99,8 @@ def test_train_resume_and_store(tmp_path):
     out = train_level(tiny(total_timesteps="600"), run_root=runs, store_root=store_root)
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["timesteps"] == 600 and meta["resumes"] == 1  # continued, not restarted
+    assert meta["sessions"][0] == start and [s["event"] for s in meta["sessions"]] == ["start", "resume"]
+    assert meta["sessions"][1]["utc"] >= start["utc"]
     rows_after = progress_csv.read_text().splitlines()  # SB3's log goes on where it stopped
     assert len(rows_before) >= 2 and len(rows_after) > len(rows_before)
     assert [row.split(",")[: len(rows_before[0].split(","))] for row in rows_after[1 : len(rows_before)]] == [
@@ -130,6 +139,7 @@ def test_train_resume_and_store(tmp_path):
         ).read_text()
     )
     assert again["timesteps"] == 600 and again["resumes"] == 2 and again["wall_time_s"] > meta["wall_time_s"]
+    assert again["sessions"][:2] == meta["sessions"] and again["sessions"][2]["event"] == "resume"
     assert [row["timesteps"] for row in read_evaluations(runs / "level1")] == [200, 400, 600]
     assert (
         finished_run_in_store(tiny(total_timesteps="800"), runs, store_root) is None
@@ -167,6 +177,41 @@ def test_missing_lower_levels_and_wrong_task_are_named(tmp_path):
         train_level(tiny(level="3"), run_root=tmp_path / "runs", store_root=store)
 
 
+def test_a_resume_against_other_lower_level_files_is_refused(tmp_path):
+    """The run's first session records the hashes of its lower levels; a resume finds the store's files."""
+    from levelk_sumo.schema import write_record
+    from levelk_sumo.training.trainer import run_provenance
+
+    store = PolicyStore(tmp_path / "store")
+    store.level_dir(1).mkdir(parents=True)
+    (store.level_dir(1) / "model.zip").write_bytes(b"level 1 weights")
+    checkpoint = Checkpoint(tmp_path / "runs" / "level2")
+    config = tiny(level="2")
+    first = run_provenance(config, checkpoint, store)
+    assert first["lower_level_hashes"] == {"1": file_sha256(store.level_dir(1) / "model.zip")}
+    assert [s["event"] for s in first["sessions"]] == ["start"] and first["warm_start_source"] is None
+    checkpoint.dir.mkdir(parents=True)
+    write_record(checkpoint.progress_file, {"timesteps": 200, "resumes": 0, **first})
+    resumed = run_provenance(config, checkpoint, store)
+    assert resumed["sessions"][0] == first["sessions"][0] and resumed["sessions"][1]["event"] == "resume"
+    assert resumed["lower_level_hashes"] == first["lower_level_hashes"]
+    (store.level_dir(1) / "model.zip").write_bytes(b"other weights")
+    with pytest.raises(
+        PolicyError, match=r"trained against lower level 1 with sha256 [0-9a-f]{64}, but .*level1"
+    ):
+        run_provenance(config, checkpoint, store)
+    # a checkpoint of a run started before the records: its sessions so far are backfilled, then recorded
+    write_record(checkpoint.progress_file, {"timesteps": 200, "resumes": 1, "git_revision": "abc123"})
+    old = run_provenance(config, checkpoint, store)
+    assert [(s["event"], s["git_commit"]) for s in old["sessions"][:2]] == [
+        ("start", None),
+        ("resume", "abc123"),
+    ]
+    assert old["sessions"][2]["event"] == "resume" and old["provenance_recorded"].startswith(
+        "from resume 2 on"
+    )
+
+
 def test_bad_input_is_named():
     with pytest.raises(PolicyError, match="unknown level 7"):
         tiny(level="7")
@@ -201,6 +246,9 @@ def test_curriculum_skips_trained_levels(tmp_path, capsys):
     assert (store / "level1" / "model.zip").stat().st_mtime_ns == before
     meta = json.loads((store / "level2" / "metadata.json").read_text())
     assert meta["task"] == "keep_lane" and meta["env_config"]["population"]["bottom_levels"] == [0, 1]
+    # the level-1 file it trained against (its candidates were chosen in workers that checked it too)
+    assert meta["lower_level_hashes"] == {"1": file_sha256(store / "level1" / "model.zip")}
+    assert meta["warm_start_source"] is None and [s["event"] for s in meta["sessions"]] == ["start"]
 
 
 def test_best_model_keeps_the_most_successful_evaluation(tmp_path):
