@@ -34,6 +34,11 @@ def test_every_shipped_level_records_what_it_was_built_on_and_its_store_holds_th
     assert sorted(map(int, meta["lower_level_hashes"])) == population_levels(meta)
     assert meta["sessions"] and len(meta["sessions"]) == meta["resumes"] + 1
     assert meta["sessions"][-1]["git_commit"] == meta["git_revision"].removesuffix("+dirty")
+    if folder.match("curriculum/policies/seed2/level2"):  # the one start its commit message names
+        assert (
+            meta["sessions"][0]["git_commit"].startswith("337912d")
+            and "0d69495" in meta["provenance_recorded"]
+        )
     assert meta["provenance_recorded"].startswith("backfilled ")  # not recorded when they were trained
     store.check(level)  # its recorded hashes are its store's files
     if "copied_from" in meta:  # a byte copy of a level of another store: that level's records, named
@@ -93,7 +98,7 @@ def strip_provenance(folder: Path) -> dict:
 def test_a_level_trained_before_the_records_is_refused_until_they_are_recorded_once(tmp_path, capsys):
     from levelk_sumo.cli.app import main
 
-    store = shipped_copy(tmp_path, seed=2)
+    store = shipped_copy(tmp_path, seed=1)
     committed = {level: strip_provenance(store.level_dir(level)) for level in (1, 2)}
     store.load(1)  # level 1 trains against the rule-based level 0 only: nothing to check
     with pytest.raises(PolicyError, match=r"level 2 .* records no hashes .* record-hashes .*level2"):
@@ -102,8 +107,8 @@ def test_a_level_trained_before_the_records_is_refused_until_they_are_recorded_o
     assert "match the files" in capsys.readouterr().out
     meta = store.metadata(2)
     assert meta["lower_level_hashes"] == committed[2]["lower_level_hashes"]
-    assert meta["sessions"] == committed[2]["sessions"]  # started at an unknown revision, resumed at the last
-    assert meta["sessions"][0]["git_commit"] is None and meta["sessions"][1]["event"] == "resume"
+    assert meta["sessions"] == committed[2]["sessions"]  # one session, of the recorded git revision
+    assert [(s["event"], s["git_commit"]) for s in meta["sessions"]] == [("start", meta["git_revision"])]
     assert meta["provenance_recorded"].startswith("backfilled ")
     store.load(2)
     before = (store.level_dir(2) / "metadata.json").read_bytes()
