@@ -424,7 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--seeds",
         default=None,
         help="training seeds to evaluate on the same episodes, e.g. 0,1,2 or all: "
-        "adds the across-seed estimate (mean, bootstrap CI over seeds and episodes, IQM)",
+        "adds the across-seed estimate (mean, bootstrap CI over seeds and shared episodes, per-episode outcomes)",
     )
     p.add_argument(
         "--update-readme",

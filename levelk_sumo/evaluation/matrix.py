@@ -22,12 +22,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.config import EnvConfig, PopulationParams, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError
-from levelk_sumo.evaluation.across_seeds import improvement, summarise_across_seeds
+from levelk_sumo.evaluation.across_seeds import bootstrap_record, matrix_statistics, outcome_blocks
 from levelk_sumo.evaluation.episodes import OUTCOMES, UNAVOIDABLE, evaluation_env_config, rule_based_ego
 from levelk_sumo.evaluation.fanout import (
     EpisodeBatchSpec,
@@ -39,7 +37,7 @@ from levelk_sumo.evaluation.fanout import (
     run_specs,
     spec_file,
 )
-from levelk_sumo.evaluation.stats import stratified_bootstrap_ci
+from levelk_sumo.evaluation.stats import CROSSED
 from levelk_sumo.resources import shown_path
 from levelk_sumo.rules import LEVELS, MATRIX_SEED, MAX_LEVEL, learned_levels, task_of_level
 from levelk_sumo.schema import read_record, write_record
@@ -304,11 +302,21 @@ def standard_config() -> EnvConfig:
 
 # ------------------------------------------------------------------------ over training seeds
 
-COMPARISONS = (
-    (3, 1),
-    (5, 1),
-    (5, 3),
-)  # P(row a's success > row b's) over seeds and environments: the paper's comparative claims
+#: P(row a's success > row b's) over every environment: the paper's comparative claims.
+COMPARISONS = ((3, 1), (5, 1), (5, 3))
+#: "The higher-level environments" against which levels 3 and 5 are said to generalise better than level 1.
+HIGH_ENVS = (4, 5)
+HIGH_COMPARISONS = ((3, 1), (5, 1))
+
+
+def comparisons_of(rows: list[int], cols: list[int | str]) -> list[tuple[int, int, list[int | str]]]:
+    """The comparisons (a, b, environments) a matrix of ``rows`` x ``cols`` holds: ``COMPARISONS`` over
+    every column, and ``HIGH_COMPARISONS`` over ``HIGH_ENVS`` where the matrix has more columns than those."""
+    found = [(a, b, list(cols)) for a, b in COMPARISONS if a in rows and b in rows]
+    high = [e for e in cols if e in HIGH_ENVS]
+    if high and high != list(cols):
+        found += [(a, b, high) for a, b in HIGH_COMPARISONS if a in rows and b in rows]
+    return found
 
 
 def select_cells_over_seeds(
@@ -356,8 +364,9 @@ def run_matrix_over_seeds(
 ) -> dict[str, Any]:
     """The matrix of every training seed (``out/seed<s>/``, each cell on the same episodes for every
     seed), and ``out/matrix_seeds.json``: per cell the across-seed estimate of each outcome (as a
-    matrix whose cell rates are the means over seeds and whose intervals are the bootstrap's), per
-    row the IQM of success over seeds and environments, and P(success of row a > row b).  ``reuse``:
+    matrix whose cell rates are the means over seeds and whose intervals are the crossed bootstrap's), per
+    row the IQM of success over seeds x environments, and P(success of row a > row b) beside the sign-flip
+    test over training seeds (:func:`levelk_sumo.evaluation.across_seeds.matrix_statistics`).  ``reuse``:
     per seed, a matrix folder whose cells of the very same specs are copied instead of run again
     (seed 0's shipped ``experiments/curriculum/results/matrix/``)."""
     rows, cols = select_cells_over_seeds(stores, base, rows, cols, say)
@@ -380,61 +389,26 @@ def run_matrix_over_seeds(
                 base, store, folders[s], rows, cols, episodes, base_seed, make_backend(), progress, say
             )
     per_seed = {s: per_seed[s] for s in stores}
-    cells = []
+    blocks = {}
     for p in rows:
         for e in cols:
-            by_seed, background = {}, {}
+            by_seed = {}
             for s, m in per_seed.items():
                 cell = next(c for c in m["cells"] if c["policy"] == p and c["env"] == e)
                 record = read_record(folders[s] / "cells" / f"{cell_name(p, e)}-{cell['key']}.json", "batch")
                 by_seed[s] = episode_results(record)
-                background[str(s)] = cell["background_collisions"]["rate"]
-            across = summarise_across_seeds(by_seed)
-            cells.append(
-                {
-                    "policy": p,
-                    "env": e,
-                    "episodes": episodes,
-                    "first_seed": cell_seed(base_seed, p, e),
-                    **{
-                        o: {
-                            "rate": across[o]["mean"],
-                            "ci95": across[o]["ci95"],
-                            "iqm": across[o]["iqm"],
-                            "per_seed": across[o]["per_seed"],
-                        }
-                        for o in OUTCOMES + (UNAVOIDABLE,)
-                    },
-                }
-            )
-            cells[-1][
-                "background_collisions"
-            ] = {  # episodes with two other cars touching, the mean over seeds
-                "rate": float(np.mean(list(background.values()))),
-                "per_seed": background,
-            }
-    success = {
-        p: np.array(
-            [
-                [
-                    next(c for c in cells if c["policy"] == p and c["env"] == e)["success"]["per_seed"][
-                        str(s)
-                    ]
-                    for e in cols
-                ]
-                for s in sorted(stores)
-            ]
-        )
+            blocks[p, e] = outcome_blocks(by_seed)
+    stats = matrix_statistics(blocks, rows, cols, sorted(stores), comparisons_of(rows, cols))
+    cells = [
+        {
+            "policy": p,
+            "env": e,
+            "episodes": episodes,
+            "first_seed": cell_seed(base_seed, p, e),
+            **stats["cells"][p, e],
+        }
         for p in rows
-    }  # (seeds, environments)
-    row_iqm = {}
-    for p in rows:
-        est = stratified_bootstrap_ci(success[p])
-        row_iqm[str(p)] = {"iqm": est.mean, "ci95": [est.lo, est.hi]}
-    comparisons = [
-        {"better": a, "than": b, **improvement(success[a], success[b])}
-        for a, b in COMPARISONS
-        if a in rows and b in rows
+        for e in cols
     ]
     matrix = {
         "rows": rows,
@@ -442,11 +416,12 @@ def run_matrix_over_seeds(
         "episodes": episodes,
         "base_seed": base_seed,
         "training_seeds": sorted(stores),
-        "estimate": "mean over training seeds; 95 % stratified bootstrap CI over seeds and episodes",
+        "estimate": f"mean over training seeds; 95 % percentile intervals resampling {CROSSED}",
+        "bootstrap": bootstrap_record(),
         "config": to_dict(base),
         "cells": cells,
-        "row_success_iqm": row_iqm,
-        "probability_of_improvement": comparisons,
+        "row_success_iqm": stats["row_success_iqm"],
+        "probability_of_improvement": stats["probability_of_improvement"],
         "wall_time_s": round(sum(m["wall_time_s"] for m in per_seed.values()), 1),
         "backend": next(iter(per_seed.values()))["backend"],
         "cells_computed": [f"seed{s}/{c}" for s, m in per_seed.items() for c in m["cells_computed"]],

@@ -1,70 +1,78 @@
-"""Statistics over training seeds, after Agarwal et al. 2021 (the ``rliable`` library).
+"""Statistics over training seeds in the evaluation's design: seeds crossed with shared episodes.
 
-Conventions:
+The design:
 
-- A *run* is one training seed; a *task* is one evaluation setting (an environment, a matrix cell).
-  Score matrices have shape ``(n_runs, n_tasks)``.
-- Episode outcomes are 0/1 per episode: one array per seed, over the same evaluation episodes.
+- A *seed* is one training seed (one independent curriculum). Every seed's policy plays the same
+  evaluation episodes, so seeds and episodes are *crossed*: outcome ``y[s, j]`` of seed ``s`` in episode
+  ``j``. A *block* is one set of shared episodes (a matrix cell, one outcome of it, a level's own
+  evaluation): an ``(n_seeds, n_episodes)`` array of 0/1 outcomes. Different blocks hold different episodes.
+- The *crossed bootstrap* (:func:`crossed_replicates`) resamples both factors as the design has them:
+  each replicate draws ``n_seeds`` training seeds with replacement, as whole units and the same seeds in
+  every block (so a statistic over several blocks, e.g. a row of the matrix, keeps each seed's scores
+  together, and two levels stay paired by training seed), and, in each block, ``n_episodes`` episodes with
+  replacement, one draw shared by all seeds. The episode draw is made exactly as multinomial counts of the
+  block's distinct outcome patterns across seeds (the law of resampling whole episodes), block by block
+  independently; a statistic may combine blocks but never two outcomes of one cell drawn as two blocks.
 - Intervals are bootstrap *percentile* intervals: the ``(1 - confidence) / 2`` and ``(1 + confidence) / 2``
   quantiles (numpy's linear interpolation) of the replicated statistic; the point estimate is the
-  statistic on the data as given.
+  statistic on the data as given. With few seeds a percentile interval cannot reach beyond the range of the
+  seeds' own scores and undercovers where the seeds differ much (docs/statistics.md); the verdicts use the
+  exact tests below.
+- Tests over training seeds are exact *sign-flip* tests (:func:`sign_flip_p`): per-seed differences of
+  two paired levels (or of a level and a threshold), all ``2**n`` sign assignments enumerated. They take the
+  evaluated episodes as fixed. The smallest attainable p is ``2**-n`` one-sided, ``2**(1 - n)`` two-sided.
 - Randomness comes only from ``rng``: an int seed (default 0) or a ``np.random.Generator`` (consumed), so
-  every result is reproducible. Replicates are vectorised with numpy.
+  every result is reproducible. Replicates are vectorised with numpy, block-wise in memory.
 
 Pure numpy; imports nothing from :mod:`levelk_sumo`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import itertools
+import math
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass
+from statistics import NormalDist
 from typing import Any
 
 import numpy as np
 
 __all__ = [
+    "CROSSED",
     "Estimate",
-    "Improvement",
+    "crossed_bootstrap",
+    "crossed_mean_ci",
+    "crossed_replicates",
     "interquartile_mean",
-    "stratified_bootstrap_ci",
-    "seed_episode_bootstrap_ci",
+    "mann_whitney",
     "probability_of_improvement",
+    "seeds_needed",
+    "sign_flip_p",
+    "tost_p",
 ]
 
 RngLike = int | np.random.Generator | np.random.SeedSequence | None
 
-# Upper bound on the elements of one block of bootstrap samples held in memory at once.
+#: What the crossed bootstrap resamples, as the intervals' labels say it.
+CROSSED = "training seeds (whole units) and shared episodes (one draw for all seeds)"
+
+# Upper bound on the elements of one block of replicates held in memory at once.
 _BLOCK_ELEMENTS = 4_000_000
+# Sign-flip tests enumerate every assignment up to this many seeds (2**20 assignments).
+_EXACT_SEEDS = 20
 
 
 @dataclass(frozen=True)
 class Estimate:
-    """A point estimate with its percentile interval ``[lo, hi]``.
-
-    ``n_seeds``: runs (training seeds) per task, the smallest where tasks differ; ``n_episodes``: episodes per
-    seed, ``None`` for score matrices.
-    """
+    """A point estimate with its percentile interval ``[lo, hi]``; ``n_seeds`` training seeds, ``n_episodes``
+    shared episodes per seed."""
 
     mean: float
     lo: float
     hi: float
     n_seeds: int
-    n_episodes: int | None = None
-
-    def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-
-@dataclass(frozen=True)
-class Improvement:
-    """P(X > Y) averaged over tasks, with its percentile interval ``[lo, hi]``."""
-
-    mean: float
-    lo: float
-    hi: float
-    n_runs_x: int
-    n_runs_y: int
-    n_tasks: int
+    n_episodes: int
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -112,34 +120,26 @@ def _as_float_array(x: Any, name: str) -> np.ndarray:
     return a
 
 
-def _percentile_interval(replicates: np.ndarray, confidence: float) -> tuple[float, float]:
+def _percentile_interval(replicates: np.ndarray, confidence: float) -> tuple[np.ndarray, np.ndarray]:
+    """Elementwise percentile interval over the leading replicate axis."""
     alpha = 1.0 - confidence
-    lo, hi = np.quantile(replicates, [alpha / 2, 1 - alpha / 2])
-    return float(lo), float(hi)
+    lo, hi = np.quantile(replicates, [alpha / 2, 1 - alpha / 2], axis=0)
+    return lo, hi
 
 
 # ---------------------------------------------------------------------------------------------- IQM
 
 
-def interquartile_mean(x: Any, axis: int | tuple[int, ...] | None = None) -> float | np.ndarray:
+def interquartile_mean(x: Any, axis: int | None = None) -> float | np.ndarray:
     """The interquartile mean: the 25 % trimmed mean, as ``scipy.stats.trim_mean(x, 0.25, axis)``.
 
-    Sorts along ``axis`` (``None``: the flattened array, rliable's ``aggregate_iqm``; a tuple: those axes
-    pooled), drops ``int(0.25 * n)`` values from each end and averages the rest. E.g. 1..8 -> mean(3..6) = 4.5;
-    five values -> mean of the middle three. Returns a float where the result is a scalar, else an array.
+    Sorts along ``axis`` (``None``: the flattened array, rliable's ``aggregate_iqm``), drops ``int(0.25 * n)``
+    values from each end and averages the rest. E.g. 1..8 -> mean(3..6) = 4.5; five values -> mean of the
+    middle three; three values -> their mean (nothing trimmed). A float where the result is a scalar.
     """
     a = _as_float_array(x, "interquartile_mean input")
     if axis is None:
         a, axis = a.reshape(-1), 0
-    elif isinstance(axis, tuple):
-        if not axis or any(not -a.ndim <= ax < a.ndim for ax in axis):
-            raise ValueError(f"interquartile_mean: axes {axis} invalid for an array of {a.ndim} dimension(s)")
-        axes = tuple(ax % a.ndim for ax in axis)
-        if len(set(axes)) != len(axes):
-            raise ValueError(f"interquartile_mean: repeated axis in {axis}")
-        rest = [ax for ax in range(a.ndim) if ax not in axes]
-        a = np.transpose(a, rest + list(axes)).reshape([a.shape[ax] for ax in rest] + [-1])
-        axis = a.ndim - 1
     elif not -a.ndim <= axis < a.ndim:
         raise ValueError(
             f"interquartile_mean: axis {axis} out of range for an array of {a.ndim} dimension(s)"
@@ -151,219 +151,224 @@ def interquartile_mean(x: Any, axis: int | tuple[int, ...] | None = None) -> flo
     return float(out) if out.ndim == 0 else out
 
 
-def _batched_iqm(batch: np.ndarray) -> np.ndarray:
-    return interquartile_mean(batch.reshape(len(batch), -1), axis=1)
+# ---------------------------------------------------------------------------------------------- crossed bootstrap
 
 
-def _batched_mean(batch: np.ndarray) -> np.ndarray:
-    return batch.reshape(len(batch), -1).mean(axis=1)
-
-
-def _batched_median(batch: np.ndarray) -> np.ndarray:
-    return np.median(batch.reshape(len(batch), -1), axis=1)
-
-
-# Statistics known to pool all scores, with their vectorised form over a leading replicate axis.
-_KNOWN_BATCHED: tuple[tuple[Callable[..., Any], Callable[[np.ndarray], np.ndarray]], ...] = (
-    (interquartile_mean, _batched_iqm),
-    (np.mean, _batched_mean),
-    (np.median, _batched_median),
-)
-
-
-def _known_batched(statistic: Callable[..., Any]) -> Callable[[np.ndarray], np.ndarray] | None:
-    return next((fast for known, fast in _KNOWN_BATCHED if known is statistic), None)
-
-
-# ---------------------------------------------------------------------------------------------- bootstrap
-
-
-def _strata(scores: Any) -> list[np.ndarray]:
-    """Per-task arrays of shape (n_runs_k, ...) from a (runs x tasks) matrix or a list over tasks."""
-    if isinstance(scores, np.ndarray) or not isinstance(scores, (list, tuple)):
-        m = _as_float_array(scores, "scores")
-        if m.ndim != 2:
-            raise ValueError(
-                f"scores must be a 2-D (n_runs, n_tasks) array or a list over tasks; got shape {m.shape}"
-            )
-        return [m[:, k] for k in range(m.shape[1])]
-    if len(scores) == 0:
-        raise ValueError("scores is an empty list of tasks")
-    strata = []
-    for k, s in enumerate(scores):
-        a = _as_float_array(s, f"scores[{k}]")
-        if a.ndim == 0:
-            raise ValueError(f"scores[{k}] must have a leading runs axis; got a scalar")
-        strata.append(a)
-    if len({a.shape[1:] for a in strata}) > 1:
-        raise ValueError(f"tasks differ in their per-run shape: {sorted({a.shape[1:] for a in strata})}")
-    return strata
-
-
-def stratified_bootstrap_ci(
-    scores: np.ndarray | Sequence[np.ndarray],
-    statistic: Callable[[Any], Any] = interquartile_mean,
-    reps: int = 2000,
-    confidence: float = 0.95,
-    rng: RngLike = 0,
-    *,
-    batched: bool = False,
-) -> Estimate:
-    """Point estimate and percentile interval of ``statistic`` under a bootstrap stratified by task.
-
-    ``scores``: a ``(n_runs, n_tasks)`` array, or a list over tasks of arrays ``(n_runs_k, ...)``. Each replicate
-    resamples runs with replacement, independently within each task, keeping each task's run count.
-    ``statistic`` receives the resampled ``(n_runs, n_tasks, ...)`` matrix (a list over tasks of
-    ``(n_runs_k, ...)`` arrays where run counts differ) and returns a scalar. With ``batched=True`` it instead
-    receives all replicates of a block at once, with a leading replicate axis, and returns one value per
-    replicate. ``interquartile_mean``, ``np.mean`` and ``np.median`` (all scores pooled) are vectorised
-    automatically; other statistics are called once per replicate unless batched.
-    """
-    strata = _strata(scores)
-    reps, confidence, gen = _check_reps(reps), _check_confidence(confidence), _rng(rng)
-    runs = [len(a) for a in strata]
-    uniform = len(set(runs)) == 1
-    fast = None if batched else _known_batched(statistic)
-
-    def matrix(
-        parts: list[np.ndarray], axis: int
-    ) -> Any:  # the statistic's input: stacked, or a list if ragged
-        return np.stack(parts, axis=axis) if uniform else list(parts)
-
-    def pooled(parts: list[np.ndarray]) -> np.ndarray:  # (b, all scores of a replicate) for a known statistic
-        return np.concatenate([p.reshape(len(p), -1) for p in parts], axis=1)
-
-    if batched:  # the data as a block of one replicate
-        point = np.asarray(statistic(matrix([a[None] for a in strata], 2)), dtype=float)
-        if point.shape != (1,):
-            raise ValueError(
-                f"batched statistic must give one scalar per replicate, shape (1,); got {point.shape}"
-            )
-        point = point[0]
-    elif fast is not None:
-        point = fast(pooled([a[None] for a in strata]))[0]
-    else:
-        point = np.asarray(statistic(matrix(strata, 1)), dtype=float)
-        if point.ndim != 0:
-            raise ValueError(f"statistic must return a scalar; got shape {point.shape}")
-
-    per_rep = sum(a.size for a in strata)
-    block = max(1, min(reps, _BLOCK_ELEMENTS // per_rep))
-    values = np.empty(reps)
-    for start in range(0, reps, block):
-        b = min(block, reps - start)
-        parts = [a[gen.integers(0, len(a), size=(b, len(a)))] for a in strata]  # (b, n_runs_k, ...)
-        if batched:
-            out = np.asarray(statistic(matrix(parts, 2)), dtype=float)
-        elif fast is not None:
-            out = fast(pooled(parts))
-        else:
-            out = np.array([statistic(matrix([p[r] for p in parts], 1)) for r in range(b)], dtype=float)
-        if out.shape != (b,):
-            raise ValueError(f"statistic must give one scalar per replicate, shape ({b},); got {out.shape}")
-        values[start : start + b] = out
-    lo, hi = _percentile_interval(values, confidence)
-    return Estimate(float(point), lo, hi, n_seeds=min(runs), n_episodes=None)
-
-
-def seed_episode_bootstrap_ci(
-    outcomes_per_seed: Sequence[Any] | np.ndarray,
-    reps: int = 2000,
-    confidence: float = 0.95,
-    rng: RngLike = 0,
-) -> Estimate:
-    """Mean success rate over seeds, with a two-level bootstrap interval.
-
-    ``outcomes_per_seed``: one 0/1 array per seed over the same evaluation episodes (or a
-    ``(n_seeds, n_episodes)`` array); all seeds must have the same episode count. Estimate: the mean over seeds
-    of each seed's success rate. Each replicate resamples seeds with replacement, then the episodes of each
-    chosen seed with replacement (seeds are the strata of the inner resampling). The inner resampling is drawn
-    exactly, as Binomial(n_episodes, seed rate) / n_episodes, the law of the mean of resampled 0/1 episodes.
-    """
-    if isinstance(outcomes_per_seed, np.ndarray):
-        if outcomes_per_seed.ndim != 2:
-            raise ValueError(
-                "outcomes_per_seed as an array must be 2-D (n_seeds, n_episodes); "
-                f"got shape {outcomes_per_seed.shape}"
-            )
-        seeds = list(outcomes_per_seed)
-    elif isinstance(outcomes_per_seed, (list, tuple)):
-        seeds = list(outcomes_per_seed)
-    else:
-        raise ValueError(
-            f"outcomes_per_seed must be a list of per-seed 0/1 arrays; got {type(outcomes_per_seed).__name__}"
-        )
-    if not seeds:
-        raise ValueError("outcomes_per_seed is empty: no seeds")
+def _blocks(blocks: Sequence[Any]) -> list[np.ndarray]:
+    """Each block as a (n_seeds, n_episodes) 0/1 float array; every block has the same seeds."""
+    if isinstance(blocks, np.ndarray) or not isinstance(blocks, (list, tuple)) or not blocks:
+        raise ValueError("blocks must be a non-empty list of (n_seeds, n_episodes) 0/1 arrays")
     arrays = []
-    for s, o in enumerate(seeds):
-        a = _as_float_array(o, f"outcomes_per_seed[{s}]")
-        if a.ndim != 1:
-            raise ValueError(f"outcomes_per_seed[{s}] must be 1-D over episodes; got shape {a.shape}")
+    for k, b in enumerate(blocks):
+        a = _as_float_array(b, f"blocks[{k}]")
+        if a.ndim != 2:
+            raise ValueError(f"blocks[{k}] must be 2-D (n_seeds, n_episodes); got shape {a.shape}")
         if not np.isin(a, (0.0, 1.0)).all():
-            raise ValueError(f"outcomes_per_seed[{s}] must hold only 0/1 outcomes")
+            raise ValueError(f"blocks[{k}] must hold only 0/1 outcomes")
         arrays.append(a)
-    counts = sorted({len(a) for a in arrays})
-    if len(counts) > 1:
-        raise ValueError(
-            f"seeds differ in their episode count ({counts}); they must share the same evaluation episodes"
-        )
-    reps, confidence, gen = _check_reps(reps), _check_confidence(confidence), _rng(rng)
-    n_seeds, n_episodes = len(arrays), counts[0]
-    rates = np.array([a.mean() for a in arrays])
-    chosen = gen.integers(0, n_seeds, size=(reps, n_seeds))
-    successes = gen.binomial(n_episodes, rates[chosen])
-    values = successes.mean(axis=1) / n_episodes
+    seeds = sorted({len(a) for a in arrays})
+    if len(seeds) > 1:
+        raise ValueError(f"blocks differ in their number of training seeds ({seeds}); the seeds are crossed")
+    return arrays
+
+
+def _patterns(block: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The block's distinct outcome patterns across seeds, (K, n_seeds), and each one's share of episodes."""
+    patterns, counts = np.unique(block.T, axis=0, return_counts=True)
+    return patterns, counts / block.shape[1]
+
+
+def _multinomial(gen: np.random.Generator, n: np.ndarray, probs: np.ndarray, reps: int) -> np.ndarray:
+    """(reps, M, K) multinomial counts, ``n[m]`` draws over the K categories of ``probs[m]`` (rows summing to
+    1, zero-padded), as one binomial draw per category conditioned on the earlier ones, over all rows at once."""
+    mass = np.cumsum(probs[:, ::-1], axis=1)[:, ::-1]  # mass[m, k]: the probability of categories k..K-1
+    left = np.broadcast_to(n, (reps, len(n))).astype(np.int64)
+    out = np.empty((reps, *probs.shape), dtype=np.int64)
+    for k in range(probs.shape[1]):
+        p = np.divide(probs[:, k], mass[:, k], out=np.zeros(len(n)), where=mass[:, k] > 0).clip(0.0, 1.0)
+        out[:, :, k] = gen.binomial(left, p)
+        left = left - out[:, :, k]
+    return out
+
+
+def crossed_replicates(
+    blocks: Sequence[Any], reps: int, rng: RngLike = 0, block_size: int | None = None
+) -> Iterator[np.ndarray]:
+    """Replicates of every seed's rate in every block under the crossed bootstrap (module docstring).
+
+    ``blocks``: a list of (n_seeds, n_episodes_k) 0/1 arrays, seed ``s`` the same training seed in each.
+    Yields arrays (b, n_seeds, n_blocks), ``reps`` replicates in all: entry ``[r, i, k]`` is the rate in block
+    ``k`` of the i-th seed drawn in replicate ``r`` over that replicate's episode draw of block ``k``.
+    """
+    arrays, reps, gen = _blocks(blocks), _check_reps(reps), _rng(rng)
+    n_seeds, n_blocks = len(arrays[0]), len(arrays)
+    found = [_patterns(a) for a in arrays]
+    width = max(len(p) for p, _ in found)
+    patterns = np.zeros((n_blocks, width, n_seeds))
+    probs = np.zeros((n_blocks, width))
+    for k, (p, share) in enumerate(found):
+        patterns[k, : len(p)], probs[k, : len(p)] = p, share
+    episodes = np.array([a.shape[1] for a in arrays])
+    size = block_size or max(1, _BLOCK_ELEMENTS // (n_blocks * max(width, n_seeds)))
+    for start in range(0, reps, size):
+        b = min(size, reps - start)
+        chosen = gen.integers(0, n_seeds, size=(b, n_seeds))  # the seeds of each replicate, whole units
+        counts = _multinomial(gen, episodes, probs, b)  # (b, n_blocks, width): episodes drawn per pattern
+        rates = np.einsum("rkp,kps->rsk", counts, patterns) / episodes  # (b, n_seeds, n_blocks)
+        yield np.take_along_axis(rates, chosen[:, :, None], axis=1)
+
+
+def crossed_bootstrap(
+    blocks: Sequence[Any],
+    statistic: Callable[[np.ndarray], np.ndarray],
+    reps: int = 10_000,
+    confidence: float = 0.95,
+    rng: RngLike = 0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Point estimates and percentile intervals of ``statistic`` under the crossed bootstrap.
+
+    ``statistic`` maps per-seed rates with a leading replicate axis, (b, n_seeds, n_blocks), to an array
+    (b, ...) of one or more statistics; it is applied to the data (b = 1) for the point estimates and to
+    every block of replicates. Returns (point, lo, hi), each of the statistic's shape without its b axis.
+    """
+    arrays, confidence = _blocks(blocks), _check_confidence(confidence)
+    observed = np.stack([a.mean(axis=1) for a in arrays], axis=1)[None]  # (1, n_seeds, n_blocks)
+    point = np.asarray(statistic(observed), dtype=float)
+    if point.shape[:1] != (1,):
+        raise ValueError(f"statistic must keep the leading replicate axis; got shape {point.shape}")
+    values = np.concatenate(
+        [np.asarray(statistic(r), dtype=float) for r in crossed_replicates(arrays, reps, rng)]
+    )
+    if values.shape != (reps, *point.shape[1:]):
+        raise ValueError(f"statistic gave shape {values.shape[1:]} on replicates, {point.shape[1:]} on data")
     lo, hi = _percentile_interval(values, confidence)
-    return Estimate(float(rates.mean()), lo, hi, n_seeds=n_seeds, n_episodes=n_episodes)
+    return point[0], lo, hi
+
+
+def crossed_mean_ci(
+    outcomes: Any, reps: int = 10_000, confidence: float = 0.95, rng: RngLike = 0
+) -> Estimate:
+    """The mean over seeds of each seed's rate, with its crossed-bootstrap interval; ``outcomes``: one
+    block, (n_seeds, n_episodes) 0/1, every seed on the same episodes."""
+    (block,) = _blocks([outcomes])
+    point, lo, hi = crossed_bootstrap([block], lambda r: r.mean(axis=1), reps, confidence, rng)
+    return Estimate(
+        float(point[0]), float(lo[0]), float(hi[0]), n_seeds=len(block), n_episodes=block.shape[1]
+    )
 
 
 # ---------------------------------------------------------------------------------------------- P(X > Y)
 
 
-def _score_matrix(a: Any, name: str) -> np.ndarray:
-    m = _as_float_array(a, name)
-    if m.ndim != 2:
-        raise ValueError(f"{name} must be 2-D (n_runs, n_tasks); got shape {m.shape}")
-    return m
+def mann_whitney(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """P(X > Y) averaged over tasks: ``x`` (..., n_x, n_tasks), ``y`` (..., n_y, n_tasks) -> (...). Per task
+    the probability that a random run of X beats a random run of Y, ties counting 1/2 (rliable's)."""
+    gt = (x[..., :, None, :] > y[..., None, :, :]).mean(axis=(-3, -2))
+    eq = (x[..., :, None, :] == y[..., None, :, :]).mean(axis=(-3, -2))
+    return (gt + 0.5 * eq).mean(axis=-1)
 
 
-def _multinomial_counts(gen: np.random.Generator, n: int, reps: int) -> np.ndarray:
-    """How often each of n runs is drawn when n are drawn with replacement, per replicate: (reps, n)."""
-    idx = gen.integers(0, n, size=(reps, n)) + n * np.arange(reps)[:, None]
-    return np.bincount(idx.ravel(), minlength=reps * n).reshape(reps, n)
-
-
-def probability_of_improvement(
-    x: np.ndarray,
-    y: np.ndarray,
-    reps: int = 2000,
-    confidence: float = 0.95,
-    rng: RngLike = 0,
-) -> Improvement:
-    """P(X > Y), rliable's probability of improvement, with a stratified bootstrap interval.
-
-    ``x``: ``(n_runs_x, n_tasks)``, ``y``: ``(n_runs_y, n_tasks)``. Per task, the Mann-Whitney probability that a
-    random run of X beats a random run of Y, ties counting 1/2; then the mean over tasks. Each replicate
-    resamples the runs of x and, independently, those of y, with replacement within each task.
-    """
-    x, y = _score_matrix(x, "x"), _score_matrix(y, "y")
-    if x.shape[1] != y.shape[1]:
+def probability_of_improvement(x: Any, y: Any) -> float:
+    """rliable's probability of improvement of scores ``x`` (n_runs_x, n_tasks) over ``y`` (n_runs_y, n_tasks)."""
+    x, y = _as_float_array(x, "x"), _as_float_array(y, "y")
+    if x.ndim != 2 or y.ndim != 2 or x.shape[1] != y.shape[1]:
         raise ValueError(
-            f"x and y must have the same number of tasks; x has {x.shape[1]}, y has {y.shape[1]}"
+            f"x and y must be 2-D (n_runs, n_tasks) with the same tasks; got {x.shape}, {y.shape}"
         )
-    reps, confidence, gen = _check_reps(reps), _check_confidence(confidence), _rng(rng)
-    (nx, n_tasks), ny = x.shape, y.shape[0]
-    # wins[k, i, j]: 1 if run i of X beats run j of Y on task k, 1/2 on a tie, else 0
-    wins = ((x.T[:, :, None] > y.T[:, None, :]) + 0.5 * (x.T[:, :, None] == y.T[:, None, :])).astype(float)
-    point = float(wins.mean(axis=(1, 2)).mean())
-    values = np.zeros(reps)
-    block = max(1, min(reps, _BLOCK_ELEMENTS // (nx + ny + nx * ny)))
-    for k in range(n_tasks):
-        for start in range(0, reps, block):
-            b = min(block, reps - start)
-            wx, wy = _multinomial_counts(gen, nx, b), _multinomial_counts(gen, ny, b)
-            values[start : start + b] += np.einsum("ri,ij,rj->r", wx, wins[k], wy) / (nx * ny)
-    values /= n_tasks
-    lo, hi = _percentile_interval(values, confidence)
-    return Improvement(point, lo, hi, n_runs_x=nx, n_runs_y=ny, n_tasks=n_tasks)
+    return float(mann_whitney(x, y))
+
+
+# ---------------------------------------------------------------------------------------------- exact tests
+
+_ALTERNATIVES = ("two-sided", "greater", "less")
+
+
+def _signs(n: int) -> np.ndarray:
+    return np.array(list(itertools.product((1.0, -1.0), repeat=n)))
+
+
+def sign_flip_p(differences: Any, alternative: str = "two-sided") -> float:
+    """Exact sign-flip (paired permutation) test of per-seed ``differences`` centred on 0.
+
+    Statistic: the mean difference. Under the null every seed's difference is as likely negative as
+    positive; p is the share of the ``2**n`` sign assignments whose mean is at least as extreme as the
+    observed one (``greater``: as large, ``less``: as small, ``two-sided``: as large in absolute value).
+    """
+    d = _as_float_array(differences, "differences")
+    if d.ndim != 1:
+        raise ValueError(f"differences must be 1-D over training seeds; got shape {d.shape}")
+    if alternative not in _ALTERNATIVES:
+        raise ValueError(f"alternative must be one of {_ALTERNATIVES}; got {alternative!r}")
+    if len(d) > _EXACT_SEEDS:
+        raise ValueError(f"the exact test enumerates at most {_EXACT_SEEDS} seeds; got {len(d)}")
+    means = _signs(len(d)) @ d / len(d)
+    observed, tol = d.mean(), 1e-12 * (1.0 + np.abs(d).sum())
+    if alternative == "greater":
+        hits = means >= observed - tol
+    elif alternative == "less":
+        hits = means <= observed + tol
+    else:
+        hits = np.abs(means) >= abs(observed) - tol
+    return float(hits.mean())
+
+
+def tost_p(differences: Any, margin: float) -> float:
+    """Two one-sided sign-flip tests of equivalence within ``±margin``: the larger of the p-values of
+    "mean difference > -margin" and "mean difference < +margin" (equivalent at level a if p < a)."""
+    d = _as_float_array(differences, "differences")
+    if not margin > 0:
+        raise ValueError(f"margin must be positive; got {margin!r}")
+    return max(sign_flip_p(d + margin, "greater"), sign_flip_p(d - margin, "less"))
+
+
+def _spread_like(mean: float, sd: float, n: int) -> np.ndarray:
+    """n differences with exactly the given mean and standard deviation, at the normal quantiles (i + 1/2) / n."""
+    q = np.array([NormalDist().inv_cdf((i + 0.5) / n) for i in range(n)])
+    q = q - q.mean()
+    return mean + sd * q / q.std(ddof=1)
+
+
+def _approximate_p(d: np.ndarray, alternative: str) -> float:
+    """The sign-flip p of many seeds by its normal approximation: z = sum(d) / sqrt(sum(d**2))."""
+    z = d.sum() / math.sqrt((d * d).sum()) if (d * d).sum() > 0 else 0.0
+    upper = 0.5 * math.erfc(z / math.sqrt(2))
+    return {"greater": upper, "less": 1 - upper, "two-sided": min(1.0, 2 * min(upper, 1 - upper))}[
+        alternative
+    ]
+
+
+def seeds_needed(
+    differences: Any,
+    alternative: str = "greater",
+    alpha: float = 0.05,
+    margin: float | None = None,
+    max_seeds: int = 1000,
+) -> int | None:
+    """The fewest training seeds at which differences like the measured ones reach p < ``alpha``.
+
+    Method: n differences with the measured mean and standard deviation, placed at the normal quantiles
+    (:func:`_spread_like`), tested as the verdict tests them: :func:`sign_flip_p` with ``alternative``, or
+    with ``margin`` the equivalence test :func:`tost_p`; exact up to 20 seeds, by the normal approximation
+    of the sign-flip distribution beyond. It is the seed count at which the measured effect, if it stayed
+    as it is, would be significant (about an even chance for a new sample): a planning figure, not a power
+    calculation. ``None``: not within ``max_seeds`` (e.g. no measured effect, or outside the margin).
+    """
+    d = _as_float_array(differences, "differences")
+    mean, sd = float(d.mean()), float(d.std(ddof=1)) if len(d) > 1 else 0.0
+    against = {"greater": mean <= 0, "less": mean >= 0, "two-sided": mean == 0}[alternative]
+    if (margin is None and against) or (margin is not None and abs(mean) >= margin):
+        return None  # no effect in the tested direction, or none inside the margin
+    smallest = math.ceil(math.log2(1 / alpha)) + (alternative == "two-sided")  # 2**-n < alpha, or 2**(1-n)
+    for n in range(max(2, smallest), max_seeds + 1):
+        like = _spread_like(mean, sd, n)
+        if margin is not None:
+            p = max(_p(like + margin, "greater"), _p(like - margin, "less"))
+        else:
+            p = _p(like, alternative)
+        if p < alpha:
+            return n
+    return None
+
+
+def _p(d: np.ndarray, alternative: str) -> float:
+    return sign_flip_p(d, alternative) if len(d) <= 16 else _approximate_p(d, alternative)

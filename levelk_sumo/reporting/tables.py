@@ -6,7 +6,8 @@ import posixpath
 from pathlib import Path
 from typing import Any
 
-from levelk_sumo.evaluation.claims import Claim, check_claims, read_claim_results
+from levelk_sumo.evaluation.across_seeds import interval_label
+from levelk_sumo.evaluation.claims import RULES, Claim, check_claims, read_claim_results
 from levelk_sumo.evaluation.episodes import OUTCOMES, UNAVOIDABLE
 from levelk_sumo.resources import shown_path
 from levelk_sumo.schema import read_record
@@ -114,8 +115,12 @@ def readme_body(matrix: dict[str, Any], command: str, page_dir: str = RESULTS_PA
 
 
 def claims_table(claims: list[Claim]) -> str:
-    rows = ["| the paper (section V) | measured here | holds |", "|---|---|---|"]
-    rows += [f"| {c.paper} | {c.measured} | {c.verdict} |" for c in claims]
+    """The claims, each with its measurement, its test, its verdict and the seeds it would need."""
+    rows = [
+        "| the paper (section V) | measured here | test over training seeds | verdict | seeds for p < 0.05 |",
+        "|---|---|---|---|---|",
+    ]
+    rows += [f"| {c.paper} | {c.measured} | {c.test} | {c.verdict} | {c.seeds_needed} |" for c in claims]
     return "\n".join(rows)
 
 
@@ -133,7 +138,7 @@ def claims_readme_body(
     table = markdown_table(matrix) + f"\n\n({MATRIX_LEGEND} % per cell)\n\n" if with_matrix and matrix else ""
     if table and figure:
         table += f"![evaluation matrix]({figure})\n\n"
-    return f"{table}{claims_table(check_claims(matrix, own))}\n\n{footer}\n"
+    return f"{table}{claims_table(check_claims(matrix, own))}\n\n{RULES}\n\n{footer}\n"
 
 
 def headroom_table(result: dict) -> str:
@@ -148,21 +153,21 @@ def headroom_table(result: dict) -> str:
 
 
 def format_across_seeds(across: dict[str, Any]) -> str:
-    """One line per outcome: the mean over seeds, its bootstrap interval, the IQM and each seed's rate."""
+    """One line per outcome: the mean over seeds, its bootstrap interval and each seed's rate."""
     lines = []
     for name in OUTCOMES + (UNAVOIDABLE,):
         o = across[name]
         seeds = ", ".join(f"{s}: {100 * r:.1f}" for s, r in o["per_seed"].items())
         lines.append(
-            f"{name:>9}: {100 * o['mean']:5.1f} %  (95 % CI {100 * o['ci95'][0]:.1f}-{100 * o['ci95'][1]:.1f} %, "
-            f"IQM {100 * o['iqm']:.1f} %; per seed {seeds})"
+            f"{name:>9}: {100 * o['mean']:5.1f} %  (95 % CI {100 * o['ci95'][0]:.1f}-{100 * o['ci95'][1]:.1f} %; "
+            f"per seed {seeds})"
         )
     b = across["background_collisions"]
     lines.append(
         f"background collisions (two other cars touching): in {100 * b['mean']:.1f} % of the episodes "
         f"(95 % CI {100 * b['ci95'][0]:.1f}-{100 * b['ci95'][1]:.1f} %)"
     )
-    return "\n".join(lines)
+    return "\n".join(lines + [f"intervals: {interval_label(across)}"])
 
 
 def seeds_table(folder: Path) -> str:
@@ -189,19 +194,29 @@ def seeds_table(folder: Path) -> str:
             f"| {a['level']} | {', '.join(map(str, a['seeds']))} | {cell('success')} | {cell('collision')} | "
             f"{cell(UNAVOIDABLE)} | {cell('timeout')} | {per_seed} | {walls} |"
         )
+    labels = sorted({interval_label(a) for a in found})
     return "\n".join(rows) + (
-        "\n\nMean over training seeds; 95 % stratified bootstrap intervals over seeds and episodes "
+        f"\n\nMean over training seeds; intervals: {'; '.join(labels)} "
         f'({len(rows) - 2} level(s); `make evaluate-level LEVEL=k ARGS="--seeds all"`).\n'
     )
 
 
 def improvement_table(matrix: dict[str, Any]) -> str:
-    """P(success of level a > level b) over training seeds and environments, with its 95 % CI, and each row's IQM."""
-    rows = ["| comparison | P(improvement) | 95 % CI |", "|---|---|---|"]
+    """P(success of level a > level b) over training seeds and environments, with its 95 % interval and the
+    exact sign-flip test over training seeds; then each row's IQM over its seed x environment scores."""
+    rows = [
+        "| comparison | environments | P(improvement) | 95 % CI | success difference per seed (points) "
+        "| sign-flip p (two-sided) |",
+        "|---|---|---|---|---|---|",
+    ]
     for c in matrix.get("probability_of_improvement", []):
+        envs = c.get("environments", matrix["columns"])
+        where = "all" if list(envs) == list(matrix["columns"]) else ", ".join(map(str, envs))
+        diffs = ", ".join(f"{d:+.1f}" for d in c.get("per_seed_difference", {}).values()) or "–"
+        p = f"{c['sign_flip_p']:.2f}" if "sign_flip_p" in c else "–"
         rows.append(
-            f"| level {c['better']} over level {c['than']} | {c['probability']:.2f} | "
-            f"{c['ci95'][0]:.2f}–{c['ci95'][1]:.2f} |"
+            f"| level {c['better']} over level {c['than']} | {where} | {c['probability']:.2f} | "
+            f"{c['ci95'][0]:.2f}–{c['ci95'][1]:.2f} | {diffs} | {p} |"
         )
     iqm = matrix.get("row_success_iqm", {})
     if iqm:
@@ -210,7 +225,17 @@ def improvement_table(matrix: dict[str, Any]) -> str:
             f"| {p} | {100 * v['iqm']:.1f} % ({100 * v['ci95'][0]:.1f}–{100 * v['ci95'][1]:.1f}) |"
             for p, v in iqm.items()
         ]
-    return "\n".join(rows)
+    return "\n".join(rows) + f"\n\nIntervals: {interval_label(matrix)}{IMPROVEMENT_NOTE}"
+
+
+#: How the comparisons are computed, below their table.
+IMPROVEMENT_NOTE = (
+    "; for P(improvement) and the IQM the seeds are drawn once for every cell and row, so levels stay paired "
+    "by training seed. P(improvement): rliable's probability that a random seed of level a beats a random "
+    "seed of level b, averaged over the environments. Sign-flip p: the exact test over training seeds of "
+    "the per-seed differences of mean success over those environments (all 2^n sign assignments; the "
+    "episodes taken as fixed); with n seeds it cannot go below 2^(1 - n), 0.25 at 3 seeds."
+)
 
 
 def seeds_compute_note(matrix: dict[str, Any]) -> str:
@@ -231,7 +256,7 @@ def seeds_matrix_body(matrix: dict[str, Any], command: str) -> str:
     return (
         markdown_table(matrix) + f"\n\nEach cell: {MATRIX_LEGEND} rate (%), the mean over training seeds "
         f"{matrix['training_seeds']}, {matrix['episodes']} episodes per seed (the same episodes for every seed); "
-        "95 % stratified bootstrap intervals over seeds and episodes in `experiments/curriculum/results/matrix_seeds/matrix_seeds.json` and "
+        f"95 % intervals ({interval_label(matrix)}) in `experiments/curriculum/results/matrix_seeds/matrix_seeds.json` and "
         "the figure.\n\n" + improvement_table(matrix) + f"\n\n`{command}`: {seeds_compute_note(matrix)}.\n\n"
         "![across-seed matrix](matrix_seeds.png)\n\n"
         "![training curves over seeds](training_curves_seeds.png)\n"
