@@ -71,6 +71,18 @@ def _lateral_resolution(result: Path, command: str, section: str) -> str:
     return markdown(_record(result, "lateral_resolution"))
 
 
+def _seeds_table(result: Path, command: str, section: str) -> str:
+    from levelk_sumo.reporting.tables import seeds_table
+
+    return seeds_table(experiment_of(result) / "results" / "seeds")
+
+
+def _matrix_seeds(result: Path, command: str, section: str) -> str:
+    from levelk_sumo.reporting.tables import seeds_matrix_body
+
+    return seeds_matrix_body(_record(result, "matrix_seeds", "matrix_seeds.json"), command)
+
+
 #: the recorded command's subcommand -> the body of its section, from its result, the command and the section
 RENDERERS = {
     "safety-table": _safety_table,
@@ -80,6 +92,16 @@ RENDERERS = {
     "contact-causes": _contact_causes,
     "lateral-resolution": _lateral_resolution,
 }
+#: the same for a subcommand run with ``--seeds``: its estimates over training seeds, computed from files
+SEEDS_RENDERERS = {"evaluate": _matrix_seeds, "evaluate-level": _seeds_table}
+
+
+def renderer_of(command: str):
+    """The renderer of a recorded command's section (:data:`RENDERERS`, :data:`SEEDS_RENDERERS`), or None."""
+    words = shlex.split(command[len(CLI) + 1 :]) if command.startswith(CLI + " ") else []
+    if not words:
+        return None
+    return RENDERERS.get(words[0]) or (SEEDS_RENDERERS.get(words[0]) if "--seeds" in words else None)
 
 
 def resolve(target: str, parse, root: Path = CHECKOUT) -> tuple[Path, str, str]:
@@ -150,11 +172,11 @@ def _section_of(command: str, ns: argparse.Namespace) -> str:
 
 def cmd_publish(ns) -> int:
     result, command, section = resolve(ns.target, parser_of(ns.subparsers))
-    subcommand = shlex.split(command[len(CLI) + 1 :])[0]
-    render = RENDERERS.get(subcommand)
+    render = renderer_of(command)
     if render is None:
+        shown = sorted(RENDERERS) + [f"{c} --seeds" for c in sorted(SEEDS_RENDERERS)]
         raise ConfigError(
-            f"publish renders the sections of {', '.join(sorted(RENDERERS))}; {section!r} comes from "
+            f"publish renders the sections of {', '.join(shown)}; {section!r} comes from "
             f"`{command}`: run that command (make experiment NAME=... --only ...) to write it"
         )
     body = render(result if result.is_absolute() else CHECKOUT / result, command, section)

@@ -37,21 +37,15 @@ HOLDS, FAILS, UNDETERMINED = "holds", "does not hold", "undetermined"
 
 #: The rules of the verdicts, as the table's footer states them.
 RULES = (
-    "Verdicts: exact sign-flip tests over training seeds at 5 %, on per-seed differences in points of "
-    "success (or collision, time-out), levels paired by training seed and the evaluated episodes taken as "
-    "fixed. A claim made of several comparisons **holds** if every comparison is significant in the claimed "
-    "direction (one-sided p < 0.05 each), **does not hold** if one is significant against it (one-sided "
-    "p < 0.05 / m, Bonferroni over its m comparisons), and is otherwise **undetermined at n seeds**. "
-    "With n seeds a one-sided p cannot go below 2^-n (0.125 at 3 seeds, 0.031 at 5). "
-    "Thresholds: level k's success minus 90 % (its own training population; every environment), collision "
-    'rate minus 2 %. "Better against the higher-level environments": the mean success over environments '
-    f'{" and ".join(map(str, HIGH_ENVS))} minus level 1\'s. "Very similar": equivalence within '
-    f"±{EQUIVALENCE_MARGIN:g} points of mean success over every environment of the matrix, by two one-sided "
-    f"tests (holds if both p < 0.05; does not hold if the difference is significantly beyond ±{EQUIVALENCE_MARGIN:g} "
-    "points at 0.025). Seeds for p < 0.05: the fewest seeds at which differences with the measured mean and "
-    "standard deviation (placed at the normal quantiles) reach it under the same test, exactly up to 16 seeds "
-    "and by the normal approximation of the sign-flip distribution beyond; a planning figure for an effect "
-    "that stays as measured, not a power calculation."
+    "Verdicts (`docs/statistics.md`): exact sign-flip tests over training seeds at 0.05, on per-seed "
+    "differences in points, levels paired by training seed. **Holds**: every comparison of the claim "
+    "significant for it (one-sided); **does not hold**: one significant against it (Bonferroni over the "
+    "claim's comparisons); otherwise **undetermined at n seeds** (a one-sided p cannot go below 2^-n). "
+    'Thresholds: success − 90 %, collision − 2 %. "Better against the higher-level environments": mean '
+    f'success over environments {" and ".join(map(str, HIGH_ENVS))} minus level 1\'s. "Very similar": '
+    f"within ±{EQUIVALENCE_MARGIN:g} points of mean success over every environment (two one-sided tests). "
+    "Seeds for p < 0.05: differences with the measured mean and spread, at the normal quantiles, under "
+    "the same test."
 )
 
 
@@ -226,7 +220,6 @@ def _improvements(matrix: dict[str, Any], *pairs: tuple[int, int], envs: Sequenc
     return "; ".join(
         f"P(level {c['better']} > level {c['than']}) = {c['probability']:.2f} "
         f"(95 % CI {c['ci95'][0]:.2f}–{c['ci95'][1]:.2f}, seeds and shared episodes) over {where}"
-        + (f", sign-flip p = {c['sign_flip_p']:.2f}" if "sign_flip_p" in c else "")
         for c in _comparisons(matrix, *pairs, envs=envs)
     )
 

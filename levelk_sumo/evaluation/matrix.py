@@ -335,7 +335,8 @@ def select_cells_over_seeds(
 
 def read_seed_matrix(folder: Path, specs: list) -> dict[str, Any]:
     """A seed's complete matrix read back in place: its cells (policy, env, key, background
-    collisions) for ``specs``, and nothing computed this time."""
+    collisions) for ``specs``, nothing computed this time, and the worker time its cells took when
+    they ran (as a matrix whose cells were read back reports it)."""
     saved = read_record(folder / "matrix.json", "matrix")
     keys = {spec_file(folder, spec).name for spec in specs}
     cells = [c for c in saved["cells"] if f"{cell_name(c['policy'], c['env'])}-{c['key']}.json" in keys]
@@ -344,7 +345,7 @@ def read_seed_matrix(folder: Path, specs: list) -> dict[str, Any]:
         "cells_computed": [],
         "wall_time_s": 0.0,
         "episodes_run": 0,
-        "worker_time_s": 0.0,
+        "worker_time_s": round(sum(c.get("worker_time_s", 0.0) for c in cells), 1),
         "backend": saved.get("backend", "local"),
     }
 

@@ -1,12 +1,10 @@
 """``publish``: a docs section written again from a committed result and its recorded command."""
 
-import shlex
-
 import pytest
 
 from levelk_sumo.cli import main
 from levelk_sumo.cli.app import build_parser
-from levelk_sumo.cli.publish_command import RENDERERS, parser_of, resolve
+from levelk_sumo.cli.publish_command import parser_of, renderer_of, resolve
 from levelk_sumo.experiments import experiment_names, read_commands
 from levelk_sumo.reporting.documents import read_section
 from levelk_sumo.resources import CHECKOUT, experiment_dir
@@ -15,7 +13,7 @@ from levelk_sumo.resources import CHECKOUT, experiment_dir
 def recorded_publishable():
     for name in experiment_names():
         for output, command in read_commands(experiment_dir(name))["outputs"].items():
-            if shlex.split(command)[3] in RENDERERS:
+            if renderer_of(command) is not None:
                 yield name, output
 
 
@@ -24,8 +22,7 @@ def test_every_published_section_is_its_result_and_recorded_command(experiment, 
     """Publishing again from the committed result and its recorded command changes nothing."""
     target = output if output.startswith("section:") else str(experiment_dir(experiment) / output)
     result, command, section = resolve(target, parser_of(build_parser()._subparsers._group_actions[0]))
-    subcommand = shlex.split(command)[3]
-    body = RENDERERS[subcommand](result if result.is_absolute() else CHECKOUT / result, command, section)
+    body = renderer_of(command)(result if result.is_absolute() else CHECKOUT / result, command, section)
     assert read_section(section) is not None, section
     assert read_section(section).rstrip() == body.rstrip()
 
@@ -53,3 +50,6 @@ def test_publish_writes_the_section_and_names_bad_targets(monkeypatch, capsys):
         main(["publish", "experiments/curriculum/results/matrix"]) == 2
     )  # the matrix: its own command writes it
     assert "run that command" in capsys.readouterr().err
+    written.clear()  # over seeds, the sections are computed from committed files: nothing runs
+    assert main(["publish", "seeds"]) == 0 and list(written) == ["seeds"]
+    assert main(["publish", "section:matrix_seeds"]) == 0 and "matrix_seeds" in written

@@ -134,7 +134,7 @@ def test_the_rules_of_a_claim_of_several_comparisons():
     assert judge([Comparison("a", five_down)])[0] == FAILS
     assert judge([Comparison("a", five_down), Comparison("b", five_down)])[0] == UNDETERMINED
     assert judge_equivalent(np.array([0.5, -0.5, 1.0, 0.0, 0.2, -0.3]))[0] == HOLDS
-    assert "Bonferroni" in RULES and "±3 points" in RULES and "environments 4 and 5" in RULES
+    assert "Bonferroni" in RULES and "±3 points" in RULES and "environments 4 and 5 minus level 1" in RULES
 
 
 @pytest.mark.parametrize("missing", [1, 3])

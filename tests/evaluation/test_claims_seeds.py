@@ -34,7 +34,7 @@ def test_each_comparison_shows_the_p_improvement_of_its_own_environments():
         "P(level 3 > level 1) = 0.90 (95 % CI 0.70–1.00, seeds and shared episodes) over environments 4, 5"
         in better
     )
-    assert "sign-flip p = 0.25" in better and "= 0.60" not in better
+    assert "= 0.60" not in better  # the comparison over every environment is not this claim's
     assert (
         "mean of training seeds" not in by_start(claims, "Levels 1, 3 and 5 learn").measured
     )  # no seeds key

@@ -1,5 +1,6 @@
 """docs/results.md's table over training seeds is what experiments/curriculum/results/seeds/level<k>.json render to."""
 
+from levelk_sumo.experiments import read_commands
 from levelk_sumo.reporting.documents import read_section
 from levelk_sumo.reporting.tables import seeds_table
 from levelk_sumo.resources import CHECKOUT
@@ -16,7 +17,7 @@ def test_the_seeds_section_is_its_result_files_or_not_computed_yet():
 
 def test_the_matrix_seeds_section_is_its_result_file_or_not_computed_yet():
     """docs/results.md's across-seed matrix is what experiments/curriculum/results/matrix_seeds/matrix_seeds.json renders to
-    (``make evaluate ARGS="--seeds all"``), once that file exists."""
+    (``make evaluate ARGS="--seeds all"``) and the command recorded for it, once that file exists."""
     import json
 
     from levelk_sumo.reporting.tables import seeds_matrix_body
@@ -27,4 +28,5 @@ def test_the_matrix_seeds_section_is_its_result_file_or_not_computed_yet():
         assert body.startswith("Not computed yet")
         return
     matrix = json.loads(source.read_text())
-    assert body.rstrip() == seeds_matrix_body(matrix, 'make evaluate ARGS="--seeds all"').rstrip()
+    command = read_commands(source.parents[2])["outputs"]["results/matrix_seeds"]  # as it was run
+    assert body.rstrip() == seeds_matrix_body(matrix, command).rstrip()
