@@ -26,3 +26,4 @@ outputs:
   results/headroom_level3.json: python -m levelk_sumo.cli headroom --level 3 --episodes 200 --rollouts 60 --update-readme
   results/headroom_level5.json: python -m levelk_sumo.cli headroom --level 5 --episodes 200 --rollouts 60 --update-readme
   section:claims: python -m levelk_sumo.cli claims --update-readme
+  section:matrix_seeds: python -m levelk_sumo.cli evaluate --episodes 500 --seeds all --update-readme

@@ -44,8 +44,7 @@ def claims_sources(ns: argparse.Namespace | None) -> tuple[Path, Path | None, st
             SHIPPED_RESULTS / "matrix_seeds" / "matrix_seeds.json",
             SHIPPED_RESULTS / "seeds",
             "Judged on the estimates over training seeds: `experiments/curriculum/results/matrix_seeds/matrix_seeds.json` and "
-            "`experiments/curriculum/results/seeds/level<k>.json` (means over seeds; each interval says what it resamples), "
-            "by `python -m levelk_sumo.cli claims --update-readme`.",
+            "`experiments/curriculum/results/seeds/level<k>.json`, by `python -m levelk_sumo.cli claims --update-readme`.",
             "claims",
         )
     if ns is None or ns.matrix is None:

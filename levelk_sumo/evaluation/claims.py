@@ -37,15 +37,14 @@ HOLDS, FAILS, UNDETERMINED = "holds", "does not hold", "undetermined"
 
 #: The rules of the verdicts, as the table's footer states them.
 RULES = (
-    "Verdicts (`docs/statistics.md`): exact sign-flip tests over training seeds at 0.05, on per-seed "
-    "differences in points, levels paired by training seed. **Holds**: every comparison of the claim "
+    "Verdicts (`docs/statistics.md`): exact sign-flip tests over training seeds at 0.05, levels paired "
+    "by seed. **Holds**: every comparison of the claim "
     "significant for it (one-sided); **does not hold**: one significant against it (Bonferroni over the "
-    "claim's comparisons); otherwise **undetermined at n seeds** (a one-sided p cannot go below 2^-n). "
+    "claim's comparisons); otherwise **undetermined at n seeds** (one-sided p ≥ 2^-n). "
     'Thresholds: success − 90 %, collision − 2 %. "Better against the higher-level environments": mean '
     f'success over environments {" and ".join(map(str, HIGH_ENVS))} minus level 1\'s. "Very similar": '
     f"within ±{EQUIVALENCE_MARGIN:g} points of mean success over every environment (two one-sided tests). "
-    "Seeds for p < 0.05: differences with the measured mean and spread, at the normal quantiles, under "
-    "the same test."
+    "Seeds for p < 0.05: at the measured mean and spread of the differences."
 )
 
 
@@ -75,7 +74,7 @@ def _state_text(state: str, n: int, point_holds: bool | None) -> str:
         return state
     seeds = f"{n} seed{'s' if n != 1 else ''}"
     return f"undetermined at {seeds}" + (
-        f" (point estimates: {'yes' if point_holds else 'no'})" if point_holds is not None else ""
+        f" (point estimate: {'yes' if point_holds else 'no'})" if point_holds is not None else ""
     )
 
 
@@ -177,15 +176,13 @@ def _own_success_claim(own: dict[int, dict[str, Any]], matrix: dict[str, Any] | 
     for k in MERGING_LEVELS:
         s = own[k]["success"]
         sample = (
-            f"mean of training seeds {own[k]['seeds']}"
+            f"mean of seeds {', '.join(map(str, own[k]['seeds']))}"
             if "seeds" in own[k]
             else f"{s['count']} of {own[k]['episodes']}"
         )
         part = f"level {k}: {_pct(s['rate'])} ({sample}, {_ci(s)})"
         if (k, k - 1) in cells:
-            part += (
-                f", {_pct(cells[k, k - 1]['success']['rate'])} on the matrix's episodes (environment {k - 1})"
-            )
+            part += f", {_pct(cells[k, k - 1]['success']['rate'])} in the matrix (environment {k - 1})"
         parts.append(part)
     labels = sorted({interval_label(own[k]) for k in MERGING_LEVELS if "bootstrap" in own[k]})
     if labels:
@@ -216,7 +213,7 @@ def _comparisons(matrix: dict[str, Any], *pairs: tuple[int, int], envs: Sequence
 
 
 def _improvements(matrix: dict[str, Any], *pairs: tuple[int, int], envs: Sequence[Any] | None = None) -> str:
-    where = "every environment" if envs is None else f"environments {', '.join(map(str, envs))}"
+    where = "every environment" if envs is None else f"{', '.join(map(str, envs))}"
     return "; ".join(
         f"P(level {c['better']} > level {c['than']}) = {c['probability']:.2f} "
         f"(95 % CI {c['ci95'][0]:.2f}–{c['ci95'][1]:.2f}, seeds and shared episodes) over {where}"

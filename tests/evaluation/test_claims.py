@@ -84,11 +84,11 @@ def test_three_seeds_leave_every_claim_undetermined_and_say_how_many_seeds_would
     )
     assert {c.state for c in claims} == {UNDETERMINED}
     own = by_start(claims, "Levels 1, 3 and 5 learn")
-    assert own.verdict == "undetermined at 3 seeds (point estimates: yes)"
+    assert own.verdict == "undetermined at 3 seeds (point estimate: yes)"
     assert own.seeds_needed == "≈ 5 to hold"  # a clear effect: the smallest n with 2**-n < 0.05
     safer = by_start(claims, "The learned policies are safer")
     assert (
-        safer.verdict == "undetermined at 3 seeds (point estimates: no)"
+        safer.verdict == "undetermined at 3 seeds (point estimate: no)"
         and "to not hold" in safer.seeds_needed
     )
 
@@ -96,7 +96,7 @@ def test_three_seeds_leave_every_claim_undetermined_and_say_how_many_seeds_would
 def test_one_run_is_undetermined_at_one_seed_with_its_point_estimate():
     claims = check_claims(matrix_of(paper_like, lambda p, e: 0.04), own_of({1: 0.95, 3: 0.96, 5: 0.89}))
     own = by_start(claims, "Levels 1, 3 and 5 learn")
-    assert own.verdict == "undetermined at 1 seed (point estimates: no)"  # level 5 under 90 %
+    assert own.verdict == "undetermined at 1 seed (point estimate: no)"  # level 5 under 90 %
     assert own.seeds_needed == "–"  # one seed has no spread to plan with
     assert "level 5: 89.0 % (445 of 500, 95 % CI 87.0–91.0 %)" in own.measured
 

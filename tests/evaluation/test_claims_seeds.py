@@ -30,14 +30,9 @@ def across_seed_matrix() -> dict:
 def test_each_comparison_shows_the_p_improvement_of_its_own_environments():
     claims = check_claims(across_seed_matrix(), own_of({1: 0.95, 3: 0.96, 5: 0.955}, seeds=3))
     better = by_start(claims, "Levels 3 and 5 generalize").measured
-    assert (
-        "P(level 3 > level 1) = 0.90 (95 % CI 0.70–1.00, seeds and shared episodes) over environments 4, 5"
-        in better
-    )
+    assert "P(level 3 > level 1) = 0.90 (95 % CI 0.70–1.00, seeds and shared episodes) over 4, 5" in better
     assert "= 0.60" not in better  # the comparison over every environment is not this claim's
-    assert (
-        "mean of training seeds" not in by_start(claims, "Levels 1, 3 and 5 learn").measured
-    )  # no seeds key
+    assert "mean of seeds" not in by_start(claims, "Levels 1, 3 and 5 learn").measured  # no seeds key
 
 
 def test_the_across_seed_files_are_read_in_the_claims_form(tmp_path):
