@@ -348,7 +348,7 @@ def seeds_needed(
 
     Method: n differences with the measured mean and standard deviation, placed at the normal quantiles
     (:func:`_spread_like`), tested as the verdict tests them: :func:`sign_flip_p` with ``alternative``, or
-    with ``margin`` the equivalence test :func:`tost_p`; exact up to 20 seeds, by the normal approximation
+    with ``margin`` the equivalence test :func:`tost_p`; exact up to 16 seeds, by the normal approximation
     of the sign-flip distribution beyond. It is the seed count at which the measured effect, if it stayed
     as it is, would be significant (about an even chance for a new sample): a planning figure, not a power
     calculation. ``None``: not within ``max_seeds`` (e.g. no measured effect, or outside the margin).

@@ -188,6 +188,8 @@ def test_evaluate_level_over_seeds_writes_each_seed_and_the_estimate(root, tmp_p
     for s in (0, 1):
         own = json.loads((tmp_path / f"level1.seed{s}.json").read_text())
         assert across["success"]["per_seed"][str(s)] == own["success"]["rate"]
+        codes = across["episode_outcomes"]["by_seed"][str(s)]  # every episode's outcome, kept beside
+        assert len(codes) == 3 and codes.lower().count("s") == own["success"]["count"]
     assert "over training seeds [0, 1]" in capsys.readouterr().out
     assert (
         main(["evaluate-level", "--level", "3", "--seeds", "all", "--store", str(root), "--no-progress"]) == 2

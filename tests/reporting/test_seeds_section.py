@@ -1,5 +1,6 @@
 """docs/results.md's table over training seeds is what experiments/curriculum/results/seeds/level<k>.json render to."""
 
+from levelk_sumo.evaluation.stats import CROSSED
 from levelk_sumo.experiments import read_commands
 from levelk_sumo.reporting.documents import read_section
 from levelk_sumo.reporting.tables import seeds_table
@@ -28,5 +29,10 @@ def test_the_matrix_seeds_section_is_its_result_file_or_not_computed_yet():
         assert body.startswith("Not computed yet")
         return
     matrix = json.loads(source.read_text())
+    assert matrix["bootstrap"]["resamples"] == CROSSED and matrix["bootstrap"]["reps"] >= 10_000
+    assert {tuple(c["environments"]) for c in matrix["probability_of_improvement"]} == {
+        (0, 1, 2, 3, 4, 5),
+        (4, 5),
+    }
     command = read_commands(source.parents[2])["outputs"]["results/matrix_seeds"]  # as it was run
     assert body.rstrip() == seeds_matrix_body(matrix, command).rstrip()
