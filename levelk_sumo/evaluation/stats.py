@@ -354,7 +354,7 @@ def seeds_needed(
     calculation. ``None``: not within ``max_seeds`` (e.g. no measured effect, or outside the margin).
     """
     d = _as_float_array(differences, "differences")
-    mean, sd = float(d.mean()), float(d.std(ddof=1)) if len(d) > 1 else 0.0
+    mean, sd = float(d.mean()), (float(d.std(ddof=1)) if len(d) > 1 else 0.0)
     against = {"greater": mean <= 0, "less": mean >= 0, "two-sided": mean == 0}[alternative]
     if (margin is None and against) or (margin is not None and abs(mean) >= margin):
         return None  # no effect in the tested direction, or none inside the margin

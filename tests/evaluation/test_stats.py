@@ -195,6 +195,7 @@ def test_seeds_needed_follows_the_attainable_p_and_the_spread():
     noisy = seeds_needed([1.0, -2.0, 3.0])
     assert noisy is not None and noisy > seeds_needed([4.0, 5.0, 6.0]) >= 5
     assert seeds_needed([-1.0, -2.0, -3.0]) is None  # the effect points the other way
+    assert seeds_needed([2.0]) == 5  # one seed: no spread to plan with, as if there were none
     assert seeds_needed([0.5, -0.5, 1.0], margin=3.0) == 5
     assert seeds_needed([4.0, 5.0, 3.0], margin=3.0) is None  # the measured difference lies beyond the margin
     # the planning figure is what the test says at that many seeds: differences like the measured ones
