@@ -212,7 +212,11 @@ class PhysicsParams:
     collision_geometry: str = "footprint_or_sumo"  # see COLLISION_GEOMETRIES
 
 
+#: How an agent acts on the safety layer (``agent.safety``): not at all, or on its masks.
 SAFETY_MODES = ("none", "mask")
+#: What the env's safety layer does (``safety.mode``): nothing, the action mask, or the fail-safe shield
+#: (docs/model.md section 12), which replaces an action whose fail-safe manoeuvre is not verified.
+ENV_SAFETY_MODES = (*SAFETY_MODES, "shield")
 NEIGHBOUR_FRONTS = ("constant", "idm")
 #: What the safety layer allows when it predicts contact for every action (docs/model.md section 12).
 FALLBACKS = ("latest_contact", "keep_plan")
@@ -228,7 +232,8 @@ class SafetyParams:
     car's are masked."""
 
     # "none": the env computes no masks by itself (the shipped levels; action_masks() still answers);
-    # "mask": the env computes the ego's mask before every decision and reports it in info["action_mask"]
+    # "mask": the env computes the ego's mask before every decision and reports it in info["action_mask"];
+    # "shield": the fail-safe shield (the shield_* fields) verifies the ego's action and replaces it if refused
     mode: str = "none"
     horizon: float = 2.0  # s, predicted: the action for one decision period, then the continuation until here
     margin_long: float = 0.25  # m, added to the front and the rear of the observer's predicted footprint
@@ -256,6 +261,14 @@ class SafetyParams:
     # same desired speed; "any", an action is safe if one of the observer's 6 actions, taken at the next decision
     # and then held, keeps it free of contact (a search one decision deeper)
     continuation: str = "stay"
+    # The fail-safe shield (mode: shield; docs/model.md section 12) and the collision fault classes (every mode).
+    shield_lead_brake: float = 8.0  # m/s^2, a car may brake at most this hard (cars ahead: the rear bound)
+    shield_follower_reaction: float = 0.2  # s, a car following the ego in its lane reacts this long after ...
+    shield_follower_brake: float = 4.0  # m/s^2, ... and then brakes at least this hard, to a standstill
+    shield_horizon: float = (
+        5.0  # s, a fail-safe manoeuvre not settled (ego and followers standing) by then is refused
+    )
+    shield_penalty: float = 0.05  # reward taken off each decision in which the shield replaced the action
 
 
 @dataclass(frozen=True)
@@ -339,8 +352,17 @@ class EnvConfig:
             if not levels or any(level < 0 for level in levels):
                 raise ConfigError(f"population.{lane_name} must list levels >= 0, got {levels}")
         s = self.safety
-        if s.mode not in SAFETY_MODES:
-            raise ConfigError(f"safety.mode must be one of {list(SAFETY_MODES)}, got {s.mode!r}")
+        if s.mode not in ENV_SAFETY_MODES:
+            raise ConfigError(f"safety.mode must be one of {list(ENV_SAFETY_MODES)}, got {s.mode!r}")
+        if min(s.shield_lead_brake, s.shield_follower_brake) <= 0 or s.shield_follower_reaction < 0:
+            raise ConfigError(
+                "safety.shield_lead_brake and shield_follower_brake must be > 0 and shield_follower_reaction >= 0"
+            )
+        if not s.shield_horizon >= self.sim_step * self.decision_period or s.shield_penalty < 0:
+            raise ConfigError(
+                f"safety.shield_horizon must be >= one decision period ({self.sim_step * self.decision_period} s) "
+                f"and safety.shield_penalty >= 0, got {s.shield_horizon}, {s.shield_penalty}"
+            )
         if not s.horizon >= self.sim_step or min(s.neighbour_brake, s.follower_brake) <= 0:
             raise ConfigError(
                 f"safety.horizon must be >= sim_step ({self.sim_step} s) and safety.neighbour_brake, "

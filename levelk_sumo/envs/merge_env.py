@@ -52,6 +52,7 @@ from levelk_sumo.envs.population import (
     check_policies,
     draw_levels,
 )
+from levelk_sumo.envs.shield import FAILSAFE, EgoShield
 from levelk_sumo.envs.traffic import make_traffic
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.rules import car_colours as colours_by_driver
@@ -59,6 +60,7 @@ from levelk_sumo.sim.collision import collisions_with, touching_pairs
 from levelk_sumo.sim.contacts import contact_cause, count_causes
 from levelk_sumo.sim.drivers import IdmArrays, mobil_lane_choice, sample_idm_arrays
 from levelk_sumo.sim.dynamics import VehicleArrays
+from levelk_sumo.sim.fault import episode_fault, update_relations
 from levelk_sumo.sim.observation import OBS_BOUND, encode_observations, observation_size
 from levelk_sumo.sim.physics import (
     CarArrays,
@@ -203,6 +205,18 @@ class LevelKMergeEnv(gym.Env):
         self.traffic = make_traffic(self, follow_from_start=render_mode == "human" or sumo_sync == "always")
         self._safety_params = safety_params(self.config, self.road)
         self._ego_mask: np.ndarray | None = None  # the mask of the ego's next decision, once computed
+        # the fail-safe shield of the ego (safety.mode: shield), and the timing of the collision fault classes
+        self._shield = EgoShield(self) if self.config.safety.mode == "shield" else None
+        safety = self.config.safety
+        self._fault_timing = np.array(
+            [
+                self.config.sim_step,
+                safety.shield_follower_reaction,
+                safety.shield_follower_brake,
+                veh.max_brake,
+                safety.shield_lead_brake,
+            ]
+        )
         self._spawn_check = SpawnCheck(self)
         self.unavoidable_at_spawn = False
         self._bridge = None
@@ -356,14 +370,45 @@ class LevelKMergeEnv(gym.Env):
         self.decisions = 0
         self.unavoidable_at_spawn = False
         self._ego_mask = None
+        self._start_fault_record()
         self._episode += 1
         self.ids = [f"e{self._episode}_{i}" for i in range(n)]
         self.traffic.insert_cars()
         if self.render_mode == "human":
             self._bridge.set_colors(self.ids, self.car_colours())
             self._bridge.track(self.ids[EGO])
+        if self._shield is not None:
+            self._shield.reset()
         self._update_ego_mask()
         return self._observe(), self._info({})
+
+    def _start_fault_record(self) -> None:
+        """No collision yet; every car's relation to the ego from the scene as it is (levelk_sumo.sim.fault)."""
+        n = len(self.state.x)
+        self.collision_fault: str | None = None
+        self._relation = np.zeros(n, dtype=np.int64)
+        self._relation_origin = np.zeros(n, dtype=np.int64)
+        self._relation_lanes = self.lanes.copy()
+        self._update_relations(first=True)
+
+    def _update_relations(self, first: bool = False) -> None:
+        s = self.state
+        update_relations(
+            EGO,
+            s.x,
+            s.y,
+            s.vx,
+            s.heading,
+            self.lanes,
+            self._relation_lanes,
+            first,
+            self._relation,
+            self._relation_origin,
+            self.config.vehicle.length,
+            self.config.vehicle.width,
+            self._fault_timing,
+        )
+        self._relation_lanes[:] = self.lanes
 
     def _derive_driver_masks(self) -> None:
         self.movable = (self.driver != STATIC) & ~self.wrecked
@@ -505,11 +550,15 @@ class LevelKMergeEnv(gym.Env):
                 self._derive_driver_masks()
                 self.traffic.hold_wrecks(cars)
 
-    def _advance(self) -> bool:
-        """One 0.1 s step of every car's motion (the project's own state only); True if the ego collided."""
+    def _advance(self, shielded: bool = False) -> bool:
+        """One 0.1 s step of every car's motion (the project's own state only); True if the ego collided.
+        ``shielded``: the shield checks the ego's step (the env's own steps; replays drive the ego unshielded)."""
         cfg = self.config
         veh = cfg.vehicle
         s = self.state
+        shield = self._shield if shielded and self.driver[EGO] == AGENT else None
+        if shield is not None:
+            before = np.stack([s.x, s.y, s.vx, s.vy, s.heading, s.steering], axis=1)
         # one Bernoulli(c) draw per car and step in either mode (the same stream); with
         # yield_redraw_each_step False the kernel uses a car's draw only when its intruder changes
         yields = self.np_random.random(len(s.x)) < self.cooperation
@@ -528,6 +577,8 @@ class LevelKMergeEnv(gym.Env):
             self._lane_table,
             self._step_params,
         )
+        if shield is not None:
+            shield.after_kernel_step(before)
         self.time += cfg.sim_step
         return collisions_with(EGO, s.x, s.y, s.heading, veh.length, veh.width).size > 0
 
@@ -536,11 +587,30 @@ class LevelKMergeEnv(gym.Env):
         ``traffic: sumo`` SUMO moves its own cars and every pose is read back); True if the ego collided."""
         s = self.state
         before = (s.x.copy(), s.y.copy(), s.heading.copy())
-        collided, reported = self.traffic.after_kernel_step(self._advance())
+        self._update_relations()
+        collided, reported = self.traffic.after_kernel_step(self._advance(shielded=True))
+        if collided and self.collision_fault is None:
+            self._classify_collision(before)
         self._note_background_collisions(reported, before)
         for listener in self.sim_step_listeners:
             listener()
         return collided
+
+    def _classify_collision(self, before: tuple[np.ndarray, ...]) -> None:
+        """The fault class of the ego's collision in the step that began at the poses ``before``
+        (levelk_sumo.sim.fault; a collision only SUMO reports counts as the ego's)."""
+        s, veh = self.state, self.config.vehicle
+        touched = collisions_with(EGO, s.x, s.y, s.heading, veh.length, veh.width)
+        self.collision_fault = episode_fault(
+            EGO,
+            touched,
+            before,
+            (s.x, s.y, s.heading),
+            self._relation,
+            self._relation_origin,
+            veh.length,
+            veh.width,
+        )
 
     # ------------------------------------------------------------------ the safety layer
 
@@ -586,13 +656,16 @@ class LevelKMergeEnv(gym.Env):
         if self.state is None:
             raise RuntimeError("call reset() before action_masks()")
         if self._ego_mask is None:
-            self._ego_mask = self.compute_masks(np.array([EGO]))[0][0]
+            if self._shield is not None:  # the actions the shield verifies (none: action 0 stands in)
+                self._ego_mask = self._shield.action_mask()
+            else:
+                self._ego_mask = self.compute_masks(np.array([EGO]))[0][0]
         return self._ego_mask.copy()
 
     def _update_ego_mask(self) -> None:
-        """Before a decision: forget the last mask, and with ``safety.mode`` mask compute the new one."""
+        """Before a decision: forget the last mask, and with ``safety.mode`` mask or shield compute the new one."""
         self._ego_mask = None
-        if self.config.safety.mode == "mask":
+        if self.config.safety.mode != "none":
             self.action_masks()
 
     def step(self, action):
@@ -610,7 +683,11 @@ class LevelKMergeEnv(gym.Env):
         self.ego_actions.append(int(action))
         self._spawn_check.before_decision()
         if self.driver[EGO] == AGENT:
-            self._apply_actions(np.array([EGO]), np.array([int(action)]))
+            executed = int(action) if self._shield is None else self._shield.choose(int(action))
+            if executed == FAILSAFE:
+                self._shield.command_plan()
+            else:
+                self._apply_actions(np.array([EGO]), np.array([executed]))
         self._decide_background()
         top = cfg.scene.target_lane
         blocked_front = self.state.x[BLOCKED] + cfg.vehicle.length / 2
@@ -657,13 +734,18 @@ class LevelKMergeEnv(gym.Env):
         """The reward terms of the decision that just ended (``info["reward_components"]``)."""
         task = self.config.task
         in_top = bool(self.lanes[EGO] == self.config.scene.target_lane)
-        return {
+        components = {
             "collision": task.collision_reward if collided else 0.0,
             "speed_deviation": -task.speed_deviation_weight
             * abs(float(self.state.speed[EGO]) - task.desired_speed),
             "top_lane": self._top_lane_reward() if in_top else 0.0,
             "passing": task.passing_reward if passed_now else 0.0,
         }
+        if self._shield is not None:  # each decision the shield stepped in costs its penalty
+            components["shield_intervention"] = (
+                -self.config.safety.shield_penalty if self._shield.intervened else 0.0
+            )
+        return components
 
     def sumo_cross_check(self) -> dict[str, Any]:
         """SUMO's collision reports of this episode beside the footprint check: the pairs of other cars
@@ -689,13 +771,21 @@ class LevelKMergeEnv(gym.Env):
             "background_contact_causes": dict(self.contact_causes),  # those pairs by cause (sim.contacts)
         }
         self.traffic.add_info(info)  # SUMO traffic: SUMO's own collision reports, a cross-check
-        if self._ego_mask is not None and self.config.safety.mode == "mask":
+        if self._ego_mask is not None and self.config.safety.mode != "none":
             info["action_mask"] = (
                 self._ego_mask.copy()
             )  # of the next decision (of the final state at the end)
+        if self._shield is not None:
+            info.update(self._shield.info())
         if self.done:
             info["is_success"] = self.outcome == "success"
             info["unavoidable_at_spawn"] = self.unavoidable_at_spawn
+            # who is at fault in the ego's collision (docs/model.md section 12); None without one
+            info["collision_fault"] = (
+                "unavoidable_at_spawn"
+                if self.unavoidable_at_spawn and self.outcome == "collision"
+                else self.collision_fault
+            )
         return info
 
     # ------------------------------------------------------------------ replays without SUMO
@@ -772,7 +862,10 @@ class LevelKMergeEnv(gym.Env):
         self._load_snapshot(snap)
         self._spawn_check.forget()
         self._ego_mask = None
+        self._start_fault_record()  # the relations from the restored scene (a snapshot keeps none)
         self.traffic.restore_sumo(sumo_state)
+        if self._shield is not None:
+            self._shield.reset()
         self._update_ego_mask()
         return self._observe()
 

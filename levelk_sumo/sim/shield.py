@@ -1,0 +1,403 @@
+"""The fail-safe shield: is the ego's fail-safe manoeuvre after a move collision-free to a standstill?
+
+Beyond the paper (docs/model.md section 12, "The fail-safe shield").  The ego's **fail-safe
+manoeuvre** from a state: it tracks the centre line of the lane its centre is in there (the PD law
+of section 2) and brakes at ``brake`` (the physical limit, ``vehicle.max_brake``) until it stands, under
+the project's own kinematics and steering limits (:func:`~levelk_sumo.sim.dynamics.integrate_car`).
+Its controls are a fixed sequence once its start is known (the ego's motion depends on no other car),
+so the sequence is kept and replayed as it was checked.
+
+A **check** takes the ego's path over a prefix of steps (the move being verified) and then the
+fail-safe manoeuvre, and tests the ego's footprint after every 0.1 s step against every other car's
+**occupancy**: the box holding its footprints at the two bounds of its travel (:func:`hull_box`),
+both on its own PD path to its target lane:
+
+* the rear bound brakes at ``lead_brake`` to a standstill (cars may brake at most this hard);
+* the front bound speeds up at the car's own IDM ``a_max`` up to its highest speed ``v_cap`` (an IDM
+  never asks for more); once the car is found behind the ego with its body across the road
+  overlapping the ego's (a follower: the ego is in its lane, partly or wholly) it goes on so for
+  ``reaction_steps`` steps, then brakes at ``follower_brake`` (and is free again once they no longer
+  overlap);
+* cars that do not move (the blocked car, wrecks) stay.
+
+The manoeuvre **passes** if no box touches the ego's footprint (touching counts) until the ego
+stands and no other car can reach it any more (:func:`_clear`: a follower once both its bounds
+stand, a car ahead once its rear bound is wholly ahead, any other once its lateral corridor misses
+the ego's); it fails if that has not happened within ``max_steps``.  Standing behind braked leaders
+and before braked followers, the ego then stays safe for all time under these assumptions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from levelk_sumo.config import EnvConfig, rear_offset
+from levelk_sumo.sim.drivers import idm_scalar, lateral_half_extent
+from levelk_sumo.sim.dynamics import integrate_car, pd_lateral_accel
+from levelk_sumo.sim.kernels import njit  # numba's, with the first-run compilation notice
+from levelk_sumo.sim.road import RoadGeometry
+from levelk_sumo.sim.safety import boxes_overlap_sized
+
+__all__ = [
+    "NOT_SETTLED",
+    "SAFE",
+    "SHIELD_PARAMS_DTYPE",
+    "check_manoeuvre",
+    "hull_box",
+    "near_cars",
+    "nominal_prefix",
+    "other_bounds",
+    "shield_params",
+    "verified_actions",
+]
+
+SAFE = 0  # a check's result when the manoeuvre passes; otherwise the step (1..) of the first contact
+#: a check's result when the manoeuvre has not settled within max_steps (the ego and every car that could reach it)
+NOT_SETTLED = np.iinfo(np.int64).max
+SETTLED_OFFSET = 0.01  # m, SETTLED_HEADING rad: a car this near its target centre, this parallel, has settled
+SETTLED_HEADING = 0.001
+LATERAL_OVERSHOOT = (
+    0.1  # m, beyond its corridor, allowed to a car settling on its target lane (the PD law overshoots less)
+)
+
+#: The scalars of a check (one record, as :data:`~levelk_sumo.sim.physics.STEP_PARAMS_DTYPE`).
+SHIELD_PARAMS_DTYPE = np.dtype(
+    [
+        ("dt", np.float64),  # s, the simulation step
+        ("kp", np.float64),  # 1/s^2, PD lateral gain
+        ("kd", np.float64),  # 1/s, PD lateral damping
+        ("wheelbase", np.float64),  # m
+        ("max_steering", np.float64),  # rad
+        ("max_steering_rate", np.float64),  # rad/s
+        ("max_heading", np.float64),  # rad
+        ("settle_factor", np.float64),  # -
+        ("rear_offset", np.float64),  # m, the point the cars turn about, behind their centres
+        ("length", np.float64),  # m, car length
+        ("width", np.float64),  # m, car width
+        ("y_min", np.float64),  # m, lower edge of the road
+        ("lane_width", np.float64),  # m
+        ("brake", np.float64),  # m/s^2, the ego's fail-safe braking (the physical limit; its IDM's clip too)
+        ("lead_brake", np.float64),  # m/s^2, the hardest any other car may brake
+        ("follower_brake", np.float64),  # m/s^2, the least a follower brakes once it reacted
+        ("reaction_steps", np.int64),  # steps a follower takes to react
+        ("max_steps", np.int64),  # steps a manoeuvre may take to settle
+        ("action_steps", np.int64),  # steps of one decision period
+    ]
+)
+
+
+def shield_params(config: EnvConfig, road: RoadGeometry) -> np.ndarray:
+    """The record of :data:`SHIELD_PARAMS_DTYPE` for an env config on a road."""
+    s, veh, dt = config.safety, config.vehicle, config.sim_step
+    values = {
+        "dt": dt,
+        "kp": veh.kp_lat,
+        "kd": veh.kd_lat,
+        "wheelbase": veh.wheelbase,
+        "max_steering": veh.max_steering,
+        "max_steering_rate": veh.max_steering_rate,
+        "max_heading": veh.max_lane_change_heading,
+        "settle_factor": veh.settle_factor,
+        "rear_offset": rear_offset(config),
+        "length": veh.length,
+        "width": veh.width,
+        "y_min": road.y_min,
+        "lane_width": road.lane_width,
+        "brake": veh.max_brake,
+        "lead_brake": s.shield_lead_brake,
+        "follower_brake": s.shield_follower_brake,
+        "reaction_steps": int(round(s.shield_follower_reaction / dt)),
+        "max_steps": int(round(s.shield_horizon / dt)),
+        "action_steps": config.decision_period,
+    }
+    params = np.zeros(1, dtype=SHIELD_PARAMS_DTYPE)
+    for name, value in values.items():
+        params[name] = value
+    return params
+
+
+@njit(cache=True)
+def _lane(y, p, n_lanes):
+    return min(max(int(np.floor((y - p.y_min) / p.lane_width)), 0), n_lanes - 1)
+
+
+@njit(cache=True)
+def _move(states, k, j, source, a_lon, target_y, p):
+    """``states[k, j] =`` one step of ``source`` (x, y, vx, vy, heading, steering) at ``a_lon`` (m/s^2),
+    the PD law on ``target_y`` (m); returns the PD law's lateral acceleration (m/s^2)."""
+    a_lat = pd_lateral_accel(source[1], source[3], target_y, p.kp, p.kd)
+    out = integrate_car(
+        source[0],
+        source[1],
+        source[2],
+        source[3],
+        source[4],
+        source[5],
+        a_lon,
+        a_lat,
+        p.dt,
+        p.wheelbase,
+        p.max_steering,
+        p.max_steering_rate,
+        p.max_heading,
+        target_y - source[1],
+        p.settle_factor,
+        p.rear_offset,
+    )
+    for f in range(6):
+        states[k, j, f] = out[f]
+    return a_lat
+
+
+@njit(cache=True)
+def _speed_up(state, a_max, v_cap, dt):
+    """The front bound's acceleration (m/s^2): ``a_max``, but not past ``v_cap`` (m/s)."""
+    speed = np.hypot(state[2], state[3])
+    return min(a_max, max(v_cap - speed, 0.0) / dt)
+
+
+@njit(cache=True)
+def other_bounds(cars, near, target_y, movable, a_max, v_cap, params, lo, hi):
+    """Every car's two bounds over ``max_steps``, written to ``lo`` and ``hi`` (max_steps + 1, n, 6:
+    x, y, vx, vy, heading, steering), step 0 the state ``cars`` (n, 6): the rear bound braking at
+    ``lead_brake``, the front bound speeding up at ``a_max`` (m/s^2) up to ``v_cap`` (m/s), both on the
+    PD path to ``target_y`` (m).  A car that does not move stays at both; cars not ``near`` are left
+    out (their rows are not written).  ``params``: :func:`shield_params`."""
+    p = params[0]
+    n, K = cars.shape[0], p.max_steps
+    for j in range(n):
+        for f in range(6):
+            lo[0, j, f] = cars[j, f]
+            hi[0, j, f] = cars[j, f]
+    for k in range(1, K + 1):
+        for j in range(n):
+            if not near[j]:
+                continue
+            if not movable[j]:
+                for f in range(6):
+                    lo[k, j, f] = lo[k - 1, j, f]
+                    hi[k, j, f] = hi[k - 1, j, f]
+                continue
+            _move(lo, k, j, lo[k - 1, j], -p.lead_brake, target_y[j], p)
+            _move(hi, k, j, hi[k - 1, j], _speed_up(hi[k - 1, j], a_max[j], v_cap[j], p.dt), target_y[j], p)
+
+
+@njit(cache=True)
+def hull_box(ax, ay, ah, bx, by, bh, length, width):
+    """(centre x, y, heading, half length, half width) of a box holding two footprints of a car
+    (``length`` x ``width`` m at the poses a and b, m and rad): in the frame of a's heading, the extent
+    of both footprints' corners."""
+    c, s = np.cos(ah), np.sin(ah)
+    lo_u, hi_u, lo_v, hi_v = np.inf, -np.inf, np.inf, -np.inf
+    for pose in range(2):
+        px, py, ph = (ax, ay, ah) if pose == 0 else (bx, by, bh)
+        pc, ps = np.cos(ph), np.sin(ph)
+        for corner in range(4):
+            du = 0.5 * length * (1.0 if corner < 2 else -1.0)
+            dv = 0.5 * width * (1.0 if corner % 2 == 0 else -1.0)
+            cx, cy = px + du * pc - dv * ps, py + du * ps + dv * pc
+            u, v = (cx - ax) * c + (cy - ay) * s, -(cx - ax) * s + (cy - ay) * c
+            lo_u, hi_u = min(lo_u, u), max(hi_u, u)
+            lo_v, hi_v = min(lo_v, v), max(hi_v, v)
+    mu, mv = 0.5 * (lo_u + hi_u), 0.5 * (lo_v + hi_v)
+    return ax + mu * c - mv * s, ay + mu * s + mv * c, ah, 0.5 * (hi_u - lo_u), 0.5 * (hi_v - lo_v)
+
+
+@njit(cache=True)
+def _misses(bound, ty, ey, e_half, p):
+    """Does the lateral corridor of a car at ``bound`` (6,), from where it is to its target lane centre
+    ``ty`` (plus :data:`LATERAL_OVERSHOOT` unless it is settled there), miss the band ``ey`` +- ``e_half``
+    (m) across the road?"""
+    settled = abs(bound[1] - ty) < SETTLED_OFFSET and abs(bound[4]) < SETTLED_HEADING
+    half = (0.0 if settled else LATERAL_OVERSHOOT) + lateral_half_extent(bound[4], p.length, p.width)
+    return ey + e_half < min(ty, bound[1]) - half or ey - e_half > max(ty, bound[1]) + half
+
+
+@njit(cache=True)
+def _clear(ex, ey, e_half, rear, front, ty, p):
+    """Can a car no longer reach the standing ego (centre ``ex``, ``ey``, half width across the road
+    ``e_half``, m)?  ``rear``, ``front``: its two bounds now (6,), ``ty``: its target lane centre (m).  Yes if
+    both bounds stand; if its rear bound is wholly ahead of the ego (cars do not reverse); if the
+    lateral corridors of both bounds miss the ego's; or if, behind the ego, the front bound's corridor
+    misses it and the rear bound stands (a car stopping in between is a follower at a standstill)."""
+    rear_stands = rear[2] == 0.0 and rear[3] == 0.0
+    if rear_stands and front[2] == 0.0 and front[3] == 0.0:
+        return True
+    if rear[0] - ex > np.hypot(p.length, p.width):
+        return True
+    if not _misses(front, ty, ey, e_half, p):
+        return False
+    return _misses(rear, ty, ey, e_half, p) or (rear_stands and front[0] < ex)
+
+
+@njit(cache=True)
+def check_manoeuvre(
+    ego, start, prefix, n_prefix, lo, hi, near, movable, a_max, v_cap, target_y, centres, params, plan
+):
+    """Does the ego's path, the first ``n_prefix`` states of ``prefix`` (steps 1.., each row x, y, vx,
+    vy, heading, steering) from ``start`` (6,), then its fail-safe manoeuvre, stay clear of every other
+    car's occupancy (see the module)?  ``lo``, ``hi``: :func:`other_bounds` from the same moment;
+    ``near``: the cars that can come within reach of the ego within ``max_steps`` (:func:`near_cars`, the
+    others are left out); ``movable``, ``a_max``, ``v_cap``, ``target_y``: per car; ``centres``: the lane
+    centre lines (m).
+
+    Returns :data:`SAFE` once the ego stands and no other car can reach it any more (:func:`_clear`;
+    a follower once its front bound stands), the step (1..) of the first contact, or :data:`NOT_SETTLED`
+    after ``max_steps``.  ``plan`` (max_steps, 3) receives the fail-safe's controls, one row per step after
+    the prefix (a_lon, a_lat m/s^2 and the lateral error m the kinematics take); their count is returned
+    second, third the car touched or last in the way of settling (-1: none)."""
+    p = params[0]
+    n, K, L, W = lo.shape[1], p.max_steps, p.length, p.width
+    n_lanes = centres.shape[0]
+    reach = np.hypot(L, W)
+    own = np.empty((1, n, 6))  # a follower's front bound, once it departs from the free one
+    follow = np.full(n, -1, dtype=np.int64)  # steps it has followed the ego (-1: not following now)
+    departed = np.zeros(n, dtype=np.bool_)
+    path = np.empty((2, 1, 6))  # the ego's previous and current state
+    for f in range(6):
+        path[0, 0, f] = start[f]
+    target = 0.0
+    rows, culprit = 0, -1
+    for k in range(1, K + 1):
+        if k <= n_prefix:
+            for f in range(6):
+                path[1, 0, f] = prefix[k - 1, f]
+        else:
+            if k == n_prefix + 1:  # the fail-safe starts: the lane its centre is in now
+                target = centres[_lane(path[0, 0, 1], p, n_lanes)]
+            a_lat = _move(path, 1, 0, path[0, 0], -p.brake, target, p)
+            plan[rows, 0], plan[rows, 1], plan[rows, 2] = -p.brake, a_lat, target - path[0, 0, 1]
+            rows += 1
+        ex, ey, eh = path[1, 0, 0], path[1, 0, 1], path[1, 0, 4]
+        e_half = lateral_half_extent(eh, L, W)
+        settled = k > n_prefix and path[1, 0, 2] == 0.0 and path[1, 0, 3] == 0.0
+        for j in range(n):
+            if j == ego or not near[j]:
+                continue
+            if departed[j]:  # its own front bound: speeding up until it reacted, then braking
+                brakes = follow[j] >= p.reaction_steps
+                acc = -p.follower_brake if brakes else _speed_up(own[0, j], a_max[j], v_cap[j], p.dt)
+                _move(own, 0, j, own[0, j], acc, target_y[j], p)
+                front = own[0, j]
+            else:
+                front = hi[k, j]
+            fx, fy, fh = front[0], front[1], front[4]
+            if movable[j] and fx < ex and abs(fy - ey) < e_half + lateral_half_extent(fh, L, W):
+                follow[j] += 1
+                if not departed[j]:
+                    departed[j] = True
+                    for f in range(6):
+                        own[0, j, f] = hi[k, j, f]
+            else:
+                follow[j] = -1
+            lx = lo[k, j, 0]
+            if settled and movable[j] and not _clear(ex, ey, e_half, lo[k, j], front, target_y[j], p):
+                settled, culprit = False, j
+            if min(abs(lx - ex), abs(fx - ex)) > 2.0 * reach and not lx <= ex <= fx:
+                continue
+            bx, by, bh, bl, bw = hull_box(lx, lo[k, j, 1], lo[k, j, 4], fx, fy, fh, L, W)
+            if boxes_overlap_sized(ex, ey, eh, 0.5 * L, 0.5 * W, bx, by, bh, bl, bw):
+                return k, rows, j
+        for f in range(6):
+            path[0, 0, f] = path[1, 0, f]
+        if settled:
+            return SAFE, rows, -1
+    return NOT_SETTLED, rows, culprit
+
+
+@njit(cache=True)
+def nominal_prefix(
+    ego, cars, v_des, target_lane, time_headway, s_min, a_max, d_cmf, delta, centres, params, out
+):
+    """The ego's predicted path over one decision period under an action (``v_des`` m/s, ``target_lane``),
+    written to ``out`` (action_steps, 6): its IDM (parameters given, m, s, m/s^2) behind the nearest car
+    ahead in its lane or the target lane, the others moving on at their constant velocities, and the PD
+    law on the target lane.  A nominal prediction: it chooses the action, the check of every step makes
+    it safe."""
+    p = params[0]
+    n, n_lanes, dt, L = cars.shape[0], centres.shape[0], p.dt, p.length
+    state = np.empty((2, 1, 6))
+    for f in range(6):
+        state[0, 0, f] = cars[ego, f]
+    ty = centres[target_lane]
+    for k in range(p.action_steps):
+        t = k * dt
+        x, y, vx = state[0, 0, 0], state[0, 0, 1], state[0, 0, 2]
+        own_lane = _lane(y, p, n_lanes)
+        best, v_lead = np.inf, 0.0
+        for j in range(n):
+            if j == ego:
+                continue
+            dx = cars[j, 0] + cars[j, 2] * t - x
+            lane_j = _lane(cars[j, 1] + cars[j, 3] * t, p, n_lanes)
+            if 0.0 < dx < best and (lane_j == own_lane or lane_j == target_lane):
+                best, v_lead = dx, cars[j, 2]
+        acc = idm_scalar(vx, v_des, time_headway, s_min, a_max, d_cmf, delta, best - L, v_lead, best < np.inf)
+        _move(state, 1, 0, state[0, 0], max(acc, -p.brake), ty, p)
+        for f in range(6):
+            out[k, f] = state[1, 0, f]
+            state[0, 0, f] = state[1, 0, f]
+
+
+@njit(cache=True)
+def verified_actions(
+    ego, cars, near, target_y, movable, a_max, v_cap, idm, speeds, centres, params, lo, hi, results
+):
+    """Which of the ego's 6 actions pass: every step of the action's decision period
+    (:func:`nominal_prefix`), each followed by the fail-safe manoeuvre, passes :func:`check_manoeuvre`
+    against the bounds ``lo``, ``hi`` of this moment.  ``idm``: the ego's IDM parameters (time headway,
+    s_min, a_max, d_cmf, delta); ``speeds``: the 3 desired speeds (m/s).  ``results`` (6,) receives
+    each action's first failing check (:data:`SAFE` if it passes); returns the bool (6,) mask."""
+    p = params[0]
+    n_lanes = centres.shape[0]
+    own_lane = _lane(cars[ego, 1], p, n_lanes)
+    prefix = np.empty((p.action_steps, 6))
+    plan = np.empty((p.max_steps, 3))
+    allowed = np.zeros(6, dtype=np.bool_)
+    for a in range(6):
+        target = min(own_lane + 1, n_lanes - 1) if a >= 3 else own_lane
+        nominal_prefix(
+            ego, cars, speeds[a % 3], target, idm[0], idm[1], idm[2], idm[3], idm[4], centres, params, prefix
+        )
+        results[a] = SAFE
+        for steps in range(1, p.action_steps + 1):
+            code, _, _ = check_manoeuvre(
+                ego,
+                cars[ego],
+                prefix,
+                steps,
+                lo,
+                hi,
+                near,
+                movable,
+                a_max,
+                v_cap,
+                target_y,
+                centres,
+                params,
+                plan,
+            )
+            if code != SAFE:
+                results[a] = code
+                break
+        allowed[a] = results[a] == SAFE
+    return allowed
+
+
+def near_cars(cars: np.ndarray, ego: int, v_cap: np.ndarray, params: np.ndarray) -> np.ndarray:
+    """The cars (bool per car) that may come within reach of the ego (the diagonals of both cars) within
+    ``max_steps``: along the road, the ego at its speed plus the car at its highest speed ``v_cap`` (m/s)
+    cover their distance at most; across it, the lanes they may change to are within the same reach."""
+    p = params[0]
+    horizon = p["max_steps"] * p["dt"]
+    speed = np.hypot(cars[:, 2], cars[:, 3])
+    travel = (speed[ego] + np.maximum(speed, v_cap)) * horizon
+    near = np.abs(cars[:, 0] - cars[ego, 0]) <= 2.0 * np.hypot(p["length"], p["width"]) + travel
+    near[ego] = False
+    return near
+
+
+def bounds_arrays(n_cars: int, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Empty ``lo``, ``hi`` arrays for :func:`other_bounds` of ``n_cars`` cars."""
+    shape = (int(params[0]["max_steps"]) + 1, n_cars, 6)
+    return np.empty(shape), np.empty(shape)
