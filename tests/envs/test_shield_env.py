@@ -1,0 +1,103 @@
+"""The env under ``safety.mode: shield`` (levelk_sumo.envs.shield): the action it executes, the
+intervention penalty, its info, and that a shielded ego never causes a collision in dense scenes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from levelk_sumo.envs.merge_env import LevelKMergeEnv
+from levelk_sumo.envs.shield import FAILSAFE, replacement_order
+
+SHIELD = {"safety": {"mode": "shield"}, "scene": {"n_cars": [50, 50]}}
+DENSE = {"safety": {"mode": "shield"}, "scene": {"n_cars": [50, 50], "gap": [0.4, 3.0]}}
+
+
+@pytest.fixture
+def make_env():
+    envs = []
+
+    def make(cfg):
+        envs.append(LevelKMergeEnv(cfg))
+        return envs[-1]
+
+    yield make
+    for env in envs:
+        env.close()
+
+
+def test_replacement_order_keeps_the_lateral_choice_then_the_nearest_slower_speed():
+    assert replacement_order(5) == [4, 3, 2, 1, 0]
+    assert replacement_order(1) == [0, 2, 4, 3, 5]
+    for action in range(6):
+        assert sorted([action, *replacement_order(action)]) == list(range(6))
+
+
+def test_check_env_passes_with_the_shield(make_env):
+    check_env(make_env(SHIELD), skip_render_check=True)
+
+
+def test_the_default_env_has_no_shield_but_every_end_has_a_fault_entry(make_env):
+    env = make_env({"scene": {"n_cars": [20, 20]}})
+    env.reset(seed=3)
+    info = {}
+    for _ in range(200):
+        _, _, term, trunc, info = env.step(2)
+        assert "shield_action" not in info and "action_mask" not in info
+        assert set(info["reward_components"]) == {"collision", "speed_deviation", "top_lane", "passing"}
+        if term or trunc:
+            break
+    assert "collision_fault" in info
+    assert (info["collision_fault"] is None) == (info["outcome"] != "collision")
+
+
+def eager_episode(env, seed, decisions=60):
+    """Merge as fast as possible, whatever the shield says; returns the last info and every step's."""
+    env.reset(seed=seed)
+    infos = []
+    for _ in range(decisions):
+        _, reward, term, trunc, info = env.step(5)
+        infos.append((reward, info))
+        if term or trunc:
+            break
+    return infos
+
+
+def test_the_executed_action_is_the_request_if_verified_else_the_first_verified_replacement(make_env):
+    env = make_env(SHIELD)
+    seen_replaced = False
+    for seed in (0, 1):
+        env.reset(seed=seed)
+        for _ in range(40):
+            mask = env.action_masks()
+            verified = env._shield.mask.copy()
+            _, reward, term, trunc, info = env.step(5)
+            assert info["shield_requested"] == 5
+            if verified[5]:
+                assert info["shield_action"] == 5
+            elif verified.any():
+                first = next(a for a in replacement_order(5) if verified[a])
+                assert info["shield_action"] == first and info["shield_intervened"]
+                seen_replaced = True
+            else:
+                assert info["shield_action"] == FAILSAFE and mask.tolist() == [True] + [False] * 5
+            penalty = info["reward_components"]["shield_intervention"]
+            assert penalty == (-env.config.safety.shield_penalty if info["shield_intervened"] else 0.0)
+            assert reward == pytest.approx(sum(info["reward_components"].values()))
+            if term or trunc:
+                break
+    assert seen_replaced
+
+
+def test_a_shielded_ego_causes_no_collision_in_dense_scenes(make_env):
+    """Dense traffic (bumper gaps 0.4-3 m), an ego that always asks to merge at 5 m/s: from a verified
+    start, no collision is the ego's fault; and the shield does step in (the test can fail)."""
+    env = make_env(DENSE)
+    interventions = 0
+    for seed in range(4):
+        infos = eager_episode(env, 500 + seed)
+        interventions += sum(info["shield_intervened"] for _, info in infos)
+        if env._shield.start_verified:
+            assert infos[-1][1].get("collision_fault") != "ego_at_fault", seed
+    assert interventions > 0
