@@ -3,12 +3,15 @@ intervention penalty, its info, and that a shielded ego never causes a collision
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
+import yaml
 from gymnasium.utils.env_checker import check_env
 
+from levelk_sumo.config import load_config
 from levelk_sumo.envs.merge_env import LevelKMergeEnv
 from levelk_sumo.envs.shield import FAILSAFE, replacement_order
+from levelk_sumo.resources import experiment_dir, train_configs
+from levelk_sumo.training_config import TrainConfig
 
 SHIELD = {"safety": {"mode": "shield"}, "scene": {"n_cars": [50, 50]}}
 DENSE = {"safety": {"mode": "shield"}, "scene": {"n_cars": [50, 50], "gap": [0.4, 3.0]}}
@@ -101,3 +104,23 @@ def test_a_shielded_ego_causes_no_collision_in_dense_scenes(make_env):
         if env._shield.start_verified:
             assert infos[-1][1].get("collision_fault") != "ego_at_fault", seed
     assert interventions > 0
+
+
+def flat(tree, prefix=""):
+    out = {}
+    for key, value in tree.items():
+        out.update(flat(value, f"{prefix}{key}.") if isinstance(value, dict) else {f"{prefix}{key}": value})
+    return out
+
+
+@pytest.mark.parametrize("level", (1, 3, 5))
+def test_a_shield_training_config_is_the_shipped_one_plus_the_shield(level):
+    shipped = flat(yaml.safe_load((train_configs() / f"level{level}.yaml").read_text()))
+    shielded = flat(yaml.safe_load((experiment_dir("shield") / "train" / f"level{level}.yaml").read_text()))
+    assert shielded == {**shipped, "env.safety.mode": "shield", "env.safety.shield_penalty": 0.05}
+    config = load_config(
+        TrainConfig,
+        [train_configs() / f"level{level}.yaml", experiment_dir("shield") / "train" / f"level{level}.yaml"],
+        {"level": str(level)},
+    )
+    assert config.env.safety.mode == "shield" and config.agent.safety == "none"
