@@ -66,7 +66,7 @@ class EgoShield:
     def reset(self) -> None:
         """A new episode (or a restored moment): the plan is the fail-safe manoeuvre from here, checked."""
         n = len(self.env.state.x)
-        self.lo, self.hi = bounds_arrays(n, self.params)
+        self.lo, self.hi, self.done = bounds_arrays(n, self.params)
         self._buffer = np.zeros((self.max_steps, 3))
         cars = self._cars()
         code = self._check(cars, np.empty((0, 6)), 0)
@@ -100,7 +100,7 @@ class EgoShield:
     def _check(self, cars: np.ndarray, prefix: np.ndarray, n_prefix: int) -> int:
         """:func:`~levelk_sumo.sim.shield.check_manoeuvre` of the ego from ``cars`` (n, 6) along ``prefix``."""
         near, target_y, movable, a_max, v_cap = self._per_car(cars)
-        other_bounds(cars, near, target_y, movable, a_max, v_cap, self.params, self.lo, self.hi)
+        other_bounds(cars, near, target_y, movable, a_max, v_cap, self.params, self.lo, self.hi, self.done)
         code, self._rows, self.culprit = check_manoeuvre(
             EGO,
             cars[EGO],
@@ -108,6 +108,7 @@ class EgoShield:
             n_prefix,
             self.lo,
             self.hi,
+            self.done,
             near,
             movable,
             a_max,
@@ -124,7 +125,7 @@ class EgoShield:
         env = self.env
         cars = self._cars()
         near, target_y, movable, a_max, v_cap = self._per_car(cars)
-        other_bounds(cars, near, target_y, movable, a_max, v_cap, self.params, self.lo, self.hi)
+        other_bounds(cars, near, target_y, movable, a_max, v_cap, self.params, self.lo, self.hi, self.done)
         idm = np.array(
             [getattr(env.idm, f)[EGO] for f in ("time_headway", "s_min", "a_max", "d_cmf", "delta")]
         )
@@ -143,6 +144,7 @@ class EgoShield:
             self.params,
             self.lo,
             self.hi,
+            self.done,
             self.results,
         )
         return self.mask

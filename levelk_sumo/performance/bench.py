@@ -9,8 +9,11 @@ limit replays the env's vehicle types, cars, moveToXY calls and ghosts, so SUMO 
 traffic with nothing else computed); and the first pair again with the safety layer: the level-0
 env computing the ego's mask before every decision (``safety.mode: mask``; the same episodes, the
 mask changes no motion), and the level-5 env with every learned car masked (one vectorised mask
-call for all of them per decision).  After one short unreported warm-up round, rounds are
-interleaved and medians reported, since the machine is shared and noisy.
+call for all of them per decision); and the level-0 env with the ego's fail-safe shield
+(``safety.mode: shield``, :func:`measure_shield`: its checks before every decision and at every step,
+timed; the shield changes the ego's motion, so its episodes are not the same).  After one short
+unreported warm-up round, rounds are interleaved and medians reported, since the machine is shared
+and noisy.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import statistics
 import time
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -32,9 +36,11 @@ __all__ = [
     "level5_policies",
     "measure_env",
     "measure_kernel_limit",
+    "measure_shield",
     "run_bench",
     "training_budget",
     "with_mask",
+    "with_shield",
 ]
 
 
@@ -97,6 +103,7 @@ def bench_round(
         seed=seed,
         background_policies={lv: dataclasses.replace(p, masked=True) for lv, p in policies.items()},
     )
+    shielded = measure_shield(config, n_decisions, seed)
     out = {
         "env_decisions_per_s": env["decisions_per_s"],
         "synced_decisions_per_s": synced["decisions_per_s"],
@@ -119,6 +126,11 @@ def bench_round(
         "mask_share": masked["mask_s"] / masked["wall_s"],
         "level5_mask_us_per_decision": 1e6 * l5_masked["mask_s"] / n_decisions,
         "level5_mask_share": l5_masked["mask_s"] / l5_masked["wall_s"],
+        # the fail-safe shield: the env's rate with it, and its own time per decision (µs) and share
+        "shield_decisions_per_s": shielded["decisions_per_s"],
+        "shield_ratio": shielded["decisions_per_s"] / env["decisions_per_s"],
+        "shield_us_per_decision": shielded["shield_us_per_decision"],
+        "shield_share": shielded["shield_share"],
     }
     if sumo_traffic:
         sumo_env, sumo_limit = env_and_limit(dataclasses.replace(config, traffic="sumo"), n_decisions, seed)
@@ -139,6 +151,52 @@ def bench_round(
 def with_mask(config: EnvConfig) -> EnvConfig:
     """The config whose env computes the ego's safety mask before every decision."""
     return dataclasses.replace(config, safety=dataclasses.replace(config.safety, mode="mask"))
+
+
+def with_shield(config: EnvConfig) -> EnvConfig:
+    """The config whose env shields the ego (``safety.mode: shield``)."""
+    return dataclasses.replace(config, safety=dataclasses.replace(config.safety, mode="shield"))
+
+
+@contextmanager
+def _timed_shield(total: list[float]):
+    """Add the wall time (s) of every check of the ego's shield to ``total[0]`` while active."""
+    from levelk_sumo.envs.shield import EgoShield
+
+    originals = {name: getattr(EgoShield, name) for name in ("verify", "after_kernel_step", "reset")}
+
+    def timed(method):
+        def run(self, *args):
+            t = time.perf_counter()
+            try:
+                return method(self, *args)
+            finally:
+                total[0] += time.perf_counter() - t
+
+        return run
+
+    try:
+        for name, method in originals.items():
+            setattr(EgoShield, name, timed(method))
+        yield
+    finally:
+        for name, method in originals.items():
+            setattr(EgoShield, name, method)
+
+
+def measure_shield(config: EnvConfig, n_decisions: int, seed: int = 0) -> dict[str, Any]:
+    """:func:`measure_env` of the env with the ego's fail-safe shield, and the shield's own time: its
+    checks before each decision, after each step and at each reset, per decision (µs) and as a share
+    of the run."""
+    total = [0.0]
+    with _timed_shield(total):
+        run = measure_env(with_shield(config), n_decisions, seed=seed)
+    return {
+        **run,
+        "shield_s": total[0],
+        "shield_us_per_decision": 1e6 * total[0] / n_decisions,
+        "shield_share": total[0] / run["wall_s"],
+    }
 
 
 def level5_policies(level5: EnvConfig, store_root: str | Path | None) -> tuple[dict[int, Any], list[int]]:
@@ -265,6 +323,19 @@ def _shipped_text(result: dict[str, Any]) -> str:
     return ", ".join(parts)
 
 
+def shield_rows(median: dict[str, Any], rounds: list[dict[str, Any]]) -> list[str]:
+    """The lines of the fail-safe shield's cost (none for a result from before it was measured)."""
+    if "shield_ratio" not in median:
+        return []
+    ratios = ", ".join(f"{r['shield_ratio']:.3f}" for r in rounds)
+    return [
+        f"with the fail-safe shield (the ego's): {median['shield_decisions_per_s']:8.1f} decisions/s = "
+        f"{median['shield_ratio']:.3f} x the level-0 env   (its own episodes; rounds: {ratios})",
+        f"  the shield's own time: {median['shield_us_per_decision']:.0f} µs per decision (its checks before "
+        f"each decision and after each step; {100 * median['shield_share']:.1f} % of that run)",
+    ]
+
+
 def format_bench(result: dict[str, Any]) -> str:
     m, rounds = result["median"], result["rounds"]
     ratios = ", ".join(f"{r['ratio']:.3f}" for r in rounds)
@@ -303,6 +374,7 @@ def format_bench(result: dict[str, Any]) -> str:
         f"  the mask's own time, timed per call: {m['mask_us_per_decision']:.0f} µs per decision for the ego "
         f"({100 * m['mask_share']:.1f} % of that run), {m['level5_mask_us_per_decision']:.0f} µs for every "
         f"learned car of the level-5 env ({100 * m['level5_mask_share']:.1f} %)",
+        *shield_rows(m, rounds),
     ]
     if "sumo_env_decisions_per_s" in m:
         sumo_ratios = ", ".join(f"{r['sumo_ratio']:.3f}" for r in rounds)

@@ -157,29 +157,52 @@ def _speed_up(state, a_max, v_cap, dt):
 
 
 @njit(cache=True)
-def other_bounds(cars, near, target_y, movable, a_max, v_cap, params, lo, hi):
-    """Every car's two bounds over ``max_steps``, written to ``lo`` and ``hi`` (max_steps + 1, n, 6:
-    x, y, vx, vy, heading, steering), step 0 the state ``cars`` (n, 6): the rear bound braking at
-    ``lead_brake``, the front bound speeding up at ``a_max`` (m/s^2) up to ``v_cap`` (m/s), both on the
-    PD path to ``target_y`` (m).  A car that does not move stays at both; cars not ``near`` are left
-    out (their rows are not written).  ``params``: :func:`shield_params`."""
-    p = params[0]
-    n, K = cars.shape[0], p.max_steps
-    for j in range(n):
+def other_bounds(cars, near, target_y, movable, a_max, v_cap, params, lo, hi, done):
+    """Start every car's two bounds: ``lo`` and ``hi`` (max_steps + 1, n, 6: x, y, vx, vy, heading,
+    steering) get step 0, the state ``cars`` (n, 6), and ``done`` (1,) the last step computed, 0.  The
+    checks compute further steps as they need them (:func:`_extend_bounds`): the rear bound braking at
+    ``lead_brake``, the front bound speeding up at ``a_max`` (m/s^2) up to ``v_cap`` (m/s), both on the PD
+    path to ``target_y`` (m); a car that does not move stays at both; cars not ``near`` are left out
+    (their rows are not written).  ``params``: :func:`shield_params`."""
+    for j in range(cars.shape[0]):
         for f in range(6):
             lo[0, j, f] = cars[j, f]
             hi[0, j, f] = cars[j, f]
-    for k in range(1, K + 1):
-        for j in range(n):
+    done[0] = 0
+
+
+@njit(cache=True)
+def _hold(states, k, j):
+    """``states[k, j] = states[k - 1, j]``: a car that does not move (or stands and may only brake)."""
+    for f in range(6):
+        states[k, j, f] = states[k - 1, j, f]
+
+
+@njit(cache=True)
+def _extend_bounds(k, near, target_y, movable, a_max, v_cap, p, lo, hi, done):
+    """Compute the bounds' steps up to ``k`` (see :func:`other_bounds`)."""
+    for step in range(done[0] + 1, k + 1):
+        for j in range(lo.shape[1]):
             if not near[j]:
                 continue
             if not movable[j]:
-                for f in range(6):
-                    lo[k, j, f] = lo[k - 1, j, f]
-                    hi[k, j, f] = hi[k - 1, j, f]
+                _hold(lo, step, j)
+                _hold(hi, step, j)
                 continue
-            _move(lo, k, j, lo[k - 1, j], -p.lead_brake, target_y[j], p)
-            _move(hi, k, j, hi[k - 1, j], _speed_up(hi[k - 1, j], a_max[j], v_cap[j], p.dt), target_y[j], p)
+            if lo[step - 1, j, 2] == 0.0 and lo[step - 1, j, 3] == 0.0:
+                _hold(lo, step, j)  # standing, braking: the kinematics leave it as it is
+            else:
+                _move(lo, step, j, lo[step - 1, j], -p.lead_brake, target_y[j], p)
+            _move(
+                hi,
+                step,
+                j,
+                hi[step - 1, j],
+                _speed_up(hi[step - 1, j], a_max[j], v_cap[j], p.dt),
+                target_y[j],
+                p,
+            )
+    done[0] = max(done[0], k)
 
 
 @njit(cache=True)
@@ -232,11 +255,12 @@ def _clear(ex, ey, e_half, rear, front, ty, p):
 
 @njit(cache=True)
 def check_manoeuvre(
-    ego, start, prefix, n_prefix, lo, hi, near, movable, a_max, v_cap, target_y, centres, params, plan
+    ego, start, prefix, n_prefix, lo, hi, done, near, movable, a_max, v_cap, target_y, centres, params, plan
 ):
     """Does the ego's path, the first ``n_prefix`` states of ``prefix`` (steps 1.., each row x, y, vx,
     vy, heading, steering) from ``start`` (6,), then its fail-safe manoeuvre, stay clear of every other
-    car's occupancy (see the module)?  ``lo``, ``hi``: :func:`other_bounds` from the same moment;
+    car's occupancy (see the module)?  ``lo``, ``hi``, ``done``: :func:`other_bounds` from the same moment
+    (extended here as far as needed);
     ``near``: the cars that can come within reach of the ego within ``max_steps`` (:func:`near_cars`, the
     others are left out); ``movable``, ``a_max``, ``v_cap``, ``target_y``: per car; ``centres``: the lane
     centre lines (m).
@@ -268,6 +292,8 @@ def check_manoeuvre(
             a_lat = _move(path, 1, 0, path[0, 0], -p.brake, target, p)
             plan[rows, 0], plan[rows, 1], plan[rows, 2] = -p.brake, a_lat, target - path[0, 0, 1]
             rows += 1
+        if k > done[0]:
+            _extend_bounds(k, near, target_y, movable, a_max, v_cap, p, lo, hi, done)
         ex, ey, eh = path[1, 0, 0], path[1, 0, 1], path[1, 0, 4]
         e_half = lateral_half_extent(eh, L, W)
         settled = k > n_prefix and path[1, 0, 2] == 0.0 and path[1, 0, 3] == 0.0
@@ -341,11 +367,12 @@ def nominal_prefix(
 
 @njit(cache=True)
 def verified_actions(
-    ego, cars, near, target_y, movable, a_max, v_cap, idm, speeds, centres, params, lo, hi, results
+    ego, cars, near, target_y, movable, a_max, v_cap, idm, speeds, centres, params, lo, hi, done, results
 ):
-    """Which of the ego's 6 actions pass: every step of the action's decision period
-    (:func:`nominal_prefix`), each followed by the fail-safe manoeuvre, passes :func:`check_manoeuvre`
-    against the bounds ``lo``, ``hi`` of this moment.  ``idm``: the ego's IDM parameters (time headway,
+    """Which of the ego's 6 actions pass: the action's first step and its whole decision period
+    (:func:`nominal_prefix`), each followed by the fail-safe manoeuvre, pass :func:`check_manoeuvre`
+    against the bounds ``lo``, ``hi``, ``done`` of this moment (the steps between are checked as they are
+    taken).  ``idm``: the ego's IDM parameters (time headway,
     s_min, a_max, d_cmf, delta); ``speeds``: the 3 desired speeds (m/s).  ``results`` (6,) receives
     each action's first failing check (:data:`SAFE` if it passes); returns the bool (6,) mask."""
     p = params[0]
@@ -360,7 +387,8 @@ def verified_actions(
             ego, cars, speeds[a % 3], target, idm[0], idm[1], idm[2], idm[3], idm[4], centres, params, prefix
         )
         results[a] = SAFE
-        for steps in range(1, p.action_steps + 1):
+        # its first step and the whole decision (the steps between are checked as they are taken)
+        for steps in (1, p.action_steps):
             code, _, _ = check_manoeuvre(
                 ego,
                 cars[ego],
@@ -368,6 +396,7 @@ def verified_actions(
                 steps,
                 lo,
                 hi,
+                done,
                 near,
                 movable,
                 a_max,
@@ -397,7 +426,7 @@ def near_cars(cars: np.ndarray, ego: int, v_cap: np.ndarray, params: np.ndarray)
     return near
 
 
-def bounds_arrays(n_cars: int, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Empty ``lo``, ``hi`` arrays for :func:`other_bounds` of ``n_cars`` cars."""
+def bounds_arrays(n_cars: int, params: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Empty ``lo``, ``hi``, ``done`` arrays for :func:`other_bounds` of ``n_cars`` cars."""
     shape = (int(params[0]["max_steps"]) + 1, n_cars, 6)
-    return np.empty(shape), np.empty(shape)
+    return np.empty(shape), np.empty(shape), np.zeros(1, dtype=np.int64)

@@ -59,11 +59,25 @@ def per_car(cars, lanes):
 
 def shield_mask(cars, lanes):
     target_y, movable, a_max, v_cap, near = per_car(cars, lanes)
-    lo, hi = bounds_arrays(len(cars), PARAMS)
-    other_bounds(cars, near, target_y, movable, a_max, v_cap, PARAMS, lo, hi)
+    lo, hi, done = bounds_arrays(len(cars), PARAMS)
+    other_bounds(cars, near, target_y, movable, a_max, v_cap, PARAMS, lo, hi, done)
     results = np.zeros(6, dtype=np.int64)
     mask = verified_actions(
-        0, cars, near, target_y, movable, a_max, v_cap, EGO_IDM, SPEEDS, CENTRES, PARAMS, lo, hi, results
+        0,
+        cars,
+        near,
+        target_y,
+        movable,
+        a_max,
+        v_cap,
+        EGO_IDM,
+        SPEEDS,
+        CENTRES,
+        PARAMS,
+        lo,
+        hi,
+        done,
+        results,
     )
     return mask, results
 
@@ -138,9 +152,9 @@ def test_a_close_car_behind_refuses_the_fast_merges_and_a_far_one_none():
 
 def bounds_of(cars, lanes):
     target_y, movable, a_max, v_cap, near = per_car(cars, lanes)
-    lo, hi = bounds_arrays(len(cars), PARAMS)
-    other_bounds(cars, near, target_y, movable, a_max, v_cap, PARAMS, lo, hi)
-    return lo, hi, near, movable, a_max, v_cap, target_y
+    lo, hi, done = bounds_arrays(len(cars), PARAMS)
+    other_bounds(cars, near, target_y, movable, a_max, v_cap, PARAMS, lo, hi, done)
+    return (lo, hi, done), near, movable, a_max, v_cap, target_y
 
 
 def test_an_accepted_fail_safe_stays_free_to_a_standstill_and_stays_accepted():
@@ -148,12 +162,12 @@ def test_an_accepted_fail_safe_stays_free_to_a_standstill_and_stays_accepted():
     manoeuvre, is never touched by the other car at either extreme of what it may do, and is accepted
     again from every state along it (the check is consistent over time)."""
     cars, lanes = scene(12.0)
-    lo, hi, near, movable, a_max, v_cap, target_y = bounds_of(cars, lanes)
+    bounds, near, movable, a_max, v_cap, target_y = bounds_of(cars, lanes)
     prefix = np.empty((P.action_steps, 6))
     nominal_prefix(0, cars, SPEEDS[2], 1, *EGO_IDM, CENTRES, PARAMS, prefix)  # merge at 5 m/s
     plan = np.zeros((P.max_steps, 3))
     code, rows, _ = check_manoeuvre(
-        0, cars[0], prefix, 1, lo, hi, near, movable, a_max, v_cap, target_y, CENTRES, PARAMS, plan
+        0, cars[0], prefix, 1, *bounds, near, movable, a_max, v_cap, target_y, CENTRES, PARAMS, plan
     )
     assert code == SAFE and rows > 0
     ego = [prefix[0]]
@@ -189,14 +203,14 @@ def test_an_accepted_fail_safe_stays_free_to_a_standstill_and_stays_accepted():
         assert not adversary_hits(path, cars[2].copy(), accel)
     # from each state along the plan, with the other car advanced along either bound, it passes again
     for k in range(1, len(ego)):
-        for bound in (lo, hi):
+        for bound in bounds[:2]:
             later = cars.copy()
             later[0] = ego[k - 1]
             later[2] = bound[k, 2]
-            l2, h2, n2, m2, a2, v2, t2 = bounds_of(later, lanes)
+            b2, n2, m2, a2, v2, t2 = bounds_of(later, lanes)
             rest = np.array(ego[k:]) if k < len(ego) else np.empty((0, 6))
             code, _, _ = check_manoeuvre(
-                0, later[0], rest, len(rest), l2, h2, n2, m2, a2, v2, t2, CENTRES, PARAMS, plan.copy()
+                0, later[0], rest, len(rest), *b2, n2, m2, a2, v2, t2, CENTRES, PARAMS, plan.copy()
             )
             assert code == SAFE, (k, code)
 
@@ -212,9 +226,9 @@ def test_an_ego_standing_across_the_lane_line_must_leave_that_lane_s_car_room_to
                 [300.0 - behind, 4.5, 5.0, 0.0, 0.0, 0.0],
             ]
         )
-        lo, hi, near, movable, a_max, v_cap, target_y = bounds_of(cars, np.array([0, 0, 1]))
+        bounds, near, movable, a_max, v_cap, target_y = bounds_of(cars, np.array([0, 0, 1]))
         code, _, culprit = check_manoeuvre(
-            0, cars[0], np.empty((0, 6)), 0, lo, hi, near, movable, a_max, v_cap, target_y, CENTRES, PARAMS,
+            0, cars[0], np.empty((0, 6)), 0, *bounds, near, movable, a_max, v_cap, target_y, CENTRES, PARAMS,
             np.zeros((P.max_steps, 3)),
         )  # fmt: skip
         assert (code == SAFE) == safe, (behind, code)
@@ -232,10 +246,10 @@ def test_a_car_ahead_braking_hardest_is_what_the_ego_must_stop_behind():
                 [300.0 + L + gap, 1.5, 5.0, 0.0, 0.0, 0.0],
             ]
         )
-        lo, hi, near, movable, a_max, v_cap, target_y = bounds_of(cars, np.array([0, 0, 0]))
+        bounds, near, movable, a_max, v_cap, target_y = bounds_of(cars, np.array([0, 0, 0]))
         reached = step(cars[0], 0.0, 1.5)[None, :]  # one step at constant speed, then the fail-safe
         code, _, _ = check_manoeuvre(
-            0, cars[0], reached, 1, lo, hi, near, movable, a_max, v_cap, target_y, CENTRES, PARAMS,
+            0, cars[0], reached, 1, *bounds, near, movable, a_max, v_cap, target_y, CENTRES, PARAMS,
             np.zeros((P.max_steps, 3)),
         )  # fmt: skip
         assert (code == SAFE) == safe, (gap, code)
