@@ -369,10 +369,9 @@ def nominal_prefix(
 def verified_actions(
     ego, cars, near, target_y, movable, a_max, v_cap, idm, speeds, centres, params, lo, hi, done, results
 ):
-    """Which of the ego's 6 actions pass: the action's first step and its whole decision period
-    (:func:`nominal_prefix`), each followed by the fail-safe manoeuvre, pass :func:`check_manoeuvre`
-    against the bounds ``lo``, ``hi``, ``done`` of this moment (the steps between are checked as they are
-    taken).  ``idm``: the ego's IDM parameters (time headway,
+    """Which of the ego's 6 actions pass: after every step of the action's decision period
+    (:func:`nominal_prefix`), the fail-safe manoeuvre passes :func:`check_manoeuvre` against the bounds
+    ``lo``, ``hi``, ``done`` of this moment.  ``idm``: the ego's IDM parameters (time headway,
     s_min, a_max, d_cmf, delta); ``speeds``: the 3 desired speeds (m/s).  ``results`` (6,) receives
     each action's first failing check (:data:`SAFE` if it passes); returns the bool (6,) mask."""
     p = params[0]
@@ -387,8 +386,7 @@ def verified_actions(
             ego, cars, speeds[a % 3], target, idm[0], idm[1], idm[2], idm[3], idm[4], centres, params, prefix
         )
         results[a] = SAFE
-        # its first step and the whole decision (the steps between are checked as they are taken)
-        for steps in (1, p.action_steps):
+        for steps in range(1, p.action_steps + 1):  # after each step of it
             code, _, _ = check_manoeuvre(
                 ego,
                 cars[ego],
