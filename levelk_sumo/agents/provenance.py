@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from levelk_sumo.errors import PolicyError
-from levelk_sumo.resources import shown_path
+from levelk_sumo.resources import relative_to_checkout, shown_path
 from levelk_sumo.rules import curriculum_population, learned_levels
 
 HASHED_FILE = "model.zip"  # what defines a frozen policy's actions (metadata.json only names its task)
@@ -107,6 +107,12 @@ def check_provenance(store_root: str | Path, level: int, meta: dict[str, Any]) -
 # ------------------------------------------------------------------------ levels trained before the records
 
 
+def _named_store(store: str | Path) -> str:
+    """A store as a committed record names it: its path in the checkout, never a machine's absolute path."""
+    inside = relative_to_checkout(store)
+    return inside if inside else f"the store it was trained in ({Path(store).name}, outside the checkout)"
+
+
 def backfilled_sessions(meta: dict[str, Any]) -> list[dict[str, Any]]:
     """The sessions of a level trained before they were recorded: a start and ``resumes`` resumes, each of
     unknown revision and time but the last, whose revision the metadata's ``git_revision`` recorded."""
@@ -157,7 +163,7 @@ def backfill_level(
             "warm_start_source": warm_start_record(source, meta.get("warm_start_from")),
             "sessions": backfilled_sessions(meta),
             "provenance_recorded": (
-                f"backfilled {day} from the files of {shown_path(source)}: not recorded at training, when "
+                f"backfilled {day} from the files of {_named_store(source)}: not recorded at training, when "
                 "only the last session's git revision (git_revision) was; the hashes are of those files on "
                 "that day"
             ),

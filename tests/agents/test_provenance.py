@@ -131,3 +131,7 @@ def test_a_level_copied_from_where_it_trained_is_recorded_from_those_files_and_c
     assert "lower level 1" in capsys.readouterr().err
     shutil.copyfile(trained_in.level_dir(1) / "model.zip", here.level_dir(1) / "model.zip")
     here.load(2)
+    note = json.loads((here.level_dir(2) / "metadata.json").read_text())["provenance_recorded"]
+    assert (
+        str(tmp_path) not in note and "outside the checkout" in note
+    )  # a committed record names no machine path
