@@ -9,14 +9,14 @@ outputs:
   results/baseline_level0.json: python -m levelk_sumo.cli baseline --episodes 500 --out experiments/curriculum/results/baseline_level0.json --update-readme
   results/baseline_level0.config.yaml: python -m levelk_sumo.cli baseline --episodes 500 --out experiments/curriculum/results/baseline_level0.json --update-readme
   policies/seed0/level1/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 1 --episodes 2000 --update-readme
-  policies/seed0/level2/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 2 --episodes 500 --update-readme
-  policies/seed0/level3/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 3 --episodes 500 --update-readme
+  policies/seed0/level2/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 2 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
+  policies/seed0/level3/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 3 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
   policies/seed0/level4/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 4 --episodes 500 --update-readme
   policies/seed0/level5/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 5 --episodes 500 --update-readme
-  results/seeds/level1.json: python -m levelk_sumo.cli evaluate-level --level 1 --episodes 500 --seeds all --update-readme
-  results/evaluate_level/level1-7dbe1d1e.json: python -m levelk_sumo.cli evaluate-level --level 1 --episodes 500 --seeds all --update-readme
-  results/seeds/level2.json: python -m levelk_sumo.cli evaluate-level --level 2 --episodes 500 --seeds all --update-readme
-  results/seeds/level3.json: python -m levelk_sumo.cli evaluate-level --level 3 --episodes 500 --seeds all --update-readme
+  results/seeds/level1.json: python -m levelk_sumo.cli evaluate-level --level 1 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
+  results/evaluate_level/level1-7dbe1d1e.json: python -m levelk_sumo.cli evaluate-level --level 1 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
+  results/seeds/level2.json: python -m levelk_sumo.cli evaluate-level --level 2 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
+  results/seeds/level3.json: python -m levelk_sumo.cli evaluate-level --level 3 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
   results/seeds/level4.json: python -m levelk_sumo.cli evaluate-level --level 4 --episodes 500 --seeds all --update-readme
   results/seeds/level5.json: python -m levelk_sumo.cli evaluate-level --level 5 --episodes 500 --seeds all --update-readme
   results/matrix: python -m levelk_sumo.cli evaluate --episodes 500 --update-readme
@@ -27,3 +27,12 @@ outputs:
   results/headroom_level5.json: python -m levelk_sumo.cli headroom --level 5 --episodes 200 --rollouts 60 --update-readme
   section:claims: python -m levelk_sumo.cli claims --update-readme
   section:matrix_seeds: python -m levelk_sumo.cli evaluate --episodes 500 --seeds all --update-readme
+  policies/seed1/level1/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 1 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
+  policies/seed2/level1/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 1 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
+  section:seeds: python -m levelk_sumo.cli evaluate-level --level 3 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
+  policies/seed1/level2/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 2 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
+  policies/seed2/level2/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 2 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
+  section:level2: python -m levelk_sumo.cli evaluate-level --level 2 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
+  policies/seed1/level3/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 3 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
+  policies/seed2/level3/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 3 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
+  section:level3: python -m levelk_sumo.cli evaluate-level --level 3 --episodes 500 --seeds all --update-readme --workers 1 --no-progress

@@ -92,16 +92,23 @@ RENDERERS = {
     "contact-causes": _contact_causes,
     "lateral-resolution": _lateral_resolution,
 }
-#: the same for a subcommand run with ``--seeds``: its estimates over training seeds, computed from files
-SEEDS_RENDERERS = {"evaluate": _matrix_seeds, "evaluate-level": _seeds_table}
+#: the same for a subcommand run with ``--seeds``: the section of its estimates over training seeds (computed
+#: from files) and its renderer; the per-level sections the same run fills are not rendered from files
+SEEDS_RENDERERS = {"evaluate": ("matrix_seeds", _matrix_seeds), "evaluate-level": ("seeds", _seeds_table)}
 
 
-def renderer_of(command: str):
-    """The renderer of a recorded command's section (:data:`RENDERERS`, :data:`SEEDS_RENDERERS`), or None."""
+def renderer_of(command: str, section: str | None = None):
+    """The renderer of a recorded command's ``section`` (:data:`RENDERERS`, :data:`SEEDS_RENDERERS`), or None;
+    without ``section``, of any section the command fills."""
     words = shlex.split(command[len(CLI) + 1 :]) if command.startswith(CLI + " ") else []
     if not words:
         return None
-    return RENDERERS.get(words[0]) or (SEEDS_RENDERERS.get(words[0]) if "--seeds" in words else None)
+    if words[0] in RENDERERS:
+        return RENDERERS[words[0]]
+    seeds_section, render = SEEDS_RENDERERS.get(words[0], (None, None))
+    if "--seeds" not in words or section not in (None, seeds_section):
+        return None
+    return render
 
 
 def resolve(target: str, parse, root: Path = CHECKOUT) -> tuple[Path, str, str]:
@@ -172,7 +179,7 @@ def _section_of(command: str, ns: argparse.Namespace) -> str:
 
 def cmd_publish(ns) -> int:
     result, command, section = resolve(ns.target, parser_of(ns.subparsers))
-    render = renderer_of(command)
+    render = renderer_of(command, section)
     if render is None:
         shown = sorted(RENDERERS) + [f"{c} --seeds" for c in sorted(SEEDS_RENDERERS)]
         raise ConfigError(

@@ -22,7 +22,11 @@ def test_every_published_section_is_its_result_and_recorded_command(experiment, 
     """Publishing again from the committed result and its recorded command changes nothing."""
     target = output if output.startswith("section:") else str(experiment_dir(experiment) / output)
     result, command, section = resolve(target, parser_of(build_parser()._subparsers._group_actions[0]))
-    body = renderer_of(command)(result if result.is_absolute() else CHECKOUT / result, command, section)
+    render = renderer_of(command, section)
+    if render is None:  # a per-level section of a run over seeds: not rendered from files
+        assert section.startswith("level"), (output, section)
+        return
+    body = render(result if result.is_absolute() else CHECKOUT / result, command, section)
     assert read_section(section) is not None, section
     assert read_section(section).rstrip() == body.rstrip()
 
@@ -53,3 +57,9 @@ def test_publish_writes_the_section_and_names_bad_targets(monkeypatch, capsys):
     written.clear()  # over seeds, the sections are computed from committed files: nothing runs
     assert main(["publish", "seeds"]) == 0 and list(written) == ["seeds"]
     assert main(["publish", "section:matrix_seeds"]) == 0 and "matrix_seeds" in written
+
+
+def test_a_run_over_seeds_renders_its_seeds_table_and_not_its_level_sections():
+    command = "python -m levelk_sumo.cli evaluate-level --level 2 --episodes 500 --seeds all --update-readme"
+    assert renderer_of(command, "seeds") is not None
+    assert renderer_of(command, "level2") is None  # the seed-0 table comes from the run, not from the files
