@@ -272,7 +272,7 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     across.update(
         {
             "level": level,
-            "store": str(stores[seeds[0]].root.parent),
+            "store": shown_path(stores[seeds[0]].root.parent),
             "first_seed": ns.seed,
             "per_seed": {str(s): summarise(r) for s, r in results.items()},
             "training_wall_time_s": {

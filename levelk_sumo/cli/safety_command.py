@@ -163,7 +163,7 @@ def cmd_safety_causes(ns) -> int:
     report = {
         "episodes": ns.episodes,
         "first_seed": ns.seed,
-        "store": str(masked_store.root),
+        "store": shown_path(masked_store.root),
         "n_cars": list(base.scene.n_cars),
         "overrides": list(ns.set or []),
         "config_file": ns.config,
