@@ -11,14 +11,14 @@ outputs:
   policies/seed0/level1/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 1 --episodes 2000 --update-readme
   policies/seed0/level2/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 2 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
   policies/seed0/level3/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 3 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
-  policies/seed0/level4/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 4 --episodes 500 --update-readme
-  policies/seed0/level5/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 5 --episodes 500 --update-readme
+  policies/seed0/level4/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 4 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
+  policies/seed0/level5/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 5 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
   results/seeds/level1.json: python -m levelk_sumo.cli evaluate-level --level 1 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
   results/evaluate_level/level1-7dbe1d1e.json: python -m levelk_sumo.cli evaluate-level --level 1 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
   results/seeds/level2.json: python -m levelk_sumo.cli evaluate-level --level 2 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
   results/seeds/level3.json: python -m levelk_sumo.cli evaluate-level --level 3 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
-  results/seeds/level4.json: python -m levelk_sumo.cli evaluate-level --level 4 --episodes 500 --seeds all --update-readme
-  results/seeds/level5.json: python -m levelk_sumo.cli evaluate-level --level 5 --episodes 500 --seeds all --update-readme
+  results/seeds/level4.json: python -m levelk_sumo.cli evaluate-level --level 4 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
+  results/seeds/level5.json: python -m levelk_sumo.cli evaluate-level --level 5 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
   results/matrix: python -m levelk_sumo.cli evaluate --episodes 500 --update-readme
   results/matrix_seeds: python -m levelk_sumo.cli evaluate --episodes 500 --seeds all --update-readme
   results/evaluate_level/level2-53fda054.json: python -m levelk_sumo.cli evaluate-level --level 2 --episodes 500 --set learned_after_passing=policy --out experiments/curriculum/results/evaluate_level/level2-53fda054.json
@@ -29,10 +29,16 @@ outputs:
   section:matrix_seeds: python -m levelk_sumo.cli evaluate --episodes 500 --seeds all --update-readme
   policies/seed1/level1/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 1 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
   policies/seed2/level1/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 1 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
-  section:seeds: python -m levelk_sumo.cli evaluate-level --level 3 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
+  section:seeds: python -m levelk_sumo.cli evaluate-level --level 5 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
   policies/seed1/level2/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 2 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
   policies/seed2/level2/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 2 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
   section:level2: python -m levelk_sumo.cli evaluate-level --level 2 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
   policies/seed1/level3/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 3 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
   policies/seed2/level3/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 3 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
   section:level3: python -m levelk_sumo.cli evaluate-level --level 3 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
+  policies/seed1/level4/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 4 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
+  policies/seed2/level4/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 4 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
+  section:level4: python -m levelk_sumo.cli evaluate-level --level 4 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
+  policies/seed1/level5/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 5 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
+  policies/seed2/level5/evaluation.json: python -m levelk_sumo.cli evaluate-level --level 5 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
+  section:level5: python -m levelk_sumo.cli evaluate-level --level 5 --episodes 500 --seeds all --update-readme --workers 1 --no-progress
