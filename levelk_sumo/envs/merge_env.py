@@ -30,7 +30,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from levelk_sumo.config import EnvConfig, from_dict, identity_dict, rear_offset, to_dict
+from levelk_sumo.config import EnvConfig, from_dict, identity_dict, to_dict
 from levelk_sumo.envs.population import RULE_BASED, BackgroundPolicy, PolicyBank, check_policies, draw_levels
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.rules import car_colours as colours_by_driver
@@ -51,6 +51,7 @@ from levelk_sumo.sim.physics import (
 from levelk_sumo.sim.safety import action_masks as predict_action_masks
 from levelk_sumo.sim.safety import plan_actions, safety_params
 from levelk_sumo.sim.spawn import BLOCKED, EGO, FIRST_BACKGROUND, check_capacity, spawn_scene
+from levelk_sumo.sim.vehicle import vehicle_values
 from levelk_sumo.sumo import scenarios
 from levelk_sumo.sumo import traffic as sumo_traffic
 from levelk_sumo.sumo.scenarios import load_road_geometry
@@ -132,24 +133,11 @@ class LevelKMergeEnv(gym.Env):
         self._lane_centres = np.asarray(self.road.lane_centres_y, dtype=np.float64)
         self._lane_low = self._lane_centres - self.road.lane_width / 2
         self._lane_high = self._lane_centres + self.road.lane_width / 2
-        veh, physics = self.config.vehicle, self.config.physics
+        physics = self.config.physics
         self._lane_table = lane_table(self._lane_low, self._lane_high, self._lane_centres)
         self._step_params = step_params(
-            kp=veh.kp_lat,
-            kd=veh.kd_lat,
-            max_brake=veh.max_brake,
-            dt=self.config.sim_step,
-            wheelbase=veh.wheelbase,
-            max_steering=veh.max_steering,
-            max_steering_rate=veh.max_steering_rate,
-            max_heading=veh.max_lane_change_heading,
-            settle_factor=veh.settle_factor,
-            length=veh.length,
-            width=veh.width,
-            y_min=self.road.y_min,
-            lane_width=self.road.lane_width,
+            **vehicle_values(self.config, self.road),
             redraw_each_step=self.config.yield_redraw_each_step,
-            rear_offset=rear_offset(self.config),
             guard_steps=int(round(physics.lateral_guard_horizon / self.config.sim_step))
             if physics.lateral_guard
             else 0,

@@ -129,10 +129,51 @@ def lane_neighbours(x, lanes, i, lane, skip):
 
 
 @njit(cache=True)
+def find_leaders(
+    x_i, y_i, half_i, lane, target, eta, candidates, skip, x, y, lanes, half, lane_low, lane_high, bodies
+):
+    """(lane leader, intruder) of one car among other cars (indices, NO_CAR if none): the one leader search
+    of the level-0 driver (:func:`leader_candidates`) and of the safety layer's predictions.
+
+    The car is at ``x_i``, ``y_i`` (m), its half extent across the road ``half_i`` (m), its centre in
+    ``lane``, changing to ``target`` (= ``lane`` when it keeps its lane).  The other cars are those of
+    ``candidates`` but ``skip``, at ``x[j]``, ``y[j]`` (m), their centres in ``lanes[j]``, their half
+    extents ``half[j]`` (m).  Lane leader: the nearest car ahead (larger x) in ``lane`` or ``target``.
+    Intruder: the nearest car ahead in the car's *yield area* (a car of a neighbouring lane whose body
+    reaches into ``lane`` by more than ``eta``, m; ``np.inf``: no yield area), if no farther than the lane
+    leader.  ``lane_low``, ``lane_high``: each lane's borders (m).  Equal distances: the earlier candidate.
+    ``bodies``: a car of a neighbouring lane whose body covers part of the car's own width (their lateral
+    extents overlap) counts as a lane leader.
+    """
+    best, best_intruder = np.inf, np.inf
+    leader, intruder = NO_CAR, NO_CAR
+    for c in range(candidates.shape[0]):
+        j = candidates[c]
+        dx = x[j] - x_i
+        if j == skip or dx <= 0.0 or dx >= best:
+            continue
+        lj = lanes[j]
+        if lj == lane or lj == target or (bodies and abs(y[j] - y_i) < half_i + half[j]):
+            best, leader = dx, j
+        elif dx < best_intruder:
+            if lj == lane - 1:
+                intrusion = y[j] + half[j] - lane_low[lane]
+            elif lj == lane + 1:
+                intrusion = lane_high[lane] - (y[j] - half[j])
+            else:
+                continue
+            if intrusion > eta:
+                best_intruder, intruder = dx, j
+    if best_intruder > best:  # a nearer lane leader came later in the scan (ties: the intruder came first)
+        intruder = NO_CAR
+    return leader, intruder
+
+
+@njit(cache=True)
 def leader_candidates(
     x, y, heading, lanes, target_lanes, lane_low, lane_high, eta_percept, length, width, bodies=False
 ):
-    """(lane leader, intruder) of each car (NO_CAR if none).
+    """(lane leader, intruder) of each car (NO_CAR if none), by :func:`find_leaders` among all cars.
 
     Lane leader: the nearest car ahead (larger x) in the same lane (by centre) or in the lane
     the car is changing to (``target_lanes[i] != lanes[i]``: a car moving over brakes for both
@@ -148,41 +189,42 @@ def leader_candidates(
     half = np.empty(n)
     for j in range(n):
         half[j] = lateral_half_extent(heading[j], length, width)
-    leader = np.full(n, NO_CAR, dtype=np.int64)
-    intruder = np.full(n, NO_CAR, dtype=np.int64)
+    everyone = np.arange(n)
+    leader = np.empty(n, dtype=np.int64)
+    intruder = np.empty(n, dtype=np.int64)
     for i in range(n):
-        li = lanes[i]
-        best, best_intruder = np.inf, np.inf
-        for j in range(n):
-            dx = x[j] - x[i]
-            if j == i or dx <= 0.0 or dx >= best:
-                continue
-            lj = lanes[j]
-            if lj == li or lj == target_lanes[i] or (bodies and abs(y[j] - y[i]) < half[i] + half[j]):
-                best, leader[i] = dx, j
-            elif dx < best_intruder:
-                if lj == li - 1:
-                    intrusion = y[j] + half[j] - lane_low[li]
-                elif lj == li + 1:
-                    intrusion = lane_high[li] - (y[j] - half[j])
-                else:
-                    continue
-                if intrusion > eta_percept[i]:
-                    best_intruder, intruder[i] = dx, j
-        if (
-            best_intruder > best
-        ):  # a nearer lane leader came later in the scan (ties: the intruder's index is lower)
-            intruder[i] = NO_CAR
+        leader[i], intruder[i] = find_leaders(
+            x[i],
+            y[i],
+            half[i],
+            lanes[i],
+            target_lanes[i],
+            eta_percept[i],
+            everyone,
+            i,
+            x,
+            y,
+            lanes,
+            half,
+            lane_low,
+            lane_high,
+            bodies,
+        )
     return leader, intruder
 
 
 @njit(cache=True)
+def choose_leader(lane_leader, intruder, yields):
+    """The leader of a car: its intruder if it yields and has one, else its lane leader."""
+    return intruder if yields and intruder != NO_CAR else lane_leader
+
+
+@njit(cache=True)
 def pick_leaders(lane_leader, intruder, yields):
-    """Leader of each car: its intruder where ``yields[i]`` and it has one, else its lane leader."""
-    leader = lane_leader.copy()
+    """Leader of each car (:func:`choose_leader`) from its lane leader, its intruder and ``yields[i]``."""
+    leader = np.empty_like(lane_leader)
     for i in range(leader.shape[0]):
-        if yields[i] and intruder[i] != NO_CAR:
-            leader[i] = intruder[i]
+        leader[i] = choose_leader(lane_leader[i], intruder[i], yields[i])
     return leader
 
 

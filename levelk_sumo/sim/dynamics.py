@@ -108,6 +108,39 @@ def integrate_car(
 
 
 @njit(cache=True)
+def step_car(x, y, vx, vy, heading, steering, a_lon, a_lat, lateral_error, p):
+    """:func:`integrate_car` over one step ``p.dt`` with the limits of a kernel's parameter record ``p``
+    (the fields of :data:`~levelk_sumo.sim.vehicle.VEHICLE_FIELDS`)."""
+    return integrate_car(
+        x,
+        y,
+        vx,
+        vy,
+        heading,
+        steering,
+        a_lon,
+        a_lat,
+        p.dt,
+        p.wheelbase,
+        p.max_steering,
+        p.max_steering_rate,
+        p.max_heading,
+        lateral_error,
+        p.settle_factor,
+        p.rear_offset,
+    )
+
+
+@njit(cache=True)
+def track_lane(x, y, vx, vy, heading, steering, a_lon, target_y, p):
+    """One step of a car at ``a_lon`` (m/s^2) whose PD law tracks the lane centre ``target_y`` (m): its new
+    ``(x, y, vx, vy, heading, steering)`` (:func:`step_car`)."""
+    return step_car(
+        x, y, vx, vy, heading, steering, a_lon, pd_lateral_accel(y, vy, target_y, p.kp, p.kd), target_y - y, p
+    )
+
+
+@njit(cache=True)
 def integrate(
     x,
     y,

@@ -20,8 +20,9 @@ import numpy as np
 
 from levelk_sumo.sim.collision import boxes_overlap
 from levelk_sumo.sim.drivers import NO_CAR, IdmTuple, idm_scalar, leader_candidates, pick_leaders
-from levelk_sumo.sim.dynamics import integrate, integrate_car, pd_lateral_accel
+from levelk_sumo.sim.dynamics import integrate, pd_lateral_accel, step_car
 from levelk_sumo.sim.kernels import njit  # numba's, with the first-run compilation notice
+from levelk_sumo.sim.vehicle import VEHICLE_FIELDS, lane_index, params_record
 
 __all__ = [
     "LANE_DTYPE",
@@ -73,25 +74,12 @@ class DriverArrays(NamedTuple):
 #: One record per lane (m), indexed by lane: its lower and upper border and its centre.
 LANE_DTYPE = np.dtype([("low", np.float64), ("high", np.float64), ("centre", np.float64)])
 
-#: The scalars of a step, shared by all cars (one record; a numpy record array of shape (1,)
-#: crosses into numba faster than a namedtuple of scalars).
+#: The scalars of a step, shared by all cars (one record): the vehicle record's fields
+#: (:data:`~levelk_sumo.sim.vehicle.VEHICLE_FIELDS`) and the step's own.
 STEP_PARAMS_DTYPE = np.dtype(
-    [
-        ("kp", np.float64),  # 1/s^2, PD lateral gain on the offset from the target lane centre
-        ("kd", np.float64),  # 1/s, PD lateral gain on vy
-        ("max_brake", np.float64),  # m/s^2, IDM outputs are clipped at -max_brake
-        ("dt", np.float64),  # s, step
-        ("wheelbase", np.float64),  # m
-        ("max_steering", np.float64),  # rad
-        ("max_steering_rate", np.float64),  # rad/s
-        ("max_heading", np.float64),  # rad
-        ("settle_factor", np.float64),  # -, 0 disables the settling bound of the heading
-        ("length", np.float64),  # m, car length
-        ("width", np.float64),  # m, car width
-        ("y_min", np.float64),  # m, lower edge of the road (lane k spans y_min + [k, k + 1) lane_width)
-        ("lane_width", np.float64),  # m
+    VEHICLE_FIELDS
+    + [
         ("redraw_each_step", np.bool_),  # True: a yield draw every step; False: one per intruder
-        ("rear_offset", np.float64),  # m, the point the cars turn about, behind their centres (0: the centre)
         ("guard_steps", np.int64),  # steps of dt the lateral guard looks ahead (0: no guard)
         ("brake_for_bodies", np.bool_),  # every car brakes for a car whose body already covers its own width
     ]
@@ -110,17 +98,9 @@ def lane_table(lane_low: np.ndarray, lane_high: np.ndarray, lane_centres: np.nda
 
 def step_params(**values: float | bool) -> np.ndarray:
     """A record array of shape (1,) of :data:`STEP_PARAMS_DTYPE`; every field by name (those of
-    :data:`OPTIONAL_STEP_PARAMS` may be left out)."""
-    names = set(STEP_PARAMS_DTYPE.names)
-    required = names - set(OPTIONAL_STEP_PARAMS)
-    if not required <= set(values) <= names:
-        raise TypeError(
-            f"step_params: missing {sorted(required - set(values))}, unknown {sorted(set(values) - names)}"
-        )
-    params = np.zeros(1, dtype=STEP_PARAMS_DTYPE)
-    for name, value in {**OPTIONAL_STEP_PARAMS, **values}.items():
-        params[name] = value
-    return params
+    :data:`OPTIONAL_STEP_PARAMS` may be left out; :func:`~levelk_sumo.sim.vehicle.vehicle_values` gives
+    the vehicle record's of an env config)."""
+    return params_record(STEP_PARAMS_DTYPE, {**OPTIONAL_STEP_PARAMS, **values}, "step_params")
 
 
 def new_yield_state(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -171,24 +151,7 @@ def lateral_move_safe(i, a_lon, a_lat, lateral_error, x, y, vx, vy, heading, ste
             lon, lat, err = a_lon, a_lat, lateral_error
         else:
             lon, lat, err = -p.max_brake, pd_lateral_accel(cy, cvy, cy, p.kp, p.kd), 0.0
-        cx, cy, cvx, cvy, ch, cd = integrate_car(
-            cx,
-            cy,
-            cvx,
-            cvy,
-            ch,
-            cd,
-            lon,
-            lat,
-            p.dt,
-            p.wheelbase,
-            p.max_steering,
-            p.max_steering_rate,
-            p.max_heading,
-            err,
-            p.settle_factor,
-            p.rear_offset,
-        )
+        cx, cy, cvx, cvy, ch, cd = step_car(cx, cy, cvx, cvy, ch, cd, lon, lat, err, p)
         for j in range(n):
             if near[j] and _lateral_contact(
                 cx, cy, ch, y[i], heading[i], k * p.dt, j, x, y, vx, vy, heading, p.length, p.width
@@ -238,32 +201,19 @@ def advance_scene(cars, idm, drivers, lanes_table, params):
         if not drivers.movable[i]:
             continue
         j = leader[i]
-        if j == NO_CAR:
-            a = idm_scalar(
-                vx[i],
-                idm.v_des[i],
-                idm.time_headway[i],
-                idm.s_min[i],
-                idm.a_max[i],
-                idm.d_cmf[i],
-                idm.delta[i],
-                np.inf,
-                0.0,
-                False,
-            )
-        else:
-            a = idm_scalar(
-                vx[i],
-                idm.v_des[i],
-                idm.time_headway[i],
-                idm.s_min[i],
-                idm.a_max[i],
-                idm.d_cmf[i],
-                idm.delta[i],
-                x[j] - x[i] - p.length,
-                vx[j],
-                True,
-            )
+        gap, v_leader = (np.inf, 0.0) if j == NO_CAR else (x[j] - x[i] - p.length, vx[j])
+        a = idm_scalar(
+            vx[i],
+            idm.v_des[i],
+            idm.time_headway[i],
+            idm.s_min[i],
+            idm.a_max[i],
+            idm.d_cmf[i],
+            idm.delta[i],
+            gap,
+            v_leader,
+            j != NO_CAR,
+        )
         a_lon[i] = max(a, -p.max_brake)
         a_lat[i] = pd_lateral_accel(y[i], vy[i], lane_centres[target_lanes[i]], p.kp, p.kd)
         lateral_error[i] = lane_centres[target_lanes[i]] - y[i]
@@ -300,5 +250,4 @@ def advance_scene(cars, idm, drivers, lanes_table, params):
     )
     n_lanes = lane_centres.shape[0]
     for i in range(n):
-        lane = int(np.floor((y[i] - p.y_min) / p.lane_width))
-        lanes[i] = min(max(lane, 0), n_lanes - 1)
+        lanes[i] = lane_index(y[i], p.y_min, p.lane_width, n_lanes)

@@ -40,13 +40,17 @@ reach an observer within the horizon (by the bounds of both cars' travel) are le
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
-from levelk_sumo.config import EnvConfig, rear_offset
-from levelk_sumo.sim.drivers import idm_scalar, lateral_half_extent
-from levelk_sumo.sim.dynamics import integrate_car, pd_lateral_accel
+from levelk_sumo.config import EnvConfig
+from levelk_sumo.sim.drivers import NO_CAR, choose_leader, find_leaders, idm_scalar, lateral_half_extent
+from levelk_sumo.sim.dynamics import track_lane
 from levelk_sumo.sim.kernels import njit  # numba's, with the first-run compilation notice
+from levelk_sumo.sim.physics import CarArrays
 from levelk_sumo.sim.road import RoadGeometry
+from levelk_sumo.sim.vehicle import VEHICLE_FIELDS, lane_index, params_record, vehicle_values
 
 __all__ = [
     "N_ACTIONS",
@@ -63,88 +67,79 @@ N_ACTIONS = 6  # {stay, change lane} x 3 desired speeds: action a = 3 * change +
 STUCK_SPEED = (
     0.5  # m/s: an observer slower than this at the horizon's end, reaching out of its lane, is stuck there
 )
+REPEATED = -1  # the steps of a continuation that repeats another one (a lane change with no lane above)
 
-#: The scalars of a prediction (one record, as :data:`~levelk_sumo.sim.physics.STEP_PARAMS_DTYPE`).
+#: The scalars of a prediction (one record): the vehicle record's fields
+#: (:data:`~levelk_sumo.sim.vehicle.VEHICLE_FIELDS`) and the prediction's own.
 SAFETY_PARAMS_DTYPE = np.dtype(
-    [
-        ("dt", np.float64),  # s, the simulation step
+    VEHICLE_FIELDS
+    + [
         ("n_steps", np.int64),  # steps of the horizon
         (
             "action_steps",
             np.int64,
         ),  # steps the action itself is held (one decision period); then the continuation
-        ("kp", np.float64),  # 1/s^2, PD lateral gain
-        ("kd", np.float64),  # 1/s, PD lateral damping
-        ("max_brake", np.float64),  # m/s^2, the observer's IDM output is clipped at -max_brake
-        ("wheelbase", np.float64),  # m
-        ("max_steering", np.float64),  # rad
-        ("max_steering_rate", np.float64),  # rad/s
-        ("max_heading", np.float64),  # rad
-        ("settle_factor", np.float64),  # -
-        ("length", np.float64),  # m, car length
-        ("width", np.float64),  # m, car width
-        ("y_min", np.float64),  # m, lower edge of the road
-        ("lane_width", np.float64),  # m
         ("margin_long", np.float64),  # m, added to the observer's front and rear
         ("margin_lat", np.float64),  # m, added to each of its sides
         ("neighbour_brake", np.float64),  # m/s^2, rear bound of a neighbour's travel
         ("neighbour_accel", np.float64),  # m/s^2, front bound of a neighbour's travel
         ("follower_brake", np.float64),  # m/s^2, front bound of a follower's travel once it reacted
         ("reaction_steps", np.int64),  # steps a follower takes to react
-        (
-            "end_intrusion",
-            np.float64,
-        ),  # m, how far the observer's body may reach out of its lane at the horizon's end
-        (
-            "neighbour_idm",
-            np.int64,
-        ),  # 1: a neighbour's front bound by its own IDM (neighbour_front: idm); 0: at neighbour_accel
+        ("end_intrusion", np.float64),  # m, how far the observer's body may reach out of its lane at the end
+        ("neighbour_idm", np.int64),  # 1: a neighbour's front bound by its own IDM (neighbour_front: idm)
         (
             "any_continuation",
             np.int64,
-        ),  # 1: safe if one of the 6 actions, taken at the next decision, keeps it free (continuation: any)
-        (
-            "rear_offset",
-            np.float64,
-        ),  # m, the point the cars turn about, behind their centres (physics.reference_point)
+        ),  # 1: the best of the 6 actions at the next decision (continuation: any)
     ]
 )
 
 
 def safety_params(config: EnvConfig, road: RoadGeometry) -> np.ndarray:
     """The record of :data:`SAFETY_PARAMS_DTYPE` for an env config on a road."""
-    s, veh = config.safety, config.vehicle
-    params = np.zeros(1, dtype=SAFETY_PARAMS_DTYPE)
-    values = {
-        "dt": config.sim_step,
-        "n_steps": int(round(s.horizon / config.sim_step)),
-        "action_steps": min(config.decision_period, int(round(s.horizon / config.sim_step))),
-        "kp": veh.kp_lat,
-        "kd": veh.kd_lat,
-        "max_brake": veh.max_brake,
-        "wheelbase": veh.wheelbase,
-        "max_steering": veh.max_steering,
-        "max_steering_rate": veh.max_steering_rate,
-        "max_heading": veh.max_lane_change_heading,
-        "settle_factor": veh.settle_factor,
-        "length": veh.length,
-        "width": veh.width,
-        "y_min": road.y_min,
-        "lane_width": road.lane_width,
-        "margin_long": s.margin_long,
-        "margin_lat": s.margin_lat,
-        "neighbour_brake": s.neighbour_brake,
-        "neighbour_accel": s.neighbour_accel,
-        "follower_brake": s.follower_brake,
-        "reaction_steps": int(round(s.follower_reaction / config.sim_step)),
-        "end_intrusion": s.end_intrusion,
-        "neighbour_idm": int(s.neighbour_front == "idm"),
-        "any_continuation": int(s.continuation == "any"),
-        "rear_offset": rear_offset(config),
-    }
-    for name, value in values.items():
-        params[name] = value
-    return params
+    s = config.safety
+    n_steps = int(round(s.horizon / config.sim_step))
+    return params_record(
+        SAFETY_PARAMS_DTYPE,
+        {
+            **vehicle_values(config, road),
+            "n_steps": n_steps,
+            "action_steps": min(config.decision_period, n_steps),
+            "margin_long": s.margin_long,
+            "margin_lat": s.margin_lat,
+            "neighbour_brake": s.neighbour_brake,
+            "neighbour_accel": s.neighbour_accel,
+            "follower_brake": s.follower_brake,
+            "reaction_steps": int(round(s.follower_reaction / config.sim_step)),
+            "end_intrusion": s.end_intrusion,
+            "neighbour_idm": int(s.neighbour_front == "idm"),
+            "any_continuation": int(s.continuation == "any"),
+        },
+        "safety_params",
+    )
+
+
+class NeighbourBands(NamedTuple):
+    """Every neighbour's predicted travel over the horizon, the same for every observer and action
+    (filled for the cars some observer can meet; step k of the horizon first)."""
+
+    rear: np.ndarray  # (K + 1, n, 6) its rear bound: x, y (m), vx, vy (m/s), heading, steering (rad)
+    front: np.ndarray  # (K + 1, n, 6) its front bound, as ``rear``
+    box: (
+        np.ndarray
+    )  # (K + 1, n, 6) the box holding both: x, y (m), cos, sin of its heading, half length, width (m)
+    rear_lane: np.ndarray  # (K + 1, n) int64, the lane of the rear bound's centre
+    rear_half: np.ndarray  # (K + 1, n) m, the rear bound's half extent across the road
+
+
+class Followers(NamedTuple):
+    """The neighbours' state as followers of the observer along one predicted path (n each)."""
+
+    follow: np.ndarray  # int64, steps each has followed the observer in its lane (-1: not following)
+    departed: (
+        np.ndarray
+    )  # bool, its front bound has left the free one (it follows, or followed, the observer)
+    own: np.ndarray  # (n, 6) its front bound once departed: x, y, vx, vy, heading, steering
 
 
 @njit(cache=True)
@@ -173,16 +168,10 @@ def _overlap_cs(xa, ya, ca, sa, la, wa, xb, yb, cb, sb, lb, wb):
 
 
 @njit(cache=True)
-def _lane(y, y_min, lane_width, n_lanes):
-    lane = int(np.floor((y - y_min) / lane_width))
-    return min(max(lane, 0), n_lanes - 1)
-
-
-@njit(cache=True)
 def _bound_box(lo_x, lo_y, lo_h, hi_x, hi_y, hi_h, length, width):
     """Centre, heading and half sizes of a box holding a car's footprints at both of its bounds (and,
     approximately, everywhere between): in the frame of their mean heading, each footprint turned by
-    half their heading difference, the two centres apart by their difference."""
+    half their heading difference, the two centres apart by their difference (m, rad)."""
     half_turn = 0.5 * abs(np.arctan2(np.sin(hi_h - lo_h), np.cos(hi_h - lo_h)))
     h = lo_h + np.arctan2(np.sin(hi_h - lo_h), np.cos(hi_h - lo_h)) * 0.5
     ch, sh = np.cos(h), np.sin(h)
@@ -191,6 +180,54 @@ def _bound_box(lo_x, lo_y, lo_h, hi_x, hi_y, hi_h, length, width):
     half_l = 0.5 * abs(dx * ch + dy * sh) + 0.5 * length * c + 0.5 * width * s
     half_w = 0.5 * abs(dy * ch - dx * sh) + 0.5 * length * s + 0.5 * width * c
     return 0.5 * (lo_x + hi_x), 0.5 * (lo_y + hi_y), h, half_l, half_w
+
+
+# ---------------------------------------------------------------- the neighbours: their bands
+
+
+@njit(cache=True)
+def _in_reach(observers, cars, a_max, p):
+    """Which cars could reach each observer within the horizon (bool (M, n)), by the bounds of both
+    cars' travel: the observer speeding up at its IDM's ``a_max`` (m/s^2), a neighbour at its front
+    bound's acceleration (``neighbour_accel``; with ``neighbour_idm`` at least its own ``a_max``)."""
+    n, m = cars.x.shape[0], observers.shape[0]
+    horizon = p.n_steps * p.dt
+    r_obs = np.hypot(0.5 * p.length + p.margin_long, 0.5 * p.width + p.margin_lat)
+    r_car = np.hypot(0.5 * p.length, 0.5 * p.width)
+    speed = np.empty(n)
+    for j in range(n):
+        speed[j] = np.hypot(cars.vx[j], cars.vy[j])
+    near = np.zeros((m, n), dtype=np.bool_)
+    for row in range(m):
+        i = observers[row]
+        reach_obs = speed[i] * horizon + 0.5 * a_max[i] * horizon * horizon
+        for j in range(n):
+            accel_j = max(p.neighbour_accel, a_max[j]) if p.neighbour_idm else p.neighbour_accel
+            reach_j = speed[j] * horizon + 0.5 * accel_j * horizon * horizon
+            distance = np.hypot(cars.x[j] - cars.x[i], cars.y[j] - cars.y[i])
+            near[row, j] = j != i and distance <= r_obs + r_car + reach_obs + reach_j
+    return near
+
+
+@njit(cache=True)
+def _hold_acceleration(j, a_lon, cars, movable, centres, p, out):
+    """Car j's states over the horizon at the constant acceleration ``a_lon`` (m/s^2), its PD law on its
+    target lane, into ``out[:, j]`` ((K + 1, n, 6): x, y, vx, vy, heading, steering); a car that cannot
+    move stays where it is."""
+    x, y, vx, vy, h, d = cars.x[j], cars.y[j], cars.vx[j], cars.vy[j], cars.heading[j], cars.steering[j]
+    target_y = centres[cars.target_lanes[j]]
+    out[0, j, 0], out[0, j, 1], out[0, j, 2], out[0, j, 3], out[0, j, 4], out[0, j, 5] = x, y, vx, vy, h, d
+    for k in range(1, p.n_steps + 1):
+        if movable[j]:
+            x, y, vx, vy, h, d = track_lane(x, y, vx, vy, h, d, a_lon, target_y, p)
+        out[k, j, 0], out[k, j, 1], out[k, j, 2], out[k, j, 3], out[k, j, 4], out[k, j, 5] = (
+            x,
+            y,
+            vx,
+            vy,
+            h,
+            d,
+        )
 
 
 @njit(cache=True)
@@ -220,28 +257,26 @@ def _idm_front_bounds(
     nearer, and the IDM speeds up less behind a nearer or slower leader, so a car that does not
     yield and keeps its lane stays behind its front bound."""
     p = params[0]
-    n, K, dt, L = x.shape[0], p.n_steps, p.dt, p.length
-    n_lanes = lanes_table.shape[0]
-    centres = lanes_table.centre
+    n, n_lanes = x.shape[0], lanes_table.shape[0]
     top_speed = 0.0
     for s in range(speeds.shape[0]):
         top_speed = max(top_speed, speeds[s])
-    leader_ok = np.ones(n, dtype=np.bool_)
+    may_lead = np.ones(n, dtype=np.bool_)
     for row in range(observers.shape[0]):
-        leader_ok[observers[row]] = False
+        may_lead[observers[row]] = False
     for j in range(n):
-        free[0, j, 0], free[0, j, 1], free[0, j, 2], free[0, j, 3], free[0, j, 4], free[0, j, 5] = (
-            x[j],
-            y[j],
-            vx[j],
-            vy[j],
-            heading[j],
-            steering[j],
-        )
+        free[0, j, 0], free[0, j, 1], free[0, j, 2] = x[j], y[j], vx[j]
+        free[0, j, 3], free[0, j, 4], free[0, j, 5] = vy[j], heading[j], steering[j]
     lane_now = np.empty(n, dtype=np.int64)
-    for k in range(1, K + 1):
+    leaders = np.empty(n, dtype=np.int64)  # the cars that may lead at this step: they keep their lane
+    no_extent = np.zeros(n)  # no yield area: the lateral extents play no part
+    for k in range(1, p.n_steps + 1):
+        count = 0
         for j in range(n):
-            lane_now[j] = _lane(free[k - 1, j, 1], p.y_min, p.lane_width, n_lanes)
+            lane_now[j] = lane_index(free[k - 1, j, 1], p.y_min, p.lane_width, n_lanes)
+            if may_lead[j] and target_lanes[j] == lane_now[j]:
+                leaders[count] = j
+                count += 1
         for j in range(n):
             fx, fy, fvx, fvy, fh, fd = (
                 free[k - 1, j, 0],
@@ -252,18 +287,27 @@ def _idm_front_bounds(
                 free[k - 1, j, 5],
             )
             if movable[j]:
-                best, v_lead = np.inf, 0.0
-                for q in range(n):
-                    if (
-                        q == j
-                        or not leader_ok[q]
-                        or lane_now[q] != lane_now[j]
-                        or target_lanes[q] != lane_now[q]
-                    ):
-                        continue
-                    dx = free[k - 1, q, 0] - fx
-                    if 0.0 < dx < best:
-                        best, v_lead = dx, free[k - 1, q, 2]
+                lead, _ = find_leaders(
+                    fx,
+                    fy,
+                    0.0,
+                    lane_now[j],
+                    lane_now[j],
+                    np.inf,
+                    leaders[:count],
+                    j,
+                    free[k - 1, :, 0],
+                    free[k - 1, :, 1],
+                    lane_now,
+                    no_extent,
+                    lanes_table.low,
+                    lanes_table.high,
+                    False,
+                )
+                if lead == NO_CAR:
+                    gap, v_lead = np.inf, 0.0
+                else:
+                    gap, v_lead = free[k - 1, lead, 0] - fx - p.length, free[k - 1, lead, 2]
                 acc = idm_scalar(
                     fvx,
                     max(idm.v_des[j], top_speed),
@@ -272,37 +316,259 @@ def _idm_front_bounds(
                     idm.a_max[j],
                     idm.d_cmf[j],
                     idm.delta[j],
-                    best - L,
+                    gap,
                     v_lead,
-                    best < np.inf,
+                    lead != NO_CAR,
                 )
-                ty = centres[target_lanes[j]]
-                fx, fy, fvx, fvy, fh, fd = integrate_car(
-                    fx,
-                    fy,
-                    fvx,
-                    fvy,
-                    fh,
-                    fd,
-                    max(acc, -p.max_brake),
-                    pd_lateral_accel(fy, fvy, ty, p.kp, p.kd),
-                    dt,
-                    p.wheelbase,
-                    p.max_steering,
-                    p.max_steering_rate,
-                    p.max_heading,
-                    ty - fy,
-                    p.settle_factor,
-                    p.rear_offset,
+                target_y = lanes_table.centre[target_lanes[j]]
+                fx, fy, fvx, fvy, fh, fd = track_lane(
+                    fx, fy, fvx, fvy, fh, fd, max(acc, -p.max_brake), target_y, p
                 )
-            free[k, j, 0], free[k, j, 1], free[k, j, 2], free[k, j, 3], free[k, j, 4], free[k, j, 5] = (
-                fx,
-                fy,
-                fvx,
-                fvy,
-                fh,
-                fd,
-            )
+            free[k, j, 0], free[k, j, 1], free[k, j, 2] = fx, fy, fvx
+            free[k, j, 3], free[k, j, 4], free[k, j, 5] = fvy, fh, fd
+
+
+@njit(cache=True)
+def _neighbour_bands(observers, cars, movable, needed, idm, speeds, lanes_table, params):
+    """The :class:`NeighbourBands` of the ``needed`` cars (bool (n,)): the rear bound braking at
+    ``neighbour_brake``, the front bound speeding up at ``neighbour_accel`` or (``neighbour_idm``) by
+    :func:`_idm_front_bounds`, the box holding both at each step (:func:`_bound_box`)."""
+    p = params[0]
+    n, K, n_lanes = cars.x.shape[0], p.n_steps, lanes_table.shape[0]
+    rear, front = np.empty((K + 1, n, 6)), np.empty((K + 1, n, 6))
+    for j in range(n):
+        if needed[j]:
+            _hold_acceleration(j, -p.neighbour_brake, cars, movable, lanes_table.centre, p, rear)
+    if p.neighbour_idm:
+        _idm_front_bounds(
+            observers,
+            cars.x,
+            cars.y,
+            cars.vx,
+            cars.vy,
+            cars.heading,
+            cars.steering,
+            cars.lanes,
+            cars.target_lanes,
+            movable,
+            idm,
+            speeds,
+            lanes_table,
+            params,
+            front,
+        )
+    else:
+        for j in range(n):
+            if needed[j]:
+                _hold_acceleration(j, p.neighbour_accel, cars, movable, lanes_table.centre, p, front)
+    box = np.empty((K + 1, n, 6))
+    rear_lane, rear_half = np.zeros((K + 1, n), dtype=np.int64), np.zeros((K + 1, n))
+    for j in range(n):
+        if not needed[j]:
+            continue
+        for k in range(K + 1):
+            rear_lane[k, j] = lane_index(rear[k, j, 1], p.y_min, p.lane_width, n_lanes)
+            rear_half[k, j] = lateral_half_extent(rear[k, j, 4], p.length, p.width)
+            if k > 0:
+                bx, by, bh, bl, bw = _bound_box(
+                    rear[k, j, 0],
+                    rear[k, j, 1],
+                    rear[k, j, 4],
+                    front[k, j, 0],
+                    front[k, j, 1],
+                    front[k, j, 4],
+                    p.length,
+                    p.width,
+                )
+                box[k, j, 0], box[k, j, 1], box[k, j, 2] = bx, by, np.cos(bh)
+                box[k, j, 3], box[k, j, 4], box[k, j, 5] = np.sin(bh), bl, bw
+    return NeighbourBands(rear, front, box, rear_lane, rear_half)
+
+
+# ---------------------------------------------------------------- the observer: its path under one action
+
+
+@njit(cache=True)
+def _continuation(cont, oy, speeds, n_lanes, p):
+    """(target lane, desired speed m/s) of the continuation ``cont``, an action taken at the next decision
+    with the observer's centre at ``oy`` (m): "stay" in that lane, or change to the lane above (-1: there
+    is none, the path of "stay" at that speed)."""
+    target = lane_index(oy, p.y_min, p.lane_width, n_lanes)
+    if cont >= 3:
+        target = target + 1 if target + 1 < n_lanes else -1
+    return target, speeds[cont % 3]
+
+
+@njit(cache=True)
+def _contacts_at(k, contact, touch, ox, oy, oc, os_, bx, by, bc, bs, bl, bw, p):
+    """(contact, touch) after step k's test of the observer's footprint (centre m, heading's cosine and
+    sine) against one neighbour's box: the first step of contact of the footprint grown by the margins
+    and, from then on, of the body itself (``n_steps + 1``: none yet)."""
+    half_l, half_w = 0.5 * p.length, 0.5 * p.width
+    if contact > p.n_steps and _overlap_cs(
+        ox, oy, oc, os_, half_l + p.margin_long, half_w + p.margin_lat, bx, by, bc, bs, bl, bw
+    ):
+        contact = k
+    if contact <= p.n_steps and _overlap_cs(ox, oy, oc, os_, half_l, half_w, bx, by, bc, bs, bl, bw):
+        touch = k
+    return contact, touch
+
+
+@njit(cache=True)
+def _ends_stuck(oy, ovx, ovy, oh, lanes_table, p):
+    """Does the observer end the horizon stuck: slower than :data:`STUCK_SPEED` with its body reaching
+    more than ``end_intrusion`` (m) out of the lane of its centre (``oy`` m, ``oh`` rad)?"""
+    low, high, n_lanes = lanes_table.low, lanes_table.high, lanes_table.shape[0]
+    lane = lane_index(oy, p.y_min, p.lane_width, n_lanes)
+    half = lateral_half_extent(oh, p.length, p.width)
+    over = 0.0
+    if lane + 1 < n_lanes:
+        over = max(over, oy + half - high[lane])
+    if lane > 0:
+        over = max(over, low[lane] - (oy - half))
+    return over > p.end_intrusion and np.hypot(ovx, ovy) < STUCK_SPEED
+
+
+@njit(cache=True)
+def _follow_on(j, follow, own, target_y, p):
+    """One step of the own front bound ``own[j]`` of a neighbour that follows, or followed, the observer
+    (x, y, vx, vy, heading, steering), its PD law on ``target_y`` (m): speeding up at ``neighbour_accel``
+    until it has followed for ``reaction_steps`` (``follow``), braking at ``follower_brake`` from then on."""
+    a_lon = -p.follower_brake if follow >= p.reaction_steps else p.neighbour_accel
+    own[j, 0], own[j, 1], own[j, 2], own[j, 3], own[j, 4], own[j, 5] = track_lane(
+        own[j, 0], own[j, 1], own[j, 2], own[j, 3], own[j, 4], own[j, 5], a_lon, target_y, p
+    )
+
+
+@njit(cache=True)
+def _departed_box(lo_x, lo_y, lo_h, hi_x, hi_y, hi_h, p):
+    """:func:`_bound_box` of a neighbour whose front bound departed from its band's, as the band's boxes
+    are stored: x, y (m), cos and sin of the heading, half length and half width (m)."""
+    bx, by, bh, bl, bw = _bound_box(lo_x, lo_y, lo_h, hi_x, hi_y, hi_h, p.length, p.width)
+    return bx, by, np.cos(bh), np.sin(bh), bl, bw
+
+
+@njit(cache=True)
+def _plan_contacts(
+    i, a, cont, nearby, cars, movable, idm, eta_percept, bands, followers, lanes_table, speeds, p
+):
+    """(contact, touch) of observer i taking action ``a`` for ``action_steps``, then the continuation
+    ``cont``: the first steps (1..n_steps) of contact with one of the ``nearby`` neighbours of its
+    footprint grown by the margins and of its body (:func:`_contacts_at`); ``n_steps + 1`` for none, and
+    with no contact ``n_steps + 2`` if it does not end stuck (:func:`_ends_stuck`).  (REPEATED, REPEATED)
+    for a continuation that repeats another (:func:`_continuation`).  The observer moves by its IDM
+    behind its leader (:func:`~levelk_sumo.sim.drivers.find_leaders`), the neighbours by their bands and,
+    following it, by their own front bounds (:func:`_follow_on`)."""
+    K, n_lanes, centres = p.n_steps, lanes_table.shape[0], lanes_table.centre
+    low, high = lanes_table.low, lanes_table.high
+    rear, rear_lane, rear_half, front, box = (
+        bands.rear,
+        bands.rear_lane,
+        bands.rear_half,
+        bands.front,
+        bands.box,
+    )
+    follow, departed, own = followers.follow, followers.departed, followers.own
+    idm_i = (idm.time_headway[i], idm.s_min[i], idm.a_max[i], idm.d_cmf[i], idm.delta[i])
+    v_des = speeds[a % 3]
+    target = cars.lanes[i] if a < 3 else min(cars.lanes[i] + 1, n_lanes - 1)
+    ox, oy, ovx, ovy, oh, od = cars.x[i], cars.y[i], cars.vx[i], cars.vy[i], cars.heading[i], cars.steering[i]
+    for c in range(nearby.shape[0]):
+        follow[nearby[c]], departed[nearby[c]] = -1, False
+    contact, touch = K + 1, K + 1
+    for k in range(1, K + 1):
+        if k == p.action_steps + 1:  # the next decision
+            target, v_des = _continuation(cont, oy, speeds, n_lanes, p)
+            if target < 0:
+                return REPEATED, REPEATED
+        # its IDM leader: the nearest neighbour ahead at the rear bound, in its lane, in its target lane or
+        # in its yield area (it yields: cooperation 1)
+        lane_leader, intruder = find_leaders(
+            ox,
+            oy,
+            0.0,
+            lane_index(oy, p.y_min, p.lane_width, n_lanes),
+            target,
+            eta_percept[i],
+            nearby,
+            NO_CAR,
+            rear[k - 1, :, 0],
+            rear[k - 1, :, 1],
+            rear_lane[k - 1],
+            rear_half[k - 1],
+            low,
+            high,
+            False,
+        )
+        lead = choose_leader(lane_leader, intruder, True)
+        gap, v_lead = (
+            (np.inf, 0.0) if lead == NO_CAR else (rear[k - 1, lead, 0] - ox - p.length, rear[k - 1, lead, 2])
+        )
+        a_lon = max(idm_scalar(ovx, v_des, *idm_i, gap, v_lead, lead != NO_CAR), -p.max_brake)
+        ox, oy, ovx, ovy, oh, od = track_lane(ox, oy, ovx, ovy, oh, od, a_lon, centres[target], p)
+        o_lane = lane_index(oy, p.y_min, p.lane_width, n_lanes)
+        oc, os_ = np.cos(oh), np.sin(oh)
+        for c in range(
+            nearby.shape[0]
+        ):  # each neighbour's front bound (a follower's own), box and contact test
+            j = nearby[c]
+            if departed[j]:
+                _follow_on(j, follow[j], own, centres[cars.target_lanes[j]], p)
+                hx, hy, hh = own[j, 0], own[j, 1], own[j, 4]
+            else:
+                hx, hy, hh = front[k, j, 0], front[k, j, 1], front[k, j, 4]
+            if (
+                movable[j]
+                and cars.x[j] < cars.x[i]
+                and lane_index(hy, p.y_min, p.lane_width, n_lanes) == o_lane
+            ):
+                follow[j] += 1  # it follows the observer in its lane: from now on its front bound is its own
+                if not departed[j]:
+                    departed[j] = True
+                    own[j, :] = front[k, j, :]
+            else:
+                follow[j] = -1
+            if departed[j]:
+                bx, by, bc, bs, bl, bw = _departed_box(
+                    rear[k, j, 0], rear[k, j, 1], rear[k, j, 4], hx, hy, hh, p
+                )
+            else:
+                bx, by, bc, bs, bl, bw = (
+                    box[k, j, 0],
+                    box[k, j, 1],
+                    box[k, j, 2],
+                    box[k, j, 3],
+                    box[k, j, 4],
+                    box[k, j, 5],
+                )
+            contact, touch = _contacts_at(k, contact, touch, ox, oy, oc, os_, bx, by, bc, bs, bl, bw, p)
+            if touch <= K:
+                return contact, touch
+    if contact > K:
+        contact = K + 1 if _ends_stuck(oy, ovx, ovy, oh, lanes_table, p) else K + 2
+    return contact, touch
+
+
+@njit(cache=True)
+def _best_continuation(
+    i, a, nearby, cars, movable, idm, eta_percept, bands, followers, lanes_table, speeds, p
+):
+    """(contact, touch) of action ``a``'s least unsafe continuation among the observer's 6 actions
+    (``continuation: any``), as the fallback ranks actions: the latest body contact, then the latest
+    contact of the grown footprint, a continuation free of contact first (the search stops there, or
+    where the bodies touch within the action itself, every continuation alike)."""
+    best_contact, best_touch = -1, -1
+    for cont in range(N_ACTIONS):
+        contact, touch = _plan_contacts(
+            i, a, cont, nearby, cars, movable, idm, eta_percept, bands, followers, lanes_table, speeds, p
+        )
+        if contact == REPEATED:
+            continue
+        if touch > best_touch or (touch == best_touch and contact > best_contact):
+            best_contact, best_touch = contact, touch
+        if best_contact == p.n_steps + 2 or touch <= p.action_steps:
+            break
+    return best_contact, best_touch
 
 
 @njit(cache=True)
@@ -324,307 +590,44 @@ def _contact_steps(
     params,
 ):
     """Steps (1..n_steps) of each observer's and action's first predicted contact, (M, 6, 2): [..., 0] of
-    the footprint grown by the margins, [..., 1] of the car's body itself; n_steps + 1: none.  With
-    ``any_continuation``, of the action's least unsafe continuation (the first free of contact, if any)."""
+    the footprint grown by the margins, [..., 1] of the car's body itself; n_steps + 1: none, and
+    n_steps + 2 in [..., 0] where the action is safe.  The action is followed by "stay" at its speed
+    (:func:`_plan_contacts`) or, with ``any_continuation``, by its least unsafe continuation
+    (:func:`_best_continuation`); the neighbours out of every observer's reach are left out."""
+    cars = CarArrays(x, y, vx, vy, heading, steering, lanes, target_lanes)
     p = params[0]
-    n, m = x.shape[0], observers.shape[0]
-    n_lanes = lanes_table.shape[0]
-    centres, low, high = lanes_table.centre, lanes_table.low, lanes_table.high
-    K, dt, L, W = p.n_steps, p.dt, p.length, p.width
-    horizon = K * dt
-    out = np.full((m, 6, 2), K + 1, dtype=np.int64)  # [..., 0] is K + 2 where the action is safe
-    speed = np.empty(n)
-    for j in range(n):
-        speed[j] = np.hypot(vx[j], vy[j])
-    # every neighbour's two bounds, each driven by the kinematics with its PD law on its own target lane: braking at
-    # neighbour_brake (rear bound) and speeding up at neighbour_accel (front bound, unless it follows the observer)
-    lo = np.empty((K + 1, n, 4))  # x, y, heading, longitudinal speed
-    free = np.empty((K + 1, n, 6))  # x, y, vx, vy, heading, steering
-    box = np.empty((K + 1, n, 6))  # x, y, cos and sin of the heading, half length and half width
-    half_l_obs, half_w_obs = 0.5 * L + p.margin_long, 0.5 * W + p.margin_lat
-    r_obs, r_car = np.hypot(half_l_obs, half_w_obs), np.hypot(0.5 * L, 0.5 * W)
-    # neighbours that could reach an observer within the horizon, by the bounds of both cars' travel
-    near = np.zeros((m, n), dtype=np.bool_)
+    n, m = cars.x.shape[0], observers.shape[0]
+    near = _in_reach(observers, cars, idm.a_max, p)
     needed = np.zeros(n, dtype=np.bool_)
     for row in range(m):
-        i = observers[row]
-        reach_obs = speed[i] * horizon + 0.5 * idm.a_max[i] * horizon * horizon
-        for j in range(n):
-            accel_j = max(p.neighbour_accel, idm.a_max[j]) if p.neighbour_idm else p.neighbour_accel
-            reach_j = speed[j] * horizon + 0.5 * accel_j * horizon * horizon
-            if j != i and np.hypot(x[j] - x[i], y[j] - y[i]) <= r_obs + r_car + reach_obs + reach_j:
-                near[row, j] = needed[j] = True
-    for j in range(n):
-        if not needed[j]:
-            continue
-        lx, ly, lvx, lvy, lh, ld = x[j], y[j], vx[j], vy[j], heading[j], steering[j]
-        fx, fy, fvx, fvy, fh, fd = lx, ly, lvx, lvy, lh, ld
-        ty = centres[target_lanes[j]]
-        lo[0, j, 0], lo[0, j, 1], lo[0, j, 2], lo[0, j, 3] = lx, ly, lh, lvx
-        free[0, j, 0], free[0, j, 1], free[0, j, 2], free[0, j, 3], free[0, j, 4], free[0, j, 5] = (
-            fx,
-            fy,
-            fvx,
-            fvy,
-            fh,
-            fd,
-        )
-        for k in range(1, K + 1):
-            if movable[j]:
-                lx, ly, lvx, lvy, lh, ld = integrate_car(
-                    lx,
-                    ly,
-                    lvx,
-                    lvy,
-                    lh,
-                    ld,
-                    -p.neighbour_brake,
-                    pd_lateral_accel(ly, lvy, ty, p.kp, p.kd),
-                    dt,
-                    p.wheelbase,
-                    p.max_steering,
-                    p.max_steering_rate,
-                    p.max_heading,
-                    ty - ly,
-                    p.settle_factor,
-                    p.rear_offset,
-                )
-                if not p.neighbour_idm:
-                    fx, fy, fvx, fvy, fh, fd = integrate_car(
-                        fx,
-                        fy,
-                        fvx,
-                        fvy,
-                        fh,
-                        fd,
-                        p.neighbour_accel,
-                        pd_lateral_accel(fy, fvy, ty, p.kp, p.kd),
-                        dt,
-                        p.wheelbase,
-                        p.max_steering,
-                        p.max_steering_rate,
-                        p.max_heading,
-                        ty - fy,
-                        p.settle_factor,
-                        p.rear_offset,
-                    )
-            lo[k, j, 0], lo[k, j, 1], lo[k, j, 2], lo[k, j, 3] = lx, ly, lh, lvx
-            if not p.neighbour_idm:
-                free[k, j, 0], free[k, j, 1], free[k, j, 2], free[k, j, 3], free[k, j, 4], free[k, j, 5] = (
-                    fx,
-                    fy,
-                    fvx,
-                    fvy,
-                    fh,
-                    fd,
-                )
-    if p.neighbour_idm:
-        _idm_front_bounds(
-            observers,
-            x,
-            y,
-            vx,
-            vy,
-            heading,
-            steering,
-            lanes,
-            target_lanes,
-            movable,
-            idm,
-            speeds,
-            lanes_table,
-            params,
-            free,
-        )
-    for j in range(n):
-        if not needed[j]:
-            continue
-        for k in range(1, K + 1):
-            # the box of a car free at its front bound is the same for every observer and action
-            bx, by, bh, bl, bw = _bound_box(
-                lo[k, j, 0], lo[k, j, 1], lo[k, j, 2], free[k, j, 0], free[k, j, 1], free[k, j, 4], L, W
-            )
-            box[k, j, 0], box[k, j, 1], box[k, j, 2], box[k, j, 3] = bx, by, np.cos(bh), np.sin(bh)
-            box[k, j, 4], box[k, j, 5] = bl, bw
-    nearby = np.empty(n, dtype=np.int64)
-    own = np.empty((n, 6))  # a follower's front bound, once it departs from the free one
-    follow = np.empty(n, dtype=np.int64)  # steps it has followed the observer (-1: not following)
-    departed = np.empty(n, dtype=np.bool_)
+        needed |= near[row]
+    bands = _neighbour_bands(observers, cars, movable, needed, idm, speeds, lanes_table, params)
+    followers = Followers(np.empty(n, dtype=np.int64), np.empty(n, dtype=np.bool_), np.empty((n, 6)))
+    out = np.empty((m, N_ACTIONS, 2), dtype=np.int64)
     for row in range(m):
-        i = observers[row]
-        count = 0
-        for j in range(n):
-            if near[row, j]:
-                nearby[count] = j
-                count += 1
-        for a in range(6):
-            best_contact, best_touch = -1, -1
-            for cont in range(6 if p.any_continuation else 1):  # the continuations tried after the action
-                v_des = speeds[a % 3]
-                target = lanes[i] if a < 3 else min(lanes[i] + 1, n_lanes - 1)
-                target_y = centres[target]
-                ox, oy, ovx, ovy, oh, od = x[i], y[i], vx[i], vy[i], heading[i], steering[i]
-                for c in range(count):
-                    j = nearby[c]
-                    follow[j], departed[j] = -1, False
-                contact, touch = K + 1, K + 1
-                repeated = False
-                for k in range(1, K + 1):
-                    if (
-                        k == p.action_steps + 1
-                    ):  # the next decision: "stay" (the lane change, if any, given up), or
-                        target = _lane(
-                            oy, p.y_min, p.lane_width, n_lanes
-                        )  # with any_continuation, action `cont`
-                        if p.any_continuation:
-                            v_des = speeds[cont % 3]
-                            if cont >= 3:
-                                if (
-                                    target + 1 >= n_lanes
-                                ):  # no lane above: the same path as "stay" at that speed
-                                    repeated = True
-                                    break
-                                target += 1
-                        target_y = centres[target]
-                    # the observer's IDM leader at the start of the step, among the neighbours' rear bounds
-                    o_lane = _lane(oy, p.y_min, p.lane_width, n_lanes)
-                    best, gap, v_lead = np.inf, np.inf, 0.0
-                    for c in range(count):
-                        j = nearby[c]
-                        dx = lo[k - 1, j, 0] - ox
-                        if dx <= 0.0 or dx >= best:
-                            continue
-                        yj = lo[k - 1, j, 1]
-                        lj = _lane(yj, p.y_min, p.lane_width, n_lanes)
-                        leads = lj == o_lane or lj == target
-                        if not leads:
-                            half = lateral_half_extent(lo[k - 1, j, 2], L, W)
-                            if lj == o_lane - 1:
-                                leads = yj + half - low[o_lane] > eta_percept[i]
-                            elif lj == o_lane + 1:
-                                leads = high[o_lane] - (yj - half) > eta_percept[i]
-                        if leads:
-                            best, gap, v_lead = dx, dx - L, lo[k - 1, j, 3]
-                    acc = idm_scalar(
-                        ovx,
-                        v_des,
-                        idm.time_headway[i],
-                        idm.s_min[i],
-                        idm.a_max[i],
-                        idm.d_cmf[i],
-                        idm.delta[i],
-                        gap,
-                        v_lead,
-                        best < np.inf,
-                    )
-                    a_lon = max(acc, -p.max_brake)
-                    a_lat = pd_lateral_accel(oy, ovy, target_y, p.kp, p.kd)
-                    ox, oy, ovx, ovy, oh, od = integrate_car(
-                        ox,
-                        oy,
-                        ovx,
-                        ovy,
-                        oh,
-                        od,
-                        a_lon,
-                        a_lat,
-                        dt,
-                        p.wheelbase,
-                        p.max_steering,
-                        p.max_steering_rate,
-                        p.max_heading,
-                        target_y - oy,
-                        p.settle_factor,
-                        p.rear_offset,
-                    )
-                    o_lane = _lane(oy, p.y_min, p.lane_width, n_lanes)
-                    oc, os_ = np.cos(oh), np.sin(oh)
-                    for c in range(count):
-                        j = nearby[c]
-                        # the front bound: free, unless the car follows the observer in its lane (it was behind it at the
-                        # decision and its centre is in the observer's lane); from reaction_steps on it then brakes
-                        if departed[j]:
-                            ty = centres[target_lanes[j]]
-                            brakes = follow[j] >= p.reaction_steps
-                            own[j, 0], own[j, 1], own[j, 2], own[j, 3], own[j, 4], own[j, 5] = integrate_car(
-                                own[j, 0],
-                                own[j, 1],
-                                own[j, 2],
-                                own[j, 3],
-                                own[j, 4],
-                                own[j, 5],
-                                -p.follower_brake if brakes else p.neighbour_accel,
-                                pd_lateral_accel(own[j, 1], own[j, 3], ty, p.kp, p.kd),
-                                dt,
-                                p.wheelbase,
-                                p.max_steering,
-                                p.max_steering_rate,
-                                p.max_heading,
-                                ty - own[j, 1],
-                                p.settle_factor,
-                                p.rear_offset,
-                            )
-                            hx, hy, hh = own[j, 0], own[j, 1], own[j, 4]
-                        else:
-                            hx, hy, hh = free[k, j, 0], free[k, j, 1], free[k, j, 4]
-                        if movable[j] and x[j] < x[i] and _lane(hy, p.y_min, p.lane_width, n_lanes) == o_lane:
-                            follow[j] += 1
-                            if not departed[j]:
-                                departed[j] = True
-                                for f in range(6):
-                                    own[j, f] = free[k, j, f]
-                        else:
-                            follow[j] = -1
-                        if departed[j]:
-                            bx, by, bh, bl, bw = _bound_box(
-                                lo[k, j, 0], lo[k, j, 1], lo[k, j, 2], hx, hy, hh, L, W
-                            )
-                            bc, bs = np.cos(bh), np.sin(bh)
-                        else:
-                            bx, by, bc, bs, bl, bw = (
-                                box[k, j, 0],
-                                box[k, j, 1],
-                                box[k, j, 2],
-                                box[k, j, 3],
-                                box[k, j, 4],
-                                box[k, j, 5],
-                            )
-                        if contact > K and _overlap_cs(
-                            ox, oy, oc, os_, half_l_obs, half_w_obs, bx, by, bc, bs, bl, bw
-                        ):
-                            contact = k
-                        if contact <= K and _overlap_cs(
-                            ox, oy, oc, os_, 0.5 * L, 0.5 * W, bx, by, bc, bs, bl, bw
-                        ):
-                            touch = k
-                            break
-                    if touch <= K:
-                        break
-                if repeated:
-                    continue
-                if (
-                    contact > K
-                ):  # no contact: is the observer settled at the end, its body (nearly) within its lane?
-                    half = lateral_half_extent(oh, L, W)
-                    over = 0.0
-                    if o_lane + 1 < n_lanes:
-                        over = max(over, oy + half - high[o_lane])
-                    if o_lane > 0:
-                        over = max(over, low[o_lane] - (oy - half))
-                    stuck = over > p.end_intrusion and np.hypot(ovx, ovy) < STUCK_SPEED
-                    contact = K + 1 if stuck else K + 2
-                # the least unsafe continuation, as the fallback ranks actions: the latest body contact, then the
-                # latest contact of the grown footprint (a continuation free of contact ranks first)
-                if touch > best_touch or (touch == best_touch and contact > best_contact):
-                    best_contact, best_touch = contact, touch
-                if best_contact == K + 2:  # a continuation free of contact: the action is safe
-                    break
-                if (
-                    touch <= p.action_steps
-                ):  # the bodies touch within the action itself: every continuation alike
-                    break
-            out[row, a, 0] = best_contact
-            out[row, a, 1] = best_touch
+        i, nearby = observers[row], np.flatnonzero(near[row])
+        for a in range(N_ACTIONS):
+            if p.any_continuation:
+                contact, touch = _best_continuation(
+                    i, a, nearby, cars, movable, idm, eta_percept, bands, followers, lanes_table, speeds, p
+                )
+            else:
+                contact, touch = _plan_contacts(
+                    i,
+                    a,
+                    a % 3,
+                    nearby,
+                    cars,
+                    movable,
+                    idm,
+                    eta_percept,
+                    bands,
+                    followers,
+                    lanes_table,
+                    speeds,
+                    p,
+                )
+            out[row, a, 0], out[row, a, 1] = contact, touch
     return out
 
 
