@@ -19,13 +19,20 @@ from pathlib import Path
 from levelk_sumo.agents.store import PolicyStore, parse_seeds, require_seeds, seed_store
 from levelk_sumo.cli import (
     contact_causes_command,
+    experiment_command,
     headroom_command,
     matrix_commands,
+    publish_command,
     replay_command,
     safety_command,
     traffic_commands,
 )
-from levelk_sumo.cli.claims_section import claims_sources, refresh_claims_section
+from levelk_sumo.cli.claims_section import (
+    across_seed_results_complete,
+    claims_sources,
+    missing_claim_inputs,
+    refresh_claims_section,
+)
 from levelk_sumo.cli.common import (
     OUTPUTS,
     SHIPPED_RESULTS,
@@ -33,35 +40,43 @@ from levelk_sumo.cli.common import (
     add_fanout_args,
     add_level_args,
     add_store_args,
+    command_line,
     env_config_from_args,
     results_dir,
     run_batch,
     store_of,
     unshipped_options,
+    wrote,
 )
+from levelk_sumo.cli.publishing import Publishes, publish
 from levelk_sumo.config import EnvConfig, identity_dict, load_config, parse_overrides, save_config, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError, RecordingError, ScenarioError, SumoNotFoundError
 from levelk_sumo.evaluation.across_seeds import summarise_across_seeds
 from levelk_sumo.evaluation.claims import check_claims, read_claim_results
 from levelk_sumo.evaluation.episodes import evaluation_env_config, format_summary, rule_based_ego, summarise
 from levelk_sumo.evaluation.fanout import build_spec
-from levelk_sumo.reporting.documents import replace_section
 from levelk_sumo.reporting.tables import claims_table, format_across_seeds, outcome_table, seeds_table
-from levelk_sumo.resources import shipped_policies, train_configs
-from levelk_sumo.rules import EVALUATION_SEED, check_level
+from levelk_sumo.resources import shipped_policies, shown_path, train_configs
+from levelk_sumo.rules import check_level
+from levelk_sumo.schema import read_record, write_record
 
 
 def cmd_claims(ns: argparse.Namespace) -> int:
     """The paper's claims checked against the standard results, or against the matrix of ``--matrix`` alone."""
     matrix_file, store_root, _, _ = claims_sources(ns)
-    if ns.matrix is not None and not matrix_file.is_file():
-        raise ConfigError(f"no matrix at {matrix_file} (python -m levelk_sumo.cli evaluate writes one)")
-    claims = check_claims(*read_claim_results(matrix_file, store_root))
-    if not claims:
-        print(
-            "no results to check the paper's claims against yet (make evaluate-level LEVEL=k, make evaluate)"
+    missing = missing_claim_inputs(matrix_file, store_root)
+    if missing:
+        raise ConfigError(
+            "the claims need results that are missing: "
+            + ", ".join(shown_path(p) for p in missing)
+            + " (the shipped ones are in a checkout's experiments/curriculum/results/; `make evaluate` and "
+            "`make evaluate-level LEVEL=k` compute them)"
         )
-        return 0
+    if ns.matrix is None and not across_seed_results_complete():
+        print(
+            f"judged on training seed 0 alone ({shown_path(matrix_file)}): the estimates over seeds are not all computed"
+        )
+    claims = check_claims(*read_claim_results(matrix_file, store_root))
     print(claims_table(claims))
     if ns.update_readme:
         refresh_claims_section(ns)
@@ -83,18 +98,18 @@ def cmd_baseline(ns: argparse.Namespace) -> int:
     print(f"wall time: {wall:.1f} s")
     if ns.out:
         out = Path(ns.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(summary, indent=2))
+        write_record(out, summary, indent=2)
         save_config(config, out.with_suffix(".config.yaml"))
         print(f"wrote {out}")
+        wrote(ns, out, out.with_suffix(".config.yaml"))
     if ns.update_readme:
         n = summary["episodes"]
         body = (
             outcome_table(summary)
             + f"\n\n{n} episodes (seeds {ns.seed}..{ns.seed + n - 1}), {config.scene.n_cars[0]} level-0 cars, rule-based ego; "
-            + f"`make baseline` ({wall:.0f} s wall time with {ns.workers or 'all'} workers).\n"
+            + f"`{command_line(ns)}` ({wall:.0f} s wall time with {ns.workers or 'all'} workers).\n"
         )
-        replace_section("baseline", body)
+        publish(ns, "baseline", body, Path(ns.out) if ns.out else None)
     return 0
 
 
@@ -121,7 +136,7 @@ def cmd_bench(ns: argparse.Namespace) -> int:
     if ns.json:
         print(json.dumps(result))
     if ns.update_readme:
-        replace_section("bench", f"```\n$ make bench\n{text}\n```")
+        publish(ns, "bench", f"```\n$ make bench\n{text}\n```")
     return 0
 
 
@@ -140,7 +155,7 @@ def _train_plans(ns: argparse.Namespace, levels: list[int], skip_trained: bool):
     """One plan per training seed of ``--seeds``, into the store root the options name: ``--store``,
     the shipped ``policies/`` with ``--replace``, else ``outputs/policies`` (never the shipped one)."""
     from levelk_sumo.training.seeds import provide_lower_levels, seed_plan
-    from levelk_sumo.training.trainer import TrainConfig
+    from levelk_sumo.training_config import TrainConfig
 
     shipped = PolicyStore().root.parent
     root = Path(ns.store) if ns.store else shipped if ns.replace else OUTPUTS / "policies"
@@ -171,16 +186,16 @@ def _train_plans(ns: argparse.Namespace, levels: list[int], skip_trained: bool):
 
 def cmd_train_level(ns: argparse.Namespace) -> int:
     from levelk_sumo.training.seeds import run_seeds  # torch: only when training
-    from levelk_sumo.training.trainer import TrainConfig
+    from levelk_sumo.training_config import TrainConfig
 
     level = load_config(
         TrainConfig, ns.config, {"level": str(ns.level)} if ns.level is not None else {}
     ).level  # checked first
     t0 = time.perf_counter()
-    run_seeds(
-        _train_plans(ns, [level], skip_trained=False), parallel=ns.parallel, ray_address=_ray_address(ns)
-    )
+    plans = _train_plans(ns, [level], skip_trained=False)
+    run_seeds(plans, parallel=ns.parallel, ray_address=_ray_address(ns))
     print(f"level {level}: done ({time.perf_counter() - t0:.0f} s this session)")
+    wrote(ns, *(Path(plan.store_dir) / f"level{level}" for plan in plans))
     return 0
 
 
@@ -189,43 +204,14 @@ def cmd_curriculum(ns: argparse.Namespace) -> int:
     from levelk_sumo.training.seeds import run_seeds  # torch: only when training
 
     top = check_level(ns.max_level)
-    run_seeds(
-        _train_plans(ns, list(range(1, top + 1)), skip_trained=True),
-        parallel=ns.parallel,
-        ray_address=_ray_address(ns),
-    )
+    plans = _train_plans(ns, list(range(1, top + 1)), skip_trained=True)
+    run_seeds(plans, parallel=ns.parallel, ray_address=_ray_address(ns))
+    wrote(ns, *(Path(plan.store_dir) for plan in plans))
     return 0
 
 
 def _ray_address(ns: argparse.Namespace) -> str | None:
     return ns.ray_address or os.environ.get("RAY_ADDRESS") or None
-
-
-def _evaluate_level_command(ns: argparse.Namespace, level: int) -> str:
-    """The command that reproduces this evaluation: the make target for the shipped store."""
-    default_seed = ns.seed == EVALUATION_SEED
-    if (
-        ns.store is None
-        and getattr(ns, "training_seed", 0) == 0
-        and ns.readme_section is None
-        and ns.env_level is None
-        and not ns.set
-        and not ns.config
-        and ns.out is None
-        and default_seed
-    ):
-        return f"make evaluate-level LEVEL={level}" + (
-            f" EPISODES={ns.episodes}" if ns.episodes != 500 else ""
-        )
-    words = ["python -m levelk_sumo.cli evaluate-level", f"--level {level}", f"--episodes {ns.episodes}"]
-    words += [] if default_seed else [f"--seed {ns.seed}"]
-    words += [f"--store {ns.store}"] if ns.store else []
-    words += [f"--training-seed {ns.training_seed}"] if getattr(ns, "training_seed", 0) else []
-    words += [f"--env-level {ns.env_level}"] if ns.env_level is not None else []
-    words += [f"--config {ns.config}"] if ns.config else []
-    words += [f"--set {kv}" for kv in ns.set or []]
-    words += [f"--out {ns.out}"] if ns.out else []
-    return " ".join(words)
 
 
 def _evaluation_path(ns: argparse.Namespace, store, level: int, config: EnvConfig) -> Path:
@@ -251,39 +237,30 @@ def _other_episodes(path: Path, ns: argparse.Namespace) -> bool:
     """Does the evaluation at ``path`` exist and cover other episodes than ``ns`` asks for?"""
     if not path.is_file():
         return False
-    saved = json.loads(path.read_text())
-    return (saved.get("episodes"), saved.get("first_seed")) != (ns.episodes, ns.seed)
+    saved = read_record(path, "summary")
+    return (saved["episodes"], saved["first_seed"]) != (ns.episodes, ns.seed)
 
 
-def _refuse_unnamed_section(ns: argparse.Namespace, level: int) -> None:
-    """``--update-readme`` of a level's own evaluation fills the docs section ``level<k>`` of the shipped
-    level: refused (before any episode runs) for another store or another environment unless
-    ``--readme-section`` names the section it goes to."""
-    if not ns.update_readme or ns.readme_section is not None or ns.seeds is not None:
-        return
-    problems = unshipped_options(
-        ns, training_seed=False
-    )  # another training seed publishes its own evaluation.json only
-    if problems:
-        raise ConfigError(
-            f"--update-readme with {', '.join(problems)} would fill the shipped level's docs section "
-            f"level{level} with another evaluation: pass --readme-section NAME (the docs section to fill)"
-        )
+def _evaluation_departures(ns: argparse.Namespace) -> list[str]:
+    """What makes a published level evaluation another one than the shipped level's own (another
+    training seed publishes its own evaluation.json only; over seeds, ``--out`` keeps it apart)."""
+    if ns.seeds is not None and ns.out:
+        return []
+    return unshipped_options(ns, training_seed=False)
+
+
+EVALUATE_LEVEL_PUBLISHES = Publishes(
+    section=lambda ns: "seeds" if ns.seeds is not None else f"level{ns.level}",
+    departures=_evaluation_departures,
+)
 
 
 def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     level = check_level(ns.level)
-    _refuse_unnamed_section(ns, level)
     if ns.seeds is None:
         evaluate_one_seed(ns, level, store_of(ns))
         return 0
-    publish = ns.update_readme and not ns.out
-    if publish and unshipped_options(ns, training_seed=False):
-        raise ConfigError(
-            "--seeds with --update-readme publishes results/seeds/level<k>.json, which the claims read, only "
-            "for the shipped store in the level's own population: give --out FILE for another store or "
-            "environment"
-        )
+    publishing_seeds = ns.update_readme and not ns.out
     seeds = parse_seeds(ns.seeds, ns.store, level)
     require_seeds(ns.store, seeds, level)
     stores = {s: seed_store(ns.store, s) for s in seeds}
@@ -309,11 +286,11 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
         if ns.out
         else results_dir(ns) / "seeds" / f"level{level}.json"
     )
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(across, indent=2))
+    write_record(out, across, indent=2)
     print(f"wrote {out}")
-    if publish:
-        replace_section("seeds", seeds_table(SHIPPED_RESULTS / "seeds"))
+    wrote(ns, out)
+    if publishing_seeds:
+        publish(ns, "seeds", seeds_table(SHIPPED_RESULTS / "seeds"), out)
         refresh_claims_section()  # the claims turn to the across-seed estimates once all their files are published
     return 0
 
@@ -342,9 +319,9 @@ def evaluate_one_seed(ns: argparse.Namespace, level: int, store: PolicyStore) ->
     print(format_summary(summary))
     summary["overrides"] = {"env_level": ns.env_level, "config": ns.config, "set": ns.set or []}
     out = _evaluation_path(ns, store, level, config)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(summary, indent=2))
+    write_record(out, summary, indent=2)
     print(f"wrote {out}")
+    wrote(ns, out)
     own_shipped = out == PolicyStore().level_dir(level) / "evaluation.json"
     if ns.update_readme and store.seed in (0, None) and (getattr(ns, "seeds", None) is None or own_shipped):
         # the docs' level sections: seed 0 (the first shipped run), evaluated on its own, or in an evaluation
@@ -353,7 +330,7 @@ def evaluate_one_seed(ns: argparse.Namespace, level: int, store: PolicyStore) ->
         shipped = meta.get("shipped", {})
         body = outcome_table(summary) + (
             f"\n\n{summary['episodes']} episodes (seeds {ns.seed}..{ns.seed + ns.episodes - 1}), {config.scene.n_cars[0]} cars "
-            f"of levels {sorted(set(pop.bottom_levels + pop.top_levels))}; `{_evaluate_level_command(ns, level)}`.  "
+            f"of levels {sorted(set(pop.bottom_levels + pop.top_levels))}; `{command_line(ns)}`.  "
             f"Shipped: the {shipped.get('from', 'end of training')}, the model at "
             f"{shipped.get('timesteps', meta['timesteps'])} of the run's {meta['timesteps']} interactions; "
             f"training took {meta['wall_time_s'] / 60:.0f} min wall time on this machine"
@@ -361,7 +338,7 @@ def evaluate_one_seed(ns: argparse.Namespace, level: int, store: PolicyStore) ->
             f"(git {meta['git_revision'][:10]}).\n"
         )
         section = ns.readme_section or f"level{level}"
-        replace_section(section, body)
+        publish(ns, section, body, out)
         if own_shipped:  # a shipped level's own evaluation changed
             refresh_claims_section()
     return results
@@ -388,7 +365,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--update-readme", action="store_true", help="publish: the baseline section of docs/results.md"
     )
-    p.set_defaults(func=cmd_baseline)
+    p.set_defaults(func=cmd_baseline, publishes=Publishes(section="baseline"))
 
     for name, help_text in (
         ("train-level", "train one level of the curriculum for each training seed (resumes a killed run)"),
@@ -464,9 +441,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="write the summary here (default: outputs/evaluate_level/level<k>-<hash>.json; "
         "with --update-readme the store's evaluation.json for the level's own evaluation, "
-        "results/evaluate_level/level<k>-<hash>.json with --set/--config/--env-level)",
+        "experiments/curriculum/results/evaluate_level/level<k>-<hash>.json with --set/--config/--env-level)",
     )
-    p.set_defaults(func=cmd_evaluate_policy)
+    p.set_defaults(func=cmd_evaluate_policy, publishes=EVALUATE_LEVEL_PUBLISHES)
 
     p = sub.add_parser("bench", help="env decisions/s vs the SUMO limit")
     add_config_args(p)
@@ -494,11 +471,11 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="untrained networks for every learned level of the level-5 env",
     )
-    p.set_defaults(func=cmd_bench)
+    p.set_defaults(func=cmd_bench, publishes=Publishes(section="bench"))
 
     p = sub.add_parser(
         "claims",
-        help="the paper's claims checked against results/matrix/ and policies/level<k>/evaluation.json",
+        help="the paper's claims checked against experiments/curriculum/results/matrix/ and policies/level<k>/evaluation.json",
     )
     p.add_argument(
         "--matrix",
@@ -507,13 +484,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--readme-section", default=None, help="section to fill with --matrix (default: claims)")
     p.add_argument("--update-readme", action="store_true", help="publish: the claims section of README.md")
-    p.set_defaults(func=cmd_claims)
+    p.set_defaults(func=cmd_claims, publishes=Publishes(section="claims"))
 
     matrix_commands.add_commands(sub)  # evaluate, plots
     headroom_command.add_command(sub)
     traffic_commands.add_commands(sub)  # traffic-table, lateral-resolution
     safety_command.add_command(sub)
     contact_causes_command.add_command(sub)
+    experiment_command.add_command(sub)
+    publish_command.add_command(sub)
     p = sub.add_parser(
         "replay",
         help="a recorded episode in sumo-gui, or continued from a saved moment",
@@ -526,13 +505,25 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from levelk_sumo.cli.publishing import check_publishing
+    from levelk_sumo.experiments import record_outputs, record_sections, recorded_command
+
+    argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser()
     ns = parser.parse_args(argv)
+    ns.command_line = recorded_command(argv)
     try:
-        return ns.func(ns)
+        check_publishing(ns)  # before any episode runs or any file is written
+        status = ns.func(ns)
     except (ConfigError, ScenarioError, SumoNotFoundError, PolicyError, RecordingError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if status == 0:
+        for path in record_outputs(getattr(ns, "outputs", []), ns.command_line) + record_sections(
+            getattr(ns, "sections", []), ns.command_line
+        ):
+            print(f"recorded the command in {shown_path(path)}")
+    return status
 
 
 if __name__ == "__main__":

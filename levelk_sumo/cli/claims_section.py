@@ -8,7 +8,7 @@ from pathlib import Path
 
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.cli.common import SHIPPED_RESULTS
-from levelk_sumo.reporting.documents import replace_section, section_page
+from levelk_sumo.reporting.documents import section_page
 from levelk_sumo.reporting.tables import claims_readme_body
 from levelk_sumo.resources import CHECKOUT, shown_path
 from levelk_sumo.rules import MERGING_LEVELS
@@ -21,14 +21,30 @@ def across_seed_results_complete() -> bool:
     )
 
 
+def missing_claim_inputs(matrix_file: Path, source: Path | None) -> list[Path]:
+    """The files the claims would be judged on that do not exist (a partial table is refused)."""
+    if not Path(matrix_file).is_file():
+        return [Path(matrix_file)]
+    if source is None:
+        return []
+    if Path(matrix_file).name == "matrix_seeds.json":
+        return [p for p in (Path(source) / f"level{k}.json" for k in MERGING_LEVELS) if not p.is_file()]
+    store = PolicyStore(source)
+    return [
+        store.level_dir(k) / "evaluation.json"
+        for k in MERGING_LEVELS
+        if not (store.level_dir(k) / "evaluation.json").is_file()
+    ]
+
+
 def claims_sources(ns: argparse.Namespace | None) -> tuple[Path, Path | None, str, str]:
     """Matrix file, store (None for a matrix of other traffic), README footer and section of ``claims``."""
     if (ns is None or ns.matrix is None) and across_seed_results_complete():
         return (
             SHIPPED_RESULTS / "matrix_seeds" / "matrix_seeds.json",
             SHIPPED_RESULTS / "seeds",
-            "Judged on the estimates over training seeds: `results/matrix_seeds/matrix_seeds.json` and "
-            "`results/seeds/level<k>.json` (means over seeds, 95 % bootstrap intervals over seeds and episodes, "
+            "Judged on the estimates over training seeds: `experiments/curriculum/results/matrix_seeds/matrix_seeds.json` and "
+            "`experiments/curriculum/results/seeds/level<k>.json` (means over seeds, 95 % bootstrap intervals over seeds and episodes, "
             "P(improvement) over seeds and environments), by `python -m levelk_sumo.cli claims --update-readme`.",
             "claims",
         )
@@ -37,7 +53,7 @@ def claims_sources(ns: argparse.Namespace | None) -> tuple[Path, Path | None, st
         return (
             SHIPPED_RESULTS / "matrix" / "matrix.json",
             store,
-            f"Computed from `results/matrix/matrix.json` and `{shown_path(store)}/level<k>/evaluation.json` by "
+            f"Computed from `experiments/curriculum/results/matrix/matrix.json` and `{shown_path(store)}/level<k>/evaluation.json` by "
             "`python -m levelk_sumo.cli claims --update-readme` (which `make evaluate` and `make evaluate-level` "
             "also run).",
             "claims",
@@ -54,7 +70,7 @@ def claims_sources(ns: argparse.Namespace | None) -> tuple[Path, Path | None, st
 
 def matrix_figure_link(matrix_file: Path, page: Path | None, root: Path = CHECKOUT) -> str | None:
     """The link from ``page`` to the ``matrix.png`` beside ``matrix_file`` (e.g.
-    ``../results/matrix_sumo_traffic/matrix.png`` from docs/), if both are in the repository and the figure exists."""
+    ``../experiments/sumo_traffic/results/matrix/matrix.png`` from docs/), if both are in the repository and the figure exists."""
     matrix_file = Path(
         matrix_file
     )  # read as the claims read it: from the current directory (or the repository)
@@ -79,4 +95,6 @@ def claims_section_body(ns: argparse.Namespace | None = None) -> tuple[str, str]
 
 def refresh_claims_section(ns: argparse.Namespace | None = None) -> None:
     """Rewrite the table of the paper's claims from the results it names (levelk_sumo.evaluation.claims)."""
-    replace_section(*claims_section_body(ns))
+    from levelk_sumo.cli.publishing import publish  # publishing imports the commands' common helpers
+
+    publish(ns, *claims_section_body(ns))

@@ -19,10 +19,13 @@ from levelk_sumo.cli.common import (
     add_fanout_args,
     add_publish_arg,
     add_store_args,
+    command_line,
     env_config_from_args,
     results_dir,
     store_of,
+    wrote,
 )
+from levelk_sumo.cli.publishing import Publishes, publish
 from levelk_sumo.config import identity_dict, to_dict
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.fanout import LocalBackend, make_backend
@@ -38,7 +41,6 @@ from levelk_sumo.evaluation.matrix import (
     standard_config,
     write_matrix,
 )
-from levelk_sumo.reporting.documents import replace_section
 from levelk_sumo.reporting.figures import (
     load_matrix,
     make_figures,
@@ -47,14 +49,15 @@ from levelk_sumo.reporting.figures import (
     plot_training_curves,
 )
 from levelk_sumo.reporting.tables import (
+    MATRIX_LEGEND,
     improvement_table,
     markdown_table,
-    matrix_legend,
     readme_body,
     seeds_matrix_body,
     wall_note,
 )
 from levelk_sumo.resources import shown_path
+from levelk_sumo.schema import read_record
 
 #: The results folder suffix of the standard matrix in SUMO traffic (docs/traffic.md).
 SUMO_TRAFFIC_TAG = "_sumo_traffic"
@@ -136,12 +139,13 @@ def cmd_evaluate(ns) -> int:
         matrix["speedup"] = previous
         write_matrix(matrix, out)
     print(markdown_table(matrix))
-    print(f"({matrix_legend(matrix)} %)")
+    print(f"({MATRIX_LEGEND} %)")
     print(wall_note(matrix))
     print(
         f"wrote {out / 'matrix.json'} and {out / 'matrix.csv'}; {len(matrix['cells_computed'])} cell(s) computed, "
         f"{len(matrix['cells']) - len(matrix['cells_computed'])} read back from {out / 'cells'}"
     )
+    wrote(ns, out)
     if not ns.no_plots:
         make_figures(matrix, policy_store or store, figures)  # the training curves of the rows' levels
     if ns.update_readme:
@@ -154,7 +158,7 @@ def cmd_evaluate(ns) -> int:
             )
         elif not standard or policy_store is not None:
             print("docs not updated: only the standard 50-car matrix of the shipped store goes there")
-        elif replace_section("matrix", readme_body(matrix, "make evaluate")):
+        elif publish(ns, "matrix", readme_body(matrix, command_line(ns)), out):
             refresh_claims_section()
     print(
         f"total wall time: {time.perf_counter() - t0:.1f} s ({matrix['backend']}, {matrix['episodes_run']} episodes run)"
@@ -165,8 +169,8 @@ def cmd_evaluate(ns) -> int:
 def previous_speedup(out: Path) -> dict | None:
     """The speed-up record of the matrix saved in ``out`` before this run, if any."""
     try:
-        return json.loads((out / "matrix.json").read_text()).get("speedup")
-    except (OSError, ValueError, AttributeError):
+        return read_record(out / "matrix.json", "matrix").get("speedup")
+    except (OSError, ValueError, AttributeError):  # no readable matrix (a SchemaError is a ValueError)
         return None
 
 
@@ -193,9 +197,10 @@ def evaluate_over_seeds(ns, base, standard: bool, tag: str, t0: float) -> int:
         reuse={0: results_dir(ns) / f"matrix{tag}"},
     )  # seed 0's own matrix: the same cells
     print(markdown_table(matrix))
-    print(f"({matrix_legend(matrix)} %, mean over training seeds {seeds})")
+    print(f"({MATRIX_LEGEND} %, mean over training seeds {seeds})")
     print(improvement_table(matrix))
     print(f"wrote {out / 'matrix_seeds.json'} and each seed's matrix in {out}/seed<s>/")
+    wrote(ns, out)
     if not ns.no_plots:
         print(
             f"wrote {plot_matrix(matrix, figures / 'matrix_seeds.png', title_suffix=f' (mean of training seeds {seeds})')}"
@@ -205,7 +210,7 @@ def evaluate_over_seeds(ns, base, standard: bool, tag: str, t0: float) -> int:
         if not standard:
             print("docs not updated: only the standard 50-car matrix goes there")
         else:
-            replace_section("matrix_seeds", seeds_matrix_body(matrix, 'make evaluate ARGS="--seeds all"'))
+            publish(ns, "matrix_seeds", seeds_matrix_body(matrix, command_line(ns)), out)
             refresh_claims_section()
     print(f"total wall time: {time.perf_counter() - t0:.1f} s")
     return 0
@@ -213,11 +218,13 @@ def evaluate_over_seeds(ns, base, standard: bool, tag: str, t0: float) -> int:
 
 def cmd_plots(ns) -> int:
     path = Path(ns.matrix) if ns.matrix else SHIPPED_RESULTS / "matrix" / "matrix.json"
-    if ns.matrix is None and not path.is_file():
-        print(f"no matrix at {path} yet (make evaluate): drawing the training curves only")
-        matrix = None
-    else:
-        matrix = load_matrix(path)
+    if not path.is_file():
+        raise ConfigError(
+            f"plots draws the matrix of {shown_path(path)}, which does not exist: compute it with "
+            "`make evaluate` (the shipped one is in a checkout's experiments/curriculum/results/matrix/), "
+            "or name one with --matrix"
+        )
+    matrix = load_matrix(path)
     folder = Path(ns.figures) if ns.figures else (DOCS if ns.update_readme else OUTPUTS / "figures")
     make_figures(matrix, store_of(ns), folder)
     if ns.ablation:
@@ -258,13 +265,13 @@ def add_commands(sub) -> None:
         "--policy-store",
         default=None,
         help="store root of the rows' policies (default: --store), e.g. the "
-        "masked levels of policies_masked in the environments of the shipped levels",
+        "masked levels of experiments/masked/policies in the environments of the shipped levels",
     )
     p.add_argument(
         "--out",
         default=None,
         help="results folder (default: outputs/matrix, with --update-readme the committed "
-        "results/matrix; a held-out config: matrix_<hash>)",
+        "experiments/curriculum/results/matrix; a held-out config: matrix_<hash>)",
     )
     p.add_argument(
         "--figures",
@@ -289,13 +296,21 @@ def add_commands(sub) -> None:
         help="after the matrix, time its last cell's first N episodes with 1 and 2 local workers (0: skip)",
     )
     add_publish_arg(
-        p, "results/matrix/, docs/matrix.png, docs/training_curves.png and the matrix and claims sections"
+        p,
+        "experiments/curriculum/results/matrix/, docs/matrix.png, docs/training_curves.png and the matrix and claims sections",
     )
     p.add_argument("--no-plots", action="store_true")
-    p.set_defaults(func=cmd_evaluate)
+    p.set_defaults(
+        func=cmd_evaluate,
+        publishes=Publishes(section=lambda ns: "matrix_seeds" if ns.seeds is not None else "matrix"),
+    )
 
     p = sub.add_parser("plots", help="redraw docs/matrix.png and docs/training_curves.png from saved results")
-    p.add_argument("--matrix", default=None, help="matrix JSON (default: results/matrix/matrix.json)")
+    p.add_argument(
+        "--matrix",
+        default=None,
+        help="matrix JSON (default: experiments/curriculum/results/matrix/matrix.json)",
+    )
     add_store_args(p)
     p.add_argument(
         "--ablation",

@@ -36,6 +36,7 @@ import numpy as np
 
 from levelk_sumo.config import to_dict
 from levelk_sumo.errors import RecordingError
+from levelk_sumo.schema import migrate, stamped
 
 FORMAT = "levelk_sumo.recording/1"  # the file format's name (from its first module's name): recordings stay readable
 FRAME_FIELDS = ("x", "y", "heading", "speed", "lane", "target_lane")
@@ -184,9 +185,7 @@ class RecordEpisode(gym.Wrapper):
         ep["frames"].append(
             (b.time, s.x.copy(), s.y.copy(), s.heading.copy(), s.speed, b.lanes.copy(), b.target_lanes.copy())
         )
-        ep["sumo_stepped"] = len(ep["frames"]) > 1 or getattr(
-            b, "sumo_traffic", False
-        )  # traffic: sumo inserts at reset
+        ep["sumo_stepped"] = len(ep["frames"]) > 1 or b.traffic.sumo_steps_at_reset
         ep.setdefault("decision_frame", 0)
 
     def _save_moment(self, reason: str) -> None:
@@ -255,7 +254,7 @@ class RecordEpisode(gym.Wrapper):
             "levels": sorted({int(v) for v in ep["driver"]}),
             "moments": ep["moments"],
         }
-        (folder / "meta.json").write_text(json.dumps(meta, indent=1, default=_json_default))
+        (folder / "meta.json").write_text(json.dumps(stamped(meta), indent=1, default=_json_default))
         self.episodes_written.append(folder)
 
 
@@ -341,6 +340,7 @@ def load_recording(path: str | Path) -> Recording:
     missing = [k for k in REQUIRED_META if not isinstance(meta, dict) or k not in meta]
     if missing or meta.get("format") != FORMAT:
         raise RecordingError(f"{meta_path} is not a {FORMAT} recording (missing {missing or 'format'})")
+    meta = migrate(meta, "recording", meta_path)
     if not npz_path.is_file():
         raise RecordingError(f"{npz_path} not found: {path} is not a complete recording")
     try:

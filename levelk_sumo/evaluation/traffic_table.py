@@ -1,7 +1,7 @@
 """A level trained in each traffic, evaluated in each traffic: the 2 x 2 table of docs/traffic.md.
 
 Rows: the level's policy trained in paper traffic (the shipped one) and the one trained in SUMO
-traffic (``configs/train/level1_sumo.yaml``, its own store); columns: evaluated in paper and in
+traffic (``experiments/sumo_traffic/train.yaml``, its own store); columns: evaluated in paper and in
 SUMO traffic.  Every cell plays the same episodes (seeds ``first_seed + i``, by default those of
 ``evaluate-level``) in the level's own training population, 50 cars, and reports each outcome
 with its 95 % Wilson interval and the episodes with a background collision.  Cells are saved to
@@ -18,7 +18,7 @@ from typing import Any
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.config import TRAFFICS, EnvConfig, identity_dict
 from levelk_sumo.evaluation.episodes import evaluation_env_config
-from levelk_sumo.evaluation.fanout import build_spec, run_specs, write_json
+from levelk_sumo.evaluation.fanout import build_spec, run_specs, write_record
 from levelk_sumo.rules import EVALUATION_SEED
 
 TRAINED_IN = TRAFFICS  # the rows: where each policy was trained
@@ -93,5 +93,5 @@ def run_traffic_table(
         ],
     }
     if out is not None:
-        write_json(out / "traffic_table.json", table)
+        write_record(out / "traffic_table.json", table)
     return table

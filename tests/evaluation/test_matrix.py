@@ -191,8 +191,9 @@ def test_a_cell_written_before_background_collisions_were_counted_is_computed_ag
     run_matrix(config, store, tmp_path, [0], [0], EPISODES, backend=CountingBackend(), progress=False)
     (cell,) = (tmp_path / "cells").glob("*.json")
     record = json.loads(cell.read_text())
+    del record["schema_version"]  # a record of schema version 0 ...
     for r in record["results"]:
-        del r["background_collisions"]  # as the shipped matrix's cells were written
+        del r["background_collisions"]  # ... from before background collisions were counted: stale
     cell.write_text(json.dumps(record))
     again = CountingBackend()
     matrix = run_matrix(config, store, tmp_path, [0], [0], EPISODES, backend=again, progress=False)
@@ -335,13 +336,13 @@ def test_readme_section_is_filled(reference, tmp_path):
 
 @pytest.mark.parametrize("level", [1, 2, 3, 4, 5])
 def test_the_shipped_matrix_reproduces_from_the_shipped_policies(level):
-    """The first episodes of each level's own-population cell of results/matrix/ come out the same
+    """The first episodes of each level's own-population cell of experiments/curriculum/results/matrix/ come out the same
     when run again now: a changed default, env or policy file that silently invalidates the
     committed results fails here."""
     from levelk_sumo.evaluation.fanout import LocalBackend, run_spec
     from levelk_sumo.evaluation.matrix import DEFAULT_BASE_SEED, make_spec, standard_config
 
-    root = Path(__file__).resolve().parents[2] / "results" / "matrix"
+    root = Path(__file__).resolve().parents[2] / "experiments" / "curriculum" / "results" / "matrix"
     matrix = json.loads((root / "matrix.json").read_text())
     cell = next(c for c in matrix["cells"] if (c["policy"], c["env"]) == (level, level - 1))
     stored = json.loads((root / "cells" / f"p{level}_e{level - 1}-{cell['key']}.json").read_text())[

@@ -1,8 +1,9 @@
-"""Masked rows against the shipped environments (evaluate --policy-store) and the unavoidable-at-spawn
-counts of an older matrix filled in from its early collisions alone."""
+"""Masked rows against the shipped environments (evaluate --policy-store), the comparison of two matrices
+and of each level in its own training population."""
 
 import json
 import shutil
+from pathlib import Path
 
 import pytest
 
@@ -11,12 +12,11 @@ from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.episodes import UNAVOIDABLE
 from levelk_sumo.evaluation.fanout import LocalBackend
 from levelk_sumo.evaluation.matrix import make_spec, run_matrix, standard_config
-from levelk_sumo.evaluation.safety import fill_unavoidable
 
 
 def masked_copy(tmp_path, level=1):
     """A store holding the shipped level as if it had been trained with the mask."""
-    root = tmp_path / "policies_masked" / "seed0"
+    root = tmp_path / "experiments/masked/policies" / "seed0"
     shutil.copytree(PolicyStore().level_dir(level), root / f"level{level}")
     meta_file = root / f"level{level}" / "metadata.json"
     meta = json.loads(meta_file.read_text())
@@ -39,7 +39,7 @@ def test_a_row_from_another_store_gets_its_own_key_and_the_shipped_keys_stay(tmp
 
 
 @pytest.mark.sumo
-def test_masked_rows_play_the_same_environments_and_older_matrices_get_their_counts(tmp_path):
+def test_masked_rows_play_the_same_environments(tmp_path):
     masked = masked_copy(tmp_path)
     base = standard_config()
     first = 3_000_048  # the cell's episodes 4000048.. hold two collisions unavoidable at spawn (the shipped matrix's)
@@ -71,19 +71,7 @@ def test_masked_rows_play_the_same_environments_and_older_matrices_get_their_cou
     assert rows["policy_store"] == str(masked.root) and UNAVOIDABLE in rows["cells"][0]
     assert rows["cells"][0]["first_seed"] == plain["cells"][0]["first_seed"]  # the same episodes ...
     assert rows["cells"][0]["key"] != plain["cells"][0]["key"]  # ... of another ego
-    # a matrix from before the criterion: its cells lack the counts; they are filled in from its early collisions
-    old = json.loads((tmp_path / "plain" / "matrix.json").read_text())
-    for cell in old["cells"]:
-        del cell[UNAVOIDABLE]
-    filled = fill_unavoidable(
-        old, tmp_path / "plain", PolicyStore(), [1], backend=LocalBackend(1), say=lambda _: None
-    )
-    assert filled["cells"][0][UNAVOIDABLE]["count"] == plain["cells"][0][UNAVOIDABLE]["count"] >= 1
-    assert filled["cells"][0][UNAVOIDABLE]["filled_in"] and UNAVOIDABLE not in old["cells"][0]
-    with pytest.raises(ConfigError, match="other policies or settings"):
-        fill_unavoidable(
-            old, tmp_path / "plain", PolicyStore(), [1], policy_store=masked, backend=LocalBackend(1)
-        )
+    assert plain["cells"][0][UNAVOIDABLE]["count"] >= 1
 
 
 def _episodes(outcomes, spawn=()):
@@ -96,6 +84,7 @@ def _episodes(outcomes, spawn=()):
             steps=10,
             time=5.0,
             reward=0.0,
+            stopped_fraction=0.0,
             background_collisions=0,
             unavoidable_at_spawn=i in spawn,
         )
@@ -157,24 +146,32 @@ def test_safety_own_plays_both_variants_on_the_same_episodes_and_names_bad_input
     assert main(["safety-own", "--policy-store", str(PolicyStore().root.parent), "--levels", "1"]) == 2
     assert "was not trained with the safety layer" in capsys.readouterr().err
     assert main(args + ["--update-readme"]) == 2
-    assert "leave out --set/--config" in capsys.readouterr().err
+    assert "would fill the docs section 'safety_own' of the default run" in capsys.readouterr().err
     assert main(args + ["--readme-section", "safety_causes"]) == 2
     assert "fills sections named safety_own" in capsys.readouterr().err
     assert main(args + ["--update-readme", "--readme-section", "safety_own_nowhere"]) == 2
-    assert "no page of README.md or docs/ holds a section 'safety_own_nowhere'" in capsys.readouterr().err
+    assert (
+        "no page of README.md, docs/ or experiments/ holds a section 'safety_own_nowhere'"
+        in capsys.readouterr().err
+    )
 
 
 def test_the_safety_section_embeds_the_heat_maps_beside_its_matrices(tmp_path, monkeypatch):
     from levelk_sumo.cli import safety_command
 
-    monkeypatch.setattr(safety_command, "SHIPPED_RESULTS", tmp_path / "results")
-    dense = tmp_path / "results" / "matrix_masked_dense"
+    monkeypatch.setattr(safety_command, "CHECKOUT", tmp_path)
+    dense = tmp_path / "experiments" / "masked" / "results" / "matrix_dense"
     dense.mkdir(parents=True)
     (dense / "matrix.png").write_bytes(b"png")
     links = safety_command.matrix_figures(
-        {"unmasked": str(tmp_path / "results" / "matrix"), "masked": str(dense)}
+        {
+            "unmasked": str(tmp_path / "experiments" / "curriculum" / "results" / "matrix"),
+            "masked": str(dense),
+        }
     )
-    assert links.strip() == "![the masked levels' matrix](../results/matrix_masked_dense/matrix.png)"
+    assert (
+        links.strip() == "![the masked levels' matrix](../experiments/masked/results/matrix_dense/matrix.png)"
+    )
     assert (
         safety_command.matrix_figures(
             {"unmasked": str(tmp_path / "elsewhere"), "masked": str(tmp_path / "x")}
@@ -183,49 +180,29 @@ def test_the_safety_section_embeds_the_heat_maps_beside_its_matrices(tmp_path, m
     )
 
 
-def test_the_safety_section_names_its_matrices_within_the_checkout_and_the_command_that_makes_it():
-    import argparse
-
+def test_the_safety_section_names_its_matrices_and_the_recorded_command():
     from levelk_sumo.cli import safety_command
-    from levelk_sumo.resources import CHECKOUT
 
-    dense = argparse.Namespace(
-        unmasked=str(CHECKOUT / "results" / "matrix_dense"),
-        masked="results/matrix_masked_dense",
-        policy_store="policies_masked",
-        levels=None,
-        readme_section="safety_dense",
-        out=str(CHECKOUT / "results" / "safety" / "comparison_dense.json"),
+    comparison = json.loads(
+        (
+            safety_command.CHECKOUT
+            / "experiments"
+            / "masked"
+            / "results"
+            / "safety"
+            / "comparison_dense.json"
+        ).read_text()
     )
-    assert safety_command.safety_table_command(dense) == (
-        "python -m levelk_sumo.cli safety-table --unmasked results/matrix_dense --masked results/matrix_masked_dense "
-        "--readme-section safety_dense --update-readme"
-    )  # the section's own file: no --out needed
-    dense.out, dense.store, dense.training_seed = (
-        str(CHECKOUT / "results" / "safety" / "other.json"),
-        "/elsewhere/store",
-        1,
+    text = safety_command.safety_section(
+        comparison, Path("experiments/masked/results/safety/comparison_dense.json")
     )
-    assert safety_command.safety_table_command(dense).endswith(
-        "--store /elsewhere/store --training-seed 1 --readme-section safety_dense --out results/safety/other.json --update-readme"
-    )
+    assert f"by `{comparison['command']}`" in text
+    assert "unmasked: `experiments/masked/results/matrix_dense_unmasked`" in text
     assert safety_command.default_comparison_name("safety") == "comparison.json"
     assert safety_command.default_comparison_name("safety_dense") == "comparison_dense.json"
-    default = argparse.Namespace(
-        unmasked=str(safety_command.SHIPPED_RESULTS / "matrix"),
-        masked="results/matrix_masked",
-        policy_store="policies_h4",
-        levels="1,3",
-        readme_section="safety",
-        out=None,
-    )
-    assert safety_command.safety_table_command(default) == (
-        "python -m levelk_sumo.cli safety-table --masked results/matrix_masked --policy-store policies_h4 --levels 1,3 "
-        "--update-readme"
-    )
 
 
-def _matrix(background=None):
+def _matrix(background):
     cell = {
         "policy": 1,
         "env": 0,
@@ -234,13 +211,12 @@ def _matrix(background=None):
         "collision": {"count": 2},
         UNAVOIDABLE: {"count": 1},
         "timeout": {"count": 1},
+        "background_collisions": {"count": background},
     }
-    if background is not None:
-        cell["background_collisions"] = {"count": background}
     return {"rows": [1], "columns": [0], "episodes": 10, "base_seed": 3_000_000, "cells": [cell]}
 
 
-def test_the_comparison_reports_background_collisions_where_both_matrices_counted_them():
+def test_the_comparison_reports_background_collisions():
     from levelk_sumo.evaluation.safety import compare
     from levelk_sumo.reporting.tables import safety_tables
 
@@ -251,9 +227,6 @@ def test_the_comparison_reports_background_collisions_where_both_matrices_counte
         and pooled["masked"]["background_collisions"]["count"] == 6
     )
     assert "background collisions (95 % CI)" in safety_tables(both)
-    older = compare(_matrix(), _matrix(background=6))  # a matrix from before they were counted: no column
-    assert "background_collisions" not in older["by_level"]["1"]["pooled"]["masked"]
-    assert "background collisions" not in safety_tables(older)
 
 
 def test_a_masked_level_evaluated_under_other_safety_settings_is_warned_about():
@@ -265,7 +238,7 @@ def test_a_masked_level_evaluated_under_other_safety_settings_is_warned_about():
     from levelk_sumo.evaluation.fanout import build_spec, other_safety
 
     masked = PolicyStore(
-        "policies_masked/seed0"
+        "experiments/masked/policies/seed0"
     )  # the committed masked level 1, trained with the default 2 s horizon
     own = evaluation_env_config(1, None, EnvConfig())
     longer = dataclasses.replace(own, safety=SafetyParams(horizon=4.0))
