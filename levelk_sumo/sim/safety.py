@@ -182,6 +182,14 @@ def _bound_box(lo_x, lo_y, lo_h, hi_x, hi_y, hi_h, length, width):
     return 0.5 * (lo_x + hi_x), 0.5 * (lo_y + hi_y), h, half_l, half_w
 
 
+@njit(cache=True)
+def _box_cs(lo_x, lo_y, lo_h, hi_x, hi_y, hi_h, p):
+    """:func:`_bound_box` of a car's footprints at its two bounds, as the bands' boxes are stored: x, y (m),
+    cos and sin of the heading, half length and half width (m)."""
+    bx, by, bh, bl, bw = _bound_box(lo_x, lo_y, lo_h, hi_x, hi_y, hi_h, p.length, p.width)
+    return bx, by, np.cos(bh), np.sin(bh), bl, bw
+
+
 # ---------------------------------------------------------------- the neighbours: their bands
 
 
@@ -210,154 +218,136 @@ def _in_reach(observers, cars, a_max, p):
 
 
 @njit(cache=True)
-def _hold_acceleration(j, a_lon, cars, movable, centres, p, out):
-    """Car j's states over the horizon at the constant acceleration ``a_lon`` (m/s^2), its PD law on its
-    target lane, into ``out[:, j]`` ((K + 1, n, 6): x, y, vx, vy, heading, steering); a car that cannot
-    move stays where it is."""
-    x, y, vx, vy, h, d = cars.x[j], cars.y[j], cars.vx[j], cars.vy[j], cars.heading[j], cars.steering[j]
-    target_y = centres[cars.target_lanes[j]]
-    out[0, j, 0], out[0, j, 1], out[0, j, 2], out[0, j, 3], out[0, j, 4], out[0, j, 5] = x, y, vx, vy, h, d
-    for k in range(1, p.n_steps + 1):
-        if movable[j]:
-            x, y, vx, vy, h, d = track_lane(x, y, vx, vy, h, d, a_lon, target_y, p)
-        out[k, j, 0], out[k, j, 1], out[k, j, 2], out[k, j, 3], out[k, j, 4], out[k, j, 5] = (
-            x,
-            y,
-            vx,
-            vy,
-            h,
-            d,
-        )
+def _start_states(cars, out):
+    """Every car's state at the decision into ``out[0]`` ((K + 1, n, 6): x, y, vx, vy, heading, steering)."""
+    for j in range(cars.x.shape[0]):
+        out[0, j, 0], out[0, j, 1], out[0, j, 2] = cars.x[j], cars.y[j], cars.vx[j]
+        out[0, j, 3], out[0, j, 4], out[0, j, 5] = cars.vy[j], cars.heading[j], cars.steering[j]
 
 
 @njit(cache=True)
-def _idm_front_bounds(
-    observers,
-    x,
-    y,
-    vx,
-    vy,
-    heading,
-    steering,
-    lanes,
-    target_lanes,
-    movable,
-    idm,
-    speeds,
-    lanes_table,
-    params,
-    free,
-):
+def _hold_acceleration(j, a_lon, cars, movable, centres, p, out):
+    """Car j's states over the horizon at the constant acceleration ``a_lon`` (m/s^2), its PD law on its
+    target lane, into ``out[1:, j]`` (as :func:`_start_states`); a car that cannot move stays where it is."""
+    x, y, vx, vy, h, d = out[0, j, 0], out[0, j, 1], out[0, j, 2], out[0, j, 3], out[0, j, 4], out[0, j, 5]
+    target_y = centres[cars.target_lanes[j]]
+    for k in range(1, p.n_steps + 1):
+        if movable[j]:
+            x, y, vx, vy, h, d = track_lane(x, y, vx, vy, h, d, a_lon, target_y, p)
+        out[k, j, 0], out[k, j, 1], out[k, j, 2] = x, y, vx
+        out[k, j, 3], out[k, j, 4], out[k, j, 5] = vy, h, d
+
+
+@njit(cache=True)
+def _lane_keepers(states, target_lanes, may_lead, n_lanes, p, lane_now, keepers):
+    """The lane of each car's centre at ``states`` ((n, 6) x, y, ...) into ``lane_now``, and the number of
+    cars written to ``keepers``: those that may lead (``may_lead``) and keep their lane (it is their target)."""
+    count = 0
+    for j in range(states.shape[0]):
+        lane_now[j] = lane_index(states[j, 1], p.y_min, p.lane_width, n_lanes)
+        if may_lead[j] and target_lanes[j] == lane_now[j]:
+            keepers[count] = j
+            count += 1
+    return count
+
+
+@njit(cache=True)
+def _idm_step(j, states, lane_now, keepers, no_extent, v_des, idm, target_y, lanes_table, p):
+    """Car j's next state ((x, y, vx, vy, heading, steering) from ``states[j]``) by its IDM at the desired
+    speed ``v_des`` (m/s) behind its lane leader among the ``keepers`` (:func:`_lane_keepers`; no yield
+    area: the lateral extents ``no_extent`` (n,) play no part), its PD law on ``target_y`` (m)."""
+    x, y, vx, vy, h, d = states[j, 0], states[j, 1], states[j, 2], states[j, 3], states[j, 4], states[j, 5]
+    lane = lane_now[j]
+    lead, _ = find_leaders(
+        x,
+        y,
+        0.0,
+        lane,
+        lane,
+        np.inf,
+        keepers,
+        j,
+        states[:, 0],
+        states[:, 1],
+        lane_now,
+        no_extent,
+        lanes_table.low,
+        lanes_table.high,
+        False,
+    )
+    gap, v_lead = (np.inf, 0.0) if lead == NO_CAR else (states[lead, 0] - x - p.length, states[lead, 2])
+    acc = idm_scalar(
+        vx,
+        v_des,
+        idm.time_headway[j],
+        idm.s_min[j],
+        idm.a_max[j],
+        idm.d_cmf[j],
+        idm.delta[j],
+        gap,
+        v_lead,
+        lead != NO_CAR,
+    )
+    return track_lane(x, y, vx, vy, h, d, max(acc, -p.max_brake), target_y, p)
+
+
+@njit(cache=True)
+def _idm_front_bounds(observers, cars, movable, idm, speeds, lanes_table, p, front):
     """Every car's front bound over the horizon by its own IDM (``neighbour_front: idm``), written to
-    ``free`` (K + 1, n, 6: x, y, vx, vy, heading, steering): from step to step each movable car
-    speeds up as its IDM would behind its lane leader's front bound, at the highest desired speed it
-    could hold (its own, or the agents' top speed).  A leader is the nearest car ahead whose centre
-    is in the car's lane and that keeps that lane (its target lane); the observers are never
+    ``front`` ((K + 1, n, 6): x, y, vx, vy, heading, steering): from step to step each movable car
+    speeds up as its IDM would behind its lane leader's front bound (:func:`_idm_step`), at the highest
+    desired speed it could hold (its own, or the agents' top speed).  A leader is the nearest car ahead
+    whose centre is in the car's lane and that keeps that lane (its target lane); the observers are never
     leaders (the prediction follows each observer itself).  A car's real IDM leader is that one or
     nearer, and the IDM speeds up less behind a nearer or slower leader, so a car that does not
     yield and keeps its lane stays behind its front bound."""
-    p = params[0]
-    n, n_lanes = x.shape[0], lanes_table.shape[0]
+    n, n_lanes = cars.x.shape[0], lanes_table.shape[0]
     top_speed = 0.0
     for s in range(speeds.shape[0]):
         top_speed = max(top_speed, speeds[s])
     may_lead = np.ones(n, dtype=np.bool_)
     for row in range(observers.shape[0]):
         may_lead[observers[row]] = False
-    for j in range(n):
-        free[0, j, 0], free[0, j, 1], free[0, j, 2] = x[j], y[j], vx[j]
-        free[0, j, 3], free[0, j, 4], free[0, j, 5] = vy[j], heading[j], steering[j]
-    lane_now = np.empty(n, dtype=np.int64)
-    leaders = np.empty(n, dtype=np.int64)  # the cars that may lead at this step: they keep their lane
-    no_extent = np.zeros(n)  # no yield area: the lateral extents play no part
+    _start_states(cars, front)
+    lane_now, keepers, no_extent = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64), np.zeros(n)
     for k in range(1, p.n_steps + 1):
-        count = 0
+        count = _lane_keepers(front[k - 1], cars.target_lanes, may_lead, n_lanes, p, lane_now, keepers)
         for j in range(n):
-            lane_now[j] = lane_index(free[k - 1, j, 1], p.y_min, p.lane_width, n_lanes)
-            if may_lead[j] and target_lanes[j] == lane_now[j]:
-                leaders[count] = j
-                count += 1
-        for j in range(n):
-            fx, fy, fvx, fvy, fh, fd = (
-                free[k - 1, j, 0],
-                free[k - 1, j, 1],
-                free[k - 1, j, 2],
-                free[k - 1, j, 3],
-                free[k - 1, j, 4],
-                free[k - 1, j, 5],
-            )
+            front[k, j, :] = front[k - 1, j, :]
             if movable[j]:
-                lead, _ = find_leaders(
-                    fx,
-                    fy,
-                    0.0,
-                    lane_now[j],
-                    lane_now[j],
-                    np.inf,
-                    leaders[:count],
+                target_y = lanes_table.centre[cars.target_lanes[j]]
+                v_des = max(idm.v_des[j], top_speed)
+                state = _idm_step(
                     j,
-                    free[k - 1, :, 0],
-                    free[k - 1, :, 1],
+                    front[k - 1],
                     lane_now,
+                    keepers[:count],
                     no_extent,
-                    lanes_table.low,
-                    lanes_table.high,
-                    False,
+                    v_des,
+                    idm,
+                    target_y,
+                    lanes_table,
+                    p,
                 )
-                if lead == NO_CAR:
-                    gap, v_lead = np.inf, 0.0
-                else:
-                    gap, v_lead = free[k - 1, lead, 0] - fx - p.length, free[k - 1, lead, 2]
-                acc = idm_scalar(
-                    fvx,
-                    max(idm.v_des[j], top_speed),
-                    idm.time_headway[j],
-                    idm.s_min[j],
-                    idm.a_max[j],
-                    idm.d_cmf[j],
-                    idm.delta[j],
-                    gap,
-                    v_lead,
-                    lead != NO_CAR,
-                )
-                target_y = lanes_table.centre[target_lanes[j]]
-                fx, fy, fvx, fvy, fh, fd = track_lane(
-                    fx, fy, fvx, fvy, fh, fd, max(acc, -p.max_brake), target_y, p
-                )
-            free[k, j, 0], free[k, j, 1], free[k, j, 2] = fx, fy, fvx
-            free[k, j, 3], free[k, j, 4], free[k, j, 5] = fvy, fh, fd
+                front[k, j, 0], front[k, j, 1], front[k, j, 2] = state[0], state[1], state[2]
+                front[k, j, 3], front[k, j, 4], front[k, j, 5] = state[3], state[4], state[5]
 
 
 @njit(cache=True)
-def _neighbour_bands(observers, cars, movable, needed, idm, speeds, lanes_table, params):
+def _neighbour_bands(observers, cars, movable, needed, idm, speeds, lanes_table, p):
     """The :class:`NeighbourBands` of the ``needed`` cars (bool (n,)): the rear bound braking at
     ``neighbour_brake``, the front bound speeding up at ``neighbour_accel`` or (``neighbour_idm``) by
     :func:`_idm_front_bounds`, the box holding both at each step (:func:`_bound_box`)."""
-    p = params[0]
     n, K, n_lanes = cars.x.shape[0], p.n_steps, lanes_table.shape[0]
     rear, front = np.empty((K + 1, n, 6)), np.empty((K + 1, n, 6))
+    _start_states(cars, rear)
     for j in range(n):
         if needed[j]:
             _hold_acceleration(j, -p.neighbour_brake, cars, movable, lanes_table.centre, p, rear)
     if p.neighbour_idm:
-        _idm_front_bounds(
-            observers,
-            cars.x,
-            cars.y,
-            cars.vx,
-            cars.vy,
-            cars.heading,
-            cars.steering,
-            cars.lanes,
-            cars.target_lanes,
-            movable,
-            idm,
-            speeds,
-            lanes_table,
-            params,
-            front,
-        )
+        _idm_front_bounds(observers, cars, movable, idm, speeds, lanes_table, p, front)
     else:
+        _start_states(cars, front)
         for j in range(n):
             if needed[j]:
                 _hold_acceleration(j, p.neighbour_accel, cars, movable, lanes_table.centre, p, front)
@@ -370,18 +360,15 @@ def _neighbour_bands(observers, cars, movable, needed, idm, speeds, lanes_table,
             rear_lane[k, j] = lane_index(rear[k, j, 1], p.y_min, p.lane_width, n_lanes)
             rear_half[k, j] = lateral_half_extent(rear[k, j, 4], p.length, p.width)
             if k > 0:
-                bx, by, bh, bl, bw = _bound_box(
+                box[k, j, 0], box[k, j, 1], box[k, j, 2], box[k, j, 3], box[k, j, 4], box[k, j, 5] = _box_cs(
                     rear[k, j, 0],
                     rear[k, j, 1],
                     rear[k, j, 4],
                     front[k, j, 0],
                     front[k, j, 1],
                     front[k, j, 4],
-                    p.length,
-                    p.width,
+                    p,
                 )
-                box[k, j, 0], box[k, j, 1], box[k, j, 2] = bx, by, np.cos(bh)
-                box[k, j, 3], box[k, j, 4], box[k, j, 5] = np.sin(bh), bl, bw
     return NeighbourBands(rear, front, box, rear_lane, rear_half)
 
 
@@ -441,11 +428,73 @@ def _follow_on(j, follow, own, target_y, p):
 
 
 @njit(cache=True)
-def _departed_box(lo_x, lo_y, lo_h, hi_x, hi_y, hi_h, p):
-    """:func:`_bound_box` of a neighbour whose front bound departed from its band's, as the band's boxes
-    are stored: x, y (m), cos and sin of the heading, half length and half width (m)."""
-    bx, by, bh, bl, bw = _bound_box(lo_x, lo_y, lo_h, hi_x, hi_y, hi_h, p.length, p.width)
-    return bx, by, np.cos(bh), np.sin(bh), bl, bw
+def _observer_step(state, target, v_des, i, k, nearby, idm, eta_percept, bands, lanes_table, p):
+    """The observer's (car i's) state after step k ((x, y, vx, vy, heading, steering) from ``state``):
+    its IDM at ``v_des`` (m/s) behind its leader at the start of the step, its PD law on the centre of
+    the ``target`` lane.  The leader: the nearest of the ``nearby`` neighbours ahead at their rear bounds,
+    in its lane, in its target lane or in its yield area (it yields: cooperation 1;
+    :func:`~levelk_sumo.sim.drivers.find_leaders`)."""
+    ox, oy, ovx, ovy, oh, od = state
+    rear = bands.rear[k - 1]
+    lane_leader, intruder = find_leaders(
+        ox,
+        oy,
+        0.0,
+        lane_index(oy, p.y_min, p.lane_width, lanes_table.shape[0]),
+        target,
+        eta_percept[i],
+        nearby,
+        NO_CAR,
+        rear[:, 0],
+        rear[:, 1],
+        bands.rear_lane[k - 1],
+        bands.rear_half[k - 1],
+        lanes_table.low,
+        lanes_table.high,
+        False,
+    )
+    lead = choose_leader(lane_leader, intruder, True)
+    gap, v_lead = (np.inf, 0.0) if lead == NO_CAR else (rear[lead, 0] - ox - p.length, rear[lead, 2])
+    acc = idm_scalar(
+        ovx,
+        v_des,
+        idm.time_headway[i],
+        idm.s_min[i],
+        idm.a_max[i],
+        idm.d_cmf[i],
+        idm.delta[i],
+        gap,
+        v_lead,
+        lead != NO_CAR,
+    )
+    return track_lane(ox, oy, ovx, ovy, oh, od, max(acc, -p.max_brake), lanes_table.centre[target], p)
+
+
+@njit(cache=True)
+def _neighbour_box(j, i, k, o_lane, cars, movable, bands, followers, lanes_table, p):
+    """Neighbour j's box at step k (x, y (m), cos and sin of its heading, half length and width (m)) as
+    observer i, its centre now in ``o_lane``, meets it: the band's box, unless j follows (or followed)
+    the observer in its lane (movable, behind it at the decision, the centre of its front bound in the
+    observer's lane); from then on its front bound is its own (:func:`_follow_on`), updated here."""
+    follow, departed, own = followers.follow, followers.departed, followers.own
+    if departed[j]:
+        _follow_on(j, follow[j], own, lanes_table.centre[cars.target_lanes[j]], p)
+        hx, hy, hh = own[j, 0], own[j, 1], own[j, 4]
+    else:
+        hx, hy, hh = bands.front[k, j, 0], bands.front[k, j, 1], bands.front[k, j, 4]
+    in_lane = lane_index(hy, p.y_min, p.lane_width, lanes_table.shape[0]) == o_lane
+    if movable[j] and cars.x[j] < cars.x[i] and in_lane:
+        follow[j] += 1
+        if not departed[j]:
+            departed[j] = True
+            own[j, :] = bands.front[k, j, :]
+    else:
+        follow[j] = -1
+    if not departed[j]:
+        box = bands.box[k, j]
+        return box[0], box[1], box[2], box[3], box[4], box[5]
+    rear = bands.rear[k, j]
+    return _box_cs(rear[0], rear[1], rear[4], hx, hy, hh, p)
 
 
 @njit(cache=True)
@@ -456,95 +505,33 @@ def _plan_contacts(
     ``cont``: the first steps (1..n_steps) of contact with one of the ``nearby`` neighbours of its
     footprint grown by the margins and of its body (:func:`_contacts_at`); ``n_steps + 1`` for none, and
     with no contact ``n_steps + 2`` if it does not end stuck (:func:`_ends_stuck`).  (REPEATED, REPEATED)
-    for a continuation that repeats another (:func:`_continuation`).  The observer moves by its IDM
-    behind its leader (:func:`~levelk_sumo.sim.drivers.find_leaders`), the neighbours by their bands and,
-    following it, by their own front bounds (:func:`_follow_on`)."""
-    K, n_lanes, centres = p.n_steps, lanes_table.shape[0], lanes_table.centre
-    low, high = lanes_table.low, lanes_table.high
-    rear, rear_lane, rear_half, front, box = (
-        bands.rear,
-        bands.rear_lane,
-        bands.rear_half,
-        bands.front,
-        bands.box,
-    )
-    follow, departed, own = followers.follow, followers.departed, followers.own
-    idm_i = (idm.time_headway[i], idm.s_min[i], idm.a_max[i], idm.d_cmf[i], idm.delta[i])
+    for a continuation that repeats another (:func:`_continuation`).  The observer moves by
+    :func:`_observer_step`, the neighbours by their boxes (:func:`_neighbour_box`)."""
+    K, n_lanes = p.n_steps, lanes_table.shape[0]
     v_des = speeds[a % 3]
     target = cars.lanes[i] if a < 3 else min(cars.lanes[i] + 1, n_lanes - 1)
-    ox, oy, ovx, ovy, oh, od = cars.x[i], cars.y[i], cars.vx[i], cars.vy[i], cars.heading[i], cars.steering[i]
+    state = (cars.x[i], cars.y[i], cars.vx[i], cars.vy[i], cars.heading[i], cars.steering[i])
     for c in range(nearby.shape[0]):
-        follow[nearby[c]], departed[nearby[c]] = -1, False
+        followers.follow[nearby[c]], followers.departed[nearby[c]] = -1, False
     contact, touch = K + 1, K + 1
     for k in range(1, K + 1):
         if k == p.action_steps + 1:  # the next decision
-            target, v_des = _continuation(cont, oy, speeds, n_lanes, p)
+            target, v_des = _continuation(cont, state[1], speeds, n_lanes, p)
             if target < 0:
                 return REPEATED, REPEATED
-        # its IDM leader: the nearest neighbour ahead at the rear bound, in its lane, in its target lane or
-        # in its yield area (it yields: cooperation 1)
-        lane_leader, intruder = find_leaders(
-            ox,
-            oy,
-            0.0,
-            lane_index(oy, p.y_min, p.lane_width, n_lanes),
-            target,
-            eta_percept[i],
-            nearby,
-            NO_CAR,
-            rear[k - 1, :, 0],
-            rear[k - 1, :, 1],
-            rear_lane[k - 1],
-            rear_half[k - 1],
-            low,
-            high,
-            False,
-        )
-        lead = choose_leader(lane_leader, intruder, True)
-        gap, v_lead = (
-            (np.inf, 0.0) if lead == NO_CAR else (rear[k - 1, lead, 0] - ox - p.length, rear[k - 1, lead, 2])
-        )
-        a_lon = max(idm_scalar(ovx, v_des, *idm_i, gap, v_lead, lead != NO_CAR), -p.max_brake)
-        ox, oy, ovx, ovy, oh, od = track_lane(ox, oy, ovx, ovy, oh, od, a_lon, centres[target], p)
+        state = _observer_step(state, target, v_des, i, k, nearby, idm, eta_percept, bands, lanes_table, p)
+        ox, oy, oh = state[0], state[1], state[4]
         o_lane = lane_index(oy, p.y_min, p.lane_width, n_lanes)
         oc, os_ = np.cos(oh), np.sin(oh)
-        for c in range(
-            nearby.shape[0]
-        ):  # each neighbour's front bound (a follower's own), box and contact test
-            j = nearby[c]
-            if departed[j]:
-                _follow_on(j, follow[j], own, centres[cars.target_lanes[j]], p)
-                hx, hy, hh = own[j, 0], own[j, 1], own[j, 4]
-            else:
-                hx, hy, hh = front[k, j, 0], front[k, j, 1], front[k, j, 4]
-            if (
-                movable[j]
-                and cars.x[j] < cars.x[i]
-                and lane_index(hy, p.y_min, p.lane_width, n_lanes) == o_lane
-            ):
-                follow[j] += 1  # it follows the observer in its lane: from now on its front bound is its own
-                if not departed[j]:
-                    departed[j] = True
-                    own[j, :] = front[k, j, :]
-            else:
-                follow[j] = -1
-            if departed[j]:
-                bx, by, bc, bs, bl, bw = _departed_box(
-                    rear[k, j, 0], rear[k, j, 1], rear[k, j, 4], hx, hy, hh, p
-                )
-            else:
-                bx, by, bc, bs, bl, bw = (
-                    box[k, j, 0],
-                    box[k, j, 1],
-                    box[k, j, 2],
-                    box[k, j, 3],
-                    box[k, j, 4],
-                    box[k, j, 5],
-                )
+        for c in range(nearby.shape[0]):
+            bx, by, bc, bs, bl, bw = _neighbour_box(
+                nearby[c], i, k, o_lane, cars, movable, bands, followers, lanes_table, p
+            )
             contact, touch = _contacts_at(k, contact, touch, ox, oy, oc, os_, bx, by, bc, bs, bl, bw, p)
             if touch <= K:
                 return contact, touch
     if contact > K:
+        ox, oy, ovx, ovy, oh, od = state
         contact = K + 1 if _ends_stuck(oy, ovx, ovy, oh, lanes_table, p) else K + 2
     return contact, touch
 
@@ -601,7 +588,7 @@ def _contact_steps(
     needed = np.zeros(n, dtype=np.bool_)
     for row in range(m):
         needed |= near[row]
-    bands = _neighbour_bands(observers, cars, movable, needed, idm, speeds, lanes_table, params)
+    bands = _neighbour_bands(observers, cars, movable, needed, idm, speeds, lanes_table, p)
     followers = Followers(np.empty(n, dtype=np.int64), np.empty(n, dtype=np.bool_), np.empty((n, 6)))
     out = np.empty((m, N_ACTIONS, 2), dtype=np.int64)
     for row in range(m):

@@ -11,7 +11,7 @@ import pytest
 from levelk_sumo.config import EnvConfig, SafetyParams
 from levelk_sumo.sim.collision import boxes_overlap
 from levelk_sumo.sim.drivers import IdmTuple
-from levelk_sumo.sim.physics import lane_table
+from levelk_sumo.sim.physics import CarArrays, lane_table
 from levelk_sumo.sim.road import RoadGeometry
 from levelk_sumo.sim.safety import (
     action_masks,
@@ -267,23 +267,8 @@ def front_bounds(cars, target_lanes=None, observers=(0,), standing=()):
     targets = lanes.copy() if target_lanes is None else np.array(target_lanes)
     movable = (np.arange(n) != 1) & ~np.isin(np.arange(n), standing)
     out = np.empty((params[0]["n_steps"] + 1, n, 6))
-    _idm_front_bounds(
-        np.array(observers),
-        x,
-        y,
-        v * np.cos(h),
-        v * np.sin(h),
-        h,
-        d,
-        lanes,
-        targets,
-        movable,
-        idm,
-        SPEEDS,
-        LANES,
-        params,
-        out,
-    )
+    cars = CarArrays(x, y, v * np.cos(h), v * np.sin(h), h, d, lanes, targets)
+    _idm_front_bounds(np.array(observers), cars, movable, idm, SPEEDS, LANES, params[0], out)
     return out
 
 
