@@ -64,9 +64,7 @@ __all__ = [
 ]
 
 N_ACTIONS = 6  # {stay, change lane} x 3 desired speeds: action a = 3 * change + speed index
-STUCK_SPEED = (
-    0.5  # m/s: an observer slower than this at the horizon's end, reaching out of its lane, is stuck there
-)
+STUCK_SPEED = 0.5  # m/s: an observer slower than this at the horizon's end, out of its lane, is stuck there
 REPEATED = -1  # the steps of a continuation that repeats another one (a lane change with no lane above)
 
 #: The scalars of a prediction (one record): the vehicle record's fields
@@ -75,10 +73,7 @@ SAFETY_PARAMS_DTYPE = np.dtype(
     VEHICLE_FIELDS
     + [
         ("n_steps", np.int64),  # steps of the horizon
-        (
-            "action_steps",
-            np.int64,
-        ),  # steps the action itself is held (one decision period); then the continuation
+        ("action_steps", np.int64),  # steps the action itself is held, then the continuation's
         ("margin_long", np.float64),  # m, added to the observer's front and rear
         ("margin_lat", np.float64),  # m, added to each of its sides
         ("neighbour_brake", np.float64),  # m/s^2, rear bound of a neighbour's travel
@@ -87,10 +82,7 @@ SAFETY_PARAMS_DTYPE = np.dtype(
         ("reaction_steps", np.int64),  # steps a follower takes to react
         ("end_intrusion", np.float64),  # m, how far the observer's body may reach out of its lane at the end
         ("neighbour_idm", np.int64),  # 1: a neighbour's front bound by its own IDM (neighbour_front: idm)
-        (
-            "any_continuation",
-            np.int64,
-        ),  # 1: the best of the 6 actions at the next decision (continuation: any)
+        ("any_continuation", np.int64),  # 1: the best of 6 actions at the next decision (continuation: any)
     ]
 )
 
@@ -121,13 +113,12 @@ def safety_params(config: EnvConfig, road: RoadGeometry) -> np.ndarray:
 
 class NeighbourBands(NamedTuple):
     """Every neighbour's predicted travel over the horizon, the same for every observer and action
-    (filled for the cars some observer can meet; step k of the horizon first)."""
+    (filled for the cars some observer can meet; step k of the horizon first).  ``box``: (K + 1, n, 6),
+    the box holding both bounds: x, y (m), cos and sin of its heading, half length and half width (m)."""
 
     rear: np.ndarray  # (K + 1, n, 6) its rear bound: x, y (m), vx, vy (m/s), heading, steering (rad)
     front: np.ndarray  # (K + 1, n, 6) its front bound, as ``rear``
-    box: (
-        np.ndarray
-    )  # (K + 1, n, 6) the box holding both: x, y (m), cos, sin of its heading, half length, width (m)
+    box: np.ndarray
     rear_lane: np.ndarray  # (K + 1, n) int64, the lane of the rear bound's centre
     rear_half: np.ndarray  # (K + 1, n) m, the rear bound's half extent across the road
 
@@ -136,9 +127,7 @@ class Followers(NamedTuple):
     """The neighbours' state as followers of the observer along one predicted path (n each)."""
 
     follow: np.ndarray  # int64, steps each has followed the observer in its lane (-1: not following)
-    departed: (
-        np.ndarray
-    )  # bool, its front bound has left the free one (it follows, or followed, the observer)
+    departed: np.ndarray  # bool, its front bound left the band's (it follows, or followed, the observer)
     own: np.ndarray  # (n, 6) its front bound once departed: x, y, vx, vy, heading, steering
 
 
@@ -150,7 +139,7 @@ def boxes_overlap_sized(xa, ya, ha, la, wa, xb, yb, hb, lb, wb):
     return _overlap_cs(xa, ya, np.cos(ha), np.sin(ha), la, wa, xb, yb, np.cos(hb), np.sin(hb), lb, wb)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _overlap_cs(xa, ya, ca, sa, la, wa, xb, yb, cb, sb, lb, wb):
     """:func:`boxes_overlap_sized` with each heading given by its cosine and sine."""
     dx, dy = xb - xa, yb - ya
@@ -182,7 +171,7 @@ def _bound_box(lo_x, lo_y, lo_h, hi_x, hi_y, hi_h, length, width):
     return 0.5 * (lo_x + hi_x), 0.5 * (lo_y + hi_y), h, half_l, half_w
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _box_cs(lo_x, lo_y, lo_h, hi_x, hi_y, hi_h, p):
     """:func:`_bound_box` of a car's footprints at its two bounds, as the bands' boxes are stored: x, y (m),
     cos and sin of the heading, half length and half width (m)."""
@@ -240,8 +229,8 @@ def _hold_acceleration(j, a_lon, cars, movable, centres, p, out):
 
 @njit(cache=True)
 def _lane_keepers(states, target_lanes, may_lead, n_lanes, p, lane_now, keepers):
-    """The lane of each car's centre at ``states`` ((n, 6) x, y, ...) into ``lane_now``, and the number of
-    cars written to ``keepers``: those that may lead (``may_lead``) and keep their lane (it is their target)."""
+    """The lane of each car's centre at ``states`` ((n, 6) x, y, ...) into ``lane_now``, and the number
+    of cars written to ``keepers``: those that may lead (``may_lead``) and keep their lane (their target)."""
     count = 0
     for j in range(states.shape[0]):
         lane_now[j] = lane_index(states[j, 1], p.y_min, p.lane_width, n_lanes)
@@ -373,9 +362,10 @@ def _neighbour_bands(observers, cars, movable, needed, idm, speeds, lanes_table,
 
 
 # ---------------------------------------------------------------- the observer: its path under one action
+# (the helpers of the per-step, per-neighbour loop are inlined: a compiled call there costs as much as the test)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _continuation(cont, oy, speeds, n_lanes, p):
     """(target lane, desired speed m/s) of the continuation ``cont``, an action taken at the next decision
     with the observer's centre at ``oy`` (m): "stay" in that lane, or change to the lane above (-1: there
@@ -386,7 +376,7 @@ def _continuation(cont, oy, speeds, n_lanes, p):
     return target, speeds[cont % 3]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _contacts_at(k, contact, touch, ox, oy, oc, os_, bx, by, bc, bs, bl, bw, p):
     """(contact, touch) after step k's test of the observer's footprint (centre m, heading's cosine and
     sine) against one neighbour's box: the first step of contact of the footprint grown by the margins
@@ -401,7 +391,7 @@ def _contacts_at(k, contact, touch, ox, oy, oc, os_, bx, by, bc, bs, bl, bw, p):
     return contact, touch
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _ends_stuck(oy, ovx, ovy, oh, lanes_table, p):
     """Does the observer end the horizon stuck: slower than :data:`STUCK_SPEED` with its body reaching
     more than ``end_intrusion`` (m) out of the lane of its centre (``oy`` m, ``oh`` rad)?"""
@@ -416,7 +406,7 @@ def _ends_stuck(oy, ovx, ovy, oh, lanes_table, p):
     return over > p.end_intrusion and np.hypot(ovx, ovy) < STUCK_SPEED
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _follow_on(j, follow, own, target_y, p):
     """One step of the own front bound ``own[j]`` of a neighbour that follows, or followed, the observer
     (x, y, vx, vy, heading, steering), its PD law on ``target_y`` (m): speeding up at ``neighbour_accel``
@@ -427,7 +417,7 @@ def _follow_on(j, follow, own, target_y, p):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _observer_step(state, target, v_des, i, k, nearby, idm, eta_percept, bands, lanes_table, p):
     """The observer's (car i's) state after step k ((x, y, vx, vy, heading, steering) from ``state``):
     its IDM at ``v_des`` (m/s) behind its leader at the start of the step, its PD law on the centre of
@@ -470,7 +460,7 @@ def _observer_step(state, target, v_des, i, k, nearby, idm, eta_percept, bands, 
     return track_lane(ox, oy, ovx, ovy, oh, od, max(acc, -p.max_brake), lanes_table.centre[target], p)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _neighbour_box(j, i, k, o_lane, cars, movable, bands, followers, lanes_table, p):
     """Neighbour j's box at step k (x, y (m), cos and sin of its heading, half length and width (m)) as
     observer i, its centre now in ``o_lane``, meets it: the band's box, unless j follows (or followed)
@@ -490,11 +480,10 @@ def _neighbour_box(j, i, k, o_lane, cars, movable, bands, followers, lanes_table
             own[j, :] = bands.front[k, j, :]
     else:
         follow[j] = -1
+    box, rear = bands.box, bands.rear
     if not departed[j]:
-        box = bands.box[k, j]
-        return box[0], box[1], box[2], box[3], box[4], box[5]
-    rear = bands.rear[k, j]
-    return _box_cs(rear[0], rear[1], rear[4], hx, hy, hh, p)
+        return box[k, j, 0], box[k, j, 1], box[k, j, 2], box[k, j, 3], box[k, j, 4], box[k, j, 5]
+    return _box_cs(rear[k, j, 0], rear[k, j, 1], rear[k, j, 4], hx, hy, hh, p)
 
 
 @njit(cache=True)

@@ -7,6 +7,7 @@ from levelk_sumo.sim.drivers import (
     NO_CAR,
     IdmArrays,
     cooperative_leaders,
+    find_leaders,
     idm_accel,
     lane_neighbours,
     leader_candidates,
@@ -211,3 +212,19 @@ def test_mobil_only_for_deciders():
     x = np.array([0.0, 7.0])
     d = mobil(x, np.array([2.0, 0.0]), np.array([0, 0]), idm(2), deciders=np.array([False, False]))
     assert not d.changed.any()
+
+
+def test_the_leader_search_looks_only_among_its_candidates():
+    # car 0 in lane 0; ahead of it car 1 (lane 0, 10 m), car 2 (lane 1, 6 m, reaching 0.5 m into lane 0), car 3 (lane 0, 4 m)
+    x, y = np.array([0.0, 10.0, 6.0, 4.0]), np.array([1.5, 1.5, 2.5 + 0.9, 1.5])
+    lanes, half = np.array([0, 0, 1, 0]), np.full(4, 0.9)
+
+    def leaders(candidates, eta=0.0):
+        return find_leaders(
+            0.0, 1.5, 0.9, 0, 0, eta, np.array(candidates), 0, x, y, lanes, half, LANE_LOW, LANE_HIGH, False
+        )
+
+    assert leaders([0, 1, 2, 3]) == (3, NO_CAR)  # the nearest lane car; the intruder is farther than it
+    assert leaders([0, 1, 2]) == (1, 2)  # without car 3: the intruder is nearer than the lane leader
+    assert leaders([0, 1, 2], eta=np.inf) == (1, NO_CAR)  # no yield area
+    assert leaders([0]) == (NO_CAR, NO_CAR)  # the car itself (skip) is never its own leader
