@@ -22,6 +22,7 @@ from levelk_sumo.cli import (
     experiment_command,
     headroom_command,
     matrix_commands,
+    provenance_command,
     publish_command,
     replay_command,
     safety_command,
@@ -423,7 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--seeds",
         default=None,
         help="training seeds to evaluate on the same episodes, e.g. 0,1,2 or all: "
-        "adds the across-seed estimate (mean, bootstrap CI over seeds and episodes, IQM)",
+        "adds the across-seed estimate (mean, bootstrap CI over seeds and shared episodes, per-episode outcomes)",
     )
     p.add_argument(
         "--update-readme",
@@ -493,6 +494,7 @@ def build_parser() -> argparse.ArgumentParser:
     contact_causes_command.add_command(sub)
     experiment_command.add_command(sub)
     publish_command.add_command(sub)
+    provenance_command.add_command(sub)
     p = sub.add_parser(
         "replay",
         help="a recorded episode in sumo-gui, or continued from a saved moment",

@@ -7,6 +7,7 @@ import json
 
 import pytest
 
+from levelk_sumo.agents.provenance import level_hashes
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.cli.app import main
 from levelk_sumo.config import EnvConfig, load_config
@@ -47,6 +48,7 @@ def root(tmp_path_factory):
                         "level": level,
                         "task": task_of_level(level),
                         "config": {"seed": seed},
+                        "lower_level_hashes": level_hashes(store, range(1, level)),
                         "evaluations": [
                             {"timesteps": t, "episodes": 20, "success": 0.2 + 0.1 * seed + t / 4000}
                             for t in (0, 500, 1000)
@@ -186,6 +188,8 @@ def test_evaluate_level_over_seeds_writes_each_seed_and_the_estimate(root, tmp_p
     for s in (0, 1):
         own = json.loads((tmp_path / f"level1.seed{s}.json").read_text())
         assert across["success"]["per_seed"][str(s)] == own["success"]["rate"]
+        codes = across["episode_outcomes"]["by_seed"][str(s)]  # every episode's outcome, kept beside
+        assert len(codes) == 3 and codes.lower().count("s") == own["success"]["count"]
     assert "over training seeds [0, 1]" in capsys.readouterr().out
     assert (
         main(["evaluate-level", "--level", "3", "--seeds", "all", "--store", str(root), "--no-progress"]) == 2
