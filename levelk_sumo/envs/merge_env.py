@@ -201,7 +201,7 @@ class LevelKMergeEnv(gym.Env):
                 self.config.sim_step,
                 safety.shield_follower_reaction,
                 safety.shield_follower_brake,
-                veh.max_brake,
+                self.config.vehicle.max_brake,
                 safety.shield_lead_brake,
             ]
         )
