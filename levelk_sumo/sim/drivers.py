@@ -128,7 +128,7 @@ def lane_neighbours(x, lanes, i, lane, skip):
     return leader, follower
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def find_leaders(
     x_i, y_i, half_i, lane, target, eta, candidates, skip, x, y, lanes, half, lane_low, lane_high, bodies
 ):

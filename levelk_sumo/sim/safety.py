@@ -467,13 +467,13 @@ def _neighbour_box(j, i, k, o_lane, cars, movable, bands, followers, lanes_table
     the observer in its lane (movable, behind it at the decision, the centre of its front bound in the
     observer's lane); from then on its front bound is its own (:func:`_follow_on`), updated here."""
     follow, departed, own = followers.follow, followers.departed, followers.own
+    n_lanes = lanes_table.shape[0]
     if departed[j]:
         _follow_on(j, follow[j], own, lanes_table.centre[cars.target_lanes[j]], p)
         hx, hy, hh = own[j, 0], own[j, 1], own[j, 4]
     else:
         hx, hy, hh = bands.front[k, j, 0], bands.front[k, j, 1], bands.front[k, j, 4]
-    in_lane = lane_index(hy, p.y_min, p.lane_width, lanes_table.shape[0]) == o_lane
-    if movable[j] and cars.x[j] < cars.x[i] and in_lane:
+    if movable[j] and cars.x[j] < cars.x[i] and lane_index(hy, p.y_min, p.lane_width, n_lanes) == o_lane:
         follow[j] += 1
         if not departed[j]:
             departed[j] = True
