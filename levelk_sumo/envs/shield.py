@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from levelk_sumo.sim.dynamics import integrate_car, pd_lateral_accel
+from levelk_sumo.sim.dynamics import pd_lateral_accel, step_car
 from levelk_sumo.sim.shield import (
     SAFE,
     bounds_arrays,
@@ -48,18 +48,9 @@ class EgoShield:
         self.env = env
         self.params = shield_params(env.config, env.road)
         self.max_steps = int(self.params[0]["max_steps"])
-        self.brake = float(self.params[0]["brake"])
+        self.brake = float(self.params[0]["max_brake"])
         self.centres = np.asarray(env.road.lane_centres_y, dtype=np.float64)
         self.top_speed = float(np.max(env._speeds))
-        veh = env.config.vehicle
-        self._kinematics = (
-            env.config.sim_step,
-            veh.wheelbase,
-            veh.max_steering,
-            veh.max_steering_rate,
-            veh.max_lane_change_heading,
-        )
-        self._pd = (veh.kp_lat, veh.kd_lat, veh.settle_factor, float(self.params[0]["rear_offset"]))
 
     # ------------------------------------------------------------------ episode state
 
@@ -199,15 +190,12 @@ class EgoShield:
         if self.plan_next < self.plan_rows:
             a_lon, a_lat, error = self.plan[self.plan_next]
         else:
-            kp, kd = self._pd[0], self._pd[1]
+            p = self.params[0]
             a_lon = -self.brake
-            a_lat = pd_lateral_accel(start[1], start[3], self.plan_target, kp, kd)
+            a_lat = pd_lateral_accel(start[1], start[3], self.plan_target, p["kp"], p["kd"])
             error = self.plan_target - start[1]
         self.plan_next += 1
-        dt, wheelbase, max_steering, max_rate, max_heading = self._kinematics
-        new = integrate_car(
-            *start, a_lon, a_lat, dt, wheelbase, max_steering, max_rate, max_heading, error, *self._pd[2:]
-        )
+        new = step_car(*start, a_lon, a_lat, error, self.params[0])
         s.x[EGO], s.y[EGO], s.vx[EGO], s.vy[EGO], s.heading[EGO], s.steering[EGO] = new
         env.lanes[EGO] = int(env.road.lane_of(new[1]))
 

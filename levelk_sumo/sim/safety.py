@@ -407,14 +407,12 @@ def _ends_stuck(oy, ovx, ovy, oh, lanes_table, p):
 
 
 @njit(cache=True, inline="always")
-def _follow_on(j, follow, own, target_y, p):
-    """One step of the own front bound ``own[j]`` of a neighbour that follows, or followed, the observer
-    (x, y, vx, vy, heading, steering), its PD law on ``target_y`` (m): speeding up at ``neighbour_accel``
-    until it has followed for ``reaction_steps`` (``follow``), braking at ``follower_brake`` from then on."""
+def _follow_on(x, y, vx, vy, heading, steering, follow, target_y, p):
+    """One step of the own front bound (x, y, vx, vy, heading, steering) of a neighbour that follows, or
+    followed, the observer, its PD law on ``target_y`` (m): speeding up at ``neighbour_accel`` until it
+    has followed for ``reaction_steps`` (``follow``), braking at ``follower_brake`` from then on."""
     a_lon = -p.follower_brake if follow >= p.reaction_steps else p.neighbour_accel
-    own[j, 0], own[j, 1], own[j, 2], own[j, 3], own[j, 4], own[j, 5] = track_lane(
-        own[j, 0], own[j, 1], own[j, 2], own[j, 3], own[j, 4], own[j, 5], a_lon, target_y, p
-    )
+    return track_lane(x, y, vx, vy, heading, steering, a_lon, target_y, p)
 
 
 @njit(cache=True, inline="always")
@@ -460,30 +458,67 @@ def _observer_step(state, target, v_des, i, k, nearby, idm, eta_percept, bands, 
     return track_lane(ox, oy, ovx, ovy, oh, od, max(acc, -p.max_brake), lanes_table.centre[target], p)
 
 
-@njit(cache=True, inline="always")
-def _neighbour_box(j, i, k, o_lane, cars, movable, bands, followers, lanes_table, p):
-    """Neighbour j's box at step k (x, y (m), cos and sin of its heading, half length and width (m)) as
-    observer i, its centre now in ``o_lane``, meets it: the band's box, unless j follows (or followed)
-    the observer in its lane (movable, behind it at the decision, the centre of its front bound in the
-    observer's lane); from then on its front bound is its own (:func:`_follow_on`), updated here."""
+@njit(cache=True)
+def _neighbour_contacts(
+    k, contact, touch, observer, i, o_lane, nearby, cars, movable, bands, followers, centre, p
+):
+    """(contact, touch) after step k's tests of the observer's footprint (``observer``: x, y (m), cos and
+    sin of its heading) against the ``nearby`` neighbours (:func:`_contacts_at`; the tests stop where the
+    bodies touch), observer i's centre now in ``o_lane``.  A neighbour's box is the band's, unless it
+    follows (or followed) the observer in its lane: movable, behind it at the decision, the centre of its
+    front bound in the observer's lane; from then on its front bound is its own (:func:`_follow_on`,
+    updated in ``followers``) and its box holds that and its rear bound.
+
+    The arrays are bound once here and the loop calls scalar helpers only: an array handed to an inlined
+    helper inside the loop costs a reference count update, as much as the box test itself."""
     follow, departed, own = followers.follow, followers.departed, followers.own
-    n_lanes = lanes_table.shape[0]
-    if departed[j]:
-        _follow_on(j, follow[j], own, lanes_table.centre[cars.target_lanes[j]], p)
-        hx, hy, hh = own[j, 0], own[j, 1], own[j, 4]
-    else:
-        hx, hy, hh = bands.front[k, j, 0], bands.front[k, j, 1], bands.front[k, j, 4]
-    if movable[j] and cars.x[j] < cars.x[i] and lane_index(hy, p.y_min, p.lane_width, n_lanes) == o_lane:
-        follow[j] += 1
-        if not departed[j]:
-            departed[j] = True
-            own[j, :] = bands.front[k, j, :]
-    else:
-        follow[j] = -1
-    box, rear = bands.box, bands.rear
-    if not departed[j]:
-        return box[k, j, 0], box[k, j, 1], box[k, j, 2], box[k, j, 3], box[k, j, 4], box[k, j, 5]
-    return _box_cs(rear[k, j, 0], rear[k, j, 1], rear[k, j, 4], hx, hy, hh, p)
+    box, rear, front = bands.box, bands.rear, bands.front
+    x_start, target_lanes = cars.x, cars.target_lanes
+    ox, oy, oc, os_ = observer
+    n_lanes = centre.shape[0]
+    for c in range(nearby.shape[0]):
+        j = nearby[c]
+        if departed[j]:
+            own[j, 0], own[j, 1], own[j, 2], own[j, 3], own[j, 4], own[j, 5] = _follow_on(
+                own[j, 0],
+                own[j, 1],
+                own[j, 2],
+                own[j, 3],
+                own[j, 4],
+                own[j, 5],
+                follow[j],
+                centre[target_lanes[j]],
+                p,
+            )
+            hx, hy, hh = own[j, 0], own[j, 1], own[j, 4]
+        else:
+            hx, hy, hh = front[k, j, 0], front[k, j, 1], front[k, j, 4]
+        if (
+            movable[j]
+            and x_start[j] < x_start[i]
+            and lane_index(hy, p.y_min, p.lane_width, n_lanes) == o_lane
+        ):
+            follow[j] += 1
+            if not departed[j]:
+                departed[j] = True
+                own[j, :] = front[k, j, :]
+        else:
+            follow[j] = -1
+        if departed[j]:
+            bx, by, bc, bs, bl, bw = _box_cs(rear[k, j, 0], rear[k, j, 1], rear[k, j, 4], hx, hy, hh, p)
+        else:
+            bx, by, bc, bs, bl, bw = (
+                box[k, j, 0],
+                box[k, j, 1],
+                box[k, j, 2],
+                box[k, j, 3],
+                box[k, j, 4],
+                box[k, j, 5],
+            )
+        contact, touch = _contacts_at(k, contact, touch, ox, oy, oc, os_, bx, by, bc, bs, bl, bw, p)
+        if touch <= p.n_steps:
+            break
+    return contact, touch
 
 
 @njit(cache=True)
@@ -492,10 +527,10 @@ def _plan_contacts(
 ):
     """(contact, touch) of observer i taking action ``a`` for ``action_steps``, then the continuation
     ``cont``: the first steps (1..n_steps) of contact with one of the ``nearby`` neighbours of its
-    footprint grown by the margins and of its body (:func:`_contacts_at`); ``n_steps + 1`` for none, and
-    with no contact ``n_steps + 2`` if it does not end stuck (:func:`_ends_stuck`).  (REPEATED, REPEATED)
-    for a continuation that repeats another (:func:`_continuation`).  The observer moves by
-    :func:`_observer_step`, the neighbours by their boxes (:func:`_neighbour_box`)."""
+    footprint grown by the margins and of its body (:func:`_neighbour_contacts`); ``n_steps + 1`` for
+    none, and with no contact ``n_steps + 2`` if it does not end stuck (:func:`_ends_stuck`).
+    (REPEATED, REPEATED) for a continuation that repeats another (:func:`_continuation`).  The observer
+    moves by :func:`_observer_step`."""
     K, n_lanes = p.n_steps, lanes_table.shape[0]
     v_des = speeds[a % 3]
     target = cars.lanes[i] if a < 3 else min(cars.lanes[i] + 1, n_lanes - 1)
@@ -511,14 +546,24 @@ def _plan_contacts(
         state = _observer_step(state, target, v_des, i, k, nearby, idm, eta_percept, bands, lanes_table, p)
         ox, oy, oh = state[0], state[1], state[4]
         o_lane = lane_index(oy, p.y_min, p.lane_width, n_lanes)
-        oc, os_ = np.cos(oh), np.sin(oh)
-        for c in range(nearby.shape[0]):
-            bx, by, bc, bs, bl, bw = _neighbour_box(
-                nearby[c], i, k, o_lane, cars, movable, bands, followers, lanes_table, p
-            )
-            contact, touch = _contacts_at(k, contact, touch, ox, oy, oc, os_, bx, by, bc, bs, bl, bw, p)
-            if touch <= K:
-                return contact, touch
+        observer = (ox, oy, np.cos(oh), np.sin(oh))
+        contact, touch = _neighbour_contacts(
+            k,
+            contact,
+            touch,
+            observer,
+            i,
+            o_lane,
+            nearby,
+            cars,
+            movable,
+            bands,
+            followers,
+            lanes_table.centre,
+            p,
+        )
+        if touch <= K:
+            return contact, touch
     if contact > K:
         ox, oy, ovx, ovy, oh, od = state
         contact = K + 1 if _ends_stuck(oy, ovx, ovy, oh, lanes_table, p) else K + 2

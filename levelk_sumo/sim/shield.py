@@ -31,12 +31,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from levelk_sumo.config import EnvConfig, rear_offset
+from levelk_sumo.config import EnvConfig
 from levelk_sumo.sim.drivers import idm_scalar, lateral_half_extent
-from levelk_sumo.sim.dynamics import integrate_car, pd_lateral_accel
+from levelk_sumo.sim.dynamics import pd_lateral_accel, track_lane
 from levelk_sumo.sim.kernels import njit  # numba's, with the first-run compilation notice
 from levelk_sumo.sim.road import RoadGeometry
 from levelk_sumo.sim.safety import boxes_overlap_sized
+from levelk_sumo.sim.vehicle import VEHICLE_FIELDS, lane_index, params_record, vehicle_values
 
 __all__ = [
     "NOT_SETTLED",
@@ -60,23 +61,12 @@ LATERAL_OVERSHOOT = (
     0.1  # m, beyond its corridor, allowed to a car settling on its target lane (the PD law overshoots less)
 )
 
-#: The scalars of a check (one record, as :data:`~levelk_sumo.sim.physics.STEP_PARAMS_DTYPE`).
+#: The scalars of a check (one record): the vehicle record's fields
+#: (:data:`~levelk_sumo.sim.vehicle.VEHICLE_FIELDS`; ``max_brake`` is the ego's fail-safe braking, the
+#: physical limit and its IDM's clip) and the check's own.
 SHIELD_PARAMS_DTYPE = np.dtype(
-    [
-        ("dt", np.float64),  # s, the simulation step
-        ("kp", np.float64),  # 1/s^2, PD lateral gain
-        ("kd", np.float64),  # 1/s, PD lateral damping
-        ("wheelbase", np.float64),  # m
-        ("max_steering", np.float64),  # rad
-        ("max_steering_rate", np.float64),  # rad/s
-        ("max_heading", np.float64),  # rad
-        ("settle_factor", np.float64),  # -
-        ("rear_offset", np.float64),  # m, the point the cars turn about, behind their centres
-        ("length", np.float64),  # m, car length
-        ("width", np.float64),  # m, car width
-        ("y_min", np.float64),  # m, lower edge of the road
-        ("lane_width", np.float64),  # m
-        ("brake", np.float64),  # m/s^2, the ego's fail-safe braking (the physical limit; its IDM's clip too)
+    VEHICLE_FIELDS
+    + [
         ("lead_brake", np.float64),  # m/s^2, the hardest any other car may brake
         ("follower_brake", np.float64),  # m/s^2, the least a follower brakes once it reacted
         ("reaction_steps", np.int64),  # steps a follower takes to react
@@ -88,65 +78,30 @@ SHIELD_PARAMS_DTYPE = np.dtype(
 
 def shield_params(config: EnvConfig, road: RoadGeometry) -> np.ndarray:
     """The record of :data:`SHIELD_PARAMS_DTYPE` for an env config on a road."""
-    s, veh, dt = config.safety, config.vehicle, config.sim_step
-    values = {
-        "dt": dt,
-        "kp": veh.kp_lat,
-        "kd": veh.kd_lat,
-        "wheelbase": veh.wheelbase,
-        "max_steering": veh.max_steering,
-        "max_steering_rate": veh.max_steering_rate,
-        "max_heading": veh.max_lane_change_heading,
-        "settle_factor": veh.settle_factor,
-        "rear_offset": rear_offset(config),
-        "length": veh.length,
-        "width": veh.width,
-        "y_min": road.y_min,
-        "lane_width": road.lane_width,
-        "brake": veh.max_brake,
-        "lead_brake": s.shield_lead_brake,
-        "follower_brake": s.shield_follower_brake,
-        "reaction_steps": int(round(s.shield_follower_reaction / dt)),
-        "max_steps": int(round(s.shield_horizon / dt)),
-        "action_steps": config.decision_period,
-    }
-    params = np.zeros(1, dtype=SHIELD_PARAMS_DTYPE)
-    for name, value in values.items():
-        params[name] = value
-    return params
-
-
-@njit(cache=True)
-def _lane(y, p, n_lanes):
-    return min(max(int(np.floor((y - p.y_min) / p.lane_width)), 0), n_lanes - 1)
+    s, dt = config.safety, config.sim_step
+    return params_record(
+        SHIELD_PARAMS_DTYPE,
+        {
+            **vehicle_values(config, road),
+            "lead_brake": s.shield_lead_brake,
+            "follower_brake": s.shield_follower_brake,
+            "reaction_steps": int(round(s.shield_follower_reaction / dt)),
+            "max_steps": int(round(s.shield_horizon / dt)),
+            "action_steps": config.decision_period,
+        },
+        "shield_params",
+    )
 
 
 @njit(cache=True)
 def _move(states, k, j, source, a_lon, target_y, p):
     """``states[k, j] =`` one step of ``source`` (x, y, vx, vy, heading, steering) at ``a_lon`` (m/s^2),
-    the PD law on ``target_y`` (m); returns the PD law's lateral acceleration (m/s^2)."""
-    a_lat = pd_lateral_accel(source[1], source[3], target_y, p.kp, p.kd)
-    out = integrate_car(
-        source[0],
-        source[1],
-        source[2],
-        source[3],
-        source[4],
-        source[5],
-        a_lon,
-        a_lat,
-        p.dt,
-        p.wheelbase,
-        p.max_steering,
-        p.max_steering_rate,
-        p.max_heading,
-        target_y - source[1],
-        p.settle_factor,
-        p.rear_offset,
-    )
+    the PD law on ``target_y`` (m) (:func:`~levelk_sumo.sim.dynamics.track_lane`); returns the PD law's
+    lateral acceleration (m/s^2)."""
+    out = track_lane(source[0], source[1], source[2], source[3], source[4], source[5], a_lon, target_y, p)
     for f in range(6):
         states[k, j, f] = out[f]
-    return a_lat
+    return pd_lateral_accel(source[1], source[3], target_y, p.kp, p.kd)
 
 
 @njit(cache=True)
@@ -288,9 +243,9 @@ def check_manoeuvre(
                 path[1, 0, f] = prefix[k - 1, f]
         else:
             if k == n_prefix + 1:  # the fail-safe starts: the lane its centre is in now
-                target = centres[_lane(path[0, 0, 1], p, n_lanes)]
-            a_lat = _move(path, 1, 0, path[0, 0], -p.brake, target, p)
-            plan[rows, 0], plan[rows, 1], plan[rows, 2] = -p.brake, a_lat, target - path[0, 0, 1]
+                target = centres[lane_index(path[0, 0, 1], p.y_min, p.lane_width, n_lanes)]
+            a_lat = _move(path, 1, 0, path[0, 0], -p.max_brake, target, p)
+            plan[rows, 0], plan[rows, 1], plan[rows, 2] = -p.max_brake, a_lat, target - path[0, 0, 1]
             rows += 1
         if k > done[0]:
             _extend_bounds(k, near, target_y, movable, a_max, v_cap, p, lo, hi, done)
@@ -349,17 +304,17 @@ def nominal_prefix(
     for k in range(p.action_steps):
         t = k * dt
         x, y, vx = state[0, 0, 0], state[0, 0, 1], state[0, 0, 2]
-        own_lane = _lane(y, p, n_lanes)
+        own_lane = lane_index(y, p.y_min, p.lane_width, n_lanes)
         best, v_lead = np.inf, 0.0
         for j in range(n):
             if j == ego:
                 continue
             dx = cars[j, 0] + cars[j, 2] * t - x
-            lane_j = _lane(cars[j, 1] + cars[j, 3] * t, p, n_lanes)
+            lane_j = lane_index(cars[j, 1] + cars[j, 3] * t, p.y_min, p.lane_width, n_lanes)
             if 0.0 < dx < best and (lane_j == own_lane or lane_j == target_lane):
                 best, v_lead = dx, cars[j, 2]
         acc = idm_scalar(vx, v_des, time_headway, s_min, a_max, d_cmf, delta, best - L, v_lead, best < np.inf)
-        _move(state, 1, 0, state[0, 0], max(acc, -p.brake), ty, p)
+        _move(state, 1, 0, state[0, 0], max(acc, -p.max_brake), ty, p)
         for f in range(6):
             out[k, f] = state[1, 0, f]
             state[0, 0, f] = state[1, 0, f]
@@ -376,7 +331,7 @@ def verified_actions(
     each action's first failing check (:data:`SAFE` if it passes); returns the bool (6,) mask."""
     p = params[0]
     n_lanes = centres.shape[0]
-    own_lane = _lane(cars[ego, 1], p, n_lanes)
+    own_lane = lane_index(cars[ego, 1], p.y_min, p.lane_width, n_lanes)
     prefix = np.empty((p.action_steps, 6))
     plan = np.empty((p.max_steps, 3))
     allowed = np.zeros(6, dtype=np.bool_)

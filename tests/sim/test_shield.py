@@ -102,7 +102,7 @@ def ego_path(cars, action, branch):
     path = list(prefix[:branch])
     lane_y = CENTRES[ROAD.lane_of(path[-1][1])]
     while np.hypot(path[-1][2], path[-1][3]) > 0.0:
-        path.append(step(path[-1], -P.brake, lane_y))
+        path.append(step(path[-1], -P.max_brake, lane_y))
     return path
 
 
@@ -197,7 +197,7 @@ def test_an_accepted_fail_safe_stays_free_to_a_standstill_and_stays_accepted():
         )
     assert np.hypot(*ego[-1][2:4]) == 0.0  # it ends standing
     lane_y = CENTRES[ROAD.lane_of(prefix[0][1])]
-    assert np.allclose(ego[1], step(prefix[0], -P.brake, lane_y), rtol=0, atol=0)
+    assert np.allclose(ego[1], step(prefix[0], -P.max_brake, lane_y), rtol=0, atol=0)
     path = [cars[0], *ego]
     for accel in (-P.lead_brake, 0.0, A_MAX):  # the other car braking, steady, speeding up
         assert not adversary_hits(path, cars[2].copy(), accel)
