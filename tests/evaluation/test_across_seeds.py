@@ -69,10 +69,10 @@ def test_the_per_episode_outcomes_are_kept_and_give_the_same_estimates_again(tmp
 
 
 def test_a_counts_only_record_is_refused_by_name():
+    """A record of counts only (as written before the outcomes were kept): the shipped one without them."""
     path = CHECKOUT / "experiments" / "curriculum" / "results" / "seeds" / "level3.json"
     record = json.loads(path.read_text())
-    if "episode_outcomes" in record:
-        pytest.skip("the shipped across-seed evaluations keep their per-episode outcomes")
+    del record["episode_outcomes"]
     with pytest.raises(
         ConfigError, match=r"experiments/curriculum/results/seeds/level3.json keeps counts only"
     ):
