@@ -96,12 +96,10 @@ def shield_params(config: EnvConfig, road: RoadGeometry) -> np.ndarray:
 @njit(cache=True)
 def _move(states, k, j, source, a_lon, target_y, p):
     """``states[k, j] =`` one step of ``source`` (x, y, vx, vy, heading, steering) at ``a_lon`` (m/s^2),
-    the PD law on ``target_y`` (m) (:func:`~levelk_sumo.sim.dynamics.track_lane`); returns the PD law's
-    lateral acceleration (m/s^2)."""
+    the PD law on ``target_y`` (m) (:func:`~levelk_sumo.sim.dynamics.track_lane`)."""
     out = track_lane(source[0], source[1], source[2], source[3], source[4], source[5], a_lon, target_y, p)
     for f in range(6):
         states[k, j, f] = out[f]
-    return pd_lateral_accel(source[1], source[3], target_y, p.kp, p.kd)
 
 
 @njit(cache=True)
@@ -244,7 +242,8 @@ def check_manoeuvre(
         else:
             if k == n_prefix + 1:  # the fail-safe starts: the lane its centre is in now
                 target = centres[lane_index(path[0, 0, 1], p.y_min, p.lane_width, n_lanes)]
-            a_lat = _move(path, 1, 0, path[0, 0], -p.max_brake, target, p)
+            a_lat = pd_lateral_accel(path[0, 0, 1], path[0, 0, 3], target, p.kp, p.kd)  # the plan records it
+            _move(path, 1, 0, path[0, 0], -p.max_brake, target, p)
             plan[rows, 0], plan[rows, 1], plan[rows, 2] = -p.max_brake, a_lat, target - path[0, 0, 1]
             rows += 1
         if k > done[0]:
