@@ -24,7 +24,6 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 __all__ = [
     "MaskedReplayBuffer",
-    "MaskedReplayBufferSamples",
     "SumTree",
     "PrioritizedReplayBuffer",
     "PrioritizedReplayBufferSamples",
@@ -180,7 +179,8 @@ class PrioritizedReplayBufferSamples(NamedTuple):
     """SB3's ``ReplayBufferSamples`` fields plus importance weights and buffer indices.
 
     ``weights`` has shape ``(batch, 1)`` and is normalised by the largest weight in the
-    buffer; ``indices`` are flat indices to pass back to ``update_priorities``.
+    buffer; ``indices`` are flat indices to pass back to ``update_priorities``.  The uniform
+    :class:`MaskedReplayBuffer`'s samples have neither, only ``next_action_masks``.
     """
 
     observations: th.Tensor
@@ -192,18 +192,6 @@ class PrioritizedReplayBufferSamples(NamedTuple):
     weights: th.Tensor | None = None
     indices: np.ndarray | None = None
     next_action_masks: th.Tensor | None = None  # (batch, n_actions) bool, with ``store_masks``
-
-
-class MaskedReplayBufferSamples(NamedTuple):
-    """SB3's ``ReplayBufferSamples`` fields plus the next state's action mask (batch, n_actions) bool."""
-
-    observations: th.Tensor
-    actions: th.Tensor
-    next_observations: th.Tensor
-    dones: th.Tensor
-    rewards: th.Tensor
-    discounts: th.Tensor | None = None
-    next_action_masks: th.Tensor | None = None
 
 
 class _NextMasks:
@@ -240,27 +228,10 @@ class MaskedReplayBuffer(_NextMasks, ReplayBuffer):
     """SB3's uniform ``ReplayBuffer`` (one-step samples) that also stores each transition's next mask
     (``store_masks``, on by default): what ``LevelKDQN(safety="mask")`` uses without prioritized replay."""
 
-    def __init__(
-        self,
-        buffer_size: int,
-        observation_space: spaces.Space,
-        action_space: spaces.Space,
-        device: th.device | str = "auto",
-        n_envs: int = 1,
-        optimize_memory_usage: bool = False,
-        handle_timeout_termination: bool = True,
-        store_masks: bool = True,
-    ) -> None:
-        super().__init__(
-            buffer_size,
-            observation_space,
-            action_space,
-            device=device,
-            n_envs=n_envs,
-            optimize_memory_usage=optimize_memory_usage,
-            handle_timeout_termination=handle_timeout_termination,
-        )
-        self._init_masks(store_masks, action_space)
+    def __init__(self, *args: Any, store_masks: bool = True, **kwargs: Any) -> None:
+        """SB3's ``ReplayBuffer`` arguments, and ``store_masks``."""
+        super().__init__(*args, **kwargs)
+        self._init_masks(store_masks, self.action_space)
 
     def add(self, obs, next_obs, action, reward, done, infos) -> None:
         row = self.pos
@@ -269,7 +240,7 @@ class MaskedReplayBuffer(_NextMasks, ReplayBuffer):
 
     def _get_samples(
         self, batch_inds: np.ndarray, env: VecNormalize | None = None
-    ) -> MaskedReplayBufferSamples:
+    ) -> PrioritizedReplayBufferSamples:
         """``ReplayBuffer._get_samples`` (the same draws of env indices) plus the next masks."""
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
         if self.optimize_memory_usage:
@@ -287,7 +258,7 @@ class MaskedReplayBuffer(_NextMasks, ReplayBuffer):
             ),
             self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
         )
-        return MaskedReplayBufferSamples(
+        return PrioritizedReplayBufferSamples(
             *tuple(map(self.to_torch, data)), next_action_masks=self._masks_at(batch_inds, env_indices)
         )
 
@@ -318,13 +289,7 @@ class PrioritizedReplayBuffer(_NextMasks, ReplayBuffer):
 
     def __init__(
         self,
-        buffer_size: int,
-        observation_space: spaces.Space,
-        action_space: spaces.Space,
-        device: th.device | str = "auto",
-        n_envs: int = 1,
-        optimize_memory_usage: bool = False,
-        handle_timeout_termination: bool = True,
+        *args: Any,
         alpha: float = 0.6,
         beta0: float = 0.4,
         eps: float = 1e-6,
@@ -333,23 +298,17 @@ class PrioritizedReplayBuffer(_NextMasks, ReplayBuffer):
         n_steps: int = 1,
         gamma: float = 0.99,
         store_masks: bool = False,
+        **kwargs: Any,
     ) -> None:
-        super().__init__(
-            buffer_size,
-            observation_space,
-            action_space,
-            device=device,
-            n_envs=n_envs,
-            optimize_memory_usage=optimize_memory_usage,
-            handle_timeout_termination=handle_timeout_termination,
-        )
+        """SB3's ``ReplayBuffer`` arguments, then the keyword-only ones above."""
+        super().__init__(*args, **kwargs)
         if alpha < 0:
             raise ValueError(f"alpha must be >= 0, got {alpha}")
         if not 0 <= beta0 <= 1:
             raise ValueError(f"beta0 must be in [0, 1], got {beta0}")
         if eps <= 0:
             raise ValueError(f"eps must be > 0, got {eps}")
-        if n_steps < 1 or (n_steps > 1 and optimize_memory_usage):
+        if n_steps < 1 or (n_steps > 1 and self.optimize_memory_usage):
             raise ValueError(f"n_steps must be >= 1 (and 1 with optimize_memory_usage), got {n_steps}")
         self.n_steps = int(n_steps)
         self.gamma = float(gamma)
@@ -361,7 +320,7 @@ class PrioritizedReplayBuffer(_NextMasks, ReplayBuffer):
         self.timestep = 0
         self.max_priority = 1.0
         self.tree = SumTree(self.buffer_size * self.n_envs)
-        self._init_masks(store_masks, action_space)
+        self._init_masks(store_masks, self.action_space)
 
     # ------------------------------------------------------------------ schedule
     @property

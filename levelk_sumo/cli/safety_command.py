@@ -122,12 +122,17 @@ def cmd_safety_own(ns) -> int:
 
 def own_population_section(comparison: dict, source: Path) -> str:
     """The docs/safety.md section of the levels in their own training populations, with the command that made it."""
+    episodes = f"per level and variant (seeds {comparison['first_seed']}.., the same for both)"
+    return _section(
+        own_population_table(comparison), comparison, episodes, comparison["stores"]["masked"], source
+    )
+
+
+def _section(table: str, record: dict, episodes: str, masked_store: str, source: Path) -> str:
+    """A results table and what made it: the episodes, the cars, the masked store, the command."""
     return (
-        own_population_table(comparison)
-        + f"\n\n{comparison['episodes']} episodes per level and variant (seeds "
-        f"{comparison['first_seed']}.., the same for both), {cars_text(comparison)}; masked: "
-        f"`{comparison['stores']['masked']}`; computed into `{shown_path(source)}` by "
-        f"`{comparison['command']}`.\n"
+        f"{table}\n\n{record['episodes']} episodes {episodes}, {cars_text(record)}; masked: `{masked_store}`; "
+        f"computed into `{shown_path(source)}` by `{record['command']}`.\n"
     )
 
 
@@ -206,12 +211,8 @@ def finished_levels(out: Path) -> dict[str, dict]:
 
 def causes_section(report: dict, source: Path) -> str:
     """The docs/safety.md section of the masked levels' collisions by cause, with the command that made it."""
-    return (
-        collision_causes_table(report)
-        + f"\n\n{report['episodes']} episodes per level (seeds {report['first_seed']}..), "
-        f"{cars_text(report)}; masked: `{report['store']}`; computed into `{shown_path(source)}` by "
-        f"`{report['command']}`.\n"
-    )
+    episodes = f"per level (seeds {report['first_seed']}..)"
+    return _section(collision_causes_table(report), report, episodes, report["store"], source)
 
 
 def masked_levels(ns, masked_store) -> list[int]:

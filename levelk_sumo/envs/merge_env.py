@@ -416,21 +416,18 @@ class LevelKMergeEnv(gym.Env):
 
     # ------------------------------------------------------------------ dynamics
 
-    def _observe_cars(self, observers: np.ndarray) -> np.ndarray:
+    def car_arrays(self) -> CarArrays:
+        """Every car's state as the kernels take it (views of the env's arrays)."""
         s = self.state
+        return CarArrays(s.x, s.y, s.vx, s.vy, s.heading, s.steering, self.lanes, self.target_lanes)
+
+    def _observe_cars(self, observers: np.ndarray) -> np.ndarray:
         return encode_observations(
             observers,
-            s.x,
-            s.y,
-            s.vx,
-            s.vy,
-            s.heading,
-            s.steering,
-            self.lanes,
-            self.target_lanes,
+            self.car_arrays(),
             lane_centres=self._lane_centres,
             lane_width=self.road.lane_width,
-            blocked_x=float(s.x[BLOCKED]),
+            blocked_x=float(self.state.x[BLOCKED]),
             top_lane=self.config.scene.target_lane,
             max_steering=self.config.vehicle.max_steering,
             params=self.config.observation,
@@ -552,7 +549,7 @@ class LevelKMergeEnv(gym.Env):
         yields = self.np_random.random(len(s.x)) < self.cooperation
         # traffic: sumo: the kernel moves the external cars only; SUMO's come from its step
         advance_scene(
-            CarArrays(s.x, s.y, s.vx, s.vy, s.heading, s.steering, self.lanes, self.target_lanes),
+            self.car_arrays(),
             self.idm.as_tuple(),
             DriverArrays(
                 self.eta_percept,
@@ -606,7 +603,7 @@ class LevelKMergeEnv(gym.Env):
         """(allowed, contacts) of the 6 actions of each of ``cars`` (M,): bool (M, 6), and the step of
         each action's first predicted contact (M, 6; horizon steps + 1 where none), from the
         current state (:mod:`levelk_sumo.sim.safety`, docs/model.md section 12)."""
-        s, cars = self.state, np.asarray(cars)
+        cars = np.asarray(cars)
         plans = None
         if (
             self.config.safety.fallback == "keep_plan"
@@ -616,14 +613,7 @@ class LevelKMergeEnv(gym.Env):
             )
         return predict_action_masks(
             cars,
-            s.x,
-            s.y,
-            s.vx,
-            s.vy,
-            s.heading,
-            s.steering,
-            self.lanes,
-            self.target_lanes,
+            self.car_arrays(),
             self.movable,
             self.idm.as_tuple(),
             self.eta_percept,

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import xml.etree.ElementTree as ET
 import zipfile
 import zlib
 from collections.abc import Iterable
@@ -37,6 +36,7 @@ import numpy as np
 from levelk_sumo.config import to_dict
 from levelk_sumo.errors import RecordingError
 from levelk_sumo.schema import migrate, stamped
+from levelk_sumo.sumo.scenarios import xml_root
 
 FORMAT = "levelk_sumo.recording/1"  # the file format's name (from its first module's name): recordings stay readable
 FRAME_FIELDS = ("x", "y", "heading", "speed", "lane", "target_lane")
@@ -315,12 +315,7 @@ def _check_sumo_state(path: Path) -> None:
     """A SUMO state file must exist and be a well-formed ``<snapshot>`` (SUMO may crash on less)."""
     if not path.is_file():
         raise RecordingError(f"SUMO state file {path} not found")
-    try:
-        root = ET.parse(path).getroot()
-    except (ET.ParseError, OSError) as exc:
-        raise RecordingError(f"SUMO state file {path} is corrupt ({exc})") from None
-    if root.tag != "snapshot":
-        raise RecordingError(f"SUMO state file {path} has root <{root.tag}>, expected <snapshot>")
+    xml_root(path, "snapshot", RecordingError, "SUMO state file")
 
 
 def load_recording(path: str | Path) -> Recording:

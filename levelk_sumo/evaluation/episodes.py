@@ -18,6 +18,7 @@ from levelk_sumo.rules import curriculum_population, task_of_level
 OUTCOMES = ("success", "collision", "timeout")
 UNAVOIDABLE = "unavoidable_at_spawn"  # the summaries' entry of the collisions no first action avoids (part of "collision")
 Z_95 = 1.959963984540054
+FAULT_NOT_RECORDED = "not_recorded"  # an episode's collision_fault in records from before the fault classes
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,9 @@ class EpisodeResult:
     # SUMO traffic only: the counts of the env's ``sumo_cross_check`` at the episode's end (pairs SUMO reported,
     # sumo_only, footprint_only: numbers of pairs; ego_reported); None: not recorded (paper traffic)
     sumo_cross_check: dict[str, Any] | None = None
+    # the fault class of the ego's collision (levelk_sumo.sim.fault.FAULTS), None without one;
+    # FAULT_NOT_RECORDED in records made before the classes were recorded
+    collision_fault: str | None = FAULT_NOT_RECORDED
 
 
 STOPPED_SPEED = 0.2  # m/s: the ego "stands" below this
@@ -75,6 +79,21 @@ def summarise(results: Sequence[EpisodeResult]) -> dict[str, Any]:
         out["background_contact_causes"] = contact_cause_summary(results)
     if n and all(r.sumo_cross_check is not None for r in results):
         out["sumo_cross_check"] = cross_check_summary(results)
+    if n and all(r.collision_fault != FAULT_NOT_RECORDED for r in results):
+        out["collision_faults"] = fault_summary(results)
+    return out
+
+
+def fault_summary(results: Sequence[EpisodeResult]) -> dict[str, dict[str, Any]]:
+    """Per fault class of the ego's collisions (every class of :data:`~levelk_sumo.sim.fault.FAULTS`, in
+    its order): the episodes whose collision has it (count, rate over all episodes, 95 % Wilson interval)."""
+    from levelk_sumo.sim.fault import FAULTS  # here: the sim package loads numba, which --help does without
+
+    n = len(results)
+    out = {}
+    for fault in FAULTS:
+        k = sum(r.outcome == "collision" and r.collision_fault == fault for r in results)
+        out[fault] = {"count": k, "rate": k / n, "ci95": list(wilson_interval(k, n))}
     return out
 
 
@@ -124,6 +143,16 @@ def cross_check_summary(results: Sequence[EpisodeResult]) -> dict[str, int]:
         "ego_reported": sum(bool(c["ego_reported"]) for c, _ in checks),
         "ego_disagreements": sum(bool(c["ego_reported"]) != collided for c, collided in checks),
     }
+
+
+def cross_check_sentence(totals: dict[str, int]) -> str:
+    """:func:`cross_check_summary`'s ``totals`` in words."""
+    return (
+        f"SUMO's collision reports beside the footprints: {totals['pairs']} pairs reported, "
+        f"{totals['sumo_only']} by SUMO only, {totals['footprint_only']} by the footprints only "
+        f"({totals['episodes_with_disagreement']} episodes disagree); SUMO reported the ego in "
+        f"{totals['ego_reported']} episodes ({totals['ego_disagreements']} unlike their outcome)"
+    )
 
 
 def cross_check_counts(check: dict[str, Any]) -> dict[str, Any]:
@@ -180,6 +209,9 @@ def run_episode(env, controller: EgoController, seed: int) -> EpisodeResult:
                 unavoidable_at_spawn=bool(info.get("unavoidable_at_spawn", False)),
                 background_contact_causes=None if causes is None else {c: int(k) for c, k in causes.items()},
                 sumo_cross_check=None if check is None else cross_check_counts(check),
+                collision_fault=info.get("collision_fault", FAULT_NOT_RECORDED)
+                if info["outcome"] == "collision"
+                else None,
             )
 
 
@@ -219,11 +251,13 @@ def format_summary(summary: dict[str, Any]) -> str:
             for name, c in ranked
         ]
         lines.append(f"background contacts by cause: {', '.join(seen) if seen else 'none'}")
+    faults = summary.get("collision_faults")
+    if faults is not None:
+        lines.append(
+            "collisions by fault: "
+            + ", ".join(f"{name.replace('_', ' ')} {f['count']}" for name, f in faults.items())
+        )
     x = summary.get("sumo_cross_check")
     if x is not None:
-        lines.append(
-            f"SUMO's collision reports beside the footprints: {x['pairs']} pairs reported, {x['sumo_only']} by SUMO only, "
-            f"{x['footprint_only']} by the footprints only ({x['episodes_with_disagreement']} episodes disagree); "
-            f"the ego reported in {x['ego_reported']} episodes ({x['ego_disagreements']} unlike the outcome)"
-        )
+        lines.append(cross_check_sentence(x))
     return "\n".join(lines)

@@ -240,8 +240,8 @@ CSV_BACKGROUND_FIELDS = [
 
 def write_matrix(matrix: dict[str, Any], out: Path) -> None:
     """``out/matrix.json`` (everything) and ``out/matrix.csv`` (one row per cell: the outcomes, the collisions
-    unavoidable at spawn, the background collisions, and the episodes and pairs of each cause of contact
-    between other cars where a cell recorded them)."""
+    unavoidable at spawn, the background collisions, and where a cell recorded them the episodes and pairs
+    of each cause of contact between other cars and the collisions of each fault class)."""
     write_record(out / "matrix.json", matrix)
     names = OUTCOMES + (UNAVOIDABLE,)
     fields = CSV_FIELDS + [f"{UNAVOIDABLE}_{f}" for f in ("rate", "ci_low", "ci_high", "count")]
@@ -250,8 +250,10 @@ def write_matrix(matrix: dict[str, Any], out: Path) -> None:
         [],
     )
     cause_fields = [f"contact_{cause}_{f}" for cause in causes for f in ("episodes", "pairs")]
+    faults = next((list(c["collision_faults"]) for c in matrix["cells"] if "collision_faults" in c), [])
+    fault_fields = [f"fault_{fault}_{f}" for fault in faults for f in ("rate", "count")]
     with (out / "matrix.csv").open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=fields + CSV_BACKGROUND_FIELDS + cause_fields)
+        writer = csv.DictWriter(fh, fieldnames=fields + CSV_BACKGROUND_FIELDS + cause_fields + fault_fields)
         writer.writeheader()
         for c in matrix["cells"]:
             row = {k: c[k] for k in ("policy", "env", "episodes", "first_seed", "mean_reward", "mean_time")}
@@ -270,6 +272,8 @@ def write_matrix(matrix: dict[str, Any], out: Path) -> None:
             )
             for cause, s in c.get("background_contact_causes", {}).items():  # none where none were recorded
                 row.update({f"contact_{cause}_episodes": s["episodes"], f"contact_{cause}_pairs": s["pairs"]})
+            for fault, s in c.get("collision_faults", {}).items():  # none where the classes were not recorded
+                row.update({f"fault_{fault}_rate": s["rate"], f"fault_{fault}_count": s["count"]})
             writer.writerow(row)
 
 

@@ -20,10 +20,12 @@ from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.config import EnvConfig
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.episodes import (
+    FAULT_NOT_RECORDED,
     OUTCOMES,
     UNAVOIDABLE,
     EpisodeResult,
     evaluation_env_config,
+    fault_summary,
     wilson_interval,
 )
 from levelk_sumo.evaluation.fanout import build_spec, episode_results, run_specs
@@ -126,7 +128,9 @@ def own_population_specs(
 
 
 def own_population_entry(results: list[EpisodeResult]) -> dict[str, Any]:
-    """Counts, rates and 95 % Wilson intervals of :data:`OWN_COLUMNS` over one variant's episodes."""
+    """Counts, rates and 95 % Wilson intervals of :data:`OWN_COLUMNS` over one variant's episodes, and where
+    its episodes record them, of the collisions of each fault class (``ego_at_fault``, ``struck``,
+    ``other_at_fault``; levelk_sumo.sim.fault)."""
     counts = {
         "success": sum(r.outcome == "success" for r in results),
         "collision": sum(r.outcome == "collision" for r in results),
@@ -135,7 +139,7 @@ def own_population_entry(results: list[EpisodeResult]) -> dict[str, Any]:
     }
     counts[AVOIDABLE] = counts["collision"] - counts[UNAVOIDABLE]
     n = len(results)
-    return {
+    entry = {
         name: {
             "count": counts[name],
             "rate": counts[name] / n,
@@ -143,6 +147,9 @@ def own_population_entry(results: list[EpisodeResult]) -> dict[str, Any]:
         }
         for name in OWN_COLUMNS
     } | {"episodes": n}
+    if n and all(r.collision_fault != FAULT_NOT_RECORDED for r in results):  # the other fault classes
+        entry |= {k: v for k, v in fault_summary(results).items() if k != UNAVOIDABLE}
+    return entry
 
 
 def paired_difference(

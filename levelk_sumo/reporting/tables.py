@@ -8,7 +8,7 @@ from typing import Any
 
 from levelk_sumo.evaluation.across_seeds import interval_label
 from levelk_sumo.evaluation.claims import RULES, Claim, check_claims, read_claim_results
-from levelk_sumo.evaluation.episodes import OUTCOMES, UNAVOIDABLE
+from levelk_sumo.evaluation.episodes import OUTCOMES, UNAVOIDABLE, cross_check_sentence
 from levelk_sumo.resources import shown_path
 from levelk_sumo.schema import read_record
 
@@ -20,7 +20,7 @@ def _interval(s: dict) -> str:
 def outcome_table(summary: dict) -> str:
     """Markdown table of the three outcome rates with their 95 % intervals, and how much of those
     episodes the ego stood still; beside the collision rate the collisions unavoidable at spawn; below
-    them the episodes in which two other cars touched."""
+    them, where recorded, the collisions by fault class, and the episodes in which two other cars touched."""
     unavoidable = summary[UNAVOIDABLE]
     rows = [
         "| outcome | rate | 95 % CI | ego standing (< 0.2 m/s) | unavoidable at spawn (95 % CI) |",
@@ -37,6 +37,12 @@ def outcome_table(summary: dict) -> str:
             else " – |"
         )
         rows.append(row)
+        if name == "collision":
+            rows += [
+                f"| collision: {fault.replace('_', ' ')} | {100 * f['rate']:.1f} % | {_interval(f)} | – | – |"
+                for fault, f in summary.get("collision_faults", {}).items()
+                if fault != UNAVOIDABLE  # the column beside
+            ]
     b = summary["background_collisions"]
     rows.append(
         f"| two other cars touching (any outcome; {b['pairs']} pairs) | {100 * b['rate']:.1f} % | "
@@ -44,6 +50,9 @@ def outcome_table(summary: dict) -> str:
     )
     return "\n".join(rows)
 
+
+#: The fault classes an own-population table shows beside its outcomes, where recorded.
+FAULT_COLUMNS = ("ego_at_fault", "struck", "other_at_fault")
 
 #: What a cell of :func:`markdown_table` shows.
 MATRIX_LEGEND = (
@@ -335,7 +344,8 @@ def safety_tables(comparison: dict[str, Any]) -> str:
 def own_population_table(comparison: dict[str, Any]) -> str:
     """Per merging level, masked and unmasked in their own training populations
     (:func:`levelk_sumo.evaluation.safety.own_population_comparison`): each rate with its 95 %
-    interval, the paired success difference, and the two verdicts."""
+    interval (and those of the collisions' fault classes where every entry has them), the paired success
+    difference, and the two verdicts."""
     from levelk_sumo.evaluation.safety import AVOIDABLE, OWN_COLUMNS, VARIANTS
 
     heads = {
@@ -344,17 +354,22 @@ def own_population_table(comparison: dict[str, Any]) -> str:
         UNAVOIDABLE: "unavoidable at spawn",
         AVOIDABLE: "collision, spawn apart",
         "timeout": "time-out",
+        "ego_at_fault": "ego at fault",
+        "struck": "struck",
+        "other_at_fault": "other at fault",
     }
+    entries = [entry[v] for entry in comparison["by_level"].values() for v in VARIANTS]
+    columns = OWN_COLUMNS + tuple(c for c in FAULT_COLUMNS if all(c in e for e in entries))
     target = 100 * comparison["avoidable_target"]
     lines = [
-        "| level | variant | " + " | ".join(f"{heads[c]} (95 % CI)" for c in OWN_COLUMNS) + " |",
-        "|---|---|" + "---|" * len(OWN_COLUMNS),
+        "| level | variant | " + " | ".join(f"{heads[c]} (95 % CI)" for c in columns) + " |",
+        "|---|---|" + "---|" * len(columns),
     ]
     verdicts = []
     for level, entry in comparison["by_level"].items():
         for k, v in enumerate(VARIANTS):
             e = entry[v]
-            cells = " | ".join(f"{100 * e[c]['rate']:.1f} % ({_interval(e[c])})" for c in OWN_COLUMNS)
+            cells = " | ".join(f"{100 * e[c]['rate']:.1f} % ({_interval(e[c])})" for c in columns)
             lines.append(f"| {level if k == 0 else ''} | {v} | {cells} |")
         d = entry["success_difference"]
         verdicts.append(
@@ -456,9 +471,5 @@ def contact_causes_table(report: dict[str, Any]) -> str:
         )
     x = totals.get("sumo_cross_check")
     if x is not None:
-        notes.append(
-            f"SUMO's collision reports beside the footprints: {x['pairs']} pairs reported, {x['sumo_only']} by SUMO only, "
-            f"{x['footprint_only']} by the footprints only ({x['episodes_with_disagreement']} episodes disagree); "
-            f"SUMO reported the ego in {x['ego_reported']} episodes ({x['ego_disagreements']} unlike their outcome)."
-        )
+        notes.append(cross_check_sentence(x) + ".")
     return "\n".join(lines) + "\n\n" + "\n\n".join(notes)

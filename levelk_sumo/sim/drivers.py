@@ -31,25 +31,18 @@ class IdmTuple(NamedTuple):
     delta: np.ndarray  # exponent
 
 
-@dataclass
-class IdmArrays:
-    """Per-car IDM parameters (SI units)."""
+class IdmArrays(IdmTuple):
+    """Per-car IDM parameters (SI units): an :class:`IdmTuple` with the env's helpers."""
 
-    v_des: np.ndarray  # m/s
-    time_headway: np.ndarray  # s
-    s_min: np.ndarray  # m
-    a_max: np.ndarray  # m/s^2
-    d_cmf: np.ndarray  # m/s^2
-    delta: np.ndarray  # exponent
-
-    FIELDS = ("v_des", "time_headway", "s_min", "a_max", "d_cmf", "delta")
+    __slots__ = ()
+    FIELDS = IdmTuple._fields
 
     def take(self, idx: np.ndarray) -> IdmArrays:
-        return IdmArrays(*(getattr(self, f)[idx] for f in self.FIELDS))
+        return IdmArrays(*(a[idx] for a in self))
 
     def as_tuple(self) -> IdmTuple:
-        """The same arrays (not copies) as an :class:`IdmTuple`."""
-        return IdmTuple(self.v_des, self.time_headway, self.s_min, self.a_max, self.d_cmf, self.delta)
+        """The same arrays (not copies) as a plain :class:`IdmTuple`, the type the kernels are compiled for."""
+        return IdmTuple(*self)
 
 
 @njit(cache=True)
@@ -257,6 +250,14 @@ def _idm_of(k, v, v_des, th, s0, am, dc, de, gap, v_leader, has_leader):
 
 
 @njit(cache=True)
+def _idm_behind(k, lead, x, v, v_des, th, s0, am, dc, de, length):
+    """IDM acceleration (m/s^2) of car ``k`` behind car ``lead`` (NO_CAR: a free road)."""
+    if lead == NO_CAR:
+        return _idm_of(k, v, v_des, th, s0, am, dc, de, np.inf, 0.0, False)
+    return _idm_of(k, v, v_des, th, s0, am, dc, de, x[lead] - x[k] - length, v[lead], True)
+
+
+@njit(cache=True)
 def _mobil(
     x, vx, lanes, n_lanes, v_des, th, s0, am, dc, de, length, politeness, safe_braking, threshold, deciders
 ):
@@ -267,68 +268,28 @@ def _mobil(
             continue
         lane = lanes[i]
         ol, of = lane_neighbours(x, lanes, i, lane, i)
-        a_self_old = _idm_of(
-            i,
-            vx,
-            v_des,
-            th,
-            s0,
-            am,
-            dc,
-            de,
-            x[ol] - x[i] - length if ol != NO_CAR else np.inf,
-            vx[ol] if ol != NO_CAR else 0.0,
-            ol != NO_CAR,
-        )
+        a_self_old = _idm_behind(i, ol, x, vx, v_des, th, s0, am, dc, de, length)
         of_gain = 0.0
         if of != NO_CAR:  # old follower: behind me now, behind my old leader after I leave
-            a_of_old = _idm_of(of, vx, v_des, th, s0, am, dc, de, x[i] - x[of] - length, vx[i], True)
-            a_of_new = _idm_of(
-                of,
-                vx,
-                v_des,
-                th,
-                s0,
-                am,
-                dc,
-                de,
-                x[ol] - x[of] - length if ol != NO_CAR else np.inf,
-                vx[ol] if ol != NO_CAR else 0.0,
-                ol != NO_CAR,
-            )
+            a_of_old = _idm_behind(of, i, x, vx, v_des, th, s0, am, dc, de, length)
+            a_of_new = _idm_behind(of, ol, x, vx, v_des, th, s0, am, dc, de, length)
             of_gain = a_of_new - a_of_old
         best = -np.inf
         for cand in (lane - 1, lane + 1):
             if cand < 0 or cand >= n_lanes:
                 continue
             nl, nf = lane_neighbours(x, lanes, i, cand, i)
-            nl_gap = x[nl] - x[i] - length if nl != NO_CAR else np.inf
-            if nl_gap <= 0.0:
+            if nl != NO_CAR and x[nl] - x[i] - length <= 0.0:
                 continue  # no room beside the new leader
-            a_self_new = _idm_of(
-                i, vx, v_des, th, s0, am, dc, de, nl_gap, vx[nl] if nl != NO_CAR else 0.0, nl != NO_CAR
-            )
+            a_self_new = _idm_behind(i, nl, x, vx, v_des, th, s0, am, dc, de, length)
             nf_gain = 0.0
             if nf != NO_CAR:
-                nf_gap_new = x[i] - x[nf] - length
-                if nf_gap_new <= 0.0:
+                if x[i] - x[nf] - length <= 0.0:
                     continue
-                a_nf_new = _idm_of(nf, vx, v_des, th, s0, am, dc, de, nf_gap_new, vx[i], True)
+                a_nf_new = _idm_behind(nf, i, x, vx, v_des, th, s0, am, dc, de, length)
                 if a_nf_new < -safe_braking:
                     continue  # safety criterion
-                a_nf_old = _idm_of(
-                    nf,
-                    vx,
-                    v_des,
-                    th,
-                    s0,
-                    am,
-                    dc,
-                    de,
-                    x[nl] - x[nf] - length if nl != NO_CAR else np.inf,
-                    vx[nl] if nl != NO_CAR else 0.0,
-                    nl != NO_CAR,
-                )
+                a_nf_old = _idm_behind(nf, nl, x, vx, v_des, th, s0, am, dc, de, length)
                 nf_gain = a_nf_new - a_nf_old
             incentive = a_self_new - a_self_old + politeness * (nf_gain + of_gain)
             if incentive > threshold and incentive > best:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from levelk_sumo.sim.kernels import njit  # numba's, with the first-run compilation notice
+from levelk_sumo.sim.vehicle import VEHICLE_PARAMS_DTYPE
 
 
 @dataclass
@@ -141,25 +142,9 @@ def track_lane(x, y, vx, vy, heading, steering, a_lon, target_y, p):
 
 
 @njit(cache=True)
-def integrate(
-    x,
-    y,
-    vx,
-    vy,
-    heading,
-    steering,
-    a_lon,
-    a_lat,
-    dt,
-    wheelbase,
-    max_steering,
-    max_steering_rate,
-    max_heading,
-    lateral_error,
-    settle_factor,
-    rear_offset,
-):
-    """Advance every car one step ``dt`` (s), in place.
+def integrate(x, y, vx, vy, heading, steering, a_lon, a_lat, lateral_error, p):
+    """Advance every car one step ``p.dt`` (s), in place, with the limits of the record ``p`` (the fields
+    of :data:`~levelk_sumo.sim.vehicle.VEHICLE_FIELDS`).
 
     Positions use the velocities before the update (explicit Euler, eqs. 4-5).  ``a_lon``
     changes the speed along the heading, ``v' = max(v + a_lon dt, 0)`` (no reversing; for
@@ -179,23 +164,8 @@ def integrate(
     its centre (0: the centre).  Each car's step is :func:`integrate_car`.
     """
     for i in range(x.shape[0]):
-        x[i], y[i], vx[i], vy[i], heading[i], steering[i] = integrate_car(
-            x[i],
-            y[i],
-            vx[i],
-            vy[i],
-            heading[i],
-            steering[i],
-            a_lon[i],
-            a_lat[i],
-            dt,
-            wheelbase,
-            max_steering,
-            max_steering_rate,
-            max_heading,
-            lateral_error[i],
-            settle_factor,
-            rear_offset,
+        x[i], y[i], vx[i], vy[i], heading[i], steering[i] = step_car(
+            x[i], y[i], vx[i], vy[i], heading[i], steering[i], a_lon[i], a_lat[i], lateral_error[i], p
         )
 
 
@@ -218,6 +188,17 @@ def step_kinematics(
     (m): the point the cars turn about, behind their centres."""
     if lateral_error is None:
         lateral_error, settle_factor = np.zeros(state.x.shape[0]), 0.0
+    limits = np.zeros(1, dtype=VEHICLE_PARAMS_DTYPE)  # the kinematics read only these fields
+    for field, value in (
+        ("dt", dt),
+        ("wheelbase", wheelbase),
+        ("max_steering", max_steering),
+        ("max_steering_rate", max_steering_rate),
+        ("max_heading", max_heading),
+        ("settle_factor", settle_factor),
+        ("rear_offset", rear_offset),
+    ):
+        limits[field] = value
     integrate(
         state.x,
         state.y,
@@ -227,14 +208,8 @@ def step_kinematics(
         state.steering,
         np.asarray(a_lon, dtype=np.float64),
         np.asarray(a_lat, dtype=np.float64),
-        float(dt),
-        float(wheelbase),
-        float(max_steering),
-        float(max_steering_rate),
-        float(max_heading),
         np.asarray(lateral_error, dtype=np.float64),
-        float(settle_factor),
-        float(rear_offset),
+        limits[0],
     )
     return state
 

@@ -23,6 +23,7 @@ import numpy as np
 
 from levelk_sumo.config import ObservationParams
 from levelk_sumo.sim.kernels import njit  # numba's, with the first-run compilation notice
+from levelk_sumo.sim.physics import CarArrays
 
 EGO_DIM = 8
 SLOT_DIM = 5
@@ -46,14 +47,7 @@ def observation_size(params: ObservationParams) -> int:
 
 def encode_observations(
     observers: np.ndarray,
-    x: np.ndarray,
-    y: np.ndarray,
-    vx: np.ndarray,
-    vy: np.ndarray,
-    heading: np.ndarray,
-    steering: np.ndarray,
-    lanes: np.ndarray,
-    target_lanes: np.ndarray,
+    cars: CarArrays,
     *,
     lane_centres: np.ndarray,
     lane_width: float,
@@ -63,22 +57,15 @@ def encode_observations(
     params: ObservationParams,
     visible: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Observations (M, obs_dim) of the cars ``observers`` (indices into the car arrays).
+    """Observations (M, obs_dim) of the cars ``observers`` (indices into ``cars``, every car's state).
 
     ``visible`` (bool over cars) excludes cars from everyone's view (e.g. not yet spawned).
     """
-    n = len(x)
+    n = len(cars.x)
     seen_mask = np.ones(n, dtype=np.bool_) if visible is None else np.asarray(visible, dtype=np.bool_)
     return _encode(
         np.asarray(observers, dtype=np.int64),
-        x,
-        y,
-        vx,
-        vy,
-        heading,
-        steering,
-        np.asarray(lanes, dtype=np.int64),
-        np.asarray(target_lanes, dtype=np.int64),
+        cars.with_int_lanes(),
         seen_mask,
         np.asarray(lane_centres, dtype=np.float64),
         float(lane_width),
@@ -98,14 +85,7 @@ def encode_observations(
 @njit(cache=True)
 def _encode(
     observers,
-    x,
-    y,
-    vx,
-    vy,
-    heading,
-    steering,
-    lanes,
-    target_lanes,
+    cars,
     visible,
     lane_centres,
     lane_width,
@@ -120,6 +100,7 @@ def _encode(
     speed_scale,
     blocked_distance_scale,
 ):
+    x, y, vx, vy, heading, steering, lanes, target_lanes = cars
     m, n = observers.shape[0], x.shape[0]
     out = np.empty((m, EGO_DIM + n_slots * SLOT_DIM), dtype=np.float32)
     best_d = np.empty(n_slots)

@@ -49,6 +49,13 @@ class CarArrays(NamedTuple):
     lanes: np.ndarray  # int64, lane of the centre (written after the step)
     target_lanes: np.ndarray  # int64, lane the PD law tracks (read only)
 
+    def with_int_lanes(self) -> CarArrays:
+        """The same arrays, the lane indices as int64 (a copy only of those of another type)."""
+        return self._replace(
+            lanes=np.asarray(self.lanes, dtype=np.int64),
+            target_lanes=np.asarray(self.target_lanes, dtype=np.int64),
+        )
+
 
 class DriverArrays(NamedTuple):
     """Per-car driver inputs of a step and the yield state carried between steps (n each).
@@ -230,24 +237,7 @@ def advance_scene(cars, idm, drivers, lanes_table, params):
                 pd_lateral_accel(y[i], vy[i], y[i], p.kp, p.kd),
                 0.0,
             )
-    integrate(
-        x,
-        y,
-        vx,
-        vy,
-        cars.heading,
-        cars.steering,
-        a_lon,
-        a_lat,
-        p.dt,
-        p.wheelbase,
-        p.max_steering,
-        p.max_steering_rate,
-        p.max_heading,
-        lateral_error,
-        p.settle_factor,
-        p.rear_offset,
-    )
+    integrate(x, y, vx, vy, cars.heading, cars.steering, a_lon, a_lat, lateral_error, p)
     n_lanes = lane_centres.shape[0]
     for i in range(n):
         lanes[i] = lane_index(y[i], p.y_min, p.lane_width, n_lanes)

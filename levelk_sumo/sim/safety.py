@@ -48,7 +48,6 @@ from levelk_sumo.config import EnvConfig
 from levelk_sumo.sim.drivers import NO_CAR, choose_leader, find_leaders, idm_scalar, lateral_half_extent
 from levelk_sumo.sim.dynamics import track_lane
 from levelk_sumo.sim.kernels import njit  # numba's, with the first-run compilation notice
-from levelk_sumo.sim.physics import CarArrays
 from levelk_sumo.sim.road import RoadGeometry
 from levelk_sumo.sim.vehicle import VEHICLE_FIELDS, lane_index, params_record, vehicle_values
 
@@ -593,29 +592,12 @@ def _best_continuation(
 
 
 @njit(cache=True)
-def _contact_steps(
-    observers,
-    x,
-    y,
-    vx,
-    vy,
-    heading,
-    steering,
-    lanes,
-    target_lanes,
-    movable,
-    idm,
-    eta_percept,
-    lanes_table,
-    speeds,
-    params,
-):
+def _contact_steps(observers, cars, movable, idm, eta_percept, lanes_table, speeds, params):
     """Steps (1..n_steps) of each observer's and action's first predicted contact, (M, 6, 2): [..., 0] of
     the footprint grown by the margins, [..., 1] of the car's body itself; n_steps + 1: none, and
     n_steps + 2 in [..., 0] where the action is safe.  The action is followed by "stay" at its speed
     (:func:`_plan_contacts`) or, with ``any_continuation``, by its least unsafe continuation
     (:func:`_best_continuation`); the neighbours out of every observer's reach are left out."""
-    cars = CarArrays(x, y, vx, vy, heading, steering, lanes, target_lanes)
     p = params[0]
     n, m = cars.x.shape[0], observers.shape[0]
     near = _in_reach(observers, cars, idm.a_max, p)
@@ -689,28 +671,14 @@ def plan_actions(v_des: np.ndarray, speeds: np.ndarray) -> np.ndarray:
 
 
 def action_masks(
-    observers,
-    x,
-    y,
-    vx,
-    vy,
-    heading,
-    steering,
-    lanes,
-    target_lanes,
-    movable,
-    idm,
-    eta_percept,
-    lanes_table,
-    speeds,
-    params,
-    plans=None,
+    observers, cars, movable, idm, eta_percept, lanes_table, speeds, params, plans=None
 ) -> tuple[np.ndarray, np.ndarray]:
     """(allowed, contacts) of every observer (M,) and action: bool (M, 6), and the steps of the first
     predicted contact (M, 6, 2) of the margin-grown footprint ([..., 0]) and of the body itself
     ([..., 1], followed only after the first), ``n_steps + 1`` where none is predicted.
 
-    ``target_lanes``: the lane each car's PD law tracks; ``movable``: False for the blocked car (it
+    ``cars``: a :class:`~levelk_sumo.sim.physics.CarArrays` of every car (``target_lanes``: the lane
+    each car's PD law tracks); ``movable``: False for the blocked car (it
     never moves); ``idm``: an :class:`~levelk_sumo.sim.drivers.IdmTuple` of every car (the observers' own
     parameters are used; ``v_des`` is the action's); ``eta_percept`` (m): each observer's yield-area
     margin; ``lanes_table``: :func:`~levelk_sumo.sim.physics.lane_table`; ``speeds``: the 3 desired
@@ -722,14 +690,7 @@ def action_masks(
         return np.zeros((0, N_ACTIONS), dtype=bool), np.zeros((0, N_ACTIONS, 2), dtype=np.int64)
     contacts = _contact_steps(
         observers,
-        x,
-        y,
-        vx,
-        vy,
-        heading,
-        steering,
-        np.asarray(lanes, dtype=np.int64),
-        np.asarray(target_lanes, dtype=np.int64),
+        cars.with_int_lanes(),
         np.asarray(movable, dtype=np.bool_),
         idm,
         eta_percept,

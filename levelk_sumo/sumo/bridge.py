@@ -63,6 +63,7 @@ import numpy as np
 
 from levelk_sumo.errors import ScenarioError, SumoNotFoundError
 from levelk_sumo.sumo.netbuild import INSTALL_HINT, find_sumo_tool
+from levelk_sumo.sumo.scenarios import xml_root
 
 REBUILD_HINT = "rebuild the scenario with `make net` (python -m levelk_sumo.sumo.netbuild)"
 
@@ -129,12 +130,7 @@ def check_net_file(net: Path) -> None:
     rejects those itself: the file must be well-formed XML with a ``<net>`` root whose
     normal edges join existing junctions. Raises :class:`ScenarioError`.
     """
-    try:
-        root = ET.parse(net).getroot()
-    except (ET.ParseError, OSError) as exc:
-        raise ScenarioError(f"SUMO network {net} is not valid XML ({exc}); {REBUILD_HINT}") from exc
-    if root.tag != "net":
-        raise ScenarioError(f"SUMO network {net} has root <{root.tag}>, expected <net>; {REBUILD_HINT}")
+    root = xml_root(net, "net", ScenarioError, "SUMO network", f"; {REBUILD_HINT}")
     junctions = {j.get("id") for j in root.iter("junction")}
     edges = [e for e in root.iter("edge") if e.get("function") != "internal"]
     if not edges:
@@ -225,21 +221,8 @@ class SumoBridge:
         self._seed: int | None = None
         self._err_log: Path | None = None
         self._view_id: str | None = None
-        self._ids: list[str] = []
-        self._half_len = np.zeros(0)  # L/2 per vehicle [m]
-        self._boxed = np.zeros(
-            0, dtype=np.bool_
-        )  # SUMO drives (or holds) it: read back as its box (lane_box)
         self._type_len: dict[str, float] = {}
-        self._next_order = 0
-        self._index: dict[str, int] = {}
-        self._ghosts: list[str] = []
-        self._ghost_owner = np.zeros(0, dtype=np.int64)
-        self._ghost_size = np.zeros((0, 2))
-        self._ghost_parked = np.zeros(
-            0, dtype=np.bool_
-        )  # parked (off the road) since the last step: nothing to send
-        self._index_ids: tuple[bytes, list[str]] = (b"", [])
+        self._reset_episode()
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -460,12 +443,15 @@ class SumoBridge:
 
     # ------------------------------------------------------------------ vehicles
     def _reset_episode(self) -> None:
-        self._ids = []
-        self._half_len = np.zeros(0)
-        self._boxed = np.zeros(0, dtype=np.bool_)
+        """No vehicles: the per-episode bookkeeping of a fresh start."""
+        self._ids: list[str] = []
+        self._half_len = np.zeros(0)  # L/2 per vehicle [m]
+        self._boxed = np.zeros(
+            0, dtype=np.bool_
+        )  # SUMO drives (or holds) it: read back as its box (lane_box)
         self._next_order = 0
-        self._index = {}
-        self._ghosts = []
+        self._index: dict[str, int] = {}
+        self._ghosts: list[str] = []
         self._ghost_owner = np.zeros(0, dtype=np.int64)
         self._ghost_size = np.zeros((0, 2))
         self._ghost_parked = np.zeros(
@@ -633,41 +619,25 @@ class SumoBridge:
                 reports the longitudinal distance moved / step length), ~20 % cheaper.
             lanes: lane index hint per car.
         """
-        api = self._require()
-        n = len(self._ids)
-        if len(x) != n or len(y) != n or len(heading) != n or len(lanes) != n:
-            raise ValueError(f"pose arrays must have {n} entries (one per vehicle)")
-        c = np.cos(heading)
-        s = np.sin(heading)
-        xf = (x + self._half_len * c).tolist()
-        yf = (y if self.lane_box else y + self._half_len * s).tolist()
-        ang = (90.0 - np.degrees(heading)).tolist()
-        ln = np.asarray(lanes, dtype=np.int64).tolist()
-        self._move(api, self._ids, ln, xf, yf, ang, speed)
+        self._place(self._ids, self._half_len, x, y, heading, speed, lanes)
 
-    def set_poses_of(
-        self,
-        index: np.ndarray,
-        x: np.ndarray,
-        y: np.ndarray,
-        heading: np.ndarray,
-        speed: np.ndarray | None,
-        lanes: np.ndarray,
-    ) -> None:
-        """:meth:`set_poses` for the cars at positions ``index`` of :attr:`ids` only (the others
-        are left to SUMO); the pose arrays have one entry per index."""
-        api = self._require()
+    def set_poses_of(self, index: np.ndarray, *poses) -> None:
+        """:meth:`set_poses` (``x, y, heading, speed, lanes`` after ``index``) for the cars at positions
+        ``index`` of :attr:`ids` only (the others are left to SUMO); the pose arrays have one entry per index."""
         index = np.asarray(index, dtype=np.int64)
-        if not (len(x) == len(y) == len(heading) == len(lanes) == len(index)):
-            raise ValueError(f"pose arrays must have {len(index)} entries (one per index)")
-        half = self._half_len[index]
-        xf = (x + half * np.cos(heading)).tolist()
-        yf = (np.asarray(y) if self.lane_box else y + half * np.sin(heading)).tolist()
-        ang = (90.0 - np.degrees(heading)).tolist()
         key = index.tobytes()
         if key != self._index_ids[0]:  # the env moves the same cars every step
             self._index_ids = (key, [self._ids[k] for k in index.tolist()])
-        ids = self._index_ids[1]
+        self._place(self._index_ids[1], self._half_len[index], *poses)
+
+    def _place(self, ids: list[str], half_len: np.ndarray, x, y, heading, speed, lanes) -> None:
+        """moveToXY of the cars ``ids`` (half lengths ``half_len``, m) to the centre poses given."""
+        api = self._require()
+        if not (len(x) == len(y) == len(heading) == len(lanes) == len(ids)):
+            raise ValueError(f"pose arrays must have {len(ids)} entries (one per vehicle placed)")
+        xf = (x + half_len * np.cos(heading)).tolist()
+        yf = (np.asarray(y) if self.lane_box else y + half_len * np.sin(heading)).tolist()
+        ang = (90.0 - np.degrees(heading)).tolist()
         self._move(api, ids, np.asarray(lanes, dtype=np.int64).tolist(), xf, yf, ang, speed)
 
     def _move(self, api, ids, lanes: list, x_front: list, y_front: list, angles: list, speed) -> None:

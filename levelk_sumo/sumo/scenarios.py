@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -11,6 +12,19 @@ import numpy as np
 from levelk_sumo.errors import ScenarioError
 from levelk_sumo.resources import scenario_root as shipped_scenario_root
 from levelk_sumo.sim.road import REBUILD_HINT, RoadGeometry
+
+
+def xml_root(path: Path, tag: str, error: type[Exception], what: str, hint: str = "") -> ET.Element:
+    """The root element of an XML file SUMO will read, checked first (SUMO may crash on less): ``error``
+    names ``what`` and ``path`` if the file is not well-formed XML or its root is not ``<tag>``;
+    ``hint`` ends the message (e.g. how to rebuild the file)."""
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise error(f"{what} {path} is corrupt ({exc}){hint}") from None
+    if root.tag != tag:
+        raise error(f"{what} {path} has root <{root.tag}>, expected <{tag}>{hint}")
+    return root
 
 
 @dataclass(frozen=True)

@@ -173,15 +173,25 @@ def run_seeds(
             say(f"seed {plan.seed}: wrote {', '.join(str(p) for p in written) or 'nothing (all trained)'}")
 
 
+def safety_variant(config: TrainConfig) -> str | None:
+    """``"masked"`` or ``"shielded"`` for a level trained with the safety layer's mask (``agent.safety``) or
+    its fail-safe shield (``env.safety.mode``); None for the shipped kind."""
+    if config.agent.safety == "mask":
+        return "masked"
+    if config.env.safety.mode == "shield":
+        return "shielded"
+    return None
+
+
 def provide_lower_levels(
     plan: SeedPlan, source_root: Path, say: Callable[[str], None] = print_flushed
 ) -> None:
     """Copy the lower levels of the plan's seed that its store lacks from ``source_root``'s same
     seed (the shipped store), so the new store holds exactly what its level trains against.
 
-    A plan trained with the safety layer (``agent.safety`` mask) copies only the levels of the other
-    task: its own task's lower levels (and the level it warm-starts from) must be masked ones trained
-    into the same store first, never the shipped unmasked ones."""
+    A plan trained with the safety layer (:func:`safety_variant`: masked or shielded) copies only the levels
+    of the other task: its own task's lower levels (and the level it warm-starts from) must be of its
+    variant, trained into the same store first, never the shipped ones."""
     store, source = PolicyStore(plan.store_dir), seed_store(source_root, plan.seed)
     if store.root.resolve() == source.root.resolve():
         return
@@ -197,7 +207,8 @@ def provide_lower_levels(
                 f"trains every level in order)"
             )
         return
-    if first.agent.safety == "mask":
+    variant = safety_variant(first)
+    if variant is not None:
         own = [
             lv
             for lv in lower_levels(plan)
@@ -205,10 +216,9 @@ def provide_lower_levels(
         ]
         if own:
             raise PolicyError(
-                f"masked level {first.level} trains against (and starts from) masked level(s) {own} of its "
-                f"task, which {store.root} lacks; train them first into the same store "
-                f"(python -m levelk_sumo.cli train-level --level {own[0]} --store {Path(plan.store_dir).parent} "
-                f"--config configs/train/level{own[0]}_masked.yaml)"
+                f"{variant} level {first.level} trains against (and starts from) {variant} level(s) {own} of "
+                f"its task, which {store.root} lacks; train them first into the same store, in the order of "
+                f"its experiment's commands.yaml (python -m levelk_sumo.cli experiment NAME runs them)"
             )
     missing = [lv for lv in lower_levels(plan) if not store.has(lv)]
     copied = []

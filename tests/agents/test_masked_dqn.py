@@ -13,7 +13,6 @@ from levelk_sumo.agents import LevelKDQN
 from levelk_sumo.agents.dqn import masked_argmax, sample_allowed
 from levelk_sumo.agents.per_buffer import (
     MaskedReplayBuffer,
-    MaskedReplayBufferSamples,
     PrioritizedReplayBuffer,
     PrioritizedReplayBufferSamples,
 )
@@ -195,7 +194,8 @@ def test_the_buffers_keep_the_next_states_masks(prioritized):
         )
     assert (buf.next_action_masks[:6] == np.array(stored)).all()
     sample = buf.sample(8)
-    assert isinstance(sample, PrioritizedReplayBufferSamples if prioritized else MaskedReplayBufferSamples)
+    assert isinstance(sample, PrioritizedReplayBufferSamples)
+    assert (sample.weights is None) == (not prioritized)  # the uniform buffer's samples have no weights
     assert sample.next_action_masks.shape == (8, N) and sample.next_action_masks.dtype == th.bool
     if (
         prioritized

@@ -5,6 +5,7 @@ import pytest
 
 from levelk_sumo.config import ObservationParams
 from levelk_sumo.sim.observation import ABSENT_SLOT, EGO_DIM, SLOT_DIM, encode_observations, observation_size
+from levelk_sumo.sim.physics import CarArrays
 
 CENTRES = np.array([1.5, 4.5])
 
@@ -17,14 +18,7 @@ def encode(observers, x, y, lanes=None, vx=None, params=None, **kw):
     vx = np.zeros(n) if vx is None else np.asarray(vx, float)
     return encode_observations(
         np.asarray(observers),
-        x,
-        y,
-        vx,
-        np.zeros(n),
-        np.zeros(n),
-        np.zeros(n),
-        lanes,
-        lanes.copy(),
+        CarArrays(x, y, vx, np.zeros(n), np.zeros(n), np.zeros(n), lanes, lanes.copy()),
         lane_centres=CENTRES,
         lane_width=3.0,
         blocked_x=100.0,

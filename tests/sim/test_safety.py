@@ -39,14 +39,7 @@ def predict(cars, observers=(0,), config=None, standing=(), plans=None):
     movable = (np.arange(n) != 1) & ~np.isin(np.arange(n), standing)
     return action_masks(
         np.array(observers),
-        x,
-        y,
-        v * np.cos(h),
-        v * np.sin(h),
-        h,
-        d,
-        lanes,
-        lanes.copy(),
+        CarArrays(x, y, v * np.cos(h), v * np.sin(h), h, d, lanes, lanes.copy()),
         movable,
         idm,
         np.zeros(n),

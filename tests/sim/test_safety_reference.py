@@ -17,7 +17,7 @@ import numpy as np
 
 from levelk_sumo.config import EnvConfig
 from levelk_sumo.sim.drivers import IdmTuple
-from levelk_sumo.sim.physics import lane_table
+from levelk_sumo.sim.physics import CarArrays, lane_table
 from levelk_sumo.sim.road import RoadGeometry
 from levelk_sumo.sim.safety import action_masks, safety_params
 
@@ -118,14 +118,7 @@ def masks(scene: dict[str, np.ndarray], params: np.ndarray, keep_plan: bool):
     """(allowed, contacts) of the scene's observers."""
     return action_masks(
         scene["observers"],
-        scene["x"],
-        scene["y"],
-        scene["vx"],
-        scene["vy"],
-        scene["heading"],
-        scene["steering"],
-        scene["lanes"],
-        scene["target_lanes"],
+        CarArrays(*(scene[field] for field in CarArrays._fields)),
         scene["movable"],
         IdmTuple(*scene["idm"]),
         scene["eta_percept"],

@@ -1,5 +1,5 @@
 """Training levels with the safety layer: the masked configs are the shipped ones plus the mask, a masked
-level trains against and starts from masked levels of its own store only, and a tiny masked run ships a
+(or shielded) level trains against and starts from levels of its variant in its own store only, and a tiny masked run ships a
 masked policy whose buffer kept the masks."""
 
 import json
@@ -84,6 +84,20 @@ def test_a_masked_level_never_gets_the_shipped_levels_of_its_own_task(tmp_path):
         unmasked, PolicyStore().root.parent, say=lambda _: None
     )  # unmasked: both copied, as before
     assert PolicyStore(unmasked.store_dir).has(1) and PolicyStore(unmasked.store_dir).has(2)
+
+
+def test_a_shielded_level_never_gets_the_shipped_levels_of_its_own_task(tmp_path):
+    config = load_config(
+        TrainConfig,
+        [train_configs() / "level3.yaml", experiment_dir("shield") / "train" / "level3.yaml"],
+        {"level": "3"},
+    )
+    plan = seed_plan(
+        0, [config], tmp_path / "experiments/shield/policies", tmp_path / "runs", skip_trained=False
+    )
+    with pytest.raises(PolicyError, match=r"shielded level 3 .* shielded level\(s\) \[1\]"):
+        provide_lower_levels(plan, PolicyStore().root.parent, say=lambda _: None)
+    assert not PolicyStore(plan.store_dir).has(2)  # refused before anything was copied
 
 
 def test_a_masked_level_starts_only_from_a_masked_level(tmp_path):
