@@ -87,6 +87,14 @@ def make_env():
     return SlotBanditEnv()
 
 
+def slot_model(env, model_class=LevelKDQN, **kwargs):
+    """A ``model_class`` on ``env`` with the per-vehicle network of the slot layout, on the CPU, seed 0, a
+    1000-transition buffer learning from step 50 in batches of 16; ``kwargs`` add to or override these."""
+    settings = dict(learning_starts=50, batch_size=16, buffer_size=1000, seed=0, device="cpu")
+    settings["policy_kwargs"] = default_policy_kwargs(EGO, N_SLOTS, SLOT)
+    return model_class("MlpPolicy", env, **{**settings, **kwargs})
+
+
 def evaluate(act, n_episodes=30, seed=123):
     """Mean return of ``act(obs) -> action`` on fixed-seed episodes."""
     env = SlotBanditEnv()
@@ -103,18 +111,15 @@ def evaluate(act, n_episodes=30, seed=123):
     return float(np.mean(returns))
 
 
+def linear_q_model(env, **kwargs):
+    """A LevelKDQN on ``env`` whose Q-networks are one linear layer (no hidden layer, no dueling head), gamma
+    0.9, on the CPU, seed 0; ``kwargs`` add to or override these."""
+    settings = dict(gamma=0.9, dueling=False, policy_kwargs={"net_arch": []}, device="cpu", seed=0)
+    return LevelKDQN("MlpPolicy", env, **{**settings, **kwargs})
+
+
 def linear_model(double_q, gamma=0.9):
-    model = LevelKDQN(
-        "MlpPolicy",
-        TinyEnv(),
-        gamma=gamma,
-        double_q=double_q,
-        prioritized_replay=False,
-        dueling=False,
-        policy_kwargs={"net_arch": []},
-        device="cpu",
-        seed=0,
-    )
+    model = linear_q_model(TinyEnv(), gamma=gamma, double_q=double_q, prioritized_replay=False)
     # Q(s) = W s + b, s in R^2, 3 actions
     online = th.tensor([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5]])
     target = th.tensor([[2.0, 0.0], [0.0, -1.0], [1.0, 3.0]])
@@ -222,17 +227,8 @@ def test_all_switches_off_equals_sb3_dqn():
 
 def test_training_updates_priorities_and_anneals_beta_with_two_envs():
     env = DummyVecEnv([make_env, make_env])
-    model = LevelKDQN(
-        "MlpPolicy",
-        env,
-        learning_starts=100,
-        batch_size=32,
-        train_freq=1,
-        buffer_size=2000,
-        target_update_interval=100,
-        policy_kwargs=default_policy_kwargs(EGO, N_SLOTS, SLOT),
-        seed=0,
-        device="cpu",
+    model = slot_model(
+        env, learning_starts=100, batch_size=32, train_freq=1, buffer_size=2000, target_update_interval=100
     )
     model.learn(600)
     buf = model.replay_buffer
@@ -250,17 +246,7 @@ def test_training_updates_priorities_and_anneals_beta_with_two_envs():
 def test_subproc_vec_env_smoke():
     env = SubprocVecEnv([make_env, make_env], start_method="fork")
     try:
-        model = LevelKDQN(
-            "MlpPolicy",
-            env,
-            learning_starts=50,
-            batch_size=16,
-            train_freq=2,
-            buffer_size=1000,
-            policy_kwargs=default_policy_kwargs(EGO, N_SLOTS, SLOT),
-            seed=0,
-            device="cpu",
-        )
+        model = slot_model(env, train_freq=2)
         model.learn(200)
         assert model.replay_buffer.n_envs == 2 and model.replay_buffer.size() == 100
     finally:
@@ -268,19 +254,7 @@ def test_subproc_vec_env_smoke():
 
 
 def test_save_load_round_trip(tmp_path):
-    model = LevelKDQN(
-        "MlpPolicy",
-        SlotBanditEnv(),
-        learning_starts=50,
-        batch_size=16,
-        train_freq=1,
-        buffer_size=1000,
-        target_update_interval=60,
-        policy_kwargs=default_policy_kwargs(EGO, N_SLOTS, SLOT),
-        per_alpha=0.7,
-        seed=1,
-        device="cpu",
-    )
+    model = slot_model(SlotBanditEnv(), train_freq=1, target_update_interval=60, per_alpha=0.7, seed=1)
     model.learn(250)
     obs = th.as_tensor(np.stack([SlotBanditEnv().observation_space.sample() for _ in range(16)]))
     model.save(tmp_path / "model.zip")
@@ -308,8 +282,7 @@ def test_save_load_round_trip(tmp_path):
 
 def test_learning_beats_random_policy():
     env = SlotBanditEnv()
-    model = LevelKDQN(
-        "MlpPolicy",
+    model = slot_model(
         env,
         learning_rate=1e-3,
         buffer_size=10_000,
@@ -320,12 +293,9 @@ def test_learning_beats_random_policy():
         target_update_interval=200,
         exploration_fraction=0.3,
         exploration_final_eps=0.02,
-        policy_kwargs=default_policy_kwargs(EGO, N_SLOTS, SLOT, dueling=True),
         double_q=True,
         prioritized_replay=True,
-        dueling=True,
-        seed=0,
-        device="cpu",
+        dueling=True,  # as slot_model's network (default_policy_kwargs: dueling)
     )
     rng = np.random.default_rng(0)
     random_return = evaluate(lambda obs: rng.integers(3))
@@ -359,19 +329,7 @@ class LoggingDQN(LevelKDQN):
 
 def overlap_model(overlap, events, env_cls=LoggingVecEnv):
     env = env_cls([make_env, make_env], events)
-    return LoggingDQN(
-        "MlpPolicy",
-        env,
-        learning_starts=50,
-        batch_size=16,
-        train_freq=2,
-        buffer_size=1000,
-        target_update_interval=60,
-        policy_kwargs=default_policy_kwargs(EGO, N_SLOTS, SLOT),
-        overlap_updates=overlap,
-        seed=0,
-        device="cpu",
-    )
+    return slot_model(env, LoggingDQN, train_freq=2, target_update_interval=60, overlap_updates=overlap)
 
 
 def test_overlapped_updates_run_while_the_envs_step():

@@ -17,6 +17,7 @@ from levelk_sumo.agents.per_buffer import (
     PrioritizedReplayBuffer,
     PrioritizedReplayBufferSamples,
 )
+from tests.agents.test_dqn import linear_q_model
 
 th.set_num_threads(1)
 N = 6
@@ -69,16 +70,10 @@ class FixedQ(th.nn.Module):
 
 
 def masked_model(double_q=True, prioritized=True, **kw):
-    return LevelKDQN(
-        "MlpPolicy",
+    return linear_q_model(
         MaskedToyEnv(),
-        gamma=0.9,
         double_q=double_q,
         prioritized_replay=prioritized,
-        dueling=False,
-        policy_kwargs={"net_arch": []},
-        device="cpu",
-        seed=0,
         safety="mask",
         learning_starts=20,
         buffer_size=500,
@@ -138,16 +133,7 @@ def test_a_row_with_no_allowed_action_is_not_nan():
 
 
 def test_an_unmasked_agent_ignores_masks_in_the_batch():
-    model = LevelKDQN(
-        "MlpPolicy",
-        MaskedToyEnv(),
-        gamma=0.9,
-        dueling=False,
-        prioritized_replay=False,
-        policy_kwargs={"net_arch": []},
-        device="cpu",
-        seed=0,
-    )
+    model = linear_q_model(MaskedToyEnv(), prioritized_replay=False)
     model.q_net, model.q_net_target = FixedQ(ONLINE), FixedQ(TARGET)
     assert model.compute_target_q_values(hand_batch()).squeeze(1).tolist() == pytest.approx(
         [1 + 0.9 * 10.0, 0.5 + 0.81 * 20.0, -1.0]
