@@ -28,6 +28,8 @@ from typing import Any
 import pytest
 import yaml
 
+from levelk_sumo.config import _dotted
+
 ROOT = Path(__file__).resolve().parent.parent
 DOC = ROOT / "docs" / "model.md"
 
@@ -124,6 +126,19 @@ def rows_of(text: str, header: tuple[str, ...], prefix: bool = False) -> list[tu
     return out
 
 
+def complete_rows(text: str, header: tuple[str, ...], table: str, problems: list[str]):
+    """(line, cells) of each row of the ``table`` table (``header``) that has every cell; no such table, or
+    a row with another number of cells, is added to ``problems``."""
+    rows = rows_of(text, header)
+    if not rows:
+        problems.append(f"no {table} table (header | {' | '.join(header)} |) found")
+    for line, cells in rows:
+        if len(cells) == len(header):
+            yield line, cells
+        else:
+            problems.append(f"docs/model.md:{line}: {len(cells)} cells, expected {len(header)}: {cells}")
+
+
 def parse_value(cell: str) -> Any:
     """A value cell as YAML (``[1.0, 6.0]``, ``true``, ``null``, ``merge``); number-like strings as floats."""
     text = cell.strip().strip("`")
@@ -197,14 +212,8 @@ def check_parameter_rows(text: str) -> list[str]:
     """Problems of the parameter rows: format, unknown fields, duplicates, values unlike the defaults."""
     fields = all_fields()
     problems, seen = [], {}
-    rows = rows_of(text, PARAM_HEADER)
-    if not rows:
-        return ["no parameter table (header | field | value | unit | source | meaning |) found"]
-    for line, cells in rows:
+    for line, cells in complete_rows(text, PARAM_HEADER, "parameter", problems):
         where = f"docs/model.md:{line}"
-        if len(cells) != len(PARAM_HEADER):
-            problems.append(f"{where}: {len(cells)} cells, expected {len(PARAM_HEADER)}: {cells}")
-            continue
         name_cell, value_cell, unit, source, meaning = cells
         match = re.fullmatch(r"`((?:env|train)\.[A-Za-z_][\w.]*)`", name_cell)
         if not match:
@@ -292,14 +301,8 @@ def _xml_value(name: str, path: Path) -> Any:
 def check_constant_rows(text: str) -> list[str]:
     """Each constants row: a module constant, a signature default, a source literal or a scenario-file value."""
     problems = []
-    rows = rows_of(text, CONST_HEADER)
-    if not rows:
-        return ["no constants table (header | constant | value | unit | source | where in the code |) found"]
-    for line, cells in rows:
+    for line, cells in complete_rows(text, CONST_HEADER, "constants", problems):
         where = f"docs/model.md:{line}"
-        if len(cells) != len(CONST_HEADER):
-            problems.append(f"{where}: {len(cells)} cells, expected {len(CONST_HEADER)}: {cells}")
-            continue
         name, value_cell, unit, source, location = cells
         if not unit or not source.startswith(SOURCES):
             problems.append(
@@ -362,14 +365,20 @@ def parse_levels(cell: str) -> tuple[int, ...]:
     return tuple(yaml.safe_load(cell))
 
 
-def flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in tree.items():
-        if isinstance(value, dict):
-            out.update(flatten(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
+def is_population(bottom_cell: str, top_cell: str, pop) -> bool:
+    """Do the cells list the levels ``pop`` draws in the bottom and the top lane?"""
+    return parse_levels(bottom_cell) == tuple(pop.bottom_levels) and parse_levels(top_cell) == tuple(
+        pop.top_levels
+    )
+
+
+def backticked_settings(cell: str) -> dict[str, Any]:
+    """The cell's backticked ``key=value`` tokens, values parsed."""
+    settings = {}
+    for token in BACKTICKED.findall(cell):
+        key, _, value = token.partition("=")
+        settings[key] = parse_value(value)
+    return settings
 
 
 def check_curriculum_table(text: str) -> list[str]:
@@ -384,9 +393,7 @@ def check_curriculum_table(text: str) -> list[str]:
         pop = curriculum_population(level)
         if cells[1] != task_of_level(level):
             problems.append(f"{where}: task {cells[1]!r}, the code says {task_of_level(level)!r}")
-        if parse_levels(cells[2]) != tuple(pop.bottom_levels) or parse_levels(cells[3]) != tuple(
-            pop.top_levels
-        ):
+        if not is_population(cells[2], cells[3], pop):
             problems.append(
                 f"{where}: population {cells[2]} / {cells[3]}, the code draws "
                 f"{list(pop.bottom_levels)} / {list(pop.top_levels)}"
@@ -394,11 +401,8 @@ def check_curriculum_table(text: str) -> list[str]:
         expected_start = str(level - 2) if level >= 3 and train_config().warm_start else "none"
         if cells[4] != expected_start:
             problems.append(f"{where}: warm start from {cells[4]!r}, expected {expected_start!r}")
-        overrides = {}
-        for token in BACKTICKED.findall(cells[5]):
-            key, _, value = token.partition("=")
-            overrides[key] = parse_value(value)
-        shipped = flatten(
+        overrides = backticked_settings(cells[5])
+        shipped = _dotted(
             yaml.safe_load((ROOT / "configs" / "train" / f"level{level}.yaml").read_text()) or {}
         )
         if set(overrides) != set(shipped):
@@ -420,9 +424,7 @@ def check_evaluation_populations(text: str) -> list[str]:
         problems.append("the evaluation-population table must list environment levels 0..5")
     for line, cells in rows:
         pop = curriculum_population(int(cells[0]) + 1)  # a level-e environment is what level e + 1 trains in
-        if parse_levels(cells[1]) != tuple(pop.bottom_levels) or parse_levels(cells[2]) != tuple(
-            pop.top_levels
-        ):
+        if not is_population(cells[1], cells[2], pop):
             problems.append(
                 f"docs/model.md:{line}: environment level {cells[0]} is {cells[1]} / {cells[2]}, "
                 f"the code has {list(pop.bottom_levels)} / {list(pop.top_levels)}"
@@ -448,10 +450,7 @@ def check_driver_sets(text: str) -> list[str]:
             for f in dataclasses.fields(params)
             if getattr(params, f.name) != getattr(table_i, f.name)
         }
-        documented = {}
-        for token in BACKTICKED.findall(cells[1]):
-            key, _, value = token.partition("=")
-            documented[key] = parse_value(value)
+        documented = backticked_settings(cells[1])
         if set(documented) != set(expected) or not all(same(documented[k], expected[k]) for k in expected):
             problems.append(
                 f"docs/model.md:{line}: {name} documented as {documented}, the code has {expected}"
@@ -490,42 +489,36 @@ def check_references(text: str) -> list[str]:
 # ----------------------------------------------------------------------------- the tests
 
 
-def _fail_on(problems: list[str]) -> None:
-    assert not problems, "docs/model.md is out of date:\n  " + "\n  ".join(problems)
-
-
 def test_the_page_names_no_outside_files():
     text = doc_text()
     for name in FORBIDDEN:
         assert name.lower() not in text.lower(), f"docs/model.md must not mention {name!r}"
 
 
-def test_every_documented_value_is_the_default():
-    _fail_on(check_parameter_rows(doc_text()))
-
-
-def test_every_config_field_is_documented():
-    _fail_on(check_coverage(doc_text()))
-
-
-def test_the_constants_are_the_code_s():
-    _fail_on(check_constant_rows(doc_text()))
-
-
-def test_the_curriculum_table_matches_the_code_and_the_level_configs():
-    _fail_on(check_curriculum_table(doc_text()))
-
-
-def test_the_evaluation_populations_match_the_code():
-    _fail_on(check_evaluation_populations(doc_text()))
-
-
-def test_the_driver_sets_match_the_code():
-    _fail_on(check_driver_sets(doc_text()))
-
-
-def test_named_files_and_modules_exist():
-    _fail_on(check_references(doc_text()))
+@pytest.mark.parametrize(
+    "check",
+    [
+        check_parameter_rows,
+        check_coverage,
+        check_constant_rows,
+        check_curriculum_table,
+        check_evaluation_populations,
+        check_driver_sets,
+        check_references,
+    ],
+    ids=[
+        "every_documented_value_is_the_default",
+        "every_config_field_is_documented",
+        "the_constants_are_the_code_s",
+        "the_curriculum_table_matches_the_code_and_the_level_configs",
+        "the_evaluation_populations_match_the_code",
+        "the_driver_sets_match_the_code",
+        "named_files_and_modules_exist",
+    ],
+)
+def test_the_page_is_true_to_the_code(check):
+    problems = check(doc_text())
+    assert not problems, "docs/model.md is out of date:\n  " + "\n  ".join(problems)
 
 
 # The checks themselves: an edited value, a dropped row and an edited constant must be caught.
