@@ -4,13 +4,8 @@ import pytest
 
 from levelk_sumo.config import EnvConfig, SceneParams, TaskParams
 from levelk_sumo.envs.merge_env import LevelKMergeEnv
-from levelk_sumo.evaluation.episodes import (
-    STOPPED_SPEED,
-    EpisodeResult,
-    run_episode,
-    summarise,
-    wilson_interval,
-)
+from levelk_sumo.evaluation.episodes import STOPPED_SPEED, run_episode, summarise, wilson_interval
+from tests.helpers import episode_results
 
 pytestmark = [pytest.mark.sumo]  # starts SUMO
 
@@ -44,19 +39,9 @@ def test_stopped_fraction_counts_the_decisions_the_ego_stands():
 
 
 def test_summary_rates_intervals_and_standing_per_outcome():
-    results = [
-        EpisodeResult(
-            seed=i,
-            outcome=o,
-            steps=10,
-            time=5.0,
-            reward=0.0,
-            stopped_fraction=f,
-            background_collisions=0,
-            unavoidable_at_spawn=False,
-        )
-        for i, (o, f) in enumerate([("success", 0.0), ("success", 0.2), ("timeout", 0.9), ("timeout", 0.5)])
-    ]
+    results = episode_results(
+        ["success", "success", "timeout", "timeout"], stopped_fractions=[0.0, 0.2, 0.9, 0.5]
+    )
     summary = summarise(results)
     assert summary["success"]["count"] == 2 and summary["success"]["rate"] == 0.5
     assert summary["success"]["ci95"] == pytest.approx(list(wilson_interval(2, 4)))

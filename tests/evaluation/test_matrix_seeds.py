@@ -13,6 +13,7 @@ from levelk_sumo.cli.app import main
 from levelk_sumo.config import EnvConfig, load_config
 from levelk_sumo.evaluation.matrix import run_matrix_over_seeds
 from levelk_sumo.rules import task_of_level
+from tests.helpers import command_line
 
 pytestmark = [pytest.mark.sumo, pytest.mark.slow]
 
@@ -113,26 +114,13 @@ def test_seed_0s_cells_of_the_same_episodes_are_read_from_its_own_matrix(root, t
 
 def test_the_cli_writes_the_across_seed_matrix_and_its_figures(root, tmp_path, capsys):
     code = main(
-        [
-            "evaluate",
-            "--seeds",
-            "all",
-            "--store",
-            str(root),
-            "--episodes",
-            "2",
-            "--levels",
-            "0,1",
-            "--env-levels",
-            "0",
-            "--workers",
-            "1",
-            "--set",
-            "scene.n_cars=[10,10]",
-            "--out",
-            str(tmp_path),
+        command_line(
+            "evaluate --seeds all --store",
+            root,
+            "--episodes 2 --levels 0,1 --env-levels 0 --workers 1 --set scene.n_cars=[10,10] --out",
+            tmp_path,
             "--no-progress",
-        ]
+        )
     )
     assert code == 0
     out = capsys.readouterr().out
@@ -140,20 +128,12 @@ def test_the_cli_writes_the_across_seed_matrix_and_its_figures(root, tmp_path, c
     assert (tmp_path / "matrix_seeds.png").is_file() and (tmp_path / "training_curves_seeds.png").is_file()
     assert (
         main(
-            [
-                "evaluate",
-                "--seeds",
-                "0,7",
-                "--store",
-                str(root),
-                "--episodes",
-                "2",
-                "--no-progress",
-                "--set",
-                "scene.n_cars=[10,10]",
-                "--out",
-                str(tmp_path),
-            ]
+            command_line(
+                "evaluate --seeds 0,7 --store",
+                root,
+                "--episodes 2 --no-progress --set scene.n_cars=[10,10] --out",
+                tmp_path,
+            )
         )
         == 2
     )
@@ -163,24 +143,13 @@ def test_the_cli_writes_the_across_seed_matrix_and_its_figures(root, tmp_path, c
 def test_evaluate_level_over_seeds_writes_each_seed_and_the_estimate(root, tmp_path, capsys):
     out = tmp_path / "level1.json"
     code = main(
-        [
-            "evaluate-level",
-            "--level",
-            "1",
-            "--seeds",
-            "all",
-            "--store",
-            str(root),
-            "--episodes",
-            "3",
-            "--workers",
-            "1",
-            "--set",
-            "scene.n_cars=[10,10]",
-            "--out",
-            str(out),
+        command_line(
+            "evaluate-level --level 1 --seeds all --store",
+            root,
+            "--episodes 3 --workers 1 --set scene.n_cars=[10,10] --out",
+            out,
             "--no-progress",
-        ]
+        )
     )
     assert code == 0
     across = json.loads((tmp_path / "level1.seeds.json").read_text())

@@ -12,6 +12,7 @@ from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.episodes import UNAVOIDABLE
 from levelk_sumo.evaluation.fanout import LocalBackend
 from levelk_sumo.evaluation.matrix import make_spec, run_matrix, standard_config
+from tests.helpers import command_line, episode_results
 
 
 def masked_copy(tmp_path, level=1):
@@ -43,60 +44,36 @@ def test_masked_rows_play_the_same_environments(tmp_path):
     masked = masked_copy(tmp_path)
     base = standard_config()
     first = 3_000_048  # the cell's episodes 4000048.. hold two collisions unavoidable at spawn (the shipped matrix's)
-    plain = run_matrix(
-        base,
-        PolicyStore(),
-        tmp_path / "plain",
-        rows=[1],
-        cols=[0],
-        episodes=6,
-        base_seed=first,
-        backend=LocalBackend(1),
-        progress=False,
-        say=lambda _: None,
-    )
-    rows = run_matrix(
-        base,
-        PolicyStore(),
-        tmp_path / "rows",
-        rows=[1],
-        cols=[0],
-        episodes=6,
-        base_seed=first,
-        backend=LocalBackend(1),
-        progress=False,
-        say=lambda _: None,
-        policy_store=masked,
-    )
+
+    def level_1_in_level_0(out, **kw):
+        """The one cell (level 1 in environment level 0) of 6 episodes from ``first``, into ``tmp_path / out``."""
+        return run_matrix(
+            base,
+            PolicyStore(),
+            tmp_path / out,
+            rows=[1],
+            cols=[0],
+            episodes=6,
+            base_seed=first,
+            backend=LocalBackend(1),
+            progress=False,
+            say=lambda _: None,
+            **kw,
+        )
+
+    plain = level_1_in_level_0("plain")
+    rows = level_1_in_level_0("rows", policy_store=masked)
     assert rows["policy_store"] == str(masked.root) and UNAVOIDABLE in rows["cells"][0]
     assert rows["cells"][0]["first_seed"] == plain["cells"][0]["first_seed"]  # the same episodes ...
     assert rows["cells"][0]["key"] != plain["cells"][0]["key"]  # ... of another ego
     assert plain["cells"][0][UNAVOIDABLE]["count"] >= 1
 
 
-def _episodes(outcomes, spawn=()):
-    from levelk_sumo.evaluation.episodes import EpisodeResult
-
-    return [
-        EpisodeResult(
-            seed=i,
-            outcome=o,
-            steps=10,
-            time=5.0,
-            reward=0.0,
-            stopped_fraction=0.0,
-            background_collisions=0,
-            unavoidable_at_spawn=i in spawn,
-        )
-        for i, o in enumerate(outcomes)
-    ]
-
-
 def test_own_population_counts_spawn_collisions_apart_and_pairs_the_episodes():
     from levelk_sumo.evaluation.safety import AVOIDABLE, own_population_comparison, paired_difference
 
-    unmasked = _episodes(["success"] * 6 + ["collision"] * 3 + ["timeout"], spawn={6})
-    masked = _episodes(["success"] * 8 + ["collision"] + ["timeout"], spawn={8})
+    unmasked = episode_results(["success"] * 6 + ["collision"] * 3 + ["timeout"], unavoidable={6})
+    masked = episode_results(["success"] * 8 + ["collision"] + ["timeout"], unavoidable={8})
     comparison = own_population_comparison({3: {"unmasked": unmasked, "masked": masked}})
     entry = comparison["by_level"]["3"]
     assert entry["unmasked"]["collision"]["count"] == 3 and entry["unmasked"][UNAVOIDABLE]["count"] == 1
@@ -118,18 +95,9 @@ def test_safety_own_plays_both_variants_on_the_same_episodes_and_names_bad_input
     from levelk_sumo.cli.app import main
 
     masked = masked_copy(tmp_path)
-    root = str(masked.root.parent)
-    args = [
-        "safety-own",
-        "--policy-store",
-        root,
-        "--episodes",
-        "3",
-        "--workers",
-        "1",
-        "--set",
-        "scene.n_cars=[10,10]",
-    ]
+    args = command_line(
+        "safety-own --policy-store", masked.root.parent, "--episodes 3 --workers 1 --set scene.n_cars=[10,10]"
+    )
     assert main(args + ["--out", str(tmp_path / "own")]) == 0
     saved = json.loads((tmp_path / "own" / "own_population.json").read_text())
     assert list(saved["by_level"]) == ["1"] and saved["episodes"] == 3
