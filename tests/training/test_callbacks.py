@@ -13,25 +13,14 @@ from types import SimpleNamespace
 
 import pytest
 
-from levelk_sumo.config import load_config
 from levelk_sumo.training.callbacks import ProgressLines, RunClock
 from levelk_sumo.training.run_files import RUN_PROVENANCE
 from levelk_sumo.training.trainer import Checkpoint, TrainConfig, read_evaluations, train_level
+from tests.training.test_training import tiny
 
-#: Recorded on main at a401204 (before the callbacks were module-level classes) by :func:`fingerprint`.
+#: Recorded on main at a401204 (before the callbacks were module-level classes) by :func:`fingerprint`,
+#: with the settings of test_training.py's ``TINY``.
 REFERENCE = Path(__file__).parent / "data" / "tiny_run_reference.json"
-TINY = {
-    "n_envs": "1",
-    "eval_every": "200",
-    "eval_episodes": "2",
-    "eval_n_cars": "10",
-    "checkpoint_every": "200",
-    "progress_bar": "false",
-    "agent.learning_starts": "100",
-    "agent.buffer_size": "5000",
-    "env.scene.n_cars": "[6,10]",
-    "select_episodes": "2",
-}
 
 
 def weights_digest(model_zip: Path) -> str:
@@ -52,13 +41,12 @@ def without_wall_time(rows: list[dict]) -> list[dict]:
 
 
 def fingerprint(tmp: Path) -> dict:
-    """A 400-interaction run of level 1, then resumed to 600: what each session leaves behind (wall times and
-    the git revision apart), and the progress lines the runs said (rates and minutes apart)."""
+    """test_training.py's tiny 400-interaction run of level 1, then resumed to 600: what each session leaves
+    behind (wall times and the git revision apart), and the progress lines the runs said (rates and minutes
+    apart)."""
     runs, store, lines, out = tmp / "runs", tmp / "store", [], {}
     for total in ("400", "600"):
-        shipped = train_level(
-            load_config(TrainConfig, None, dict(TINY, total_timesteps=total)), runs, store, say=lines.append
-        )
+        shipped = train_level(tiny(total_timesteps=total), runs, store, say=lines.append)
         meta = json.loads((shipped / "metadata.json").read_text())
         checkpoint = Checkpoint(runs / "level1")
         out[total] = {

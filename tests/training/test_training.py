@@ -23,6 +23,7 @@ from levelk_sumo.training_config import recorded_train_config
 
 pytestmark = [pytest.mark.sumo, pytest.mark.slow]  # starts SUMO (and takes a while)
 
+#: The tiny run; tests/training/data/tiny_run_reference.json (test_callbacks.py) was recorded with it.
 TINY = {
     "total_timesteps": "400",
     "n_envs": "1",
