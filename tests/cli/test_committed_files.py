@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from levelk_sumo.cli.app import main
+from tests.helpers import command_line
 
 pytestmark = [pytest.mark.sumo, pytest.mark.slow]
 
@@ -48,20 +49,10 @@ def test_evaluate_level_quick_look_another_seed_and_out(unchanged):
     assert list((unchanged / "outputs" / "evaluate_level").glob("level1-*.json"))
     assert (
         main(
-            [
-                "evaluate-level",
-                "--level",
-                "1",
-                "--episodes",
-                "1",
-                "--seed",
-                "7",
-                "--workers",
-                "1",
-                "--no-progress",
-                "--out",
-                str(unchanged / "mine.json"),
-            ]
+            command_line(
+                "evaluate-level --level 1 --episodes 1 --seed 7 --workers 1 --no-progress --out",
+                unchanged / "mine.json",
+            )
         )
         == 0
     )
@@ -71,20 +62,9 @@ def test_evaluate_level_quick_look_another_seed_and_out(unchanged):
 def test_evaluate_quick_look_writes_its_own_folder(unchanged):
     assert (
         main(
-            [
-                "evaluate",
-                "--episodes",
-                "1",
-                "--levels",
-                "0,1",
-                "--env-levels",
-                "0",
-                "--workers",
-                "1",
-                "--no-progress",
-                "--speedup-episodes",
-                "0",
-            ]
+            command_line(
+                "evaluate --episodes 1 --levels 0,1 --env-levels 0 --workers 1 --no-progress --speedup-episodes 0"
+            )
         )
         == 0
     )

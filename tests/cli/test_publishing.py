@@ -17,6 +17,7 @@ from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.cli.app import build_parser, main
 from levelk_sumo.cli.publishing import check_publishing
 from levelk_sumo.evaluation.episodes import EpisodeResult
+from tests.helpers import command_line
 
 
 def no_episodes(*args, **kwargs):
@@ -39,24 +40,21 @@ def episodes(n: int = 4) -> list[EpisodeResult]:
     ]
 
 
+#: Options that make a run another than the shipped one ({tmp}: the test's tmp_path); the refusal names them.
+ANOTHER_RUN = [["--store", "{tmp}"], ["--set", "scene.n_cars=[10,10]"], ["--env-level", "0"]]
+
+
 @pytest.mark.parametrize(
-    "args, named",
-    [
-        (["--store", "{tmp}"], "--store {tmp}"),
-        (["--store", "experiments/masked/policies"], "--store experiments/masked/policies"),
-        (["--set", "scene.n_cars=[10,10]"], "--set scene.n_cars=[10,10]"),
-        (["--config", "{tmp}/x.yaml"], "--config {tmp}/x.yaml"),
-        (["--env-level", "0"], "--env-level 0"),
-    ],
+    "args", [*ANOTHER_RUN, ["--store", "experiments/masked/policies"], ["--config", "{tmp}/x.yaml"]]
 )
 def test_evaluate_level_refuses_to_fill_the_shipped_section_with_another_evaluation(
-    args, named, tmp_path, monkeypatch, capsys
+    args, tmp_path, monkeypatch, capsys
 ):
     monkeypatch.setattr(app, "run_batch", no_episodes)
     args = [a.format(tmp=tmp_path) for a in args]
     assert main(["evaluate-level", "--level", "1", "--episodes", "1", "--update-readme", *args]) == 2
     err = capsys.readouterr().err
-    assert named.format(tmp=tmp_path) in err and "level1" in err and "pass --readme-section NAME" in err
+    assert " ".join(args) in err and "level1" in err and "pass --readme-section NAME" in err
 
 
 def test_the_shipped_evaluation_and_make_ablation_are_not_refused():
@@ -97,22 +95,13 @@ def test_a_named_section_gets_the_other_evaluation_and_its_command(tmp_path, mon
     out = tmp_path / "mine.json"
     assert (
         main(
-            [
-                "evaluate-level",
-                "--level",
-                "1",
-                "--episodes",
-                "4",
-                "--store",
-                str(tmp_path / "store"),
-                "--set",
-                "scene.n_cars=[10,10]",
-                "--readme-section",
-                "mine",
-                "--out",
-                str(out),
+            command_line(
+                "evaluate-level --level 1 --episodes 4 --store",
+                tmp_path / "store",
+                "--set scene.n_cars=[10,10] --readme-section mine --out",
+                out,
                 "--update-readme",
-            ]
+            )
         )
         == 0
     )
@@ -137,25 +126,16 @@ def test_an_evaluation_over_seeds_rewrites_the_seeds_and_the_claims_sections(tmp
     assert json.loads((tmp_path / "results" / "seeds" / "level1.json").read_text())["seeds"] == [0, 1]
 
 
-@pytest.mark.parametrize(
-    "args, named",
-    [
-        (["--store", "{tmp}"], "--store {tmp}"),
-        (["--training-seed", "1"], "--training-seed 1"),
-        (["--seed", "5"], "--seed 5"),
-        (["--set", "scene.n_cars=[10,10]"], "--set scene.n_cars=[10,10]"),
-        (["--env-level", "0"], "--env-level 0"),
-    ],
-)
+@pytest.mark.parametrize("args", [*ANOTHER_RUN, ["--training-seed", "1"], ["--seed", "5"]])
 def test_headroom_refuses_to_overwrite_the_shipped_verdicts_with_another_search(
-    args, named, tmp_path, monkeypatch, capsys
+    args, tmp_path, monkeypatch, capsys
 ):
     monkeypatch.setattr(headroom_command, "headroom", no_episodes)
     monkeypatch.setattr(headroom_command, "results_dir", lambda ns: tmp_path / "results")
     args = [a.format(tmp=tmp_path) for a in args]
     assert main(["headroom", "--level", "1", "--episodes", "1", "--update-readme", *args]) == 2
     err = capsys.readouterr().err
-    assert named.format(tmp=tmp_path) in err and "headroom1" in err and "pass --readme-section NAME" in err
+    assert " ".join(args) in err and "headroom1" in err and "pass --readme-section NAME" in err
     assert not (tmp_path / "results").exists()
 
 
@@ -198,26 +178,10 @@ def test_a_named_headroom_section_gets_its_own_file_and_its_whole_command(tmp_pa
     monkeypatch.setattr(publishing, "replace_section", lambda name, body: written.setdefault(name, body))
     assert (
         main(
-            [
-                "headroom",
-                "--level",
-                "1",
-                "--episodes",
-                "4",
-                "--rollouts",
-                "3",
-                "--seed",
-                "7",
-                "--store",
-                "experiments/masked/policies",
-                "--env-level",
-                "0",
-                "--set",
-                "scene.n_cars=[10,10]",
-                "--readme-section",
-                "headroom_masked1",
-                "--update-readme",
-            ]
+            command_line(
+                "headroom --level 1 --episodes 4 --rollouts 3 --seed 7 --store experiments/masked/policies",
+                "--env-level 0 --set scene.n_cars=[10,10] --readme-section headroom_masked1 --update-readme",
+            )
         )
         == 0
     )
