@@ -110,15 +110,21 @@ def test_a_car_changing_lanes_brakes_for_the_target_lanes_leader():
     assert cooperative_leaders(x, y, np.zeros(3), lanes, np.array([1, 1, 0]), *args)[0] == 1
 
 
+def random_cars(rng, n):
+    """Positions x, y, headings, lanes and yield-area margins eta of ``n`` cars on 100 m of the two lanes."""
+    x = rng.uniform(0, 100, n)
+    y = rng.uniform(0.5, 5.5, n)
+    h = rng.uniform(-0.2, 0.2, n)
+    lanes = (y // 3.0).astype(np.int64)
+    eta = rng.uniform(-0.15, 0.15, n)
+    return x, y, h, lanes, eta
+
+
 def test_leaders_match_pairwise_definition_on_random_scenes():
     rng = np.random.default_rng(0)
     for _ in range(50):
         n = 30
-        x = rng.uniform(0, 100, n)
-        y = rng.uniform(0.5, 5.5, n)
-        h = rng.uniform(-0.2, 0.2, n)
-        lanes = (y // 3.0).astype(np.int64)
-        eta = rng.uniform(-0.15, 0.15, n)
+        x, y, h, lanes, eta = random_cars(rng, n)
         yields = rng.random(n) < 0.5
         target = np.where(rng.random(n) < 0.3, 1 - lanes, lanes)
         got = cooperative_leaders(x, y, h, lanes, target, LANE_LOW, LANE_HIGH, eta, yields, L, W)
@@ -146,11 +152,7 @@ def test_the_intruder_is_the_car_a_yielding_driver_would_follow():
     seen = 0
     for _ in range(50):
         n = 30
-        x = rng.uniform(0, 100, n)
-        y = rng.uniform(0.5, 5.5, n)
-        h = rng.uniform(-0.2, 0.2, n)
-        lanes = (y // 3.0).astype(np.int64)
-        eta = rng.uniform(-0.15, 0.15, n)
+        x, y, h, lanes, eta = random_cars(rng, n)
         target = np.where(rng.random(n) < 0.3, 1 - lanes, lanes)
         args = (x, y, h, lanes, target, LANE_LOW, LANE_HIGH, eta)
         lane_leader, intruder = leader_candidates(*args, L, W)

@@ -72,24 +72,29 @@ def test_steering_rate_and_angle_limits_bound_lateral_motion():
     assert abs(headings[1]) <= 2.0 * np.tan(MAX_RATE * DT) / L * DT + 1e-12
 
 
+def step_towards_y0(s: VehicleArrays, settle_factor: float) -> None:
+    """One step of the PD law (kp = kd = 3) steering the car onto y = 0, no longitudinal command."""
+    a_lat = pd_lateral_accel(s.y, s.vy, np.zeros(1), kp=3.0, kd=3.0)
+    step_kinematics(
+        s,
+        np.zeros(1),
+        a_lat,
+        DT,
+        L,
+        MAX_D,
+        MAX_RATE,
+        MAX_HEADING,
+        lateral_error=-s.y,
+        settle_factor=settle_factor,
+    )
+
+
 def settle_from(offset: float, speed: float, settle_factor: float, seconds: float = 30.0) -> np.ndarray:
     """Lateral offsets (m) of a car recentring from ``offset`` under the PD law at ``speed``."""
     s = arrays(y=[offset], vx=[speed])
     out = []
     for _ in range(int(seconds / DT)):
-        a_lat = pd_lateral_accel(s.y, s.vy, np.zeros(1), kp=3.0, kd=3.0)
-        step_kinematics(
-            s,
-            np.zeros(1),
-            a_lat,
-            DT,
-            L,
-            MAX_D,
-            MAX_RATE,
-            MAX_HEADING,
-            lateral_error=-s.y,
-            settle_factor=settle_factor,
-        )
+        step_towards_y0(s, settle_factor)
         out.append(s.y[0])
     return np.array(out)
 
@@ -109,19 +114,7 @@ def test_slow_cars_settle_on_the_lane_centre_without_weaving(speed):
         s = arrays(y=[-3.0], vx=[speed])
         path = []
         while s.y[0] < -1.5:
-            a_lat = pd_lateral_accel(s.y, s.vy, np.zeros(1), kp=3.0, kd=3.0)
-            step_kinematics(
-                s,
-                np.zeros(1),
-                a_lat,
-                DT,
-                L,
-                MAX_D,
-                MAX_RATE,
-                MAX_HEADING,
-                lateral_error=-s.y,
-                settle_factor=factor,
-            )
+            step_towards_y0(s, factor)
             path.append((s.x[0], s.y[0], s.heading[0]))
         paths.append(np.array(path))
     np.testing.assert_array_equal(paths[0], paths[1])

@@ -15,8 +15,8 @@ ROAD = RoadGeometry(edge_id="road", x_min=0.0, x_max=1000.0, lane_width=3.0, lan
 VEH, SCENE = VehicleParams(), SceneParams()
 
 
-def scene(seed, n=50, task="merge"):
-    return spawn_scene(np.random.default_rng(seed), n, SCENE, TaskParams(task=task), VEH, ROAD)
+def scene(seed, n=50, task="merge", **kw):
+    return spawn_scene(np.random.default_rng(seed), n, SCENE, TaskParams(task=task), VEH, ROAD, **kw)
 
 
 @pytest.mark.parametrize("seed", range(20))
@@ -71,40 +71,12 @@ def test_spawns_with_a_clearance_keep_it_in_every_geometry(lane_box):
 
     clearance = 0.3
     for seed in range(5000):
-        s = spawn_scene(
-            np.random.default_rng(seed),
-            50,
-            SCENE,
-            TaskParams(task="merge" if seed % 2 else "keep_lane"),
-            VEH,
-            ROAD,
-            clearance=clearance,
-            lane_box=lane_box,
-        )
+        s = scene(seed, task="merge" if seed % 2 else "keep_lane", clearance=clearance, lane_box=lane_box)
         assert len(overlapping_pairs(s.x, s.y, s.heading, VEH.length, VEH.width)) == 0
         assert len(too_close_pairs(s.x, s.y, s.heading, VEH.length, VEH.width, clearance, lane_box)) == 0
         if lane_box:
             assert len(lane_box_pairs(s.x, s.y, s.heading, VEH.length, VEH.width)) == 0
-    again = spawn_scene(
-        np.random.default_rng(seed),
-        50,
-        SCENE,
-        TaskParams(),
-        VEH,
-        ROAD,
-        clearance=clearance,
-        lane_box=lane_box,
-    )
-    first = spawn_scene(
-        np.random.default_rng(seed),
-        50,
-        SCENE,
-        TaskParams(),
-        VEH,
-        ROAD,
-        clearance=clearance,
-        lane_box=lane_box,
-    )
+    again, first = (scene(seed, clearance=clearance, lane_box=lane_box) for _ in range(2))
     assert np.array_equal(again.y, first.y) and np.array_equal(again.heading, first.heading)
 
 
