@@ -158,36 +158,27 @@ def test_function_local_imports_are_edges():
     assert tree_edges & known == {"levelk_sumo.cli.app"}
 
 
+def imported_packages(path: Path) -> set[str]:
+    """The top-level packages ``path`` imports anywhere in its body (``import a.b``, ``from a.b import c``: a)."""
+    names = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            names.append(node.module or "")
+    return {n.split(".")[0] for n in names}
+
+
 def test_only_the_bridge_imports_libsumo_or_traci():
-    users = []
-    for name, path in modules().items():
-        for node in ast.walk(ast.parse(path.read_text())):
-            names = (
-                [a.name for a in node.names]
-                if isinstance(node, ast.Import)
-                else [node.module or ""]
-                if isinstance(node, ast.ImportFrom)
-                else []
-            )
-            if any(n.split(".")[0] in ("libsumo", "traci") for n in names):
-                users.append(name)
+    users = [name for name, path in modules().items() if imported_packages(path) & {"libsumo", "traci"}]
     assert sorted(set(users)) == ["levelk_sumo.sumo.bridge"]
 
 
 def test_the_simulation_kernels_need_neither_sumo_nor_torch():
     for path in (PACKAGE / "sim").rglob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text())):
-            names = (
-                [a.name for a in node.names]
-                if isinstance(node, ast.Import)
-                else [node.module or ""]
-                if isinstance(node, ast.ImportFrom)
-                else []
-            )
-            assert not any(
-                n.split(".")[0] in ("libsumo", "traci", "sumolib", "torch", "stable_baselines3")
-                for n in names
-            ), path
+        assert not imported_packages(path) & {"libsumo", "traci", "sumolib", "torch", "stable_baselines3"}, (
+            path
+        )
 
 
 def test_only_the_bridge_calls_sumo():
