@@ -111,19 +111,10 @@ def test_idm_brakes_for_the_blocked_car_instead_of_hitting_it(make_env):
     assert 0.0 < gap < 3.0
 
 
-def test_collision_when_footprints_overlap(make_env):
+def test_collision_when_footprints_overlap(make_env, turn_car_into_ego):
     env = make_env(config((2, 2)))
     env.reset(seed=0)
-    other = 2
-    s = env.state
-    # put a background car beside the ego, rotated into it: bodies overlap by heading alone
-    s.x[other], s.y[other], s.heading[other], s.vx[other], s.vy[other] = (
-        s.x[EGO],
-        s.y[EGO] + 2.0,
-        -0.6,
-        0.0,
-        0.0,
-    )
+    turn_car_into_ego(env)
     _, reward, term, _, info = env.step(STAY_0)
     assert term and info["outcome"] == "collision"
     assert info["reward_components"]["collision"] == -1.0 and reward < -0.99
@@ -351,26 +342,13 @@ def test_step_before_reset_and_after_end(make_env):
 
 
 @pytest.mark.parametrize("with_sumo_state", [False, True])
-def test_continue_from_a_saved_moment_reproduces_the_episode(make_env, tmp_path, with_sumo_state):
+def test_continue_from_a_saved_moment_reproduces_the_episode(make_env, replay_from_moment, with_sumo_state):
     env = make_env(config((30, 30)))
-    env.reset(seed=11)
     actions = [CHANGE_3, STAY_3, CHANGE_0, CHANGE_5, STAY_0, CHANGE_3, CHANGE_3, STAY_5] * 3
-    for a in actions[:5]:
-        env.step(a)
-    snap = env.snapshot()
-    sumo_state = env.bridge.save_state(tmp_path / "moment.xml") if with_sumo_state else None
-    rest = []
-    for a in actions[5:]:
-        obs, r, term, trunc, info = env.step(a)
-        rest.append((obs, r, info["outcome"]))
-        if term or trunc:
-            break
-    env.reset(seed=99)  # somewhere else entirely
-    env.restore(snap, sumo_state)
-    for (obs, r, outcome), a in zip(rest, actions[5:]):
-        obs2, r2, _, _, info2 = env.step(a)
+    first, again = replay_from_moment(env, 11, actions, with_sumo_state)
+    for (obs, r, outcome, _), (obs2, r2, outcome2, _) in zip(first, again):
         np.testing.assert_array_equal(obs, obs2)
-        assert r == r2 and outcome == info2["outcome"]
+        assert r == r2 and outcome == outcome2
     np.testing.assert_allclose(env.bridge.read_state()["x"], env.state.x, atol=1e-5)
 
 

@@ -169,28 +169,15 @@ def test_a_rule_based_ego_in_sumo_traffic(make_env):
 
 
 @pytest.mark.parametrize("with_sumo_state", [False, True])
-def test_continue_from_a_saved_moment_reproduces_the_episode(make_env, tmp_path, with_sumo_state):
+def test_continue_from_a_saved_moment_reproduces_the_episode(make_env, replay_from_moment, with_sumo_state):
     """The episode is played again to the moment (SUMO's state files would not do: they lack part
     of SUMO's lane-change state), so the rest is the same, with or without the SUMO state."""
     env = make_env(config((20, 20)))
-    env.reset(seed=11)
     actions = [CHANGE_3, STAY_3, CHANGE_0, STAY_3, STAY_0, STAY_3, CHANGE_3, STAY_5, STAY_3, STAY_0]
-    for a in actions[:5]:
-        env.step(a)
-    snap = env.snapshot()
-    sumo_state = env.bridge.save_state(tmp_path / "moment.xml") if with_sumo_state else None
-    rest = []
-    for a in actions[5:]:
-        obs, r, term, trunc, info = env.step(a)
-        rest.append((obs, env.state.x.copy()))
-        if term or trunc:
-            break
-    env.reset(seed=99)
-    env.restore(snap, sumo_state)
-    for (obs, x), a in zip(rest, actions[5:]):
-        obs2 = env.step(a)[0]
+    first, again = replay_from_moment(env, 11, actions, with_sumo_state)
+    for (obs, _, _, x), (obs2, _, _, x2) in zip(first, again):
         np.testing.assert_array_equal(obs, obs2)
-        np.testing.assert_array_equal(env.state.x, x)
+        np.testing.assert_array_equal(x2, x)
     np.testing.assert_allclose(env.bridge.read_state()["x"], env.state.x, atol=1e-9)
 
 

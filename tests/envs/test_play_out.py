@@ -6,7 +6,6 @@ import numpy as np
 from levelk_sumo.config import EnvConfig, SceneParams
 from levelk_sumo.envs.merge_env import LevelKMergeEnv
 from levelk_sumo.envs.play_out import moving_state, unavoidable_at_spawn
-from levelk_sumo.sim.spawn import EGO
 
 STAY_0 = 0
 
@@ -22,18 +21,13 @@ def same(a: dict, b: dict) -> bool:
     )
 
 
-def test_a_car_rotated_into_the_ego_at_spawn_is_unavoidable_and_the_search_leaves_the_env_as_it_was():
+def test_a_car_rotated_into_the_ego_at_spawn_is_unavoidable_and_the_search_leaves_the_env_as_it_was(
+    turn_car_into_ego,
+):
     env = LevelKMergeEnv(EnvConfig(scene=SceneParams(n_cars=(2, 2))))
     try:
         env.reset(seed=0)
-        s, other = env.state, 2  # beside the ego, rotated into it: the bodies overlap whatever the ego does
-        s.x[other], s.y[other], s.heading[other], s.vx[other], s.vy[other] = (
-            s.x[EGO],
-            s.y[EGO] + 2.0,
-            -0.6,
-            0.0,
-            0.0,
-        )
+        turn_car_into_ego(env)
         spawn = moving_state(env)
         _, _, terminated, _, info = env.step(STAY_0)
         assert terminated and info["outcome"] == "collision" and info["unavoidable_at_spawn"]
