@@ -113,35 +113,51 @@ def test_gif_of_a_recorded_episode(rec, tmp_path, monkeypatch, capsys):
     with Image.open(out) as im:
         assert (im.n_frames, im.size) == (5, (640, 98))
         pixels = np.asarray(im.convert("RGB")).astype(int)[CAPTION_HEIGHT:]  # the scene below the caption
-    ego = _mask(pixels, EGO_COLOUR, tol=0)
+    ego = colour_mask(pixels, EGO_COLOUR, tol=0)
     assert ego.sum() > 200 and abs(np.nonzero(ego)[1].mean() - 320) < 20, (
         "the ego is not drawn in the window's centre"
     )
-    assert _mask(pixels, LEVEL_COLOURS[0], tol=0).sum() > 500, "no level-0 cars"
+    assert colour_mask(pixels, LEVEL_COLOURS[0], tol=0).sum() > 500, "no level-0 cars"
 
 
 # --------------------------------------------------------------------------- sumo-gui under Xvfb
 # the `xvfb` fixture (a virtual display for sumo-gui) lives in tests/conftest.py
 
 
-def _mask(pixels: np.ndarray, rgba: np.ndarray, tol: int = 10) -> np.ndarray:
+def colour_mask(pixels: np.ndarray, rgba: np.ndarray, tol: int = 10) -> np.ndarray:
     return np.all(np.abs(pixels - rgba[:3].astype(int)) <= tol, axis=2)
 
 
-def _check_shows_the_cars(path: Path) -> None:
+def screenshot_pixels(path: Path) -> np.ndarray:
+    return np.asarray(Image.open(path).convert("RGB")).astype(int)
+
+
+def continue_in_sumo_gui(rec, shot: Path) -> np.ndarray:
+    """sumo-gui (``replay --from-moment 4 --zoom 1000``) continues ``rec`` from decision 4 and saves the
+    screenshot ``shot``; its pixels."""
+    assert (
+        replay_command.main(
+            [str(rec.path), "--from-moment", "4", "--delay", "0", "--screenshot", str(shot), "--zoom", "1000"]
+        )
+        == 0
+    )
+    return screenshot_pixels(shot)
+
+
+def _check_shows_the_cars(pixels: np.ndarray) -> None:
     """The ego (followed: near the centre), level-0 cars and the road are drawn; the image is not uniform."""
-    pixels = np.asarray(Image.open(path).convert("RGB")).astype(int)
     h, w, _ = pixels.shape
     assert pixels.reshape(-1, 3).std(axis=0).max() > 20
-    ego = _mask(pixels, EGO_COLOUR)
+    ego = colour_mask(pixels, EGO_COLOUR)
     assert ego.sum() >= 50, "no ego-coloured pixels"
     ys, xs = np.nonzero(ego)
     assert abs(xs.mean() - w / 2) < 0.15 * w and abs(ys.mean() - h / 2) < 0.15 * h, (
         "the ego is not in the view's centre"
     )
-    assert _mask(pixels, LEVEL_COLOURS[0]).sum() >= 500, "no level-0 cars"
+    assert colour_mask(pixels, LEVEL_COLOURS[0]).sum() >= 500, "no level-0 cars"
     assert (
-        _mask(pixels, BLOCKED_COLOUR, tol=3).sum() + _mask(pixels, np.zeros(4, np.uint8), tol=3).sum()
+        colour_mask(pixels, BLOCKED_COLOUR, tol=3).sum()
+        + colour_mask(pixels, np.zeros(4, np.uint8), tol=3).sum()
         > 0.02 * h * w
     )  # the road
 
@@ -153,18 +169,11 @@ def test_gui_replay_screenshot_shows_the_cars(rec, xvfb, tmp_path):
     assert (
         res["frames"] == rec.n_frames and res["max_pose_error"] < TOL and res["screenshot"] == shot.resolve()
     )
-    _check_shows_the_cars(shot)
+    _check_shows_the_cars(screenshot_pixels(shot))
 
 
 @pytest.mark.timeout(120)
 def test_gui_continue_from_moment_with_screenshot(rec, xvfb, tmp_path):
-    shot = tmp_path / "cont.png"
-    assert (
-        replay_command.main(
-            [str(rec.path), "--from-moment", "4", "--delay", "0", "--screenshot", str(shot), "--zoom", "1000"]
-        )
-        == 0
-    )
-    _check_shows_the_cars(shot)
+    _check_shows_the_cars(continue_in_sumo_gui(rec, tmp_path / "cont.png"))
     res = replay.continue_from(rec, 8, gui=True)  # TraCI (sumo-gui) reproduces the rest too
     assert res["max_pose_error"] <= TOL and res["max_sumo_error"] <= TOL

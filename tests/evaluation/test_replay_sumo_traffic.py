@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from PIL import Image
 
 from levelk_sumo.cli import replay_command
 from levelk_sumo.config import EnvConfig, load_config
 from levelk_sumo.envs.merge_env import LevelKMergeEnv
 from levelk_sumo.evaluation import replay
 from levelk_sumo.rules import EGO_COLOUR, LEVEL_COLOURS
+from tests.evaluation.test_replay import colour_mask, continue_in_sumo_gui
 
 pytestmark = [pytest.mark.sumo]
 
@@ -48,13 +48,6 @@ def test_continue_from_saved_moment_reproduces_the_rest(rec, step):
 
 @pytest.mark.timeout(120)
 def test_gui_colours_under_sumo_traffic(rec, xvfb, tmp_path):
-    shot = tmp_path / "cont.png"
-    assert (
-        replay_command.main(
-            [str(rec.path), "--from-moment", "4", "--delay", "0", "--screenshot", str(shot), "--zoom", "1000"]
-        )
-        == 0
-    )
-    pixels = np.asarray(Image.open(shot).convert("RGB")).astype(int)
+    pixels = continue_in_sumo_gui(rec, tmp_path / "cont.png")
     for colour, least in ((EGO_COLOUR, 50), (LEVEL_COLOURS[0], 500)):
-        assert np.all(np.abs(pixels - colour[:3].astype(int)) <= 10, axis=2).sum() >= least
+        assert colour_mask(pixels, colour).sum() >= least
