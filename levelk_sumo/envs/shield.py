@@ -15,15 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from levelk_sumo.sim.dynamics import pd_lateral_accel, step_car
-from levelk_sumo.sim.shield import (
-    SAFE,
-    bounds_arrays,
-    check_manoeuvre,
-    near_cars,
-    other_bounds,
-    shield_params,
-    verified_actions,
-)
+from levelk_sumo.sim.shield import SAFE, bounds_arrays, check_scene, shield_params, verify_scene
 from levelk_sumo.sim.spawn import EGO
 
 __all__ = ["FAILSAFE", "EgoShield", "replacement_order"]
@@ -57,10 +49,10 @@ class EgoShield:
     def reset(self) -> None:
         """A new episode (or a restored moment): the plan is the fail-safe manoeuvre from here, checked."""
         n = len(self.env.state.x)
-        self.lo, self.hi, self.done = bounds_arrays(n, self.params)
+        self._bounds = bounds_arrays(n, self.params)  # lo, hi, done: the other cars' bounds of the last check
         self._buffer = np.zeros((self.max_steps, 3))
         cars = self._cars()
-        code = self._check(cars, np.empty((0, 6)), 0)
+        code = self._check(cars, np.empty((0, 6)))
         self.start_verified = code == SAFE  # from the spawn there may be no verified manoeuvre yet
         self._keep_plan(cars[EGO])
         self.mask: np.ndarray | None = None
@@ -85,58 +77,24 @@ class EgoShield:
         env = self.env
         speed = np.hypot(cars[:, 2], cars[:, 3])
         v_cap = np.maximum(np.maximum(speed, env.idm.v_des), self.top_speed)
-        near = near_cars(cars, EGO, v_cap, self.params)
-        return near, self.centres[env.target_lanes], env.movable, env.idm.a_max, v_cap
+        return self.centres[env.target_lanes], env.movable, env.idm.a_max, v_cap
 
-    def _check(self, cars: np.ndarray, prefix: np.ndarray, n_prefix: int) -> int:
-        """:func:`~levelk_sumo.sim.shield.check_manoeuvre` of the ego from ``cars`` (n, 6) along ``prefix``."""
-        near, target_y, movable, a_max, v_cap = self._per_car(cars)
-        other_bounds(cars, near, target_y, movable, a_max, v_cap, self.params, self.lo, self.hi, self.done)
-        code, self._rows, self.culprit = check_manoeuvre(
-            EGO,
-            cars[EGO],
-            prefix,
-            n_prefix,
-            self.lo,
-            self.hi,
-            self.done,
-            near,
-            movable,
-            a_max,
-            v_cap,
-            target_y,
-            self.centres,
-            self.params,
-            self._buffer,
+    def _check(self, cars: np.ndarray, prefix: np.ndarray) -> int:
+        """:func:`~levelk_sumo.sim.shield.check_scene` of the ego from ``cars`` (n, 6) along ``prefix`` (k, 6)."""
+        code, self._rows, self.culprit = check_scene(
+            EGO, cars, prefix, *self._per_car(cars), self.centres, self.params, self._buffer, self._bounds
         )
-        return int(code)
+        return code
 
     def verify(self) -> np.ndarray:
         """The actions that pass now (bool (6,)), for the next decision."""
         env = self.env
         cars = self._cars()
-        near, target_y, movable, a_max, v_cap = self._per_car(cars)
-        other_bounds(cars, near, target_y, movable, a_max, v_cap, self.params, self.lo, self.hi, self.done)
         idm = np.array(
             [getattr(env.idm, f)[EGO] for f in ("time_headway", "s_min", "a_max", "d_cmf", "delta")]
         )
-        self.results = np.zeros(N_ACTIONS, dtype=np.int64)
-        self.mask = verified_actions(
-            EGO,
-            cars,
-            near,
-            target_y,
-            movable,
-            a_max,
-            v_cap,
-            idm,
-            env._speeds,
-            self.centres,
-            self.params,
-            self.lo,
-            self.hi,
-            self.done,
-            self.results,
+        self.mask, self.results = verify_scene(
+            EGO, cars, *self._per_car(cars), idm, env._speeds, self.centres, self.params, self._bounds
         )
         return self.mask
 
@@ -175,7 +133,7 @@ class EgoShield:
         manoeuvre passes (it becomes the plan), else put the ego on the plan's next control instead."""
         if not self.on_plan:
             reached = self._cars()[EGO]
-            if self._check(before, reached[None, :], 1) == SAFE:
+            if self._check(before, reached[None, :]) == SAFE:
                 self._keep_plan(reached)
                 return
             self.on_plan = self.intervened = True

@@ -44,12 +44,14 @@ __all__ = [
     "SAFE",
     "SHIELD_PARAMS_DTYPE",
     "check_manoeuvre",
+    "check_scene",
     "hull_box",
     "near_cars",
     "nominal_prefix",
     "other_bounds",
     "shield_params",
     "verified_actions",
+    "verify_scene",
 ]
 
 SAFE = 0  # a check's result when the manoeuvre passes; otherwise the step (1..) of the first contact
@@ -376,6 +378,37 @@ def near_cars(cars: np.ndarray, ego: int, v_cap: np.ndarray, params: np.ndarray)
     near = np.abs(cars[:, 0] - cars[ego, 0]) <= 2.0 * np.hypot(p["length"], p["width"]) + travel
     near[ego] = False
     return near
+
+
+def verify_scene(
+    ego, cars, target_y, movable, a_max, v_cap, idm, speeds, centres, params, bounds=None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(mask, results) of :func:`verified_actions` of car ``ego`` in the scene ``cars`` (n, 6), its near cars
+    and bounds from this moment (``bounds``: :func:`bounds_arrays` to reuse, or None)."""
+    near = near_cars(cars, ego, v_cap, params)
+    lo, hi, done = bounds_arrays(len(cars), params) if bounds is None else bounds
+    other_bounds(cars, near, target_y, movable, a_max, v_cap, params, lo, hi, done)
+    results = np.zeros(6, dtype=np.int64)
+    mask = verified_actions(
+        ego, cars, near, target_y, movable, a_max, v_cap, idm, speeds, centres, params, lo, hi, done, results
+    )
+    return mask, results
+
+
+def check_scene(
+    ego, cars, prefix, target_y, movable, a_max, v_cap, centres, params, plan, bounds=None
+) -> tuple[int, int, int]:
+    """:func:`check_manoeuvre` of car ``ego`` from the scene ``cars`` (n, 6) along the states ``prefix``
+    (k, 6), its near cars and bounds from this moment (``bounds`` as in :func:`verify_scene`); ``plan``
+    (max_steps, 3) receives the fail-safe's controls.  Returns (result, the plan's rows, the car named)."""
+    near = near_cars(cars, ego, v_cap, params)
+    lo, hi, done = bounds_arrays(len(cars), params) if bounds is None else bounds
+    other_bounds(cars, near, target_y, movable, a_max, v_cap, params, lo, hi, done)
+    code, rows, culprit = check_manoeuvre(
+        ego, cars[ego], prefix, len(prefix), lo, hi, done, near, movable, a_max, v_cap, target_y, centres,
+        params, plan,
+    )  # fmt: skip
+    return int(code), int(rows), int(culprit)
 
 
 def bounds_arrays(n_cars: int, params: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -21,7 +21,7 @@ from levelk_sumo.sim.shield import (
     nominal_prefix,
     other_bounds,
     shield_params,
-    verified_actions,
+    verify_scene,
 )
 
 ROAD = RoadGeometry("road", 0.0, 1000.0, 3.0, (1.5, 4.5))
@@ -58,28 +58,8 @@ def per_car(cars, lanes):
 
 
 def shield_mask(cars, lanes):
-    target_y, movable, a_max, v_cap, near = per_car(cars, lanes)
-    lo, hi, done = bounds_arrays(len(cars), PARAMS)
-    other_bounds(cars, near, target_y, movable, a_max, v_cap, PARAMS, lo, hi, done)
-    results = np.zeros(6, dtype=np.int64)
-    mask = verified_actions(
-        0,
-        cars,
-        near,
-        target_y,
-        movable,
-        a_max,
-        v_cap,
-        EGO_IDM,
-        SPEEDS,
-        CENTRES,
-        PARAMS,
-        lo,
-        hi,
-        done,
-        results,
-    )
-    return mask, results
+    target_y, movable, a_max, v_cap, _ = per_car(cars, lanes)
+    return verify_scene(0, cars, target_y, movable, a_max, v_cap, EGO_IDM, SPEEDS, CENTRES, PARAMS)
 
 
 def step(state, a_lon, target_y):

@@ -17,13 +17,7 @@ from levelk_sumo.config import EnvConfig
 from levelk_sumo.envs.merge_env import LevelKMergeEnv
 from levelk_sumo.evaluation.episodes import evaluation_env_config
 from levelk_sumo.performance.bench import with_shield
-from levelk_sumo.sim.shield import (
-    bounds_arrays,
-    check_manoeuvre,
-    near_cars,
-    other_bounds,
-    verified_actions,
-)
+from levelk_sumo.sim.shield import check_scene, verify_scene
 
 REFERENCE = pathlib.Path(__file__).parent / "data" / "shield_reference.npz"
 EPISODES = 6  # of level 1's own population (level-0 cars), seeds FIRST_SEED..
@@ -53,24 +47,13 @@ def moment(env: LevelKMergeEnv, cars: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def run_kernels(m: dict[str, np.ndarray], prefix: np.ndarray | None, params, centres, speeds):
-    """(mask, results) of :func:`verified_actions` at the moment ``m``, or with a ``prefix`` (1, 6) the
-    step's check: (code, the plan's rows, the car it names)."""
-    n = len(m["cars"])
-    near = near_cars(m["cars"], 0, m["v_cap"], params)
-    lo, hi, done = bounds_arrays(n, params)
-    other_bounds(m["cars"], near, m["target_y"], m["movable"], m["a_max"], m["v_cap"], params, lo, hi, done)
+    """(mask, results) of :func:`verify_scene` at the moment ``m``, or with a ``prefix`` (k, 6) its check
+    (:func:`check_scene`): (result, the plan's rows, the car it names) and the plan."""
+    per_car = (m["cars"], m["target_y"], m["movable"], m["a_max"], m["v_cap"])
     if prefix is None:
-        results = np.zeros(6, dtype=np.int64)
-        mask = verified_actions(
-            0, m["cars"], near, m["target_y"], m["movable"], m["a_max"], m["v_cap"], m["idm"], speeds, centres,
-            params, lo, hi, done, results,
-        )  # fmt: skip
-        return mask, results
+        return verify_scene(0, *per_car, m["idm"], speeds, centres, params)
     plan = np.zeros((int(params[0]["max_steps"]), 3))
-    code, rows, culprit = check_manoeuvre(
-        0, m["cars"][0], prefix, len(prefix), lo, hi, done, near, m["movable"], m["a_max"], m["v_cap"],
-        m["target_y"], centres, params, plan,
-    )  # fmt: skip
+    code, rows, culprit = check_scene(0, per_car[0], prefix, *per_car[1:], centres, params, plan)
     return np.array([code, rows, culprit]), plan[:rows]
 
 
@@ -87,9 +70,9 @@ def record(path: pathlib.Path) -> None:
         kept.append((moment(env, shield._cars()), None))
         return verify()
 
-    def spy_check(cars, prefix, n_prefix):
-        kept.append((moment(env, cars), prefix[:n_prefix].copy()))
-        return check(cars, prefix, n_prefix)
+    def spy_check(cars, prefix):
+        kept.append((moment(env, cars), prefix.copy()))
+        return check(cars, prefix)
 
     shield.verify, shield._check = spy_verify, spy_check
     rng = np.random.default_rng(20261221)
