@@ -245,16 +245,23 @@ class MobilDecision:
 
 
 @njit(cache=True)
-def _idm_of(k, v, v_des, th, s0, am, dc, de, gap, v_leader, has_leader):
-    return idm_scalar(v[k], v_des[k], th[k], s0[k], am[k], dc[k], de[k], gap, v_leader, has_leader)
-
-
-@njit(cache=True)
-def _idm_behind(k, lead, x, v, v_des, th, s0, am, dc, de, length):
-    """IDM acceleration (m/s^2) of car ``k`` behind car ``lead`` (NO_CAR: a free road)."""
-    if lead == NO_CAR:
-        return _idm_of(k, v, v_des, th, s0, am, dc, de, np.inf, 0.0, False)
-    return _idm_of(k, v, v_des, th, s0, am, dc, de, x[lead] - x[k] - length, v[lead], True)
+def idm_behind(k, lead, x, v, idm, length):
+    """IDM acceleration (m/s^2) of car ``k`` behind car ``lead`` (NO_CAR: a free road), from the cars'
+    positions ``x`` (m) and speeds ``v`` (m/s) and their :class:`IdmTuple` ``idm``; ``length``: car length (m)."""
+    has_leader = lead != NO_CAR
+    gap, v_leader = (x[lead] - x[k] - length, v[lead]) if has_leader else (np.inf, 0.0)
+    return idm_scalar(
+        v[k],
+        idm.v_des[k],
+        idm.time_headway[k],
+        idm.s_min[k],
+        idm.a_max[k],
+        idm.d_cmf[k],
+        idm.delta[k],
+        gap,
+        v_leader,
+        has_leader,
+    )
 
 
 @njit(cache=True)
@@ -263,16 +270,17 @@ def _mobil(
 ):
     n = x.shape[0]
     target = lanes.copy()
+    idm = IdmTuple(v_des, th, s0, am, dc, de)
     for i in range(n):
         if not deciders[i]:
             continue
         lane = lanes[i]
         ol, of = lane_neighbours(x, lanes, i, lane, i)
-        a_self_old = _idm_behind(i, ol, x, vx, v_des, th, s0, am, dc, de, length)
+        a_self_old = idm_behind(i, ol, x, vx, idm, length)
         of_gain = 0.0
         if of != NO_CAR:  # old follower: behind me now, behind my old leader after I leave
-            a_of_old = _idm_behind(of, i, x, vx, v_des, th, s0, am, dc, de, length)
-            a_of_new = _idm_behind(of, ol, x, vx, v_des, th, s0, am, dc, de, length)
+            a_of_old = idm_behind(of, i, x, vx, idm, length)
+            a_of_new = idm_behind(of, ol, x, vx, idm, length)
             of_gain = a_of_new - a_of_old
         best = -np.inf
         for cand in (lane - 1, lane + 1):
@@ -281,15 +289,15 @@ def _mobil(
             nl, nf = lane_neighbours(x, lanes, i, cand, i)
             if nl != NO_CAR and x[nl] - x[i] - length <= 0.0:
                 continue  # no room beside the new leader
-            a_self_new = _idm_behind(i, nl, x, vx, v_des, th, s0, am, dc, de, length)
+            a_self_new = idm_behind(i, nl, x, vx, idm, length)
             nf_gain = 0.0
             if nf != NO_CAR:
                 if x[i] - x[nf] - length <= 0.0:
                     continue
-                a_nf_new = _idm_behind(nf, i, x, vx, v_des, th, s0, am, dc, de, length)
+                a_nf_new = idm_behind(nf, i, x, vx, idm, length)
                 if a_nf_new < -safe_braking:
                     continue  # safety criterion
-                a_nf_old = _idm_behind(nf, nl, x, vx, v_des, th, s0, am, dc, de, length)
+                a_nf_old = idm_behind(nf, nl, x, vx, idm, length)
                 nf_gain = a_nf_new - a_nf_old
             incentive = a_self_new - a_self_old + politeness * (nf_gain + of_gain)
             if incentive > threshold and incentive > best:

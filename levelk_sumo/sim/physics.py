@@ -19,7 +19,7 @@ from typing import NamedTuple
 import numpy as np
 
 from levelk_sumo.sim.collision import boxes_overlap
-from levelk_sumo.sim.drivers import NO_CAR, IdmTuple, idm_scalar, leader_candidates, pick_leaders
+from levelk_sumo.sim.drivers import NO_CAR, IdmTuple, idm_behind, leader_candidates, pick_leaders
 from levelk_sumo.sim.dynamics import integrate, pd_lateral_accel, step_car
 from levelk_sumo.sim.kernels import njit  # numba's, with the first-run compilation notice
 from levelk_sumo.sim.vehicle import VEHICLE_FIELDS, lane_index, params_record
@@ -207,20 +207,7 @@ def advance_scene(cars, idm, drivers, lanes_table, params):
     for i in range(n):
         if not drivers.movable[i]:
             continue
-        j = leader[i]
-        gap, v_leader = (np.inf, 0.0) if j == NO_CAR else (x[j] - x[i] - p.length, vx[j])
-        a = idm_scalar(
-            vx[i],
-            idm.v_des[i],
-            idm.time_headway[i],
-            idm.s_min[i],
-            idm.a_max[i],
-            idm.d_cmf[i],
-            idm.delta[i],
-            gap,
-            v_leader,
-            j != NO_CAR,
-        )
+        a = idm_behind(i, leader[i], x, vx, idm, p.length)
         a_lon[i] = max(a, -p.max_brake)
         a_lat[i] = pd_lateral_accel(y[i], vy[i], lane_centres[target_lanes[i]], p.kp, p.kd)
         lateral_error[i] = lane_centres[target_lanes[i]] - y[i]
