@@ -164,4 +164,5 @@ class EgoShield:
             "shield_action": self.executed,  # FAILSAFE: the ego followed its plan
             "shield_intervened": bool(self.intervened),
             "shield_plan_steps": self.plan_steps,
+            "shield_start_verified": bool(self.start_verified),  # the fail-safe from the spawn passed
         }

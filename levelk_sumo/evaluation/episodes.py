@@ -42,6 +42,9 @@ class EpisodeResult:
     # the fault class of the ego's collision (levelk_sumo.sim.fault.FAULTS), None without one;
     # FAULT_NOT_RECORDED in records made before the classes were recorded
     collision_fault: str | None = FAULT_NOT_RECORDED
+    # safety.mode shield only: did the ego's fail-safe manoeuvre from the spawn pass the shield's check? None:
+    # no shield (or not recorded)
+    shield_start_verified: bool | None = None
 
 
 STOPPED_SPEED = 0.2  # m/s: the ego "stands" below this
@@ -81,7 +84,23 @@ def summarise(results: Sequence[EpisodeResult]) -> dict[str, Any]:
         out["sumo_cross_check"] = cross_check_summary(results)
     if n and all(r.collision_fault != FAULT_NOT_RECORDED for r in results):
         out["collision_faults"] = fault_summary(results)
+    if n and all(r.shield_start_verified is not None for r in results):
+        out["shield_starts"] = shield_start_summary(results)
     return out
+
+
+def shield_start_summary(results: Sequence[EpisodeResult]) -> dict[str, Any]:
+    """The shielded episodes whose ego had no verified fail-safe manoeuvre from the spawn (count, rate, 95 %
+    Wilson interval), and how many of them ended in a collision the ego caused (``ego_at_fault``)."""
+    n = len(results)
+    unverified = [r for r in results if not r.shield_start_verified]
+    k = len(unverified)
+    return {
+        "unverified": {"count": k, "rate": k / n, "ci95": list(wilson_interval(k, n))},
+        "ego_at_fault_after_unverified": sum(
+            r.outcome == "collision" and r.collision_fault == "ego_at_fault" for r in unverified
+        ),
+    }
 
 
 def fault_summary(results: Sequence[EpisodeResult]) -> dict[str, dict[str, Any]]:
@@ -212,6 +231,7 @@ def run_episode(env, controller: EgoController, seed: int) -> EpisodeResult:
                 collision_fault=info.get("collision_fault", FAULT_NOT_RECORDED)
                 if info["outcome"] == "collision"
                 else None,
+                shield_start_verified=info.get("shield_start_verified"),
             )
 
 
@@ -256,6 +276,13 @@ def format_summary(summary: dict[str, Any]) -> str:
         lines.append(
             "collisions by fault: "
             + ", ".join(f"{name.replace('_', ' ')} {f['count']}" for name, f in faults.items())
+        )
+    starts = summary.get("shield_starts")
+    if starts is not None:
+        u = starts["unverified"]
+        lines.append(
+            f"shield: no verified fail-safe from the spawn in {u['count']} episodes ({100 * u['rate']:.1f} %), "
+            f"{starts['ego_at_fault_after_unverified']} of them ending with the ego at fault"
         )
     x = summary.get("sumo_cross_check")
     if x is not None:

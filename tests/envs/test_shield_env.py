@@ -101,6 +101,7 @@ def test_a_shielded_ego_causes_no_collision_in_dense_scenes(make_env):
     for seed in range(4):
         infos = eager_episode(env, 500 + seed)
         interventions += sum(info["shield_intervened"] for _, info in infos)
+        assert all(info["shield_start_verified"] == env._shield.start_verified for _, info in infos)
         if env._shield.start_verified:
             assert infos[-1][1].get("collision_fault") != "ego_at_fault", seed
     assert interventions > 0

@@ -1,6 +1,7 @@
 """The fault class of the ego's collisions in results, summaries, outcome tables and matrix cells: recorded by
 ``run_episode`` from the env's ``info``, counted per class, left out where older records lack them (so the
-committed results summarise as they were written), and shown beside the outcomes.  No SUMO runs here."""
+committed results summarise as they were written), and shown beside the outcomes; with the shield, the
+episodes that started without a verified fail-safe.  No SUMO runs here."""
 
 from __future__ import annotations
 
@@ -113,6 +114,20 @@ def test_run_episode_records_the_envs_class_of_a_collision_and_none_otherwise():
     )
     # an env that does not classify its collisions records them as not recorded, not as a class
     assert run_episode(_OneStepEnv("collision", {}), lambda o: 0, 7).collision_fault == FAULT_NOT_RECORDED
+
+
+def test_shielded_episodes_count_the_starts_without_a_verified_fail_safe():
+    verified = [True, False, True, True, False, True]  # episode 1 (ego at fault) and 4 started unverified
+    rs = [dataclasses.replace(r, shield_start_verified=v) for r, v in zip(results(), verified)]
+    starts = summarise(rs)["shield_starts"]
+    assert starts["unverified"]["count"] == 2 and starts["unverified"]["ci95"] == list(wilson_interval(2, 6))
+    assert starts["ego_at_fault_after_unverified"] == 1
+    assert "no verified fail-safe from the spawn in 2 episodes (33.3 %), 1 of them" in format_summary(
+        summarise(rs)
+    )
+    assert "shield_starts" not in summarise(results())  # unshielded episodes
+    info = {"collision_fault": "struck", "shield_start_verified": False}
+    assert run_episode(_OneStepEnv("collision", info), lambda o: 0, 7).shield_start_verified is False
 
 
 def test_the_outcome_table_shows_the_classes_under_the_collisions_where_recorded():
