@@ -71,7 +71,23 @@ class FrozenPolicy:
 
 def trained_masked(meta: dict[str, Any]) -> bool:
     """Was the level of this metadata trained with the safety layer (``agent.safety: mask``)?"""
-    return (meta.get("config") or {}).get("agent", {}).get("safety", "none") == "mask"
+    return trained_variant(meta) == "masked"
+
+
+def safety_variant(agent_safety: str, env_safety_mode: str) -> str | None:
+    """The kind of a level trained with ``agent.safety`` and ``env.safety.mode``: ``"masked"`` (the agent acts
+    on the safety layer's masks), ``"shielded"`` (the env's fail-safe shield replaces refused actions), or None
+    (the shipped kind)."""
+    if agent_safety == "mask":
+        return "masked"
+    return "shielded" if env_safety_mode == "shield" else None
+
+
+def trained_variant(meta: dict[str, Any]) -> str | None:
+    """:func:`safety_variant` of the level whose metadata is ``meta`` (its training config's fields)."""
+    config = meta.get("config") or {}
+    env_safety = (config.get("env") or {}).get("safety") or {}
+    return safety_variant((config.get("agent") or {}).get("safety", "none"), env_safety.get("mode", "none"))
 
 
 SEED_PATTERN = re.compile(r"seed(\d+)")

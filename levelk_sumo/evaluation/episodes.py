@@ -82,7 +82,7 @@ def summarise(results: Sequence[EpisodeResult]) -> dict[str, Any]:
         out["background_contact_causes"] = contact_cause_summary(results)
     if n and all(r.sumo_cross_check is not None for r in results):
         out["sumo_cross_check"] = cross_check_summary(results)
-    if n and all(r.collision_fault != FAULT_NOT_RECORDED for r in results):
+    if n and faults_recorded(results):
         out["collision_faults"] = fault_summary(results)
     if n and all(r.shield_start_verified is not None for r in results):
         out["shield_starts"] = shield_start_summary(results)
@@ -101,6 +101,13 @@ def shield_start_summary(results: Sequence[EpisodeResult]) -> dict[str, Any]:
             r.outcome == "collision" and r.collision_fault == "ego_at_fault" for r in unverified
         ),
     }
+
+
+def faults_recorded(results: Sequence[EpisodeResult]) -> bool:
+    """Does every collision among ``results`` have its fault class (records from before the classes lack them)?"""
+    return all(
+        r.collision_fault not in (None, FAULT_NOT_RECORDED) for r in results if r.outcome == "collision"
+    ) and all(r.collision_fault != FAULT_NOT_RECORDED for r in results)
 
 
 def fault_summary(results: Sequence[EpisodeResult]) -> dict[str, dict[str, Any]]:

@@ -20,12 +20,12 @@ from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.config import EnvConfig
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.episodes import (
-    FAULT_NOT_RECORDED,
     OUTCOMES,
     UNAVOIDABLE,
     EpisodeResult,
     evaluation_env_config,
     fault_summary,
+    faults_recorded,
     wilson_interval,
 )
 from levelk_sumo.evaluation.fanout import build_spec, episode_results, run_specs
@@ -147,7 +147,7 @@ def own_population_entry(results: list[EpisodeResult]) -> dict[str, Any]:
         }
         for name in OWN_COLUMNS
     } | {"episodes": n}
-    if n and all(r.collision_fault != FAULT_NOT_RECORDED for r in results):  # the other fault classes
+    if n and faults_recorded(results):  # the other fault classes
         entry |= {k: v for k, v in fault_summary(results).items() if k != UNAVOIDABLE}
     return entry
 

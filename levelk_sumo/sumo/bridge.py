@@ -621,14 +621,23 @@ class SumoBridge:
         """
         self._place(self._ids, self._half_len, x, y, heading, speed, lanes)
 
-    def set_poses_of(self, index: np.ndarray, *poses) -> None:
-        """:meth:`set_poses` (``x, y, heading, speed, lanes`` after ``index``) for the cars at positions
-        ``index`` of :attr:`ids` only (the others are left to SUMO); the pose arrays have one entry per index."""
+    def set_poses_of(
+        self,
+        index: np.ndarray,
+        x: np.ndarray,
+        y: np.ndarray,
+        heading: np.ndarray,
+        speed: np.ndarray | None,
+        lanes: np.ndarray,
+    ) -> None:
+        """:meth:`set_poses` for the cars at positions ``index`` of :attr:`ids` only (the others are left to
+        SUMO); the pose arrays have one entry per index."""
+        self._require()
         index = np.asarray(index, dtype=np.int64)
         key = index.tobytes()
         if key != self._index_ids[0]:  # the env moves the same cars every step
             self._index_ids = (key, [self._ids[k] for k in index.tolist()])
-        self._place(self._index_ids[1], self._half_len[index], *poses)
+        self._place(self._index_ids[1], self._half_len[index], x, y, heading, speed, lanes)
 
     def _place(self, ids: list[str], half_len: np.ndarray, x, y, heading, speed, lanes) -> None:
         """moveToXY of the cars ``ids`` (half lengths ``half_len``, m) to the centre poses given."""

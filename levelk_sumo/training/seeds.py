@@ -24,7 +24,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 from levelk_sumo.agents.provenance import mark_copied
-from levelk_sumo.agents.store import PolicyStore, seed_store
+from levelk_sumo.agents.store import PolicyStore, safety_variant, seed_store, trained_variant
 from levelk_sumo.config import PhysicsParams
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.evaluation.fanout import import_ray
@@ -173,14 +173,36 @@ def run_seeds(
             say(f"seed {plan.seed}: wrote {', '.join(str(p) for p in written) or 'nothing (all trained)'}")
 
 
-def safety_variant(config: TrainConfig) -> str | None:
-    """``"masked"`` or ``"shielded"`` for a level trained with the safety layer's mask (``agent.safety``) or
-    its fail-safe shield (``env.safety.mode``); None for the shipped kind."""
-    if config.agent.safety == "mask":
-        return "masked"
-    if config.env.safety.mode == "shield":
-        return "shielded"
-    return None
+def _require_own_kind(plan: SeedPlan, store: PolicyStore, variant: str) -> None:
+    """A masked or shielded level's lower levels of its own task must be in its store, trained there as
+    ``variant`` levels (not copied in, not of another kind); PolicyError naming them and how to train them."""
+    first = plan.configs[0]
+    own = [lv for lv in lower_levels(plan) if task_of_level(lv) == task_of_level(first.level)]
+    missing = [lv for lv in own if not store.has(lv)]
+    wrong = [
+        lv
+        for lv in own
+        if store.has(lv)
+        and (store.metadata(lv).get("copied_from") or trained_variant(store.metadata(lv)) != variant)
+    ]
+    if not missing and not wrong:
+        return
+    problems = ([f"{store.root} lacks level(s) {missing}"] if missing else []) + (
+        [f"level(s) {wrong} in {store.root} are not {variant} levels trained there (move them away)"]
+        if wrong
+        else []
+    )
+    level = (missing + wrong)[0]
+    root = Path(plan.store_dir).parent
+    config = (
+        root.parent / "train" / f"level{level}.yaml"
+    )  # an experiment's folder: its configs beside its store
+    config_text = str(config) if config.is_file() else f"<the {variant} level {level}'s config>"
+    raise PolicyError(
+        f"{variant} level {first.level} trains against (and starts from) {variant} levels of its task only: "
+        f"{'; '.join(problems)}. Train them first into the same store, in order, e.g. python -m "
+        f"levelk_sumo.cli train-level --level {level} --seeds {plan.seed} --store {root} --config {config_text}"
+    )
 
 
 def provide_lower_levels(
@@ -207,19 +229,9 @@ def provide_lower_levels(
                 f"trains every level in order)"
             )
         return
-    variant = safety_variant(first)
+    variant = safety_variant(first.agent.safety, first.env.safety.mode)
     if variant is not None:
-        own = [
-            lv
-            for lv in lower_levels(plan)
-            if task_of_level(lv) == task_of_level(first.level) and not store.has(lv)
-        ]
-        if own:
-            raise PolicyError(
-                f"{variant} level {first.level} trains against (and starts from) {variant} level(s) {own} of "
-                f"its task, which {store.root} lacks; train them first into the same store, in the order of "
-                f"its experiment's commands.yaml (python -m levelk_sumo.cli experiment NAME runs them)"
-            )
+        _require_own_kind(plan, store, variant)
     missing = [lv for lv in lower_levels(plan) if not store.has(lv)]
     copied = []
     for level in missing:

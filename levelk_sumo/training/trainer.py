@@ -28,7 +28,7 @@ from levelk_sumo.agents.provenance import (
     warm_start_record,
 )
 from levelk_sumo.agents.schedules import LinearSchedule
-from levelk_sumo.agents.store import PolicyStore, load_background_policies, trained_masked
+from levelk_sumo.agents.store import PolicyStore, load_background_policies, safety_variant, trained_variant
 from levelk_sumo.config import EnvConfig, read_yaml, save_config, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.rules import curriculum_population, env_seed_base, learned_levels, task_of_level
@@ -188,12 +188,12 @@ def build_model(config: TrainConfig, env, store: PolicyStore, log_dir: Path):
                 f"level {source} in {store.level_dir(source)} is a {meta.get('task')!r} policy; "
                 f"level {config.level} needs {task_of_level(config.level)!r} weights"
             )
-        donor_safety = "mask" if trained_masked(meta) else "none"
-        if donor_safety != config.agent.safety:
+        wanted = safety_variant(config.agent.safety, config.env.safety.mode) or "unmasked and unshielded"
+        donor_kind = trained_variant(meta) or "unmasked and unshielded"
+        if donor_kind != wanted:
             raise PolicyError(
-                f"level {config.level} (agent.safety={config.agent.safety}) starts from level {source}'s "
-                f"weights, but level {source} in {store.level_dir(source)} was trained with "
-                f"agent.safety={donor_safety}; train it with the same setting into this store first"
+                f"level {config.level} ({wanted}) starts from level {source}'s weights, but level {source} in "
+                f"{store.level_dir(source)} was trained {donor_kind}; train it the same way into this store first"
             )
         donor = store.load_model(source)
         try:

@@ -39,10 +39,21 @@ def params(redraw):
     return step_params(**SCALARS, redraw_each_step=redraw)
 
 
-def test_idm_tuple_names_the_idm_arrays_fields():
-    assert IdmTuple._fields == IdmArrays.FIELDS
+def test_the_idm_arrays_are_an_idm_tuple_and_hand_the_kernels_the_same_arrays():
     arrays = IdmArrays(*(np.full(2, float(k)) for k in range(6)))
-    assert all(a is b for a, b in zip(arrays.as_tuple(), (getattr(arrays, f) for f in IdmArrays.FIELDS)))
+    assert isinstance(arrays, IdmTuple) and IdmArrays.FIELDS == (
+        "v_des",
+        "time_headway",
+        "s_min",
+        "a_max",
+        "d_cmf",
+        "delta",
+    )
+    plain = arrays.as_tuple()
+    assert type(plain) is IdmTuple  # the type the kernels are compiled for
+    assert all(a is getattr(arrays, f) for a, f in zip(plain, IdmArrays.FIELDS))
+    taken = arrays.take(np.array([1]))
+    assert type(taken) is IdmArrays and taken.a_max.tolist() == [3.0]
 
 
 def test_step_params_needs_every_field_by_name():

@@ -1,11 +1,16 @@
-"""The shield's kernels on recorded moments of shielded episodes give exactly the answers recorded before they
-were rewritten for speed (levelk_sumo/sim/shield.py): every action's verdict and first failing check before a
-decision, and every step's check (its result, the fail-safe plan it returns and the car it names).
+"""The shield's kernels on recorded moments of shielded episodes give exactly the answers recorded from them
+at 836d3ef (levelk_sumo/sim/shield.py), so that a change of the kernels can be checked against them: every
+action's verdict and first failing check before a decision, and every step's check (its result, the
+fail-safe plan it returns and the car it names).
 
 The reference, tests/sim/data/shield_reference.npz, holds the moments (the arrays the env hands the kernels)
-and the answers; it was recorded from main at 836d3ef (before the rewrite) by running this module as a script::
+and the answers.  It was recorded by this module as it stood at cd22ac5, run as a script on a checkout of
+836d3ef (the module now calls the kernels through helpers that came later)::
 
-    PYTHONPATH=<a checkout of that commit> python tests/sim/test_shield_reference.py
+    git show cd22ac5:tests/sim/test_shield_reference.py > record.py
+    PYTHONPATH=<a checkout of 836d3ef> python record.py <that checkout>/tests/sim/data/shield_reference.npz
+
+Running this module as a script records a new reference with the kernels of the checkout it runs in.
 """
 
 import pathlib

@@ -51,12 +51,16 @@ def test_bad_safety_settings_are_named():
         )
 
 
-def fake_level(store_dir, level, masked):
-    """A store folder whose level has the shipped model and a metadata that says whether it was masked."""
+def fake_level(store_dir, level, masked, shielded=False, copied=False):
+    """A store folder whose level has the shipped model and a metadata that says whether it was masked or
+    shielded (and, with ``copied``, that it is a copy of the shipped level)."""
     folder = store_dir / f"level{level}"
     shutil.copytree(PolicyStore().level_dir(level), folder)
     meta = json.loads((folder / "metadata.json").read_text())
     meta["config"]["agent"]["safety"] = "mask" if masked else "none"
+    meta["config"].setdefault("env", {}).setdefault("safety", {})["mode"] = "shield" if shielded else "none"
+    if copied:
+        meta["copied_from"] = "experiments/curriculum/policies/seed0/level1"
     (folder / "metadata.json").write_text(json.dumps(meta))
 
 
@@ -69,7 +73,9 @@ def masked_plan(tmp_path, level):
 
 def test_a_masked_level_never_gets_the_shipped_levels_of_its_own_task(tmp_path):
     plan = masked_plan(tmp_path, 3)
-    with pytest.raises(PolicyError, match=r"masked level\(s\) \[1\]"):
+    with pytest.raises(
+        PolicyError, match=r"masked level 3 .* lacks level\(s\) \[1\]\. Train .* --level 1 --seeds 0"
+    ):
         provide_lower_levels(plan, PolicyStore().root.parent, say=lambda _: None)
     fake_level(plan.store_dir, 1, masked=True)
     provide_lower_levels(
@@ -95,12 +101,23 @@ def test_a_shielded_level_never_gets_the_shipped_levels_of_its_own_task(tmp_path
     plan = seed_plan(
         0, [config], tmp_path / "experiments/shield/policies", tmp_path / "runs", skip_trained=False
     )
-    with pytest.raises(PolicyError, match=r"shielded level 3 .* shielded level\(s\) \[1\]"):
+    with pytest.raises(PolicyError, match=r"shielded level 3 .* lacks level\(s\) \[1\]"):
         provide_lower_levels(plan, PolicyStore().root.parent, say=lambda _: None)
     assert not PolicyStore(plan.store_dir).has(2)  # refused before anything was copied
+    # a level 1 there that is a copy of the shipped one, or trained masked, is refused too; a shielded one passes
+    for kind in ({"masked": False, "copied": True}, {"masked": True}):
+        fake_level(plan.store_dir, 1, **kind)
+        with pytest.raises(
+            PolicyError, match=r"level\(s\) \[1\] in .* are not shielded levels trained there"
+        ):
+            provide_lower_levels(plan, PolicyStore().root.parent, say=lambda _: None)
+        shutil.rmtree(plan.store_dir / "level1")
+    fake_level(plan.store_dir, 1, masked=False, shielded=True)
+    provide_lower_levels(plan, PolicyStore().root.parent, say=lambda _: None)
+    assert PolicyStore(plan.store_dir).has(2)  # the other task's shipped level is copied in
 
 
-def test_a_masked_level_starts_only_from_a_masked_level(tmp_path):
+def test_a_masked_or_shielded_level_starts_only_from_a_level_of_its_kind(tmp_path):
     from levelk_sumo.envs.merge_env import LevelKMergeEnv
 
     env = LevelKMergeEnv(
@@ -111,16 +128,17 @@ def test_a_masked_level_starts_only_from_a_masked_level(tmp_path):
     config = load_config(
         TrainConfig, None, {"level": "3", "agent.safety": "mask", "agent.learning_starts": "10"}
     )
-    with pytest.raises(PolicyError, match="trained with agent.safety=none"):
+    with pytest.raises(PolicyError, match=r"level 3 \(masked\) .* was trained unmasked and unshielded"):
         build_model(config, env, store, tmp_path)
     shutil.rmtree(store.level_dir(1))
     fake_level(store.root, 1, masked=True)
     model = build_model(config, env, store, tmp_path)
     assert model.safety == "mask" and model.replay_buffer_kwargs["store_masks"]
-    with pytest.raises(
-        PolicyError, match="trained with agent.safety=mask"
-    ):  # and an unmasked one not from a masked one
+    with pytest.raises(PolicyError, match="was trained masked"):  # and an unmasked one not from a masked one
         build_model(load_config(TrainConfig, None, {"level": "3"}), env, store, tmp_path)
+    shielded = load_config(TrainConfig, None, {"level": "3", "env.safety.mode": "shield"})
+    with pytest.raises(PolicyError, match=r"level 3 \(shielded\) .* was trained masked"):
+        build_model(shielded, env, store, tmp_path)  # nor a shielded one from another kind
     env.close()
 
 
