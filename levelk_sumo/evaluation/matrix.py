@@ -251,7 +251,7 @@ def write_matrix(matrix: dict[str, Any], out: Path) -> None:
     )
     cause_fields = [f"contact_{cause}_{f}" for cause in causes for f in ("episodes", "pairs")]
     faults = next((list(c["collision_faults"]) for c in matrix["cells"] if "collision_faults" in c), [])
-    fault_fields = [f"fault_{fault}_{f}" for fault in faults for f in ("rate", "count")]
+    fault_fields = [f"fault_{fault}_{f}" for fault in faults for f in ("rate", "ci_low", "ci_high", "count")]
     with (out / "matrix.csv").open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=fields + CSV_BACKGROUND_FIELDS + cause_fields + fault_fields)
         writer.writeheader()
@@ -273,7 +273,14 @@ def write_matrix(matrix: dict[str, Any], out: Path) -> None:
             for cause, s in c.get("background_contact_causes", {}).items():  # none where none were recorded
                 row.update({f"contact_{cause}_episodes": s["episodes"], f"contact_{cause}_pairs": s["pairs"]})
             for fault, s in c.get("collision_faults", {}).items():  # none where the classes were not recorded
-                row.update({f"fault_{fault}_rate": s["rate"], f"fault_{fault}_count": s["count"]})
+                row.update(
+                    {
+                        f"fault_{fault}_rate": s["rate"],
+                        f"fault_{fault}_ci_low": s["ci95"][0],
+                        f"fault_{fault}_ci_high": s["ci95"][1],
+                        f"fault_{fault}_count": s["count"],
+                    }
+                )
             writer.writerow(row)
 
 

@@ -159,3 +159,4 @@ def test_the_matrix_csv_has_the_classes_of_the_cells_that_recorded_them(tmp_path
     (row,) = csv.DictReader((tmp_path / "matrix.csv").open())
     assert row["fault_ego_at_fault_count"] == "1" and float(row["fault_struck_rate"]) == 1 / 6
     assert set(f"fault_{f}_count" for f in FAULTS) <= set(row)
+    assert float(row["fault_struck_ci_high"]) == wilson_interval(1, 6)[1]
