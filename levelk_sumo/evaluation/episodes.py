@@ -171,6 +171,22 @@ def cross_check_summary(results: Sequence[EpisodeResult]) -> dict[str, int]:
     }
 
 
+def fault_sentence(faults: dict[str, dict[str, Any]]) -> str:
+    """:func:`fault_summary`'s counts in words."""
+    return "collisions by fault: " + ", ".join(
+        f"{name.replace('_', ' ')} {f['count']}" for name, f in faults.items()
+    )
+
+
+def shield_start_sentence(starts: dict[str, Any]) -> str:
+    """:func:`shield_start_summary` in words."""
+    u = starts["unverified"]
+    return (
+        f"shield: no verified fail-safe from the spawn in {u['count']} episodes ({100 * u['rate']:.1f} %), "
+        f"{starts['ego_at_fault_after_unverified']} of them ending with the ego at fault"
+    )
+
+
 def cross_check_sentence(totals: dict[str, int]) -> str:
     """:func:`cross_check_summary`'s ``totals`` in words."""
     return (
@@ -278,20 +294,11 @@ def format_summary(summary: dict[str, Any]) -> str:
             for name, c in ranked
         ]
         lines.append(f"background contacts by cause: {', '.join(seen) if seen else 'none'}")
-    faults = summary.get("collision_faults")
-    if faults is not None:
-        lines.append(
-            "collisions by fault: "
-            + ", ".join(f"{name.replace('_', ' ')} {f['count']}" for name, f in faults.items())
-        )
-    starts = summary.get("shield_starts")
-    if starts is not None:
-        u = starts["unverified"]
-        lines.append(
-            f"shield: no verified fail-safe from the spawn in {u['count']} episodes ({100 * u['rate']:.1f} %), "
-            f"{starts['ego_at_fault_after_unverified']} of them ending with the ego at fault"
-        )
-    x = summary.get("sumo_cross_check")
-    if x is not None:
-        lines.append(cross_check_sentence(x))
+    for key, sentence in (
+        ("collision_faults", fault_sentence),
+        ("shield_starts", shield_start_sentence),
+        ("sumo_cross_check", cross_check_sentence),
+    ):
+        if summary.get(key) is not None:
+            lines.append(sentence(summary[key]))
     return "\n".join(lines)

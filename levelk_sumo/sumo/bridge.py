@@ -621,17 +621,9 @@ class SumoBridge:
         """
         self._place(self._ids, self._half_len, x, y, heading, speed, lanes)
 
-    def set_poses_of(
-        self,
-        index: np.ndarray,
-        x: np.ndarray,
-        y: np.ndarray,
-        heading: np.ndarray,
-        speed: np.ndarray | None,
-        lanes: np.ndarray,
-    ) -> None:
+    def set_poses_of(self, index: np.ndarray, x, y, heading, speed, lanes) -> None:
         """:meth:`set_poses` for the cars at positions ``index`` of :attr:`ids` only (the others are left to
-        SUMO); the pose arrays have one entry per index."""
+        SUMO); the pose arrays (as :meth:`set_poses` takes them) have one entry per index."""
         self._require()
         index = np.asarray(index, dtype=np.int64)
         key = index.tobytes()
