@@ -4,8 +4,8 @@ Records are what the project writes and reads back: the config saved beside a ru
 (``config.yaml``, ``*.config.yaml``), a policy's ``metadata.json``, evaluation summaries (``evaluation.json``,
 ``evaluate-level``'s and ``baseline``'s results), a batch of episodes (``cells/*.json``), matrices
 (``matrix.json``, ``matrix_seeds.json``), across-seed evaluations (``results/seeds/level<k>.json``), the
-safety, headroom, traffic-table and lateral-resolution results, a recorded episode's ``meta.json``, and a
-training run's checkpoint (``progress.json``, ``candidates.json``).  Every record written carries
+safety, headroom, traffic-table, env-table and lateral-resolution results, a recorded episode's
+``meta.json``, and a training run's checkpoint (``progress.json``, ``candidates.json``).  Every record written carries
 ``schema_version`` (:func:`stamped`, :func:`write_record`); a record without one is version 0.  Every loader
 hands what it read to :func:`migrate` (:func:`read_record` reads and migrates), which applies the steps from
 the record's version up to :data:`SCHEMA_VERSION` one after the other, so that readers only ever see records
@@ -48,6 +48,7 @@ KINDS = (
     "matrix_seeds",  # matrix_seeds.json
     "across_seeds",  # results/seeds/level<k>.json
     "traffic_table",  # traffic_table.json
+    "env_table",  # env_table.json: a curriculum x environment table
     "safety_comparison",  # results/safety/comparison*.json
     "own_population",  # own_population.json
     "safety_causes",  # results/safety/safety_causes*.json
@@ -180,8 +181,8 @@ def _from_0(tree: Any, kind: str, source: str) -> Any:
         _require_counts(tree, "the summary", source)
         if kind == "batch":
             _episodes_from_0(tree["results"], source)
-    elif kind in ("matrix", "matrix_seeds", "traffic_table"):
-        if kind != "traffic_table":  # the traffic table records its identity, not a whole config
+    elif kind in ("matrix", "matrix_seeds", "traffic_table", "env_table"):
+        if kind not in ("traffic_table", "env_table"):  # the tables record identities, not a whole config
             _pin_learned_after_passing(tree.get("config"))
         for cell in tree["cells"]:
             _require_counts(

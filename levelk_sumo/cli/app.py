@@ -19,6 +19,7 @@ from pathlib import Path
 from levelk_sumo.agents.store import PolicyStore, parse_seeds, require_seeds, seed_store
 from levelk_sumo.cli import (
     contact_causes_command,
+    env_table_command,
     experiment_command,
     headroom_command,
     matrix_commands,
@@ -490,6 +491,7 @@ def build_parser() -> argparse.ArgumentParser:
     matrix_commands.add_commands(sub)  # evaluate, plots
     headroom_command.add_command(sub)
     traffic_commands.add_commands(sub)  # traffic-table, lateral-resolution
+    env_table_command.add_command(sub)  # env-table
     safety_command.add_command(sub)
     contact_causes_command.add_command(sub)
     experiment_command.add_command(sub)

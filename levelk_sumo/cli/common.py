@@ -50,9 +50,17 @@ def positive_int(text: str) -> int:
 
 def env_config_from_args(ns: argparse.Namespace, defaults: dict[str, str] | None = None) -> EnvConfig:
     """The EnvConfig of ``--config`` and ``--set`` on top of ``defaults`` (unknown keys are named)."""
+    return env_config_of(ns.config, ns.set, defaults)
+
+
+def env_config_of(
+    path: str | Path | None, sets: list[str] | None, defaults: dict[str, str] | None = None
+) -> EnvConfig:
+    """The EnvConfig of the YAML file ``path`` (None: the default config) with the ``--set`` items ``sets``
+    and ``defaults`` applied on top, as ``--config`` and ``--set`` give it (unknown keys are named)."""
     overrides = dict(defaults or {})
-    overrides.update(parse_overrides(ns.set or []))
-    return load_config(EnvConfig, ns.config, overrides)
+    overrides.update(parse_overrides(sets or []))
+    return load_config(EnvConfig, path, overrides)
 
 
 def store_of(ns: argparse.Namespace) -> PolicyStore:

@@ -58,6 +58,14 @@ def _traffic_table(result: Path, command: str, section: str) -> str:
     )
 
 
+def _env_table(result: Path, command: str, section: str) -> str:
+    from levelk_sumo.reporting.tables import env_table_body
+
+    return env_table_body(
+        _record(result, "env_table", "env_table.json"), command, shown_path(result / "env_table.json")
+    )
+
+
 def _contact_causes(result: Path, command: str, section: str) -> str:
     from levelk_sumo.cli.contact_causes_command import contact_causes_section
     from levelk_sumo.evaluation.contact_causes import read_contact_causes
@@ -89,6 +97,7 @@ RENDERERS = {
     "safety-own": _safety_own,
     "safety-causes": _safety_causes,
     "traffic-table": _traffic_table,
+    "env-table": _env_table,
     "contact-causes": _contact_causes,
     "lateral-resolution": _lateral_resolution,
 }

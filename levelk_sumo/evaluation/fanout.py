@@ -450,6 +450,12 @@ def batch_record(spec: EpisodeBatchSpec, results: list[EpisodeResult], worker_ti
     }
 
 
+def cell_summary(record: dict[str, Any], drop: tuple[str, ...] = ()) -> dict[str, Any]:
+    """A batch record (:func:`batch_record`) without its per-episode ``results`` (and the keys ``drop``): what a
+    table's cell keeps; the episodes stay in the cells folder."""
+    return {k: v for k, v in record.items() if k != "results" and k not in drop}
+
+
 def episode_results(record: dict[str, Any]) -> list[EpisodeResult]:
     """The episodes of a record of the current schema (:func:`batch_record`, :func:`read_batch`)."""
     return [EpisodeResult(**r) for r in record["results"]]

@@ -18,7 +18,7 @@ from typing import Any
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.config import TRAFFICS, EnvConfig, identity_dict
 from levelk_sumo.evaluation.episodes import evaluation_env_config
-from levelk_sumo.evaluation.fanout import build_spec, run_specs, write_record
+from levelk_sumo.evaluation.fanout import build_spec, cell_summary, run_specs, write_record
 from levelk_sumo.rules import EVALUATION_SEED
 
 TRAINED_IN = TRAFFICS  # the rows: where each policy was trained
@@ -87,7 +87,7 @@ def run_traffic_table(
             {
                 "trained_in": trained_in,
                 "traffic": traffic,
-                **{k: v for k, v in records[spec.name].items() if k not in ("results", "policy", "label")},
+                **cell_summary(records[spec.name], drop=("policy", "label")),
             }
             for trained_in, traffic, spec in cells
         ],

@@ -310,6 +310,75 @@ def traffic_table_body(table: dict[str, Any], command: str, source: str) -> str:
     )
 
 
+def _env_estimates(table: dict[str, Any]) -> dict[tuple[int, str, str], dict[str, Any]]:
+    """Each (level, row, column)'s success and collision as (rate, interval): the across-seed estimate over
+    several training seeds, the cell's own Wilson interval with one."""
+    if table.get("across_seeds"):
+        return {
+            (a["level"], a["row"], a["column"]): {
+                o: {"rate": a[o]["mean"], "ci95": a[o]["ci95"]} for o in ("success", "collision")
+            }
+            for a in table["across_seeds"]
+        }
+    return {
+        (c["level"], c["row"], c["column"]): {o: c[o] for o in ("success", "collision")}
+        for c in table["cells"]
+    }
+
+
+def env_interval_label(table: dict[str, Any]) -> str:
+    """What the env table's intervals resample."""
+    if table.get("across_seeds"):
+        return interval_label(table) + ", the mean over training seeds"
+    return f"95 % Wilson intervals over the episodes of training seed {table['training_seeds'][0]} alone"
+
+
+def env_table(table: dict[str, Any]) -> str:
+    """The curriculum x environment table: one row per (level, store), one column per env config."""
+    found = _env_estimates(table)
+    columns = list(table["columns"])
+    rows = [
+        "| level | policies \\ evaluated in | " + " | ".join(columns) + " |",
+        "|---|---|" + "---|" * len(columns),
+    ]
+    for level in table["levels"]:
+        for row in table["rows"]:
+            out = []
+            for column in columns:
+                e = found.get((level, row, column))
+                out.append(
+                    "–"
+                    if e is None
+                    else f"success {_rate(e['success'])}, collision {100 * e['collision']['rate']:.1f} %"
+                )
+            rows.append(f"| {level} | {row} | " + " | ".join(out) + " |")
+    return "\n".join(rows)
+
+
+def env_table_body(table: dict[str, Any], command: str, source: str) -> str:
+    """The docs section of the curriculum x environment table: the table, its episodes, seeds and stores,
+    the columns' configs, and the command."""
+    first, n = table["first_seed"], table["episodes"]
+    files = table.get("column_files", {})
+    columns = ", ".join(
+        f"{name} `{files[name]}`" if files.get(name) else f"{name} the default env"
+        for name in table["columns"]
+    )
+    cars = sorted({tuple(c["scene"]["n_cars"]) for c in table["columns"].values() if "scene" in c})
+    return (
+        env_table(table) + f"\n\nEach cell: level k of the row's policies, training seeds "
+        f"{', '.join(map(str, table['training_seeds']))}, in the level's own training population, {n} episodes "
+        f"(seeds {first}..{first + n - 1}, the same in every cell){_cars_note(cars)}; intervals: "
+        f"{env_interval_label(table)}. Rows: "
+        + ", ".join(f"{name} `{root}`" for name, root in table["rows"].items())
+        + f"; columns: {columns}; `{source}`, written by `{command}`.\n"
+    )
+
+
+def _cars_note(cars: list[tuple]) -> str:
+    return f", {cars[0][0]} cars" if len(cars) == 1 else ""
+
+
 def safety_tables(comparison: dict[str, Any]) -> str:
     """Per merging level, its masked and unmasked outcomes (:func:`levelk_sumo.evaluation.safety.compare`):
     pooled over the environments, then environment by environment, each rate with its 95 % interval."""
