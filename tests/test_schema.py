@@ -46,6 +46,7 @@ def record_kind(path: str) -> str | None:
         "matrix.json": "matrix",
         "matrix_seeds.json": "matrix_seeds",
         "traffic_table.json": "traffic_table",
+        "env_table.json": "env_table",
         "own_population.json": "own_population",
         "lateral_resolution.json": "lateral_resolution",
     }
