@@ -114,11 +114,17 @@ def add_level_args(p: argparse.ArgumentParser, episodes: int) -> None:
         default=None,
         help="population of a level-j environment (default: its training one)",
     )
-    p.add_argument("--episodes", type=int, default=episodes)
+    add_episode_args(p, episodes)
+    add_store_args(p)
+
+
+def add_episode_args(p: argparse.ArgumentParser, episodes: int = 500, per: str = "") -> None:
+    """``--episodes`` (default ``episodes``; ``per``: what each count is of, e.g. "per cell") and ``--seed``,
+    the seed of the first episode (episode i uses seed + i; every cell plays the same ones)."""
+    p.add_argument("--episodes", type=int, default=episodes, help=f"episodes {per}".strip())
     p.add_argument(
         "--seed", type=int, default=EVALUATION_SEED, help="seed of the first episode (episode i uses seed+i)"
     )
-    add_store_args(p)
 
 
 def add_store_args(p: argparse.ArgumentParser) -> None:

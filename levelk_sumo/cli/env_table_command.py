@@ -11,6 +11,7 @@ from pathlib import Path
 
 from levelk_sumo.cli.common import (
     OUTPUTS,
+    add_episode_args,
     add_fanout_args,
     add_publish_arg,
     command_line,
@@ -23,7 +24,7 @@ from levelk_sumo.config import EnvConfig
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.fanout import make_backend
 from levelk_sumo.resources import shown_path
-from levelk_sumo.rules import EVALUATION_SEED, check_level
+from levelk_sumo.rules import check_level
 
 #: The cars of every column unless ``--set`` says otherwise (as ``traffic-table``).
 DEFAULTS = {"scene.n_cars": "[50,50]"}
@@ -144,10 +145,7 @@ def add_command(sub) -> None:
     p.add_argument(
         "--training-seeds", default="0", help="comma-separated training seeds of every row (default 0)"
     )
-    p.add_argument("--episodes", type=int, default=500, help="episodes per cell")
-    p.add_argument(
-        "--seed", type=int, default=EVALUATION_SEED, help="seed of the first episode of every cell"
-    )
+    add_episode_args(p, per="per cell")
     p.add_argument(
         "--out",
         default=None,

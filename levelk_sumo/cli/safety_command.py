@@ -9,6 +9,7 @@ from levelk_sumo.agents.store import seed_store, trained_masked
 from levelk_sumo.cli.common import (
     SHIPPED_RESULTS,
     add_config_args,
+    add_episode_args,
     add_publish_arg,
     add_store_args,
     command_line,
@@ -26,7 +27,7 @@ from levelk_sumo.evaluation.safety import compare, read_matrix, run_own_populati
 from levelk_sumo.reporting.documents import section_page
 from levelk_sumo.reporting.tables import collision_causes_table, own_population_table, safety_tables
 from levelk_sumo.resources import CHECKOUT, relative_to_checkout, shown_path
-from levelk_sumo.rules import EVALUATION_SEED, MERGING_LEVELS
+from levelk_sumo.rules import MERGING_LEVELS
 from levelk_sumo.schema import read_record, write_record
 
 
@@ -250,10 +251,7 @@ def add_own_population_args(p) -> None:
     p.add_argument(
         "--levels", default=None, help="merging levels (default: those of 1,3,5 the masked store holds)"
     )
-    p.add_argument("--episodes", type=int, default=500)
-    p.add_argument(
-        "--seed", type=int, default=EVALUATION_SEED, help="seed of the first episode (episode i uses seed+i)"
-    )
+    add_episode_args(p)
     add_store_args(p)
     p.add_argument(
         "--workers",

@@ -9,6 +9,7 @@ from levelk_sumo.agents.store import seed_store
 from levelk_sumo.cli.common import (
     OUTPUTS,
     add_config_args,
+    add_episode_args,
     add_publish_arg,
     command_line,
     env_config_from_args,
@@ -21,7 +22,7 @@ from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.fanout import make_backend
 from levelk_sumo.reporting.tables import traffic_table, traffic_table_body
 from levelk_sumo.resources import experiment_dir, shown_path
-from levelk_sumo.rules import EVALUATION_SEED, check_level
+from levelk_sumo.rules import check_level
 from levelk_sumo.schema import write_record
 
 #: Where `make train-level` puts the levels trained in SUMO traffic (experiments/sumo_traffic/train.yaml).
@@ -89,10 +90,7 @@ def add_commands(sub) -> None:
     )
     add_config_args(p)
     p.add_argument("--level", type=int, default=1)
-    p.add_argument("--episodes", type=int, default=500, help="episodes per cell")
-    p.add_argument(
-        "--seed", type=int, default=EVALUATION_SEED, help="seed of the first episode of every cell"
-    )
+    add_episode_args(p, per="per cell")
     p.add_argument(
         "--paper-store",
         default=None,
