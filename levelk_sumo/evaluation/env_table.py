@@ -19,7 +19,7 @@ from typing import Any
 
 from levelk_sumo.agents.store import PolicyStore, seed_store
 from levelk_sumo.config import EnvConfig, identity_dict
-from levelk_sumo.errors import ConfigError
+from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.evaluation.across_seeds import bootstrap_record, summarise_across_seeds
 from levelk_sumo.evaluation.episodes import evaluation_env_config
 from levelk_sumo.evaluation.fanout import build_spec, cell_summary, episode_results, run_specs
@@ -57,8 +57,6 @@ def row_stores(
 
 def require_levels(stores: Mapping[tuple[str, int], PolicyStore], levels: Sequence[int]) -> None:
     """A PolicyError naming the row and every level a row's seed lacks, before any spec is built."""
-    from levelk_sumo.errors import PolicyError
-
     for (row, _), store in stores.items():
         try:
             store.require(levels)
