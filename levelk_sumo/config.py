@@ -263,6 +263,9 @@ class SafetyParams:
     continuation: str = "stay"
     # The fail-safe shield (mode: shield; docs/model.md section 12) and the collision fault classes (every mode).
     shield_lead_brake: float = 8.0  # m/s^2, a car may brake at most this hard (cars ahead: the rear bound)
+    # m/s^2, the braking levels of the ego's fail-safe manoeuvres, tried hardest first (each <= vehicle.max_brake):
+    # a gentler one leaves a close follower room to stop
+    shield_failsafe_brakes: tuple[float, ...] = (8.0, 4.0, 2.0, 1.0)
     shield_follower_reaction: float = 0.2  # s, a car following the ego in its lane reacts this long after ...
     shield_follower_brake: float = 4.0  # m/s^2, ... and then brakes at least this hard, to a standstill
     shield_horizon: float = (
@@ -357,6 +360,16 @@ class EnvConfig:
         if min(s.shield_lead_brake, s.shield_follower_brake) <= 0 or s.shield_follower_reaction < 0:
             raise ConfigError(
                 "safety.shield_lead_brake and shield_follower_brake must be > 0 and shield_follower_reaction >= 0"
+            )
+        brakes = s.shield_failsafe_brakes
+        if (
+            not brakes
+            or any(not 0 < b <= self.vehicle.max_brake for b in brakes)
+            or list(brakes) != sorted(brakes, reverse=True)
+        ):
+            raise ConfigError(
+                "safety.shield_failsafe_brakes must list braking levels in (0, vehicle.max_brake = "
+                f"{self.vehicle.max_brake}] m/s^2, hardest first, got {list(brakes)}"
             )
         if not s.shield_horizon >= self.sim_step * self.decision_period or s.shield_penalty < 0:
             raise ConfigError(

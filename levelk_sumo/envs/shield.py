@@ -15,7 +15,14 @@ from __future__ import annotations
 import numpy as np
 
 from levelk_sumo.sim.dynamics import pd_lateral_accel, step_car
-from levelk_sumo.sim.shield import SAFE, bounds_arrays, check_scene, shield_params, verify_scene
+from levelk_sumo.sim.shield import (
+    SAFE,
+    bounds_arrays,
+    check_scene,
+    failsafe_brakes,
+    shield_params,
+    verify_scene,
+)
 from levelk_sumo.sim.spawn import EGO
 
 __all__ = ["FAILSAFE", "EgoShield", "replacement_order"]
@@ -40,7 +47,7 @@ class EgoShield:
         self.env = env
         self.params = shield_params(env.config, env.road)
         self.max_steps = int(self.params[0]["max_steps"])
-        self.brake = float(self.params[0]["max_brake"])
+        self.brakes = failsafe_brakes(env.config)  # m/s^2, the fail-safe manoeuvres' braking levels
         self.centres = np.asarray(env.road.lane_centres_y, dtype=np.float64)
         self.top_speed = float(np.max(env._speeds))
 
@@ -64,6 +71,7 @@ class EgoShield:
     def _keep_plan(self, start: np.ndarray) -> None:
         self.plan = self._buffer.copy()
         self.plan_rows = self._rows
+        self.plan_brake = float(self.brakes[self._level])  # m/s^2, the braking of the plan's manoeuvre
         self.plan_next = 0
         self.plan_target = float(self.centres[self.env.road.lane_of(start[1])])
 
@@ -81,9 +89,10 @@ class EgoShield:
 
     def _check(self, cars: np.ndarray, prefix: np.ndarray) -> int:
         """:func:`~levelk_sumo.sim.shield.check_scene` of the ego from ``cars`` (n, 6) along ``prefix`` (k, 6)."""
-        code, self._rows, self.culprit = check_scene(
-            EGO, cars, prefix, *self._per_car(cars), self.centres, self.params, self._buffer, self._bounds
-        )
+        code, self._rows, self.culprit, self._level = check_scene(
+            EGO, cars, prefix, *self._per_car(cars), self.centres, self.params, self.brakes, self._buffer,
+            self._bounds,
+        )  # fmt: skip
         return code
 
     def verify(self) -> np.ndarray:
@@ -94,8 +103,9 @@ class EgoShield:
             [getattr(env.idm, f)[EGO] for f in ("time_headway", "s_min", "a_max", "d_cmf", "delta")]
         )
         self.mask, self.results = verify_scene(
-            EGO, cars, *self._per_car(cars), idm, env._speeds, self.centres, self.params, self._bounds
-        )
+            EGO, cars, *self._per_car(cars), idm, env._speeds, self.centres, self.params, self.brakes,
+            self._bounds,
+        )  # fmt: skip
         return self.mask
 
     def action_mask(self) -> np.ndarray:
@@ -143,13 +153,13 @@ class EgoShield:
 
     def _follow_plan(self, start: np.ndarray) -> None:
         """The ego's step from ``start`` (6,) by the plan's next control (past its end: the same law,
-        braking to a stand on the plan's lane centre)."""
+        braking at the plan's level to a stand on the plan's lane centre)."""
         env, s = self.env, self.env.state
         if self.plan_next < self.plan_rows:
             a_lon, a_lat, error = self.plan[self.plan_next]
         else:
             p = self.params[0]
-            a_lon = -self.brake
+            a_lon = -self.plan_brake
             a_lat = pd_lateral_accel(start[1], start[3], self.plan_target, p["kp"], p["kd"])
             error = self.plan_target - start[1]
         self.plan_next += 1

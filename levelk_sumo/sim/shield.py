@@ -1,16 +1,19 @@
 """The fail-safe shield: is the ego's fail-safe manoeuvre after a move collision-free to a standstill?
 
 Beyond the paper (docs/model.md section 12, "The fail-safe shield").  The ego's **fail-safe
-manoeuvre** from a state: it tracks the centre line of the lane its centre is in there (the PD law
-of section 2) and brakes at ``brake`` (the physical limit, ``vehicle.max_brake``) until it stands, under
-the project's own kinematics and steering limits (:func:`~levelk_sumo.sim.dynamics.integrate_car`).
-Its controls are a fixed sequence once its start is known (the ego's motion depends on no other car),
-so the sequence is kept and replayed as it was checked.
+manoeuvres** from a state: it tracks the centre line of the lane its centre is in there (the PD law
+of section 2) and brakes at one of the levels ``safety.shield_failsafe_brakes`` (m/s^2, the hardest
+first) until it stands, under the project's own kinematics and steering limits
+(:func:`~levelk_sumo.sim.dynamics.integrate_car`).  A gentler level leaves a close follower room to stop
+behind the ego; a harder one stops it sooner behind a car ahead.  Each one's controls are a fixed
+sequence once its start is known (the ego's motion depends on no other car), so the sequence that
+passed is kept and replayed as it was checked.
 
 A **check** takes the ego's path over a prefix of steps (the move being verified) and then the
 fail-safe manoeuvre, and tests the ego's footprint after every 0.1 s step against every other car's
-**occupancy**: the box holding its footprints at the two bounds of its travel (:func:`hull_box`),
-both on its own PD path to its target lane:
+**occupancy**: the least box (aligned with either bound's heading or the road) holding its
+footprints at the two bounds of its travel (:func:`hull_box`), both on its own PD path to its target
+lane:
 
 * the rear bound brakes at ``lead_brake`` to a standstill (cars may brake at most this hard);
 * the front bound speeds up at the car's own IDM ``a_max`` up to its highest speed ``v_cap`` (an IDM
@@ -20,10 +23,11 @@ both on its own PD path to its target lane:
   overlap);
 * cars that do not move (the blocked car, wrecks) stay.
 
-The manoeuvre **passes** if no box touches the ego's footprint (touching counts) until the ego
+A manoeuvre **passes** if no box touches the ego's footprint (touching counts) until the ego
 stands and no other car can reach it any more (:func:`_clear`: a follower once both its bounds
 stand, a car ahead once its rear bound is wholly ahead, any other once its lateral corridor misses
-the ego's); it fails if that has not happened within ``max_steps``.  Standing behind braked leaders
+the ego's); it fails if that has not happened within ``max_steps``.  A step passes if one of the braking levels'
+manoeuvres does (:func:`check_failsafes`, the hardest first).  Standing behind braked leaders
 and before braked followers, the ego then stays safe for all time under these assumptions.
 """
 
@@ -43,8 +47,10 @@ __all__ = [
     "NOT_SETTLED",
     "SAFE",
     "SHIELD_PARAMS_DTYPE",
+    "check_failsafes",
     "check_manoeuvre",
     "check_scene",
+    "failsafe_brakes",
     "hull_box",
     "near_cars",
     "nominal_prefix",
@@ -64,8 +70,8 @@ LATERAL_OVERSHOOT = (
 )
 
 #: The scalars of a check (one record): the vehicle record's fields
-#: (:data:`~levelk_sumo.sim.vehicle.VEHICLE_FIELDS`; ``max_brake`` is the ego's fail-safe braking, the
-#: physical limit and its IDM's clip) and the check's own.
+#: (:data:`~levelk_sumo.sim.vehicle.VEHICLE_FIELDS`; ``max_brake``, the physical limit, clips the
+#: ego's IDM) and the check's own.
 SHIELD_PARAMS_DTYPE = np.dtype(
     VEHICLE_FIELDS
     + [
@@ -93,6 +99,11 @@ def shield_params(config: EnvConfig, road: RoadGeometry) -> np.ndarray:
         },
         "shield_params",
     )
+
+
+def failsafe_brakes(config: EnvConfig) -> np.ndarray:
+    """The braking levels (m/s^2, float64, hardest first) of the ego's fail-safe manoeuvres."""
+    return np.array(config.safety.shield_failsafe_brakes, dtype=np.float64)
 
 
 @njit(cache=True)
@@ -161,11 +172,10 @@ def _extend_bounds(k, near, target_y, movable, a_max, v_cap, p, lo, hi, done):
 
 
 @njit(cache=True)
-def hull_box(ax, ay, ah, bx, by, bh, length, width):
-    """(centre x, y, heading, half length, half width) of a box holding two footprints of a car
-    (``length`` x ``width`` m at the poses a and b, m and rad): in the frame of a's heading, the extent
-    of both footprints' corners."""
-    c, s = np.cos(ah), np.sin(ah)
+def _hull_in_frame(ax, ay, ah, bx, by, bh, frame, length, width):
+    """(centre x, y, heading, half length, half width) of the smallest box of heading ``frame`` (rad) holding
+    the footprints of a car (``length`` x ``width`` m) at the poses a and b (m, rad)."""
+    c, s = np.cos(frame), np.sin(frame)
     lo_u, hi_u, lo_v, hi_v = np.inf, -np.inf, np.inf, -np.inf
     for pose in range(2):
         px, py, ph = (ax, ay, ah) if pose == 0 else (bx, by, bh)
@@ -178,7 +188,20 @@ def hull_box(ax, ay, ah, bx, by, bh, length, width):
             lo_u, hi_u = min(lo_u, u), max(hi_u, u)
             lo_v, hi_v = min(lo_v, v), max(hi_v, v)
     mu, mv = 0.5 * (lo_u + hi_u), 0.5 * (lo_v + hi_v)
-    return ax + mu * c - mv * s, ay + mu * s + mv * c, ah, 0.5 * (hi_u - lo_u), 0.5 * (hi_v - lo_v)
+    return ax + mu * c - mv * s, ay + mu * s + mv * c, frame, 0.5 * (hi_u - lo_u), 0.5 * (hi_v - lo_v)
+
+
+@njit(cache=True)
+def hull_box(ax, ay, ah, bx, by, bh, length, width):
+    """(centre x, y, heading, half length, half width) of a box holding two footprints of a car
+    (``length`` x ``width`` m at the poses a and b, m and rad): of the boxes aligned with a's heading, b's
+    heading and the road, the one of least area (each holds both footprints, so each holds their convex hull)."""
+    best = _hull_in_frame(ax, ay, ah, bx, by, bh, ah, length, width)
+    for frame in (bh, 0.0):
+        box = _hull_in_frame(ax, ay, ah, bx, by, bh, frame, length, width)
+        if box[3] * box[4] < best[3] * best[4]:
+            best = box
+    return best
 
 
 @njit(cache=True)
@@ -210,10 +233,26 @@ def _clear(ex, ey, e_half, rear, front, ty, p):
 
 @njit(cache=True)
 def check_manoeuvre(
-    ego, start, prefix, n_prefix, lo, hi, done, near, movable, a_max, v_cap, target_y, centres, params, plan
+    ego,
+    start,
+    prefix,
+    n_prefix,
+    lo,
+    hi,
+    done,
+    near,
+    movable,
+    a_max,
+    v_cap,
+    target_y,
+    centres,
+    params,
+    brake,
+    plan,
 ):
     """Does the ego's path, the first ``n_prefix`` states of ``prefix`` (steps 1.., each row x, y, vx,
-    vy, heading, steering) from ``start`` (6,), then its fail-safe manoeuvre, stay clear of every other
+    vy, heading, steering) from ``start`` (6,), then its fail-safe manoeuvre braking at ``brake`` (m/s^2),
+    stay clear of every other
     car's occupancy (see the module)?  ``lo``, ``hi``, ``done``: :func:`other_bounds` from the same moment
     (extended here as far as needed);
     ``near``: the cars that can come within reach of the ego within ``max_steps`` (:func:`near_cars`, the
@@ -245,8 +284,8 @@ def check_manoeuvre(
             if k == n_prefix + 1:  # the fail-safe starts: the lane its centre is in now
                 target = centres[lane_index(path[0, 0, 1], p.y_min, p.lane_width, n_lanes)]
             a_lat = pd_lateral_accel(path[0, 0, 1], path[0, 0, 3], target, p.kp, p.kd)  # the plan records it
-            _move(path, 1, 0, path[0, 0], -p.max_brake, target, p)
-            plan[rows, 0], plan[rows, 1], plan[rows, 2] = -p.max_brake, a_lat, target - path[0, 0, 1]
+            _move(path, 1, 0, path[0, 0], -brake, target, p)
+            plan[rows, 0], plan[rows, 1], plan[rows, 2] = -brake, a_lat, target - path[0, 0, 1]
             rows += 1
         if k > done[0]:
             _extend_bounds(k, near, target_y, movable, a_max, v_cap, p, lo, hi, done)
@@ -288,6 +327,35 @@ def check_manoeuvre(
 
 
 @njit(cache=True)
+def check_failsafes(
+    ego, start, prefix, n_prefix, lo, hi, done, near, movable, a_max, v_cap, target_y, centres, params, brakes,
+    plan, spare,
+):  # fmt: skip
+    """:func:`check_manoeuvre` with the braking levels of ``brakes`` (m/s^2) in turn, until one passes: a
+    gentler level is tried only while the last one failed on a car behind the ego's start (braking less
+    hard leaves a follower more room; it does not help against a car ahead).  Returns (the result, the
+    plan's rows, the car named, the level's index) of the level that passed, or else of the hardest
+    (index 0).  ``plan`` (max_steps, 3) receives the controls of the level returned; ``spare`` (the same
+    shape) is scratch."""
+    first = check_manoeuvre(
+        ego, start, prefix, n_prefix, lo, hi, done, near, movable, a_max, v_cap, target_y, centres, params,
+        brakes[0], plan,
+    )  # fmt: skip
+    culprit = first[2]
+    for level in range(1, brakes.shape[0]):
+        if first[0] == SAFE or culprit < 0 or lo[0, culprit, 0] >= start[0]:
+            break
+        code, rows, culprit = check_manoeuvre(
+            ego, start, prefix, n_prefix, lo, hi, done, near, movable, a_max, v_cap, target_y, centres,
+            params, brakes[level], spare,
+        )  # fmt: skip
+        if code == SAFE:
+            plan[:rows] = spare[:rows]
+            return code, rows, culprit, level
+    return first[0], first[1], first[2], 0
+
+
+@njit(cache=True)
 def nominal_prefix(
     ego, cars, v_des, target_lane, time_headway, s_min, a_max, d_cmf, delta, centres, params, out
 ):
@@ -323,10 +391,26 @@ def nominal_prefix(
 
 @njit(cache=True)
 def verified_actions(
-    ego, cars, near, target_y, movable, a_max, v_cap, idm, speeds, centres, params, lo, hi, done, results
+    ego,
+    cars,
+    near,
+    target_y,
+    movable,
+    a_max,
+    v_cap,
+    idm,
+    speeds,
+    centres,
+    params,
+    brakes,
+    lo,
+    hi,
+    done,
+    results,
 ):
     """Which of the ego's 6 actions pass: after every step of the action's decision period
-    (:func:`nominal_prefix`), the fail-safe manoeuvre passes :func:`check_manoeuvre` against the bounds
+    (:func:`nominal_prefix`), a fail-safe manoeuvre of the braking levels ``brakes`` (m/s^2) passes
+    (:func:`check_failsafes`) against the bounds
     ``lo``, ``hi``, ``done`` of this moment.  ``idm``: the ego's IDM parameters (time headway,
     s_min, a_max, d_cmf, delta); ``speeds``: the 3 desired speeds (m/s).  ``results`` (6,) receives
     each action's first failing check (:data:`SAFE` if it passes); returns the bool (6,) mask."""
@@ -334,7 +418,7 @@ def verified_actions(
     n_lanes = centres.shape[0]
     own_lane = lane_index(cars[ego, 1], p.y_min, p.lane_width, n_lanes)
     prefix = np.empty((p.action_steps, 6))
-    plan = np.empty((p.max_steps, 3))
+    plan, spare = np.empty((p.max_steps, 3)), np.empty((p.max_steps, 3))
     allowed = np.zeros(6, dtype=np.bool_)
     for a in range(6):
         target = min(own_lane + 1, n_lanes - 1) if a >= 3 else own_lane
@@ -343,23 +427,10 @@ def verified_actions(
         )
         results[a] = SAFE
         for steps in range(1, p.action_steps + 1):  # after each step of it
-            code, _, _ = check_manoeuvre(
-                ego,
-                cars[ego],
-                prefix,
-                steps,
-                lo,
-                hi,
-                done,
-                near,
-                movable,
-                a_max,
-                v_cap,
-                target_y,
-                centres,
-                params,
-                plan,
-            )
+            code, _, _, _ = check_failsafes(
+                ego, cars[ego], prefix, steps, lo, hi, done, near, movable, a_max, v_cap, target_y, centres,
+                params, brakes, plan, spare,
+            )  # fmt: skip
             if code != SAFE:
                 results[a] = code
                 break
@@ -381,7 +452,7 @@ def near_cars(cars: np.ndarray, ego: int, v_cap: np.ndarray, params: np.ndarray)
 
 
 def verify_scene(
-    ego, cars, target_y, movable, a_max, v_cap, idm, speeds, centres, params, bounds=None
+    ego, cars, target_y, movable, a_max, v_cap, idm, speeds, centres, params, brakes, bounds=None
 ) -> tuple[np.ndarray, np.ndarray]:
     """(mask, results) of :func:`verified_actions` of car ``ego`` in the scene ``cars`` (n, 6), its near cars
     and bounds from this moment (``bounds``: :func:`bounds_arrays` to reuse, or None)."""
@@ -390,25 +461,27 @@ def verify_scene(
     other_bounds(cars, near, target_y, movable, a_max, v_cap, params, lo, hi, done)
     results = np.zeros(6, dtype=np.int64)
     mask = verified_actions(
-        ego, cars, near, target_y, movable, a_max, v_cap, idm, speeds, centres, params, lo, hi, done, results
-    )
+        ego, cars, near, target_y, movable, a_max, v_cap, idm, speeds, centres, params, brakes, lo, hi, done,
+        results,
+    )  # fmt: skip
     return mask, results
 
 
 def check_scene(
-    ego, cars, prefix, target_y, movable, a_max, v_cap, centres, params, plan, bounds=None
-) -> tuple[int, int, int]:
-    """:func:`check_manoeuvre` of car ``ego`` from the scene ``cars`` (n, 6) along the states ``prefix``
-    (k, 6), its near cars and bounds from this moment (``bounds`` as in :func:`verify_scene`); ``plan``
-    (max_steps, 3) receives the fail-safe's controls.  Returns (result, the plan's rows, the car named)."""
+    ego, cars, prefix, target_y, movable, a_max, v_cap, centres, params, brakes, plan, bounds=None
+) -> tuple[int, int, int, int]:
+    """:func:`check_failsafes` of car ``ego`` from the scene ``cars`` (n, 6) along the states ``prefix``
+    (k, 6) with the braking levels ``brakes`` (m/s^2), its near cars and bounds from this moment (``bounds``
+    as in :func:`verify_scene`); ``plan`` (max_steps, 3) receives the fail-safe's controls.  Returns
+    (result, the plan's rows, the car named, the braking level's index)."""
     near = near_cars(cars, ego, v_cap, params)
     lo, hi, done = bounds_arrays(len(cars), params) if bounds is None else bounds
     other_bounds(cars, near, target_y, movable, a_max, v_cap, params, lo, hi, done)
-    code, rows, culprit = check_manoeuvre(
+    code, rows, culprit, level = check_failsafes(
         ego, cars[ego], prefix, len(prefix), lo, hi, done, near, movable, a_max, v_cap, target_y, centres,
-        params, plan,
+        params, brakes, plan, np.empty_like(plan),
     )  # fmt: skip
-    return int(code), int(rows), int(culprit)
+    return int(code), int(rows), int(culprit), int(level)
 
 
 def bounds_arrays(n_cars: int, params: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from levelk_sumo.sim.collision import boxes_overlap
 from levelk_sumo.sim.fault import (
     ENTERED_BY_EGO,
     ENTERED_BY_OTHER,
     FOLLOWS,
     LEADS,
     SAFE_START,
+    UNSAFE_START,
     episode_fault,
     stopping_room,
     update_relations,
@@ -81,6 +83,24 @@ def test_a_car_cutting_in_ahead_without_room_is_at_fault():
         fault([(100.5, 4.5), (104.7, 3.4)], [(101.0, 4.5), (104.8, 3.5)], relation, origin)
         == "other_at_fault"
     )
+
+
+def test_a_leader_swinging_its_rear_into_the_standing_ego_is_at_fault():
+    """A car ahead, half in the ego's lane from the spawn (its body overlaps the ego's across the road),
+    turns about its centre towards its own lane, and its rear corner swings into the standing ego: the
+    ego did not drive into it."""
+    relation, origin = np.array([0, LEADS]), np.array([0, UNSAFE_START])
+    ego = (100.0, 1.5, 0.0)
+    leader_before, leader_after = (103.5, 3.8, 0.2), (103.5, 3.8, 0.3)
+    assert not boxes_overlap(*ego, *leader_before, L, W) and boxes_overlap(*ego, *leader_after, L, W)
+    poses = lambda a, b: tuple(np.array([a[i], b[i]]) for i in range(3))  # noqa: E731
+    before, after = poses(ego, leader_before), poses(ego, leader_after)
+    assert episode_fault(0, [1], before, after, relation, origin, L, W) == "other_at_fault"
+    # the same leader standing turned, the ego moving forward into its rear corner: the ego's fault
+    ego_before = (99.0, 1.5, 0.0)
+    assert not boxes_overlap(*ego_before, *leader_after, L, W)
+    before, after = poses(ego_before, leader_after), poses(ego, leader_after)
+    assert episode_fault(0, [1], before, after, relation, origin, L, W) == "ego_at_fault"
 
 
 def test_a_car_of_the_other_lane_moving_sideways_into_the_ego_is_at_fault():

@@ -11,11 +11,15 @@ from levelk_sumo.sim.collision import boxes_overlap
 from levelk_sumo.sim.drivers import lateral_half_extent
 from levelk_sumo.sim.dynamics import integrate_car, pd_lateral_accel
 from levelk_sumo.sim.road import RoadGeometry
+from levelk_sumo.sim.safety import boxes_overlap_sized
 from levelk_sumo.sim.shield import (
     NOT_SETTLED,
     SAFE,
+    _hull_in_frame,
     bounds_arrays,
     check_manoeuvre,
+    check_scene,
+    failsafe_brakes,
     hull_box,
     near_cars,
     nominal_prefix,
@@ -30,6 +34,7 @@ CONFIG = EnvConfig()
 PARAMS = shield_params(CONFIG, ROAD)
 P = PARAMS.view(np.recarray)[0]
 SPEEDS = np.array(CONFIG.action_speeds)
+BRAKES = failsafe_brakes(CONFIG)  # m/s^2, the fail-safe manoeuvres' braking levels, hardest first
 EGO_IDM = np.array([1.5, 1.5, 3.0, 2.0, 4.0])  # the agents' IDM: T, s_min, a_max, d_cmf, delta
 A_MAX = 3.0  # m/s^2, every car's IDM a_max here
 L, W = CONFIG.vehicle.length, CONFIG.vehicle.width
@@ -59,7 +64,7 @@ def per_car(cars, lanes):
 
 def shield_mask(cars, lanes):
     target_y, movable, a_max, v_cap, _ = per_car(cars, lanes)
-    return verify_scene(0, cars, target_y, movable, a_max, v_cap, EGO_IDM, SPEEDS, CENTRES, PARAMS)
+    return verify_scene(0, cars, target_y, movable, a_max, v_cap, EGO_IDM, SPEEDS, CENTRES, PARAMS, BRAKES)
 
 
 def step(state, a_lon, target_y):
@@ -74,15 +79,16 @@ def step(state, a_lon, target_y):
     )  # fmt: skip
 
 
-def ego_path(cars, action, branch):
-    """The ego's states: ``branch`` steps of the action's nominal prefix, then its fail-safe to a stand."""
+def ego_path(cars, action, branch, brake=P.max_brake):
+    """The ego's states: ``branch`` steps of the action's nominal prefix, then its fail-safe braking at
+    ``brake`` (m/s^2) to a stand."""
     prefix = np.empty((P.action_steps, 6))
     target = 1 if action >= 3 else 0
     nominal_prefix(0, cars, SPEEDS[action % 3], target, *EGO_IDM, CENTRES, PARAMS, prefix)
     path = list(prefix[:branch])
     lane_y = CENTRES[ROAD.lane_of(path[-1][1])]
     while np.hypot(path[-1][2], path[-1][3]) > 0.0:
-        path.append(step(path[-1], -P.max_brake, lane_y))
+        path.append(step(path[-1], -brake, lane_y))
     return path
 
 
@@ -105,13 +111,16 @@ def adversary_hits(path, car, accel, steps=60):
 
 
 def some_fail_safe_is_hit(cars, action):
-    """Ground truth by brute force: after some step of the action's decision period, is the ego's
-    fail-safe manoeuvre run into by the top-lane car driving in one of the ways the assumptions allow?"""
+    """Ground truth by brute force: after some step of the action's decision period, is every one of the
+    ego's fail-safe manoeuvres (each braking level) run into by the top-lane car driving in one of the
+    ways the assumptions allow?"""
     for branch in range(1, P.action_steps + 1):
-        path = ego_path(cars, action, branch)
-        for accel in np.linspace(-P.lead_brake, A_MAX, 6):
-            if adversary_hits(path, cars[2].copy(), accel):
-                return True
+        if all(
+            any(adversary_hits(ego_path(cars, action, branch, brake), cars[2].copy(), accel) for accel in
+                np.linspace(-P.lead_brake, A_MAX, 6))
+            for brake in BRAKES
+        ):  # fmt: skip
+            return True
     return False
 
 
@@ -124,10 +133,17 @@ def test_the_shield_refuses_exactly_the_actions_whose_fail_safe_is_run_into(gap_
 
 
 def test_a_close_car_behind_refuses_the_fast_merges_and_a_far_one_none():
+    """4 m behind (centres), the top-lane car refuses both moving merges under the hardest fail-safe alone;
+    with the gentler levels the merge at 5 m/s, which pulls ahead of it, can brake softly enough for it."""
     close, _ = shield_mask(*scene(4.0))
     far, _ = shield_mask(*scene(40.0))
     assert far.all()
-    assert not close[4] and not close[5]
+    assert not close[4] and close[5]
+    target_y, movable, a_max, v_cap, _ = per_car(*scene(4.0))
+    hardest, _ = verify_scene(
+        0, scene(4.0)[0], target_y, movable, a_max, v_cap, EGO_IDM, SPEEDS, CENTRES, PARAMS, BRAKES[:1]
+    )
+    assert not hardest[4] and not hardest[5]
 
 
 def bounds_of(cars, lanes):
@@ -147,7 +163,20 @@ def test_an_accepted_fail_safe_stays_free_to_a_standstill_and_stays_accepted():
     nominal_prefix(0, cars, SPEEDS[2], 1, *EGO_IDM, CENTRES, PARAMS, prefix)  # merge at 5 m/s
     plan = np.zeros((P.max_steps, 3))
     code, rows, _ = check_manoeuvre(
-        0, cars[0], prefix, 1, *bounds, near, movable, a_max, v_cap, target_y, CENTRES, PARAMS, plan
+        0,
+        cars[0],
+        prefix,
+        1,
+        *bounds,
+        near,
+        movable,
+        a_max,
+        v_cap,
+        target_y,
+        CENTRES,
+        PARAMS,
+        P.max_brake,
+        plan,
     )
     assert code == SAFE and rows > 0
     ego = [prefix[0]]
@@ -190,7 +219,20 @@ def test_an_accepted_fail_safe_stays_free_to_a_standstill_and_stays_accepted():
             b2, n2, m2, a2, v2, t2 = bounds_of(later, lanes)
             rest = np.array(ego[k:]) if k < len(ego) else np.empty((0, 6))
             code, _, _ = check_manoeuvre(
-                0, later[0], rest, len(rest), *b2, n2, m2, a2, v2, t2, CENTRES, PARAMS, plan.copy()
+                0,
+                later[0],
+                rest,
+                len(rest),
+                *b2,
+                n2,
+                m2,
+                a2,
+                v2,
+                t2,
+                CENTRES,
+                PARAMS,
+                P.max_brake,
+                plan.copy(),
             )
             assert code == SAFE, (k, code)
 
@@ -209,7 +251,7 @@ def test_an_ego_standing_across_the_lane_line_must_leave_that_lane_s_car_room_to
         bounds, near, movable, a_max, v_cap, target_y = bounds_of(cars, np.array([0, 0, 1]))
         code, _, culprit = check_manoeuvre(
             0, cars[0], np.empty((0, 6)), 0, *bounds, near, movable, a_max, v_cap, target_y, CENTRES, PARAMS,
-            np.zeros((P.max_steps, 3)),
+            P.max_brake, np.zeros((P.max_steps, 3)),
         )  # fmt: skip
         assert (code == SAFE) == safe, (behind, code)
         assert culprit == (-1 if safe else 2)
@@ -230,7 +272,7 @@ def test_a_car_ahead_braking_hardest_is_what_the_ego_must_stop_behind():
         reached = step(cars[0], 0.0, 1.5)[None, :]  # one step at constant speed, then the fail-safe
         code, _, _ = check_manoeuvre(
             0, cars[0], reached, 1, *bounds, near, movable, a_max, v_cap, target_y, CENTRES, PARAMS,
-            np.zeros((P.max_steps, 3)),
+            P.max_brake, np.zeros((P.max_steps, 3)),
         )  # fmt: skip
         assert (code == SAFE) == safe, (gap, code)
 
@@ -245,3 +287,93 @@ def test_the_hull_box_holds_both_footprints():
             v = -(px - cx) * np.sin(h) + (py - cy) * np.cos(h)
             assert abs(u) <= hl + 1e-9 and abs(v) <= hw + 1e-9
     assert NOT_SETTLED > P.max_steps
+
+
+def close_follower_scene(gap: float) -> tuple[np.ndarray, np.ndarray]:
+    """The ego at 4 m/s in the bottom lane, a car ``gap`` m (bumper to bumper) behind it in the same lane
+    at the same speed, the blocked car far ahead: rows x, y, vx, vy, heading, steering, and the lanes."""
+    cars = np.array(
+        [
+            [300.0, 1.5, 4.0, 0.0, 0.0, 0.0],
+            [500.0, 1.5, 0.0, 0.0, 0.0, 0.0],
+            [300.0 - L - gap, 1.5, 4.0, 0.0, 0.0, 0.0],
+        ]
+    )
+    return cars, np.array([0, 0, 0])
+
+
+def follower_hits(path, car, accel, steps=80):
+    """Does the car behind, speeding up (or braking) at ``accel`` for the reaction time, then braking at
+    the follower's braking to a stand, run into the ego along ``path`` (held at its last state)?"""
+    for k in range(1, steps + 1):
+        ego = path[min(k, len(path) - 1)]
+        speed = np.hypot(car[2], car[3])
+        a = -P.follower_brake if k > P.reaction_steps else min(accel, (SPEEDS.max() - speed) / P.dt)
+        car = step(car, a, 1.5)
+        if boxes_overlap(ego[0], ego[1], ego[4], car[0], car[1], car[4], L, W):
+            return True
+    return False
+
+
+def test_a_close_follower_refuses_the_hardest_fail_safe_but_a_gentler_one_passes_and_holds():
+    """0.6 m behind at 4 m/s, the follower cannot stop behind an ego braking at 8 m/s^2, but it can behind
+    one braking more gently: the check passes on a gentler level, and its plan, replayed, is never run into
+    by the follower at either extreme of what it may do before it reacts."""
+    cars, lanes = close_follower_scene(0.6)
+    bounds, near, movable, a_max, v_cap, target_y = bounds_of(cars, lanes)
+    args = (0, cars[0], np.empty((0, 6)), 0, *bounds, near, movable, a_max, v_cap, target_y, CENTRES, PARAMS)
+    hardest, _, culprit = check_manoeuvre(*args, BRAKES[0], np.zeros((P.max_steps, 3)))
+    assert hardest != SAFE and culprit == 2
+    plan = np.zeros((P.max_steps, 3))
+    code, rows, _, level = check_scene(
+        0, cars, np.empty((0, 6)), target_y, movable, a_max, v_cap, CENTRES, PARAMS, BRAKES, plan
+    )
+    assert code == SAFE and level > 0
+    assert np.all(plan[:rows, 0] == -BRAKES[level])
+    path = [cars[0]]
+    for a_lon, _, _ in plan[:rows]:
+        path.append(step(path[-1], a_lon, 1.5))
+    assert np.hypot(*path[-1][2:4]) == 0.0
+    assert not follower_hits(path, cars[2].copy(), A_MAX) and not follower_hits(path, cars[2].copy(), 0.0)
+    assert follower_hits(ego_path(cars, 0, 1, BRAKES[0])[1:], cars[2].copy(), 0.0)  # the hardest is run into
+    # with the hardest level alone there is no verified fail-safe
+    alone, _, _, _ = check_scene(
+        0, cars, np.empty((0, 6)), target_y, movable, a_max, v_cap, CENTRES, PARAMS, BRAKES[:1], plan
+    )
+    assert alone != SAFE
+
+
+def test_a_gentler_level_is_not_tried_against_a_car_ahead():
+    """A leader 0.5 m ahead at the ego's speed: the hardest fail-safe fails on it, and braking less hard
+    would not help, so the check answers with the hardest level."""
+    cars = np.array(
+        [
+            [300.0, 1.5, 5.0, 0.0, 0.0, 0.0],
+            [500.0, 1.5, 0.0, 0.0, 0.0, 0.0],
+            [300.0 + L + 0.5, 1.5, 5.0, 0.0, 0.0, 0.0],
+        ]
+    )
+    _, movable, a_max, v_cap, _ = per_car(cars, np.array([0, 0, 0]))
+    code, _, culprit, level = check_scene(
+        0, cars, step(cars[0], 0.0, 1.5)[None, :], CENTRES[[0, 0, 0]], movable, a_max, v_cap, CENTRES, PARAMS,
+        BRAKES, np.zeros((P.max_steps, 3)),
+    )  # fmt: skip
+    assert code != SAFE and culprit == 2 and level == 0
+
+
+def test_the_hull_box_is_the_least_of_its_frames_and_clears_a_car_beside_a_tilted_rear_bound():
+    """A car whose rear bound stands tilted (-0.05 rad) 14 m behind its front bound: the box in the rear
+    bound's heading reaches below both footprints, into the next lane, the road-aligned one does not.
+    The least box holds both footprints, and an ego beside it in the bottom lane is clear of it."""
+    rear, front = (300.0, 4.6, -0.05), (314.0, 4.5, 0.0)
+    cx, cy, h, hl, hw = hull_box(*rear, *front, L, W)
+    assert h == 0.0  # the road's frame is the least here
+    for x, y, heading in (rear, front):
+        c, s = np.cos(heading), np.sin(heading)
+        for du, dv in ((L / 2, W / 2), (L / 2, -W / 2), (-L / 2, W / 2), (-L / 2, -W / 2)):
+            px, py = x + du * c - dv * s, y + du * s + dv * c
+            assert abs(px - cx) <= hl + 1e-9 and abs(py - cy) <= hw + 1e-9
+    ego = (313.0, 2.0, 0.05)  # in the bottom lane, its nose turned a little towards the top lane
+    tilted = _hull_in_frame(*rear, *front, rear[2], L, W)  # the box in the rear bound's heading
+    assert boxes_overlap_sized(*ego, 0.5 * L, 0.5 * W, *tilted)
+    assert not boxes_overlap_sized(*ego, 0.5 * L, 0.5 * W, cx, cy, h, hl, hw)

@@ -1,16 +1,15 @@
 """The shield's kernels on recorded moments of shielded episodes give exactly the answers recorded from them
-at 836d3ef (levelk_sumo/sim/shield.py), so that a change of the kernels can be checked against them: every
-action's verdict and first failing check before a decision, and every step's check (its result, the
-fail-safe plan it returns and the car it names).
+(levelk_sumo/sim/shield.py), so that a change of the kernels can be checked against them: every action's
+verdict and first failing check before a decision, and every step's check (its result, the fail-safe plan
+it returns, the car it names and the braking level that passed).
 
 The reference, tests/sim/data/shield_reference.npz, holds the moments (the arrays the env hands the kernels)
-and the answers.  It was recorded by this module as it stood at cd22ac5, run as a script on a checkout of
-836d3ef (the module now calls the kernels through helpers that came later)::
+and the answers.  It was recorded by running this module as a script, with the kernels that brought the
+fail-safe braking levels and the least hull box (CHANGELOG, session 16; the shield's answers changed
+there on purpose); the reference before it was recorded at 836d3ef.  Running this module as a script
+records a new reference with the kernels of the checkout it runs in::
 
-    git show cd22ac5:tests/sim/test_shield_reference.py > record.py
-    PYTHONPATH=<a checkout of 836d3ef> python record.py <that checkout>/tests/sim/data/shield_reference.npz
-
-Running this module as a script records a new reference with the kernels of the checkout it runs in.
+    python tests/sim/test_shield_reference.py
 """
 
 import pathlib
@@ -51,15 +50,17 @@ def moment(env: LevelKMergeEnv, cars: np.ndarray) -> dict[str, np.ndarray]:
     }
 
 
-def run_kernels(m: dict[str, np.ndarray], prefix: np.ndarray | None, params, centres, speeds):
+def run_kernels(m: dict[str, np.ndarray], prefix: np.ndarray | None, params, centres, speeds, brakes):
     """(mask, results) of :func:`verify_scene` at the moment ``m``, or with a ``prefix`` (k, 6) its check
-    (:func:`check_scene`): (result, the plan's rows, the car it names) and the plan."""
+    (:func:`check_scene`): (result, the plan's rows, the car it names, the braking level) and the plan."""
     per_car = (m["cars"], m["target_y"], m["movable"], m["a_max"], m["v_cap"])
     if prefix is None:
-        return verify_scene(0, *per_car, m["idm"], speeds, centres, params)
+        return verify_scene(0, *per_car, m["idm"], speeds, centres, params, brakes)
     plan = np.zeros((int(params[0]["max_steps"]), 3))
-    code, rows, culprit = check_scene(0, per_car[0], prefix, *per_car[1:], centres, params, plan)
-    return np.array([code, rows, culprit]), plan[:rows]
+    code, rows, culprit, level = check_scene(
+        0, per_car[0], prefix, *per_car[1:], centres, params, brakes, plan
+    )
+    return np.array([code, rows, culprit, level]), plan[:rows]
 
 
 def record(path: pathlib.Path) -> None:
@@ -87,12 +88,13 @@ def record(path: pathlib.Path) -> None:
             _, _, terminated, truncated, _ = env.step(int(rng.integers(6)))
             if terminated or truncated:
                 break
-    answers = [run_kernels(m, prefix, params, centres, speeds) for m, prefix in kept]
-    # every decision's moment, and of the steps' checks those that fail and every STEP_SAMPLE-th of the others
+    answers = [run_kernels(m, prefix, params, centres, speeds, shield.brakes) for m, prefix in kept]
+    # every decision's moment, and of the steps' checks those that fail or pass on a gentler braking level,
+    # and every STEP_SAMPLE-th of the others
     chosen = [
         k
         for k, (_, prefix) in enumerate(kept)
-        if prefix is None or answers[k][0][0] != 0 or k % STEP_SAMPLE == 0
+        if prefix is None or answers[k][0][0] != 0 or answers[k][0][3] > 0 or k % STEP_SAMPLE == 0
     ]
     arrays = {"count": np.array(len(chosen))}
     for k, source in enumerate(chosen):
@@ -108,16 +110,18 @@ def record(path: pathlib.Path) -> None:
 def test_the_kernels_answer_as_recorded():
     reference = np.load(REFERENCE)
     env = shielded_env()
-    params, centres, speeds = env._shield.params, env._shield.centres, env._speeds
-    count, refused = int(reference["count"]), 0
+    params, centres, speeds, brakes = env._shield.params, env._shield.centres, env._speeds, env._shield.brakes
+    count, refused, gentler = int(reference["count"]), 0, 0
     for k in range(count):
         m = {f: reference[f"m{k}_{f}"] for f in MOMENT_FIELDS}
         prefix = reference[f"m{k}_prefix"] if f"m{k}_prefix" in reference.files else None
-        first, second = run_kernels(m, prefix, params, centres, speeds)
+        first, second = run_kernels(m, prefix, params, centres, speeds, brakes)
         np.testing.assert_array_equal(first, reference[f"m{k}_out0"], err_msg=f"moment {k}")
         np.testing.assert_array_equal(second, reference[f"m{k}_out1"], err_msg=f"moment {k}")
         refused += prefix is None and not first.all()
+        gentler += prefix is not None and first[0] == 0 and first[3] > 0
     assert count >= 2 * EPISODES and refused > 0  # the moments include refused actions
+    assert gentler > 0  # and steps that passed on a gentler braking level
 
 
 if __name__ == "__main__":
