@@ -88,11 +88,15 @@ def unshipped_options(ns: argparse.Namespace, training_seed: bool = True) -> lis
 
 def results_dir(ns: argparse.Namespace) -> Path:
     """With --update-readme, the results folder of the experiment whose policy store the command
-    reads (``--policy-store`` or ``--store`` inside ``experiments/<name>/``; the shipped curriculum
-    otherwise); without it, ``outputs/``."""
+    reads (``--shield-store``, ``--policy-store`` or ``--store`` inside ``experiments/<name>/``, the
+    first given; the shipped curriculum otherwise); without it, ``outputs/``."""
     if not getattr(ns, "update_readme", False):
         return OUTPUTS
-    for store in (getattr(ns, "policy_store", None), getattr(ns, "store", None)):
+    for store in (
+        getattr(ns, "shield_store", None),
+        getattr(ns, "policy_store", None),
+        getattr(ns, "store", None),
+    ):
         experiment = experiment_of(store) if store else None
         if experiment is not None:
             return experiment / "results"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from levelk_sumo.agents.store import seed_store, trained_masked
+from levelk_sumo.agents.store import seed_store, trained_masked, trained_variant
 from levelk_sumo.cli.common import (
     SHIPPED_RESULTS,
     add_config_args,
@@ -23,7 +23,7 @@ from levelk_sumo.cli.publishing import Publishes, publish
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.fanout import make_backend
 from levelk_sumo.evaluation.matrix import parse_levels
-from levelk_sumo.evaluation.safety import compare, read_matrix, run_own_population
+from levelk_sumo.evaluation.safety import SHIELDED, compare, read_matrix, run_own_population
 from levelk_sumo.reporting.documents import section_page
 from levelk_sumo.reporting.tables import collision_causes_table, own_population_table, safety_tables
 from levelk_sumo.resources import CHECKOUT, relative_to_checkout, shown_path
@@ -91,12 +91,16 @@ def matrix_figures(comparison: dict, page: Path | None = None) -> str:
 
 
 def cmd_safety_own(ns) -> int:
-    """Masked and unmasked merging levels, each in its own training population, on the same episodes."""
+    """Masked and unmasked merging levels (and shielded ones, with ``--shield-store``), each in its own
+    training population, on the same episodes."""
     stores = {
         "unmasked": store_of(ns),
         "masked": seed_store(ns.policy_store, getattr(ns, "training_seed", 0)),
     }
     levels = masked_levels(ns, stores["masked"])
+    if getattr(ns, "shield_store", None):
+        stores[SHIELDED] = seed_store(ns.shield_store, getattr(ns, "training_seed", 0))
+        require_shielded(levels, stores[SHIELDED])
     section = ns.readme_section
     base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
     default_out = "own_population" if section == "safety_own" else section
@@ -106,6 +110,7 @@ def cmd_safety_own(ns) -> int:
         "overrides": list(ns.set or []),
         "config_file": ns.config,
         "policy_store": str(ns.policy_store),
+        **({"shield_store": str(ns.shield_store)} if SHIELDED in stores else {}),
         "n_cars": list(base.scene.n_cars),
         "command": command_line(ns),
     }
@@ -123,16 +128,22 @@ def cmd_safety_own(ns) -> int:
 
 def own_population_section(comparison: dict, source: Path) -> str:
     """The docs/safety.md section of the levels in their own training populations, with the command that made it."""
-    episodes = f"per level and variant (seeds {comparison['first_seed']}.., the same for both)"
-    return _section(
-        own_population_table(comparison), comparison, episodes, comparison["stores"]["masked"], source
+    stores = comparison["stores"]
+    episodes = (
+        f"per level and variant (seeds {comparison['first_seed']}.., the same for "
+        f"{'all' if SHIELDED in stores else 'both'})"
     )
+    named = f"masked: `{stores['masked']}`" + (
+        f"; shielded: `{stores[SHIELDED]}`" if SHIELDED in stores else ""
+    )
+    return _section(own_population_table(comparison), comparison, episodes, named, source)
 
 
-def _section(table: str, record: dict, episodes: str, masked_store: str, source: Path) -> str:
-    """A results table and what made it: the episodes, the cars, the masked store, the command."""
+def _section(table: str, record: dict, episodes: str, stores: str, source: Path) -> str:
+    """A results table and what made it: the episodes, the cars, the stores (``stores``: e.g. "masked:
+    `<root>`"), the command."""
     return (
-        f"{table}\n\n{record['episodes']} episodes {episodes}, {cars_text(record)}; masked: `{masked_store}`; "
+        f"{table}\n\n{record['episodes']} episodes {episodes}, {cars_text(record)}; {stores}; "
         f"computed into `{shown_path(source)}` by `{record['command']}`.\n"
     )
 
@@ -213,7 +224,7 @@ def finished_levels(out: Path) -> dict[str, dict]:
 def causes_section(report: dict, source: Path) -> str:
     """The docs/safety.md section of the masked levels' collisions by cause, with the command that made it."""
     episodes = f"per level (seeds {report['first_seed']}..)"
-    return _section(collision_causes_table(report), report, episodes, report["store"], source)
+    return _section(collision_causes_table(report), report, episodes, f"masked: `{report['store']}`", source)
 
 
 def masked_levels(ns, masked_store) -> list[int]:
@@ -238,6 +249,20 @@ def masked_levels(ns, masked_store) -> list[int]:
                 f"level {lv} in {masked_store.level_dir(lv)} was not trained with the safety layer"
             )
     return levels
+
+
+def require_shielded(levels: list[int], store) -> None:
+    """Each of ``levels`` is in ``store`` and was trained with the fail-safe shield, or a ConfigError names it."""
+    for lv in levels:
+        if not store.has(lv):
+            raise ConfigError(
+                f"{store.level_dir(lv)} holds no trained level {lv} (experiments/shield/commands.yaml "
+                "records how each is trained: make experiment NAME=shield)"
+            )
+        if trained_variant(store.metadata(lv)) != SHIELDED:
+            raise ConfigError(
+                f"level {lv} in {store.level_dir(lv)} was not trained with the fail-safe shield"
+            )
 
 
 def add_own_population_args(p) -> None:
@@ -313,6 +338,12 @@ def add_command(sub) -> None:
         help="masked and unmasked merging levels, each in its own training population (docs/safety.md)",
     )
     add_own_population_args(p)
+    p.add_argument(
+        "--shield-store",
+        default=None,
+        help="store root of levels trained with the fail-safe shield (e.g. experiments/shield/policies): "
+        "adds them as a third variant, each with its ego shielded as in training, and the shield's bar",
+    )
     p.add_argument(
         "--out",
         default=None,

@@ -1,7 +1,8 @@
 """Masked against unmasked: each merging level's outcomes with and without the safety layer, in the
 same environments (``python -m levelk_sumo.cli safety-table``, docs/safety.md), and in each one's
 own training population (``safety-own``: the masked level among the masked lower levels it was
-trained against, the shipped one among the shipped levels, on the same episodes).
+trained against, the shipped one among the shipped levels, and with ``--shield-store`` the shielded
+level among its own lower levels, its ego shielded as in training; all on the same episodes).
 
 The inputs are two matrices run on the same environments and seeds: the unmasked levels' (the
 shipped ``experiments/curriculum/results/matrix/``) and the masked levels' (``evaluate --policy-store``).  Per merging
@@ -11,13 +12,14 @@ success, collision, unavoidable-at-spawn and time-out counts with 95 % Wilson in
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from levelk_sumo.agents.store import PolicyStore
-from levelk_sumo.config import EnvConfig
+from levelk_sumo.config import EnvConfig, SafetyParams, from_dict, to_dict
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.episodes import (
     OUTCOMES,
@@ -33,6 +35,8 @@ from levelk_sumo.rules import MERGING_LEVELS
 from levelk_sumo.schema import read_record, write_record
 
 VARIANTS = ("unmasked", "masked")
+SHIELDED = "shielded"  # the own-population variant of levels trained with the fail-safe shield
+OWN_VARIANTS = (*VARIANTS, SHIELDED)  # the own-population comparison's variants, in the order shown
 COLUMNS = ("success", "collision", UNAVOIDABLE, "timeout")
 
 
@@ -113,17 +117,38 @@ assert set(OUTCOMES) <= set(COLUMNS)
 AVOIDABLE = "avoidable_collision"  # a collision that is not unavoidable at spawn
 OWN_COLUMNS = ("success", "collision", UNAVOIDABLE, AVOIDABLE, "timeout")
 AVOIDABLE_TARGET = 0.01  # the issue's bar: masked levels collide in < 1 % of episodes, spawn collisions apart
+SHIELD_BAR_EPISODES = 2000  # the shield's bar: no ego-at-fault collision in this many own-population episodes
+HOLDS, FAILS, UNDETERMINED = "holds", "does not hold", "undetermined"  # a verdict's three states
+
+
+def shielded_config(config: EnvConfig, meta: dict[str, Any]) -> EnvConfig:
+    """``config`` with the ego shielded as the level of metadata ``meta`` was in training: ``safety.mode``
+    shield and the ``shield_*`` settings it was trained with (absent from older metadata: the defaults)."""
+    trained = to_dict(from_dict(SafetyParams, meta.get("env_config", {}).get("safety", {})))
+    shield = {k: v for k, v in trained.items() if k.startswith("shield_")}
+    return dataclasses.replace(
+        config, safety=from_dict(SafetyParams, {**to_dict(config.safety), **shield, "mode": "shield"})
+    )
 
 
 def own_population_specs(
     level: int, base: EnvConfig, stores: dict[str, PolicyStore], episodes: int, first_seed: int
 ) -> dict[str, Any]:
-    """Per variant (unmasked: the shipped store, masked: the masked store), the spec of level
-    ``level`` in its own training population as that store holds it, on the same episodes."""
+    """Per variant of ``stores`` (unmasked: the shipped store, masked: the masked store, shielded: the
+    shielded store, its ego shielded as in training), the spec of level ``level`` in its own training
+    population as that store holds it, on the same episodes."""
     config = evaluation_env_config(level, None, base)
     return {
-        v: build_spec(level, f"level{level}_{v}_own_population", config, stores[v], first_seed, episodes)
-        for v in VARIANTS
+        v: build_spec(
+            level,
+            f"level{level}_{v}_own_population",
+            shielded_config(config, stores[v].metadata(level)) if v == SHIELDED else config,
+            stores[v],
+            first_seed,
+            episodes,
+        )
+        for v in OWN_VARIANTS
+        if v in stores
     }
 
 
@@ -160,10 +185,11 @@ def paired_difference(
     seed: int = 0,
 ) -> dict[str, float]:
     """Mean over the shared episodes of [masked had ``outcome``] - [unmasked had it], with a 95 %
-    percentile bootstrap interval over episodes (the pairs resampled together)."""
+    percentile bootstrap interval over episodes (the pairs resampled together); ``masked`` and
+    ``unmasked`` stand for any two variants."""
     by_seed = {r.seed: r for r in unmasked}
     if sorted(by_seed) != sorted(r.seed for r in masked):
-        raise ConfigError("the masked and unmasked variants played other episodes")
+        raise ConfigError("the two variants compared played other episodes")
     d = np.array([(r.outcome == outcome) - (by_seed[r.seed].outcome == outcome) for r in masked], dtype=float)
     rng = np.random.default_rng(seed)
     boot = d[rng.integers(0, d.size, size=(reps, d.size))].mean(axis=1)
@@ -171,21 +197,56 @@ def paired_difference(
     return {"mean": float(d.mean()), "ci95": [float(lo), float(hi)]}
 
 
+def interval_verdict(ci95: list[float]) -> str:
+    """ "Not lower" judged on a paired 95 % interval of a difference: :data:`HOLDS` if it lies at or above
+    0, :data:`FAILS` if wholly below, else :data:`UNDETERMINED`."""
+    return HOLDS if ci95[0] >= 0 else FAILS if ci95[1] < 0 else UNDETERMINED
+
+
+def shield_bar(entry: dict[str, Any], success_difference: dict[str, Any]) -> dict[str, Any]:
+    """The shield's bar on a shielded level's own-population entry: no ego-at-fault collision
+    (:data:`HOLDS` with none in at least :data:`SHIELD_BAR_EPISODES` episodes, :data:`UNDETERMINED` with
+    none in fewer, :data:`FAILS` with one), and success no lower than the unmasked level's on the paired
+    interval (:func:`interval_verdict`)."""
+    n = entry["episodes"]
+    ego = entry.get("ego_at_fault", {}).get("count")
+    if ego is None:
+        raise ConfigError("the shielded episodes record no fault classes; run them again")
+    return {
+        "episodes_needed": SHIELD_BAR_EPISODES,
+        "ego_at_fault": ego,
+        "no_ego_at_fault": FAILS if ego else HOLDS if n >= SHIELD_BAR_EPISODES else UNDETERMINED,
+        "success_not_lower": interval_verdict(success_difference["ci95"]),
+    }
+
+
 def own_population_comparison(results: dict[int, dict[str, list[EpisodeResult]]]) -> dict[str, Any]:
-    """Per level, both variants' outcomes in their own training populations, the paired success
-    difference (masked - unmasked), and the two verdicts: avoidable collisions of the masked level
-    under :data:`AVOIDABLE_TARGET`, and its success no lower than the unmasked level's."""
+    """Per level, each variant's outcomes in their own training populations (unmasked and masked, and
+    shielded where given), the paired success differences (masked - unmasked; shielded - unmasked and
+    shielded - masked), and the verdicts: avoidable collisions of the masked level under
+    :data:`AVOIDABLE_TARGET`, its success no lower than the unmasked level's, and the shield's bar
+    (:func:`shield_bar`)."""
     out: dict[str, Any] = {"avoidable_target": AVOIDABLE_TARGET, "by_level": {}}
     for level, variants in sorted(results.items()):
-        entries = {v: own_population_entry(variants[v]) for v in VARIANTS}
+        entries = {v: own_population_entry(variants[v]) for v in OWN_VARIANTS if v in variants}
         diff = paired_difference(variants["masked"], variants["unmasked"], "success")
-        out["by_level"][str(level)] = {
+        row = {
             **entries,
             "success_difference": diff,
             "avoidable_under_target": entries["masked"][AVOIDABLE]["rate"] < AVOIDABLE_TARGET,
             "success_no_lower": entries["masked"]["success"]["rate"]
             >= entries["unmasked"]["success"]["rate"],
         }
+        if SHIELDED in variants:
+            shielded = paired_difference(variants[SHIELDED], variants["unmasked"], "success")
+            row |= {
+                "shielded_success_difference": shielded,
+                "shielded_minus_masked_success": paired_difference(
+                    variants[SHIELDED], variants["masked"], "success"
+                ),
+                "shield_bar": shield_bar(entries[SHIELDED], shielded),
+            }
+        out["by_level"][str(level)] = row
     return out
 
 
@@ -218,7 +279,7 @@ def run_own_population(
         episodes=episodes,
         first_seed=first_seed,
         cells_computed=computed,
-        stores={v: str(stores[v].root) for v in VARIANTS},
+        stores={v: str(stores[v].root) for v in OWN_VARIANTS if v in stores},
         **(about or {}),
     )
     if out is not None:

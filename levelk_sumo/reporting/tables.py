@@ -411,11 +411,11 @@ def safety_tables(comparison: dict[str, Any]) -> str:
 
 
 def own_population_table(comparison: dict[str, Any]) -> str:
-    """Per merging level, masked and unmasked in their own training populations
-    (:func:`levelk_sumo.evaluation.safety.own_population_comparison`): each rate with its 95 %
-    interval (and those of the collisions' fault classes where every entry has them), the paired success
-    difference, and the two verdicts."""
-    from levelk_sumo.evaluation.safety import AVOIDABLE, OWN_COLUMNS, VARIANTS
+    """Per merging level, its variants (unmasked, masked, and shielded where the comparison has them) in
+    their own training populations (:func:`levelk_sumo.evaluation.safety.own_population_comparison`): each
+    rate with its 95 % interval (and those of the collisions' fault classes where every entry has them),
+    the paired success differences, and the verdicts."""
+    from levelk_sumo.evaluation.safety import AVOIDABLE, OWN_COLUMNS, OWN_VARIANTS, SHIELD_BAR_EPISODES
 
     heads = {
         "success": "success",
@@ -427,7 +427,8 @@ def own_population_table(comparison: dict[str, Any]) -> str:
         "struck": "struck",
         "other_at_fault": "other at fault",
     }
-    entries = [entry[v] for entry in comparison["by_level"].values() for v in VARIANTS]
+    variants = [v for v in OWN_VARIANTS if all(v in entry for entry in comparison["by_level"].values())]
+    entries = [entry[v] for entry in comparison["by_level"].values() for v in variants]
     columns = OWN_COLUMNS + tuple(c for c in FAULT_COLUMNS if all(c in e for e in entries))
     target = 100 * comparison["avoidable_target"]
     lines = [
@@ -435,18 +436,39 @@ def own_population_table(comparison: dict[str, Any]) -> str:
         "|---|---|" + "---|" * len(columns),
     ]
     verdicts = []
+
+    def points(d: dict[str, Any]) -> str:
+        return (
+            f"{100 * d['mean']:+.1f} points (paired over the same episodes, 95 % CI {100 * d['ci95'][0]:+.1f} to "
+            f"{100 * d['ci95'][1]:+.1f})"
+        )
+
     for level, entry in comparison["by_level"].items():
-        for k, v in enumerate(VARIANTS):
+        for k, v in enumerate(variants):
             e = entry[v]
             cells = " | ".join(f"{100 * e[c]['rate']:.1f} % ({_interval(e[c])})" for c in columns)
             lines.append(f"| {level if k == 0 else ''} | {v} | {cells} |")
-        d = entry["success_difference"]
         verdicts.append(
             f"- Level {level}: collisions with spawn collisions apart "
             f"{100 * entry['masked'][AVOIDABLE]['rate']:.1f} % masked, "
             f"{'under' if entry['avoidable_under_target'] else 'not under'} {target:.0f} %; success masked minus unmasked "
-            f"{100 * d['mean']:+.1f} points (paired over the same episodes, 95 % CI {100 * d['ci95'][0]:+.1f} to "
-            f"{100 * d['ci95'][1]:+.1f}): {'no lower' if entry['success_no_lower'] else 'lower'}."
+            f"{points(entry['success_difference'])}: {'no lower' if entry['success_no_lower'] else 'lower'}."
+        )
+        if "shield_bar" in entry:
+            bar = entry["shield_bar"]
+            verdicts.append(
+                f"- Level {level}, shielded: {bar['ego_at_fault']} ego-at-fault collisions in "
+                f"{entry['shielded']['episodes']} episodes (the bar: none in {SHIELD_BAR_EPISODES}): "
+                f"{bar['no_ego_at_fault']}; success shielded minus unmasked "
+                f"{points(entry['shielded_success_difference'])}, not lower: {bar['success_not_lower']}; "
+                f"shielded minus masked {points(entry['shielded_minus_masked_success'])}."
+            )
+    if any("shield_bar" in entry for entry in comparison["by_level"].values()):
+        verdicts.append(
+            "\nThe shield's bar: no ego-at-fault collision holds with none in at least "
+            f"{SHIELD_BAR_EPISODES} episodes (none in fewer: undetermined); success not lower holds if the "
+            "paired 95 % interval of shielded minus unmasked lies at or above 0, does not hold if it lies "
+            "below, and is undetermined otherwise."
         )
     return "\n".join(lines) + "\n\n" + "\n".join(verdicts)
 

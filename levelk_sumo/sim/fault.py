@@ -8,7 +8,8 @@ car's, or by neither (the spawn).  At the ego's first contact, :func:`contact_fa
 car it touches from the poses before and after that step:
 
 * ``ego_at_fault``: the car led the ego (the ego drove into its leader) unless that car cut in ahead
-  of it within its stopping room or its own body moved into the ego (a rear swinging out); or the ego's footprint moved into the car (its new footprint covers
+  of it within its stopping room, or its own body moved into the ego (a rear swinging out) where the ego
+  had not cut in behind it without room; or the ego's footprint moved into the car (its new footprint covers
   the car's old one, the car's new one not the ego's old one); or a follower the ego cut in front of
   within the follower's stopping room ran into it; or neither motion alone made the contact;
 * ``struck``: a follower ran into the ego (its new footprint covers the ego's old one, not the other
@@ -112,10 +113,11 @@ def contact_fault(ego, j, before, after, relation, origin, length, width):
     other_in = boxes_overlap(
         after[0, j], after[1, j], after[2, j], before[0, ego], before[1, ego], before[2, ego], length, width
     )
-    if (
-        relation[j] == LEADS
-    ):  # the ego drove into its leader, unless that one cut in without room or moved into it
-        return 2 if origin[j] == ENTERED_BY_OTHER or (other_in and not ego_in) else 0
+    # the ego drove into its leader, unless that one cut in without room or moved into the ego
+    if relation[j] == LEADS:
+        if origin[j] == ENTERED_BY_OTHER or (origin[j] != ENTERED_BY_EGO and other_in and not ego_in):
+            return 2
+        return 0
     if relation[j] == FOLLOWS and other_in and not ego_in:
         if origin[j] == SAFE_START:
             return 1

@@ -11,9 +11,8 @@ passed is kept and replayed as it was checked.
 
 A **check** takes the ego's path over a prefix of steps (the move being verified) and then the
 fail-safe manoeuvre, and tests the ego's footprint after every 0.1 s step against every other car's
-**occupancy**: the least box (aligned with either bound's heading or the road) holding its
-footprints at the two bounds of its travel (:func:`hull_box`), both on its own PD path to its target
-lane:
+**occupancy**: the box holding its footprints at the two bounds of its travel (:func:`hull_box`),
+both on its own PD path to its target lane:
 
 * the rear bound brakes at ``lead_brake`` to a standstill (cars may brake at most this hard);
 * the front bound speeds up at the car's own IDM ``a_max`` up to its highest speed ``v_cap`` (an IDM
@@ -172,10 +171,11 @@ def _extend_bounds(k, near, target_y, movable, a_max, v_cap, p, lo, hi, done):
 
 
 @njit(cache=True)
-def _hull_in_frame(ax, ay, ah, bx, by, bh, frame, length, width):
-    """(centre x, y, heading, half length, half width) of the smallest box of heading ``frame`` (rad) holding
-    the footprints of a car (``length`` x ``width`` m) at the poses a and b (m, rad)."""
-    c, s = np.cos(frame), np.sin(frame)
+def hull_box(ax, ay, ah, bx, by, bh, length, width):
+    """(centre x, y, heading, half length, half width) of a box holding two footprints of a car
+    (``length`` x ``width`` m at the poses a and b, m and rad): in the frame of a's heading, the extent
+    of both footprints' corners."""
+    c, s = np.cos(ah), np.sin(ah)
     lo_u, hi_u, lo_v, hi_v = np.inf, -np.inf, np.inf, -np.inf
     for pose in range(2):
         px, py, ph = (ax, ay, ah) if pose == 0 else (bx, by, bh)
@@ -188,20 +188,7 @@ def _hull_in_frame(ax, ay, ah, bx, by, bh, frame, length, width):
             lo_u, hi_u = min(lo_u, u), max(hi_u, u)
             lo_v, hi_v = min(lo_v, v), max(hi_v, v)
     mu, mv = 0.5 * (lo_u + hi_u), 0.5 * (lo_v + hi_v)
-    return ax + mu * c - mv * s, ay + mu * s + mv * c, frame, 0.5 * (hi_u - lo_u), 0.5 * (hi_v - lo_v)
-
-
-@njit(cache=True)
-def hull_box(ax, ay, ah, bx, by, bh, length, width):
-    """(centre x, y, heading, half length, half width) of a box holding two footprints of a car
-    (``length`` x ``width`` m at the poses a and b, m and rad): of the boxes aligned with a's heading, b's
-    heading and the road, the one of least area (each holds both footprints, so each holds their convex hull)."""
-    best = _hull_in_frame(ax, ay, ah, bx, by, bh, ah, length, width)
-    for frame in (bh, 0.0):
-        box = _hull_in_frame(ax, ay, ah, bx, by, bh, frame, length, width)
-        if box[3] * box[4] < best[3] * best[4]:
-            best = box
-    return best
+    return ax + mu * c - mv * s, ay + mu * s + mv * c, ah, 0.5 * (hi_u - lo_u), 0.5 * (hi_v - lo_v)
 
 
 @njit(cache=True)

@@ -90,6 +90,84 @@ def test_own_population_counts_spawn_collisions_apart_and_pairs_the_episodes():
         paired_difference(masked[:5], unmasked, "success")
 
 
+def with_faults(outcomes, faults):
+    """EpisodeResults of ``outcomes`` whose collisions have the fault classes ``faults``, in order."""
+    import dataclasses
+
+    classes = iter(faults)
+    return [
+        dataclasses.replace(r, collision_fault=next(classes) if r.outcome == "collision" else None)
+        for r in episode_results(outcomes)
+    ]
+
+
+def test_the_shielded_variant_gets_its_paired_differences_and_the_shield_s_bar_in_three_states():
+    from levelk_sumo.evaluation.safety import FAILS, HOLDS, UNDETERMINED, own_population_comparison
+    from levelk_sumo.reporting.tables import own_population_table
+
+    unmasked = with_faults(["success"] * 6 + ["collision"] * 3 + ["timeout"], ["ego_at_fault"] * 3)
+    masked = with_faults(["success"] * 7 + ["collision"] + ["timeout"] * 2, ["ego_at_fault"])
+    clean = with_faults(["success"] * 9 + ["collision"], ["other_at_fault"])
+    comparison = own_population_comparison({1: {"unmasked": unmasked, "masked": masked, "shielded": clean}})
+    entry = comparison["by_level"]["1"]
+    assert (
+        entry["shielded"]["ego_at_fault"]["count"] == 0 and entry["shielded"]["other_at_fault"]["count"] == 1
+    )
+    assert entry["shielded_success_difference"]["mean"] == pytest.approx(0.3)
+    assert entry["shielded_minus_masked_success"]["mean"] == pytest.approx(0.2)
+    bar = entry["shield_bar"]
+    assert bar["no_ego_at_fault"] == UNDETERMINED  # none, but in 10 episodes, not 2000
+    assert bar["success_not_lower"] == HOLDS  # shielded succeeds wherever unmasked does: the interval is >= 0
+    at_fault = with_faults(["success"] * 4 + ["collision"] * 6, ["ego_at_fault"] + ["other_at_fault"] * 5)
+    worse = own_population_comparison({1: {"unmasked": unmasked, "masked": masked, "shielded": at_fault}})
+    bar = worse["by_level"]["1"]["shield_bar"]
+    assert bar["ego_at_fault"] == 1 and bar["no_ego_at_fault"] == FAILS
+    assert bar["success_not_lower"] in (FAILS, UNDETERMINED)
+    same = own_population_comparison({1: {"unmasked": unmasked, "masked": masked, "shielded": unmasked}})
+    assert same["by_level"]["1"]["shield_bar"]["success_not_lower"] == HOLDS  # identical: [0, 0]
+    table = own_population_table(comparison)
+    assert "|  | shielded |" in table and "ego at fault" in table.splitlines()[0]
+    assert "Level 1, shielded: 0 ego-at-fault collisions in 10 episodes" in table
+    assert "undetermined" in table and "The shield's bar:" in table
+    # without a shielded variant the table is the two-variant one
+    two = own_population_table(own_population_comparison({1: {"unmasked": unmasked, "masked": masked}}))
+    assert "shielded" not in two and "The shield's bar" not in two
+
+
+def test_the_shield_s_bar_needs_the_fault_classes():
+    from levelk_sumo.evaluation.safety import own_population_comparison
+
+    unmasked = episode_results(["success", "collision"])
+    with pytest.raises(ConfigError, match="record no fault classes"):
+        own_population_comparison({1: {"unmasked": unmasked, "masked": unmasked, "shielded": unmasked}})
+
+
+def shielded_copy(tmp_path, level=1):
+    """A store holding the shipped level as if it had been trained with the fail-safe shield."""
+    root = tmp_path / "experiments/shield/policies" / "seed0"
+    shutil.copytree(PolicyStore().level_dir(level), root / f"level{level}")
+    meta_file = root / f"level{level}" / "metadata.json"
+    meta = json.loads(meta_file.read_text())
+    meta["config"].setdefault("env", {}).setdefault("safety", {})["mode"] = "shield"
+    meta["env_config"]["safety"] = {"mode": "shield", "shield_failsafe_brakes": [8.0, 4.0]}
+    meta_file.write_text(json.dumps(meta))
+    return PolicyStore(root)
+
+
+def test_a_shielded_variant_is_evaluated_with_the_shield_it_was_trained_with(tmp_path):
+    from levelk_sumo.config import EnvConfig
+    from levelk_sumo.evaluation.safety import own_population_specs
+
+    shielded, masked = shielded_copy(tmp_path), masked_copy(tmp_path)
+    stores = {"unmasked": PolicyStore(), "masked": masked, "shielded": shielded}
+    specs = own_population_specs(1, EnvConfig(), stores, 2, 100)
+    assert list(specs) == ["unmasked", "masked", "shielded"]
+    assert specs["shielded"].config.safety.mode == "shield"
+    assert specs["shielded"].config.safety.shield_failsafe_brakes == (8.0, 4.0)
+    assert specs["unmasked"].config.safety.mode == specs["masked"].config.safety.mode == "none"
+    assert {s.first_seed for s in specs.values()} == {100}
+
+
 @pytest.mark.sumo
 def test_safety_own_plays_both_variants_on_the_same_episodes_and_names_bad_input(tmp_path, capsys):
     from levelk_sumo.cli.app import main
@@ -111,6 +189,13 @@ def test_safety_own_plays_both_variants_on_the_same_episodes_and_names_bad_input
     assert json.loads((tmp_path / "own" / "own_population.json").read_text())["cells_computed"] == []
     assert main(args + ["--levels", "2"]) == 2
     assert "not merging levels" in capsys.readouterr().err
+    shielded = shielded_copy(tmp_path)
+    assert main(args + ["--shield-store", str(shielded.root.parent), "--out", str(tmp_path / "three")]) == 0
+    three = json.loads((tmp_path / "three" / "own_population.json").read_text())
+    assert three["by_level"]["1"]["shielded"]["episodes"] == 3 and "shield_bar" in three["by_level"]["1"]
+    assert "|  | shielded |" in capsys.readouterr().out
+    assert main(args + ["--shield-store", str(masked.root.parent)]) == 2
+    assert "was not trained with the fail-safe shield" in capsys.readouterr().err
     assert main(["safety-own", "--policy-store", str(PolicyStore().root.parent), "--levels", "1"]) == 2
     assert "was not trained with the safety layer" in capsys.readouterr().err
     assert main(args + ["--update-readme"]) == 2

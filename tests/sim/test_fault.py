@@ -11,7 +11,6 @@ from levelk_sumo.sim.fault import (
     FOLLOWS,
     LEADS,
     SAFE_START,
-    UNSAFE_START,
     episode_fault,
     stopping_room,
     update_relations,
@@ -86,18 +85,23 @@ def test_a_car_cutting_in_ahead_without_room_is_at_fault():
 
 
 def test_a_leader_swinging_its_rear_into_the_standing_ego_is_at_fault():
-    """A car ahead, half in the ego's lane from the spawn (its body overlaps the ego's across the road),
-    turns about its centre towards its own lane, and its rear corner swings into the standing ego: the
-    ego did not drive into it."""
-    relation, origin = np.array([0, LEADS]), np.array([0, UNSAFE_START])
-    ego = (100.0, 1.5, 0.0)
-    leader_before, leader_after = (103.5, 3.8, 0.2), (103.5, 3.8, 0.3)
+    """A car just ahead, mostly in the ego's lane (it leads the ego), turns about its centre and its rear
+    corner swings into the standing ego: the ego did not drive into it, unless the ego had cut in behind
+    it without room.  The same contact made by the ego moving forward is the ego's."""
+    ego, leader_before, leader_after = (100.0, 1.5, 0.0), (104.0, 2.45, 0.02), (104.0, 2.45, 0.07)
     assert not boxes_overlap(*ego, *leader_before, L, W) and boxes_overlap(*ego, *leader_after, L, W)
+    relation, origin = np.zeros(2, dtype=np.int64), np.zeros(2, dtype=np.int64)
+    update_relations(
+        0, np.array([100.0, 104.0]), np.array([1.5, 2.45]), np.array([0.0, 0.2]), np.array([0.0, 0.02]),
+        np.array([0, 0]), np.array([0, 0]), True, relation, origin, L, W, TIMING,
+    )  # fmt: skip
+    assert relation[1] == LEADS
     poses = lambda a, b: tuple(np.array([a[i], b[i]]) for i in range(3))  # noqa: E731
     before, after = poses(ego, leader_before), poses(ego, leader_after)
     assert episode_fault(0, [1], before, after, relation, origin, L, W) == "other_at_fault"
-    # the same leader standing turned, the ego moving forward into its rear corner: the ego's fault
-    ego_before = (99.0, 1.5, 0.0)
+    cut_in = np.array([0, ENTERED_BY_EGO])
+    assert episode_fault(0, [1], before, after, relation, cut_in, L, W) == "ego_at_fault"
+    ego_before = (99.0, 1.5, 0.0)  # the leader standing turned, the ego moving into its rear corner
     assert not boxes_overlap(*ego_before, *leader_after, L, W)
     before, after = poses(ego_before, leader_after), poses(ego, leader_after)
     assert episode_fault(0, [1], before, after, relation, origin, L, W) == "ego_at_fault"

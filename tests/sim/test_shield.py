@@ -11,11 +11,9 @@ from levelk_sumo.sim.collision import boxes_overlap
 from levelk_sumo.sim.drivers import lateral_half_extent
 from levelk_sumo.sim.dynamics import integrate_car, pd_lateral_accel
 from levelk_sumo.sim.road import RoadGeometry
-from levelk_sumo.sim.safety import boxes_overlap_sized
 from levelk_sumo.sim.shield import (
     NOT_SETTLED,
     SAFE,
-    _hull_in_frame,
     bounds_arrays,
     check_manoeuvre,
     check_scene,
@@ -341,39 +339,3 @@ def test_a_close_follower_refuses_the_hardest_fail_safe_but_a_gentler_one_passes
         0, cars, np.empty((0, 6)), target_y, movable, a_max, v_cap, CENTRES, PARAMS, BRAKES[:1], plan
     )
     assert alone != SAFE
-
-
-def test_a_gentler_level_is_not_tried_against_a_car_ahead():
-    """A leader 0.5 m ahead at the ego's speed: the hardest fail-safe fails on it, and braking less hard
-    would not help, so the check answers with the hardest level."""
-    cars = np.array(
-        [
-            [300.0, 1.5, 5.0, 0.0, 0.0, 0.0],
-            [500.0, 1.5, 0.0, 0.0, 0.0, 0.0],
-            [300.0 + L + 0.5, 1.5, 5.0, 0.0, 0.0, 0.0],
-        ]
-    )
-    _, movable, a_max, v_cap, _ = per_car(cars, np.array([0, 0, 0]))
-    code, _, culprit, level = check_scene(
-        0, cars, step(cars[0], 0.0, 1.5)[None, :], CENTRES[[0, 0, 0]], movable, a_max, v_cap, CENTRES, PARAMS,
-        BRAKES, np.zeros((P.max_steps, 3)),
-    )  # fmt: skip
-    assert code != SAFE and culprit == 2 and level == 0
-
-
-def test_the_hull_box_is_the_least_of_its_frames_and_clears_a_car_beside_a_tilted_rear_bound():
-    """A car whose rear bound stands tilted (-0.05 rad) 14 m behind its front bound: the box in the rear
-    bound's heading reaches below both footprints, into the next lane, the road-aligned one does not.
-    The least box holds both footprints, and an ego beside it in the bottom lane is clear of it."""
-    rear, front = (300.0, 4.6, -0.05), (314.0, 4.5, 0.0)
-    cx, cy, h, hl, hw = hull_box(*rear, *front, L, W)
-    assert h == 0.0  # the road's frame is the least here
-    for x, y, heading in (rear, front):
-        c, s = np.cos(heading), np.sin(heading)
-        for du, dv in ((L / 2, W / 2), (L / 2, -W / 2), (-L / 2, W / 2), (-L / 2, -W / 2)):
-            px, py = x + du * c - dv * s, y + du * s + dv * c
-            assert abs(px - cx) <= hl + 1e-9 and abs(py - cy) <= hw + 1e-9
-    ego = (313.0, 2.0, 0.05)  # in the bottom lane, its nose turned a little towards the top lane
-    tilted = _hull_in_frame(*rear, *front, rear[2], L, W)  # the box in the rear bound's heading
-    assert boxes_overlap_sized(*ego, 0.5 * L, 0.5 * W, *tilted)
-    assert not boxes_overlap_sized(*ego, 0.5 * L, 0.5 * W, cx, cy, h, hl, hw)

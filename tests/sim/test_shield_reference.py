@@ -5,11 +5,11 @@ it returns, the car it names and the braking level that passed).
 
 The reference, tests/sim/data/shield_reference.npz, holds the moments (the arrays the env hands the kernels)
 and the answers.  It was recorded by running this module as a script, with the kernels that brought the
-fail-safe braking levels and the least hull box (CHANGELOG, session 16; the shield's answers changed
-there on purpose); the reference before it was recorded at 836d3ef.  Running this module as a script
-records a new reference with the kernels of the checkout it runs in::
+fail-safe braking levels (CHANGELOG, "the ego has fail-safe manoeuvres at several braking levels": the
+shield's answers changed there on purpose); the reference before it was recorded at 836d3ef.  Running
+this module as a script records a new reference with the kernels of the checkout it runs in::
 
-    python tests/sim/test_shield_reference.py
+    PYTHONPATH=. python tests/sim/test_shield_reference.py
 """
 
 import pathlib
