@@ -99,6 +99,12 @@ def cmd_safety_own(ns) -> int:
     }
     levels = masked_levels(ns, stores["masked"])
     if getattr(ns, "shield_store", None):
+        set_here = [kv for kv in ns.set or [] if kv.split("=", 1)[0].startswith("safety.shield_")]
+        if set_here:
+            raise ConfigError(
+                f"{', '.join(set_here)}: with --shield-store every variant takes the shield settings the "
+                "shielded level was trained with; a --set of them is not applied"
+            )
         stores[SHIELDED] = seed_store(ns.shield_store, getattr(ns, "training_seed", 0))
         require_shielded(levels, stores[SHIELDED])
     section = ns.readme_section
@@ -149,8 +155,12 @@ def _section(table: str, record: dict, episodes: str, stores: str, source: Path)
 
 
 def _settings_departures(ns) -> list[str]:
-    """Other settings than the default section's: ``--set`` and ``--config``, as typed."""
-    return [f"--set {kv}" for kv in ns.set or []] + ([f"--config {ns.config}"] if ns.config else [])
+    """Other settings than the default section's: ``--set``, ``--config`` and ``--shield-store``, as typed."""
+    return (
+        [f"--set {kv}" for kv in ns.set or []]
+        + ([f"--config {ns.config}"] if ns.config else [])
+        + ([f"--shield-store {ns.shield_store}"] if getattr(ns, "shield_store", None) else [])
+    )
 
 
 def cars_text(record: dict) -> str:
@@ -349,7 +359,8 @@ def add_command(sub) -> None:
         default=None,
         help="folder of its cells and own_population.json (default: "
         "outputs/safety/own_population; experiments/masked/results/safety/own_population with --update-readme; "
-        "experiments/masked/results/<section> for another --readme-section)",
+        "experiments/masked/results/<section> for another --readme-section; in the shield store's experiment "
+        "with --shield-store)",
     )
     p.add_argument(
         "--readme-section",

@@ -121,13 +121,21 @@ SHIELD_BAR_EPISODES = 2000  # the shield's bar: no ego-at-fault collision in thi
 HOLDS, FAILS, UNDETERMINED = "holds", "does not hold", "undetermined"  # a verdict's three states
 
 
-def shielded_config(config: EnvConfig, meta: dict[str, Any]) -> EnvConfig:
-    """``config`` with the ego shielded as the level of metadata ``meta`` was in training: ``safety.mode``
-    shield and the ``shield_*`` settings it was trained with (absent from older metadata: the defaults)."""
-    trained = to_dict(from_dict(SafetyParams, meta.get("env_config", {}).get("safety", {})))
-    shield = {k: v for k, v in trained.items() if k.startswith("shield_")}
+def trained_shield_settings(meta: dict[str, Any]) -> dict[str, Any]:
+    """The ``safety.shield_*`` settings the level of metadata ``meta`` was trained with (those its
+    metadata lacks: the defaults)."""
+    trained = meta.get("env_config", {}).get("safety", {})
+    return to_dict(from_dict(SafetyParams, {k: v for k, v in trained.items() if k.startswith("shield_")}))
+
+
+def with_shield_settings(config: EnvConfig, settings: dict[str, Any], shielded: bool) -> EnvConfig:
+    """``config`` with the ``shield_*`` fields of ``settings`` (:func:`trained_shield_settings`), its ego
+    shielded (``safety.mode`` shield) if ``shielded``: every variant of a comparison with a shielded level
+    takes that level's settings, so that the collisions' fault classes use the same timing."""
+    fields = {k: v for k, v in settings.items() if k.startswith("shield_")}
+    mode = {"mode": "shield"} if shielded else {}
     return dataclasses.replace(
-        config, safety=from_dict(SafetyParams, {**to_dict(config.safety), **shield, "mode": "shield"})
+        config, safety=from_dict(SafetyParams, {**to_dict(config.safety), **fields, **mode})
     )
 
 
@@ -136,13 +144,16 @@ def own_population_specs(
 ) -> dict[str, Any]:
     """Per variant of ``stores`` (unmasked: the shipped store, masked: the masked store, shielded: the
     shielded store, its ego shielded as in training), the spec of level ``level`` in its own training
-    population as that store holds it, on the same episodes."""
+    population as that store holds it, on the same episodes; with a shielded variant every variant takes
+    its shield settings (:func:`with_shield_settings`)."""
     config = evaluation_env_config(level, None, base)
+    if SHIELDED in stores:
+        settings = trained_shield_settings(stores[SHIELDED].metadata(level))
     return {
         v: build_spec(
             level,
             f"level{level}_{v}_own_population",
-            shielded_config(config, stores[v].metadata(level)) if v == SHIELDED else config,
+            with_shield_settings(config, settings, v == SHIELDED) if SHIELDED in stores else config,
             stores[v],
             first_seed,
             episodes,

@@ -122,7 +122,7 @@ def test_the_shielded_variant_gets_its_paired_differences_and_the_shield_s_bar_i
     worse = own_population_comparison({1: {"unmasked": unmasked, "masked": masked, "shielded": at_fault}})
     bar = worse["by_level"]["1"]["shield_bar"]
     assert bar["ego_at_fault"] == 1 and bar["no_ego_at_fault"] == FAILS
-    assert bar["success_not_lower"] in (FAILS, UNDETERMINED)
+    assert bar["success_not_lower"] == UNDETERMINED  # 2 of 10 fewer successes: the interval reaches 0
     same = own_population_comparison({1: {"unmasked": unmasked, "masked": masked, "shielded": unmasked}})
     assert same["by_level"]["1"]["shield_bar"]["success_not_lower"] == HOLDS  # identical: [0, 0]
     table = own_population_table(comparison)
@@ -155,17 +155,64 @@ def shielded_copy(tmp_path, level=1):
 
 
 def test_a_shielded_variant_is_evaluated_with_the_shield_it_was_trained_with(tmp_path):
+    """The shielded variant's ego is shielded with the level's trained shield settings, which every variant
+    takes (the fault classes' timing); the command's other settings stay."""
+    import dataclasses
+
     from levelk_sumo.config import EnvConfig
     from levelk_sumo.evaluation.safety import own_population_specs
 
     shielded, masked = shielded_copy(tmp_path), masked_copy(tmp_path)
     stores = {"unmasked": PolicyStore(), "masked": masked, "shielded": shielded}
-    specs = own_population_specs(1, EnvConfig(), stores, 2, 100)
+    base = EnvConfig()
+    base = dataclasses.replace(base, safety=dataclasses.replace(base.safety, horizon=4.0))
+    specs = own_population_specs(1, base, stores, 2, 100)
     assert list(specs) == ["unmasked", "masked", "shielded"]
     assert specs["shielded"].config.safety.mode == "shield"
-    assert specs["shielded"].config.safety.shield_failsafe_brakes == (8.0, 4.0)
     assert specs["unmasked"].config.safety.mode == specs["masked"].config.safety.mode == "none"
+    assert {s.config.safety.shield_failsafe_brakes for s in specs.values()} == {(8.0, 4.0)}
+    assert {s.config.safety.horizon for s in specs.values()} == {4.0}
     assert {s.first_seed for s in specs.values()} == {100}
+
+
+def test_the_verdicts_three_states_at_their_edges():
+    from levelk_sumo.evaluation.safety import (
+        FAILS,
+        HOLDS,
+        SHIELD_BAR_EPISODES,
+        UNDETERMINED,
+        interval_verdict,
+        shield_bar,
+    )
+
+    assert interval_verdict([0.0, 0.0]) == HOLDS and interval_verdict([0.01, 0.2]) == HOLDS
+    assert interval_verdict([-0.01, 0.0]) == UNDETERMINED and interval_verdict([-0.1, 0.1]) == UNDETERMINED
+    assert interval_verdict([-0.2, -1e-9]) == FAILS
+    diff = {"mean": 0.0, "ci95": [0.0, 0.0]}
+
+    def entry(n, ego):
+        return {"episodes": n, "ego_at_fault": {"count": ego}}
+
+    assert shield_bar(entry(SHIELD_BAR_EPISODES, 0), diff)["no_ego_at_fault"] == HOLDS
+    assert shield_bar(entry(SHIELD_BAR_EPISODES - 1, 0), diff)["no_ego_at_fault"] == UNDETERMINED
+    assert shield_bar(entry(SHIELD_BAR_EPISODES, 1), diff)["no_ego_at_fault"] == FAILS
+
+
+def test_safety_own_with_a_shield_store_refuses_its_shield_settings_and_the_default_section(tmp_path, capsys):
+    from levelk_sumo.cli.app import main
+
+    shielded, masked = shielded_copy(tmp_path), masked_copy(tmp_path)
+    args = command_line(
+        "safety-own --policy-store",
+        masked.root.parent,
+        "--shield-store",
+        shielded.root.parent,
+        "--episodes 1",
+    )
+    assert main(args + ["--set", "safety.shield_horizon=7.0"]) == 2
+    assert "safety.shield_horizon=7.0: with --shield-store" in capsys.readouterr().err
+    assert main(args + ["--update-readme"]) == 2
+    assert "would fill the docs section 'safety_own' of the default run" in capsys.readouterr().err
 
 
 @pytest.mark.sumo
