@@ -7,4 +7,3 @@ outputs:
   policies/seed0/level1: python -m levelk_sumo.cli train-level --level 1 --store experiments/shield/policies --runs runs/shield --config experiments/shield/train/level1.yaml
   policies/seed0/level3: python -m levelk_sumo.cli train-level --level 3 --store experiments/shield/policies --runs runs/shield --config experiments/shield/train/level3.yaml
   policies/seed0/level5: python -m levelk_sumo.cli train-level --level 5 --store experiments/shield/policies --runs runs/shield --config experiments/shield/train/level5.yaml
-  results/safety/safety_own_shield: python -m levelk_sumo.cli safety-own --shield-store experiments/shield/policies --episodes 2000 --readme-section safety_own_shield --update-readme
