@@ -374,6 +374,7 @@ class LevelKMergeEnv(gym.Env):
         """No collision yet; every car's relation to the ego from the scene as it is (levelk_sumo.sim.fault)."""
         n = len(self.state.x)
         self.collision_fault: str | None = None
+        self.shield_breach: str | None = None  # what an ego-at-fault collision under the shield breaks
         self._relation = np.zeros(n, dtype=np.int64)
         self._relation_origin = np.zeros(n, dtype=np.int64)
         self._relation_lanes = self.lanes.copy()
@@ -596,6 +597,8 @@ class LevelKMergeEnv(gym.Env):
             veh.length,
             veh.width,
         )
+        if self._shield is not None and self.collision_fault == "ego_at_fault":
+            self.shield_breach = self._shield.breach(touched)
 
     # ------------------------------------------------------------------ the safety layer
 
@@ -764,6 +767,10 @@ class LevelKMergeEnv(gym.Env):
                 if self.unavoidable_at_spawn and self.outcome == "collision"
                 else self.collision_fault
             )
+            if self._shield is not None:  # the assumption an ego-at-fault collision breaks (else None)
+                info["shield_breach"] = (
+                    self.shield_breach if info["collision_fault"] == "ego_at_fault" else None
+                )
         return info
 
     # ------------------------------------------------------------------ replays without SUMO

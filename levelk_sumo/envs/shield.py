@@ -16,8 +16,10 @@ import numpy as np
 
 from levelk_sumo.sim.dynamics import pd_lateral_accel, step_car
 from levelk_sumo.sim.shield import (
+    BREACHES,
     SAFE,
     bounds_arrays,
+    breached_assumption,
     check_scene,
     failsafe_brakes,
     shield_params,
@@ -61,6 +63,7 @@ class EgoShield:
         cars = self._cars()
         code = self._check(cars, np.empty((0, 6)))
         self.start_verified = code == SAFE  # from the spawn there may be no verified manoeuvre yet
+        self.verified = self.start_verified  # the ego is on a manoeuvre that passed
         self._keep_plan(cars[EGO])
         self.mask: np.ndarray | None = None
         self.requested = self.executed = FAILSAFE
@@ -69,6 +72,7 @@ class EgoShield:
         self.plan_steps = 0  # steps of the last decision taken on the plan
 
     def _keep_plan(self, start: np.ndarray) -> None:
+        self._plan_scene, self._plan_age = self._checked  # what the plan's check took, and its steps since
         self.plan = self._buffer.copy()
         self.plan_rows = self._rows
         self.plan_brake = float(self.brakes[self._level])  # m/s^2, the braking of the plan's manoeuvre
@@ -89,10 +93,11 @@ class EgoShield:
 
     def _check(self, cars: np.ndarray, prefix: np.ndarray) -> int:
         """:func:`~levelk_sumo.sim.shield.check_scene` of the ego from ``cars`` (n, 6) along ``prefix`` (k, 6)."""
+        per_car = self._per_car(cars)
         code, self._rows, self.culprit, self._level = check_scene(
-            EGO, cars, prefix, *self._per_car(cars), self.centres, self.params, self.brakes, self._buffer,
-            self._bounds,
-        )  # fmt: skip
+            EGO, cars, prefix, *per_car, self.centres, self.params, self.brakes, self._buffer, self._bounds
+        )
+        self._checked = ((cars.copy(), *(np.array(a) for a in per_car)), len(prefix))
         return code
 
     def verify(self) -> np.ndarray:
@@ -145,6 +150,7 @@ class EgoShield:
             reached = self._cars()[EGO]
             if self._check(before, reached[None, :]) == SAFE:
                 self._keep_plan(reached)
+                self.verified = True
                 return
             self.on_plan = self.intervened = True
             self.command_plan()
@@ -163,9 +169,30 @@ class EgoShield:
             a_lat = pd_lateral_accel(start[1], start[3], self.plan_target, p["kp"], p["kd"])
             error = self.plan_target - start[1]
         self.plan_next += 1
+        self._plan_age += 1
         new = step_car(*start, a_lon, a_lat, error, self.params[0])
         s.x[EGO], s.y[EGO], s.vx[EGO], s.vy[EGO], s.heading[EGO], s.steering[EGO] = new
         env.lanes[EGO] = int(env.road.lane_of(new[1]))
+
+    def breach(self, touched) -> str:
+        """What a collision the ego caused with the cars ``touched`` breaks (the first of
+        :data:`~levelk_sumo.sim.shield.BREACHES` among the cars; docs/model.md section 12): checked
+        against the plan's check, from its start to now."""
+        if not self.verified:
+            return BREACHES[0]
+        env, cars = self.env, self._cars()
+        found = [
+            breached_assumption(
+                int(j),
+                cars[j],
+                float(self.centres[env.target_lanes[j]]),
+                self._plan_scene,
+                self._plan_age,
+                self.params,
+            )  # fmt: skip
+            for j in touched
+        ]
+        return min(found, key=BREACHES.index, default="none")
 
     def info(self) -> dict:
         """The last decision's entries of the env's ``info``."""

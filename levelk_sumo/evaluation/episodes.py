@@ -45,6 +45,9 @@ class EpisodeResult:
     # safety.mode shield only: did the ego's fail-safe manoeuvre from the spawn pass the shield's check? None:
     # no shield (or not recorded)
     shield_start_verified: bool | None = None
+    # safety.mode shield only: the assumption the ego's ego-at-fault collision breaks
+    # (levelk_sumo.sim.shield.BREACHES); None without one (or not recorded)
+    shield_breach: str | None = None
 
 
 STOPPED_SPEED = 0.2  # m/s: the ego "stands" below this
@@ -100,7 +103,22 @@ def shield_start_summary(results: Sequence[EpisodeResult]) -> dict[str, Any]:
         "ego_at_fault_after_unverified": sum(
             r.outcome == "collision" and r.collision_fault == "ego_at_fault" for r in unverified
         ),
+        "ego_at_fault_breaches": breach_counts(results),
     }
+
+
+def breach_counts(results: Sequence[EpisodeResult]) -> dict[str, int]:
+    """The ego-at-fault collisions of shielded episodes per assumption they break
+    (:data:`~levelk_sumo.sim.shield.BREACHES`, every one a key in its order; "not_recorded": records
+    from before the breaches were recorded)."""
+    from levelk_sumo.sim.shield import (
+        BREACHES,  # here: the sim package loads numba, which --help does without
+    )
+
+    ego = [r for r in results if r.outcome == "collision" and r.collision_fault == "ego_at_fault"]
+    counts = {b: sum(r.shield_breach == b for r in ego) for b in BREACHES}
+    missing = sum(r.shield_breach is None for r in ego)
+    return counts | ({FAULT_NOT_RECORDED: missing} if missing else {})
 
 
 def faults_recorded(results: Sequence[EpisodeResult]) -> bool:
@@ -181,9 +199,11 @@ def fault_sentence(faults: dict[str, dict[str, Any]]) -> str:
 def shield_start_sentence(starts: dict[str, Any]) -> str:
     """:func:`shield_start_summary` in words."""
     u = starts["unverified"]
+    broken = [f"{b.replace('_', ' ')} {k}" for b, k in starts.get("ego_at_fault_breaches", {}).items() if k]
     return (
         f"shield: no verified fail-safe from the spawn in {u['count']} episodes ({100 * u['rate']:.1f} %), "
         f"{starts['ego_at_fault_after_unverified']} of them ending with the ego at fault"
+        + (f"; ego-at-fault collisions by the assumption they break: {', '.join(broken)}" if broken else "")
     )
 
 
@@ -255,6 +275,7 @@ def run_episode(env, controller: EgoController, seed: int) -> EpisodeResult:
                 if info["outcome"] == "collision"
                 else None,
                 shield_start_verified=info.get("shield_start_verified"),
+                shield_breach=info.get("shield_breach"),
             )
 
 

@@ -25,6 +25,7 @@ from levelk_sumo.evaluation.episodes import (
     OUTCOMES,
     UNAVOIDABLE,
     EpisodeResult,
+    breach_counts,
     evaluation_env_config,
     fault_summary,
     faults_recorded,
@@ -185,6 +186,8 @@ def own_population_entry(results: list[EpisodeResult]) -> dict[str, Any]:
     } | {"episodes": n}
     if n and faults_recorded(results):  # the other fault classes
         entry |= {k: v for k, v in fault_summary(results).items() if k != UNAVOIDABLE}
+    if n and all(r.shield_start_verified is not None for r in results):  # shielded episodes
+        entry["shield_breaches"] = breach_counts(results)
     return entry
 
 
@@ -228,6 +231,7 @@ def shield_bar(entry: dict[str, Any], success_difference: dict[str, Any]) -> dic
         "ego_at_fault": ego,
         "no_ego_at_fault": FAILS if ego else HOLDS if n >= SHIELD_BAR_EPISODES else UNDETERMINED,
         "success_not_lower": interval_verdict(success_difference["ci95"]),
+        "breaches": entry.get("shield_breaches", {}),  # the assumptions those collisions break
     }
 
 

@@ -456,9 +456,12 @@ def own_population_table(comparison: dict[str, Any]) -> str:
         )
         if "shield_bar" in entry:
             bar = entry["shield_bar"]
+            broken = [f"{b.replace('_', ' ')} {k}" for b, k in bar.get("breaches", {}).items() if k]
             verdicts.append(
                 f"- Level {level}, shielded: {bar['ego_at_fault']} ego-at-fault collisions in "
-                f"{entry['shielded']['episodes']} episodes (the bar: none in {SHIELD_BAR_EPISODES}): "
+                f"{entry['shielded']['episodes']} episodes"
+                + (f" (by the assumption they break: {', '.join(broken)})" if broken else "")
+                + f" (the bar: none in {SHIELD_BAR_EPISODES}): "
                 f"{bar['no_ego_at_fault']}; success shielded minus unmasked "
                 f"{points(entry['shielded_success_difference'])}, not lower: {bar['success_not_lower']}; "
                 f"shielded minus masked {points(entry['shielded_minus_masked_success'])}."

@@ -35,6 +35,7 @@ from __future__ import annotations
 import numpy as np
 
 from levelk_sumo.config import EnvConfig
+from levelk_sumo.sim.collision import rectangle_corners
 from levelk_sumo.sim.drivers import idm_scalar, lateral_half_extent
 from levelk_sumo.sim.dynamics import pd_lateral_accel, track_lane
 from levelk_sumo.sim.kernels import njit  # numba's, with the first-run compilation notice
@@ -43,12 +44,15 @@ from levelk_sumo.sim.safety import boxes_overlap_sized
 from levelk_sumo.sim.vehicle import VEHICLE_FIELDS, lane_index, params_record, vehicle_values
 
 __all__ = [
+    "BREACHES",
     "NOT_SETTLED",
     "SAFE",
     "SHIELD_PARAMS_DTYPE",
+    "breached_assumption",
     "check_failsafes",
     "check_manoeuvre",
     "check_scene",
+    "extend_bounds",
     "failsafe_brakes",
     "hull_box",
     "near_cars",
@@ -64,6 +68,11 @@ SAFE = 0  # a check's result when the manoeuvre passes; otherwise the step (1..)
 NOT_SETTLED = np.iinfo(np.int64).max
 SETTLED_OFFSET = 0.01  # m, SETTLED_HEADING rad: a car this near its target centre, this parallel, has settled
 SETTLED_HEADING = 0.001
+#: What a collision the ego causes under the shield breaks, in the order :func:`breached_assumption` looks:
+#: no verified plan yet; the car changed its target lane; its speed left its bounds; its footprint left
+#: its occupancy box although its speed kept within them (the box holds the bounds' footprints only);
+#: nothing (the check's prediction held for the car: the contact is a fault of the check).
+BREACHES = ("unverified_start", "changed_target_lane", "outside_speed_bounds", "left_occupancy_box", "none")
 LATERAL_OVERSHOOT = (
     0.1  # m, beyond its corridor, allowed to a car settling on its target lane (the PD law overshoots less)
 )
@@ -168,6 +177,12 @@ def _extend_bounds(k, near, target_y, movable, a_max, v_cap, p, lo, hi, done):
                 p,
             )
     done[0] = max(done[0], k)
+
+
+@njit(cache=True)
+def extend_bounds(k, near, target_y, movable, a_max, v_cap, params, lo, hi, done):
+    """Compute the bounds of :func:`other_bounds` up to step ``k`` (``lo``, ``hi`` need k + 1 rows)."""
+    _extend_bounds(k, near, target_y, movable, a_max, v_cap, params[0], lo, hi, done)
 
 
 @njit(cache=True)
@@ -471,7 +486,52 @@ def check_scene(
     return int(code), int(rows), int(culprit), int(level)
 
 
-def bounds_arrays(n_cars: int, params: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Empty ``lo``, ``hi``, ``done`` arrays for :func:`other_bounds` of ``n_cars`` cars."""
-    shape = (int(params[0]["max_steps"]) + 1, n_cars, 6)
+def bounds_arrays(
+    n_cars: int, params: np.ndarray, steps: int | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Empty ``lo``, ``hi``, ``done`` arrays for :func:`other_bounds` of ``n_cars`` cars, for ``steps``
+    steps (default ``max_steps``)."""
+    shape = (int(params[0]["max_steps"] if steps is None else steps) + 1, n_cars, 6)
     return np.empty(shape), np.empty(shape), np.zeros(1, dtype=np.int64)
+
+
+def breached_assumption(
+    car: int,
+    now: np.ndarray,
+    now_target_y: float,
+    scene: tuple[np.ndarray, ...],
+    steps: int,
+    params: np.ndarray,
+    tolerance: float = 1e-6,
+) -> str:
+    """Which of :data:`BREACHES` car ``car`` breaks, ``steps`` 0.1 s steps after the start of the check that
+    made the ego's plan: ``scene`` = (cars (n, 6), target_y, movable, a_max, v_cap) as that check took
+    them (:func:`check_scene`); ``now`` (6,): the car's state, ``now_target_y``: its target lane centre (m)
+    now.  Its speed is held to its two bounds from that start and its footprint to the box holding theirs
+    (:func:`hull_box`), both within ``tolerance`` (m/s, m); :data:`BREACHES`' "unverified_start" is the
+    caller's to tell."""
+    cars, target_y, movable, a_max, v_cap = scene
+    if abs(now_target_y - target_y[car]) > tolerance:
+        return "changed_target_lane"
+    p = params[0]
+    near = np.zeros(len(cars), dtype=np.bool_)
+    near[car] = True
+    lo, hi, done = bounds_arrays(len(cars), params, steps)
+    other_bounds(cars, near, target_y, movable, a_max, v_cap, params, lo, hi, done)
+    extend_bounds(steps, near, target_y, movable, a_max, v_cap, params, lo, hi, done)
+    rear, front = lo[steps, car], hi[steps, car]
+    speed = np.hypot(now[2], now[3])
+    if not np.hypot(rear[2], rear[3]) - tolerance <= speed <= np.hypot(front[2], front[3]) + tolerance:
+        return "outside_speed_bounds"
+    bx, by, bh, bl, bw = hull_box(
+        rear[0], rear[1], rear[4], front[0], front[1], front[4], p["length"], p["width"]
+    )
+    corners = rectangle_corners(
+        np.float64(now[0]), np.float64(now[1]), np.float64(now[4]), p["length"], p["width"]
+    )
+    corners = corners - (bx, by)
+    u = corners[:, 0] * np.cos(bh) + corners[:, 1] * np.sin(bh)
+    v = -corners[:, 0] * np.sin(bh) + corners[:, 1] * np.cos(bh)
+    if np.any(np.abs(u) > bl + tolerance) or np.any(np.abs(v) > bw + tolerance):
+        return "left_occupancy_box"
+    return "none"

@@ -97,14 +97,42 @@ def test_a_shielded_ego_causes_no_collision_in_dense_scenes(make_env):
     """Dense traffic (bumper gaps 0.4-3 m), an ego that always asks to merge at 5 m/s: from a verified
     start, no collision is the ego's fault; and the shield does step in (the test can fail)."""
     env = make_env(DENSE)
-    interventions = 0
+    interventions, ends = 0, []
     for seed in range(4):
         infos = eager_episode(env, 500 + seed)
+        ends += [info for _, info in infos if "is_success" in info]
         interventions += sum(info["shield_intervened"] for _, info in infos)
         assert all(info["shield_start_verified"] == env._shield.start_verified for _, info in infos)
         if env._shield.start_verified:
             assert infos[-1][1].get("collision_fault") != "ego_at_fault", seed
-    assert interventions > 0
+    assert interventions > 0 and ends
+    for info in ends:  # every end names the assumption an ego-at-fault collision breaks, and only then
+        assert "shield_breach" in info
+        assert (info["shield_breach"] is None) == (info.get("collision_fault") != "ego_at_fault")
+
+
+def test_a_car_that_left_what_the_plan_assumed_of_it_is_named(make_env):
+    """Against the plan's check: a car moved across the road past its occupancy box, a car whose target
+    lane changed, a car where the check put it; and before any verified step, the start."""
+    from levelk_sumo.sim.spawn import EGO
+
+    env = make_env(SHIELD)
+    env.reset(seed=2)
+    for _ in range(2):
+        env.step(1)
+    shield, s = env._shield, env.state
+    cars = shield._plan_scene[0]
+    j = next(
+        k for k in range(1, len(s.x)) if env.movable[k] and env.target_lanes[k] == env.lanes[k] and k != EGO
+    )
+    assert shield.breach([j]) in ("none", "changed_target_lane") or cars is None
+    target = env.target_lanes[j]
+    s.y[j] += 2.0
+    assert shield.breach([j]) == "left_occupancy_box"
+    env.target_lanes[j] = 1 - target
+    assert shield.breach([j]) == "changed_target_lane"
+    shield.verified = False
+    assert shield.breach([j]) == "unverified_start"
 
 
 def flat(tree, prefix=""):

@@ -130,6 +130,23 @@ def test_shielded_episodes_count_the_starts_without_a_verified_fail_safe():
     assert run_episode(_OneStepEnv("collision", info), lambda o: 0, 7).shield_start_verified is False
 
 
+def test_shielded_episodes_count_their_ego_at_fault_collisions_by_the_assumption_they_break():
+    rs = [
+        dataclasses.replace(
+            r, shield_start_verified=True, shield_breach="left_occupancy_box" if i == 1 else None
+        )
+        for i, r in enumerate(results(EPISODES + [("collision", "ego_at_fault")]))
+    ]
+    breaches = summarise(rs)["shield_starts"]["ego_at_fault_breaches"]
+    assert breaches["left_occupancy_box"] == 1 and breaches["none"] == 0
+    assert breaches["not_recorded"] == 1  # the last ego-at-fault collision has no breach recorded
+    assert "by the assumption they break: left occupancy box 1, not recorded 1" in format_summary(
+        summarise(rs)
+    )
+    info = {"collision_fault": "ego_at_fault", "shield_start_verified": True, "shield_breach": "none"}
+    assert run_episode(_OneStepEnv("collision", info), lambda o: 0, 7).shield_breach == "none"
+
+
 def test_the_outcome_table_shows_the_classes_under_the_collisions_where_recorded():
     table = outcome_table(summarise(results()))
     rows = [line.split(" | ")[0].lstrip("| ") for line in table.splitlines()[2:]]

@@ -120,8 +120,21 @@ def test_the_shielded_variant_gets_its_paired_differences_and_the_shield_s_bar_i
     assert bar["success_not_lower"] == HOLDS  # shielded succeeds wherever unmasked does: the interval is >= 0
     at_fault = with_faults(["success"] * 4 + ["collision"] * 6, ["ego_at_fault"] + ["other_at_fault"] * 5)
     worse = own_population_comparison({1: {"unmasked": unmasked, "masked": masked, "shielded": at_fault}})
+    import dataclasses
+
+    at_fault = [
+        dataclasses.replace(
+            r,
+            shield_start_verified=True,
+            shield_breach="changed_target_lane" if r.collision_fault == "ego_at_fault" else None,
+        )
+        for r in at_fault
+    ]
+    worse = own_population_comparison({1: {"unmasked": unmasked, "masked": masked, "shielded": at_fault}})
     bar = worse["by_level"]["1"]["shield_bar"]
     assert bar["ego_at_fault"] == 1 and bar["no_ego_at_fault"] == FAILS
+    assert bar["breaches"]["changed_target_lane"] == 1
+    assert "(by the assumption they break: changed target lane 1)" in own_population_table(worse)
     assert bar["success_not_lower"] == UNDETERMINED  # 2 of 10 fewer successes: the interval reaches 0
     same = own_population_comparison({1: {"unmasked": unmasked, "masked": masked, "shielded": unmasked}})
     assert same["by_level"]["1"]["shield_bar"]["success_not_lower"] == HOLDS  # identical: [0, 0]

@@ -12,9 +12,11 @@ from levelk_sumo.sim.drivers import lateral_half_extent
 from levelk_sumo.sim.dynamics import integrate_car, pd_lateral_accel
 from levelk_sumo.sim.road import RoadGeometry
 from levelk_sumo.sim.shield import (
+    BREACHES,
     NOT_SETTLED,
     SAFE,
     bounds_arrays,
+    breached_assumption,
     check_manoeuvre,
     check_scene,
     failsafe_brakes,
@@ -339,3 +341,41 @@ def test_a_close_follower_refuses_the_hardest_fail_safe_but_a_gentler_one_passes
         0, cars, np.empty((0, 6)), target_y, movable, a_max, v_cap, CENTRES, PARAMS, BRAKES[:1], plan
     )
     assert alone != SAFE
+
+
+def lane_changer(speed: float) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+    """Car 1 half-way through a lane change to the top lane (y 2.3 m, heading 0.3 rad) at ``speed`` m/s,
+    far from car 0: the cars (2, 6) and the scene a check takes (cars, target_y, movable, a_max, v_cap)."""
+    h = 0.3
+    cars = np.array(
+        [[0.0, 1.5, 0.0, 0.0, 0.0, 0.0], [300.0, 2.3, speed * np.cos(h), speed * np.sin(h), h, 0.0]]
+    )
+    v_cap = np.maximum(np.hypot(cars[:, 2], cars[:, 3]), SPEEDS.max())
+    return cars, (cars, CENTRES[[0, 1]], np.array([True, True]), np.full(2, A_MAX), v_cap)
+
+
+def breaches_along(speed: float, accelerations, target_y: float = 4.5) -> list[str]:
+    """What :func:`breached_assumption` names at each step of the lane changer driven by ``accelerations``
+    (m/s^2, one per step) on its PD path to ``target_y`` (m)."""
+    cars, scene = lane_changer(speed)
+    state, found = cars[1].copy(), []
+    for k, a_lon in enumerate(accelerations, start=1):
+        state = step(state, a_lon, target_y)
+        found.append(breached_assumption(1, state, target_y, scene, k, PARAMS))
+    return found
+
+
+def test_a_car_at_either_bound_breaks_nothing_and_one_beyond_them_is_named():
+    assert set(breaches_along(4.0, [-P.lead_brake] * 40)) == {"none"}
+    assert set(breaches_along(4.0, [A_MAX] * 3)) == {"none"}
+    assert breaches_along(4.0, [A_MAX + 2.0] * 3)[-1] == "outside_speed_bounds"  # faster than its IDM can
+    assert breaches_along(4.0, [0.0] * 3, target_y=1.5)[-1] == "changed_target_lane"
+    assert BREACHES[0] == "unverified_start" and BREACHES[-1] == "none"
+
+
+def test_a_lane_changer_keeping_its_speed_leaves_the_box_of_its_bounds_and_is_named_so():
+    """The gap docs/model.md states: the box holds the bounds' footprints, not those of every speed
+    between them; a car mid lane change at a constant 2 m/s ends outside it while its speed keeps within
+    its bounds."""
+    found = breaches_along(2.0, [0.0] * 30)
+    assert "left_occupancy_box" in found and "outside_speed_bounds" not in found
