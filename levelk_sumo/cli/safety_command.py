@@ -33,11 +33,20 @@ from levelk_sumo.schema import read_record, write_record
 
 def cmd_safety_table(ns) -> int:
     levels = parse_levels(ns.levels)
-    comparison = compare(read_matrix(ns.unmasked), read_matrix(ns.masked), levels)
+    if bool(ns.shielded) != bool(ns.shield_store):
+        raise ConfigError("--shielded (the shielded levels' matrix) and --shield-store (their store) go together")
+    if ns.shielded and ns.update_readme and ns.readme_section in ("safety", "safety_dense"):
+        raise ConfigError(
+            f"--shielded: the {ns.readme_section} section of docs/safety.md holds the masked levels alone; "
+            "name the shielded one's section (e.g. --readme-section safety_shield)"
+        )
+    shielded = read_matrix(ns.shielded) if ns.shielded else None
+    comparison = compare(read_matrix(ns.unmasked), read_matrix(ns.masked), levels, shielded)
     out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / default_comparison_name(ns.readme_section)
     comparison.update(
         unmasked=shown_path(ns.unmasked),
         masked=shown_path(ns.masked),
+        **({SHIELDED: shown_path(ns.shielded), "shield_store": str(ns.shield_store)} if shielded else {}),
         policy_store=str(ns.policy_store),
         command=command_line(ns),
     )
@@ -68,7 +77,9 @@ def safety_section(comparison: dict, source: Path, page: Path | None = None) -> 
         safety_tables(comparison)
         + f"\n\n{comparison['episodes']} episodes per cell and variant (the matrix's seeds, "
         f"base {comparison['base_seed']}); unmasked: `{comparison['unmasked']}`, masked: "
-        f"`{comparison['masked']}`; computed into `{shown_path(source)}` by `{command}`.\n"
+        f"`{comparison['masked']}`"
+        + (f", shielded: `{comparison[SHIELDED]}`" if SHIELDED in comparison else "")
+        + f"; computed into `{shown_path(source)}` by `{command}`.\n"
         + matrix_figures(comparison, page)
     )
 
@@ -78,7 +89,9 @@ def matrix_figures(comparison: dict, page: Path | None = None) -> str:
     beside the two matrices, where they exist."""
     page_dir = (page or CHECKOUT / "docs" / "safety.md").parent
     links = []
-    for variant in ("unmasked", "masked"):
+    for variant in ("unmasked", "masked", SHIELDED):
+        if variant not in comparison:
+            continue
         folder = Path(
             comparison[variant]
         )  # as the comparison names it: relative to the checkout when inside it
@@ -315,6 +328,18 @@ def add_command(sub) -> None:
         "--masked",
         required=True,
         help="matrix folder of the masked levels (evaluate --policy-store ... --out DIR)",
+    )
+    p.add_argument(
+        "--shielded",
+        default=None,
+        help="matrix folder of levels trained with the fail-safe shield (evaluate --policy-store "
+        "experiments/shield/policies --set safety.mode=shield --out DIR): their rows beside the other two",
+    )
+    p.add_argument(
+        "--shield-store",
+        default=None,
+        help="store root of the shielded levels (with --shielded; e.g. experiments/shield/policies: the "
+        "comparison is then written into that experiment's results/)",
     )
     p.add_argument(
         "--policy-store",

@@ -53,6 +53,9 @@ def read_matrix(folder: str | Path) -> dict[str, Any]:
 BACKGROUND = "background_collisions"  # episodes with two other cars touching
 
 
+FAULT_NAMES = ("ego_at_fault", "struck", "other_at_fault")  # a matrix cell's fault classes shown beside its outcomes
+
+
 def _entry(counts: dict[str, int], n: int) -> dict[str, Any]:
     return {
         name: {
@@ -60,30 +63,43 @@ def _entry(counts: dict[str, int], n: int) -> dict[str, Any]:
             "rate": counts[name] / n if n else 0.0,
             "ci95": list(wilson_interval(counts[name], n)),
         }
-        for name in COLUMNS + (BACKGROUND,)
+        for name in counts
     } | {"episodes": n}
 
 
+def _cell_counts(cell: dict[str, Any], faults: bool) -> dict[str, int]:
+    """A matrix cell's counts of :data:`COLUMNS` and background collisions, and with ``faults`` of
+    :data:`FAULT_NAMES`."""
+    counts = {name: int(cell[name]["count"]) for name in COLUMNS + (BACKGROUND,)}
+    if faults:
+        counts |= {f: int(cell["collision_faults"][f]["count"]) for f in FAULT_NAMES}
+    return counts
+
+
 def compare(
-    unmasked: dict[str, Any], masked: dict[str, Any], levels: list[int] | None = None
+    unmasked: dict[str, Any],
+    masked: dict[str, Any],
+    levels: list[int] | None = None,
+    shielded: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Per merging level: each environment column both matrices hold, and the pool of them, with the
-    outcome counts and 95 % intervals of the unmasked and the masked level."""
-    levels = [lv for lv in (levels or MERGING_LEVELS) if lv in unmasked["rows"] and lv in masked["rows"]]
+    """Per merging level: each environment column every matrix holds, and the pool of them, with the
+    outcome counts and 95 % intervals of the unmasked and the masked level (and the shielded one, with
+    ``shielded``: the matrix of levels trained with the fail-safe shield); the collisions' fault classes
+    too where every cell compared records them."""
+    matrices = {"unmasked": unmasked, "masked": masked} | ({SHIELDED: shielded} if shielded else {})
+    variants = tuple(matrices)
+    rows_of = ", ".join(f"{v} rows {m['rows']}" for v, m in matrices.items())
+    levels = [lv for lv in (levels or MERGING_LEVELS) if all(lv in m["rows"] for m in matrices.values())]
     if not levels:
-        raise ConfigError(
-            f"no merging level is a row of both matrices (unmasked rows {unmasked['rows']}, "
-            f"masked rows {masked['rows']})"
-        )
-    if unmasked["base_seed"] != masked["base_seed"] or unmasked["episodes"] != masked["episodes"]:
-        raise ConfigError("the two matrices played other episodes (base seed or episodes per cell differ)")
-    columns = [e for e in unmasked["columns"] if e in masked["columns"]]
-    cells = {
-        name: {(c["policy"], c["env"]): c for c in m["cells"]}
-        for name, m in zip(VARIANTS, (unmasked, masked))
-    }
-    names = COLUMNS + (BACKGROUND,)
+        raise ConfigError(f"no merging level is a row of every matrix ({rows_of})")
+    if len({(m["base_seed"], m["episodes"]) for m in matrices.values()}) > 1:
+        raise ConfigError("the matrices played other episodes (base seed or episodes per cell differ)")
+    columns = [e for e in unmasked["columns"] if all(e in m["columns"] for m in matrices.values())]
+    cells = {v: {(c["policy"], c["env"]): c for c in m["cells"]} for v, m in matrices.items()}
+    compared = [cells[v][lv, e] for v in variants for lv in levels for e in columns]
+    faults = all("collision_faults" in c for c in compared)
     out: dict[str, Any] = {
+        "variants": list(variants),
         "levels": levels,
         "columns": columns,
         "episodes": unmasked["episodes"],
@@ -92,19 +108,18 @@ def compare(
     }
     for level in levels:
         rows: dict[str, Any] = {}
-        pooled = {v: dict.fromkeys(names, 0) for v in VARIANTS}
-        pooled_n = dict.fromkeys(VARIANTS, 0)
+        pooled: dict[str, dict[str, int]] = {}
+        pooled_n = dict.fromkeys(variants, 0)
         for e in columns:
             rows[str(e)] = {}
-            for v in VARIANTS:
+            for v in variants:
                 c = cells[v][level, e]
-                counts = {name: int(c[name]["count"]) for name in names}
+                counts = _cell_counts(c, faults)
                 rows[str(e)][v] = _entry(counts, c["episodes"])
-                for name in names:
-                    pooled[v][name] += counts[name]
+                pooled[v] = {k: pooled.get(v, {}).get(k, 0) + n for k, n in counts.items()}
                 pooled_n[v] += c["episodes"]
         out["by_level"][str(level)] = {
-            "pooled": {v: _entry(pooled[v], pooled_n[v]) for v in VARIANTS},
+            "pooled": {v: _entry(pooled[v], pooled_n[v]) for v in variants},
             **rows,
         }
     return out

@@ -380,9 +380,10 @@ def _cars_note(cars: list[tuple]) -> str:
 
 
 def safety_tables(comparison: dict[str, Any]) -> str:
-    """Per merging level, its masked and unmasked outcomes (:func:`levelk_sumo.evaluation.safety.compare`):
-    pooled over the environments, then environment by environment, each rate with its 95 % interval."""
-    from levelk_sumo.evaluation.safety import BACKGROUND, COLUMNS, VARIANTS
+    """Per merging level, its unmasked, masked (and shielded) outcomes
+    (:func:`levelk_sumo.evaluation.safety.compare`): pooled over the environments, then environment by
+    environment, each rate with its 95 % interval, and the fault classes where the comparison has them."""
+    from levelk_sumo.evaluation.safety import BACKGROUND, COLUMNS, FAULT_NAMES, VARIANTS
 
     heads = {
         "success": "success",
@@ -390,9 +391,14 @@ def safety_tables(comparison: dict[str, Any]) -> str:
         UNAVOIDABLE: "unavoidable at spawn",
         "timeout": "time-out",
         BACKGROUND: "background collisions",
+        "ego_at_fault": "ego at fault",
+        "struck": "struck",
+        "other_at_fault": "other at fault",
     }
     parts = []
-    columns = COLUMNS + (BACKGROUND,)
+    variants = tuple(comparison.get("variants", VARIANTS))  # records from before the shielded rows: two
+    first = next(iter(comparison["by_level"].values()))["pooled"][variants[0]]
+    columns = COLUMNS + tuple(f for f in FAULT_NAMES if f in first) + (BACKGROUND,)
     for level, rows in comparison["by_level"].items():
         lines = [
             f"**Level {level}**",
@@ -400,10 +406,10 @@ def safety_tables(comparison: dict[str, Any]) -> str:
             "| environment | variant | " + " | ".join(f"{heads[c]} (95 % CI)" for c in columns) + " |",
             "|---|---|" + "---|" * len(columns),
         ]
-        for env, variants in rows.items():
+        for env, entries in rows.items():
             where = f"all {len(comparison['columns'])} (pooled)" if env == "pooled" else env
-            for k, v in enumerate(VARIANTS):
-                e = variants[v]
+            for k, v in enumerate(variants):
+                e = entries[v]
                 cells = " | ".join(f"{100 * e[c]['rate']:.1f} % ({_interval(e[c])})" for c in columns)
                 lines.append(f"| {where if k == 0 else ''} | {v} | {cells} |")
         parts.append("\n".join(lines))

@@ -122,6 +122,35 @@ def test_masked_against_unmasked_per_level_pooled_and_by_environment():
     assert "unavoidable at spawn (95 % CI)" in text.splitlines()[2]
 
 
+def with_faults(m, faults):
+    """Matrix ``m`` whose every cell records the collisions' fault classes ``faults`` (class: count)."""
+    out = copy.deepcopy(m)
+    for c in out["cells"]:
+        c["collision_faults"] = {
+            f: {"count": faults.get(f, 0)} for f in ("ego_at_fault", "struck", "other_at_fault")
+        }
+    return out
+
+
+def test_shielded_rows_beside_the_other_two_with_the_fault_classes_where_every_cell_has_them():
+    shielded = with_faults(matrix(masked=True), {"struck": 1})
+    comparison = compare(matrix(), matrix(masked=True), shielded=shielded)
+    assert comparison["variants"] == ["unmasked", "masked", "shielded"]
+    assert "ego_at_fault" not in comparison["by_level"]["1"]["pooled"]["shielded"]  # the others lack them
+    faults = compare(
+        with_faults(matrix(), {"ego_at_fault": 2}), with_faults(matrix(masked=True), {}), shielded=shielded
+    )
+    pooled = faults["by_level"]["3"]["pooled"]
+    assert pooled["unmasked"]["ego_at_fault"]["count"] == 4 and pooled["shielded"]["struck"]["count"] == 2
+    text = safety_tables(faults)
+    assert "|  | shielded | 90.0 % (" in text and "ego at fault (95 % CI)" in text.splitlines()[2]
+    assert text.splitlines()[2].endswith("| other at fault (95 % CI) | background collisions (95 % CI) |")
+    with pytest.raises(ConfigError, match="no merging level"):
+        compare(matrix(), matrix(masked=True), shielded=matrix(rows=(5,)))
+    with pytest.raises(ConfigError, match="other episodes"):
+        compare(matrix(), matrix(masked=True), shielded=dict(shielded, episodes=7))
+
+
 def test_a_comparison_needs_the_same_episodes():
     with pytest.raises(ConfigError, match="other episodes"):
         compare(matrix(), dict(matrix(masked=True), base_seed=1))
