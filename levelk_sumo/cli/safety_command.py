@@ -34,7 +34,9 @@ from levelk_sumo.schema import read_record, write_record
 def cmd_safety_table(ns) -> int:
     levels = parse_levels(ns.levels)
     if bool(ns.shielded) != bool(ns.shield_store):
-        raise ConfigError("--shielded (the shielded levels' matrix) and --shield-store (their store) go together")
+        raise ConfigError(
+            "--shielded (the shielded levels' matrix) and --shield-store (their store) go together"
+        )
     if ns.shielded and ns.update_readme and ns.readme_section in ("safety", "safety_dense"):
         raise ConfigError(
             f"--shielded: the {ns.readme_section} section of docs/safety.md holds the masked levels alone; "

@@ -53,7 +53,11 @@ def read_matrix(folder: str | Path) -> dict[str, Any]:
 BACKGROUND = "background_collisions"  # episodes with two other cars touching
 
 
-FAULT_NAMES = ("ego_at_fault", "struck", "other_at_fault")  # a matrix cell's fault classes shown beside its outcomes
+FAULT_NAMES = (
+    "ego_at_fault",
+    "struck",
+    "other_at_fault",
+)  # a matrix cell's fault classes shown beside its outcomes
 
 
 def _entry(counts: dict[str, int], n: int) -> dict[str, Any]:
