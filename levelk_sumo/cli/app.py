@@ -12,6 +12,7 @@ import argparse
 import hashlib
 import json
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -37,7 +38,6 @@ from levelk_sumo.cli.claims_section import (
 )
 from levelk_sumo.cli.common import (
     OUTPUTS,
-    SHIPPED_RESULTS,
     add_config_args,
     add_fanout_args,
     add_level_args,
@@ -64,15 +64,24 @@ from levelk_sumo.schema import read_record, write_record
 
 
 def cmd_claims(ns: argparse.Namespace) -> int:
-    """The paper's claims checked against the standard results, or against the matrix of ``--matrix`` alone."""
+    """The paper's claims checked against the standard results, or against the matrix of ``--matrix`` (alone,
+    or with the own-population evaluations of ``--evaluations``)."""
+    if ns.evaluations and not (ns.matrix and Path(ns.matrix).name == "matrix_seeds.json"):
+        raise ConfigError(
+            "--evaluations (the levels' evaluations over seeds) go with --matrix .../matrix_seeds.json, the "
+            "matrix over the same seeds"
+        )
     matrix_file, store_root, _, _ = claims_sources(ns)
     missing = missing_claim_inputs(matrix_file, store_root)
     if missing:
-        raise ConfigError(
-            "the claims need results that are missing: "
-            + ", ".join(shown_path(p) for p in missing)
-            + " (the shipped ones are in a checkout's experiments/curriculum/results/; `make evaluate` and "
+        how = (
+            f" (`evaluate --seeds` writes the matrix, `evaluate-level --seeds` the files of {ns.evaluations})"
+            if ns.evaluations
+            else " (the shipped ones are in a checkout's experiments/curriculum/results/; `make evaluate` and "
             "`make evaluate-level LEVEL=k` compute them)"
+        )
+        raise ConfigError(
+            "the claims need results that are missing: " + ", ".join(shown_path(p) for p in missing) + how
         )
     if ns.matrix is None and not across_seed_results_complete():
         print(
@@ -263,6 +272,12 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
         evaluate_one_seed(ns, level, store_of(ns))
         return 0
     publishing_seeds = ns.update_readme and not ns.out
+    named = ns.readme_section if publishing_seeds else None  # another store's or config's table of its own
+    if named and not named.startswith("seeds"):
+        raise ConfigError(
+            f"--readme-section {named!r}: an evaluation over seeds fills a section named seeds... "
+            "(e.g. seeds_v1), the table of its level<k>.json"
+        )
     seeds = parse_seeds(ns.seeds, ns.store, level)
     require_seeds(ns.store, seeds, level)
     stores = {s: seed_store(ns.store, s) for s in seeds}
@@ -286,14 +301,18 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     out = (
         Path(ns.out).with_suffix(".seeds.json")
         if ns.out
-        else results_dir(ns) / "seeds" / f"level{level}.json"
-    )
+        else results_dir(ns) / (named or "seeds") / f"level{level}.json"
+    )  # a named section's files apart from the shipped ones the claims read
     write_record(out, across, indent=2)
     print(f"wrote {out}")
     wrote(ns, out)
     if publishing_seeds:
-        publish(ns, "seeds", seeds_table(SHIPPED_RESULTS / "seeds"), out)
-        refresh_claims_section()  # the claims turn to the across-seed estimates once all their files are published
+        if named is None:
+            publish(ns, "seeds", seeds_table(out.parent), out)
+            refresh_claims_section()  # the claims turn to the across-seed estimates once all their files are published
+        else:
+            command = re.sub(rf"--level(=| ){level}\b", "--level k", command_line(ns))
+            publish(ns, named, seeds_table(out.parent, command), out)
     return 0
 
 
@@ -484,9 +503,22 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="check the matrix claims against this matrix.json alone (e.g. of other traffic)",
     )
+    p.add_argument(
+        "--evaluations",
+        default=None,
+        help="with --matrix (a matrix_seeds.json): the folder of the levels' own-population evaluations over "
+        "seeds (level<k>.json, as evaluate-level --seeds writes them) that the level claims are judged on, "
+        "e.g. experiments/merge_v1/results/seeds",
+    )
     p.add_argument("--readme-section", default=None, help="section to fill with --matrix (default: claims)")
     p.add_argument("--update-readme", action="store_true", help="publish: the claims section of README.md")
-    p.set_defaults(func=cmd_claims, publishes=Publishes(section="claims"))
+    p.set_defaults(
+        func=cmd_claims,
+        publishes=Publishes(
+            section="claims",
+            departures=lambda ns: [f"--matrix {ns.matrix}"] if ns.matrix else [],
+        ),
+    )
 
     matrix_commands.add_commands(sub)  # evaluate, plots
     headroom_command.add_command(sub)

@@ -58,6 +58,16 @@ def claims_sources(ns: argparse.Namespace | None) -> tuple[Path, Path | None, st
             "claims",
         )
     section = ns.readme_section or "claims"
+    evaluations = getattr(ns, "evaluations", None)
+    if evaluations:
+        return (
+            Path(ns.matrix),
+            Path(evaluations),
+            f"Judged on the estimates over training seeds: `{ns.matrix}` and `{evaluations}/level<k>.json`, by "
+            f"`python -m levelk_sumo.cli claims --matrix {ns.matrix} --evaluations {evaluations} "
+            f"--readme-section {section} --update-readme`.",
+            section,
+        )
     return (
         Path(ns.matrix),
         None,

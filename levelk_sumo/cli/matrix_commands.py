@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 import hashlib
 import json
+import os
 import time
 from pathlib import Path
 
@@ -41,6 +42,7 @@ from levelk_sumo.evaluation.matrix import (
     standard_config,
     write_matrix,
 )
+from levelk_sumo.reporting.documents import section_page
 from levelk_sumo.reporting.figures import (
     load_matrix,
     make_figures,
@@ -73,6 +75,8 @@ def results_tag(base) -> str:
 
 def cmd_evaluate(ns) -> int:
     t0 = time.perf_counter()
+    if ns.readme_section and ns.seeds is None:
+        raise ConfigError("--readme-section names the section of a matrix over training seeds: add --seeds")
     base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
     standard = to_dict(base) == to_dict(standard_config())
     tag = "" if standard else results_tag(base)
@@ -180,7 +184,11 @@ def evaluate_over_seeds(ns, base, standard: bool, tag: str, t0: float) -> int:
     require_seeds(ns.store, seeds)
     stores = {s: seed_store(ns.store, s) for s in seeds}
     out = Path(ns.out) if ns.out else results_dir(ns) / f"matrix_seeds{tag}"
-    figures = Path(ns.figures) if ns.figures else (DOCS if standard and ns.update_readme else out)
+    figures = (
+        Path(ns.figures)
+        if ns.figures
+        else (DOCS if standard and ns.update_readme and not ns.readme_section else out)
+    )  # a named section's figures stay beside its matrix
     select_cells_over_seeds(
         stores, base, parse_levels(ns.levels), parse_levels(ns.env_levels)
     )  # named before any worker starts
@@ -207,8 +215,15 @@ def evaluate_over_seeds(ns, base, standard: bool, tag: str, t0: float) -> int:
         )
         print(f"wrote {plot_training_curve_bands(stores, figures / 'training_curves_seeds.png')}")
     if ns.update_readme:
-        if not standard:
-            print("docs not updated: only the standard 50-car matrix goes there")
+        if ns.readme_section:  # another config's or store's matrix: its own section, the figures beside it
+            page = section_page(ns.readme_section)
+            links = Path(os.path.relpath(figures.resolve(), page.resolve().parent)).as_posix()
+            body = seeds_matrix_body(matrix, command_line(ns), shown_path(out / "matrix_seeds.json"), links)
+            publish(ns, ns.readme_section, body, out)
+        elif not standard:
+            print(
+                "docs not updated: only the standard 50-car matrix goes there (or name a section: --readme-section)"
+            )
         else:
             publish(ns, "matrix_seeds", seeds_matrix_body(matrix, command_line(ns)), out)
             refresh_claims_section()
@@ -299,10 +314,19 @@ def add_commands(sub) -> None:
         p,
         "experiments/curriculum/results/matrix/, docs/matrix.png, docs/training_curves.png and the matrix and claims sections",
     )
+    p.add_argument(
+        "--readme-section",
+        default=None,
+        help="with --seeds and --update-readme: the docs section (matrix_seeds...) to fill with the matrix over "
+        "seeds of another config or store (e.g. matrix_seeds_v1 of experiments/merge_v1/README.md); its figures "
+        "stay in the results folder",
+    )
     p.add_argument("--no-plots", action="store_true")
     p.set_defaults(
         func=cmd_evaluate,
-        publishes=Publishes(section=lambda ns: "matrix_seeds" if ns.seeds is not None else "matrix"),
+        publishes=Publishes(
+            section=lambda ns: "matrix_seeds" if ns.seeds is not None else "matrix", prefix="matrix_seeds"
+        ),
     )
 
     p = sub.add_parser("plots", help="redraw docs/matrix.png and docs/training_curves.png from saved results")

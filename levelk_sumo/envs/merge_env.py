@@ -597,7 +597,7 @@ class LevelKMergeEnv(gym.Env):
             veh.length,
             veh.width,
         )
-        if self._shield is not None and self.collision_fault == "ego_at_fault":
+        if self._shield is not None and self.driver[EGO] == AGENT and self.collision_fault == "ego_at_fault":
             self.shield_breach = self._shield.breach(touched)
 
     # ------------------------------------------------------------------ the safety layer

@@ -180,6 +180,8 @@ class EgoShield:
         against the plan's check, from its start to now."""
         if not self.verified:
             return BREACHES[0]
+        if len(touched) == 0:
+            return "no_footprint_contact"
         env, cars = self.env, self._cars()
         found = [
             breached_assumption(
@@ -192,7 +194,7 @@ class EgoShield:
             )  # fmt: skip
             for j in touched
         ]
-        return min(found, key=BREACHES.index, default="none")
+        return min(found, key=BREACHES.index)
 
     def info(self) -> dict:
         """The last decision's entries of the env's ``info``."""

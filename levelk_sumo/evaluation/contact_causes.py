@@ -20,6 +20,7 @@ from typing import Any
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.episodes import OUTCOMES, wilson_interval
 from levelk_sumo.evaluation.matrix import cell_name
+from levelk_sumo.resources import CHECKOUT
 from levelk_sumo.schema import migrate
 
 CROSS_CHECK_COUNTS = (
@@ -37,8 +38,9 @@ def read_contact_causes(path: str | Path) -> dict[str, Any]:
     """The rows of the matrix or summary at ``path`` (a matrix folder, its ``matrix.json``, or one
     evaluation summary JSON), their totals over the rows with causes, and the rows without them.
 
-    Raises ConfigError for a path that holds neither, for an across-seed matrix (its cells pool no
-    causes: read one seed's matrix folder), and when no row has causes."""
+    An across-seed matrix (``matrix_seeds.json``, or its folder) pools each cell over its training seeds'
+    matrices.  Raises ConfigError for a path that holds neither, for a seed's matrix that is missing, and
+    when no row has causes."""
     file = _json_file(Path(path))
     try:
         data = json.loads(file.read_text())
@@ -47,20 +49,9 @@ def read_contact_causes(path: str | Path) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ConfigError(f"{file} is neither a matrix nor an evaluation summary")
     if "training_seeds" in data:
-        raise ConfigError(
-            f"{file} is an across-seed matrix, whose cells pool no causes: pass one seed's matrix "
-            f"({file.parent}/seed<s>/)"
-        )
-    if "cells" in data:
-        if not all(isinstance(c, dict) and "policy" in c and "env" in c for c in data["cells"]):
-            raise ConfigError(
-                f"{file} is not a matrix of policy and environment levels (its cells lack them)"
-            )
-        data = migrate(data, "matrix", file)
-        kind, rows = (
-            "matrix",
-            [cause_row(cell_name(c["policy"], c["env"]), c["policy"], c["env"], c) for c in data["cells"]],
-        )
+        kind, rows = "matrix", seed_pooled_rows(file, data)
+    elif "cells" in data:
+        kind, rows = "matrix", matrix_rows(file, data)
     elif "episodes" in data and all(isinstance(data.get(o), dict) for o in OUTCOMES):
         data = migrate(data, "batch" if "results" in data else "summary", file)
         kind, rows = "summary", [summary_row(data)]
@@ -82,6 +73,67 @@ def read_contact_causes(path: str | Path) -> dict[str, Any]:
         "without_causes": without,
         "totals": pooled([r for r in rows if r["causes"] is not None]),
     }
+
+
+def matrix_rows(file: Path, data: dict[str, Any]) -> list[dict[str, Any]]:
+    """The cause rows of a matrix record ``data`` read from ``file``, one per cell."""
+    if not all(isinstance(c, dict) and "policy" in c and "env" in c for c in data["cells"]):
+        raise ConfigError(f"{file} is not a matrix of policy and environment levels (its cells lack them)")
+    data = migrate(data, "matrix", file)
+    return [cause_row(cell_name(c["policy"], c["env"]), c["policy"], c["env"], c) for c in data["cells"]]
+
+
+def seed_pooled_rows(file: Path, data: dict[str, Any]) -> list[dict[str, Any]]:
+    """The cause rows of an across-seed matrix (``matrix_seeds.json``): per cell, its rows in every training
+    seed's matrix pooled (episodes and counts summed; no causes where a seed lacks them).  Each seed's
+    matrix is the folder the record names (``seed_matrices``), else ``seed<s>/`` beside it."""
+    named = data.get("seed_matrices", {})
+    per_seed = []
+    for s in data["training_seeds"]:
+        folder = _seed_folder(file, s, named.get(str(s)))
+        record = json.loads((folder / "matrix.json").read_text())
+        if record.get("episodes") != data.get("episodes"):
+            raise ConfigError(
+                f"{file}: training seed {s}'s matrix ({folder}) played {record.get('episodes')} episodes per cell, "
+                f"the matrix over seeds {data.get('episodes')}"
+            )
+        per_seed.append({r["name"]: r for r in matrix_rows(folder / "matrix.json", record)})
+    rows = []
+    for name, policy, env in [(cell_name(p, e), p, e) for p in data["rows"] for e in data["columns"]]:
+        same = [seed.get(name) for seed in per_seed]
+        if any(r is None for r in same):
+            raise ConfigError(f"{file}: cell {name} is not in every training seed's matrix")
+        row = {"name": name, "policy": policy, "env": env}
+        if all(r["causes"] is not None for r in same):
+            total = pooled(same)
+            rows.append(row | {k: total.get(k) for k in ("episodes", "any", "causes", "sumo_cross_check")})
+        else:
+            n, k = sum(r["episodes"] for r in same), sum(r["any"]["episodes"] for r in same)
+            touched = {
+                "episodes": k,
+                "pairs": sum(r["any"]["pairs"] for r in same),
+                "rate": k / n if n else 0.0,
+            }
+            rows.append(row | {"episodes": n, "any": touched, "causes": None, "sumo_cross_check": None})
+    return rows
+
+
+def _seed_folder(file: Path, seed: int, named: str | None) -> Path:
+    """Training seed ``seed``'s matrix folder of the across-seed matrix ``file``: the one the record names,
+    else ``seed<s>/`` beside it, else for seed 0 the sibling matrix folder it was read from in place
+    (``matrix_seeds<tag>/`` beside ``matrix<tag>/``)."""
+    candidates = [Path(named)] if named else []
+    candidates.append(file.parent / f"seed{seed}")
+    if seed == 0:
+        candidates.append(file.parent.with_name(file.parent.name.replace("matrix_seeds", "matrix", 1)))
+    for folder in candidates:
+        if not folder.is_absolute() and not folder.exists():
+            folder = CHECKOUT / folder  # named relative to the checkout
+        if (folder / "matrix.json").is_file():
+            return folder
+    raise ConfigError(
+        f"{file}: training seed {seed}'s matrix is missing (looked in {', '.join(map(str, candidates))})"
+    )
 
 
 def _json_file(path: Path) -> Path:

@@ -428,6 +428,8 @@ def run_matrix_over_seeds(
         "episodes": episodes,
         "base_seed": base_seed,
         "training_seeds": sorted(stores),
+        # each seed's matrix folder (seed 0's may be its own matrix, read in place)
+        "seed_matrices": {str(s): shown_path(folders[s]) for s in sorted(stores)},
         "estimate": f"mean over training seeds; 95 % percentile intervals resampling {CROSSED}",
         "bootstrap": bootstrap_record(),
         "config": to_dict(base),

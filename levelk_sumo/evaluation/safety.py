@@ -88,8 +88,8 @@ def compare(
 ) -> dict[str, Any]:
     """Per merging level: each environment column every matrix holds, and the pool of them, with the
     outcome counts and 95 % intervals of the unmasked and the masked level (and the shielded one, with
-    ``shielded``: the matrix of levels trained with the fail-safe shield); the collisions' fault classes
-    too where every cell compared records them."""
+    ``shielded``: the matrix of levels trained with the fail-safe shield); a variant's collisions by fault
+    class too where every one of its cells compared records them."""
     matrices = {"unmasked": unmasked, "masked": masked} | ({SHIELDED: shielded} if shielded else {})
     variants = tuple(matrices)
     rows_of = ", ".join(f"{v} rows {m['rows']}" for v, m in matrices.items())
@@ -100,8 +100,10 @@ def compare(
         raise ConfigError("the matrices played other episodes (base seed or episodes per cell differ)")
     columns = [e for e in unmasked["columns"] if all(e in m["columns"] for m in matrices.values())]
     cells = {v: {(c["policy"], c["env"]): c for c in m["cells"]} for v, m in matrices.items()}
-    compared = [cells[v][lv, e] for v in variants for lv in levels for e in columns]
-    faults = all("collision_faults" in c for c in compared)
+    # a variant's fault classes where every cell of it compared records them (the shipped cells predate them)
+    faults = {
+        v: all("collision_faults" in cells[v][lv, e] for lv in levels for e in columns) for v in variants
+    }
     out: dict[str, Any] = {
         "variants": list(variants),
         "levels": levels,
@@ -118,7 +120,7 @@ def compare(
             rows[str(e)] = {}
             for v in variants:
                 c = cells[v][level, e]
-                counts = _cell_counts(c, faults)
+                counts = _cell_counts(c, faults[v])
                 rows[str(e)][v] = _entry(counts, c["episodes"])
                 pooled[v] = {k: pooled.get(v, {}).get(k, 0) + n for k, n in counts.items()}
                 pooled_n[v] += c["episodes"]

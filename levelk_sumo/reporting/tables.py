@@ -179,8 +179,14 @@ def format_across_seeds(across: dict[str, Any]) -> str:
     return "\n".join(lines + [f"intervals: {interval_label(across)}"])
 
 
-def seeds_table(folder: Path) -> str:
-    """Markdown table of every ``level<k>.json`` across-seed evaluation in ``folder``."""
+SHIPPED_SEEDS_COMMAND = (
+    'make evaluate-level LEVEL=k ARGS="--seeds all"'  # the shipped levels' evaluations over seeds
+)
+
+
+def seeds_table(folder: Path, command: str | None = None) -> str:
+    """Markdown table of every ``level<k>.json`` across-seed evaluation in ``folder``; ``command``: the
+    command that wrote them (with ``--level k``; default the shipped levels' make target)."""
     found = [read_record(path, "across_seeds") for path in sorted(folder.glob("level*.json"))]
     rows = [
         "| level | training seeds | success (95 % CI) | collision (95 % CI) | unavoidable at spawn (95 % CI) |"
@@ -206,7 +212,7 @@ def seeds_table(folder: Path) -> str:
     labels = sorted({interval_label(a) for a in found})
     return "\n".join(rows) + (
         f"\n\nMean over training seeds; intervals: {'; '.join(labels)} "
-        f'({len(rows) - 2} level(s); `make evaluate-level LEVEL=k ARGS="--seeds all"`).\n'
+        f"({len(rows) - 2} level(s); `{command or SHIPPED_SEEDS_COMMAND}`).\n"
     )
 
 
@@ -260,15 +266,23 @@ def seeds_compute_note(matrix: dict[str, Any]) -> str:
     return note
 
 
-def seeds_matrix_body(matrix: dict[str, Any], command: str) -> str:
-    """The docs section of the across-seed matrix: its table, the comparisons, how it was made."""
+def seeds_matrix_body(
+    matrix: dict[str, Any],
+    command: str,
+    source: str = "experiments/curriculum/results/matrix_seeds/matrix_seeds.json",
+    figures: str = "",
+) -> str:
+    """The docs section of the across-seed matrix: its table, the comparisons, how it was made;
+    ``source``: its file as shown, ``figures``: the folder of its figures relative to the page (default:
+    the page's own, docs/)."""
+    folder = f"{figures}/" if figures else ""
     return (
         markdown_table(matrix) + f"\n\nEach cell: {MATRIX_LEGEND} rate (%), the mean over training seeds "
         f"{matrix['training_seeds']}, {matrix['episodes']} episodes per seed (the same episodes for every seed); "
-        f"95 % intervals ({interval_label(matrix)}) in `experiments/curriculum/results/matrix_seeds/matrix_seeds.json` and "
+        f"95 % intervals ({interval_label(matrix)}) in `{source}` and "
         "the figure.\n\n" + improvement_table(matrix) + f"\n\n`{command}`: {seeds_compute_note(matrix)}.\n\n"
-        "![across-seed matrix](matrix_seeds.png)\n\n"
-        "![training curves over seeds](training_curves_seeds.png)\n"
+        f"![across-seed matrix]({folder}matrix_seeds.png)\n\n"
+        f"![training curves over seeds]({folder}training_curves_seeds.png)\n"
     )
 
 
@@ -382,7 +396,8 @@ def _cars_note(cars: list[tuple]) -> str:
 def safety_tables(comparison: dict[str, Any]) -> str:
     """Per merging level, its unmasked, masked (and shielded) outcomes
     (:func:`levelk_sumo.evaluation.safety.compare`): pooled over the environments, then environment by
-    environment, each rate with its 95 % interval, and the fault classes where the comparison has them."""
+    environment, each rate with its 95 % interval, and the fault classes of the variants that record them
+    (– for the others)."""
     from levelk_sumo.evaluation.safety import BACKGROUND, COLUMNS, FAULT_NAMES, VARIANTS
 
     heads = {
@@ -397,8 +412,8 @@ def safety_tables(comparison: dict[str, Any]) -> str:
     }
     parts = []
     variants = tuple(comparison.get("variants", VARIANTS))  # records from before the shielded rows: two
-    first = next(iter(comparison["by_level"].values()))["pooled"][variants[0]]
-    columns = COLUMNS + tuple(f for f in FAULT_NAMES if f in first) + (BACKGROUND,)
+    pooled = next(iter(comparison["by_level"].values()))["pooled"]
+    columns = COLUMNS + tuple(f for f in FAULT_NAMES if any(f in pooled[v] for v in variants)) + (BACKGROUND,)
     for level, rows in comparison["by_level"].items():
         lines = [
             f"**Level {level}**",
@@ -410,7 +425,9 @@ def safety_tables(comparison: dict[str, Any]) -> str:
             where = f"all {len(comparison['columns'])} (pooled)" if env == "pooled" else env
             for k, v in enumerate(variants):
                 e = entries[v]
-                cells = " | ".join(f"{100 * e[c]['rate']:.1f} % ({_interval(e[c])})" for c in columns)
+                cells = " | ".join(
+                    f"{100 * e[c]['rate']:.1f} % ({_interval(e[c])})" if c in e else "–" for c in columns
+                )
                 lines.append(f"| {where if k == 0 else ''} | {v} | {cells} |")
         parts.append("\n".join(lines))
     return "\n\n".join(parts)

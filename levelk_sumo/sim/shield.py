@@ -71,8 +71,17 @@ SETTLED_HEADING = 0.001
 #: What a collision the ego causes under the shield breaks, in the order :func:`breached_assumption` looks:
 #: no verified plan yet; the car changed its target lane; its speed left its bounds; its footprint left
 #: its occupancy box although its speed kept within them (the box holds the bounds' footprints only);
-#: nothing (the check's prediction held for the car: the contact is a fault of the check).
-BREACHES = ("unverified_start", "changed_target_lane", "outside_speed_bounds", "left_occupancy_box", "none")
+#: no footprint touched (a contact only SUMO reported); nothing (the free bounds' prediction held for the
+#: car: the contact is a fault of the check, or of a follower that did not brake as the check assumed,
+#: which is held to the free bounds only here).
+BREACHES = (
+    "unverified_start",
+    "changed_target_lane",
+    "outside_speed_bounds",
+    "left_occupancy_box",
+    "no_footprint_contact",
+    "none",
+)
 LATERAL_OVERSHOOT = (
     0.1  # m, beyond its corridor, allowed to a car settling on its target lane (the PD law overshoots less)
 )

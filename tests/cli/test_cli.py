@@ -78,7 +78,9 @@ def test_a_run_records_the_command_line_it_was_given(monkeypatch):
     parser = cli.build_parser()
     parser._subparsers._group_actions[0].choices["claims"].set_defaults(func=cli.cmd_claims)  # the stand-in
     monkeypatch.setattr(cli, "build_parser", lambda: parser)
-    assert cli.main(["claims", "--matrix", str(cli.SHIPPED_RESULTS / "matrix" / "matrix.json")]) == 0
+    from levelk_sumo.cli.common import SHIPPED_RESULTS
+
+    assert cli.main(["claims", "--matrix", str(SHIPPED_RESULTS / "matrix" / "matrix.json")]) == 0
     assert seen["line"] == (
         "python -m levelk_sumo.cli claims --matrix experiments/curriculum/results/matrix/matrix.json"
     )  # as typed, the checkout's absolute path made relative

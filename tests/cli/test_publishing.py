@@ -113,7 +113,6 @@ def test_a_named_section_gets_the_other_evaluation_and_its_command(tmp_path, mon
 
 
 def test_an_evaluation_over_seeds_rewrites_the_seeds_and_the_claims_sections(tmp_path, monkeypatch):
-    monkeypatch.setattr(app, "SHIPPED_RESULTS", tmp_path / "results")
     monkeypatch.setattr(common, "SHIPPED_RESULTS", tmp_path / "results")
     monkeypatch.setattr(app, "evaluate_one_seed", lambda ns, level, store: episodes())
     rewritten = []
@@ -124,6 +123,32 @@ def test_an_evaluation_over_seeds_rewrites_the_seeds_and_the_claims_sections(tmp
     )
     assert rewritten == ["seeds", "claims"]
     assert json.loads((tmp_path / "results" / "seeds" / "level1.json").read_text())["seeds"] == [0, 1]
+
+
+def test_an_evaluation_over_seeds_of_another_store_fills_its_named_section_from_its_own_files(
+    tmp_path, monkeypatch
+):
+    """E.g. the Merge-v1 levels: their table of level<k>.json beside the result, the command with
+    ``--level k``, and the shipped seeds and claims sections left alone."""
+    for seed in (0, 1):
+        shutil.copytree(
+            PolicyStore().level_dir(1), PolicyStore(tmp_path / "store" / f"seed{seed}").level_dir(1)
+        )
+    monkeypatch.setattr(common, "SHIPPED_RESULTS", tmp_path / "results")
+    monkeypatch.setattr(app, "evaluate_one_seed", lambda ns, level, store: episodes())
+    written = {}
+    monkeypatch.setattr(publishing, "replace_section", lambda name, body: written.setdefault(name, body))
+    monkeypatch.setattr(publishing, "section_page", lambda name: tmp_path / "page.md")
+    monkeypatch.setattr(
+        app, "refresh_claims_section", lambda *a: pytest.fail("the shipped claims were rewritten")
+    )
+    args = command_line("evaluate-level --level 1 --seeds 0,1 --episodes 4 --store", tmp_path / "store")
+    assert main([*args, "--readme-section", "seeds_mine", "--update-readme"]) == 0
+    assert list(written) == ["seeds_mine"] and "| 1 | 0, 1 |" in written["seeds_mine"]
+    assert (
+        f"evaluate-level --level k --seeds 0,1 --episodes 4 --store {tmp_path / 'store'}"
+        in written["seeds_mine"]
+    )
 
 
 @pytest.mark.parametrize("args", [*ANOTHER_RUN, ["--training-seed", "1"], ["--seed", "5"]])
@@ -217,3 +242,44 @@ def test_an_evaluation_over_seeds_publishes_the_seeds_file_only_for_the_shipped_
         == 2
     )
     assert "would fill the docs section 'seeds' of the default run" in capsys.readouterr().err
+
+
+def test_a_matrix_section_of_its_own_needs_the_matrix_over_seeds_and_a_matrix_seeds_name(monkeypatch, capsys):
+    monkeypatch.setattr(app, "run_batch", no_episodes)
+    assert main(["evaluate", "--episodes", "1", "--readme-section", "matrix_seeds_v1"]) == 2
+    assert "names the section of a matrix over training seeds: add --seeds" in capsys.readouterr().err
+    assert main(["evaluate", "--seeds", "0", "--readme-section", "claims_v1", "--update-readme"]) == 2
+    assert "this command fills sections named matrix_seeds..." in capsys.readouterr().err
+
+
+def test_claims_on_another_matrix_over_seeds_take_its_evaluations_and_name_their_section(capsys):
+    from levelk_sumo.cli.claims_section import claims_sources
+
+    assert main(["claims", "--evaluations", "experiments/merge_v1/results/seeds"]) == 2
+    assert "go with --matrix .../matrix_seeds.json" in capsys.readouterr().err
+    assert main(["claims", "--matrix", "x/matrix_seeds.json", "--update-readme"]) == 2
+    assert "would fill the docs section 'claims' of the default run" in capsys.readouterr().err
+    ns = build_parser().parse_args(
+        ["claims", "--matrix", "m/matrix_seeds.json", "--evaluations", "e", "--readme-section", "claims_v1"]
+    )
+    matrix, evaluations, footer, section = claims_sources(ns)
+    assert (str(matrix), str(evaluations), section) == ("m/matrix_seeds.json", "e", "claims_v1")
+    assert (
+        "claims --matrix m/matrix_seeds.json --evaluations e --readme-section claims_v1 --update-readme"
+        in footer
+    )
+
+
+def test_the_merge_v1_page_names_the_matrix_folder_evaluate_writes_for_its_config():
+    """experiments/merge_v1/README.md's claims and contacts commands read the folder that `evaluate --config
+    experiments/merge_v1/env.yaml --seeds ...` writes: its name follows the config's hash."""
+    import argparse
+
+    from levelk_sumo.cli.common import env_config_from_args
+    from levelk_sumo.cli.matrix_commands import results_tag
+    from levelk_sumo.resources import CHECKOUT
+
+    ns = argparse.Namespace(config=str(CHECKOUT / "experiments/merge_v1/env.yaml"), set=None)
+    tag = results_tag(env_config_from_args(ns, {"scene.n_cars": "[50,50]"}))
+    page = (CHECKOUT / "experiments/merge_v1/README.md").read_text()
+    assert page.count(f"experiments/merge_v1/results/matrix_seeds{tag}") == 2

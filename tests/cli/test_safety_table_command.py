@@ -37,12 +37,16 @@ def test_the_shielded_rows_come_beside_the_unmasked_and_masked_ones(tmp_path, ca
     assert "|  | shielded | 100.0 % (" in capsys.readouterr().out
 
 
-def test_the_shielded_matrix_needs_its_store_and_a_section_of_its_own(tmp_path, capsys):
-    args = command_line("safety-table --masked", tmp_path / "m", "--shielded", tmp_path / "s")
+def test_the_shielded_matrix_needs_its_store_and_a_section_of_its_own(tmp_path, capsys, monkeypatch):
+    import levelk_sumo.cli.common as common
+
+    monkeypatch.setattr(common, "OUTPUTS", tmp_path / "outputs")
+    unmasked = write_matrix(tmp_path / "u", ["success"] * 4)
+    args = command_line("safety-table --unmasked", unmasked, "--masked", unmasked, "--shielded", unmasked)
     assert main(args) == 2
     assert "--shielded (the shielded levels' matrix) and --shield-store (their store) go together" in (
         capsys.readouterr().err
     )
     assert main([*args, "--shield-store", str(tmp_path), "--update-readme"]) == 2
     assert "name the shielded one's section (e.g. --readme-section safety_shield)" in capsys.readouterr().err
-    assert not (tmp_path / "m").exists()
+    assert not (tmp_path / "outputs").exists()  # refused before anything was written

@@ -11,6 +11,7 @@ from levelk_sumo.config import load_config
 from levelk_sumo.envs.merge_env import LevelKMergeEnv
 from levelk_sumo.envs.shield import FAILSAFE, replacement_order
 from levelk_sumo.resources import experiment_dir, train_configs
+from levelk_sumo.sim.spawn import FIRST_BACKGROUND
 from levelk_sumo.training_config import TrainConfig
 
 SHIELD = {"safety": {"mode": "shield"}, "scene": {"n_cars": [50, 50]}}
@@ -112,25 +113,33 @@ def test_a_shielded_ego_causes_no_collision_in_dense_scenes(make_env):
 
 
 def test_a_car_that_left_what_the_plan_assumed_of_it_is_named(make_env):
-    """Against the plan's check: a car moved across the road past its occupancy box, a car whose target
-    lane changed, a car where the check put it; and before any verified step, the start."""
-    from levelk_sumo.sim.spawn import EGO
+    """Against the plan's check: a settled car where the check put it breaks nothing; moved across the road
+    past its occupancy box, or given another target lane, it is named; before any verified step, the start;
+    and a contact no footprint shows (SUMO's alone)."""
+    import numpy as np
 
     env = make_env(SHIELD)
     env.reset(seed=2)
-    for _ in range(2):
+    for _ in range(10):
         env.step(1)
     shield, s = env._shield, env.state
-    cars = shield._plan_scene[0]
-    j = next(
-        k for k in range(1, len(s.x)) if env.movable[k] and env.target_lanes[k] == env.lanes[k] and k != EGO
-    )
-    assert shield.breach([j]) in ("none", "changed_target_lane") or cars is None
-    target = env.target_lanes[j]
+    centres = np.asarray(env.road.lane_centres_y)
+    settled = [
+        k
+        for k in range(FIRST_BACKGROUND, len(s.x))
+        if env.movable[k]
+        and env.target_lanes[k] == env.lanes[k]
+        and abs(s.y[k] - centres[env.lanes[k]]) < 0.01
+        and abs(s.heading[k]) < 0.001
+    ]
+    assert settled  # the test can fail only where it looks
+    j = settled[0]
+    assert shield.breach([j]) == "none"
     s.y[j] += 2.0
     assert shield.breach([j]) == "left_occupancy_box"
-    env.target_lanes[j] = 1 - target
+    env.target_lanes[j] = 1 - env.target_lanes[j]
     assert shield.breach([j]) == "changed_target_lane"
+    assert shield.breach([]) == "no_footprint_contact"
     shield.verified = False
     assert shield.breach([j]) == "unverified_start"
 

@@ -238,6 +238,31 @@ def test_a_matrix_without_any_causes_is_refused_by_name(tmp_path):
         )  # the committed matrix recorded none
 
 
+def test_an_across_seed_matrix_pools_each_cell_over_the_seeds_matrices(tmp_path):
+    """Seed 0's matrix in a folder of its own (as matrix_seeds.json names it), seed 1's beside the record."""
+    own = write_matrix_folder(
+        tmp_path / "matrix", [matrix_cell(0, 0, results()), matrix_cell(1, 0, results()[:2])]
+    )
+    write_matrix_folder(
+        tmp_path / "seeds" / "seed1", [matrix_cell(0, 0, results()[1:]), matrix_cell(1, 0, results())]
+    )
+    record = {
+        "training_seeds": [0, 1], "seed_matrices": {"0": str(own)}, "rows": [0, 1], "columns": [0], "episodes": 4,
+        "cells": [],
+    }  # fmt: skip
+    (tmp_path / "seeds" / "matrix_seeds.json").write_text(json.dumps(record))
+    report = read_contact_causes(tmp_path / "seeds")
+    assert [(r["name"], r["episodes"], r["any"]["episodes"]) for r in report["rows"]] == [
+        ("p0_e0", 7, 6),
+        ("p1_e0", 6, 4),
+    ]
+    assert report["rows"][0]["causes"]["turning"]["pairs"] == 6 and report["totals"]["episodes"] == 13
+    del record["seed_matrices"]  # seed 0 looked for beside the record: missing, and named
+    (tmp_path / "seeds" / "matrix_seeds.json").write_text(json.dumps(record))
+    with pytest.raises(ConfigError, match="training seed 0's matrix is missing"):
+        read_contact_causes(tmp_path / "seeds" / "matrix_seeds.json")
+
+
 def test_one_evaluation_summary_is_one_row(tmp_path):
     summary = summarise(results()) | {
         "level": 2,
@@ -267,7 +292,7 @@ def test_one_evaluation_summary_is_one_row(tmp_path):
         (None, "no matrix folder or summary JSON"),
         ("not json", "is not a JSON file"),
         ('{"rows": []}', "neither a matrix nor an evaluation summary"),
-        ('{"training_seeds": [0, 1], "cells": []}', "across-seed matrix"),
+        ('{"training_seeds": [0, 1], "cells": []}', "training seed 0's matrix is missing"),
         (
             '{"cells": [{"trained_in": "paper", "traffic": "sumo"}]}',
             "not a matrix of policy and environment levels",

@@ -119,7 +119,6 @@ def test_the_shielded_variant_gets_its_paired_differences_and_the_shield_s_bar_i
     assert bar["no_ego_at_fault"] == UNDETERMINED  # none, but in 10 episodes, not 2000
     assert bar["success_not_lower"] == HOLDS  # shielded succeeds wherever unmasked does: the interval is >= 0
     at_fault = with_faults(["success"] * 4 + ["collision"] * 6, ["ego_at_fault"] + ["other_at_fault"] * 5)
-    worse = own_population_comparison({1: {"unmasked": unmasked, "masked": masked, "shielded": at_fault}})
     import dataclasses
 
     at_fault = [

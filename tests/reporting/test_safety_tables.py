@@ -136,7 +136,10 @@ def test_shielded_rows_beside_the_other_two_with_the_fault_classes_where_every_c
     shielded = with_faults(matrix(masked=True), {"struck": 1})
     comparison = compare(matrix(), matrix(masked=True), shielded=shielded)
     assert comparison["variants"] == ["unmasked", "masked", "shielded"]
-    assert "ego_at_fault" not in comparison["by_level"]["1"]["pooled"]["shielded"]  # the others lack them
+    pooled = comparison["by_level"]["1"]["pooled"]
+    assert "ego_at_fault" in pooled["shielded"] and "ego_at_fault" not in pooled["unmasked"]
+    row = next(line for line in safety_tables(comparison).splitlines() if "| unmasked |" in line)
+    assert row.count("| – ") == 3  # the unmasked cells predate the fault classes
     faults = compare(
         with_faults(matrix(), {"ego_at_fault": 2}), with_faults(matrix(masked=True), {}), shielded=shielded
     )
