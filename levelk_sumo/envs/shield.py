@@ -72,7 +72,10 @@ class EgoShield:
         self.plan_steps = 0  # steps of the last decision taken on the plan
 
     def _keep_plan(self, start: np.ndarray) -> None:
-        self._plan_scene, self._plan_age = self._checked  # what the plan's check took, and its steps since
+        cars, per_car, self._plan_prefix = (
+            self._checked
+        )  # the scene the plan's check took, its prefix's steps
+        self._plan_scene = (cars.copy(), *(np.array(a) for a in per_car))
         self.plan = self._buffer.copy()
         self.plan_rows = self._rows
         self.plan_brake = float(self.brakes[self._level])  # m/s^2, the braking of the plan's manoeuvre
@@ -97,7 +100,7 @@ class EgoShield:
         code, self._rows, self.culprit, self._level = check_scene(
             EGO, cars, prefix, *per_car, self.centres, self.params, self.brakes, self._buffer, self._bounds
         )
-        self._checked = ((cars.copy(), *(np.array(a) for a in per_car)), len(prefix))
+        self._checked = (cars, per_car, len(prefix))
         return code
 
     def verify(self) -> np.ndarray:
@@ -169,7 +172,6 @@ class EgoShield:
             a_lat = pd_lateral_accel(start[1], start[3], self.plan_target, p["kp"], p["kd"])
             error = self.plan_target - start[1]
         self.plan_next += 1
-        self._plan_age += 1
         new = step_car(*start, a_lon, a_lat, error, self.params[0])
         s.x[EGO], s.y[EGO], s.vx[EGO], s.vy[EGO], s.heading[EGO], s.steering[EGO] = new
         env.lanes[EGO] = int(env.road.lane_of(new[1]))
@@ -189,7 +191,7 @@ class EgoShield:
                 cars[j],
                 float(self.centres[env.target_lanes[j]]),
                 self._plan_scene,
-                self._plan_age,
+                self._plan_prefix + self.plan_next,  # steps since the plan's check began
                 self.params,
             )  # fmt: skip
             for j in touched

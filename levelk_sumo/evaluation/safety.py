@@ -53,11 +53,9 @@ def read_matrix(folder: str | Path) -> dict[str, Any]:
 BACKGROUND = "background_collisions"  # episodes with two other cars touching
 
 
-FAULT_NAMES = (
-    "ego_at_fault",
-    "struck",
-    "other_at_fault",
-)  # a matrix cell's fault classes shown beside its outcomes
+#: the fault classes of the ego's collisions shown beside the outcomes (levelk_sumo.sim.fault.FAULTS; the
+#: collisions unavoidable at spawn have their own column)
+FAULT_NAMES = ("ego_at_fault", "struck", "other_at_fault")
 
 
 def _entry(counts: dict[str, int], n: int) -> dict[str, Any]:

@@ -51,9 +51,6 @@ def outcome_table(summary: dict) -> str:
     return "\n".join(rows)
 
 
-#: The fault classes an own-population table shows beside its outcomes, where recorded.
-FAULT_COLUMNS = ("ego_at_fault", "struck", "other_at_fault")
-
 #: What a cell of :func:`markdown_table` shows.
 MATRIX_LEGEND = (
     "success / collision (of which unavoidable at spawn) / time-out; in brackets: episodes with two other "
@@ -438,7 +435,13 @@ def own_population_table(comparison: dict[str, Any]) -> str:
     their own training populations (:func:`levelk_sumo.evaluation.safety.own_population_comparison`): each
     rate with its 95 % interval (and those of the collisions' fault classes where every entry has them),
     the paired success differences, and the verdicts."""
-    from levelk_sumo.evaluation.safety import AVOIDABLE, OWN_COLUMNS, OWN_VARIANTS, SHIELD_BAR_EPISODES
+    from levelk_sumo.evaluation.safety import (
+        AVOIDABLE,
+        FAULT_NAMES,
+        OWN_COLUMNS,
+        OWN_VARIANTS,
+        SHIELD_BAR_EPISODES,
+    )
 
     heads = {
         "success": "success",
@@ -452,7 +455,7 @@ def own_population_table(comparison: dict[str, Any]) -> str:
     }
     variants = [v for v in OWN_VARIANTS if all(v in entry for entry in comparison["by_level"].values())]
     entries = [entry[v] for entry in comparison["by_level"].values() for v in variants]
-    columns = OWN_COLUMNS + tuple(c for c in FAULT_COLUMNS if all(c in e for e in entries))
+    columns = OWN_COLUMNS + tuple(c for c in FAULT_NAMES if all(c in e for e in entries))
     target = 100 * comparison["avoidable_target"]
     lines = [
         "| level | variant | " + " | ".join(f"{heads[c]} (95 % CI)" for c in columns) + " |",
