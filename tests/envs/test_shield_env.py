@@ -112,6 +112,47 @@ def test_a_shielded_ego_causes_no_collision_in_dense_scenes(make_env):
         assert (info["shield_breach"] is None) == (info.get("collision_fault") != "ego_at_fault")
 
 
+def test_after_a_refused_step_the_ego_drives_the_fail_safe_manoeuvre_that_was_checked(make_env):
+    """Once a step is refused, the ego keeps to the plan step by step, over the rest of the decision and
+    into the next ones: after its m-th step on a plan, it stands exactly where the checked manoeuvre puts
+    it, the state its check started from moved m times by the lane-keeping law at the plan's braking to
+    the centre of its lane (past a standstill, where it stood)."""
+    import numpy as np
+
+    from levelk_sumo.sim.dynamics import track_lane
+
+    env = make_env(DENSE)
+    shield, p = env._shield, env._shield.params[0]
+    keep, follow = shield._keep_plan, shield._follow_plan
+    manoeuvre: list[np.ndarray] = []  # the checked path of the plan the ego is on, from its start
+    longest = 0
+
+    def spy_keep(start):
+        keep(start)
+        manoeuvre[:] = [np.array(start, dtype=float)]
+
+    def spy_follow(start):
+        nonlocal longest
+        follow(start)
+        target = env.road.lane_centres_y[int(env.road.lane_of(manoeuvre[0][1]))]
+        while len(manoeuvre) <= shield.plan_next:
+            last = manoeuvre[-1]
+            standing = last[2] == 0.0 and last[3] == 0.0
+            manoeuvre.append(last if standing else np.array(track_lane(*last, -shield.plan_brake, target, p)))
+        s = env.state
+        ego = np.array([s.x[0], s.y[0], s.vx[0], s.vy[0], s.heading[0], s.steering[0]])
+        np.testing.assert_array_equal(ego, manoeuvre[shield.plan_next])
+        longest = max(longest, shield.plan_next)
+
+    shield._keep_plan, shield._follow_plan = spy_keep, spy_follow
+    refused_mid_decision = 0
+    for seed in range(3):
+        for _, info in eager_episode(env, 700 + seed):
+            refused_mid_decision += info["shield_action"] != -1 and info["shield_plan_steps"] > 0
+    assert refused_mid_decision > 0  # a step of an executed action was refused, and the plan took over
+    assert longest > env.config.decision_period  # and the ego stayed on one plan beyond that decision
+
+
 def test_a_car_that_left_what_the_plan_assumed_of_it_is_named(make_env):
     """Against the plan's check: a settled car where the check put it breaks nothing; moved across the road
     past its occupancy box, or given another target lane, it is named; before any verified step, the start;
