@@ -283,7 +283,16 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     stores = {s: seed_store(ns.store, s) for s in seeds}
     for store in stores.values():
         store.require([level])  # every seed checked before any episode runs
-    results = {s: evaluate_one_seed(_with_seed_out(ns, s), level, store) for s, store in stores.items()}
+    out = (
+        Path(ns.out).with_suffix(".seeds.json")
+        if ns.out
+        else results_dir(ns) / (named or "seeds") / f"level{level}.json"
+    )  # a named section's files apart from the shipped ones the claims read
+    # each seed's episodes kept in out's folder (cells/), read back by a run again and by other commands
+    results = {
+        s: evaluate_one_seed(_with_seed_out(ns, s), level, store, cells=out.parent)
+        for s, store in stores.items()
+    }
     across = summarise_across_seeds(results)
     across.update(
         {
@@ -298,11 +307,6 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     )
     print(f"level {level} over training seeds {seeds}:")
     print(format_across_seeds(across))
-    out = (
-        Path(ns.out).with_suffix(".seeds.json")
-        if ns.out
-        else results_dir(ns) / (named or "seeds") / f"level{level}.json"
-    )  # a named section's files apart from the shipped ones the claims read
     write_record(out, across, indent=2)
     print(f"wrote {out}")
     wrote(ns, out)
@@ -324,14 +328,18 @@ def _with_seed_out(ns: argparse.Namespace, seed: int) -> argparse.Namespace:
     return argparse.Namespace(**{**vars(ns), "out": str(out.with_name(f"{out.stem}.seed{seed}{out.suffix}"))})
 
 
-def evaluate_one_seed(ns: argparse.Namespace, level: int, store: PolicyStore) -> list:
-    """Level ``level`` of one training seed's store on the command's episodes; writes its summary."""
+def evaluate_one_seed(
+    ns: argparse.Namespace, level: int, store: PolicyStore, cells: Path | None = None
+) -> list:
+    """Level ``level`` of one training seed's store on the command's episodes; writes its summary.
+    ``cells``: a folder whose ``cells/`` keeps the episodes (an evaluation over seeds), read back if there."""
     store.require([level])
     config = evaluation_env_config(level, ns.env_level, env_config_from_args(ns, {"scene.n_cars": "[50,50]"}))
     pop = config.population
-    spec = build_spec(level, f"level{level}", config, store, ns.seed, ns.episodes)
+    label = f"level{level}" if cells is None else f"level{level}_seed{store.seed}"
+    spec = build_spec(level, label, config, store, ns.seed, ns.episodes)
     results, wall = run_batch(
-        ns, spec, f"level {level}" + (f", training seed {store.seed}" if store.seed else "")
+        ns, spec, f"level {level}" + (f", training seed {store.seed}" if store.seed else ""), cells=cells
     )
     summary = summarise(results)
     summary.update(

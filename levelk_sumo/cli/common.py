@@ -181,9 +181,12 @@ def add_publish_arg(p: argparse.ArgumentParser, what: str) -> None:
     )
 
 
-def run_batch(ns: argparse.Namespace, spec, description: str) -> tuple[list, float]:
+def run_batch(
+    ns: argparse.Namespace, spec, description: str, cells: Path | None = None
+) -> tuple[list, float]:
     """The spec's episodes on the chosen backend (and, with --record-collisions or --record, the
-    episodes of the chosen outcomes run again and recorded for ``replay``); the results and the wall time (s)."""
+    episodes of the chosen outcomes run again and recorded for ``replay``); the results and the wall time (s).
+    ``cells``: a folder whose ``cells/`` keeps the spec's record, read back instead of run again."""
     folder = ns.record or ns.record_collisions
     kept = (
         {"collision"}
@@ -196,7 +199,11 @@ def run_batch(ns: argparse.Namespace, spec, description: str) -> tuple[list, flo
         )
     t0 = time.perf_counter()
     results = run_spec(
-        spec, make_backend(ns.workers, ns.ray_address), progress=not ns.no_progress, description=description
+        spec,
+        make_backend(ns.workers, ns.ray_address),
+        progress=not ns.no_progress,
+        description=description,
+        out=cells,
     )
     if folder:
         hit = [r for r in results if r.outcome in kept]

@@ -87,6 +87,13 @@ def default_out(ns: argparse.Namespace, rows: dict[str, str | None]) -> Path:
     return base / (f"env_table_{ns.readme_section}" if ns.update_readme else "env_table")
 
 
+def rows_results(rows: dict[str, str | None]) -> list[Path]:
+    """The results folders of the experiments holding the rows' stores (the shipped curriculum's for the
+    shipped store): their cells of the same episodes are read instead of run again."""
+    folders = [results_dir(argparse.Namespace(update_readme=True, store=root)) for root in rows.values()]
+    return [f for f in dict.fromkeys(folders) if f.is_dir()]
+
+
 def cmd_env_table(ns: argparse.Namespace) -> int:
     from levelk_sumo.evaluation.env_table import RECORD, run_env_table
     from levelk_sumo.reporting.tables import env_table, env_table_body
@@ -108,9 +115,13 @@ def cmd_env_table(ns: argparse.Namespace) -> int:
         make_backend(ns.workers, ns.ray_address),
         progress=not ns.no_progress,
         column_files=columns,
+        reuse_from=rows_results(rows),
     )
     print(env_table(table))
-    print(f"wrote {out / RECORD}; {len(table['cells_computed'])} cell(s) computed")
+    reused = (
+        f", {len(table['cells_reused'])} copied from other commands' cells" if table["cells_reused"] else ""
+    )
+    print(f"wrote {out / RECORD}; {len(table['cells_computed'])} cell(s) computed{reused}")
     wrote(ns, out)
     if ns.update_readme:
         body = env_table_body(table, command_line(ns), shown_path(out / RECORD))

@@ -22,7 +22,14 @@ from levelk_sumo.config import EnvConfig, identity_dict
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.evaluation.across_seeds import bootstrap_record, summarise_across_seeds
 from levelk_sumo.evaluation.episodes import evaluation_env_config
-from levelk_sumo.evaluation.fanout import build_spec, cell_summary, episode_results, run_specs
+from levelk_sumo.evaluation.fanout import (
+    build_spec,
+    cell_summary,
+    cells_by_key,
+    episode_results,
+    reuse_by_key,
+    run_specs,
+)
 from levelk_sumo.resources import shown_path
 from levelk_sumo.rules import EVALUATION_SEED, check_level
 from levelk_sumo.schema import write_record
@@ -98,10 +105,13 @@ def run_env_table(
     backend=None,
     progress: bool = True,
     column_files: Mapping[str, str | None] | None = None,
+    reuse_from: Sequence[Path] = (),
 ) -> dict[str, Any]:
     """Run (or read back) every cell; write ``<out>/env_table.json``.  ``rows``: name -> store root (None:
     the shipped one); ``columns``: name -> the env config; ``column_files``: name -> the YAML it was read
-    from (None: the default config), as the record shows it."""
+    from (None: the default config), as the record shows it; ``reuse_from``: folders whose cells of the
+    same key (the same episodes of the same policies in the same env, such as a level's own-population
+    evaluation over seeds) are copied in instead of run again."""
     from levelk_sumo.evaluation.fanout import LocalBackend
 
     backend = backend or LocalBackend()
@@ -117,6 +127,9 @@ def run_env_table(
         stores = row_stores(rows, seeds)
         require_levels(stores, levels)  # named before any spec is built or episode runs
         cells = env_table_specs(levels, stores, columns, seeds, episodes, first_seed)
+        reused = []
+        if out is not None and reuse_from:
+            reused = reuse_by_key([spec for _, spec in cells], cells_by_key(reuse_from), out)
         records, computed = run_specs(
             [spec for _, spec in cells], backend, out, progress, description="env table"
         )
@@ -130,6 +143,7 @@ def run_env_table(
         "backend": backend.label,
         "wall_time_s": round(time.perf_counter() - t0, 1),
         "cells_computed": computed,
+        "cells_reused": reused,  # copied from another command's cells of the same key
         "rows": {row: shown_path(seed_store(root, 0).root.parent) for row, root in rows.items()},
         "columns": {name: identity_dict(config) for name, config in columns.items()},
         "column_files": {

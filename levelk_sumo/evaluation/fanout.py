@@ -436,6 +436,33 @@ def reuse_records(specs: list[EpisodeBatchSpec], source: Path, out: Path) -> lis
     return copied
 
 
+def cells_by_key(folders: Sequence[Path]) -> dict[str, Path]:
+    """Every cell file under ``folders`` (``**/cells/<name>-<key>.json``), by its key (the first found)."""
+    index: dict[str, Path] = {}
+    for folder in folders:
+        for path in sorted(Path(folder).glob("**/cells/*-*.json")):
+            index.setdefault(path.stem.rsplit("-", 1)[1], path)
+    return index
+
+
+def reuse_by_key(specs: list[EpisodeBatchSpec], index: dict[str, Path], out: Path) -> list[str]:
+    """Copy into ``out/cells``, under each spec's own name, the records of ``specs`` that ``out`` lacks and
+    ``index`` (:func:`cells_by_key`) holds under the same key: the same config, policies and episodes,
+    whichever cell of whichever command computed them (its record keeps that cell's label).  Returns the
+    names of the specs copied."""
+    copied = []
+    for spec in specs:
+        src, dst = index.get(spec.key), spec_file(out, spec)
+        if src is None or dst.is_file():
+            continue
+        record = read_batch(src)
+        if record is not None and record.get("key") == spec.key:
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, dst)
+            copied.append(spec.name)
+    return copied
+
+
 def batch_record(spec: EpisodeBatchSpec, results: list[EpisodeResult], worker_time: float) -> dict[str, Any]:
     """Summary of a finished spec, with every episode's result in seed order."""
     results = sorted(results, key=lambda r: r.seed)
@@ -562,11 +589,16 @@ def map_episodes(
 
 
 def run_spec(
-    spec: EpisodeBatchSpec, backend, progress: bool = True, description: str | None = None
+    spec: EpisodeBatchSpec,
+    backend,
+    progress: bool = True,
+    description: str | None = None,
+    out: Path | None = None,
 ) -> list[EpisodeResult]:
-    """The episodes of one spec, in seed order; the backend is closed afterwards."""
+    """The episodes of one spec, in seed order (with ``out``: its record kept in, or read back from,
+    ``out/cells``); the backend is closed afterwards."""
     try:
-        records, _ = run_specs([spec], backend, progress=progress, description=description or spec.label)
+        records, _ = run_specs([spec], backend, out, progress=progress, description=description or spec.label)
     finally:
         backend.close()
     return episode_results(records[spec.name])

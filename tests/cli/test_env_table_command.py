@@ -1,13 +1,19 @@
-"""The ``env-table`` command's publishing: it names its docs section, and ``publish`` renders the section of a
-recorded run from its record."""
+"""The ``env-table`` command: its publishing (it names its docs section, and ``publish`` renders the section of
+a recorded run from its record) and the cells it reuses from other commands."""
 
 from __future__ import annotations
 
+import pytest
+
 from levelk_sumo.cli.app import main
+from levelk_sumo.cli.env_table_command import column_configs, rows_results
 from levelk_sumo.cli.publish_command import renderer_of
+from levelk_sumo.evaluation.env_table import run_env_table
 from levelk_sumo.experiments import CLI
 from levelk_sumo.reporting.tables import env_table_body
-from levelk_sumo.schema import write_record
+from levelk_sumo.resources import CHECKOUT
+from levelk_sumo.schema import read_record, write_record
+from tests.helpers import command_line
 
 ARGS = ["env-table", "--row", "v0=experiments/curriculum/policies", "--column", "v0=", "--episodes", "1"]
 
@@ -39,3 +45,49 @@ def test_publish_renders_a_recorded_env_table_from_its_record(tmp_path):
     assert body.startswith("| level | policies \\ evaluated in | v0 |")
     assert f"written by `{command}`" in body
     assert body.split("; `")[0] == env_table_body(table, command, "x").split("; `")[0]
+
+
+def test_the_rows_cells_come_from_the_results_of_the_experiments_holding_their_stores():
+    rows = {
+        "v1": "experiments/merge_v1/policies",
+        "v0": "experiments/curriculum/policies",
+        "again": "experiments/merge_v1/policies",
+    }
+    assert rows_results(rows) == [
+        CHECKOUT / "experiments" / "merge_v1" / "results",
+        CHECKOUT / "experiments" / "curriculum" / "results",
+    ]
+    assert rows_results({"shipped": None}) == [CHECKOUT / "experiments" / "curriculum" / "results"]
+
+
+@pytest.mark.sumo
+def test_an_evaluation_over_seeds_keeps_its_episodes_and_an_env_table_of_the_same_episodes_reuses_them(
+    tmp_path,
+):
+    """``evaluate-level --seeds`` keeps each seed's episodes in ``cells/`` beside its record and reads them
+    back when run again; an env table of the same level, stores, env and episodes copies them in (the same
+    key: the same episodes) instead of running them, and gets the same across-seed estimate."""
+    own = tmp_path / "own"
+    args = command_line(
+        "evaluate-level --level 1 --seeds 0,1 --episodes 2 --workers 1 --no-progress --out",
+        own / "level1.json",
+    )
+    assert main(args) == 0
+    cells = sorted((own / "cells").glob("*.json"))
+    assert [c.name.rsplit("-", 1)[0] for c in cells] == ["level1_seed0", "level1_seed1"]
+    written = [c.stat().st_mtime_ns for c in cells]
+    assert main(args) == 0
+    assert [c.stat().st_mtime_ns for c in cells] == written  # read back, not run again
+    evaluation = read_record(own / "level1.seeds.json", "across_seeds")
+    table = run_env_table(
+        [1],
+        {"v0": str(CHECKOUT / "experiments" / "curriculum" / "policies")},
+        column_configs({"v0": None}, None),
+        seeds=(0, 1),
+        episodes=2,
+        out=tmp_path / "table",
+        progress=False,
+        reuse_from=[own],
+    )
+    assert table["cells_computed"] == [] and len(table["cells_reused"]) == 2
+    assert table["across_seeds"][0]["success"] == evaluation["success"]

@@ -86,7 +86,7 @@ def test_a_named_section_gets_the_other_evaluation_and_its_command(tmp_path, mon
     shutil.copytree(PolicyStore().level_dir(1), store.level_dir(1))
     written = {}
     monkeypatch.setattr(app, "build_spec", lambda *a, **k: None)
-    monkeypatch.setattr(app, "run_batch", lambda ns, spec, description: (episodes(), 1.0))
+    monkeypatch.setattr(app, "run_batch", lambda ns, spec, description, cells=None: (episodes(), 1.0))
     monkeypatch.setattr(publishing, "replace_section", lambda name, body: written.setdefault(name, body))
     monkeypatch.setattr(
         app, "refresh_claims_section", lambda *a: pytest.fail("the shipped claims were rewritten")
@@ -114,7 +114,7 @@ def test_a_named_section_gets_the_other_evaluation_and_its_command(tmp_path, mon
 
 def test_an_evaluation_over_seeds_rewrites_the_seeds_and_the_claims_sections(tmp_path, monkeypatch):
     monkeypatch.setattr(common, "SHIPPED_RESULTS", tmp_path / "results")
-    monkeypatch.setattr(app, "evaluate_one_seed", lambda ns, level, store: episodes())
+    monkeypatch.setattr(app, "evaluate_one_seed", lambda ns, level, store, cells=None: episodes())
     rewritten = []
     monkeypatch.setattr(publishing, "replace_section", lambda name, body: rewritten.append(name))
     monkeypatch.setattr(app, "refresh_claims_section", lambda *a: rewritten.append("claims"))
@@ -135,7 +135,7 @@ def test_an_evaluation_over_seeds_of_another_store_fills_its_named_section_from_
             PolicyStore().level_dir(1), PolicyStore(tmp_path / "store" / f"seed{seed}").level_dir(1)
         )
     monkeypatch.setattr(common, "SHIPPED_RESULTS", tmp_path / "results")
-    monkeypatch.setattr(app, "evaluate_one_seed", lambda ns, level, store: episodes())
+    monkeypatch.setattr(app, "evaluate_one_seed", lambda ns, level, store, cells=None: episodes())
     written = {}
     monkeypatch.setattr(publishing, "replace_section", lambda name, body: written.setdefault(name, body))
     monkeypatch.setattr(publishing, "section_page", lambda name: tmp_path / "page.md")
