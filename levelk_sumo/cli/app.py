@@ -56,7 +56,7 @@ from levelk_sumo.errors import ConfigError, PolicyError, RecordingError, Scenari
 from levelk_sumo.evaluation.across_seeds import summarise_across_seeds
 from levelk_sumo.evaluation.claims import check_claims, read_claim_results
 from levelk_sumo.evaluation.episodes import evaluation_env_config, format_summary, rule_based_ego, summarise
-from levelk_sumo.evaluation.fanout import build_spec
+from levelk_sumo.evaluation.fanout import build_spec, read_batch, spec_file
 from levelk_sumo.reporting.tables import claims_table, format_across_seeds, outcome_table, seeds_table
 from levelk_sumo.resources import shipped_policies, shown_path, train_configs
 from levelk_sumo.rules import check_level
@@ -288,9 +288,11 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
         if ns.out
         else results_dir(ns) / (named or "seeds") / f"level{level}.json"
     )  # a named section's files apart from the shipped ones the claims read
-    # each seed's episodes kept in out's folder (cells/), read back by a run again and by other commands
+    # each seed's episodes kept in cells/ beside the record (with --out X.json: in X.episodes/cells/), read
+    # back by a run again and by other commands (env-table)
+    episodes_folder = Path(ns.out).with_suffix(".episodes") if ns.out else out.parent
     results = {
-        s: evaluate_one_seed(_with_seed_out(ns, s), level, store, cells=out.parent)
+        s: evaluate_one_seed(_with_seed_out(ns, s), level, store, cells=episodes_folder)
         for s, store in stores.items()
     }
     across = summarise_across_seeds(results)
@@ -309,7 +311,7 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     print(format_across_seeds(across))
     write_record(out, across, indent=2)
     print(f"wrote {out}")
-    wrote(ns, out)
+    wrote(ns, out, *([episodes_folder] if ns.out else []))
     if publishing_seeds:
         if named is None:
             publish(ns, "seeds", seeds_table(out.parent), out)
@@ -338,9 +340,12 @@ def evaluate_one_seed(
     pop = config.population
     label = f"level{level}" if cells is None else f"level{level}_seed{store.seed}"
     spec = build_spec(level, label, config, store, ns.seed, ns.episodes)
+    kept = read_batch(spec_file(cells, spec)) if cells is not None else None
     results, wall = run_batch(
         ns, spec, f"level {level}" + (f", training seed {store.seed}" if store.seed else ""), cells=cells
     )
+    if kept is not None:  # read back: the time its episodes took when they were played (worker seconds)
+        wall = kept["worker_time_s"]
     summary = summarise(results)
     summary.update(
         {"level": level, "env_population": to_dict(pop), "wall_time_s": wall, "first_seed": ns.seed}

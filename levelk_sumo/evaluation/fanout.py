@@ -27,7 +27,7 @@ from typing import Any
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.config import EnvConfig, PopulationParams, SafetyParams, from_dict, identity_dict, to_dict
 from levelk_sumo.errors import ConfigError
-from levelk_sumo.evaluation.episodes import EpisodeResult, run_episode, summarise
+from levelk_sumo.evaluation.episodes import EpisodeResult, faults_recorded, run_episode, summarise
 from levelk_sumo.rules import task_of_level
 from levelk_sumo.schema import StaleRecordError, read_record, write_record
 
@@ -436,30 +436,35 @@ def reuse_records(specs: list[EpisodeBatchSpec], source: Path, out: Path) -> lis
     return copied
 
 
-def cells_by_key(folders: Sequence[Path]) -> dict[str, Path]:
-    """Every cell file under ``folders`` (``**/cells/<name>-<key>.json``), by its key (the first found)."""
-    index: dict[str, Path] = {}
+def cells_by_key(folders: Sequence[Path]) -> dict[str, list[Path]]:
+    """Every cell file under ``folders`` (``**/cells/<name>-<key>.json``), by its key."""
+    index: dict[str, list[Path]] = {}
     for folder in folders:
         for path in sorted(Path(folder).glob("**/cells/*-*.json")):
-            index.setdefault(path.stem.rsplit("-", 1)[1], path)
+            index.setdefault(path.stem.rsplit("-", 1)[1], []).append(path)
     return index
 
 
-def reuse_by_key(specs: list[EpisodeBatchSpec], index: dict[str, Path], out: Path) -> list[str]:
-    """Copy into ``out/cells``, under each spec's own name, the records of ``specs`` that ``out`` lacks and
-    ``index`` (:func:`cells_by_key`) holds under the same key: the same config, policies and episodes,
-    whichever cell of whichever command computed them (its record keeps that cell's label).  Returns the
-    names of the specs copied."""
+def reuse_by_key(specs: list[EpisodeBatchSpec], index: dict[str, list[Path]], out: Path) -> list[str]:
+    """Write into ``out/cells``, under each spec's own name and label, the records of ``specs`` that ``out``
+    lacks and ``index`` (:func:`cells_by_key`) holds under the same key: the same config, policies and
+    episodes, whichever cell of whichever command computed them.  Only a record of the current schema
+    whose every episode has its fault class is taken (older code's records are not).  Returns the names
+    of the specs written."""
     copied = []
     for spec in specs:
-        src, dst = index.get(spec.key), spec_file(out, spec)
-        if src is None or dst.is_file():
+        dst = spec_file(out, spec)
+        if read_batch(dst) is not None:
             continue
-        record = read_batch(src)
-        if record is not None and record.get("key") == spec.key:
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(src, dst)
+        for src in index.get(spec.key, []):
+            record = read_batch(src)
+            if record is None or record.get("key") != spec.key:
+                continue
+            if not faults_recorded(episode_results(record)):
+                continue
+            write_record(dst, {**record, "label": spec.label})
             copied.append(spec.name)
+            break
     return copied
 
 

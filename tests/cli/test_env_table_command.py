@@ -73,7 +73,7 @@ def test_an_evaluation_over_seeds_keeps_its_episodes_and_an_env_table_of_the_sam
         own / "level1.json",
     )
     assert main(args) == 0
-    cells = sorted((own / "cells").glob("*.json"))
+    cells = sorted((own / "level1.episodes" / "cells").glob("*.json"))
     assert [c.name.rsplit("-", 1)[0] for c in cells] == ["level1_seed0", "level1_seed1"]
     written = [c.stat().st_mtime_ns for c in cells]
     assert main(args) == 0
@@ -91,3 +91,4 @@ def test_an_evaluation_over_seeds_keeps_its_episodes_and_an_env_table_of_the_sam
     )
     assert table["cells_computed"] == [] and len(table["cells_reused"]) == 2
     assert table["across_seeds"][0]["success"] == evaluation["success"]
+    assert sorted(c["label"] for c in table["cells"]) == ["level1_v0_seed0_in_v0", "level1_v0_seed1_in_v0"]

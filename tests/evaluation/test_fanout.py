@@ -1,8 +1,20 @@
-"""The fan-out's tasks: every seed of a spec once, in order, in chunks (no SUMO)."""
+"""The fan-out's tasks: every seed of a spec once, in order, in chunks; cells reused by key (no SUMO)."""
+
+import dataclasses
 
 from levelk_sumo.config import EnvConfig
-from levelk_sumo.evaluation.episodes import run_episode
-from levelk_sumo.evaluation.fanout import EpisodeBatchSpec, chunk_size, seed_chunks
+from levelk_sumo.evaluation.episodes import EpisodeResult, run_episode
+from levelk_sumo.evaluation.fanout import (
+    EpisodeBatchSpec,
+    batch_record,
+    cells_by_key,
+    chunk_size,
+    read_batch,
+    reuse_by_key,
+    seed_chunks,
+    spec_file,
+)
+from levelk_sumo.schema import write_record
 
 
 def spec(first_seed: int, episodes: int) -> EpisodeBatchSpec:
@@ -28,3 +40,34 @@ def test_chunk_size_gives_each_worker_about_four_tasks_of_at_most_20():
     assert chunk_size(500, 2) == 20
     assert chunk_size(40, 2) == 5
     assert chunk_size(1, 8) == 1
+
+
+def results_of(the_spec: EpisodeBatchSpec, fault: str | None) -> list[EpisodeResult]:
+    outcome = "success" if fault is None else "collision"
+    return [
+        EpisodeResult(seed, outcome, 3, 0.3, 1.0, 0.0, 0, False, collision_fault=fault)
+        for seed in the_spec.seeds
+    ]
+
+
+def test_a_cell_of_the_same_key_is_reused_under_the_spec_s_own_name_but_not_one_without_fault_classes(
+    tmp_path,
+):
+    mine = spec(100, 3)
+    same = dataclasses.replace(mine, label="another_command_s_cell")  # the same episodes: the same key
+    other = dataclasses.replace(mine, label="p1_e0", first_seed=200)  # other episodes: another key
+    assert same.key == mine.key != other.key
+    source = tmp_path / "elsewhere" / "results" / "x"
+    write_record(spec_file(source, same), batch_record(same, results_of(same, "struck"), 1.5))
+    write_record(spec_file(source, other), batch_record(other, results_of(other, None), 1.0))
+    index = cells_by_key([tmp_path / "elsewhere"])
+    assert set(index) == {mine.key, other.key}
+    out = tmp_path / "table"
+    assert reuse_by_key([mine], index, out) == ["p0_e0"]
+    copied = read_batch(spec_file(out, mine))
+    assert copied["label"] == "p0_e0" and copied["key"] == mine.key and copied["worker_time_s"] == 1.5
+    assert [r["seed"] for r in copied["results"]] == [100, 101, 102]
+    assert reuse_by_key([mine], index, out) == []  # already there
+    old = tmp_path / "old"  # a record made before the fault classes were recorded is not taken
+    write_record(spec_file(old / "results", same), batch_record(same, results_of(same, "not_recorded"), 1.0))
+    assert reuse_by_key([mine], cells_by_key([old]), tmp_path / "again") == []
