@@ -25,7 +25,12 @@ from levelk_sumo.evaluation.fanout import make_backend
 from levelk_sumo.evaluation.matrix import parse_levels
 from levelk_sumo.evaluation.safety import SHIELDED, compare, read_matrix, run_own_population
 from levelk_sumo.reporting.documents import section_page
-from levelk_sumo.reporting.tables import collision_causes_table, own_population_table, safety_tables
+from levelk_sumo.reporting.tables import (
+    collision_causes_table,
+    own_population_table,
+    safety_tables,
+    shield_causes_table,
+)
 from levelk_sumo.resources import CHECKOUT, relative_to_checkout, shown_path
 from levelk_sumo.rules import MERGING_LEVELS
 from levelk_sumo.schema import read_record, write_record
@@ -190,6 +195,8 @@ def cmd_safety_causes(ns) -> int:
     from levelk_sumo.evaluation.episodes import evaluation_env_config
     from levelk_sumo.evaluation.fanout import build_spec
 
+    if getattr(ns, "shield_store", None):
+        return cmd_shield_causes(ns)
     masked_store = seed_store(ns.policy_store, getattr(ns, "training_seed", 0))
     levels = masked_levels(ns, masked_store)
     base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
@@ -234,6 +241,60 @@ def cmd_safety_causes(ns) -> int:
     wrote(ns, out)
     if ns.update_readme:
         publish(ns, ns.readme_section, causes_section(report, out), out)
+    return 0
+
+
+def cmd_shield_causes(ns) -> int:
+    """Each shielded level's collisions in its own training population, by circumstance
+    (:mod:`levelk_sumo.evaluation.shield_causes`), on the episodes ``safety-own`` plays."""
+    from levelk_sumo.evaluation.safety import own_population_specs
+    from levelk_sumo.evaluation.shield_causes import CIRCUMSTANCES_VERSION, run_shield_causes
+
+    shield_store = seed_store(ns.shield_store, getattr(ns, "training_seed", 0))
+    levels = parse_levels(ns.levels) or [lv for lv in MERGING_LEVELS if shield_store.has(lv)]
+    wrong = [lv for lv in levels if lv not in MERGING_LEVELS]
+    if wrong:
+        raise ConfigError(
+            f"level(s) {wrong} are not merging levels; the shield's levels are {list(MERGING_LEVELS)}"
+        )
+    if not levels:
+        raise ConfigError(
+            f"{shield_store.root} holds no shielded merging level (see experiments/shield/commands.yaml)"
+        )
+    require_shielded(levels, shield_store)
+    base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
+    out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / f"{ns.readme_section}.json"
+    report = {
+        "episodes": ns.episodes,
+        "first_seed": ns.seed,
+        "store": shown_path(shield_store.root),
+        "n_cars": list(base.scene.n_cars),
+        "overrides": list(ns.set or []),
+        "config_file": ns.config,
+        "readme_section": ns.readme_section,
+        "shield_store": str(ns.shield_store),
+        "command": command_line(ns),
+        "by_level": {},
+    }
+    finished = finished_levels(out)
+    for level in levels:
+        spec = own_population_specs(level, base, {SHIELDED: shield_store}, ns.episodes, ns.seed)[SHIELDED]
+        key = f"{spec.key}-circumstances{CIRCUMSTANCES_VERSION}"
+        if finished.get(str(level), {}).get("spec_key") == key:
+            print(f"level {level}: read back from {shown_path(out)} (the same episodes of the same policies)")
+            report["by_level"][str(level)] = finished[str(level)]
+        else:
+            backend = make_backend(ns.workers, ns.ray_address)
+            report["by_level"][str(level)] = run_shield_causes(spec, backend) | {"spec_key": key}
+        write_record(out, report)  # after each level: an interrupted run keeps the levels it finished
+    text = shield_causes_table(report)
+    print(text)
+    print(f"wrote {out}")
+    wrote(ns, out)
+    if ns.update_readme:
+        episodes = f"per level (seeds {report['first_seed']}..)"
+        section = _section(text, report, episodes, f"shielded: `{report['store']}`", out)
+        publish(ns, ns.readme_section, section, out)
     return 0
 
 
@@ -409,9 +470,17 @@ def add_command(sub) -> None:
     )
     add_own_population_args(p)
     p.add_argument(
+        "--shield-store",
+        default=None,
+        help="store root of levels trained with the fail-safe shield (e.g. experiments/shield/policies): "
+        "their collisions, each shielded as in training, by circumstance instead (name a section, e.g. "
+        "--readme-section safety_causes_shield)",
+    )
+    p.add_argument(
         "--out",
         default=None,
-        help="report JSON (default: outputs/safety/<section>.json; experiments/masked/results/ with --update-readme)",
+        help="report JSON (default: outputs/safety/<section>.json; experiments/masked/results/ with --update-readme, "
+        "the shield store's experiment with --shield-store)",
     )
     p.add_argument(
         "--readme-section",
@@ -431,6 +500,7 @@ __all__ = [
     "cmd_safety_causes",
     "cmd_safety_own",
     "cmd_safety_table",
+    "cmd_shield_causes",
     "masked_levels",
     "own_population_section",
     "safety_section",

@@ -631,6 +631,11 @@ class LevelKMergeEnv(gym.Env):
         """0.1 s steps the safety layer predicts over (``safety.horizon``)."""
         return int(self._safety_params[0]["n_steps"])
 
+    @property
+    def shield(self) -> EgoShield | None:
+        """The ego's fail-safe shield (``safety.mode: shield``; its plan, whether it is verified), else None."""
+        return self._shield
+
     def action_masks(self) -> np.ndarray:
         """Which of the 6 actions the safety layer allows the ego now (bool (6,), the sb3-contrib
         convention): those with no predicted contact, or, if none, the least unsafe ones."""

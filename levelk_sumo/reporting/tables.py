@@ -539,6 +539,38 @@ def collision_causes_table(report: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n\n" + "\n".join(notes)
 
 
+SHIELD_CIRCUMSTANCE_HEADS = {
+    "unavoidable_at_spawn": "unavoidable at spawn",
+    "ego_at_fault": "ego at fault",
+    "before_a_verified_start": "before a verified start",
+    "standing_across_its_lane_line": "standing, across its lane line",
+    "standing_in_its_lane": "standing, in its lane",
+    "moving": "moving",
+}
+
+
+def shield_causes_table(report: dict[str, Any]) -> str:
+    """Per shielded level, its collisions by circumstance (:mod:`levelk_sumo.evaluation.shield_causes`):
+    count and rate of all episodes with its 95 % interval; then who hit the ego standing across its lane line."""
+    lines = ["| level | circumstance | collisions | of all episodes (95 % CI) |", "|---|---|---|---|"]
+    notes = []
+    for level, entry in report["by_level"].items():
+        for k, (name, c) in enumerate(entry["by_circumstance"].items()):
+            lines.append(
+                f"| {level if k == 0 else ''} | {SHIELD_CIRCUMSTANCE_HEADS.get(name, name)} | {c['count']} | "
+                f"{100 * c['rate']:.1f} % ({_interval(c)}) |"
+            )
+        across = entry["by_circumstance"]["standing_across_its_lane_line"]["count"]
+        mean_c = entry["across_partner_mean_cooperation"]
+        notes.append(
+            f"- Level {level}: {entry['collisions']} collisions in {entry['episodes']} episodes. Of the "
+            f"{across} with the ego standing across its lane line, {entry['across_by_level0_of_another_lane']} "
+            "were hit by a level-0 car of the lane it reached into"
+            + (f" (their mean cooperation c {mean_c:.2f})." if mean_c is not None else ".")
+        )
+    return "\n".join(lines) + "\n\n" + "\n".join(notes)
+
+
 def _count(k: int, n: int) -> str:
     return f"{k} ({100 * k / n:.1f} %)" if n else f"{k}"
 

@@ -1,0 +1,147 @@
+"""The shielded levels' collisions by circumstance (levelk_sumo/evaluation/shield_causes.py): each
+circumstance is told apart on hand-made facts, a body turned across its lane line reaches over it, and on a
+recorded episode the ego the shield stopped across its lane line is found there, hit by a level-0 car of the
+other lane; the ``safety-causes --shield-store`` command reports a shielded level and refuses what it cannot."""
+
+import dataclasses
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from levelk_sumo.config import EnvConfig
+from levelk_sumo.evaluation.shield_causes import (
+    CIRCUMSTANCES,
+    across_lane_line,
+    circumstance_of,
+    reach_over_lane_line,
+    summarise_circumstances,
+)
+
+LENGTH, WIDTH = 4.0, 1.8  # m, the default car
+LANE_0 = (0.0, 3.0)  # m, the borders of the lowest lane (centre 1.5)
+
+
+def facts(fault="other_at_fault", verified=True, ego_speed=0.0, across=True, time=10.0, **extra):
+    return {
+        "fault": fault,
+        "verified": verified,
+        "ego_speed": ego_speed,
+        "across_lane_line": across,
+        "time": time,
+        **extra,
+    }
+
+
+def test_each_circumstance_is_told_apart_in_its_order():
+    assert circumstance_of(facts(fault="unavoidable_at_spawn", verified=False)) == "unavoidable_at_spawn"
+    assert circumstance_of(facts(fault="ego_at_fault", verified=False)) == "ego_at_fault"
+    assert circumstance_of(facts(verified=False)) == "before_a_verified_start"
+    assert circumstance_of(facts()) == "standing_across_its_lane_line"
+    assert circumstance_of(facts(fault="struck", across=False)) == "standing_in_its_lane"
+    assert circumstance_of(facts(ego_speed=0.19, across=False)) == "standing_in_its_lane"  # below 0.2 m/s
+    assert circumstance_of(facts(ego_speed=0.2)) == "moving"
+
+
+def test_a_body_turned_across_its_lane_line_reaches_over_it():
+    assert not across_lane_line(1.5, 0.0, LENGTH, WIDTH, *LANE_0)  # on its centre line, parallel
+    assert reach_over_lane_line(2.1, 0.0, LENGTH, WIDTH, *LANE_0) == 0.0  # its side exactly on the line
+    # a merge given up at 0.467 rad: the nose reaches over the upper border by L/2 sin + W/2 cos - (3 - y)
+    expected = 2.0 * np.sin(0.467) + 0.9 * np.cos(0.467) - (3.0 - 2.99)
+    assert reach_over_lane_line(2.99, 0.467, LENGTH, WIDTH, *LANE_0) == pytest.approx(expected)
+    assert across_lane_line(0.8, -0.3, LENGTH, WIDTH, *LANE_0)  # over the lower border too
+
+
+def test_the_summary_counts_every_circumstance_over_all_episodes():
+    across = facts(partner_driver="level 0", partner_in_another_lane=True, partner_cooperation=0.1)
+    across_learned = facts(partner_driver="level 2", partner_in_another_lane=True, partner_cooperation=None)
+    episodes = [
+        {"seed": 3, "outcome": "collision", "collision": across | {"circumstance": circumstance_of(across)}},
+        {"seed": 1, "outcome": "collision", "collision": across_learned | {"circumstance": "standing_across_its_lane_line"}},
+        {"seed": 2, "outcome": "collision", "collision": facts(verified=False) | {"circumstance": "before_a_verified_start"}},
+        {"seed": 4, "outcome": "success"},
+        {"seed": 5, "outcome": "timeout"},
+    ]  # fmt: skip
+    summary = summarise_circumstances(episodes)
+    assert summary["episodes"] == 5 and summary["collisions"] == 3
+    assert list(summary["by_circumstance"]) == list(CIRCUMSTANCES)
+    assert summary["by_circumstance"]["standing_across_its_lane_line"]["count"] == 2
+    assert summary["by_circumstance"]["standing_across_its_lane_line"]["rate"] == pytest.approx(0.4)
+    assert summary["by_circumstance"]["moving"]["count"] == 0
+    assert summary["across_by_level0_of_another_lane"] == 1  # the learned partner is not a level-0 car
+    assert summary["across_partner_mean_cooperation"] == pytest.approx(0.1)
+    assert [e["seed"] for e in summary["collision_episodes"]] == [1, 2, 3]
+
+
+def shielded_copy_of_the_shipped_level_1(root):
+    """A store whose level 1 is the shipped one, its metadata saying it was trained with the shield (so the
+    command takes it; the ego is then shielded as a shielded level's is)."""
+    folder = root / "seed0" / "level1"
+    shutil.copytree("experiments/curriculum/policies/seed0/level1", folder)
+    meta = json.loads((folder / "metadata.json").read_text())
+    meta["config"]["env"].setdefault("safety", {})["mode"] = "shield"
+    (folder / "metadata.json").write_text(json.dumps(meta))
+    return root
+
+
+@pytest.mark.sumo
+def test_a_recorded_episode_finds_the_ego_the_shield_stopped_across_its_lane_line():
+    from levelk_sumo.agents.store import seed_store
+    from levelk_sumo.evaluation.episodes import evaluation_env_config, run_episode
+    from levelk_sumo.evaluation.fanout import EpisodeWorker, build_spec
+    from levelk_sumo.evaluation.shield_causes import collision_circumstances
+
+    config = evaluation_env_config(1, None, EnvConfig())
+    config = dataclasses.replace(config, safety=dataclasses.replace(config.safety, mode="shield"))
+    spec = build_spec(1, "shielded", config, seed_store("experiments/curriculum/policies", 0), 7, 1)
+    env, controller = EpisodeWorker().env_and_controller(spec)
+    # episode 7 of the shipped level 1, shielded: it gives up a merge and stands across its lane line
+    episode = collision_circumstances(env, controller, 7)
+    found = episode["collision"]
+    assert found["circumstance"] == "standing_across_its_lane_line" and found["fault"] == "other_at_fault"
+    assert found["verified"] and found["ego_speed"] < 0.2 and found["reach_over_lane_line_m"] > 0.5
+    assert found["partner_driver"] == "level 0" and found["partner_in_another_lane"]
+    assert found["partner_cooperation"] < 0.5  # a car that seldom yields to a car reaching into its lane
+    played = run_episode(env, controller, 7)  # the same episode as every evaluation plays it
+    assert (played.outcome, played.collision_fault, played.time) == (
+        "collision",
+        found["fault"],
+        found["time"],
+    )
+
+
+@pytest.mark.sumo
+def test_the_command_reports_the_shielded_level_and_reads_its_episodes_back(tmp_path, capsys):
+    from levelk_sumo.cli.app import main
+
+    store = shielded_copy_of_the_shipped_level_1(tmp_path / "shield")
+    out = tmp_path / "causes.json"
+    args = ["safety-causes", "--shield-store", str(store), "--levels", "1", "--episodes", "1", "--seed", "27"]
+    assert main([*args, "--workers", "1", "--out", str(out)]) == 0
+    report = json.loads(out.read_text())
+    level = report["by_level"]["1"]
+    assert level["episodes"] == 1 and report["shield_store"] == str(store)
+    assert sum(c["count"] for c in level["by_circumstance"].values()) == level["collisions"]
+    assert len(level["collision_episodes"]) == level["collisions"]
+    assert "| 1 | unavoidable at spawn |" in capsys.readouterr().out
+    assert main([*args, "--workers", "1", "--out", str(out)]) == 0  # the same episodes: read back, not played
+    assert "level 1: read back from" in capsys.readouterr().out
+
+
+@pytest.mark.sumo
+def test_the_shielded_command_refuses_what_it_cannot_explain(tmp_path, capsys):
+    from levelk_sumo.cli.app import main
+
+    refusals = [
+        (["--shield-store", "experiments/curriculum/policies", "--levels", "1"], "not trained with the fail-safe shield"),
+        (["--shield-store", str(tmp_path), "--levels", "3"], "holds no trained level 3"),
+        (["--shield-store", str(tmp_path), "--levels", "2"], "not merging levels"),
+        (["--shield-store", str(tmp_path)], "holds no shielded merging level"),
+        (["--shield-store", "experiments/curriculum/policies", "--update-readme"], "--readme-section"),
+    ]  # fmt: skip
+    for args, message in refusals:
+        out = tmp_path / "x.json"
+        assert main(["safety-causes", "--episodes", "1", "--workers", "1", "--out", str(out), *args]) != 0
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "x.json").exists()
