@@ -119,12 +119,7 @@ def cmd_safety_own(ns) -> int:
     }
     levels = masked_levels(ns, stores["masked"])
     if getattr(ns, "shield_store", None):
-        set_here = [kv for kv in ns.set or [] if kv.split("=", 1)[0].startswith("safety.shield_")]
-        if set_here:
-            raise ConfigError(
-                f"{', '.join(set_here)}: with --shield-store every variant takes the shield settings the "
-                "shielded level was trained with; a --set of them is not applied"
-            )
+        refuse_shield_settings(ns)
         stores[SHIELDED] = seed_store(ns.shield_store, getattr(ns, "training_seed", 0))
         require_shielded(levels, stores[SHIELDED])
     section = ns.readme_section
@@ -244,12 +239,24 @@ def cmd_safety_causes(ns) -> int:
     return 0
 
 
+def refuse_shield_settings(ns) -> None:
+    """A ConfigError for ``--set safety.shield_*`` with ``--shield-store``: the shielded levels are played with
+    the shield settings they were trained with, so such a --set would not be applied."""
+    set_here = [kv for kv in ns.set or [] if kv.split("=", 1)[0].startswith("safety.shield_")]
+    if set_here:
+        raise ConfigError(
+            f"{', '.join(set_here)}: with --shield-store every variant takes the shield settings the "
+            "shielded level was trained with; a --set of them is not applied"
+        )
+
+
 def cmd_shield_causes(ns) -> int:
     """Each shielded level's collisions in its own training population, by circumstance
     (:mod:`levelk_sumo.evaluation.shield_causes`), on the episodes ``safety-own`` plays."""
     from levelk_sumo.evaluation.safety import own_population_specs
-    from levelk_sumo.evaluation.shield_causes import CIRCUMSTANCES_VERSION, run_shield_causes
+    from levelk_sumo.evaluation.shield_causes import circumstances_key, run_shield_causes
 
+    refuse_shield_settings(ns)
     shield_store = seed_store(ns.shield_store, getattr(ns, "training_seed", 0))
     levels = parse_levels(ns.levels) or [lv for lv in MERGING_LEVELS if shield_store.has(lv)]
     wrong = [lv for lv in levels if lv not in MERGING_LEVELS]
@@ -263,6 +270,8 @@ def cmd_shield_causes(ns) -> int:
         )
     require_shielded(levels, shield_store)
     base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
+    if ns.readme_section == "safety_causes":  # the masked levels' default: not overwritten by a shielded run
+        ns.readme_section = "safety_causes_shield"
     out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / f"{ns.readme_section}.json"
     report = {
         "episodes": ns.episodes,
@@ -279,7 +288,7 @@ def cmd_shield_causes(ns) -> int:
     finished = finished_levels(out)
     for level in levels:
         spec = own_population_specs(level, base, {SHIELDED: shield_store}, ns.episodes, ns.seed)[SHIELDED]
-        key = f"{spec.key}-circumstances{CIRCUMSTANCES_VERSION}"
+        key = circumstances_key(spec)
         if finished.get(str(level), {}).get("spec_key") == key:
             print(f"level {level}: read back from {shown_path(out)} (the same episodes of the same policies)")
             report["by_level"][str(level)] = finished[str(level)]
@@ -473,21 +482,26 @@ def add_command(sub) -> None:
         "--shield-store",
         default=None,
         help="store root of levels trained with the fail-safe shield (e.g. experiments/shield/policies): "
-        "their collisions, each shielded as in training, by circumstance instead (name a section, e.g. "
-        "--readme-section safety_causes_shield)",
+        "their collisions, each shielded as in training, by circumstance instead (--levels: those of 1,3,5 it "
+        "holds; the section: safety_causes_shield, on the shield experiment's page)",
     )
     p.add_argument(
         "--out",
         default=None,
-        help="report JSON (default: outputs/safety/<section>.json; experiments/masked/results/ with --update-readme, "
-        "the shield store's experiment with --shield-store)",
+        help="report JSON (default: outputs/safety/<section>.json; with --update-readme in the results/safety/ "
+        "of the store's experiment: experiments/masked/, or the shield store's with --shield-store)",
     )
     p.add_argument(
         "--readme-section",
         default="safety_causes",
-        help="docs/safety.md section to fill (default safety_causes)",
+        help="docs section to fill (default safety_causes of docs/safety.md; with --shield-store "
+        "safety_causes_shield, which --update-readme needs named)",
     )
-    add_publish_arg(p, "experiments/masked/results/<section>.json and that section of docs/safety.md")
+    add_publish_arg(
+        p,
+        "experiments/masked/results/safety/<section>.json (the shield experiment's with --shield-store) and that "
+        "section of its page",
+    )
     p.set_defaults(
         func=cmd_safety_causes,
         publishes=Publishes("safety_causes", departures=_settings_departures, prefix="safety_causes"),

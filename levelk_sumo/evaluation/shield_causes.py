@@ -10,14 +10,14 @@ circumstance it came in (:data:`CIRCUMSTANCES`, the first that applies):
 * ``before_a_verified_start``: the ego had no verified fail-safe manoeuvre yet (its start from the
   spawn did not pass, and no step since has);
 * ``standing_across_its_lane_line``: the ego stood (slower than ``STOPPED_SPEED``), its body reaching
-  over a border of the lane its centre is in: a merge given up, the fail-safe having stopped it before
+  over its lane line into a neighbouring lane: a merge given up, the fail-safe having stopped it before
   it was back in its lane;
 * ``standing_in_its_lane``: it stood wholly inside its lane;
 * ``moving``: any other.
 
-Each collision also names the car touched: its driver (level 0 or a learned level), whether it was
-in another lane than the ego's centre, and a level-0 car's cooperation c (the probability that it
-yields to a car reaching into its lane).
+Each collision also names a car it touched (one in the lane the ego reaches into, if any): its driver
+(level 0 or a learned level), whether it is in that lane, and a level-0 car's cooperation c (the
+probability that it yields to a car reaching into its lane).
 """
 
 from __future__ import annotations
@@ -30,10 +30,12 @@ from levelk_sumo.evaluation.episodes import STOPPED_SPEED, wilson_interval
 
 __all__ = [
     "CIRCUMSTANCES",
-    "across_lane_line",
+    "CIRCUMSTANCES_VERSION",
     "circumstance_of",
+    "circumstances_key",
     "collision_circumstances",
-    "reach_over_lane_line",
+    "lane_borders",
+    "reach_into_next_lane",
     "run_shield_causes",
     "summarise_circumstances",
 ]
@@ -49,22 +51,36 @@ CIRCUMSTANCES = (
 CIRCUMSTANCES_VERSION = 1  # bump when the classification changes: a report of another version is stale
 
 
-def reach_over_lane_line(
-    y: float, heading: float, length: float, width: float, low: float, high: float
-) -> float:
-    """How far (m) a car at lateral position ``y`` (m) with ``heading`` (rad) reaches over a border of the
-    lane [``low``, ``high``) (m) its centre is in (0 if it is wholly inside); its half extent across the
-    road is that of its rotated footprint (``length`` x ``width``, m)."""
-    from levelk_sumo.sim.drivers import lateral_half_extent
-
-    half = float(lateral_half_extent(heading, length, width))
-    return max(y + half - high, low - (y - half), 0.0)
+def circumstances_key(spec) -> str:
+    """What a level's circumstances depend on: its episodes (the spec's key: env, policies, seeds) and the
+    classification."""
+    return f"{spec.key}-circumstances{CIRCUMSTANCES_VERSION}"
 
 
-def across_lane_line(y: float, heading: float, length: float, width: float, low: float, high: float) -> bool:
-    """Does a car at ``y`` (m) with ``heading`` (rad) reach over a border of its lane [``low``, ``high``)?
-    (:func:`reach_over_lane_line`)"""
-    return reach_over_lane_line(y, heading, length, width, low, high) > 0.0
+def lane_borders(road) -> tuple[np.ndarray, np.ndarray]:
+    """Each lane's lower and upper border (m) on ``road`` (a :class:`~levelk_sumo.sim.road.RoadGeometry`)."""
+    centres = np.asarray(road.lane_centres_y, dtype=np.float64)
+    return centres - 0.5 * road.lane_width, centres + 0.5 * road.lane_width
+
+
+def reach_into_next_lane(x, y, heading, lane, length, width, low, high) -> tuple[int, float]:
+    """(the neighbouring lane, how far in, m) that a car at ``x``, ``y`` (m) with ``heading`` (rad), its centre
+    in ``lane``, reaches into with its rotated footprint (``length`` x ``width``, m), on lanes with borders
+    ``low``, ``high`` (m, per lane); (-1, 0.0) if it stays in its lane (the road's outer edges are no lane
+    line).  :func:`levelk_sumo.sim.intrusion.lane_intrusions`, for one car."""
+    from levelk_sumo.sim.intrusion import NO_LANE, lane_intrusions
+
+    into, depth, _, _ = lane_intrusions(
+        np.array([x], dtype=np.float64),
+        np.array([y], dtype=np.float64),
+        np.array([heading], dtype=np.float64),
+        np.array([lane], dtype=np.int64),
+        float(length),
+        float(width),
+        np.asarray(low, dtype=np.float64),
+        np.asarray(high, dtype=np.float64),
+    )
+    return (-1, 0.0) if into[0] == NO_LANE else (int(into[0]), float(depth[0]))
 
 
 def circumstance_of(facts: dict[str, Any]) -> str:
@@ -108,9 +124,12 @@ def collision_circumstances(env, controller, seed: int) -> dict[str, Any]:
     out: dict[str, Any] = {"seed": int(seed), "outcome": info["outcome"]}
     if info["outcome"] != "collision":
         return out
-    s, veh, road = u.state, u.config.vehicle, u.road
-    lane = int(road.lane_of(s.y[EGO]))
-    low = road.y_min + lane * road.lane_width
+    s, veh = u.state, u.config.vehicle
+    lane = int(u.road.lane_of(s.y[EGO]))
+    low, high = lane_borders(u.road)
+    into, depth = reach_into_next_lane(
+        s.x[EGO], s.y[EGO], s.heading[EGO], lane, veh.length, veh.width, low, high
+    )
     touched = collisions_with(EGO, s.x, s.y, s.heading, veh.length, veh.width).tolist()
     facts: dict[str, Any] = {
         "time": round(float(info["time"]), 1),
@@ -118,16 +137,16 @@ def collision_circumstances(env, controller, seed: int) -> dict[str, Any]:
         "breach": info.get("shield_breach"),
         "verified": bool(shield.verified),
         "ego_speed": round(float(s.speed[EGO]), 2),
+        "across_lane_line": into >= 0,
+        "reach_into_next_lane_m": round(depth, 2),
+        "cars_touched": len(touched),
     }
-    reach = reach_over_lane_line(
-        float(s.y[EGO]), float(s.heading[EGO]), veh.length, veh.width, low, low + road.lane_width
-    )
-    facts |= {"across_lane_line": reach > 0.0, "reach_over_lane_line_m": round(reach, 2)}
-    if touched:
-        j = int(touched[0])
+    if touched:  # the car touched that is in the lane the ego reaches into, if one is, else the first
+        in_that_lane = [j for j in touched if into >= 0 and int(u.lanes[j]) == into]
+        j = int((in_that_lane or touched)[0])
         facts |= {
             "partner_driver": driver_name(u.driver[j]),
-            "partner_in_another_lane": bool(int(u.lanes[j]) != lane),
+            "partner_in_lane_reached_into": bool(in_that_lane),
             "partner_cooperation": round(float(u.cooperation[j]), 3) if int(u.driver[j]) == 0 else None,
         }
     return out | {"collision": facts | {"circumstance": circumstance_of(facts)}}
@@ -135,13 +154,13 @@ def collision_circumstances(env, controller, seed: int) -> dict[str, Any]:
 
 def summarise_circumstances(episodes: list[dict[str, Any]]) -> dict[str, Any]:
     """Counts and 95 % Wilson intervals (over all episodes) of each circumstance; for the ego standing
-    across its lane line, how many partners were level-0 cars of another lane and their mean c."""
+    across its lane line, how many were hit by a level-0 car of the lane it reached into, and their mean c."""
     n = len(episodes)
-    collisions = sorted((e["collision"] for e in episodes if e.get("collision")), key=lambda c: c["time"])
+    collisions = [e["collision"] for e in episodes if e.get("collision")]
     counts = {c: sum(x["circumstance"] == c for x in collisions) for c in CIRCUMSTANCES}
     across = [x for x in collisions if x["circumstance"] == "standing_across_its_lane_line"]
     level0_other = [
-        x for x in across if x.get("partner_driver") == "level 0" and x.get("partner_in_another_lane")
+        x for x in across if x.get("partner_driver") == "level 0" and x.get("partner_in_lane_reached_into")
     ]
     return {
         "episodes": n,
@@ -150,7 +169,7 @@ def summarise_circumstances(episodes: list[dict[str, Any]]) -> dict[str, Any]:
             c: {"count": k, "rate": k / n if n else 0.0, "ci95": list(wilson_interval(k, n))}
             for c, k in counts.items()
         },
-        "across_by_level0_of_another_lane": len(level0_other),
+        "across_hit_by_level0_of_the_lane_reached_into": len(level0_other),
         "across_partner_mean_cooperation": (
             float(np.mean([x["partner_cooperation"] for x in level0_other])) if level0_other else None
         ),

@@ -564,7 +564,7 @@ def shield_causes_table(report: dict[str, Any]) -> str:
         mean_c = entry["across_partner_mean_cooperation"]
         notes.append(
             f"- Level {level}: {entry['collisions']} collisions in {entry['episodes']} episodes. Of the "
-            f"{across} with the ego standing across its lane line, {entry['across_by_level0_of_another_lane']} "
+            f"{across} with the ego standing across its lane line, {entry['across_hit_by_level0_of_the_lane_reached_into']} "
             "were hit by a level-0 car of the lane it reached into"
             + (f" (their mean cooperation c {mean_c:.2f})." if mean_c is not None else ".")
         )

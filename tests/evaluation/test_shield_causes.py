@@ -6,6 +6,7 @@ other lane; the ``safety-causes --shield-store`` command reports a shielded leve
 import dataclasses
 import json
 import shutil
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -13,14 +14,13 @@ import pytest
 from levelk_sumo.config import EnvConfig
 from levelk_sumo.evaluation.shield_causes import (
     CIRCUMSTANCES,
-    across_lane_line,
     circumstance_of,
-    reach_over_lane_line,
+    lane_borders,
+    reach_into_next_lane,
     summarise_circumstances,
 )
 
 LENGTH, WIDTH = 4.0, 1.8  # m, the default car
-LANE_0 = (0.0, 3.0)  # m, the borders of the lowest lane (centre 1.5)
 
 
 def facts(fault="other_at_fault", verified=True, ego_speed=0.0, across=True, time=10.0, **extra):
@@ -44,18 +44,33 @@ def test_each_circumstance_is_told_apart_in_its_order():
     assert circumstance_of(facts(ego_speed=0.2)) == "moving"
 
 
-def test_a_body_turned_across_its_lane_line_reaches_over_it():
-    assert not across_lane_line(1.5, 0.0, LENGTH, WIDTH, *LANE_0)  # on its centre line, parallel
-    assert reach_over_lane_line(2.1, 0.0, LENGTH, WIDTH, *LANE_0) == 0.0  # its side exactly on the line
-    # a merge given up at 0.467 rad: the nose reaches over the upper border by L/2 sin + W/2 cos - (3 - y)
-    expected = 2.0 * np.sin(0.467) + 0.9 * np.cos(0.467) - (3.0 - 2.99)
-    assert reach_over_lane_line(2.99, 0.467, LENGTH, WIDTH, *LANE_0) == pytest.approx(expected)
-    assert across_lane_line(0.8, -0.3, LENGTH, WIDTH, *LANE_0)  # over the lower border too
+def test_a_body_turned_across_its_lane_line_reaches_into_the_next_lane_and_never_off_the_road():
+    road = SimpleNamespace(
+        lane_centres_y=(0.0, 3.0), lane_width=3.0
+    )  # lane 0 from -1.5 m to 1.5 m, lane 1 to 4.5 m
+    low, high = lane_borders(road)
+    assert low.tolist() == [-1.5, 1.5] and high.tolist() == [1.5, 4.5]
+    assert reach_into_next_lane(0.0, 0.0, 0.0, 0, LENGTH, WIDTH, low, high) == (-1, 0.0)  # on its centre line
+    assert reach_into_next_lane(0.0, 0.6, 0.0, 0, LENGTH, WIDTH, low, high) == (
+        -1,
+        0.0,
+    )  # its side on the line
+    # a merge given up at 0.467 rad: the nose reaches over the line by L/2 sin + W/2 cos - (1.5 - y)
+    into, depth = reach_into_next_lane(0.0, 1.49, 0.467, 0, LENGTH, WIDTH, low, high)
+    assert into == 1 and depth == pytest.approx(2.0 * np.sin(0.467) + 0.9 * np.cos(0.467) - 0.01)
+    into, depth = reach_into_next_lane(0.0, 2.2, -0.3, 1, LENGTH, WIDTH, low, high)  # down from lane 1
+    assert into == 0 and depth == pytest.approx(1.5 - (2.2 - 2.0 * np.sin(0.3) - 0.9 * np.cos(0.3)))
+    assert reach_into_next_lane(0.0, -0.7, -0.3, 0, LENGTH, WIDTH, low, high) == (
+        -1,
+        0.0,
+    )  # over the road's edge
 
 
 def test_the_summary_counts_every_circumstance_over_all_episodes():
-    across = facts(partner_driver="level 0", partner_in_another_lane=True, partner_cooperation=0.1)
-    across_learned = facts(partner_driver="level 2", partner_in_another_lane=True, partner_cooperation=None)
+    across = facts(partner_driver="level 0", partner_in_lane_reached_into=True, partner_cooperation=0.1)
+    across_learned = facts(
+        partner_driver="level 2", partner_in_lane_reached_into=True, partner_cooperation=None
+    )
     episodes = [
         {"seed": 3, "outcome": "collision", "collision": across | {"circumstance": circumstance_of(across)}},
         {"seed": 1, "outcome": "collision", "collision": across_learned | {"circumstance": "standing_across_its_lane_line"}},
@@ -69,7 +84,9 @@ def test_the_summary_counts_every_circumstance_over_all_episodes():
     assert summary["by_circumstance"]["standing_across_its_lane_line"]["count"] == 2
     assert summary["by_circumstance"]["standing_across_its_lane_line"]["rate"] == pytest.approx(0.4)
     assert summary["by_circumstance"]["moving"]["count"] == 0
-    assert summary["across_by_level0_of_another_lane"] == 1  # the learned partner is not a level-0 car
+    assert (
+        summary["across_hit_by_level0_of_the_lane_reached_into"] == 1
+    )  # the learned partner is not a level-0 car
     assert summary["across_partner_mean_cooperation"] == pytest.approx(0.1)
     assert [e["seed"] for e in summary["collision_episodes"]] == [1, 2, 3]
 
@@ -100,8 +117,8 @@ def test_a_recorded_episode_finds_the_ego_the_shield_stopped_across_its_lane_lin
     episode = collision_circumstances(env, controller, 7)
     found = episode["collision"]
     assert found["circumstance"] == "standing_across_its_lane_line" and found["fault"] == "other_at_fault"
-    assert found["verified"] and found["ego_speed"] < 0.2 and found["reach_over_lane_line_m"] > 0.5
-    assert found["partner_driver"] == "level 0" and found["partner_in_another_lane"]
+    assert found["verified"] and found["ego_speed"] < 0.2 and found["reach_into_next_lane_m"] > 0.5
+    assert found["partner_driver"] == "level 0" and found["partner_in_lane_reached_into"]
     assert found["partner_cooperation"] < 0.5  # a car that seldom yields to a car reaching into its lane
     played = run_episode(env, controller, 7)  # the same episode as every evaluation plays it
     assert (played.outcome, played.collision_fault, played.time) == (
@@ -117,19 +134,33 @@ def test_the_command_reports_the_shielded_level_and_reads_its_episodes_back(tmp_
 
     store = shielded_copy_of_the_shipped_level_1(tmp_path / "shield")
     out = tmp_path / "causes.json"
-    args = ["safety-causes", "--shield-store", str(store), "--levels", "1", "--episodes", "1", "--seed", "27"]
-    assert main([*args, "--workers", "1", "--out", str(out)]) == 0
+    # episode 27 in the level's own population (50 cars): hit before any fail-safe manoeuvre passed
+    args = [
+        "safety-causes",
+        "--shield-store",
+        str(store),
+        "--levels",
+        "1",
+        "--episodes",
+        "1",
+        "--workers",
+        "1",
+    ]
+    assert main([*args, "--seed", "27", "--out", str(out)]) == 0
     report = json.loads(out.read_text())
     level = report["by_level"]["1"]
-    assert level["episodes"] == 1 and report["shield_store"] == str(store)
-    assert sum(c["count"] for c in level["by_circumstance"].values()) == level["collisions"]
-    assert len(level["collision_episodes"]) == level["collisions"]
-    assert "| 1 | unavoidable at spawn |" in capsys.readouterr().out
-    assert main([*args, "--workers", "1", "--out", str(out)]) == 0  # the same episodes: read back, not played
+    assert report["shield_store"] == str(store) and report["readme_section"] == "safety_causes_shield"
+    assert level["collisions"] == 1 and level["by_circumstance"]["before_a_verified_start"]["count"] == 1
+    (episode,) = level["collision_episodes"]
+    assert episode["seed"] == 27 and not episode["verified"] and episode["fault"] == "other_at_fault"
+    assert "|  | before a verified start | 1 | 100.0 % (" in capsys.readouterr().out
+    assert main([*args, "--seed", "27", "--out", str(out)]) == 0  # the same episodes: read back, not played
     assert "level 1: read back from" in capsys.readouterr().out
+    assert main([*args, "--seed", "28", "--out", str(out)]) == 0  # other episodes: played
+    assert "read back" not in capsys.readouterr().out
+    assert json.loads(out.read_text())["first_seed"] == 28
 
 
-@pytest.mark.sumo
 def test_the_shielded_command_refuses_what_it_cannot_explain(tmp_path, capsys):
     from levelk_sumo.cli.app import main
 
@@ -139,6 +170,7 @@ def test_the_shielded_command_refuses_what_it_cannot_explain(tmp_path, capsys):
         (["--shield-store", str(tmp_path), "--levels", "2"], "not merging levels"),
         (["--shield-store", str(tmp_path)], "holds no shielded merging level"),
         (["--shield-store", "experiments/curriculum/policies", "--update-readme"], "--readme-section"),
+        (["--shield-store", str(tmp_path), "--set", "safety.shield_penalty=0.1"], "a --set of them is not applied"),
     ]  # fmt: skip
     for args, message in refusals:
         out = tmp_path / "x.json"

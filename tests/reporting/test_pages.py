@@ -54,6 +54,19 @@ SECTION_PAGES = {
         "safety_causes_trained_h4_idm_any",
         "safety_own_h4_idm_any",
     ],
+    "experiments/shield/README.md": [
+        "safety_own_shield",
+        "safety_causes_shield",
+        "safety_shield",
+        "safety_shield_dense",
+    ],
+    "experiments/merge_v1/README.md": [
+        "seeds_v1",
+        "matrix_seeds_v1",
+        "claims_v1",
+        "contacts_v1",
+        "env_table_v0_v1",
+    ],
 }
 
 # Files a project command produces that a page may link to before the command has run.
