@@ -39,7 +39,10 @@ def test_every_shipped_level_records_what_it_was_built_on_and_its_store_holds_th
             meta["sessions"][0]["git_commit"].startswith("337912d")
             and "0d69495" in meta["provenance_recorded"]
         )
-    assert meta["provenance_recorded"].startswith("backfilled ")  # not recorded when they were trained
+    # recorded by the trainer, or (levels trained before it recorded them) backfilled once afterwards
+    assert meta["provenance_recorded"] == "at training" or meta["provenance_recorded"].startswith(
+        "backfilled "
+    )
     store.check(level)  # its recorded hashes are its store's files
     if "copied_from" in meta:  # a byte copy of a level of another store: that level's records, named
         origin = REPO_ROOT / meta["copied_from"]
