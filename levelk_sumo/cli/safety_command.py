@@ -203,33 +203,13 @@ def cmd_safety_causes(ns) -> int:
             "background_collisions: pass only"
         )
     out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / f"{ns.readme_section}.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    report = {
-        "episodes": ns.episodes,
-        "first_seed": ns.seed,
-        "store": shown_path(masked_store.root),
-        "n_cars": list(base.scene.n_cars),
-        "overrides": list(ns.set or []),
-        "config_file": ns.config,
-        "readme_section": ns.readme_section,
-        "policy_store": str(ns.policy_store),
-        "command": command_line(ns),
-        "by_level": {},
-    }
-    finished = finished_levels(out)
-    for level in levels:
+    report = causes_report(ns, masked_store, base, "policy_store")
+
+    def masked_spec(level: int):
         config = evaluation_env_config(level, None, base)
-        spec = build_spec(level, f"level{level}_masked_causes", config, masked_store, ns.seed, ns.episodes)
-        if finished.get(str(level), {}).get("spec_key") == causes_key(
-            spec
-        ):  # the same episodes and classification
-            print(f"level {level}: read back from {shown_path(out)} (the same episodes of the same policies)")
-            report["by_level"][str(level)] = finished[str(level)]
-        else:
-            report["by_level"][str(level)] = run_collision_causes(
-                spec, make_backend(ns.workers, ns.ray_address)
-            ) | {"spec_key": causes_key(spec)}
-        write_record(out, report)  # after each level: an interrupted run keeps the levels it finished
+        return build_spec(level, f"level{level}_masked_causes", config, masked_store, ns.seed, ns.episodes)
+
+    fill_levels(ns, out, report, levels, masked_spec, causes_key, run_collision_causes)
     text = collision_causes_table(report)
     print(text)
     print(f"wrote {out}")
@@ -273,29 +253,12 @@ def cmd_shield_causes(ns) -> int:
     if ns.readme_section == "safety_causes":  # the masked levels' default: not overwritten by a shielded run
         ns.readme_section = "safety_causes_shield"
     out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / f"{ns.readme_section}.json"
-    report = {
-        "episodes": ns.episodes,
-        "first_seed": ns.seed,
-        "store": shown_path(shield_store.root),
-        "n_cars": list(base.scene.n_cars),
-        "overrides": list(ns.set or []),
-        "config_file": ns.config,
-        "readme_section": ns.readme_section,
-        "shield_store": str(ns.shield_store),
-        "command": command_line(ns),
-        "by_level": {},
-    }
-    finished = finished_levels(out)
-    for level in levels:
-        spec = own_population_specs(level, base, {SHIELDED: shield_store}, ns.episodes, ns.seed)[SHIELDED]
-        key = circumstances_key(spec)
-        if finished.get(str(level), {}).get("spec_key") == key:
-            print(f"level {level}: read back from {shown_path(out)} (the same episodes of the same policies)")
-            report["by_level"][str(level)] = finished[str(level)]
-        else:
-            backend = make_backend(ns.workers, ns.ray_address)
-            report["by_level"][str(level)] = run_shield_causes(spec, backend) | {"spec_key": key}
-        write_record(out, report)  # after each level: an interrupted run keeps the levels it finished
+    report = causes_report(ns, shield_store, base, "shield_store")
+
+    def shielded_spec(level: int):
+        return own_population_specs(level, base, {SHIELDED: shield_store}, ns.episodes, ns.seed)[SHIELDED]
+
+    fill_levels(ns, out, report, levels, shielded_spec, circumstances_key, run_shield_causes)
     text = shield_causes_table(report)
     print(text)
     print(f"wrote {out}")
@@ -305,6 +268,41 @@ def cmd_shield_causes(ns) -> int:
         section = _section(text, report, episodes, f"shielded: `{report['store']}`", out)
         publish(ns, ns.readme_section, section, out)
     return 0
+
+
+def causes_report(ns, store, base, store_option: str) -> dict:
+    """The header of a ``safety-causes`` report (no level yet), naming the store by ``--<store_option>``."""
+    return {
+        "episodes": ns.episodes,
+        "first_seed": ns.seed,
+        "store": shown_path(store.root),
+        "n_cars": list(base.scene.n_cars),
+        "overrides": list(ns.set or []),
+        "config_file": ns.config,
+        "readme_section": ns.readme_section,
+        store_option: str(getattr(ns, store_option)),
+        "command": command_line(ns),
+        "by_level": {},
+    }
+
+
+def fill_levels(ns, out: Path, report: dict, levels, spec_of, key_of, run) -> None:
+    """Each level's report into ``report["by_level"]``: read back from ``out`` when it explains the same
+    episodes (``key_of(spec)`` equal), else ``run(spec, backend)``; ``out`` is written after each level, so
+    an interrupted run keeps the levels it finished."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    finished = finished_levels(out)
+    for level in levels:
+        spec = spec_of(level)
+        key = key_of(spec)
+        if finished.get(str(level), {}).get("spec_key") == key:
+            print(f"level {level}: read back from {shown_path(out)} (the same episodes of the same policies)")
+            report["by_level"][str(level)] = finished[str(level)]
+        else:
+            report["by_level"][str(level)] = run(spec, make_backend(ns.workers, ns.ray_address)) | {
+                "spec_key": key
+            }
+        write_record(out, report)
 
 
 def finished_levels(out: Path) -> dict[str, dict]:

@@ -511,17 +511,21 @@ CAUSE_HEADS = {
 }
 
 
+def _count_rows(level, counts: dict[str, dict], heads: dict[str, str]) -> list[str]:
+    """One level's table rows, a row per class: the level (first row only), its head, count and rate (95 % CI)."""
+    return [
+        f"| {level if k == 0 else ''} | {heads.get(name, name)} | {c['count']} | {100 * c['rate']:.1f} % ({_interval(c)}) |"
+        for k, (name, c) in enumerate(counts.items())
+    ]
+
+
 def collision_causes_table(report: dict[str, Any]) -> str:
     """Per masked level, its collisions by cause (:mod:`levelk_sumo.evaluation.collision_causes`): count,
     rate of all episodes with its 95 % interval; then who was touched and how far past the horizon."""
     lines = ["| level | cause | collisions | of all episodes (95 % CI) |", "|---|---|---|---|"]
     notes = []
     for level, entry in report["by_level"].items():
-        for k, (cause, c) in enumerate(entry["causes"].items()):
-            lines.append(
-                f"| {level if k == 0 else ''} | {CAUSE_HEADS.get(cause, cause)} | {c['count']} | "
-                f"{100 * c['rate']:.1f} % ({_interval(c)}) |"
-            )
+        lines += _count_rows(level, entry["causes"], CAUSE_HEADS)
         total = sum(c["count"] for c in entry["causes"].values())
         partners = ", ".join(f"{name} {count}" for name, count in sorted(entry["partners"].items()))
         later = entry["beyond_the_horizon_contact_after_s"]
@@ -555,11 +559,7 @@ def shield_causes_table(report: dict[str, Any]) -> str:
     lines = ["| level | circumstance | collisions | of all episodes (95 % CI) |", "|---|---|---|---|"]
     notes = []
     for level, entry in report["by_level"].items():
-        for k, (name, c) in enumerate(entry["by_circumstance"].items()):
-            lines.append(
-                f"| {level if k == 0 else ''} | {SHIELD_CIRCUMSTANCE_HEADS.get(name, name)} | {c['count']} | "
-                f"{100 * c['rate']:.1f} % ({_interval(c)}) |"
-            )
+        lines += _count_rows(level, entry["by_circumstance"], SHIELD_CIRCUMSTANCE_HEADS)
         across = entry["by_circumstance"]["standing_across_its_lane_line"]["count"]
         mean_c = entry["across_partner_mean_cooperation"]
         notes.append(
