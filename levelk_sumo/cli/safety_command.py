@@ -202,21 +202,14 @@ def cmd_safety_causes(ns) -> int:
             "safety-causes replays decisions without SUMO and without wrecks: it takes "
             "background_collisions: pass only"
         )
-    out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / f"{ns.readme_section}.json"
-    report = causes_report(ns, masked_store, base, "policy_store")
 
     def masked_spec(level: int):
         config = evaluation_env_config(level, None, base)
         return build_spec(level, f"level{level}_masked_causes", config, masked_store, ns.seed, ns.episodes)
 
-    fill_levels(ns, out, report, levels, masked_spec, causes_key, run_collision_causes)
-    text = collision_causes_table(report)
-    print(text)
-    print(f"wrote {out}")
-    wrote(ns, out)
-    if ns.update_readme:
-        publish(ns, ns.readme_section, causes_section(report, out), out)
-    return 0
+    report = causes_report(ns, masked_store, base, "policy_store")
+    run = (masked_spec, causes_key, run_collision_causes)
+    return causes_command(ns, report, levels, run)
 
 
 def refuse_shield_settings(ns) -> None:
@@ -252,22 +245,13 @@ def cmd_shield_causes(ns) -> int:
     base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
     if ns.readme_section == "safety_causes":  # the masked levels' default: not overwritten by a shielded run
         ns.readme_section = "safety_causes_shield"
-    out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / f"{ns.readme_section}.json"
-    report = causes_report(ns, shield_store, base, "shield_store")
 
     def shielded_spec(level: int):
         return own_population_specs(level, base, {SHIELDED: shield_store}, ns.episodes, ns.seed)[SHIELDED]
 
-    fill_levels(ns, out, report, levels, shielded_spec, circumstances_key, run_shield_causes)
-    text = shield_causes_table(report)
-    print(text)
-    print(f"wrote {out}")
-    wrote(ns, out)
-    if ns.update_readme:
-        episodes = f"per level (seeds {report['first_seed']}..)"
-        section = _section(text, report, episodes, f"shielded: `{report['store']}`", out)
-        publish(ns, ns.readme_section, section, out)
-    return 0
+    report = causes_report(ns, shield_store, base, "shield_store")
+    run = (shielded_spec, circumstances_key, run_shield_causes)
+    return causes_command(ns, report, levels, run)
 
 
 def causes_report(ns, store, base, store_option: str) -> dict:
@@ -284,6 +268,19 @@ def causes_report(ns, store, base, store_option: str) -> dict:
         "command": command_line(ns),
         "by_level": {},
     }
+
+
+def causes_command(ns, report: dict, levels, run) -> int:
+    """Fill ``report`` level by level (:func:`fill_levels` with ``run`` = (spec_of, key_of, run_level)),
+    print its table, and with ``--update-readme`` publish it as the section ``--readme-section``."""
+    out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / f"{ns.readme_section}.json"
+    fill_levels(ns, out, report, levels, *run)
+    print(causes_table(report))
+    print(f"wrote {out}")
+    wrote(ns, out)
+    if ns.update_readme:
+        publish(ns, ns.readme_section, causes_section(report, out), out)
+    return 0
 
 
 def fill_levels(ns, out: Path, report: dict, levels, spec_of, key_of, run) -> None:
@@ -314,10 +311,18 @@ def finished_levels(out: Path) -> dict[str, dict]:
         return {}
 
 
+def causes_table(report: dict) -> str:
+    """A ``safety-causes`` report's table: the masked levels' collisions by cause, or a shielded run's
+    (its report names ``shield_store``) by circumstance."""
+    return shield_causes_table(report) if "shield_store" in report else collision_causes_table(report)
+
+
 def causes_section(report: dict, source: Path) -> str:
-    """The docs/safety.md section of the masked levels' collisions by cause, with the command that made it."""
+    """The docs section of a ``safety-causes`` report (:func:`causes_table`), with its episodes, its store
+    and the command that made it."""
     episodes = f"per level (seeds {report['first_seed']}..)"
-    return _section(collision_causes_table(report), report, episodes, f"masked: `{report['store']}`", source)
+    variant = "shielded" if "shield_store" in report else "masked"
+    return _section(causes_table(report), report, episodes, f"{variant}: `{report['store']}`", source)
 
 
 def masked_levels(ns, masked_store) -> list[int]:

@@ -91,6 +91,32 @@ def test_the_summary_counts_every_circumstance_over_all_episodes():
     assert [e["seed"] for e in summary["collision_episodes"]] == [1, 2, 3]
 
 
+def test_a_shielded_report_is_published_by_circumstance_and_a_masked_one_by_cause(tmp_path):
+    from levelk_sumo.cli.safety_command import causes_section
+
+    across = facts(partner_driver="level 0", partner_in_lane_reached_into=True, partner_cooperation=0.2)
+    episodes = [
+        {"seed": 0, "outcome": "collision", "collision": across | {"circumstance": circumstance_of(across)}},
+        {"seed": 1, "outcome": "success"},
+    ]
+    report = {
+        "episodes": 2,
+        "first_seed": 2000000,
+        "store": "experiments/shield/policies/seed0",
+        "n_cars": [50, 50],
+        "overrides": [],
+        "config_file": None,
+        "readme_section": "safety_causes_shield",
+        "shield_store": "experiments/shield/policies",
+        "command": "python -m levelk_sumo.cli safety-causes --shield-store experiments/shield/policies",
+        "by_level": {"1": summarise_circumstances(episodes)},
+    }
+    text = causes_section(report, tmp_path / "causes.json")  # what `publish` rewrites from the file
+    assert "| 1 | unavoidable at spawn | 0 |" in text and "|  | standing, across its lane line | 1 |" in text
+    assert "shielded: `experiments/shield/policies/seed0`" in text and "masked:" not in text
+    assert "(their mean cooperation c 0.20)" in text
+
+
 def shielded_copy_of_the_shipped_level_1(root):
     """A store whose level 1 is the shipped one, its metadata saying it was trained with the shield (so the
     command takes it; the ego is then shielded as a shielded level's is)."""
