@@ -1,6 +1,6 @@
-# The command lines that produce this experiment's files, run from the repository root, in this order.
-# Levels 1, 3 and 5 are trained (into a scratch store, then copied here; see README.md).
-# `python -m levelk_sumo.cli experiment shield` runs them.  outputs: file or folder (relative to the experiment) -> command.
+# The command lines that produced this experiment's files, as they were run from the repository root.
+# Recorded by the commands themselves (levelk_sumo/experiments.py); `python -m levelk_sumo.cli experiment
+# shield` runs them again in this order.  outputs: file or folder (relative to the experiment) -> command.
 notes:
   about: 'Merging levels 1, 3 and 5 trained with the fail-safe shield (safety.mode: shield), to be compared with the unmasked and masked levels. Levels 1, 3 and 5 trained.'
 outputs:
@@ -9,3 +9,5 @@ outputs:
   policies/seed0/level3: python -m levelk_sumo.cli train-level --level 3 --store experiments/shield/policies --runs runs/shield --config experiments/shield/train/level3.yaml
   policies/seed0/level4: python -m levelk_sumo.cli train-level --level 5 --store experiments/shield/policies --runs runs/shield --config experiments/shield/train/level5.yaml
   policies/seed0/level5: python -m levelk_sumo.cli train-level --level 5 --store experiments/shield/policies --runs runs/shield --config experiments/shield/train/level5.yaml
+  results/safety/safety_own_shield: python -m levelk_sumo.cli safety-own --shield-store experiments/shield/policies --episodes 2000 --workers 1 --readme-section safety_own_shield --update-readme
+  section:safety_own_shield: python -m levelk_sumo.cli safety-own --shield-store experiments/shield/policies --episodes 2000 --workers 1 --readme-section safety_own_shield --update-readme

@@ -18,6 +18,16 @@ circumstance it came in (:data:`CIRCUMSTANCES`, the first that applies):
 Each collision also names a car it touched (one in the lane the ego reaches into, if any): its driver
 (level 0 or a learned level), whether it is in that lane, and a level-0 car's cooperation c (the
 probability that it yields to a car reaching into its lane).
+
+Each time-out gets the place it ended in (:data:`TIMEOUT_PLACES`, the first that applies):
+
+* ``at_the_blocked_car``: in the merging lane, its front within :data:`AT_THE_BLOCKED_CAR` car lengths
+  of the blocked car's rear (along the road): too close to steer out of the lane at the steering limits;
+* ``behind_in_the_merging_lane``: in the merging lane, further back;
+* ``in_another_lane``: anywhere else.
+
+with the decisions of the episode in which the shield replaced the requested action, and those in which
+it verified no action (the ego on its fail-safe plan).
 """
 
 from __future__ import annotations
@@ -29,8 +39,10 @@ import numpy as np
 from levelk_sumo.evaluation.episodes import STOPPED_SPEED, wilson_interval
 
 __all__ = [
+    "AT_THE_BLOCKED_CAR",
     "CIRCUMSTANCES",
     "CIRCUMSTANCES_VERSION",
+    "TIMEOUT_PLACES",
     "circumstance_of",
     "circumstances_key",
     "collision_circumstances",
@@ -38,6 +50,7 @@ __all__ = [
     "reach_into_next_lane",
     "run_shield_causes",
     "summarise_circumstances",
+    "timeout_place",
 ]
 
 CIRCUMSTANCES = (
@@ -48,7 +61,9 @@ CIRCUMSTANCES = (
     "standing_in_its_lane",
     "moving",
 )
-CIRCUMSTANCES_VERSION = 1  # bump when the classification changes: a report of another version is stale
+TIMEOUT_PLACES = ("at_the_blocked_car", "behind_in_the_merging_lane", "in_another_lane")
+AT_THE_BLOCKED_CAR = 2.0  # car lengths: a gap to the blocked car at most this long counts as "at" it
+CIRCUMSTANCES_VERSION = 2  # bump when the classification changes: a report of another version is stale
 
 
 def circumstances_key(spec) -> str:
@@ -83,6 +98,18 @@ def reach_into_next_lane(x, y, heading, lane, length, width, low, high) -> tuple
     return (-1, 0.0) if into[0] == NO_LANE else (int(into[0]), float(depth[0]))
 
 
+def timeout_place(lane: int, merging_lane: int, gap_to_blocked: float, length: float) -> str:
+    """The place (:data:`TIMEOUT_PLACES`) a time-out ended in: the ego's ``lane`` at the end and its gap
+    (m, front to rear along the road) to the blocked car, for cars ``length`` m long."""
+    if lane != merging_lane:
+        return "in_another_lane"
+    return (
+        "at_the_blocked_car"
+        if gap_to_blocked <= AT_THE_BLOCKED_CAR * length
+        else "behind_in_the_merging_lane"
+    )
+
+
 def circumstance_of(facts: dict[str, Any]) -> str:
     """The circumstance (:data:`CIRCUMSTANCES`) of a collision from its facts: ``fault`` (the episode's
     ``collision_fault``), ``verified`` (the ego was on a verified manoeuvre), ``ego_speed`` (m/s) and
@@ -100,11 +127,13 @@ def circumstance_of(facts: dict[str, Any]) -> str:
 
 def collision_circumstances(env, controller, seed: int) -> dict[str, Any]:
     """One episode of a shielded ``env`` (``safety.mode: shield``) with the ego driven by ``controller``:
-    its outcome and, for a collision, its facts and circumstance (:func:`circumstance_of`).  A worker's
-    ``play`` (``fanout.map_episodes``)."""
+    its outcome and, for a collision, its facts and circumstance (:func:`circumstance_of`); for a time-out,
+    where it ended (:func:`timeout_place`) and its decisions the shield stepped in.  A worker's ``play``
+    (``fanout.map_episodes``)."""
+    from levelk_sumo.envs.shield import FAILSAFE
     from levelk_sumo.evaluation.collision_causes import driver_name
     from levelk_sumo.sim.collision import collisions_with
-    from levelk_sumo.sim.spawn import EGO
+    from levelk_sumo.sim.spawn import BLOCKED, EGO
 
     u = env.unwrapped
     shield = u.shield
@@ -116,15 +145,32 @@ def collision_circumstances(env, controller, seed: int) -> dict[str, Any]:
         )
     obs, info = env.reset(seed=int(seed))
     masked = bool(getattr(controller, "masked", False))
+    decisions = replaced = unverified = 0
     while True:
         action = controller(obs, u.action_masks()) if masked else controller(obs)
         obs, _, terminated, truncated, info = env.step(action)
+        decisions += 1
+        replaced += bool(shield.intervened)
+        unverified += shield.executed == FAILSAFE
         if terminated or truncated:
             break
     out: dict[str, Any] = {"seed": int(seed), "outcome": info["outcome"]}
+    s, veh = u.state, u.config.vehicle
+    if info["outcome"] == "timeout":
+        lane = int(u.road.lane_of(s.y[EGO]))
+        gap = float(s.x[BLOCKED] - s.x[EGO] - veh.length)  # m, the ego's front to the blocked car's rear
+        return out | {
+            "timeout": {
+                "place": timeout_place(lane, u.config.scene.merging_lane, gap, veh.length),
+                "gap_to_blocked_m": round(gap, 2),
+                "ego_speed": round(float(s.speed[EGO]), 2),
+                "decisions": decisions,
+                "replaced": replaced,
+                "no_verified_action": int(unverified),
+            }
+        }
     if info["outcome"] != "collision":
         return out
-    s, veh = u.state, u.config.vehicle
     lane = int(u.road.lane_of(s.y[EGO]))
     low, high = lane_borders(u.road)
     into, depth = reach_into_next_lane(
@@ -154,8 +200,12 @@ def collision_circumstances(env, controller, seed: int) -> dict[str, Any]:
 
 def summarise_circumstances(episodes: list[dict[str, Any]]) -> dict[str, Any]:
     """Counts and 95 % Wilson intervals (over all episodes) of each circumstance; for the ego standing
-    across its lane line, how many were hit by a level-0 car of the lane it reached into, and their mean c."""
+    across its lane line, how many were hit by a level-0 car of the lane it reached into, and their mean c;
+    the time-outs by place, with the share of their decisions the shield replaced or verified no action in."""
     n = len(episodes)
+    timeouts = [e["timeout"] for e in episodes if e.get("timeout")]
+    places = {p: sum(t["place"] == p for t in timeouts) for p in TIMEOUT_PLACES}
+    timeout_decisions = sum(t["decisions"] for t in timeouts)
     collisions = [e["collision"] for e in episodes if e.get("collision")]
     counts = {c: sum(x["circumstance"] == c for x in collisions) for c in CIRCUMSTANCES}
     across = [x for x in collisions if x["circumstance"] == "standing_across_its_lane_line"]
@@ -176,6 +226,29 @@ def summarise_circumstances(episodes: list[dict[str, Any]]) -> dict[str, Any]:
         "collision_episodes": sorted(
             ({"seed": e["seed"], **e["collision"]} for e in episodes if e.get("collision")),
             key=lambda c: c["seed"],
+        ),
+        "timeouts": len(timeouts),
+        "timeouts_by_place": {
+            p: {"count": k, "rate": k / n if n else 0.0, "ci95": list(wilson_interval(k, n))}
+            for p, k in places.items()
+        },
+        "timeout_decisions_replaced": (
+            sum(t["replaced"] for t in timeouts) / timeout_decisions if timeout_decisions else None
+        ),
+        "timeout_decisions_no_verified_action": (
+            sum(t["no_verified_action"] for t in timeouts) / timeout_decisions if timeout_decisions else None
+        ),
+        "timeout_gap_to_blocked_m_quartiles": (
+            [
+                round(float(q), 2)
+                for q in np.percentile([t["gap_to_blocked_m"] for t in timeouts], [25, 50, 75])
+            ]
+            if timeouts
+            else None
+        ),
+        "timeout_episodes": sorted(
+            ({"seed": e["seed"], **e["timeout"]} for e in episodes if e.get("timeout")),
+            key=lambda t: t["seed"],
         ),
     }
 

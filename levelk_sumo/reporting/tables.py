@@ -9,6 +9,7 @@ from typing import Any
 from levelk_sumo.evaluation.across_seeds import interval_label
 from levelk_sumo.evaluation.claims import RULES, Claim, check_claims, read_claim_results
 from levelk_sumo.evaluation.episodes import OUTCOMES, UNAVOIDABLE, cross_check_sentence
+from levelk_sumo.evaluation.shield_causes import AT_THE_BLOCKED_CAR
 from levelk_sumo.resources import shown_path
 from levelk_sumo.schema import read_record
 
@@ -568,7 +569,41 @@ def shield_causes_table(report: dict[str, Any]) -> str:
             "were hit by a level-0 car of the lane it reached into"
             + (f" (their mean cooperation c {mean_c:.2f})." if mean_c is not None else ".")
         )
-    return "\n".join(lines) + "\n\n" + "\n".join(notes)
+    return "\n".join(lines) + "\n\n" + "\n".join(notes) + _shield_timeouts_table(report)
+
+
+TIMEOUT_PLACE_HEADS = {
+    "at_the_blocked_car": f"in the merging lane, within {AT_THE_BLOCKED_CAR:g} car lengths of the blocked car",
+    "behind_in_the_merging_lane": "in the merging lane, further back",
+    "in_another_lane": "in another lane",
+}
+
+
+def _shield_timeouts_table(report: dict[str, Any]) -> str:
+    """The shielded levels' time-outs by the place they ended in, and how often the shield stepped in during
+    them ("" for a report without them)."""
+    entries = {level: e for level, e in report["by_level"].items() if "timeouts_by_place" in e}
+    if not entries:
+        return ""
+    lines = [
+        "| level | where the time-out ended | time-outs | of all episodes (95 % CI) |",
+        "|---|---|---|---|",
+    ]
+    notes = []
+    for level, entry in entries.items():
+        lines += _count_rows(level, entry["timeouts_by_place"], TIMEOUT_PLACE_HEADS)
+        if not entry["timeouts"]:
+            notes.append(f"- Level {level}: no time-out in {entry['episodes']} episodes.")
+            continue
+        q25, q50, q75 = entry["timeout_gap_to_blocked_m_quartiles"]
+        notes.append(
+            f"- Level {level}: {entry['timeouts']} time-outs in {entry['episodes']} episodes. In their decisions the "
+            f"shield replaced the requested action in {100 * entry['timeout_decisions_replaced']:.1f} % and verified "
+            f"no action in {100 * entry['timeout_decisions_no_verified_action']:.1f} % (the ego on its fail-safe "
+            f"plan); the gap from the ego's front to the blocked car at the end: median {q50:.1f} m "
+            f"(quartiles {q25:.1f} and {q75:.1f} m)."
+        )
+    return "\n\n" + "\n".join(lines) + "\n\n" + "\n".join(notes)
 
 
 def _count(k: int, n: int) -> str:

@@ -14,10 +14,12 @@ import pytest
 from levelk_sumo.config import EnvConfig
 from levelk_sumo.evaluation.shield_causes import (
     CIRCUMSTANCES,
+    TIMEOUT_PLACES,
     circumstance_of,
     lane_borders,
     reach_into_next_lane,
     summarise_circumstances,
+    timeout_place,
 )
 
 LENGTH, WIDTH = 4.0, 1.8  # m, the default car
@@ -66,6 +68,45 @@ def test_a_body_turned_across_its_lane_line_reaches_into_the_next_lane_and_never
     )  # over the road's edge
 
 
+def test_a_time_out_is_placed_at_the_blocked_car_within_two_car_lengths_of_it():
+    assert timeout_place(0, 0, 2 * LENGTH, LENGTH) == "at_the_blocked_car"  # the bound counts as "at"
+    assert timeout_place(0, 0, 0.5, LENGTH) == "at_the_blocked_car"
+    assert timeout_place(0, 0, 2 * LENGTH + 0.01, LENGTH) == "behind_in_the_merging_lane"
+    assert (
+        timeout_place(1, 0, 0.5, LENGTH) == "in_another_lane"
+    )  # wherever it stands, outside the merging lane
+
+
+def timeout(place, gap, decisions=80, replaced=0, unverified=0):
+    return {
+        "place": place,
+        "gap_to_blocked_m": gap,
+        "ego_speed": 0.0,
+        "decisions": decisions,
+        "replaced": replaced,
+        "no_verified_action": unverified,
+    }
+
+
+def test_the_summary_counts_the_time_outs_by_place_and_the_decisions_the_shield_stepped_in():
+    episodes = [
+        {"seed": 7, "outcome": "timeout", "timeout": timeout("at_the_blocked_car", 2.0, 80, 20, 10)},
+        {"seed": 5, "outcome": "timeout", "timeout": timeout("at_the_blocked_car", 4.0, 80, 40, 30)},
+        {"seed": 6, "outcome": "timeout", "timeout": timeout("behind_in_the_merging_lane", 30.0, 40, 0, 0)},
+        {"seed": 8, "outcome": "success"},
+    ]
+    summary = summarise_circumstances(episodes)
+    assert summary["timeouts"] == 3 and summary["collisions"] == 0
+    assert list(summary["timeouts_by_place"]) == list(TIMEOUT_PLACES)
+    assert summary["timeouts_by_place"]["at_the_blocked_car"]["count"] == 2
+    assert summary["timeouts_by_place"]["at_the_blocked_car"]["rate"] == pytest.approx(0.5)
+    assert summary["timeouts_by_place"]["in_another_lane"]["count"] == 0
+    assert summary["timeout_decisions_replaced"] == pytest.approx(60 / 200)  # over the time-outs' decisions
+    assert summary["timeout_decisions_no_verified_action"] == pytest.approx(40 / 200)
+    assert summary["timeout_gap_to_blocked_m_quartiles"] == [3.0, 4.0, 17.0]
+    assert [t["seed"] for t in summary["timeout_episodes"]] == [5, 6, 7]
+
+
 def test_the_summary_counts_every_circumstance_over_all_episodes():
     across = facts(partner_driver="level 0", partner_in_lane_reached_into=True, partner_cooperation=0.1)
     across_learned = facts(
@@ -98,9 +139,10 @@ def test_a_shielded_report_is_published_by_circumstance_and_a_masked_one_by_caus
     episodes = [
         {"seed": 0, "outcome": "collision", "collision": across | {"circumstance": circumstance_of(across)}},
         {"seed": 1, "outcome": "success"},
+        {"seed": 2, "outcome": "timeout", "timeout": timeout("at_the_blocked_car", 3.0, 80, 8, 4)},
     ]
     report = {
-        "episodes": 2,
+        "episodes": 3,
         "first_seed": 2000000,
         "store": "experiments/shield/policies/seed0",
         "n_cars": [50, 50],
@@ -115,6 +157,8 @@ def test_a_shielded_report_is_published_by_circumstance_and_a_masked_one_by_caus
     assert "| 1 | unavoidable at spawn | 0 |" in text and "|  | standing, across its lane line | 1 |" in text
     assert "shielded: `experiments/shield/policies/seed0`" in text and "masked:" not in text
     assert "(their mean cooperation c 0.20)" in text
+    assert "| 1 | in the merging lane, within 2 car lengths of the blocked car | 1 | 33.3 % (" in text
+    assert "replaced the requested action in 10.0 % and verified no action in 5.0 %" in text
 
 
 def shielded_copy_of_the_shipped_level_1(root):
@@ -185,6 +229,14 @@ def test_the_command_reports_the_shielded_level_and_reads_its_episodes_back(tmp_
     assert main([*args, "--seed", "28", "--out", str(out)]) == 0  # other episodes: played
     assert "read back" not in capsys.readouterr().out
     assert json.loads(out.read_text())["first_seed"] == 28
+    # episode 14: a time-out, the ego standing in the merging lane 1.5 m behind the blocked car
+    assert main([*args, "--seed", "14", "--out", str(out)]) == 0
+    level = json.loads(out.read_text())["by_level"]["1"]
+    assert level["timeouts"] == 1 and level["timeouts_by_place"]["at_the_blocked_car"]["count"] == 1
+    (stuck,) = level["timeout_episodes"]
+    assert (
+        stuck["seed"] == 14 and stuck["gap_to_blocked_m"] == pytest.approx(1.5) and stuck["decisions"] == 80
+    )
 
 
 def test_the_shielded_command_refuses_what_it_cannot_explain(tmp_path, capsys):
