@@ -11,3 +11,5 @@ outputs:
   policies/seed0/level5: python -m levelk_sumo.cli train-level --level 5 --store experiments/shield/policies --runs runs/shield --config experiments/shield/train/level5.yaml
   results/safety/safety_own_shield: python -m levelk_sumo.cli safety-own --shield-store experiments/shield/policies --episodes 2000 --workers 1 --readme-section safety_own_shield --update-readme
   section:safety_own_shield: python -m levelk_sumo.cli safety-own --shield-store experiments/shield/policies --episodes 2000 --workers 1 --readme-section safety_own_shield --update-readme
+  results/safety/safety_causes_shield.json: python -m levelk_sumo.cli safety-causes --shield-store experiments/shield/policies --episodes 2000 --workers 1 --readme-section safety_causes_shield --update-readme
+  section:safety_causes_shield: python -m levelk_sumo.cli safety-causes --shield-store experiments/shield/policies --episodes 2000 --workers 1 --readme-section safety_causes_shield --update-readme
