@@ -32,6 +32,7 @@ from levelk_sumo.evaluation.episodes import (
     wilson_interval,
 )
 from levelk_sumo.evaluation.fanout import build_spec, episode_results, run_specs
+from levelk_sumo.resources import shown_path
 from levelk_sumo.rules import MERGING_LEVELS
 from levelk_sumo.schema import read_record, write_record
 
@@ -313,7 +314,7 @@ def run_own_population(
         episodes=episodes,
         first_seed=first_seed,
         cells_computed=computed,
-        stores={v: str(stores[v].root) for v in OWN_VARIANTS if v in stores},
+        stores={v: shown_path(stores[v].root) for v in OWN_VARIANTS if v in stores},  # repository-relative
         **(about or {}),
     )
     if out is not None:
