@@ -13,3 +13,6 @@ outputs:
   section:safety_own_shield: python -m levelk_sumo.cli safety-own --shield-store experiments/shield/policies --episodes 2000 --workers 1 --readme-section safety_own_shield --update-readme
   results/safety/safety_causes_shield.json: python -m levelk_sumo.cli safety-causes --shield-store experiments/shield/policies --episodes 2000 --workers 1 --readme-section safety_causes_shield --update-readme
   section:safety_causes_shield: python -m levelk_sumo.cli safety-causes --shield-store experiments/shield/policies --episodes 2000 --workers 1 --readme-section safety_causes_shield --update-readme
+  results/matrix: python -m levelk_sumo.cli evaluate --levels 1,3,5 --policy-store experiments/shield/policies --episodes 500 --set safety.mode=shield --workers 1 --no-progress --speedup-episodes 0 --out experiments/shield/results/matrix
+  results/safety/comparison_shield.json: python -m levelk_sumo.cli safety-table --masked experiments/masked/results/matrix --shielded experiments/shield/results/matrix --shield-store experiments/shield/policies --readme-section safety_shield --update-readme
+  section:safety_shield: python -m levelk_sumo.cli safety-table --masked experiments/masked/results/matrix --shielded experiments/shield/results/matrix --shield-store experiments/shield/policies --readme-section safety_shield --update-readme
