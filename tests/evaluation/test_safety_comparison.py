@@ -238,7 +238,8 @@ def test_safety_own_plays_both_variants_on_the_same_episodes_and_names_bad_input
     assert main(args + ["--out", str(tmp_path / "own")]) == 0
     saved = json.loads((tmp_path / "own" / "own_population.json").read_text())
     assert list(saved["by_level"]) == ["1"] and saved["episodes"] == 3
-    assert saved["stores"]["unmasked"] == "experiments/curriculum/policies/seed0"  # the shipped store, relative
+    # the shipped store, relative to the repository
+    assert saved["stores"]["unmasked"] == "experiments/curriculum/policies/seed0"
     for variant in ("unmasked", "masked"):
         e = saved["by_level"]["1"][variant]
         assert e["episodes"] == 3 and sum(e[o]["count"] for o in ("success", "collision", "timeout")) == 3
