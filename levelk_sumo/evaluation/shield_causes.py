@@ -22,12 +22,14 @@ probability that it yields to a car reaching into its lane).
 Each time-out gets the place it ended in (:data:`TIMEOUT_PLACES`, the first that applies):
 
 * ``at_the_blocked_car``: in the merging lane, its front within :data:`AT_THE_BLOCKED_CAR` car lengths
-  of the blocked car's rear (along the road): too close to steer out of the lane at the steering limits;
+  of the blocked car's rear (centre x minus centre x minus a length: exact for cars along the road);
 * ``behind_in_the_merging_lane``: in the merging lane, further back;
 * ``in_another_lane``: anywhere else.
 
-with the decisions of the episode in which the shield replaced the requested action, and those in which
-it verified no action (the ego on its fail-safe plan).
+with the decisions of the episode in which the shield stepped in (``replaced``: the requested action was
+not executed as asked, replaced by another verified action or by the fail-safe plan, for the decision or
+from a refused step on) and, among them, those in which it verified no action at all
+(``no_verified_action``: the ego on its fail-safe plan from the decision's start).
 """
 
 from __future__ import annotations
@@ -127,8 +129,9 @@ def circumstance_of(facts: dict[str, Any]) -> str:
 
 def collision_circumstances(env, controller, seed: int) -> dict[str, Any]:
     """One episode of a shielded ``env`` (``safety.mode: shield``) with the ego driven by ``controller``:
-    its outcome and, for a collision, its facts and circumstance (:func:`circumstance_of`); for a time-out,
-    where it ended (:func:`timeout_place`) and its decisions the shield stepped in.  A worker's ``play``
+    its outcome and, for a collision, its facts (speeds in m/s, distances in m) and circumstance
+    (:func:`circumstance_of`); for a time-out, where it ended (:func:`timeout_place`), its gap to the blocked
+    car (m), its speed (m/s) and its decisions the shield stepped in (see the module).  A worker's ``play``
     (``fanout.map_episodes``)."""
     from levelk_sumo.envs.shield import FAILSAFE
     from levelk_sumo.evaluation.collision_causes import driver_name
@@ -201,11 +204,13 @@ def collision_circumstances(env, controller, seed: int) -> dict[str, Any]:
 def summarise_circumstances(episodes: list[dict[str, Any]]) -> dict[str, Any]:
     """Counts and 95 % Wilson intervals (over all episodes) of each circumstance; for the ego standing
     across its lane line, how many were hit by a level-0 car of the lane it reached into, and their mean c;
-    the time-outs by place, with the share of their decisions the shield replaced or verified no action in."""
+    the time-outs by place, with the share of their decisions the shield stepped in and verified no action
+    in, and the quartiles of the merging-lane time-outs' gap to the blocked car (m)."""
     n = len(episodes)
     timeouts = [e["timeout"] for e in episodes if e.get("timeout")]
     places = {p: sum(t["place"] == p for t in timeouts) for p in TIMEOUT_PLACES}
     timeout_decisions = sum(t["decisions"] for t in timeouts)
+    in_lane = [t for t in timeouts if t["place"] != "in_another_lane"]  # behind the blocked car: a gap
     collisions = [e["collision"] for e in episodes if e.get("collision")]
     counts = {c: sum(x["circumstance"] == c for x in collisions) for c in CIRCUMSTANCES}
     across = [x for x in collisions if x["circumstance"] == "standing_across_its_lane_line"]
@@ -241,9 +246,9 @@ def summarise_circumstances(episodes: list[dict[str, Any]]) -> dict[str, Any]:
         "timeout_gap_to_blocked_m_quartiles": (
             [
                 round(float(q), 2)
-                for q in np.percentile([t["gap_to_blocked_m"] for t in timeouts], [25, 50, 75])
+                for q in np.percentile([t["gap_to_blocked_m"] for t in in_lane], [25, 50, 75])
             ]
-            if timeouts
+            if in_lane
             else None
         ),
         "timeout_episodes": sorted(

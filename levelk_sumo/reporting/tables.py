@@ -595,13 +595,18 @@ def _shield_timeouts_table(report: dict[str, Any]) -> str:
         if not entry["timeouts"]:
             notes.append(f"- Level {level}: no time-out in {entry['episodes']} episodes.")
             continue
-        q25, q50, q75 = entry["timeout_gap_to_blocked_m_quartiles"]
+        gaps = entry["timeout_gap_to_blocked_m_quartiles"]
         notes.append(
             f"- Level {level}: {entry['timeouts']} time-outs in {entry['episodes']} episodes. In their decisions the "
-            f"shield replaced the requested action in {100 * entry['timeout_decisions_replaced']:.1f} % and verified "
-            f"no action in {100 * entry['timeout_decisions_no_verified_action']:.1f} % (the ego on its fail-safe "
-            f"plan); the gap from the ego's front to the blocked car at the end: median {q50:.1f} m "
-            f"(quartiles {q25:.1f} and {q75:.1f} m)."
+            f"shield stepped in (replaced the requested action, or took over with its fail-safe plan) in "
+            f"{100 * entry['timeout_decisions_replaced']:.1f} %, and verified no action at all in "
+            f"{100 * entry['timeout_decisions_no_verified_action']:.1f} %"
+            + (
+                f"; the gap from the ego's front to the blocked car at the end, in the merging lane: median "
+                f"{gaps[1]:.1f} m (quartiles {gaps[0]:.1f} and {gaps[2]:.1f} m)."
+                if gaps
+                else "."
+            )
         )
     return "\n\n" + "\n".join(lines) + "\n\n" + "\n".join(notes)
 

@@ -93,18 +93,20 @@ def test_the_summary_counts_the_time_outs_by_place_and_the_decisions_the_shield_
         {"seed": 7, "outcome": "timeout", "timeout": timeout("at_the_blocked_car", 2.0, 80, 20, 10)},
         {"seed": 5, "outcome": "timeout", "timeout": timeout("at_the_blocked_car", 4.0, 80, 40, 30)},
         {"seed": 6, "outcome": "timeout", "timeout": timeout("behind_in_the_merging_lane", 30.0, 40, 0, 0)},
+        {"seed": 9, "outcome": "timeout", "timeout": timeout("in_another_lane", -50.0, 80, 0, 0)},
         {"seed": 8, "outcome": "success"},
     ]
     summary = summarise_circumstances(episodes)
-    assert summary["timeouts"] == 3 and summary["collisions"] == 0
+    assert summary["timeouts"] == 4 and summary["collisions"] == 0
     assert list(summary["timeouts_by_place"]) == list(TIMEOUT_PLACES)
     assert summary["timeouts_by_place"]["at_the_blocked_car"]["count"] == 2
-    assert summary["timeouts_by_place"]["at_the_blocked_car"]["rate"] == pytest.approx(0.5)
-    assert summary["timeouts_by_place"]["in_another_lane"]["count"] == 0
-    assert summary["timeout_decisions_replaced"] == pytest.approx(60 / 200)  # over the time-outs' decisions
-    assert summary["timeout_decisions_no_verified_action"] == pytest.approx(40 / 200)
+    assert summary["timeouts_by_place"]["at_the_blocked_car"]["rate"] == pytest.approx(0.4)
+    assert summary["timeouts_by_place"]["in_another_lane"]["count"] == 1
+    assert summary["timeout_decisions_replaced"] == pytest.approx(60 / 280)  # over the time-outs' decisions
+    assert summary["timeout_decisions_no_verified_action"] == pytest.approx(40 / 280)
+    # the gap's quartiles: of the merging-lane time-outs only (another lane has no blocked car ahead)
     assert summary["timeout_gap_to_blocked_m_quartiles"] == [3.0, 4.0, 17.0]
-    assert [t["seed"] for t in summary["timeout_episodes"]] == [5, 6, 7]
+    assert [t["seed"] for t in summary["timeout_episodes"]] == [5, 6, 7, 9]
 
 
 def test_the_summary_counts_every_circumstance_over_all_episodes():
@@ -158,7 +160,17 @@ def test_a_shielded_report_is_published_by_circumstance_and_a_masked_one_by_caus
     assert "shielded: `experiments/shield/policies/seed0`" in text and "masked:" not in text
     assert "(their mean cooperation c 0.20)" in text
     assert "| 1 | in the merging lane, within 2 car lengths of the blocked car | 1 | 33.3 % (" in text
-    assert "replaced the requested action in 10.0 % and verified no action in 5.0 %" in text
+    assert "took over with its fail-safe plan) in 10.0 %, and verified no action at all in 5.0 %" in text
+    assert "in the merging lane: median 3.0 m" in text
+    # a report of the first version (no time-outs in it) publishes its collisions alone
+    old = {k: v for k, v in report["by_level"]["1"].items() if not k.startswith("timeout")}
+    text = causes_section(report | {"by_level": {"1": old}}, tmp_path / "causes.json")
+    assert "standing, across its lane line" in text and "where the time-out ended" not in text
+    # a level without time-outs says so, under the same table
+    none = summarise_circumstances(episodes[:2])
+    text = causes_section(report | {"by_level": {"1": none}}, tmp_path / "causes.json")
+    assert "| 1 | in the merging lane, within 2 car lengths of the blocked car | 0 |" in text
+    assert "- Level 1: no time-out in 2 episodes." in text
 
 
 def shielded_copy_of_the_shipped_level_1(root):
