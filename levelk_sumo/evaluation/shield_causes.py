@@ -201,6 +201,14 @@ def collision_circumstances(env, controller, seed: int) -> dict[str, Any]:
     return out | {"collision": facts | {"circumstance": circumstance_of(facts)}}
 
 
+def _rates(counts: dict[str, int], n: int) -> dict[str, dict[str, Any]]:
+    """Each class's count, rate of ``n`` episodes and 95 % Wilson interval."""
+    return {
+        c: {"count": k, "rate": k / n if n else 0.0, "ci95": list(wilson_interval(k, n))}
+        for c, k in counts.items()
+    }
+
+
 def summarise_circumstances(episodes: list[dict[str, Any]]) -> dict[str, Any]:
     """Counts and 95 % Wilson intervals (over all episodes) of each circumstance; for the ego standing
     across its lane line, how many were hit by a level-0 car of the lane it reached into, and their mean c;
@@ -211,6 +219,10 @@ def summarise_circumstances(episodes: list[dict[str, Any]]) -> dict[str, Any]:
     places = {p: sum(t["place"] == p for t in timeouts) for p in TIMEOUT_PLACES}
     timeout_decisions = sum(t["decisions"] for t in timeouts)
     in_lane = [t for t in timeouts if t["place"] != "in_another_lane"]  # behind the blocked car: a gap
+
+    def decision_share(key: str) -> float | None:  # of all the time-outs' decisions
+        return sum(t[key] for t in timeouts) / timeout_decisions if timeout_decisions else None
+
     collisions = [e["collision"] for e in episodes if e.get("collision")]
     counts = {c: sum(x["circumstance"] == c for x in collisions) for c in CIRCUMSTANCES}
     across = [x for x in collisions if x["circumstance"] == "standing_across_its_lane_line"]
@@ -220,10 +232,7 @@ def summarise_circumstances(episodes: list[dict[str, Any]]) -> dict[str, Any]:
     return {
         "episodes": n,
         "collisions": len(collisions),
-        "by_circumstance": {
-            c: {"count": k, "rate": k / n if n else 0.0, "ci95": list(wilson_interval(k, n))}
-            for c, k in counts.items()
-        },
+        "by_circumstance": _rates(counts, n),
         "across_hit_by_level0_of_the_lane_reached_into": len(level0_other),
         "across_partner_mean_cooperation": (
             float(np.mean([x["partner_cooperation"] for x in level0_other])) if level0_other else None
@@ -233,16 +242,9 @@ def summarise_circumstances(episodes: list[dict[str, Any]]) -> dict[str, Any]:
             key=lambda c: c["seed"],
         ),
         "timeouts": len(timeouts),
-        "timeouts_by_place": {
-            p: {"count": k, "rate": k / n if n else 0.0, "ci95": list(wilson_interval(k, n))}
-            for p, k in places.items()
-        },
-        "timeout_decisions_replaced": (
-            sum(t["replaced"] for t in timeouts) / timeout_decisions if timeout_decisions else None
-        ),
-        "timeout_decisions_no_verified_action": (
-            sum(t["no_verified_action"] for t in timeouts) / timeout_decisions if timeout_decisions else None
-        ),
+        "timeouts_by_place": _rates(places, n),
+        "timeout_decisions_replaced": decision_share("replaced"),
+        "timeout_decisions_no_verified_action": decision_share("no_verified_action"),
         "timeout_gap_to_blocked_m_quartiles": (
             [
                 round(float(q), 2)
