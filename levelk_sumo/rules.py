@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from levelk_sumo.config import PopulationParams
-from levelk_sumo.errors import PolicyError
+from levelk_sumo.errors import ConfigError, PolicyError
 
 MAX_LEVEL = 5
 LEVELS = tuple(range(MAX_LEVEL + 1))
@@ -72,6 +72,19 @@ def curriculum_population(level: int) -> PopulationParams:
         bottom_levels=tuple(lv for lv in below if lv == 0 or lv % 2 == 1),
         top_levels=tuple(lv for lv in below if lv % 2 == 0),
     )
+
+
+def require_own_population(population: PopulationParams, level: int, what: str) -> None:
+    """``what`` (a training, an evaluation) puts its cars in level ``level``'s training population and
+    ignores any other: a config that sets one (neither the default nor that one) is refused by name."""
+    own = curriculum_population(level)
+    if population not in (PopulationParams(), own):
+        raise ConfigError(
+            f"{what} uses level {level}'s training population (bottom_levels {list(own.bottom_levels)}, "
+            f"top_levels {list(own.top_levels)}) and would ignore the config's population (bottom_levels "
+            f"{list(population.bottom_levels)}, top_levels {list(population.top_levels)}): leave it out, or "
+            "evaluate another mix with `evaluate --set population.bottom_levels=[...]`"
+        )
 
 
 def learned_levels(population: PopulationParams) -> list[int]:

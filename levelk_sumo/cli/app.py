@@ -59,7 +59,7 @@ from levelk_sumo.evaluation.episodes import evaluation_env_config, format_summar
 from levelk_sumo.evaluation.fanout import build_spec, read_batch, spec_file
 from levelk_sumo.reporting.tables import claims_table, format_across_seeds, outcome_table, seeds_table
 from levelk_sumo.resources import shipped_policies, shown_path, train_configs
-from levelk_sumo.rules import check_level
+from levelk_sumo.rules import check_level, require_own_population
 from levelk_sumo.schema import read_record, write_record
 
 
@@ -336,7 +336,10 @@ def evaluate_one_seed(
     """Level ``level`` of one training seed's store on the command's episodes; writes its summary.
     ``cells``: a folder whose ``cells/`` keeps the episodes (an evaluation over seeds), read back if there."""
     store.require([level])
-    config = evaluation_env_config(level, ns.env_level, env_config_from_args(ns, {"scene.n_cars": "[50,50]"}))
+    base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
+    population_of = level if ns.env_level is None else ns.env_level + 1  # --env-level j: levels 0..j
+    require_own_population(base.population, population_of, "evaluate-level")
+    config = evaluation_env_config(level, ns.env_level, base)
     pop = config.population
     label = f"level{level}" if cells is None else f"level{level}_seed{store.seed}"
     spec = build_spec(level, label, config, store, ns.seed, ns.episodes)

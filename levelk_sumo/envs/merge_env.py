@@ -164,7 +164,9 @@ class LevelKMergeEnv(gym.Env):
         self.road = load_road_geometry(self.files.net)
         check_capacity(self.config.scene, self.config.vehicle, self.road)
         self.background_policies: dict[int, BackgroundPolicy] = dict(background_policies or {})
-        check_policies(self.config.population, self.background_policies)
+        check_policies(
+            self.config.population, self.background_policies, observation_size(self.config.observation)
+        )
         self._policy_bank = PolicyBank(self.background_policies)
         # learned levels trained with the safety layer: their cars act on its mask too
         self.masked_levels = frozenset(
@@ -244,6 +246,7 @@ class LevelKMergeEnv(gym.Env):
                 self.files.sumocfg,
                 gui=self.render_mode == "human",
                 view_settings=self.files.view_settings,
+                step_length=self.config.sim_step,
                 **self.traffic.bridge_options(),
             )
             bridge.start(sumo_seed)

@@ -41,8 +41,11 @@ def draw_levels(
     return levels
 
 
-def check_policies(params: PopulationParams, policies: Mapping[int, BackgroundPolicy]) -> None:
-    """Every learned level the population can draw must have a policy."""
+def check_policies(
+    params: PopulationParams, policies: Mapping[int, BackgroundPolicy], obs_dim: int | None = None
+) -> None:
+    """Every learned level the population can draw must have a policy; one that states its ``obs_dim``
+    must take the env's observation size ``obs_dim`` (floats per car)."""
     needed = sorted({lv for lv in params.bottom_levels + params.top_levels if lv != RULE_BASED})
     missing = [lv for lv in needed if lv not in policies]
     if missing:
@@ -53,6 +56,12 @@ def check_policies(params: PopulationParams, policies: Mapping[int, BackgroundPo
     for level, policy in policies.items():
         if not hasattr(policy, "act"):
             raise PolicyError(f"background policy for level {level} has no act(observations) method")
+        expects = getattr(policy, "obs_dim", None)
+        if obs_dim is not None and expects is not None and int(expects) != int(obs_dim):
+            raise PolicyError(
+                f"background policy for level {level} takes observations of size {expects}, the env's config "
+                f"gives {obs_dim}: it was trained with other `observation` settings than this config's"
+            )
 
 
 class PolicyBank:

@@ -25,13 +25,13 @@ from pathlib import Path
 
 from levelk_sumo.agents.provenance import mark_copied
 from levelk_sumo.agents.store import PolicyStore, safety_variant, seed_store, trained_variant
-from levelk_sumo.config import PhysicsParams
+from levelk_sumo.config import EnvConfig, read_yaml
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.evaluation.fanout import import_ray
 from levelk_sumo.rules import curriculum_population, learned_levels, task_of_level
 from levelk_sumo.training.progress import print_flushed
 from levelk_sumo.training.trainer import train_level
-from levelk_sumo.training_config import TrainConfig
+from levelk_sumo.training_config import TrainConfig, recorded_train_config
 
 
 @dataclass(frozen=True)
@@ -205,6 +205,36 @@ def _require_own_kind(plan: SeedPlan, store: PolicyStore, variant: str) -> None:
     )
 
 
+#: The env fields a lower level's driving depends on: the traffic, road, kinematics and drivers it trained
+#: among, what it observes and how its actions drive it.  A level trains against copies of another store's
+#: lower levels only where these are the same as theirs (the population, task, scene and safety layer may differ).
+LOWER_LEVEL_FIELDS = (
+    "traffic",
+    "physics",
+    "sumo",
+    "scenario",
+    "vehicle",
+    "driver_set",
+    "driver",
+    "mobil",
+    "yield_redraw_each_step",
+    "background_collisions",
+    "ego_idm",
+    "observation",
+    "action_speeds",
+    "sim_step",
+    "decision_period",
+)
+
+
+def env_departures(env: EnvConfig, store: PolicyStore, level: int) -> list[str]:
+    """The fields of :data:`LOWER_LEVEL_FIELDS` in which ``env`` departs from the env ``store``'s level
+    ``level`` was trained in (its recorded ``config.yaml``)."""
+    path = store.level_dir(level) / "config.yaml"
+    trained = recorded_train_config(read_yaml(path), path).env
+    return [f for f in LOWER_LEVEL_FIELDS if getattr(env, f) != getattr(trained, f)]
+
+
 def provide_lower_levels(
     plan: SeedPlan, source_root: Path, say: Callable[[str], None] = print_flushed
 ) -> None:
@@ -218,17 +248,16 @@ def provide_lower_levels(
     if store.root.resolve() == source.root.resolve():
         return
     first = plan.configs[0]
-    if first.env.traffic != "paper" or first.env.physics != PhysicsParams():
-        # another env than the shipped levels' (e.g. Merge-v1): its lower levels are its own, never copies
-        own = [lv for lv in lower_levels(plan) if not store.has(lv)]
-        if own:
-            raise PolicyError(
-                f"level {first.level} trains in another env than the shipped levels (traffic "
-                f"{first.env.traffic}, physics {first.env.physics}) against its own lower level(s) {own}, "
-                f"which {store.root} lacks; train them first into the same store (the curriculum command "
-                f"trains every level in order)"
-            )
-        return
+    own = [lv for lv in lower_levels(plan) if not store.has(lv)]
+    departures = sorted({f for lv in own if source.has(lv) for f in env_departures(first.env, source, lv)})
+    if departures:
+        # another env than the source's levels (e.g. Merge-v1): its lower levels are its own, never copies
+        shown = ", ".join(f"{f} {getattr(first.env, f)!r}" for f in departures)
+        raise PolicyError(
+            f"level {first.level} trains in another env than the shipped levels ({shown}) against its own "
+            f"lower level(s) {own}, which {store.root} lacks; train them first into the same store (the "
+            f"curriculum command trains every level in order)"
+        )
     variant = safety_variant(first.agent.safety, first.env.safety.mode)
     if variant is not None:
         _require_own_kind(plan, store, variant)

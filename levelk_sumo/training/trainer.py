@@ -31,7 +31,13 @@ from levelk_sumo.agents.schedules import LinearSchedule
 from levelk_sumo.agents.store import PolicyStore, load_background_policies, safety_variant, trained_variant
 from levelk_sumo.config import EnvConfig, read_yaml, save_config, to_dict
 from levelk_sumo.errors import ConfigError, PolicyError
-from levelk_sumo.rules import curriculum_population, env_seed_base, learned_levels, task_of_level
+from levelk_sumo.rules import (
+    curriculum_population,
+    env_seed_base,
+    learned_levels,
+    require_own_population,
+    task_of_level,
+)
 from levelk_sumo.schema import stamped, write_record
 from levelk_sumo.sim.observation import EGO_DIM, SLOT_DIM
 from levelk_sumo.training.progress import print_flushed
@@ -51,6 +57,7 @@ def level_env_config(config: TrainConfig) -> EnvConfig:
     """The training env of ``config.level``: its task and its curriculum population; with
     ``agent.safety`` mask the env computes the safety layer's masks (``env.safety.mode`` mask)."""
     env = config.env
+    require_own_population(env.population, config.level, "the training")
     task = dataclasses.replace(
         env.task, task=task_of_level(config.level), end_at_success=config.train_end_at_success
     )

@@ -62,6 +62,30 @@ def test_unknown_level_and_missing_policy(tmp_path, capsys):
     assert "missing trained level(s) [3]" in capsys.readouterr().err
 
 
+def test_a_population_a_command_would_ignore_is_refused(tmp_path, capsys):
+    """evaluate-level, headroom and train-level put the level in its own population: another is named, not dropped."""
+    other = ["--set", "population.bottom_levels=[0,5]"]
+    for command in (["evaluate-level", "--level", "3"], ["headroom", "--level", "3"]):
+        assert main([*command, "--episodes", "1", *other]) == 2
+        err = capsys.readouterr().err
+        assert "uses level 3's training population (bottom_levels [0, 1], top_levels [0, 2])" in err
+        assert "would ignore the config's population (bottom_levels [0, 5]" in err
+    assert main(["evaluate-level", "--level", "3", "--env-level", "1", "--episodes", "1", *other]) == 2
+    assert "uses level 2's training population" in capsys.readouterr().err  # a level-1 environment's
+    train = [
+        "train-level",
+        "--level",
+        "1",
+        "--store",
+        str(tmp_path / "store"),
+        "--runs",
+        str(tmp_path / "runs"),
+    ]
+    assert main([*train, "--set", "env.population.top_levels=[0,2]"]) == 2
+    assert "uses level 1's training population" in capsys.readouterr().err
+    assert not (tmp_path / "runs").exists()  # refused before a run began
+
+
 def test_readme_section_replacement(tmp_path):
     readme = tmp_path / "README.md"
     readme.write_text("a\n<!-- x:start -->\nold\n<!-- x:end -->\nb\n")

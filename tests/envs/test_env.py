@@ -7,7 +7,15 @@ import numpy as np
 import pytest
 
 import levelk_sumo
-from levelk_sumo.config import DriverParams, EnvConfig, PopulationParams, SceneParams, TaskParams
+from levelk_sumo.agents.store import PolicyStore
+from levelk_sumo.config import (
+    DriverParams,
+    EnvConfig,
+    ObservationParams,
+    PopulationParams,
+    SceneParams,
+    TaskParams,
+)
 from levelk_sumo.envs.merge_env import LevelKMergeEnv
 from levelk_sumo.errors import ConfigError, PolicyError, SumoNotFoundError
 from levelk_sumo.sim.drivers import NO_CAR
@@ -295,6 +303,17 @@ def test_missing_background_policy_is_named():
     pop = PopulationParams(bottom_levels=(0, 1), top_levels=(0, 2))
     with pytest.raises(PolicyError, match=r"level\(s\) \[1, 2\]"):
         LevelKMergeEnv(config(population=pop))
+
+
+def test_a_background_policy_of_another_observation_size_is_named():
+    pop = PopulationParams(bottom_levels=(0, 1), top_levels=(0,))
+    policy = PolicyStore().load(1)  # trained on the default observation
+    with pytest.raises(
+        PolicyError, match=r"level 1 takes observations of size 48, the env's config gives 28"
+    ):
+        LevelKMergeEnv(
+            config(population=pop, observation=ObservationParams(n_slots=4)), background_policies={1: policy}
+        )
 
 
 def test_bad_config_and_render_mode():

@@ -51,6 +51,16 @@ def test_level0_cars_are_sumos_and_every_car_is_read_back(make_env):
     assert env.state.x[BLOCKED] == pytest.approx(x0[BLOCKED]) and env.state.speed[BLOCKED] == 0.0  # held
 
 
+def test_sumo_steps_the_env_s_simulation_step(make_env):
+    env = make_env(config((10, 10), sim_step="0.05"))
+    env.reset(seed=3)
+    start = env.bridge.time
+    env.step(STAY_3)  # one decision: decision_period steps of 0.05 s
+    assert env.bridge.step_length == 0.05
+    assert env.bridge.time - start == pytest.approx(env.config.decision_period * 0.05)
+    np.testing.assert_allclose(env.state.x, env.bridge.read_state()["x"], atol=1e-9)
+
+
 def test_lateral_offsets_and_partial_lane_occupancy_exist(make_env):
     env = make_env(config((50, 50)))
     env.reset(seed=5)
