@@ -26,10 +26,11 @@ from typing import Any
 
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.config import EnvConfig, PopulationParams, SafetyParams, from_dict, identity_dict, to_dict
-from levelk_sumo.errors import ConfigError
+from levelk_sumo.errors import ConfigError, ScenarioError
 from levelk_sumo.evaluation.episodes import EpisodeResult, faults_recorded, run_episode, summarise
 from levelk_sumo.rules import task_of_level
 from levelk_sumo.schema import StaleRecordError, read_record, write_record
+from levelk_sumo.sumo.scenarios import other_scenario, scenario_digest
 
 
 def learned_levels(population: PopulationParams) -> list[int]:
@@ -64,6 +65,9 @@ class EpisodeBatchSpec:
     episodes: int
     recording: RecordingTarget | None = None
     ego_policy: tuple[bytes, bytes] | None = None
+    scenario: tuple[str, str] | None = (
+        None  # (folder, digest) of scenarios not shipped (LEVELK_SUMO_SCENARIOS)
+    )
 
     @property
     def name(self) -> str:
@@ -83,6 +87,10 @@ class EpisodeBatchSpec:
         }
         if self.ego_policy is not None:  # the ego's own policy, where it is not the level's in ``policies``
             content["ego_policy"] = hashlib.sha256(self.ego_policy[0]).hexdigest()
+        if (
+            self.scenario is not None
+        ):  # another road than the shipped one: other numbers (shipped keys unchanged)
+            content["scenario_files"] = self.scenario[1]
         blob = json.dumps(content, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -157,6 +165,7 @@ def build_spec(
         int(episodes),
         recording,
         ego_policy,
+        other_scenario(config.scenario),
     )
     if check:
         from levelk_sumo.agents.store import load_background_policies
@@ -243,8 +252,18 @@ class EpisodeWorker:
             folder.mkdir()
             (folder / "model.zip").write_bytes(model)
             (folder / "metadata.json").write_bytes(meta)
+        scenario_dir = None
+        if spec.scenario is not None:  # the command's own scenario folder, and its very files
+            scenario_dir, digest = spec.scenario
+            if scenario_digest(spec.config.scenario, scenario_dir) != digest:
+                raise ScenarioError(
+                    f"scenario {spec.config.scenario!r} in {scenario_dir} holds other files in this worker than "
+                    "in the command that sent it (give every worker the same LEVELK_SUMO_SCENARIOS folder)"
+                )
         self.env = LevelKMergeEnv(
-            spec.config, background_policies=load_background_policies(spec.config, self.store_dir)
+            spec.config,
+            background_policies=load_background_policies(spec.config, self.store_dir),
+            scenario_dir=scenario_dir,
         )
         if spec.recording is not None:
             from levelk_sumo.envs.recording import RecordEpisode

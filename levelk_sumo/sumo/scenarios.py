@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -60,6 +61,25 @@ def scenario_files(name: str, root: str | Path | None = None) -> ScenarioFiles:
         if not path.is_file():
             raise ScenarioError(f"scenario file missing: {path}; rebuild the network with `make net`")
     return ScenarioFiles(root=base, sumocfg=sumocfg, net=net, view_settings=view if view.is_file() else None)
+
+
+def scenario_digest(name: str, root: str | Path | None = None) -> str:
+    """sha256 of the files of scenario ``name`` under ``root`` (as :func:`scenario_root`): their names and bytes."""
+    digest = hashlib.sha256()
+    for path in sorted(scenario_files(name, root).root.iterdir()):
+        if path.is_file():
+            digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
+def other_scenario(name: str) -> tuple[str, str] | None:
+    """(folder, :func:`scenario_digest`) of scenario ``name`` where the scenarios come from another folder than
+    the shipped one (``LEVELK_SUMO_SCENARIOS``): what an evaluation's results depend on beyond its config;
+    None for the shipped scenarios."""
+    root = scenario_root()
+    if root.resolve() == shipped_scenario_root().resolve():
+        return None
+    return str(root.resolve()), scenario_digest(name, root)
 
 
 def load_road_geometry(net_file: str | Path, edge_id: str = "road") -> RoadGeometry:

@@ -1,11 +1,16 @@
 """The fan-out's tasks: every seed of a spec once, in order, in chunks; cells reused by key (no SUMO)."""
 
 import dataclasses
+import shutil
+
+import pytest
 
 from levelk_sumo.config import EnvConfig
+from levelk_sumo.errors import ScenarioError
 from levelk_sumo.evaluation.episodes import EpisodeResult, run_episode
 from levelk_sumo.evaluation.fanout import (
     EpisodeBatchSpec,
+    EpisodeWorker,
     batch_record,
     cells_by_key,
     chunk_size,
@@ -14,7 +19,9 @@ from levelk_sumo.evaluation.fanout import (
     seed_chunks,
     spec_file,
 )
+from levelk_sumo.resources import scenario_root
 from levelk_sumo.schema import write_record
+from levelk_sumo.sumo.scenarios import other_scenario
 
 
 def spec(first_seed: int, episodes: int) -> EpisodeBatchSpec:
@@ -71,3 +78,26 @@ def test_a_cell_of_the_same_key_is_reused_under_the_spec_s_own_name_but_not_one_
     old = tmp_path / "old"  # a record made before the fault classes were recorded is not taken
     write_record(spec_file(old / "results", same), batch_record(same, results_of(same, "not_recorded"), 1.0))
     assert reuse_by_key([mine], cells_by_key([old]), tmp_path / "again") == []
+
+
+def test_another_scenario_folder_is_part_of_the_key_and_checked_in_the_worker(tmp_path, monkeypatch):
+    """Cells of the shipped road are never read back for another road (LEVELK_SUMO_SCENARIOS), and a worker
+    that sees other files there than the command refuses by name."""
+    shipped = spec(100, 3)
+    assert other_scenario("merge") is None and shipped.scenario is None  # the shipped road: keys as before
+    road = shutil.copytree(scenario_root() / "merge", tmp_path / "roads" / "merge")
+    monkeypatch.setenv("LEVELK_SUMO_SCENARIOS", str(tmp_path / "roads"))
+    copy = other_scenario("merge")
+    assert copy is not None and copy[0] == str((tmp_path / "roads").resolve())
+    assert dataclasses.replace(shipped, scenario=copy).key != shipped.key
+    (road / "merge.edg.xml").write_text(
+        (road / "merge.edg.xml").read_text().replace('width="3.0"', 'width="3.5"')
+    )
+    changed = other_scenario("merge")
+    assert (
+        changed[1] != copy[1]
+        and dataclasses.replace(shipped, scenario=changed).key
+        != dataclasses.replace(shipped, scenario=copy).key
+    )
+    with pytest.raises(ScenarioError, match="holds other files in this worker than in the command"):
+        EpisodeWorker().env_and_controller(dataclasses.replace(shipped, scenario=copy))
