@@ -418,6 +418,10 @@ class EnvConfig:
             )
         if self.decision_period < 1 or self.sim_step <= 0:
             raise ConfigError("decision_period must be >= 1 and sim_step > 0")
+        if abs(self.sim_step * 1000 - round(self.sim_step * 1000)) > 1e-9:
+            raise ConfigError(
+                f"sim_step must be a whole number of milliseconds (SUMO's resolution), got {self.sim_step} s"
+            )
         if self.vehicle.settle_factor < 0 or self.vehicle.max_lane_change_heading <= 0:
             raise ConfigError("vehicle.settle_factor must be >= 0 and vehicle.max_lane_change_heading > 0")
         if self.observation.n_slots < 1 or self.observation.radius <= 0:

@@ -78,7 +78,8 @@ def require_own_population(population: PopulationParams, level: int, what: str) 
     """``what`` (a training, an evaluation) puts its cars in level ``level``'s training population and
     ignores any other: a config that sets one (neither the default nor that one) is refused by name."""
     own = curriculum_population(level)
-    if population not in (PopulationParams(), own):
+    mix = (sorted(population.bottom_levels), sorted(population.top_levels))
+    if mix not in [(sorted(p.bottom_levels), sorted(p.top_levels)) for p in (PopulationParams(), own)]:
         raise ConfigError(
             f"{what} uses level {level}'s training population (bottom_levels {list(own.bottom_levels)}, "
             f"top_levels {list(own.top_levels)}) and would ignore the config's population (bottom_levels "

@@ -100,3 +100,11 @@ def test_paper_traffic_hashes_as_before_the_sumo_fields():
     assert paper == {k: v for k, v in to_dict(EnvConfig()).items() if k not in added}
     sumo = identity_dict(load_config(EnvConfig, None, {"traffic": "sumo", "background_collisions": "stop"}))
     assert sumo["traffic"] == "sumo" and sumo["background_collisions"] == "stop" and "sumo" in sumo
+
+
+def test_a_simulation_step_sumo_cannot_take_is_named():
+    """SUMO steps whole milliseconds: a step it would round is refused, not run out of step with the kernels."""
+    assert load_config(EnvConfig, None, {"sim_step": "0.05"}).sim_step == 0.05
+    for bad in ("0.0125", "0.0005"):
+        with pytest.raises(ConfigError, match="sim_step must be a whole number of milliseconds"):
+            load_config(EnvConfig, None, {"sim_step": bad})

@@ -55,11 +55,11 @@ from levelk_sumo.config import EnvConfig, identity_dict, load_config, parse_over
 from levelk_sumo.errors import ConfigError, PolicyError, RecordingError, ScenarioError, SumoNotFoundError
 from levelk_sumo.evaluation.across_seeds import summarise_across_seeds
 from levelk_sumo.evaluation.claims import check_claims, read_claim_results
-from levelk_sumo.evaluation.episodes import evaluation_env_config, format_summary, rule_based_ego, summarise
+from levelk_sumo.evaluation.episodes import format_summary, own_population_config, rule_based_ego, summarise
 from levelk_sumo.evaluation.fanout import build_spec, read_batch, spec_file
 from levelk_sumo.reporting.tables import claims_table, format_across_seeds, outcome_table, seeds_table
 from levelk_sumo.resources import shipped_policies, shown_path, train_configs
-from levelk_sumo.rules import check_level, require_own_population
+from levelk_sumo.rules import check_level
 from levelk_sumo.schema import read_record, write_record
 
 
@@ -166,6 +166,7 @@ def _train_plans(ns: argparse.Namespace, levels: list[int], skip_trained: bool):
     """One plan per training seed of ``--seeds``, into the store root the options name: ``--store``,
     the shipped ``policies/`` with ``--replace``, else ``outputs/policies`` (never the shipped one)."""
     from levelk_sumo.training.seeds import provide_lower_levels, seed_plan
+    from levelk_sumo.training.trainer import level_env_config
     from levelk_sumo.training_config import TrainConfig
 
     shipped = PolicyStore().root.parent
@@ -180,6 +181,8 @@ def _train_plans(ns: argparse.Namespace, levels: list[int], skip_trained: bool):
             load_config(TrainConfig, train_config_files(level, ns.config), dict(overrides, level=str(level)))
             for level in levels
         ]
+        for config in configs:  # every level's env checked before the first level trains
+            level_env_config(config)
         plan = seed_plan(seed, configs, root, Path(ns.runs), skip_trained)
         if root.resolve() == shipped.resolve() and not ns.replace:
             taken = [
@@ -337,9 +340,7 @@ def evaluate_one_seed(
     ``cells``: a folder whose ``cells/`` keeps the episodes (an evaluation over seeds), read back if there."""
     store.require([level])
     base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
-    population_of = level if ns.env_level is None else ns.env_level + 1  # --env-level j: levels 0..j
-    require_own_population(base.population, population_of, "evaluate-level")
-    config = evaluation_env_config(level, ns.env_level, base)
+    config = own_population_config(level, ns.env_level, base, "evaluate-level")
     pop = config.population
     label = f"level{level}" if cells is None else f"level{level}_seed{store.seed}"
     spec = build_spec(level, label, config, store, ns.seed, ns.episodes)
@@ -556,6 +557,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: The commands that put each level in its own training population (or a level-j environment's):
+#: a population set on their command line would be dropped, so it is refused.
+OWN_POPULATION_COMMANDS = frozenset(
+    {
+        "train-level",
+        "curriculum",
+        "evaluate-level",
+        "headroom",
+        "safety-own",
+        "safety-causes",
+        "env-table",
+        "traffic-table",
+    }
+)
+
+
+def refuse_population_settings(ns: argparse.Namespace) -> None:
+    """A ``--set population.*`` (``env.population.*`` for a training) that the command would drop is refused."""
+    if ns.command not in OWN_POPULATION_COMMANDS:
+        return
+    given = [kv for kv in getattr(ns, "set", None) or [] if kv.removeprefix("env.").startswith("population.")]
+    if given:
+        raise ConfigError(
+            f"{ns.command} puts each level in its own training population, so --set {given[0]} would be "
+            "ignored: leave it out (another mix of levels: `evaluate --set population.bottom_levels=[...]`)"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     from levelk_sumo.cli.publishing import check_publishing
     from levelk_sumo.experiments import record_outputs, record_sections, recorded_command
@@ -565,6 +594,7 @@ def main(argv: list[str] | None = None) -> int:
     ns = parser.parse_args(argv)
     ns.command_line = recorded_command(argv)
     try:
+        refuse_population_settings(ns)
         check_publishing(ns)  # before any episode runs or any file is written
         status = ns.func(ns)
     except (ConfigError, ScenarioError, SumoNotFoundError, PolicyError, RecordingError) as exc:

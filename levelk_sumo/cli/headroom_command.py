@@ -15,11 +15,11 @@ from levelk_sumo.cli.common import (
     wrote,
 )
 from levelk_sumo.cli.publishing import Publishes, publish
-from levelk_sumo.evaluation.episodes import evaluation_env_config
+from levelk_sumo.evaluation.episodes import own_population_config
 from levelk_sumo.evaluation.headroom import headroom
 from levelk_sumo.reporting.tables import headroom_table
 from levelk_sumo.resources import shown_path
-from levelk_sumo.rules import EVALUATION_SEED, check_level, require_own_population, task_of_level
+from levelk_sumo.rules import EVALUATION_SEED, check_level, task_of_level
 from levelk_sumo.schema import write_record
 
 
@@ -33,9 +33,9 @@ def cmd_headroom(ns) -> int:
 
     level = check_level(ns.level)
     store = store_of(ns)
-    base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
-    require_own_population(base.population, level if ns.env_level is None else ns.env_level + 1, "headroom")
-    config = evaluation_env_config(level, ns.env_level, base)
+    config = own_population_config(
+        level, ns.env_level, env_config_from_args(ns, {"scene.n_cars": "[50,50]"}), "headroom"
+    )
     policy = store.load(level, expect_task=task_of_level(level))
     env = LevelKMergeEnv(config, background_policies=load_background_policies(config, store.root))
     try:

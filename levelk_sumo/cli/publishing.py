@@ -17,6 +17,7 @@ from levelk_sumo.cli.common import published
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.reporting.documents import replace_section, section_page
 from levelk_sumo.resources import in_checkout
+from levelk_sumo.sumo.scenarios import other_scenarios_folder
 
 
 @dataclass(frozen=True)
@@ -55,6 +56,12 @@ def check_publishing(ns: argparse.Namespace) -> None:
         raise ConfigError(
             "--update-readme writes the repository's README.md, docs/ and experiments/: run it from a "
             "checkout (an installed package is never written; without --update-readme results go to outputs/)"
+        )
+    road = other_scenarios_folder()
+    if road is not None:
+        raise ConfigError(
+            f"--update-readme publishes results of the shipped scenarios, and LEVELK_SUMO_SCENARIOS={road} holds "
+            "other files: unset it, or leave out --update-readme (results go to outputs/ or --out)"
         )
     if rule is None:
         return

@@ -187,7 +187,7 @@ def cars_text(record: dict) -> str:
 def cmd_safety_causes(ns) -> int:
     """Each masked level's collisions in its own training population, by cause."""
     from levelk_sumo.evaluation.collision_causes import causes_key, run_collision_causes
-    from levelk_sumo.evaluation.episodes import evaluation_env_config
+    from levelk_sumo.evaluation.episodes import own_population_config
     from levelk_sumo.evaluation.fanout import build_spec
 
     if getattr(ns, "shield_store", None):
@@ -204,7 +204,7 @@ def cmd_safety_causes(ns) -> int:
         )
 
     def masked_spec(level: int):
-        config = evaluation_env_config(level, None, base)
+        config = own_population_config(level, None, base, "safety-causes")
         return build_spec(level, f"level{level}_masked_causes", config, masked_store, ns.seed, ns.episodes)
 
     report = causes_report(ns, masked_store, base, "policy_store")

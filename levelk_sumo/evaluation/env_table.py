@@ -21,7 +21,7 @@ from levelk_sumo.agents.store import PolicyStore, seed_store
 from levelk_sumo.config import EnvConfig, identity_dict
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.evaluation.across_seeds import bootstrap_record, summarise_across_seeds
-from levelk_sumo.evaluation.episodes import evaluation_env_config
+from levelk_sumo.evaluation.episodes import own_population_config
 from levelk_sumo.evaluation.fanout import (
     build_spec,
     cell_summary,
@@ -85,7 +85,7 @@ def env_table_specs(
     for level in levels:
         for row in rows:
             for column, base in columns.items():
-                config = evaluation_env_config(level, None, base)
+                config = own_population_config(level, None, base, "env-table")
                 for s in seeds:
                     spec = build_spec(
                         level, cell_label(level, row, column, s), config, stores[row, s], first_seed, episodes

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from levelk_sumo.config import EnvConfig
-from levelk_sumo.rules import curriculum_population, task_of_level
+from levelk_sumo.rules import curriculum_population, require_own_population, task_of_level
 
 OUTCOMES = ("success", "collision", "timeout")
 UNAVOIDABLE = "unavoidable_at_spawn"  # the summaries' entry of the collisions no first action avoids (part of "collision")
@@ -242,6 +242,13 @@ def evaluation_env_config(level: int, env_level: int | None, base: EnvConfig) ->
     population = curriculum_population(level) if env_level is None else curriculum_population(env_level + 1)
     task = dataclasses.replace(base.task, task=task_of_level(level) if level > 0 else base.task.task)
     return dataclasses.replace(base, task=task, population=population)
+
+
+def own_population_config(level: int, env_level: int | None, base: EnvConfig, what: str) -> EnvConfig:
+    """:func:`evaluation_env_config`, for ``what`` (a command) that puts the level in a curriculum population:
+    a ``base`` that sets another population (a config file's) is refused by name, not dropped."""
+    require_own_population(base.population, level if env_level is None else env_level + 1, what)
+    return evaluation_env_config(level, env_level, base)
 
 
 def run_episode(env, controller: EgoController, seed: int) -> EpisodeResult:

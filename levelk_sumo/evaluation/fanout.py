@@ -26,11 +26,12 @@ from typing import Any
 
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.config import EnvConfig, PopulationParams, SafetyParams, from_dict, identity_dict, to_dict
-from levelk_sumo.errors import ConfigError, ScenarioError
+from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.episodes import EpisodeResult, faults_recorded, run_episode, summarise
+from levelk_sumo.resources import scenario_root as shipped_scenario_root
 from levelk_sumo.rules import task_of_level
 from levelk_sumo.schema import StaleRecordError, read_record, write_record
-from levelk_sumo.sumo.scenarios import other_scenario, scenario_digest
+from levelk_sumo.sumo.scenarios import other_scenario, write_scenario
 
 
 def learned_levels(population: PopulationParams) -> list[int]:
@@ -65,9 +66,8 @@ class EpisodeBatchSpec:
     episodes: int
     recording: RecordingTarget | None = None
     ego_policy: tuple[bytes, bytes] | None = None
-    scenario: tuple[str, str] | None = (
-        None  # (folder, digest) of scenarios not shipped (LEVELK_SUMO_SCENARIOS)
-    )
+    # another scenario than the shipped one (LEVELK_SUMO_SCENARIOS): its digest and files (other_scenario)
+    scenario: tuple[str, tuple[tuple[str, bytes], ...]] | None = None
 
     @property
     def name(self) -> str:
@@ -87,10 +87,9 @@ class EpisodeBatchSpec:
         }
         if self.ego_policy is not None:  # the ego's own policy, where it is not the level's in ``policies``
             content["ego_policy"] = hashlib.sha256(self.ego_policy[0]).hexdigest()
-        if (
-            self.scenario is not None
-        ):  # another road than the shipped one: other numbers (shipped keys unchanged)
-            content["scenario_files"] = self.scenario[1]
+        if self.scenario is not None:
+            # another road than the shipped one: other numbers (the shipped keys stay as they were)
+            content["scenario_files"] = self.scenario[0]
         blob = json.dumps(content, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -252,14 +251,13 @@ class EpisodeWorker:
             folder.mkdir()
             (folder / "model.zip").write_bytes(model)
             (folder / "metadata.json").write_bytes(meta)
-        scenario_dir = None
-        if spec.scenario is not None:  # the command's own scenario folder, and its very files
-            scenario_dir, digest = spec.scenario
-            if scenario_digest(spec.config.scenario, scenario_dir) != digest:
-                raise ScenarioError(
-                    f"scenario {spec.config.scenario!r} in {scenario_dir} holds other files in this worker than "
-                    "in the command that sent it (give every worker the same LEVELK_SUMO_SCENARIOS folder)"
-                )
+        # the spec's own scenario files (no shared file system needed), else the shipped ones, whatever
+        # LEVELK_SUMO_SCENARIOS says here
+        scenario_dir = shipped_scenario_root()
+        if spec.scenario is not None:
+            scenario_dir = write_scenario(
+                spec.config.scenario, spec.scenario[1], Path(self.store_dir) / "scenarios"
+            )
         self.env = LevelKMergeEnv(
             spec.config,
             background_policies=load_background_policies(spec.config, self.store_dir),

@@ -26,9 +26,9 @@ from levelk_sumo.evaluation.episodes import (
     UNAVOIDABLE,
     EpisodeResult,
     breach_counts,
-    evaluation_env_config,
     fault_summary,
     faults_recorded,
+    own_population_config,
     wilson_interval,
 )
 from levelk_sumo.evaluation.fanout import build_spec, episode_results, run_specs
@@ -167,7 +167,7 @@ def own_population_specs(
     shielded store, its ego shielded as in training), the spec of level ``level`` in its own training
     population as that store holds it, on the same episodes; with a shielded variant every variant takes
     its shield settings (:func:`with_shield_settings`)."""
-    config = evaluation_env_config(level, None, base)
+    config = own_population_config(level, None, base, "safety-own")
     if SHIELDED in stores:
         settings = trained_shield_settings(stores[SHIELDED].metadata(level))
     return {

@@ -17,7 +17,7 @@ from typing import Any
 
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.config import TRAFFICS, EnvConfig, identity_dict
-from levelk_sumo.evaluation.episodes import evaluation_env_config
+from levelk_sumo.evaluation.episodes import own_population_config
 from levelk_sumo.evaluation.fanout import build_spec, cell_summary, run_specs, write_record
 from levelk_sumo.rules import EVALUATION_SEED
 
@@ -39,7 +39,9 @@ def traffic_table_specs(
     cells = []
     for trained_in in TRAINED_IN:
         for traffic in TRAFFICS:
-            config = evaluation_env_config(level, None, dataclasses.replace(base, traffic=traffic))
+            config = own_population_config(
+                level, None, dataclasses.replace(base, traffic=traffic), "traffic-table"
+            )
             spec = build_spec(
                 level,
                 cell_label(level, trained_in, traffic),

@@ -72,14 +72,40 @@ def scenario_digest(name: str, root: str | Path | None = None) -> str:
     return digest.hexdigest()
 
 
-def other_scenario(name: str) -> tuple[str, str] | None:
-    """(folder, :func:`scenario_digest`) of scenario ``name`` where the scenarios come from another folder than
-    the shipped one (``LEVELK_SUMO_SCENARIOS``): what an evaluation's results depend on beyond its config;
-    None for the shipped scenarios."""
+def other_scenario(name: str) -> tuple[str, tuple[tuple[str, bytes], ...]] | None:
+    """(:func:`scenario_digest`, its files as (name, bytes)) of scenario ``name`` where it comes from another
+    folder (``LEVELK_SUMO_SCENARIOS``) with other files than the shipped one: what results depend on
+    beyond their config; None for the shipped scenario (or a byte-identical copy)."""
     root = scenario_root()
     if root.resolve() == shipped_scenario_root().resolve():
         return None
-    return str(root.resolve()), scenario_digest(name, root)
+    digest = scenario_digest(name, root)
+    shipped = shipped_scenario_root() / name
+    if shipped.is_dir() and digest == scenario_digest(name, shipped_scenario_root()):
+        return None
+    files = sorted(p for p in scenario_files(name, root).root.iterdir() if p.is_file())
+    return digest, tuple((p.name, p.read_bytes()) for p in files)
+
+
+def other_scenarios_folder() -> Path | None:
+    """The folder of ``LEVELK_SUMO_SCENARIOS`` if a shipped scenario there has other files (or is missing);
+    None when the scenarios are the shipped ones."""
+    root = scenario_root()
+    if root.resolve() == shipped_scenario_root().resolve():
+        return None
+    for folder in sorted(p for p in shipped_scenario_root().iterdir() if p.is_dir()):
+        if not (root / folder.name).is_dir() or other_scenario(folder.name) is not None:
+            return root
+    return None
+
+
+def write_scenario(name: str, files: tuple[tuple[str, bytes], ...], root: str | Path) -> Path:
+    """Write a scenario's files (as :func:`other_scenario` carries them) to ``root/name``; returns ``root``."""
+    folder = Path(root) / name
+    folder.mkdir(parents=True, exist_ok=True)
+    for file_name, data in files:
+        (folder / file_name).write_bytes(data)
+    return Path(root)
 
 
 def load_road_geometry(net_file: str | Path, edge_id: str = "road") -> RoadGeometry:

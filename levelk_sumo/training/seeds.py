@@ -29,6 +29,7 @@ from levelk_sumo.config import EnvConfig, read_yaml
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.evaluation.fanout import import_ray
 from levelk_sumo.rules import curriculum_population, learned_levels, task_of_level
+from levelk_sumo.sumo.scenarios import other_scenario, scenario_root
 from levelk_sumo.training.progress import print_flushed
 from levelk_sumo.training.trainer import train_level
 from levelk_sumo.training_config import TrainConfig, recorded_train_config
@@ -207,7 +208,9 @@ def _require_own_kind(plan: SeedPlan, store: PolicyStore, variant: str) -> None:
 
 #: The env fields a lower level's driving depends on: the traffic, road, kinematics and drivers it trained
 #: among, what it observes and how its actions drive it.  A level trains against copies of another store's
-#: lower levels only where these are the same as theirs (the population, task, scene and safety layer may differ).
+#: lower levels only where these are the same as theirs.  The population, task, scene, safety layer, ego
+#: driver and ``learned_after_passing`` may differ (the shipped levels record the last differently: it only
+#: concerns learned cars of the traffic they trained in); ``sumo`` counts under SUMO traffic only.
 LOWER_LEVEL_FIELDS = (
     "traffic",
     "physics",
@@ -228,11 +231,26 @@ LOWER_LEVEL_FIELDS = (
 
 
 def env_departures(env: EnvConfig, store: PolicyStore, level: int) -> list[str]:
-    """The fields of :data:`LOWER_LEVEL_FIELDS` in which ``env`` departs from the env ``store``'s level
-    ``level`` was trained in (its recorded ``config.yaml``)."""
+    """How ``env`` departs, in :data:`LOWER_LEVEL_FIELDS`, from the env ``store``'s level ``level`` was
+    trained in (its recorded ``config.yaml``): ``field value (theirs value)``, per sub-field of a group."""
     path = store.level_dir(level) / "config.yaml"
     trained = recorded_train_config(read_yaml(path), path).env
-    return [f for f in LOWER_LEVEL_FIELDS if getattr(env, f) != getattr(trained, f)]
+    out = []
+    for name in LOWER_LEVEL_FIELDS:
+        if name == "sumo" and env.traffic != "sumo" and trained.traffic != "sumo":
+            continue
+        here, there = getattr(env, name), getattr(trained, name)
+        if here == there:
+            continue
+        if dataclasses.is_dataclass(here):
+            out += [
+                f"{name}.{f.name} {getattr(here, f.name)!r} (theirs {getattr(there, f.name)!r})"
+                for f in dataclasses.fields(here)
+                if getattr(here, f.name) != getattr(there, f.name)
+            ]
+        else:
+            out.append(f"{name} {here!r} (theirs {there!r})")
+    return out
 
 
 def provide_lower_levels(
@@ -249,12 +267,13 @@ def provide_lower_levels(
         return
     first = plan.configs[0]
     own = [lv for lv in lower_levels(plan) if not store.has(lv)]
-    departures = sorted({f for lv in own if source.has(lv) for f in env_departures(first.env, source, lv)})
+    departures = sorted({d for lv in own if source.has(lv) for d in env_departures(first.env, source, lv)})
+    if own and other_scenario(first.env.scenario) is not None:
+        departures.append(f"the scenario files of LEVELK_SUMO_SCENARIOS={scenario_root()}")
     if departures:
         # another env than the source's levels (e.g. Merge-v1): its lower levels are its own, never copies
-        shown = ", ".join(f"{f} {getattr(first.env, f)!r}" for f in departures)
         raise PolicyError(
-            f"level {first.level} trains in another env than the shipped levels ({shown}) against its own "
+            f"level {first.level} trains in another env than the shipped levels ({'; '.join(departures)}) against its own "
             f"lower level(s) {own}, which {store.root} lacks; train them first into the same store (the "
             f"curriculum command trains every level in order)"
         )

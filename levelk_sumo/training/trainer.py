@@ -40,6 +40,7 @@ from levelk_sumo.rules import (
 )
 from levelk_sumo.schema import stamped, write_record
 from levelk_sumo.sim.observation import EGO_DIM, SLOT_DIM
+from levelk_sumo.sumo.scenarios import other_scenario
 from levelk_sumo.training.progress import print_flushed
 from levelk_sumo.training.run_files import (
     RUN_PROVENANCE,
@@ -487,6 +488,7 @@ def choose_candidate(
             background + ((config.level, (checkpoint.dir / row["model"]).read_bytes(), meta),),
             config.select_seed,
             config.select_episodes,
+            scenario=other_scenario(eval_config.scenario),
         )
         for row in rows
     ]

@@ -1,12 +1,14 @@
 """The command line: results, README sections, and errors that name the problem."""
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
 
 from levelk_sumo.cli.app import main
 from levelk_sumo.reporting.documents import replace_section
+from levelk_sumo.resources import scenario_root
 
 pytestmark = [pytest.mark.sumo]  # starts SUMO
 
@@ -63,14 +65,21 @@ def test_unknown_level_and_missing_policy(tmp_path, capsys):
 
 
 def test_a_population_a_command_would_ignore_is_refused(tmp_path, capsys):
-    """evaluate-level, headroom and train-level put the level in its own population: another is named, not dropped."""
-    other = ["--set", "population.bottom_levels=[0,5]"]
-    for command in (["evaluate-level", "--level", "3"], ["headroom", "--level", "3"]):
-        assert main([*command, "--episodes", "1", *other]) == 2
+    """Commands that put a level in its own population name a population they would drop, from --set or a file."""
+    for command in (["evaluate-level", "--level", "3"], ["headroom", "--level", "3"], ["safety-own"]):
+        assert main([*command, "--episodes", "1", "--set", "population.bottom_levels=[0]"]) == 2
         err = capsys.readouterr().err
-        assert "uses level 3's training population (bottom_levels [0, 1], top_levels [0, 2])" in err
-        assert "would ignore the config's population (bottom_levels [0, 5]" in err
-    assert main(["evaluate-level", "--level", "3", "--env-level", "1", "--episodes", "1", *other]) == 2
+        assert "own training population, so --set population.bottom_levels=[0] would be ignored" in err
+    mix = tmp_path / "mix.yaml"
+    mix.write_text("population:\n  bottom_levels: [0, 5]\n")
+    assert main(["evaluate-level", "--level", "3", "--episodes", "1", "--config", str(mix)]) == 2
+    err = capsys.readouterr().err
+    assert "uses level 3's training population (bottom_levels [0, 1], top_levels [0, 2])" in err
+    assert "would ignore the config's population (bottom_levels [0, 5]" in err
+    assert (
+        main(["evaluate-level", "--level", "3", "--env-level", "1", "--episodes", "1", "--config", str(mix)])
+        == 2
+    )
     assert "uses level 2's training population" in capsys.readouterr().err  # a level-1 environment's
     train = [
         "train-level",
@@ -82,8 +91,17 @@ def test_a_population_a_command_would_ignore_is_refused(tmp_path, capsys):
         str(tmp_path / "runs"),
     ]
     assert main([*train, "--set", "env.population.top_levels=[0,2]"]) == 2
-    assert "uses level 1's training population" in capsys.readouterr().err
+    assert "train-level puts each level in its own training population" in capsys.readouterr().err
     assert not (tmp_path / "runs").exists()  # refused before a run began
+
+
+def test_publishing_results_of_another_road_is_refused(tmp_path, monkeypatch, capsys):
+    road = shutil.copytree(scenario_root() / "merge", tmp_path / "roads" / "merge")
+    (road / "merge.view.xml").write_text((road / "merge.view.xml").read_text() + "<!-- another view -->\n")
+    monkeypatch.setenv("LEVELK_SUMO_SCENARIOS", str(tmp_path / "roads"))
+    assert main(["evaluate-level", "--level", "1", "--episodes", "1", "--update-readme"]) == 2
+    err = capsys.readouterr().err
+    assert f"LEVELK_SUMO_SCENARIOS={tmp_path / 'roads'} holds other files" in err
 
 
 def test_readme_section_replacement(tmp_path):

@@ -3,10 +3,7 @@
 import dataclasses
 import shutil
 
-import pytest
-
 from levelk_sumo.config import EnvConfig
-from levelk_sumo.errors import ScenarioError
 from levelk_sumo.evaluation.episodes import EpisodeResult, run_episode
 from levelk_sumo.evaluation.fanout import (
     EpisodeBatchSpec,
@@ -80,24 +77,29 @@ def test_a_cell_of_the_same_key_is_reused_under_the_spec_s_own_name_but_not_one_
     assert reuse_by_key([mine], cells_by_key([old]), tmp_path / "again") == []
 
 
-def test_another_scenario_folder_is_part_of_the_key_and_checked_in_the_worker(tmp_path, monkeypatch):
-    """Cells of the shipped road are never read back for another road (LEVELK_SUMO_SCENARIOS), and a worker
-    that sees other files there than the command refuses by name."""
+def test_another_road_is_part_of_the_key_and_travels_to_the_worker(tmp_path, monkeypatch):
+    """Cells of the shipped road are never read back for another road (LEVELK_SUMO_SCENARIOS): its files'
+    digest joins the key, and the spec carries the files to the worker, which uses no other road."""
+    monkeypatch.delenv("LEVELK_SUMO_SCENARIOS", raising=False)
+    assert other_scenario("merge") is None  # the shipped road: no scenario in the spec, keys as before
+    roads = tmp_path / "roads"
+    road = shutil.copytree(scenario_root() / "merge", roads / "merge")
+    monkeypatch.setenv("LEVELK_SUMO_SCENARIOS", str(roads))
+    assert other_scenario("merge") is None  # a byte-identical copy is the shipped road
+    edges = road / "merge.edg.xml"
+    edges.write_text(edges.read_text().replace('width="3.0"', 'width="3.5"'))
+    wider = other_scenario("merge")
+    assert wider is not None and dict(wider[1])["merge.edg.xml"] == edges.read_bytes()
     shipped = spec(100, 3)
-    assert other_scenario("merge") is None and shipped.scenario is None  # the shipped road: keys as before
-    road = shutil.copytree(scenario_root() / "merge", tmp_path / "roads" / "merge")
-    monkeypatch.setenv("LEVELK_SUMO_SCENARIOS", str(tmp_path / "roads"))
-    copy = other_scenario("merge")
-    assert copy is not None and copy[0] == str((tmp_path / "roads").resolve())
-    assert dataclasses.replace(shipped, scenario=copy).key != shipped.key
-    (road / "merge.edg.xml").write_text(
-        (road / "merge.edg.xml").read_text().replace('width="3.0"', 'width="3.5"')
-    )
-    changed = other_scenario("merge")
-    assert (
-        changed[1] != copy[1]
-        and dataclasses.replace(shipped, scenario=changed).key
-        != dataclasses.replace(shipped, scenario=copy).key
-    )
-    with pytest.raises(ScenarioError, match="holds other files in this worker than in the command"):
-        EpisodeWorker().env_and_controller(dataclasses.replace(shipped, scenario=copy))
+    on_wider = dataclasses.replace(shipped, scenario=wider)
+    assert on_wider.key != shipped.key
+    edges.write_text(edges.read_text().replace('width="3.5"', 'width="4.0"'))
+    assert dataclasses.replace(shipped, scenario=other_scenario("merge")).key != on_wider.key
+    worker = EpisodeWorker()  # the worker's env reads the spec's files, not the folder as it is now
+    try:
+        env, _ = worker.env_and_controller(on_wider)
+        assert (env.files.root / "merge.edg.xml").read_bytes() == dict(wider[1])["merge.edg.xml"]
+        env, _ = worker.env_and_controller(shipped)  # no scenario in the spec: the shipped road
+        assert env.files.root == scenario_root() / "merge"
+    finally:
+        worker.close()

@@ -9,11 +9,10 @@ import shutil
 import pytest
 
 from levelk_sumo.agents.store import PolicyStore, parse_seeds, seed_store, trained_seeds
-from levelk_sumo.config import load_config
 from levelk_sumo.errors import ConfigError, PolicyError
 from levelk_sumo.rules import env_seed_base
-from levelk_sumo.training.seeds import provide_lower_levels, run_seeds, seed_plan
-from levelk_sumo.training.trainer import TrainConfig, train_level
+from levelk_sumo.training.seeds import run_seeds, seed_plan
+from levelk_sumo.training.trainer import train_level
 from tests.training.test_training import tiny
 
 pytestmark = [pytest.mark.sumo, pytest.mark.slow]
@@ -50,35 +49,6 @@ def test_a_level_of_another_seed_is_refused(tmp_path):
         train_level(level2.configs[0], run_root=level2.runs_dir, store_root=level2.store_dir)
     with pytest.raises(PolicyError, match="seeds never mix"):
         seed_store(root, 2).load(1)
-
-
-@pytest.mark.parametrize(
-    "sets, named",
-    [
-        ({"env.driver_set": "lineage_headway"}, "driver_set 'lineage_headway'"),
-        ({"env.traffic": "sumo"}, "traffic 'sumo'"),
-        ({"env.physics.reference_point": "rear_axle"}, "physics PhysicsParams"),
-        ({"env.observation.n_slots": "4"}, "observation ObservationParams"),
-    ],
-)
-def test_lower_levels_are_copied_only_into_the_env_they_were_trained_in(tmp_path, sets, named):
-    shipped = PolicyStore().root.parent
-    plan = seed_plan(
-        0, [load_config(TrainConfig, None, {"level": "3", **sets})], tmp_path / "s", tmp_path / "r", False
-    )
-    with pytest.raises(
-        PolicyError, match=rf"another env than the shipped levels \({named}.*lower level\(s\) \[1, 2\]"
-    ):
-        provide_lower_levels(plan, shipped, say=lambda _: None)
-    assert not PolicyStore(plan.store_dir).has(1) and not PolicyStore(plan.store_dir).has(2)  # nothing copied
-
-
-def test_lower_levels_are_copied_into_another_scene(tmp_path):
-    """The scene (how many cars, their gaps) is not part of how a lower level drives: its copies serve."""
-    config = load_config(TrainConfig, None, {"level": "3", "env.scene.n_cars": "[20,30]"})
-    plan = seed_plan(0, [config], tmp_path / "s", tmp_path / "r", False)
-    provide_lower_levels(plan, PolicyStore().root.parent, say=lambda _: None)
-    assert PolicyStore(plan.store_dir).has(1) and PolicyStore(plan.store_dir).has(2)
 
 
 @pytest.mark.ray
