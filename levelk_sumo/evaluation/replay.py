@@ -148,7 +148,8 @@ def play(
     ids = [str(i) for i in a["ids"]]
     types = [TYPES[min(k, 2)] for k in range(len(ids))]
     error = 0.0
-    with SumoBridge(files.sumocfg, gui=gui, view_settings=files.view_settings) as bridge:
+    step = rec.env_config().sim_step  # s: SUMO shows the frames at the episode's own step
+    with SumoBridge(files.sumocfg, gui=gui, view_settings=files.view_settings, step_length=step) as bridge:
         bridge.start(int(rec.meta.get("sumo_seed") or 0))
         bridge.add_vehicles(ids, types, a["lane"][first], a["speed"][first])
         bridge.set_colors(ids, car_colours(a["driver"]))
