@@ -158,9 +158,10 @@ class BridgeRecorder:
 
     @property
     def bridge_options(self) -> dict:
-        """The options a fresh bridge needs to replay the calls (the sublane model, collision detection)."""
+        """The options a fresh bridge needs to replay the calls (the step, the sublane model, collision detection)."""
         b = self._bridge
         return {
+            "step_length": b.step_length,
             "lateral_resolution": b.lateral_resolution,
             "collisions": b.detect_collisions,
             "state_precision": b.state_precision,
