@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+from levelk_sumo.agents.outside import ALGORITHMS as OUTSIDE_ALGORITHMS
 from levelk_sumo.agents.store import PolicyStore, parse_seeds, require_seeds, seed_store
 from levelk_sumo.cli import (
     contact_causes_command,
@@ -236,14 +237,15 @@ def _evaluation_path(ns: argparse.Namespace, store, level: int, config: EnvConfi
     or an evaluation in other traffic never overwrites a shipped one."""
     if ns.out:
         return Path(ns.out)
-    own = ns.env_level is None and not ns.set and not ns.config
+    own = ns.env_level is None and not ns.set and not ns.config and not getattr(ns, "agent", None)
     if own and (ns.update_readme or not store.root.resolve().is_relative_to(shipped_policies().resolve())):
         path = store.level_dir(level) / "evaluation.json"
         if not (getattr(ns, "seeds", None) is not None and _other_episodes(path, ns)):
             return path
         # an evaluation over seeds on other episodes than a level's own evaluation: a file of its own
     digest = hashlib.sha256(json.dumps(identity_dict(config), sort_keys=True).encode())
-    digest.update((store.level_dir(level) / "model.zip").read_bytes())  # another store's policy: another file
+    ego = Path(ns.agent) if getattr(ns, "agent", None) else store.level_dir(level) / "model.zip"
+    digest.update(ego.read_bytes())  # another store's policy, or an outside agent: another file
     return results_dir(ns) / "evaluate_level" / f"level{level}-{digest.hexdigest()[:8]}.json"
 
 
@@ -269,8 +271,22 @@ EVALUATE_LEVEL_PUBLISHES = Publishes(
 )
 
 
+def outside_agent(ns: argparse.Namespace) -> tuple[str, bytes] | None:
+    """``--agent`` (an SB3 model.zip) and ``--agent-algorithm``: the ego of an evaluation, or None."""
+    if not getattr(ns, "agent", None):
+        return None
+    path = Path(ns.agent)
+    if not path.is_file():
+        raise PolicyError(f"--agent {ns.agent}: no such file (an SB3 model.zip)")
+    return ns.agent_algorithm, path.read_bytes()
+
+
 def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     level = check_level(ns.level)
+    if ns.agent and ns.seeds is not None:
+        raise ConfigError(
+            "--agent is one agent: evaluate it without --seeds (--training-seed picks its traffic)"
+        )
     if ns.seeds is None:
         evaluate_one_seed(ns, level, store_of(ns))
         return 0
@@ -338,12 +354,14 @@ def evaluate_one_seed(
 ) -> list:
     """Level ``level`` of one training seed's store on the command's episodes; writes its summary.
     ``cells``: a folder whose ``cells/`` keeps the episodes (an evaluation over seeds), read back if there."""
-    store.require([level])
+    agent = outside_agent(ns)
+    if agent is None:
+        store.require([level])
     base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
     config = own_population_config(level, ns.env_level, base, "evaluate-level")
     pop = config.population
     label = f"level{level}" if cells is None else f"level{level}_seed{store.seed}"
-    spec = build_spec(level, label, config, store, ns.seed, ns.episodes)
+    spec = build_spec(level, label, config, store, ns.seed, ns.episodes, agent=agent)
     kept = read_batch(spec_file(cells, spec)) if cells is not None else None
     results, wall = run_batch(
         ns, spec, f"level {level}" + (f", training seed {store.seed}" if store.seed else ""), cells=cells
@@ -356,6 +374,8 @@ def evaluate_one_seed(
     )
     print(format_summary(summary))
     summary["overrides"] = {"env_level": ns.env_level, "config": ns.config, "set": ns.set or []}
+    if agent is not None:  # the ego: an outside agent on level k's task, among level k's population
+        summary["agent"] = {"path": shown_path(Path(ns.agent)), "algorithm": ns.agent_algorithm}
     out = _evaluation_path(ns, store, level, config)
     write_record(out, summary, indent=2)
     print(f"wrote {out}")
@@ -480,6 +500,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="write the summary here (default: outputs/evaluate_level/level<k>-<hash>.json; "
         "with --update-readme the store's evaluation.json for the level's own evaluation, "
         "experiments/curriculum/results/evaluate_level/level<k>-<hash>.json with --set/--config/--env-level)",
+    )
+    p.add_argument(
+        "--agent",
+        default=None,
+        metavar="MODEL_ZIP",
+        help="evaluate an outside agent instead of level k: a Stable-Baselines3 model.zip trained on the env "
+        "(docs/extending.md), as the ego on level k's task among level k's training population",
+    )
+    p.add_argument(
+        "--agent-algorithm",
+        default="DQN",
+        choices=OUTSIDE_ALGORITHMS,
+        help="the SB3 algorithm of --agent (default DQN)",
     )
     p.set_defaults(func=cmd_evaluate_policy, publishes=EVALUATE_LEVEL_PUBLISHES)
 

@@ -82,6 +82,7 @@ def unshipped_options(ns: argparse.Namespace, training_seed: bool = True) -> lis
     )
     problems += [f"--env-level {ns.env_level}"] if getattr(ns, "env_level", None) is not None else []
     problems += [f"--config {ns.config}"] if getattr(ns, "config", None) else []
+    problems += [f"--agent {ns.agent}"] if getattr(ns, "agent", None) else []
     problems += [f"--set {kv}" for kv in getattr(ns, "set", None) or []]
     return problems
 

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from levelk_sumo.agents.outside import load_outside_agent
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.config import EnvConfig, PopulationParams, SafetyParams, from_dict, identity_dict, to_dict
 from levelk_sumo.errors import ConfigError
@@ -68,6 +69,8 @@ class EpisodeBatchSpec:
     ego_policy: tuple[bytes, bytes] | None = None
     # another scenario than the shipped one (LEVELK_SUMO_SCENARIOS): its digest and files (other_scenario)
     scenario: tuple[str, tuple[tuple[str, bytes], ...]] | None = None
+    # an outside agent as the ego (agents/outside.py): its SB3 algorithm and model.zip
+    agent: tuple[str, bytes] | None = None
 
     @property
     def name(self) -> str:
@@ -87,6 +90,8 @@ class EpisodeBatchSpec:
         }
         if self.ego_policy is not None:  # the ego's own policy, where it is not the level's in ``policies``
             content["ego_policy"] = hashlib.sha256(self.ego_policy[0]).hexdigest()
+        if self.agent is not None:
+            content["agent"] = [self.agent[0], hashlib.sha256(self.agent[1]).hexdigest()]
         if self.scenario is not None:
             # another road than the shipped one: other numbers (the shipped keys stay as they were)
             content["scenario_files"] = self.scenario[0]
@@ -122,12 +127,15 @@ def build_spec(
     recording: RecordingTarget | None = None,
     check: bool = True,
     ego_store: PolicyStore | None = None,
+    agent: tuple[str, bytes] | None = None,
 ) -> EpisodeBatchSpec:
     """The spec of ``episodes`` episodes from ``first_seed`` of ``config`` with a level-``policy`` ego.
 
     The ego's and the background's policy files are read from ``store`` into the spec (so a
     cluster needs no shared file system); with ``ego_store`` (another store than ``store``) the
-    ego's policy comes from there, the background's from ``store``.  With ``check``, the env is
+    ego's policy comes from there, the background's from ``store``; with ``agent`` (an SB3 algorithm's
+    name and model.zip, :mod:`levelk_sumo.agents.outside`) the ego is that agent, on level ``policy``'s
+    task among its background.  With ``check``, the env is
     built here once without starting SUMO, so a bad config or a missing / wrong-task policy fails
     by name before any worker starts.
     """
@@ -136,9 +144,8 @@ def build_spec(
     if policy > 0 and config.ego_driver != "agent":
         raise ConfigError(f"a level-{policy} ego needs ego_driver 'agent', got {config.ego_driver!r}")
     own_ego = ego_store is not None and policy > 0 and ego_store.root.resolve() != store.root.resolve()
-    levels = sorted(
-        set(learned_levels(config.population)) | ({policy} if policy > 0 and not own_ego else set())
-    )
+    store_ego = policy > 0 and not own_ego and agent is None  # the ego's policy is the store's level
+    levels = sorted(set(learned_levels(config.population)) | ({policy} if store_ego else set()))
     store.require(levels)
     for level in levels:
         if store.metadata(level).get("task") != task_of_level(level):
@@ -153,7 +160,7 @@ def build_spec(
                 f"level {policy} in {ego_store.level_dir(policy)} is not a {task_of_level(policy)!r} policy"
             )
         ego_policy = policy_files(ego_store, [policy])[0][1:]
-    if policy > 0:
+    if policy > 0 and agent is None:
         warn_other_safety(ego_store if own_ego else store, policy, config)
     spec = EpisodeBatchSpec(
         policy,
@@ -165,13 +172,17 @@ def build_spec(
         recording,
         ego_policy,
         other_scenario(config.scenario),
+        agent,
     )
     if check:
         from levelk_sumo.agents.store import load_background_policies
         from levelk_sumo.envs.merge_env import LevelKMergeEnv
 
-        LevelKMergeEnv(config, background_policies=load_background_policies(config, store.root)).close()
-        if policy > 0:
+        env = LevelKMergeEnv(config, background_policies=load_background_policies(config, store.root))
+        env.close()
+        if agent is not None:
+            load_outside_agent(*agent, env.observation_space.shape[0])
+        elif policy > 0:
             (ego_store if own_ego else store).load(policy, expect_task=task_of_level(policy))
     return spec
 
@@ -268,7 +279,9 @@ class EpisodeWorker:
 
             rec = spec.recording
             self.env = RecordEpisode(self.env, rec.out_dir, save_every=rec.save_every, save_on=rec.save_on)
-        if spec.policy > 0 and spec.ego_policy is not None:  # the ego's policy from its own store
+        if spec.agent is not None:  # an outside agent (checked where the spec was built)
+            self.controller = load_outside_agent(*spec.agent, self.env.unwrapped.observation_space.shape[0])
+        elif spec.policy > 0 and spec.ego_policy is not None:  # the ego's policy from its own store
             folder = Path(self.store_dir) / "ego" / f"level{spec.policy}"
             folder.mkdir(parents=True)
             (folder / "model.zip").write_bytes(spec.ego_policy[0])

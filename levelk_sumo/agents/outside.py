@@ -1,0 +1,56 @@
+"""An outside agent as the ego: a Stable-Baselines3 model of any algorithm, trained on the env's observation.
+
+The project's own levels load from a policy store (:mod:`levelk_sumo.agents.store`); an agent trained
+elsewhere (``gym.make("levelk_sumo/Merge-v0")`` and any SB3 algorithm, docs/extending.md) comes as its
+``model.zip`` and the name of its algorithm, and plays the same episodes as the levels.
+"""
+
+from __future__ import annotations
+
+import io
+from typing import Any
+
+import numpy as np
+
+from levelk_sumo.errors import PolicyError
+
+#: The Stable-Baselines3 algorithms with a discrete action space (the env's 6 actions).
+ALGORITHMS = ("A2C", "DQN", "PPO")
+
+
+class OutsideAgent:
+    """The greedy (deterministic) action of an SB3 model for one observation: ``agent(obs) -> action``."""
+
+    masked = False
+
+    def __init__(self, model: Any):
+        self.model = model
+
+    def __call__(self, observation: np.ndarray) -> int:
+        return int(self.model.predict(observation, deterministic=True)[0])
+
+
+def load_outside_agent(
+    algorithm: str, model_zip: bytes, obs_dim: int, source: str = "the agent"
+) -> OutsideAgent:
+    """The agent of an SB3 ``model.zip`` (bytes) of ``algorithm`` (one of :data:`ALGORITHMS`); a wrong name, a
+    file that does not load as that algorithm, or another observation size than ``obs_dim`` is named."""
+    if algorithm not in ALGORITHMS:
+        raise PolicyError(f"--agent-algorithm {algorithm!r}: choose one of {list(ALGORITHMS)}")
+    import stable_baselines3
+
+    try:
+        model = getattr(stable_baselines3, algorithm).load(io.BytesIO(model_zip), device="cpu")
+    except Exception as exc:  # noqa: BLE001 - SB3/torch raise many kinds on a file of another kind
+        raise PolicyError(
+            f"{source} does not load as a Stable-Baselines3 {algorithm} model ({type(exc).__name__}: {exc})"
+        ) from None
+    shape = getattr(model.observation_space, "shape", None)
+    if shape != (obs_dim,):
+        raise PolicyError(
+            f"{source} takes observations of shape {shape}, the env's config gives ({obs_dim},): it was "
+            "trained with other `observation` settings than this config's"
+        )
+    if getattr(model.action_space, "n", None) != 6:
+        raise PolicyError(f"{source} has the action space {model.action_space}, the env's is Discrete(6)")
+    return OutsideAgent(model)
