@@ -287,6 +287,10 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
         raise ConfigError(
             "--agent is one agent: evaluate it without --seeds (--training-seed picks its traffic)"
         )
+    if ns.agent and ns.update_readme:
+        raise ConfigError(
+            "--update-readme publishes the project's levels; an --agent's results go to outputs/ or --out"
+        )
     if ns.seeds is None:
         evaluate_one_seed(ns, level, store_of(ns))
         return 0

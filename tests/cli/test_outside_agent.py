@@ -78,4 +78,6 @@ def test_a_wrong_agent_is_named(agent_zip, tmp_path, capsys):
     assert "takes observations of shape (28,), the env's config gives (48,)" in capsys.readouterr().err
     assert main([*base, "--agent", str(agent_zip), "--seeds", "0,1"]) == 2
     assert "--agent is one agent" in capsys.readouterr().err
+    assert main([*base, "--agent", str(agent_zip), "--update-readme", "--readme-section", "level3"]) == 2
+    assert "an --agent's results go to outputs/ or --out" in capsys.readouterr().err
     assert not (tmp_path / "x.json").exists()  # nothing written by a refused run
