@@ -1,9 +1,11 @@
 """The fan-out's tasks: every seed of a spec once, in order, in chunks; cells reused by key (no SUMO)."""
 
 import dataclasses
+import json
 import shutil
 
-from levelk_sumo.config import EnvConfig
+from levelk_sumo.agents.store import PolicyStore
+from levelk_sumo.config import EnvConfig, from_dict
 from levelk_sumo.evaluation.episodes import EpisodeResult, run_episode
 from levelk_sumo.evaluation.fanout import (
     EpisodeBatchSpec,
@@ -16,7 +18,8 @@ from levelk_sumo.evaluation.fanout import (
     seed_chunks,
     spec_file,
 )
-from levelk_sumo.resources import scenario_root
+from levelk_sumo.evaluation.matrix import make_spec
+from levelk_sumo.resources import experiment_dir, scenario_root
 from levelk_sumo.schema import write_record
 from levelk_sumo.sumo.scenarios import other_scenario
 
@@ -103,3 +106,15 @@ def test_another_road_is_part_of_the_key_and_travels_to_the_worker(tmp_path, mon
         assert env.files.root == scenario_root() / "merge"
     finally:
         worker.close()
+
+
+def test_the_shipped_matrix_cells_keep_their_keys():
+    """What joins a key for another road or an outside agent leaves the shipped cells' keys as they were:
+    specs rebuilt from the committed matrix find its cell files (no episode runs)."""
+    folder = experiment_dir("curriculum") / "results" / "matrix"
+    matrix = json.loads((folder / "matrix.json").read_text())
+    base = from_dict(EnvConfig, matrix["config"])
+    for policy, env in ((0, 0), (1, 0), (3, 4), (5, 5)):
+        cell = make_spec(policy, env, base, PolicyStore(), matrix["episodes"], matrix["base_seed"])
+        assert cell.scenario is None and cell.agent is None
+        assert spec_file(folder, cell).is_file(), cell.name
