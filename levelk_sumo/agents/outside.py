@@ -8,6 +8,8 @@ elsewhere (``gym.make("levelk_sumo/Merge-v0")`` and any SB3 algorithm, docs/exte
 from __future__ import annotations
 
 import io
+import json
+import zipfile
 from typing import Any
 
 import numpy as np
@@ -30,6 +32,21 @@ class OutsideAgent:
         return int(self.model.predict(observation, deterministic=True)[0])
 
 
+def saved_algorithm(model_zip: bytes) -> str | None:
+    """Which of :data:`ALGORITHMS` an SB3 ``model.zip`` was saved by, told by its saved hyperparameters (A2C
+    and PPO share a policy class, so a model loads as either); None if the archive does not tell."""
+    try:
+        with zipfile.ZipFile(io.BytesIO(model_zip)) as archive:
+            keys = set(json.loads(archive.read("data")))
+    except (zipfile.BadZipFile, KeyError, ValueError):
+        return None  # the load names a file of another kind
+    if "target_update_interval" in keys:
+        return "DQN"
+    if "clip_range" in keys:
+        return "PPO"
+    return "A2C" if "vf_coef" in keys else None
+
+
 def load_outside_agent(
     algorithm: str, model_zip: bytes, obs_dim: int, source: str = "the agent"
 ) -> OutsideAgent:
@@ -37,6 +54,11 @@ def load_outside_agent(
     file that does not load as that algorithm, or another observation size than ``obs_dim`` is named."""
     if algorithm not in ALGORITHMS:
         raise PolicyError(f"--agent-algorithm {algorithm!r}: choose one of {list(ALGORITHMS)}")
+    saved = saved_algorithm(model_zip)
+    if saved is not None and saved != algorithm:
+        raise PolicyError(
+            f"{source} is a Stable-Baselines3 {saved} model, not {algorithm}: pass --agent-algorithm {saved}"
+        )
     import stable_baselines3
 
     try:

@@ -60,7 +60,7 @@ from levelk_sumo.evaluation.episodes import format_summary, own_population_confi
 from levelk_sumo.evaluation.fanout import build_spec, read_batch, spec_file
 from levelk_sumo.reporting.tables import claims_table, format_across_seeds, outcome_table, seeds_table
 from levelk_sumo.resources import shipped_policies, shown_path, train_configs
-from levelk_sumo.rules import check_level
+from levelk_sumo.rules import check_level, learned_levels
 from levelk_sumo.schema import read_record, write_record
 
 
@@ -244,8 +244,12 @@ def _evaluation_path(ns: argparse.Namespace, store, level: int, config: EnvConfi
             return path
         # an evaluation over seeds on other episodes than a level's own evaluation: a file of its own
     digest = hashlib.sha256(json.dumps(identity_dict(config), sort_keys=True).encode())
-    ego = Path(ns.agent) if getattr(ns, "agent", None) else store.level_dir(level) / "model.zip"
-    digest.update(ego.read_bytes())  # another store's policy, or an outside agent: another file
+    if getattr(ns, "agent", None):  # an outside agent among this store's levels: both name the file
+        digest.update(Path(ns.agent).read_bytes())
+        for lv in learned_levels(config.population):
+            digest.update((store.level_dir(lv) / "model.zip").read_bytes())
+    else:  # another store's policy: another file
+        digest.update((store.level_dir(level) / "model.zip").read_bytes())
     return results_dir(ns) / "evaluate_level" / f"level{level}-{digest.hexdigest()[:8]}.json"
 
 
@@ -274,11 +278,13 @@ EVALUATE_LEVEL_PUBLISHES = Publishes(
 def outside_agent(ns: argparse.Namespace) -> tuple[str, bytes] | None:
     """``--agent`` (an SB3 model.zip) and ``--agent-algorithm``: the ego of an evaluation, or None."""
     if not getattr(ns, "agent", None):
+        if getattr(ns, "agent_algorithm", None):
+            raise ConfigError("--agent-algorithm names the algorithm of --agent MODEL_ZIP, which is missing")
         return None
     path = Path(ns.agent)
     if not path.is_file():
         raise PolicyError(f"--agent {ns.agent}: no such file (an SB3 model.zip)")
-    return ns.agent_algorithm, path.read_bytes()
+    return ns.agent_algorithm or "DQN", path.read_bytes()
 
 
 def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
@@ -286,10 +292,6 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     if ns.agent and ns.seeds is not None:
         raise ConfigError(
             "--agent is one agent: evaluate it without --seeds (--training-seed picks its traffic)"
-        )
-    if ns.agent and ns.update_readme:
-        raise ConfigError(
-            "--update-readme publishes the project's levels; an --agent's results go to outputs/ or --out"
         )
     if ns.seeds is None:
         evaluate_one_seed(ns, level, store_of(ns))
@@ -379,7 +381,12 @@ def evaluate_one_seed(
     print(format_summary(summary))
     summary["overrides"] = {"env_level": ns.env_level, "config": ns.config, "set": ns.set or []}
     if agent is not None:  # the ego: an outside agent on level k's task, among level k's population
-        summary["agent"] = {"path": shown_path(Path(ns.agent)), "algorithm": ns.agent_algorithm}
+        summary["agent"] = {
+            "path": shown_path(Path(ns.agent)),
+            "algorithm": agent[0],
+            "sha256": hashlib.sha256(agent[1]).hexdigest(),
+            "store": shown_path(store.root),
+        }
     out = _evaluation_path(ns, store, level, config)
     write_record(out, summary, indent=2)
     print(f"wrote {out}")
@@ -514,7 +521,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--agent-algorithm",
-        default="DQN",
+        default=None,
         choices=OUTSIDE_ALGORITHMS,
         help="the SB3 algorithm of --agent (default DQN)",
     )

@@ -57,6 +57,10 @@ def check_publishing(ns: argparse.Namespace) -> None:
             "--update-readme writes the repository's README.md, docs/ and experiments/: run it from a "
             "checkout (an installed package is never written; without --update-readme results go to outputs/)"
         )
+    if getattr(ns, "agent", None):
+        raise ConfigError(
+            "--update-readme publishes the project's levels; an --agent's results go to outputs/ or --out"
+        )
     road = other_scenarios_folder()
     if road is not None:
         raise ConfigError(

@@ -141,6 +141,8 @@ def build_spec(
     """
     if episodes < 1:
         raise ConfigError(f"no episodes to run (episodes must be >= 1, got {episodes})")
+    if agent is not None and ego_store is not None:
+        raise ConfigError("the ego is an outside agent or a store's level, not both (agent and ego_store)")
     if policy > 0 and config.ego_driver != "agent":
         raise ConfigError(f"a level-{policy} ego needs ego_driver 'agent', got {config.ego_driver!r}")
     own_ego = ego_store is not None and policy > 0 and ego_store.root.resolve() != store.root.resolve()

@@ -72,12 +72,33 @@ def test_a_wrong_agent_is_named(agent_zip, tmp_path, capsys):
     assert main([*base, "--agent", str(junk)]) == 2
     assert "does not load as a Stable-Baselines3 DQN model" in capsys.readouterr().err
     assert main([*base, "--agent", str(agent_zip), "--agent-algorithm", "PPO"]) == 2
-    assert "does not load as a Stable-Baselines3 PPO model" in capsys.readouterr().err
+    assert "is a Stable-Baselines3 DQN model, not PPO: pass --agent-algorithm DQN" in capsys.readouterr().err
+    assert main([*base, "--agent-algorithm", "PPO"]) == 2  # an algorithm without its agent
+    assert (
+        "--agent-algorithm names the algorithm of --agent MODEL_ZIP, which is missing"
+        in capsys.readouterr().err
+    )
     other = trained_agent(tmp_path / "four_slots.zip", observation={"n_slots": 4})
     assert main([*base, "--agent", str(other)]) == 2
     assert "takes observations of shape (28,), the env's config gives (48,)" in capsys.readouterr().err
     assert main([*base, "--agent", str(agent_zip), "--seeds", "0,1"]) == 2
     assert "--agent is one agent" in capsys.readouterr().err
-    assert main([*base, "--agent", str(agent_zip), "--update-readme", "--readme-section", "level3"]) == 2
+    assert main([*base, "--agent", str(agent_zip), "--update-readme"]) == 2
     assert "an --agent's results go to outputs/ or --out" in capsys.readouterr().err
     assert not (tmp_path / "x.json").exists()  # nothing written by a refused run
+
+
+def test_an_agent_s_file_names_its_traffic(agent_zip):
+    """Two training seeds' traffic for the same agent: two files (the background levels name it too), never
+    the store's own evaluation.json."""
+    import argparse
+
+    from levelk_sumo.agents.store import seed_store
+    from levelk_sumo.cli.app import _evaluation_path
+
+    ns = argparse.Namespace(
+        out=None, env_level=None, set=None, config=None, agent=str(agent_zip), update_readme=False
+    )
+    config = evaluation_env_config(3, None, EnvConfig())
+    paths = {s: _evaluation_path(ns, seed_store(None, s), 3, config) for s in (0, 1)}
+    assert paths[0] != paths[1] and all(p.name != "evaluation.json" for p in paths.values())

@@ -108,9 +108,19 @@ def test_another_road_is_part_of_the_key_and_travels_to_the_worker(tmp_path, mon
         worker.close()
 
 
-def test_the_shipped_matrix_cells_keep_their_keys():
+def test_an_outside_agent_is_part_of_the_key():
+    shipped = spec(100, 3)
+    keys = {
+        dataclasses.replace(shipped, agent=agent).key
+        for agent in (None, ("DQN", b"model a"), ("DQN", b"model b"), ("PPO", b"model a"))
+    }
+    assert len(keys) == 4
+
+
+def test_the_shipped_matrix_cells_keep_their_keys(monkeypatch):
     """What joins a key for another road or an outside agent leaves the shipped cells' keys as they were:
     specs rebuilt from the committed matrix find its cell files (no episode runs)."""
+    monkeypatch.delenv("LEVELK_SUMO_SCENARIOS", raising=False)
     folder = experiment_dir("curriculum") / "results" / "matrix"
     matrix = json.loads((folder / "matrix.json").read_text())
     base = from_dict(EnvConfig, matrix["config"])
