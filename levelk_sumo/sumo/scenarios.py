@@ -63,12 +63,18 @@ def scenario_files(name: str, root: str | Path | None = None) -> ScenarioFiles:
     return ScenarioFiles(root=base, sumocfg=sumocfg, net=net, view_settings=view if view.is_file() else None)
 
 
-def scenario_digest(name: str, root: str | Path | None = None) -> str:
-    """sha256 of the files of scenario ``name`` under ``root`` (as :func:`scenario_root`): their names and bytes."""
+def scenario_file_bytes(name: str, root: str | Path | None = None) -> tuple[tuple[str, bytes], ...]:
+    """The files of scenario ``name`` under ``root`` (as :func:`scenario_root`), in name order: (name, bytes)."""
+    folder = scenario_files(name, root).root
+    return tuple((p.name, p.read_bytes()) for p in sorted(folder.iterdir()) if p.is_file())
+
+
+def scenario_digest(name: str, root: str | Path | None = None, files=None) -> str:
+    """sha256 of the files of scenario ``name`` under ``root`` (or of ``files``, :func:`scenario_file_bytes`):
+    their names and bytes."""
     digest = hashlib.sha256()
-    for path in sorted(scenario_files(name, root).root.iterdir()):
-        if path.is_file():
-            digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    for file_name, data in files if files is not None else scenario_file_bytes(name, root):
+        digest.update(file_name.encode() + b"\0" + data)
     return digest.hexdigest()
 
 
@@ -79,12 +85,12 @@ def other_scenario(name: str) -> tuple[str, tuple[tuple[str, bytes], ...]] | Non
     root = scenario_root()
     if root.resolve() == shipped_scenario_root().resolve():
         return None
-    digest = scenario_digest(name, root)
+    files = scenario_file_bytes(name, root)  # read once: the digest and the files a spec carries
+    digest = scenario_digest(name, files=files)
     shipped = shipped_scenario_root() / name
     if shipped.is_dir() and digest == scenario_digest(name, shipped_scenario_root()):
         return None
-    files = sorted(p for p in scenario_files(name, root).root.iterdir() if p.is_file())
-    return digest, tuple((p.name, p.read_bytes()) for p in files)
+    return digest, files
 
 
 def other_scenarios_folder() -> Path | None:
