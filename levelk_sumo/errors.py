@@ -28,3 +28,16 @@ class PolicyError(ValueError):
 
 class RecordingError(ValueError):
     """A missing, corrupt or incomplete episode recording (the message names the file)."""
+
+
+def require_observation_size(what: str, takes: object, gives: int) -> None:
+    """Raise a :class:`PolicyError` naming ``what`` (a policy or agent) if it takes observations of another
+    size ``takes`` (floats; a space's shape tuple is shown as its size if flat) than the env's config gives
+    (``gives`` floats)."""
+    if isinstance(takes, tuple) and len(takes) == 1:
+        takes = takes[0]
+    if takes != gives:
+        raise PolicyError(
+            f"{what} takes observations of size {takes}, the env's config gives {gives}: it was "
+            "trained with other `observation` settings than this config's"
+        )

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from levelk_sumo.errors import PolicyError
+from levelk_sumo.errors import PolicyError, require_observation_size
 
 #: The Stable-Baselines3 algorithms with a discrete action space (the env's 6 actions).
 ALGORITHMS = ("A2C", "DQN", "PPO")
@@ -67,12 +67,7 @@ def load_outside_agent(
         raise PolicyError(
             f"{source} does not load as a Stable-Baselines3 {algorithm} model ({type(exc).__name__}: {exc})"
         ) from None
-    shape = getattr(model.observation_space, "shape", None)
-    if shape != (obs_dim,):
-        raise PolicyError(
-            f"{source} takes observations of shape {shape}, the env's config gives ({obs_dim},): it was "
-            "trained with other `observation` settings than this config's"
-        )
+    require_observation_size(source, getattr(model.observation_space, "shape", None), obs_dim)
     if getattr(model.action_space, "n", None) != 6:
         raise PolicyError(f"{source} has the action space {model.action_space}, the env's is Discrete(6)")
     return OutsideAgent(model)

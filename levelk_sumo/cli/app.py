@@ -229,23 +229,25 @@ def _ray_address(ns: argparse.Namespace) -> str | None:
     return ns.ray_address or os.environ.get("RAY_ADDRESS") or None
 
 
-def _evaluation_path(ns: argparse.Namespace, store, level: int, config: EnvConfig) -> Path:
+def _evaluation_path(
+    ns: argparse.Namespace, store, level: int, config: EnvConfig, agent: tuple[str, bytes] | None = None
+) -> Path:
     """Where an evaluation is saved: ``--out``; the store's ``evaluation.json`` for the level's own
     evaluation, if that store is not the shipped one or --update-readme says to publish it;
     otherwise a file of its own under ``<results>/evaluate_level/`` (named by a hash of the config
     and the policy; committed results/ with --update-readme, else outputs/), so that a quick look
-    or an evaluation in other traffic never overwrites a shipped one."""
+    or an evaluation in other traffic never overwrites a shipped one.  ``agent``: :func:`outside_agent`'s."""
     if ns.out:
         return Path(ns.out)
-    own = ns.env_level is None and not ns.set and not ns.config and not getattr(ns, "agent", None)
+    own = ns.env_level is None and not ns.set and not ns.config and agent is None
     if own and (ns.update_readme or not store.root.resolve().is_relative_to(shipped_policies().resolve())):
         path = store.level_dir(level) / "evaluation.json"
         if not (getattr(ns, "seeds", None) is not None and _other_episodes(path, ns)):
             return path
         # an evaluation over seeds on other episodes than a level's own evaluation: a file of its own
     digest = hashlib.sha256(json.dumps(identity_dict(config), sort_keys=True).encode())
-    if getattr(ns, "agent", None):  # an outside agent among this store's levels: both name the file
-        digest.update(Path(ns.agent).read_bytes())
+    if agent is not None:  # an outside agent among this store's levels: both name the file
+        digest.update(agent[1])
         for lv in learned_levels(config.population):
             digest.update((store.level_dir(lv) / "model.zip").read_bytes())
     else:  # another store's policy: another file
@@ -387,7 +389,7 @@ def evaluate_one_seed(
             "sha256": hashlib.sha256(agent[1]).hexdigest(),
             "store": shown_path(store.root),
         }
-    out = _evaluation_path(ns, store, level, config)
+    out = _evaluation_path(ns, store, level, config, agent)
     write_record(out, summary, indent=2)
     print(f"wrote {out}")
     wrote(ns, out)

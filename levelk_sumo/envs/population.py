@@ -8,7 +8,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from levelk_sumo.config import PopulationParams
-from levelk_sumo.errors import PolicyError
+from levelk_sumo.errors import PolicyError, require_observation_size
 
 #: Driver codes of ``env.driver``: a level k >= 1 is a learned level's frozen policy.
 RULE_BASED = 0  # the level-0 driver (IDM and MOBIL)
@@ -57,11 +57,8 @@ def check_policies(
         if not hasattr(policy, "act"):
             raise PolicyError(f"background policy for level {level} has no act(observations) method")
         expects = getattr(policy, "obs_dim", None)
-        if obs_dim is not None and expects is not None and int(expects) != int(obs_dim):
-            raise PolicyError(
-                f"background policy for level {level} takes observations of size {expects}, the env's config "
-                f"gives {obs_dim}: it was trained with other `observation` settings than this config's"
-            )
+        if obs_dim is not None and expects is not None:
+            require_observation_size(f"background policy for level {level}", int(expects), int(obs_dim))
 
 
 class PolicyBank:

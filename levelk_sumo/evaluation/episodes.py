@@ -236,10 +236,16 @@ def rule_based_ego(config: EnvConfig) -> EnvConfig:
     return dataclasses.replace(config, ego_driver="level0")
 
 
+def population_level(level: int, env_level: int | None) -> int:
+    """The curriculum level whose training population a level-``level`` policy meets in a level-``env_level``
+    environment (cars of levels 0..env_level; default: its own training population)."""
+    return level if env_level is None else env_level + 1
+
+
 def evaluation_env_config(level: int, env_level: int | None, base: EnvConfig) -> EnvConfig:
     """The env a level-``level`` policy is evaluated in: its task, and the population of a
-    level-``env_level`` environment (cars of levels 0..env_level; default: its own training population)."""
-    population = curriculum_population(level) if env_level is None else curriculum_population(env_level + 1)
+    level-``env_level`` environment (:func:`population_level`)."""
+    population = curriculum_population(population_level(level, env_level))
     task = dataclasses.replace(base.task, task=task_of_level(level) if level > 0 else base.task.task)
     return dataclasses.replace(base, task=task, population=population)
 
@@ -247,7 +253,7 @@ def evaluation_env_config(level: int, env_level: int | None, base: EnvConfig) ->
 def own_population_config(level: int, env_level: int | None, base: EnvConfig, what: str) -> EnvConfig:
     """:func:`evaluation_env_config`, for ``what`` (a command) that puts the level in a curriculum population:
     a ``base`` that sets another population (a config file's) is refused by name, not dropped."""
-    require_own_population(base.population, level if env_level is None else env_level + 1, what)
+    require_own_population(base.population, population_level(level, env_level), what)
     return evaluation_env_config(level, env_level, base)
 
 

@@ -80,7 +80,7 @@ def test_a_wrong_agent_is_named(agent_zip, tmp_path, capsys):
     )
     other = trained_agent(tmp_path / "four_slots.zip", observation={"n_slots": 4})
     assert main([*base, "--agent", str(other)]) == 2
-    assert "takes observations of shape (28,), the env's config gives (48,)" in capsys.readouterr().err
+    assert "takes observations of size 28, the env's config gives 48" in capsys.readouterr().err
     assert main([*base, "--agent", str(agent_zip), "--seeds", "0,1"]) == 2
     assert "--agent is one agent" in capsys.readouterr().err
     assert main([*base, "--agent", str(agent_zip), "--update-readme"]) == 2
