@@ -318,8 +318,11 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     # each seed's episodes kept in cells/ beside the record (with --out X.json: in X.episodes/cells/), read
     # back by a run again and by other commands (env-table)
     episodes_folder = Path(ns.out).with_suffix(".episodes") if ns.out else out.parent
+    # each seed's summary: --out's X.seed<s>.json; in a named section's folder level<k>.seed<s>.json beside the
+    # across-seed record; otherwise where the level's evaluation goes
+    seed_out = Path(ns.out) if ns.out else out if named else None
     results = {
-        s: evaluate_one_seed(_with_seed_out(ns, s), level, store, cells=episodes_folder)
+        s: evaluate_one_seed(_with_seed_out(ns, s, seed_out), level, store, cells=episodes_folder)
         for s, store in stores.items()
     }
     across = summarise_across_seeds(results)
@@ -349,11 +352,11 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
     return 0
 
 
-def _with_seed_out(ns: argparse.Namespace, seed: int) -> argparse.Namespace:
-    """``--out X.json`` of an evaluation over seeds: each seed's summary to ``X.seed<s>.json``."""
-    if not ns.out:
+def _with_seed_out(ns: argparse.Namespace, seed: int, out: Path | None) -> argparse.Namespace:
+    """``ns`` for training seed ``seed`` of an evaluation over seeds: its summary to ``X.seed<s>.json`` for
+    ``out`` = X.json (None: where the level's evaluation goes)."""
+    if out is None:
         return ns
-    out = Path(ns.out)
     return argparse.Namespace(**{**vars(ns), "out": str(out.with_name(f"{out.stem}.seed{seed}{out.suffix}"))})
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import posixpath
+import re
 from pathlib import Path
 from typing import Any
 
@@ -185,7 +186,8 @@ SHIPPED_SEEDS_COMMAND = (
 def seeds_table(folder: Path, command: str | None = None) -> str:
     """Markdown table of every ``level<k>.json`` across-seed evaluation in ``folder``; ``command``: the
     command that wrote them (with ``--level k``; default the shipped levels' make target)."""
-    found = [read_record(path, "across_seeds") for path in sorted(folder.glob("level*.json"))]
+    paths = sorted(p for p in folder.glob("level*.json") if re.fullmatch(r"level\d+\.json", p.name))
+    found = [read_record(path, "across_seeds") for path in paths]  # not a seed's level<k>.seed<s>.json
     rows = [
         "| level | training seeds | success (95 % CI) | collision (95 % CI) | unavoidable at spawn (95 % CI) |"
         " time-out (95 % CI) | success per seed | training per seed (min) |",

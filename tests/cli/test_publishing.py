@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 import pytest
 
@@ -17,6 +18,7 @@ from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.cli.app import build_parser, main
 from levelk_sumo.cli.publishing import check_publishing
 from levelk_sumo.evaluation.episodes import EpisodeResult
+from levelk_sumo.schema import write_record
 from tests.helpers import command_line
 
 
@@ -135,7 +137,14 @@ def test_an_evaluation_over_seeds_of_another_store_fills_its_named_section_from_
             PolicyStore().level_dir(1), PolicyStore(tmp_path / "store" / f"seed{seed}").level_dir(1)
         )
     monkeypatch.setattr(common, "SHIPPED_RESULTS", tmp_path / "results")
-    monkeypatch.setattr(app, "evaluate_one_seed", lambda ns, level, store, cells=None: episodes())
+    seed_outs = []
+
+    def one_seed(ns, level, store, cells=None):  # its summary where the run puts it (a seed's own record)
+        seed_outs.append(Path(ns.out))
+        write_record(Path(ns.out), {"episodes": 4}, indent=2)
+        return episodes()
+
+    monkeypatch.setattr(app, "evaluate_one_seed", one_seed)
     written = {}
     monkeypatch.setattr(publishing, "replace_section", lambda name, body: written.setdefault(name, body))
     monkeypatch.setattr(publishing, "section_page", lambda name: tmp_path / "page.md")
@@ -149,6 +158,9 @@ def test_an_evaluation_over_seeds_of_another_store_fills_its_named_section_from_
         f"evaluate-level --level k --seeds 0,1 --episodes 4 --store {tmp_path / 'store'}"
         in written["seeds_mine"]
     )
+    across = seed_outs[0].parent / "level1.json"  # each seed's summary beside the across-seed record,
+    assert [p.name for p in seed_outs] == ["level1.seed0.json", "level1.seed1.json"]  # not in the table
+    assert across.is_file() and across.parent.name == "seeds_mine"
 
 
 @pytest.mark.parametrize("args", [*ANOTHER_RUN, ["--training-seed", "1"], ["--seed", "5"]])
