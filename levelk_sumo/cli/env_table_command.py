@@ -80,11 +80,15 @@ def column_configs(columns: dict[str, str | None], sets: list[str] | None) -> di
 
 
 def default_out(ns: argparse.Namespace, rows: dict[str, str | None]) -> Path:
-    """``outputs/env_table``; with --update-readme, ``env_table_<section>`` in the results of the experiment
-    holding the first row's store (the shipped curriculum's otherwise)."""
+    """``outputs/env_table``; with --update-readme, in the results of the experiment holding the first row's
+    store (the shipped curriculum's otherwise), a folder named as the section (prefixed ``env_table_``
+    unless it starts so)."""
     first = next(iter(rows.values()))
     base = results_dir(argparse.Namespace(update_readme=ns.update_readme, store=first))
-    return base / (f"env_table_{ns.readme_section}" if ns.update_readme else "env_table")
+    if not ns.update_readme:
+        return base / "env_table"
+    section = ns.readme_section
+    return base / (section if section.startswith("env_table") else f"env_table_{section}")
 
 
 def rows_results(rows: dict[str, str | None]) -> list[Path]:

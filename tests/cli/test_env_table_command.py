@@ -3,10 +3,12 @@ a recorded run from its record) and the cells it reuses from other commands."""
 
 from __future__ import annotations
 
+from argparse import Namespace
+
 import pytest
 
 from levelk_sumo.cli.app import main
-from levelk_sumo.cli.env_table_command import column_configs, rows_results
+from levelk_sumo.cli.env_table_command import column_configs, default_out, rows_results
 from levelk_sumo.cli.publish_command import renderer_of
 from levelk_sumo.evaluation.env_table import run_env_table
 from levelk_sumo.experiments import CLI
@@ -92,3 +94,12 @@ def test_an_evaluation_over_seeds_keeps_its_episodes_and_an_env_table_of_the_sam
     assert table["cells_computed"] == [] and len(table["cells_reused"]) == 2
     assert table["across_seeds"][0]["success"] == evaluation["success"]
     assert sorted(c["label"] for c in table["cells"]) == ["level1_v0_seed0_in_v0", "level1_v0_seed1_in_v0"]
+
+
+def test_a_published_table_lands_in_its_experiment_in_a_folder_named_as_its_section():
+    rows = {"v1": "experiments/merge_v1/policies"}
+    published = Namespace(update_readme=True, readme_section="env_table_v0_v1")
+    assert default_out(published, rows) == CHECKOUT / "experiments/merge_v1/results/env_table_v0_v1"
+    other = Namespace(update_readme=True, readme_section="mine")
+    assert default_out(other, rows).name == "env_table_mine"
+    assert default_out(Namespace(update_readme=False, readme_section=None), rows).name == "env_table"
