@@ -30,10 +30,23 @@ with the decisions of the episode in which the shield stepped in (``replaced``: 
 not executed as asked, replaced by another verified action or by the fail-safe plan, for the decision or
 from a refused step on) and, among them, those in which it verified no action at all
 (``no_verified_action``: the ego on its fail-safe plan from the decision's start).
+
+Each time-out also gets how it ended (:data:`TIMEOUT_ENDINGS`, :func:`timeout_ending`): over its last
+:data:`TIMEOUT_TAIL` decisions, who kept the ego from merging, the shield or the policy:
+
+* ``shield_refused_a_move``: in one of them the policy asked for a move (an action of a desired speed
+  above 0) and the shield did not execute it;
+* ``stopped_with_moves_verified``: the policy asked for a stop (desired speed 0) in every one of them,
+  and in every one the shield had verified a move: the policy waited where the shield would have let it go;
+* ``stopped_moves_refused``: it asked for a stop in every one, and in at least one the shield had verified
+  no move;
+* ``moved_as_asked``: it asked for a move in some, and the shield executed every move it asked for.
 """
 
 from __future__ import annotations
 
+from collections import deque
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -44,7 +57,9 @@ __all__ = [
     "AT_THE_BLOCKED_CAR",
     "CIRCUMSTANCES",
     "CIRCUMSTANCES_VERSION",
+    "TIMEOUT_ENDINGS",
     "TIMEOUT_PLACES",
+    "TIMEOUT_TAIL",
     "circumstance_of",
     "circumstances_key",
     "collision_circumstances",
@@ -52,6 +67,7 @@ __all__ = [
     "reach_into_next_lane",
     "run_shield_causes",
     "summarise_circumstances",
+    "timeout_ending",
     "timeout_place",
 ]
 
@@ -65,7 +81,16 @@ CIRCUMSTANCES = (
 )
 TIMEOUT_PLACES = ("at_the_blocked_car", "behind_in_the_merging_lane", "in_another_lane")
 AT_THE_BLOCKED_CAR = 2.0  # car lengths: a gap to the blocked car at most this long counts as "at" it
-CIRCUMSTANCES_VERSION = 2  # bump when the classification changes: a report of another version is stale
+TIMEOUT_ENDINGS = (
+    "shield_refused_a_move",
+    "stopped_with_moves_verified",
+    "stopped_moves_refused",
+    "moved_as_asked",
+)
+TIMEOUT_TAIL = (
+    10  # decisions (5 s at the default 0.5 s decision period) at a time-out's end that tell how it ended
+)
+CIRCUMSTANCES_VERSION = 3  # bump when the classification changes: a report of another version is stale
 
 
 def circumstances_key(spec) -> str:
@@ -112,6 +137,24 @@ def timeout_place(lane: int, merging_lane: int, gap_to_blocked: float, length: f
     )
 
 
+def timeout_ending(
+    requested: Sequence[int],
+    masks: Sequence[np.ndarray],
+    executed_as_asked: Sequence[bool],
+    moves: np.ndarray,
+) -> str:
+    """How a time-out ended (:data:`TIMEOUT_ENDINGS`, see the module), from its last decisions: the action
+    the policy asked for in each, the shield's mask of verified actions (bool (6,)) it was asked under,
+    whether it was executed as asked (the shield did not step in); ``moves``: bool (6,), the actions of a
+    desired speed above 0."""
+    if any(moves[a] and not ok for a, ok in zip(requested, executed_as_asked, strict=True)):
+        return "shield_refused_a_move"
+    if not any(moves[a] for a in requested):
+        verified_move = [bool(np.any(np.asarray(m) & moves)) for m in masks]
+        return "stopped_with_moves_verified" if all(verified_move) else "stopped_moves_refused"
+    return "moved_as_asked"
+
+
 def circumstance_of(facts: dict[str, Any]) -> str:
     """The circumstance (:data:`CIRCUMSTANCES`) of a collision from its facts: ``fault`` (the episode's
     ``collision_fault``), ``verified`` (the ego was on a verified manoeuvre), ``ego_speed`` (m/s) and
@@ -149,12 +192,15 @@ def collision_circumstances(env, controller, seed: int) -> dict[str, Any]:
     obs, info = env.reset(seed=int(seed))
     masked = bool(getattr(controller, "masked", False))
     decisions = replaced = unverified = 0
+    tail: deque = deque(maxlen=TIMEOUT_TAIL)  # (requested, mask it was asked under, executed as asked)
     while True:
+        mask = info["action_mask"]  # verified for this decision at the last step's end (or the reset)
         action = controller(obs, u.action_masks()) if masked else controller(obs)
         obs, _, terminated, truncated, info = env.step(action)
         decisions += 1
         replaced += bool(shield.intervened)
         unverified += shield.executed == FAILSAFE
+        tail.append((int(shield.requested), mask, not shield.intervened))
         if terminated or truncated:
             break
     out: dict[str, Any] = {"seed": int(seed), "outcome": info["outcome"]}
@@ -170,6 +216,7 @@ def collision_circumstances(env, controller, seed: int) -> dict[str, Any]:
                 "decisions": decisions,
                 "replaced": replaced,
                 "no_verified_action": int(unverified),
+                "ending": timeout_ending(*zip(*tail, strict=True), u._speeds[np.arange(6) % 3] > 0.0),
             }
         }
     if info["outcome"] != "collision":
@@ -213,7 +260,8 @@ def summarise_circumstances(episodes: list[dict[str, Any]]) -> dict[str, Any]:
     """Counts and 95 % Wilson intervals (over all episodes) of each circumstance; for the ego standing
     across its lane line, how many were hit by a level-0 car of the lane it reached into, and their mean c;
     the time-outs by place, with the share of their decisions the shield stepped in and verified no action
-    in, and the quartiles of the merging-lane time-outs' gap to the blocked car (m)."""
+    in, and the quartiles of the merging-lane time-outs' gap to the blocked car (m); the time-outs by how
+    they ended (:func:`timeout_ending`)."""
     n = len(episodes)
     timeouts = [e["timeout"] for e in episodes if e.get("timeout")]
     places = {p: sum(t["place"] == p for t in timeouts) for p in TIMEOUT_PLACES}
@@ -252,6 +300,9 @@ def summarise_circumstances(episodes: list[dict[str, Any]]) -> dict[str, Any]:
             ]
             if in_lane
             else None
+        ),
+        "timeouts_by_ending": _rates(
+            {e: sum(t.get("ending") == e for t in timeouts) for e in TIMEOUT_ENDINGS}, n
         ),
         "timeout_episodes": sorted(
             ({"seed": e["seed"], **e["timeout"]} for e in episodes if e.get("timeout")),

@@ -10,7 +10,7 @@ from typing import Any
 from levelk_sumo.evaluation.across_seeds import interval_label
 from levelk_sumo.evaluation.claims import RULES, Claim, check_claims, read_claim_results
 from levelk_sumo.evaluation.episodes import OUTCOMES, UNAVOIDABLE, cross_check_sentence
-from levelk_sumo.evaluation.shield_causes import AT_THE_BLOCKED_CAR
+from levelk_sumo.evaluation.shield_causes import AT_THE_BLOCKED_CAR, TIMEOUT_TAIL
 from levelk_sumo.resources import shown_path
 from levelk_sumo.schema import read_record
 
@@ -610,7 +610,30 @@ def _shield_timeouts_table(report: dict[str, Any]) -> str:
                 else "."
             )
         )
-    return "\n\n" + "\n".join(lines) + "\n\n" + "\n".join(notes)
+    return "\n\n" + "\n".join(lines) + "\n\n" + "\n".join(notes) + _shield_timeout_endings_table(entries)
+
+
+TIMEOUT_ENDING_HEADS = {
+    "shield_refused_a_move": "the shield refused a move the policy asked for",
+    "stopped_with_moves_verified": "the policy asked to stop, with a move verified in every decision",
+    "stopped_moves_refused": "the policy asked to stop, with no move verified in some decision",
+    "moved_as_asked": "the policy asked for moves, and the shield let every one through",
+}
+
+
+def _shield_timeout_endings_table(entries: dict[str, Any]) -> str:
+    """The shielded levels' time-outs by how their last decisions went (``timeouts_by_ending``; "" for a
+    report made before the endings were recorded)."""
+    entries = {level: e for level, e in entries.items() if "timeouts_by_ending" in e}
+    if not entries:
+        return ""
+    lines = [
+        f"| level | the time-out's last {TIMEOUT_TAIL} decisions | time-outs | of all episodes (95 % CI) |",
+        "|---|---|---|---|",
+    ]
+    for level, entry in entries.items():
+        lines += _count_rows(level, entry["timeouts_by_ending"], TIMEOUT_ENDING_HEADS)
+    return "\n\n" + "\n".join(lines)
 
 
 def _count(k: int, n: int) -> str:

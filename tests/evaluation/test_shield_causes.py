@@ -14,11 +14,13 @@ import pytest
 from levelk_sumo.config import EnvConfig
 from levelk_sumo.evaluation.shield_causes import (
     CIRCUMSTANCES,
+    TIMEOUT_ENDINGS,
     TIMEOUT_PLACES,
     circumstance_of,
     lane_borders,
     reach_into_next_lane,
     summarise_circumstances,
+    timeout_ending,
     timeout_place,
 )
 
@@ -77,7 +79,31 @@ def test_a_time_out_is_placed_at_the_blocked_car_within_two_car_lengths_of_it():
     )  # wherever it stands, outside the merging lane
 
 
-def timeout(place, gap, decisions=80, replaced=0, unverified=0):
+MOVES = np.array([False, True, True, False, True, True])  # desired speeds 0, 3, 5 m/s; stay, then change
+EVERY = np.ones(6, dtype=bool)
+STOPS_ONLY = ~MOVES  # only the stops verified
+STAND_IN = np.arange(6) == 0  # nothing verified: action 0 stands in
+
+
+def test_a_time_out_ends_by_who_kept_the_ego_from_merging_in_its_last_decisions():
+    # a move asked for and not executed: the shield refused it, whatever else happened
+    assert timeout_ending([0, 4, 0], [EVERY, STOPS_ONLY, EVERY], [True, False, True], MOVES) == (
+        "shield_refused_a_move"
+    )
+    # stops only, a move verified in every decision: the policy waited where it could have gone
+    assert timeout_ending([0, 3, 0], [EVERY, MOVES | STAND_IN, EVERY], [True] * 3, MOVES) == (
+        "stopped_with_moves_verified"
+    )
+    # stops only, one decision without a verified move (the stand-in or stops alone)
+    assert timeout_ending([0, 0, 3], [EVERY, STAND_IN, EVERY], [True, False, True], MOVES) == (
+        "stopped_moves_refused"
+    )
+    assert timeout_ending([0, 0], [STOPS_ONLY, STOPS_ONLY], [True, True], MOVES) == "stopped_moves_refused"
+    # a replaced stop is no refused move: moves asked for were all executed
+    assert timeout_ending([1, 0, 5], [EVERY, STAND_IN, EVERY], [True, False, True], MOVES) == "moved_as_asked"
+
+
+def timeout(place, gap, decisions=80, replaced=0, unverified=0, ending="stopped_with_moves_verified"):
     return {
         "place": place,
         "gap_to_blocked_m": gap,
@@ -85,6 +111,7 @@ def timeout(place, gap, decisions=80, replaced=0, unverified=0):
         "decisions": decisions,
         "replaced": replaced,
         "no_verified_action": unverified,
+        "ending": ending,
     }
 
 
@@ -93,10 +120,13 @@ def test_the_summary_counts_the_time_outs_by_place_and_the_decisions_the_shield_
         {"seed": 7, "outcome": "timeout", "timeout": timeout("at_the_blocked_car", 2.0, 80, 20, 10)},
         {"seed": 5, "outcome": "timeout", "timeout": timeout("at_the_blocked_car", 4.0, 80, 40, 30)},
         {"seed": 6, "outcome": "timeout", "timeout": timeout("behind_in_the_merging_lane", 30.0, 40, 0, 0)},
-        {"seed": 9, "outcome": "timeout", "timeout": timeout("in_another_lane", -50.0, 80, 0, 0)},
+        {"seed": 9, "outcome": "timeout", "timeout": timeout("in_another_lane", -50.0, 80, 0, 0, "moved_as_asked")},
         {"seed": 8, "outcome": "success"},
-    ]
+    ]  # fmt: skip
     summary = summarise_circumstances(episodes)
+    assert list(summary["timeouts_by_ending"]) == list(TIMEOUT_ENDINGS)
+    assert summary["timeouts_by_ending"]["stopped_with_moves_verified"]["count"] == 3
+    assert summary["timeouts_by_ending"]["moved_as_asked"]["rate"] == pytest.approx(0.2)  # of all episodes
     assert summary["timeouts"] == 4 and summary["collisions"] == 0
     assert list(summary["timeouts_by_place"]) == list(TIMEOUT_PLACES)
     assert summary["timeouts_by_place"]["at_the_blocked_car"]["count"] == 2
@@ -162,10 +192,15 @@ def test_a_shielded_report_is_published_by_circumstance_and_a_masked_one_by_caus
     assert "| 1 | in the merging lane, within 2 car lengths of the blocked car | 1 | 33.3 % (" in text
     assert "took over with its fail-safe plan) in 10.0 %, and verified no action at all in 5.0 %" in text
     assert "in the merging lane: median 3.0 m" in text
+    assert "|  | the policy asked to stop, with a move verified in every decision | 1 | 33.3 % (" in text
     # a report of the first version (no time-outs in it) publishes its collisions alone
     old = {k: v for k, v in report["by_level"]["1"].items() if not k.startswith("timeout")}
     text = causes_section(report | {"by_level": {"1": old}}, tmp_path / "causes.json")
     assert "standing, across its lane line" in text and "where the time-out ended" not in text
+    # one of the second version (time-outs by place, not by how they ended): no endings table
+    second = {k: v for k, v in report["by_level"]["1"].items() if k != "timeouts_by_ending"}
+    text = causes_section(report | {"by_level": {"1": second}}, tmp_path / "causes.json")
+    assert "where the time-out ended" in text and "last 10 decisions" not in text
     # a level without time-outs says so, under the same table
     none = summarise_circumstances(episodes[:2])
     text = causes_section(report | {"by_level": {"1": none}}, tmp_path / "causes.json")
@@ -249,6 +284,7 @@ def test_the_command_reports_the_shielded_level_and_reads_its_episodes_back(tmp_
     assert (
         stuck["seed"] == 14 and stuck["gap_to_blocked_m"] == pytest.approx(1.5) and stuck["decisions"] == 80
     )
+    assert stuck["ending"] in TIMEOUT_ENDINGS and level["timeouts_by_ending"][stuck["ending"]]["count"] == 1
 
 
 def test_the_shielded_command_refuses_what_it_cannot_explain(tmp_path, capsys):
