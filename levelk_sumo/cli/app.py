@@ -357,6 +357,7 @@ def _with_seed_out(ns: argparse.Namespace, seed: int, out: Path | None) -> argpa
     ``out`` = X.json (None: where the level's evaluation goes)."""
     if out is None:
         return ns
+    ns.__dict__.setdefault("outputs", [])  # shared: the seed's files are recorded with the command's
     return argparse.Namespace(**{**vars(ns), "out": str(out.with_name(f"{out.stem}.seed{seed}{out.suffix}"))})
 
 

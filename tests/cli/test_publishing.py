@@ -4,6 +4,7 @@ command, and the sections an evaluation over seeds rewrites.  No episode runs he
 
 from __future__ import annotations
 
+import argparse
 import json
 import shutil
 from pathlib import Path
@@ -161,6 +162,14 @@ def test_an_evaluation_over_seeds_of_another_store_fills_its_named_section_from_
     across = seed_outs[0].parent / "level1.json"  # each seed's summary beside the across-seed record,
     assert [p.name for p in seed_outs] == ["level1.seed0.json", "level1.seed1.json"]  # not in the table
     assert across.is_file() and across.parent.name == "seeds_mine"
+
+
+def test_each_seeds_summary_is_noted_as_an_output_of_the_command_over_seeds(tmp_path):
+    ns = argparse.Namespace(out=None)
+    seed_ns = app._with_seed_out(ns, 1, tmp_path / "level3.json")
+    assert seed_ns.out == str(tmp_path / "level3.seed1.json")
+    common.wrote(seed_ns, Path(seed_ns.out))  # what the seed's evaluation notes ...
+    assert ns.outputs == [tmp_path / "level3.seed1.json"]  # ... the command records
 
 
 @pytest.mark.parametrize("args", [*ANOTHER_RUN, ["--training-seed", "1"], ["--seed", "5"]])
