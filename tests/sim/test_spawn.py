@@ -65,12 +65,12 @@ def test_impossible_number_of_cars_is_named():
 @pytest.mark.slow
 @pytest.mark.parametrize("lane_box", [False, True])
 def test_spawns_with_a_clearance_keep_it_in_every_geometry(lane_box):
-    """10 000 spawns of 50 cars: no two footprints closer than the clearance, rotated or (SUMO traffic)
-    SUMO's lane boxes; each drawn from its seed alone."""
+    """10 000 spawns of 50 cars per traffic: no two footprints closer than the clearance, rotated, and under
+    SUMO traffic (``lane_box``, Merge-v1's) none in SUMO's lane boxes either; each drawn from its seed alone."""
     from levelk_sumo.sim.spawn import lane_box_pairs, too_close_pairs
 
     clearance = 0.3
-    for seed in range(5000):
+    for seed in range(10_000):
         s = scene(seed, task="merge" if seed % 2 else "keep_lane", clearance=clearance, lane_box=lane_box)
         assert len(overlapping_pairs(s.x, s.y, s.heading, VEH.length, VEH.width)) == 0
         assert len(too_close_pairs(s.x, s.y, s.heading, VEH.length, VEH.width, clearance, lane_box)) == 0
