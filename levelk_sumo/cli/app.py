@@ -36,6 +36,7 @@ from levelk_sumo.cli.claims_section import (
     claims_sources,
     missing_claim_inputs,
     refresh_claims_section,
+    shipped_claims_beside,
 )
 from levelk_sumo.cli.common import (
     OUTPUTS,
@@ -89,7 +90,7 @@ def cmd_claims(ns: argparse.Namespace) -> int:
             f"judged on training seed 0 alone ({shown_path(matrix_file)}): the estimates over seeds are not all computed"
         )
     claims = check_claims(*read_claim_results(matrix_file, store_root))
-    print(claims_table(claims))
+    print(claims_table(claims, shipped_claims_beside(ns)))
     if ns.update_readme:
         refresh_claims_section(ns)
     return 0
@@ -576,6 +577,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --matrix (a matrix_seeds.json): the folder of the levels' own-population evaluations over "
         "seeds (level<k>.json, as evaluate-level --seeds writes them) that the level claims are judged on, "
         "e.g. experiments/merge_v1/results/seeds",
+    )
+    p.add_argument(
+        "--beside-shipped",
+        action="store_true",
+        help="with --matrix: beside each claim's verdict, the shipped curriculum's verdict over its training "
+        "seeds (Merge-v0, the README's table)",
     )
     p.add_argument("--readme-section", default=None, help="section to fill with --matrix (default: claims)")
     p.add_argument("--update-readme", action="store_true", help="publish: the claims section of README.md")

@@ -8,6 +8,8 @@ from pathlib import Path
 
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.cli.common import SHIPPED_RESULTS
+from levelk_sumo.errors import ConfigError
+from levelk_sumo.evaluation.claims import check_claims, read_claim_results
 from levelk_sumo.reporting.documents import section_page
 from levelk_sumo.reporting.tables import claims_readme_body
 from levelk_sumo.resources import CHECKOUT, shown_path
@@ -64,7 +66,8 @@ def claims_sources(ns: argparse.Namespace | None) -> tuple[Path, Path | None, st
             Path(ns.matrix),
             Path(evaluations),
             f"Judged on the estimates over training seeds: `{ns.matrix}` and `{evaluations}/level<k>.json`, by "
-            f"`python -m levelk_sumo.cli claims --matrix {ns.matrix} --evaluations {evaluations} "
+            f"`python -m levelk_sumo.cli claims --matrix {ns.matrix} --evaluations {evaluations}"
+            f"{' --beside-shipped' if getattr(ns, 'beside_shipped', False) else ''} "
             f"--readme-section {section} --update-readme`.",
             section,
         )
@@ -92,13 +95,41 @@ def matrix_figure_link(matrix_file: Path, page: Path | None, root: Path = CHECKO
     return Path(os.path.relpath(figure, Path(page).resolve().parent)).as_posix()
 
 
+SHIPPED_BESIDE = "v0: the shipped curriculum"  # the head of the verdicts ``--beside-shipped`` adds
+
+
+def shipped_claims_beside(ns: argparse.Namespace | None) -> tuple[str, list] | None:
+    """With ``--beside-shipped`` (and ``--matrix``): the shipped curriculum's claims over its training seeds,
+    to show each verdict beside the matrix's (:data:`SHIPPED_BESIDE`); else None.  Refused without ``--matrix``
+    (the shipped claims beside themselves) or while the shipped estimates over seeds are not all computed."""
+    if ns is None or not getattr(ns, "beside_shipped", False):
+        return None
+    if ns.matrix is None:
+        raise ConfigError(
+            "--beside-shipped sets the shipped claims beside another matrix's: it needs --matrix"
+        )
+    if not across_seed_results_complete():
+        raise ConfigError(
+            "--beside-shipped: the shipped estimates over training seeds are not all computed "
+            "(experiments/curriculum/results/matrix_seeds/ and seeds/level<k>.json)"
+        )
+    matrix_file, store_root, _, _ = claims_sources(None)
+    return SHIPPED_BESIDE, check_claims(*read_claim_results(matrix_file, store_root))
+
+
 def claims_section_body(ns: argparse.Namespace | None = None) -> tuple[str, str]:
     """The claims section ``claims_sources`` names, and its body: for the claims of a matrix alone
-    (``--matrix``), the matrix table and its figure above the claims."""
+    (``--matrix``), the matrix table and its figure above the claims; with ``--beside-shipped`` the shipped
+    curriculum's verdicts beside."""
     matrix_file, store_root, footer, section = claims_sources(ns)
     figure = matrix_figure_link(matrix_file, section_page(section)) if store_root is None else None
     return section, claims_readme_body(
-        matrix_file, store_root, footer, with_matrix=store_root is None, figure=figure
+        matrix_file,
+        store_root,
+        footer,
+        with_matrix=store_root is None,
+        figure=figure,
+        beside=shipped_claims_beside(ns),
     )
 
 

@@ -122,13 +122,22 @@ def readme_body(matrix: dict[str, Any], command: str, page_dir: str = RESULTS_PA
     )
 
 
-def claims_table(claims: list[Claim]) -> str:
-    """The claims, each with its measurement, its test, its verdict and the seeds it would need."""
-    rows = [
-        "| the paper (section V) | measured here | test over training seeds | verdict | seeds for p < 0.05 |",
-        "|---|---|---|---|---|",
-    ]
-    rows += [f"| {c.paper} | {c.measured} | {c.test} | {c.verdict} | {c.seeds_needed} |" for c in claims]
+def claims_table(claims: list[Claim], beside: tuple[str, list[Claim]] | None = None) -> str:
+    """The claims, each with its measurement, its test, its verdict and the seeds it would need; ``beside``:
+    (a head, the same claims judged on other results), whose verdicts go in a last column."""
+    head = (
+        "| the paper (section V) | measured here | test over training seeds | verdict | seeds for p < 0.05 |"
+    )
+    rule = "|---|---|---|---|---|"
+    if beside is not None:
+        label, others = beside
+        if [c.paper for c in others] != [c.paper for c in claims]:
+            raise ValueError("the claims beside are not the same claims")
+        head, rule = head + f" verdict, {label} |", rule + "---|"
+    rows = [head, rule]
+    for k, c in enumerate(claims):
+        row = f"| {c.paper} | {c.measured} | {c.test} | {c.verdict} | {c.seeds_needed} |"
+        rows.append(row + (f" {beside[1][k].verdict} |" if beside is not None else ""))
     return "\n".join(rows)
 
 
@@ -138,15 +147,16 @@ def claims_readme_body(
     footer: str,
     with_matrix: bool = False,
     figure: str | None = None,
+    beside: tuple[str, list[Claim]] | None = None,
 ) -> str:
     """The README section: the matrix table if asked (success / collision / time-out %) and its
-    figure (``figure``: the link of its ``matrix.png``, relative to the page), the claims, then
-    ``footer`` (which files, which command)."""
+    figure (``figure``: the link of its ``matrix.png``, relative to the page), the claims (``beside``: see
+    :func:`claims_table`), then ``footer`` (which files, which command)."""
     matrix, own = read_claim_results(matrix_file, store_root)
     table = markdown_table(matrix) + f"\n\n({MATRIX_LEGEND} % per cell)\n\n" if with_matrix and matrix else ""
     if table and figure:
         table += f"![evaluation matrix]({figure})\n\n"
-    return f"{table}{claims_table(check_claims(matrix, own))}\n\n{RULES}\n\n{footer}\n"
+    return f"{table}{claims_table(check_claims(matrix, own), beside)}\n\n{RULES}\n\n{footer}\n"
 
 
 def headroom_table(result: dict) -> str:

@@ -291,6 +291,36 @@ def test_claims_on_another_matrix_over_seeds_take_its_evaluations_and_name_their
     )
 
 
+def test_claims_beside_the_shipped_ones_give_each_claim_the_shipped_verdict_too(capsys):
+    """``--beside-shipped``: the v1 claims beside the v0 ones; here the shipped results beside themselves, so
+    every row's last verdict is its own."""
+    from levelk_sumo.cli.claims_section import claims_section_body
+
+    assert main(["claims", "--beside-shipped"]) == 2
+    assert "it needs --matrix" in capsys.readouterr().err
+    args = [
+        "claims",
+        "--matrix",
+        "experiments/curriculum/results/matrix_seeds/matrix_seeds.json",
+        "--evaluations",
+        "experiments/curriculum/results/seeds",
+        "--beside-shipped",
+        "--readme-section",
+        "claims_v1",
+    ]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    section, body = claims_section_body(build_parser().parse_args(args))
+    assert section == "claims_v1" and "| verdict, v0: the shipped curriculum |" in body.splitlines()[0]
+    rows = [line for line in body.splitlines() if line.startswith("| ") and "(section V)" not in line]
+    assert len(rows) == 8
+    for row in rows:
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert cells[3] == cells[-1]  # the same results: the same verdict beside
+    assert "--beside-shipped --readme-section claims_v1 --update-readme" in body
+    assert printed.splitlines()[0] == body.splitlines()[0]
+
+
 def test_the_merge_v1_page_names_the_matrix_folder_evaluate_writes_for_its_config():
     """experiments/merge_v1/README.md's claims and contacts commands read the folder that `evaluate --config
     experiments/merge_v1/env.yaml --seeds ...` writes: its name follows the config's hash."""
