@@ -64,6 +64,7 @@ __all__ = [
     "circumstances_key",
     "collision_circumstances",
     "lane_borders",
+    "moving_actions",
     "reach_into_next_lane",
     "run_shield_causes",
     "summarise_circumstances",
@@ -135,6 +136,12 @@ def timeout_place(lane: int, merging_lane: int, gap_to_blocked: float, length: f
         if gap_to_blocked <= AT_THE_BLOCKED_CAR * length
         else "behind_in_the_merging_lane"
     )
+
+
+def moving_actions(config) -> np.ndarray:
+    """bool (6,): the actions of a desired speed above 0 (``config.action_speeds``; actions 0-2 stay in lane,
+    3-5 change lanes, each at speed ``a % 3``)."""
+    return np.asarray(config.action_speeds, dtype=np.float64)[np.arange(6) % 3] > 0.0
 
 
 def timeout_ending(
@@ -216,7 +223,7 @@ def collision_circumstances(env, controller, seed: int) -> dict[str, Any]:
                 "decisions": decisions,
                 "replaced": replaced,
                 "no_verified_action": int(unverified),
-                "ending": timeout_ending(*zip(*tail, strict=True), u._speeds[np.arange(6) % 3] > 0.0),
+                "ending": timeout_ending(*zip(*tail, strict=True), moving_actions(u.config)),
             }
         }
     if info["outcome"] != "collision":

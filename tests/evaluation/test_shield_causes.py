@@ -18,6 +18,7 @@ from levelk_sumo.evaluation.shield_causes import (
     TIMEOUT_PLACES,
     circumstance_of,
     lane_borders,
+    moving_actions,
     reach_into_next_lane,
     summarise_circumstances,
     timeout_ending,
@@ -79,13 +80,14 @@ def test_a_time_out_is_placed_at_the_blocked_car_within_two_car_lengths_of_it():
     )  # wherever it stands, outside the merging lane
 
 
-MOVES = np.array([False, True, True, False, True, True])  # desired speeds 0, 3, 5 m/s; stay, then change
+MOVES = moving_actions(EnvConfig())  # desired speeds 0, 3, 5 m/s; stay, then change lanes
 EVERY = np.ones(6, dtype=bool)
 STOPS_ONLY = ~MOVES  # only the stops verified
 STAND_IN = np.arange(6) == 0  # nothing verified: action 0 stands in
 
 
 def test_a_time_out_ends_by_who_kept_the_ego_from_merging_in_its_last_decisions():
+    assert MOVES.tolist() == [False, True, True, False, True, True]
     # a move asked for and not executed: the shield refused it, whatever else happened
     assert timeout_ending([0, 4, 0], [EVERY, STOPS_ONLY, EVERY], [True, False, True], MOVES) == (
         "shield_refused_a_move"
