@@ -92,3 +92,23 @@ def test_a_pair_only_sumo_reports_is_a_cross_check_under_the_footprint_geometry(
     assert info["background_collisions"] == counted
     assert info["sumo_cross_check"]["sumo_only"] == [far] and info["sumo_cross_check"]["pairs"] == 1
     assert info["background_contact_causes"]["sumo_geometry"] == counted
+
+
+def test_sumo_holds_the_turned_ego_at_the_pose_the_project_gives_it(make_env):
+    """Rear-axle kinematics, the body centre as the one reference: the ego turned in a lane change is placed
+    in SUMO (front bumper at the centre's lateral position, SUMO's box along the lane) so that SUMO's pose
+    reads back as the centre and heading of the env's state."""
+    env = make_env()
+    env.reset(seed=3)
+    turned = 0.0
+    for _ in range(10):  # speed 3 m/s and change lanes: the ego turns towards the top lane
+        _, _, terminated, truncated, _ = env.step(4)
+        read = env.bridge.read_state()  # SUMO's pose of every car as of the last step, back to centres
+        s = env.state
+        assert read["x"][0] == pytest.approx(s.x[0], abs=1e-6)
+        assert read["y"][0] == pytest.approx(s.y[0], abs=1e-6)
+        assert read["heading"][0] == pytest.approx(s.heading[0], abs=1e-6)
+        turned = max(turned, abs(float(s.heading[0])))
+        if terminated or truncated:
+            break
+    assert turned > 0.05  # the check ran on a turned ego
