@@ -94,21 +94,30 @@ def test_a_pair_only_sumo_reports_is_a_cross_check_under_the_footprint_geometry(
     assert info["background_contact_causes"]["sumo_geometry"] == counted
 
 
-def test_sumo_holds_the_turned_ego_at_the_pose_the_project_gives_it(make_env):
+def test_sumo_and_the_recording_hold_the_turned_ego_at_the_pose_the_project_gives_it(make_env, tmp_path):
     """Rear-axle kinematics, the body centre as the one reference: the ego turned in a lane change is placed
     in SUMO (front bumper at the centre's lateral position, SUMO's box along the lane) so that SUMO's pose
-    reads back as the centre and heading of the env's state."""
-    env = make_env()
+    reads back as the centre and heading of the env's state, and the recording keeps the same poses."""
+    from levelk_sumo.envs.recording import RecordEpisode, load_recording
+
+    base = make_env()
+    env = RecordEpisode(base, tmp_path, save_on=())
     env.reset(seed=3)
-    turned = 0.0
+    turned, poses = 0.0, []
     for _ in range(10):  # speed 3 m/s and change lanes: the ego turns towards the top lane
         _, _, terminated, truncated, _ = env.step(4)
-        read = env.bridge.read_state()  # SUMO's pose of every car as of the last step, back to centres
-        s = env.state
+        read = base.bridge.read_state()  # SUMO's pose of every car as of the last step, back to centres
+        s = base.state
         assert read["x"][0] == pytest.approx(s.x[0], abs=1e-6)
         assert read["y"][0] == pytest.approx(s.y[0], abs=1e-6)
         assert read["heading"][0] == pytest.approx(s.heading[0], abs=1e-6)
         turned = max(turned, abs(float(s.heading[0])))
+        poses.append((s.x[0], s.y[0], s.heading[0]))
         if terminated or truncated:
             break
+    env.reset(seed=4)  # the first episode is written
     assert turned > 0.05  # the check ran on a turned ego
+    frames = load_recording(tmp_path / "seed_3").arrays
+    decisions = frames["decision_frame"][1:].tolist() + [len(frames["x"]) - 1]  # each decision's last frame
+    recorded = [(frames["x"][k, 0], frames["y"][k, 0], frames["heading"][k, 0]) for k in decisions]
+    np.testing.assert_array_equal(np.array(recorded), np.array(poses))
