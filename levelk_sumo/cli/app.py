@@ -581,8 +581,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--beside-shipped",
         action="store_true",
-        help="with --matrix: beside each claim's verdict, the shipped curriculum's verdict over its training "
-        "seeds (Merge-v0, the README's table)",
+        help="with --matrix (a matrix_seeds.json) and --evaluations: beside each claim's verdict, the shipped "
+        "curriculum's verdict over its training seeds (Merge-v0, the README's table)",
     )
     p.add_argument("--readme-section", default=None, help="section to fill with --matrix (default: claims)")
     p.add_argument("--update-readme", action="store_true", help="publish: the claims section of README.md")

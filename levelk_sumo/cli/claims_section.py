@@ -104,9 +104,10 @@ def shipped_claims_beside(ns: argparse.Namespace | None) -> tuple[str, list] | N
     (the shipped claims beside themselves) or while the shipped estimates over seeds are not all computed."""
     if ns is None or not getattr(ns, "beside_shipped", False):
         return None
-    if ns.matrix is None:
+    if ns.matrix is None or not getattr(ns, "evaluations", None):
         raise ConfigError(
-            "--beside-shipped sets the shipped claims beside another matrix's: it needs --matrix"
+            "--beside-shipped sets the shipped claims over seeds beside another curriculum's: it needs --matrix "
+            "(a matrix_seeds.json) and --evaluations, so that both judge the same claims"
         )
     if not across_seed_results_complete():
         raise ConfigError(
@@ -114,7 +115,15 @@ def shipped_claims_beside(ns: argparse.Namespace | None) -> tuple[str, list] | N
             "(experiments/curriculum/results/matrix_seeds/ and seeds/level<k>.json)"
         )
     matrix_file, store_root, _, _ = claims_sources(None)
-    return SHIPPED_BESIDE, check_claims(*read_claim_results(matrix_file, store_root))
+    shipped = check_claims(*read_claim_results(matrix_file, store_root))
+    own_file, own_root, _, _ = claims_sources(ns)
+    judged = check_claims(*read_claim_results(own_file, own_root))
+    if [c.paper for c in judged] != [c.paper for c in shipped]:
+        raise ConfigError(
+            f"--beside-shipped: {shown_path(own_file)} and its evaluations judge other claims than the shipped "
+            "results (a matrix without every cell?)"
+        )
+    return SHIPPED_BESIDE, shipped
 
 
 def claims_section_body(ns: argparse.Namespace | None = None) -> tuple[str, str]:

@@ -165,7 +165,8 @@ def add_command(sub) -> None:
         "--out",
         default=None,
         help=f"results folder (default: {OUTPUTS}/env_table; with --update-readme "
-        "results/env_table_<section> of the first row's experiment)",
+        "a folder named as the section, env_table_<section> unless it starts so, in the first row's "
+        "experiment's results)",
     )
     add_fanout_args(p, record=False)
     add_publish_arg(p, "the results folder and the docs section --readme-section")

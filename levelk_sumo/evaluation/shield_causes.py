@@ -35,12 +35,13 @@ Each time-out also gets how it ended (:data:`TIMEOUT_ENDINGS`, :func:`timeout_en
 :data:`TIMEOUT_TAIL` decisions, who kept the ego from merging, the shield or the policy:
 
 * ``shield_refused_a_move``: in one of them the policy asked for a move (an action of a desired speed
-  above 0) and the shield did not execute it;
+  above 0: forward in its lane or changing lanes) and the shield did not execute it as asked (it replaced
+  it, or put a step of it on the fail-safe plan);
 * ``stopped_with_moves_verified``: the policy asked for a stop (desired speed 0) in every one of them,
-  and in every one the shield had verified a move: the policy waited where the shield would have let it go;
+  and in every one the shield had verified a move (forward or a lane change);
 * ``stopped_moves_refused``: it asked for a stop in every one, and in at least one the shield had verified
   no move;
-* ``moved_as_asked``: it asked for a move in some, and the shield executed every move it asked for.
+* ``moved_as_asked``: it asked for a move in at least one, and the shield executed every move it asked for.
 """
 
 from __future__ import annotations
@@ -207,7 +208,7 @@ def collision_circumstances(env, controller, seed: int) -> dict[str, Any]:
         decisions += 1
         replaced += bool(shield.intervened)
         unverified += shield.executed == FAILSAFE
-        tail.append((int(shield.requested), mask, not shield.intervened))
+        tail.append((int(action), mask, not shield.intervened))
         if terminated or truncated:
             break
     out: dict[str, Any] = {"seed": int(seed), "outcome": info["outcome"]}

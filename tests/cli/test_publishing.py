@@ -18,6 +18,7 @@ import levelk_sumo.cli.publishing as publishing
 from levelk_sumo.agents.store import PolicyStore
 from levelk_sumo.cli.app import build_parser, main
 from levelk_sumo.cli.publishing import check_publishing
+from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.episodes import EpisodeResult
 from levelk_sumo.schema import write_record
 from tests.helpers import command_line
@@ -319,6 +320,30 @@ def test_claims_beside_the_shipped_ones_give_each_claim_the_shipped_verdict_too(
         assert cells[3] == cells[-1]  # the same results: the same verdict beside
     assert "--beside-shipped --readme-section claims_v1 --update-readme" in body
     assert printed.splitlines()[0] == body.splitlines()[0]
+
+
+def test_the_beside_column_holds_the_other_results_verdicts_and_needs_the_same_claims(capsys):
+    import dataclasses
+
+    from levelk_sumo.cli.claims_section import claims_sources, shipped_claims_beside
+    from levelk_sumo.evaluation.claims import check_claims, read_claim_results
+    from levelk_sumo.reporting.tables import claims_table
+
+    claims = check_claims(*read_claim_results(*claims_sources(None)[:2]))
+    other = [dataclasses.replace(c, verdict=f"other {k}") for k, c in enumerate(claims)]
+    rows = claims_table(claims, ("elsewhere", other)).splitlines()
+    assert rows[0].endswith("| verdict, elsewhere |")
+    assert [r.rsplit("|", 2)[1].strip() for r in rows[2:]] == [f"other {k}" for k in range(len(claims))]
+    with pytest.raises(ValueError, match="not the same claims"):
+        claims_table(claims, ("elsewhere", other[:-1]))
+    ns = build_parser().parse_args(["claims", "--matrix", "m/matrix_seeds.json", "--beside-shipped"])
+    with pytest.raises(ConfigError, match="needs --matrix .* and --evaluations"):
+        shipped_claims_beside(ns)
+    assert (
+        main(["claims", "--matrix", "experiments/curriculum/results/matrix/matrix.json", "--beside-shipped"])
+        == 2
+    )
+    assert "and --evaluations" in capsys.readouterr().err
 
 
 def test_the_merge_v1_page_names_the_matrix_folder_evaluate_writes_for_its_config():
