@@ -32,7 +32,7 @@ from a refused step on) and, among them, those in which it verified no action at
 (``no_verified_action``: the ego on its fail-safe plan from the decision's start).
 
 Each time-out also gets how it ended (:data:`TIMEOUT_ENDINGS`, :func:`timeout_ending`): over its last
-:data:`TIMEOUT_TAIL` decisions, who kept the ego from merging, the shield or the policy:
+:data:`TIMEOUT_TAIL` decisions, what the policy asked for and what the shield let through:
 
 * ``shield_refused_a_move``: in one of them the policy asked for a move (an action of a desired speed
   above 0: forward in its lane or changing lanes) and the shield did not execute it as asked (it replaced

@@ -86,7 +86,7 @@ STOPS_ONLY = ~MOVES  # only the stops verified
 STAND_IN = np.arange(6) == 0  # nothing verified: action 0 stands in
 
 
-def test_a_time_out_ends_by_who_kept_the_ego_from_merging_in_its_last_decisions():
+def test_a_time_out_ends_by_what_the_policy_asked_for_and_the_shield_let_through():
     assert MOVES.tolist() == [False, True, True, False, True, True]
     # a move asked for and not executed: the shield refused it, whatever else happened
     assert timeout_ending([0, 4, 0], [EVERY, STOPS_ONLY, EVERY], [True, False, True], MOVES) == (
