@@ -115,15 +115,8 @@ def shipped_claims_beside(ns: argparse.Namespace | None) -> tuple[str, list] | N
             "(experiments/curriculum/results/matrix_seeds/ and seeds/level<k>.json)"
         )
     matrix_file, store_root, _, _ = claims_sources(None)
-    shipped = check_claims(*read_claim_results(matrix_file, store_root))
-    own_file, own_root, _, _ = claims_sources(ns)
-    judged = check_claims(*read_claim_results(own_file, own_root))
-    if [c.paper for c in judged] != [c.paper for c in shipped]:
-        raise ConfigError(
-            f"--beside-shipped: {shown_path(own_file)} and its evaluations judge other claims than the shipped "
-            "results (a matrix without every cell?)"
-        )
-    return SHIPPED_BESIDE, shipped
+    # claims_table refuses beside claims that are not the same ones (a matrix without every cell)
+    return SHIPPED_BESIDE, check_claims(*read_claim_results(matrix_file, store_root))
 
 
 def claims_section_body(ns: argparse.Namespace | None = None) -> tuple[str, str]:

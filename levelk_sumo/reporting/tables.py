@@ -7,6 +7,7 @@ import re
 from pathlib import Path
 from typing import Any
 
+from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.across_seeds import interval_label
 from levelk_sumo.evaluation.claims import RULES, Claim, check_claims, read_claim_results
 from levelk_sumo.evaluation.episodes import OUTCOMES, UNAVOIDABLE, cross_check_sentence
@@ -132,7 +133,10 @@ def claims_table(claims: list[Claim], beside: tuple[str, list[Claim]] | None = N
     if beside is not None:
         label, others = beside
         if [c.paper for c in others] != [c.paper for c in claims]:
-            raise ValueError("the claims beside are not the same claims")
+            raise ConfigError(
+                f"the claims beside are not the same claims ({label}): are both judged on a matrix with every "
+                "cell and on own-population evaluations?"
+            )
         head, rule = head + f" verdict, {label} |", rule + "---|"
     rows = [head, rule]
     for k, c in enumerate(claims):
