@@ -192,6 +192,8 @@ def cmd_safety_causes(ns) -> int:
 
     if getattr(ns, "shield_store", None):
         return cmd_shield_causes(ns)
+    if getattr(ns, "beside_unmasked", None):
+        raise ConfigError("--beside-unmasked pairs a shielded level's episodes: it needs --shield-store")
     masked_store = seed_store(ns.policy_store, getattr(ns, "training_seed", 0))
     levels = masked_levels(ns, masked_store)
     base = env_config_from_args(ns, {"scene.n_cars": "[50,50]"})
@@ -227,7 +229,7 @@ def cmd_shield_causes(ns) -> int:
     """Each shielded level's collisions in its own training population, by circumstance
     (:mod:`levelk_sumo.evaluation.shield_causes`), on the episodes ``safety-own`` plays."""
     from levelk_sumo.evaluation.safety import own_population_specs
-    from levelk_sumo.evaluation.shield_causes import circumstances_key, run_shield_causes
+    from levelk_sumo.evaluation.shield_causes import circumstances_key, endings_beside, run_shield_causes
 
     refuse_shield_settings(ns)
     shield_store = seed_store(ns.shield_store, getattr(ns, "training_seed", 0))
@@ -251,7 +253,59 @@ def cmd_shield_causes(ns) -> int:
 
     report = causes_report(ns, shield_store, base, "shield_store")
     run = (shielded_spec, circumstances_key, run_shield_causes)
-    return causes_command(ns, report, levels, run)
+    beside = getattr(ns, "beside_unmasked", None)
+    # the unmasked level's episodes, read (or refused) before any shielded episode is played
+    unmasked = {
+        level: unmasked_episodes(Path(beside), level, base, shield_store, ns.episodes, ns.seed)
+        for level in (levels if beside else [])
+    }
+    if beside:
+        report["beside_unmasked"] = shown_path(beside)
+
+    def pair_with_unmasked(report: dict) -> None:  # each level's endings beside the unmasked level's outcomes
+        for level in levels:
+            entry = report["by_level"][str(level)]
+            entry.pop("beside_unmasked", None)  # a level read back keeps no pairing this run did not ask for
+            if level in unmasked:
+                entry["beside_unmasked"] = endings_beside(entry, unmasked[level])
+
+    return causes_command(ns, report, levels, run, pair_with_unmasked)
+
+
+def unmasked_episodes(
+    folder: Path, level: int, base, shield_store, episodes: int, first_seed: int
+) -> list[dict]:
+    """The unmasked level's episodes that ``safety-own --shield-store`` left in ``folder/cells``, on the
+    episodes a ``safety-causes --shield-store`` run plays (the same settings, seeds and stores); a
+    ConfigError naming what differs or is missing."""
+    from levelk_sumo.agents.store import PolicyStore
+    from levelk_sumo.evaluation.fanout import read_batch, spec_file
+    from levelk_sumo.evaluation.safety import own_population_specs
+
+    try:
+        record = read_record(folder / "own_population.json", "own_population")
+    except (OSError, ValueError) as e:
+        raise ConfigError(
+            f"--beside-unmasked {folder}: no readable own_population.json of safety-own ({e})"
+        ) from e
+    if (record.get("episodes"), record.get("first_seed")) != (episodes, first_seed):
+        raise ConfigError(
+            f"--beside-unmasked {folder}: its episodes are {record.get('episodes')} from seed "
+            f"{record.get('first_seed')}, this run's {episodes} from seed {first_seed}"
+        )
+    root = Path(record["stores"]["unmasked"])
+    stores = {
+        "unmasked": PolicyStore(root if root.is_absolute() else CHECKOUT / root),
+        SHIELDED: shield_store,
+    }
+    spec = own_population_specs(level, base, stores, episodes, first_seed)["unmasked"]
+    cell = read_batch(spec_file(folder, spec))
+    if cell is None:
+        raise ConfigError(
+            f"--beside-unmasked {folder}: no cell of the unmasked level {level} on these episodes "
+            f"({shown_path(spec_file(folder, spec))}); run safety-own with the same settings into it first"
+        )
+    return cell["results"]
 
 
 def causes_report(ns, store, base, store_option: str) -> dict:
@@ -270,11 +324,15 @@ def causes_report(ns, store, base, store_option: str) -> dict:
     }
 
 
-def causes_command(ns, report: dict, levels, run) -> int:
+def causes_command(ns, report: dict, levels, run, extend=None) -> int:
     """Fill ``report`` level by level (:func:`fill_levels` with ``run`` = (spec_of, key_of, run_level)),
-    print its table, and with ``--update-readme`` publish it as the section ``--readme-section``."""
+    then ``extend(report)`` if given, print its table, and with ``--update-readme`` publish it as the
+    section ``--readme-section``."""
     out = Path(ns.out) if ns.out else results_dir(ns) / "safety" / f"{ns.readme_section}.json"
     fill_levels(ns, out, report, levels, *run)
+    if extend is not None:
+        extend(report)
+        write_record(out, report)
     print(causes_table(report))
     print(f"wrote {out}")
     wrote(ns, out)
@@ -487,6 +545,14 @@ def add_command(sub) -> None:
         help="store root of levels trained with the fail-safe shield (e.g. experiments/shield/policies): "
         "their collisions, each shielded as in training, by circumstance instead (--levels: those of 1,3,5 it "
         "holds; the section: safety_causes_shield, on the shield experiment's page)",
+    )
+    p.add_argument(
+        "--beside-unmasked",
+        default=None,
+        metavar="FOLDER",
+        help="with --shield-store: the folder a safety-own --shield-store run on the same episodes wrote (its "
+        "own_population.json and cells/); each shielded episode's ending is counted by the unmasked level's "
+        "outcome on the same episode (where success is lost and gained)",
     )
     p.add_argument(
         "--out",

@@ -42,6 +42,11 @@ Each time-out also gets how it ended (:data:`TIMEOUT_ENDINGS`, :func:`timeout_en
 * ``stopped_moves_refused``: it asked for a stop in every one, and in at least one the shield had verified
   no move;
 * ``moved_as_asked``: it asked for a move in at least one, and the shield executed every move it asked for.
+
+Beside another variant's episodes (:func:`endings_beside`, e.g. the unmasked level's on the same seeds from
+``safety-own``), each shielded episode's ending (success, a time-out's ending, a collision's circumstance)
+is counted by that variant's outcome on the same episode: where the shielded level's success is lost and
+where it is gained.
 """
 
 from __future__ import annotations
@@ -64,6 +69,7 @@ __all__ = [
     "circumstance_of",
     "circumstances_key",
     "collision_circumstances",
+    "endings_beside",
     "lane_borders",
     "moving_actions",
     "reach_into_next_lane",
@@ -317,6 +323,34 @@ def summarise_circumstances(episodes: list[dict[str, Any]]) -> dict[str, Any]:
             key=lambda t: t["seed"],
         ),
     }
+
+
+OUTCOMES = ("success", "timeout", "collision")
+
+
+def endings_beside(entry: dict[str, Any], other: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The shielded level's episodes of ``entry`` (its level's report) by their ending and by the outcome
+    ``other`` (another variant's results on the same seeds: ``seed`` and ``outcome`` each) had on the
+    same episode: ``by_ending`` (ending -> outcome -> count, every ending and outcome), ``lost`` (the
+    other succeeded, the shielded did not), ``gained`` (the reverse) and ``episodes``.  A ValueError if
+    ``other`` is not the report's episodes."""
+    outcome = {int(r["seed"]): r["outcome"] for r in other}
+    ending_of = {t["seed"]: f"timeout:{t['ending']}" for t in entry["timeout_episodes"]} | {
+        c["seed"]: f"collision:{c['circumstance']}" for c in entry["collision_episodes"]
+    }
+    if len(outcome) != entry["episodes"] or not set(ending_of) <= set(outcome):
+        raise ValueError(
+            f"the other variant's {len(outcome)} episodes are not the shielded level's {entry['episodes']}"
+        )
+    endings = (
+        ["success"] + [f"timeout:{e}" for e in TIMEOUT_ENDINGS] + [f"collision:{c}" for c in CIRCUMSTANCES]
+    )
+    by_ending = {e: dict.fromkeys(OUTCOMES, 0) for e in endings}
+    for seed, theirs in outcome.items():
+        by_ending[ending_of.get(seed, "success")][theirs] += 1
+    lost = sum(c["success"] for e, c in by_ending.items() if e != "success")
+    gained = sum(n for o, n in by_ending["success"].items() if o != "success")
+    return {"episodes": len(outcome), "by_ending": by_ending, "lost": lost, "gained": gained}
 
 
 def run_shield_causes(spec, backend, progress: bool = True) -> dict[str, Any]:

@@ -585,7 +585,13 @@ def shield_causes_table(report: dict[str, Any]) -> str:
             "were hit by a level-0 car of the lane it reached into"
             + (f" (their mean cooperation c {mean_c:.2f})." if mean_c is not None else ".")
         )
-    return "\n".join(lines) + "\n\n" + "\n".join(notes) + _shield_timeouts_table(report)
+    return (
+        "\n".join(lines)
+        + "\n\n"
+        + "\n".join(notes)
+        + _shield_timeouts_table(report)
+        + _beside_unmasked_table(report)
+    )
 
 
 TIMEOUT_PLACE_HEADS = {
@@ -648,6 +654,46 @@ def _shield_timeout_endings_table(entries: dict[str, Any]) -> str:
     for level, entry in entries.items():
         lines += _count_rows(level, entry["timeouts_by_ending"], TIMEOUT_ENDING_HEADS)
     return "\n\n" + "\n".join(lines)
+
+
+def _ending_head(ending: str) -> str:
+    """A shielded episode's ending (``success``, ``timeout:<ending>``, ``collision:<circumstance>``) as a row head."""
+    kind, _, name = ending.partition(":")
+    if kind == "timeout":
+        return f"timed out: {TIMEOUT_ENDING_HEADS.get(name, name)}"
+    if kind == "collision":
+        return f"collided: {SHIELD_CIRCUMSTANCE_HEADS.get(name, name)}"
+    return "succeeded"
+
+
+def _beside_unmasked_table(report: dict[str, Any]) -> str:
+    """The shielded levels' episodes by their ending and the unmasked level's outcome on the same episode
+    (``beside_unmasked``, :func:`levelk_sumo.evaluation.shield_causes.endings_beside`; endings of no
+    episode left out), and per level the episodes lost and gained; "" for a report without it."""
+    entries = {
+        level: e["beside_unmasked"] for level, e in report["by_level"].items() if "beside_unmasked" in e
+    }
+    if not entries:
+        return ""
+    lines = [
+        "| level | the shielded level's episode | episodes | the unmasked level on it: succeeded | timed out | collided |",
+        "|---|---|---|---|---|---|",
+    ]
+    notes = []
+    for level, beside in entries.items():
+        rows = [(e, c) for e, c in beside["by_ending"].items() if sum(c.values())]
+        lines += [
+            f"| {level if k == 0 else ''} | {_ending_head(e)} | {sum(c.values())} | {c['success']} | "
+            f"{c['timeout']} | {c['collision']} |"
+            for k, (e, c) in enumerate(rows)
+        ]
+        lost, gained, n = beside["lost"], beside["gained"], beside["episodes"]
+        notes.append(
+            f"- Level {level}: the shielded level did not succeed in {lost} of the episodes the unmasked level "
+            f"succeeded in, and succeeded in {gained} of those it did not: {gained - lost:+d} of {n} episodes "
+            f"({100 * (gained - lost) / n:+.1f} points of success)."
+        )
+    return "\n\n" + "\n".join(lines) + "\n\n" + "\n".join(notes)
 
 
 def _count(k: int, n: int) -> str:

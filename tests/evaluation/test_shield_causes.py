@@ -1,7 +1,9 @@
 """The shielded levels' collisions by circumstance (levelk_sumo/evaluation/shield_causes.py): each
 circumstance is told apart on hand-made facts, a body turned across its lane line reaches over it, and on a
 recorded episode the ego the shield stopped across its lane line is found there, hit by a level-0 car of the
-other lane; the ``safety-causes --shield-store`` command reports a shielded level and refuses what it cannot."""
+other lane; each shielded ending is counted beside another variant's outcome on the same episode; the
+``safety-causes --shield-store`` command reports a shielded level (with ``--beside-unmasked``, beside the unmasked
+level's episodes) and refuses what it cannot."""
 
 import dataclasses
 import json
@@ -17,6 +19,7 @@ from levelk_sumo.evaluation.shield_causes import (
     TIMEOUT_ENDINGS,
     TIMEOUT_PLACES,
     circumstance_of,
+    endings_beside,
     lane_borders,
     moving_actions,
     reach_into_next_lane,
@@ -24,6 +27,7 @@ from levelk_sumo.evaluation.shield_causes import (
     timeout_ending,
     timeout_place,
 )
+from levelk_sumo.reporting.tables import shield_causes_table
 
 LENGTH, WIDTH = 4.0, 1.8  # m, the default car
 
@@ -166,6 +170,43 @@ def test_the_summary_counts_every_circumstance_over_all_episodes():
     assert [e["seed"] for e in summary["collision_episodes"]] == [1, 2, 3]
 
 
+def test_each_shielded_ending_is_counted_by_the_other_variants_outcome_on_the_same_episode():
+    collided = facts() | {"circumstance": "standing_across_its_lane_line"}
+    episodes = [
+        {"seed": 1, "outcome": "timeout", "timeout": timeout("at_the_blocked_car", 2.0)},
+        {"seed": 2, "outcome": "timeout", "timeout": timeout("at_the_blocked_car", 2.0, ending="moved_as_asked")},
+        {"seed": 3, "outcome": "collision", "collision": collided},
+        {"seed": 4, "outcome": "success"},
+        {"seed": 5, "outcome": "success"},
+    ]  # fmt: skip
+    entry = summarise_circumstances(episodes)
+    unmasked = [
+        {"seed": 1, "outcome": "success"},
+        {"seed": 2, "outcome": "timeout"},
+        {"seed": 3, "outcome": "success"},
+        {"seed": 4, "outcome": "collision"},
+        {"seed": 5, "outcome": "success"},
+    ]
+    beside = endings_beside(entry, unmasked)
+    by_ending = beside["by_ending"]
+    assert by_ending["timeout:stopped_with_moves_verified"] == {"success": 1, "timeout": 0, "collision": 0}
+    assert by_ending["timeout:moved_as_asked"] == {"success": 0, "timeout": 1, "collision": 0}
+    assert by_ending["collision:standing_across_its_lane_line"]["success"] == 1
+    assert by_ending["success"] == {"success": 1, "timeout": 0, "collision": 1}
+    assert sum(sum(c.values()) for c in by_ending.values()) == beside["episodes"] == 5
+    # lost: the unmasked succeeded and the shielded did not (1, 3); gained: the reverse (4)
+    assert (beside["lost"], beside["gained"]) == (2, 1)
+    table = shield_causes_table({"by_level": {"3": entry | {"beside_unmasked": beside}}})
+    assert "| 3 | succeeded | 2 | 1 | 0 | 1 |" in table
+    assert "|  | collided: standing, across its lane line | 1 | 1 | 0 | 0 |" in table
+    assert "collided: moving" not in table  # an ending of no episode: no row
+    assert "-1 of 5 episodes (-20.0 points of success)" in table
+    with pytest.raises(ValueError, match="not the shielded level's 5"):
+        endings_beside(entry, unmasked[:4])
+    with pytest.raises(ValueError, match="not the shielded level's"):
+        endings_beside(entry, [*unmasked[1:], {"seed": 9, "outcome": "success"}])  # another episode
+
+
 def test_a_shielded_report_is_published_by_circumstance_and_a_masked_one_by_cause(tmp_path):
     from levelk_sumo.cli.safety_command import causes_section
 
@@ -289,6 +330,40 @@ def test_the_command_reports_the_shielded_level_and_reads_its_episodes_back(tmp_
     assert stuck["ending"] in TIMEOUT_ENDINGS and level["timeouts_by_ending"][stuck["ending"]]["count"] == 1
 
 
+def test_the_command_counts_the_shielded_endings_beside_the_unmasked_levels_outcomes(tmp_path, capsys):
+    from levelk_sumo.cli.app import main
+
+    store = shielded_copy_of_the_shipped_level_1(tmp_path / "shield")
+    own = tmp_path / "own"
+    episodes = ["--levels", "1", "--episodes", "2", "--seed", "14", "--workers", "1"]
+    assert main(["safety-own", "--shield-store", str(store), *episodes, "--out", str(own)]) == 0
+    unmasked = json.loads((own / "own_population.json").read_text())["by_level"]["1"]["unmasked"]
+    out = tmp_path / "causes.json"
+    causes = ["safety-causes", "--shield-store", str(store), *episodes, "--out", str(out)]
+    assert main([*causes, "--beside-unmasked", str(own)]) == 0
+    report = json.loads(out.read_text())
+    beside = report["by_level"]["1"]["beside_unmasked"]
+    assert report["beside_unmasked"] == str(own) and beside["episodes"] == 2
+    # the unmasked level's outcomes as safety-own counted them, each beside a shielded ending
+    counted = {
+        o: sum(c[o] for c in beside["by_ending"].values()) for o in ("success", "timeout", "collision")
+    }
+    assert counted["success"] == unmasked["success"]["count"]
+    assert "| the unmasked level on it: succeeded |" in capsys.readouterr().out
+    refusals = [
+        (["--seed", "15"], "its episodes are 2 from seed 14"),
+        (["--set", "scene.n_cars=[40,40]"], "no cell of the unmasked level 1"),
+    ]
+    for (
+        extra,
+        message,
+    ) in refusals:  # other episodes or settings than the folder's: named before any is played
+        assert main([*causes, "--beside-unmasked", str(own), *extra, "--out", str(tmp_path / "y.json")]) != 0
+        assert message in capsys.readouterr().err and not (tmp_path / "y.json").exists()
+    assert main([*causes, "--beside-unmasked", str(tmp_path / "nothing")]) != 0
+    assert "no readable own_population.json" in capsys.readouterr().err
+
+
 def test_the_shielded_command_refuses_what_it_cannot_explain(tmp_path, capsys):
     from levelk_sumo.cli.app import main
 
@@ -299,6 +374,7 @@ def test_the_shielded_command_refuses_what_it_cannot_explain(tmp_path, capsys):
         (["--shield-store", str(tmp_path)], "holds no shielded merging level"),
         (["--shield-store", "experiments/curriculum/policies", "--update-readme"], "--readme-section"),
         (["--shield-store", str(tmp_path), "--set", "safety.shield_penalty=0.1"], "a --set of them is not applied"),
+        (["--beside-unmasked", str(tmp_path)], "it needs --shield-store"),
     ]  # fmt: skip
     for args, message in refusals:
         out = tmp_path / "x.json"
