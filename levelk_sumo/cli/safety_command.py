@@ -293,6 +293,8 @@ def unmasked_episodes(
             f"--beside-unmasked {folder}: its episodes are {record.get('episodes')} from seed "
             f"{record.get('first_seed')}, this run's {episodes} from seed {first_seed}"
         )
+    if not isinstance(record.get("stores"), dict) or "unmasked" not in record["stores"]:
+        raise ConfigError(f"--beside-unmasked {folder}: its own_population.json names no unmasked store")
     root = Path(record["stores"]["unmasked"])
     stores = {
         "unmasked": PolicyStore(root if root.is_absolute() else CHECKOUT / root),
