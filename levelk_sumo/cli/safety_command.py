@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from levelk_sumo.agents.store import seed_store, trained_masked, trained_variant
+from levelk_sumo.agents.store import PolicyStore, seed_store, trained_masked, trained_variant
 from levelk_sumo.cli.common import (
     SHIPPED_RESULTS,
     add_config_args,
@@ -20,6 +20,7 @@ from levelk_sumo.cli.common import (
     wrote,
 )
 from levelk_sumo.cli.publishing import Publishes, publish
+from levelk_sumo.config import EnvConfig
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.evaluation.fanout import make_backend
 from levelk_sumo.evaluation.matrix import parse_levels
@@ -267,18 +268,18 @@ def cmd_shield_causes(ns) -> int:
             entry = report["by_level"][str(level)]
             entry.pop("beside_unmasked", None)  # a level read back keeps no pairing this run did not ask for
             if level in unmasked:
-                entry["beside_unmasked"] = endings_beside(entry, unmasked[level])
+                seeds = range(ns.seed, ns.seed + ns.episodes)
+                entry["beside_unmasked"] = endings_beside(entry, unmasked[level], seeds)
 
     return causes_command(ns, report, levels, run, pair_with_unmasked)
 
 
 def unmasked_episodes(
-    folder: Path, level: int, base, shield_store, episodes: int, first_seed: int
+    folder: Path, level: int, base: EnvConfig, shield_store: PolicyStore, episodes: int, first_seed: int
 ) -> list[dict]:
     """The unmasked level's episodes that ``safety-own --shield-store`` left in ``folder/cells``, on the
-    episodes a ``safety-causes --shield-store`` run plays (the same settings, seeds and stores); a
+    episodes a ``safety-causes --shield-store`` run plays (the same settings, seeds and shielded store); a
     ConfigError naming what differs or is missing."""
-    from levelk_sumo.agents.store import PolicyStore
     from levelk_sumo.evaluation.fanout import read_batch, spec_file
     from levelk_sumo.evaluation.safety import own_population_specs
 
@@ -293,9 +294,21 @@ def unmasked_episodes(
             f"--beside-unmasked {folder}: its episodes are {record.get('episodes')} from seed "
             f"{record.get('first_seed')}, this run's {episodes} from seed {first_seed}"
         )
-    if not isinstance(record.get("stores"), dict) or "unmasked" not in record["stores"]:
-        raise ConfigError(f"--beside-unmasked {folder}: its own_population.json names no unmasked store")
-    root = Path(record["stores"]["unmasked"])
+    named = record.get("stores") if isinstance(record.get("stores"), dict) else {}
+    if "unmasked" not in named or SHIELDED not in named:
+        raise ConfigError(
+            f"--beside-unmasked {folder}: its own_population.json names no unmasked and shielded stores "
+            "(a safety-own run with --shield-store writes them)"
+        )
+    shielded_there = Path(named[SHIELDED])
+    if (shielded_there if shielded_there.is_absolute() else CHECKOUT / shielded_there).resolve() != (
+        shield_store.root.resolve()
+    ):
+        raise ConfigError(
+            f"--beside-unmasked {folder}: its shielded levels are {named[SHIELDED]}, this run's "
+            f"{shown_path(shield_store.root)}"
+        )
+    root = Path(named["unmasked"])
     stores = {
         "unmasked": PolicyStore(root if root.is_absolute() else CHECKOUT / root),
         SHIELDED: shield_store,

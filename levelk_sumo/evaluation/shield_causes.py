@@ -57,7 +57,7 @@ from typing import Any
 
 import numpy as np
 
-from levelk_sumo.evaluation.episodes import STOPPED_SPEED, wilson_interval
+from levelk_sumo.evaluation.episodes import OUTCOMES, STOPPED_SPEED, wilson_interval
 
 __all__ = [
     "AT_THE_BLOCKED_CAR",
@@ -325,23 +325,25 @@ def summarise_circumstances(episodes: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-OUTCOMES = ("success", "timeout", "collision")
-
-
-def endings_beside(entry: dict[str, Any], other: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """The shielded level's episodes of ``entry`` (its level's report) by their ending and by the outcome
-    ``other`` (another variant's results on the same seeds: ``seed`` and ``outcome`` each) had on the
+def endings_beside(
+    entry: dict[str, Any], other: Sequence[dict[str, Any]], seeds: Sequence[int]
+) -> dict[str, Any]:
+    """The shielded level's episodes of ``entry`` (its level's report, played on ``seeds``) by their ending
+    and by the outcome ``other`` (another variant's results: ``seed`` and ``outcome`` each) had on the
     same episode: ``by_ending`` (ending -> outcome -> count, every ending and outcome), ``lost`` (the
     other succeeded, the shielded did not), ``gained`` (the reverse) and ``episodes``.  A ValueError if
-    ``other`` is not the report's episodes."""
+    ``other`` is not played on ``seeds``, or the report not on them."""
     outcome = {int(r["seed"]): r["outcome"] for r in other}
     ending_of = {t["seed"]: f"timeout:{t['ending']}" for t in entry["timeout_episodes"]} | {
         c["seed"]: f"collision:{c['circumstance']}" for c in entry["collision_episodes"]
     }
-    if len(outcome) != entry["episodes"] or not set(ending_of) <= set(outcome):
+    expected = {int(s) for s in seeds}
+    if set(outcome) != expected or len(other) != len(expected) or entry["episodes"] != len(expected):
         raise ValueError(
-            f"the other variant's {len(outcome)} episodes are not the shielded level's {entry['episodes']}"
+            f"the other variant's {len(other)} episodes are not the shielded level's {len(expected)}"
         )
+    if not set(ending_of) <= expected:
+        raise ValueError("the shielded level's report holds episodes of other seeds")
     endings = (
         ["success"] + [f"timeout:{e}" for e in TIMEOUT_ENDINGS] + [f"collision:{c}" for c in CIRCUMSTANCES]
     )

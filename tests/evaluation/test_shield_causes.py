@@ -8,6 +8,7 @@ level's episodes) and refuses what it cannot."""
 import dataclasses
 import json
 import shutil
+from collections import Counter
 from types import SimpleNamespace
 
 import numpy as np
@@ -187,7 +188,7 @@ def test_each_shielded_ending_is_counted_by_the_other_variants_outcome_on_the_sa
         {"seed": 4, "outcome": "collision"},
         {"seed": 5, "outcome": "success"},
     ]
-    beside = endings_beside(entry, unmasked)
+    beside = endings_beside(entry, unmasked, range(1, 6))
     by_ending = beside["by_ending"]
     assert by_ending["timeout:stopped_with_moves_verified"] == {"success": 1, "timeout": 0, "collision": 0}
     assert by_ending["timeout:moved_as_asked"] == {"success": 0, "timeout": 1, "collision": 0}
@@ -201,10 +202,16 @@ def test_each_shielded_ending_is_counted_by_the_other_variants_outcome_on_the_sa
     assert "|  | collided: standing, across its lane line | 1 | 1 | 0 | 0 |" in table
     assert "collided: moving" not in table  # an ending of no episode: no row
     assert "-1 of 5 episodes (-20.0 points of success)" in table
-    with pytest.raises(ValueError, match="not the shielded level's 5"):
-        endings_beside(entry, unmasked[:4])
-    with pytest.raises(ValueError, match="not the shielded level's"):
-        endings_beside(entry, [*unmasked[1:], {"seed": 9, "outcome": "success"}])  # another episode
+    for other in (
+        unmasked[:4],  # a shielded failure's episode missing
+        [*unmasked[:3], unmasked[4]],  # a shielded success's episode missing
+        [*unmasked[1:], {"seed": 9, "outcome": "success"}],  # another episode instead
+        [*unmasked, unmasked[0]],  # an episode twice
+    ):
+        with pytest.raises(ValueError, match="not the shielded level's 5"):
+            endings_beside(entry, other, range(1, 6))
+    with pytest.raises(ValueError, match="episodes of other seeds"):
+        endings_beside(entry, [{"seed": s, "outcome": "success"} for s in range(2, 7)], range(2, 7))
 
 
 def test_a_shielded_report_is_published_by_circumstance_and_a_masked_one_by_cause(tmp_path):
@@ -337,31 +344,42 @@ def test_the_command_counts_the_shielded_endings_beside_the_unmasked_levels_outc
     own = tmp_path / "own"
     episodes = ["--levels", "1", "--episodes", "2", "--seed", "14", "--workers", "1"]
     assert main(["safety-own", "--shield-store", str(store), *episodes, "--out", str(own)]) == 0
-    unmasked = json.loads((own / "own_population.json").read_text())["by_level"]["1"]["unmasked"]
     out = tmp_path / "causes.json"
     causes = ["safety-causes", "--shield-store", str(store), *episodes, "--out", str(out)]
     assert main([*causes, "--beside-unmasked", str(own)]) == 0
     report = json.loads(out.read_text())
     beside = report["by_level"]["1"]["beside_unmasked"]
     assert report["beside_unmasked"] == str(own) and beside["episodes"] == 2
-    # the unmasked level's outcomes as safety-own counted them, each beside a shielded ending
-    counted = {
-        o: sum(c[o] for c in beside["by_ending"].values()) for o in ("success", "timeout", "collision")
-    }
-    assert counted["success"] == unmasked["success"]["count"]
+    # episode by episode, the pairs of outcomes safety-own's two cells hold (the shielded ending's kind
+    # is the shielded cell's outcome)
+    cells = {
+        v: {r["seed"]: r["outcome"] for r in json.loads(next((own / "cells").glob(f"level1_{v}_*")).read_text())["results"]}
+        for v in ("shielded", "unmasked")
+    }  # fmt: skip
+    pairs = Counter((cells["shielded"][s], cells["unmasked"][s]) for s in (14, 15))
+    counted = Counter()
+    for ending, by_outcome in beside["by_ending"].items():
+        for outcome, n in by_outcome.items():
+            counted[(ending.partition(":")[0], outcome)] += n
+    assert +counted == pairs
     assert "| the unmasked level on it: succeeded |" in capsys.readouterr().out
+    other_store = shielded_copy_of_the_shipped_level_1(tmp_path / "shield2")
+    no_stores = tmp_path / "no_stores"
+    no_stores.mkdir()
+    record = json.loads((own / "own_population.json").read_text())
+    del record["stores"]["shielded"]
+    (no_stores / "own_population.json").write_text(json.dumps(record))
     refusals = [
-        (["--seed", "15"], "its episodes are 2 from seed 14"),
-        (["--set", "scene.n_cars=[40,40]"], "no cell of the unmasked level 1"),
+        ([*causes, "--seed", "15"], own, "its episodes are 2 from seed 14"),
+        ([*causes, "--set", "scene.n_cars=[40,40]"], own, "no cell of the unmasked level 1"),
+        (["safety-causes", "--shield-store", str(other_store), *episodes], own, "its shielded levels are"),
+        (causes, no_stores, "names no unmasked and shielded stores"),
+        (causes, tmp_path / "nothing", "no readable own_population.json"),
     ]
-    for (
-        extra,
-        message,
-    ) in refusals:  # other episodes or settings than the folder's: named before any is played
-        assert main([*causes, "--beside-unmasked", str(own), *extra, "--out", str(tmp_path / "y.json")]) != 0
+    # other episodes, settings or shielded levels than the folder's: named before any episode is played
+    for args, folder, message in refusals:
+        assert main([*args, "--beside-unmasked", str(folder), "--out", str(tmp_path / "y.json")]) != 0
         assert message in capsys.readouterr().err and not (tmp_path / "y.json").exists()
-    assert main([*causes, "--beside-unmasked", str(tmp_path / "nothing")]) != 0
-    assert "no readable own_population.json" in capsys.readouterr().err
 
 
 def test_the_shielded_command_refuses_what_it_cannot_explain(tmp_path, capsys):
