@@ -9,6 +9,7 @@ the same rules as when it ran (``--readme-section`` or the command's default), a
 from __future__ import annotations
 
 import argparse
+import re
 import shlex
 from pathlib import Path
 
@@ -82,7 +83,11 @@ def _lateral_resolution(result: Path, command: str, section: str) -> str:
 def _seeds_table(result: Path, command: str, section: str) -> str:
     from levelk_sumo.reporting.tables import seeds_table
 
-    return seeds_table(experiment_of(result) / "results" / "seeds")
+    if section == "seeds":
+        return seeds_table(experiment_of(result) / "results" / "seeds")
+    # a named section (e.g. seeds_v1): its own folder, and its command for every level k
+    every_level = re.sub(r"--level(=| )\d+\b", "--level k", command)
+    return seeds_table(experiment_of(result) / "results" / section, every_level)
 
 
 def _matrix_seeds(result: Path, command: str, section: str) -> str:
@@ -115,7 +120,8 @@ def renderer_of(command: str, section: str | None = None):
     if words[0] in RENDERERS:
         return RENDERERS[words[0]]
     seeds_section, render = SEEDS_RENDERERS.get(words[0], (None, None))
-    if "--seeds" not in words or section not in (None, seeds_section):
+    named_seeds = words[0] == "evaluate-level" and section is not None and section.startswith("seeds_")
+    if "--seeds" not in words or not (section in (None, seeds_section) or named_seeds):
         return None
     return render
 
