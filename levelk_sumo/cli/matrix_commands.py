@@ -216,9 +216,7 @@ def evaluate_over_seeds(ns, base, standard: bool, tag: str, t0: float) -> int:
         print(f"wrote {plot_training_curve_bands(stores, figures / 'training_curves_seeds.png')}")
     if ns.update_readme:
         if ns.readme_section:  # another config's or store's matrix: its own section, the figures beside it
-            page = section_page(ns.readme_section)
-            links = Path(os.path.relpath(figures.resolve(), page.resolve().parent)).as_posix()
-            body = seeds_matrix_body(matrix, command_line(ns), shown_path(out / "matrix_seeds.json"), links)
+            body = named_seeds_matrix_body(matrix, command_line(ns), out, figures, ns.readme_section)
             publish(ns, ns.readme_section, body, out)
         elif not standard:
             print(
@@ -229,6 +227,14 @@ def evaluate_over_seeds(ns, base, standard: bool, tag: str, t0: float) -> int:
             refresh_claims_section()
     print(f"total wall time: {time.perf_counter() - t0:.1f} s")
     return 0
+
+
+def named_seeds_matrix_body(matrix: dict, command: str, out: Path, figures: Path, section: str) -> str:
+    """The body of a named across-seed matrix section (e.g. matrix_seeds_v1) of the matrix in ``out``: its
+    figures in ``figures``, linked from the page that holds ``section``."""
+    page = section_page(section)
+    links = Path(os.path.relpath(figures.resolve(), page.resolve().parent)).as_posix()
+    return seeds_matrix_body(matrix, command, shown_path(out / "matrix_seeds.json"), links)
 
 
 def cmd_plots(ns) -> int:

@@ -91,9 +91,18 @@ def _seeds_table(result: Path, command: str, section: str) -> str:
 
 
 def _matrix_seeds(result: Path, command: str, section: str) -> str:
+    from levelk_sumo.cli.matrix_commands import named_seeds_matrix_body
     from levelk_sumo.reporting.tables import seeds_matrix_body
 
-    return seeds_matrix_body(_record(result, "matrix_seeds", "matrix_seeds.json"), command)
+    matrix = _record(result, "matrix_seeds", "matrix_seeds.json")
+    if section == "matrix_seeds":
+        return seeds_matrix_body(matrix, command)
+    # a named section (e.g. matrix_seeds_v1): its figures beside the matrix unless the command said --figures
+    words = shlex.split(command)
+    figures = Path(words[words.index("--figures") + 1]) if "--figures" in words else None
+    folder = result if result.is_dir() else result.parent
+    figures = folder if figures is None else figures if figures.is_absolute() else CHECKOUT / figures
+    return named_seeds_matrix_body(matrix, command, folder, figures, section)
 
 
 #: the recorded command's subcommand -> the body of its section, from its result, the command and the section
@@ -120,7 +129,9 @@ def renderer_of(command: str, section: str | None = None):
     if words[0] in RENDERERS:
         return RENDERERS[words[0]]
     seeds_section, render = SEEDS_RENDERERS.get(words[0], (None, None))
-    named_seeds = words[0] == "evaluate-level" and section is not None and section.startswith("seeds_")
+    named_seeds = section is not None and section.startswith(
+        f"{seeds_section}_"
+    )  # e.g. seeds_v1, matrix_seeds_v1
     if "--seeds" not in words or not (section in (None, seeds_section) or named_seeds):
         return None
     return render

@@ -63,3 +63,28 @@ def test_a_run_over_seeds_renders_its_seeds_table_and_not_its_level_sections():
     command = "python -m levelk_sumo.cli evaluate-level --level 2 --episodes 500 --seeds all --update-readme"
     assert renderer_of(command, "seeds") is not None
     assert renderer_of(command, "level2") is None  # the seed-0 table comes from the run, not from the files
+
+
+def test_a_named_matrix_seeds_section_links_the_figures_its_command_wrote():
+    """``publish`` of a named across-seed matrix section (e.g. matrix_seeds_v1): its figures beside the matrix,
+    or in the command's --figures folder, linked from the page that holds the section."""
+    from pathlib import Path
+
+    from levelk_sumo.reporting.documents import section_page
+
+    folder = CHECKOUT / "experiments/curriculum/results/matrix_seeds"
+    command = (
+        "python -m levelk_sumo.cli evaluate --seeds 0,1,2 --readme-section matrix_seeds_v1 --update-readme"
+    )
+    render = renderer_of(command, "matrix_seeds_v1")
+    page_dir = section_page("matrix_seeds_v1").resolve().parent
+    for cmd, figures in ((command, folder), (f"{command} --figures docs", CHECKOUT / "docs")):
+        body = render(folder, cmd, "matrix_seeds_v1")
+        (link,) = [
+            line[line.index("(") + 1 : -1] for line in body.splitlines() if line.startswith("![across-seed")
+        ]
+        assert (page_dir / Path(link)).resolve() == (figures / "matrix_seeds.png").resolve()
+        assert "`experiments/curriculum/results/matrix_seeds/matrix_seeds.json`" in body and cmd in body
+    assert (
+        renderer_of(command.replace("--seeds 0,1,2 ", ""), "matrix_seeds_v1") is None
+    )  # one seed: no such section
