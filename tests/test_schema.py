@@ -5,6 +5,7 @@ keeps every committed key while a field added at its default renames nothing."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 from pathlib import Path
 
@@ -63,7 +64,12 @@ def record_kind(path: str) -> str | None:
         return kind
     if "evaluate_level" in parts:
         return "summary"
-    if "seeds" in parts and name.startswith("level"):
+    seeds_folder = any(
+        p == "seeds" or p.startswith("seeds_") for p in parts[:-1]
+    )  # seeds, or named: seeds_v1
+    if seeds_folder and re.fullmatch(r"level\d+\.seed\d+\.json", name):
+        return "summary"  # one training seed's summary beside the across-seed record
+    if seeds_folder and name.startswith("level"):
         return "across_seeds"
     raise AssertionError(
         f"{path}: a committed JSON file of no known kind of record (add it here and to schema)"
