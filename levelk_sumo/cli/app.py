@@ -12,7 +12,6 @@ import argparse
 import hashlib
 import json
 import os
-import re
 import sys
 import time
 from pathlib import Path
@@ -46,6 +45,7 @@ from levelk_sumo.cli.common import (
     add_store_args,
     command_line,
     env_config_from_args,
+    every_level_command,
     results_dir,
     run_batch,
     store_of,
@@ -348,8 +348,7 @@ def cmd_evaluate_policy(ns: argparse.Namespace) -> int:
             publish(ns, "seeds", seeds_table(out.parent), out)
             refresh_claims_section()  # the claims turn to the across-seed estimates once all their files are published
         else:
-            command = re.sub(rf"--level(=| ){level}\b", "--level k", command_line(ns))
-            publish(ns, named, seeds_table(out.parent, command), out)
+            publish(ns, named, seeds_table(out.parent, every_level_command(command_line(ns))), out)
     return 0
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import time
 from pathlib import Path
@@ -228,6 +229,11 @@ def run_batch(
 def command_line(ns: argparse.Namespace) -> str:
     """The command line this run was started with, as recorded (``main`` sets it)."""
     return getattr(ns, "command_line", None) or "python -m levelk_sumo.cli"
+
+
+def every_level_command(command: str) -> str:
+    """A recorded ``evaluate-level`` command as the one command of every level: its ``--level N`` as ``--level k``."""
+    return re.sub(r"--level(=| )\d+\b", "--level k", command)
 
 
 def wrote(ns: argparse.Namespace, *paths: Path) -> None:

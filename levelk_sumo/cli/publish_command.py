@@ -9,10 +9,10 @@ the same rules as when it ran (``--readme-section`` or the command's default), a
 from __future__ import annotations
 
 import argparse
-import re
 import shlex
 from pathlib import Path
 
+from levelk_sumo.cli.common import every_level_command
 from levelk_sumo.cli.publishing import Publishes, publish, publishing_section
 from levelk_sumo.errors import ConfigError
 from levelk_sumo.experiments import CLI, experiment_names, read_commands
@@ -86,8 +86,7 @@ def _seeds_table(result: Path, command: str, section: str) -> str:
     if section == "seeds":
         return seeds_table(experiment_of(result) / "results" / "seeds")
     # a named section (e.g. seeds_v1): its own folder, and its command for every level k
-    every_level = re.sub(r"--level(=| )\d+\b", "--level k", command)
-    return seeds_table(experiment_of(result) / "results" / section, every_level)
+    return seeds_table(experiment_of(result) / "results" / section, every_level_command(command))
 
 
 def _matrix_seeds(result: Path, command: str, section: str) -> str:
